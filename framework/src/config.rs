@@ -1,0 +1,208 @@
+//! The `fleet` section of a scene: how many robots and humans, and the two intervention times.
+
+use bevy_ecs::resource::Resource;
+use serde::{Deserialize, Serialize};
+
+/// Sizes and times of one fleet run, validated when deserialized.
+///
+/// ```ron
+/// fleet: (robots: 100, humans: 10, min_teleop: 5, hard_reset: 5, steps: 10000)
+/// ```
+#[derive(Resource, Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "RawFleetConfig", into = "RawFleetConfig")]
+pub struct FleetConfig {
+    /// N, the number of robots (≥ 1).
+    pub robots: usize,
+    /// M, the number of human supervisors (0 ≤ M ≤ N).
+    pub humans: usize,
+    /// t_T, the minimum number of timesteps a teleoperation holds its human (≥ 1).
+    pub min_teleop: u32,
+    /// t_R, the number of timesteps a hard reset takes (≥ 1).
+    pub hard_reset: u32,
+    /// T, the number of fleet timesteps a run lasts (≥ 1).
+    pub steps: u64,
+}
+
+#[derive(Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename = "FleetConfig")]
+struct RawFleetConfig {
+    robots: i64,
+    humans: i64,
+    min_teleop: i64,
+    hard_reset: i64,
+    steps: i64,
+}
+
+impl TryFrom<RawFleetConfig> for FleetConfig {
+    type Error = String;
+
+    fn try_from(raw: RawFleetConfig) -> Result<Self, Self::Error> {
+        fn at_least_one(name: &str, value: i64) -> Result<i64, String> {
+            if value < 1 {
+                Err(format!("`{name}` must be at least 1, got {value}"))
+            } else {
+                Ok(value)
+            }
+        }
+        let robots = at_least_one("robots", raw.robots)?;
+        if raw.humans < 0 {
+            return Err(format!("`humans` must not be negative, got {}", raw.humans));
+        }
+        if raw.humans > robots {
+            return Err(format!(
+                "`humans` ({}) must not exceed `robots` ({robots}): each human helps one robot at a time",
+                raw.humans
+            ));
+        }
+        let min_teleop = at_least_one("min_teleop", raw.min_teleop)?;
+        let hard_reset = at_least_one("hard_reset", raw.hard_reset)?;
+        let steps = at_least_one("steps", raw.steps)?;
+        let too_large = |name: &str| format!("`{name}` is too large");
+        Ok(Self {
+            robots: usize::try_from(robots).map_err(|_| too_large("robots"))?,
+            humans: usize::try_from(raw.humans).map_err(|_| too_large("humans"))?,
+            min_teleop: u32::try_from(min_teleop).map_err(|_| too_large("min_teleop"))?,
+            hard_reset: u32::try_from(hard_reset).map_err(|_| too_large("hard_reset"))?,
+            steps: u64::try_from(steps).map_err(|_| too_large("steps"))?,
+        })
+    }
+}
+
+impl From<FleetConfig> for RawFleetConfig {
+    fn from(c: FleetConfig) -> Self {
+        // The bounds were checked on the way in; these conversions cannot truncate a valid config.
+        Self {
+            robots: c.robots as i64,
+            humans: c.humans as i64,
+            min_teleop: i64::from(c.min_teleop),
+            hard_reset: i64::from(c.hard_reset),
+            steps: c.steps as i64,
+        }
+    }
+}
+
+/// A probability in [0, 1], rejected otherwise when deserialized.
+#[derive(Clone, Copy, Debug, PartialEq, PartialOrd, Serialize, Deserialize)]
+#[serde(try_from = "f64", into = "f64")]
+pub struct Probability(f64);
+
+impl Probability {
+    /// The value in [0, 1].
+    pub fn get(self) -> f64 {
+        self.0
+    }
+}
+
+impl TryFrom<f64> for Probability {
+    type Error = String;
+    fn try_from(value: f64) -> Result<Self, String> {
+        if (0.0..=1.0).contains(&value) {
+            Ok(Self(value))
+        } else {
+            Err(format!("a probability must be in [0, 1], got {value}"))
+        }
+    }
+}
+
+impl From<Probability> for f64 {
+    fn from(p: Probability) -> f64 {
+        p.0
+    }
+}
+
+/// A finite, non-negative number, rejected otherwise when deserialized (NaN, ∞, negatives).
+#[derive(Clone, Copy, Debug, PartialEq, PartialOrd, Serialize, Deserialize)]
+#[serde(try_from = "f64", into = "f64")]
+pub struct NonNegative(f64);
+
+impl NonNegative {
+    /// The value, finite and ≥ 0.
+    pub fn get(self) -> f64 {
+        self.0
+    }
+}
+
+impl TryFrom<f64> for NonNegative {
+    type Error = String;
+    fn try_from(value: f64) -> Result<Self, String> {
+        if value.is_finite() && value >= 0.0 {
+            Ok(Self(value))
+        } else {
+            Err(format!("expected a finite number ≥ 0, got {value}"))
+        }
+    }
+}
+
+impl From<NonNegative> for f64 {
+    fn from(p: NonNegative) -> f64 {
+        p.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<FleetConfig, ron::error::SpannedError> {
+        ron::from_str(text)
+    }
+
+    #[test]
+    fn accepts_the_paper_setting() {
+        let c = parse("(robots: 100, humans: 10, min_teleop: 5, hard_reset: 5, steps: 10000)")
+            .expect("valid");
+        assert_eq!(
+            (c.robots, c.humans, c.min_teleop, c.hard_reset, c.steps),
+            (100, 10, 5, 5, 10000)
+        );
+    }
+
+    #[test]
+    fn rejects_bad_values() {
+        for (text, needle) in [
+            (
+                "(robots: 0, humans: 0, min_teleop: 1, hard_reset: 1, steps: 1)",
+                "robots",
+            ),
+            (
+                "(robots: 3, humans: 4, min_teleop: 1, hard_reset: 1, steps: 1)",
+                "must not exceed",
+            ),
+            (
+                "(robots: 3, humans: -1, min_teleop: 1, hard_reset: 1, steps: 1)",
+                "negative",
+            ),
+            (
+                "(robots: 3, humans: 1, min_teleop: 0, hard_reset: 1, steps: 1)",
+                "min_teleop",
+            ),
+            (
+                "(robots: 3, humans: 1, min_teleop: 1, hard_reset: -5, steps: 1)",
+                "hard_reset",
+            ),
+            (
+                "(robots: 3, humans: 1, min_teleop: 1, hard_reset: 1, steps: 0)",
+                "steps",
+            ),
+            (
+                "(robots: 3, humans: 1, min_teleop: 1, hard_reset: 1, steps: 1, extra: 2)",
+                "extra",
+            ),
+        ] {
+            let err = parse(text).expect_err(text).to_string();
+            assert!(err.contains(needle), "{text}: {err}");
+        }
+    }
+
+    #[test]
+    fn numbers_reject_nan_and_out_of_range() {
+        assert!(ron::from_str::<Probability>("1.5").is_err());
+        assert!(ron::from_str::<Probability>("NaN").is_err());
+        assert!(ron::from_str::<NonNegative>("-0.1").is_err());
+        assert!(ron::from_str::<NonNegative>("inf").is_err());
+        assert_eq!(
+            ron::from_str::<Probability>("0.25").expect("valid").get(),
+            0.25
+        );
+    }
+}

@@ -1,0 +1,176 @@
+//! The core plugin: the fleet's entities, the step order, and the systems every run has.
+
+use bevy_app::{App, Plugin, Update};
+use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::{LogLevel, ScheduleBuildSettings};
+
+use crate::allocation::allocate_humans;
+use crate::config::FleetConfig;
+use crate::dataset::{HumanDataset, StepTransitions, collect_transitions};
+use crate::fleet::{
+    AllocationMetrics, FleetClock, FleetIndex, Human, HumanStatus, Intervention, InterventionKind,
+    Mode, Ranking, Robot, RobotStatus, StepOutcomes,
+};
+use crate::metrics::{FleetMetrics, StepRecord, TraceEnabled, record_step};
+use crate::sets::{FleetSystems, ScoreSystems, StepSystems};
+
+/// The seed of the run, from which every generator's stream derives.
+#[derive(Resource, Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FleetSeed(pub u64);
+
+/// The core of every fleet app: spawns N robots and M humans, declares the step order once and
+/// adds the allocator, the intervention bookkeeping, aggregation of D and recording.
+///
+/// Add an environment ([`EnvironmentPlugin`](crate::EnvironmentPlugin)), an agent
+/// ([`AgentPlugin`](crate::AgentPlugin)) and a priority function
+/// ([`PriorityPlugin`](crate::PriorityPlugin)) after it; each `app.update()` is one fleet step.
+#[derive(Clone, Debug)]
+pub struct FleetPlugin {
+    /// Sizes and times.
+    pub config: FleetConfig,
+    /// The run's seed.
+    pub seed: u64,
+    /// Build a trace line every step.
+    pub trace: bool,
+    /// Fail schedule building when two unordered systems touch the same data.
+    pub strict_ambiguity: bool,
+}
+
+impl FleetPlugin {
+    /// The core plugin for `config` and `seed`, without tracing.
+    pub fn new(config: FleetConfig, seed: u64) -> Self {
+        Self {
+            config,
+            seed,
+            trace: false,
+            strict_ambiguity: false,
+        }
+    }
+}
+
+impl Plugin for FleetPlugin {
+    fn build(&self, app: &mut App) {
+        let world = app.world_mut();
+        let robots = (0..self.config.robots)
+            .map(|index| world.spawn((Robot { index }, RobotStatus::default())).id())
+            .collect();
+        let humans = (0..self.config.humans)
+            .map(|index| world.spawn((Human { index }, HumanStatus::default())).id())
+            .collect();
+        app.insert_resource(FleetIndex { robots, humans })
+            .insert_resource(self.config.clone())
+            .insert_resource(FleetSeed(self.seed))
+            .insert_resource(TraceEnabled(self.trace))
+            .insert_resource(StepOutcomes(vec![Default::default(); self.config.robots]))
+            .insert_resource(AllocationMetrics(vec![
+                Default::default();
+                self.config.robots
+            ]))
+            .init_resource::<FleetClock>()
+            .init_resource::<Ranking>()
+            .init_resource::<FleetMetrics>()
+            .init_resource::<StepRecord>()
+            .init_resource::<StepTransitions>()
+            .init_resource::<HumanDataset>();
+
+        // The step order, declared once.
+        app.configure_sets(
+            Update,
+            (
+                FleetSystems::Observe,
+                FleetSystems::Act,
+                FleetSystems::Score,
+                FleetSystems::Allocate,
+                FleetSystems::Intervene,
+                FleetSystems::Step,
+                FleetSystems::Aggregate,
+                FleetSystems::Train,
+                FleetSystems::Record,
+            )
+                .chain(),
+        )
+        .configure_sets(
+            Update,
+            (ScoreSystems::Estimate, ScoreSystems::Rank)
+                .chain()
+                .in_set(FleetSystems::Score),
+        )
+        .configure_sets(
+            Update,
+            (StepSystems::Advance, StepSystems::Conclude)
+                .chain()
+                .in_set(FleetSystems::Step),
+        )
+        .add_systems(Update, allocate_humans.in_set(FleetSystems::Allocate))
+        .add_systems(
+            Update,
+            perform_interventions.in_set(FleetSystems::Intervene),
+        )
+        .add_systems(Update, conclude_step.in_set(StepSystems::Conclude))
+        .add_systems(Update, collect_transitions.in_set(FleetSystems::Aggregate))
+        .add_systems(Update, record_step.in_set(FleetSystems::Record));
+
+        if self.strict_ambiguity {
+            app.edit_schedule(Update, |schedule| {
+                schedule.set_build_settings(ScheduleBuildSettings {
+                    ambiguity_detection: LogLevel::Error,
+                    ..Default::default()
+                });
+            });
+        }
+    }
+}
+
+/// Intervene: a human on a robot in a constraint state performs the hard reset (one more of its
+/// t_R steps); on any other robot, teleoperation.
+pub fn perform_interventions(
+    config: Res<FleetConfig>,
+    index: Res<FleetIndex>,
+    mut interventions: Query<&mut Intervention>,
+    mut robots: Query<&mut RobotStatus>,
+) {
+    for mut iv in &mut interventions {
+        let mut robot = robots
+            .get_mut(index.robots[iv.robot])
+            .expect("invariant: robot entity exists");
+        if robot.constraint {
+            iv.kind = InterventionKind::HardReset;
+            robot.reset_elapsed += 1;
+            robot.reset_due = robot.reset_elapsed >= config.hard_reset;
+        } else {
+            iv.kind = InterventionKind::Teleop;
+        }
+    }
+}
+
+/// Step/Conclude: counts the step into the metrics and advances episode clocks and intervention
+/// durations.
+pub fn conclude_step(
+    outcomes: Res<StepOutcomes>,
+    mut metrics: ResMut<FleetMetrics>,
+    mut robots: Query<(&Robot, &mut RobotStatus)>,
+    mut interventions: Query<&mut Intervention>,
+) {
+    for (robot, mut status) in &mut robots {
+        let o = outcomes.0[robot.index];
+        metrics.successes += u64::from(o.success);
+        metrics.reward += o.reward;
+        metrics.violations += u64::from(o.violated);
+        metrics.idle_time += u64::from(status.mode == Mode::Idle);
+        metrics.human_actions += u64::from(status.human.is_some());
+        if o.moved {
+            status.episode_step += 1;
+        }
+        if o.hard_reset {
+            metrics.hard_resets += 1;
+            status.reset_elapsed = 0;
+            status.reset_due = false;
+        }
+        if o.soft_reset || o.hard_reset {
+            status.episode_step = 0;
+        }
+    }
+    for mut iv in &mut interventions {
+        iv.elapsed += 1;
+    }
+}

@@ -1,0 +1,83 @@
+//! Dataset aggregation: the human-labelled dataset D, and the transitions of each step.
+
+use bevy_ecs::prelude::*;
+
+use crate::fleet::{Batch, ExecutedActions, Mode, Observations, Robot, RobotStatus, StepOutcomes};
+
+/// The transitions of robots that moved this step (teleoperated or autonomous), by robot.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct StepTransitions {
+    /// Robot indices, in index order.
+    pub robots: Vec<usize>,
+    /// Whether a human chose the action (teleop): only these join D.
+    pub teleop: Vec<bool>,
+    /// c(s′) of each transition.
+    pub constraint: Vec<bool>,
+    /// Whether each transition reached the goal.
+    pub success: Vec<bool>,
+    /// Whether each transition ended its episode (success, horizon or violation).
+    pub done: Vec<bool>,
+}
+
+/// The dataset D of human teleoperation pairs (s, π_H(s)), growing as the fleet runs.
+/// Hard resets add nothing.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct HumanDataset {
+    /// Observations, one row of `observation_dims` per pair.
+    pub observations: Vec<f32>,
+    /// Supervisor actions, one row of `action_dims` per pair.
+    pub actions: Vec<f32>,
+    /// Number of pairs.
+    pub len: usize,
+}
+
+/// Aggregate: builds [`StepTransitions`] and appends the teleop pairs to [`HumanDataset`].
+pub fn collect_transitions(
+    robots: Query<(&Robot, &RobotStatus)>,
+    outcomes: Res<StepOutcomes>,
+    observations: Res<Observations>,
+    executed: Res<ExecutedActions>,
+    mut transitions: ResMut<StepTransitions>,
+    mut dataset: ResMut<HumanDataset>,
+) {
+    let t = &mut *transitions;
+    t.robots.clear();
+    t.teleop.clear();
+    t.constraint.clear();
+    t.success.clear();
+    t.done.clear();
+    for (robot, status) in &robots {
+        let o = outcomes.0[robot.index];
+        if !o.moved {
+            continue;
+        }
+        let teleop = status.mode == Mode::Teleop;
+        t.robots.push(robot.index);
+        t.teleop.push(teleop);
+        t.constraint.push(o.violated);
+        t.success.push(o.success);
+        t.done.push(o.violated || o.soft_reset);
+        if teleop {
+            dataset
+                .observations
+                .extend_from_slice(observations.0.row(robot.index));
+            dataset
+                .actions
+                .extend_from_slice(executed.0.row(robot.index));
+            dataset.len += 1;
+        }
+    }
+}
+
+/// Everything an agent needs to learn from one step: the transitions and the batches they index.
+#[derive(Clone, Copy, Debug)]
+pub struct StepView<'a> {
+    /// Which robots moved, and their labels.
+    pub transitions: &'a StepTransitions,
+    /// s of every robot.
+    pub observations: &'a Batch,
+    /// The executed action of every robot (π_H(s) under teleop).
+    pub actions: &'a Batch,
+    /// s′ of every robot (before any reset).
+    pub next_observations: &'a Batch,
+}

@@ -1,0 +1,279 @@
+//! The environment and supervisor contracts, and the plugin that runs any environment in the
+//! fleet loop.
+
+use std::marker::PhantomData;
+
+use bevy_app::{App, Plugin, Update};
+use bevy_ecs::prelude::*;
+
+use crate::fleet::{
+    Batch, ExecutedActions, Mode, NextObservations, Observations, ProposedActions, Robot,
+    RobotStatus, StepOutcome, StepOutcomes,
+};
+use crate::rng::FleetRng;
+use crate::sets::{FleetSystems, StepSystems};
+
+/// The action space of an environment.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ActionSpace {
+    /// A box: one `[low, high]` interval per action dimension.
+    Continuous {
+        /// Lower bounds, per dimension.
+        low: Vec<f32>,
+        /// Upper bounds, per dimension.
+        high: Vec<f32>,
+    },
+    /// `n` discrete actions, encoded as one value (the action index) in a one-column batch.
+    Discrete {
+        /// Number of actions.
+        n: usize,
+    },
+}
+
+impl ActionSpace {
+    /// Columns an action takes in a [`Batch`].
+    pub fn dims(&self) -> usize {
+        match self {
+            ActionSpace::Continuous { low, .. } => low.len(),
+            ActionSpace::Discrete { .. } => 1,
+        }
+    }
+
+    /// Clamps an action into the space (continuous), or to a valid index (discrete).
+    pub fn clip(&self, action: &mut [f32]) {
+        match self {
+            ActionSpace::Continuous { low, high } => {
+                for ((a, lo), hi) in action.iter_mut().zip(low).zip(high) {
+                    *a = if a.is_nan() { 0.0 } else { a.clamp(*lo, *hi) };
+                }
+            }
+            ActionSpace::Discrete { n } => {
+                for a in action.iter_mut() {
+                    *a = if a.is_nan() {
+                        0.0
+                    } else {
+                        a.round().clamp(0.0, (*n - 1) as f32)
+                    };
+                }
+            }
+        }
+    }
+}
+
+/// Observation and action spaces.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Spaces {
+    /// Length of one robot's observation vector (an image is flattened row-major).
+    pub observation_dims: usize,
+    /// The action space.
+    pub action: ActionSpace,
+}
+
+/// One offline transition (s, a, s′) with its labels.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Transition {
+    /// Observation s.
+    pub observation: Vec<f32>,
+    /// Action a.
+    pub action: Vec<f32>,
+    /// Next observation s′.
+    pub next_observation: Vec<f32>,
+    /// Reward of the step.
+    pub reward: f64,
+    /// c(s′): the step entered a constraint state.
+    pub constraint: bool,
+    /// The step reached the goal.
+    pub success: bool,
+    /// The episode ended with this step.
+    pub done: bool,
+}
+
+/// What the environment reports of one robot's move.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Moved {
+    /// The robot succeeded at its task.
+    pub success: bool,
+    /// Reward of the step.
+    pub reward: f64,
+}
+
+/// A task that N robots perform side by side: the contract every environment plugin implements.
+///
+/// The environment owns the state of all robots (e.g. one rapier world with an island per robot)
+/// and is stepped for the whole fleet at once. The core decides who moves and when robots are
+/// reset; the environment does the physics.
+pub trait Environment: Send + Sync + 'static {
+    /// Observation and action spaces.
+    fn spaces(&self) -> Spaces;
+    /// Number of robots it holds.
+    fn robots(&self) -> usize;
+    /// Episode length after which a robot is soft-reset.
+    fn horizon(&self) -> u32;
+    /// Writes robot `i`'s observation.
+    fn observe(&self, i: usize, observation: &mut [f32]);
+    /// c(s) of robot `i`: whether it is in a constraint state.
+    fn constraint(&self, i: usize) -> bool;
+    /// Advances the robots with `moving[i]` by their `actions`; the others do not move. Fills
+    /// `moved[i]` for the moving robots.
+    fn step(&mut self, actions: &Batch, moving: &[bool], rng: &mut FleetRng, moved: &mut [Moved]);
+    /// Puts robot `i` into a fresh initial state (soft or hard reset alike).
+    fn reset(&mut self, i: usize, rng: &mut FleetRng);
+    /// Offline task demonstrations by the supervisor: about `transitions` of them.
+    fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition>;
+    /// Offline constraint data: transitions labelled with c(s′), for the safety critic.
+    fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition>;
+}
+
+/// The human supervisors' policy π_H for environment `E`.
+pub trait Supervisor<E: Environment>: Send + Sync + 'static {
+    /// Writes the supervisor's action for robot `i`.
+    fn act(&mut self, env: &E, i: usize, rng: &mut FleetRng, action: &mut [f32]);
+}
+
+/// The environment of the fleet, as a resource.
+#[derive(Resource)]
+pub struct Env<E: Environment> {
+    /// The environment.
+    pub env: E,
+    /// Its generator: dynamics noise and initial states.
+    pub rng: FleetRng,
+}
+
+/// The supervisor of the fleet, as a resource.
+#[derive(Resource)]
+pub struct Sup<E: Environment> {
+    /// π_H.
+    pub supervisor: Box<dyn Supervisor<E>>,
+    /// Its generator (for supervisors with randomness, e.g. multimodal choices).
+    pub rng: FleetRng,
+}
+
+/// Runs environment `E` and its supervisor in the fleet loop: Observe, teleoperation in
+/// Intervene, and Step.
+pub struct EnvironmentPlugin<E: Environment> {
+    _env: PhantomData<fn() -> E>,
+}
+
+impl<E: Environment> Default for EnvironmentPlugin<E> {
+    fn default() -> Self {
+        Self { _env: PhantomData }
+    }
+}
+
+impl<E: Environment> Plugin for EnvironmentPlugin<E> {
+    fn build(&self, app: &mut App) {
+        let spaces = app
+            .world()
+            .get_resource::<Env<E>>()
+            .map(|e| e.env.spaces())
+            .unwrap_or_else(|| {
+                panic!(
+                    "EnvironmentPlugin<{}> needs the Env resource first",
+                    std::any::type_name::<E>()
+                )
+            });
+        let n = app.world().resource::<Env<E>>().env.robots();
+        let world = app.world_mut();
+        world.insert_resource(Observations(Batch::zeros(n, spaces.observation_dims)));
+        world.insert_resource(NextObservations(Batch::zeros(n, spaces.observation_dims)));
+        world.insert_resource(ProposedActions(Batch::zeros(n, spaces.action.dims())));
+        world.insert_resource(ExecutedActions(Batch::zeros(n, spaces.action.dims())));
+        world.insert_resource(EnvironmentSpaces(spaces));
+        app.add_systems(Update, observe_robots::<E>.in_set(FleetSystems::Observe))
+            .add_systems(Update, teleoperate::<E>.in_set(FleetSystems::Intervene))
+            .add_systems(Update, advance_robots::<E>.in_set(StepSystems::Advance));
+    }
+}
+
+/// The spaces of the fleet's environment, for agents and tools that do not know its type.
+#[derive(Resource, Clone, Debug)]
+pub struct EnvironmentSpaces(pub Spaces);
+
+/// Observe: every robot's observation and its c(s) at the start of the step.
+pub fn observe_robots<E: Environment>(
+    env: Res<Env<E>>,
+    mut observations: ResMut<Observations>,
+    mut robots: Query<(&Robot, &mut RobotStatus)>,
+) {
+    for (robot, mut status) in &mut robots {
+        env.env
+            .observe(robot.index, observations.0.row_mut(robot.index));
+        status.constraint = env.env.constraint(robot.index);
+    }
+}
+
+/// Intervene: each robot's executed action — the policy's, the supervisor's under teleop, or a
+/// no-op for robots that do not move.
+pub fn teleoperate<E: Environment>(
+    env: Res<Env<E>>,
+    mut supervisor: ResMut<Sup<E>>,
+    spaces: Res<EnvironmentSpaces>,
+    proposed: Res<ProposedActions>,
+    mut executed: ResMut<ExecutedActions>,
+    robots: Query<(&Robot, &RobotStatus)>,
+) {
+    let Sup { supervisor, rng } = &mut *supervisor;
+    for (robot, status) in &robots {
+        let i = robot.index;
+        let out = executed.0.row_mut(i);
+        match status.mode {
+            Mode::Robot => out.copy_from_slice(proposed.0.row(i)),
+            Mode::Teleop => supervisor.act(&env.env, i, rng, out),
+            Mode::Reset | Mode::Idle => out.fill(0.0),
+        }
+        spaces.0.action.clip(out);
+    }
+}
+
+/// Scratch space of [`advance_robots`].
+#[derive(Default)]
+pub struct AdvanceScratch {
+    moving: Vec<bool>,
+    moved: Vec<Moved>,
+}
+
+/// Step: moves the robots that move, then applies finished hard resets and soft resets
+/// (success or horizon), and writes every robot's [`StepOutcome`].
+pub fn advance_robots<E: Environment>(
+    mut env: ResMut<Env<E>>,
+    executed: Res<ExecutedActions>,
+    mut next: ResMut<NextObservations>,
+    mut outcomes: ResMut<StepOutcomes>,
+    robots: Query<(&Robot, &RobotStatus)>,
+    mut scratch: Local<AdvanceScratch>,
+) {
+    let Env { env, rng } = &mut *env;
+    let n = env.robots();
+    let AdvanceScratch { moving, moved } = &mut *scratch;
+    moving.clear();
+    moving.resize(n, false);
+    moved.clear();
+    moved.resize(n, Moved::default());
+    for (robot, status) in &robots {
+        moving[robot.index] = status.mode.moves();
+    }
+    env.step(&executed.0, moving, rng, moved);
+
+    outcomes.0.resize(n, StepOutcome::default());
+    let horizon = env.horizon();
+    for (robot, status) in &robots {
+        let i = robot.index;
+        env.observe(i, next.0.row_mut(i));
+        let mut outcome = StepOutcome {
+            moved: moving[i],
+            ..StepOutcome::default()
+        };
+        if outcome.moved {
+            outcome.success = moved[i].success;
+            outcome.reward = moved[i].reward;
+            outcome.violated = env.constraint(i);
+            outcome.soft_reset =
+                !outcome.violated && (outcome.success || status.episode_step + 1 >= horizon);
+        }
+        outcome.hard_reset = status.reset_due;
+        if outcome.soft_reset || outcome.hard_reset {
+            env.reset(i, rng);
+        }
+        outcomes.0[i] = outcome;
+    }
+}

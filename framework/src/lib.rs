@@ -1,0 +1,43 @@
+#![doc = include_str!("../README.md")]
+
+mod agent;
+mod allocation;
+mod config;
+mod core;
+mod dataset;
+mod environment;
+mod error;
+mod fleet;
+mod metrics;
+mod priority;
+pub mod rng;
+pub mod scene;
+mod sets;
+
+pub use agent::{Agent, AgentPlugin, AgentRes, LastTraining, TrainReport};
+pub use allocation::{AllocationPlan, Allocator, Assignment, allocate_humans};
+pub use config::{FleetConfig, NonNegative, Probability};
+pub use core::{FleetPlugin, FleetSeed, conclude_step, perform_interventions};
+pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
+pub use environment::{
+    ActionSpace, Env, Environment, EnvironmentPlugin, EnvironmentSpaces, Moved, Spaces, Sup,
+    Supervisor, Transition,
+};
+pub use error::FrameworkError;
+pub use fleet::{
+    AllocationMetrics, Batch, ExecutedActions, FleetClock, FleetIndex, Human, HumanStatus,
+    Intervention, InterventionKind, Mode, NextObservations, Observations, ProposedActions, Ranking,
+    Robot, RobotMetrics, RobotStatus, StepOutcome, StepOutcomes,
+};
+pub use metrics::{FleetMetrics, StepRecord, TraceEnabled};
+pub use priority::{Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder};
+pub use sets::{FleetSystems, ScoreSystems, StepSystems};
+
+/// The names most plugins need.
+pub mod prelude {
+    pub use crate::{
+        ActionSpace, Agent, AgentPlugin, Batch, Env, Environment, EnvironmentPlugin, FleetConfig,
+        FleetPlugin, FleetSystems, Moved, PriorityContext, PriorityFunction, PriorityPlugin,
+        RankBuilder, RobotMetrics, Spaces, Supervisor, Transition, rng::FleetRng,
+    };
+}

@@ -1,0 +1,210 @@
+//! The cumulative metrics of a run and the record of each step (metrics row and trace row).
+
+use std::fmt::Write as _;
+
+use bevy_ecs::prelude::*;
+
+use crate::fleet::{FleetClock, Mode, Ranking, Robot, RobotStatus, StepOutcomes};
+
+/// Cumulative metrics from t = 0, as defined in DESIGN.md.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct FleetMetrics {
+    /// Task successes.
+    pub successes: u64,
+    /// Completed hard resets.
+    pub hard_resets: u64,
+    /// Entries into a constraint state.
+    pub violations: u64,
+    /// Robot-timesteps spent idle (in a constraint state with no human).
+    pub idle_time: u64,
+    /// Robot-timesteps with a human (teleop or reset).
+    pub human_actions: u64,
+    /// Changes of a robot's human (gaining, losing or changing one), summed over robots.
+    pub switches: u64,
+    /// Reward collected by the fleet.
+    pub reward: f64,
+}
+
+impl FleetMetrics {
+    /// The header of `metrics.csv`.
+    pub const CSV_HEADER: &'static str =
+        "t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe";
+
+    /// Return on human effort: successes per hundred human timesteps; `None` before any help.
+    pub fn rohe(&self) -> Option<f64> {
+        (self.human_actions > 0)
+            .then(|| self.successes as f64 / (self.human_actions as f64 / 100.0))
+    }
+
+    /// Appends the `metrics.csv` row for timestep `t` (with a newline).
+    pub fn write_csv_row(&self, t: u64, out: &mut String) {
+        let _ = write!(
+            out,
+            "{t},{},{},{},{},{},{},{},",
+            self.successes,
+            self.hard_resets,
+            self.violations,
+            self.idle_time,
+            self.human_actions,
+            self.switches,
+            self.reward
+        );
+        if let Some(rohe) = self.rohe() {
+            let _ = write!(out, "{rohe}");
+        }
+        out.push('\n');
+    }
+}
+
+/// Whether the Record set builds a trace row each step (off by default: it costs O(N) a step).
+#[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TraceEnabled(pub bool);
+
+/// What one step leaves behind for whoever drives the app: the metrics after it and, with
+/// tracing on, its `trace.jsonl` line.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct StepRecord {
+    /// The step just finished.
+    pub t: u64,
+    /// Cumulative metrics after it.
+    pub metrics: FleetMetrics,
+    /// Its trace line (JSON, without newline), when tracing.
+    pub trace: Option<String>,
+}
+
+/// Per-robot values of the step being recorded, reused between steps.
+#[derive(Default)]
+pub struct TraceScratch {
+    human_of: Vec<i64>,
+    mode: Vec<Mode>,
+    constraint: Vec<bool>,
+    success: Vec<bool>,
+}
+
+/// Record: stores the step's metrics and trace line in [`StepRecord`] and advances the clock.
+pub fn record_step(
+    mut clock: ResMut<FleetClock>,
+    metrics: Res<FleetMetrics>,
+    trace: Res<TraceEnabled>,
+    ranking: Res<Ranking>,
+    outcomes: Res<StepOutcomes>,
+    robots: Query<(&Robot, &RobotStatus)>,
+    mut record: ResMut<StepRecord>,
+    mut scratch: Local<TraceScratch>,
+) {
+    record.t = clock.t;
+    record.metrics.clone_from(&metrics);
+    record.trace = trace.0.then(|| {
+        let n = outcomes.0.len();
+        let s = &mut *scratch;
+        s.human_of.clear();
+        s.human_of.resize(n, -1);
+        s.mode.clear();
+        s.mode.resize(n, Mode::Robot);
+        s.constraint.clear();
+        s.constraint.resize(n, false);
+        s.success.clear();
+        s.success.resize(n, false);
+        for (robot, status) in &robots {
+            let i = robot.index;
+            s.human_of[i] = status.human.map_or(-1, |h| h as i64);
+            s.mode[i] = status.mode;
+            s.constraint[i] = status.constraint;
+            s.success[i] = outcomes.0[i].success;
+        }
+        trace_line(clock.t, &ranking.0, s)
+    });
+    clock.t += 1;
+}
+
+fn trace_line(t: u64, rank: &[usize], s: &TraceScratch) -> String {
+    let mut out = String::with_capacity(64 + 24 * s.mode.len());
+    let _ = write!(out, "{{\"t\":{t},\"rank\":[");
+    join(&mut out, rank.iter(), |o, r| {
+        let _ = write!(o, "{r}");
+    });
+    out.push_str("],\"human_of\":[");
+    join(&mut out, s.human_of.iter(), |o, h| {
+        let _ = write!(o, "{h}");
+    });
+    out.push_str("],\"mode\":[");
+    join(&mut out, s.mode.iter(), |o, m| {
+        o.push('"');
+        o.push_str(m.as_str());
+        o.push('"');
+    });
+    out.push_str("],\"constraint\":[");
+    join(&mut out, s.constraint.iter(), |o, c| {
+        o.push_str(if *c { "true" } else { "false" })
+    });
+    out.push_str("],\"success\":[");
+    join(&mut out, s.success.iter(), |o, c| {
+        o.push_str(if *c { "true" } else { "false" })
+    });
+    out.push_str("]}");
+    out
+}
+
+fn join<T>(out: &mut String, items: impl Iterator<Item = T>, mut each: impl FnMut(&mut String, T)) {
+    for (k, item) in items.enumerate() {
+        if k > 0 {
+            out.push(',');
+        }
+        each(out, item);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rohe_is_successes_per_hundred_human_steps() {
+        let mut m = FleetMetrics {
+            successes: 3,
+            human_actions: 0,
+            ..Default::default()
+        };
+        assert_eq!(m.rohe(), None);
+        m.human_actions = 50;
+        assert_eq!(m.rohe(), Some(6.0));
+    }
+
+    #[test]
+    fn csv_rows_leave_rohe_empty_before_any_help() {
+        let mut out = String::new();
+        let m = FleetMetrics {
+            successes: 2,
+            reward: 2.0,
+            ..Default::default()
+        };
+        m.write_csv_row(7, &mut out);
+        assert_eq!(out, "7,2,0,0,0,0,0,2,\n");
+        let m = FleetMetrics {
+            successes: 1,
+            human_actions: 200,
+            reward: 1.5,
+            ..Default::default()
+        };
+        out.clear();
+        m.write_csv_row(8, &mut out);
+        assert_eq!(out, "8,1,0,0,0,200,0,1.5,0.5\n");
+        assert_eq!(FleetMetrics::CSV_HEADER.split(',').count(), 9);
+    }
+
+    #[test]
+    fn trace_lines_are_json() {
+        let s = TraceScratch {
+            human_of: vec![-1, 0],
+            mode: vec![Mode::Idle, Mode::Teleop],
+            constraint: vec![true, false],
+            success: vec![false, true],
+        };
+        let line = trace_line(4, &[1, 0], &s);
+        assert_eq!(
+            line,
+            r#"{"t":4,"rank":[1,0],"human_of":[-1,0],"mode":["idle","teleop"],"constraint":[true,false],"success":[false,true]}"#
+        );
+        serde_json::from_str::<serde_json::Value>(&line).expect("valid JSON");
+    }
+}

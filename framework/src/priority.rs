@@ -1,0 +1,167 @@
+//! The priority-function contract: allocation metrics in, a ranking of robots out.
+
+use bevy_app::{App, Plugin, Update};
+use bevy_ecs::prelude::*;
+use rand::Rng;
+
+use crate::fleet::{AllocationMetrics, FleetClock, Ranking, Robot, RobotMetrics, RobotStatus};
+use crate::rng::FleetRng;
+use crate::sets::ScoreSystems;
+
+/// What a priority function sees of the fleet at the start of a step.
+#[derive(Clone, Copy, Debug)]
+pub struct PriorityContext<'a> {
+    /// The current timestep.
+    pub t: u64,
+    /// Allocation metrics, by robot index.
+    pub metrics: &'a [RobotMetrics],
+    /// The human helping each robot since the previous step, by robot index.
+    pub human_of: &'a [Option<usize>],
+    /// M, the number of humans.
+    pub humans: usize,
+}
+
+/// A priority function p̂: ranks the robots with positive priority, highest first.
+///
+/// Robots it leaves out have priority 0 and get no human. The allocator of the core reads the
+/// ranking; exactly one priority function is active in a fleet.
+pub trait PriorityFunction: Send + Sync + 'static {
+    /// Writes the ranking into `ranking` (cleared beforehand). Ties are broken with `rng`.
+    fn rank(&mut self, context: &PriorityContext<'_>, rng: &mut FleetRng, ranking: &mut Vec<usize>);
+}
+
+/// Lexicographic priority keys, sorted highest first with seeded random tie-breaks.
+///
+/// Push one key per robot; keys of all zeros mean priority 0 and are left out.
+#[derive(Clone, Debug, Default)]
+pub struct RankBuilder {
+    entries: Vec<([f64; 3], u64, usize)>,
+}
+
+impl RankBuilder {
+    /// Starts a new ranking, keeping the allocation.
+    pub fn clear(&mut self) {
+        self.entries.clear();
+    }
+
+    /// Adds robot `i` with priority `key` (compared component by component).
+    pub fn push(&mut self, i: usize, key: [f64; 3], rng: &mut FleetRng) {
+        if key.iter().any(|k| *k > 0.0) {
+            self.entries.push((key, rng.random(), i));
+        }
+    }
+
+    /// Writes the robots, highest key first, into `ranking`.
+    pub fn finish(&mut self, ranking: &mut Vec<usize>) {
+        self.entries.sort_unstable_by(|a, b| {
+            b.0.partial_cmp(&a.0)
+                .unwrap_or(std::cmp::Ordering::Equal)
+                .then(b.1.cmp(&a.1))
+        });
+        ranking.clear();
+        ranking.extend(self.entries.iter().map(|e| e.2));
+    }
+}
+
+/// The active priority function, as a resource.
+#[derive(Resource)]
+pub struct Priority<P: PriorityFunction> {
+    /// The function.
+    pub function: P,
+    /// Its generator, for tie-breaks and random priorities.
+    pub rng: FleetRng,
+}
+
+/// Makes `P` the fleet's priority function: its system is the one writer of [`Ranking`].
+pub struct PriorityPlugin<P: PriorityFunction> {
+    function: std::sync::Mutex<Option<P>>,
+}
+
+impl<P: PriorityFunction> PriorityPlugin<P> {
+    /// A plugin that installs `function`.
+    pub fn new(function: P) -> Self {
+        Self {
+            function: std::sync::Mutex::new(Some(function)),
+        }
+    }
+}
+
+impl<P: PriorityFunction> Plugin for PriorityPlugin<P> {
+    fn build(&self, app: &mut App) {
+        let function = self
+            .function
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take()
+            .expect("invariant: a PriorityPlugin is built once");
+        let seed = app.world().resource::<crate::FleetSeed>().0;
+        app.insert_resource(Priority {
+            function,
+            rng: crate::rng::stream(seed, "priority"),
+        })
+        .add_systems(Update, rank_robots::<P>.in_set(ScoreSystems::Rank));
+    }
+}
+
+/// Score/Rank: runs the priority function and stores its ranking.
+pub fn rank_robots<P: PriorityFunction>(
+    mut priority: ResMut<Priority<P>>,
+    clock: Res<FleetClock>,
+    metrics: Res<AllocationMetrics>,
+    config: Res<crate::FleetConfig>,
+    robots: Query<(&Robot, &RobotStatus)>,
+    mut human_of: Local<Vec<Option<usize>>>,
+    mut ranking: ResMut<Ranking>,
+) {
+    human_of.clear();
+    human_of.resize(metrics.0.len(), None);
+    for (robot, status) in &robots {
+        human_of[robot.index] = status.human;
+    }
+    let context = PriorityContext {
+        t: clock.t,
+        metrics: &metrics.0,
+        human_of: &human_of,
+        humans: config.humans,
+    };
+    let Priority { function, rng } = &mut *priority;
+    ranking.0.clear();
+    function.rank(&context, rng, &mut ranking.0);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rank_builder_orders_lexicographically_and_drops_zeros() {
+        let mut rng = crate::rng::stream(1, "t");
+        let mut b = RankBuilder::default();
+        b.push(0, [0.0, 0.0, 0.0], &mut rng);
+        b.push(1, [0.0, 0.9, 0.0], &mut rng);
+        b.push(2, [1.0, 0.0, 0.0], &mut rng);
+        b.push(3, [0.0, 0.9, 0.5], &mut rng);
+        let mut out = vec![99];
+        b.finish(&mut out);
+        assert_eq!(out, vec![2, 3, 1]);
+    }
+
+    #[test]
+    fn ties_are_broken_by_the_seed_not_the_index() {
+        let mut firsts = std::collections::BTreeSet::new();
+        for seed in 0..20 {
+            let mut rng = crate::rng::stream(seed, "t");
+            let mut b = RankBuilder::default();
+            for i in 0..4 {
+                b.push(i, [1.0, 0.0, 0.0], &mut rng);
+            }
+            let mut out = Vec::new();
+            b.finish(&mut out);
+            firsts.insert(out[0]);
+        }
+        assert!(
+            firsts.len() > 1,
+            "every seed put the same robot first: {firsts:?}"
+        );
+    }
+}

@@ -1,0 +1,447 @@
+//! Loading scenes: RON files with errors that name the file, line, column and field, and
+//! `--set PATH=VALUE` overrides applied to the parsed value.
+//!
+//! A scene type is any `serde` type; put `#[serde(deny_unknown_fields)]` on every struct and enum
+//! of it so a typo is an error, and validate values in `try_from` conversions so bad values are
+//! rejected with the position of the field.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use serde_json::Value;
+
+/// Why a scene was rejected.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SceneError {
+    /// The file could not be read.
+    Read {
+        /// The scene file.
+        path: PathBuf,
+        /// The operating system's reason.
+        reason: String,
+    },
+    /// The file is not a valid scene.
+    Parse {
+        /// The scene file.
+        path: PathBuf,
+        /// 1-based line of the error.
+        line: usize,
+        /// 1-based column of the error.
+        column: usize,
+        /// Dotted path of the field, empty at the top level.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// An override is malformed or makes the scene invalid.
+    Override {
+        /// The `PATH=VALUE` as given.
+        assignment: String,
+        /// Dotted path of the offending field.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A value is well-formed but not usable (checked after parsing, e.g. a file it names).
+    Invalid {
+        /// The scene file.
+        path: PathBuf,
+        /// Dotted path of the field.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl fmt::Display for SceneError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SceneError::Read { path, reason } => {
+                write!(f, "cannot read scene {}: {reason}", path.display())
+            }
+            SceneError::Parse {
+                path,
+                line,
+                column,
+                field,
+                message,
+            } => {
+                write!(f, "{}:{line}:{column}: ", path.display())?;
+                if !field.is_empty() {
+                    write!(f, "field `{field}`: ")?;
+                }
+                write!(f, "{message}")
+            }
+            SceneError::Override {
+                assignment,
+                field,
+                message,
+            } => {
+                write!(f, "--set {assignment}: ")?;
+                if !field.is_empty() {
+                    write!(f, "field `{field}`: ")?;
+                }
+                write!(f, "{message}")
+            }
+            SceneError::Invalid {
+                path,
+                field,
+                message,
+            } => {
+                write!(f, "{}: field `{field}`: {message}", path.display())
+            }
+        }
+    }
+}
+
+impl std::error::Error for SceneError {}
+
+/// Reads and parses the scene at `path`, then applies `overrides` (`PATH=VALUE` each).
+pub fn load<S: DeserializeOwned + Serialize>(
+    path: &Path,
+    overrides: &[String],
+) -> Result<S, SceneError> {
+    let text = std::fs::read_to_string(path).map_err(|e| SceneError::Read {
+        path: path.to_owned(),
+        reason: e.to_string(),
+    })?;
+    let scene = parse(path, &text)?;
+    apply_overrides(scene, overrides)
+}
+
+/// Parses scene `text` (read from `path`, for the messages).
+pub fn parse<S: DeserializeOwned>(path: &Path, text: &str) -> Result<S, SceneError> {
+    let spanned = |e: ron::error::SpannedError, field: String| SceneError::Parse {
+        path: path.to_owned(),
+        line: e.span.start.line,
+        column: e.span.start.col,
+        field,
+        message: e.code.to_string(),
+    };
+    let mut de = ron::Deserializer::from_str(text).map_err(|e| spanned(e, String::new()))?;
+    let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let field = field_path(e.path());
+        let code = e.into_inner();
+        spanned(de.span_error(code), field)
+    })?;
+    de.end()
+        .map_err(|code| spanned(de.span_error(code), String::new()))?;
+    Ok(value)
+}
+
+/// Writes a scene as RON that [`parse`] reads back to the same value.
+pub fn to_ron<S: Serialize>(scene: &S) -> String {
+    let config = ron::ser::PrettyConfig::new().struct_names(true);
+    let mut text =
+        ron::ser::to_string_pretty(scene, config).expect("invariant: scenes serialize to RON");
+    text.push('\n');
+    text
+}
+
+/// Applies `PATH=VALUE` overrides to a parsed scene; the result is deserialized again, so every
+/// check a scene file gets applies to overridden values too.
+pub fn apply_overrides<S: DeserializeOwned + Serialize>(
+    scene: S,
+    overrides: &[String],
+) -> Result<S, SceneError> {
+    if overrides.is_empty() {
+        return Ok(scene);
+    }
+    let mut tree =
+        serde_json::to_value(&scene).expect("invariant: scenes serialize to a value tree");
+    for assignment in overrides {
+        let error = |field: &str, message: String| SceneError::Override {
+            assignment: assignment.clone(),
+            field: field.to_owned(),
+            message,
+        };
+        let (path, raw) = assignment
+            .split_once('=')
+            .ok_or_else(|| error("", "expected PATH=VALUE, e.g. fleet.humans=1".into()))?;
+        let path = path.trim();
+        if path.is_empty() {
+            return Err(error("", "the path before `=` is empty".into()));
+        }
+        let value = parse_value(raw.trim()).map_err(|m| error(path, m))?;
+        let slot = locate(&mut tree, path).map_err(|m| error(path, m))?;
+        *slot = value;
+        // Check each override on its own, so the error names the one that broke the scene.
+        serde_path_to_error::deserialize::<_, S>(&tree)
+            .map_err(|e| error(&field_path(e.path()), e.into_inner().to_string()))?;
+    }
+    serde_path_to_error::deserialize::<_, S>(tree).map_err(|e| SceneError::Override {
+        assignment: overrides.join(" "),
+        field: field_path(e.path()),
+        message: e.into_inner().to_string(),
+    })
+}
+
+fn field_path(path: &serde_path_to_error::Path) -> String {
+    let p = path.to_string();
+    if p == "." { String::new() } else { p }
+}
+
+/// Finds the value at a dotted path. Enum variants are stepped through, so `environment.map`
+/// reaches the field `map` of `environment: Navigation((map: …))`.
+fn locate<'a>(tree: &'a mut Value, path: &str) -> Result<&'a mut Value, String> {
+    let mut node = tree;
+    let mut walked = String::new();
+    for segment in path.split('.') {
+        if segment.is_empty() {
+            return Err(format!("empty segment in path `{path}`"));
+        }
+        node = step_into(node, segment, &walked)?;
+        if !walked.is_empty() {
+            walked.push('.');
+        }
+        walked.push_str(segment);
+    }
+    Ok(node)
+}
+
+fn step_into<'a>(
+    node: &'a mut Value,
+    segment: &str,
+    walked: &str,
+) -> Result<&'a mut Value, String> {
+    let here = if walked.is_empty() {
+        "the scene".to_owned()
+    } else {
+        format!("`{walked}`")
+    };
+    // An externally tagged enum variant: one key, named like a type, not the segment itself.
+    let is_variant = |v: &Value| {
+        v.as_object().is_some_and(|m| {
+            m.len() == 1
+                && m.keys()
+                    .all(|k| k != segment && k.starts_with(|c: char| c.is_ascii_uppercase()))
+        })
+    };
+    let mut node = node;
+    while is_variant(node) {
+        node = node
+            .as_object_mut()
+            .and_then(|m| m.values_mut().next())
+            .expect("checked: one entry");
+    }
+    match node {
+        Value::Object(map) => {
+            if map.contains_key(segment) {
+                Ok(map.get_mut(segment).expect("checked: key exists"))
+            } else {
+                let known: Vec<&str> = map.keys().map(String::as_str).collect();
+                Err(format!(
+                    "{here} has no field `{segment}`; its fields are: {}",
+                    known.join(", ")
+                ))
+            }
+        }
+        Value::Array(items) => {
+            let len = items.len();
+            let k: usize = segment.parse().map_err(|_| {
+                format!("{here} is a list: index it with a number, not `{segment}`")
+            })?;
+            items
+                .get_mut(k)
+                .ok_or_else(|| format!("index {k} is out of range: {here} has {len} items"))
+        }
+        _ => Err(format!(
+            "{here} is a single value and has no field `{segment}`"
+        )),
+    }
+}
+
+/// Reads an override's value: RON data (numbers, booleans, strings, lists, structs), a bare
+/// identifier for a unit variant (`Idle`), or `Variant(…)` for a variant with content.
+fn parse_value(raw: &str) -> Result<Value, String> {
+    if raw.is_empty() {
+        return Err("the value after `=` is empty".into());
+    }
+    let is_ident = |s: &str| {
+        s.starts_with(|c: char| c.is_ascii_alphabetic() || c == '_')
+            && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+    };
+    if is_ident(raw) && !matches!(raw, "true" | "false" | "None" | "inf" | "NaN") {
+        return Ok(Value::String(raw.to_owned()));
+    }
+    if let Some(open) = raw.find('(') {
+        let name = &raw[..open];
+        if is_ident(name) && name != "Some" && raw.ends_with(')') {
+            let inner = &raw[open + 1..raw.len() - 1];
+            let inner = if inner.trim().is_empty() {
+                Value::Null
+            } else {
+                parse_value(inner.trim())?
+            };
+            return Ok(Value::Object(
+                [(name.to_owned(), inner)].into_iter().collect(),
+            ));
+        }
+    }
+    let value: ron::Value =
+        ron::from_str(raw).map_err(|e| format!("`{raw}` is not a valid value: {}", e.code))?;
+    ron_to_json(value)
+}
+
+fn ron_to_json(value: ron::Value) -> Result<Value, String> {
+    Ok(match value {
+        ron::Value::Bool(b) => Value::Bool(b),
+        ron::Value::Char(c) => Value::String(c.to_string()),
+        ron::Value::String(s) => Value::String(s),
+        ron::Value::Unit | ron::Value::Option(None) => Value::Null,
+        ron::Value::Option(Some(v)) => ron_to_json(*v)?,
+        ron::Value::Seq(items) => Value::Array(
+            items
+                .into_iter()
+                .map(ron_to_json)
+                .collect::<Result<_, _>>()?,
+        ),
+        ron::Value::Map(map) => {
+            let mut out = serde_json::Map::new();
+            for (k, v) in map {
+                let key = match k {
+                    ron::Value::String(s) => s,
+                    other => return Err(format!("map keys must be names, got {other:?}")),
+                };
+                out.insert(key, ron_to_json(v)?);
+            }
+            Value::Object(out)
+        }
+        ron::Value::Number(n) => {
+            let json = match n {
+                ron::value::Number::F32(f) => serde_json::Number::from_f64(f64::from(f.get())),
+                ron::value::Number::F64(f) => serde_json::Number::from_f64(f.get()),
+                other => {
+                    let text = ron::to_string(&other).map_err(|e| e.to_string())?;
+                    serde_json::from_str::<serde_json::Number>(&text).ok()
+                }
+            };
+            Value::Number(json.ok_or_else(|| "numbers must be finite".to_owned())?)
+        }
+        ron::Value::Bytes(_) => return Err("byte strings are not scene values".into()),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::Deserialize;
+
+    #[derive(Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Demo {
+        seed: u64,
+        fleet: crate::FleetConfig,
+        kind: Kind,
+        weights: Vec<f64>,
+    }
+
+    #[derive(Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    enum Kind {
+        Plain,
+        Tuned(Tuned),
+    }
+
+    #[derive(Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Tuned {
+        gain: f64,
+    }
+
+    const TEXT: &str = "Demo(\n  seed: 1,\n  fleet: (robots: 10, humans: 2, min_teleop: 5, hard_reset: 5, steps: 100),\n  kind: Tuned((gain: 0.5)),\n  weights: [1.0, 2.0],\n)\n";
+
+    fn demo() -> Demo {
+        parse(Path::new("demo.ron"), TEXT).expect("valid")
+    }
+
+    #[test]
+    fn parses_and_round_trips() {
+        let d = demo();
+        assert_eq!(d.kind, Kind::Tuned(Tuned { gain: 0.5 }));
+        let again: Demo = parse(Path::new("x.ron"), &to_ron(&d)).expect("round trip");
+        assert_eq!(again, d);
+    }
+
+    #[test]
+    fn a_typo_names_file_line_column_and_field() {
+        let bad = TEXT.replace("gain", "gian");
+        let err = parse::<Demo>(Path::new("demo.ron"), &bad)
+            .expect_err("typo")
+            .to_string();
+        assert!(err.starts_with("demo.ron:4:"), "{err}");
+        assert!(err.contains("gian"), "{err}");
+    }
+
+    #[test]
+    fn a_bad_value_names_its_field_and_line() {
+        let bad = TEXT.replace("humans: 2", "humans: 20");
+        match parse::<Demo>(Path::new("demo.ron"), &bad).expect_err("too many humans") {
+            SceneError::Parse {
+                line,
+                field,
+                message,
+                ..
+            } => {
+                assert_eq!(line, 3);
+                assert_eq!(field, "fleet");
+                assert!(message.contains("must not exceed"), "{message}");
+            }
+            other => panic!("{other:?}"),
+        }
+        let bad = TEXT.replace("seed: 1", "seed: \"one\"");
+        let err = parse::<Demo>(Path::new("demo.ron"), &bad)
+            .expect_err("wrong type")
+            .to_string();
+        assert!(
+            err.starts_with("demo.ron:2:") && err.contains("seed"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn trailing_text_is_rejected() {
+        assert!(parse::<Demo>(Path::new("demo.ron"), &format!("{TEXT} junk")).is_err());
+    }
+
+    #[test]
+    fn overrides_set_fields_through_variants_and_lists() {
+        let set = |s: &[&str]| {
+            apply_overrides(demo(), &s.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+        };
+        let d = set(&["fleet.humans=1", "kind.gain=2", "weights.1=7.5", "seed=9"]).expect("valid");
+        assert_eq!((d.fleet.humans, d.seed, d.weights[1]), (1, 9, 7.5));
+        assert_eq!(d.kind, Kind::Tuned(Tuned { gain: 2.0 }));
+        assert_eq!(
+            set(&["kind=Plain"]).expect("unit variant").kind,
+            Kind::Plain
+        );
+        assert_eq!(
+            set(&["kind=Tuned((gain: 3.0))"]).expect("variant").kind,
+            Kind::Tuned(Tuned { gain: 3.0 })
+        );
+    }
+
+    #[test]
+    fn bad_overrides_are_rejected_with_the_field() {
+        let set = |s: &str| apply_overrides(demo(), &[s.to_string()]).expect_err(s);
+        let msg = |s: &str| set(s).to_string();
+        assert!(
+            msg("fleet.humanz=1").contains("has no field `humanz`"),
+            "{}",
+            msg("fleet.humanz=1")
+        );
+        assert!(msg("fleet.humans=11").contains("must not exceed"));
+        assert!(
+            msg("fleet.humans=x").contains("fleet"),
+            "{}",
+            msg("fleet.humans=x")
+        );
+        assert!(msg("weights.5=1").contains("out of range"));
+        assert!(msg("fleet").contains("PATH=VALUE"));
+        assert!(msg("seed=").contains("empty"));
+        assert!(msg("kind=Fancy").contains("Fancy"), "{}", msg("kind=Fancy"));
+    }
+}

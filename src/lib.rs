@@ -1,0 +1,8 @@
+#![doc = include_str!("../README.md")]
+
+mod app;
+pub mod run;
+pub mod scene;
+
+pub use app::{AppOptions, build_app};
+pub use scene::{ResolvedScene, Scene};

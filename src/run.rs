@@ -1,0 +1,306 @@
+//! `fleet run`: steps a scene's app and writes its outputs (DESIGN.md, "CLI and outputs").
+//!
+//! A run writes into `DIR.incomplete` beside its final directory and renames it into place when
+//! it finishes, so a directory under its final name is always complete.
+
+use std::fs::{self, File};
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use fleet_framework::{FleetMetrics, HumanDataset, StepRecord};
+
+use crate::app::{AppOptions, build_app};
+use crate::scene::ResolvedScene;
+
+/// How a run reports progress.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Progress {
+    /// A live bar on a terminal, plain lines otherwise.
+    #[default]
+    Auto,
+    /// Nothing.
+    Quiet,
+}
+
+/// Options of `fleet run` beyond the scene.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Output directory (default `runs/<scene>-<seed>`).
+    pub out: Option<PathBuf>,
+    /// Write `trace.jsonl`.
+    pub trace: bool,
+    /// Progress reporting.
+    pub progress: Progress,
+}
+
+/// What a finished run reports.
+#[derive(Clone, Debug)]
+pub struct RunSummary {
+    /// Where the outputs are.
+    pub dir: PathBuf,
+    /// Steps run.
+    pub steps: u64,
+    /// Metrics after the last step.
+    pub metrics: FleetMetrics,
+    /// Size of the human dataset D at the end.
+    pub dataset: usize,
+    /// Wall time of the steps.
+    pub wall_seconds: f64,
+}
+
+impl RunSummary {
+    /// Fleet steps per wall second.
+    pub fn steps_per_second(&self) -> f64 {
+        if self.wall_seconds > 0.0 {
+            self.steps as f64 / self.wall_seconds
+        } else {
+            0.0
+        }
+    }
+}
+
+/// A file operation that failed, with the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {source}", path.display())]
+pub struct RunError {
+    /// The file or directory.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub source: std::io::Error,
+}
+
+fn io<T>(path: &Path, result: std::io::Result<T>) -> Result<T, RunError> {
+    result.map_err(|source| RunError {
+        path: path.to_owned(),
+        source,
+    })
+}
+
+/// The default output directory of a scene: `runs/<scene>-<seed>`.
+pub fn default_dir(resolved: &ResolvedScene) -> PathBuf {
+    PathBuf::from("runs").join(format!("{}-{}", resolved.name(), resolved.scene.seed))
+}
+
+/// The directory a run writes into while it is in progress.
+pub fn incomplete_dir(dir: &Path) -> PathBuf {
+    let mut name = dir
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
+    name.push(".incomplete");
+    dir.with_file_name(name)
+}
+
+/// Runs the scene and writes `scene.ron`, `metrics.csv`, `summary.json` and, with `trace`,
+/// `trace.jsonl`.
+pub fn run(resolved: &ResolvedScene, options: &RunOptions) -> Result<RunSummary, RunError> {
+    let dir = options.out.clone().unwrap_or_else(|| default_dir(resolved));
+    let work = incomplete_dir(&dir);
+    if work.exists() {
+        io(&work, fs::remove_dir_all(&work))?;
+    }
+    io(&work, fs::create_dir_all(&work))?;
+    io(
+        &work.join("scene.ron"),
+        fs::write(work.join("scene.ron"), resolved.to_ron()),
+    )?;
+
+    let metrics_path = work.join("metrics.csv");
+    let mut metrics_file = BufWriter::new(io(&metrics_path, File::create(&metrics_path))?);
+    io(
+        &metrics_path,
+        writeln!(metrics_file, "{}", FleetMetrics::CSV_HEADER),
+    )?;
+    let trace_path = work.join("trace.jsonl");
+    let mut trace_file = match options.trace {
+        true => Some(BufWriter::new(io(&trace_path, File::create(&trace_path))?)),
+        false => None,
+    };
+
+    let mut app = build_app(
+        resolved,
+        AppOptions {
+            trace: options.trace,
+            ..AppOptions::default()
+        },
+    );
+    let steps = resolved.scene.fleet.steps;
+    let mut view = ProgressView::new(options.progress, steps);
+    let mut row = String::with_capacity(128);
+    let started = Instant::now();
+    for _ in 0..steps {
+        app.update();
+        let record = app.world().resource::<StepRecord>();
+        row.clear();
+        record.metrics.write_csv_row(record.t, &mut row);
+        io(&metrics_path, metrics_file.write_all(row.as_bytes()))?;
+        if let (Some(file), Some(line)) = (trace_file.as_mut(), record.trace.as_deref()) {
+            io(
+                &trace_path,
+                file.write_all(line.as_bytes())
+                    .and_then(|()| file.write_all(b"\n")),
+            )?;
+        }
+        view.update(record);
+    }
+    let wall_seconds = started.elapsed().as_secs_f64();
+    view.finish();
+    io(&metrics_path, metrics_file.flush())?;
+    if let Some(mut file) = trace_file {
+        io(&trace_path, file.flush())?;
+    }
+
+    let metrics = app.world().resource::<StepRecord>().metrics.clone();
+    let dataset = app.world().resource::<HumanDataset>().len;
+    let summary = RunSummary {
+        dir: dir.clone(),
+        steps,
+        metrics,
+        dataset,
+        wall_seconds,
+    };
+    let summary_path = work.join("summary.json");
+    io(
+        &summary_path,
+        fs::write(&summary_path, summary_json(&summary)),
+    )?;
+    install(&work, &dir)?;
+    Ok(summary)
+}
+
+/// Moves the finished `work` directory to `dir`, replacing an older run there only now.
+fn install(work: &Path, dir: &Path) -> Result<(), RunError> {
+    if dir.exists() {
+        let mut name = dir
+            .file_name()
+            .map(|n| n.to_os_string())
+            .unwrap_or_default();
+        name.push(format!(".replaced-{}", std::process::id()));
+        let old = dir.with_file_name(name);
+        io(dir, fs::rename(dir, &old))?;
+        io(dir, fs::rename(work, dir))?;
+        io(&old, fs::remove_dir_all(&old))?;
+    } else {
+        io(dir, fs::rename(work, dir))?;
+    }
+    Ok(())
+}
+
+fn summary_json(s: &RunSummary) -> String {
+    let m = &s.metrics;
+    let value = serde_json::json!({
+        "t": s.steps.saturating_sub(1),
+        "successes": m.successes,
+        "hard_resets": m.hard_resets,
+        "violations": m.violations,
+        "idle_time": m.idle_time,
+        "human_actions": m.human_actions,
+        "switches": m.switches,
+        "reward": m.reward,
+        "rohe": m.rohe(),
+        "dataset_size": s.dataset,
+        "wall_seconds": s.wall_seconds,
+        "steps_per_second": s.steps_per_second(),
+    });
+    let mut text = serde_json::to_string_pretty(&value).expect("invariant: the summary serializes");
+    text.push('\n');
+    text
+}
+
+/// The live view of a run: an indicatif bar on a terminal, a line per tenth otherwise.
+struct ProgressView {
+    bar: Option<indicatif::ProgressBar>,
+    plain: bool,
+    steps: u64,
+    next_line: u64,
+    last_message: Instant,
+}
+
+impl ProgressView {
+    fn new(progress: Progress, steps: u64) -> Self {
+        let terminal = std::io::stderr().is_terminal();
+        let bar = (progress == Progress::Auto && terminal).then(|| {
+            let bar = indicatif::ProgressBar::new(steps);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}",
+                )
+                .expect("invariant: the template is valid")
+                .progress_chars("=> "),
+            );
+            bar
+        });
+        Self {
+            bar,
+            plain: progress == Progress::Auto && !terminal,
+            steps,
+            next_line: steps.div_ceil(10),
+            last_message: Instant::now() - Duration::from_secs(1),
+        }
+    }
+
+    fn update(&mut self, record: &StepRecord) {
+        let done = record.t + 1;
+        if let Some(bar) = &self.bar {
+            bar.set_position(done);
+            if self.last_message.elapsed() > Duration::from_millis(100) {
+                bar.set_message(live_metrics(&record.metrics));
+                self.last_message = Instant::now();
+            }
+        } else if self.plain && (done >= self.next_line || done == self.steps) {
+            eprintln!(
+                "step {done}/{}: {}",
+                self.steps,
+                live_metrics(&record.metrics)
+            );
+            self.next_line = done + self.steps.div_ceil(10);
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+fn live_metrics(m: &FleetMetrics) -> String {
+    let rohe = m
+        .rohe()
+        .map_or_else(|| "-".to_owned(), |r| format!("{r:.2}"));
+    format!(
+        "successes {} · hard resets {} · idle {} · human actions {} · ROHE {rohe}",
+        m.successes, m.hard_resets, m.idle_time, m.human_actions
+    )
+}
+
+/// The summary table printed at the end of `fleet run`.
+pub fn summary_table(s: &RunSummary) -> String {
+    let m = &s.metrics;
+    let rohe = m
+        .rohe()
+        .map_or_else(|| "-".to_owned(), |r| format!("{r:.3}"));
+    let rows = [
+        ("successes", m.successes.to_string()),
+        ("hard resets", m.hard_resets.to_string()),
+        ("violations", m.violations.to_string()),
+        ("idle time", m.idle_time.to_string()),
+        ("human actions", m.human_actions.to_string()),
+        ("switches", m.switches.to_string()),
+        ("reward", m.reward.to_string()),
+        ("ROHE", rohe),
+        ("dataset D", s.dataset.to_string()),
+    ];
+    let mut out = format!(
+        "{} steps in {:.2} s ({:.0} steps/s) → {}\n",
+        s.steps,
+        s.wall_seconds,
+        s.steps_per_second(),
+        s.dir.display()
+    );
+    for (name, value) in rows {
+        out.push_str(&format!("  {name:<14}{value:>12}\n"));
+    }
+    out
+}

@@ -1,0 +1,115 @@
+//! The scene schema: which environment, agent and allocation a fleet run composes.
+
+use std::path::{Path, PathBuf};
+
+use fleet_framework::FleetConfig;
+use fleet_framework::scene::{self, SceneError};
+use fleet_plugins::navigation::{Map, NavigationConfig};
+use fleet_plugins::priority::SeededRandomConfig;
+use fleet_policies::fixed::ExpertAgentConfig;
+use serde::{Deserialize, Serialize};
+
+/// A fleet experiment, as written in a `.ron` scene file.
+///
+/// ```ron
+/// Scene(
+///     seed: 1,
+///     fleet: (robots: 100, humans: 10, min_teleop: 5, hard_reset: 5, steps: 10000),
+///     environment: Navigation(()),
+///     agent: Expert((noise: 0.3)),
+///     allocation: Constraint,
+/// )
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// The seed every random number of the run derives from.
+    pub seed: u64,
+    /// N, M, t_T, t_R and T.
+    pub fleet: FleetConfig,
+    /// The task the robots perform.
+    pub environment: EnvironmentConfig,
+    /// The fleet's policy.
+    pub agent: AgentConfig,
+    /// The priority function that ranks robots for the humans.
+    pub allocation: AllocationConfig,
+}
+
+/// The environment of a scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum EnvironmentConfig {
+    /// Point robots through a corridor map (the benchmark's PointBot).
+    Navigation(NavigationConfig),
+}
+
+/// The agent of a scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum AgentConfig {
+    /// The supervisor's action plus noise, with fixed estimates; it does not learn.
+    Expert(ExpertAgentConfig),
+}
+
+/// The priority function of a scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum AllocationConfig {
+    /// C-prioritization: only robots in a constraint state, which humans hard-reset.
+    Constraint,
+    /// A seeded random priority per robot and step, above a threshold (for tests).
+    SeededRandom(SeededRandomConfig),
+}
+
+/// A scene checked and resolved: files it names are read and inlined, so [`ResolvedScene::scene`]
+/// reproduces the run on its own.
+#[derive(Clone, Debug)]
+pub struct ResolvedScene {
+    /// The resolved scene.
+    pub scene: Scene,
+    /// The file it was read from.
+    pub path: PathBuf,
+    /// The parsed navigation map, for navigation scenes.
+    pub(crate) map: Option<Map>,
+}
+
+impl ResolvedScene {
+    /// The scene's name: its file name without extension.
+    pub fn name(&self) -> String {
+        self.path
+            .file_stem()
+            .map_or_else(|| "scene".into(), |s| s.to_string_lossy().into_owned())
+    }
+
+    /// The resolved scene as RON text (what `scene.ron` of a run holds).
+    pub fn to_ron(&self) -> String {
+        scene::to_ron(&self.scene)
+    }
+}
+
+/// Reads the scene at `path`, applies `overrides` (`PATH=VALUE`), and checks and resolves it.
+pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedScene, SceneError> {
+    let scene: Scene = scene::load(path, overrides)?;
+    resolve(scene, path)
+}
+
+/// Checks and resolves an already parsed scene read from `path`.
+pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneError> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let map = match &scene.environment {
+        EnvironmentConfig::Navigation(config) => {
+            let (resolved, map) = config.resolve(dir).map_err(|e| SceneError::Invalid {
+                path: path.to_owned(),
+                field: format!("environment.{}", e.field),
+                message: e.message,
+            })?;
+            scene.environment = EnvironmentConfig::Navigation(resolved);
+            Some(map)
+        }
+    };
+    Ok(ResolvedScene {
+        scene,
+        path: path.to_owned(),
+        map,
+    })
+}
