@@ -180,7 +180,12 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
         world.insert_resource(ExecutedActions(Batch::zeros(n, spaces.action.dims())));
         world.insert_resource(EnvironmentSpaces(spaces));
         app.add_systems(Update, observe_robots::<E>.in_set(FleetSystems::Observe))
-            .add_systems(Update, teleoperate::<E>.in_set(FleetSystems::Intervene))
+            .add_systems(
+                Update,
+                teleoperate::<E>
+                    .in_set(FleetSystems::Intervene)
+                    .after(crate::core::perform_interventions),
+            )
             .add_systems(Update, advance_robots::<E>.in_set(StepSystems::Advance));
     }
 }

@@ -1,0 +1,312 @@
+//! An independent checker of DESIGN.md's Fleet-DAgger rules on a run's `trace.jsonl` and
+//! `metrics.csv`, written from the rules' text rather than from the allocator's code.
+
+#![allow(dead_code)]
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+/// One line of `trace.jsonl`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TraceStep {
+    pub t: u64,
+    pub rank: Vec<usize>,
+    pub human_of: Vec<i64>,
+    pub mode: Vec<String>,
+    pub constraint: Vec<bool>,
+    pub success: Vec<bool>,
+}
+
+/// The rules' parameters.
+#[derive(Clone, Copy, Debug)]
+pub struct Rules {
+    pub robots: usize,
+    pub humans: usize,
+    pub min_teleop: u64,
+    pub hard_reset: u64,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Assignment {
+    human: i64,
+    start: u64,
+    started_with_reset: bool,
+}
+
+pub fn read_trace(path: &Path) -> Vec<TraceStep> {
+    std::fs::read_to_string(path)
+        .expect("trace.jsonl exists")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each trace line is a step object"))
+        .collect()
+}
+
+pub fn read_metrics(path: &Path) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(path).expect("metrics.csv exists");
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe")
+    );
+    lines
+        .map(|l| l.split(',').map(str::to_owned).collect())
+        .collect()
+}
+
+/// Checks every rule on the trace, and that the metrics are what the trace implies.
+/// Returns the totals it derived (successes, hard resets, violations, idle, human actions, switches).
+pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64; 6] {
+    let n = rules.robots;
+    assert_eq!(trace.len(), metrics.len(), "one metrics row per trace step");
+    let mut current: Vec<Option<Assignment>> = vec![None; n];
+    let mut reset_steps = vec![0u64; n];
+    let mut reset_finished = vec![false; n];
+    let mut previous_human = vec![-1i64; n];
+    let mut previous_constraint: Option<Vec<bool>> = None;
+    let mut previous_mode: Vec<String> = vec!["robot".into(); n];
+    let [
+        mut successes,
+        mut hard_resets,
+        mut violations,
+        mut idle,
+        mut human_actions,
+        mut switches,
+    ] = [0u64; 6];
+
+    for (k, step) in trace.iter().enumerate() {
+        let t = step.t;
+        assert_eq!(t, k as u64, "steps are consecutive from 0");
+        for v in [
+            step.human_of.len(),
+            step.mode.len(),
+            step.constraint.len(),
+            step.success.len(),
+        ] {
+            assert_eq!(v, n, "t={t}: one entry per robot");
+        }
+        let ctx = |what: &str| format!("t={t}: {what}\n  step: {step:?}");
+
+        // Constraint transitions: only a finished hard reset leaves a constraint state; only a
+        // robot that moved can enter one.
+        if let Some(prev) = &previous_constraint {
+            for i in 0..n {
+                if prev[i] && !step.constraint[i] {
+                    assert!(
+                        reset_finished[i],
+                        "{}",
+                        ctx(&format!(
+                            "robot {i} left a constraint state without a hard reset"
+                        ))
+                    );
+                }
+                if !prev[i] && step.constraint[i] {
+                    assert!(
+                        matches!(previous_mode[i].as_str(), "robot" | "teleop"),
+                        "{}",
+                        ctx(&format!(
+                            "robot {i} entered a constraint state without moving"
+                        ))
+                    );
+                    violations += 1;
+                }
+                if reset_finished[i] {
+                    assert!(
+                        !step.constraint[i],
+                        "{}",
+                        ctx(&format!(
+                            "robot {i} is still in a constraint state after its reset"
+                        ))
+                    );
+                }
+            }
+        }
+        reset_finished.iter_mut().for_each(|f| *f = false);
+
+        // One human per robot and one robot per human.
+        let mut robot_of = vec![None; rules.humans];
+        for (i, &h) in step.human_of.iter().enumerate() {
+            if h >= 0 {
+                let h = h as usize;
+                assert!(
+                    h < rules.humans,
+                    "{}",
+                    ctx(&format!("human {h} does not exist"))
+                );
+                assert!(
+                    robot_of[h].is_none(),
+                    "{}",
+                    ctx(&format!("human {h} helps two robots"))
+                );
+                robot_of[h] = Some(i);
+            } else {
+                assert_eq!(h, -1, "{}", ctx("no human is written -1"));
+            }
+        }
+
+        // Modes follow from the human and the constraint.
+        for i in 0..n {
+            let expected = match (step.human_of[i] >= 0, step.constraint[i]) {
+                (true, true) => "reset",
+                (true, false) => "teleop",
+                (false, true) => "idle",
+                (false, false) => "robot",
+            };
+            assert_eq!(
+                step.mode[i],
+                expected,
+                "{}",
+                ctx(&format!("mode of robot {i}"))
+            );
+        }
+
+        // Held robots keep their human.
+        let mut held = vec![false; n];
+        for i in 0..n {
+            if let Some(a) = current[i] {
+                let teleop_minimum = !a.started_with_reset && t - a.start < rules.min_teleop;
+                if step.constraint[i] || teleop_minimum {
+                    held[i] = true;
+                    assert_eq!(
+                        step.human_of[i],
+                        a.human,
+                        "{}",
+                        ctx(&format!(
+                            "robot {i} is held and must keep human {}",
+                            a.human
+                        ))
+                    );
+                }
+            }
+        }
+        let held_count = held.iter().filter(|h| **h).count();
+
+        // Free humans go to the highest-ranked robots not held, in rank order; nobody else gets one.
+        let mut seen = vec![false; n];
+        for &r in &step.rank {
+            assert!(r < n, "{}", ctx("ranked robot exists"));
+            assert!(!seen[r], "{}", ctx(&format!("robot {r} ranked twice")));
+            seen[r] = true;
+        }
+        let free = rules.humans - held_count;
+        let served: Vec<usize> = step
+            .rank
+            .iter()
+            .copied()
+            .filter(|&r| !held[r])
+            .take(free)
+            .collect();
+        let mut should_have = held.clone();
+        for &r in &served {
+            should_have[r] = true;
+            if let Some(a) = current[r] {
+                assert_eq!(
+                    step.human_of[r],
+                    a.human,
+                    "{}",
+                    ctx(&format!("robot {r} stays ranked high and keeps its human"))
+                );
+            }
+        }
+        for i in 0..n {
+            assert_eq!(
+                step.human_of[i] >= 0,
+                should_have[i],
+                "{}",
+                ctx(&format!("whether robot {i} has a human"))
+            );
+        }
+
+        // Update assignments, reset progress and metrics.
+        for i in 0..n {
+            let h = step.human_of[i];
+            if h != previous_human[i] {
+                switches += 1;
+            }
+            if h < 0 {
+                current[i] = None;
+            } else if current[i].is_none_or(|a| a.human != h) {
+                current[i] = Some(Assignment {
+                    human: h,
+                    start: t,
+                    started_with_reset: step.constraint[i],
+                });
+            }
+            match step.mode[i].as_str() {
+                "reset" => {
+                    reset_steps[i] += 1;
+                    if reset_steps[i] == rules.hard_reset {
+                        reset_finished[i] = true;
+                        reset_steps[i] = 0;
+                        hard_resets += 1;
+                    }
+                }
+                "idle" => {
+                    assert_eq!(
+                        reset_steps[i],
+                        0,
+                        "{}",
+                        ctx(&format!("robot {i} left mid-reset"))
+                    );
+                    idle += 1;
+                }
+                _ => {}
+            }
+            if step.success[i] {
+                assert!(
+                    matches!(step.mode[i].as_str(), "robot" | "teleop"),
+                    "{}",
+                    ctx("only moving robots succeed")
+                );
+                successes += 1;
+            }
+            human_actions += u64::from(h >= 0);
+        }
+        previous_human.clone_from(&step.human_of);
+        previous_mode.clone_from(&step.mode);
+        previous_constraint = Some(step.constraint.clone());
+
+        // The metrics row of this step. Violations during step t show in the next step's
+        // constraint flags, so they are compared one row late.
+        let row = &metrics[k];
+        let num = |j: usize| {
+            row[j]
+                .parse::<u64>()
+                .unwrap_or_else(|_| panic!("t={t}: column {j} is an integer: {row:?}"))
+        };
+        assert_eq!(num(0), t);
+        assert_eq!(num(1), successes, "t={t}: successes");
+        assert_eq!(num(2), hard_resets, "t={t}: hard_resets");
+        assert_eq!(num(4), idle, "t={t}: idle_time");
+        assert_eq!(num(5), human_actions, "t={t}: human_actions");
+        assert_eq!(num(6), switches, "t={t}: switches");
+        assert_eq!(
+            row[7].parse::<f64>().expect("reward"),
+            successes as f64,
+            "t={t}: navigation reward is 1 per success"
+        );
+        if human_actions == 0 {
+            assert_eq!(row[8], "", "t={t}: ROHE is empty before any help");
+        } else {
+            let rohe: f64 = row[8].parse().expect("rohe");
+            let expected = successes as f64 / (human_actions as f64 / 100.0);
+            assert!(
+                (rohe - expected).abs() <= 1e-9 * expected.max(1.0),
+                "t={t}: rohe {rohe} vs {expected}"
+            );
+        }
+        if k > 0 {
+            let prev_violations: u64 = metrics[k - 1][3].parse().expect("violations");
+            assert_eq!(prev_violations, violations, "t={}: violations", t - 1);
+        }
+    }
+    [
+        successes,
+        hard_resets,
+        violations,
+        idle,
+        human_actions,
+        switches,
+    ]
+}

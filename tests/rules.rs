@@ -1,0 +1,290 @@
+//! Runs of the whole program keep every Fleet-DAgger rule of DESIGN.md, checked on their trace
+//! by the independent checker in `common`.
+
+mod common;
+
+use std::path::Path;
+
+use fleet::run::{Progress, RunOptions};
+use proptest::prelude::*;
+
+struct Case {
+    robots: usize,
+    humans: usize,
+    min_teleop: u64,
+    hard_reset: u64,
+    steps: u64,
+    seed: u64,
+    agent_noise: f64,
+    allocation: String,
+}
+
+fn scene_text(c: &Case) -> String {
+    format!(
+        "Scene(seed: {}, fleet: (robots: {}, humans: {}, min_teleop: {}, hard_reset: {}, steps: {}),
+         environment: Navigation(()), agent: Expert((noise: {})), allocation: {})",
+        c.seed, c.robots, c.humans, c.min_teleop, c.hard_reset, c.steps, c.agent_noise, c.allocation
+    )
+}
+
+fn run_and_check(c: &Case) -> [u64; 6] {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("case.ron");
+    std::fs::write(&path, scene_text(c)).expect("write scene");
+    let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
+    let out = dir.path().join("run");
+    let options = RunOptions {
+        out: Some(out.clone()),
+        trace: true,
+        progress: Progress::Quiet,
+    };
+    fleet::run::run(&resolved, &options).expect("run");
+    let rules = common::Rules {
+        robots: c.robots,
+        humans: c.humans,
+        min_teleop: c.min_teleop,
+        hard_reset: c.hard_reset,
+    };
+    common::check(
+        rules,
+        &common::read_trace(&out.join("trace.jsonl")),
+        &common::read_metrics(&out.join("metrics.csv")),
+    )
+}
+
+fn case(robots: usize, humans: usize, min_teleop: u64, hard_reset: u64, allocation: &str) -> Case {
+    Case {
+        robots,
+        humans,
+        min_teleop,
+        hard_reset,
+        steps: 150,
+        seed: 3,
+        agent_noise: 2.0,
+        allocation: allocation.into(),
+    }
+}
+
+const RANDOM: &str = "SeededRandom((threshold: 0.6))";
+
+#[test]
+fn teleop_resets_idling_and_violations_all_happen_and_keep_the_rules() {
+    let c = Case {
+        agent_noise: 0.8,
+        steps: 300,
+        ..case(12, 3, 4, 3, RANDOM)
+    };
+    let [
+        successes,
+        hard_resets,
+        violations,
+        idle,
+        human_actions,
+        switches,
+    ] = run_and_check(&c);
+    assert!(
+        successes > 0 && hard_resets > 0 && violations > 0 && idle > 0,
+        "{successes} {hard_resets} {violations} {idle}"
+    );
+    assert!(human_actions > 0 && switches > 0);
+}
+
+#[test]
+fn minimum_times_of_one_step() {
+    run_and_check(&case(10, 3, 1, 1, RANDOM));
+    run_and_check(&case(10, 3, 1, 1, "Constraint"));
+}
+
+#[test]
+fn minimum_times_longer_than_the_run() {
+    let totals = run_and_check(&case(10, 3, 500, 3, RANDOM));
+    // Every teleoperation starts and never ends: no human is ever released, at most M switches.
+    assert!(totals[5] <= 3, "switches {}", totals[5]);
+    let totals = run_and_check(&case(10, 3, 2, 500, "Constraint"));
+    assert_eq!(totals[1], 0, "no hard reset finishes");
+}
+
+#[test]
+fn no_humans_and_as_many_humans_as_robots() {
+    let totals = run_and_check(&case(8, 0, 3, 3, RANDOM));
+    assert_eq!(totals[4], 0, "no human actions without humans");
+    assert!(totals[3] > 0, "violators idle forever");
+    run_and_check(&case(6, 6, 3, 3, RANDOM));
+    run_and_check(&case(6, 6, 3, 3, "Constraint"));
+}
+
+#[test]
+fn rankings_longer_and_shorter_than_m() {
+    // Threshold 0.1 ranks ~90% of robots (longer than M); 0.97 ranks few (shorter than M).
+    run_and_check(&case(20, 4, 3, 2, "SeededRandom((threshold: 0.1))"));
+    run_and_check(&case(20, 4, 3, 2, "SeededRandom((threshold: 0.97))"));
+}
+
+#[test]
+fn the_default_scene_keeps_the_rules_at_a_reduced_size() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
+    let resolved = fleet::scene::load(
+        &scene,
+        &[
+            "fleet.steps=300".into(),
+            "fleet.robots=30".into(),
+            "fleet.humans=4".into(),
+        ],
+    )
+    .expect("valid");
+    let out = dir.path().join("run");
+    fleet::run::run(
+        &resolved,
+        &RunOptions {
+            out: Some(out.clone()),
+            trace: true,
+            progress: Progress::Quiet,
+        },
+    )
+    .expect("run");
+    let rules = common::Rules {
+        robots: 30,
+        humans: 4,
+        min_teleop: 5,
+        hard_reset: 5,
+    };
+    common::check(
+        rules,
+        &common::read_trace(&out.join("trace.jsonl")),
+        &common::read_metrics(&out.join("metrics.csv")),
+    );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_fleets_keep_every_rule(
+        robots in 1usize..14,
+        humans_share in 0.0f64..=1.0,
+        min_teleop in 1u64..8,
+        hard_reset in 1u64..8,
+        seed in 0u64..1000,
+        agent_noise in 0.0f64..3.0,
+        threshold in 0.0f64..1.0,
+        constraint_only in any::<bool>(),
+    ) {
+        let humans = ((robots as f64) * humans_share).round() as usize;
+        let allocation = if constraint_only { "Constraint".to_owned() } else { format!("SeededRandom((threshold: {threshold}))") };
+        run_and_check(&Case { robots, humans, min_teleop, hard_reset, steps: 200, seed, agent_noise, allocation });
+    }
+}
+
+/// The checker is only worth something if it rejects traces that break a rule.
+#[test]
+fn the_checker_rejects_broken_traces() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("case.ron");
+    let c = Case {
+        agent_noise: 0.8,
+        steps: 200,
+        ..case(12, 3, 4, 3, RANDOM)
+    };
+    std::fs::write(&path, scene_text(&c)).expect("write scene");
+    let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
+    let out = dir.path().join("run");
+    fleet::run::run(
+        &resolved,
+        &RunOptions {
+            out: Some(out.clone()),
+            trace: true,
+            progress: Progress::Quiet,
+        },
+    )
+    .expect("run");
+    let rules = common::Rules {
+        robots: 12,
+        humans: 3,
+        min_teleop: 4,
+        hard_reset: 3,
+    };
+    let metrics = common::read_metrics(&out.join("metrics.csv"));
+    let fresh = || common::read_trace(&out.join("trace.jsonl"));
+    common::check(rules, &fresh(), &metrics);
+
+    let rejects = |mutate: &dyn Fn(&mut Vec<common::TraceStep>) -> bool, what: &str| {
+        let mut trace = fresh();
+        assert!(
+            mutate(&mut trace),
+            "the run has no step to break for: {what}"
+        );
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            common::check(rules, &trace, &metrics)
+        }));
+        assert!(result.is_err(), "the checker accepted a trace with {what}");
+    };
+    let first_helped = |trace: &[common::TraceStep]| {
+        trace
+            .iter()
+            .position(|s| s.human_of.iter().any(|h| *h >= 0))
+    };
+    rejects(
+        &|trace| match first_helped(trace) {
+            Some(k) => {
+                let i = trace[k]
+                    .human_of
+                    .iter()
+                    .position(|h| *h >= 0)
+                    .expect("helped");
+                trace[k].human_of[i] = -1;
+                true
+            }
+            None => false,
+        },
+        "a human dropped",
+    );
+    rejects(
+        &|trace| match first_helped(trace) {
+            Some(k) => {
+                let i = trace[k]
+                    .human_of
+                    .iter()
+                    .position(|h| *h >= 0)
+                    .expect("helped");
+                let j = (i + 1) % 12;
+                trace[k].human_of[j] = trace[k].human_of[i];
+                true
+            }
+            None => false,
+        },
+        "a human on two robots",
+    );
+    rejects(
+        &|trace| {
+            let k = trace.len() / 2;
+            trace[k].mode[0] = if trace[k].mode[0] == "robot" {
+                "idle".into()
+            } else {
+                "robot".into()
+            };
+            true
+        },
+        "a wrong mode",
+    );
+    rejects(
+        &|trace| {
+            // A robot leaving a constraint state one step early.
+            for k in 1..trace.len() {
+                if let Some(i) =
+                    (0..12).find(|&i| trace[k - 1].constraint[i] && trace[k].constraint[i])
+                {
+                    trace[k].constraint[i] = false;
+                    trace[k].mode[i] = if trace[k].human_of[i] >= 0 {
+                        "teleop".into()
+                    } else {
+                        "robot".into()
+                    };
+                    return true;
+                }
+            }
+            false
+        },
+        "an early way out of a constraint state",
+    );
+}
