@@ -88,9 +88,50 @@ impl ResolvedScene {
 }
 
 /// Reads the scene at `path`, applies `overrides` (`PATH=VALUE`), and checks and resolves it.
+///
+/// A check that fails after parsing points at the override that set the field, or else at the
+/// field's line and column in the file.
 pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedScene, SceneError> {
     let scene: Scene = scene::load(path, overrides)?;
-    resolve(scene, path)
+    resolve(scene, path).map_err(|e| match e {
+        SceneError::Invalid {
+            path,
+            field,
+            message,
+        } => {
+            let overridden = overrides.iter().find(|o| {
+                let set = o.split_once('=').map_or(o.as_str(), |(p, _)| p.trim());
+                field == set
+                    || field.starts_with(&format!("{set}."))
+                    || set.starts_with(&format!("{field}."))
+            });
+            if let Some(assignment) = overridden {
+                return SceneError::Override {
+                    assignment: assignment.clone(),
+                    field,
+                    message,
+                };
+            }
+            let located = std::fs::read_to_string(&path)
+                .ok()
+                .and_then(|t| scene::locate_field(&t, &field));
+            match located {
+                Some((line, column)) => SceneError::Parse {
+                    path,
+                    line,
+                    column,
+                    field,
+                    message,
+                },
+                None => SceneError::Invalid {
+                    path,
+                    field,
+                    message,
+                },
+            }
+        }
+        other => other,
+    })
 }
 
 /// Checks and resolves an already parsed scene read from `path`.

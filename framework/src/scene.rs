@@ -178,9 +178,16 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
     })
 }
 
+/// The dotted path of a field, without enum variant names, as `--set` takes it.
 fn field_path(path: &serde_path_to_error::Path) -> String {
     let p = path.to_string();
-    if p == "." { String::new() } else { p }
+    if p == "." {
+        return String::new();
+    }
+    p.split('.')
+        .filter(|s| !s.starts_with(|c: char| c.is_ascii_uppercase()))
+        .collect::<Vec<_>>()
+        .join(".")
 }
 
 /// Finds the value at a dotted path. Enum variants are stepped through, so `environment.map`
@@ -324,6 +331,90 @@ fn ron_to_json(value: ron::Value) -> Result<Value, String> {
     })
 }
 
+/// Finds where the field at dotted `path` is written in RON `text`: the 1-based (line, column)
+/// of its name, or `None`. Enum variant names between fields are stepped over, as in
+/// [`apply_overrides`], so `environment.map` finds `map` in `environment: Navigation((map: …))`.
+///
+/// For checks that run after parsing (a file a field names, a value that depends on another
+/// part of the scene), so their errors can point into the file too.
+pub fn locate_field(text: &str, path: &str) -> Option<(usize, usize)> {
+    let want: Vec<&str> = path.split('.').collect();
+    // Field names by nesting depth; `None` where a depth has no field (a variant, a list).
+    let mut stack: Vec<Option<&str>> = vec![None];
+    let bytes = text.as_bytes();
+    let (mut k, mut line, mut line_start) = (0usize, 1usize, 0usize);
+    while k < bytes.len() {
+        let c = bytes[k];
+        match c {
+            b'\n' => {
+                line += 1;
+                line_start = k + 1;
+                k += 1;
+            }
+            b'/' if bytes.get(k + 1) == Some(&b'/') => {
+                while k < bytes.len() && bytes[k] != b'\n' {
+                    k += 1;
+                }
+            }
+            b'/' if bytes.get(k + 1) == Some(&b'*') => {
+                k += 2;
+                while k + 1 < bytes.len() && !(bytes[k] == b'*' && bytes[k + 1] == b'/') {
+                    if bytes[k] == b'\n' {
+                        line += 1;
+                        line_start = k + 1;
+                    }
+                    k += 1;
+                }
+                k += 2;
+            }
+            b'"' => {
+                k += 1;
+                while k < bytes.len() && bytes[k] != b'"' {
+                    if bytes[k] == b'\\' {
+                        k += 1;
+                    } else if bytes[k] == b'\n' {
+                        line += 1;
+                        line_start = k + 1;
+                    }
+                    k += 1;
+                }
+                k += 1;
+            }
+            b'(' | b'[' | b'{' => {
+                stack.push(None);
+                k += 1;
+            }
+            b')' | b']' | b'}' => {
+                stack.pop();
+                if stack.is_empty() {
+                    stack.push(None);
+                }
+                k += 1;
+            }
+            c if c.is_ascii_alphabetic() || c == b'_' => {
+                let start = k;
+                while k < bytes.len() && (bytes[k].is_ascii_alphanumeric() || bytes[k] == b'_') {
+                    k += 1;
+                }
+                let mut j = k;
+                while j < bytes.len() && (bytes[j] == b' ' || bytes[j] == b'\t') {
+                    j += 1;
+                }
+                if bytes.get(j) == Some(&b':') {
+                    let depth = stack.len() - 1;
+                    stack[depth] = Some(&text[start..k]);
+                    let names: Vec<&str> = stack.iter().flatten().copied().collect();
+                    if names == want {
+                        return Some((line, text[line_start..start].chars().count() + 1));
+                    }
+                }
+            }
+            _ => k += 1,
+        }
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -399,6 +490,16 @@ mod tests {
             err.starts_with("demo.ron:2:") && err.contains("seed"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn fields_are_located_through_variants_comments_and_strings() {
+        let text = "// seed: in a comment\nDemo(\n  seed: 1,\n  note: \"kind: not here\",\n  kind: Tuned((\n      gain: 0.5)),\n)";
+        assert_eq!(locate_field(text, "seed"), Some((3, 3)));
+        assert_eq!(locate_field(text, "kind"), Some((5, 3)));
+        assert_eq!(locate_field(text, "kind.gain"), Some((6, 7)));
+        assert_eq!(locate_field(text, "gain"), None);
+        assert_eq!(locate_field(text, "kind.missing"), None);
     }
 
     #[test]

@@ -1,0 +1,335 @@
+//! The `fleet` binary: outputs, determinism, and the rejection of bad scenes with nothing written.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn fleet(args: &[&str], cwd: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("fleet runs")
+}
+
+fn scenes() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes")
+}
+
+const GOOD: &str = "Scene(
+    seed: 4,
+    fleet: (robots: 12, humans: 3, min_teleop: 3, hard_reset: 2, steps: 120),
+    environment: Navigation((
+        map: Default,
+    )),
+    agent: Expert((noise: 1.0)),
+    allocation: SeededRandom((threshold: 0.7)),
+)
+";
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write scene");
+    path
+}
+
+#[test]
+fn run_writes_every_output_and_a_summary_table() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    write(dir.path(), "good.ron", GOOD);
+    let out = fleet(&["run", "good.ron", "--trace", "--quiet"], dir.path());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run = dir.path().join("runs/good-4");
+    for file in ["scene.ron", "metrics.csv", "summary.json", "trace.jsonl"] {
+        assert!(run.join(file).is_file(), "{file} missing");
+    }
+    assert!(!dir.path().join("runs/good-4.incomplete").exists());
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).expect("metrics");
+    assert_eq!(metrics.lines().count(), 121, "header + one row per step");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).expect("summary"))
+            .expect("json");
+    let last: Vec<&str> = metrics.lines().last().expect("rows").split(',').collect();
+    assert_eq!(summary["successes"].to_string(), last[1]);
+    assert_eq!(summary["human_actions"].to_string(), last[5]);
+    assert!(summary["steps_per_second"].as_f64().expect("number") > 0.0);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("successes") && stdout.contains("ROHE"),
+        "{stdout}"
+    );
+
+    // The resolved scene reproduces the run.
+    let again = fleet(
+        &[
+            "run",
+            "runs/good-4/scene.ron",
+            "--trace",
+            "--quiet",
+            "--out",
+            "again",
+        ],
+        dir.path(),
+    );
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    for file in ["metrics.csv", "trace.jsonl"] {
+        assert_eq!(
+            std::fs::read(run.join(file)).expect("first"),
+            std::fs::read(dir.path().join("again").join(file)).expect("second"),
+            "{file} differs when run from the written scene.ron"
+        );
+    }
+}
+
+#[test]
+fn same_scene_and_seed_give_byte_identical_outputs_and_another_seed_does_not() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    write(dir.path(), "good.ron", GOOD);
+    for out in ["a", "b"] {
+        let o = fleet(
+            &["run", "good.ron", "--trace", "--quiet", "--out", out],
+            dir.path(),
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let o = fleet(
+        &[
+            "run", "good.ron", "--trace", "--quiet", "--out", "c", "--seed", "5",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success());
+    let read =
+        |run: &str, file: &str| std::fs::read(dir.path().join(run).join(file)).expect("output");
+    for file in ["metrics.csv", "trace.jsonl"] {
+        assert_eq!(
+            read("a", file),
+            read("b", file),
+            "{file} differs between identical runs"
+        );
+        assert_ne!(read("a", file), read("c", file), "{file} ignores the seed");
+    }
+}
+
+#[test]
+fn overrides_change_the_run_and_land_in_the_resolved_scene() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    write(dir.path(), "good.ron", GOOD);
+    let o = fleet(
+        &[
+            "run",
+            "good.ron",
+            "--quiet",
+            "--steps",
+            "30",
+            "--set",
+            "fleet.humans=0",
+            "--out",
+            "r",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let metrics = std::fs::read_to_string(dir.path().join("r/metrics.csv")).expect("metrics");
+    assert_eq!(metrics.lines().count(), 31);
+    assert!(
+        metrics
+            .lines()
+            .skip(1)
+            .all(|l| l.split(',').nth(5) == Some("0")),
+        "no human acted"
+    );
+    let scene = std::fs::read_to_string(dir.path().join("r/scene.ron")).expect("scene");
+    assert!(
+        scene.contains("humans: 0") && scene.contains("steps: 30"),
+        "{scene}"
+    );
+}
+
+#[test]
+fn a_finished_run_replaces_an_older_one_only_when_complete() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    write(dir.path(), "good.ron", GOOD);
+    std::fs::create_dir_all(dir.path().join("r")).expect("dir");
+    std::fs::write(dir.path().join("r/old.txt"), "old").expect("old file");
+    let o = fleet(&["run", "good.ron", "--quiet", "--out", "r"], dir.path());
+    assert!(o.status.success());
+    assert!(!dir.path().join("r/old.txt").exists() && dir.path().join("r/summary.json").exists());
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .expect("list")
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
+    assert_eq!(
+        leftovers.len(),
+        2,
+        "only the scene and the run remain: {leftovers:?}"
+    );
+}
+
+/// Each bad input: exit non-zero, name the file and position (or the override) and the field,
+/// and leave no output directory behind.
+#[test]
+fn bad_scenes_are_rejected_with_file_line_column_and_field_and_write_nothing() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let cases: Vec<(&str, String, Vec<&str>, Vec<&str>)> = vec![
+        (
+            "typo.ron",
+            GOOD.replace("seed: 4", "sead: 4"),
+            vec![],
+            vec!["typo.ron:2:5", "sead"],
+        ),
+        (
+            "type.ron",
+            GOOD.replace("robots: 12", "robots: \"twelve\""),
+            vec![],
+            vec!["type.ron:3:", "fleet.robots"],
+        ),
+        (
+            "humans.ron",
+            GOOD.replace("humans: 3", "humans: 13"),
+            vec![],
+            vec!["humans.ron:3:", "fleet", "must not exceed"],
+        ),
+        (
+            "negative.ron",
+            GOOD.replace("hard_reset: 2", "hard_reset: -2"),
+            vec![],
+            vec!["negative.ron:3:", "hard_reset"],
+        ),
+        (
+            "nan.ron",
+            GOOD.replace("noise: 1.0", "noise: NaN"),
+            vec![],
+            vec!["nan.ron:7:", "agent.noise", "NaN"],
+        ),
+        (
+            "prob.ron",
+            GOOD.replace("threshold: 0.7", "threshold: 1.7"),
+            vec![],
+            vec!["prob.ron:8:", "allocation.threshold"],
+        ),
+        (
+            "variant.ron",
+            GOOD.replace("SeededRandom(", "SeededRandum("),
+            vec![],
+            vec!["variant.ron:8:", "SeededRandum"],
+        ),
+        (
+            "map.ron",
+            GOOD.replace("map: Default", "map: File(\"missing.txt\")"),
+            vec![],
+            vec!["map.ron:5:9", "environment.map", "missing.txt"],
+        ),
+        (
+            "ragged.ron",
+            GOOD.replace("map: Default", "map: Inline(\"###\\n#S\\n#G#\")"),
+            vec![],
+            vec!["ragged.ron:5:", "environment.map", "line 2"],
+        ),
+        (
+            "set-path.ron",
+            GOOD.to_owned(),
+            vec!["--set", "fleet.humanz=1"],
+            vec!["--set fleet.humanz=1", "humanz"],
+        ),
+        (
+            "set-value.ron",
+            GOOD.to_owned(),
+            vec!["--set", "fleet.humans=99"],
+            vec!["--set fleet.humans=99", "fleet", "must not exceed"],
+        ),
+        (
+            "set-type.ron",
+            GOOD.to_owned(),
+            vec!["--set", "fleet.steps=many"],
+            vec!["fleet.steps", "many"],
+        ),
+        (
+            "set-form.ron",
+            GOOD.to_owned(),
+            vec!["--set", "fleet.steps"],
+            vec!["PATH=VALUE"],
+        ),
+        (
+            "negative-steps.ron",
+            GOOD.to_owned(),
+            vec!["--steps", "0"],
+            vec!["steps"],
+        ),
+    ];
+    for (name, text, extra, needles) in cases {
+        write(dir.path(), name, &text);
+        for command in ["run", "check"] {
+            if command == "check" && extra.contains(&"--steps") {
+                continue; // a `run` option
+            }
+            let mut args = vec![command, name];
+            if command == "run" {
+                args.extend(["--out", "out"]);
+            }
+            args.extend(extra.iter().copied());
+            let o = fleet(&args, dir.path());
+            let stderr = String::from_utf8_lossy(&o.stderr);
+            assert!(!o.status.success(), "{name} ({command}) was accepted");
+            for needle in &needles {
+                assert!(
+                    stderr.contains(needle),
+                    "{name} ({command}): `{needle}` not in: {stderr}"
+                );
+            }
+            assert!(
+                !dir.path().join("out").exists() && !dir.path().join("out.incomplete").exists()
+            );
+            assert!(
+                !dir.path().join("runs").exists(),
+                "{name}: an output directory was created"
+            );
+        }
+    }
+    let o = fleet(&["run", "does-not-exist.ron"], dir.path());
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("does-not-exist.ron"));
+}
+
+#[test]
+fn check_accepts_every_shipped_scene() {
+    let mut checked = 0;
+    for entry in std::fs::read_dir(scenes()).expect("scenes/").flatten() {
+        let path = entry.path();
+        if path.extension().is_some_and(|e| e == "ron") {
+            let o = fleet(
+                &["check", path.to_str().expect("utf-8 path")],
+                Path::new(env!("CARGO_MANIFEST_DIR")),
+            );
+            assert!(
+                o.status.success(),
+                "{}: {}",
+                path.display(),
+                String::from_utf8_lossy(&o.stderr)
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 1);
+}
+
+#[test]
+fn the_shipped_app_has_no_ambiguous_systems() {
+    let resolved = fleet::scene::load(&scenes().join("navigation.ron"), &[]).expect("valid");
+    let mut app = fleet::build_app(
+        &resolved,
+        fleet::AppOptions {
+            trace: true,
+            strict_ambiguity: true,
+        },
+    );
+    app.update();
+}
