@@ -82,3 +82,56 @@ impl Agent for ExpertAgent {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fleet_framework::rng;
+
+    fn agent(noise: f64) -> ExpertAgent {
+        let expert: ExpertFn = Box::new(|obs, out| {
+            out[0] = obs[0] * 0.5;
+            out[1] = -obs[1];
+        });
+        let space = ActionSpace::Continuous {
+            low: vec![-1.0, -1.0],
+            high: vec![1.0, 1.0],
+        };
+        let config = ExpertAgentConfig {
+            noise: NonNegative::try_from(noise).expect("valid"),
+            uncertainty: NonNegative::try_from(0.3).expect("valid"),
+            risk: Probability::try_from(0.7).expect("valid"),
+        };
+        ExpertAgent::new(expert, space, config, rng::stream(1, "agent"))
+    }
+
+    fn observations() -> Batch {
+        let mut obs = Batch::zeros(3, 2);
+        obs.as_mut_slice()
+            .copy_from_slice(&[1.0, 0.5, -0.4, 4.0, 0.2, -0.1]);
+        obs
+    }
+
+    #[test]
+    fn without_noise_it_is_the_expert_clipped_to_the_space() {
+        let mut actions = Batch::zeros(3, 2);
+        agent(0.0).act(&observations(), &mut actions);
+        assert_eq!(actions.as_slice(), &[0.5, -0.5, -0.2, -1.0, 0.1, 0.1]);
+    }
+
+    #[test]
+    fn noise_perturbs_within_bounds_and_estimates_are_the_configured_ones() {
+        let mut a = agent(0.3);
+        let mut actions = Batch::zeros(3, 2);
+        a.act(&observations(), &mut actions);
+        assert_ne!(actions.as_slice(), &[0.5, -0.5, -0.2, -1.0, 0.1, 0.1]);
+        assert!(actions.as_slice().iter().all(|v| (-1.0..=1.0).contains(v)));
+        let mut metrics = vec![RobotMetrics::default(); 3];
+        a.estimate(&observations(), &actions, &mut metrics);
+        assert!(
+            metrics
+                .iter()
+                .all(|m| (m.uncertainty, m.risk) == (0.3, 0.7))
+        );
+    }
+}

@@ -1,7 +1,7 @@
 //! An independent checker of DESIGN.md's Fleet-DAgger rules on a run's `trace.jsonl` and
 //! `metrics.csv`, written from the rules' text rather than from the allocator's code.
 
-#![allow(dead_code)]
+#![allow(dead_code, clippy::needless_range_loop)]
 
 use std::path::Path;
 

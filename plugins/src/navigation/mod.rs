@@ -431,9 +431,10 @@ mod tests {
         let mut actions = Batch::zeros(1, 2);
         actions.row_mut(0).copy_from_slice(&[1.0, 0.0]);
         let mut moved = vec![Moved::default()];
-        let mut noiseless = NavigationConfig::default();
-        noiseless.noise = NonNegative::try_from(0.0).expect("zero");
-        e.config = noiseless;
+        e.config = NavigationConfig {
+            noise: NonNegative::try_from(0.0).expect("zero"),
+            ..Default::default()
+        };
         e.step(&actions, &[true], &mut r, &mut moved);
         assert_eq!(
             moved[0],
