@@ -3,7 +3,7 @@
 use bevy_app::App;
 use fleet_framework::prelude::*;
 use fleet_framework::rng;
-use fleet_plugins::navigation::{NavigationPlugin, NavigationSupervisor};
+use fleet_plugins::navigation::{Map, NavigationPlugin, NavigationSupervisor};
 use fleet_plugins::priority::{ConstraintPriority, SeededRandomPriority};
 use fleet_policies::fixed::ExpertAgent;
 
@@ -16,6 +16,32 @@ pub struct AppOptions {
     pub trace: bool,
     /// Fail when two unordered systems touch the same data.
     pub strict_ambiguity: bool,
+}
+
+/// The scene's agent for a navigation scene on `map`.
+pub(crate) fn navigation_agent(resolved: &ResolvedScene, map: &Map) -> ExpertAgent {
+    let scene = &resolved.scene;
+    let EnvironmentConfig::Navigation(config) = &scene.environment;
+    match &scene.agent {
+        AgentConfig::Expert(agent) => {
+            let expert = NavigationSupervisor::new(map, config.supervisor.clone());
+            let expert_fn = Box::new(move |obs: &[f32], out: &mut [f32]| {
+                let mut a = [0.0f32; 2];
+                expert.action_at([f64::from(obs[0]), f64::from(obs[1])], &mut a);
+                out.copy_from_slice(&a);
+            });
+            let space = ActionSpace::Continuous {
+                low: vec![-1.0; 2],
+                high: vec![1.0; 2],
+            };
+            ExpertAgent::new(
+                expert_fn,
+                space,
+                agent.clone(),
+                rng::stream(scene.seed, "agent"),
+            )
+        }
+    }
 }
 
 /// The fleet app of a resolved scene, ready to step with `app.update()`.

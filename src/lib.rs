@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 
 mod app;
+pub mod eval;
 pub mod run;
 pub mod scene;
 

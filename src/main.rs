@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use fleet::eval::EvalPolicy;
 use fleet::run::{Progress, RunOptions};
 
 #[derive(Parser)]
@@ -42,6 +43,23 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Roll out one policy alone (no humans) and print success rate and mean return.
+    Eval {
+        /// The scene file (.ron).
+        scene: PathBuf,
+        /// Which policy: the supervisor π_H or the scene's agent.
+        #[arg(long, value_enum)]
+        policy: PolicyArg,
+        /// Episodes to roll out.
+        #[arg(long, default_value_t = 100)]
+        episodes: usize,
+        /// Load the agent's weights from this run directory's checkpoints.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Override any scene field by its dotted path.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+    },
     /// Validate a scene (with overrides): exit 0, or print what is wrong.
     Check {
         /// The scene file (.ron).
@@ -50,6 +68,12 @@ enum Command {
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
     },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum PolicyArg {
+    Supervisor,
+    Agent,
 }
 
 fn main() -> ExitCode {
@@ -87,6 +111,39 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             let summary = fleet::run::run(&resolved, &options)?;
             print!("{}", fleet::run::summary_table(&summary));
+        }
+        Command::Eval {
+            scene,
+            policy,
+            episodes,
+            checkpoint,
+            set,
+        } => {
+            let resolved = fleet::scene::load(&scene, &set)?;
+            if let Some(dir) = checkpoint {
+                anyhow::bail!(
+                    "--checkpoint {}: the scene's agent ({}) has no weights to load",
+                    dir.display(),
+                    match resolved.scene.agent {
+                        fleet::scene::AgentConfig::Expert(_) => "Expert",
+                    }
+                );
+            }
+            if episodes == 0 {
+                anyhow::bail!("--episodes must be at least 1");
+            }
+            let policy = match policy {
+                PolicyArg::Supervisor => EvalPolicy::Supervisor,
+                PolicyArg::Agent => EvalPolicy::Agent,
+            };
+            let report = fleet::eval::evaluate(&resolved, policy, episodes);
+            println!(
+                "{} episodes: success rate {:.3}, mean return {:.3}, violations {}",
+                report.episodes,
+                report.success_rate(),
+                report.mean_return,
+                report.violations
+            );
         }
         Command::Check { scene, set } => {
             let resolved = fleet::scene::load(&scene, &set)?;

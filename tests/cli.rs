@@ -333,3 +333,72 @@ fn the_shipped_app_has_no_ambiguous_systems() {
     );
     app.update();
 }
+
+#[test]
+fn an_interrupted_run_leaves_only_a_clearly_named_partial_directory() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    write(dir.path(), "good.ron", GOOD);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args([
+            "run",
+            "good.ron",
+            "--quiet",
+            "--out",
+            "r",
+            "--steps",
+            "100000000",
+        ])
+        .current_dir(dir.path())
+        .spawn()
+        .expect("fleet starts");
+    let partial = dir.path().join("r.incomplete");
+    let started = std::time::Instant::now();
+    while !partial.join("metrics.csv").exists() {
+        assert!(
+            started.elapsed().as_secs() < 60,
+            "the run never started writing"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().expect("kill");
+    child.wait().expect("wait");
+    assert!(partial.join("scene.ron").exists());
+    assert!(
+        !dir.path().join("r").exists(),
+        "an interrupted run must not look finished"
+    );
+}
+
+#[test]
+fn eval_reports_success_rate_and_mean_return() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    write(dir.path(), "good.ron", GOOD);
+    let o = fleet(
+        &[
+            "eval",
+            "good.ron",
+            "--policy",
+            "supervisor",
+            "--episodes",
+            "20",
+        ],
+        dir.path(),
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && stdout.contains("20 episodes: success rate"),
+        "{stdout}"
+    );
+    let o = fleet(
+        &[
+            "eval",
+            "good.ron",
+            "--policy",
+            "agent",
+            "--checkpoint",
+            "nowhere",
+        ],
+        dir.path(),
+    );
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("no weights"));
+}

@@ -151,6 +151,7 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
     }
     let mut tree =
         serde_json::to_value(&scene).expect("invariant: scenes serialize to a value tree");
+    let mut paths = Vec::with_capacity(overrides.len());
     for assignment in overrides {
         let error = |field: &str, message: String| SceneError::Override {
             assignment: assignment.clone(),
@@ -165,16 +166,33 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
             return Err(error("", "the path before `=` is empty".into()));
         }
         let value = parse_value(raw.trim()).map_err(|m| error(path, m))?;
-        let slot = locate(&mut tree, path).map_err(|m| error(path, m))?;
-        *slot = value;
-        // Check each override on its own, so the error names the one that broke the scene.
-        serde_path_to_error::deserialize::<_, S>(&tree)
-            .map_err(|e| error(&field_path(e.path()), e.into_inner().to_string()))?;
+        *locate(&mut tree, path).map_err(|m| error(path, m))? = value;
+        paths.push(path);
     }
-    serde_path_to_error::deserialize::<_, S>(tree).map_err(|e| SceneError::Override {
-        assignment: overrides.join(" "),
-        field: field_path(e.path()),
-        message: e.into_inner().to_string(),
+    // All overrides apply together (`robots` may be raised before `humans`); an error names the
+    // overrides that touch the offending field.
+    serde_path_to_error::deserialize::<_, S>(tree).map_err(|e| {
+        let field = field_path(e.path());
+        let related = |p: &str| {
+            field.is_empty()
+                || p == field
+                || p.starts_with(&format!("{field}."))
+                || field.starts_with(&format!("{p}."))
+        };
+        let mut blamed: Vec<&str> = overrides
+            .iter()
+            .zip(&paths)
+            .filter(|(_, p)| related(p))
+            .map(|(o, _)| o.as_str())
+            .collect();
+        if blamed.is_empty() {
+            blamed = overrides.iter().map(String::as_str).collect();
+        }
+        SceneError::Override {
+            assignment: blamed.join(" --set "),
+            field,
+            message: e.into_inner().to_string(),
+        }
     })
 }
 

@@ -1,0 +1,47 @@
+//! Builds the fleet app of a scene and steps it by hand, reading the allocation after each step.
+//!
+//! Run with `cargo run --release --example step_by_step`. It shows the pieces `fleet run` is made
+//! of: a scene loaded with overrides, the app that composes its plugins, and one `app.update()`
+//! per fleet timestep.
+
+use std::path::Path;
+
+use fleet_framework::{FleetMetrics, Mode, Robot, RobotStatus};
+
+fn main() -> anyhow::Result<()> {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
+    // A small fleet whose humans teleoperate robots drawn at random, so every mode shows up.
+    let overrides = [
+        "fleet.robots=8",
+        "fleet.humans=2",
+        "agent.noise=1.5",
+        "allocation=SeededRandom((threshold: 0.8))",
+    ]
+    .map(String::from);
+    let resolved = fleet::scene::load(&scene, &overrides)?;
+    let mut app = fleet::build_app(&resolved, fleet::AppOptions::default());
+
+    for t in 0..30 {
+        app.update();
+        let mut robots = app.world_mut().query::<(&Robot, &RobotStatus)>();
+        let mut row: Vec<(usize, Mode, Option<usize>)> = robots
+            .iter(app.world())
+            .map(|(r, s)| (r.index, s.mode, s.human))
+            .collect();
+        row.sort_by_key(|r| r.0);
+        let cells: Vec<String> = row
+            .iter()
+            .map(|(_, mode, human)| match human {
+                Some(h) => format!("{}:{h}", mode.as_str()),
+                None => mode.as_str().to_owned(),
+            })
+            .collect();
+        println!("t={t:>2}  {}", cells.join("  "));
+    }
+    let m = app.world().resource::<FleetMetrics>();
+    println!(
+        "after 30 steps: {} successes, {} violations, {} hard resets, {} human actions",
+        m.successes, m.violations, m.hard_resets, m.human_actions
+    );
+    Ok(())
+}

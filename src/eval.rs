@@ -1,0 +1,134 @@
+//! `fleet eval`: one policy alone (no humans) for K episodes: success rate and mean return.
+
+use fleet_framework::prelude::*;
+use fleet_framework::{Moved, rng};
+use fleet_plugins::navigation::{Navigation, NavigationSupervisor};
+
+use crate::app::navigation_agent;
+use crate::scene::{EnvironmentConfig, ResolvedScene};
+
+/// Which policy to roll out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EvalPolicy {
+    /// The human supervisors' policy π_H.
+    Supervisor,
+    /// The scene's agent π_θ.
+    Agent,
+}
+
+/// What an evaluation found.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EvalReport {
+    /// Episodes rolled out.
+    pub episodes: usize,
+    /// Episodes that succeeded.
+    pub successes: usize,
+    /// Episodes that ended in a constraint violation.
+    pub violations: usize,
+    /// Mean total reward per episode.
+    pub mean_return: f64,
+}
+
+impl EvalReport {
+    /// Share of episodes that succeeded.
+    pub fn success_rate(&self) -> f64 {
+        if self.episodes == 0 {
+            0.0
+        } else {
+            self.successes as f64 / self.episodes as f64
+        }
+    }
+}
+
+/// Rolls `policy` out for `episodes` episodes of the scene's environment, side by side (one
+/// robot per episode), each until success, violation or the horizon.
+pub fn evaluate(resolved: &ResolvedScene, policy: EvalPolicy, episodes: usize) -> EvalReport {
+    let scene = &resolved.scene;
+    let EnvironmentConfig::Navigation(config) = &scene.environment;
+    let map = resolved
+        .map
+        .clone()
+        .expect("invariant: a resolved navigation scene has its map");
+    let mut env_rng = rng::stream(scene.seed, "eval-environment");
+    let mut env = Navigation::new(map.clone(), config.clone(), episodes, &mut env_rng);
+    let supervisor = NavigationSupervisor::new(&map, config.supervisor.clone());
+    let mut agent = navigation_agent(resolved, &map);
+    let spaces = env.spaces();
+    let mut observations = Batch::zeros(episodes, spaces.observation_dims);
+    let mut actions = Batch::zeros(episodes, spaces.action.dims());
+    let mut active = vec![true; episodes];
+    let mut returns = vec![0.0f64; episodes];
+    let mut moved = vec![Moved::default(); episodes];
+    let (mut successes, mut violations) = (0, 0);
+    for _ in 0..env.horizon() {
+        if !active.iter().any(|a| *a) {
+            break;
+        }
+        for i in 0..episodes {
+            env.observe(i, observations.row_mut(i));
+        }
+        match policy {
+            EvalPolicy::Agent => agent.act(&observations, &mut actions),
+            EvalPolicy::Supervisor => {
+                for i in 0..episodes {
+                    let mut a = [0.0f32; 2];
+                    supervisor.action_at(env.position(i), &mut a);
+                    actions.row_mut(i).copy_from_slice(&a);
+                }
+            }
+        }
+        env.step(&actions, &active, &mut env_rng, &mut moved);
+        for i in 0..episodes {
+            if !active[i] {
+                continue;
+            }
+            returns[i] += moved[i].reward;
+            if moved[i].success {
+                successes += 1;
+                active[i] = false;
+            } else if env.constraint(i) {
+                violations += 1;
+                active[i] = false;
+            }
+        }
+    }
+    let mean_return = if episodes == 0 {
+        0.0
+    } else {
+        returns.iter().sum::<f64>() / episodes as f64
+    };
+    EvalReport {
+        episodes,
+        successes,
+        violations,
+        mean_return,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn scene(agent_noise: f64) -> ResolvedScene {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
+        crate::scene::load(&path, &[format!("agent.noise={agent_noise}")]).expect("valid")
+    }
+
+    #[test]
+    fn the_supervisor_nearly_always_succeeds_and_a_very_noisy_agent_does_not() {
+        let supervisor = evaluate(&scene(0.5), EvalPolicy::Supervisor, 100);
+        assert!(supervisor.success_rate() >= 0.9, "{supervisor:?}");
+        assert_eq!(supervisor.mean_return, supervisor.success_rate());
+        let noisy = evaluate(&scene(3.0), EvalPolicy::Agent, 100);
+        assert!(
+            noisy.success_rate() < 0.5 && noisy.violations > 50,
+            "{noisy:?}"
+        );
+        assert_eq!(
+            evaluate(&scene(3.0), EvalPolicy::Agent, 100),
+            noisy,
+            "seeded"
+        );
+    }
+}
