@@ -36,11 +36,7 @@ fn bench_plan(c: &mut Criterion) {
         .map(|h| Assignment {
             human: h,
             robot: h * 7 % N,
-            started_as: if h % 3 == 0 {
-                InterventionKind::HardReset
-            } else {
-                InterventionKind::Teleop
-            },
+            started_as: if h % 3 == 0 { InterventionKind::HardReset } else { InterventionKind::Teleop },
             elapsed: (h % 9) as u32,
             robot_in_constraint: h % 5 == 0,
         })
@@ -59,13 +55,7 @@ fn bench_plan(c: &mut Criterion) {
 
 fn bench_system(c: &mut Criterion) {
     let rankings = rankings(16, 2 * M);
-    let config = FleetConfig {
-        robots: N,
-        humans: M,
-        min_teleop: 5,
-        hard_reset: 5,
-        steps: 1,
-    };
+    let config = FleetConfig { robots: N, humans: M, min_teleop: 5, hard_reset: 5, steps: 1 };
     let mut app = App::new();
     app.add_plugins(FleetPlugin::new(config, 1));
     let world = app.world_mut();

@@ -21,28 +21,18 @@ fn scene(robots: usize, humans: usize, allocation: &str) -> fleet::ResolvedScene
 
 fn bench_step(c: &mut Criterion) {
     let mut group = c.benchmark_group("fleet_step");
-    for (name, allocation) in [
-        ("constraint", "Constraint"),
-        ("random_teleop", "SeededRandom((threshold: 0.5))"),
-    ] {
+    for (name, allocation) in
+        [("constraint", "Constraint"), ("random_teleop", "SeededRandom((threshold: 0.5))")]
+    {
         for (robots, humans) in [(100, 10), (1000, 100)] {
             let resolved = scene(robots, humans, allocation);
             for trace in [false, true] {
-                let mut app = fleet::build_app(
-                    &resolved,
-                    fleet::AppOptions {
-                        trace,
-                        ..Default::default()
-                    },
-                );
+                let mut app = fleet::build_app(&resolved, fleet::AppOptions { trace, ..Default::default() });
                 // Past the first steps, where every robot is near the start.
                 for _ in 0..200 {
                     app.update();
                 }
-                let label = format!(
-                    "{name}/N={robots},M={humans}{}",
-                    if trace { "/trace" } else { "" }
-                );
+                let label = format!("{name}/N={robots},M={humans}{}", if trace { "/trace" } else { "" });
                 group.bench_function(label, |b| b.iter(|| app.update()));
             }
         }

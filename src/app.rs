@@ -2,24 +2,37 @@
 
 use bevy_app::App;
 use fleet_framework::prelude::*;
-use fleet_framework::rng;
-use fleet_plugins::navigation::{Map, NavigationPlugin, NavigationSupervisor};
-use fleet_plugins::priority::{ConstraintPriority, SeededRandomPriority};
+use fleet_framework::{Checkpoints, Env, rng};
+use fleet_plugins::navigation::{Map, Navigation, NavigationPlugin, NavigationSupervisor};
+use fleet_plugins::priority::{ConstraintPriority, CurPriority, SeededRandomPriority};
+use fleet_policies::LearnedAgent;
 use fleet_policies::fixed::ExpertAgent;
 
 use crate::scene::{AgentConfig, AllocationConfig, EnvironmentConfig, ResolvedScene};
 
 /// Options of an app that do not belong in the scene.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Debug, Default)]
 pub struct AppOptions {
     /// Build a trace line every step.
     pub trace: bool,
     /// Fail when two unordered systems touch the same data.
     pub strict_ambiguity: bool,
+    /// Where the agent saves its checkpoints (none when `None`).
+    pub checkpoints: Option<std::path::PathBuf>,
 }
 
-/// The scene's agent for a navigation scene on `map`.
-pub(crate) fn navigation_agent(resolved: &ResolvedScene, map: &Map) -> ExpertAgent {
+/// The agent a scene names, built for its environment.
+pub enum SceneAgent {
+    /// The fixed expert.
+    Expert(Box<ExpertAgent>),
+    /// The learner, already pretrained on the environment's offline data.
+    Learned(Box<LearnedAgent>),
+}
+
+/// The scene's agent for the navigation environment `env` on `map`. A learner draws its
+/// offline demonstrations and constraint data from `env` and pretrains; `pretrain: false` skips
+/// the gradient steps (for an agent about to load a checkpoint).
+pub fn navigation_agent(resolved: &ResolvedScene, map: &Map, env: &Navigation, pretrain: bool) -> SceneAgent {
     let scene = &resolved.scene;
     let EnvironmentConfig::Navigation(config) = &scene.environment;
     match &scene.agent {
@@ -30,16 +43,37 @@ pub(crate) fn navigation_agent(resolved: &ResolvedScene, map: &Map) -> ExpertAge
                 expert.action_at([f64::from(obs[0]), f64::from(obs[1])], &mut a);
                 out.copy_from_slice(&a);
             });
-            let space = ActionSpace::Continuous {
-                low: vec![-1.0; 2],
-                high: vec![1.0; 2],
+            let space = env.spaces().action;
+            let rng = rng::stream(scene.seed, "agent");
+            SceneAgent::Expert(Box::new(ExpertAgent::new(expert_fn, space, agent.clone(), rng)))
+        }
+        AgentConfig::Learned(agent) => {
+            let mut agent = agent.clone();
+            if !pretrain {
+                agent.pretraining.policy_steps = 0;
+                agent.pretraining.critic_steps = 0;
+            }
+            let demos = env.task_demos(
+                agent.pretraining.demonstrations,
+                &mut rng::stream(scene.seed, "offline-demonstrations"),
+            );
+            let constraint_data = match agent.safety_critic {
+                Some(_) => env.constraint_data(
+                    agent.pretraining.constraint_data,
+                    &mut rng::stream(scene.seed, "offline-constraints"),
+                ),
+                None => Vec::new(),
             };
-            ExpertAgent::new(
-                expert_fn,
-                space,
-                agent.clone(),
+            let learned = LearnedAgent::new(
+                agent,
+                env.spaces(),
+                scene.fleet.humans,
+                &demos,
+                &constraint_data,
                 rng::stream(scene.seed, "agent"),
             )
+            .unwrap_or_else(|e| panic!("invariant: a checked agent config builds: {e}"));
+            SceneAgent::Learned(Box::new(learned))
         }
     }
 }
@@ -56,47 +90,27 @@ pub fn build_app(resolved: &ResolvedScene, options: AppOptions) -> App {
     });
     match &scene.environment {
         EnvironmentConfig::Navigation(config) => {
-            let map = resolved
-                .map
-                .clone()
-                .expect("invariant: a resolved navigation scene has its map");
-            let expert = NavigationSupervisor::new(&map, config.supervisor.clone());
-            app.add_plugins(NavigationPlugin {
-                config: config.clone(),
-                map,
-            });
-            let space = app
-                .world()
-                .resource::<fleet_framework::EnvironmentSpaces>()
-                .0
-                .action
-                .clone();
-            match &scene.agent {
-                AgentConfig::Expert(agent) => {
-                    let expert_fn = Box::new(move |obs: &[f32], out: &mut [f32]| {
-                        let mut a = [0.0f32; 2];
-                        expert.action_at([f64::from(obs[0]), f64::from(obs[1])], &mut a);
-                        out.copy_from_slice(&a);
-                    });
-                    let agent = ExpertAgent::new(
-                        expert_fn,
-                        space,
-                        agent.clone(),
-                        rng::stream(scene.seed, "agent"),
-                    );
-                    app.add_plugins(AgentPlugin::new(agent));
-                }
-            }
+            let map = resolved.map.clone().expect("invariant: a resolved navigation scene has its map");
+            app.add_plugins(NavigationPlugin { config: config.clone(), map: map.clone() });
+            let agent =
+                navigation_agent(resolved, &map, &app.world().resource::<Env<Navigation>>().env, true);
+            match agent {
+                SceneAgent::Expert(a) => app.add_plugins(AgentPlugin::new(*a)),
+                SceneAgent::Learned(a) => app.add_plugins(AgentPlugin::new(*a)),
+            };
         }
     }
     match &scene.allocation {
-        AllocationConfig::Constraint => {
-            app.add_plugins(PriorityPlugin::new(ConstraintPriority::default()))
-        }
-        AllocationConfig::SeededRandom(config) => app.add_plugins(PriorityPlugin::new(
-            SeededRandomPriority::new(config.clone()),
+        AllocationConfig::Cur(config) => app.add_plugins(PriorityPlugin::new(
+            CurPriority::new(config.clone())
+                .unwrap_or_else(|e| panic!("invariant: a checked order parses: {e}")),
         )),
+        AllocationConfig::Constraint => app.add_plugins(PriorityPlugin::new(ConstraintPriority::default())),
+        AllocationConfig::SeededRandom(config) => {
+            app.add_plugins(PriorityPlugin::new(SeededRandomPriority::new(config.clone())))
+        }
     };
+    app.insert_resource(Checkpoints { dir: options.checkpoints.clone(), every: scene.checkpoint_every });
     app.finish();
     app.cleanup();
     app

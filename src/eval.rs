@@ -4,7 +4,7 @@ use fleet_framework::prelude::*;
 use fleet_framework::{Moved, rng};
 use fleet_plugins::navigation::{Navigation, NavigationSupervisor};
 
-use crate::app::navigation_agent;
+use crate::app::{SceneAgent, navigation_agent};
 use crate::scene::{EnvironmentConfig, ResolvedScene};
 
 /// Which policy to roll out.
@@ -32,27 +32,27 @@ pub struct EvalReport {
 impl EvalReport {
     /// Share of episodes that succeeded.
     pub fn success_rate(&self) -> f64 {
-        if self.episodes == 0 {
-            0.0
-        } else {
-            self.successes as f64 / self.episodes as f64
-        }
+        if self.episodes == 0 { 0.0 } else { self.successes as f64 / self.episodes as f64 }
     }
 }
 
 /// Rolls `policy` out for `episodes` episodes of the scene's environment, side by side (one
 /// robot per episode), each until success, violation or the horizon.
-pub fn evaluate(resolved: &ResolvedScene, policy: EvalPolicy, episodes: usize) -> EvalReport {
+///
+/// `agent` replaces the scene's own (e.g. one loaded from a checkpoint).
+pub fn evaluate(
+    resolved: &ResolvedScene,
+    policy: EvalPolicy,
+    episodes: usize,
+    agent: Option<SceneAgent>,
+) -> EvalReport {
     let scene = &resolved.scene;
     let EnvironmentConfig::Navigation(config) = &scene.environment;
-    let map = resolved
-        .map
-        .clone()
-        .expect("invariant: a resolved navigation scene has its map");
+    let map = resolved.map.clone().expect("invariant: a resolved navigation scene has its map");
     let mut env_rng = rng::stream(scene.seed, "eval-environment");
     let mut env = Navigation::new(map.clone(), config.clone(), episodes, &mut env_rng);
     let supervisor = NavigationSupervisor::new(&map, config.supervisor.clone());
-    let mut agent = navigation_agent(resolved, &map);
+    let mut agent = agent.unwrap_or_else(|| navigation_agent(resolved, &map, &env, true));
     let spaces = env.spaces();
     let mut observations = Batch::zeros(episodes, spaces.observation_dims);
     let mut actions = Batch::zeros(episodes, spaces.action.dims());
@@ -68,7 +68,10 @@ pub fn evaluate(resolved: &ResolvedScene, policy: EvalPolicy, episodes: usize) -
             env.observe(i, observations.row_mut(i));
         }
         match policy {
-            EvalPolicy::Agent => agent.act(&observations, &mut actions),
+            EvalPolicy::Agent => match &mut agent {
+                SceneAgent::Expert(a) => a.act(&observations, &mut actions),
+                SceneAgent::Learned(a) => a.act(&observations, &mut actions),
+            },
             EvalPolicy::Supervisor => {
                 for i in 0..episodes {
                     let mut a = [0.0f32; 2];
@@ -92,16 +95,36 @@ pub fn evaluate(resolved: &ResolvedScene, policy: EvalPolicy, episodes: usize) -
             }
         }
     }
-    let mean_return = if episodes == 0 {
-        0.0
-    } else {
-        returns.iter().sum::<f64>() / episodes as f64
-    };
-    EvalReport {
-        episodes,
-        successes,
-        violations,
-        mean_return,
+    let mean_return = if episodes == 0 { 0.0 } else { returns.iter().sum::<f64>() / episodes as f64 };
+    EvalReport { episodes, successes, violations, mean_return }
+}
+
+/// The scene's agent with the weights of the checkpoint in `dir` (a run directory, its
+/// `checkpoints/` or one checkpoint inside it).
+pub fn load_agent(resolved: &ResolvedScene, dir: &std::path::Path) -> Result<SceneAgent, String> {
+    if let crate::scene::AgentConfig::Expert(_) = resolved.scene.agent {
+        return Err(format!("--checkpoint {}: the scene's agent (Expert) has no weights to load", dir.display()));
+    }
+    let EnvironmentConfig::Navigation(config) = &resolved.scene.environment;
+    let map = resolved.map.clone().expect("invariant: a resolved navigation scene has its map");
+    let env = Navigation::new(
+        map.clone(),
+        config.clone(),
+        1,
+        &mut rng::stream(resolved.scene.seed, "eval-environment"),
+    );
+    let checkpoint = [dir.join("checkpoints/final"), dir.join("final"), dir.to_path_buf()]
+        .into_iter()
+        .find(|d| d.join("agent.json").is_file())
+        .ok_or_else(|| format!("{}: no checkpoint here (looked for agent.json in checkpoints/final, final and the directory itself)", dir.display()))?;
+    match navigation_agent(resolved, &map, &env, false) {
+        SceneAgent::Expert(_) => {
+            Err(format!("--checkpoint {}: the scene's agent (Expert) has no weights to load", dir.display()))
+        }
+        SceneAgent::Learned(mut agent) => {
+            agent.load_from(&checkpoint).map_err(|e| e.to_string())?;
+            Ok(SceneAgent::Learned(agent))
+        }
     }
 }
 
@@ -117,18 +140,11 @@ mod tests {
 
     #[test]
     fn the_supervisor_nearly_always_succeeds_and_a_very_noisy_agent_does_not() {
-        let supervisor = evaluate(&scene(0.5), EvalPolicy::Supervisor, 100);
+        let supervisor = evaluate(&scene(0.5), EvalPolicy::Supervisor, 100, None);
         assert!(supervisor.success_rate() >= 0.9, "{supervisor:?}");
         assert_eq!(supervisor.mean_return, supervisor.success_rate());
-        let noisy = evaluate(&scene(3.0), EvalPolicy::Agent, 100);
-        assert!(
-            noisy.success_rate() < 0.5 && noisy.violations > 50,
-            "{noisy:?}"
-        );
-        assert_eq!(
-            evaluate(&scene(3.0), EvalPolicy::Agent, 100),
-            noisy,
-            "seeded"
-        );
+        let noisy = evaluate(&scene(3.0), EvalPolicy::Agent, 100, None);
+        assert!(noisy.success_rate() < 0.5 && noisy.violations > 50, "{noisy:?}");
+        assert_eq!(evaluate(&scene(3.0), EvalPolicy::Agent, 100, None), noisy, "seeded");
     }
 }

@@ -4,6 +4,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+
+// The learners allocate and free large tensors every step; mimalloc reuses that memory where the
+// system allocator returns it to the kernel and faults it back in (see BENCHMARKS.md).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use fleet::eval::EvalPolicy;
 use fleet::run::{Progress, RunOptions};
 
@@ -88,47 +93,21 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run {
-            scene,
-            seed,
-            steps,
-            out,
-            trace,
-            mut set,
-            quiet,
-        } => {
+        Command::Run { scene, seed, steps, out, trace, mut set, quiet } => {
             set.extend(seed.map(|s| format!("seed={s}")));
             set.extend(steps.map(|t| format!("fleet.steps={t}")));
             let resolved = fleet::scene::load(&scene, &set)?;
-            let options = RunOptions {
-                out,
-                trace,
-                progress: if quiet {
-                    Progress::Quiet
-                } else {
-                    Progress::Auto
-                },
-            };
+            let options =
+                RunOptions { out, trace, progress: if quiet { Progress::Quiet } else { Progress::Auto } };
             let summary = fleet::run::run(&resolved, &options)?;
             print!("{}", fleet::run::summary_table(&summary));
         }
-        Command::Eval {
-            scene,
-            policy,
-            episodes,
-            checkpoint,
-            set,
-        } => {
+        Command::Eval { scene, policy, episodes, checkpoint, set } => {
             let resolved = fleet::scene::load(&scene, &set)?;
-            if let Some(dir) = checkpoint {
-                anyhow::bail!(
-                    "--checkpoint {}: the scene's agent ({}) has no weights to load",
-                    dir.display(),
-                    match resolved.scene.agent {
-                        fleet::scene::AgentConfig::Expert(_) => "Expert",
-                    }
-                );
-            }
+            let agent = checkpoint
+                .map(|dir| fleet::eval::load_agent(&resolved, &dir))
+                .transpose()
+                .map_err(anyhow::Error::msg)?;
             if episodes == 0 {
                 anyhow::bail!("--episodes must be at least 1");
             }
@@ -136,7 +115,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 PolicyArg::Supervisor => EvalPolicy::Supervisor,
                 PolicyArg::Agent => EvalPolicy::Agent,
             };
-            let report = fleet::eval::evaluate(&resolved, policy, episodes);
+            let report = fleet::eval::evaluate(&resolved, policy, episodes, agent);
             println!(
                 "{} episodes: success rate {:.3}, mean return {:.3}, violations {}",
                 report.episodes,

@@ -8,7 +8,7 @@ use std::io::{BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use fleet_framework::{FleetMetrics, HumanDataset, StepRecord};
+use fleet_framework::{CheckpointErrors, FleetMetrics, HumanDataset, StepRecord, TrainingTotals};
 
 use crate::app::{AppOptions, build_app};
 use crate::scene::ResolvedScene;
@@ -43,8 +43,10 @@ pub struct RunSummary {
     pub steps: u64,
     /// Metrics after the last step.
     pub metrics: FleetMetrics,
-    /// Size of the human dataset D at the end.
+    /// Teleop pairs added to the human dataset D during the run.
     pub dataset: usize,
+    /// Gradient steps taken during the run.
+    pub training: TrainingTotals,
     /// Wall time of the steps.
     pub wall_seconds: f64,
 }
@@ -52,11 +54,7 @@ pub struct RunSummary {
 impl RunSummary {
     /// Fleet steps per wall second.
     pub fn steps_per_second(&self) -> f64 {
-        if self.wall_seconds > 0.0 {
-            self.steps as f64 / self.wall_seconds
-        } else {
-            0.0
-        }
+        if self.wall_seconds > 0.0 { self.steps as f64 / self.wall_seconds } else { 0.0 }
     }
 }
 
@@ -71,10 +69,7 @@ pub struct RunError {
 }
 
 fn io<T>(path: &Path, result: std::io::Result<T>) -> Result<T, RunError> {
-    result.map_err(|source| RunError {
-        path: path.to_owned(),
-        source,
-    })
+    result.map_err(|source| RunError { path: path.to_owned(), source })
 }
 
 /// The default output directory of a scene: `runs/<scene>-<seed>`.
@@ -84,10 +79,7 @@ pub fn default_dir(resolved: &ResolvedScene) -> PathBuf {
 
 /// The directory a run writes into while it is in progress.
 pub fn incomplete_dir(dir: &Path) -> PathBuf {
-    let mut name = dir
-        .file_name()
-        .map(|n| n.to_os_string())
-        .unwrap_or_default();
+    let mut name = dir.file_name().map(|n| n.to_os_string()).unwrap_or_default();
     name.push(".incomplete");
     dir.with_file_name(name)
 }
@@ -101,30 +93,28 @@ pub fn run(resolved: &ResolvedScene, options: &RunOptions) -> Result<RunSummary,
         io(&work, fs::remove_dir_all(&work))?;
     }
     io(&work, fs::create_dir_all(&work))?;
-    io(
-        &work.join("scene.ron"),
-        fs::write(work.join("scene.ron"), resolved.to_ron()),
-    )?;
+    io(&work.join("scene.ron"), fs::write(work.join("scene.ron"), resolved.to_ron()))?;
 
     let metrics_path = work.join("metrics.csv");
     let mut metrics_file = BufWriter::new(io(&metrics_path, File::create(&metrics_path))?);
-    io(
-        &metrics_path,
-        writeln!(metrics_file, "{}", FleetMetrics::CSV_HEADER),
-    )?;
+    io(&metrics_path, writeln!(metrics_file, "{}", FleetMetrics::CSV_HEADER))?;
     let trace_path = work.join("trace.jsonl");
     let mut trace_file = match options.trace {
         true => Some(BufWriter::new(io(&trace_path, File::create(&trace_path))?)),
         false => None,
     };
 
-    let mut app = build_app(
-        resolved,
-        AppOptions {
-            trace: options.trace,
-            ..AppOptions::default()
-        },
-    );
+    if options.progress == Progress::Auto
+        && matches!(resolved.scene.agent, crate::scene::AgentConfig::Learned(_))
+    {
+        eprintln!("pretraining the agent on offline data …");
+    }
+    let app_options = AppOptions {
+        trace: options.trace,
+        checkpoints: Some(work.join("checkpoints")),
+        ..AppOptions::default()
+    };
+    let mut app = build_app(resolved, app_options);
     let steps = resolved.scene.fleet.steps;
     let mut view = ProgressView::new(options.progress, steps);
     let mut row = String::with_capacity(128);
@@ -136,11 +126,7 @@ pub fn run(resolved: &ResolvedScene, options: &RunOptions) -> Result<RunSummary,
         record.metrics.write_csv_row(record.t, &mut row);
         io(&metrics_path, metrics_file.write_all(row.as_bytes()))?;
         if let (Some(file), Some(line)) = (trace_file.as_mut(), record.trace.as_deref()) {
-            io(
-                &trace_path,
-                file.write_all(line.as_bytes())
-                    .and_then(|()| file.write_all(b"\n")),
-            )?;
+            io(&trace_path, file.write_all(line.as_bytes()).and_then(|()| file.write_all(b"\n")))?;
         }
         view.update(record);
     }
@@ -153,18 +139,18 @@ pub fn run(resolved: &ResolvedScene, options: &RunOptions) -> Result<RunSummary,
 
     let metrics = app.world().resource::<StepRecord>().metrics.clone();
     let dataset = app.world().resource::<HumanDataset>().len;
-    let summary = RunSummary {
-        dir: dir.clone(),
-        steps,
-        metrics,
-        dataset,
-        wall_seconds,
-    };
+    let training = app.world().get_resource::<TrainingTotals>().copied().unwrap_or_default();
+    if let Some(errors) = app.world().get_resource::<CheckpointErrors>()
+        && let Some(first) = errors.0.first()
+    {
+        return Err(RunError {
+            path: work.join("checkpoints"),
+            source: std::io::Error::other(format!("a checkpoint could not be saved: {first}")),
+        });
+    }
+    let summary = RunSummary { dir: dir.clone(), steps, metrics, dataset, training, wall_seconds };
     let summary_path = work.join("summary.json");
-    io(
-        &summary_path,
-        fs::write(&summary_path, summary_json(&summary)),
-    )?;
+    io(&summary_path, fs::write(&summary_path, summary_json(&summary)))?;
     install(&work, &dir)?;
     Ok(summary)
 }
@@ -172,10 +158,7 @@ pub fn run(resolved: &ResolvedScene, options: &RunOptions) -> Result<RunSummary,
 /// Moves the finished `work` directory to `dir`, replacing an older run there only now.
 fn install(work: &Path, dir: &Path) -> Result<(), RunError> {
     if dir.exists() {
-        let mut name = dir
-            .file_name()
-            .map(|n| n.to_os_string())
-            .unwrap_or_default();
+        let mut name = dir.file_name().map(|n| n.to_os_string()).unwrap_or_default();
         name.push(format!(".replaced-{}", std::process::id()));
         let old = dir.with_file_name(name);
         io(dir, fs::rename(dir, &old))?;
@@ -200,6 +183,8 @@ fn summary_json(s: &RunSummary) -> String {
         "reward": m.reward,
         "rohe": m.rohe(),
         "dataset_size": s.dataset,
+        "policy_updates": s.training.policy_updates,
+        "critic_updates": s.training.critic_updates,
         "wall_seconds": s.wall_seconds,
         "steps_per_second": s.steps_per_second(),
     });
@@ -249,11 +234,7 @@ impl ProgressView {
                 self.last_message = Instant::now();
             }
         } else if self.plain && (done >= self.next_line || done == self.steps) {
-            eprintln!(
-                "step {done}/{}: {}",
-                self.steps,
-                live_metrics(&record.metrics)
-            );
+            eprintln!("step {done}/{}: {}", self.steps, live_metrics(&record.metrics));
             self.next_line = done + self.steps.div_ceil(10);
         }
     }
@@ -266,9 +247,7 @@ impl ProgressView {
 }
 
 fn live_metrics(m: &FleetMetrics) -> String {
-    let rohe = m
-        .rohe()
-        .map_or_else(|| "-".to_owned(), |r| format!("{r:.2}"));
+    let rohe = m.rohe().map_or_else(|| "-".to_owned(), |r| format!("{r:.2}"));
     format!(
         "successes {} · hard resets {} · idle {} · human actions {} · ROHE {rohe}",
         m.successes, m.hard_resets, m.idle_time, m.human_actions
@@ -278,9 +257,7 @@ fn live_metrics(m: &FleetMetrics) -> String {
 /// The summary table printed at the end of `fleet run`.
 pub fn summary_table(s: &RunSummary) -> String {
     let m = &s.metrics;
-    let rohe = m
-        .rohe()
-        .map_or_else(|| "-".to_owned(), |r| format!("{r:.3}"));
+    let rohe = m.rohe().map_or_else(|| "-".to_owned(), |r| format!("{r:.3}"));
     let rows = [
         ("successes", m.successes.to_string()),
         ("hard resets", m.hard_resets.to_string()),
@@ -290,7 +267,8 @@ pub fn summary_table(s: &RunSummary) -> String {
         ("switches", m.switches.to_string()),
         ("reward", m.reward.to_string()),
         ("ROHE", rohe),
-        ("dataset D", s.dataset.to_string()),
+        ("teleop pairs", s.dataset.to_string()),
+        ("policy updates", s.training.policy_updates.to_string()),
     ];
     let mut out = format!(
         "{} steps in {:.2} s ({:.0} steps/s) → {}\n",

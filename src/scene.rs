@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use fleet_framework::FleetConfig;
 use fleet_framework::scene::{self, SceneError};
 use fleet_plugins::navigation::{Map, NavigationConfig};
-use fleet_plugins::priority::SeededRandomConfig;
+use fleet_plugins::priority::{CurConfig, SeededRandomConfig, parse_order};
+use fleet_policies::LearnedAgentConfig;
 use fleet_policies::fixed::ExpertAgentConfig;
 use serde::{Deserialize, Serialize};
 
@@ -33,6 +34,9 @@ pub struct Scene {
     pub agent: AgentConfig,
     /// The priority function that ranks robots for the humans.
     pub allocation: AllocationConfig,
+    /// Save the agent every this many steps (besides the final save); 0 saves only at the end.
+    #[serde(default)]
+    pub checkpoint_every: u64,
 }
 
 /// The environment of a scene.
@@ -49,12 +53,17 @@ pub enum EnvironmentConfig {
 pub enum AgentConfig {
     /// The supervisor's action plus noise, with fixed estimates; it does not learn.
     Expert(ExpertAgentConfig),
+    /// The Fleet-DAgger learner: a bootstrapped ensemble (or a classifier for discrete
+    /// actions), a safety critic and optionally a goal critic, trained with candle.
+    Learned(LearnedAgentConfig),
 }
 
 /// The priority function of a scene.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub enum AllocationConfig {
+    /// C.U.R. (constraint, uncertainty, risk) or any ablation of its order.
+    Cur(CurConfig),
     /// C-prioritization: only robots in a constraint state, which humans hard-reset.
     Constraint,
     /// A seeded random priority per robot and step, above a threshold (for tests).
@@ -76,9 +85,7 @@ pub struct ResolvedScene {
 impl ResolvedScene {
     /// The scene's name: its file name without extension.
     pub fn name(&self) -> String {
-        self.path
-            .file_stem()
-            .map_or_else(|| "scene".into(), |s| s.to_string_lossy().into_owned())
+        self.path.file_stem().map_or_else(|| "scene".into(), |s| s.to_string_lossy().into_owned())
     }
 
     /// The resolved scene as RON text (what `scene.ron` of a run holds).
@@ -94,40 +101,18 @@ impl ResolvedScene {
 pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedScene, SceneError> {
     let scene: Scene = scene::load(path, overrides)?;
     resolve(scene, path).map_err(|e| match e {
-        SceneError::Invalid {
-            path,
-            field,
-            message,
-        } => {
+        SceneError::Invalid { path, field, message } => {
             let overridden = overrides.iter().find(|o| {
                 let set = o.split_once('=').map_or(o.as_str(), |(p, _)| p.trim());
-                field == set
-                    || field.starts_with(&format!("{set}."))
-                    || set.starts_with(&format!("{field}."))
+                field == set || field.starts_with(&format!("{set}.")) || set.starts_with(&format!("{field}."))
             });
             if let Some(assignment) = overridden {
-                return SceneError::Override {
-                    assignment: assignment.clone(),
-                    field,
-                    message,
-                };
+                return SceneError::Override { assignment: assignment.clone(), field, message };
             }
-            let located = std::fs::read_to_string(&path)
-                .ok()
-                .and_then(|t| scene::locate_field(&t, &field));
+            let located = std::fs::read_to_string(&path).ok().and_then(|t| scene::locate_field(&t, &field));
             match located {
-                Some((line, column)) => SceneError::Parse {
-                    path,
-                    line,
-                    column,
-                    field,
-                    message,
-                },
-                None => SceneError::Invalid {
-                    path,
-                    field,
-                    message,
-                },
+                Some((line, column)) => SceneError::Parse { path, line, column, field, message },
+                None => SceneError::Invalid { path, field, message },
             }
         }
         other => other,
@@ -148,9 +133,16 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
             Some(map)
         }
     };
-    Ok(ResolvedScene {
-        scene,
+    let invalid = |field: &str, message: String| SceneError::Invalid {
         path: path.to_owned(),
-        map,
-    })
+        field: field.to_owned(),
+        message,
+    };
+    if let AllocationConfig::Cur(config) = &scene.allocation {
+        parse_order(&config.order).map_err(|m| invalid("allocation.order", m))?;
+    }
+    if let AgentConfig::Learned(config) = &scene.agent {
+        config.check().map_err(|(field, m)| invalid(&format!("agent.{field}"), m))?;
+    }
+    Ok(ResolvedScene { scene, path: path.to_owned(), map })
 }

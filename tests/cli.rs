@@ -4,11 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn fleet(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_fleet"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .expect("fleet runs")
+    Command::new(env!("CARGO_BIN_EXE_fleet")).args(args).current_dir(cwd).output().expect("fleet runs")
 }
 
 fn scenes() -> PathBuf {
@@ -37,11 +33,7 @@ fn run_writes_every_output_and_a_summary_table() {
     let dir = tempfile::tempdir().expect("temp dir");
     write(dir.path(), "good.ron", GOOD);
     let out = fleet(&["run", "good.ron", "--trace", "--quiet"], dir.path());
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let run = dir.path().join("runs/good-4");
     for file in ["scene.ron", "metrics.csv", "summary.json", "trace.jsonl"] {
         assert!(run.join(file).is_file(), "{file} missing");
@@ -57,28 +49,11 @@ fn run_writes_every_output_and_a_summary_table() {
     assert_eq!(summary["human_actions"].to_string(), last[5]);
     assert!(summary["steps_per_second"].as_f64().expect("number") > 0.0);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        stdout.contains("successes") && stdout.contains("ROHE"),
-        "{stdout}"
-    );
+    assert!(stdout.contains("successes") && stdout.contains("ROHE"), "{stdout}");
 
     // The resolved scene reproduces the run.
-    let again = fleet(
-        &[
-            "run",
-            "runs/good-4/scene.ron",
-            "--trace",
-            "--quiet",
-            "--out",
-            "again",
-        ],
-        dir.path(),
-    );
-    assert!(
-        again.status.success(),
-        "{}",
-        String::from_utf8_lossy(&again.stderr)
-    );
+    let again = fleet(&["run", "runs/good-4/scene.ron", "--trace", "--quiet", "--out", "again"], dir.path());
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
     for file in ["metrics.csv", "trace.jsonl"] {
         assert_eq!(
             std::fs::read(run.join(file)).expect("first"),
@@ -93,27 +68,14 @@ fn same_scene_and_seed_give_byte_identical_outputs_and_another_seed_does_not() {
     let dir = tempfile::tempdir().expect("temp dir");
     write(dir.path(), "good.ron", GOOD);
     for out in ["a", "b"] {
-        let o = fleet(
-            &["run", "good.ron", "--trace", "--quiet", "--out", out],
-            dir.path(),
-        );
+        let o = fleet(&["run", "good.ron", "--trace", "--quiet", "--out", out], dir.path());
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
-    let o = fleet(
-        &[
-            "run", "good.ron", "--trace", "--quiet", "--out", "c", "--seed", "5",
-        ],
-        dir.path(),
-    );
+    let o = fleet(&["run", "good.ron", "--trace", "--quiet", "--out", "c", "--seed", "5"], dir.path());
     assert!(o.status.success());
-    let read =
-        |run: &str, file: &str| std::fs::read(dir.path().join(run).join(file)).expect("output");
+    let read = |run: &str, file: &str| std::fs::read(dir.path().join(run).join(file)).expect("output");
     for file in ["metrics.csv", "trace.jsonl"] {
-        assert_eq!(
-            read("a", file),
-            read("b", file),
-            "{file} differs between identical runs"
-        );
+        assert_eq!(read("a", file), read("b", file), "{file} differs between identical runs");
         assert_ne!(read("a", file), read("c", file), "{file} ignores the seed");
     }
 }
@@ -123,34 +85,15 @@ fn overrides_change_the_run_and_land_in_the_resolved_scene() {
     let dir = tempfile::tempdir().expect("temp dir");
     write(dir.path(), "good.ron", GOOD);
     let o = fleet(
-        &[
-            "run",
-            "good.ron",
-            "--quiet",
-            "--steps",
-            "30",
-            "--set",
-            "fleet.humans=0",
-            "--out",
-            "r",
-        ],
+        &["run", "good.ron", "--quiet", "--steps", "30", "--set", "fleet.humans=0", "--out", "r"],
         dir.path(),
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let metrics = std::fs::read_to_string(dir.path().join("r/metrics.csv")).expect("metrics");
     assert_eq!(metrics.lines().count(), 31);
-    assert!(
-        metrics
-            .lines()
-            .skip(1)
-            .all(|l| l.split(',').nth(5) == Some("0")),
-        "no human acted"
-    );
+    assert!(metrics.lines().skip(1).all(|l| l.split(',').nth(5) == Some("0")), "no human acted");
     let scene = std::fs::read_to_string(dir.path().join("r/scene.ron")).expect("scene");
-    assert!(
-        scene.contains("humans: 0") && scene.contains("steps: 30"),
-        "{scene}"
-    );
+    assert!(scene.contains("humans: 0") && scene.contains("steps: 30"), "{scene}");
 }
 
 #[test]
@@ -162,16 +105,9 @@ fn a_finished_run_replaces_an_older_one_only_when_complete() {
     let o = fleet(&["run", "good.ron", "--quiet", "--out", "r"], dir.path());
     assert!(o.status.success());
     assert!(!dir.path().join("r/old.txt").exists() && dir.path().join("r/summary.json").exists());
-    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
-        .expect("list")
-        .flatten()
-        .map(|e| e.file_name())
-        .collect();
-    assert_eq!(
-        leftovers.len(),
-        2,
-        "only the scene and the run remain: {leftovers:?}"
-    );
+    let leftovers: Vec<_> =
+        std::fs::read_dir(dir.path()).expect("list").flatten().map(|e| e.file_name()).collect();
+    assert_eq!(leftovers.len(), 2, "only the scene and the run remain: {leftovers:?}");
 }
 
 /// Each bad input: exit non-zero, name the file and position (or the override) and the field,
@@ -180,12 +116,7 @@ fn a_finished_run_replaces_an_older_one_only_when_complete() {
 fn bad_scenes_are_rejected_with_file_line_column_and_field_and_write_nothing() {
     let dir = tempfile::tempdir().expect("temp dir");
     let cases: Vec<(&str, String, Vec<&str>, Vec<&str>)> = vec![
-        (
-            "typo.ron",
-            GOOD.replace("seed: 4", "sead: 4"),
-            vec![],
-            vec!["typo.ron:2:5", "sead"],
-        ),
+        ("typo.ron", GOOD.replace("seed: 4", "sead: 4"), vec![], vec!["typo.ron:2:5", "sead"]),
         (
             "type.ron",
             GOOD.replace("robots: 12", "robots: \"twelve\""),
@@ -246,24 +177,9 @@ fn bad_scenes_are_rejected_with_file_line_column_and_field_and_write_nothing() {
             vec!["--set", "fleet.humans=99"],
             vec!["--set fleet.humans=99", "fleet", "must not exceed"],
         ),
-        (
-            "set-type.ron",
-            GOOD.to_owned(),
-            vec!["--set", "fleet.steps=many"],
-            vec!["fleet.steps", "many"],
-        ),
-        (
-            "set-form.ron",
-            GOOD.to_owned(),
-            vec!["--set", "fleet.steps"],
-            vec!["PATH=VALUE"],
-        ),
-        (
-            "negative-steps.ron",
-            GOOD.to_owned(),
-            vec!["--steps", "0"],
-            vec!["steps"],
-        ),
+        ("set-type.ron", GOOD.to_owned(), vec!["--set", "fleet.steps=many"], vec!["fleet.steps", "many"]),
+        ("set-form.ron", GOOD.to_owned(), vec!["--set", "fleet.steps"], vec!["PATH=VALUE"]),
+        ("negative-steps.ron", GOOD.to_owned(), vec!["--steps", "0"], vec!["steps"]),
     ];
     for (name, text, extra, needles) in cases {
         write(dir.path(), name, &text);
@@ -280,18 +196,10 @@ fn bad_scenes_are_rejected_with_file_line_column_and_field_and_write_nothing() {
             let stderr = String::from_utf8_lossy(&o.stderr);
             assert!(!o.status.success(), "{name} ({command}) was accepted");
             for needle in &needles {
-                assert!(
-                    stderr.contains(needle),
-                    "{name} ({command}): `{needle}` not in: {stderr}"
-                );
+                assert!(stderr.contains(needle), "{name} ({command}): `{needle}` not in: {stderr}");
             }
-            assert!(
-                !dir.path().join("out").exists() && !dir.path().join("out.incomplete").exists()
-            );
-            assert!(
-                !dir.path().join("runs").exists(),
-                "{name}: an output directory was created"
-            );
+            assert!(!dir.path().join("out").exists() && !dir.path().join("out.incomplete").exists());
+            assert!(!dir.path().join("runs").exists(), "{name}: an output directory was created");
         }
     }
     let o = fleet(&["run", "does-not-exist.ron"], dir.path());
@@ -305,16 +213,9 @@ fn check_accepts_every_shipped_scene() {
     for entry in std::fs::read_dir(scenes()).expect("scenes/").flatten() {
         let path = entry.path();
         if path.extension().is_some_and(|e| e == "ron") {
-            let o = fleet(
-                &["check", path.to_str().expect("utf-8 path")],
-                Path::new(env!("CARGO_MANIFEST_DIR")),
-            );
-            assert!(
-                o.status.success(),
-                "{}: {}",
-                path.display(),
-                String::from_utf8_lossy(&o.stderr)
-            );
+            let o =
+                fleet(&["check", path.to_str().expect("utf-8 path")], Path::new(env!("CARGO_MANIFEST_DIR")));
+            assert!(o.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&o.stderr));
             checked += 1;
         }
     }
@@ -326,10 +227,7 @@ fn the_shipped_app_has_no_ambiguous_systems() {
     let resolved = fleet::scene::load(&scenes().join("navigation.ron"), &[]).expect("valid");
     let mut app = fleet::build_app(
         &resolved,
-        fleet::AppOptions {
-            trace: true,
-            strict_ambiguity: true,
-        },
+        fleet::AppOptions { trace: true, strict_ambiguity: true, ..Default::default() },
     );
     app.update();
 }
@@ -339,66 +237,29 @@ fn an_interrupted_run_leaves_only_a_clearly_named_partial_directory() {
     let dir = tempfile::tempdir().expect("temp dir");
     write(dir.path(), "good.ron", GOOD);
     let mut child = Command::new(env!("CARGO_BIN_EXE_fleet"))
-        .args([
-            "run",
-            "good.ron",
-            "--quiet",
-            "--out",
-            "r",
-            "--steps",
-            "100000000",
-        ])
+        .args(["run", "good.ron", "--quiet", "--out", "r", "--steps", "100000000"])
         .current_dir(dir.path())
         .spawn()
         .expect("fleet starts");
     let partial = dir.path().join("r.incomplete");
     let started = std::time::Instant::now();
     while !partial.join("metrics.csv").exists() {
-        assert!(
-            started.elapsed().as_secs() < 60,
-            "the run never started writing"
-        );
+        assert!(started.elapsed().as_secs() < 60, "the run never started writing");
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     child.kill().expect("kill");
     child.wait().expect("wait");
     assert!(partial.join("scene.ron").exists());
-    assert!(
-        !dir.path().join("r").exists(),
-        "an interrupted run must not look finished"
-    );
+    assert!(!dir.path().join("r").exists(), "an interrupted run must not look finished");
 }
 
 #[test]
 fn eval_reports_success_rate_and_mean_return() {
     let dir = tempfile::tempdir().expect("temp dir");
     write(dir.path(), "good.ron", GOOD);
-    let o = fleet(
-        &[
-            "eval",
-            "good.ron",
-            "--policy",
-            "supervisor",
-            "--episodes",
-            "20",
-        ],
-        dir.path(),
-    );
+    let o = fleet(&["eval", "good.ron", "--policy", "supervisor", "--episodes", "20"], dir.path());
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success() && stdout.contains("20 episodes: success rate"),
-        "{stdout}"
-    );
-    let o = fleet(
-        &[
-            "eval",
-            "good.ron",
-            "--policy",
-            "agent",
-            "--checkpoint",
-            "nowhere",
-        ],
-        dir.path(),
-    );
+    assert!(o.status.success() && stdout.contains("20 episodes: success rate"), "{stdout}");
+    let o = fleet(&["eval", "good.ron", "--policy", "agent", "--checkpoint", "nowhere"], dir.path());
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("no weights"));
 }

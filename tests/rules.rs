@@ -33,11 +33,7 @@ fn run_and_check(c: &Case) -> [u64; 6] {
     std::fs::write(&path, scene_text(c)).expect("write scene");
     let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
     let out = dir.path().join("run");
-    let options = RunOptions {
-        out: Some(out.clone()),
-        trace: true,
-        progress: Progress::Quiet,
-    };
+    let options = RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet };
     fleet::run::run(&resolved, &options).expect("run");
     let rules = common::Rules {
         robots: c.robots,
@@ -69,19 +65,8 @@ const RANDOM: &str = "SeededRandom((threshold: 0.6))";
 
 #[test]
 fn teleop_resets_idling_and_violations_all_happen_and_keep_the_rules() {
-    let c = Case {
-        agent_noise: 0.8,
-        steps: 300,
-        ..case(12, 3, 4, 3, RANDOM)
-    };
-    let [
-        successes,
-        hard_resets,
-        violations,
-        idle,
-        human_actions,
-        switches,
-    ] = run_and_check(&c);
+    let c = Case { agent_noise: 0.8, steps: 300, ..case(12, 3, 4, 3, RANDOM) };
+    let [successes, hard_resets, violations, idle, human_actions, switches] = run_and_check(&c);
     assert!(
         successes > 0 && hard_resets > 0 && violations > 0 && idle > 0,
         "{successes} {hard_resets} {violations} {idle}"
@@ -126,29 +111,16 @@ fn the_default_scene_keeps_the_rules_at_a_reduced_size() {
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
     let resolved = fleet::scene::load(
         &scene,
-        &[
-            "fleet.steps=300".into(),
-            "fleet.robots=30".into(),
-            "fleet.humans=4".into(),
-        ],
+        &["fleet.steps=300".into(), "fleet.robots=30".into(), "fleet.humans=4".into()],
     )
     .expect("valid");
     let out = dir.path().join("run");
     fleet::run::run(
         &resolved,
-        &RunOptions {
-            out: Some(out.clone()),
-            trace: true,
-            progress: Progress::Quiet,
-        },
+        &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet },
     )
     .expect("run");
-    let rules = common::Rules {
-        robots: 30,
-        humans: 4,
-        min_teleop: 5,
-        hard_reset: 5,
-    };
+    let rules = common::Rules { robots: 30, humans: 4, min_teleop: 5, hard_reset: 5 };
     common::check(
         rules,
         &common::read_trace(&out.join("trace.jsonl")),
@@ -181,57 +153,33 @@ proptest! {
 fn the_checker_rejects_broken_traces() {
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("case.ron");
-    let c = Case {
-        agent_noise: 0.8,
-        steps: 200,
-        ..case(12, 3, 4, 3, RANDOM)
-    };
+    let c = Case { agent_noise: 0.8, steps: 200, ..case(12, 3, 4, 3, RANDOM) };
     std::fs::write(&path, scene_text(&c)).expect("write scene");
     let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
     let out = dir.path().join("run");
     fleet::run::run(
         &resolved,
-        &RunOptions {
-            out: Some(out.clone()),
-            trace: true,
-            progress: Progress::Quiet,
-        },
+        &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet },
     )
     .expect("run");
-    let rules = common::Rules {
-        robots: 12,
-        humans: 3,
-        min_teleop: 4,
-        hard_reset: 3,
-    };
+    let rules = common::Rules { robots: 12, humans: 3, min_teleop: 4, hard_reset: 3 };
     let metrics = common::read_metrics(&out.join("metrics.csv"));
     let fresh = || common::read_trace(&out.join("trace.jsonl"));
     common::check(rules, &fresh(), &metrics);
 
     let rejects = |mutate: &dyn Fn(&mut Vec<common::TraceStep>) -> bool, what: &str| {
         let mut trace = fresh();
-        assert!(
-            mutate(&mut trace),
-            "the run has no step to break for: {what}"
-        );
-        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            common::check(rules, &trace, &metrics)
-        }));
+        assert!(mutate(&mut trace), "the run has no step to break for: {what}");
+        let result =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| common::check(rules, &trace, &metrics)));
         assert!(result.is_err(), "the checker accepted a trace with {what}");
     };
-    let first_helped = |trace: &[common::TraceStep]| {
-        trace
-            .iter()
-            .position(|s| s.human_of.iter().any(|h| *h >= 0))
-    };
+    let first_helped =
+        |trace: &[common::TraceStep]| trace.iter().position(|s| s.human_of.iter().any(|h| *h >= 0));
     rejects(
         &|trace| match first_helped(trace) {
             Some(k) => {
-                let i = trace[k]
-                    .human_of
-                    .iter()
-                    .position(|h| *h >= 0)
-                    .expect("helped");
+                let i = trace[k].human_of.iter().position(|h| *h >= 0).expect("helped");
                 trace[k].human_of[i] = -1;
                 true
             }
@@ -242,11 +190,7 @@ fn the_checker_rejects_broken_traces() {
     rejects(
         &|trace| match first_helped(trace) {
             Some(k) => {
-                let i = trace[k]
-                    .human_of
-                    .iter()
-                    .position(|h| *h >= 0)
-                    .expect("helped");
+                let i = trace[k].human_of.iter().position(|h| *h >= 0).expect("helped");
                 let j = (i + 1) % 12;
                 trace[k].human_of[j] = trace[k].human_of[i];
                 true
@@ -258,11 +202,7 @@ fn the_checker_rejects_broken_traces() {
     rejects(
         &|trace| {
             let k = trace.len() / 2;
-            trace[k].mode[0] = if trace[k].mode[0] == "robot" {
-                "idle".into()
-            } else {
-                "robot".into()
-            };
+            trace[k].mode[0] = if trace[k].mode[0] == "robot" { "idle".into() } else { "robot".into() };
             true
         },
         "a wrong mode",
@@ -271,15 +211,10 @@ fn the_checker_rejects_broken_traces() {
         &|trace| {
             // A robot leaving a constraint state one step early.
             for k in 1..trace.len() {
-                if let Some(i) =
-                    (0..12).find(|&i| trace[k - 1].constraint[i] && trace[k].constraint[i])
-                {
+                if let Some(i) = (0..12).find(|&i| trace[k - 1].constraint[i] && trace[k].constraint[i]) {
                     trace[k].constraint[i] = false;
-                    trace[k].mode[i] = if trace[k].human_of[i] >= 0 {
-                        "teleop".into()
-                    } else {
-                        "robot".into()
-                    };
+                    trace[k].mode[i] =
+                        if trace[k].human_of[i] >= 0 { "teleop".into() } else { "robot".into() };
                     return true;
                 }
             }

@@ -8,16 +8,18 @@ use bevy_ecs::prelude::*;
 use crate::dataset::{StepTransitions, StepView};
 use crate::error::FrameworkError;
 use crate::fleet::{
-    AllocationMetrics, Batch, ExecutedActions, FleetClock, NextObservations, Observations,
-    ProposedActions, Robot, RobotMetrics, RobotStatus,
+    AllocationMetrics, Batch, ExecutedActions, FleetClock, NextObservations, Observations, ProposedActions,
+    Robot, RobotMetrics, RobotStatus,
 };
 use crate::sets::{FleetSystems, ScoreSystems};
 
 /// What one training call did, for the metrics and the progress view.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct TrainReport {
-    /// Gradient steps taken.
+    /// Gradient steps of the policy.
     pub updates: u32,
+    /// Gradient steps of the critics.
+    pub critic_updates: u32,
     /// Mean policy loss over those steps, if any were taken.
     pub policy_loss: Option<f32>,
 }
@@ -56,6 +58,29 @@ pub struct AgentRes<A: Agent>(pub A);
 #[derive(Resource, Clone, Copy, Debug, Default)]
 pub struct LastTraining(pub TrainReport);
 
+/// Training so far: gradient steps since the fleet started (pretraining not included).
+#[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TrainingTotals {
+    /// Policy gradient steps.
+    pub policy_updates: u64,
+    /// Critic gradient steps.
+    pub critic_updates: u64,
+}
+
+/// Where and how often the agent saves checkpoints: `dir/step-<t>` every `every` steps (0:
+/// never) and `dir/final` after the last step of the run.
+#[derive(Resource, Clone, Debug, Default, PartialEq, Eq)]
+pub struct Checkpoints {
+    /// The checkpoint directory; `None` saves nothing.
+    pub dir: Option<std::path::PathBuf>,
+    /// Interval in fleet steps.
+    pub every: u64,
+}
+
+/// A checkpoint that could not be written; the run records it and goes on.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct CheckpointErrors(pub Vec<String>);
+
 /// Runs agent `A` in the fleet loop: Act, Score/Estimate, Aggregate and Train.
 pub struct AgentPlugin<A: Agent> {
     agent: std::sync::Mutex<Option<A>>,
@@ -64,9 +89,7 @@ pub struct AgentPlugin<A: Agent> {
 impl<A: Agent> AgentPlugin<A> {
     /// A plugin that installs `agent`.
     pub fn new(agent: A) -> Self {
-        Self {
-            agent: std::sync::Mutex::new(Some(agent)),
-        }
+        Self { agent: std::sync::Mutex::new(Some(agent)) }
     }
 }
 
@@ -80,6 +103,9 @@ impl<A: Agent> Plugin for AgentPlugin<A> {
             .expect("invariant: an AgentPlugin is built once");
         app.insert_resource(AgentRes(agent))
             .init_resource::<LastTraining>()
+            .init_resource::<TrainingTotals>()
+            .init_resource::<Checkpoints>()
+            .init_resource::<CheckpointErrors>()
             .add_systems(Update, propose_actions::<A>.in_set(FleetSystems::Act))
             .add_systems(Update, estimate_metrics::<A>.in_set(ScoreSystems::Estimate))
             .add_systems(
@@ -88,7 +114,11 @@ impl<A: Agent> Plugin for AgentPlugin<A> {
                     .in_set(FleetSystems::Aggregate)
                     .after(crate::dataset::collect_transitions),
             )
-            .add_systems(Update, train_agent::<A>.in_set(FleetSystems::Train));
+            .add_systems(Update, train_agent::<A>.in_set(FleetSystems::Train))
+            .add_systems(
+                Update,
+                save_checkpoints::<A>.in_set(FleetSystems::Record).before(crate::metrics::record_step),
+            );
     }
 
     fn is_unique(&self) -> bool {
@@ -113,18 +143,11 @@ pub fn estimate_metrics<A: Agent>(
     robots: Query<(&Robot, &RobotStatus)>,
     mut metrics: ResMut<AllocationMetrics>,
 ) {
-    metrics
-        .0
-        .resize(observations.0.rows(), RobotMetrics::default());
+    metrics.0.resize(observations.0.rows(), RobotMetrics::default());
     for (robot, status) in &robots {
-        metrics.0[robot.index] = RobotMetrics {
-            constraint: status.constraint,
-            ..RobotMetrics::default()
-        };
+        metrics.0[robot.index] = RobotMetrics { constraint: status.constraint, ..RobotMetrics::default() };
     }
-    agent
-        .0
-        .estimate(&observations.0, &proposed.0, &mut metrics.0);
+    agent.0.estimate(&observations.0, &proposed.0, &mut metrics.0);
 }
 
 /// Aggregate: hands the step's transitions to the agent.
@@ -148,6 +171,35 @@ pub fn train_agent<A: Agent>(
     mut agent: ResMut<AgentRes<A>>,
     clock: Res<FleetClock>,
     mut last: ResMut<LastTraining>,
+    mut totals: ResMut<TrainingTotals>,
 ) {
     last.0 = agent.0.train(clock.t);
+    totals.policy_updates += u64::from(last.0.updates);
+    totals.critic_updates += u64::from(last.0.critic_updates);
+}
+
+/// Record: saves the agent at the configured interval and after the run's last step.
+pub fn save_checkpoints<A: Agent>(
+    agent: Res<AgentRes<A>>,
+    clock: Res<FleetClock>,
+    config: Res<crate::FleetConfig>,
+    checkpoints: Res<Checkpoints>,
+    mut errors: ResMut<CheckpointErrors>,
+) {
+    let Some(dir) = &checkpoints.dir else {
+        return;
+    };
+    let done = clock.t + 1;
+    let mut targets = Vec::new();
+    if checkpoints.every > 0 && done.is_multiple_of(checkpoints.every) {
+        targets.push(dir.join(format!("step-{done}")));
+    }
+    if done == config.steps {
+        targets.push(dir.join("final"));
+    }
+    for target in targets {
+        if let Err(e) = agent.0.save(&target) {
+            errors.0.push(format!("{}: {e}", target.display()));
+        }
+    }
 }

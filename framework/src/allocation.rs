@@ -6,9 +6,7 @@
 use bevy_ecs::prelude::*;
 
 use crate::config::FleetConfig;
-use crate::fleet::{
-    FleetIndex, HumanStatus, Intervention, InterventionKind, Mode, Ranking, RobotStatus,
-};
+use crate::fleet::{FleetIndex, HumanStatus, Intervention, InterventionKind, Mode, Ranking, RobotStatus};
 use crate::metrics::FleetMetrics;
 
 /// An assignment in force at the start of a step, as the allocator sees it.
@@ -32,8 +30,7 @@ impl Assignment {
     /// only the reset clears the constraint), and a teleoperation keeps its human for at least
     /// t_T steps from its first step — also across a hard reset that interrupts it.
     pub fn is_held(&self, min_teleop: u32) -> bool {
-        self.robot_in_constraint
-            || (self.started_as == InterventionKind::Teleop && self.elapsed < min_teleop)
+        self.robot_in_constraint || (self.started_as == InterventionKind::Teleop && self.elapsed < min_teleop)
     }
 }
 
@@ -138,16 +135,11 @@ impl Allocator {
             self.robot_flags[a.robot] = NONE;
         }
 
-        let mut free_humans = self
-            .human_busy
-            .iter()
-            .enumerate()
-            .filter(|(_, busy)| !**busy);
+        let mut free_humans = self.human_busy.iter().enumerate().filter(|(_, busy)| !**busy);
         for &r in &self.new_robots {
             self.robot_flags[r] = NONE;
-            let (h, _) = free_humans
-                .next()
-                .expect("invariant: no more new robots are chosen than humans are free");
+            let (h, _) =
+                free_humans.next().expect("invariant: no more new robots are chosen than humans are free");
             plan.assign.push((h, r));
         }
     }
@@ -176,19 +168,11 @@ pub fn allocate_humans(
     mut humans: Query<&mut HumanStatus>,
     mut metrics: ResMut<FleetMetrics>,
 ) {
-    let AllocationScratch {
-        allocator,
-        assignments,
-        entities,
-        plan,
-        released,
-    } = &mut *scratch;
+    let AllocationScratch { allocator, assignments, entities, plan, released } = &mut *scratch;
     assignments.clear();
     entities.clear();
     for (entity, iv) in &interventions {
-        let robot = robots
-            .get(index.robots[iv.robot])
-            .expect("invariant: robot entity exists");
+        let robot = robots.get(index.robots[iv.robot]).expect("invariant: robot entity exists");
         assignments.push(Assignment {
             human: iv.human,
             robot: iv.robot,
@@ -198,14 +182,7 @@ pub fn allocate_humans(
         });
         entities.push(entity);
     }
-    allocator.plan(
-        config.robots,
-        config.humans,
-        config.min_teleop,
-        &ranking.0,
-        assignments,
-        plan,
-    );
+    allocator.plan(config.robots, config.humans, config.min_teleop, &ranking.0, assignments, plan);
 
     released.resize(config.robots, false);
     for &r in &plan.release {
@@ -217,41 +194,20 @@ pub fn allocate_humans(
         }
         released[a.robot] = false;
         commands.entity(entities[k]).despawn();
-        let mut robot = robots
-            .get_mut(index.robots[a.robot])
-            .expect("invariant: robot entity exists");
+        let mut robot = robots.get_mut(index.robots[a.robot]).expect("invariant: robot entity exists");
         robot.human = None;
         robot.intervention = None;
-        humans
-            .get_mut(index.humans[a.human])
-            .expect("invariant: human entity exists")
-            .intervention = None;
+        humans.get_mut(index.humans[a.human]).expect("invariant: human entity exists").intervention = None;
         metrics.switches += 1;
     }
     for &(h, r) in &plan.assign {
-        let mut robot = robots
-            .get_mut(index.robots[r])
-            .expect("invariant: robot entity exists");
-        let kind = if robot.constraint {
-            InterventionKind::HardReset
-        } else {
-            InterventionKind::Teleop
-        };
-        let entity = commands
-            .spawn(Intervention {
-                human: h,
-                robot: r,
-                started_as: kind,
-                kind,
-                elapsed: 0,
-            })
-            .id();
+        let mut robot = robots.get_mut(index.robots[r]).expect("invariant: robot entity exists");
+        let kind = if robot.constraint { InterventionKind::HardReset } else { InterventionKind::Teleop };
+        let entity =
+            commands.spawn(Intervention { human: h, robot: r, started_as: kind, kind, elapsed: 0 }).id();
         robot.human = Some(h);
         robot.intervention = Some(entity);
-        humans
-            .get_mut(index.humans[h])
-            .expect("invariant: human entity exists")
-            .intervention = Some(entity);
+        humans.get_mut(index.humans[h]).expect("invariant: human entity exists").intervention = Some(entity);
         metrics.switches += 1;
     }
 
@@ -270,20 +226,8 @@ mod tests {
     use super::*;
     use InterventionKind::*;
 
-    fn a(
-        human: usize,
-        robot: usize,
-        started_as: InterventionKind,
-        elapsed: u32,
-        c: bool,
-    ) -> Assignment {
-        Assignment {
-            human,
-            robot,
-            started_as,
-            elapsed,
-            robot_in_constraint: c,
-        }
+    fn a(human: usize, robot: usize, started_as: InterventionKind, elapsed: u32, c: bool) -> Assignment {
+        Assignment { human, robot, started_as, elapsed, robot_in_constraint: c }
     }
 
     fn plan(
@@ -323,13 +267,7 @@ mod tests {
 
     #[test]
     fn expired_and_unranked_robots_lose_their_human() {
-        let p = plan(
-            5,
-            2,
-            2,
-            &[0],
-            &[a(0, 2, Teleop, 2, false), a(1, 3, HardReset, 4, false)],
-        );
+        let p = plan(5, 2, 2, &[0], &[a(0, 2, Teleop, 2, false), a(1, 3, HardReset, 4, false)]);
         assert_eq!(p.release, vec![2, 3]);
         assert_eq!(p.assign, vec![(0, 0)]);
     }

@@ -38,11 +38,7 @@ impl TryFrom<RawFleetConfig> for FleetConfig {
 
     fn try_from(raw: RawFleetConfig) -> Result<Self, Self::Error> {
         fn at_least_one(name: &str, value: i64) -> Result<i64, String> {
-            if value < 1 {
-                Err(format!("`{name}` must be at least 1, got {value}"))
-            } else {
-                Ok(value)
-            }
+            if value < 1 { Err(format!("`{name}` must be at least 1, got {value}")) } else { Ok(value) }
         }
         let robots = at_least_one("robots", raw.robots)?;
         if raw.humans < 0 {
@@ -149,45 +145,21 @@ mod tests {
 
     #[test]
     fn accepts_the_paper_setting() {
-        let c = parse("(robots: 100, humans: 10, min_teleop: 5, hard_reset: 5, steps: 10000)")
-            .expect("valid");
-        assert_eq!(
-            (c.robots, c.humans, c.min_teleop, c.hard_reset, c.steps),
-            (100, 10, 5, 5, 10000)
-        );
+        let c =
+            parse("(robots: 100, humans: 10, min_teleop: 5, hard_reset: 5, steps: 10000)").expect("valid");
+        assert_eq!((c.robots, c.humans, c.min_teleop, c.hard_reset, c.steps), (100, 10, 5, 5, 10000));
     }
 
     #[test]
     fn rejects_bad_values() {
         for (text, needle) in [
-            (
-                "(robots: 0, humans: 0, min_teleop: 1, hard_reset: 1, steps: 1)",
-                "robots",
-            ),
-            (
-                "(robots: 3, humans: 4, min_teleop: 1, hard_reset: 1, steps: 1)",
-                "must not exceed",
-            ),
-            (
-                "(robots: 3, humans: -1, min_teleop: 1, hard_reset: 1, steps: 1)",
-                "negative",
-            ),
-            (
-                "(robots: 3, humans: 1, min_teleop: 0, hard_reset: 1, steps: 1)",
-                "min_teleop",
-            ),
-            (
-                "(robots: 3, humans: 1, min_teleop: 1, hard_reset: -5, steps: 1)",
-                "hard_reset",
-            ),
-            (
-                "(robots: 3, humans: 1, min_teleop: 1, hard_reset: 1, steps: 0)",
-                "steps",
-            ),
-            (
-                "(robots: 3, humans: 1, min_teleop: 1, hard_reset: 1, steps: 1, extra: 2)",
-                "extra",
-            ),
+            ("(robots: 0, humans: 0, min_teleop: 1, hard_reset: 1, steps: 1)", "robots"),
+            ("(robots: 3, humans: 4, min_teleop: 1, hard_reset: 1, steps: 1)", "must not exceed"),
+            ("(robots: 3, humans: -1, min_teleop: 1, hard_reset: 1, steps: 1)", "negative"),
+            ("(robots: 3, humans: 1, min_teleop: 0, hard_reset: 1, steps: 1)", "min_teleop"),
+            ("(robots: 3, humans: 1, min_teleop: 1, hard_reset: -5, steps: 1)", "hard_reset"),
+            ("(robots: 3, humans: 1, min_teleop: 1, hard_reset: 1, steps: 0)", "steps"),
+            ("(robots: 3, humans: 1, min_teleop: 1, hard_reset: 1, steps: 1, extra: 2)", "extra"),
         ] {
             let err = parse(text).expect_err(text).to_string();
             assert!(err.contains(needle), "{text}: {err}");
@@ -200,9 +172,6 @@ mod tests {
         assert!(ron::from_str::<Probability>("NaN").is_err());
         assert!(ron::from_str::<NonNegative>("-0.1").is_err());
         assert!(ron::from_str::<NonNegative>("inf").is_err());
-        assert_eq!(
-            ron::from_str::<Probability>("0.25").expect("valid").get(),
-            0.25
-        );
+        assert_eq!(ron::from_str::<Probability>("0.25").expect("valid").get(), 0.25);
     }
 }

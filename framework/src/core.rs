@@ -8,8 +8,8 @@ use crate::allocation::allocate_humans;
 use crate::config::FleetConfig;
 use crate::dataset::{HumanDataset, StepTransitions, collect_transitions};
 use crate::fleet::{
-    AllocationMetrics, FleetClock, FleetIndex, Human, HumanStatus, Intervention, InterventionKind,
-    Mode, Ranking, Robot, RobotStatus, StepOutcomes,
+    AllocationMetrics, FleetClock, FleetIndex, Human, HumanStatus, Intervention, InterventionKind, Mode,
+    Ranking, Robot, RobotStatus, StepOutcomes,
 };
 use crate::metrics::{FleetMetrics, StepRecord, TraceEnabled, record_step};
 use crate::sets::{FleetSystems, ScoreSystems, StepSystems};
@@ -39,12 +39,7 @@ pub struct FleetPlugin {
 impl FleetPlugin {
     /// The core plugin for `config` and `seed`, without tracing.
     pub fn new(config: FleetConfig, seed: u64) -> Self {
-        Self {
-            config,
-            seed,
-            trace: false,
-            strict_ambiguity: false,
-        }
+        Self { config, seed, trace: false, strict_ambiguity: false }
     }
 }
 
@@ -62,10 +57,7 @@ impl Plugin for FleetPlugin {
             .insert_resource(FleetSeed(self.seed))
             .insert_resource(TraceEnabled(self.trace))
             .insert_resource(StepOutcomes(vec![Default::default(); self.config.robots]))
-            .insert_resource(AllocationMetrics(vec![
-                Default::default();
-                self.config.robots
-            ]))
+            .insert_resource(AllocationMetrics(vec![Default::default(); self.config.robots]))
             .init_resource::<FleetClock>()
             .init_resource::<Ranking>()
             .init_resource::<FleetMetrics>()
@@ -91,21 +83,14 @@ impl Plugin for FleetPlugin {
         )
         .configure_sets(
             Update,
-            (ScoreSystems::Estimate, ScoreSystems::Rank)
-                .chain()
-                .in_set(FleetSystems::Score),
+            (ScoreSystems::Estimate, ScoreSystems::Rank).chain().in_set(FleetSystems::Score),
         )
         .configure_sets(
             Update,
-            (StepSystems::Advance, StepSystems::Conclude)
-                .chain()
-                .in_set(FleetSystems::Step),
+            (StepSystems::Advance, StepSystems::Conclude).chain().in_set(FleetSystems::Step),
         )
         .add_systems(Update, allocate_humans.in_set(FleetSystems::Allocate))
-        .add_systems(
-            Update,
-            perform_interventions.in_set(FleetSystems::Intervene),
-        )
+        .add_systems(Update, perform_interventions.in_set(FleetSystems::Intervene))
         .add_systems(Update, conclude_step.in_set(StepSystems::Conclude))
         .add_systems(Update, collect_transitions.in_set(FleetSystems::Aggregate))
         .add_systems(Update, record_step.in_set(FleetSystems::Record));
@@ -130,9 +115,7 @@ pub fn perform_interventions(
     mut robots: Query<&mut RobotStatus>,
 ) {
     for mut iv in &mut interventions {
-        let mut robot = robots
-            .get_mut(index.robots[iv.robot])
-            .expect("invariant: robot entity exists");
+        let mut robot = robots.get_mut(index.robots[iv.robot]).expect("invariant: robot entity exists");
         if robot.constraint {
             iv.kind = InterventionKind::HardReset;
             robot.reset_elapsed += 1;

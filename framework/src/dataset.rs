@@ -58,12 +58,8 @@ pub fn collect_transitions(
         t.success.push(o.success);
         t.done.push(o.violated || o.soft_reset);
         if teleop {
-            dataset
-                .observations
-                .extend_from_slice(observations.0.row(robot.index));
-            dataset
-                .actions
-                .extend_from_slice(executed.0.row(robot.index));
+            dataset.observations.extend_from_slice(observations.0.row(robot.index));
+            dataset.actions.extend_from_slice(executed.0.row(robot.index));
             dataset.len += 1;
         }
     }

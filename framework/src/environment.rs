@@ -7,8 +7,8 @@ use bevy_app::{App, Plugin, Update};
 use bevy_ecs::prelude::*;
 
 use crate::fleet::{
-    Batch, ExecutedActions, Mode, NextObservations, Observations, ProposedActions, Robot,
-    RobotStatus, StepOutcome, StepOutcomes,
+    Batch, ExecutedActions, Mode, NextObservations, Observations, ProposedActions, Robot, RobotStatus,
+    StepOutcome, StepOutcomes,
 };
 use crate::rng::FleetRng;
 use crate::sets::{FleetSystems, StepSystems};
@@ -49,11 +49,7 @@ impl ActionSpace {
             }
             ActionSpace::Discrete { n } => {
                 for a in action.iter_mut() {
-                    *a = if a.is_nan() {
-                        0.0
-                    } else {
-                        a.round().clamp(0.0, (*n - 1) as f32)
-                    };
+                    *a = if a.is_nan() { 0.0 } else { a.round().clamp(0.0, (*n - 1) as f32) };
                 }
             }
         }
@@ -162,16 +158,9 @@ impl<E: Environment> Default for EnvironmentPlugin<E> {
 
 impl<E: Environment> Plugin for EnvironmentPlugin<E> {
     fn build(&self, app: &mut App) {
-        let spaces = app
-            .world()
-            .get_resource::<Env<E>>()
-            .map(|e| e.env.spaces())
-            .unwrap_or_else(|| {
-                panic!(
-                    "EnvironmentPlugin<{}> needs the Env resource first",
-                    std::any::type_name::<E>()
-                )
-            });
+        let spaces = app.world().get_resource::<Env<E>>().map(|e| e.env.spaces()).unwrap_or_else(|| {
+            panic!("EnvironmentPlugin<{}> needs the Env resource first", std::any::type_name::<E>())
+        });
         let n = app.world().resource::<Env<E>>().env.robots();
         let world = app.world_mut();
         world.insert_resource(Observations(Batch::zeros(n, spaces.observation_dims)));
@@ -182,9 +171,7 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
         app.add_systems(Update, observe_robots::<E>.in_set(FleetSystems::Observe))
             .add_systems(
                 Update,
-                teleoperate::<E>
-                    .in_set(FleetSystems::Intervene)
-                    .after(crate::core::perform_interventions),
+                teleoperate::<E>.in_set(FleetSystems::Intervene).after(crate::core::perform_interventions),
             )
             .add_systems(Update, advance_robots::<E>.in_set(StepSystems::Advance));
     }
@@ -201,8 +188,7 @@ pub fn observe_robots<E: Environment>(
     mut robots: Query<(&Robot, &mut RobotStatus)>,
 ) {
     for (robot, mut status) in &mut robots {
-        env.env
-            .observe(robot.index, observations.0.row_mut(robot.index));
+        env.env.observe(robot.index, observations.0.row_mut(robot.index));
         status.constraint = env.env.constraint(robot.index);
     }
 }
@@ -264,16 +250,12 @@ pub fn advance_robots<E: Environment>(
     for (robot, status) in &robots {
         let i = robot.index;
         env.observe(i, next.0.row_mut(i));
-        let mut outcome = StepOutcome {
-            moved: moving[i],
-            ..StepOutcome::default()
-        };
+        let mut outcome = StepOutcome { moved: moving[i], ..StepOutcome::default() };
         if outcome.moved {
             outcome.success = moved[i].success;
             outcome.reward = moved[i].reward;
             outcome.violated = env.constraint(i);
-            outcome.soft_reset =
-                !outcome.violated && (outcome.success || status.episode_step + 1 >= horizon);
+            outcome.soft_reset = !outcome.violated && (outcome.success || status.episode_step + 1 >= horizon);
         }
         outcome.hard_reset = status.reset_due;
         if outcome.soft_reset || outcome.hard_reset {

@@ -127,11 +127,7 @@ pub struct Batch {
 impl Batch {
     /// A `rows × cols` batch of zeros.
     pub fn zeros(rows: usize, cols: usize) -> Self {
-        Self {
-            rows,
-            cols,
-            data: vec![0.0; rows * cols],
-        }
+        Self { rows, cols, data: vec![0.0; rows * cols] }
     }
 
     /// Number of rows (robots).

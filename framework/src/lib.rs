@@ -14,20 +14,22 @@ pub mod rng;
 pub mod scene;
 mod sets;
 
-pub use agent::{Agent, AgentPlugin, AgentRes, LastTraining, TrainReport};
+pub use agent::{
+    Agent, AgentPlugin, AgentRes, CheckpointErrors, Checkpoints, LastTraining, TrainReport, TrainingTotals,
+};
 pub use allocation::{AllocationPlan, Allocator, Assignment, allocate_humans};
 pub use config::{FleetConfig, NonNegative, Probability};
 pub use core::{FleetPlugin, FleetSeed, conclude_step, perform_interventions};
 pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
 pub use environment::{
-    ActionSpace, Env, Environment, EnvironmentPlugin, EnvironmentSpaces, Moved, Spaces, Sup,
-    Supervisor, Transition,
+    ActionSpace, Env, Environment, EnvironmentPlugin, EnvironmentSpaces, Moved, Spaces, Sup, Supervisor,
+    Transition,
 };
 pub use error::FrameworkError;
 pub use fleet::{
-    AllocationMetrics, Batch, ExecutedActions, FleetClock, FleetIndex, Human, HumanStatus,
-    Intervention, InterventionKind, Mode, NextObservations, Observations, ProposedActions, Ranking,
-    Robot, RobotMetrics, RobotStatus, StepOutcome, StepOutcomes,
+    AllocationMetrics, Batch, ExecutedActions, FleetClock, FleetIndex, Human, HumanStatus, Intervention,
+    InterventionKind, Mode, NextObservations, Observations, ProposedActions, Ranking, Robot, RobotMetrics,
+    RobotStatus, StepOutcome, StepOutcomes,
 };
 pub use metrics::{FleetMetrics, StepRecord, TraceEnabled};
 pub use priority::{Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder};
@@ -37,7 +39,7 @@ pub use sets::{FleetSystems, ScoreSystems, StepSystems};
 pub mod prelude {
     pub use crate::{
         ActionSpace, Agent, AgentPlugin, Batch, Env, Environment, EnvironmentPlugin, FleetConfig,
-        FleetPlugin, FleetSystems, Moved, PriorityContext, PriorityFunction, PriorityPlugin,
-        RankBuilder, RobotMetrics, Spaces, Supervisor, Transition, rng::FleetRng,
+        FleetPlugin, FleetSystems, Moved, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder,
+        RobotMetrics, Spaces, Supervisor, Transition, rng::FleetRng,
     };
 }

@@ -32,8 +32,7 @@ impl FleetMetrics {
 
     /// Return on human effort: successes per hundred human timesteps; `None` before any help.
     pub fn rohe(&self) -> Option<f64> {
-        (self.human_actions > 0)
-            .then(|| self.successes as f64 / (self.human_actions as f64 / 100.0))
+        (self.human_actions > 0).then(|| self.successes as f64 / (self.human_actions as f64 / 100.0))
     }
 
     /// Appends the `metrics.csv` row for timestep `t` (with a newline).
@@ -134,13 +133,9 @@ fn trace_line(t: u64, rank: &[usize], s: &TraceScratch) -> String {
         o.push('"');
     });
     out.push_str("],\"constraint\":[");
-    join(&mut out, s.constraint.iter(), |o, c| {
-        o.push_str(if *c { "true" } else { "false" })
-    });
+    join(&mut out, s.constraint.iter(), |o, c| o.push_str(if *c { "true" } else { "false" }));
     out.push_str("],\"success\":[");
-    join(&mut out, s.success.iter(), |o, c| {
-        o.push_str(if *c { "true" } else { "false" })
-    });
+    join(&mut out, s.success.iter(), |o, c| o.push_str(if *c { "true" } else { "false" }));
     out.push_str("]}");
     out
 }
@@ -160,11 +155,7 @@ mod tests {
 
     #[test]
     fn rohe_is_successes_per_hundred_human_steps() {
-        let mut m = FleetMetrics {
-            successes: 3,
-            human_actions: 0,
-            ..Default::default()
-        };
+        let mut m = FleetMetrics { successes: 3, human_actions: 0, ..Default::default() };
         assert_eq!(m.rohe(), None);
         m.human_actions = 50;
         assert_eq!(m.rohe(), Some(6.0));
@@ -173,19 +164,10 @@ mod tests {
     #[test]
     fn csv_rows_leave_rohe_empty_before_any_help() {
         let mut out = String::new();
-        let m = FleetMetrics {
-            successes: 2,
-            reward: 2.0,
-            ..Default::default()
-        };
+        let m = FleetMetrics { successes: 2, reward: 2.0, ..Default::default() };
         m.write_csv_row(7, &mut out);
         assert_eq!(out, "7,2,0,0,0,0,0,2,\n");
-        let m = FleetMetrics {
-            successes: 1,
-            human_actions: 200,
-            reward: 1.5,
-            ..Default::default()
-        };
+        let m = FleetMetrics { successes: 1, human_actions: 200, reward: 1.5, ..Default::default() };
         out.clear();
         m.write_csv_row(8, &mut out);
         assert_eq!(out, "8,1,0,0,0,200,0,1.5,0.5\n");

@@ -54,9 +54,7 @@ impl RankBuilder {
     /// Writes the robots, highest key first, into `ranking`.
     pub fn finish(&mut self, ranking: &mut Vec<usize>) {
         self.entries.sort_unstable_by(|a, b| {
-            b.0.partial_cmp(&a.0)
-                .unwrap_or(std::cmp::Ordering::Equal)
-                .then(b.1.cmp(&a.1))
+            b.0.partial_cmp(&a.0).unwrap_or(std::cmp::Ordering::Equal).then(b.1.cmp(&a.1))
         });
         ranking.clear();
         ranking.extend(self.entries.iter().map(|e| e.2));
@@ -80,9 +78,7 @@ pub struct PriorityPlugin<P: PriorityFunction> {
 impl<P: PriorityFunction> PriorityPlugin<P> {
     /// A plugin that installs `function`.
     pub fn new(function: P) -> Self {
-        Self {
-            function: std::sync::Mutex::new(Some(function)),
-        }
+        Self { function: std::sync::Mutex::new(Some(function)) }
     }
 }
 
@@ -95,11 +91,8 @@ impl<P: PriorityFunction> Plugin for PriorityPlugin<P> {
             .take()
             .expect("invariant: a PriorityPlugin is built once");
         let seed = app.world().resource::<crate::FleetSeed>().0;
-        app.insert_resource(Priority {
-            function,
-            rng: crate::rng::stream(seed, "priority"),
-        })
-        .add_systems(Update, rank_robots::<P>.in_set(ScoreSystems::Rank));
+        app.insert_resource(Priority { function, rng: crate::rng::stream(seed, "priority") })
+            .add_systems(Update, rank_robots::<P>.in_set(ScoreSystems::Rank));
     }
 }
 
@@ -118,12 +111,8 @@ pub fn rank_robots<P: PriorityFunction>(
     for (robot, status) in &robots {
         human_of[robot.index] = status.human;
     }
-    let context = PriorityContext {
-        t: clock.t,
-        metrics: &metrics.0,
-        human_of: &human_of,
-        humans: config.humans,
-    };
+    let context =
+        PriorityContext { t: clock.t, metrics: &metrics.0, human_of: &human_of, humans: config.humans };
     let Priority { function, rng } = &mut *priority;
     ranking.0.clear();
     function.rank(&context, rng, &mut ranking.0);
@@ -159,9 +148,6 @@ mod tests {
             b.finish(&mut out);
             firsts.insert(out[0]);
         }
-        assert!(
-            firsts.len() > 1,
-            "every seed put the same robot first: {firsts:?}"
-        );
+        assert!(firsts.len() > 1, "every seed put the same robot first: {firsts:?}");
     }
 }

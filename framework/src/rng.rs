@@ -17,9 +17,7 @@ pub fn stream(seed: u64, purpose: &str) -> FleetRng {
 }
 
 fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3))
 }
 
 #[cfg(test)]
@@ -29,22 +27,11 @@ mod tests {
 
     #[test]
     fn streams_are_reproducible_and_distinct() {
-        let a: Vec<u32> = (0..4)
-            .map(|_| 0)
-            .scan(stream(7, "env"), |r, _: u32| Some(r.random()))
-            .collect();
-        let b: Vec<u32> = (0..4)
-            .map(|_| 0)
-            .scan(stream(7, "env"), |r, _: u32| Some(r.random()))
-            .collect();
-        let c: Vec<u32> = (0..4)
-            .map(|_| 0)
-            .scan(stream(7, "priority"), |r, _: u32| Some(r.random()))
-            .collect();
-        let d: Vec<u32> = (0..4)
-            .map(|_| 0)
-            .scan(stream(8, "env"), |r, _: u32| Some(r.random()))
-            .collect();
+        let a: Vec<u32> = (0..4).map(|_| 0).scan(stream(7, "env"), |r, _: u32| Some(r.random())).collect();
+        let b: Vec<u32> = (0..4).map(|_| 0).scan(stream(7, "env"), |r, _: u32| Some(r.random())).collect();
+        let c: Vec<u32> =
+            (0..4).map(|_| 0).scan(stream(7, "priority"), |r, _: u32| Some(r.random())).collect();
+        let d: Vec<u32> = (0..4).map(|_| 0).scan(stream(8, "env"), |r, _: u32| Some(r.random())).collect();
         assert_eq!(a, b);
         assert_ne!(a, c);
         assert_ne!(a, d);

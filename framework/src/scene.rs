@@ -61,35 +61,21 @@ impl fmt::Display for SceneError {
             SceneError::Read { path, reason } => {
                 write!(f, "cannot read scene {}: {reason}", path.display())
             }
-            SceneError::Parse {
-                path,
-                line,
-                column,
-                field,
-                message,
-            } => {
+            SceneError::Parse { path, line, column, field, message } => {
                 write!(f, "{}:{line}:{column}: ", path.display())?;
                 if !field.is_empty() {
                     write!(f, "field `{field}`: ")?;
                 }
                 write!(f, "{message}")
             }
-            SceneError::Override {
-                assignment,
-                field,
-                message,
-            } => {
+            SceneError::Override { assignment, field, message } => {
                 write!(f, "--set {assignment}: ")?;
                 if !field.is_empty() {
                     write!(f, "field `{field}`: ")?;
                 }
                 write!(f, "{message}")
             }
-            SceneError::Invalid {
-                path,
-                field,
-                message,
-            } => {
+            SceneError::Invalid { path, field, message } => {
                 write!(f, "{}: field `{field}`: {message}", path.display())
             }
         }
@@ -99,14 +85,9 @@ impl fmt::Display for SceneError {
 impl std::error::Error for SceneError {}
 
 /// Reads and parses the scene at `path`, then applies `overrides` (`PATH=VALUE` each).
-pub fn load<S: DeserializeOwned + Serialize>(
-    path: &Path,
-    overrides: &[String],
-) -> Result<S, SceneError> {
-    let text = std::fs::read_to_string(path).map_err(|e| SceneError::Read {
-        path: path.to_owned(),
-        reason: e.to_string(),
-    })?;
+pub fn load<S: DeserializeOwned + Serialize>(path: &Path, overrides: &[String]) -> Result<S, SceneError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| SceneError::Read { path: path.to_owned(), reason: e.to_string() })?;
     let scene = parse(path, &text)?;
     apply_overrides(scene, overrides)
 }
@@ -126,16 +107,14 @@ pub fn parse<S: DeserializeOwned>(path: &Path, text: &str) -> Result<S, SceneErr
         let code = e.into_inner();
         spanned(de.span_error(code), field)
     })?;
-    de.end()
-        .map_err(|code| spanned(de.span_error(code), String::new()))?;
+    de.end().map_err(|code| spanned(de.span_error(code), String::new()))?;
     Ok(value)
 }
 
 /// Writes a scene as RON that [`parse`] reads back to the same value.
 pub fn to_ron<S: Serialize>(scene: &S) -> String {
     let config = ron::ser::PrettyConfig::new().struct_names(true);
-    let mut text =
-        ron::ser::to_string_pretty(scene, config).expect("invariant: scenes serialize to RON");
+    let mut text = ron::ser::to_string_pretty(scene, config).expect("invariant: scenes serialize to RON");
     text.push('\n');
     text
 }
@@ -149,8 +128,7 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
     if overrides.is_empty() {
         return Ok(scene);
     }
-    let mut tree =
-        serde_json::to_value(&scene).expect("invariant: scenes serialize to a value tree");
+    let mut tree = serde_json::to_value(&scene).expect("invariant: scenes serialize to a value tree");
     let mut paths = Vec::with_capacity(overrides.len());
     for assignment in overrides {
         let error = |field: &str, message: String| SceneError::Override {
@@ -179,12 +157,8 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
                 || p.starts_with(&format!("{field}."))
                 || field.starts_with(&format!("{p}."))
         };
-        let mut blamed: Vec<&str> = overrides
-            .iter()
-            .zip(&paths)
-            .filter(|(_, p)| related(p))
-            .map(|(o, _)| o.as_str())
-            .collect();
+        let mut blamed: Vec<&str> =
+            overrides.iter().zip(&paths).filter(|(_, p)| related(p)).map(|(o, _)| o.as_str()).collect();
         if blamed.is_empty() {
             blamed = overrides.iter().map(String::as_str).collect();
         }
@@ -202,10 +176,7 @@ fn field_path(path: &serde_path_to_error::Path) -> String {
     if p == "." {
         return String::new();
     }
-    p.split('.')
-        .filter(|s| !s.starts_with(|c: char| c.is_ascii_uppercase()))
-        .collect::<Vec<_>>()
-        .join(".")
+    p.split('.').filter(|s| !s.starts_with(|c: char| c.is_ascii_uppercase())).collect::<Vec<_>>().join(".")
 }
 
 /// Finds the value at a dotted path. Enum variants are stepped through, so `environment.map`
@@ -226,30 +197,17 @@ fn locate<'a>(tree: &'a mut Value, path: &str) -> Result<&'a mut Value, String> 
     Ok(node)
 }
 
-fn step_into<'a>(
-    node: &'a mut Value,
-    segment: &str,
-    walked: &str,
-) -> Result<&'a mut Value, String> {
-    let here = if walked.is_empty() {
-        "the scene".to_owned()
-    } else {
-        format!("`{walked}`")
-    };
+fn step_into<'a>(node: &'a mut Value, segment: &str, walked: &str) -> Result<&'a mut Value, String> {
+    let here = if walked.is_empty() { "the scene".to_owned() } else { format!("`{walked}`") };
     // An externally tagged enum variant: one key, named like a type, not the segment itself.
     let is_variant = |v: &Value| {
         v.as_object().is_some_and(|m| {
-            m.len() == 1
-                && m.keys()
-                    .all(|k| k != segment && k.starts_with(|c: char| c.is_ascii_uppercase()))
+            m.len() == 1 && m.keys().all(|k| k != segment && k.starts_with(|c: char| c.is_ascii_uppercase()))
         })
     };
     let mut node = node;
     while is_variant(node) {
-        node = node
-            .as_object_mut()
-            .and_then(|m| m.values_mut().next())
-            .expect("checked: one entry");
+        node = node.as_object_mut().and_then(|m| m.values_mut().next()).expect("checked: one entry");
     }
     match node {
         Value::Object(map) => {
@@ -257,24 +215,17 @@ fn step_into<'a>(
                 Ok(map.get_mut(segment).expect("checked: key exists"))
             } else {
                 let known: Vec<&str> = map.keys().map(String::as_str).collect();
-                Err(format!(
-                    "{here} has no field `{segment}`; its fields are: {}",
-                    known.join(", ")
-                ))
+                Err(format!("{here} has no field `{segment}`; its fields are: {}", known.join(", ")))
             }
         }
         Value::Array(items) => {
             let len = items.len();
-            let k: usize = segment.parse().map_err(|_| {
-                format!("{here} is a list: index it with a number, not `{segment}`")
-            })?;
-            items
-                .get_mut(k)
-                .ok_or_else(|| format!("index {k} is out of range: {here} has {len} items"))
+            let k: usize = segment
+                .parse()
+                .map_err(|_| format!("{here} is a list: index it with a number, not `{segment}`"))?;
+            items.get_mut(k).ok_or_else(|| format!("index {k} is out of range: {here} has {len} items"))
         }
-        _ => Err(format!(
-            "{here} is a single value and has no field `{segment}`"
-        )),
+        _ => Err(format!("{here} is a single value and has no field `{segment}`")),
     }
 }
 
@@ -295,14 +246,8 @@ fn parse_value(raw: &str) -> Result<Value, String> {
         let name = &raw[..open];
         if is_ident(name) && name != "Some" && raw.ends_with(')') {
             let inner = &raw[open + 1..raw.len() - 1];
-            let inner = if inner.trim().is_empty() {
-                Value::Null
-            } else {
-                parse_value(inner.trim())?
-            };
-            return Ok(Value::Object(
-                [(name.to_owned(), inner)].into_iter().collect(),
-            ));
+            let inner = if inner.trim().is_empty() { Value::Null } else { parse_value(inner.trim())? };
+            return Ok(Value::Object([(name.to_owned(), inner)].into_iter().collect()));
         }
     }
     let value: ron::Value =
@@ -317,12 +262,7 @@ fn ron_to_json(value: ron::Value) -> Result<Value, String> {
         ron::Value::String(s) => Value::String(s),
         ron::Value::Unit | ron::Value::Option(None) => Value::Null,
         ron::Value::Option(Some(v)) => ron_to_json(*v)?,
-        ron::Value::Seq(items) => Value::Array(
-            items
-                .into_iter()
-                .map(ron_to_json)
-                .collect::<Result<_, _>>()?,
-        ),
+        ron::Value::Seq(items) => Value::Array(items.into_iter().map(ron_to_json).collect::<Result<_, _>>()?),
         ron::Value::Map(map) => {
             let mut out = serde_json::Map::new();
             for (k, v) in map {
@@ -477,9 +417,7 @@ mod tests {
     #[test]
     fn a_typo_names_file_line_column_and_field() {
         let bad = TEXT.replace("gain", "gian");
-        let err = parse::<Demo>(Path::new("demo.ron"), &bad)
-            .expect_err("typo")
-            .to_string();
+        let err = parse::<Demo>(Path::new("demo.ron"), &bad).expect_err("typo").to_string();
         assert!(err.starts_with("demo.ron:4:"), "{err}");
         assert!(err.contains("gian"), "{err}");
     }
@@ -488,12 +426,7 @@ mod tests {
     fn a_bad_value_names_its_field_and_line() {
         let bad = TEXT.replace("humans: 2", "humans: 20");
         match parse::<Demo>(Path::new("demo.ron"), &bad).expect_err("too many humans") {
-            SceneError::Parse {
-                line,
-                field,
-                message,
-                ..
-            } => {
+            SceneError::Parse { line, field, message, .. } => {
                 assert_eq!(line, 3);
                 assert_eq!(field, "fleet");
                 assert!(message.contains("must not exceed"), "{message}");
@@ -501,13 +434,8 @@ mod tests {
             other => panic!("{other:?}"),
         }
         let bad = TEXT.replace("seed: 1", "seed: \"one\"");
-        let err = parse::<Demo>(Path::new("demo.ron"), &bad)
-            .expect_err("wrong type")
-            .to_string();
-        assert!(
-            err.starts_with("demo.ron:2:") && err.contains("seed"),
-            "{err}"
-        );
+        let err = parse::<Demo>(Path::new("demo.ron"), &bad).expect_err("wrong type").to_string();
+        assert!(err.starts_with("demo.ron:2:") && err.contains("seed"), "{err}");
     }
 
     #[test]
@@ -527,16 +455,11 @@ mod tests {
 
     #[test]
     fn overrides_set_fields_through_variants_and_lists() {
-        let set = |s: &[&str]| {
-            apply_overrides(demo(), &s.iter().map(|s| s.to_string()).collect::<Vec<_>>())
-        };
+        let set = |s: &[&str]| apply_overrides(demo(), &s.iter().map(|s| s.to_string()).collect::<Vec<_>>());
         let d = set(&["fleet.humans=1", "kind.gain=2", "weights.1=7.5", "seed=9"]).expect("valid");
         assert_eq!((d.fleet.humans, d.seed, d.weights[1]), (1, 9, 7.5));
         assert_eq!(d.kind, Kind::Tuned(Tuned { gain: 2.0 }));
-        assert_eq!(
-            set(&["kind=Plain"]).expect("unit variant").kind,
-            Kind::Plain
-        );
+        assert_eq!(set(&["kind=Plain"]).expect("unit variant").kind, Kind::Plain);
         assert_eq!(
             set(&["kind=Tuned((gain: 3.0))"]).expect("variant").kind,
             Kind::Tuned(Tuned { gain: 3.0 })
@@ -547,17 +470,9 @@ mod tests {
     fn bad_overrides_are_rejected_with_the_field() {
         let set = |s: &str| apply_overrides(demo(), &[s.to_string()]).expect_err(s);
         let msg = |s: &str| set(s).to_string();
-        assert!(
-            msg("fleet.humanz=1").contains("has no field `humanz`"),
-            "{}",
-            msg("fleet.humanz=1")
-        );
+        assert!(msg("fleet.humanz=1").contains("has no field `humanz`"), "{}", msg("fleet.humanz=1"));
         assert!(msg("fleet.humans=11").contains("must not exceed"));
-        assert!(
-            msg("fleet.humans=x").contains("fleet"),
-            "{}",
-            msg("fleet.humans=x")
-        );
+        assert!(msg("fleet.humans=x").contains("fleet"), "{}", msg("fleet.humans=x"));
         assert!(msg("weights.5=1").contains("out of range"));
         assert!(msg("fleet").contains("PATH=VALUE"));
         assert!(msg("seed=").contains("empty"));

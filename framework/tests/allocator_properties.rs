@@ -17,48 +17,34 @@ struct State {
 fn state() -> impl Strategy<Value = State> {
     (1usize..40, 0.0f64..=1.0, 1u32..6).prop_flat_map(|(robots, share, min_teleop)| {
         let humans = ((robots as f64) * share).round() as usize;
-        let ranking = proptest::sample::subsequence((0..robots).collect::<Vec<_>>(), 0..=robots)
-            .prop_shuffle();
+        let ranking =
+            proptest::sample::subsequence((0..robots).collect::<Vec<_>>(), 0..=robots).prop_shuffle();
         let current = (
-            proptest::sample::subsequence((0..robots).collect::<Vec<_>>(), 0..=humans)
-                .prop_shuffle(),
+            proptest::sample::subsequence((0..robots).collect::<Vec<_>>(), 0..=humans).prop_shuffle(),
             proptest::collection::vec((any::<bool>(), 0u32..8, any::<bool>()), humans),
             proptest::sample::subsequence((0..humans).collect::<Vec<_>>(), humans).prop_shuffle(),
         );
-        (
-            Just(robots),
-            Just(humans),
-            Just(min_teleop),
-            ranking,
-            current,
+        (Just(robots), Just(humans), Just(min_teleop), ranking, current).prop_map(
+            |(robots, humans, min_teleop, ranking, (assigned_robots, details, human_order))| {
+                let assignments = assigned_robots
+                    .iter()
+                    .zip(&human_order)
+                    .zip(&details)
+                    .map(|((&robot, &human), &(reset, elapsed, c))| Assignment {
+                        human,
+                        robot,
+                        started_as: if reset {
+                            InterventionKind::HardReset
+                        } else {
+                            InterventionKind::Teleop
+                        },
+                        elapsed,
+                        robot_in_constraint: c,
+                    })
+                    .collect();
+                State { robots, humans, min_teleop, ranking, assignments }
+            },
         )
-            .prop_map(
-                |(robots, humans, min_teleop, ranking, (assigned_robots, details, human_order))| {
-                    let assignments = assigned_robots
-                        .iter()
-                        .zip(&human_order)
-                        .zip(&details)
-                        .map(|((&robot, &human), &(reset, elapsed, c))| Assignment {
-                            human,
-                            robot,
-                            started_as: if reset {
-                                InterventionKind::HardReset
-                            } else {
-                                InterventionKind::Teleop
-                            },
-                            elapsed,
-                            robot_in_constraint: c,
-                        })
-                        .collect();
-                    State {
-                        robots,
-                        humans,
-                        min_teleop,
-                        ranking,
-                        assignments,
-                    }
-                },
-            )
     })
 }
 

@@ -19,13 +19,7 @@ struct Scripted {
 
 impl Environment for Scripted {
     fn spaces(&self) -> Spaces {
-        Spaces {
-            observation_dims: 1,
-            action: ActionSpace::Continuous {
-                low: vec![-1.0],
-                high: vec![1.0],
-            },
-        }
+        Spaces { observation_dims: 1, action: ActionSpace::Continuous { low: vec![-1.0], high: vec![1.0] } }
     }
     fn robots(&self) -> usize {
         self.robots
@@ -39,13 +33,7 @@ impl Environment for Scripted {
     fn constraint(&self, i: usize) -> bool {
         self.in_constraint[i]
     }
-    fn step(
-        &mut self,
-        _actions: &Batch,
-        moving: &[bool],
-        _rng: &mut FleetRng,
-        _moved: &mut [Moved],
-    ) {
+    fn step(&mut self, _actions: &Batch, moving: &[bool], _rng: &mut FleetRng, _moved: &mut [Moved]) {
         for &(i, t) in &self.violations {
             if t == self.t && moving[i] {
                 self.in_constraint[i] = true;
@@ -95,37 +83,18 @@ fn app(
     violations: &[(usize, u64)],
     ranks: &[(u64, &[usize])],
 ) -> App {
-    let config = FleetConfig {
-        robots,
-        humans,
-        min_teleop,
-        hard_reset,
-        steps: 100,
-    };
+    let config = FleetConfig { robots, humans, min_teleop, hard_reset, steps: 100 };
     let mut app = App::new();
-    app.add_plugins(FleetPlugin {
-        strict_ambiguity: true,
-        ..FleetPlugin::new(config, 1)
-    });
-    let env = Scripted {
-        robots,
-        violations: violations.to_vec(),
-        in_constraint: vec![false; robots],
-        t: 0,
-    };
-    app.insert_resource(Env {
-        env,
-        rng: fleet_framework::rng::stream(1, "environment"),
-    })
-    .insert_resource(Sup::<Scripted> {
-        supervisor: Box::new(Zero),
-        rng: fleet_framework::rng::stream(1, "supervisor"),
-    })
-    .add_plugins(EnvironmentPlugin::<Scripted>::default())
-    .add_plugins(AgentPlugin::new(Still))
-    .add_plugins(PriorityPlugin::new(Script(
-        ranks.iter().map(|(t, r)| (*t, r.to_vec())).collect(),
-    )));
+    app.add_plugins(FleetPlugin { strict_ambiguity: true, ..FleetPlugin::new(config, 1) });
+    let env = Scripted { robots, violations: violations.to_vec(), in_constraint: vec![false; robots], t: 0 };
+    app.insert_resource(Env { env, rng: fleet_framework::rng::stream(1, "environment") })
+        .insert_resource(Sup::<Scripted> {
+            supervisor: Box::new(Zero),
+            rng: fleet_framework::rng::stream(1, "supervisor"),
+        })
+        .add_plugins(EnvironmentPlugin::<Scripted>::default())
+        .add_plugins(AgentPlugin::new(Still))
+        .add_plugins(PriorityPlugin::new(Script(ranks.iter().map(|(t, r)| (*t, r.to_vec())).collect())));
     app.finish();
     app.cleanup();
     app
@@ -137,10 +106,7 @@ fn follow(app: &mut App, i: usize, steps: u64) -> Vec<(Option<usize>, Mode)> {
         .map(|_| {
             app.update();
             let mut q = app.world_mut().query::<(&Robot, &RobotStatus)>();
-            let (_, s) = q
-                .iter(app.world())
-                .find(|(r, _)| r.index == i)
-                .expect("robot");
+            let (_, s) = q.iter(app.world()).find(|(r, _)| r.index == i).expect("robot");
             (s.human, s.mode)
         })
         .collect()
@@ -169,16 +135,7 @@ fn a_violation_during_teleop_turns_into_a_reset_by_the_same_human_then_teleop_un
         ]
     );
     let m = a.world().resource::<FleetMetrics>();
-    assert_eq!(
-        (
-            m.violations,
-            m.hard_resets,
-            m.human_actions,
-            m.switches,
-            m.idle_time
-        ),
-        (1, 1, 6, 2, 0)
-    );
+    assert_eq!((m.violations, m.hard_resets, m.human_actions, m.switches, m.idle_time), (1, 1, 6, 2, 0));
 }
 
 #[test]
@@ -187,17 +144,7 @@ fn a_reset_after_a_short_teleop_holds_the_human_for_t_r_only_once_t_t_is_done() 
     let mut a = app(2, 1, 2, 3, &[(0, 1)], &[(0, &[0])]);
     let got = follow(&mut a, 0, 6);
     let h = Some(0);
-    assert_eq!(
-        got,
-        vec![
-            (h, Teleop),
-            (h, Teleop),
-            (h, Reset),
-            (h, Reset),
-            (h, Reset),
-            (None, Robot)
-        ]
-    );
+    assert_eq!(got, vec![(h, Teleop), (h, Teleop), (h, Reset), (h, Reset), (h, Reset), (None, Robot)]);
 }
 
 #[test]
@@ -207,17 +154,7 @@ fn an_assignment_that_starts_with_a_reset_ignores_t_t() {
     let mut a = app(2, 1, 10, 2, &[(1, 0)], &[(2, &[1])]);
     let got = follow(&mut a, 1, 6);
     let h = Some(0);
-    assert_eq!(
-        got,
-        vec![
-            (None, Robot),
-            (None, Idle),
-            (h, Reset),
-            (h, Reset),
-            (None, Robot),
-            (None, Robot)
-        ]
-    );
+    assert_eq!(got, vec![(None, Robot), (None, Idle), (h, Reset), (h, Reset), (None, Robot), (None, Robot)]);
     let m = a.world().resource::<FleetMetrics>();
     assert_eq!((m.idle_time, m.hard_resets), (1, 1));
 }
@@ -228,35 +165,16 @@ fn a_robot_ranked_high_step_after_step_keeps_its_human() {
     let mut a = app(3, 1, 1, 1, &[], &ranks);
     let got = follow(&mut a, 2, 8);
     assert!(got.iter().all(|g| *g == (Some(0), Teleop)), "{got:?}");
-    assert_eq!(
-        a.world().resource::<FleetMetrics>().switches,
-        1,
-        "one assignment, no switch"
-    );
+    assert_eq!(a.world().resource::<FleetMetrics>().switches, 1, "one assignment, no switch");
 }
 
 #[test]
 fn a_human_whose_hold_ends_goes_to_the_new_top_robot() {
     // t_T = 2: robot 0 teleop at 0, 1; at 2 robot 1 ranks first and gets the human; robot 0,
     // ranked second with one human, loses it.
-    let mut a = app(
-        3,
-        1,
-        2,
-        1,
-        &[],
-        &[(0, &[0]), (1, &[0]), (2, &[1, 0]), (3, &[1, 0])],
-    );
+    let mut a = app(3, 1, 2, 1, &[], &[(0, &[0]), (1, &[0]), (2, &[1, 0]), (3, &[1, 0])]);
     let r0 = follow(&mut a, 0, 4);
-    assert_eq!(
-        r0,
-        vec![
-            (Some(0), Teleop),
-            (Some(0), Teleop),
-            (None, Robot),
-            (None, Robot)
-        ]
-    );
+    assert_eq!(r0, vec![(Some(0), Teleop), (Some(0), Teleop), (None, Robot), (None, Robot)]);
 }
 
 #[test]

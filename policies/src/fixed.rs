@@ -44,18 +44,8 @@ pub struct ExpertAgent {
 
 impl ExpertAgent {
     /// An agent following `expert` in `space`, drawing its noise from `rng`.
-    pub fn new(
-        expert: ExpertFn,
-        space: ActionSpace,
-        config: ExpertAgentConfig,
-        rng: FleetRng,
-    ) -> Self {
-        Self {
-            expert,
-            space,
-            config,
-            rng,
-        }
+    pub fn new(expert: ExpertFn, space: ActionSpace, config: ExpertAgentConfig, rng: FleetRng) -> Self {
+        Self { expert, space, config, rng }
     }
 }
 
@@ -93,10 +83,7 @@ mod tests {
             out[0] = obs[0] * 0.5;
             out[1] = -obs[1];
         });
-        let space = ActionSpace::Continuous {
-            low: vec![-1.0, -1.0],
-            high: vec![1.0, 1.0],
-        };
+        let space = ActionSpace::Continuous { low: vec![-1.0, -1.0], high: vec![1.0, 1.0] };
         let config = ExpertAgentConfig {
             noise: NonNegative::try_from(noise).expect("valid"),
             uncertainty: NonNegative::try_from(0.3).expect("valid"),
@@ -107,8 +94,7 @@ mod tests {
 
     fn observations() -> Batch {
         let mut obs = Batch::zeros(3, 2);
-        obs.as_mut_slice()
-            .copy_from_slice(&[1.0, 0.5, -0.4, 4.0, 0.2, -0.1]);
+        obs.as_mut_slice().copy_from_slice(&[1.0, 0.5, -0.4, 4.0, 0.2, -0.1]);
         obs
     }
 
@@ -128,10 +114,6 @@ mod tests {
         assert!(actions.as_slice().iter().all(|v| (-1.0..=1.0).contains(v)));
         let mut metrics = vec![RobotMetrics::default(); 3];
         a.estimate(&observations(), &actions, &mut metrics);
-        assert!(
-            metrics
-                .iter()
-                .all(|m| (m.uncertainty, m.risk) == (0.3, 0.7))
-        );
+        assert!(metrics.iter().all(|m| (m.uncertainty, m.risk) == (0.3, 0.7)));
     }
 }

@@ -1,3 +1,14 @@
 #![doc = include_str!("../README.md")]
 
+mod error;
 pub mod fixed;
+mod learned;
+mod memory;
+mod mlp;
+mod normalize;
+
+pub use error::PolicyError;
+pub use learned::{CriticConfig, LearnedAgent, LearnedAgentConfig, PretrainingConfig};
+pub use memory::{Demonstrations, Sample, Transitions};
+pub use mlp::{BatchedMlp, Head};
+pub use normalize::Normalizer;

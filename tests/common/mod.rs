@@ -50,9 +50,7 @@ pub fn read_metrics(path: &Path) -> Vec<Vec<String>> {
         lines.next(),
         Some("t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe")
     );
-    lines
-        .map(|l| l.split(',').map(str::to_owned).collect())
-        .collect()
+    lines.map(|l| l.split(',').map(str::to_owned).collect()).collect()
 }
 
 /// Checks every rule on the trace, and that the metrics are what the trace implies.
@@ -66,24 +64,13 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
     let mut previous_human = vec![-1i64; n];
     let mut previous_constraint: Option<Vec<bool>> = None;
     let mut previous_mode: Vec<String> = vec!["robot".into(); n];
-    let [
-        mut successes,
-        mut hard_resets,
-        mut violations,
-        mut idle,
-        mut human_actions,
-        mut switches,
-    ] = [0u64; 6];
+    let [mut successes, mut hard_resets, mut violations, mut idle, mut human_actions, mut switches] =
+        [0u64; 6];
 
     for (k, step) in trace.iter().enumerate() {
         let t = step.t;
         assert_eq!(t, k as u64, "steps are consecutive from 0");
-        for v in [
-            step.human_of.len(),
-            step.mode.len(),
-            step.constraint.len(),
-            step.success.len(),
-        ] {
+        for v in [step.human_of.len(), step.mode.len(), step.constraint.len(), step.success.len()] {
             assert_eq!(v, n, "t={t}: one entry per robot");
         }
         let ctx = |what: &str| format!("t={t}: {what}\n  step: {step:?}");
@@ -96,18 +83,14 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
                     assert!(
                         reset_finished[i],
                         "{}",
-                        ctx(&format!(
-                            "robot {i} left a constraint state without a hard reset"
-                        ))
+                        ctx(&format!("robot {i} left a constraint state without a hard reset"))
                     );
                 }
                 if !prev[i] && step.constraint[i] {
                     assert!(
                         matches!(previous_mode[i].as_str(), "robot" | "teleop"),
                         "{}",
-                        ctx(&format!(
-                            "robot {i} entered a constraint state without moving"
-                        ))
+                        ctx(&format!("robot {i} entered a constraint state without moving"))
                     );
                     violations += 1;
                 }
@@ -115,9 +98,7 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
                     assert!(
                         !step.constraint[i],
                         "{}",
-                        ctx(&format!(
-                            "robot {i} is still in a constraint state after its reset"
-                        ))
+                        ctx(&format!("robot {i} is still in a constraint state after its reset"))
                     );
                 }
             }
@@ -129,16 +110,8 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
         for (i, &h) in step.human_of.iter().enumerate() {
             if h >= 0 {
                 let h = h as usize;
-                assert!(
-                    h < rules.humans,
-                    "{}",
-                    ctx(&format!("human {h} does not exist"))
-                );
-                assert!(
-                    robot_of[h].is_none(),
-                    "{}",
-                    ctx(&format!("human {h} helps two robots"))
-                );
+                assert!(h < rules.humans, "{}", ctx(&format!("human {h} does not exist")));
+                assert!(robot_of[h].is_none(), "{}", ctx(&format!("human {h} helps two robots")));
                 robot_of[h] = Some(i);
             } else {
                 assert_eq!(h, -1, "{}", ctx("no human is written -1"));
@@ -153,12 +126,7 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
                 (false, true) => "idle",
                 (false, false) => "robot",
             };
-            assert_eq!(
-                step.mode[i],
-                expected,
-                "{}",
-                ctx(&format!("mode of robot {i}"))
-            );
+            assert_eq!(step.mode[i], expected, "{}", ctx(&format!("mode of robot {i}")));
         }
 
         // Held robots keep their human.
@@ -172,10 +140,7 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
                         step.human_of[i],
                         a.human,
                         "{}",
-                        ctx(&format!(
-                            "robot {i} is held and must keep human {}",
-                            a.human
-                        ))
+                        ctx(&format!("robot {i} is held and must keep human {}", a.human))
                     );
                 }
             }
@@ -190,13 +155,7 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
             seen[r] = true;
         }
         let free = rules.humans - held_count;
-        let served: Vec<usize> = step
-            .rank
-            .iter()
-            .copied()
-            .filter(|&r| !held[r])
-            .take(free)
-            .collect();
+        let served: Vec<usize> = step.rank.iter().copied().filter(|&r| !held[r]).take(free).collect();
         let mut should_have = held.clone();
         for &r in &served {
             should_have[r] = true;
@@ -227,11 +186,7 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
             if h < 0 {
                 current[i] = None;
             } else if current[i].is_none_or(|a| a.human != h) {
-                current[i] = Some(Assignment {
-                    human: h,
-                    start: t,
-                    started_with_reset: step.constraint[i],
-                });
+                current[i] = Some(Assignment { human: h, start: t, started_with_reset: step.constraint[i] });
             }
             match step.mode[i].as_str() {
                 "reset" => {
@@ -243,12 +198,7 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
                     }
                 }
                 "idle" => {
-                    assert_eq!(
-                        reset_steps[i],
-                        0,
-                        "{}",
-                        ctx(&format!("robot {i} left mid-reset"))
-                    );
+                    assert_eq!(reset_steps[i], 0, "{}", ctx(&format!("robot {i} left mid-reset")));
                     idle += 1;
                 }
                 _ => {}
@@ -271,9 +221,7 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
         // constraint flags, so they are compared one row late.
         let row = &metrics[k];
         let num = |j: usize| {
-            row[j]
-                .parse::<u64>()
-                .unwrap_or_else(|_| panic!("t={t}: column {j} is an integer: {row:?}"))
+            row[j].parse::<u64>().unwrap_or_else(|_| panic!("t={t}: column {j} is an integer: {row:?}"))
         };
         assert_eq!(num(0), t);
         assert_eq!(num(1), successes, "t={t}: successes");
@@ -291,22 +239,12 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
         } else {
             let rohe: f64 = row[8].parse().expect("rohe");
             let expected = successes as f64 / (human_actions as f64 / 100.0);
-            assert!(
-                (rohe - expected).abs() <= 1e-9 * expected.max(1.0),
-                "t={t}: rohe {rohe} vs {expected}"
-            );
+            assert!((rohe - expected).abs() <= 1e-9 * expected.max(1.0), "t={t}: rohe {rohe} vs {expected}");
         }
         if k > 0 {
             let prev_violations: u64 = metrics[k - 1][3].parse().expect("violations");
             assert_eq!(prev_violations, violations, "t={}: violations", t - 1);
         }
     }
-    [
-        successes,
-        hard_resets,
-        violations,
-        idle,
-        human_actions,
-        switches,
-    ]
+    [successes, hard_resets, violations, idle, human_actions, switches]
 }

@@ -73,18 +73,11 @@ impl Map {
     /// Parses map text: `#` obstacle, space free, `S` the start (exactly one), `G` a goal (at
     /// least one). Rows must have equal length; leading and trailing blank lines are ignored.
     pub fn parse(text: &str) -> Result<Self, MapError> {
-        let all: Vec<&str> = text
-            .split('\n')
-            .map(|l| l.strip_suffix('\r').unwrap_or(l))
-            .collect();
+        let all: Vec<&str> = text.split('\n').map(|l| l.strip_suffix('\r').unwrap_or(l)).collect();
         let first = all.iter().position(|l| !l.trim().is_empty());
         let last = all.iter().rposition(|l| !l.trim().is_empty());
         let (Some(first), Some(last)) = (first, last) else {
-            return Err(MapError {
-                line: 0,
-                column: 0,
-                message: "the map is empty".into(),
-            });
+            return Err(MapError { line: 0, column: 0, message: "the map is empty".into() });
         };
         let lines = &all[first..=last];
         let cols = lines[0].chars().count();
@@ -145,21 +138,10 @@ impl Map {
             message: "the map has no start `S`".into(),
         })?;
         if goals.is_empty() {
-            return Err(MapError {
-                line: 0,
-                column: 0,
-                message: "the map has no goal `G`".into(),
-            });
+            return Err(MapError { line: 0, column: 0, message: "the map has no goal `G`".into() });
         }
         goals.sort();
-        Ok(Self {
-            rows,
-            cols,
-            obstacle,
-            goal,
-            start,
-            goals,
-        })
+        Ok(Self { rows, cols, obstacle, goal, start, goals })
     }
 
     /// The default PointBot map.
@@ -188,8 +170,7 @@ impl Map {
 
     /// Whether (x, y) is in an obstacle; anything outside the map is.
     pub fn is_obstacle(&self, x: f64, y: f64) -> bool {
-        self.cell_of(x, y)
-            .is_none_or(|c| self.obstacle[c.row * self.cols + c.col])
+        self.cell_of(x, y).is_none_or(|c| self.obstacle[c.row * self.cols + c.col])
     }
 
     /// Whether cell `c` is an obstacle.
@@ -199,8 +180,7 @@ impl Map {
 
     /// Whether (x, y) is in a goal cell.
     pub fn is_goal(&self, x: f64, y: f64) -> bool {
-        self.cell_of(x, y)
-            .is_some_and(|c| self.goal[c.row * self.cols + c.col])
+        self.cell_of(x, y).is_some_and(|c| self.goal[c.row * self.cols + c.col])
     }
 
     /// The start cell.
@@ -215,10 +195,7 @@ impl Map {
 
     /// The centre of cell `c` in world coordinates.
     pub fn centre(c: Cell) -> (f64, f64) {
-        (
-            c.col as f64 * CELL + CELL / 2.0,
-            c.row as f64 * CELL + CELL / 2.0,
-        )
+        (c.col as f64 * CELL + CELL / 2.0, c.row as f64 * CELL + CELL / 2.0)
     }
 
     /// World size (width, height).
@@ -240,9 +217,7 @@ mod tests {
         assert!(m.is_goal(57.0, 7.0));
         assert!(!m.is_obstacle(7.5, 67.5));
         assert!(m.is_obstacle(2.0, 67.5));
-        assert!(
-            m.is_obstacle(-0.1, 50.0) && m.is_obstacle(50.0, 100.0) && m.is_obstacle(f64::NAN, 1.0)
-        );
+        assert!(m.is_obstacle(-0.1, 50.0) && m.is_obstacle(50.0, 100.0) && m.is_obstacle(f64::NAN, 1.0));
         // Row 10 (text line 10) is open from column 10 to 18.
         assert!(!m.is_obstacle(52.5, 52.5) && m.is_obstacle(47.5, 52.5));
     }
@@ -253,18 +228,8 @@ mod tests {
         assert_eq!((e.line, e.message.contains("wide")), (2, true));
         let e = Map::parse("#S#\n#S#\n#G#").expect_err("two starts");
         assert_eq!((e.line, e.column), (2, 2));
-        assert!(
-            Map::parse("###\n# #\n#G#")
-                .expect_err("no start")
-                .message
-                .contains("no start")
-        );
-        assert!(
-            Map::parse("###\n#S#\n###")
-                .expect_err("no goal")
-                .message
-                .contains("no goal")
-        );
+        assert!(Map::parse("###\n# #\n#G#").expect_err("no start").message.contains("no start"));
+        assert!(Map::parse("###\n#S#\n###").expect_err("no goal").message.contains("no goal"));
         let e = Map::parse("###\n#S#\n#Gx").expect_err("bad char");
         assert_eq!((e.line, e.column), (3, 3));
         assert!(Map::parse("\n\n").is_err());

@@ -94,10 +94,7 @@ impl NavigationConfig {
     /// returns the config with the map inlined, so it reproduces the run on its own.
     pub fn resolve(&self, scene_dir: &Path) -> Result<(Self, Map), NavigationConfigError> {
         if self.horizon == 0 {
-            return Err(NavigationConfigError {
-                field: "horizon",
-                message: "must be at least 1".into(),
-            });
+            return Err(NavigationConfigError { field: "horizon", message: "must be at least 1".into() });
         }
         let (text, origin) = match &self.map {
             MapSource::Default => (DEFAULT_MAP.to_owned(), None),
@@ -120,10 +117,7 @@ impl NavigationConfig {
         })?;
         self.supervisor
             .check(&map)
-            .map_err(|message| NavigationConfigError {
-                field: "supervisor",
-                message,
-            })?;
+            .map_err(|message| NavigationConfigError { field: "supervisor", message })?;
         let mut resolved = self.clone();
         if origin.is_some() {
             resolved.map = MapSource::Inline(text);
@@ -142,11 +136,7 @@ pub struct Navigation {
 impl Navigation {
     /// `robots` robots on `map`, each at a fresh initial position drawn from `rng`.
     pub fn new(map: Map, config: NavigationConfig, robots: usize, rng: &mut FleetRng) -> Self {
-        let mut env = Self {
-            map,
-            config,
-            positions: vec![[0.0; 2]; robots],
-        };
+        let mut env = Self { map, config, positions: vec![[0.0; 2]; robots] };
         for i in 0..robots {
             env.positions[i] = env.initial_position(rng);
         }
@@ -186,24 +176,14 @@ impl Navigation {
 
     /// The next position from `p` under action `a` (clipped to [−1, 1]); `noise` scales the
     /// clipped Gaussian term (0 for demonstrations). A position in an obstacle does not move.
-    pub fn next_position(
-        &self,
-        p: [f64; 2],
-        a: &[f32],
-        noise: f64,
-        rng: &mut FleetRng,
-    ) -> [f64; 2] {
+    pub fn next_position(&self, p: [f64; 2], a: &[f32], noise: f64, rng: &mut FleetRng) -> [f64; 2] {
         if self.map.is_obstacle(p[0], p[1]) {
             return p;
         }
         let mut next = p;
         for (k, v) in next.iter_mut().enumerate() {
             let action = f64::from(a[k]).clamp(-1.0, 1.0);
-            let xi: f64 = if noise > 0.0 {
-                rng.sample(StandardNormal)
-            } else {
-                0.0
-            };
+            let xi: f64 = if noise > 0.0 { rng.sample(StandardNormal) } else { 0.0 };
             *v += action + noise * xi.clamp(-1.0, 1.0);
         }
         next
@@ -253,10 +233,7 @@ impl Environment for Navigation {
     fn spaces(&self) -> Spaces {
         Spaces {
             observation_dims: 2,
-            action: ActionSpace::Continuous {
-                low: vec![-1.0, -1.0],
-                high: vec![1.0, 1.0],
-            },
+            action: ActionSpace::Continuous { low: vec![-1.0, -1.0], high: vec![1.0, 1.0] },
         }
     }
 
@@ -286,12 +263,8 @@ impl Environment for Navigation {
             }
             let next = self.next_position(self.positions[i], actions.row(i), noise, rng);
             self.positions[i] = next;
-            let success =
-                !self.map.is_obstacle(next[0], next[1]) && self.map.is_goal(next[0], next[1]);
-            moved[i] = Moved {
-                success,
-                reward: if success { 1.0 } else { 0.0 },
-            };
+            let success = !self.map.is_obstacle(next[0], next[1]) && self.map.is_goal(next[0], next[1]);
+            moved[i] = Moved { success, reward: if success { 1.0 } else { 0.0 } };
         }
     }
 
@@ -380,15 +353,7 @@ mod tests {
 
     fn env(robots: usize, seed: u64) -> (Navigation, FleetRng) {
         let mut r = rng::stream(seed, "test");
-        (
-            Navigation::new(
-                Map::default_map(),
-                NavigationConfig::default(),
-                robots,
-                &mut r,
-            ),
-            r,
-        )
+        (Navigation::new(Map::default_map(), NavigationConfig::default(), robots, &mut r), r)
     }
 
     #[test]
@@ -411,10 +376,7 @@ mod tests {
         let mut moved = vec![Moved::default(); 2];
         e.step(&actions, &[true, false], &mut r, &mut moved);
         let [x, y] = e.position(0);
-        assert!(
-            (x - 8.5).abs() <= 0.25 + 1e-9 && (y - 59.5).abs() <= 0.25 + 1e-9,
-            "{x},{y}"
-        );
+        assert!((x - 8.5).abs() <= 0.25 + 1e-9 && (y - 59.5).abs() <= 0.25 + 1e-9, "{x},{y}");
         assert_eq!(e.position(1), [7.5, 50.0], "robots that do not move stay");
     }
 
@@ -423,26 +385,15 @@ mod tests {
         let (mut e, mut r) = env(1, 1);
         e.set_position(0, [2.0, 60.0]);
         assert!(e.constraint(0));
-        assert_eq!(
-            e.next_position([2.0, 60.0], &[1.0, 1.0], 0.25, &mut r),
-            [2.0, 60.0]
-        );
+        assert_eq!(e.next_position([2.0, 60.0], &[1.0, 1.0], 0.25, &mut r), [2.0, 60.0]);
         e.set_position(0, [54.0, 7.5]);
         let mut actions = Batch::zeros(1, 2);
         actions.row_mut(0).copy_from_slice(&[1.0, 0.0]);
         let mut moved = vec![Moved::default()];
-        e.config = NavigationConfig {
-            noise: NonNegative::try_from(0.0).expect("zero"),
-            ..Default::default()
-        };
+        e.config =
+            NavigationConfig { noise: NonNegative::try_from(0.0).expect("zero"), ..Default::default() };
         e.step(&actions, &[true], &mut r, &mut moved);
-        assert_eq!(
-            moved[0],
-            Moved {
-                success: true,
-                reward: 1.0
-            }
-        );
+        assert_eq!(moved[0], Moved { success: true, reward: 1.0 });
     }
 
     #[test]
@@ -452,10 +403,7 @@ mod tests {
         assert_eq!(demos.len(), 2000);
         let episodes = demos.iter().filter(|t| t.done).count();
         let successes = demos.iter().filter(|t| t.success).count();
-        assert!(
-            episodes >= 10 && successes == episodes,
-            "{successes} of {episodes} demonstrations succeed"
-        );
+        assert!(episodes >= 10 && successes == episodes, "{successes} of {episodes} demonstrations succeed");
         assert!(demos.iter().all(|t| !t.constraint));
     }
 
@@ -465,15 +413,9 @@ mod tests {
         let data = e.constraint_data(1000, &mut r);
         assert_eq!(data.len(), 1000);
         let violations = data.iter().filter(|t| t.constraint).count();
-        assert!(
-            violations > 50,
-            "random states are mostly in obstacles: {violations}"
-        );
+        assert!(violations > 50, "random states are mostly in obstacles: {violations}");
         for t in &data {
-            let [x, y] = [
-                f64::from(t.next_observation[0]),
-                f64::from(t.next_observation[1]),
-            ];
+            let [x, y] = [f64::from(t.next_observation[0]), f64::from(t.next_observation[1])];
             // f32 rounding can move a point across a cell border only when it sits on one.
             if (x / CELL).fract().abs() > 1e-3 && (y / CELL).fract().abs() > 1e-3 {
                 assert_eq!(t.constraint, e.map().is_obstacle(x, y));
@@ -492,20 +434,11 @@ mod tests {
             ..Default::default()
         };
         let (resolved, map) = config.resolve(&dir).expect("valid");
-        assert_eq!(
-            resolved.map,
-            MapSource::Inline("#####\n#S G#\n#####\n".into())
-        );
+        assert_eq!(resolved.map, MapSource::Inline("#####\n#S G#\n#####\n".into()));
         assert_eq!(map.cols(), 5);
-        let missing = NavigationConfig {
-            map: MapSource::File("nope.txt".into()),
-            ..Default::default()
-        };
+        let missing = NavigationConfig { map: MapSource::File("nope.txt".into()), ..Default::default() };
         let err = missing.resolve(&dir).expect_err("missing");
-        assert!(
-            err.field == "map" && err.message.contains("nope.txt"),
-            "{err:?}"
-        );
+        assert!(err.field == "map" && err.message.contains("nope.txt"), "{err:?}");
         std::fs::remove_dir_all(&dir).ok();
     }
 }

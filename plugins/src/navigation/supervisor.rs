@@ -53,12 +53,7 @@ impl NavigationSupervisor {
             SupervisorRule::ShortestPath => distances_to_goal(map),
             SupervisorRule::PointBot => Vec::new(),
         };
-        Self {
-            rule,
-            map: map.clone(),
-            goal,
-            distance,
-        }
+        Self { rule, map: map.clone(), goal, distance }
     }
 
     /// Writes the action at position `p`.
@@ -87,11 +82,7 @@ impl NavigationSupervisor {
         };
         let d = self.distance[cell.row * self.map.cols() + cell.col];
         if d == 0 || d == u32::MAX {
-            return if d == 0 {
-                Map::centre(cell)
-            } else {
-                (p[0], p[1])
-            };
+            return if d == 0 { Map::centre(cell) } else { (p[0], p[1]) };
         }
         neighbours(&self.map, cell)
             .filter(|n| self.distance[n.row * self.map.cols() + n.col] < d)
@@ -103,15 +94,10 @@ impl NavigationSupervisor {
 
 fn neighbours(map: &Map, c: Cell) -> impl Iterator<Item = Cell> + '_ {
     let (rows, cols) = (map.rows() as isize, map.cols() as isize);
-    [(-1isize, 0isize), (1, 0), (0, -1), (0, 1)]
-        .into_iter()
-        .filter_map(move |(dr, dc)| {
-            let (r, k) = (c.row as isize + dr, c.col as isize + dc);
-            (r >= 0 && k >= 0 && r < rows && k < cols).then_some(Cell {
-                row: r as usize,
-                col: k as usize,
-            })
-        })
+    [(-1isize, 0isize), (1, 0), (0, -1), (0, 1)].into_iter().filter_map(move |(dr, dc)| {
+        let (r, k) = (c.row as isize + dr, c.col as isize + dc);
+        (r >= 0 && k >= 0 && r < rows && k < cols).then_some(Cell { row: r as usize, col: k as usize })
+    })
 }
 
 fn distances_to_goal(map: &Map) -> Vec<u32> {
@@ -147,26 +133,10 @@ mod tests {
     #[test]
     fn point_bot_follows_the_corridor() {
         let s = NavigationSupervisor::new(&Map::default_map(), SupervisorRule::PointBot);
-        assert_eq!(
-            act(&s, [8.0, 60.0]),
-            [-0.5, -1.0],
-            "down column 1 towards (1, 1)"
-        );
-        assert_eq!(
-            act(&s, [20.0, 7.0]),
-            [1.0, 0.5],
-            "along row 1 towards (1, 18)"
-        );
-        assert_eq!(
-            act(&s, [92.0, 7.5]),
-            [-1.0, 0.0],
-            "from (1, 18) back to the goal"
-        );
-        assert_eq!(
-            act(&s, [92.0, 12.0]),
-            [-1.0, -1.0],
-            "outside both corridors: the goal"
-        );
+        assert_eq!(act(&s, [8.0, 60.0]), [-0.5, -1.0], "down column 1 towards (1, 1)");
+        assert_eq!(act(&s, [20.0, 7.0]), [1.0, 0.5], "along row 1 towards (1, 18)");
+        assert_eq!(act(&s, [92.0, 7.5]), [-1.0, 0.0], "from (1, 18) back to the goal");
+        assert_eq!(act(&s, [92.0, 12.0]), [-1.0, -1.0], "outside both corridors: the goal");
     }
 
     #[test]

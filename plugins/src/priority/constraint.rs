@@ -11,12 +11,7 @@ pub struct ConstraintPriority {
 }
 
 impl PriorityFunction for ConstraintPriority {
-    fn rank(
-        &mut self,
-        context: &PriorityContext<'_>,
-        rng: &mut FleetRng,
-        ranking: &mut Vec<usize>,
-    ) {
+    fn rank(&mut self, context: &PriorityContext<'_>, rng: &mut FleetRng, ranking: &mut Vec<usize>) {
         self.builder.clear();
         for (i, m) in context.metrics.iter().enumerate() {
             if m.constraint {
@@ -36,19 +31,9 @@ mod tests {
     fn ranks_exactly_the_violators() {
         let metrics: Vec<RobotMetrics> = [false, true, false, true, true]
             .into_iter()
-            .map(|c| RobotMetrics {
-                constraint: c,
-                uncertainty: 0.9,
-                risk: 0.9,
-                ..Default::default()
-            })
+            .map(|c| RobotMetrics { constraint: c, uncertainty: 0.9, risk: 0.9, ..Default::default() })
             .collect();
-        let context = PriorityContext {
-            t: 0,
-            metrics: &metrics,
-            human_of: &[None; 5],
-            humans: 2,
-        };
+        let context = PriorityContext { t: 0, metrics: &metrics, human_of: &[None; 5], humans: 2 };
         let mut ranking = Vec::new();
         ConstraintPriority::default().rank(&context, &mut rng::stream(1, "t"), &mut ranking);
         ranking.sort();

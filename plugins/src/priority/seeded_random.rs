@@ -24,20 +24,12 @@ pub struct SeededRandomPriority {
 impl SeededRandomPriority {
     /// The priority function for `config`.
     pub fn new(config: SeededRandomConfig) -> Self {
-        Self {
-            config,
-            builder: RankBuilder::default(),
-        }
+        Self { config, builder: RankBuilder::default() }
     }
 }
 
 impl PriorityFunction for SeededRandomPriority {
-    fn rank(
-        &mut self,
-        context: &PriorityContext<'_>,
-        rng: &mut FleetRng,
-        ranking: &mut Vec<usize>,
-    ) {
+    fn rank(&mut self, context: &PriorityContext<'_>, rng: &mut FleetRng, ranking: &mut Vec<usize>) {
         self.builder.clear();
         let threshold = self.config.threshold.get();
         for i in 0..context.metrics.len() {
@@ -57,12 +49,7 @@ mod tests {
     fn rank(threshold: f64, seed: u64) -> Vec<usize> {
         let metrics = vec![RobotMetrics::default(); 200];
         let human_of = vec![None; 200];
-        let context = PriorityContext {
-            t: 0,
-            metrics: &metrics,
-            human_of: &human_of,
-            humans: 5,
-        };
+        let context = PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, humans: 5 };
         let mut p = SeededRandomPriority::new(SeededRandomConfig {
             threshold: Probability::try_from(threshold).expect("probability"),
         });

@@ -1,0 +1,774 @@
+//! The learning agent of Fleet-DAgger: a bootstrapped ensemble (continuous actions) or a
+//! classifier (discrete actions) trained on the human dataset D, with a safety critic Q_risk
+//! and, optionally, a goal critic, as in Hoque et al. §4.2 and §6.
+
+use std::path::Path;
+
+use candle_core::{D, DType, Device, Tensor};
+use candle_nn::optim::{AdamW, Optimizer, ParamsAdamW};
+use serde::{Deserialize, Serialize};
+
+use fleet_framework::prelude::*;
+use fleet_framework::{FrameworkError, NonNegative, Probability, StepView, TrainReport};
+
+use crate::error::PolicyError;
+use crate::memory::{Demonstrations, Sample, Transitions};
+use crate::mlp::{BatchedMlp, Head};
+use crate::normalize::Normalizer;
+
+/// Scene configuration of [`LearnedAgent`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnedAgentConfig {
+    /// K, the ensemble's members (continuous actions; a classifier is one network).
+    #[serde(default = "default_members")]
+    pub members: usize,
+    /// Hidden layer widths.
+    #[serde(default = "default_hidden")]
+    pub hidden: Vec<usize>,
+    /// Adam's learning rate.
+    #[serde(default = "default_learning_rate")]
+    pub learning_rate: NonNegative,
+    /// Minibatch size of every update.
+    #[serde(default = "default_batch")]
+    pub batch_size: usize,
+    /// Gradient steps per fleet step; −1 means one per human.
+    #[serde(default = "default_updates")]
+    pub updates_per_step: i64,
+    /// Train online at all (`false` is Behavior Cloning: offline data only).
+    #[serde(default = "yes")]
+    pub online_updates: bool,
+    /// The policy trains online once |D| exceeds this (default: `batch_size`).
+    #[serde(default)]
+    pub train_after: Option<usize>,
+    /// Offline data and pretraining.
+    #[serde(default)]
+    pub pretraining: PretrainingConfig,
+    /// The safety critic Q_risk, for the risk estimate.
+    #[serde(default = "default_safety")]
+    pub safety_critic: Option<CriticConfig>,
+    /// The goal critic, for the goal risk (Fleet-ThriftyDAgger).
+    #[serde(default)]
+    pub goal_critic: Option<CriticConfig>,
+    /// Transitions each critic's replay memory keeps.
+    #[serde(default = "default_capacity")]
+    pub replay_capacity: usize,
+}
+
+/// Offline data the agent starts from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PretrainingConfig {
+    /// Offline task demonstration transitions (s, π_H(s)) for D.
+    pub demonstrations: usize,
+    /// Gradient steps on them before the fleet starts.
+    pub policy_steps: usize,
+    /// Offline constraint transitions for the safety critic.
+    pub constraint_data: usize,
+    /// Gradient steps of each critic on its offline data.
+    pub critic_steps: usize,
+}
+
+impl Default for PretrainingConfig {
+    fn default() -> Self {
+        Self { demonstrations: 1000, policy_steps: 1000, constraint_data: 10_000, critic_steps: 1000 }
+    }
+}
+
+/// A twin-Q critic.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CriticConfig {
+    /// Discount γ of the critic's backup.
+    pub gamma: Probability,
+    /// Soft target update τ after every update.
+    #[serde(default = "default_tau")]
+    pub tau: Probability,
+    /// Share of each batch drawn from positive (violating or succeeding) transitions.
+    #[serde(default)]
+    pub positive_fraction: Option<Probability>,
+}
+
+fn default_members() -> usize {
+    5
+}
+fn default_hidden() -> Vec<usize> {
+    vec![256, 256]
+}
+fn default_learning_rate() -> NonNegative {
+    NonNegative::try_from(3e-4).expect("positive")
+}
+fn default_batch() -> usize {
+    256
+}
+fn default_updates() -> i64 {
+    1
+}
+fn yes() -> bool {
+    true
+}
+fn default_tau() -> Probability {
+    Probability::try_from(0.0002).expect("a probability")
+}
+fn default_capacity() -> usize {
+    1_000_000
+}
+fn default_safety() -> Option<CriticConfig> {
+    Some(CriticConfig {
+        gamma: Probability::try_from(0.5).expect("a probability"),
+        tau: default_tau(),
+        positive_fraction: None,
+    })
+}
+
+impl Default for LearnedAgentConfig {
+    fn default() -> Self {
+        Self {
+            members: default_members(),
+            hidden: default_hidden(),
+            learning_rate: default_learning_rate(),
+            batch_size: default_batch(),
+            updates_per_step: default_updates(),
+            online_updates: true,
+            train_after: None,
+            pretraining: PretrainingConfig::default(),
+            safety_critic: default_safety(),
+            goal_critic: None,
+            replay_capacity: default_capacity(),
+        }
+    }
+}
+
+impl LearnedAgentConfig {
+    /// Checks the values a serde type cannot: returns the field and the problem.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        if self.members == 0 {
+            return Err(("members", "must be at least 1".into()));
+        }
+        if self.batch_size == 0 {
+            return Err(("batch_size", "must be at least 1".into()));
+        }
+        if self.hidden.contains(&0) {
+            return Err(("hidden", "layer widths must be at least 1".into()));
+        }
+        if self.updates_per_step < -1 {
+            return Err((
+                "updates_per_step",
+                format!("must be ≥ 0, or −1 for one per human, got {}", self.updates_per_step),
+            ));
+        }
+        if self.pretraining.demonstrations == 0 {
+            return Err(("pretraining.demonstrations", "the policy needs at least one demonstration".into()));
+        }
+        if self.safety_critic.is_some()
+            && self.pretraining.constraint_data == 0
+            && self.pretraining.critic_steps > 0
+        {
+            return Err((
+                "pretraining.constraint_data",
+                "the safety critic pretrains on constraint data: give some, or set critic_steps: 0".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Which value a critic estimates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum CriticKind {
+    /// P(constraint violation): labels c(s′), the max of the twins (pessimistic about safety).
+    Risk,
+    /// P(reaching the goal): success labels, the min of the twins.
+    Goal,
+}
+
+/// Twin Q networks with sigmoid outputs and their target copies.
+struct Critic {
+    kind: CriticKind,
+    net: BatchedMlp,
+    target: BatchedMlp,
+    optimizer: AdamW,
+    gamma: f64,
+    tau: f64,
+    positive_fraction: Option<f64>,
+    memory: Transitions,
+    updates: u64,
+    sample: Sample,
+}
+
+/// The policy network(s).
+enum Policy {
+    /// K bootstrapped MLPs with tanh outputs in normalized action space.
+    Ensemble(BatchedMlp),
+    /// One MLP with a logit per discrete action.
+    Classifier(BatchedMlp),
+}
+
+/// The learning agent: ensemble or classifier policy, safety and goal critics, D, and training.
+pub struct LearnedAgent {
+    config: LearnedAgentConfig,
+    spaces: Spaces,
+    humans: usize,
+    normalizer: Normalizer,
+    policy: Policy,
+    optimizer: AdamW,
+    safety: Option<Critic>,
+    goal: Option<Critic>,
+    demonstrations: Demonstrations,
+    rng: FleetRng,
+    policy_updates: u64,
+    last_loss: Option<f32>,
+    /// Member outputs of the last `act`, `[K, N, A]` in normalized action space (ensemble), or
+    /// softmax probabilities `[N, n]` (classifier).
+    cache: Vec<f32>,
+    scratch_obs: Vec<f32>,
+    scratch_act: Vec<f32>,
+}
+
+fn tensor(data: Vec<f32>, shape: impl Into<candle_core::Shape>) -> Result<Tensor, PolicyError> {
+    Ok(Tensor::from_vec(data, shape, &Device::Cpu)?)
+}
+
+impl LearnedAgent {
+    /// A new agent for `spaces`, pretrained on `demonstrations` (task) and `constraint_data`.
+    /// `humans` is M, for `updates_per_step: -1`.
+    pub fn new(
+        config: LearnedAgentConfig,
+        spaces: Spaces,
+        humans: usize,
+        demonstrations: &[Transition],
+        constraint_data: &[Transition],
+        mut rng: FleetRng,
+    ) -> Result<Self, PolicyError> {
+        config.check().map_err(|(f, m)| PolicyError::Config(format!("{f}: {m}")))?;
+        let o = spaces.observation_dims;
+        let mut sizes = vec![o];
+        sizes.extend(&config.hidden);
+        let (policy, members) = match &spaces.action {
+            ActionSpace::Continuous { low, .. } => {
+                sizes.push(low.len());
+                (
+                    Policy::Ensemble(BatchedMlp::new(config.members, &sizes, Head::Tanh, &mut rng)?),
+                    config.members,
+                )
+            }
+            ActionSpace::Discrete { n } => {
+                sizes.push(*n);
+                (Policy::Classifier(BatchedMlp::new(1, &sizes, Head::Linear, &mut rng)?), 1)
+            }
+        };
+        let vars = match &policy {
+            Policy::Ensemble(n) | Policy::Classifier(n) => n.vars(),
+        };
+        let optimizer = AdamW::new(vars, adam(config.learning_rate.get()))?;
+        let mut offline_obs: Vec<f32> =
+            demonstrations.iter().flat_map(|t| t.observation.iter().copied()).collect();
+        offline_obs.extend(constraint_data.iter().flat_map(|t| t.observation.iter().copied()));
+        let normalizer = Normalizer::fit(&offline_obs, o);
+
+        let a_dims = spaces.action.dims();
+        let critic = |c: &CriticConfig, kind, rng: &mut FleetRng| -> Result<Critic, PolicyError> {
+            let (input, out) = match &spaces.action {
+                ActionSpace::Continuous { low, .. } => (o + low.len(), 1),
+                ActionSpace::Discrete { n } => (o, *n),
+            };
+            let mut sizes = vec![input];
+            sizes.extend(&config.hidden);
+            sizes.push(out);
+            let net = BatchedMlp::new(2, &sizes, Head::Sigmoid, rng)?;
+            let target = BatchedMlp::new(2, &sizes, Head::Sigmoid, rng)?;
+            target.copy_from(&net)?;
+            Ok(Critic {
+                kind,
+                optimizer: AdamW::new(net.vars(), adam(config.learning_rate.get()))?,
+                net,
+                target,
+                gamma: c.gamma.get(),
+                tau: c.tau.get(),
+                positive_fraction: c.positive_fraction.map(Probability::get),
+                memory: Transitions::new(o, a_dims, config.replay_capacity),
+                updates: 0,
+                sample: Sample::default(),
+            })
+        };
+        let safety =
+            config.safety_critic.as_ref().map(|c| critic(c, CriticKind::Risk, &mut rng)).transpose()?;
+        let goal = config.goal_critic.as_ref().map(|c| critic(c, CriticKind::Goal, &mut rng)).transpose()?;
+
+        let mut agent = Self {
+            demonstrations: Demonstrations::new(o, a_dims, members),
+            config,
+            spaces,
+            humans,
+            normalizer,
+            policy,
+            optimizer,
+            safety,
+            goal,
+            rng,
+            policy_updates: 0,
+            last_loss: None,
+            cache: Vec::new(),
+            scratch_obs: Vec::new(),
+            scratch_act: Vec::new(),
+        };
+        agent.pretrain(demonstrations, constraint_data)?;
+        Ok(agent)
+    }
+
+    fn pretrain(
+        &mut self,
+        demonstrations: &[Transition],
+        constraint_data: &[Transition],
+    ) -> Result<(), PolicyError> {
+        let pairs = demonstrations.iter().map(|t| (t.observation.clone(), t.action.clone()));
+        self.demonstrations.pretrain_fill(pairs, &mut self.rng);
+        for _ in 0..self.config.pretraining.policy_steps {
+            self.policy_step()?;
+        }
+        if let Some(critic) = &mut self.safety {
+            for t in constraint_data {
+                critic.memory.push(&t.observation, &t.action, t.constraint, &t.next_observation, t.done);
+            }
+        }
+        if let Some(critic) = &mut self.goal {
+            for t in demonstrations {
+                critic.memory.push(&t.observation, &t.action, t.success, &t.next_observation, t.done);
+            }
+        }
+        for _ in 0..self.config.pretraining.critic_steps {
+            self.critic_steps()?;
+        }
+        Ok(())
+    }
+
+    /// |D|, the human dataset (offline demonstrations and teleop pairs).
+    pub fn dataset_len(&self) -> usize {
+        self.demonstrations.len()
+    }
+
+    /// Gradient steps the policy has taken.
+    pub fn policy_updates(&self) -> u64 {
+        self.policy_updates
+    }
+
+    /// Mean squared error (ensemble, normalized actions) or cross-entropy (classifier) of the
+    /// policy on all of D.
+    pub fn dataset_loss(&self) -> Result<f32, PolicyError> {
+        let n = self.demonstrations.len();
+        let mut obs = Vec::new();
+        self.normalizer.apply(self.demonstrations.observations(), &mut obs);
+        let x = tensor(obs, (n, self.spaces.observation_dims))?;
+        let loss = match &self.policy {
+            Policy::Ensemble(net) => {
+                let y = tensor(
+                    self.normalize_actions(self.demonstrations.actions()),
+                    (n, self.spaces.action.dims()),
+                )?;
+                let pred = net.forward(&x)?;
+                pred.broadcast_sub(&y.unsqueeze(0)?)?.sqr()?.mean_all()?
+            }
+            Policy::Classifier(net) => {
+                let logits = net.forward(&x)?.squeeze(0)?;
+                let labels = self.labels(self.demonstrations.actions())?;
+                candle_nn::loss::cross_entropy(&logits, &labels)?
+            }
+        };
+        Ok(loss.to_scalar::<f32>()?)
+    }
+
+    fn normalize_actions(&self, actions: &[f32]) -> Vec<f32> {
+        match &self.spaces.action {
+            ActionSpace::Continuous { low, high } => actions
+                .chunks_exact(low.len())
+                .flat_map(|a| {
+                    a.iter().zip(low.iter().zip(high)).map(|(x, (l, h))| {
+                        let (mid, half) = ((h + l) / 2.0, ((h - l) / 2.0).max(1e-6));
+                        ((x - mid) / half).clamp(-1.0, 1.0)
+                    })
+                })
+                .collect(),
+            ActionSpace::Discrete { .. } => actions.to_vec(),
+        }
+    }
+
+    fn labels(&self, actions: &[f32]) -> Result<Tensor, PolicyError> {
+        let labels: Vec<u32> = actions.iter().map(|a| a.round().max(0.0) as u32).collect();
+        let n = labels.len();
+        Ok(Tensor::from_vec(labels, n, &Device::Cpu)?)
+    }
+
+    /// One gradient step of the policy on D (each ensemble member on its own bootstrap).
+    fn policy_step(&mut self) -> Result<(), PolicyError> {
+        let n = self.demonstrations.len();
+        if n == 0 {
+            return Ok(());
+        }
+        let batch = self.config.batch_size.min(n);
+        let o = self.spaces.observation_dims;
+        let (mut obs, mut act) =
+            (std::mem::take(&mut self.scratch_obs), std::mem::take(&mut self.scratch_act));
+        let loss = match &self.policy {
+            Policy::Ensemble(net) => {
+                let k = net.members();
+                self.demonstrations.sample_members(batch, &mut self.rng, &mut obs, &mut act);
+                let mut normalized = Vec::with_capacity(obs.len());
+                self.normalizer.apply(&obs, &mut normalized);
+                let x = tensor(normalized, (k, batch, o))?;
+                let y = tensor(self.normalize_actions(&act), (k, batch, self.spaces.action.dims()))?;
+                let pred = net.forward(&x)?;
+                candle_nn::loss::mse(&pred, &y)?
+            }
+            Policy::Classifier(net) => {
+                self.demonstrations.sample(batch, &mut self.rng, &mut obs, &mut act);
+                let mut normalized = Vec::with_capacity(obs.len());
+                self.normalizer.apply(&obs, &mut normalized);
+                let x = tensor(normalized, (batch, o))?;
+                let logits = net.forward(&x)?.squeeze(0)?;
+                candle_nn::loss::cross_entropy(&logits, &self.labels(&act)?)?
+            }
+        };
+        self.optimizer.backward_step(&loss)?;
+        self.last_loss = Some(loss.to_scalar::<f32>()?);
+        self.policy_updates += 1;
+        self.scratch_obs = obs;
+        self.scratch_act = act;
+        Ok(())
+    }
+
+    /// π(s) in normalized action space for a batch of normalized observations `[B, o]`
+    /// (ensemble mean, or one-hot argmax index for a classifier).
+    fn policy_actions(&self, x: &Tensor) -> Result<Tensor, PolicyError> {
+        Ok(match &self.policy {
+            Policy::Ensemble(net) => net.forward(x)?.mean(0)?,
+            Policy::Classifier(net) => {
+                net.forward(x)?.squeeze(0)?.argmax(D::Minus1)?.to_dtype(DType::F32)?.unsqueeze(1)?
+            }
+        })
+    }
+
+    /// One update of each critic that has data.
+    fn critic_steps(&mut self) -> Result<bool, PolicyError> {
+        let mut any = false;
+        for which in [CriticKind::Risk, CriticKind::Goal] {
+            let Some(mut critic) = (match which {
+                CriticKind::Risk => self.safety.take(),
+                CriticKind::Goal => self.goal.take(),
+            }) else {
+                continue;
+            };
+            let result = self.critic_step(&mut critic);
+            match which {
+                CriticKind::Risk => self.safety = Some(critic),
+                CriticKind::Goal => self.goal = Some(critic),
+            }
+            any |= result?;
+        }
+        Ok(any)
+    }
+
+    fn critic_step(&mut self, critic: &mut Critic) -> Result<bool, PolicyError> {
+        if critic.memory.is_empty() {
+            return Ok(false);
+        }
+        let batch = self.config.batch_size.min(critic.memory.len());
+        let mut sample = std::mem::take(&mut critic.sample);
+        critic.memory.sample(batch, critic.positive_fraction, &mut self.rng, &mut sample);
+        let o = self.spaces.observation_dims;
+        let mut s = Vec::new();
+        self.normalizer.apply(&sample.observations, &mut s);
+        let mut s2 = Vec::new();
+        self.normalizer.apply(&sample.next_observations, &mut s2);
+        let s = tensor(s, (batch, o))?;
+        let s2 = tensor(s2, (batch, o))?;
+        let a = tensor(self.normalize_actions(&sample.actions), (batch, self.spaces.action.dims()))?;
+        let labels = tensor(sample.labels.clone(), (batch, 1))?;
+        let masks = tensor(sample.masks.clone(), (batch, 1))?;
+        let next_action = self.policy_actions(&s2)?.detach();
+        let next_q = self.q_values(&critic.target, &s2, &next_action)?; // [2, B, 1]
+        let next_q = match critic.kind {
+            CriticKind::Risk => next_q.max(0)?,
+            CriticKind::Goal => next_q.min(0)?,
+        };
+        let target = (labels + (masks * critic.gamma)?.mul(&next_q)?)?.detach();
+        let q = self.q_values(&critic.net, &s, &a)?;
+        let loss = q.broadcast_sub(&target.unsqueeze(0)?)?.sqr()?.mean_all()?;
+        critic.optimizer.backward_step(&(loss * 2.0)?)?;
+        critic.target.soft_update(&critic.net, critic.tau)?;
+        critic.updates += 1;
+        critic.sample = sample;
+        Ok(true)
+    }
+
+    /// Both twins' Q(s, a), `[2, B, 1]`.
+    fn q_values(&self, net: &BatchedMlp, s: &Tensor, a: &Tensor) -> Result<Tensor, PolicyError> {
+        Ok(match &self.spaces.action {
+            ActionSpace::Continuous { .. } => net.forward(&Tensor::cat(&[s, a], 1)?)?,
+            ActionSpace::Discrete { .. } => {
+                let q = net.forward(s)?; // [2, B, n]
+                let (_, b, _) = q.dims3()?;
+                let idx =
+                    a.to_dtype(DType::U32)?.reshape((1, b, 1))?.broadcast_as((2, b, 1))?.contiguous()?;
+                q.gather(&idx, 2)?
+            }
+        })
+    }
+
+    /// The critic's value of (s, a) for every robot: max (risk) or min (goal) of the twins.
+    fn critic_value(&self, critic: &Critic, s: &Tensor, a: &Tensor) -> Result<Vec<f32>, PolicyError> {
+        let q = self.q_values(&critic.net, s, a)?;
+        let v = match critic.kind {
+            CriticKind::Risk => q.max(0)?,
+            CriticKind::Goal => q.min(0)?,
+        };
+        Ok(v.flatten_all()?.to_vec1::<f32>()?)
+    }
+
+    fn observations_tensor(&self, observations: &Batch) -> Result<Tensor, PolicyError> {
+        let mut normalized = Vec::with_capacity(observations.as_slice().len());
+        self.normalizer.apply(observations.as_slice(), &mut normalized);
+        tensor(normalized, (observations.rows(), observations.cols()))
+    }
+
+    fn try_act(&mut self, observations: &Batch, actions: &mut Batch) -> Result<(), PolicyError> {
+        let x = self.observations_tensor(observations)?;
+        let n = observations.rows();
+        match &self.policy {
+            Policy::Ensemble(net) => {
+                let out = net.forward(&x)?; // [K, N, A]
+                self.cache = out.flatten_all()?.to_vec1::<f32>()?;
+                let (k, a) = (net.members(), self.spaces.action.dims());
+                let ActionSpace::Continuous { low, high } = &self.spaces.action else {
+                    unreachable!("an ensemble acts in a continuous space")
+                };
+                for i in 0..n {
+                    let row = actions.row_mut(i);
+                    for d in 0..a {
+                        let mean = (0..k).map(|m| self.cache[(m * n + i) * a + d]).sum::<f32>() / k as f32;
+                        let (mid, half) = ((high[d] + low[d]) / 2.0, (high[d] - low[d]) / 2.0);
+                        row[d] = mid + half * mean;
+                    }
+                }
+            }
+            Policy::Classifier(net) => {
+                let logits = net.forward(&x)?.squeeze(0)?;
+                let probs = candle_nn::ops::softmax_last_dim(&logits)?;
+                self.cache = probs.flatten_all()?.to_vec1::<f32>()?;
+                let classes = self.cache.len() / n.max(1);
+                for i in 0..n {
+                    let p = &self.cache[i * classes..(i + 1) * classes];
+                    let best = p.iter().enumerate().fold(0, |b, (j, v)| if *v > p[b] { j } else { b });
+                    actions.row_mut(i)[0] = best as f32;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn try_estimate(
+        &mut self,
+        observations: &Batch,
+        actions: &Batch,
+        metrics: &mut [RobotMetrics],
+    ) -> Result<(), PolicyError> {
+        let n = observations.rows();
+        match &self.policy {
+            Policy::Ensemble(net) => {
+                let (k, a) = (net.members(), self.spaces.action.dims());
+                // Variance over members of the normalized outputs = variance of the actions
+                // divided by the largest possible one, ((high − low)/2)².
+                for (i, m) in metrics.iter_mut().enumerate().take(n) {
+                    let mut total = 0.0f32;
+                    for d in 0..a {
+                        let v: Vec<f32> = (0..k).map(|j| self.cache[(j * n + i) * a + d]).collect();
+                        let mean = v.iter().sum::<f32>() / k as f32;
+                        total += v.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / k as f32;
+                    }
+                    m.uncertainty = total / a as f32;
+                }
+            }
+            Policy::Classifier(_) => {
+                let classes = self.cache.len() / n.max(1);
+                for (i, m) in metrics.iter_mut().enumerate().take(n) {
+                    let p = &self.cache[i * classes..(i + 1) * classes];
+                    m.uncertainty = -p.iter().filter(|x| **x > 0.0).map(|x| x * x.ln()).sum::<f32>();
+                }
+            }
+        }
+        if self.safety.is_none() && self.goal.is_none() {
+            return Ok(());
+        }
+        let s = self.observations_tensor(observations)?;
+        let a = tensor(self.normalize_actions(actions.as_slice()), (n, actions.cols()))?;
+        if let Some(critic) = &self.safety {
+            for (m, r) in metrics.iter_mut().zip(self.critic_value(critic, &s, &a)?) {
+                m.risk = r;
+            }
+        }
+        if let Some(critic) = &self.goal {
+            for (m, g) in metrics.iter_mut().zip(self.critic_value(critic, &s, &a)?) {
+                m.goal_risk = 1.0 - g;
+            }
+        }
+        Ok(())
+    }
+
+    fn try_train(&mut self) -> Result<TrainReport, PolicyError> {
+        if !self.config.online_updates {
+            return Ok(TrainReport::default());
+        }
+        let updates = if self.config.updates_per_step < 0 {
+            self.humans
+        } else {
+            self.config.updates_per_step as usize
+        };
+        let gate = self.config.train_after.unwrap_or(self.config.batch_size);
+        let mut report = TrainReport::default();
+        let mut losses = 0.0f32;
+        for _ in 0..updates {
+            if self.demonstrations.len() > gate {
+                self.policy_step()?;
+                report.updates += 1;
+                losses += self.last_loss.unwrap_or(0.0);
+            }
+            let critic_ready =
+                |c: &Option<Critic>| c.as_ref().is_some_and(|c| c.memory.len() >= self.config.batch_size);
+            if (critic_ready(&self.safety) || critic_ready(&self.goal)) && self.critic_steps()? {
+                report.critic_updates += 1;
+            }
+        }
+        if report.updates > 0 {
+            report.policy_loss = Some(losses / report.updates as f32);
+        }
+        Ok(report)
+    }
+
+    /// Writes the weights (`policy.safetensors`, `critics.safetensors`) and `agent.json`.
+    pub fn save_to(&self, dir: &Path) -> Result<(), PolicyError> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.display())))?;
+        let policy = match &self.policy {
+            Policy::Ensemble(n) => n.named_tensors("ensemble"),
+            Policy::Classifier(n) => n.named_tensors("classifier"),
+        };
+        save_tensors(policy, &dir.join("policy.safetensors"))?;
+        let mut critics = Vec::new();
+        for (name, c) in [("safety", &self.safety), ("goal", &self.goal)] {
+            if let Some(c) = c {
+                critics.extend(c.net.named_tensors(&format!("{name}.net")));
+                critics.extend(c.target.named_tensors(&format!("{name}.target")));
+            }
+        }
+        save_tensors(critics, &dir.join("critics.safetensors"))?;
+        let state = AgentState {
+            normalizer: self.normalizer.clone(),
+            policy_updates: self.policy_updates,
+            safety_updates: self.safety.as_ref().map_or(0, |c| c.updates),
+            goal_updates: self.goal.as_ref().map_or(0, |c| c.updates),
+            dataset: self.demonstrations.len(),
+        };
+        let json =
+            serde_json::to_string_pretty(&state).map_err(|e| PolicyError::Checkpoint(e.to_string()))?;
+        std::fs::write(dir.join("agent.json"), json)
+            .map_err(|e| PolicyError::Checkpoint(format!("agent.json: {e}")))
+    }
+
+    /// Restores weights, normalizer and counters from a [`LearnedAgent::save_to`] directory.
+    pub fn load_from(&mut self, dir: &Path) -> Result<(), PolicyError> {
+        let read = |name: &str| {
+            candle_core::safetensors::load(dir.join(name), &Device::Cpu)
+                .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join(name).display())))
+        };
+        let policy = read("policy.safetensors")?;
+        match &self.policy {
+            Policy::Ensemble(n) => n.load_tensors("ensemble", &policy)?,
+            Policy::Classifier(n) => n.load_tensors("classifier", &policy)?,
+        }
+        let critics = read("critics.safetensors")?;
+        for (name, c) in [("safety", &self.safety), ("goal", &self.goal)] {
+            if let Some(c) = c {
+                c.net.load_tensors(&format!("{name}.net"), &critics)?;
+                c.target.load_tensors(&format!("{name}.target"), &critics)?;
+            }
+        }
+        let text = std::fs::read_to_string(dir.join("agent.json"))
+            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join("agent.json").display())))?;
+        let state: AgentState =
+            serde_json::from_str(&text).map_err(|e| PolicyError::Checkpoint(format!("agent.json: {e}")))?;
+        if state.normalizer.mean.len() != self.spaces.observation_dims {
+            return Err(PolicyError::Checkpoint(
+                "agent.json: the normalizer does not fit the observations".into(),
+            ));
+        }
+        self.normalizer = state.normalizer;
+        self.policy_updates = state.policy_updates;
+        if let Some(c) = &mut self.safety {
+            c.updates = state.safety_updates;
+        }
+        if let Some(c) = &mut self.goal {
+            c.updates = state.goal_updates;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct AgentState {
+    normalizer: Normalizer,
+    policy_updates: u64,
+    safety_updates: u64,
+    goal_updates: u64,
+    dataset: usize,
+}
+
+fn save_tensors(tensors: Vec<(String, Tensor)>, path: &Path) -> Result<(), PolicyError> {
+    let map: std::collections::HashMap<String, Tensor> = tensors.into_iter().collect();
+    candle_core::safetensors::save(&map, path)
+        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))
+}
+
+fn adam(lr: f64) -> ParamsAdamW {
+    ParamsAdamW { lr, weight_decay: 0.0, ..ParamsAdamW::default() }
+}
+
+fn fail(what: &str, e: PolicyError) -> ! {
+    panic!("the learned agent failed to {what}: {e}")
+}
+
+impl Agent for LearnedAgent {
+    fn act(&mut self, observations: &Batch, actions: &mut Batch) {
+        self.try_act(observations, actions).unwrap_or_else(|e| fail("act", e));
+    }
+
+    fn estimate(&mut self, observations: &Batch, actions: &Batch, metrics: &mut [RobotMetrics]) {
+        self.try_estimate(observations, actions, metrics).unwrap_or_else(|e| fail("estimate", e));
+    }
+
+    fn observe_step(&mut self, step: StepView<'_>) {
+        let t = step.transitions;
+        for (k, &i) in t.robots.iter().enumerate() {
+            let (s, a, s2) = (step.observations.row(i), step.actions.row(i), step.next_observations.row(i));
+            if let Some(c) = &mut self.safety {
+                c.memory.push(s, a, t.constraint[k], s2, t.done[k]);
+            }
+            if let Some(c) = &mut self.goal {
+                c.memory.push(s, a, t.success[k], s2, t.done[k]);
+            }
+            if t.teleop[k] {
+                self.demonstrations.push(s, a, &mut self.rng);
+            }
+        }
+    }
+
+    fn train(&mut self, _t: u64) -> TrainReport {
+        self.try_train().unwrap_or_else(|e| fail("train", e))
+    }
+
+    fn save(&self, dir: &Path) -> Result<(), FrameworkError> {
+        self.save_to(dir).map_err(|e| FrameworkError::Agent(e.to_string()))
+    }
+
+    fn load(&mut self, dir: &Path) -> Result<(), FrameworkError> {
+        self.load_from(dir).map_err(|e| FrameworkError::Agent(e.to_string()))
+    }
+}

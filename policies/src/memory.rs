@@ -1,0 +1,302 @@
+//! Replay memories: flat, row-major storage of transitions, sampled with the agent's seeded
+//! generator.
+
+use rand::Rng;
+
+use fleet_framework::rng::FleetRng;
+
+/// A ring buffer of (s, a, label, s′, mask) transitions.
+#[derive(Clone, Debug)]
+pub struct Transitions {
+    observation_dims: usize,
+    action_dims: usize,
+    capacity: usize,
+    len: usize,
+    next: usize,
+    observations: Vec<f32>,
+    actions: Vec<f32>,
+    labels: Vec<f32>,
+    next_observations: Vec<f32>,
+    masks: Vec<f32>,
+    positives: usize,
+}
+
+/// A sampled batch, row-major, ready to become tensors.
+#[derive(Clone, Debug, Default)]
+pub struct Sample {
+    /// `[B, observation_dims]`.
+    pub observations: Vec<f32>,
+    /// `[B, action_dims]`.
+    pub actions: Vec<f32>,
+    /// `[B]`: c(s′) or success.
+    pub labels: Vec<f32>,
+    /// `[B, observation_dims]`.
+    pub next_observations: Vec<f32>,
+    /// `[B]`: 1 − done.
+    pub masks: Vec<f32>,
+    /// B.
+    pub len: usize,
+}
+
+impl Transitions {
+    /// An empty memory holding at most `capacity` transitions (the oldest are overwritten).
+    pub fn new(observation_dims: usize, action_dims: usize, capacity: usize) -> Self {
+        Self {
+            observation_dims,
+            action_dims,
+            capacity: capacity.max(1),
+            len: 0,
+            next: 0,
+            observations: Vec::new(),
+            actions: Vec::new(),
+            labels: Vec::new(),
+            next_observations: Vec::new(),
+            masks: Vec::new(),
+            positives: 0,
+        }
+    }
+
+    /// Transitions stored.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether nothing is stored.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Stored transitions with a positive label.
+    pub fn positives(&self) -> usize {
+        self.positives
+    }
+
+    /// Adds one transition.
+    pub fn push(&mut self, observation: &[f32], action: &[f32], label: bool, next: &[f32], done: bool) {
+        let (o, a) = (self.observation_dims, self.action_dims);
+        let label = if label { 1.0 } else { 0.0 };
+        let mask = if done { 0.0 } else { 1.0 };
+        if self.len < self.capacity {
+            self.observations.extend_from_slice(observation);
+            self.actions.extend_from_slice(action);
+            self.labels.push(label);
+            self.next_observations.extend_from_slice(next);
+            self.masks.push(mask);
+            self.len += 1;
+        } else {
+            let k = self.next;
+            if self.labels[k] > 0.5 {
+                self.positives -= 1;
+            }
+            self.observations[k * o..(k + 1) * o].copy_from_slice(observation);
+            self.actions[k * a..(k + 1) * a].copy_from_slice(action);
+            self.labels[k] = label;
+            self.next_observations[k * o..(k + 1) * o].copy_from_slice(next);
+            self.masks[k] = mask;
+        }
+        if label > 0.5 {
+            self.positives += 1;
+        }
+        self.next = (self.next + 1) % self.capacity;
+    }
+
+    /// Draws `batch` transitions uniformly with replacement; with `positive_fraction`, that share
+    /// of the batch is drawn from the positive transitions (when there are any).
+    pub fn sample(&self, batch: usize, positive_fraction: Option<f64>, rng: &mut FleetRng, out: &mut Sample) {
+        out.observations.clear();
+        out.actions.clear();
+        out.labels.clear();
+        out.next_observations.clear();
+        out.masks.clear();
+        out.len = 0;
+        if self.len == 0 {
+            return;
+        }
+        let positives = match positive_fraction {
+            Some(f) if self.positives > 0 => ((batch as f64) * f).round() as usize,
+            _ => 0,
+        };
+        for k in 0..batch {
+            let i = if k < positives { self.random_positive(rng) } else { rng.random_range(0..self.len) };
+            self.copy_row(i, out);
+        }
+    }
+
+    fn random_positive(&self, rng: &mut FleetRng) -> usize {
+        // Rejection sampling: fine while positives are not vanishingly rare; otherwise scan.
+        for _ in 0..64 {
+            let i = rng.random_range(0..self.len);
+            if self.labels[i] > 0.5 {
+                return i;
+            }
+        }
+        let k = rng.random_range(0..self.positives);
+        self.labels.iter().enumerate().filter(|(_, l)| **l > 0.5).nth(k).map_or(0, |(i, _)| i)
+    }
+
+    fn copy_row(&self, i: usize, out: &mut Sample) {
+        let (o, a) = (self.observation_dims, self.action_dims);
+        out.observations.extend_from_slice(&self.observations[i * o..(i + 1) * o]);
+        out.actions.extend_from_slice(&self.actions[i * a..(i + 1) * a]);
+        out.labels.push(self.labels[i]);
+        out.next_observations.extend_from_slice(&self.next_observations[i * o..(i + 1) * o]);
+        out.masks.push(self.masks[i]);
+        out.len += 1;
+    }
+}
+
+/// The human dataset D of (s, π_H(s)) pairs, and the K bootstrap buffers of the ensemble, which
+/// hold indices into D.
+#[derive(Clone, Debug)]
+pub struct Demonstrations {
+    observation_dims: usize,
+    action_dims: usize,
+    observations: Vec<f32>,
+    actions: Vec<f32>,
+    bootstraps: Vec<Vec<u32>>,
+}
+
+impl Demonstrations {
+    /// An empty D for `members` bootstrap buffers.
+    pub fn new(observation_dims: usize, action_dims: usize, members: usize) -> Self {
+        Self {
+            observation_dims,
+            action_dims,
+            observations: Vec::new(),
+            actions: Vec::new(),
+            bootstraps: vec![Vec::new(); members],
+        }
+    }
+
+    /// |D|.
+    pub fn len(&self) -> usize {
+        self.actions.len() / self.action_dims.max(1)
+    }
+
+    /// Whether D is empty.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Number of entries in member `k`'s bootstrap buffer.
+    pub fn bootstrap_len(&self, k: usize) -> usize {
+        self.bootstraps[k].len()
+    }
+
+    /// Adds offline pairs and fills each member's buffer with |D| draws with replacement.
+    pub fn pretrain_fill(
+        &mut self,
+        pairs: impl IntoIterator<Item = (Vec<f32>, Vec<f32>)>,
+        rng: &mut FleetRng,
+    ) {
+        for (o, a) in pairs {
+            self.observations.extend_from_slice(&o);
+            self.actions.extend_from_slice(&a);
+        }
+        let n = self.len();
+        for buffer in &mut self.bootstraps {
+            buffer.clear();
+            buffer.extend((0..n).map(|_| rng.random_range(0..n) as u32));
+        }
+    }
+
+    /// Adds one human pair; every member's buffer gets one uniform draw from D.
+    pub fn push(&mut self, observation: &[f32], action: &[f32], rng: &mut FleetRng) {
+        self.observations.extend_from_slice(observation);
+        self.actions.extend_from_slice(action);
+        let n = self.len();
+        for buffer in &mut self.bootstraps {
+            buffer.push(rng.random_range(0..n) as u32);
+        }
+    }
+
+    /// Pair `i` of D.
+    pub fn pair(&self, i: usize) -> (&[f32], &[f32]) {
+        let (o, a) = (self.observation_dims, self.action_dims);
+        (&self.observations[i * o..(i + 1) * o], &self.actions[i * a..(i + 1) * a])
+    }
+
+    /// `batch` pairs for each member from its own buffer, stacked `[K, B, ·]`.
+    pub fn sample_members(
+        &self,
+        batch: usize,
+        rng: &mut FleetRng,
+        observations: &mut Vec<f32>,
+        actions: &mut Vec<f32>,
+    ) {
+        observations.clear();
+        actions.clear();
+        for buffer in &self.bootstraps {
+            for _ in 0..batch {
+                let i = buffer[rng.random_range(0..buffer.len())] as usize;
+                let (o, a) = self.pair(i);
+                observations.extend_from_slice(o);
+                actions.extend_from_slice(a);
+            }
+        }
+    }
+
+    /// `batch` pairs drawn uniformly from D.
+    pub fn sample(
+        &self,
+        batch: usize,
+        rng: &mut FleetRng,
+        observations: &mut Vec<f32>,
+        actions: &mut Vec<f32>,
+    ) {
+        observations.clear();
+        actions.clear();
+        for _ in 0..batch {
+            let (o, a) = self.pair(rng.random_range(0..self.len()));
+            observations.extend_from_slice(o);
+            actions.extend_from_slice(a);
+        }
+    }
+
+    /// All observations of D, row-major.
+    pub fn observations(&self) -> &[f32] {
+        &self.observations
+    }
+
+    /// All actions of D, row-major.
+    pub fn actions(&self) -> &[f32] {
+        &self.actions
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fleet_framework::rng;
+
+    #[test]
+    fn a_full_ring_overwrites_the_oldest_and_keeps_positive_counts() {
+        let mut m = Transitions::new(1, 1, 3);
+        for k in 0..5 {
+            m.push(&[k as f32], &[0.0], k % 2 == 0, &[k as f32 + 1.0], false);
+        }
+        assert_eq!((m.len(), m.positives()), (3, 2));
+        let mut s = Sample::default();
+        m.sample(200, None, &mut rng::stream(1, "t"), &mut s);
+        assert!(s.observations.iter().all(|o| (2.0..=4.0).contains(o)), "only the newest three remain");
+        m.sample(100, Some(1.0), &mut rng::stream(1, "t"), &mut s);
+        assert!(s.labels.iter().all(|l| *l == 1.0));
+    }
+
+    #[test]
+    fn bootstraps_draw_from_d_with_replacement() {
+        let mut d = Demonstrations::new(1, 1, 4);
+        let mut r = rng::stream(3, "t");
+        d.pretrain_fill((0..50).map(|i| (vec![i as f32], vec![0.0])), &mut r);
+        assert!((0..4).all(|k| d.bootstrap_len(k) == 50));
+        let distinct: std::collections::BTreeSet<u32> = d.bootstraps[0].iter().copied().collect();
+        assert!(
+            distinct.len() < 50 && distinct.len() > 20,
+            "a bootstrap repeats some pairs: {}",
+            distinct.len()
+        );
+        assert_ne!(d.bootstraps[0], d.bootstraps[1]);
+        d.push(&[99.0], &[1.0], &mut r);
+        assert_eq!((d.len(), d.bootstrap_len(2)), (51, 51));
+    }
+}
