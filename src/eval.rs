@@ -103,7 +103,10 @@ pub fn evaluate(
 /// `checkpoints/` or one checkpoint inside it).
 pub fn load_agent(resolved: &ResolvedScene, dir: &std::path::Path) -> Result<SceneAgent, String> {
     if let crate::scene::AgentConfig::Expert(_) = resolved.scene.agent {
-        return Err(format!("--checkpoint {}: the scene's agent (Expert) has no weights to load", dir.display()));
+        return Err(format!(
+            "--checkpoint {}: the scene's agent (Expert) has no weights to load",
+            dir.display()
+        ));
     }
     let EnvironmentConfig::Navigation(config) = &resolved.scene.environment;
     let map = resolved.map.clone().expect("invariant: a resolved navigation scene has its map");

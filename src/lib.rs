@@ -1,6 +1,6 @@
 #![doc = include_str!("../README.md")]
 
-mod app;
+pub mod app;
 pub mod eval;
 pub mod run;
 pub mod scene;

@@ -101,7 +101,10 @@ pub fn parse<S: DeserializeOwned>(path: &Path, text: &str) -> Result<S, SceneErr
         field,
         message: e.code.to_string(),
     };
-    let mut de = ron::Deserializer::from_str(text).map_err(|e| spanned(e, String::new()))?;
+    // `Some(…)` may be left out: `train_after: 0` reads as `Some(0)`.
+    let options = ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME);
+    let mut de =
+        ron::Deserializer::from_str_with_options(text, &options).map_err(|e| spanned(e, String::new()))?;
     let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let field = field_path(e.path());
         let code = e.into_inner();

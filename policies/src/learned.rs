@@ -221,6 +221,8 @@ pub struct LearnedAgent {
     /// Member outputs of the last `act`, `[K, N, A]` in normalized action space (ensemble), or
     /// softmax probabilities `[N, n]` (classifier).
     cache: Vec<f32>,
+    /// The observations `cache` was computed for.
+    cached_observations: Vec<f32>,
     scratch_obs: Vec<f32>,
     scratch_act: Vec<f32>,
 }
@@ -309,6 +311,7 @@ impl LearnedAgent {
             policy_updates: 0,
             last_loss: None,
             cache: Vec::new(),
+            cached_observations: Vec::new(),
             scratch_obs: Vec::new(),
             scratch_act: Vec::new(),
         };
@@ -531,6 +534,8 @@ impl LearnedAgent {
     }
 
     fn try_act(&mut self, observations: &Batch, actions: &mut Batch) -> Result<(), PolicyError> {
+        self.cached_observations.clear();
+        self.cached_observations.extend_from_slice(observations.as_slice());
         let x = self.observations_tensor(observations)?;
         let n = observations.rows();
         match &self.policy {
@@ -572,6 +577,11 @@ impl LearnedAgent {
         metrics: &mut [RobotMetrics],
     ) -> Result<(), PolicyError> {
         let n = observations.rows();
+        if self.cached_observations != observations.as_slice() {
+            // Not the batch `act` saw (the fleet loop always calls `act` first): compute anew.
+            let mut scratch = Batch::zeros(n, self.spaces.action.dims());
+            self.try_act(observations, &mut scratch)?;
+        }
         match &self.policy {
             Policy::Ensemble(net) => {
                 let (k, a) = (net.members(), self.spaces.action.dims());

@@ -1,0 +1,197 @@
+//! The learned agent on navigation: pretraining, estimates, dataset aggregation, checkpoints and
+//! determinism.
+
+use std::path::Path;
+
+use fleet::app::{SceneAgent, navigation_agent};
+use fleet::eval::{EvalPolicy, evaluate};
+use fleet::run::{Progress, RunOptions};
+use fleet_framework::prelude::*;
+use fleet_framework::{AgentRes, Env, HumanDataset, rng};
+use fleet_plugins::navigation::Navigation;
+use fleet_policies::LearnedAgent;
+
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+/// A learned navigation scene; `pretraining` is (demonstrations, policy steps, critic steps).
+fn scene(dir: &Path, pretraining: (usize, usize, usize), extra: &str) -> fleet::ResolvedScene {
+    scene_sized(dir, pretraining, (64, 64, 4000), &format!(", members: 5{extra}"))
+}
+
+/// `size` is (hidden width, batch size, constraint transitions).
+fn scene_sized(
+    dir: &Path,
+    pretraining: (usize, usize, usize),
+    size: (usize, usize, usize),
+    extra: &str,
+) -> fleet::ResolvedScene {
+    let (demos, policy_steps, critic_steps) = pretraining;
+    let (hidden, batch, constraint_data) = size;
+    let text = format!(
+        "Scene(seed: 11, fleet: (robots: 20, humans: 4, min_teleop: 3, hard_reset: 3, steps: 60),
+           environment: Navigation(()),
+           agent: Learned((hidden: [{hidden}, {hidden}], learning_rate: 0.001, batch_size: {batch},
+             pretraining: (demonstrations: {demos}, policy_steps: {policy_steps},
+                           constraint_data: {constraint_data}, critic_steps: {critic_steps}) {extra})),
+           allocation: SeededRandom((threshold: 0.7)))"
+    );
+    let path = dir.join("learned.ron");
+    std::fs::write(&path, text).expect("write scene");
+    fleet::scene::load(&path, &[]).expect("valid scene")
+}
+
+fn agent(app: &bevy_app::App) -> &LearnedAgent {
+    &app.world().resource::<AgentRes<LearnedAgent>>().0
+}
+
+fn learned(resolved: &fleet::ResolvedScene, pretrain: bool) -> Box<LearnedAgent> {
+    let fleet::scene::EnvironmentConfig::Navigation(config) = &resolved.scene.environment;
+    let map = fleet_plugins::navigation::Map::default_map();
+    let env = Navigation::new(map.clone(), config.clone(), 1, &mut rng::stream(1, "test"));
+    match navigation_agent(resolved, &map, &env, pretrain) {
+        SceneAgent::Learned(agent) => agent,
+        SceneAgent::Expert(_) => unreachable!("the scene names a learned agent"),
+    }
+}
+
+fn batch(rows: &[[f32; 2]]) -> Batch {
+    let mut b = Batch::zeros(rows.len(), 2);
+    for (i, r) in rows.iter().enumerate() {
+        b.row_mut(i).copy_from_slice(r);
+    }
+    b
+}
+
+fn estimates(agent: &mut LearnedAgent, states: &[[f32; 2]]) -> (Batch, Vec<RobotMetrics>) {
+    let obs = batch(states);
+    let mut actions = Batch::zeros(states.len(), 2);
+    agent.act(&obs, &mut actions);
+    let mut metrics = vec![RobotMetrics::default(); states.len()];
+    agent.estimate(&obs, &actions, &mut metrics);
+    (actions, metrics)
+}
+
+/// Measured on this task: after 1,500 steps on 2,000 demonstrations the ensemble alone succeeds
+/// in 60–90% of 50 episodes depending on the seed, an untrained one in none (its actions are
+/// near zero or into a wall). 30% is well clear of both.
+#[test]
+fn pretraining_makes_the_ensemble_succeed_where_an_untrained_one_does_not() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let trained = evaluate(&scene(dir.path(), (2000, 1500, 0), ""), EvalPolicy::Agent, 50, None);
+    let untrained = evaluate(&scene(dir.path(), (2000, 0, 0), ""), EvalPolicy::Agent, 50, None);
+    assert!(trained.success_rate() >= 0.3, "trained: {trained:?}");
+    assert!(untrained.success_rate() <= 0.05, "untrained: {untrained:?}");
+}
+
+#[test]
+fn uncertainty_is_higher_off_the_demonstrations() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut agent = learned(&scene(dir.path(), (2000, 1500, 0), ""), true);
+    // Demonstrated: the corridor down column 1 and along row 1. Never demonstrated: the free
+    // corridor of row 9 and column 18.
+    let demo_states = [[7.5, 60.0], [7.5, 40.0], [7.5, 20.0], [20.0, 7.5], [40.0, 7.5]];
+    let far_states = [[60.0, 47.5], [75.0, 47.5], [92.5, 40.0], [92.5, 25.0], [85.0, 47.5]];
+    let mean_u = |m: &[RobotMetrics]| m.iter().map(|m| m.uncertainty).sum::<f32>() / m.len() as f32;
+    let (_, on) = estimates(&mut agent, &demo_states);
+    let (_, off) = estimates(&mut agent, &far_states);
+    assert!(mean_u(&off) > 2.0 * mean_u(&on), "uncertainty off {} vs on {}", mean_u(&off), mean_u(&on));
+}
+
+/// The corridors are 5 units wide in a 100 × 100 world: resolving them takes the paper's critic
+/// size (256 × 256) and a few thousand updates; smaller or shorter, the critic stays flat.
+#[test]
+fn risk_is_higher_near_walls_after_critic_pretraining() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut agent =
+        learned(&scene_sized(dir.path(), (500, 200, 2500), (256, 256, 10_000), ", members: 1"), true);
+    // Risk of an action that heads for the left wall of column 1 (x ∈ [5, 10)): certain to
+    // violate from 0.4 off the wall, safe from the corridor's middle.
+    let risk = |agent: &mut LearnedAgent, states: &[[f32; 2]]| {
+        let obs = batch(states);
+        let towards_wall = batch(&vec![[-1.0, 0.0]; states.len()]);
+        let mut metrics = vec![RobotMetrics::default(); states.len()];
+        agent.estimate(&obs, &towards_wall, &mut metrics);
+        metrics.iter().map(|m| m.risk).sum::<f32>() / states.len() as f32
+    };
+    let middle = risk(&mut agent, &[[7.5, 40.0], [7.5, 50.0], [7.5, 30.0]]);
+    let edge = risk(&mut agent, &[[5.4, 40.0], [5.4, 50.0], [5.4, 30.0]]);
+    assert!(edge > middle + 0.1, "risk near the wall {edge} vs middle {middle}");
+}
+
+#[test]
+fn teleop_pairs_join_d_exactly_and_the_loss_on_d_falls() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let resolved = scene(dir.path(), (300, 20, 20), ", train_after: 0");
+    let mut app = fleet::build_app(&resolved, fleet::AppOptions::default());
+    let before = agent(&app).dataset_len();
+    assert_eq!(before, 300);
+    let loss_before = agent(&app).dataset_loss().expect("loss");
+    for _ in 0..60 {
+        app.update();
+    }
+    let teleop = app.world().resource::<HumanDataset>().len;
+    assert!(teleop > 50, "the random allocation teleoperates: {teleop} pairs");
+    assert_eq!(agent(&app).dataset_len(), before + teleop, "D grows by exactly the teleop transitions");
+    assert_eq!(agent(&app).policy_updates(), 20 + 60);
+    let loss_after = agent(&app).dataset_loss().expect("loss");
+    assert!(loss_after < loss_before, "loss on D {loss_before} → {loss_after}");
+    let _ = app.world().resource::<Env<Navigation>>();
+}
+
+#[test]
+fn behavior_cloning_mode_does_not_train_online() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let resolved = scene(dir.path(), (300, 10, 10), ", online_updates: false");
+    let mut app = fleet::build_app(&resolved, fleet::AppOptions::default());
+    for _ in 0..20 {
+        app.update();
+    }
+    assert_eq!(app.world().resource::<AgentRes<LearnedAgent>>().0.policy_updates(), 10);
+}
+
+#[test]
+fn a_saved_agent_loads_to_identical_outputs() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let resolved = scene(dir.path(), (500, 50, 50), "");
+    let mut agent = learned(&resolved, true);
+    let states = [[7.5, 60.0], [30.0, 7.5], [60.0, 47.5], [5.4, 33.0]];
+    let (actions, metrics) = estimates(&mut agent, &states);
+    agent.save_to(&dir.path().join("ckpt")).expect("save");
+
+    let mut fresh = learned(&resolved, false);
+    let (other, _) = estimates(&mut fresh, &states);
+    assert_ne!(other, actions, "an unloaded agent differs");
+    fresh.load_from(&dir.path().join("ckpt")).expect("load");
+    let (loaded_actions, loaded_metrics) = estimates(&mut fresh, &states);
+    assert_eq!(loaded_actions, actions);
+    assert_eq!(loaded_metrics, metrics);
+    assert_eq!(fresh.policy_updates(), agent.policy_updates());
+
+    assert!(fresh.load_from(&dir.path().join("missing")).is_err());
+}
+
+#[test]
+fn runs_with_learning_are_deterministic_and_save_checkpoints() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let resolved = scene(dir.path(), (300, 20, 20), ", train_after: 0");
+    let run = |out: &str| {
+        let options = RunOptions { out: Some(dir.path().join(out)), trace: true, progress: Progress::Quiet };
+        fleet::run::run(&resolved, &options).expect("run")
+    };
+    let first = run("a");
+    run("b");
+    for file in ["metrics.csv", "trace.jsonl"] {
+        let read = |r: &str| std::fs::read(dir.path().join(r).join(file)).expect("output");
+        assert_eq!(read("a"), read("b"), "{file} differs between identical learning runs");
+    }
+    assert!(first.training.policy_updates > 0);
+    assert!(dir.path().join("a/checkpoints/final/policy.safetensors").is_file());
+    let report = evaluate(
+        &resolved,
+        EvalPolicy::Agent,
+        5,
+        Some(fleet::eval::load_agent(&resolved, &dir.path().join("a")).expect("load")),
+    );
+    assert_eq!(report.episodes, 5);
+}
