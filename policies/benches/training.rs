@@ -1,0 +1,125 @@
+//! The learners' costs: the batched ensemble against K separate networks, one training step of
+//! the agent (5-member ensemble + safety critic, batch 256) with its FLOP rate, and inference
+//! for 100 robots.
+//!
+//! `cargo bench -p fleet-policies --bench training`. Throughput figures are FLOP/s (criterion's
+//! "elem/s"), counted as 2 per multiply-accumulate, with backward = 2 × forward.
+
+#![allow(missing_docs)] // criterion_group! generates undocumented functions
+
+use candle_core::{Device, Tensor};
+use candle_nn::optim::{AdamW, Optimizer, ParamsAdamW};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use fleet_framework::prelude::*;
+use fleet_framework::rng;
+use fleet_policies::{BatchedMlp, Head, LearnedAgent, LearnedAgentConfig, PretrainingConfig};
+use rand::Rng;
+
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+const K: usize = 5;
+const SIZES: [usize; 4] = [2, 256, 256, 2];
+
+fn random(n: usize, r: &mut FleetRng) -> Vec<f32> {
+    (0..n).map(|_| r.random_range(-1.0..1.0)).collect()
+}
+
+fn bench_ensemble(c: &mut Criterion) {
+    let mut r = rng::stream(1, "bench");
+    let batched = BatchedMlp::new(K, &SIZES, Head::Tanh, &mut r).expect("mlp");
+    let separate: Vec<BatchedMlp> =
+        (0..K).map(|_| BatchedMlp::new(1, &SIZES, Head::Tanh, &mut r).expect("mlp")).collect();
+    let macs = batched.macs_per_sample();
+
+    let robots = Tensor::from_vec(random(100 * 2, &mut r), (100, 2), &Device::Cpu).expect("x");
+    let mut group = c.benchmark_group("ensemble_inference_100_robots");
+    group.throughput(Throughput::Elements((2 * K * 100 * macs) as u64));
+    group.bench_function("batched", |b| b.iter(|| batched.forward(&robots).expect("forward")));
+    group.bench_function("separate", |b| {
+        b.iter(|| separate.iter().map(|m| m.forward(&robots).expect("forward")).collect::<Vec<_>>())
+    });
+    group.finish();
+
+    let batch = 256;
+    let x = Tensor::from_vec(random(K * batch * 2, &mut r), (K, batch, 2), &Device::Cpu).expect("x");
+    let y = Tensor::from_vec(random(K * batch * 2, &mut r), (K, batch, 2), &Device::Cpu).expect("y");
+    let params = ParamsAdamW { lr: 3e-4, weight_decay: 0.0, ..ParamsAdamW::default() };
+    let mut opt = AdamW::new(batched.vars(), params.clone()).expect("adam");
+    let mut opts: Vec<AdamW> = separate.iter().map(|m| AdamW::new(m.vars(), params.clone()).expect("adam")).collect();
+    let xs: Vec<Tensor> = (0..K).map(|k| x.narrow(0, k, 1).expect("narrow").contiguous().expect("c")).collect();
+    let ys: Vec<Tensor> = (0..K).map(|k| y.narrow(0, k, 1).expect("narrow").contiguous().expect("c")).collect();
+    let mut group = c.benchmark_group("ensemble_train_step_batch_256");
+    group.throughput(Throughput::Elements((3 * 2 * K * batch * macs) as u64));
+    group.bench_function("batched", |b| {
+        b.iter(|| {
+            let loss = candle_nn::loss::mse(&batched.forward(&x).expect("forward"), &y).expect("loss");
+            opt.backward_step(&loss).expect("step");
+        })
+    });
+    group.bench_function("separate", |b| {
+        b.iter(|| {
+            for k in 0..K {
+                let loss = candle_nn::loss::mse(&separate[k].forward(&xs[k]).expect("forward"), &ys[k]).expect("loss");
+                opts[k].backward_step(&loss).expect("step");
+            }
+        })
+    });
+    group.finish();
+}
+
+fn navigation_like_data(n: usize, r: &mut FleetRng) -> Vec<Transition> {
+    (0..n)
+        .map(|_| {
+            let s = vec![r.random_range(0.0..100.0), r.random_range(0.0..100.0)];
+            let a = vec![r.random_range(-1.0..1.0), r.random_range(-1.0..1.0)];
+            let s2 = vec![s[0] + a[0], s[1] + a[1]];
+            let c = r.random_bool(0.3);
+            Transition { observation: s, action: a, next_observation: s2, reward: 0.0, constraint: c, success: false, done: c }
+        })
+        .collect()
+}
+
+fn bench_agent(c: &mut Criterion) {
+    let mut r = rng::stream(2, "bench");
+    let spaces = Spaces { observation_dims: 2, action: ActionSpace::Continuous { low: vec![-1.0; 2], high: vec![1.0; 2] } };
+    let config = LearnedAgentConfig {
+        train_after: Some(0),
+        pretraining: PretrainingConfig { demonstrations: 2000, policy_steps: 0, constraint_data: 10_000, critic_steps: 0 },
+        ..LearnedAgentConfig::default()
+    };
+    let demos = navigation_like_data(2000, &mut r);
+    let constraint = navigation_like_data(10_000, &mut r);
+    let mut agent = LearnedAgent::new(config, spaces, 10, &demos, &constraint, rng::stream(3, "agent")).expect("agent");
+
+    // Policy step: fwd + bwd of K members. Critic step: π(s′) (K members), the target twins,
+    // then fwd + bwd of the twins. Per sample and member: 66,560 MACs (ensemble), 66,816 (critic).
+    let (me, mc, b) = (66_560usize, 66_816usize, 256usize);
+    let flops = 2 * (3 * K * b * me + K * b * me + 2 * b * mc + 3 * 2 * b * mc);
+    let mut group = c.benchmark_group("agent_train_step_batch_256");
+    group.throughput(Throughput::Elements(flops as u64));
+    let mut t = 0;
+    group.bench_function("ensemble5+safety_critic", |bch| {
+        bch.iter(|| {
+            t += 1;
+            agent.train(t)
+        })
+    });
+    group.finish();
+
+    let mut obs = Batch::zeros(100, 2);
+    obs.as_mut_slice().copy_from_slice(&random(200, &mut r).iter().map(|v| 50.0 + 50.0 * v).collect::<Vec<_>>());
+    let mut actions = Batch::zeros(100, 2);
+    let mut metrics = vec![RobotMetrics::default(); 100];
+    let mut group = c.benchmark_group("agent_inference_100_robots");
+    group.bench_function("act+estimate", |bch| {
+        bch.iter(|| {
+            agent.act(&obs, &mut actions);
+            agent.estimate(&obs, &actions, &mut metrics);
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench_ensemble, bench_agent);
+criterion_main!(benches);
