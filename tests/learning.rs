@@ -195,3 +195,53 @@ fn runs_with_learning_are_deterministic_and_save_checkpoints() {
     );
     assert_eq!(report.episodes, 5);
 }
+
+/// The main job in miniature (`scenes/navigation.ron` with 40 robots, 6 humans, small networks
+/// and 800 steps): the policy alone, evaluated before and after the run, improves from the
+/// humans' teleoperation. Measured: 1% → 33% (seed 1) and 0% → 49% (seed 2) over 100 episodes.
+#[test]
+fn the_fleet_learns_from_its_humans() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
+    let small = [
+        "fleet.robots=40",
+        "fleet.humans=6",
+        "fleet.steps=800",
+        "agent.hidden=[64,64]",
+        "agent.batch_size=64",
+        "agent.pretraining.demonstrations=500",
+        "agent.pretraining.policy_steps=300",
+        "agent.pretraining.critic_steps=300",
+        "agent.pretraining.constraint_data=3000",
+        "allocation.warmup=100",
+        "seed=1",
+    ]
+    .map(String::from);
+    let resolved = fleet::scene::load(&path, &small).expect("valid scene");
+    let out = dir.path().join("run");
+    let summary = fleet::run::run(
+        &resolved,
+        &RunOptions { out: Some(out.clone()), trace: false, progress: Progress::Quiet },
+    )
+    .expect("run");
+    assert!(summary.dataset > 500, "humans teleoperated: {} pairs", summary.dataset);
+
+    let before = evaluate(&resolved, EvalPolicy::Agent, 100, None);
+    let trained = fleet::eval::load_agent(&resolved, &out).expect("checkpoint");
+    let after = evaluate(&resolved, EvalPolicy::Agent, 100, Some(trained));
+    assert!(
+        after.success_rate() >= before.success_rate() + 0.2,
+        "policy alone: {:.2} before, {:.2} after",
+        before.success_rate(),
+        after.success_rate()
+    );
+
+    let metrics = std::fs::read_to_string(out.join("metrics.csv")).expect("metrics");
+    let successes: Vec<u64> = metrics
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).expect("column").parse().expect("number"))
+        .collect();
+    let (first, last) = (successes[199], successes[799] - successes[599]);
+    assert!(last > 3 * first.max(1), "successes in the first 200 steps {first}, in the last 200 {last}");
+}

@@ -46,9 +46,12 @@ fn bench_ensemble(c: &mut Criterion) {
     let y = Tensor::from_vec(random(K * batch * 2, &mut r), (K, batch, 2), &Device::Cpu).expect("y");
     let params = ParamsAdamW { lr: 3e-4, weight_decay: 0.0, ..ParamsAdamW::default() };
     let mut opt = AdamW::new(batched.vars(), params.clone()).expect("adam");
-    let mut opts: Vec<AdamW> = separate.iter().map(|m| AdamW::new(m.vars(), params.clone()).expect("adam")).collect();
-    let xs: Vec<Tensor> = (0..K).map(|k| x.narrow(0, k, 1).expect("narrow").contiguous().expect("c")).collect();
-    let ys: Vec<Tensor> = (0..K).map(|k| y.narrow(0, k, 1).expect("narrow").contiguous().expect("c")).collect();
+    let mut opts: Vec<AdamW> =
+        separate.iter().map(|m| AdamW::new(m.vars(), params.clone()).expect("adam")).collect();
+    let xs: Vec<Tensor> =
+        (0..K).map(|k| x.narrow(0, k, 1).expect("narrow").contiguous().expect("c")).collect();
+    let ys: Vec<Tensor> =
+        (0..K).map(|k| y.narrow(0, k, 1).expect("narrow").contiguous().expect("c")).collect();
     let mut group = c.benchmark_group("ensemble_train_step_batch_256");
     group.throughput(Throughput::Elements((3 * 2 * K * batch * macs) as u64));
     group.bench_function("batched", |b| {
@@ -60,7 +63,8 @@ fn bench_ensemble(c: &mut Criterion) {
     group.bench_function("separate", |b| {
         b.iter(|| {
             for k in 0..K {
-                let loss = candle_nn::loss::mse(&separate[k].forward(&xs[k]).expect("forward"), &ys[k]).expect("loss");
+                let loss = candle_nn::loss::mse(&separate[k].forward(&xs[k]).expect("forward"), &ys[k])
+                    .expect("loss");
                 opts[k].backward_step(&loss).expect("step");
             }
         })
@@ -75,22 +79,39 @@ fn navigation_like_data(n: usize, r: &mut FleetRng) -> Vec<Transition> {
             let a = vec![r.random_range(-1.0..1.0), r.random_range(-1.0..1.0)];
             let s2 = vec![s[0] + a[0], s[1] + a[1]];
             let c = r.random_bool(0.3);
-            Transition { observation: s, action: a, next_observation: s2, reward: 0.0, constraint: c, success: false, done: c }
+            Transition {
+                observation: s,
+                action: a,
+                next_observation: s2,
+                reward: 0.0,
+                constraint: c,
+                success: false,
+                done: c,
+            }
         })
         .collect()
 }
 
 fn bench_agent(c: &mut Criterion) {
     let mut r = rng::stream(2, "bench");
-    let spaces = Spaces { observation_dims: 2, action: ActionSpace::Continuous { low: vec![-1.0; 2], high: vec![1.0; 2] } };
+    let spaces = Spaces {
+        observation_dims: 2,
+        action: ActionSpace::Continuous { low: vec![-1.0; 2], high: vec![1.0; 2] },
+    };
     let config = LearnedAgentConfig {
         train_after: Some(0),
-        pretraining: PretrainingConfig { demonstrations: 2000, policy_steps: 0, constraint_data: 10_000, critic_steps: 0 },
+        pretraining: PretrainingConfig {
+            demonstrations: 2000,
+            policy_steps: 0,
+            constraint_data: 10_000,
+            critic_steps: 0,
+        },
         ..LearnedAgentConfig::default()
     };
     let demos = navigation_like_data(2000, &mut r);
     let constraint = navigation_like_data(10_000, &mut r);
-    let mut agent = LearnedAgent::new(config, spaces, 10, &demos, &constraint, rng::stream(3, "agent")).expect("agent");
+    let mut agent =
+        LearnedAgent::new(config, spaces, 10, &demos, &constraint, rng::stream(3, "agent")).expect("agent");
 
     // Policy step: fwd + bwd of K members. Critic step: π(s′) (K members), the target twins,
     // then fwd + bwd of the twins. Per sample and member: 66,560 MACs (ensemble), 66,816 (critic).
@@ -108,7 +129,8 @@ fn bench_agent(c: &mut Criterion) {
     group.finish();
 
     let mut obs = Batch::zeros(100, 2);
-    obs.as_mut_slice().copy_from_slice(&random(200, &mut r).iter().map(|v| 50.0 + 50.0 * v).collect::<Vec<_>>());
+    obs.as_mut_slice()
+        .copy_from_slice(&random(200, &mut r).iter().map(|v| 50.0 + 50.0 * v).collect::<Vec<_>>());
     let mut actions = Batch::zeros(100, 2);
     let mut metrics = vec![RobotMetrics::default(); 100];
     let mut group = c.benchmark_group("agent_inference_100_robots");

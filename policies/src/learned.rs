@@ -782,3 +782,144 @@ impl Agent for LearnedAgent {
         self.load_from(dir).map_err(|e| FrameworkError::Agent(e.to_string()))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fleet_framework::rng;
+    use rand::Rng;
+
+    fn small(members: usize) -> LearnedAgentConfig {
+        LearnedAgentConfig {
+            members,
+            hidden: vec![32, 32],
+            learning_rate: NonNegative::try_from(3e-3).expect("valid"),
+            batch_size: 64,
+            pretraining: PretrainingConfig {
+                demonstrations: 1,
+                policy_steps: 400,
+                constraint_data: 1,
+                critic_steps: 600,
+            },
+            ..LearnedAgentConfig::default()
+        }
+    }
+
+    fn transition(s: [f32; 2], a: f32, label: bool) -> Transition {
+        Transition {
+            observation: s.to_vec(),
+            action: vec![a],
+            next_observation: s.to_vec(),
+            reward: 0.0,
+            constraint: label,
+            success: label,
+            done: true,
+        }
+    }
+
+    fn quadrant(s: [f32; 2]) -> f32 {
+        f32::from(u8::from(s[0] > 0.0) + 2 * u8::from(s[1] > 0.0))
+    }
+
+    #[test]
+    fn a_classifier_learns_discrete_actions_with_entropy_as_uncertainty_and_a_per_action_critic() {
+        let mut r = rng::stream(4, "data");
+        let points: Vec<[f32; 2]> =
+            (0..600).map(|_| [r.random_range(-1.0..1.0), r.random_range(-1.0..1.0)]).collect();
+        let demos: Vec<Transition> = points.iter().map(|&s| transition(s, quadrant(s), false)).collect();
+        // Action 3 always violates, the others never.
+        let constraint: Vec<Transition> =
+            points.iter().enumerate().map(|(k, &s)| transition(s, (k % 4) as f32, k % 4 == 3)).collect();
+        let spaces = Spaces { observation_dims: 2, action: ActionSpace::Discrete { n: 4 } };
+        let mut agent = LearnedAgent::new(small(1), spaces, 1, &demos, &constraint, rng::stream(5, "agent"))
+            .expect("agent");
+
+        let test: Vec<[f32; 2]> =
+            vec![[0.6, 0.6], [-0.6, 0.5], [0.5, -0.7], [-0.5, -0.5], [0.02, 0.01], [-0.01, 0.02]];
+        let mut obs = Batch::zeros(test.len(), 2);
+        for (i, s) in test.iter().enumerate() {
+            obs.row_mut(i).copy_from_slice(s);
+        }
+        let mut actions = Batch::zeros(test.len(), 1);
+        agent.act(&obs, &mut actions);
+        for (i, s) in test.iter().enumerate().take(4) {
+            assert_eq!(actions.row(i)[0], quadrant(*s), "quadrant of {s:?}");
+        }
+        let mut metrics = vec![RobotMetrics::default(); test.len()];
+        agent.estimate(&obs, &actions, &mut metrics);
+        let centre = metrics[..4].iter().map(|m| m.uncertainty).fold(0.0f32, f32::max);
+        let border = metrics[4..].iter().map(|m| m.uncertainty).fold(f32::INFINITY, f32::min);
+        assert!(border > centre, "entropy at the borders {border} vs quadrant centres {centre}");
+
+        let mut violating = Batch::zeros(test.len(), 1);
+        violating.as_mut_slice().fill(3.0);
+        let mut safe = Batch::zeros(test.len(), 1);
+        safe.as_mut_slice().fill(1.0);
+        let (mut m3, mut m1) = (metrics.clone(), metrics);
+        agent.estimate(&obs, &violating, &mut m3);
+        agent.estimate(&obs, &safe, &mut m1);
+        for (a, b) in m3.iter().zip(&m1) {
+            assert!(a.risk > b.risk + 0.3, "Q_risk(s, 3) = {} vs Q_risk(s, 1) = {}", a.risk, b.risk);
+        }
+    }
+
+    #[test]
+    fn the_goal_critic_gives_lower_goal_risk_where_success_is_near() {
+        // 1-D task: x ∈ [0, 1], success when the next state passes 0.9.
+        let mut r = rng::stream(6, "data");
+        let demos: Vec<Transition> = (0..800)
+            .map(|_| {
+                let x: f32 = r.random_range(0.0..1.0);
+                let next = (x + 0.1).min(1.0);
+                Transition {
+                    observation: vec![x],
+                    action: vec![1.0],
+                    next_observation: vec![next],
+                    reward: 0.0,
+                    constraint: false,
+                    success: next > 0.9,
+                    done: next > 0.9,
+                }
+            })
+            .collect();
+        let spaces = Spaces {
+            observation_dims: 1,
+            action: ActionSpace::Continuous { low: vec![-1.0], high: vec![1.0] },
+        };
+        let config = LearnedAgentConfig {
+            safety_critic: None,
+            goal_critic: Some(CriticConfig {
+                gamma: Probability::try_from(0.9).expect("p"),
+                tau: Probability::try_from(0.05).expect("p"),
+                positive_fraction: None,
+            }),
+            ..small(2)
+        };
+        let mut agent =
+            LearnedAgent::new(config, spaces, 1, &demos, &[], rng::stream(7, "agent")).expect("agent");
+        let mut obs = Batch::zeros(2, 1);
+        obs.as_mut_slice().copy_from_slice(&[0.85, 0.05]);
+        let mut actions = Batch::zeros(2, 1);
+        agent.act(&obs, &mut actions);
+        let mut metrics = vec![RobotMetrics::default(); 2];
+        agent.estimate(&obs, &actions, &mut metrics);
+        assert!(
+            metrics[0].goal_risk + 0.2 < metrics[1].goal_risk,
+            "goal risk near {} vs far {}",
+            metrics[0].goal_risk,
+            metrics[1].goal_risk
+        );
+        assert_eq!(metrics[0].risk, 0.0, "no safety critic, no risk");
+    }
+
+    #[test]
+    fn bad_configs_are_named() {
+        let bad = |c: LearnedAgentConfig| c.check().expect_err("invalid").0;
+        assert_eq!(bad(LearnedAgentConfig { members: 0, ..Default::default() }), "members");
+        assert_eq!(
+            bad(LearnedAgentConfig { updates_per_step: -2, ..Default::default() }),
+            "updates_per_step"
+        );
+        assert_eq!(bad(LearnedAgentConfig { hidden: vec![64, 0], ..Default::default() }), "hidden");
+    }
+}
