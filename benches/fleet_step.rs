@@ -15,6 +15,8 @@ fn scene(robots: usize, humans: usize, allocation: &str) -> fleet::ResolvedScene
         format!("fleet.humans={humans}"),
         format!("allocation={allocation}"),
         "fleet.steps=1000000".into(),
+        // The fixed agent: this measures the loop, not the learner (see the policies benches).
+        "agent=Expert((noise: 0.5))".into(),
     ];
     fleet::scene::load(&path, &overrides).expect("valid scene")
 }
@@ -22,7 +24,7 @@ fn scene(robots: usize, humans: usize, allocation: &str) -> fleet::ResolvedScene
 fn bench_step(c: &mut Criterion) {
     let mut group = c.benchmark_group("fleet_step");
     for (name, allocation) in
-        [("constraint", "Constraint"), ("random_teleop", "SeededRandom((threshold: 0.5))")]
+        [("constraint", "BehaviorCloning"), ("random_teleop", "Random((threshold: 0.5))")]
     {
         for (robots, humans) in [(100, 10), (1000, 100)] {
             let resolved = scene(robots, humans, allocation);

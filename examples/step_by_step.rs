@@ -11,9 +11,13 @@ use fleet_framework::{FleetMetrics, Mode, Robot, RobotStatus};
 fn main() -> anyhow::Result<()> {
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
     // A small fleet whose humans teleoperate robots drawn at random, so every mode shows up.
-    let overrides =
-        ["fleet.robots=8", "fleet.humans=2", "agent.noise=1.5", "allocation=SeededRandom((threshold: 0.8))"]
-            .map(String::from);
+    let overrides = [
+        "fleet.robots=8",
+        "fleet.humans=2",
+        "agent=Expert((noise: 1.5))",
+        "allocation=Random((threshold: 0.8))",
+    ]
+    .map(String::from);
     let resolved = fleet::scene::load(&scene, &overrides)?;
     let mut app = fleet::build_app(&resolved, fleet::AppOptions::default());
 

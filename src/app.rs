@@ -4,7 +4,7 @@ use bevy_app::App;
 use fleet_framework::prelude::*;
 use fleet_framework::{Checkpoints, Env, rng};
 use fleet_plugins::navigation::{Map, Navigation, NavigationPlugin, NavigationSupervisor};
-use fleet_plugins::priority::{ConstraintPriority, CurPriority, SeededRandomPriority};
+use fleet_plugins::priority::{BudgetRandomPriority, CurPriority, RandomPriority, ThriftyPriority};
 use fleet_policies::LearnedAgent;
 use fleet_policies::fixed::ExpertAgent;
 
@@ -78,8 +78,32 @@ pub fn navigation_agent(resolved: &ResolvedScene, map: &Map, env: &Navigation, p
     }
 }
 
+/// Why a scene's app could not be built (a part it names is not available).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("field `{field}`: {message}")]
+pub struct BuildError {
+    /// The scene field naming the part.
+    pub field: &'static str,
+    /// What is wrong.
+    pub message: String,
+}
+
 /// The fleet app of a resolved scene, ready to step with `app.update()`.
+///
+/// # Panics
+/// If the scene names a part the app does not have (a `Custom` priority function): use
+/// [`build_app_with`] to register it.
 pub fn build_app(resolved: &ResolvedScene, options: AppOptions) -> App {
+    build_app_with(resolved, options, |_| {}).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The fleet app of a resolved scene, after `register` has added the user's own parts (e.g.
+/// [`PriorityAppExt::register_priority`](fleet_framework::PriorityAppExt::register_priority)).
+pub fn build_app_with(
+    resolved: &ResolvedScene,
+    options: AppOptions,
+    register: impl FnOnce(&mut App),
+) -> Result<App, BuildError> {
     let scene = &resolved.scene;
     let mut app = App::new();
     app.add_plugins(FleetPlugin {
@@ -100,18 +124,34 @@ pub fn build_app(resolved: &ResolvedScene, options: AppOptions) -> App {
             };
         }
     }
+    register(&mut app);
+    if let Some(config) = scene.allocation.cur_config() {
+        let cur =
+            CurPriority::new(config).unwrap_or_else(|e| panic!("invariant: a checked order parses: {e}"));
+        app.add_plugins(PriorityPlugin::new(cur));
+    }
     match &scene.allocation {
-        AllocationConfig::Cur(config) => app.add_plugins(PriorityPlugin::new(
-            CurPriority::new(config.clone())
-                .unwrap_or_else(|e| panic!("invariant: a checked order parses: {e}")),
-        )),
-        AllocationConfig::Constraint => app.add_plugins(PriorityPlugin::new(ConstraintPriority::default())),
-        AllocationConfig::SeededRandom(config) => {
-            app.add_plugins(PriorityPlugin::new(SeededRandomPriority::new(config.clone())))
+        AllocationConfig::Cur(_)
+        | AllocationConfig::CurNoWarmup(_)
+        | AllocationConfig::Ensemble(_)
+        | AllocationConfig::BehaviorCloning => {}
+        AllocationConfig::Thrifty(config) => {
+            app.add_plugins(PriorityPlugin::new(ThriftyPriority::new(config.clone())));
         }
-    };
+        AllocationConfig::Random(config) => {
+            app.add_plugins(PriorityPlugin::new(RandomPriority::new(config.clone())));
+        }
+        AllocationConfig::BudgetRandom(config) => {
+            let budget = BudgetRandomPriority::new(config.clone(), scene.fleet.steps);
+            app.add_plugins(PriorityPlugin::new(budget));
+        }
+        AllocationConfig::Custom { name, config } => {
+            app.add_named_priority(name, config)
+                .map_err(|message| BuildError { field: "allocation.name", message })?;
+        }
+    }
     app.insert_resource(Checkpoints { dir: options.checkpoints.clone(), every: scene.checkpoint_every });
     app.finish();
     app.cleanup();
-    app
+    Ok(app)
 }

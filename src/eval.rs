@@ -138,7 +138,7 @@ mod tests {
 
     fn scene(agent_noise: f64) -> ResolvedScene {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
-        crate::scene::load(&path, &[format!("agent.noise={agent_noise}")]).expect("valid")
+        crate::scene::load(&path, &[format!("agent=Expert((noise: {agent_noise}))")]).expect("valid")
     }
 
     #[test]

@@ -5,5 +5,5 @@ pub mod eval;
 pub mod run;
 pub mod scene;
 
-pub use app::{AppOptions, build_app};
+pub use app::{AppOptions, BuildError, build_app, build_app_with};
 pub use scene::{ResolvedScene, Scene};

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use fleet_framework::{CheckpointErrors, FleetMetrics, HumanDataset, StepRecord, TrainingTotals};
 
-use crate::app::{AppOptions, build_app};
+use crate::app::{AppOptions, build_app_with};
 use crate::scene::ResolvedScene;
 
 /// How a run reports progress.
@@ -87,8 +87,35 @@ pub fn incomplete_dir(dir: &Path) -> PathBuf {
 /// Runs the scene and writes `scene.ron`, `metrics.csv`, `summary.json` and, with `trace`,
 /// `trace.jsonl`.
 pub fn run(resolved: &ResolvedScene, options: &RunOptions) -> Result<RunSummary, RunError> {
+    run_with(resolved, options, |_| {})
+}
+
+/// [`run`], after `register` has added the user's own parts to the app (see
+/// [`build_app_with`]).
+pub fn run_with(
+    resolved: &ResolvedScene,
+    options: &RunOptions,
+    register: impl FnOnce(&mut bevy_app::App),
+) -> Result<RunSummary, RunError> {
     let dir = options.out.clone().unwrap_or_else(|| default_dir(resolved));
     let work = incomplete_dir(&dir);
+
+    // The app first: a scene naming a part that does not exist fails before anything is written.
+    if options.progress == Progress::Auto
+        && matches!(resolved.scene.agent, crate::scene::AgentConfig::Learned(_))
+    {
+        eprintln!("pretraining the agent on offline data …");
+    }
+    let app_options = AppOptions {
+        trace: options.trace,
+        checkpoints: Some(work.join("checkpoints")),
+        ..AppOptions::default()
+    };
+    let mut app = build_app_with(resolved, app_options, register).map_err(|e| RunError {
+        path: resolved.path.clone(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()),
+    })?;
+
     if work.exists() {
         io(&work, fs::remove_dir_all(&work))?;
     }
@@ -104,17 +131,6 @@ pub fn run(resolved: &ResolvedScene, options: &RunOptions) -> Result<RunSummary,
         false => None,
     };
 
-    if options.progress == Progress::Auto
-        && matches!(resolved.scene.agent, crate::scene::AgentConfig::Learned(_))
-    {
-        eprintln!("pretraining the agent on offline data …");
-    }
-    let app_options = AppOptions {
-        trace: options.trace,
-        checkpoints: Some(work.join("checkpoints")),
-        ..AppOptions::default()
-    };
-    let mut app = build_app(resolved, app_options);
     let steps = resolved.scene.fleet.steps;
     let mut view = ProgressView::new(options.progress, steps);
     let mut row = String::with_capacity(128);

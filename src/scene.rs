@@ -3,9 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use fleet_framework::FleetConfig;
+use fleet_framework::NonNegative;
 use fleet_framework::scene::{self, SceneError};
 use fleet_plugins::navigation::{Map, NavigationConfig};
-use fleet_plugins::priority::{CurConfig, SeededRandomConfig, parse_order};
+use fleet_plugins::priority::{BudgetRandomConfig, CurConfig, RandomConfig, ThriftyConfig, parse_order};
 use fleet_policies::LearnedAgentConfig;
 use fleet_policies::fixed::ExpertAgentConfig;
 use serde::{Deserialize, Serialize};
@@ -18,7 +19,7 @@ use serde::{Deserialize, Serialize};
 ///     fleet: (robots: 100, humans: 10, min_teleop: 5, hard_reset: 5, steps: 10000),
 ///     environment: Navigation(()),
 ///     agent: Expert((noise: 0.3)),
-///     allocation: Constraint,
+///     allocation: BehaviorCloning,
 /// )
 /// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -62,12 +63,60 @@ pub enum AgentConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub enum AllocationConfig {
-    /// C.U.R. (constraint, uncertainty, risk) or any ablation of its order.
+    /// C.U.R. (constraint, uncertainty, risk), or any ablation by its `order`.
     Cur(CurConfig),
-    /// C-prioritization: only robots in a constraint state, which humans hard-reset.
-    Constraint,
-    /// A seeded random priority per robot and step, above a threshold (for tests).
-    SeededRandom(SeededRandomConfig),
+    /// C.U.R.(-w): C.U.R. without the warmup.
+    CurNoWarmup(CurConfig),
+    /// Fleet-EnsembleDAgger: uncertain robots above the threshold, then violators ("UC").
+    Ensemble(EnsembleConfig),
+    /// Fleet-ThriftyDAgger: normalized uncertainty and goal risk, then violators. Needs an agent
+    /// with a goal critic.
+    Thrifty(ThriftyConfig),
+    /// Behavior Cloning's allocation, C-prioritization: humans only hard-reset violators.
+    BehaviorCloning,
+    /// Random priorities above a threshold (the paper's Random baseline).
+    Random(RandomConfig),
+    /// Random robots with a budget of human time, e.g. matched to another run.
+    BudgetRandom(BudgetRandomConfig),
+    /// A priority function registered on the app by name (see `examples/custom_allocation.rs`).
+    Custom {
+        /// The name it was registered under.
+        name: String,
+        /// Its configuration, deserialized into the function's own config type.
+        #[serde(default = "unit")]
+        config: ron::Value,
+    },
+}
+
+fn unit() -> ron::Value {
+    ron::Value::Unit
+}
+
+/// Scene configuration of the Ensemble preset.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnsembleConfig {
+    /// û: robots with uncertainty at or above this are ranked by it.
+    pub uncertainty_threshold: NonNegative,
+}
+
+impl AllocationConfig {
+    /// The C.U.R.-family function a preset stands for, if it is one.
+    pub fn cur_config(&self) -> Option<CurConfig> {
+        match self {
+            AllocationConfig::Cur(c) => Some(c.clone()),
+            AllocationConfig::CurNoWarmup(c) => Some(CurConfig { warmup: 0, ..c.clone() }),
+            AllocationConfig::Ensemble(c) => Some(CurConfig {
+                order: "UC".into(),
+                uncertainty_threshold: c.uncertainty_threshold,
+                ..CurConfig::default()
+            }),
+            AllocationConfig::BehaviorCloning => {
+                Some(CurConfig { order: "C".into(), ..CurConfig::default() })
+            }
+            _ => None,
+        }
+    }
 }
 
 /// A scene checked and resolved: files it names are read and inlined, so [`ResolvedScene::scene`]
@@ -138,8 +187,22 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
         field: field.to_owned(),
         message,
     };
-    if let AllocationConfig::Cur(config) = &scene.allocation {
+    if let Some(config) = scene.allocation.cur_config() {
         parse_order(&config.order).map_err(|m| invalid("allocation.order", m))?;
+    }
+    if let AllocationConfig::CurNoWarmup(config) = &scene.allocation
+        && config.warmup != 0
+    {
+        return Err(invalid("allocation.warmup", "CurNoWarmup has no warmup: use Cur for one".into()));
+    }
+    if let AllocationConfig::Thrifty(_) = &scene.allocation {
+        let has_goal_critic = matches!(&scene.agent, AgentConfig::Learned(a) if a.goal_critic.is_some());
+        if !has_goal_critic {
+            return Err(invalid(
+                "allocation",
+                "Thrifty ranks by goal risk: the agent needs a goal critic (agent: Learned((goal_critic: …)))".into(),
+            ));
+        }
     }
     if let AgentConfig::Learned(config) = &scene.agent {
         config.check().map_err(|(field, m)| invalid(&format!("agent.{field}"), m))?;

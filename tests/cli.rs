@@ -18,7 +18,7 @@ const GOOD: &str = "Scene(
         map: Default,
     )),
     agent: Expert((noise: 1.0)),
-    allocation: SeededRandom((threshold: 0.7)),
+    allocation: Random((threshold: 0.7)),
 )
 ";
 
@@ -147,12 +147,7 @@ fn bad_scenes_are_rejected_with_file_line_column_and_field_and_write_nothing() {
             vec![],
             vec!["prob.ron:8:", "allocation.threshold"],
         ),
-        (
-            "variant.ron",
-            GOOD.replace("SeededRandom(", "SeededRandum("),
-            vec![],
-            vec!["variant.ron:8:", "SeededRandum"],
-        ),
+        ("variant.ron", GOOD.replace("Random(", "Randum("), vec![], vec!["variant.ron:8:", "Randum"]),
         (
             "map.ron",
             GOOD.replace("map: Default", "map: File(\"missing.txt\")"),
@@ -224,7 +219,7 @@ fn check_accepts_every_shipped_scene() {
 
 #[test]
 fn the_shipped_app_has_no_ambiguous_systems() {
-    let resolved = fleet::scene::load(&scenes().join("navigation.ron"), &[]).expect("valid");
+    let resolved = fleet::scene::load(&scenes().join("navigation.ron"), &small_learner()).expect("valid");
     let mut app = fleet::build_app(
         &resolved,
         fleet::AppOptions { trace: true, strict_ambiguity: true, ..Default::default() },
@@ -262,4 +257,17 @@ fn eval_reports_success_rate_and_mean_return() {
     assert!(o.status.success() && stdout.contains("20 episodes: success rate"), "{stdout}");
     let o = fleet(&["eval", "good.ron", "--policy", "agent", "--checkpoint", "nowhere"], dir.path());
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("no weights"));
+}
+
+/// Overrides that shrink the default scene's learner so a test builds it in a moment.
+fn small_learner() -> Vec<String> {
+    [
+        "agent.hidden=[16,16]",
+        "agent.pretraining.demonstrations=100",
+        "agent.pretraining.policy_steps=5",
+        "agent.pretraining.critic_steps=5",
+        "agent.pretraining.constraint_data=100",
+    ]
+    .map(String::from)
+    .to_vec()
 }

@@ -34,7 +34,7 @@ fn scene_sized(
            agent: Learned((hidden: [{hidden}, {hidden}], learning_rate: 0.001, batch_size: {batch},
              pretraining: (demonstrations: {demos}, policy_steps: {policy_steps},
                            constraint_data: {constraint_data}, critic_steps: {critic_steps}) {extra})),
-           allocation: SeededRandom((threshold: 0.7)))"
+           allocation: Random((threshold: 0.7)))"
     );
     let path = dir.join("learned.ron");
     std::fs::write(&path, text).expect("write scene");

@@ -61,7 +61,7 @@ fn case(robots: usize, humans: usize, min_teleop: u64, hard_reset: u64, allocati
     }
 }
 
-const RANDOM: &str = "SeededRandom((threshold: 0.6))";
+const RANDOM: &str = "Random((threshold: 0.6))";
 
 #[test]
 fn teleop_resets_idling_and_violations_all_happen_and_keep_the_rules() {
@@ -77,7 +77,7 @@ fn teleop_resets_idling_and_violations_all_happen_and_keep_the_rules() {
 #[test]
 fn minimum_times_of_one_step() {
     run_and_check(&case(10, 3, 1, 1, RANDOM));
-    run_and_check(&case(10, 3, 1, 1, "Constraint"));
+    run_and_check(&case(10, 3, 1, 1, "BehaviorCloning"));
 }
 
 #[test]
@@ -85,7 +85,7 @@ fn minimum_times_longer_than_the_run() {
     let totals = run_and_check(&case(10, 3, 500, 3, RANDOM));
     // Every teleoperation starts and never ends: no human is ever released, at most M switches.
     assert!(totals[5] <= 3, "switches {}", totals[5]);
-    let totals = run_and_check(&case(10, 3, 2, 500, "Constraint"));
+    let totals = run_and_check(&case(10, 3, 2, 500, "BehaviorCloning"));
     assert_eq!(totals[1], 0, "no hard reset finishes");
 }
 
@@ -95,25 +95,33 @@ fn no_humans_and_as_many_humans_as_robots() {
     assert_eq!(totals[4], 0, "no human actions without humans");
     assert!(totals[3] > 0, "violators idle forever");
     run_and_check(&case(6, 6, 3, 3, RANDOM));
-    run_and_check(&case(6, 6, 3, 3, "Constraint"));
+    run_and_check(&case(6, 6, 3, 3, "BehaviorCloning"));
 }
 
 #[test]
 fn rankings_longer_and_shorter_than_m() {
     // Threshold 0.1 ranks ~90% of robots (longer than M); 0.97 ranks few (shorter than M).
-    run_and_check(&case(20, 4, 3, 2, "SeededRandom((threshold: 0.1))"));
-    run_and_check(&case(20, 4, 3, 2, "SeededRandom((threshold: 0.97))"));
+    run_and_check(&case(20, 4, 3, 2, "Random((threshold: 0.1))"));
+    run_and_check(&case(20, 4, 3, 2, "Random((threshold: 0.97))"));
 }
 
 #[test]
 fn the_default_scene_keeps_the_rules_at_a_reduced_size() {
     let dir = tempfile::tempdir().expect("temp dir");
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
-    let resolved = fleet::scene::load(
-        &scene,
-        &["fleet.steps=300".into(), "fleet.robots=30".into(), "fleet.humans=4".into()],
-    )
-    .expect("valid");
+    let overrides = [
+        "fleet.steps=300",
+        "fleet.robots=30",
+        "fleet.humans=4",
+        "agent.hidden=[32,32]",
+        "agent.batch_size=32",
+        "agent.pretraining.demonstrations=300",
+        "agent.pretraining.policy_steps=100",
+        "agent.pretraining.critic_steps=50",
+        "agent.pretraining.constraint_data=1000",
+    ]
+    .map(String::from);
+    let resolved = fleet::scene::load(&scene, &overrides).expect("valid");
     let out = dir.path().join("run");
     fleet::run::run(
         &resolved,
@@ -143,7 +151,7 @@ proptest! {
         constraint_only in any::<bool>(),
     ) {
         let humans = ((robots as f64) * humans_share).round() as usize;
-        let allocation = if constraint_only { "Constraint".to_owned() } else { format!("SeededRandom((threshold: {threshold}))") };
+        let allocation = if constraint_only { "BehaviorCloning".to_owned() } else { format!("Random((threshold: {threshold}))") };
         run_and_check(&Case { robots, humans, min_teleop, hard_reset, steps: 200, seed, agent_noise, allocation });
     }
 }
@@ -222,4 +230,59 @@ fn the_checker_rejects_broken_traces() {
         },
         "an early way out of a constraint state",
     );
+}
+
+/// Every shipped navigation preset, shrunk (12 robots, 3 humans, 150 steps, small networks),
+/// keeps every rule; Thrifty runs on the C.U.R. scene with a goal critic added.
+#[test]
+fn every_allocation_preset_keeps_the_rules() {
+    let small = [
+        "fleet.robots=12",
+        "fleet.humans=3",
+        "fleet.steps=150",
+        "agent.hidden=[32,32]",
+        "agent.batch_size=32",
+        "agent.pretraining.demonstrations=300",
+        "agent.pretraining.policy_steps=100",
+        "agent.pretraining.critic_steps=50",
+        "agent.pretraining.constraint_data=1000",
+    ];
+    let thrifty = ["agent.goal_critic=(gamma: 0.999)", "allocation=Thrifty((alpha: 0.5, threshold: 0.5))"];
+    let cases: Vec<(&str, Vec<&str>)> = vec![
+        ("navigation_cur.ron", vec!["allocation.warmup=30"]),
+        ("navigation_cur_no_warmup.ron", vec![]),
+        ("navigation_ensemble.ron", vec![]),
+        ("navigation_random.ron", vec!["allocation.budget=200"]),
+        ("navigation_bc.ron", vec!["agent.pretraining.demonstrations=600"]),
+        ("navigation_cur.ron", thrifty.to_vec()),
+        ("navigation_cur.ron", vec!["allocation.order=\"RCU\""]),
+        ("navigation_cur.ron", vec!["allocation.order=\"U\"", "allocation.violator_cap=0.5"]),
+    ];
+    let dir = tempfile::tempdir().expect("temp dir");
+    for (k, (file, extra)) in cases.iter().enumerate() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(file);
+        let overrides: Vec<String> = small.iter().chain(extra).map(|s| s.to_string()).collect();
+        let resolved = fleet::scene::load(&path, &overrides).unwrap_or_else(|e| panic!("{file}: {e}"));
+        let out = dir.path().join(format!("run-{k}"));
+        fleet::run::run(
+            &resolved,
+            &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet },
+        )
+        .unwrap_or_else(|e| panic!("{file}: {e}"));
+        let rules = common::Rules { robots: 12, humans: 3, min_teleop: 5, hard_reset: 5 };
+        let trace = common::read_trace(&out.join("trace.jsonl"));
+        common::check(rules, &trace, &common::read_metrics(&out.join("metrics.csv")));
+        if *file == "navigation_bc.ron" {
+            let teleop = trace.iter().flat_map(|s| &s.mode).filter(|m| *m == "teleop").count();
+            assert_eq!(teleop, 0, "Behavior Cloning only resets");
+        }
+    }
+}
+
+#[test]
+fn thrifty_without_a_goal_critic_is_rejected() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_cur.ron");
+    let err =
+        fleet::scene::load(&path, &["allocation=Thrifty((alpha: 0.5))".into()]).expect_err("no goal critic");
+    assert!(err.to_string().contains("goal critic"), "{err}");
 }

@@ -32,14 +32,17 @@ pub use fleet::{
     RobotStatus, StepOutcome, StepOutcomes,
 };
 pub use metrics::{FleetMetrics, StepRecord, TraceEnabled};
-pub use priority::{Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder};
+pub use priority::{
+    NamedPriority, Priority, PriorityAppExt, PriorityContext, PriorityFunction, PriorityPlugin,
+    PriorityRegistry, RankBuilder,
+};
 pub use sets::{FleetSystems, ScoreSystems, StepSystems};
 
 /// The names most plugins need.
 pub mod prelude {
     pub use crate::{
         ActionSpace, Agent, AgentPlugin, Batch, Env, Environment, EnvironmentPlugin, FleetConfig,
-        FleetPlugin, FleetSystems, Moved, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder,
-        RobotMetrics, Spaces, Supervisor, Transition, rng::FleetRng,
+        FleetPlugin, FleetSystems, Moved, NamedPriority, PriorityAppExt, PriorityContext, PriorityFunction,
+        PriorityPlugin, RankBuilder, RobotMetrics, Spaces, Supervisor, Transition, rng::FleetRng,
     };
 }

@@ -151,3 +151,74 @@ mod tests {
         assert!(firsts.len() > 1, "every seed put the same robot first: {firsts:?}");
     }
 }
+
+/// A priority function that scenes can name: users implement this for their own, register it
+/// on the app with [`PriorityAppExt::register_priority`], and write
+/// `allocation: Custom(name: "…", config: (…))` in a scene.
+pub trait NamedPriority: PriorityFunction + Sized {
+    /// Its scene configuration (a plain serde struct).
+    type Config: serde::de::DeserializeOwned;
+    /// Builds it from its configuration, for the fleet `fleet`.
+    fn from_config(config: Self::Config, fleet: &crate::FleetConfig) -> Result<Self, String>;
+}
+
+type Installer = Box<dyn Fn(&mut App, &ron::Value) -> Result<(), String> + Send + Sync>;
+
+/// Priority functions registered by name.
+#[derive(Resource, Default)]
+pub struct PriorityRegistry {
+    installers: std::collections::BTreeMap<String, Installer>,
+}
+
+impl PriorityRegistry {
+    /// The registered names, sorted.
+    pub fn names(&self) -> Vec<&str> {
+        self.installers.keys().map(String::as_str).collect()
+    }
+}
+
+/// Registering and installing named priority functions on an [`App`].
+pub trait PriorityAppExt {
+    /// Makes `P` available to scenes as `Custom(name: "<name>", config: …)`.
+    fn register_priority<P: NamedPriority>(&mut self, name: &str) -> &mut Self;
+    /// Installs the priority function registered as `name`, with `config` from the scene.
+    fn add_named_priority(&mut self, name: &str, config: &ron::Value) -> Result<&mut Self, String>;
+}
+
+impl PriorityAppExt for App {
+    fn register_priority<P: NamedPriority>(&mut self, name: &str) -> &mut Self {
+        let owned = name.to_owned();
+        let installer: Installer = Box::new(move |app: &mut App, config: &ron::Value| {
+            let config: P::Config = config
+                .clone()
+                .into_rust()
+                .map_err(|e| format!("the config of `{owned}` does not fit: {e}"))?;
+            let fleet = app.world().resource::<crate::FleetConfig>().clone();
+            let function = P::from_config(config, &fleet).map_err(|e| format!("`{owned}`: {e}"))?;
+            app.add_plugins(PriorityPlugin::new(function));
+            Ok(())
+        });
+        self.world_mut()
+            .get_resource_or_init::<PriorityRegistry>()
+            .installers
+            .insert(name.to_owned(), installer);
+        self
+    }
+
+    fn add_named_priority(&mut self, name: &str, config: &ron::Value) -> Result<&mut Self, String> {
+        let registry = self.world_mut().remove_resource::<PriorityRegistry>().unwrap_or_default();
+        let result = match registry.installers.get(name) {
+            Some(install) => install(self, config),
+            None => {
+                let known = registry.names();
+                Err(format!(
+                    "no priority function is registered as `{name}` (registered: {}); register yours with \
+                     App::register_priority, as examples/custom_allocation.rs shows",
+                    if known.is_empty() { "none".to_owned() } else { known.join(", ") }
+                ))
+            }
+        };
+        self.world_mut().insert_resource(registry);
+        result.map(|()| self)
+    }
+}

@@ -1,9 +1,11 @@
 //! Priority functions: how the fleet ranks robots for the humans' attention.
 
-mod constraint;
+mod budget;
 mod cur;
-mod seeded_random;
+mod random;
+mod thrifty;
 
-pub use constraint::ConstraintPriority;
+pub use budget::{BudgetRandomConfig, BudgetRandomPriority};
 pub use cur::{Component, CurConfig, CurPriority, parse_order};
-pub use seeded_random::{SeededRandomConfig, SeededRandomPriority};
+pub use random::{RandomConfig, RandomPriority};
+pub use thrifty::{RunningStats, ThriftyConfig, ThriftyPriority};

@@ -5,10 +5,10 @@ use fleet_framework::prelude::*;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-/// Scene configuration of [`SeededRandomPriority`].
+/// Scene configuration of [`RandomPriority`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct SeededRandomConfig {
+pub struct RandomConfig {
     /// Robots whose draw is at or below this get priority 0.
     pub threshold: Probability,
 }
@@ -16,19 +16,19 @@ pub struct SeededRandomConfig {
 /// Each step, every robot draws a priority uniformly from [0, 1); those above the threshold are
 /// ranked by their draw. Exercises teleoperation without any estimates.
 #[derive(Clone, Debug)]
-pub struct SeededRandomPriority {
-    config: SeededRandomConfig,
+pub struct RandomPriority {
+    config: RandomConfig,
     builder: RankBuilder,
 }
 
-impl SeededRandomPriority {
+impl RandomPriority {
     /// The priority function for `config`.
-    pub fn new(config: SeededRandomConfig) -> Self {
+    pub fn new(config: RandomConfig) -> Self {
         Self { config, builder: RankBuilder::default() }
     }
 }
 
-impl PriorityFunction for SeededRandomPriority {
+impl PriorityFunction for RandomPriority {
     fn rank(&mut self, context: &PriorityContext<'_>, rng: &mut FleetRng, ranking: &mut Vec<usize>) {
         self.builder.clear();
         let threshold = self.config.threshold.get();
@@ -50,7 +50,7 @@ mod tests {
         let metrics = vec![RobotMetrics::default(); 200];
         let human_of = vec![None; 200];
         let context = PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, humans: 5 };
-        let mut p = SeededRandomPriority::new(SeededRandomConfig {
+        let mut p = RandomPriority::new(RandomConfig {
             threshold: Probability::try_from(threshold).expect("probability"),
         });
         let mut ranking = Vec::new();
