@@ -32,10 +32,11 @@ pub trait PriorityFunction: Send + Sync + 'static {
 
 /// Lexicographic priority keys, sorted highest first with seeded random tie-breaks.
 ///
-/// Push one key per robot; keys of all zeros mean priority 0 and are left out.
+/// Push one key per robot; components are priorities ≥ 0 (negative or NaN count as 0), and keys
+/// of all zeros mean priority 0 and are left out.
 #[derive(Clone, Debug, Default)]
 pub struct RankBuilder {
-    entries: Vec<([f64; 3], u64, usize)>,
+    entries: Vec<([u64; 3], u64, usize)>,
 }
 
 impl RankBuilder {
@@ -46,16 +47,16 @@ impl RankBuilder {
 
     /// Adds robot `i` with priority `key` (compared component by component).
     pub fn push(&mut self, i: usize, key: [f64; 3], rng: &mut FleetRng) {
-        if key.iter().any(|k| *k > 0.0) {
-            self.entries.push((key, rng.random(), i));
+        // The bits of a non-negative float order like the float: integer keys sort faster.
+        let bits = key.map(|k| if k > 0.0 { k.to_bits() } else { 0 });
+        if bits.iter().any(|b| *b > 0) {
+            self.entries.push((bits, rng.random(), i));
         }
     }
 
     /// Writes the robots, highest key first, into `ranking`.
     pub fn finish(&mut self, ranking: &mut Vec<usize>) {
-        self.entries.sort_unstable_by(|a, b| {
-            b.0.partial_cmp(&a.0).unwrap_or(std::cmp::Ordering::Equal).then(b.1.cmp(&a.1))
-        });
+        self.entries.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(b.1.cmp(&a.1)));
         ranking.clear();
         ranking.extend(self.entries.iter().map(|e| e.2));
     }
