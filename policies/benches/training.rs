@@ -60,6 +60,14 @@ fn bench_ensemble(c: &mut Criterion) {
             opt.backward_step(&loss).expect("step");
         })
     });
+    let fused_net = batched.clone();
+    let mut fused = fleet_policies::Adam::new(fused_net.vars(), 3e-4);
+    group.bench_function("batched_fused_adam", |b| {
+        b.iter(|| {
+            let loss = candle_nn::loss::mse(&fused_net.forward(&x).expect("forward"), &y).expect("loss");
+            fused.backward_step(&loss).expect("step");
+        })
+    });
     group.bench_function("separate", |b| {
         b.iter(|| {
             for k in 0..K {

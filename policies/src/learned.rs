@@ -5,12 +5,12 @@
 use std::path::Path;
 
 use candle_core::{D, DType, Device, Tensor};
-use candle_nn::optim::{AdamW, Optimizer, ParamsAdamW};
 use serde::{Deserialize, Serialize};
 
 use fleet_framework::prelude::*;
 use fleet_framework::{FrameworkError, NonNegative, Probability, StepView, TrainReport};
 
+use crate::adam::Adam;
 use crate::error::PolicyError;
 use crate::memory::{Demonstrations, Sample, Transitions};
 use crate::mlp::{BatchedMlp, Head};
@@ -187,7 +187,7 @@ struct Critic {
     kind: CriticKind,
     net: BatchedMlp,
     target: BatchedMlp,
-    optimizer: AdamW,
+    optimizer: Adam,
     gamma: f64,
     tau: f64,
     positive_fraction: Option<f64>,
@@ -211,7 +211,7 @@ pub struct LearnedAgent {
     humans: usize,
     normalizer: Normalizer,
     policy: Policy,
-    optimizer: AdamW,
+    optimizer: Adam,
     safety: Option<Critic>,
     goal: Option<Critic>,
     demonstrations: Demonstrations,
@@ -262,7 +262,7 @@ impl LearnedAgent {
         let vars = match &policy {
             Policy::Ensemble(n) | Policy::Classifier(n) => n.vars(),
         };
-        let optimizer = AdamW::new(vars, adam(config.learning_rate.get()))?;
+        let optimizer = Adam::new(vars, config.learning_rate.get());
         let mut offline_obs: Vec<f32> =
             demonstrations.iter().flat_map(|t| t.observation.iter().copied()).collect();
         offline_obs.extend(constraint_data.iter().flat_map(|t| t.observation.iter().copied()));
@@ -282,7 +282,7 @@ impl LearnedAgent {
             target.copy_from(&net)?;
             Ok(Critic {
                 kind,
-                optimizer: AdamW::new(net.vars(), adam(config.learning_rate.get()))?,
+                optimizer: Adam::new(net.vars(), config.learning_rate.get()),
                 net,
                 target,
                 gamma: c.gamma.get(),
@@ -735,10 +735,6 @@ fn save_tensors(tensors: Vec<(String, Tensor)>, path: &Path) -> Result<(), Polic
     let map: std::collections::HashMap<String, Tensor> = tensors.into_iter().collect();
     candle_core::safetensors::save(&map, path)
         .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))
-}
-
-fn adam(lr: f64) -> ParamsAdamW {
-    ParamsAdamW { lr, weight_decay: 0.0, ..ParamsAdamW::default() }
 }
 
 fn fail(what: &str, e: PolicyError) -> ! {

@@ -1,5 +1,6 @@
 #![doc = include_str!("../README.md")]
 
+mod adam;
 mod error;
 pub mod fixed;
 mod learned;
@@ -7,6 +8,7 @@ mod memory;
 mod mlp;
 mod normalize;
 
+pub use adam::Adam;
 pub use error::PolicyError;
 pub use learned::{CriticConfig, LearnedAgent, LearnedAgentConfig, PretrainingConfig};
 pub use memory::{Demonstrations, Sample, Transitions};
