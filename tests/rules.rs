@@ -61,6 +61,16 @@ fn case(robots: usize, humans: usize, min_teleop: u64, hard_reset: u64, allocati
     }
 }
 
+/// Overrides that shrink the shipped scenes' learner so a test runs in seconds.
+const SMALL_LEARNER: [&str; 6] = [
+    "agent.hidden=[32,32]",
+    "agent.batch_size=32",
+    "agent.pretraining.demonstrations=300",
+    "agent.pretraining.policy_steps=100",
+    "agent.pretraining.critic_steps=50",
+    "agent.pretraining.constraint_data=1000",
+];
+
 const RANDOM: &str = "Random((threshold: 0.6))";
 
 #[test]
@@ -109,18 +119,8 @@ fn rankings_longer_and_shorter_than_m() {
 fn the_default_scene_keeps_the_rules_at_a_reduced_size() {
     let dir = tempfile::tempdir().expect("temp dir");
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
-    let overrides = [
-        "fleet.steps=300",
-        "fleet.robots=30",
-        "fleet.humans=4",
-        "agent.hidden=[32,32]",
-        "agent.batch_size=32",
-        "agent.pretraining.demonstrations=300",
-        "agent.pretraining.policy_steps=100",
-        "agent.pretraining.critic_steps=50",
-        "agent.pretraining.constraint_data=1000",
-    ]
-    .map(String::from);
+    let mut overrides: Vec<String> = SMALL_LEARNER.map(String::from).to_vec();
+    overrides.extend(["fleet.steps=300", "fleet.robots=30", "fleet.humans=4"].map(String::from));
     let resolved = fleet::scene::load(&scene, &overrides).expect("valid");
     let out = dir.path().join("run");
     fleet::run::run(
@@ -236,17 +236,8 @@ fn the_checker_rejects_broken_traces() {
 /// keeps every rule; Thrifty runs on the C.U.R. scene with a goal critic added.
 #[test]
 fn every_allocation_preset_keeps_the_rules() {
-    let small = [
-        "fleet.robots=12",
-        "fleet.humans=3",
-        "fleet.steps=150",
-        "agent.hidden=[32,32]",
-        "agent.batch_size=32",
-        "agent.pretraining.demonstrations=300",
-        "agent.pretraining.policy_steps=100",
-        "agent.pretraining.critic_steps=50",
-        "agent.pretraining.constraint_data=1000",
-    ];
+    let mut small = SMALL_LEARNER.to_vec();
+    small.extend(["fleet.robots=12", "fleet.humans=3", "fleet.steps=150"]);
     let thrifty = ["agent.goal_critic=(gamma: 0.999)", "allocation=Thrifty((alpha: 0.5, threshold: 0.5))"];
     let cases: Vec<(&str, Vec<&str>)> = vec![
         ("navigation_cur.ron", vec!["allocation.warmup=30"]),

@@ -224,15 +224,25 @@ impl Demonstrations {
         observations: &mut Vec<f32>,
         actions: &mut Vec<f32>,
     ) {
+        let mut indices = Vec::with_capacity(batch * self.bootstraps.len());
+        for b in &self.bootstraps {
+            indices.extend((0..batch).map(|_| b[rng.random_range(0..b.len())] as usize));
+        }
+        self.gather(indices, observations, actions);
+    }
+
+    fn gather(
+        &self,
+        indices: impl IntoIterator<Item = usize>,
+        observations: &mut Vec<f32>,
+        actions: &mut Vec<f32>,
+    ) {
         observations.clear();
         actions.clear();
-        for buffer in &self.bootstraps {
-            for _ in 0..batch {
-                let i = buffer[rng.random_range(0..buffer.len())] as usize;
-                let (o, a) = self.pair(i);
-                observations.extend_from_slice(o);
-                actions.extend_from_slice(a);
-            }
+        for i in indices {
+            let (o, a) = self.pair(i);
+            observations.extend_from_slice(o);
+            actions.extend_from_slice(a);
         }
     }
 
@@ -244,13 +254,9 @@ impl Demonstrations {
         observations: &mut Vec<f32>,
         actions: &mut Vec<f32>,
     ) {
-        observations.clear();
-        actions.clear();
-        for _ in 0..batch {
-            let (o, a) = self.pair(rng.random_range(0..self.len()));
-            observations.extend_from_slice(o);
-            actions.extend_from_slice(a);
-        }
+        let n = self.len();
+        let indices: Vec<usize> = (0..batch).map(|_| rng.random_range(0..n)).collect();
+        self.gather(indices, observations, actions);
     }
 
     /// All observations of D, row-major.
