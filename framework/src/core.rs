@@ -136,7 +136,7 @@ pub fn conclude_step(
 ) {
     for (robot, mut status) in &mut robots {
         let o = outcomes.0[robot.index];
-        metrics.successes += u64::from(o.success);
+        metrics.successes += u64::from(o.successes);
         metrics.reward += o.reward;
         metrics.violations += u64::from(o.violated);
         metrics.idle_time += u64::from(status.mode == Mode::Idle);

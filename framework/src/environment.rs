@@ -56,11 +56,37 @@ impl ActionSpace {
     }
 }
 
+/// The layout of an image observation: `channels` planes of `height` × `width` pixels,
+/// flattened channel-major then row-major (`[c][y][x]`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ImageShape {
+    /// Planes (e.g. one for the object, one for the goal).
+    pub channels: usize,
+    /// Rows.
+    pub height: usize,
+    /// Columns.
+    pub width: usize,
+}
+
+impl ImageShape {
+    /// Values in one image.
+    pub fn len(&self) -> usize {
+        self.channels * self.height * self.width
+    }
+
+    /// Whether the image has no pixels.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
 /// Observation and action spaces.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Spaces {
-    /// Length of one robot's observation vector (an image is flattened row-major).
+    /// Length of one robot's observation vector (an image is flattened, see [`ImageShape`]).
     pub observation_dims: usize,
+    /// The image layout, when observations are images (then `observation_dims` is its length).
+    pub image: Option<ImageShape>,
     /// The action space.
     pub action: ActionSpace,
 }
@@ -87,10 +113,21 @@ pub struct Transition {
 /// What the environment reports of one robot's move.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Moved {
-    /// The robot succeeded at its task.
+    /// The robot reached its goal: the episode ends with a soft reset.
     pub success: bool,
+    /// Successes the move is credited with in the metrics: 1 for a success in most tasks; a task
+    /// may also credit progress without ending the episode (block pushing counts 1 per push that
+    /// gets closer to the goal and 5 for reaching it).
+    pub successes: u32,
     /// Reward of the step.
     pub reward: f64,
+}
+
+impl Moved {
+    /// A move that reached the goal (one success) or not, with reward 1 or 0.
+    pub fn sparse(success: bool) -> Self {
+        Self { success, successes: u32::from(success), reward: if success { 1.0 } else { 0.0 } }
+    }
 }
 
 /// A task that N robots perform side by side: the contract every environment plugin implements.
@@ -253,6 +290,7 @@ pub fn advance_robots<E: Environment>(
         let mut outcome = StepOutcome { moved: moving[i], ..StepOutcome::default() };
         if outcome.moved {
             outcome.success = moved[i].success;
+            outcome.successes = moved[i].successes;
             outcome.reward = moved[i].reward;
             outcome.violated = env.constraint(i);
             outcome.soft_reset = !outcome.violated && (outcome.success || status.episode_step + 1 >= horizon);

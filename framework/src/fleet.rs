@@ -205,6 +205,8 @@ pub struct StepOutcome {
     pub moved: bool,
     /// The robot succeeded at its task during the step.
     pub success: bool,
+    /// Successes credited to the step (see [`Moved::successes`](crate::Moved::successes)).
+    pub successes: u32,
     /// Reward collected during the step.
     pub reward: f64,
     /// The robot entered a constraint state during the step.

@@ -22,8 +22,8 @@ pub use config::{FleetConfig, NonNegative, Probability};
 pub use core::{FleetPlugin, FleetSeed, conclude_step, perform_interventions};
 pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
 pub use environment::{
-    ActionSpace, Env, Environment, EnvironmentPlugin, EnvironmentSpaces, Moved, Spaces, Sup, Supervisor,
-    Transition,
+    ActionSpace, Env, Environment, EnvironmentPlugin, EnvironmentSpaces, ImageShape, Moved, Spaces, Sup,
+    Supervisor, Transition,
 };
 pub use error::FrameworkError;
 pub use fleet::{

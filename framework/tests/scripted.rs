@@ -19,7 +19,11 @@ struct Scripted {
 
 impl Environment for Scripted {
     fn spaces(&self) -> Spaces {
-        Spaces { observation_dims: 1, action: ActionSpace::Continuous { low: vec![-1.0], high: vec![1.0] } }
+        Spaces {
+            observation_dims: 1,
+            image: None,
+            action: ActionSpace::Continuous { low: vec![-1.0], high: vec![1.0] },
+        }
     }
     fn robots(&self) -> usize {
         self.robots

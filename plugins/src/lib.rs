@@ -1,4 +1,7 @@
 #![doc = include_str!("../README.md")]
 
+pub mod block_push;
+pub mod cartpole;
 pub mod navigation;
+pub mod physics;
 pub mod priority;

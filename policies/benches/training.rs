@@ -104,6 +104,7 @@ fn bench_agent(c: &mut Criterion) {
     let mut r = rng::stream(2, "bench");
     let spaces = Spaces {
         observation_dims: 2,
+        image: None,
         action: ActionSpace::Continuous { low: vec![-1.0; 2], high: vec![1.0; 2] },
     };
     let config = LearnedAgentConfig {

@@ -826,7 +826,7 @@ mod tests {
         // Action 3 always violates, the others never.
         let constraint: Vec<Transition> =
             points.iter().enumerate().map(|(k, &s)| transition(s, (k % 4) as f32, k % 4 == 3)).collect();
-        let spaces = Spaces { observation_dims: 2, action: ActionSpace::Discrete { n: 4 } };
+        let spaces = Spaces { observation_dims: 2, image: None, action: ActionSpace::Discrete { n: 4 } };
         let mut agent = LearnedAgent::new(small(1), spaces, 1, &demos, &constraint, rng::stream(5, "agent"))
             .expect("agent");
 
@@ -880,6 +880,7 @@ mod tests {
             .collect();
         let spaces = Spaces {
             observation_dims: 1,
+            image: None,
             action: ActionSpace::Continuous { low: vec![-1.0], high: vec![1.0] },
         };
         let config = LearnedAgentConfig {

@@ -233,6 +233,7 @@ impl Environment for Navigation {
     fn spaces(&self) -> Spaces {
         Spaces {
             observation_dims: 2,
+            image: None,
             action: ActionSpace::Continuous { low: vec![-1.0, -1.0], high: vec![1.0, 1.0] },
         }
     }
@@ -264,7 +265,7 @@ impl Environment for Navigation {
             let next = self.next_position(self.positions[i], actions.row(i), noise, rng);
             self.positions[i] = next;
             let success = !self.map.is_obstacle(next[0], next[1]) && self.map.is_goal(next[0], next[1]);
-            moved[i] = Moved { success, reward: if success { 1.0 } else { 0.0 } };
+            moved[i] = Moved::sparse(success);
         }
     }
 
@@ -393,7 +394,7 @@ mod tests {
         e.config =
             NavigationConfig { noise: NonNegative::try_from(0.0).expect("zero"), ..Default::default() };
         e.step(&actions, &[true], &mut r, &mut moved);
-        assert_eq!(moved[0], Moved { success: true, reward: 1.0 });
+        assert_eq!(moved[0], Moved::sparse(true));
     }
 
     #[test]

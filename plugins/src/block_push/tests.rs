@@ -1,0 +1,180 @@
+use super::*;
+
+fn env(robots: usize, config: BlockPushConfig) -> (BlockPush, FleetRng) {
+    config.check().expect("valid config");
+    let mut r = rng::stream(7, "test");
+    (BlockPush::new(config, robots, &mut r), r)
+}
+
+fn push_once(e: &mut BlockPush, r: &mut FleetRng, moving: &[bool], action: usize) -> Vec<Moved> {
+    let n = e.robots();
+    let mut actions = Batch::zeros(n, 1);
+    for i in 0..n {
+        actions.row_mut(i)[0] = action as f32;
+    }
+    let mut moved = vec![Moved::default(); n];
+    e.step(&actions, moving, r, &mut moved);
+    moved
+}
+
+#[test]
+fn a_cube_stays_without_a_push_and_moves_about_the_push_distance_with_one() {
+    let (mut e, mut r) = env(2, BlockPushConfig::default());
+    e.place(0, [0.0, 0.0], [0.3, 0.0]);
+    e.place(1, [0.1, -0.1], [0.3, 0.0]);
+    for _ in 0..5 {
+        push_once(&mut e, &mut r, &[false, false], 0);
+    }
+    let still = e.cube(0);
+    assert!(still[0].abs() < 1e-3 && still[1].abs() < 1e-3, "an unpushed cube rests: {still:?}");
+    let moved = push_once(&mut e, &mut r, &[true, false], 0);
+    let [x, z] = e.cube(0);
+    let d = e.config().push_distance;
+    assert!((x - d).abs() < 0.25 * d && z.abs() < 0.1 * d, "pushed +x by about {d}: {x}, {z}");
+    assert_eq!(moved[0].successes, 1, "closer to the goal: one success");
+    let other = e.cube(1);
+    assert!((other[0] - 0.1).abs() < 1e-3 && (other[1] + 0.1).abs() < 1e-3, "{other:?}");
+    // Every direction moves the cube the way it says.
+    for (k, dir) in PUSHES.iter().enumerate() {
+        let before = e.cube(1);
+        push_once(&mut e, &mut r, &[false, true], k);
+        let after = e.cube(1);
+        let along = (after[0] - before[0]) * dir[0] + (after[1] - before[1]) * dir[1];
+        assert!((along - d).abs() < 0.25 * d, "push {k} moved {along}");
+    }
+}
+
+#[test]
+fn the_edge_band_is_a_constraint_and_reaching_the_goal_earns_five() {
+    let (mut e, mut r) = env(1, BlockPushConfig::default());
+    e.place(0, [0.38, 0.0], [0.0, 0.0]);
+    assert!(!e.constraint(0));
+    push_once(&mut e, &mut r, &[true], 0);
+    assert!(e.constraint(0), "pushed into the band: {:?}", e.cube(0));
+    e.place(0, [0.0, 0.0], [0.06, 0.0]);
+    let moved = push_once(&mut e, &mut r, &[true], 0);
+    assert_eq!(moved[0], Moved { success: true, successes: 5, reward: 5.0 });
+}
+
+fn supervisor_episodes(config: BlockPushConfig, random: bool) -> (usize, usize) {
+    let horizon = config.horizon;
+    let (mut e, mut r) = env(50, config);
+    let sup = BlockPushSupervisor::new(e.config().supervisor.clone());
+    let mut done = [false; 50];
+    let mut successes = 0;
+    for _ in 0..horizon {
+        let mut actions = Batch::zeros(50, 1);
+        for i in 0..50 {
+            actions.row_mut(i)[0] = if random {
+                r.random_range(0..4) as f32
+            } else {
+                sup.choose(e.cube(i), e.goal(i), &mut r) as f32
+            };
+        }
+        let moving: Vec<bool> = done.iter().map(|d| !d).collect();
+        let mut moved = vec![Moved::default(); 50];
+        e.step(&actions, &moving, &mut r, &mut moved);
+        for i in 0..50 {
+            if done[i] {
+                continue;
+            }
+            if moved[i].success {
+                successes += 1;
+                done[i] = true;
+            } else if e.constraint(i) {
+                done[i] = true;
+            }
+        }
+    }
+    (successes, 50)
+}
+
+#[test]
+fn the_supervisor_reaches_the_goal_and_random_pushes_rarely_do() {
+    let config = BlockPushConfig { horizon: 20, ..Default::default() };
+    let (ok, n) = supervisor_episodes(config.clone(), false);
+    assert!(ok >= 48, "supervisor: {ok} of {n}");
+    let (ok, n) = supervisor_episodes(config, true);
+    assert!(ok <= 15, "random: {ok} of {n}");
+}
+
+#[test]
+fn the_environment_is_deterministic_and_resets_to_the_start_region() {
+    let run = || {
+        let (mut e, mut r) = env(4, BlockPushConfig::default());
+        let mut trail = Vec::new();
+        for k in 0..6 {
+            push_once(&mut e, &mut r, &[true, true, k % 2 == 0, true], k % 4);
+            trail.extend((0..4).flat_map(|i| e.cube(i)));
+        }
+        trail
+    };
+    assert_eq!(run(), run());
+    let (mut e, mut r) = env(1, BlockPushConfig::default());
+    for _ in 0..200 {
+        e.reset(0, &mut r);
+        let [x, z] = e.cube(0);
+        assert!(x.abs() <= 0.15 + 1e-4 && z.abs() <= 0.15 + 1e-4 && !e.constraint(0));
+        let [gx, gz] = e.goal(0);
+        assert!(gx.abs() <= 0.3 && gz.abs() <= 0.3);
+    }
+}
+
+#[test]
+fn images_show_the_cube_and_the_goal_where_they_are() {
+    let config = BlockPushConfig { observation: BlockObservation::Image(32), ..Default::default() };
+    let (e, _) = env(1, config);
+    let spaces = e.spaces();
+    assert_eq!(spaces.image, Some(ImageShape { channels: 2, height: 32, width: 32 }));
+    let mut img = vec![0.0; spaces.observation_dims];
+    e.render([0.25, -0.25], [-0.2, 0.1], &mut img);
+    let (cube, goal) = img.split_at(32 * 32);
+    let area: f32 = cube.iter().sum::<f32>() * (1.0 / 32.0f32).powi(2);
+    assert!((area - 0.05 * 0.05).abs() < 1e-5, "the cube's footprint: {area}");
+    let centroid = |plane: &[f32]| {
+        let total: f32 = plane.iter().sum();
+        let (mut x, mut z) = (0.0, 0.0);
+        for (k, v) in plane.iter().enumerate() {
+            x += v * ((k % 32) as f32 + 0.5);
+            z += v * ((k / 32) as f32 + 0.5);
+        }
+        [x / total / 32.0 - 0.5, z / total / 32.0 - 0.5]
+    };
+    let c = centroid(cube);
+    let g = centroid(goal);
+    assert!((c[0] - 0.25).abs() < 0.01 && (c[1] + 0.25).abs() < 0.01, "{c:?}");
+    assert!((g[0] + 0.2).abs() < 0.02 && (g[1] - 0.1).abs() < 0.02, "{g:?}");
+}
+
+#[test]
+fn demonstrations_are_augmented_by_the_table_symmetries() {
+    let (e, mut r) = env(1, BlockPushConfig::default());
+    let demos = e.task_demos(200, &mut r);
+    assert_eq!(demos.len(), 200);
+    // The first eight copies of a demonstration are its rotations and mirror images: the same
+    // distance to the goal, the push mapped along.
+    let dist = |t: &Transition| {
+        ((t.observation[0] - t.observation[2]).powi(2) + (t.observation[1] - t.observation[3]).powi(2)).sqrt()
+    };
+    for copy in &demos[1..8] {
+        assert!((dist(copy) - dist(&demos[0])).abs() < 1e-5);
+    }
+    let distinct: std::collections::BTreeSet<u32> = demos[..8].iter().map(|t| t.action[0] as u32).collect();
+    assert_eq!(distinct.len(), 4, "all four pushes appear among the symmetric copies");
+    for t in &demos {
+        let o = &t.observation;
+        assert_eq!(t.action[0] as usize, push_toward([o[0], o[1]], [o[2], o[3]]), "{o:?}");
+    }
+    let data = e.constraint_data(300, &mut r);
+    let violations = data.iter().filter(|t| t.constraint).count();
+    assert!(violations > 10 && violations < 290, "constraint data has both labels: {violations}");
+}
+
+#[test]
+fn bad_layouts_are_rejected_naming_the_field() {
+    let bad = |c: BlockPushConfig| c.check().expect_err("invalid").field;
+    assert_eq!(bad(BlockPushConfig { goal_region: 0.45, ..Default::default() }), "goal_region");
+    assert_eq!(bad(BlockPushConfig { cube_mass: -1.0, ..Default::default() }), "cube_mass");
+    assert_eq!(bad(BlockPushConfig { dt: 0.0, ..Default::default() }), "dt");
+    assert_eq!(bad(BlockPushConfig { friction: f32::NAN, ..Default::default() }), "friction");
+}

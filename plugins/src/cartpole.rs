@@ -1,0 +1,698 @@
+//! Cartpole on rapier3d: a cart on a rail (a prismatic joint) with a pole on a hinge (a revolute
+//! joint); the action is the force on the cart.
+//!
+//! State and observation: `[x, ẋ, θ, θ̇]`, with θ the pole's angle from upright, positive
+//! towards +x. The constraint is the pole falling past `angle_limit` or the cart leaving the rail
+//! (|x| > `rail`). The reward is dense, `1 − ½(θ/angle_limit)² − ½(x/rail)²` per step, and
+//! success is the paper's definition for its locomotion tasks: reaching the horizon without a
+//! violation with a return of at least `success_share` of the supervisor's. The supervisor is LQR
+//! on the model linearized about upright (a rigid rod on a cart), discretized with the control
+//! period, its gain from the discrete Riccati equation.
+
+use bevy_app::{App, Plugin};
+use fleet_framework::prelude::*;
+use fleet_framework::{Env, FleetSeed, Sup, rng};
+use rand::Rng;
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::physics::{FleetWorld, PhysicsConfigError, positive};
+
+/// Scene configuration of the cartpole environment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CartpoleConfig {
+    /// Mass of the cart, kg.
+    pub cart_mass: f32,
+    /// Mass of the pole, kg.
+    pub pole_mass: f32,
+    /// Length of the pole, m.
+    pub pole_length: f32,
+    /// The largest force on the cart (action ±1), N.
+    pub max_force: f32,
+    /// Half-length of the rail: the cart leaves it beyond |x| > rail, m.
+    pub rail: f32,
+    /// The pole has fallen beyond this angle from upright, rad.
+    pub angle_limit: f32,
+    /// Fresh states are uniform in ±this on every state variable.
+    pub start_spread: f32,
+    /// Physics time step, s.
+    pub dt: f32,
+    /// Physics steps per action.
+    pub substeps: u32,
+    /// Steps per episode.
+    pub horizon: u32,
+    /// Success needs at least this share of the supervisor's mean return.
+    pub success_share: f32,
+}
+
+impl Default for CartpoleConfig {
+    fn default() -> Self {
+        Self {
+            cart_mass: 1.0,
+            pole_mass: 0.1,
+            pole_length: 1.0,
+            max_force: 10.0,
+            rail: 2.4,
+            angle_limit: 0.21,
+            start_spread: 0.05,
+            dt: 0.005,
+            substeps: 4,
+            horizon: 200,
+            success_share: 0.95,
+        }
+    }
+}
+
+impl CartpoleConfig {
+    /// Checks every value.
+    pub fn check(&self) -> Result<(), PhysicsConfigError> {
+        for (field, value) in [
+            ("cart_mass", self.cart_mass),
+            ("pole_mass", self.pole_mass),
+            ("pole_length", self.pole_length),
+            ("max_force", self.max_force),
+            ("rail", self.rail),
+            ("angle_limit", self.angle_limit),
+            ("dt", self.dt),
+            ("success_share", self.success_share),
+        ] {
+            positive(field, value)?;
+        }
+        let err = |field, message: String| Err(PhysicsConfigError { field, message });
+        if !(self.start_spread.is_finite()
+            && self.start_spread >= 0.0
+            && self.start_spread < self.angle_limit)
+        {
+            return err("start_spread", format!("must be in [0, angle_limit), got {}", self.start_spread));
+        }
+        if self.angle_limit >= std::f32::consts::FRAC_PI_2 {
+            return err("angle_limit", "must be below π/2 (the pole is upright within it)".into());
+        }
+        if self.substeps == 0 || self.horizon == 0 {
+            return err(if self.substeps == 0 { "substeps" } else { "horizon" }, "must be at least 1".into());
+        }
+        if self.success_share > 1.0 {
+            return err("success_share", format!("a share of at most 1, got {}", self.success_share));
+        }
+        Ok(())
+    }
+
+    /// The control period: one action lasts this long, s.
+    pub fn period(&self) -> f32 {
+        self.dt * self.substeps as f32
+    }
+
+    /// The continuous-time model linearized about upright: ṡ = A s + B F.
+    pub fn linearized(&self) -> ([[f64; 4]; 4], [f64; 4]) {
+        let (big_m, m) = (f64::from(self.cart_mass), f64::from(self.pole_mass));
+        let l = f64::from(self.pole_length) / 2.0;
+        let g = 9.81;
+        let j = m * l * l / 3.0 + m * l * l;
+        let d = (big_m + m) * j - m * m * l * l;
+        let a = [
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, -m * m * l * l * g / d, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+            [0.0, 0.0, (big_m + m) * m * g * l / d, 0.0],
+        ];
+        let b = [0.0, j / d, 0.0, -m * l / d];
+        (a, b)
+    }
+}
+
+type M4 = [[f64; 4]; 4];
+
+fn mul(a: &M4, b: &M4) -> M4 {
+    let mut c = [[0.0; 4]; 4];
+    for i in 0..4 {
+        for j in 0..4 {
+            c[i][j] = (0..4).map(|k| a[i][k] * b[k][j]).sum();
+        }
+    }
+    c
+}
+
+fn mul_v(a: &M4, v: &[f64; 4]) -> [f64; 4] {
+    let mut out = [0.0; 4];
+    for i in 0..4 {
+        out[i] = (0..4).map(|k| a[i][k] * v[k]).sum();
+    }
+    out
+}
+
+fn transpose(a: &M4) -> M4 {
+    let mut t = [[0.0; 4]; 4];
+    for i in 0..4 {
+        for j in 0..4 {
+            t[i][j] = a[j][i];
+        }
+    }
+    t
+}
+
+/// The zero-order-hold discretization of (A, B) over `period` (series to 12 terms).
+pub fn discretize(a: &M4, b: &[f64; 4], period: f64) -> (M4, [f64; 4]) {
+    let mut ad = [[0.0; 4]; 4];
+    let mut term = [[0.0; 4]; 4];
+    for i in 0..4 {
+        ad[i][i] = 1.0;
+        term[i][i] = 1.0;
+    }
+    // Σ A^k h^(k+1)/(k+1)!, so that B_d = S·B and A_d = I + A·S.
+    let mut s = [[0.0; 4]; 4];
+    let mut power = term;
+    let mut factor = period;
+    for k in 0..12 {
+        for i in 0..4 {
+            for j in 0..4 {
+                s[i][j] += power[i][j] * factor;
+            }
+        }
+        power = mul(&power, a);
+        factor *= period / (k + 2) as f64;
+    }
+    let as_ = mul(a, &s);
+    for i in 0..4 {
+        for j in 0..4 {
+            ad[i][j] += as_[i][j];
+        }
+    }
+    term = s;
+    (ad, mul_v(&term, b))
+}
+
+/// The LQR gain K (u = −K s) of the discrete system (A, B) with costs diag(`q`) and `r`, from
+/// the Riccati recursion iterated to convergence.
+pub fn lqr_gain(a: &M4, b: &[f64; 4], q: [f64; 4], r: f64) -> [f64; 4] {
+    let mut p = [[0.0; 4]; 4];
+    for i in 0..4 {
+        p[i][i] = q[i];
+    }
+    let at = transpose(a);
+    let mut k = [0.0; 4];
+    for _ in 0..10_000 {
+        let pb = mul_v(&p, b);
+        let bpb: f64 = (0..4).map(|i| b[i] * pb[i]).sum();
+        // K = (R + BᵀPB)⁻¹ BᵀPA
+        let pa = mul(&p, a);
+        let mut next_k = [0.0; 4];
+        for (j, kj) in next_k.iter_mut().enumerate() {
+            *kj = (0..4).map(|i| b[i] * pa[i][j]).sum::<f64>() / (r + bpb);
+        }
+        // P = Q + AᵀPA − AᵀPB K
+        let atpa = mul(&at, &pa);
+        let atpb = mul_v(&at, &pb);
+        let mut next = [[0.0; 4]; 4];
+        for i in 0..4 {
+            for j in 0..4 {
+                next[i][j] = atpa[i][j] - atpb[i] * next_k[j] + if i == j { q[i] } else { 0.0 };
+            }
+        }
+        let change: f64 =
+            (0..4).flat_map(|i| (0..4).map(move |j| (i, j))).map(|(i, j)| (next[i][j] - p[i][j]).abs()).sum();
+        p = next;
+        k = next_k;
+        if change < 1e-10 {
+            break;
+        }
+    }
+    k
+}
+
+/// π_H for cartpole: LQR on the linearized model.
+#[derive(Clone, Debug)]
+pub struct CartpoleSupervisor {
+    gain: [f64; 4],
+    max_force: f64,
+}
+
+impl CartpoleSupervisor {
+    /// The LQR supervisor for `config`.
+    pub fn new(config: &CartpoleConfig) -> Self {
+        let (a, b) = config.linearized();
+        let (ad, bd) = discretize(&a, &b, f64::from(config.period()));
+        let gain = lqr_gain(&ad, &bd, [1.0, 1.0, 10.0, 1.0], 0.1);
+        Self { gain, max_force: f64::from(config.max_force) }
+    }
+
+    /// The gain K.
+    pub fn gain(&self) -> [f64; 4] {
+        self.gain
+    }
+
+    /// The action (force / max_force, in [−1, 1]) for state `s`.
+    pub fn action(&self, s: &[f32]) -> f32 {
+        let force: f64 = -(0..4).map(|i| self.gain[i] * f64::from(s[i])).sum::<f64>();
+        (force / self.max_force).clamp(-1.0, 1.0) as f32
+    }
+}
+
+impl Supervisor<Cartpole> for CartpoleSupervisor {
+    fn act(&mut self, env: &Cartpole, i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
+        action[0] = self.action(&env.state(i));
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Rig {
+    origin: Vector,
+    cart: RigidBodyHandle,
+    pole: RigidBodyHandle,
+    steps: u32,
+    episode_return: f64,
+}
+
+/// The cartpole environment: a cart and pole per robot in one rapier world.
+pub struct Cartpole {
+    config: CartpoleConfig,
+    world: FleetWorld,
+    rigs: Vec<Rig>,
+    success_return: f64,
+}
+
+const RAIL_HEIGHT: f32 = 1.0;
+
+impl Cartpole {
+    /// `robots` cartpoles in fresh states from `rng`. The supervisor's mean return, which success
+    /// is measured against, is computed by rolling it out on a scratch fleet.
+    ///
+    /// The config must have passed [`CartpoleConfig::check`].
+    pub fn new(config: CartpoleConfig, robots: usize, rng: &mut FleetRng) -> Self {
+        let mut env = Self::bare(config, robots, rng);
+        let reference = Self::bare(env.config.clone(), 32, &mut rng::stream(0, "cartpole-reference"));
+        env.success_return = f64::from(env.config.success_share) * reference.supervisor_return();
+        env
+    }
+
+    fn bare(config: CartpoleConfig, robots: usize, rng: &mut FleetRng) -> Self {
+        let mut world = FleetWorld::new(robots, config.rail * 4.0 + 2.0 * config.pole_length, config.dt);
+        let half = config.pole_length / 2.0;
+        let mut rigs = Vec::with_capacity(robots);
+        for i in 0..robots {
+            let origin = world.origin(i) + Vector::Y * RAIL_HEIGHT;
+            let w = &mut world.world;
+            let rail = w.insert_body(RigidBodyBuilder::fixed().translation(origin));
+            let cart = w.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .translation(origin)
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::ZERO,
+                        config.cart_mass,
+                        Vector::splat(config.cart_mass * 0.01),
+                    ))
+                    .can_sleep(false),
+            );
+            // A rod of length 2·half: I = m (2 half)² / 12 about its centre.
+            let rod_inertia = config.pole_mass * config.pole_length.powi(2) / 12.0;
+            let pole = w.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .translation(origin + Vector::Y * half)
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::ZERO,
+                        config.pole_mass,
+                        Vector::new(rod_inertia, config.pole_mass * 1e-4, rod_inertia),
+                    ))
+                    .can_sleep(false),
+            );
+            w.insert_impulse_joint(rail, cart, PrismaticJointBuilder::new(Vector::X).contacts_enabled(false));
+            w.insert_impulse_joint(
+                cart,
+                pole,
+                RevoluteJointBuilder::new(Vector::Z)
+                    .local_anchor1(Vector::ZERO)
+                    .local_anchor2(Vector::new(0.0, -half, 0.0))
+                    .contacts_enabled(false),
+            );
+            rigs.push(Rig { origin, cart, pole, steps: 0, episode_return: 0.0 });
+        }
+        let mut env = Self { config, world, rigs, success_return: f64::INFINITY };
+        for i in 0..robots {
+            env.reset(i, rng);
+        }
+        env
+    }
+
+    /// Mean return of the supervisor over one episode of every robot (violations count what
+    /// they collected).
+    fn supervisor_return(mut self) -> f64 {
+        let sup = CartpoleSupervisor::new(&self.config);
+        let n = self.rigs.len();
+        let mut actions = Batch::zeros(n, 1);
+        let mut active = vec![true; n];
+        let mut returns = vec![0.0; n];
+        let mut moved = vec![Moved::default(); n];
+        let mut r = rng::stream(0, "unused");
+        for _ in 0..self.config.horizon {
+            for i in 0..n {
+                actions.row_mut(i)[0] = sup.action(&self.state(i));
+            }
+            self.step(&actions, &active, &mut r, &mut moved);
+            for i in 0..n {
+                if active[i] {
+                    returns[i] += moved[i].reward;
+                    if self.constraint(i) {
+                        active[i] = false;
+                    }
+                }
+            }
+        }
+        returns.iter().sum::<f64>() / n as f64
+    }
+
+    /// The return an episode needs to be a success.
+    pub fn success_return(&self) -> f64 {
+        self.success_return
+    }
+
+    /// The config.
+    pub fn config(&self) -> &CartpoleConfig {
+        &self.config
+    }
+
+    /// Robot `i`'s state `[x, ẋ, θ, θ̇]`.
+    pub fn state(&self, i: usize) -> [f32; 4] {
+        let r = &self.rigs[i];
+        let cart = &self.world.world.bodies[r.cart];
+        let pole = &self.world.world.bodies[r.pole];
+        let up = *pole.rotation() * Vector::Y;
+        let theta = up.x.atan2(up.y);
+        [cart.translation().x - r.origin.x, cart.linvel().x, theta, -pole.angvel().z]
+    }
+
+    /// Puts robot `i` into state `s` `[x, ẋ, θ, θ̇]` at rest otherwise.
+    pub fn set_state(&mut self, i: usize, s: [f32; 4]) {
+        let r = self.rigs[i];
+        let half = self.config.pole_length / 2.0;
+        let [x, v, theta, omega] = s;
+        let cart_at = r.origin + Vector::X * x;
+        // θ > 0 tilts the pole towards +x: a rotation of −θ about z.
+        let rotation = Rotation::from_rotation_z(-theta);
+        let offset = rotation * (Vector::Y * half);
+        let angvel = Vector::Z * -omega;
+        let bodies = &mut self.world.world.bodies;
+        let cart = &mut bodies[r.cart];
+        cart.set_position(Pose::from_translation(cart_at), true);
+        cart.set_linvel(Vector::X * v, true);
+        cart.set_angvel(Vector::ZERO, true);
+        let pole = &mut bodies[r.pole];
+        pole.set_position(Pose::from_parts(cart_at + offset, rotation), true);
+        pole.set_linvel(Vector::X * v + angvel.cross(offset), true);
+        pole.set_angvel(angvel, true);
+    }
+
+    fn reward(&self, s: &[f32; 4]) -> f64 {
+        let c = &self.config;
+        let angle = f64::from(s[2] / c.angle_limit);
+        let x = f64::from(s[0] / c.rail);
+        (1.0 - 0.5 * angle * angle - 0.5 * x * x).max(0.0)
+    }
+
+    fn violates(&self, s: &[f32; 4]) -> bool {
+        s[0].abs() > self.config.rail || s[2].abs() > self.config.angle_limit
+    }
+
+    fn rollout(
+        &self,
+        transitions: usize,
+        rng: &mut FleetRng,
+        mut policy: impl FnMut(&[f32; 4], &mut FleetRng) -> f32,
+        spread: f32,
+        length: u32,
+    ) -> Vec<Transition> {
+        let n = 32.min(transitions.max(1));
+        let mut env = Self::bare(self.config.clone(), n, rng);
+        let draw = |rng: &mut FleetRng| -> [f32; 4] {
+            [(); 4].map(|_| if spread > 0.0 { rng.random_range(-spread..=spread) } else { 0.0 })
+        };
+        for i in 0..n {
+            env.set_state(i, draw(rng));
+        }
+        let mut steps = vec![0u32; n];
+        let mut actions = Batch::zeros(n, 1);
+        let mut moved = vec![Moved::default(); n];
+        let mut out = Vec::with_capacity(transitions);
+        let all = vec![true; n];
+        while out.len() < transitions {
+            let before: Vec<[f32; 4]> = (0..n).map(|i| env.state(i)).collect();
+            for (i, s) in before.iter().enumerate() {
+                actions.row_mut(i)[0] = policy(s, rng);
+            }
+            env.step(&actions, &all, rng, &mut moved);
+            for i in 0..n {
+                let next = env.state(i);
+                let constraint = env.violates(&next);
+                steps[i] += 1;
+                let done = constraint || steps[i] >= length;
+                out.push(Transition {
+                    observation: before[i].to_vec(),
+                    action: vec![actions.row(i)[0]],
+                    next_observation: next.to_vec(),
+                    reward: moved[i].reward,
+                    constraint,
+                    success: false,
+                    done,
+                });
+                if done {
+                    steps[i] = 0;
+                    env.set_state(i, draw(rng));
+                }
+            }
+        }
+        out.truncate(transitions);
+        out
+    }
+}
+
+impl Environment for Cartpole {
+    fn spaces(&self) -> Spaces {
+        Spaces {
+            observation_dims: 4,
+            image: None,
+            action: ActionSpace::Continuous { low: vec![-1.0], high: vec![1.0] },
+        }
+    }
+
+    fn robots(&self) -> usize {
+        self.rigs.len()
+    }
+
+    fn horizon(&self) -> u32 {
+        self.config.horizon
+    }
+
+    fn observe(&self, i: usize, observation: &mut [f32]) {
+        observation.copy_from_slice(&self.state(i));
+    }
+
+    fn constraint(&self, i: usize) -> bool {
+        self.violates(&self.state(i))
+    }
+
+    fn step(&mut self, actions: &Batch, moving: &[bool], _rng: &mut FleetRng, moved: &mut [Moved]) {
+        for (i, r) in self.rigs.iter().enumerate() {
+            let cart = &mut self.world.world.bodies[r.cart];
+            cart.reset_forces(true);
+            if moving[i] {
+                let force = actions.row(i)[0].clamp(-1.0, 1.0) * self.config.max_force;
+                cart.add_force(Vector::X * force, true);
+            }
+        }
+        for (i, r) in self.rigs.iter().enumerate() {
+            if !moving[i] {
+                self.world.hold(&[r.cart, r.pole]);
+            }
+        }
+        for _ in 0..self.config.substeps {
+            self.world.step();
+        }
+        self.world.release();
+        for i in 0..self.rigs.len() {
+            if !moving[i] {
+                continue;
+            }
+            let s = self.state(i);
+            let reward = if self.violates(&s) { 0.0 } else { self.reward(&s) };
+            let rig = &mut self.rigs[i];
+            rig.steps += 1;
+            rig.episode_return += reward;
+            let success = rig.steps >= self.config.horizon && rig.episode_return >= self.success_return;
+            moved[i] = Moved { success, successes: u32::from(success), reward };
+        }
+    }
+
+    fn reset(&mut self, i: usize, rng: &mut FleetRng) {
+        let spread = self.config.start_spread;
+        let s = [(); 4].map(|_| if spread > 0.0 { rng.random_range(-spread..=spread) } else { 0.0 });
+        self.set_state(i, s);
+        self.rigs[i].steps = 0;
+        self.rigs[i].episode_return = 0.0;
+    }
+
+    fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+        let sup = CartpoleSupervisor::new(&self.config);
+        let mut data = self.rollout(
+            transitions,
+            rng,
+            |s, _| sup.action(s),
+            self.config.start_spread,
+            self.config.horizon,
+        );
+        for t in &mut data {
+            t.success = t.done && !t.constraint;
+        }
+        data
+    }
+
+    fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+        // Random forces from states spread over most of the safe set: many fall within a few
+        // steps.
+        let spread = self.config.angle_limit * 0.8;
+        self.rollout(transitions, rng, |_, rng| rng.random_range(-1.0..=1.0), spread, 20)
+    }
+}
+
+/// Adds the cartpole environment and its LQR supervisor for the fleet of the [`FleetPlugin`].
+pub struct CartpolePlugin {
+    /// The checked config.
+    pub config: CartpoleConfig,
+}
+
+impl Plugin for CartpolePlugin {
+    fn build(&self, app: &mut App) {
+        let seed = app.world().resource::<FleetSeed>().0;
+        let robots = app.world().resource::<FleetConfig>().robots;
+        let mut env_rng = rng::stream(seed, "environment");
+        let env = Cartpole::new(self.config.clone(), robots, &mut env_rng);
+        app.insert_resource(Env { env, rng: env_rng })
+            .insert_resource(Sup::<Cartpole> {
+                supervisor: Box::new(CartpoleSupervisor::new(&self.config)),
+                rng: rng::stream(seed, "supervisor"),
+            })
+            .add_plugins(EnvironmentPlugin::<Cartpole>::default());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn env(robots: usize) -> (Cartpole, FleetRng) {
+        let mut r = rng::stream(3, "test");
+        (Cartpole::new(CartpoleConfig::default(), robots, &mut r), r)
+    }
+
+    fn episode(
+        e: &mut Cartpole,
+        r: &mut FleetRng,
+        policy: impl Fn(&[f32; 4], &mut FleetRng) -> f32,
+    ) -> (usize, usize) {
+        let n = e.robots();
+        let mut active = vec![true; n];
+        let (mut successes, mut violations) = (0, 0);
+        let mut actions = Batch::zeros(n, 1);
+        let mut moved = vec![Moved::default(); n];
+        for _ in 0..e.horizon() {
+            for i in 0..n {
+                actions.row_mut(i)[0] = policy(&e.state(i), r);
+            }
+            e.step(&actions, &active, r, &mut moved);
+            for i in 0..n {
+                if !active[i] {
+                    continue;
+                }
+                if moved[i].success {
+                    successes += 1;
+                    active[i] = false;
+                } else if e.constraint(i) {
+                    violations += 1;
+                    active[i] = false;
+                }
+            }
+        }
+        (successes, violations)
+    }
+
+    #[test]
+    fn the_pole_falls_without_control() {
+        let (mut e, mut r) = env(1);
+        e.set_state(0, [0.0, 0.0, 0.02, 0.0]);
+        let (_, violations) = episode(&mut e, &mut r, |_, _| 0.0);
+        assert_eq!(violations, 1);
+        let s = e.state(0);
+        assert!(s[2] > 0.21, "fell towards +x: {s:?}");
+    }
+
+    #[test]
+    fn the_linearized_model_matches_the_physics_near_upright() {
+        let (mut e, mut r) = env(1);
+        let c = e.config().clone();
+        let (a, b) = c.linearized();
+        let s0 = [0.0f32, 0.0, 0.01, 0.0];
+        e.set_state(0, s0);
+        let mut actions = Batch::zeros(1, 1);
+        actions.row_mut(0)[0] = 0.1;
+        let mut moved = vec![Moved::default()];
+        e.step(&actions, &[true], &mut r, &mut moved);
+        let s1 = e.state(0);
+        let (ad, bd) = discretize(&a, &b, f64::from(c.period()));
+        let s0d = s0.map(f64::from);
+        let predicted = mul_v(&ad, &s0d);
+        for k in 0..4 {
+            let p = predicted[k] + bd[k] * 0.1 * f64::from(c.max_force);
+            assert!(
+                (p - f64::from(s1[k])).abs() < 0.05 * p.abs().max(1e-3) + 2e-4,
+                "state {k}: model {p}, physics {}",
+                s1[k]
+            );
+        }
+    }
+
+    #[test]
+    fn lqr_balances_and_random_forces_do_not() {
+        let (mut e, mut r) = env(40);
+        let sup = CartpoleSupervisor::new(e.config());
+        let (ok, violations) = episode(&mut e, &mut r, |s, _| sup.action(s));
+        assert!(ok >= 39 && violations == 0, "LQR: {ok} successes, {violations} violations");
+        for i in 0..40 {
+            e.reset(i, &mut r);
+        }
+        let (ok, _) = episode(&mut e, &mut r, |_, r| r.random_range(-1.0..=1.0));
+        assert!(ok <= 4, "random forces: {ok}");
+    }
+
+    #[test]
+    fn held_robots_do_not_move_and_runs_are_deterministic() {
+        let run = || {
+            let (mut e, mut r) = env(3);
+            let mut actions = Batch::zeros(3, 1);
+            actions.row_mut(0)[0] = 0.5;
+            let mut moved = vec![Moved::default(); 3];
+            let held = e.state(1);
+            for _ in 0..20 {
+                e.step(&actions, &[true, false, true], &mut r, &mut moved);
+            }
+            assert_eq!(e.state(1), held, "a robot that does not move keeps its state");
+            (0..3).flat_map(|i| e.state(i)).collect::<Vec<f32>>()
+        };
+        assert_eq!(run(), run());
+    }
+
+    #[test]
+    fn resets_draw_from_the_initial_distribution() {
+        let (mut e, mut r) = env(1);
+        for _ in 0..100 {
+            e.reset(0, &mut r);
+            let s = e.state(0);
+            assert!(s.iter().all(|v| v.abs() <= 0.05 + 1e-4), "{s:?}");
+        }
+    }
+
+    #[test]
+    fn bad_values_are_rejected_naming_the_field() {
+        let bad = |c: CartpoleConfig| c.check().expect_err("invalid").field;
+        assert_eq!(bad(CartpoleConfig { pole_mass: -0.1, ..Default::default() }), "pole_mass");
+        assert_eq!(bad(CartpoleConfig { dt: 0.0, ..Default::default() }), "dt");
+        assert_eq!(bad(CartpoleConfig { substeps: 0, ..Default::default() }), "substeps");
+    }
+}
