@@ -1,0 +1,624 @@
+//! Ball balancing on rapier3d: a ball rolls on a square plate that two joint motors tilt about
+//! the x and z axes; the task is to bring the ball to a goal on the plate and hold it there.
+//!
+//! The plate hangs on a joint to a fixed base with its three translations and its yaw locked;
+//! position motors drive its two tilts to targets that the action moves: the action is the pair
+//! of target tilt *rates*, in [−1, 1] × `max_rate`. Tilts are written as the direction the ball
+//! rolls: tilt (τx, τz) makes a resting ball accelerate by about (5/7)·g·sin τ along each axis.
+//!
+//! Observation: `[ball x, ball z, ball ẋ, ball ż, τx, τz, goal x, goal z]`, positions in the
+//! plate's frame from its centre. The constraint is the ball leaving the plate. The reward is
+//! dense, `1 − distance / (plate / 2)` (at least 0); success is goal-conditioned: the ball within
+//! `goal_tolerance` of the goal and slower than `hold_speed` for `hold_steps` steps in a row —
+//! the environment Fleet-ThriftyDAgger's goal critic is compared on. The supervisor is a PD
+//! controller on the ball's position that commands the tilt its acceleration needs.
+
+use bevy_app::{App, Plugin};
+use fleet_framework::prelude::*;
+use fleet_framework::{Env, FleetSeed, Sup, rng};
+use rand::Rng;
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::physics::{FleetWorld, PhysicsConfigError, non_negative, positive};
+
+/// Scene configuration of the ball-balancing environment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BallBalanceConfig {
+    /// Side of the square plate, m.
+    pub plate: f32,
+    /// Mass of the plate, kg.
+    pub plate_mass: f32,
+    /// Radius of the ball, m.
+    pub ball_radius: f32,
+    /// Mass of the ball, kg.
+    pub ball_mass: f32,
+    /// Friction between ball and plate.
+    pub friction: f32,
+    /// The largest tilt of the plate, rad.
+    pub max_tilt: f32,
+    /// The largest tilt rate (action ±1), rad/s.
+    pub max_rate: f32,
+    /// Stiffness of the tilt motors.
+    pub motor_stiffness: f32,
+    /// Damping of the tilt motors.
+    pub motor_damping: f32,
+    /// Fresh balls start uniformly in the centred square of this half-side, m.
+    pub start_region: f32,
+    /// Goals are sampled uniformly in the centred square of this half-side, m.
+    pub goal_region: f32,
+    /// The ball is at the goal within this distance, m.
+    pub goal_tolerance: f32,
+    /// ... and slower than this, m/s.
+    pub hold_speed: f32,
+    /// Steps the ball must stay at the goal.
+    pub hold_steps: u32,
+    /// Physics time step, s.
+    pub dt: f32,
+    /// Physics steps per action.
+    pub substeps: u32,
+    /// Steps per episode.
+    pub horizon: u32,
+}
+
+impl Default for BallBalanceConfig {
+    fn default() -> Self {
+        Self {
+            plate: 0.6,
+            plate_mass: 1.0,
+            ball_radius: 0.02,
+            ball_mass: 0.05,
+            friction: 0.8,
+            max_tilt: 0.15,
+            max_rate: 1.0,
+            motor_stiffness: 3000.0,
+            motor_damping: 110.0,
+            start_region: 0.15,
+            goal_region: 0.15,
+            goal_tolerance: 0.03,
+            hold_speed: 0.05,
+            hold_steps: 10,
+            dt: 1.0 / 200.0,
+            substeps: 4,
+            horizon: 200,
+        }
+    }
+}
+
+impl BallBalanceConfig {
+    /// Checks every value and the regions' layout on the plate.
+    pub fn check(&self) -> Result<(), PhysicsConfigError> {
+        for (field, value) in [
+            ("plate", self.plate),
+            ("plate_mass", self.plate_mass),
+            ("ball_radius", self.ball_radius),
+            ("ball_mass", self.ball_mass),
+            ("max_tilt", self.max_tilt),
+            ("max_rate", self.max_rate),
+            ("motor_stiffness", self.motor_stiffness),
+            ("goal_tolerance", self.goal_tolerance),
+            ("hold_speed", self.hold_speed),
+            ("dt", self.dt),
+        ] {
+            positive(field, value)?;
+        }
+        for (field, value) in [
+            ("friction", self.friction),
+            ("motor_damping", self.motor_damping),
+            ("start_region", self.start_region),
+            ("goal_region", self.goal_region),
+        ] {
+            non_negative(field, value)?;
+        }
+        let err = |field, message: String| Err(PhysicsConfigError { field, message });
+        let half = self.plate / 2.0;
+        if self.goal_region + self.goal_tolerance > half {
+            return err(
+                "goal_region",
+                format!("goals within {} m reach off a {} m plate", self.goal_region, self.plate),
+            );
+        }
+        if self.start_region >= half {
+            return err(
+                "start_region",
+                format!("{} m reaches off a {} m plate", self.start_region, self.plate),
+            );
+        }
+        if self.max_tilt >= 0.5 {
+            return err("max_tilt", "at most 0.5 rad: the ball must stay on the plate".into());
+        }
+        if self.substeps == 0 || self.horizon == 0 || self.hold_steps == 0 {
+            let field = if self.substeps == 0 {
+                "substeps"
+            } else if self.horizon == 0 {
+                "horizon"
+            } else {
+                "hold_steps"
+            };
+            return err(field, "must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// The control period, s.
+    pub fn period(&self) -> f32 {
+        self.dt * self.substeps as f32
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Table {
+    origin: Vector,
+    plate: RigidBodyHandle,
+    ball: RigidBodyHandle,
+    joint: ImpulseJointHandle,
+    tilt: [f32; 2],
+    goal: [f32; 2],
+    held: u32,
+}
+
+/// The ball-balancing environment: a plate and ball per robot in one rapier world.
+pub struct BallBalance {
+    config: BallBalanceConfig,
+    world: FleetWorld,
+    tables: Vec<Table>,
+}
+
+const PLATE_HEIGHT: f32 = 0.5;
+const PLATE_THICKNESS: f32 = 0.01;
+
+impl BallBalance {
+    /// `robots` plates with balls at fresh positions and goals from `rng`.
+    ///
+    /// The config must have passed [`BallBalanceConfig::check`].
+    pub fn new(config: BallBalanceConfig, robots: usize, rng: &mut FleetRng) -> Self {
+        let mut world = FleetWorld::new(robots, config.plate * 3.0, config.dt);
+        let half = config.plate / 2.0;
+        let mut tables = Vec::with_capacity(robots);
+        for i in 0..robots {
+            let origin = world.origin(i) + Vector::Y * PLATE_HEIGHT;
+            let w = &mut world.world;
+            let base = w.insert_body(RigidBodyBuilder::fixed().translation(origin));
+            let plate = w.insert_body(RigidBodyBuilder::dynamic().translation(origin).can_sleep(false));
+            let plate_density = config.plate_mass / (config.plate * config.plate * 2.0 * PLATE_THICKNESS);
+            w.insert_collider(
+                ColliderBuilder::cuboid(half, PLATE_THICKNESS, half)
+                    .density(plate_density)
+                    .friction(config.friction),
+                Some(plate),
+            );
+            let joint = GenericJointBuilder::new(JointAxesMask::LIN_AXES | JointAxesMask::ANG_Y)
+                .motor_position(JointAxis::AngX, 0.0, config.motor_stiffness, config.motor_damping)
+                .motor_position(JointAxis::AngZ, 0.0, config.motor_stiffness, config.motor_damping)
+                .contacts_enabled(false);
+            let joint = w.insert_impulse_joint(base, plate, joint);
+            let ball = w.insert_body(RigidBodyBuilder::dynamic().can_sleep(false));
+            let ball_density =
+                config.ball_mass / (4.0 / 3.0 * std::f32::consts::PI * config.ball_radius.powi(3));
+            w.insert_collider(
+                ColliderBuilder::ball(config.ball_radius).density(ball_density).friction(config.friction),
+                Some(ball),
+            );
+            tables.push(Table { origin, plate, ball, joint, tilt: [0.0; 2], goal: [0.0; 2], held: 0 });
+        }
+        let mut env = Self { config, world, tables };
+        for i in 0..robots {
+            env.reset(i, rng);
+        }
+        env
+    }
+
+    /// The config.
+    pub fn config(&self) -> &BallBalanceConfig {
+        &self.config
+    }
+
+    /// The plate's tilt targets (τx, τz) of robot `i`.
+    pub fn tilt(&self, i: usize) -> [f32; 2] {
+        self.tables[i].tilt
+    }
+
+    /// Robot `i`'s goal on the plate.
+    pub fn goal(&self, i: usize) -> [f32; 2] {
+        self.tables[i].goal
+    }
+
+    /// Robot `i`'s ball position and velocity in the plate's frame: `[x, z, ẋ, ż]`, and its
+    /// height above the plate's surface.
+    pub fn ball(&self, i: usize) -> ([f32; 4], f32) {
+        let t = &self.tables[i];
+        let plate = &self.world.world.bodies[t.plate];
+        let ball = &self.world.world.bodies[t.ball];
+        let inverse = plate.rotation().inverse();
+        let p = inverse * (ball.translation() - plate.translation());
+        let v = inverse * (ball.linvel() - plate.linvel());
+        ([p.x, p.z, v.x, v.z], p.y - PLATE_THICKNESS - self.config.ball_radius)
+    }
+
+    /// Places robot `i` with a level plate, the ball at rest at `ball` and goal `goal`.
+    pub fn place(&mut self, i: usize, ball: [f32; 2], goal: [f32; 2]) {
+        let t = self.tables[i];
+        let r = self.config.ball_radius;
+        let bodies = &mut self.world.world.bodies;
+        let plate = &mut bodies[t.plate];
+        plate.set_position(Pose::from_translation(t.origin), true);
+        plate.set_linvel(Vector::ZERO, true);
+        plate.set_angvel(Vector::ZERO, true);
+        let b = &mut bodies[t.ball];
+        b.set_position(
+            Pose::from_translation(t.origin + Vector::new(ball[0], PLATE_THICKNESS + r, ball[1])),
+            true,
+        );
+        b.set_linvel(Vector::ZERO, true);
+        b.set_angvel(Vector::ZERO, true);
+        self.tables[i].tilt = [0.0; 2];
+        self.tables[i].goal = goal;
+        self.tables[i].held = 0;
+        self.set_motors(i);
+    }
+
+    fn set_motors(&mut self, i: usize) {
+        let t = self.tables[i];
+        let c = &self.config;
+        if let Some(joint) = self.world.world.impulse_joints.get_mut(t.joint, true) {
+            joint.data.set_motor_position(JointAxis::AngX, t.tilt[1], c.motor_stiffness, c.motor_damping);
+            joint.data.set_motor_position(JointAxis::AngZ, -t.tilt[0], c.motor_stiffness, c.motor_damping);
+        }
+    }
+
+    /// Whether a ball at `p` (plate frame) and `height` above the plate is off it.
+    fn off_plate(&self, p: [f32; 4], height: f32) -> bool {
+        let half = self.config.plate / 2.0;
+        p[0].abs() > half || p[1].abs() > half || height < -self.config.ball_radius
+    }
+
+    fn observation(&self, i: usize, out: &mut [f32]) {
+        let (b, _) = self.ball(i);
+        let t = &self.tables[i];
+        out.copy_from_slice(&[b[0], b[1], b[2], b[3], t.tilt[0], t.tilt[1], t.goal[0], t.goal[1]]);
+    }
+
+    fn draw_start(&self, rng: &mut FleetRng) -> ([f32; 2], [f32; 2]) {
+        let c = &self.config;
+        let uniform = |rng: &mut FleetRng, h: f32| if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
+        (
+            [uniform(rng, c.start_region), uniform(rng, c.start_region)],
+            [uniform(rng, c.goal_region), uniform(rng, c.goal_region)],
+        )
+    }
+
+    fn rollout(
+        &self,
+        transitions: usize,
+        rng: &mut FleetRng,
+        length: u32,
+        start: impl Fn(&Self, &mut FleetRng) -> ([f32; 2], [f32; 2]),
+        mut policy: impl FnMut(&[f32], &mut FleetRng, &mut [f32]),
+    ) -> Vec<Transition> {
+        let n = 32.min(transitions.max(1));
+        let mut env = Self::new(self.config.clone(), n, rng);
+        for i in 0..n {
+            let (b, g) = start(&env, rng);
+            env.place(i, b, g);
+        }
+        let mut steps = vec![0u32; n];
+        let mut actions = Batch::zeros(n, 2);
+        let mut obs = Batch::zeros(n, 8);
+        let mut moved = vec![Moved::default(); n];
+        let all = vec![true; n];
+        let mut out = Vec::with_capacity(transitions);
+        while out.len() < transitions {
+            for i in 0..n {
+                env.observation(i, obs.row_mut(i));
+                policy(obs.row(i), rng, actions.row_mut(i));
+            }
+            env.step(&actions, &all, rng, &mut moved);
+            for i in 0..n {
+                let mut next = vec![0.0; 8];
+                env.observation(i, &mut next);
+                let constraint = env.constraint(i);
+                steps[i] += 1;
+                let done = constraint || moved[i].success || steps[i] >= length;
+                out.push(Transition {
+                    observation: obs.row(i).to_vec(),
+                    action: actions.row(i).to_vec(),
+                    next_observation: next,
+                    reward: moved[i].reward,
+                    constraint,
+                    success: moved[i].success,
+                    done,
+                });
+                if done {
+                    steps[i] = 0;
+                    let (b, g) = start(&env, rng);
+                    env.place(i, b, g);
+                }
+            }
+        }
+        out.truncate(transitions);
+        out
+    }
+}
+
+/// π_H for ball balancing: a PD law on the ball's position error gives the acceleration it
+/// needs, the tilt that produces it is the target, and the action is the rate that reaches the
+/// target within one control period (clipped).
+#[derive(Clone, Debug)]
+pub struct BallBalanceSupervisor {
+    config: BallBalanceConfig,
+    /// Proportional gain, 1/s².
+    pub kp: f32,
+    /// Derivative gain, 1/s.
+    pub kd: f32,
+}
+
+impl BallBalanceSupervisor {
+    /// The PD supervisor for `config`.
+    pub fn new(config: &BallBalanceConfig) -> Self {
+        Self { config: config.clone(), kp: 9.0, kd: 5.0 }
+    }
+
+    /// The action for observation `obs` (see the module docs).
+    pub fn action(&self, obs: &[f32], out: &mut [f32]) {
+        let c = &self.config;
+        let rolling = 5.0 / 7.0 * 9.81;
+        for k in 0..2 {
+            let (p, v, tilt, goal) = (obs[k], obs[2 + k], obs[4 + k], obs[6 + k]);
+            let accel = self.kp * (goal - p) - self.kd * v;
+            let target = (accel / rolling).clamp(-1.0, 1.0).asin().clamp(-c.max_tilt, c.max_tilt);
+            let rate = (target - tilt) / c.period();
+            out[k] = (rate / c.max_rate).clamp(-1.0, 1.0);
+        }
+    }
+}
+
+impl Supervisor<BallBalance> for BallBalanceSupervisor {
+    fn act(&mut self, env: &BallBalance, i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
+        let mut obs = [0.0; 8];
+        env.observation(i, &mut obs);
+        self.action(&obs, action);
+    }
+}
+
+impl Environment for BallBalance {
+    fn spaces(&self) -> Spaces {
+        Spaces {
+            observation_dims: 8,
+            image: None,
+            action: ActionSpace::Continuous { low: vec![-1.0; 2], high: vec![1.0; 2] },
+        }
+    }
+
+    fn robots(&self) -> usize {
+        self.tables.len()
+    }
+
+    fn horizon(&self) -> u32 {
+        self.config.horizon
+    }
+
+    fn observe(&self, i: usize, observation: &mut [f32]) {
+        self.observation(i, observation);
+    }
+
+    fn constraint(&self, i: usize) -> bool {
+        let (b, height) = self.ball(i);
+        self.off_plate(b, height)
+    }
+
+    fn step(&mut self, actions: &Batch, moving: &[bool], _rng: &mut FleetRng, moved: &mut [Moved]) {
+        let period = self.config.period();
+        for i in 0..self.tables.len() {
+            let t = self.tables[i];
+            if moving[i] {
+                let a = actions.row(i);
+                let c = &self.config;
+                for k in 0..2 {
+                    let rate = a[k].clamp(-1.0, 1.0) * c.max_rate;
+                    self.tables[i].tilt[k] = (t.tilt[k] + rate * period).clamp(-c.max_tilt, c.max_tilt);
+                }
+                self.set_motors(i);
+            } else {
+                self.world.hold(&[t.plate, t.ball]);
+            }
+        }
+        for _ in 0..self.config.substeps {
+            self.world.step();
+        }
+        self.world.release();
+        let half = self.config.plate / 2.0;
+        for i in 0..self.tables.len() {
+            if !moving[i] {
+                continue;
+            }
+            let (b, height) = self.ball(i);
+            if self.off_plate(b, height) {
+                moved[i] = Moved::default();
+                continue;
+            }
+            let goal = self.tables[i].goal;
+            let distance = ((b[0] - goal[0]).powi(2) + (b[1] - goal[1]).powi(2)).sqrt();
+            let speed = (b[2] * b[2] + b[3] * b[3]).sqrt();
+            let t = &mut self.tables[i];
+            t.held = if distance < self.config.goal_tolerance && speed < self.config.hold_speed {
+                t.held + 1
+            } else {
+                0
+            };
+            let success = t.held >= self.config.hold_steps;
+            let reward = f64::from((1.0 - distance / half).max(0.0));
+            moved[i] = Moved { success, successes: u32::from(success), reward };
+        }
+    }
+
+    fn reset(&mut self, i: usize, rng: &mut FleetRng) {
+        let (ball, goal) = self.draw_start(rng);
+        self.place(i, ball, goal);
+    }
+
+    fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+        let sup = BallBalanceSupervisor::new(&self.config);
+        self.rollout(
+            transitions,
+            rng,
+            self.config.horizon,
+            |e, rng| e.draw_start(rng),
+            |o, _, a| sup.action(o, a),
+        )
+    }
+
+    fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+        // Balls anywhere on the plate under random tilt rates: those near the edge roll off.
+        let reach = self.config.plate / 2.0 - self.config.ball_radius;
+        let goal_region = self.config.goal_region;
+        self.rollout(
+            transitions,
+            rng,
+            40,
+            |_, rng| {
+                (
+                    [rng.random_range(-reach..=reach), rng.random_range(-reach..=reach)],
+                    [
+                        rng.random_range(-goal_region..=goal_region),
+                        rng.random_range(-goal_region..=goal_region),
+                    ],
+                )
+            },
+            |_, rng, a| {
+                for v in a.iter_mut() {
+                    *v = rng.random_range(-1.0..=1.0);
+                }
+            },
+        )
+    }
+}
+
+/// Adds the ball-balancing environment and its PD supervisor for the fleet of the
+/// [`FleetPlugin`].
+pub struct BallBalancePlugin {
+    /// The checked config.
+    pub config: BallBalanceConfig,
+}
+
+impl Plugin for BallBalancePlugin {
+    fn build(&self, app: &mut App) {
+        let seed = app.world().resource::<FleetSeed>().0;
+        let robots = app.world().resource::<FleetConfig>().robots;
+        let mut env_rng = rng::stream(seed, "environment");
+        let env = BallBalance::new(self.config.clone(), robots, &mut env_rng);
+        app.insert_resource(Env { env, rng: env_rng })
+            .insert_resource(Sup::<BallBalance> {
+                supervisor: Box::new(BallBalanceSupervisor::new(&self.config)),
+                rng: rng::stream(seed, "supervisor"),
+            })
+            .add_plugins(EnvironmentPlugin::<BallBalance>::default());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn env(robots: usize) -> (BallBalance, FleetRng) {
+        let mut r = rng::stream(11, "test");
+        (BallBalance::new(BallBalanceConfig::default(), robots, &mut r), r)
+    }
+
+    fn run(
+        e: &mut BallBalance,
+        r: &mut FleetRng,
+        steps: u32,
+        policy: impl Fn(&[f32], &mut FleetRng, &mut [f32]),
+    ) -> (usize, usize) {
+        let n = e.robots();
+        let mut active = vec![true; n];
+        let (mut successes, mut violations) = (0, 0);
+        let mut actions = Batch::zeros(n, 2);
+        let mut obs = vec![0.0; 8];
+        let mut moved = vec![Moved::default(); n];
+        for _ in 0..steps {
+            for i in 0..n {
+                e.observe(i, &mut obs);
+                policy(&obs, r, actions.row_mut(i));
+            }
+            e.step(&actions, &active, r, &mut moved);
+            for i in 0..n {
+                if !active[i] {
+                    continue;
+                }
+                if moved[i].success {
+                    successes += 1;
+                    active[i] = false;
+                } else if e.constraint(i) {
+                    violations += 1;
+                    active[i] = false;
+                }
+            }
+        }
+        (successes, violations)
+    }
+
+    #[test]
+    fn a_ball_on_a_level_plate_stays_and_a_tilt_rolls_it_downhill() {
+        let (mut e, mut r) = env(1);
+        e.place(0, [0.05, -0.05], [0.0, 0.0]);
+        run(&mut e, &mut r, 50, |_, _, a| a.fill(0.0));
+        let (b, height) = e.ball(0);
+        assert!((b[0] - 0.05).abs() < 2e-3 && (b[1] + 0.05).abs() < 2e-3, "rests: {b:?}");
+        assert!(height.abs() < 2e-3, "on the surface: {height}");
+        // Tilt towards +x for 0.1 s, then hold: the ball rolls towards +x.
+        run(&mut e, &mut r, 5, |_, _, a| a.copy_from_slice(&[1.0, 0.0]));
+        run(&mut e, &mut r, 10, |_, _, a| a.fill(0.0));
+        let (after, _) = e.ball(0);
+        assert!(after[0] > 0.055 && after[2] > 0.05 && (after[1] + 0.05).abs() < 5e-3, "{after:?}");
+        let tilt = e.tilt(0);
+        assert!((tilt[0] - 0.1).abs() < 1e-5 && tilt[1] == 0.0, "{tilt:?}");
+    }
+
+    #[test]
+    fn the_pd_supervisor_reaches_and_holds_the_goal_and_random_tilts_do_not() {
+        let (mut e, mut r) = env(40);
+        let sup = BallBalanceSupervisor::new(e.config());
+        let (ok, violations) = run(&mut e, &mut r, 200, |o, _, a| sup.action(o, a));
+        assert!(ok >= 38 && violations == 0, "PD: {ok} successes, {violations} violations");
+        for i in 0..40 {
+            e.reset(i, &mut r);
+        }
+        let (ok, violations) = run(&mut e, &mut r, 200, |_, r, a| {
+            for v in a.iter_mut() {
+                *v = r.random_range(-1.0..=1.0);
+            }
+        });
+        assert!(ok <= 4, "random: {ok} successes, {violations} violations");
+    }
+
+    #[test]
+    fn held_robots_do_not_move_and_runs_are_deterministic() {
+        let go = || {
+            let (mut e, mut r) = env(3);
+            e.place(1, [0.1, 0.1], [0.0, 0.0]);
+            let held = e.ball(1);
+            run(&mut e, &mut r, 1, |_, _, a| a.copy_from_slice(&[1.0, -1.0]));
+            let mut actions = Batch::zeros(3, 2);
+            actions.row_mut(0).copy_from_slice(&[0.5, 0.5]);
+            let mut moved = vec![Moved::default(); 3];
+            let before = e.ball(1);
+            for _ in 0..20 {
+                e.step(&actions, &[true, false, true], &mut r, &mut moved);
+            }
+            assert_eq!(e.ball(1), before, "a robot that does not move keeps its state");
+            assert_ne!(held, before);
+            (0..3).flat_map(|i| e.ball(i).0).collect::<Vec<f32>>()
+        };
+        assert_eq!(go(), go());
+    }
+
+    #[test]
+    fn bad_layouts_are_rejected_naming_the_field() {
+        let bad = |c: BallBalanceConfig| c.check().expect_err("invalid").field;
+        assert_eq!(bad(BallBalanceConfig { goal_region: 0.29, ..Default::default() }), "goal_region");
+        assert_eq!(bad(BallBalanceConfig { ball_mass: -1.0, ..Default::default() }), "ball_mass");
+        assert_eq!(bad(BallBalanceConfig { dt: 0.0, ..Default::default() }), "dt");
+    }
+}
