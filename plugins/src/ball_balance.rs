@@ -409,14 +409,12 @@ impl Environment for BallBalance {
 
     fn step(&mut self, actions: &Batch, moving: &[bool], _rng: &mut FleetRng, moved: &mut [Moved]) {
         let period = self.config.period();
-        for i in 0..self.tables.len() {
+        for (i, &moves) in moving.iter().enumerate() {
             let t = self.tables[i];
-            if moving[i] {
-                let a = actions.row(i);
+            if moves {
                 let c = &self.config;
-                for k in 0..2 {
-                    let rate = a[k].clamp(-1.0, 1.0) * c.max_rate;
-                    self.tables[i].tilt[k] = (t.tilt[k] + rate * period).clamp(-c.max_tilt, c.max_tilt);
+                for (tilt, a) in self.tables[i].tilt.iter_mut().zip(actions.row(i)) {
+                    *tilt = (*tilt + a.clamp(-1.0, 1.0) * c.max_rate * period).clamp(-c.max_tilt, c.max_tilt);
                 }
                 self.set_motors(i);
             } else {
