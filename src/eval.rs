@@ -2,9 +2,12 @@
 
 use fleet_framework::prelude::*;
 use fleet_framework::{Moved, rng};
+use fleet_plugins::ball_balance::{BallBalance, BallBalanceSupervisor};
+use fleet_plugins::block_push::{BlockPush, BlockPushSupervisor};
+use fleet_plugins::cartpole::{Cartpole, CartpoleSupervisor};
 use fleet_plugins::navigation::{Navigation, NavigationSupervisor};
 
-use crate::app::{SceneAgent, navigation_agent};
+use crate::app::{SceneAgent, navigation_agent, observation_expert, scene_agent};
 use crate::scene::{EnvironmentConfig, ResolvedScene};
 
 /// Which policy to roll out.
@@ -47,18 +50,52 @@ pub fn evaluate(
     agent: Option<SceneAgent>,
 ) -> EvalReport {
     let scene = &resolved.scene;
-    let EnvironmentConfig::Navigation(config) = &scene.environment;
-    let map = resolved.map.clone().expect("invariant: a resolved navigation scene has its map");
     let mut env_rng = rng::stream(scene.seed, "eval-environment");
-    let mut env = Navigation::new(map.clone(), config.clone(), episodes, &mut env_rng);
-    let supervisor = NavigationSupervisor::new(&map, config.supervisor.clone());
-    let mut agent = agent.unwrap_or_else(|| navigation_agent(resolved, &map, &env, true));
+    match &scene.environment {
+        EnvironmentConfig::Navigation(config) => {
+            let map = resolved.map.clone().expect("invariant: a resolved navigation scene has its map");
+            let env = Navigation::new(map.clone(), config.clone(), episodes, &mut env_rng);
+            let agent = agent.unwrap_or_else(|| navigation_agent(resolved, &map, &env, true));
+            let supervisor = NavigationSupervisor::new(&map, config.supervisor.clone());
+            roll_out(env, supervisor, agent, policy, env_rng)
+        }
+        EnvironmentConfig::BlockPush(config) => {
+            let env = BlockPush::new(config.clone(), episodes, &mut env_rng);
+            let agent =
+                agent.unwrap_or_else(|| scene_agent(resolved, &env, observation_expert(resolved), true));
+            roll_out(env, BlockPushSupervisor::new(config.supervisor.clone()), agent, policy, env_rng)
+        }
+        EnvironmentConfig::BallBalance(config) => {
+            let env = BallBalance::new(config.clone(), episodes, &mut env_rng);
+            let agent =
+                agent.unwrap_or_else(|| scene_agent(resolved, &env, observation_expert(resolved), true));
+            roll_out(env, BallBalanceSupervisor::new(config), agent, policy, env_rng)
+        }
+        EnvironmentConfig::Cartpole(config) => {
+            let env = Cartpole::new(config.clone(), episodes, &mut env_rng);
+            let agent =
+                agent.unwrap_or_else(|| scene_agent(resolved, &env, observation_expert(resolved), true));
+            roll_out(env, CartpoleSupervisor::new(config), agent, policy, env_rng)
+        }
+    }
+}
+
+/// One episode per robot of `env`, all side by side.
+fn roll_out<E: Environment>(
+    mut env: E,
+    mut supervisor: impl Supervisor<E>,
+    mut agent: SceneAgent,
+    policy: EvalPolicy,
+    mut rng: FleetRng,
+) -> EvalReport {
+    let episodes = env.robots();
     let spaces = env.spaces();
     let mut observations = Batch::zeros(episodes, spaces.observation_dims);
     let mut actions = Batch::zeros(episodes, spaces.action.dims());
     let mut active = vec![true; episodes];
     let mut returns = vec![0.0f64; episodes];
     let mut moved = vec![Moved::default(); episodes];
+    let mut supervisor_rng = rng::stream(0, "eval-supervisor");
     let (mut successes, mut violations) = (0, 0);
     for _ in 0..env.horizon() {
         if !active.iter().any(|a| *a) {
@@ -68,19 +105,17 @@ pub fn evaluate(
             env.observe(i, observations.row_mut(i));
         }
         match policy {
-            EvalPolicy::Agent => match &mut agent {
-                SceneAgent::Expert(a) => a.act(&observations, &mut actions),
-                SceneAgent::Learned(a) => a.act(&observations, &mut actions),
-            },
+            EvalPolicy::Agent => agent.as_agent().act(&observations, &mut actions),
             EvalPolicy::Supervisor => {
                 for i in 0..episodes {
-                    let mut a = [0.0f32; 2];
-                    supervisor.action_at(env.position(i), &mut a);
-                    actions.row_mut(i).copy_from_slice(&a);
+                    supervisor.act(&env, i, &mut supervisor_rng, actions.row_mut(i));
                 }
             }
         }
-        env.step(&actions, &active, &mut env_rng, &mut moved);
+        for i in 0..episodes {
+            spaces.action.clip(actions.row_mut(i));
+        }
+        env.step(&actions, &active, &mut rng, &mut moved);
         for i in 0..episodes {
             if !active[i] {
                 continue;
@@ -108,19 +143,28 @@ pub fn load_agent(resolved: &ResolvedScene, dir: &std::path::Path) -> Result<Sce
             dir.display()
         ));
     }
-    let EnvironmentConfig::Navigation(config) = &resolved.scene.environment;
-    let map = resolved.map.clone().expect("invariant: a resolved navigation scene has its map");
-    let env = Navigation::new(
-        map.clone(),
-        config.clone(),
-        1,
-        &mut rng::stream(resolved.scene.seed, "eval-environment"),
-    );
     let checkpoint = [dir.join("checkpoints/final"), dir.join("final"), dir.to_path_buf()]
         .into_iter()
         .find(|d| d.join("agent.json").is_file())
         .ok_or_else(|| format!("{}: no checkpoint here (looked for agent.json in checkpoints/final, final and the directory itself)", dir.display()))?;
-    match navigation_agent(resolved, &map, &env, false) {
+    let mut r = rng::stream(resolved.scene.seed, "eval-environment");
+    let agent = match &resolved.scene.environment {
+        EnvironmentConfig::Navigation(config) => {
+            let map = resolved.map.clone().expect("invariant: a resolved navigation scene has its map");
+            let env = Navigation::new(map.clone(), config.clone(), 1, &mut r);
+            navigation_agent(resolved, &map, &env, false)
+        }
+        EnvironmentConfig::BlockPush(config) => {
+            scene_agent(resolved, &BlockPush::new(config.clone(), 1, &mut r), None, false)
+        }
+        EnvironmentConfig::BallBalance(config) => {
+            scene_agent(resolved, &BallBalance::new(config.clone(), 1, &mut r), None, false)
+        }
+        EnvironmentConfig::Cartpole(config) => {
+            scene_agent(resolved, &Cartpole::new(config.clone(), 1, &mut r), None, false)
+        }
+    };
+    match agent {
         SceneAgent::Expert(_) => {
             Err(format!("--checkpoint {}: the scene's agent (Expert) has no weights to load", dir.display()))
         }

@@ -5,7 +5,11 @@ use std::path::{Path, PathBuf};
 use fleet_framework::FleetConfig;
 use fleet_framework::NonNegative;
 use fleet_framework::scene::{self, SceneError};
+use fleet_plugins::ball_balance::BallBalanceConfig;
+use fleet_plugins::block_push::{BlockObservation, BlockPushConfig};
+use fleet_plugins::cartpole::CartpoleConfig;
 use fleet_plugins::navigation::{Map, NavigationConfig};
+use fleet_plugins::physics::PhysicsConfigError;
 use fleet_plugins::priority::{BudgetRandomConfig, CurConfig, RandomConfig, ThriftyConfig, parse_order};
 use fleet_policies::LearnedAgentConfig;
 use fleet_policies::fixed::ExpertAgentConfig;
@@ -46,6 +50,12 @@ pub struct Scene {
 pub enum EnvironmentConfig {
     /// Point robots through a corridor map (the benchmark's PointBot).
     Navigation(NavigationConfig),
+    /// Pushing a cube to a goal on a table, with four discrete pushes (rapier3d).
+    BlockPush(BlockPushConfig),
+    /// Rolling a ball to a goal on a plate tilted by two joint motors (rapier3d).
+    BallBalance(BallBalanceConfig),
+    /// Balancing a pole on a cart on a rail (rapier3d).
+    Cartpole(CartpoleConfig),
 }
 
 /// The agent of a scene.
@@ -181,6 +191,18 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
             scene.environment = EnvironmentConfig::Navigation(resolved);
             Some(map)
         }
+        EnvironmentConfig::BlockPush(config) => {
+            config.check().map_err(|e| physics_error(path, e))?;
+            None
+        }
+        EnvironmentConfig::BallBalance(config) => {
+            config.check().map_err(|e| physics_error(path, e))?;
+            None
+        }
+        EnvironmentConfig::Cartpole(config) => {
+            config.check().map_err(|e| physics_error(path, e))?;
+            None
+        }
     };
     let invalid = |field: &str, message: String| SceneError::Invalid {
         path: path.to_owned(),
@@ -204,8 +226,25 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
             ));
         }
     }
+    if let (AgentConfig::Expert(_), EnvironmentConfig::BlockPush(env)) = (&scene.agent, &scene.environment)
+        && let BlockObservation::Image(_) = env.observation
+    {
+        return Err(invalid(
+            "agent",
+            "the Expert agent acts from state observations: use observation: State, or a Learned agent"
+                .into(),
+        ));
+    }
     if let AgentConfig::Learned(config) = &scene.agent {
         config.check().map_err(|(field, m)| invalid(&format!("agent.{field}"), m))?;
     }
     Ok(ResolvedScene { scene, path: path.to_owned(), map })
+}
+
+fn physics_error(path: &Path, e: PhysicsConfigError) -> SceneError {
+    SceneError::Invalid {
+        path: path.to_owned(),
+        field: format!("environment.{}", e.field),
+        message: e.message,
+    }
 }
