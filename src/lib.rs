@@ -1,9 +1,12 @@
 #![doc = include_str!("../README.md")]
 
+pub mod aggregate;
 pub mod app;
 pub mod eval;
+pub mod plot;
 pub mod run;
 pub mod scene;
+pub mod sweep;
 
 pub use app::{AppOptions, BuildError, build_app, build_app_with};
 pub use scene::{ResolvedScene, Scene};

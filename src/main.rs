@@ -47,6 +47,9 @@ enum Command {
         /// No progress output.
         #[arg(long, short)]
         quiet: bool,
+        /// Progress as `progress DONE STEPS ROW` lines on stderr, for `fleet sweep`.
+        #[arg(long, hide = true)]
+        progress_lines: bool,
     },
     /// Roll out one policy alone (no humans) and print success rate and mean return.
     Eval {
@@ -73,6 +76,32 @@ enum Command {
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
     },
+    /// Run a sweep's cells (presets × axes × seeds) in parallel, resumably; aggregate and plot.
+    Sweep {
+        /// The sweep file (.ron).
+        sweep: PathBuf,
+        /// Cells run at once [default: the available cores].
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Output directory [default: runs/<sweep>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Check the sweep file and every cell's scene, write nothing.
+        #[arg(long)]
+        check: bool,
+    },
+    /// Plot metrics over time (mean ± 1 std per group) of sweep outputs or run directories.
+    Plot {
+        /// Sweep output directories or run directories.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// A metric to draw (repeatable) [default: successes, hard_resets, idle_time, rohe].
+        #[arg(long)]
+        metric: Vec<String>,
+        /// Output file; .svg and .png are written [default: DIR/plot for one DIR, else plot].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -93,12 +122,16 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { scene, seed, steps, out, trace, mut set, quiet } => {
+        Command::Run { scene, seed, steps, out, trace, mut set, quiet, progress_lines } => {
             set.extend(seed.map(|s| format!("seed={s}")));
             set.extend(steps.map(|t| format!("fleet.steps={t}")));
             let resolved = fleet::scene::load(&scene, &set)?;
-            let options =
-                RunOptions { out, trace, progress: if quiet { Progress::Quiet } else { Progress::Auto } };
+            let progress = match (progress_lines, quiet) {
+                (true, _) => Progress::Lines,
+                (false, true) => Progress::Quiet,
+                (false, false) => Progress::Auto,
+            };
+            let options = RunOptions { out, trace, progress };
             let summary = fleet::run::run(&resolved, &options)?;
             print!("{}", fleet::run::summary_table(&summary));
         }
@@ -138,6 +171,51 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 resolved.scene.seed
             );
         }
+        Command::Sweep { sweep, jobs, out, check } => sweep_command(&sweep, jobs, out, check)?,
+        Command::Plot { dirs, metric, out } => {
+            let groups = fleet::plot::load_groups(&dirs)?;
+            let metrics = if metric.is_empty() {
+                fleet::plot::DEFAULT_METRICS.map(String::from).to_vec()
+            } else {
+                metric
+            };
+            let out = out.unwrap_or_else(|| match dirs.as_slice() {
+                [dir] => dir.join("plot"),
+                _ => PathBuf::from("plot"),
+            });
+            for file in fleet::plot::draw(&groups, &metrics, &out)? {
+                println!("{}", file.display());
+            }
+        }
+    }
+    Ok(())
+}
+
+fn sweep_command(
+    sweep: &std::path::Path,
+    jobs: Option<usize>,
+    out: Option<PathBuf>,
+    check: bool,
+) -> anyhow::Result<()> {
+    let plan = fleet::sweep::plan(sweep)?;
+    if check {
+        println!("ok: {} — {} cells in {} groups", sweep.display(), plan.cells.len(), plan.groups.len());
+        return Ok(());
+    }
+    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    anyhow::ensure!(jobs >= 1, "--jobs must be at least 1");
+    let options =
+        fleet::sweep::SweepOptions { out, jobs, program: std::env::current_exe()?, progress: Progress::Auto };
+    let report = fleet::sweep::run(&plan, &options)?;
+    println!(
+        "{} cells run, {} skipped (already finished) → {}",
+        report.ran,
+        report.skipped,
+        report.dir.display()
+    );
+    print!("{}", fleet::aggregate::summary_markdown(&report.groups));
+    for file in &report.plots {
+        println!("{}", file.display());
     }
     Ok(())
 }

@@ -21,6 +21,9 @@ pub enum Progress {
     Auto,
     /// Nothing.
     Quiet,
+    /// Lines for a parent process to read (`fleet sweep` runs its cells so): about a hundred
+    /// `progress DONE STEPS ROW` lines on stderr, ROW being the step's `metrics.csv` row.
+    Lines,
 }
 
 /// Options of `fleet run` beyond the scene.
@@ -144,7 +147,7 @@ pub fn run_with(
         if let (Some(file), Some(line)) = (trace_file.as_mut(), record.trace.as_deref()) {
             io(&trace_path, file.write_all(line.as_bytes()).and_then(|()| file.write_all(b"\n")))?;
         }
-        view.update(record);
+        view.update(record, &row);
     }
     let wall_seconds = started.elapsed().as_secs_f64();
     view.finish();
@@ -213,6 +216,7 @@ fn summary_json(s: &RunSummary) -> String {
 struct ProgressView {
     bar: Option<indicatif::ProgressBar>,
     plain: bool,
+    lines: bool,
     steps: u64,
     next_line: u64,
     last_message: Instant,
@@ -235,15 +239,21 @@ impl ProgressView {
         Self {
             bar,
             plain: progress == Progress::Auto && !terminal,
+            lines: progress == Progress::Lines,
             steps,
-            next_line: steps.div_ceil(10),
+            next_line: if progress == Progress::Lines { steps.div_ceil(100) } else { steps.div_ceil(10) },
             last_message: Instant::now() - Duration::from_secs(1),
         }
     }
 
-    fn update(&mut self, record: &StepRecord) {
+    fn update(&mut self, record: &StepRecord, row: &str) {
         let done = record.t + 1;
-        if let Some(bar) = &self.bar {
+        if self.lines {
+            if done >= self.next_line || done == self.steps {
+                eprint!("progress {done} {} {row}", self.steps);
+                self.next_line = done + self.steps.div_ceil(100);
+            }
+        } else if let Some(bar) = &self.bar {
             bar.set_position(done);
             if self.last_message.elapsed() > Duration::from_millis(100) {
                 bar.set_message(live_metrics(&record.metrics));

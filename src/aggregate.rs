@@ -1,0 +1,318 @@
+//! Mean and standard deviation of runs' metrics over seeds, per group and timestep.
+//!
+//! Pure functions over parsed `metrics.csv` files: [`RunSeries::parse`] reads one run,
+//! [`aggregate`] combines a group's runs, and [`aggregate_csv`] and [`summary_markdown`] write
+//! what `fleet sweep` leaves in `aggregate.csv` and `summary.md`.
+//!
+//! The spread is the **sample** standard deviation (divisor n − 1): the seeds of a group are a
+//! sample of the runs a method could give, and the figures estimate that spread; with three seeds
+//! the population formula (divisor n) would understate it by a fifth. With a single run the spread
+//! is unknown and left empty, not written as 0.
+
+use std::fmt::Write as _;
+
+/// The metrics of `metrics.csv` after `t`, in column order.
+pub const METRICS: [&str; 8] =
+    ["successes", "hard_resets", "violations", "idle_time", "human_actions", "switches", "reward", "rohe"];
+
+/// The header `metrics.csv` starts with.
+pub const METRICS_HEADER: &str =
+    "t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe";
+
+/// The index of a metric in [`METRICS`] by name.
+pub fn metric_index(name: &str) -> Option<usize> {
+    METRICS.iter().position(|m| *m == name)
+}
+
+/// One run's metrics over time, as read from its `metrics.csv`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunSeries {
+    /// The timestep of each row.
+    pub t: Vec<u64>,
+    /// Each row's metrics, in [`METRICS`] order; `None` where the file has an empty cell (ROHE
+    /// before any human help).
+    pub rows: Vec<[Option<f64>; 8]>,
+}
+
+impl RunSeries {
+    /// Parses the text of a `metrics.csv`.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let mut lines = text.lines();
+        match lines.next() {
+            Some(h) if h == METRICS_HEADER => {}
+            Some(h) => return Err(format!("the header is `{h}`, expected `{METRICS_HEADER}`")),
+            None => return Err("the file is empty".into()),
+        }
+        let mut series = RunSeries::default();
+        for (k, line) in lines.enumerate() {
+            let row = k + 2;
+            let mut cells = line.split(',');
+            let t = cells
+                .next()
+                .and_then(|c| c.parse::<u64>().ok())
+                .ok_or_else(|| format!("line {row}: `t` is not a timestep"))?;
+            let mut values = [None; 8];
+            for (j, value) in values.iter_mut().enumerate() {
+                let cell = cells.next().ok_or_else(|| format!("line {row}: `{}` is missing", METRICS[j]))?;
+                if !cell.is_empty() {
+                    *value =
+                        Some(cell.parse::<f64>().map_err(|_| {
+                            format!("line {row}: `{}` is not a number: `{cell}`", METRICS[j])
+                        })?);
+                }
+            }
+            if cells.next().is_some() {
+                return Err(format!("line {row}: more than {} columns", METRICS.len() + 1));
+            }
+            series.t.push(t);
+            series.rows.push(values);
+        }
+        Ok(series)
+    }
+
+    /// The number of rows.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// Whether the run has no rows.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+}
+
+/// Mean and spread of one metric at one timestep over a group's runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Stat {
+    /// How many runs have a value here (ROHE is undefined in runs without human help yet).
+    pub n: usize,
+    /// The mean, `None` when no run has a value.
+    pub mean: Option<f64>,
+    /// The sample standard deviation, `None` below two values.
+    pub std: Option<f64>,
+}
+
+impl Stat {
+    /// The statistics of `values`, summed in the given order (so the same inputs give the same
+    /// bits).
+    pub fn of(values: &[f64]) -> Self {
+        let n = values.len();
+        if n == 0 {
+            return Stat::default();
+        }
+        let mean = values.iter().sum::<f64>() / n as f64;
+        let std = (n >= 2).then(|| {
+            let squares: f64 = values.iter().map(|v| (v - mean) * (v - mean)).sum();
+            (squares / (n - 1) as f64).sqrt()
+        });
+        Stat { n, mean: Some(mean), std }
+    }
+}
+
+/// A group's runs combined: one row of statistics per timestep.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GroupAggregate {
+    /// The group's label (e.g. `C.U.R., M=5`).
+    pub label: String,
+    /// How many runs (seeds) it combines.
+    pub runs: usize,
+    /// The timesteps: those of the shortest run.
+    pub t: Vec<u64>,
+    /// Per timestep, the statistics of every metric in [`METRICS`] order.
+    pub stats: Vec<[Stat; 8]>,
+}
+
+impl GroupAggregate {
+    /// The statistics of the last timestep, if any.
+    pub fn last(&self) -> Option<&[Stat; 8]> {
+        self.stats.last()
+    }
+}
+
+/// Combines a group's runs. Runs are compared row by row up to the shortest run, whose timesteps
+/// are used; a run's rows beyond it are left out.
+pub fn aggregate(label: &str, runs: &[RunSeries]) -> GroupAggregate {
+    let len = runs.iter().map(RunSeries::len).min().unwrap_or(0);
+    let t = runs.first().map(|r| r.t[..len].to_vec()).unwrap_or_default();
+    let mut values = Vec::with_capacity(runs.len());
+    let stats = (0..len)
+        .map(|k| {
+            std::array::from_fn(|j| {
+                values.clear();
+                values.extend(runs.iter().filter_map(|r| r.rows[k][j]));
+                Stat::of(&values)
+            })
+        })
+        .collect();
+    GroupAggregate { label: label.to_owned(), runs: runs.len(), t, stats }
+}
+
+fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_owned()
+    }
+}
+
+fn push_number(out: &mut String, value: Option<f64>) {
+    if let Some(v) = value {
+        // Rust's shortest round-trip formatting: the same bits give the same text.
+        write!(out, "{v}").expect("invariant: writing to a String succeeds");
+    }
+}
+
+/// The header of `aggregate.csv`: `group,t,runs`, then `<metric>_mean,<metric>_std` for each
+/// metric.
+pub fn aggregate_header() -> String {
+    let mut header = String::from("group,t,runs");
+    for m in METRICS {
+        write!(header, ",{m}_mean,{m}_std").expect("invariant: writing to a String succeeds");
+    }
+    header
+}
+
+/// `aggregate.csv`: one row per group and timestep, groups in the given order. Empty cells are
+/// undefined values (ROHE before any help, the spread of one run).
+pub fn aggregate_csv(groups: &[GroupAggregate]) -> String {
+    let mut out = aggregate_header();
+    out.push('\n');
+    for g in groups {
+        let label = csv_field(&g.label);
+        for (t, stats) in g.t.iter().zip(&g.stats) {
+            write!(out, "{label},{t},{}", g.runs).expect("invariant: writing to a String succeeds");
+            for s in stats {
+                out.push(',');
+                push_number(&mut out, s.mean);
+                out.push(',');
+                push_number(&mut out, s.std);
+            }
+            out.push('\n');
+        }
+    }
+    out
+}
+
+/// Column titles of the final-metrics table, in [`METRICS`] order.
+const TITLES: [&str; 8] =
+    ["successes", "hard resets", "violations", "idle time", "human actions", "switches", "reward", "ROHE"];
+
+fn cell(stat: &Stat, decimals: usize) -> String {
+    match (stat.mean, stat.std) {
+        (Some(m), Some(s)) => format!("{m:.decimals$} ± {s:.decimals$}"),
+        (Some(m), None) => format!("{m:.decimals$}"),
+        _ => "–".to_owned(),
+    }
+}
+
+/// `summary.md`: a markdown table of each group's metrics at its last timestep, mean ± sample
+/// standard deviation over its runs.
+pub fn summary_markdown(groups: &[GroupAggregate]) -> String {
+    let mut out = String::from("| group | runs | t |");
+    for title in TITLES {
+        write!(out, " {title} |").expect("invariant: writing to a String succeeds");
+    }
+    out.push_str("\n| --- | ---: | ---: |");
+    out.push_str(&" ---: |".repeat(TITLES.len()));
+    out.push('\n');
+    for g in groups {
+        let t = g.t.last().map_or_else(|| "–".to_owned(), u64::to_string);
+        write!(out, "| {} | {} | {t} |", g.label.replace('|', "\\|"), g.runs)
+            .expect("invariant: writing to a String succeeds");
+        let empty = [Stat::default(); 8];
+        for (j, stat) in g.last().unwrap_or(&empty).iter().enumerate() {
+            let decimals = if METRICS[j] == "rohe" { 3 } else { 1 };
+            write!(out, " {} |", cell(stat, decimals)).expect("invariant: writing to a String succeeds");
+        }
+        out.push('\n');
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(rows: &[&str]) -> RunSeries {
+        let text = format!("{METRICS_HEADER}\n{}\n", rows.join("\n"));
+        RunSeries::parse(&text).expect("valid metrics")
+    }
+
+    #[test]
+    fn parses_rows_with_empty_rohe() {
+        let r = run(&["0,0,0,0,0,0,0,0,", "1,1,0,1,2,3,1,1,33.333333333333336"]);
+        assert_eq!(r.t, vec![0, 1]);
+        assert_eq!(r.rows[0][7], None);
+        assert_eq!(r.rows[1][0], Some(1.0));
+        assert_eq!(r.rows[1][4], Some(3.0));
+        assert_eq!(r.rows[1][7], Some(33.333333333333336));
+    }
+
+    #[test]
+    fn rejects_a_wrong_header_and_bad_cells() {
+        assert!(RunSeries::parse("t,x\n0,1\n").expect_err("header").contains("header"));
+        let bad = format!("{METRICS_HEADER}\n0,a,0,0,0,0,0,0,\n");
+        assert!(RunSeries::parse(&bad).expect_err("cell").contains("successes"));
+        let short = format!("{METRICS_HEADER}\n0,1,0\n");
+        assert!(RunSeries::parse(&short).expect_err("short").contains("missing"));
+    }
+
+    #[test]
+    fn mean_and_sample_std_by_hand() {
+        // Successes at the last step: 2, 4, 9 → mean 5, sample variance ((9 + 1 + 16) / 2) = 13.
+        let a = run(&["0,0,0,0,0,0,0,0,", "1,2,1,0,0,0,0,2,"]);
+        let b = run(&["0,1,0,0,0,2,0,1,50", "1,4,1,0,0,4,0,4,100"]);
+        let c = run(&["0,3,0,0,0,6,0,3,50", "1,9,1,0,0,6,0,9,150"]);
+        let g = aggregate("C.U.R.", &[a, b, c]);
+        assert_eq!((g.runs, g.t.clone()), (3, vec![0, 1]));
+        let last = g.last().expect("rows");
+        assert_eq!(last[0].mean, Some(5.0));
+        assert_eq!(last[0].std, Some(13f64.sqrt()));
+        // Identical values: no spread.
+        assert_eq!((last[1].mean, last[1].std), (Some(1.0), Some(0.0)));
+        // ROHE: only the runs where it is defined count (100 and 150).
+        assert_eq!(last[7], Stat { n: 2, mean: Some(125.0), std: Some(1250f64.sqrt()) });
+        // At t = 0 one run has no ROHE yet: the mean is over the other two.
+        assert_eq!(g.stats[0][7].n, 2);
+        assert_eq!(g.stats[0][7].mean, Some(50.0));
+        assert_eq!(g.stats[0][0].mean, Some(4.0 / 3.0));
+    }
+
+    #[test]
+    fn one_run_has_a_mean_and_no_spread_and_no_values_have_neither() {
+        assert_eq!(Stat::of(&[3.0]), Stat { n: 1, mean: Some(3.0), std: None });
+        assert_eq!(Stat::of(&[]), Stat::default());
+    }
+
+    #[test]
+    fn runs_are_cut_to_the_shortest() {
+        let long = run(&["0,1,0,0,0,1,0,1,100", "1,2,0,0,0,1,0,2,200"]);
+        let short = run(&["0,3,0,0,0,1,0,3,300"]);
+        let g = aggregate("g", &[long, short]);
+        assert_eq!(g.t, vec![0]);
+        assert_eq!(g.stats[0][0].mean, Some(2.0));
+    }
+
+    #[test]
+    fn csv_and_markdown_are_written_in_group_order() {
+        let a = aggregate("b, first", &[run(&["0,1,0,0,0,1,0,1,100"]), run(&["0,3,0,0,0,1,0,3,300"])]);
+        let b = aggregate("a|second", &[run(&["0,0,0,0,0,0,0,0,"])]);
+        let csv = aggregate_csv(&[a.clone(), b.clone()]);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines[0], aggregate_header());
+        assert_eq!(lines[0].split(',').count(), 3 + 2 * METRICS.len());
+        assert!(lines[1].starts_with("\"b, first\",0,2,2,1.4142135623730951,0,0,"), "{}", lines[1]);
+        assert!(lines[1].ends_with(",200,141.4213562373095"), "{}", lines[1]);
+        assert_eq!(lines[2], "a|second,0,1,0,,0,,0,,0,,0,,0,,0,,,");
+        let md = summary_markdown(&[a, b]);
+        let rows: Vec<&str> = md.lines().collect();
+        assert_eq!(rows.len(), 4);
+        assert!(rows[2].starts_with("| b, first | 2 | 0 | 2.0 ± 1.4 |"), "{}", rows[2]);
+        assert!(rows[2].ends_with("| 200.000 ± 141.421 |"), "{}", rows[2]);
+        assert!(
+            rows[3].starts_with("| a\\|second | 1 | 0 | 0.0 |") && rows[3].ends_with("| – |"),
+            "{}",
+            rows[3]
+        );
+    }
+}

@@ -1,0 +1,413 @@
+//! `fleet plot`: line plots of metrics over timesteps, one line per group with its mean and a
+//! band of ± 1 sample standard deviation over seeds (the paper's Fig. 2), as SVG and PNG.
+//!
+//! The text is drawn with the embedded DejaVu Sans (`assets/DejaVuSans.ttf`), so the figures look
+//! the same on every machine and need no system fonts.
+
+use std::collections::HashMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::aggregate::{self, GroupAggregate, METRICS, RunSeries};
+use crate::sweep::Manifest;
+
+/// The metrics drawn unless others are asked for: the paper's four.
+pub const DEFAULT_METRICS: [&str; 4] = ["successes", "hard_resets", "idle_time", "rohe"];
+
+/// The font family name the embedded font is registered under.
+const FONT: &str = "sans-serif";
+
+/// Why a plot could not be drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// An input directory or file is unusable.
+    #[error("{}: {message}", path.display())]
+    Input {
+        /// The directory or file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A metric name is not a column of `metrics.csv`.
+    #[error("unknown metric `{0}`: use one of {list}", list = METRICS.join(", "))]
+    Metric(String),
+    /// Drawing or writing a figure failed.
+    #[error("drawing {}: {message}", path.display())]
+    Draw {
+        /// The figure file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// A metric's panel title and y-axis label with its unit.
+fn describe(metric: &str) -> (&'static str, &'static str) {
+    match metric {
+        "successes" => ("Cumulative successes", "successes (count)"),
+        "hard_resets" => ("Cumulative hard resets", "hard resets (count)"),
+        "violations" => ("Cumulative constraint violations", "violations (count)"),
+        "idle_time" => ("Cumulative idle time", "idle time (robot-timesteps)"),
+        "human_actions" => ("Cumulative human effort", "human actions (robot-timesteps)"),
+        "switches" => ("Cumulative switches", "switches (count)"),
+        "reward" => ("Cumulative reward", "reward (sum over robots)"),
+        "rohe" => ("Return on human effort", "ROHE (successes / 100 human timesteps)"),
+        _ => ("", ""),
+    }
+}
+
+/// Line colours: the tab10 palette, distinguishable in print and for most colour-blind readers.
+const COLORS: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+fn register_font() -> Result<(), String> {
+    static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
+    REGISTERED
+        .get_or_init(|| {
+            plotters::style::register_font(
+                FONT,
+                FontStyle::Normal,
+                include_bytes!("../assets/DejaVuSans.ttf"),
+            )
+            .map_err(|_| "the embedded font assets/DejaVuSans.ttf is not a valid font".to_owned())
+        })
+        .clone()
+}
+
+fn input(path: &Path, message: impl Into<String>) -> PlotError {
+    PlotError::Input { path: path.to_owned(), message: message.into() }
+}
+
+fn read_series(path: &Path) -> Result<RunSeries, PlotError> {
+    let text = fs::read_to_string(path).map_err(|e| input(path, e.to_string()))?;
+    RunSeries::parse(&text).map_err(|m| input(path, m))
+}
+
+/// A run directory's name without its seed suffix (`navigation-3` → `navigation`,
+/// `00-cur-s2` → `00-cur`).
+fn run_label(dir: &Path) -> String {
+    let name = dir
+        .canonicalize()
+        .unwrap_or_else(|_| dir.to_owned())
+        .file_name()
+        .map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned());
+    match name.rsplit_once('-') {
+        Some((stem, seed))
+            if !stem.is_empty()
+                && !seed.is_empty()
+                && seed.trim_start_matches('s').chars().all(|c| c.is_ascii_digit())
+                && seed != "s" =>
+        {
+            stem.to_owned()
+        }
+        _ => name,
+    }
+}
+
+/// What groups run directories: their resolved scene without its seed.
+fn run_key(dir: &Path) -> String {
+    let path = dir.join("scene.ron");
+    fs::read_to_string(&path)
+        .ok()
+        .and_then(|text| fleet_framework::scene::parse::<crate::Scene>(&path, &text).ok())
+        .map(|mut scene| {
+            scene.seed = 0;
+            fleet_framework::scene::to_ron(&scene)
+        })
+        .unwrap_or_else(|| format!("dir:{}", dir.display()))
+}
+
+/// Reads the groups of `dirs` and aggregates them, in order: a sweep's output directory (with
+/// `manifest.json`) gives its groups (finished cells only); run directories (with `metrics.csv`)
+/// whose scenes differ only in the seed form one group, named after the first directory without
+/// its seed suffix.
+pub fn load_groups(dirs: &[PathBuf]) -> Result<Vec<GroupAggregate>, PlotError> {
+    // (label, runs) in order of first appearance; run groups are found again by their key.
+    let mut groups: Vec<(String, Vec<RunSeries>)> = Vec::new();
+    let mut run_groups: HashMap<String, usize> = HashMap::new();
+    for dir in dirs {
+        let manifest_path = dir.join("manifest.json");
+        if manifest_path.is_file() {
+            let text =
+                fs::read_to_string(&manifest_path).map_err(|e| input(&manifest_path, e.to_string()))?;
+            let manifest: Manifest =
+                serde_json::from_str(&text).map_err(|e| input(&manifest_path, e.to_string()))?;
+            let mut runs: Vec<Vec<RunSeries>> = vec![Vec::new(); manifest.groups.len()];
+            for cell in &manifest.cells {
+                let cell_dir = dir.join("cells").join(&cell.id);
+                if cell.group < runs.len() && cell_dir.join("summary.json").is_file() {
+                    runs[cell.group].push(read_series(&cell_dir.join("metrics.csv"))?);
+                }
+            }
+            for (label, runs) in manifest.groups.iter().zip(runs) {
+                if runs.is_empty() {
+                    continue;
+                }
+                let label =
+                    if dirs.len() > 1 { format!("{}: {label}", manifest.sweep) } else { label.clone() };
+                groups.push((label, runs));
+            }
+        } else if dir.join("metrics.csv").is_file() {
+            let series = read_series(&dir.join("metrics.csv"))?;
+            let key = run_key(dir);
+            match run_groups.get(&key) {
+                Some(&g) => groups[g].1.push(series),
+                None => {
+                    run_groups.insert(key, groups.len());
+                    groups.push((run_label(dir), vec![series]));
+                }
+            }
+        } else {
+            return Err(input(dir, "neither a sweep's output (manifest.json) nor a run (metrics.csv)"));
+        }
+    }
+    if groups.is_empty() {
+        let path = dirs.first().cloned().unwrap_or_default();
+        return Err(input(&path, "no finished runs to plot"));
+    }
+    // Two groups of the same name are told apart by their position.
+    let mut seen: HashMap<String, usize> = HashMap::new();
+    Ok(groups
+        .into_iter()
+        .map(|(label, runs)| {
+            let count = seen.entry(label.clone()).or_insert(0);
+            *count += 1;
+            let label = if *count > 1 { format!("{label} ({count})") } else { label };
+            aggregate::aggregate(&label, &runs)
+        })
+        .collect())
+}
+
+/// The two files a plot writes for `out`: `out` with the extensions `svg` and `png`.
+pub fn output_paths(out: &Path) -> [PathBuf; 2] {
+    let strip = matches!(out.extension().and_then(|e| e.to_str()), Some("svg" | "png"));
+    let base = if strip { out.with_extension("") } else { out.to_owned() };
+    let with = |ext: &str| {
+        let mut name = base.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+        name.push(".");
+        name.push(ext);
+        base.with_file_name(name)
+    };
+    [with("svg"), with("png")]
+}
+
+/// Draws `metrics` of `groups` (a panel each, two per row, a shared legend on top) into the SVG
+/// and PNG files of [`output_paths`]`(out)`, and returns those paths.
+pub fn draw(groups: &[GroupAggregate], metrics: &[String], out: &Path) -> Result<Vec<PathBuf>, PlotError> {
+    let columns: Vec<usize> = metrics
+        .iter()
+        .map(|m| aggregate::metric_index(m).ok_or_else(|| PlotError::Metric(m.clone())))
+        .collect::<Result<_, _>>()?;
+    let [svg, png] = output_paths(out);
+    fn draw_error(path: &Path) -> impl Fn(String) -> PlotError + '_ {
+        move |message| PlotError::Draw { path: path.to_owned(), message }
+    }
+    register_font().map_err(draw_error(&svg))?;
+    if let Some(parent) = svg.parent().filter(|p| !p.as_os_str().is_empty()) {
+        fs::create_dir_all(parent).map_err(|e| draw_error(&svg)(e.to_string()))?;
+    }
+    let size = figure_size(groups, columns.len());
+    figure(SVGBackend::new(&svg, size).into_drawing_area(), groups, &columns).map_err(draw_error(&svg))?;
+    figure(BitMapBackend::new(&png, size).into_drawing_area(), groups, &columns).map_err(draw_error(&png))?;
+    Ok(vec![svg, png])
+}
+
+const WIDTH: u32 = 1200;
+const PANEL_HEIGHT: u32 = 440;
+const LEGEND_ROW: u32 = 28;
+
+/// Legend entries laid out in rows: (row, x) of each group.
+fn legend_layout(groups: &[GroupAggregate]) -> Vec<(u32, u32)> {
+    let (mut row, mut x) = (0, 20);
+    groups
+        .iter()
+        .map(|g| {
+            // About 9 px per character at 16 px DejaVu Sans, plus the line sample.
+            let width = 50 + 9 * g.label.chars().count() as u32;
+            if x > 20 && x + width > WIDTH - 20 {
+                row += 1;
+                x = 20;
+            }
+            let at = (row, x);
+            x += width;
+            at
+        })
+        .collect()
+}
+
+fn figure_size(groups: &[GroupAggregate], panels: usize) -> (u32, u32) {
+    let legend_rows = legend_layout(groups).last().map_or(1, |(row, _)| row + 1);
+    let rows = panels.div_ceil(2).max(1) as u32;
+    (WIDTH, 16 + legend_rows * LEGEND_ROW + rows * PANEL_HEIGHT)
+}
+
+fn figure<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    groups: &[GroupAggregate],
+    columns: &[usize],
+) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let layout = legend_layout(groups);
+    let legend_rows = layout.last().map_or(1, |(row, _)| row + 1);
+    let (legend, panels) = root.split_vertically(16 + legend_rows * LEGEND_ROW);
+    let text = TextStyle::from((FONT, 16).into_font()).color(&BLACK);
+    for (k, (g, &(row, x))) in groups.iter().zip(&layout).enumerate() {
+        let color = COLORS[k % COLORS.len()];
+        let (x, y) = (x as i32, (10 + row * LEGEND_ROW) as i32);
+        legend.draw(&Rectangle::new([(x, y + 2), (x + 36, y + 18)], color.mix(0.2).filled())).map_err(e)?;
+        legend
+            .draw(&PathElement::new(vec![(x, y + 10), (x + 36, y + 10)], color.stroke_width(3)))
+            .map_err(e)?;
+        legend.draw(&Text::new(g.label.clone(), (x + 44, y + 1), text.clone())).map_err(e)?;
+    }
+    let cols = if columns.len() > 1 { 2 } else { 1 };
+    let areas = panels.split_evenly((columns.len().div_ceil(cols).max(1), cols));
+    for (area, &metric) in areas.iter().zip(columns) {
+        panel(area, groups, metric)?;
+    }
+    root.present().map_err(e)
+}
+
+/// At most this many points per line: enough for a 600 px wide panel.
+const MAX_POINTS: usize = 800;
+
+fn tick(v: f64) -> String {
+    if v.abs() >= 100.0 || v == v.trunc() {
+        format!("{v:.0}")
+    } else if v.abs() >= 1.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    groups: &[GroupAggregate],
+    metric: usize,
+) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let (title, unit) = describe(METRICS[metric]);
+    let t_max = groups.iter().filter_map(|g| g.t.last()).max().copied().unwrap_or(1).max(1) as f64;
+    let (mut lo, mut hi) = (0f64, f64::NEG_INFINITY);
+    for g in groups {
+        for s in &g.stats {
+            if let Some(m) = s[metric].mean {
+                let spread = s[metric].std.unwrap_or(0.0);
+                lo = lo.min(m - spread);
+                hi = hi.max(m + spread);
+            }
+        }
+    }
+    if !hi.is_finite() || hi <= lo {
+        hi = lo + 1.0;
+    }
+    let hi = hi + 0.05 * (hi - lo);
+
+    let mut chart = ChartBuilder::on(area)
+        .margin(12)
+        .caption(title, (FONT, 20))
+        .x_label_area_size(46)
+        .y_label_area_size(72)
+        .build_cartesian_2d(0f64..t_max, lo..hi)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc("timestep t (fleet steps)")
+        .y_desc(unit)
+        .x_labels(6)
+        .y_labels(6)
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 15))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(e)?;
+
+    for (k, g) in groups.iter().enumerate() {
+        let color = COLORS[k % COLORS.len()];
+        let stride = g.t.len().div_ceil(MAX_POINTS).max(1);
+        let picked: Vec<usize> = (0..g.t.len()).step_by(stride).chain(g.t.len().checked_sub(1)).collect();
+        let mut line = Vec::with_capacity(picked.len());
+        let (mut upper, mut lower) = (Vec::new(), Vec::new());
+        for &k in &picked {
+            let s = g.stats[k][metric];
+            let t = g.t[k] as f64;
+            if let Some(m) = s.mean {
+                line.push((t, m));
+                if let Some(d) = s.std {
+                    upper.push((t, m + d));
+                    lower.push((t, m - d));
+                }
+            }
+        }
+        line.dedup();
+        if upper.len() > 1 {
+            let band: Vec<(f64, f64)> = upper.into_iter().chain(lower.into_iter().rev()).collect();
+            chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.2).filled()))).map_err(e)?;
+        }
+        chart.draw_series(LineSeries::new(line, color.stroke_width(2))).map_err(e)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn output_paths_replace_or_add_the_extension() {
+        assert_eq!(
+            output_paths(Path::new("a/plot")),
+            [PathBuf::from("a/plot.svg"), PathBuf::from("a/plot.png")]
+        );
+        assert_eq!(output_paths(Path::new("fig.png")), [PathBuf::from("fig.svg"), PathBuf::from("fig.png")]);
+    }
+
+    #[test]
+    fn run_labels_drop_the_seed() {
+        assert_eq!(run_label(Path::new("runs/navigation-3")), "navigation");
+        assert_eq!(run_label(Path::new("cells/00-cur-s2")), "00-cur");
+        assert_eq!(run_label(Path::new("runs/plain")), "plain");
+    }
+
+    #[test]
+    fn every_metric_has_a_title_and_a_unit() {
+        for m in METRICS {
+            let (title, unit) = describe(m);
+            assert!(!title.is_empty() && unit.contains('('), "{m}");
+        }
+    }
+
+    #[test]
+    fn draws_both_files_and_rejects_unknown_metrics() {
+        let text = format!("{}\n0,0,0,0,0,0,0,0,\n1,1,0,0,0,2,0,1,50\n", aggregate::METRICS_HEADER);
+        let a = RunSeries::parse(&text).expect("valid");
+        let groups = vec![aggregate::aggregate("g", &[a.clone(), a])];
+        let dir = tempfile::tempdir().expect("temp dir");
+        let out = dir.path().join("p");
+        let metrics: Vec<String> = DEFAULT_METRICS.map(String::from).to_vec();
+        let files = draw(&groups, &metrics, &out).expect("drawn");
+        let png = fs::read(&files[1]).expect("png");
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+        let svg = fs::read_to_string(&files[0]).expect("svg");
+        assert!(svg.contains("<svg") && svg.contains("Cumulative successes"));
+        assert!(matches!(draw(&groups, &["speed".into()], &out), Err(PlotError::Metric(_))));
+    }
+}

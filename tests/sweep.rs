@@ -1,0 +1,281 @@
+//! `fleet sweep` and `fleet plot`: the smoke sweep end to end, resuming, located errors that write
+//! nothing, plots of run directories, and every sweep file of `scenes/sweeps/` checked.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn fleet(args: &[&str], cwd: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fleet")).args(args).current_dir(cwd).output().expect("fleet runs")
+}
+
+fn ok(out: &Output) -> String {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn sweeps() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/sweeps")
+}
+
+fn smoke() -> String {
+    sweeps().join("smoke.ron").display().to_string()
+}
+
+/// The PNG signature and the IHDR chunk's width and height.
+fn png_size(path: &Path) -> (u32, u32) {
+    let bytes = std::fs::read(path).expect("png");
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{} is not a PNG", path.display());
+    assert_eq!(&bytes[12..16], b"IHDR");
+    let word = |k: usize| u32::from_be_bytes([bytes[k], bytes[k + 1], bytes[k + 2], bytes[k + 3]]);
+    (word(16), word(20))
+}
+
+/// Checks that `path` is well-formed XML (tags nest and close) with an `<svg>` root, and returns
+/// its text.
+fn svg_text(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).expect("svg");
+    let mut stack: Vec<String> = Vec::new();
+    let mut root = None;
+    let mut rest = text.as_str();
+    while let Some(open) = rest.find('<') {
+        let close = rest[open..].find('>').expect("every tag closes") + open;
+        let tag = &rest[open + 1..close];
+        rest = &rest[close + 1..];
+        if tag.starts_with('?') || tag.starts_with('!') {
+            continue;
+        }
+        let name: String =
+            tag.trim_start_matches('/').chars().take_while(|c| !c.is_whitespace() && *c != '/').collect();
+        if tag.starts_with('/') {
+            assert_eq!(stack.pop().as_deref(), Some(name.as_str()), "mismatched </{name}>");
+        } else {
+            root.get_or_insert_with(|| name.clone());
+            if !tag.ends_with('/') {
+                stack.push(name);
+            }
+        }
+    }
+    assert!(stack.is_empty(), "unclosed tags: {stack:?}");
+    assert_eq!(root.as_deref(), Some("svg"));
+    text
+}
+
+fn mtime(path: &Path) -> std::time::SystemTime {
+    std::fs::metadata(path).and_then(|m| m.modified()).expect("mtime")
+}
+
+#[test]
+fn the_smoke_sweep_runs_aggregates_plots_skips_and_resumes_to_the_same_bytes() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("smoke");
+    let out_arg = out.display().to_string();
+    let first = ok(&fleet(&["sweep", &smoke(), "--out", &out_arg, "--jobs", "2"], dir.path()));
+    assert!(first.contains("8 cells run, 0 skipped"), "{first}");
+
+    // The manifest lists every cell with its group, overrides and resolved scene.
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).expect("manifest"))
+            .expect("json");
+    let cells = manifest["cells"].as_array().expect("cells");
+    assert_eq!(cells.len(), 8);
+    assert_eq!(manifest["groups"].as_array().expect("groups").len(), 4);
+    for cell in cells {
+        let id = cell["id"].as_str().expect("id");
+        assert!(
+            cell["overrides"]
+                .as_array()
+                .expect("overrides")
+                .iter()
+                .any(|o| o.as_str() == Some("fleet.robots=10"))
+        );
+        for file in ["scene.ron", "metrics.csv", "summary.json"] {
+            assert!(out.join("cells").join(id).join(file).is_file(), "{id}/{file}");
+        }
+    }
+
+    // aggregate.csv: a row per group and timestep, mean and std of every metric.
+    let aggregate = std::fs::read_to_string(out.join("aggregate.csv")).expect("aggregate");
+    let header = aggregate.lines().next().expect("header");
+    assert!(header.starts_with("group,t,runs,successes_mean,successes_std,"), "{header}");
+    assert!(header.ends_with("rohe_mean,rohe_std"));
+    assert_eq!(aggregate.lines().count(), 1 + 4 * 400);
+    assert!(aggregate.lines().nth(1).expect("row").starts_with("\"C.U.R., M=1\",0,2,"));
+
+    // summary.md: the final metrics, mean ± std, a row per group in the file's order.
+    let summary = std::fs::read_to_string(out.join("summary.md")).expect("summary");
+    let rows: Vec<&str> = summary
+        .lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| group") && !l.starts_with("| ---"))
+        .collect();
+    assert_eq!(rows.len(), 4, "{summary}");
+    assert!(rows[0].starts_with("| C.U.R., M=1 | 2 | 399 |") && rows[0].contains(" ± "), "{summary}");
+    assert!(rows[3].starts_with("| Random, M=3 |"), "{summary}");
+
+    // The plots.
+    assert_eq!(png_size(&out.join("plot.png")).0, 1200);
+    let svg = svg_text(&out.join("plot.svg"));
+    for text in
+        ["Cumulative successes", "Cumulative hard resets", "Cumulative idle time", "Return on human effort"]
+    {
+        assert!(svg.contains(text), "{text} missing from the SVG");
+    }
+    assert!(svg.contains("Random, M=3"), "the legend names the groups");
+
+    // A second invocation runs nothing: the cells' files are untouched.
+    let summaries: Vec<PathBuf> = cells
+        .iter()
+        .map(|c| out.join("cells").join(c["id"].as_str().expect("id")).join("summary.json"))
+        .collect();
+    let before: Vec<_> = summaries.iter().map(|p| mtime(p)).collect();
+    let second = ok(&fleet(&["sweep", &smoke(), "--out", &out_arg], dir.path()));
+    assert!(second.contains("0 cells run, 8 skipped"), "{second}");
+    assert_eq!(before, summaries.iter().map(|p| mtime(p)).collect::<Vec<_>>());
+    assert_eq!(std::fs::read_to_string(out.join("aggregate.csv")).expect("aggregate"), aggregate);
+
+    // An interrupted sweep: one cell crashed mid-run (no summary, a leftover `.incomplete`), the
+    // aggregate was never written. The rerun runs that cell alone and gives the same bytes.
+    let crashed = out.join("cells").join(cells[5]["id"].as_str().expect("id"));
+    std::fs::remove_file(crashed.join("summary.json")).expect("remove summary");
+    let leftover = crashed.with_file_name(format!("{}.incomplete", cells[5]["id"].as_str().expect("id")));
+    std::fs::create_dir_all(&leftover).expect("leftover");
+    std::fs::write(leftover.join("metrics.csv"), "t,successes\n0,1\n").expect("partial");
+    std::fs::remove_file(out.join("aggregate.csv")).expect("remove aggregate");
+    std::fs::remove_file(out.join("summary.md")).expect("remove summary.md");
+    let third = ok(&fleet(&["sweep", &smoke(), "--out", &out_arg], dir.path()));
+    assert!(third.contains("1 cells run, 7 skipped"), "{third}");
+    assert!(!leftover.exists(), "the rerun replaced the half-run cell");
+    assert_eq!(std::fs::read_to_string(out.join("aggregate.csv")).expect("aggregate"), aggregate);
+    assert_eq!(std::fs::read_to_string(out.join("summary.md")).expect("summary"), summary);
+
+    // `fleet plot` on the sweep's output, with other metrics.
+    let fig = dir.path().join("fig.svg").display().to_string();
+    ok(&fleet(
+        &["plot", &out_arg, "--metric", "human_actions", "--metric", "switches", "--out", &fig],
+        dir.path(),
+    ));
+    let svg = svg_text(&dir.path().join("fig.svg"));
+    assert!(svg.contains("Cumulative human effort") && !svg.contains("Cumulative successes"));
+    png_size(&dir.path().join("fig.png"));
+}
+
+#[test]
+fn a_cell_runs_alone_from_its_manifest_scene_to_the_same_metrics() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("s");
+    ok(&fleet(&["sweep", &smoke(), "--out", &out.display().to_string(), "--jobs", "2"], dir.path()));
+    let id = "03-random-m-3-s2";
+    ok(&fleet(&["run", &format!("cells/{id}/scene.ron"), "--out", "alone", "--quiet"], &out));
+    assert_eq!(
+        std::fs::read(out.join("cells").join(id).join("metrics.csv")).expect("cell"),
+        std::fs::read(out.join("alone/metrics.csv")).expect("alone")
+    );
+}
+
+#[test]
+fn bad_sweep_files_are_rejected_with_their_position_and_write_nothing() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    std::fs::copy(sweeps().join("../navigation.ron"), dir.path().join("navigation.ron")).expect("scene");
+    let good = std::fs::read_to_string(sweeps().join("smoke.ron"))
+        .expect("smoke")
+        .replace("\"../navigation.ron\"", "\"navigation.ron\"");
+    let cases: Vec<(&str, String, Vec<&str>)> = vec![
+        ("typo.ron", good.replace("seeds:", "sedes:"), vec!["typo.ron:6:", "sedes"]),
+        (
+            "axis.ron",
+            good.replace("values: [1, 3]", "values: [1, 30]"),
+            vec!["axis.ron:17:", "axis `fleet.humans` = 30", "must not exceed"],
+        ),
+        (
+            "preset.ron",
+            good.replace("order: \"CUR\"", "order: \"CXR\""),
+            vec!["preset.ron:13:", "preset `C.U.R.`", "X"],
+        ),
+        ("type.ron", good.replace("threshold: 0.6", "threshold: 1.6"), vec!["type.ron:14:", "threshold"]),
+        (
+            "path.ron",
+            good.replace("\"fleet.humans\"", "\"fleet.humanz\""),
+            vec!["path.ron:17:", "axis `fleet.humanz`", "no field `humanz`"],
+        ),
+        ("scene.ron", good.replace("\"navigation.ron\"", "\"missing.ron\""), vec!["scene.ron:5:", "`scene`"]),
+        ("seeds.ron", good.replace("seeds: [1, 2]", "seeds: [1, 1]"), vec!["seeds.ron:6:", "listed twice"]),
+    ];
+    for (name, text, expected) in cases {
+        std::fs::write(dir.path().join(name), text).expect("write");
+        let out = fleet(&["sweep", name, "--out", "out"], dir.path());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{name} was accepted");
+        for e in expected {
+            assert!(stderr.contains(e), "{name}: `{e}` missing from: {stderr}");
+        }
+        assert!(!dir.path().join("out").exists() && !dir.path().join("runs").exists(), "{name} wrote output");
+        let check = fleet(&["sweep", name, "--check"], dir.path());
+        assert!(!check.status.success(), "{name} passed --check");
+    }
+}
+
+#[test]
+fn every_sweep_file_resolves_all_its_cells() {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(sweeps())
+        .expect("scenes/sweeps")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "ron"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 6, "{files:?}");
+    for file in files {
+        let plan = fleet::sweep::plan(&file).unwrap_or_else(|e| panic!("{e}"));
+        assert!(!plan.cells.is_empty(), "{}", file.display());
+        let ids: std::collections::BTreeSet<&str> = plan.cells.iter().map(|c| c.id.as_str()).collect();
+        assert_eq!(ids.len(), plan.cells.len(), "{}: cell ids are unique", file.display());
+    }
+}
+
+const SCENE: &str = "Scene(
+    seed: 1,
+    fleet: (robots: 8, humans: 2, min_teleop: 3, hard_reset: 2, steps: 100),
+    environment: Navigation(()),
+    agent: Expert((noise: 1.0)),
+    allocation: Random((threshold: 0.6)),
+)
+";
+
+#[test]
+fn plot_groups_run_directories_that_differ_only_in_the_seed() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    std::fs::write(dir.path().join("good.ron"), SCENE).expect("scene");
+    for args in [
+        vec!["run", "good.ron", "--quiet", "--seed", "1"],
+        vec!["run", "good.ron", "--quiet", "--seed", "2"],
+        vec![
+            "run",
+            "good.ron",
+            "--quiet",
+            "--seed",
+            "1",
+            "--set",
+            "fleet.humans=1",
+            "--out",
+            "runs/one-human-1",
+        ],
+    ] {
+        ok(&fleet(&args, dir.path()));
+    }
+    let out =
+        ok(&fleet(&["plot", "runs/good-1", "runs/good-2", "runs/one-human-1", "--out", "fig"], dir.path()));
+    assert!(out.contains("fig.svg") && out.contains("fig.png"), "{out}");
+    let svg = svg_text(&dir.path().join("fig.svg"));
+    // plotters writes each text on its own line.
+    assert!(svg.contains("\ngood\n") && svg.contains("\none-human\n"), "two groups in the legend");
+    assert!(!svg.contains("\ngood (2)\n"), "the two seeds of `good` are one group");
+    assert_eq!(png_size(&dir.path().join("fig.png")).0, 1200);
+
+    // A single run plots into its own directory.
+    ok(&fleet(&["plot", "runs/good-1"], dir.path()));
+    png_size(&dir.path().join("runs/good-1/plot.png"));
+
+    let bad = fleet(&["plot", "runs/good-1", "--metric", "speed"], dir.path());
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unknown metric `speed`"));
+    let none = fleet(&["plot", "good.ron"], dir.path());
+    assert!(!none.status.success() && String::from_utf8_lossy(&none.stderr).contains("neither"));
+}
