@@ -213,6 +213,27 @@ fn bad_sweep_files_are_rejected_with_their_position_and_write_nothing() {
     }
 }
 
+/// A cell whose run fails (here: a priority function no one registered) ends alone: the other
+/// cells finish, the sweep names the failed cell, writes no aggregate, and exits non-zero.
+#[test]
+fn a_failing_cell_ends_alone_and_fails_the_sweep() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    std::fs::copy(sweeps().join("../navigation.ron"), dir.path().join("navigation.ron")).expect("scene");
+    let text = std::fs::read_to_string(sweeps().join("smoke.ron"))
+        .expect("smoke")
+        .replace("\"../navigation.ron\"", "\"navigation.ron\"")
+        .replace("allocation: Random((threshold: 0.6))", "allocation: Custom(name: \"nobody\", config: ())");
+    std::fs::write(dir.path().join("failing.ron"), text).expect("write");
+    let out = fleet(&["sweep", "failing.ron", "--out", "out", "--jobs", "2"], dir.path());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("4 of 8 cells failed") && stderr.contains("cells/02-random-m-1-s1"), "{stderr}");
+    assert!(stderr.contains("nobody"), "{stderr}");
+    assert!(dir.path().join("out/cells/00-c-u-r-m-1-s1/summary.json").is_file());
+    assert!(!dir.path().join("out/cells/02-random-m-1-s1/summary.json").exists());
+    assert!(!dir.path().join("out/aggregate.csv").exists());
+}
+
 #[test]
 fn every_sweep_file_resolves_all_its_cells() {
     let mut files: Vec<PathBuf> = std::fs::read_dir(sweeps())
@@ -229,6 +250,23 @@ fn every_sweep_file_resolves_all_its_cells() {
         let ids: std::collections::BTreeSet<&str> = plan.cells.iter().map(|c| c.id.as_str()).collect();
         assert_eq!(ids.len(), plan.cells.len(), "{}: cell ids are unique", file.display());
     }
+}
+
+#[test]
+fn the_readme_sweep_example_resolves() {
+    let readme =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).expect("readme");
+    let start = readme.find("\nSweep(").expect("a sweep example") + 1;
+    let end = readme[start..].find("\n)\n").expect("its end") + start + 3;
+    let dir = tempfile::tempdir().expect("temp dir");
+    std::fs::copy(sweeps().join("../navigation_cur.ron"), dir.path().join("navigation_cur.ron"))
+        .expect("scene");
+    std::fs::create_dir(dir.path().join("sweeps")).expect("dir");
+    let path = dir.path().join("sweeps/example.ron");
+    std::fs::write(&path, &readme[start..end]).expect("write");
+    let plan = fleet::sweep::plan(&path).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((plan.groups.len(), plan.cells.len()), (6, 18));
+    assert_eq!(plan.groups[4], "BC, M=5");
 }
 
 const SCENE: &str = "Scene(

@@ -249,7 +249,12 @@ fn parse_value(raw: &str) -> Result<Value, String> {
         let name = &raw[..open];
         if is_ident(name) && name != "Some" && raw.ends_with(')') {
             let inner = &raw[open + 1..raw.len() - 1];
-            let inner = if inner.trim().is_empty() { Value::Null } else { parse_value(inner.trim())? };
+            let inner = inner.trim();
+            // A struct variant's fields (`Custom(name: "x")`) read as the struct `(name: "x")`.
+            let inner = match inner {
+                "" => Value::Null,
+                _ => parse_value(inner).or_else(|e| parse_value(&format!("({inner})")).map_err(|_| e))?,
+            };
             return Ok(Value::Object([(name.to_owned(), inner)].into_iter().collect()));
         }
     }
@@ -395,6 +400,7 @@ mod tests {
     enum Kind {
         Plain,
         Tuned(Tuned),
+        Named { gain: f64 },
     }
 
     #[derive(Debug, PartialEq, Serialize, Deserialize)]
@@ -463,6 +469,7 @@ mod tests {
         assert_eq!((d.fleet.humans, d.seed, d.weights[1]), (1, 9, 7.5));
         assert_eq!(d.kind, Kind::Tuned(Tuned { gain: 2.0 }));
         assert_eq!(set(&["kind=Plain"]).expect("unit variant").kind, Kind::Plain);
+        assert_eq!(set(&["kind=Named(gain: 4.0)"]).expect("struct variant").kind, Kind::Named { gain: 4.0 });
         assert_eq!(
             set(&["kind=Tuned((gain: 3.0))"]).expect("variant").kind,
             Kind::Tuned(Tuned { gain: 3.0 })
