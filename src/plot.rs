@@ -304,12 +304,14 @@ fn panel<DB: DrawingBackend>(
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     let (title, unit) = describe(METRICS[metric]);
     let t_max = groups.iter().filter_map(|g| g.t.last()).max().copied().unwrap_or(1).max(1) as f64;
+    // Counts and ROHE are never negative: their bands stop at 0 (a reward may be negative).
+    let floor = if METRICS[metric] == "reward" { f64::NEG_INFINITY } else { 0.0 };
     let (mut lo, mut hi) = (0f64, f64::NEG_INFINITY);
     for g in groups {
         for s in &g.stats {
             if let Some(m) = s[metric].mean {
                 let spread = s[metric].std.unwrap_or(0.0);
-                lo = lo.min(m - spread);
+                lo = lo.min((m - spread).max(floor));
                 hi = hi.max(m + spread);
             }
         }
@@ -353,7 +355,7 @@ fn panel<DB: DrawingBackend>(
                 line.push((t, m));
                 if let Some(d) = s.std {
                     upper.push((t, m + d));
-                    lower.push((t, m - d));
+                    lower.push((t, (m - d).max(floor)));
                 }
             }
         }
