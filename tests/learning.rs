@@ -46,7 +46,9 @@ fn agent(app: &bevy_app::App) -> &LearnedAgent {
 }
 
 fn learned(resolved: &fleet::ResolvedScene, pretrain: bool) -> Box<LearnedAgent> {
-    let fleet::scene::EnvironmentConfig::Navigation(config) = &resolved.scene.environment;
+    let fleet::scene::EnvironmentConfig::Navigation(config) = &resolved.scene.environment else {
+        panic!("a navigation scene")
+    };
     let map = fleet_plugins::navigation::Map::default_map();
     let env = Navigation::new(map.clone(), config.clone(), 1, &mut rng::stream(1, "test"));
     match navigation_agent(resolved, &map, &env, pretrain) {
