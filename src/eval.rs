@@ -55,37 +55,49 @@ pub fn evaluate(
         EnvironmentConfig::Navigation(config) => {
             let map = resolved.map.clone().expect("invariant: a resolved navigation scene has its map");
             let env = Navigation::new(map.clone(), config.clone(), episodes, &mut env_rng);
-            let agent = agent.unwrap_or_else(|| navigation_agent(resolved, &map, &env, true));
+            let agent = needed(policy, agent, || navigation_agent(resolved, &map, &env, true));
             let supervisor = NavigationSupervisor::new(&map, config.supervisor.clone());
-            roll_out(env, supervisor, agent, policy, env_rng)
+            roll_out(env, supervisor, agent, env_rng)
         }
         EnvironmentConfig::BlockPush(config) => {
             let env = BlockPush::new(config.clone(), episodes, &mut env_rng);
             let agent =
-                agent.unwrap_or_else(|| scene_agent(resolved, &env, observation_expert(resolved), true));
-            roll_out(env, BlockPushSupervisor::new(config.supervisor.clone()), agent, policy, env_rng)
+                needed(policy, agent, || scene_agent(resolved, &env, observation_expert(resolved), true));
+            roll_out(env, BlockPushSupervisor::new(config.supervisor.clone()), agent, env_rng)
         }
         EnvironmentConfig::BallBalance(config) => {
             let env = BallBalance::new(config.clone(), episodes, &mut env_rng);
             let agent =
-                agent.unwrap_or_else(|| scene_agent(resolved, &env, observation_expert(resolved), true));
-            roll_out(env, BallBalanceSupervisor::new(config), agent, policy, env_rng)
+                needed(policy, agent, || scene_agent(resolved, &env, observation_expert(resolved), true));
+            roll_out(env, BallBalanceSupervisor::new(config), agent, env_rng)
         }
         EnvironmentConfig::Cartpole(config) => {
             let env = Cartpole::new(config.clone(), episodes, &mut env_rng);
             let agent =
-                agent.unwrap_or_else(|| scene_agent(resolved, &env, observation_expert(resolved), true));
-            roll_out(env, CartpoleSupervisor::new(config), agent, policy, env_rng)
+                needed(policy, agent, || scene_agent(resolved, &env, observation_expert(resolved), true));
+            roll_out(env, CartpoleSupervisor::new(config), agent, env_rng)
         }
     }
 }
 
-/// One episode per robot of `env`, all side by side.
+/// The agent to roll out: `given`, or the scene's own built by `build`; none for the supervisor.
+fn needed(
+    policy: EvalPolicy,
+    given: Option<SceneAgent>,
+    build: impl FnOnce() -> SceneAgent,
+) -> Option<SceneAgent> {
+    match policy {
+        EvalPolicy::Supervisor => None,
+        EvalPolicy::Agent => Some(given.unwrap_or_else(build)),
+    }
+}
+
+/// One episode per robot of `env`, all side by side, with `agent` (or the supervisor when
+/// `None`).
 fn roll_out<E: Environment>(
     mut env: E,
     mut supervisor: impl Supervisor<E>,
-    mut agent: SceneAgent,
-    policy: EvalPolicy,
+    mut agent: Option<SceneAgent>,
     mut rng: FleetRng,
 ) -> EvalReport {
     let episodes = env.robots();
@@ -104,9 +116,9 @@ fn roll_out<E: Environment>(
         for i in 0..episodes {
             env.observe(i, observations.row_mut(i));
         }
-        match policy {
-            EvalPolicy::Agent => agent.as_agent().act(&observations, &mut actions),
-            EvalPolicy::Supervisor => {
+        match &mut agent {
+            Some(agent) => agent.as_agent().act(&observations, &mut actions),
+            None => {
                 for i in 0..episodes {
                     supervisor.act(&env, i, &mut supervisor_rng, actions.row_mut(i));
                 }

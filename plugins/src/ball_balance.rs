@@ -356,7 +356,7 @@ pub struct BallBalanceSupervisor {
 impl BallBalanceSupervisor {
     /// The PD supervisor for `config`.
     pub fn new(config: &BallBalanceConfig) -> Self {
-        Self { config: config.clone(), kp: 9.0, kd: 5.0 }
+        Self { config: config.clone(), kp: 16.0, kd: 8.0 }
     }
 
     /// The action for observation `obs` (see the module docs).

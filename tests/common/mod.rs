@@ -53,9 +53,28 @@ pub fn read_metrics(path: &Path) -> Vec<Vec<String>> {
     lines.map(|l| l.split(',').map(str::to_owned).collect()).collect()
 }
 
+/// How an environment credits successes and reward.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[allow(dead_code)]
+pub enum Credit {
+    /// One success per flagged step, reward 1 per success (navigation).
+    Sparse,
+    /// One success per flagged step, any reward (dense rewards).
+    Episodes,
+    /// Block pushing: 5 per flagged step (the goal) plus 0 or 1 per other moving step; reward
+    /// equals the successes.
+    Pushes,
+}
+
 /// Checks every rule on the trace, and that the metrics are what the trace implies.
 /// Returns the totals it derived (successes, hard resets, violations, idle, human actions, switches).
+#[allow(dead_code)]
 pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64; 6] {
+    check_with(rules, Credit::Sparse, trace, metrics)
+}
+
+/// [`check`] for an environment that credits successes as `credit` says.
+pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64; 6] {
     let n = rules.robots;
     assert_eq!(trace.len(), metrics.len(), "one metrics row per trace step");
     let mut current: Vec<Option<Assignment>> = vec![None; n];
@@ -64,6 +83,7 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
     let mut previous_human = vec![-1i64; n];
     let mut previous_constraint: Option<Vec<bool>> = None;
     let mut previous_mode: Vec<String> = vec!["robot".into(); n];
+    let mut moving_steps = 0u64;
     let [mut successes, mut hard_resets, mut violations, mut idle, mut human_actions, mut switches] =
         [0u64; 6];
 
@@ -211,6 +231,7 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
                 );
                 successes += 1;
             }
+            moving_steps += u64::from(matches!(step.mode[i].as_str(), "robot" | "teleop"));
             human_actions += u64::from(h >= 0);
         }
         previous_human.clone_from(&step.human_of);
@@ -224,21 +245,30 @@ pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64
             row[j].parse::<u64>().unwrap_or_else(|_| panic!("t={t}: column {j} is an integer: {row:?}"))
         };
         assert_eq!(num(0), t);
-        assert_eq!(num(1), successes, "t={t}: successes");
+        let credited = num(1);
+        match credit {
+            Credit::Sparse | Credit::Episodes => assert_eq!(credited, successes, "t={t}: successes"),
+            Credit::Pushes => assert!(
+                credited >= 5 * successes && credited <= 5 * successes + moving_steps,
+                "t={t}: {credited} successes for {successes} goals in {moving_steps} moving robot-steps"
+            ),
+        }
         assert_eq!(num(2), hard_resets, "t={t}: hard_resets");
         assert_eq!(num(4), idle, "t={t}: idle_time");
         assert_eq!(num(5), human_actions, "t={t}: human_actions");
         assert_eq!(num(6), switches, "t={t}: switches");
-        assert_eq!(
-            row[7].parse::<f64>().expect("reward"),
-            successes as f64,
-            "t={t}: navigation reward is 1 per success"
-        );
+        if credit != Credit::Episodes {
+            assert_eq!(
+                row[7].parse::<f64>().expect("reward"),
+                credited as f64,
+                "t={t}: reward is the successes credited"
+            );
+        }
         if human_actions == 0 {
             assert_eq!(row[8], "", "t={t}: ROHE is empty before any help");
         } else {
             let rohe: f64 = row[8].parse().expect("rohe");
-            let expected = successes as f64 / (human_actions as f64 / 100.0);
+            let expected = credited as f64 / (human_actions as f64 / 100.0);
             assert!((rohe - expected).abs() <= 1e-9 * expected.max(1.0), "t={t}: rohe {rohe} vs {expected}");
         }
         if k > 0 {
