@@ -11,6 +11,7 @@ use fleet_framework::prelude::*;
 use fleet_framework::{FrameworkError, NonNegative, Probability, StepView, TrainReport};
 
 use crate::adam::Adam;
+use crate::classifier::ClassifierNet;
 use crate::error::PolicyError;
 use crate::memory::{Demonstrations, Sample, Transitions};
 use crate::mlp::{BatchedMlp, Head};
@@ -53,6 +54,14 @@ pub struct LearnedAgentConfig {
     /// Transitions each critic's replay memory keeps.
     #[serde(default = "default_capacity")]
     pub replay_capacity: usize,
+    /// Output planes of the classifier's convolutions on image observations (each a 3 × 3
+    /// convolution with stride 2); empty reads images with the MLP alone.
+    #[serde(default = "default_conv")]
+    pub conv_channels: Vec<usize>,
+}
+
+fn default_conv() -> Vec<usize> {
+    vec![16, 32]
 }
 
 /// Offline data the agent starts from.
@@ -135,6 +144,7 @@ impl Default for LearnedAgentConfig {
             safety_critic: default_safety(),
             goal_critic: None,
             replay_capacity: default_capacity(),
+            conv_channels: default_conv(),
         }
     }
 }
@@ -147,6 +157,9 @@ impl LearnedAgentConfig {
         }
         if self.batch_size == 0 {
             return Err(("batch_size", "must be at least 1".into()));
+        }
+        if self.conv_channels.contains(&0) {
+            return Err(("conv_channels", "convolutions need at least 1 output plane".into()));
         }
         if self.hidden.contains(&0) {
             return Err(("hidden", "layer widths must be at least 1".into()));
@@ -200,8 +213,8 @@ struct Critic {
 enum Policy {
     /// K bootstrapped MLPs with tanh outputs in normalized action space.
     Ensemble(BatchedMlp),
-    /// One MLP with a logit per discrete action.
-    Classifier(BatchedMlp),
+    /// One network (an MLP, or a CNN and an MLP on images) with a logit per discrete action.
+    Classifier(ClassifierNet),
 }
 
 /// The learning agent: ensemble or classifier policy, safety and goal critics, D, and training.
@@ -255,18 +268,22 @@ impl LearnedAgent {
                 )
             }
             ActionSpace::Discrete { n } => {
-                sizes.push(*n);
-                (Policy::Classifier(BatchedMlp::new(1, &sizes, Head::Linear, &mut rng)?), 1)
+                let net =
+                    ClassifierNet::new(o, spaces.image, &config.conv_channels, &config.hidden, *n, &mut rng)?;
+                (Policy::Classifier(net), 1)
             }
         };
         let vars = match &policy {
-            Policy::Ensemble(n) | Policy::Classifier(n) => n.vars(),
+            Policy::Ensemble(n) => n.vars(),
+            Policy::Classifier(n) => n.vars(),
         };
         let optimizer = Adam::new(vars, config.learning_rate.get());
         let mut offline_obs: Vec<f32> =
             demonstrations.iter().flat_map(|t| t.observation.iter().copied()).collect();
         offline_obs.extend(constraint_data.iter().flat_map(|t| t.observation.iter().copied()));
-        let normalizer = Normalizer::fit(&offline_obs, o);
+        // Pixels are already in [0, 1], and a CNN needs every pixel scaled alike.
+        let normalizer =
+            if spaces.image.is_some() { Normalizer::identity(o) } else { Normalizer::fit(&offline_obs, o) };
 
         let a_dims = spaces.action.dims();
         let critic = |c: &CriticConfig, kind, rng: &mut FleetRng| -> Result<Critic, PolicyError> {
@@ -372,7 +389,7 @@ impl LearnedAgent {
                 pred.broadcast_sub(&y.unsqueeze(0)?)?.sqr()?.mean_all()?
             }
             Policy::Classifier(net) => {
-                let logits = net.forward(&x)?.squeeze(0)?;
+                let logits = net.logits(&x)?;
                 let labels = self.labels(self.demonstrations.actions())?;
                 candle_nn::loss::cross_entropy(&logits, &labels)?
             }
@@ -427,7 +444,7 @@ impl LearnedAgent {
                 let mut normalized = Vec::with_capacity(obs.len());
                 self.normalizer.apply(&obs, &mut normalized);
                 let x = tensor(normalized, (batch, o))?;
-                let logits = net.forward(&x)?.squeeze(0)?;
+                let logits = net.logits(&x)?;
                 candle_nn::loss::cross_entropy(&logits, &self.labels(&act)?)?
             }
         };
@@ -445,7 +462,7 @@ impl LearnedAgent {
         Ok(match &self.policy {
             Policy::Ensemble(net) => net.forward(x)?.mean(0)?,
             Policy::Classifier(net) => {
-                net.forward(x)?.squeeze(0)?.argmax(D::Minus1)?.to_dtype(DType::F32)?.unsqueeze(1)?
+                net.logits(x)?.argmax(D::Minus1)?.to_dtype(DType::F32)?.unsqueeze(1)?
             }
         })
     }
@@ -556,7 +573,7 @@ impl LearnedAgent {
                 }
             }
             Policy::Classifier(net) => {
-                let logits = net.forward(&x)?.squeeze(0)?;
+                let logits = net.logits(&x)?;
                 let probs = candle_nn::ops::softmax_last_dim(&logits)?;
                 self.cache = probs.flatten_all()?.to_vec1::<f32>()?;
                 let classes = self.cache.len() / n.max(1);

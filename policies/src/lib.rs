@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 
 mod adam;
+mod classifier;
 mod error;
 pub mod fixed;
 mod learned;
@@ -9,6 +10,7 @@ mod mlp;
 mod normalize;
 
 pub use adam::Adam;
+pub use classifier::{ClassifierNet, ConvEncoder};
 pub use error::PolicyError;
 pub use learned::{CriticConfig, LearnedAgent, LearnedAgentConfig, PretrainingConfig};
 pub use memory::{Demonstrations, Sample, Transitions};
