@@ -1,7 +1,8 @@
 //! The core plugin: the fleet's entities, the step order, and the systems every run has.
 
-use bevy_app::{App, Plugin, Update};
+use bevy_app::{App, MainScheduleOrder, Plugin, Update};
 use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::ScheduleLabel;
 use bevy_ecs::schedule::{LogLevel, ScheduleBuildSettings};
 
 use crate::allocation::allocate_humans;
@@ -24,6 +25,11 @@ pub struct FleetSeed(pub u64);
 /// Add an environment ([`EnvironmentPlugin`](crate::EnvironmentPlugin)), an agent
 /// ([`AgentPlugin`](crate::AgentPlugin)) and a priority function
 /// ([`PriorityPlugin`](crate::PriorityPlugin)) after it; each `app.update()` is one fleet step.
+///
+/// A step runs the `Update` schedule alone (and the startup schedules once, before the first
+/// step): bevy's other main schedules (`First`, `PreUpdate`, the fixed-timestep loop,
+/// `PostUpdate`, `Last`) hold nothing in a headless fleet, and running them empty cost 5% of the
+/// instructions of a step at N = 100 (`benches/overhead.rs`, BENCHMARKS.md).
 #[derive(Clone, Debug)]
 pub struct FleetPlugin {
     /// Sizes and times.
@@ -64,6 +70,8 @@ impl Plugin for FleetPlugin {
             .init_resource::<StepRecord>()
             .init_resource::<StepTransitions>()
             .init_resource::<HumanDataset>();
+
+        app.world_mut().resource_mut::<MainScheduleOrder>().labels = vec![Update.intern()];
 
         // The step order, declared once.
         app.configure_sets(
