@@ -14,11 +14,21 @@ use crate::mlp::{BatchedMlp, Head};
 
 /// A stack of 3 × 3 convolutions with stride 2 and padding 1, each halving height and width
 /// (rounding up), with ReLU after each.
+///
+/// Each convolution is one gather and one matrix product: the 3 × 3 patch of every output
+/// position is gathered from the (zero-padded) input with a precomputed index (im2col), then
+/// multiplied by the kernel as a `[in·9, out]` matrix. Feature maps are kept channel-last. This is
+/// many times faster on the CPU than candle's direct convolution, whose backward pass is a
+/// transposed convolution.
 #[derive(Clone, Debug)]
 pub struct ConvEncoder {
-    shape: ImageShape,
     kernels: Vec<Var>,
     biases: Vec<Var>,
+    /// Per layer: for every (output position, input channel, tap), the input index to read, or
+    /// the input's length for the zero padding.
+    gathers: Vec<Tensor>,
+    /// Per layer: length of its (unpadded) input.
+    inputs: Vec<usize>,
     out_dims: usize,
 }
 
@@ -29,19 +39,44 @@ impl ConvEncoder {
         let (mut c, mut h, mut w) = (shape.channels, shape.height, shape.width);
         let mut kernels = Vec::new();
         let mut biases = Vec::new();
-        for &out in channels {
+        let mut gathers = Vec::new();
+        let mut inputs = Vec::new();
+        for (layer, &out) in channels.iter().enumerate() {
             let bound = 1.0 / ((c * 9) as f32).sqrt();
             let mut draw =
                 |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-bound..bound)).collect() };
             kernels.push(Var::from_tensor(&Tensor::from_vec(
-                draw(out * c * 9),
-                (out, c, 3, 3),
+                draw(c * 9 * out),
+                (c * 9, out),
                 &Device::Cpu,
             )?)?);
-            biases.push(Var::from_tensor(&Tensor::from_vec(draw(out), (1, out, 1, 1), &Device::Cpu)?)?);
-            (c, h, w) = (out, h.div_ceil(2), w.div_ceil(2));
+            biases.push(Var::from_tensor(&Tensor::from_vec(draw(out), (1, out), &Device::Cpu)?)?);
+            let (ho, wo) = (h.div_ceil(2), w.div_ceil(2));
+            let len = c * h * w;
+            // The image comes channel-major ([c][y][x]); later maps are channel-last ([y][x][c]).
+            let at = |ch: usize, y: usize, x: usize| -> usize {
+                if layer == 0 { (ch * h + y) * w + x } else { (y * w + x) * c + ch }
+            };
+            let mut index = Vec::with_capacity(ho * wo * c * 9);
+            for oy in 0..ho {
+                for ox in 0..wo {
+                    for ch in 0..c {
+                        for ky in 0..3 {
+                            for kx in 0..3 {
+                                let (y, x) = ((2 * oy + ky) as isize - 1, (2 * ox + kx) as isize - 1);
+                                let inside = y >= 0 && x >= 0 && (y as usize) < h && (x as usize) < w;
+                                index.push(if inside { at(ch, y as usize, x as usize) } else { len } as u32);
+                            }
+                        }
+                    }
+                }
+            }
+            let n = index.len();
+            gathers.push(Tensor::from_vec(index, n, &Device::Cpu)?);
+            inputs.push(len);
+            (c, h, w) = (out, ho, wo);
         }
-        Ok(Self { shape, kernels, biases, out_dims: c * h * w })
+        Ok(Self { kernels, biases, gathers, inputs, out_dims: c * h * w })
     }
 
     /// Features per image.
@@ -52,12 +87,18 @@ impl ConvEncoder {
     /// `[B, channels·height·width]` flattened images → `[B, out_dims]` features.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor, PolicyError> {
         let b = x.dim(0)?;
-        let s = self.shape;
-        let mut h = x.reshape((b, s.channels, s.height, s.width))?;
-        for (k, bias) in self.kernels.iter().zip(&self.biases) {
-            h = h.conv2d(k.as_tensor(), 1, 2, 1, 1)?.broadcast_add(bias.as_tensor())?.relu()?;
+        let mut h = x.clone();
+        for (((k, bias), gather), len) in
+            self.kernels.iter().zip(&self.biases).zip(&self.gathers).zip(&self.inputs)
+        {
+            debug_assert_eq!(h.dim(1)?, *len);
+            let padded = Tensor::cat(&[&h, &Tensor::zeros((b, 1), h.dtype(), h.device())?], 1)?;
+            let taps = k.as_tensor().dim(0)?;
+            let patches = padded.index_select(gather, 1)?.reshape((b * gather.dim(0)? / taps, taps))?;
+            let out = patches.matmul(k.as_tensor())?.broadcast_add(bias.as_tensor())?.relu()?;
+            h = out.reshape((b, ()))?;
         }
-        Ok(h.flatten_from(1)?)
+        Ok(h)
     }
 
     fn vars(&self) -> Vec<Var> {
@@ -186,6 +227,40 @@ mod tests {
         }
         let after = loss(&net).to_scalar::<f32>().expect("scalar");
         assert!(after < 0.1 * before, "cross-entropy {before} → {after}");
+    }
+
+    #[test]
+    fn the_gathered_convolution_equals_candles_direct_one() {
+        let shape = ImageShape { channels: 2, height: 7, width: 6 };
+        let e = ConvEncoder::new(shape, &[3, 4], &mut rng::stream(4, "conv")).expect("encoder");
+        let data: Vec<f32> = (0..2 * 84).map(|v| ((v * 37 % 11) as f32 - 5.0) / 5.0).collect();
+        let x = Tensor::from_vec(data, (2, 84), &Device::Cpu).expect("x");
+        // The reference: NCHW convolutions with the same kernels.
+        let mut h = x.reshape((2, 2, 7, 6)).expect("nchw");
+        for (k, b) in e.kernels.iter().zip(&e.biases) {
+            let (taps, out) = k.as_tensor().dims2().expect("2d");
+            let kernel = k
+                .as_tensor()
+                .t()
+                .expect("t")
+                .reshape((out, taps / 9, 3, 3))
+                .expect("kernel")
+                .contiguous()
+                .expect("c");
+            let bias = b.as_tensor().reshape((1, out, 1, 1)).expect("bias");
+            h = h
+                .conv2d(&kernel, 1, 2, 1, 1)
+                .expect("conv")
+                .broadcast_add(&bias)
+                .expect("add")
+                .relu()
+                .expect("relu");
+        }
+        let reference = h.permute((0, 2, 3, 1)).expect("nhwc").flatten_from(1).expect("flat");
+        assert_eq!(reference.dims(), [2, e.out_dims()]);
+        let ours = e.forward(&x).expect("forward");
+        let diff = (ours - reference).expect("sub").abs().expect("abs").max_all().expect("max");
+        assert!(diff.to_scalar::<f32>().expect("scalar") < 1e-5);
     }
 
     #[test]
