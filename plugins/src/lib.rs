@@ -1,4 +1,5 @@
 #![doc = include_str!("../README.md")]
 
+pub mod corrective;
 pub mod navigation;
 pub mod priority;

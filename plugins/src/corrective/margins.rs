@@ -1,0 +1,220 @@
+//! Real-time adaptation to corrections (eq. 17–18, Algorithm 1) and the margin check between
+//! low-confidence regions (Algorithm 2, SUFFICIENT_MARGINS).
+//!
+//! Times here are schedule times: robot i at time t_i is where its scheduled execution puts it at
+//! global time t_i. An increment of Δt_s follows the schedule; ψ̇^F Δt_s is the fastest and
+//! ψ̇^S Δt_s the slowest the demonstrations allow (eq. 17).
+
+use super::schedule::RobotPlan;
+
+/// How much faster (F ≥ 1) and slower (S ≤ 1) than scheduled a robot can move (eq. 17).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rates {
+    /// ψ̇^S = ψ̇_E / ψ̇^max.
+    pub slower: f64,
+    /// ψ̇^F = ψ̇_E / ψ̇^min.
+    pub faster: f64,
+}
+
+impl Rates {
+    /// The rates of a scheduled gradient within the demonstrated bounds (eq. 17).
+    pub fn of(scheduled: f64, min: f64, max: f64) -> Self {
+        Self { slower: scheduled / max, faster: scheduled / min }
+    }
+
+    /// A robot that is not running: no adaptation.
+    pub const IDLE: Rates = Rates { slower: 1.0, faster: 1.0 };
+}
+
+/// δt^resp of a robot responding to the other's deviation `delta` = t_i − t_other (eq. 18): as slow
+/// as possible when ahead, the move that cancels the deviation when it can, else as fast as possible.
+pub fn response(delta: f64, rates: Rates, dt: f64) -> f64 {
+    if -delta < rates.slower * dt {
+        rates.slower * dt
+    } else if -delta < rates.faster * dt {
+        -delta
+    } else {
+        rates.faster * dt
+    }
+}
+
+/// HIGH-CONF (Algorithm 1): increments (δt_a, δt_b) of the robot ahead, `a` at `t_a`, and the
+/// robot behind, `b` at `t_b`, when both are high confidence.
+pub fn high_confidence(t_a: f64, t_b: f64, a: Rates, b: Rates, dt: f64) -> (f64, f64) {
+    let delta = t_a - t_b;
+    if b.faster * dt >= a.faster * dt + delta {
+        // The robot behind can catch up with the one ahead at its fastest.
+        (a.faster * dt, a.faster * dt + delta)
+    } else {
+        let db = b.faster * dt;
+        (response(delta - db, a, dt), db)
+    }
+}
+
+/// The robot with a low-confidence action at global time `t`, if any (the first of several).
+fn low_robot(plans: &[RobotPlan<'_>], t: f64) -> Option<usize> {
+    plans.iter().position(|p| !p.conf(t))
+}
+
+/// SUFFICIENT_MARGINS (Algorithm 2) for two robots over [0, `total`] in steps of `dt`: for each
+/// pair of adjacent low-confidence regions of different robots, the worst case of corrections
+/// must not start the later region before the earlier one ends.
+///
+/// A region starts where a robot turns low confidence and no robot was before, or where the low
+/// robot changes; it ends where it turns high or hands over to the other robot. (Written with
+/// `min(conf)` alone, a hand-over without a gap would pass unchecked.)
+pub fn sufficient_margins(plans: &[RobotPlan<'_>], total: f64, dt: f64) -> bool {
+    let mut previous: Option<(usize, f64)> = None;
+    let mut before: Option<usize> = None;
+    let steps = (total / dt).ceil() as usize;
+    for n in 0..=steps {
+        let t = n as f64 * dt;
+        let now = low_robot(plans, t);
+        if now != before {
+            if let Some(ended) = before {
+                previous = Some((ended, t - dt));
+            }
+            if let Some(current) = now
+                && let Some((ip, tp)) = previous
+                && !check_margin(plans, ip, tp, current, t, dt)
+            {
+                return false;
+            }
+        }
+        before = now;
+    }
+    true
+}
+
+/// CHECK_MARGIN (Algorithm 2): from the time τ both robots run, play the worst case — the low
+/// robot of the current region fast, the low robot of the previous region slow, the other one
+/// responding (eq. 18) and both adapting with HIGH-CONF when high — and report whether robot
+/// `ip` gets past `t_prev` (the end of its region) before robot `ic` reaches `t_cur`.
+pub fn check_margin(plans: &[RobotPlan<'_>], ip: usize, t_prev: f64, ic: usize, t_cur: f64, dt: f64) -> bool {
+    if ip == ic {
+        return true;
+    }
+    let tau = plans[ip].offset.max(plans[ic].offset);
+    // A region that ends before both robots run cannot overlap: the later robot's start shifts
+    // with the earlier one's deviation.
+    if t_prev < tau {
+        return true;
+    }
+    let (mut tp, mut tc) = (tau, tau);
+    loop {
+        let (cp, cc) = (plans[ip].conf(tp), plans[ic].conf(tc));
+        if !cc || !cp {
+            if !cc {
+                tc += plans[ic].rates(tc).faster * dt;
+                tp += response(tp - tc, plans[ip].rates(tp), dt);
+            } else {
+                tp += plans[ip].rates(tp).slower * dt;
+                tc += response(tc - tp, plans[ic].rates(tc), dt);
+            }
+        } else {
+            let (dc, dp) = if tc - tp > 0.0 {
+                high_confidence(tc, tp, plans[ic].rates(tc), plans[ip].rates(tp), dt)
+            } else {
+                let (dp, dc) = high_confidence(tp, tc, plans[ip].rates(tp), plans[ic].rates(tc), dt);
+                (dc, dp)
+            };
+            tp += dp;
+            tc += dc;
+        }
+        if tc >= t_cur {
+            return false;
+        }
+        if tp >= t_prev {
+            return true;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::corrective::schedule::{Execution, RobotPlan};
+
+    #[test]
+    fn the_response_of_eq_18() {
+        let r = Rates { slower: 0.5, faster: 1.5 };
+        assert_eq!(response(1.0, r, 1.0), 0.5, "ahead: as slow as possible");
+        assert_eq!(response(-0.2, r, 1.0), 0.5, "slightly behind: still the slowest");
+        assert_eq!(response(-0.8, r, 1.0), 0.8, "behind within reach: cancel the deviation");
+        assert_eq!(response(-2.0, r, 1.0), 1.5, "far behind: as fast as possible");
+        assert_eq!(response(-2.0, r, 0.5), 0.75, "scaled by Δt_s");
+    }
+
+    #[test]
+    fn high_confidence_robots_catch_up_without_overtaking() {
+        let a = Rates { slower: 0.5, faster: 1.5 };
+        // The robot behind cannot catch up: it goes at its fastest, the one ahead waits for it.
+        let (da, db) = high_confidence(5.0, 4.0, a, Rates { slower: 0.5, faster: 2.0 }, 1.0);
+        assert_eq!((da, db), (1.0, 2.0));
+        assert_eq!(5.0 + da, 4.0 + db);
+        // It can: both end at the fastest move of the one ahead.
+        let (da, db) = high_confidence(5.0, 4.0, a, Rates { slower: 0.5, faster: 3.0 }, 1.0);
+        assert_eq!((da, db), (1.5, 2.5));
+        // Far behind: the one ahead slows down as much as it can.
+        let (da, db) = high_confidence(10.0, 4.0, a, Rates { slower: 0.5, faster: 2.0 }, 1.0);
+        assert_eq!((da, db), (0.5, 2.0));
+    }
+
+    /// 40 reference samples: high, low on [5, 15), high; corrections may move the low part by
+    /// a factor in [0.5, 1.5] of the mean gradient 1, the high parts have no flexibility.
+    struct Task {
+        conf: Vec<bool>,
+        min: Vec<f64>,
+        max: Vec<f64>,
+        execution: Execution,
+    }
+
+    fn task() -> Task {
+        let conf: Vec<bool> = (0..40).map(|k| !(5..15).contains(&k)).collect();
+        let min = conf.iter().map(|&c| if c { 1.0 } else { 0.5 }).collect();
+        let max = conf.iter().map(|&c| if c { 1.0 } else { 1.5 }).collect();
+        Task { conf, min, max, execution: Execution::new(vec![1.0; 40]) }
+    }
+
+    fn plans(task: &Task, tau: f64) -> Vec<RobotPlan<'_>> {
+        [0.0, tau]
+            .iter()
+            .map(|&offset| RobotPlan {
+                execution: &task.execution,
+                offset,
+                conf: &task.conf,
+                gradient_min: &task.min,
+                gradient_max: &task.max,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn sufficient_margins_rejects_a_worst_case_overlap_and_accepts_enough_margin() {
+        let task = task();
+        // τ = 10: nominally robot 0 is low on [5, 15) and robot 1 on [15, 25), no overlap; but if
+        // robot 0 is slowed to 2/3 of its pace, robot 1 (at its only pace) starts its region
+        // at 15 while robot 0 has not yet left its own.
+        let close = plans(&task, 10.0);
+        assert!((0..=50).all(|n| close.iter().filter(|p| !p.conf(n as f64)).count() <= 1));
+        assert!(!check_margin(&close, 0, 14.0, 1, 15.0, 1.0));
+        assert!(!sufficient_margins(&close, 50.0, 1.0));
+        // τ = 13: two worst-case steps take robot 0 past 14 while robot 1 reaches 15 < 18.
+        let wide = plans(&task, 13.0);
+        assert!(check_margin(&wide, 0, 14.0, 1, 18.0, 1.0));
+        assert!(sufficient_margins(&wide, 53.0, 1.0));
+        // The same robot twice, or a region over before both run, needs no margin.
+        assert!(check_margin(&close, 1, 14.0, 1, 15.0, 1.0));
+        assert!(check_margin(&plans(&task, 20.0), 0, 14.0, 1, 25.0, 1.0));
+    }
+
+    #[test]
+    fn a_hand_over_without_a_gap_is_checked() {
+        let task = task();
+        // τ = 10 shifted by one: robot 1's region starts the step after robot 0's ends.
+        let touching = plans(&task, 10.0);
+        let lows: Vec<Option<usize>> = (13..17).map(|n| low_robot(&touching, n as f64)).collect();
+        assert_eq!(lows, vec![Some(0), Some(0), Some(1), Some(1)]);
+        assert!(!sufficient_margins(&touching, 50.0, 1.0));
+    }
+}
