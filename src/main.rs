@@ -65,6 +65,17 @@ enum Command {
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
     },
+    /// Run the corrective shared-autonomy study of a sanding scene and write its outputs.
+    Schedule {
+        /// The sanding scene file (.ron).
+        scene: PathBuf,
+        /// Output directory [default: runs/<scene>-<seed>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override any scene field by its dotted path, e.g. study.trials=1.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+    },
     /// Validate a scene (with overrides): exit 0, or print what is wrong.
     Check {
         /// The scene file (.ron).
@@ -122,6 +133,21 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 report.success_rate(),
                 report.mean_return,
                 report.violations
+            );
+        }
+        Command::Schedule { scene, out, set } => {
+            let resolved = fleet::schedule::load(&scene, &set)?;
+            let s = fleet::schedule::run(&resolved, out)?;
+            println!(
+                "{}: task length {:.1} s → {:.1} s, high confidence {:.1}% (ground truth {:.1}%), {} overlaps, sampling {:.2} s for {} schedules",
+                s.dir.display(),
+                s.first_total_time,
+                s.last_total_time,
+                100.0 * s.last_high_confidence,
+                100.0 * s.ground_truth_high_confidence,
+                s.overlaps,
+                s.sampling_seconds,
+                s.schedules
             );
         }
         Command::Check { scene, set } => {

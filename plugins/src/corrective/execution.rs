@@ -54,7 +54,8 @@ pub fn execute_pair(
     let mut finished = vec![false; robots];
     let mut observed = vec![vec![None; n]; robots];
     let mut executed: Vec<Vec<State>> = vec![model.mean.clone(); robots];
-    let mut outcome = PairOutcome { overlaps: 0, corrections: 0, steps: 0, observed: Vec::new(), executed: Vec::new() };
+    let mut outcome =
+        PairOutcome { overlaps: 0, corrections: 0, steps: 0, observed: Vec::new(), executed: Vec::new() };
     let mut attended: Option<usize> = None;
     let limit = 20 * (schedule.total_time().ceil() as usize + 10);
     while finished.iter().any(|f| !f) && outcome.steps < limit {
@@ -79,7 +80,8 @@ pub fn execute_pair(
             let corrects = if needed { draw >= operator.error_rate } else { draw < operator.error_rate };
             if corrects {
                 outcome.corrections += 1;
-                let u = if needed { 0.5 + 0.5 * rng.random::<f64>() } else { 2.0 * rng.random::<f64>() - 1.0 };
+                let u =
+                    if needed { 0.5 + 0.5 * rng.random::<f64>() } else { 2.0 * rng.random::<f64>() - 1.0 };
                 let command = model.command(k, u);
                 step[i] = dt * schedule.executions[i].gradients[k] / command[3];
                 executed[i][k] = [command[0], command[1], command[2]];

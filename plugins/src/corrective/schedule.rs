@@ -169,7 +169,8 @@ impl Schedule {
             })
         });
         let first = self.executions.first().map_or(0.0, Execution::length);
-        let offsets = self.offsets.first() == Some(&0.0) && self.offsets.iter().all(|&t| (0.0..=first).contains(&t));
+        let offsets =
+            self.offsets.first() == Some(&0.0) && self.offsets.iter().all(|&t| (0.0..=first).contains(&t));
         bounded
             && offsets
             && self.low_confidence_timeline(model, conf, 1).is_ok()
@@ -180,7 +181,9 @@ impl Schedule {
 /// The fastest execution: the mean gradient where low confidence, the smallest where high.
 pub fn fastest_execution(model: &TaskModel, conf: &[bool]) -> Execution {
     Execution::new(
-        (0..model.len()).map(|k| if conf[k] { model.gradient_min[k] } else { model.gradient_mean[k] }).collect(),
+        (0..model.len())
+            .map(|k| if conf[k] { model.gradient_min[k] } else { model.gradient_mean[k] })
+            .collect(),
     )
 }
 
@@ -248,13 +251,20 @@ pub struct Optimized {
 }
 
 /// One candidate execution: a draw per high-confidence segment.
-fn sample_execution(model: &TaskModel, conf: &[bool], config: &SamplingConfig, rng: &mut impl Rng, out: &mut Vec<f64>) {
+fn sample_execution(
+    model: &TaskModel,
+    conf: &[bool],
+    config: &SamplingConfig,
+    rng: &mut impl Rng,
+    out: &mut Vec<f64>,
+) {
     out.clear();
     let mut lambda = 0.0;
     for k in 0..model.len() {
         if conf[k] {
             if k == 0 || !conf[k - 1] {
-                lambda = if rng.random::<f64>() < config.fastest_probability { 0.0 } else { rng.random::<f64>() };
+                lambda =
+                    if rng.random::<f64>() < config.fastest_probability { 0.0 } else { rng.random::<f64>() };
             }
             out.push(model.gradient_min[k] + lambda * (model.gradient_max[k] - model.gradient_min[k]));
         } else {
@@ -373,12 +383,24 @@ mod tests {
         assert!(out.schedule.is_feasible(&model, &conf));
         assert!(out.schedule.total_time() < serial.total_time() - 10.0, "{}", out.schedule.total_time());
         // The previous schedule is kept unless beaten.
-        let again = optimize(&model, &conf, Some(&out.schedule), &SamplingConfig { iterations: 1, ..Default::default() }, &mut rng);
+        let again = optimize(
+            &model,
+            &conf,
+            Some(&out.schedule),
+            &SamplingConfig { iterations: 1, ..Default::default() },
+            &mut rng,
+        );
         assert_eq!(again.source, ScheduleSource::Previous);
         assert_eq!(again.schedule, out.schedule);
         // Everything low: only serial schedules are possible.
         let all_low = vec![false; model.len()];
-        let out = optimize(&model, &all_low, None, &SamplingConfig { iterations: 200, ..Default::default() }, &mut rng);
+        let out = optimize(
+            &model,
+            &all_low,
+            None,
+            &SamplingConfig { iterations: 200, ..Default::default() },
+            &mut rng,
+        );
         assert_eq!(out.source, ScheduleSource::Serial);
     }
 
@@ -392,7 +414,8 @@ mod tests {
         assert!(!overlapping.is_feasible(&model, &conf));
         let mut fast_low = e.gradients.clone();
         fast_low[12] = 0.8;
-        let off_mean = Schedule { executions: vec![Execution::new(fast_low), e.clone()], offsets: vec![0.0, 40.0] };
+        let off_mean =
+            Schedule { executions: vec![Execution::new(fast_low), e.clone()], offsets: vec![0.0, 40.0] };
         assert!(!off_mean.is_feasible(&model, &conf), "low confidence follows the mean gradient");
     }
 }

@@ -110,7 +110,12 @@ pub struct TrialResult {
 
 /// The ground truth share of high-confidence samples: where the chance of a correction, needed
 /// or by mistake, is below μ_c.
-pub fn ground_truth_high_confidence(model: &TaskModel, variable_passes: usize, study: &StudyConfig, mu_c: f64) -> f64 {
+pub fn ground_truth_high_confidence(
+    model: &TaskModel,
+    variable_passes: usize,
+    study: &StudyConfig,
+    mu_c: f64,
+) -> f64 {
     let e = study.error_rate;
     let high = model
         .phases

@@ -157,7 +157,11 @@ pub struct AlignedDemonstration {
 }
 
 /// Aligns every demonstration to the first (eq. 2–3); the first gets the identity warp.
-pub fn align(demonstrations: &[Demonstration], weights: &WarpWeights, half_window: usize) -> Vec<AlignedDemonstration> {
+pub fn align(
+    demonstrations: &[Demonstration],
+    weights: &WarpWeights,
+    half_window: usize,
+) -> Vec<AlignedDemonstration> {
     let Some(reference) = demonstrations.first() else { return Vec::new() };
     let n = reference.len();
     let w = weights.state();
@@ -208,7 +212,11 @@ pub fn principal_direction(matrix: [[f64; 4]; 4]) -> ([f64; 4], f64) {
         row[k] = 1.0;
     }
     for _ in 0..50 {
-        let off: f64 = (0..4).flat_map(|p| (0..4).map(move |q| (p, q))).filter(|(p, q)| p != q).map(|(p, q)| a[p][q] * a[p][q]).sum();
+        let off: f64 = (0..4)
+            .flat_map(|p| (0..4).map(move |q| (p, q)))
+            .filter(|(p, q)| p != q)
+            .map(|(p, q)| a[p][q] * a[p][q])
+            .sum();
         if off < 1e-30 {
             break;
         }
@@ -289,18 +297,24 @@ impl TaskModel {
             variance: Vec::with_capacity(n),
             corrections: Vec::with_capacity(n),
             phases: demonstrations.first().map(|d| d.phases.clone()).unwrap_or_default(),
-            positions: demonstrations.first().map(|d| d.states.iter().map(|s| s[0]).collect()).unwrap_or_default(),
+            positions: demonstrations
+                .first()
+                .map(|d| d.states.iter().map(|s| s[0]).collect())
+                .unwrap_or_default(),
         };
         for t in 0..n {
-            let augmented: Vec<[f64; 4]> =
-                aligned.iter().map(|a| [a.states[t][0], a.states[t][1], a.states[t][2], a.gradient[t]]).collect();
+            let augmented: Vec<[f64; 4]> = aligned
+                .iter()
+                .map(|a| [a.states[t][0], a.states[t][1], a.states[t][2], a.gradient[t]])
+                .collect();
             let mut mean = [0.0; 4];
             for x in &augmented {
                 for k in 0..4 {
                     mean[k] += x[k] / nd;
                 }
             }
-            let (lo, hi) = augmented.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), x| (lo.min(x[3]), hi.max(x[3])));
+            let (lo, hi) =
+                augmented.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), x| (lo.min(x[3]), hi.max(x[3])));
             mean[3] = mean[3].clamp(lo, hi);
             // Eq. 6 and the weighted covariance whose first principal component is the correction.
             let mut cov = [[0.0; 4]; 4];
@@ -386,7 +400,9 @@ mod tests {
         let n = 300;
         // ψ(t) = 1.2 t + 20 sin(2π t / 300): the gradient swings between 0.78 and 1.62.
         let psi = |t: f64| 1.2 * t + 20.0 * (2.0 * std::f64::consts::PI * t / 300.0).sin();
-        let dpsi = |t: f64| 1.2 + 20.0 * 2.0 * std::f64::consts::PI / 300.0 * (2.0 * std::f64::consts::PI * t / 300.0).cos();
+        let dpsi = |t: f64| {
+            1.2 + 20.0 * 2.0 * std::f64::consts::PI / 300.0 * (2.0 * std::f64::consts::PI * t / 300.0).cos()
+        };
         let inverse = |s: f64| {
             let (mut lo, mut hi) = (0.0, n as f64);
             for _ in 0..60 {
@@ -403,7 +419,12 @@ mod tests {
         let gradient = warp_gradient(&warp);
         for t in 5..n - 5 {
             assert!((warp[t] - psi(t as f64)).abs() < 1.5, "ψ({t}) = {} vs {}", warp[t], psi(t as f64));
-            assert!((gradient[t] - dpsi(t as f64)).abs() < 0.25, "ψ̇({t}) = {} vs {}", gradient[t], dpsi(t as f64));
+            assert!(
+                (gradient[t] - dpsi(t as f64)).abs() < 0.25,
+                "ψ̇({t}) = {} vs {}",
+                gradient[t],
+                dpsi(t as f64)
+            );
         }
         // Without warping the signals disagree: the test can fail.
         assert!((0..n).any(|t| (t as f64 - psi(t as f64)).abs() > 10.0));
@@ -411,7 +432,12 @@ mod tests {
 
     #[test]
     fn the_principal_direction_of_a_known_matrix() {
-        let (v, lambda) = principal_direction([[2.0, 1.0, 0.0, 0.0], [1.0, 2.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.5]]);
+        let (v, lambda) = principal_direction([
+            [2.0, 1.0, 0.0, 0.0],
+            [1.0, 2.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 0.5],
+        ]);
         assert!((lambda - 3.0).abs() < 1e-9);
         let s = std::f64::consts::FRAC_1_SQRT_2;
         assert!((v[0].abs() - s).abs() < 1e-9 && (v[1].abs() - s).abs() < 1e-9 && v[0] * v[1] > 0.0, "{v:?}");
@@ -426,12 +452,20 @@ mod tests {
         assert_eq!(model.len(), demos[0].len());
         let mut pressed = 0;
         for t in 0..model.len() {
-            assert!(model.gradient_min[t] <= model.gradient_mean[t] && model.gradient_mean[t] <= model.gradient_max[t]);
+            assert!(
+                model.gradient_min[t] <= model.gradient_mean[t]
+                    && model.gradient_mean[t] <= model.gradient_max[t]
+            );
             for u in [-1.0, -0.5, 0.5, 1.0] {
                 let g = model.command(t, u)[3];
-                assert!(g >= model.gradient_min[t] - 1e-9 && g <= model.gradient_max[t] + 1e-9, "t {t} u {u}: {g}");
+                assert!(
+                    g >= model.gradient_min[t] - 1e-9 && g <= model.gradient_max[t] + 1e-9,
+                    "t {t} u {u}: {g}"
+                );
             }
-            if matches!(model.phases[t], Phase::Pass(0..3)) && model.command(t, 1.0)[1] > model.mean[t][1] + 1.0 {
+            if matches!(model.phases[t], Phase::Pass(0..3))
+                && model.command(t, 1.0)[1] > model.mean[t][1] + 1.0
+            {
                 pressed += 1;
             }
         }

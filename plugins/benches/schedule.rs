@@ -1,0 +1,39 @@
+//! The anytime scheduler: 5,000 sampling iterations on the default sanding task, with the
+//! confidence of the prior alone (most samples low, few candidates feasible) and after enough
+//! corrections-free executions that every sample outside the painted strokes is confident
+//! (many candidates reach the margin check).
+//!
+//!     cargo bench -p fleet-plugins --bench schedule
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use fleet_framework::rng::stream;
+use fleet_plugins::corrective::confidence::{ConfidenceConfig, ConfidenceModel, Observations};
+use fleet_plugins::corrective::demonstrations::{Phase, SandingTaskConfig, demonstrations};
+use fleet_plugins::corrective::schedule::{SamplingConfig, optimize};
+use fleet_plugins::corrective::warping::{TaskModel, WarpWeights};
+
+fn bench(c: &mut Criterion) {
+    let task = SandingTaskConfig::default();
+    let demos = demonstrations(&task, &mut stream(1, "demonstrations"));
+    let model = TaskModel::learn(&demos, &WarpWeights::default(), 3, 2.0);
+    let confidence = ConfidenceModel::new(&model.variance, ConfidenceConfig::default());
+    let prior = confidence.confidence(&Observations::new(model.len()));
+    let mut observations = Observations::new(model.len());
+    for _ in 0..300 {
+        let z: Vec<Option<bool>> =
+            model.phases.iter().map(|p| Some(matches!(p, Phase::Pass(k) if *k < 3))).collect();
+        observations.record(&z);
+    }
+    let learned = confidence.confidence(&observations);
+    let config = SamplingConfig::default();
+    let mut group = c.benchmark_group("schedule");
+    group.sample_size(10);
+    for (name, conf) in [("5000_iterations_prior", &prior), ("5000_iterations_learned", &learned)] {
+        let mut rng = stream(2, "sampling");
+        group.bench_function(name, |b| b.iter(|| optimize(&model, conf, None, &config, &mut rng)));
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,277 @@
+//! `fleet schedule`: the corrective shared-autonomy study of a sanding scene (DESIGN.md, "CLI and
+//! outputs").
+//!
+//! The demonstrations are generated and aligned once; each trial then runs an app with the
+//! corrective plugin, one update per pair of executions. Outputs are written into
+//! `DIR.incomplete` and renamed into place when complete.
+
+pub mod plot;
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use fleet_framework::rng::stream;
+use fleet_framework::scene::{self, SceneError};
+use fleet_plugins::corrective::CorrectiveError;
+use fleet_plugins::corrective::confidence::ConfidenceConfig;
+use fleet_plugins::corrective::demonstrations::{SandingTaskConfig, demonstrations};
+use fleet_plugins::corrective::study::{StudyConfig, TrialResult, ground_truth_high_confidence, run_trial};
+use fleet_plugins::corrective::warping::{TaskModel, WarpWeights};
+use serde::{Deserialize, Serialize};
+
+use crate::run::{RunError, incomplete_dir};
+
+/// A corrective shared-autonomy scene, as written in a `.ron` file.
+///
+/// ```ron
+/// SandingScene(
+///     seed: 1,
+///     task: (demonstrations: 6, passes: 4, variable_passes: 3),
+///     study: (trials: 5, executions: 300, sampling_iterations: 5000),
+/// )
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SandingScene {
+    /// The seed every random number derives from.
+    pub seed: u64,
+    /// The sanding task and its demonstrations.
+    #[serde(default)]
+    pub task: SandingTaskConfig,
+    /// Time warping and corrections.
+    #[serde(default)]
+    pub model: ModelConfig,
+    /// Prior and confidence test.
+    #[serde(default)]
+    pub confidence: ConfidenceConfig,
+    /// The simulated study.
+    #[serde(default)]
+    pub study: StudyConfig,
+}
+
+/// How the task model is learned from the demonstrations.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// The weights of W and W⁺.
+    pub weights: WarpWeights,
+    /// Half width, in samples, of the moving average that smooths each warp.
+    pub smoothing: usize,
+    /// The largest correction, in standard deviations of the first principal component.
+    pub correction_scale: f64,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self { weights: WarpWeights::default(), smoothing: 3, correction_scale: 2.0 }
+    }
+}
+
+impl ModelConfig {
+    fn check(&self) -> Result<(), CorrectiveError> {
+        let w = &self.weights;
+        for (field, value) in [
+            ("weights.position", w.position),
+            ("weights.force", w.force),
+            ("weights.tool", w.tool),
+            ("weights.warp_gradient", w.warp_gradient),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(CorrectiveError::Invalid {
+                    field: field.into(),
+                    message: "must be positive".into(),
+                });
+            }
+        }
+        if !(self.correction_scale.is_finite() && self.correction_scale >= 0.0) {
+            return Err(CorrectiveError::Invalid {
+                field: "correction_scale".into(),
+                message: "must not be negative".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A sanding scene checked, with the file it came from.
+#[derive(Clone, Debug)]
+pub struct ResolvedSandingScene {
+    /// The scene.
+    pub scene: SandingScene,
+    /// The file it was read from.
+    pub path: PathBuf,
+}
+
+impl ResolvedSandingScene {
+    /// The scene's name: its file name without extension.
+    pub fn name(&self) -> String {
+        self.path.file_stem().map_or_else(|| "sanding".into(), |s| s.to_string_lossy().into_owned())
+    }
+}
+
+/// Reads a sanding scene, applies `overrides` and checks every value; an error names the file,
+/// line, column and field (or the override).
+pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedSandingScene, SceneError> {
+    let parsed: SandingScene = scene::load(path, overrides)?;
+    let section = |name: &str, result: Result<(), CorrectiveError>| {
+        result.map_err(|CorrectiveError::Invalid { field, message }| (format!("{name}.{field}"), message))
+    };
+    let checked = section("task", parsed.task.check())
+        .and_then(|()| section("model", parsed.model.check()))
+        .and_then(|()| section("confidence", parsed.confidence.check()))
+        .and_then(|()| section("study", parsed.study.check()));
+    if let Err((field, message)) = checked {
+        let overridden = overrides.iter().find(|o| {
+            let set = o.split_once('=').map_or(o.as_str(), |(p, _)| p.trim());
+            field == set || field.starts_with(&format!("{set}."))
+        });
+        if let Some(assignment) = overridden {
+            return Err(SceneError::Override { assignment: assignment.clone(), field, message });
+        }
+        let located = fs::read_to_string(path).ok().and_then(|t| scene::locate_field(&t, &field));
+        return Err(match located {
+            Some((line, column)) => SceneError::Parse { path: path.to_owned(), line, column, field, message },
+            None => SceneError::Invalid { path: path.to_owned(), field, message },
+        });
+    }
+    Ok(ResolvedSandingScene { scene: parsed, path: path.to_owned() })
+}
+
+/// The header of `iterations.csv`.
+pub const ITERATIONS_HEADER: &str =
+    "trial,iteration,total_time,serial_time,high_confidence_fraction,overlaps,corrections";
+
+/// What a finished study reports.
+#[derive(Clone, Debug)]
+pub struct ScheduleSummary {
+    /// Where the outputs are.
+    pub dir: PathBuf,
+    /// Mean T_total (s) of the first schedule of each trial.
+    pub first_total_time: f64,
+    /// Mean T_total (s) of the last schedule of each trial.
+    pub last_total_time: f64,
+    /// Mean high-confidence share of the last schedule of each trial.
+    pub last_high_confidence: f64,
+    /// The ground truth high-confidence share.
+    pub ground_truth_high_confidence: f64,
+    /// Steps with both robots low confidence, over all executions.
+    pub overlaps: usize,
+    /// Wall time spent sampling schedules.
+    pub sampling_seconds: f64,
+    /// Schedules sampled.
+    pub schedules: usize,
+}
+
+/// The study's numbers, before they are written.
+pub struct StudyOutput {
+    /// The learned model (from the demonstrations only).
+    pub model: TaskModel,
+    /// One result per trial.
+    pub trials: Vec<TrialResult>,
+    /// The ground truth high-confidence share.
+    pub ground_truth: f64,
+}
+
+/// Runs the study of a resolved scene.
+pub fn study(resolved: &ResolvedSandingScene) -> StudyOutput {
+    let s = &resolved.scene;
+    let demos = demonstrations(&s.task, &mut stream(s.seed, "demonstrations"));
+    let model = TaskModel::learn(&demos, &s.model.weights, s.model.smoothing, s.model.correction_scale);
+    let trials =
+        (0..s.study.trials).map(|k| run_trial(&model, &s.task, s.confidence, &s.study, s.seed, k)).collect();
+    let ground_truth =
+        ground_truth_high_confidence(&model, s.task.variable_passes, &s.study, s.confidence.mu_c);
+    StudyOutput { model, trials, ground_truth }
+}
+
+/// The rows of `iterations.csv`, header included; times in seconds.
+pub fn iterations_csv(output: &StudyOutput, sample_period: f64) -> String {
+    let mut csv = format!("{ITERATIONS_HEADER}\n");
+    for (trial, result) in output.trials.iter().enumerate() {
+        for (k, p) in result.pairs.iter().enumerate() {
+            csv.push_str(&format!(
+                "{trial},{k},{:.2},{:.2},{:.4},{},{}\n",
+                p.total_time * sample_period,
+                p.serial_time * sample_period,
+                p.high_confidence_fraction,
+                p.overlaps,
+                p.corrections
+            ));
+        }
+    }
+    csv
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> f64 {
+    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    if n == 0 { 0.0 } else { sum / n as f64 }
+}
+
+/// Runs the study and writes `scene.ron`, `iterations.csv`, `summary.json` and the pictures
+/// (`study.svg`, `study.png`) into `out` (default `runs/<scene>-<seed>`).
+pub fn run(resolved: &ResolvedSandingScene, out: Option<PathBuf>) -> Result<ScheduleSummary, RunError> {
+    let s = &resolved.scene;
+    let dir = out.unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-{}", resolved.name(), s.seed)));
+    let work = incomplete_dir(&dir);
+    let io =
+        |path: &Path, r: std::io::Result<()>| r.map_err(|source| RunError { path: path.to_owned(), source });
+
+    let output = study(resolved);
+    let dt = s.task.sample_period();
+    let sampling: Duration = output.trials.iter().map(|t| t.sampling).sum();
+    let schedules: usize = output.trials.iter().map(|t| t.schedules).sum();
+    let firsts = || output.trials.iter().filter_map(|t| t.pairs.first());
+    let lasts = || output.trials.iter().filter_map(|t| t.pairs.last());
+    let all = || output.trials.iter().flat_map(|t| &t.pairs);
+    let summary = ScheduleSummary {
+        dir: dir.clone(),
+        first_total_time: mean(firsts().map(|p| p.total_time * dt)),
+        last_total_time: mean(lasts().map(|p| p.total_time * dt)),
+        last_high_confidence: mean(lasts().map(|p| p.high_confidence_fraction)),
+        ground_truth_high_confidence: output.ground_truth,
+        overlaps: all().map(|p| p.overlaps).sum(),
+        sampling_seconds: sampling.as_secs_f64(),
+        schedules,
+    };
+    let json = serde_json::json!({
+        "ground_truth_high_confidence": output.ground_truth,
+        "sampling_iterations": s.study.sampling_iterations,
+        "sampling_seconds": summary.sampling_seconds,
+        "sampling_seconds_per_schedule": summary.sampling_seconds / schedules.max(1) as f64,
+        "schedules": schedules,
+        "trials": s.study.trials,
+        "executions": s.study.executions,
+        "reference_samples": output.model.len(),
+        "sample_period": dt,
+        "first_total_time_mean": summary.first_total_time,
+        "last_total_time_mean": summary.last_total_time,
+        "first_serial_time_mean": mean(firsts().map(|p| p.serial_time * dt)),
+        "last_serial_time_mean": mean(lasts().map(|p| p.serial_time * dt)),
+        "first_high_confidence_mean": mean(firsts().map(|p| p.high_confidence_fraction)),
+        "last_high_confidence_mean": summary.last_high_confidence,
+        "executed_time_mean_last": mean(lasts().map(|p| p.executed_steps as f64 * dt)),
+        "overlaps": summary.overlaps,
+        "corrections": all().map(|p| p.corrections).sum::<usize>(),
+    });
+
+    if work.exists() {
+        fs::remove_dir_all(&work).map_err(|source| RunError { path: work.clone(), source })?;
+    }
+    io(&work, fs::create_dir_all(&work))?;
+    io(&work.join("scene.ron"), fs::write(work.join("scene.ron"), scene::to_ron(s)))?;
+    io(&work.join("iterations.csv"), fs::write(work.join("iterations.csv"), iterations_csv(&output, dt)))?;
+    let text = serde_json::to_string_pretty(&json).expect("invariant: the summary serializes") + "\n";
+    io(&work.join("summary.json"), fs::write(work.join("summary.json"), text))?;
+    for (name, result) in [
+        ("study.svg", plot::svg(&output, dt, &work.join("study.svg"))),
+        ("study.png", plot::png(&output, dt, &work.join("study.png"))),
+    ] {
+        result.map_err(|e| RunError { path: work.join(name), source: std::io::Error::other(e) })?;
+    }
+    if dir.exists() {
+        fs::remove_dir_all(&dir).map_err(|source| RunError { path: dir.clone(), source })?;
+    }
+    fs::rename(&work, &dir).map_err(|source| RunError { path: dir.clone(), source })?;
+    Ok(summary)
+}
