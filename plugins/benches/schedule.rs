@@ -5,6 +5,8 @@
 //!
 //!     cargo bench -p fleet-plugins --bench schedule
 
+#![allow(missing_docs)] // criterion_group! generates undocumented functions
+
 use criterion::{Criterion, criterion_group, criterion_main};
 use fleet_framework::rng::stream;
 use fleet_plugins::corrective::confidence::{ConfidenceConfig, ConfidenceModel, Observations};

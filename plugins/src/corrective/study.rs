@@ -49,7 +49,7 @@ impl StudyConfig {
         if self.trials == 0 {
             return Err(CorrectiveError::invalid("trials", "must be at least 1"));
         }
-        if self.executions < 2 || self.executions % 2 != 0 {
+        if self.executions < 2 || !self.executions.is_multiple_of(2) {
             return Err(CorrectiveError::invalid("executions", "must be a positive even number (pairs)"));
         }
         for (field, p) in [("correction_rate", self.correction_rate), ("error_rate", self.error_rate)] {
