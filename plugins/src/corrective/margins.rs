@@ -62,7 +62,8 @@ fn low_robot(plans: &[RobotPlan<'_>], t: f64) -> Option<usize> {
 ///
 /// A region starts where a robot turns low confidence and no robot was before, or where the low
 /// robot changes; it ends where it turns high or hands over to the other robot. (Written with
-/// `min(conf)` alone, a hand-over without a gap would pass unchecked.)
+/// `min(conf)` alone, a hand-over without a gap would pass unchecked.) Region bounds are taken
+/// one step wider than their grid steps, since a robot's own time falls between grid steps.
 pub fn sufficient_margins(plans: &[RobotPlan<'_>], total: f64, dt: f64) -> bool {
     let mut previous: Option<(usize, f64)> = None;
     let mut before: Option<usize> = None;
@@ -74,9 +75,11 @@ pub fn sufficient_margins(plans: &[RobotPlan<'_>], total: f64, dt: f64) -> bool 
             if let Some(ended) = before {
                 previous = Some((ended, t - dt));
             }
+            // On the grid, a region may reach up to a step past its last low step and begin up to
+            // a step before its first: the check uses those bounds.
             if let Some(current) = now
                 && let Some((ip, tp)) = previous
-                && !check_margin(plans, ip, tp, current, t, dt)
+                && !check_margin(plans, ip, tp + dt, current, t - dt, dt)
             {
                 return false;
             }
@@ -202,7 +205,8 @@ mod tests {
         // τ = 13: two worst-case steps take robot 0 past 14 while robot 1 reaches 15 < 18.
         let wide = plans(&task, 13.0);
         assert!(check_margin(&wide, 0, 14.0, 1, 18.0, 1.0));
-        assert!(sufficient_margins(&wide, 53.0, 1.0));
+        // The full check also allows for the step between grid points: τ = 14 passes it.
+        assert!(sufficient_margins(&plans(&task, 14.0), 54.0, 1.0));
         // The same robot twice, or a region over before both run, needs no margin.
         assert!(check_margin(&close, 1, 14.0, 1, 15.0, 1.0));
         assert!(check_margin(&plans(&task, 20.0), 0, 14.0, 1, 25.0, 1.0));
