@@ -1,5 +1,6 @@
 //! `fleet schedule` and the corrective shared-autonomy study: the study's shape (Fig. 5 of the
-//! paper) on a reduced study, and the command's outputs, determinism and rejection of bad scenes.
+//! paper) on a reduced study, the no-overlap guarantee of the margin check, and the command's
+//! outputs, determinism and rejection of bad scenes.
 //!
 //! The study here is smaller than the scene's (one trial of 60 executions, 300 samples per
 //! schedule, the task sampled at 4 Hz) so it runs in seconds in debug builds.
@@ -8,7 +9,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use fleet::schedule::{ITERATIONS_HEADER, ResolvedSandingScene, SandingScene, study};
-use fleet_plugins::corrective::schedule::ScheduleSource;
+use fleet_framework::rng::stream;
+use fleet_plugins::corrective::demonstrations::{Workpiece, demonstrations};
+use fleet_plugins::corrective::execution::{OperatorModel, execute_pair};
+use fleet_plugins::corrective::schedule::{Execution, Schedule, ScheduleSource};
+use fleet_plugins::corrective::warping::TaskModel;
 
 const SMALL: &str = "SandingScene(
     seed: 3,
@@ -57,10 +62,89 @@ fn the_study_shortens_the_task_and_learns_the_ground_truth() {
     }
 }
 
-/// Known to fail: executions of schedules that passed SUFFICIENT_MARGINS still overlap for a
-/// step or two now and then (1 of 30 pairs here; 62 steps in the full study's 750 pairs).
+/// A pair of the reduced study (trial 0, pair 7) whose schedule passed a margin check that read
+/// the low-confidence regions off the grid t_n, and whose execution overlapped: the schedule, the
+/// confidence it was made for, the two workpieces and the position of the operator's random
+/// stream, replayed. Robot 0's last reference sample is low confidence and lasts less than Δt_s
+/// between two grid steps, while robot 1 is in its first low-confidence region.
 #[test]
-#[ignore = "the margin check does not yet rule out every overlap of the simulated executions"]
+fn a_pair_that_overlapped_replays_and_its_schedule_is_rejected() {
+    let fixture: serde_json::Value =
+        serde_json::from_str(include_str!("fixtures/overlapping-pair.json")).expect("fixture");
+    let scene: SandingScene =
+        fleet_framework::scene::parse(Path::new("small.ron"), SMALL).expect("the test scene parses");
+    let demos = demonstrations(&scene.task, &mut stream(scene.seed, "demonstrations"));
+    let m = &scene.model;
+    let model = TaskModel::learn(&demos, &m.weights, m.smoothing, m.correction_scale);
+    let floats = |v: &serde_json::Value| -> Vec<f64> {
+        v.as_array().expect("array").iter().map(|x| x.as_f64().expect("number")).collect()
+    };
+    let conf: Vec<bool> =
+        fixture["conf"].as_array().expect("conf").iter().map(|c| c.as_bool().expect("bool")).collect();
+    assert_eq!(conf.len(), model.len());
+    let schedule = Schedule {
+        offsets: floats(&fixture["offsets"]),
+        executions: fixture["gradients"]
+            .as_array()
+            .expect("gradients")
+            .iter()
+            .map(|g| Execution::new(floats(g)))
+            .collect(),
+    };
+    let workpieces: Vec<Workpiece> = fixture["painted"]
+        .as_array()
+        .expect("painted")
+        .iter()
+        .map(|p| Workpiece {
+            painted: serde_json::from_value(p.clone()).expect("sections"),
+            variable_passes: scene.task.variable_passes,
+            pass_length: scene.task.pass_length,
+        })
+        .collect();
+    let mut rng = stream(scene.seed, "corrective-operator-0");
+    rng.set_word_pos(fixture["operator_word_pos"].as_str().expect("word pos").parse().expect("u128"));
+    let operator = OperatorModel { error_rate: scene.study.error_rate };
+    let outcome = execute_pair(&schedule, &model, &conf, &workpieces, operator, &mut rng);
+
+    let regions = schedule.low_confidence_regions(&model, &conf);
+    println!("regions as the margin check computes them (robot, start, end):");
+    for r in &regions {
+        println!("  {} [{:.3}, {:.3})", r.robot, r.start, r.end);
+    }
+    let overlapping: Vec<(usize, f64, f64)> = outcome.low_steps[0]
+        .iter()
+        .filter_map(|&(n, t0)| {
+            outcome.low_steps[1].iter().find(|&&(m, _)| m == n).map(|&(_, t1)| (n, t0, t1))
+        })
+        .collect();
+    println!("overlapping steps as executed (step, t_0, t_1): {overlapping:?}");
+    assert_eq!(outcome.overlaps, overlapping.len());
+    assert!(!overlapping.is_empty(), "the replay overlaps");
+    // Every step a robot was low lies in one of its regions: the check and the execution agree on
+    // where the robots need the operator.
+    for (robot, steps) in outcome.low_steps.iter().enumerate() {
+        for &(n, t) in steps {
+            assert!(
+                regions.iter().any(|r| r.robot == robot && r.start <= t && t < r.end),
+                "robot {robot} low at step {n} (t = {t}) outside its regions"
+            );
+        }
+    }
+    // Why a grid-sampled check accepted it: robot 0's region at the overlap contains no grid step,
+    // so on the grid the two robots are never low together.
+    for &(n, t0, _) in &overlapping {
+        let region = regions.iter().find(|r| r.robot == 0 && r.start <= t0 && t0 < r.end).expect("region");
+        assert_eq!(region.start.ceil(), region.end.ceil(), "step {n}: {region:?} holds a grid step");
+    }
+    assert!(schedule.low_confidence_timeline(&model, &conf, 1).is_ok(), "the grid sees no overlap");
+    // In continuous time the regions intersect, and the margin check rejects the schedule.
+    assert!(regions.windows(2).any(|w| w[0].robot != w[1].robot && w[1].start < w[0].end));
+    assert!(!schedule.is_feasible(&model, &conf));
+}
+
+/// The guarantee of §II-D/E: no step at which both robots are low confidence in any execution of
+/// a schedule that passed SUFFICIENT_MARGINS, whatever the operator's corrections do.
+#[test]
 fn schedules_that_passed_the_margin_check_never_overlap() {
     let scene: SandingScene =
         fleet_framework::scene::parse(Path::new("small.ron"), SMALL).expect("the test scene parses");

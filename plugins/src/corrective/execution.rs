@@ -27,6 +27,8 @@ pub struct PairOutcome {
     pub observed: Vec<Vec<Option<bool>>>,
     /// Per robot: the executed behaviour on the reference samples, for eq. 21.
     pub executed: Vec<Vec<State>>,
+    /// Per robot: each step (from 0) at which it was low confidence, with its time t_i then.
+    pub low_steps: Vec<Vec<(usize, f64)>>,
 }
 
 /// The operator's behaviour in simulation.
@@ -54,8 +56,14 @@ pub fn execute_pair(
     let mut finished = vec![false; robots];
     let mut observed = vec![vec![None; n]; robots];
     let mut executed: Vec<Vec<State>> = vec![model.mean.clone(); robots];
-    let mut outcome =
-        PairOutcome { overlaps: 0, corrections: 0, steps: 0, observed: Vec::new(), executed: Vec::new() };
+    let mut outcome = PairOutcome {
+        overlaps: 0,
+        corrections: 0,
+        steps: 0,
+        observed: Vec::new(),
+        executed: Vec::new(),
+        low_steps: vec![Vec::new(); robots],
+    };
     let mut attended: Option<usize> = None;
     let limit = 20 * (schedule.total_time().ceil() as usize + 10);
     while finished.iter().any(|f| !f) && outcome.steps < limit {
@@ -65,6 +73,9 @@ pub fn execute_pair(
         let lows = low.iter().filter(|&&l| l).count();
         if lows > 1 {
             outcome.overlaps += 1;
+        }
+        for i in (0..robots).filter(|&i| low[i]) {
+            outcome.low_steps[i].push((outcome.steps - 1, t[i]));
         }
         // The operator stays with the robot they are correcting while it is low, else takes the
         // first low one.

@@ -5,7 +5,7 @@
 //! global time t_i. An increment of Δt_s follows the schedule; ψ̇^F Δt_s is the fastest and
 //! ψ̇^S Δt_s the slowest the demonstrations allow (eq. 17).
 
-use super::schedule::RobotPlan;
+use super::schedule::{RobotPlan, regions_of};
 
 /// How much faster (F ≥ 1) and slower (S ≤ 1) than scheduled a robot can move (eq. 17).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -51,42 +51,23 @@ pub fn high_confidence(t_a: f64, t_b: f64, a: Rates, b: Rates, dt: f64) -> (f64,
     }
 }
 
-/// The robot with a low-confidence action at global time `t`, if any (the first of several).
-fn low_robot(plans: &[RobotPlan<'_>], t: f64) -> Option<usize> {
-    plans.iter().position(|p| !p.conf(t))
-}
-
-/// SUFFICIENT_MARGINS (Algorithm 2) for two robots over [0, `total`] in steps of `dt`: for each
-/// pair of adjacent low-confidence regions of different robots, the worst case of corrections
-/// must not start the later region before the earlier one ends.
+/// SUFFICIENT_MARGINS (Algorithm 2) for two robots, in steps of `dt`: no two robots are low
+/// confidence at once, and for each pair of adjacent low-confidence regions of different robots
+/// the worst case of corrections does not start the later region before the earlier one ends.
 ///
-/// A region starts where a robot turns low confidence and no robot was before, or where the low
-/// robot changes; it ends where it turns high or hands over to the other robot. (Written with
-/// `min(conf)` alone, a hand-over without a gap would pass unchecked.) Region bounds are taken
-/// one step wider than their grid steps, since a robot's own time falls between grid steps.
-pub fn sufficient_margins(plans: &[RobotPlan<'_>], total: f64, dt: f64) -> bool {
-    let mut previous: Option<(usize, f64)> = None;
-    let mut before: Option<usize> = None;
-    let steps = (total / dt).ceil() as usize;
-    for n in 0..=steps {
-        let t = n as f64 * dt;
-        let now = low_robot(plans, t);
-        if now != before {
-            if let Some(ended) = before {
-                previous = Some((ended, t - dt));
-            }
-            // On the grid, a region may reach up to a step past its last low step and begin up to
-            // a step before its first: the check uses those bounds.
-            if let Some(current) = now
-                && let Some((ip, tp)) = previous
-                && !check_margin(plans, ip, tp + dt, current, t - dt, dt)
-            {
-                return false;
-            }
-        }
-        before = now;
-    }
-    true
+/// The regions are those of [`regions_of`], in continuous global time: a region starts where
+/// its first low-confidence sample begins and ends where its last one ends. (Read off the grid
+/// t_n alone, a low sample shorter than Δt_s between two grid steps would go unseen, and the
+/// bounds of the others would be off by up to a step.) Two regions are adjacent when no other
+/// region starts between them, so a hand-over without a gap is checked too.
+pub fn sufficient_margins(plans: &[RobotPlan<'_>], dt: f64) -> bool {
+    let regions = regions_of(plans);
+    regions.windows(2).all(|pair| {
+        let (previous, current) = (pair[0], pair[1]);
+        previous.robot == current.robot
+            || (current.start >= previous.end
+                && check_margin(plans, previous.robot, previous.end, current.robot, current.start, dt))
+    })
 }
 
 /// CHECK_MARGIN (Algorithm 2): from the time τ both robots run, play the worst case — the low
@@ -200,25 +181,42 @@ mod tests {
         // at 15 while robot 0 has not yet left its own.
         let close = plans(&task, 10.0);
         assert!((0..=50).all(|n| close.iter().filter(|p| !p.conf(n as f64)).count() <= 1));
-        assert!(!check_margin(&close, 0, 14.0, 1, 15.0, 1.0));
-        assert!(!sufficient_margins(&close, 50.0, 1.0));
-        // τ = 13: two worst-case steps take robot 0 past 14 while robot 1 reaches 15 < 18.
+        assert!(!check_margin(&close, 0, 15.0, 1, 15.0, 1.0));
+        assert!(!sufficient_margins(&close, 1.0));
+        // τ = 13: three worst-case steps take robot 0 to 15, the end of its region, while robot 1
+        // reaches 16 < 18, the start of its own.
         let wide = plans(&task, 13.0);
-        assert!(check_margin(&wide, 0, 14.0, 1, 18.0, 1.0));
-        // The full check also allows for the step between grid points: τ = 14 passes it.
-        assert!(sufficient_margins(&plans(&task, 14.0), 54.0, 1.0));
+        assert!(check_margin(&wide, 0, 15.0, 1, 18.0, 1.0));
+        assert!(sufficient_margins(&wide, 1.0));
+        // τ = 12: robot 1 reaches 17 on the fifth step, when robot 0 is only at 15⅓.
+        assert!(!sufficient_margins(&plans(&task, 12.0), 1.0));
         // The same robot twice, or a region over before both run, needs no margin.
-        assert!(check_margin(&close, 1, 14.0, 1, 15.0, 1.0));
-        assert!(check_margin(&plans(&task, 20.0), 0, 14.0, 1, 25.0, 1.0));
+        assert!(check_margin(&close, 1, 15.0, 1, 15.0, 1.0));
+        assert!(check_margin(&plans(&task, 20.0), 0, 15.0, 1, 25.0, 1.0));
     }
 
     #[test]
-    fn a_hand_over_without_a_gap_is_checked() {
+    fn regions_are_read_in_continuous_time() {
         let task = task();
-        // τ = 10 shifted by one: robot 1's region starts the step after robot 0's ends.
         let touching = plans(&task, 10.0);
-        let lows: Vec<Option<usize>> = (13..17).map(|n| low_robot(&touching, n as f64)).collect();
-        assert_eq!(lows, vec![Some(0), Some(0), Some(1), Some(1)]);
-        assert!(!sufficient_margins(&touching, 50.0, 1.0));
+        let regions = regions_of(&touching);
+        let bounds: Vec<(usize, f64, f64)> = regions.iter().map(|r| (r.robot, r.start, r.end)).collect();
+        assert_eq!(bounds, vec![(0, 5.0, 15.0), (1, 15.0, 25.0)], "a hand-over without a gap");
+        assert!(!sufficient_margins(&touching, 1.0));
+        // A single low sample 0.6 long that begins at 20.2 falls between the grid steps 20 and 21:
+        // sampled on the grid it is never low, but robot 1 is low there.
+        let mut gradients = vec![1.0; 40];
+        gradients[0] = 1.2;
+        let mut conf = vec![true; 40];
+        conf[20] = false;
+        gradients[20] = 0.6;
+        let execution = Execution::new(gradients);
+        let short = RobotPlan { execution: &execution, offset: 0.0, conf: &conf, ..touching[0] };
+        let long = RobotPlan { offset: 8.0, ..touching[0] };
+        assert_eq!(short.low_regions(), vec![(20.2, 20.2 + 0.6)]);
+        assert!((0..=48).all(|n| short.conf(n as f64)), "the grid never sees it");
+        assert!(!short.conf(20.5));
+        assert!(!long.conf(20.5), "robot 1 is low on [13, 23)");
+        assert!(!sufficient_margins(&[short, long], 1.0));
     }
 }

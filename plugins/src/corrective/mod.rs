@@ -40,12 +40,22 @@
 //!   stays feasible as high-confidence samples only grow (§II-C).
 //! - Corrections are observed only where the robot was low confidence (the operator watches
 //!   nothing else), so a high-confidence sample never turns low again.
+//! - The robots' times t_i are continuous (a correction moves a robot by a fraction of Δt_s),
+//!   so the low-confidence regions of eq. 19 and Algorithm 2 are taken in continuous global
+//!   time, from the execution warps ([`schedule::regions_of`]): a region begins where its first
+//!   low-confidence sample begins and ends where its last one ends. Sampled on the grid t_n, a
+//!   low sample with ψ̇_E < 1 can lie between two grid steps, and an execution that passes
+//!   through it while the other robot is low overlaps although eq. 20 and SUFFICIENT_MARGINS
+//!   saw nothing. T_p and T_c of CHECK_MARGIN are those exact bounds, and "max(conf) = 1" of
+//!   eq. 20 is required at every global time, which implies it on the grid.
 //! - In Algorithm 2 a low-confidence region also ends and the next starts where the low robot
-//!   changes without a gap; a region that ends before both robots run needs no margin (the
-//!   second robot's start shifts with the first robot's deviation).
+//!   changes without a gap (adjacent regions are adjacent in the order of their starts); a
+//!   region that ends before both robots run needs no margin (the second robot's start shifts
+//!   with the first robot's deviation).
 //!
 //! More robots and operators: [`schedule::Schedule`] holds any number of executions and
-//! offsets and [`schedule::Schedule::low_confidence_timeline`] counts low robots against M
+//! offsets, [`schedule::Schedule::low_confidence_regions`] gives every robot's regions and
+//! [`schedule::Schedule::low_confidence_timeline`] counts low robots on the grid against M
 //! operators. The sampler and the margin check are built for two robots and one operator; for N
 //! robots and M operators the check generalizes by treating each operator as a resource: the
 //! regions form an interval graph, a schedule is feasible when at most M regions overlap at any

@@ -93,6 +93,30 @@ impl RobotPlan<'_> {
         self.sample(t).is_none_or(|k| self.conf[k])
     }
 
+    /// The robot's low-confidence regions in global time, each `[start, end)`: where its
+    /// execution warp places the runs of consecutive low-confidence reference samples. A sample
+    /// lasts its gradient ψ̇_E, which may be shorter than Δt_s, so a region can lie between two
+    /// grid steps.
+    pub fn low_regions(&self) -> Vec<(f64, f64)> {
+        let b = &self.execution.boundaries;
+        let mut regions = Vec::new();
+        let mut start = None;
+        for (k, &c) in self.conf.iter().enumerate().take(self.execution.gradients.len()) {
+            match (c, start) {
+                (false, None) => start = Some(k),
+                (true, Some(s)) => {
+                    regions.push((self.offset + b[s], self.offset + b[k]));
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+        if let Some(s) = start {
+            regions.push((self.offset + b[s], self.offset + self.execution.length()));
+        }
+        regions
+    }
+
     /// ψ̇^S and ψ̇^F at global time `t` (eq. 17).
     pub fn rates(&self, t: f64) -> Rates {
         match self.sample(t) {
@@ -155,9 +179,15 @@ impl Schedule {
         Ok(timeline)
     }
 
+    /// Every robot's low-confidence regions in global time, as (robot, start, end), ordered by
+    /// start.
+    pub fn low_confidence_regions(&self, model: &TaskModel, conf: &[bool]) -> Vec<LowRegion> {
+        regions_of(&self.plans(model, conf))
+    }
+
     /// Whether the schedule meets eq. 20: gradients within the demonstrated bounds, the mean
-    /// gradient where low confidence, 0 ≤ τ ≤ |ψ_E,1|, never two robots low at once, and
-    /// SUFFICIENT_MARGINS.
+    /// gradient where low confidence, 0 ≤ τ ≤ |ψ_E,1|, never two robots low at once (at any
+    /// global time, not only on the grid), and SUFFICIENT_MARGINS.
     pub fn is_feasible(&self, model: &TaskModel, conf: &[bool]) -> bool {
         let tolerance = 1e-9;
         let bounded = self.executions.iter().all(|e| {
@@ -171,11 +201,32 @@ impl Schedule {
         let first = self.executions.first().map_or(0.0, Execution::length);
         let offsets =
             self.offsets.first() == Some(&0.0) && self.offsets.iter().all(|&t| (0.0..=first).contains(&t));
-        bounded
-            && offsets
-            && self.low_confidence_timeline(model, conf, 1).is_ok()
-            && sufficient_margins(&self.plans(model, conf), self.total_time(), 1.0)
+        bounded && offsets && sufficient_margins(&self.plans(model, conf), 1.0)
     }
+}
+
+/// A low-confidence region of one robot in global time, `[start, end)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LowRegion {
+    /// The robot.
+    pub robot: usize,
+    /// Where its first low-confidence sample begins.
+    pub start: f64,
+    /// Where its last low-confidence sample ends.
+    pub end: f64,
+}
+
+/// The low-confidence regions of all `plans`, ordered by start (then by robot).
+pub fn regions_of(plans: &[RobotPlan<'_>]) -> Vec<LowRegion> {
+    let mut regions: Vec<LowRegion> = plans
+        .iter()
+        .enumerate()
+        .flat_map(|(robot, p)| {
+            p.low_regions().into_iter().map(move |(start, end)| LowRegion { robot, start, end })
+        })
+        .collect();
+    regions.sort_by(|a, b| a.start.total_cmp(&b.start).then(a.robot.cmp(&b.robot)));
+    regions
 }
 
 /// The fastest execution: the mean gradient where low confidence, the smallest where high.
@@ -306,10 +357,7 @@ pub fn optimize(
         if candidate.total_time() >= best_time {
             continue;
         }
-        let plans = candidate.plans(model, conf);
-        if candidate.low_confidence_timeline(model, conf, 1).is_err()
-            || !sufficient_margins(&plans, candidate.total_time(), 1.0)
-        {
+        if !sufficient_margins(&candidate.plans(model, conf), 1.0) {
             continue;
         }
         feasible_samples += 1;
