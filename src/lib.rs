@@ -6,6 +6,7 @@ pub mod eval;
 pub mod plot;
 pub mod run;
 pub mod scene;
+pub mod schedule;
 pub mod sweep;
 
 pub use app::{AppOptions, BuildError, build_app, build_app_with};
