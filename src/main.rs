@@ -183,6 +183,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 s.schedules
             );
         }
+        Command::Check { scene, set } if is_sanding_scene(&scene) => {
+            let resolved = fleet::schedule::load(&scene, &set)?;
+            println!("ok: {} — a corrective shared-autonomy study ({})", scene.display(), resolved.name());
+        }
         Command::Check { scene, set } => {
             let resolved = fleet::scene::load(&scene, &set)?;
             let f = &resolved.scene.fleet;
@@ -244,4 +248,14 @@ fn sweep_command(
         println!("{}", file.display());
     }
     Ok(())
+}
+
+/// Whether the file at `path` holds a corrective shared-autonomy scene (`SandingScene(…)`) rather
+/// than a fleet `Scene(…)`: its first item after comments and blank lines says so.
+fn is_sanding_scene(path: &std::path::Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(path) else { return false };
+    text.lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with("//") && !l.starts_with("#!"))
+        .is_some_and(|l| l.starts_with("SandingScene"))
 }

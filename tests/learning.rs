@@ -247,3 +247,44 @@ fn the_fleet_learns_from_its_humans() {
     let (first, last) = (successes[199], successes[799] - successes[599]);
     assert!(last > 3 * first.max(1), "successes in the first 200 steps {first}, in the last 200 {last}");
 }
+
+#[test]
+fn the_cnn_classifier_learns_to_push_blocks_from_overhead_images() {
+    // Measured: 0% success untrained, 80% after 200 steps (50 episodes of 30 pushes, seed 1).
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/block_push.ron");
+    let load = |steps: usize| {
+        let overrides = [
+            format!("agent.pretraining.policy_steps={steps}"),
+            "agent.pretraining.critic_steps=0".into(),
+            "agent.pretraining.demonstrations=2000".into(),
+            "agent.pretraining.constraint_data=100".into(),
+            "agent.hidden=[128]".into(),
+            "agent.batch_size=64".into(),
+            "agent.learning_rate=0.001".into(),
+            "environment.horizon=30".into(),
+        ];
+        fleet::scene::load(&path, &overrides).expect("valid")
+    };
+    let trained = load(200);
+    let agent = match fleet::app::scene_agent(
+        &trained,
+        &fleet_plugins::block_push::BlockPush::new(
+            match &trained.scene.environment {
+                fleet::scene::EnvironmentConfig::BlockPush(c) => c.clone(),
+                _ => panic!("a block-pushing scene"),
+            },
+            1,
+            &mut rng::stream(1, "test"),
+        ),
+        None,
+        true,
+    ) {
+        SceneAgent::Learned(agent) => agent,
+        SceneAgent::Expert(_) => unreachable!("the scene names a learned agent"),
+    };
+    assert!(agent.is_convolutional(), "image observations are read by the CNN");
+    let after = evaluate(&trained, EvalPolicy::Agent, 50, Some(SceneAgent::Learned(agent)));
+    let before = evaluate(&load(0), EvalPolicy::Agent, 50, None);
+    assert!(before.success_rate() <= 0.2, "untrained: {before:?}");
+    assert!(after.success_rate() >= 0.5, "after pretraining: {after:?}");
+}

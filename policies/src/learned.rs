@@ -367,6 +367,11 @@ impl LearnedAgent {
         self.demonstrations.len()
     }
 
+    /// Whether the policy reads observations with a CNN (a classifier on image observations).
+    pub fn is_convolutional(&self) -> bool {
+        matches!(&self.policy, Policy::Classifier(net) if net.is_convolutional())
+    }
+
     /// Gradient steps the policy has taken.
     pub fn policy_updates(&self) -> u64 {
         self.policy_updates
