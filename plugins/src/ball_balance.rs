@@ -613,6 +613,20 @@ mod tests {
     }
 
     #[test]
+    fn resets_level_the_plate_and_draw_ball_and_goal_from_their_regions() {
+        let (mut e, mut r) = env(1);
+        run(&mut e, &mut r, 30, |_, _, a| a.copy_from_slice(&[1.0, -1.0]));
+        for _ in 0..100 {
+            e.reset(0, &mut r);
+            let (b, height) = e.ball(0);
+            assert!(b[0].abs() <= 0.15 + 1e-4 && b[1].abs() <= 0.15 + 1e-4 && height.abs() < 1e-4, "{b:?}");
+            assert_eq!(e.tilt(0), [0.0, 0.0]);
+            let g = e.goal(0);
+            assert!(g[0].abs() <= 0.15 && g[1].abs() <= 0.15 && !e.constraint(0));
+        }
+    }
+
+    #[test]
     fn bad_layouts_are_rejected_naming_the_field() {
         let bad = |c: BallBalanceConfig| c.check().expect_err("invalid").field;
         assert_eq!(bad(BallBalanceConfig { goal_region: 0.29, ..Default::default() }), "goal_region");
