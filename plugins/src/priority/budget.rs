@@ -42,11 +42,11 @@ impl BudgetRandomConfig {
 }
 
 /// Each step, the number of busy humans is drawn from N(budget / T, (std · M)²), rounded and
-/// clamped to [0, M]; the ranking is that long: (optionally) violators first, then robots in a
-/// random order, those that have a human among them like any other. Robots within their minimum
-/// teleop or reset time keep their human by the allocator's rules whatever the ranking; putting
-/// every robot that has a human first would keep teleoperated robots ranked forever (no switch)
-/// and leave violators idle.
+/// clamped to [0, M]. Robots that have a human count towards it; the rest goes to robots without
+/// one, (optionally) violators first, then in a random order. Robots with a human are not ranked:
+/// those within their minimum teleop or reset time keep their human by the allocator's rules, the
+/// others are released, so human time follows the draw (ranking them would keep teleoperated
+/// robots forever, by the no-switch rule, and leave violators idle).
 #[derive(Clone, Debug)]
 pub struct BudgetRandomPriority {
     config: BudgetRandomConfig,
@@ -83,14 +83,15 @@ impl PriorityFunction for BudgetRandomPriority {
         let busy = self.draw_busy(context.humans, rng);
         let n = context.metrics.len();
         self.order.clear();
-        self.order.extend(0..n);
+        self.order.extend((0..n).filter(|&i| context.human_of[i].is_none()));
         self.order.shuffle(rng);
         if self.config.violators_first {
             // Stable: violators keep their random order among themselves.
             self.order.sort_by_key(|&i| !context.metrics[i].constraint);
         }
+        let helped = context.human_of.iter().filter(|h| h.is_some()).count();
         ranking.clear();
-        ranking.extend(self.order.iter().take(busy));
+        ranking.extend(self.order.iter().take(busy.saturating_sub(helped)));
     }
 }
 
@@ -112,7 +113,7 @@ mod tests {
     }
 
     #[test]
-    fn violators_first_then_random_robots_with_or_without_a_human() {
+    fn robots_with_a_human_count_towards_the_draw_and_violators_come_first() {
         let mut config = BudgetRandomConfig::new(50.0).expect("valid");
         config.std = NonNegative::try_from(0.0).expect("zero");
         config.violators_first = true;
@@ -124,22 +125,10 @@ mod tests {
         let context = PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, humans: 6 };
         let mut ranking = Vec::new();
         p.rank(&context, &mut rng::stream(2, "t"), &mut ranking);
-        assert_eq!(ranking.len(), 5);
+        assert_eq!(ranking.len(), 4, "5 busy humans, one already helping robot 4");
+        assert!(!ranking.contains(&4), "robots with a human are not ranked");
         let mut violators = ranking[..2].to_vec();
         violators.sort();
         assert_eq!(violators, vec![7, 9]);
-        // A robot with a human is ranked only when the draw picks it: over many draws, about
-        // as often as any other robot.
-        let mut picked = [0u32; 12];
-        let mut r = rng::stream(3, "t");
-        for _ in 0..2000 {
-            p.rank(&context, &mut r, &mut ranking);
-            for &i in &ranking[2..] {
-                picked[i] += 1;
-            }
-        }
-        let others: Vec<u32> = (0..12).filter(|i| *i != 7 && *i != 9).map(|i| picked[i]).collect();
-        let mean = others.iter().sum::<u32>() as f64 / others.len() as f64;
-        assert!((f64::from(picked[4]) - mean).abs() < 0.15 * mean, "{picked:?}");
     }
 }
