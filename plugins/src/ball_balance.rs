@@ -15,7 +15,7 @@
 
 use bevy_app::{App, Plugin};
 use fleet_framework::prelude::*;
-use fleet_framework::{Env, FleetSeed, Sup, rng};
+
 use rand::Rng;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -501,22 +501,18 @@ pub struct BallBalancePlugin {
 
 impl Plugin for BallBalancePlugin {
     fn build(&self, app: &mut App) {
-        let seed = app.world().resource::<FleetSeed>().0;
-        let robots = app.world().resource::<FleetConfig>().robots;
-        let mut env_rng = rng::stream(seed, "environment");
-        let env = BallBalance::new(self.config.clone(), robots, &mut env_rng);
-        app.insert_resource(Env { env, rng: env_rng })
-            .insert_resource(Sup::<BallBalance> {
-                supervisor: Box::new(BallBalanceSupervisor::new(&self.config)),
-                rng: rng::stream(seed, "supervisor"),
-            })
-            .add_plugins(EnvironmentPlugin::<BallBalance>::default());
+        crate::physics::add_to_fleet(
+            app,
+            |robots, rng| BallBalance::new(self.config.clone(), robots, rng),
+            BallBalanceSupervisor::new(&self.config),
+        );
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use fleet_framework::rng;
 
     fn env(robots: usize) -> (BallBalance, FleetRng) {
         let mut r = rng::stream(11, "test");

@@ -11,7 +11,7 @@
 
 use bevy_app::{App, Plugin};
 use fleet_framework::prelude::*;
-use fleet_framework::{Env, FleetSeed, Sup, rng};
+use fleet_framework::rng;
 use rand::Rng;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -560,16 +560,11 @@ pub struct CartpolePlugin {
 
 impl Plugin for CartpolePlugin {
     fn build(&self, app: &mut App) {
-        let seed = app.world().resource::<FleetSeed>().0;
-        let robots = app.world().resource::<FleetConfig>().robots;
-        let mut env_rng = rng::stream(seed, "environment");
-        let env = Cartpole::new(self.config.clone(), robots, &mut env_rng);
-        app.insert_resource(Env { env, rng: env_rng })
-            .insert_resource(Sup::<Cartpole> {
-                supervisor: Box::new(CartpoleSupervisor::new(&self.config)),
-                rng: rng::stream(seed, "supervisor"),
-            })
-            .add_plugins(EnvironmentPlugin::<Cartpole>::default());
+        crate::physics::add_to_fleet(
+            app,
+            |robots, rng| Cartpole::new(self.config.clone(), robots, rng),
+            CartpoleSupervisor::new(&self.config),
+        );
     }
 }
 

@@ -7,6 +7,9 @@
 //! [`FleetWorld::hold`] and [`FleetWorld::release`], which restore their bodies' poses and
 //! velocities exactly.
 
+use bevy_app::App;
+use fleet_framework::prelude::*;
+use fleet_framework::{Env, FleetSeed, Sup, rng};
 use rapier3d::prelude::*;
 
 /// A body's kinematic state, as saved by [`FleetWorld::hold`].
@@ -89,6 +92,23 @@ impl FleetWorld {
         self.held = held;
         self.held.clear();
     }
+}
+
+/// Inserts the environment `build` makes for the fleet's N robots (from the seed's
+/// "environment" stream) and its `supervisor` (with the "supervisor" stream), and runs it in the
+/// fleet loop: what every physical environment's plugin does.
+pub fn add_to_fleet<E: Environment>(
+    app: &mut App,
+    build: impl FnOnce(usize, &mut FleetRng) -> E,
+    supervisor: impl Supervisor<E>,
+) {
+    let seed = app.world().resource::<FleetSeed>().0;
+    let robots = app.world().resource::<FleetConfig>().robots;
+    let mut env_rng = rng::stream(seed, "environment");
+    let env = build(robots, &mut env_rng);
+    app.insert_resource(Env { env, rng: env_rng })
+        .insert_resource(Sup::<E> { supervisor: Box::new(supervisor), rng: rng::stream(seed, "supervisor") })
+        .add_plugins(EnvironmentPlugin::<E>::default());
 }
 
 /// A field of a physical environment's config that is out of its range.

@@ -21,7 +21,7 @@ mod supervisor;
 
 use bevy_app::{App, Plugin};
 use fleet_framework::prelude::*;
-use fleet_framework::{Env, FleetSeed, ImageShape, Probability, Sup, rng};
+use fleet_framework::{ImageShape, Probability};
 use rand::Rng;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -635,16 +635,11 @@ pub struct BlockPushPlugin {
 
 impl Plugin for BlockPushPlugin {
     fn build(&self, app: &mut App) {
-        let seed = app.world().resource::<FleetSeed>().0;
-        let robots = app.world().resource::<FleetConfig>().robots;
-        let mut env_rng = rng::stream(seed, "environment");
-        let env = BlockPush::new(self.config.clone(), robots, &mut env_rng);
-        app.insert_resource(Env { env, rng: env_rng })
-            .insert_resource(Sup::<BlockPush> {
-                supervisor: Box::new(BlockPushSupervisor::new(self.config.supervisor.clone())),
-                rng: rng::stream(seed, "supervisor"),
-            })
-            .add_plugins(EnvironmentPlugin::<BlockPush>::default());
+        crate::physics::add_to_fleet(
+            app,
+            |robots, rng| BlockPush::new(self.config.clone(), robots, rng),
+            BlockPushSupervisor::new(self.config.supervisor.clone()),
+        );
     }
 }
 

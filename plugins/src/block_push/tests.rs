@@ -1,4 +1,5 @@
 use super::*;
+use fleet_framework::rng;
 
 fn env(robots: usize, config: BlockPushConfig) -> (BlockPush, FleetRng) {
     config.check().expect("valid config");
