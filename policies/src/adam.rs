@@ -30,6 +30,22 @@ impl Adam {
 
     /// One step with the gradients in `grads`.
     pub fn step(&mut self, grads: &GradStore) -> Result<(), PolicyError> {
+        let grads: Vec<Option<Tensor>> =
+            self.vars.iter().map(|v| grads.get(v.as_tensor()).cloned()).collect();
+        self.update(&grads)
+    }
+
+    /// One step with one gradient per variable, in the order the optimizer was given them.
+    pub fn step_with(&mut self, grads: &[Tensor]) -> Result<(), PolicyError> {
+        if grads.len() != self.vars.len() {
+            let message = format!("{} gradients for {} parameters", grads.len(), self.vars.len());
+            return Err(candle_core::Error::Msg(message).into());
+        }
+        let grads: Vec<Option<Tensor>> = grads.iter().cloned().map(Some).collect();
+        self.update(&grads)
+    }
+
+    fn update(&mut self, grads: &[Option<Tensor>]) -> Result<(), PolicyError> {
         const B1: f32 = 0.9;
         const B2: f32 = 0.999;
         const EPS: f32 = 1e-8;
@@ -37,8 +53,8 @@ impl Adam {
         let scale_m = 1.0 / (1.0 - B1.powi(self.steps));
         let scale_v = 1.0 / (1.0 - B2.powi(self.steps));
         let lr = self.learning_rate as f32;
-        for ((var, m), v) in self.vars.iter().zip(&mut self.first).zip(&mut self.second) {
-            let Some(g) = grads.get(var.as_tensor()) else { continue };
+        for (((var, m), v), g) in self.vars.iter().zip(&mut self.first).zip(&mut self.second).zip(grads) {
+            let Some(g) = g else { continue };
             let g = g.flatten_all()?.to_vec1::<f32>()?;
             let mut theta = var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
             for k in 0..theta.len() {

@@ -240,6 +240,22 @@ pub struct LearnedAgent {
     scratch_act: Vec<f32>,
 }
 
+/// The number of values a mean-reduced loss averages over, as the factor's denominator.
+fn loss_elements(t: &Tensor) -> f64 {
+    t.elem_count() as f64
+}
+
+/// `[B, 1]` action indices as `[1, B, n]` one-hot rows, to pick (and route gradients to) the
+/// taken action's Q-value out of a discrete critic's `[2, B, n]` outputs.
+fn one_hot_actions(actions: &Tensor, n: usize) -> Result<Tensor, PolicyError> {
+    let indices = actions.flatten_all()?.to_vec1::<f32>()?;
+    let mut data = vec![0.0f32; indices.len() * n];
+    for (row, &a) in indices.iter().enumerate() {
+        data[row * n + (a.round().max(0.0) as usize).min(n - 1)] = 1.0;
+    }
+    tensor(data, (1, indices.len(), n))
+}
+
 fn tensor(data: Vec<f32>, shape: impl Into<candle_core::Shape>) -> Result<Tensor, PolicyError> {
     Ok(Tensor::from_vec(data, shape, &Device::Cpu)?)
 }
@@ -441,8 +457,16 @@ impl LearnedAgent {
                 self.normalizer.apply(&obs, &mut normalized);
                 let x = tensor(normalized, (k, batch, o))?;
                 let y = tensor(self.normalize_actions(&act), (k, batch, self.spaces.action.dims()))?;
-                let pred = net.forward(&x)?;
-                candle_nn::loss::mse(&pred, &y)?
+                // Mean squared error; its gradient 2·(ŷ − y)/n goes through the written-out
+                // backward pass.
+                let trace = net.forward_trace(&x)?;
+                let diff = (trace.output() - &y)?;
+                let loss = diff.sqr()?.mean_all()?;
+                let d_output = (diff * (2.0 / loss_elements(trace.output())))?;
+                let grads = net.backward(&trace, &d_output)?;
+                self.optimizer.step_with(&grads)?;
+                self.finish_policy_step(loss, obs, act)?;
+                return Ok(());
             }
             Policy::Classifier(net) => {
                 self.demonstrations.sample(batch, &mut self.rng, &mut obs, &mut act);
@@ -454,6 +478,10 @@ impl LearnedAgent {
             }
         };
         self.optimizer.backward_step(&loss)?;
+        self.finish_policy_step(loss, obs, act)
+    }
+
+    fn finish_policy_step(&mut self, loss: Tensor, obs: Vec<f32>, act: Vec<f32>) -> Result<(), PolicyError> {
         self.last_loss = Some(loss.to_scalar::<f32>()?);
         self.policy_updates += 1;
         self.scratch_obs = obs;
@@ -516,9 +544,28 @@ impl LearnedAgent {
             CriticKind::Goal => next_q.min(0)?,
         };
         let target = (labels + (masks * critic.gamma)?.mul(&next_q)?)?.detach();
-        let q = self.q_values(&critic.net, &s, &a)?;
-        let loss = q.broadcast_sub(&target.unsqueeze(0)?)?.sqr()?.mean_all()?;
-        critic.optimizer.backward_step(&(loss * 2.0)?)?;
+        // Loss: the sum over both twins of their mean squared error, i.e. 2 · the mean over
+        // [2, B, 1]; its gradient 4·(Q − target)/(2B) enters the written-out backward pass at
+        // the taken action's output.
+        let (trace, taken) = match &self.spaces.action {
+            ActionSpace::Continuous { .. } => (critic.net.forward_trace(&Tensor::cat(&[&s, &a], 1)?)?, None),
+            ActionSpace::Discrete { n } => {
+                let one_hot = one_hot_actions(&a, *n)?;
+                (critic.net.forward_trace(&s)?, Some(one_hot))
+            }
+        };
+        let q = match &taken {
+            None => trace.output().clone(),
+            Some(one_hot) => trace.output().broadcast_mul(one_hot)?.sum_keepdim(2)?,
+        };
+        let diff = q.broadcast_sub(&target.unsqueeze(0)?)?;
+        let d_q = (&diff * (4.0 / loss_elements(&diff)))?;
+        let d_output = match &taken {
+            None => d_q,
+            Some(one_hot) => one_hot.broadcast_mul(&d_q)?,
+        };
+        let grads = critic.net.backward(&trace, &d_output)?;
+        critic.optimizer.step_with(&grads)?;
         critic.target.soft_update(&critic.net, critic.tau)?;
         critic.updates += 1;
         critic.sample = sample;

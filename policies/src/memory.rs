@@ -5,7 +5,9 @@ use rand::Rng;
 
 use fleet_framework::rng::FleetRng;
 
-/// A ring buffer of (s, a, label, s′, mask) transitions.
+/// A ring buffer of (s, a, label, s′, mask) transitions. The label and the done flag are kept as
+/// one byte per transition (bits [`LABEL`] and [`DONE`]), not two `f32`s: at 100 robots over
+/// 10,000 steps the memory holds about a million transitions.
 #[derive(Clone, Debug)]
 pub struct Transitions {
     observation_dims: usize,
@@ -15,11 +17,13 @@ pub struct Transitions {
     next: usize,
     observations: Vec<f32>,
     actions: Vec<f32>,
-    labels: Vec<f32>,
+    flags: Vec<u8>,
     next_observations: Vec<f32>,
-    masks: Vec<f32>,
     positives: usize,
 }
+
+const LABEL: u8 = 1;
+const DONE: u8 = 2;
 
 /// A sampled batch, row-major, ready to become tensors.
 #[derive(Clone, Debug, Default)]
@@ -49,9 +53,8 @@ impl Transitions {
             next: 0,
             observations: Vec::new(),
             actions: Vec::new(),
-            labels: Vec::new(),
+            flags: Vec::new(),
             next_observations: Vec::new(),
-            masks: Vec::new(),
             positives: 0,
         }
     }
@@ -74,27 +77,24 @@ impl Transitions {
     /// Adds one transition.
     pub fn push(&mut self, observation: &[f32], action: &[f32], label: bool, next: &[f32], done: bool) {
         let (o, a) = (self.observation_dims, self.action_dims);
-        let label = if label { 1.0 } else { 0.0 };
-        let mask = if done { 0.0 } else { 1.0 };
+        let flags = if label { LABEL } else { 0 } | if done { DONE } else { 0 };
         if self.len < self.capacity {
             self.observations.extend_from_slice(observation);
             self.actions.extend_from_slice(action);
-            self.labels.push(label);
+            self.flags.push(flags);
             self.next_observations.extend_from_slice(next);
-            self.masks.push(mask);
             self.len += 1;
         } else {
             let k = self.next;
-            if self.labels[k] > 0.5 {
+            if self.flags[k] & LABEL != 0 {
                 self.positives -= 1;
             }
             self.observations[k * o..(k + 1) * o].copy_from_slice(observation);
             self.actions[k * a..(k + 1) * a].copy_from_slice(action);
-            self.labels[k] = label;
+            self.flags[k] = flags;
             self.next_observations[k * o..(k + 1) * o].copy_from_slice(next);
-            self.masks[k] = mask;
         }
-        if label > 0.5 {
+        if label {
             self.positives += 1;
         }
         self.next = (self.next + 1) % self.capacity;
@@ -126,21 +126,22 @@ impl Transitions {
         // Rejection sampling: fine while positives are not vanishingly rare; otherwise scan.
         for _ in 0..64 {
             let i = rng.random_range(0..self.len);
-            if self.labels[i] > 0.5 {
+            if self.flags[i] & LABEL != 0 {
                 return i;
             }
         }
         let k = rng.random_range(0..self.positives);
-        self.labels.iter().enumerate().filter(|(_, l)| **l > 0.5).nth(k).map_or(0, |(i, _)| i)
+        self.flags.iter().enumerate().filter(|(_, f)| **f & LABEL != 0).nth(k).map_or(0, |(i, _)| i)
     }
 
     fn copy_row(&self, i: usize, out: &mut Sample) {
         let (o, a) = (self.observation_dims, self.action_dims);
         out.observations.extend_from_slice(&self.observations[i * o..(i + 1) * o]);
         out.actions.extend_from_slice(&self.actions[i * a..(i + 1) * a]);
-        out.labels.push(self.labels[i]);
+        let flags = self.flags[i];
+        out.labels.push(if flags & LABEL != 0 { 1.0 } else { 0.0 });
         out.next_observations.extend_from_slice(&self.next_observations[i * o..(i + 1) * o]);
-        out.masks.push(self.masks[i]);
+        out.masks.push(if flags & DONE != 0 { 0.0 } else { 1.0 });
         out.len += 1;
     }
 }
@@ -287,6 +288,27 @@ mod tests {
         assert!(s.observations.iter().all(|o| (2.0..=4.0).contains(o)), "only the newest three remain");
         m.sample(100, Some(1.0), &mut rng::stream(1, "t"), &mut s);
         assert!(s.labels.iter().all(|l| *l == 1.0));
+    }
+
+    #[test]
+    fn every_row_of_a_sample_keeps_its_own_label_and_mask() {
+        // Observation k: labelled when k % 3 == 0, done when k % 2 == 0.
+        let mut m = Transitions::new(1, 1, 12);
+        for k in 0..12 {
+            m.push(&[k as f32], &[-(k as f32)], k % 3 == 0, &[k as f32 + 0.5], k % 2 == 0);
+        }
+        let mut s = Sample::default();
+        m.sample(300, None, &mut rng::stream(2, "t"), &mut s);
+        let mut seen = std::collections::BTreeSet::new();
+        for r in 0..s.len {
+            let k = s.observations[r] as usize;
+            seen.insert(k);
+            assert_eq!(s.actions[r], -(k as f32));
+            assert_eq!(s.next_observations[r], k as f32 + 0.5);
+            assert_eq!(s.labels[r], if k.is_multiple_of(3) { 1.0 } else { 0.0 }, "label of {k}");
+            assert_eq!(s.masks[r], if k.is_multiple_of(2) { 0.0 } else { 1.0 }, "mask of {k}");
+        }
+        assert_eq!(seen.len(), 12, "300 draws reach every stored row");
     }
 
     #[test]
