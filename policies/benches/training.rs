@@ -8,11 +8,10 @@
 #![allow(missing_docs)] // criterion_group! generates undocumented functions
 
 use candle_core::{Device, Tensor};
-use candle_nn::optim::{AdamW, Optimizer, ParamsAdamW};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use fleet_framework::prelude::*;
 use fleet_framework::rng;
-use fleet_policies::{BatchedMlp, Head, LearnedAgent, LearnedAgentConfig, PretrainingConfig};
+use fleet_policies::{Adam, BatchedMlp, Head, LearnedAgent, LearnedAgentConfig, PretrainingConfig};
 use rand::Rng;
 
 #[global_allocator]
@@ -23,6 +22,14 @@ const SIZES: [usize; 4] = [2, 256, 256, 2];
 
 fn random(n: usize, r: &mut FleetRng) -> Vec<f32> {
     (0..n).map(|_| r.random_range(-1.0..1.0)).collect()
+}
+
+/// One mean-squared-error step as the agent takes it.
+fn mse_step(net: &BatchedMlp, opt: &mut Adam, x: &Tensor, y: &Tensor) {
+    let trace = net.forward_trace(x).expect("forward");
+    let diff = (trace.output() - y).expect("diff");
+    let d_output = (&diff * (2.0 / diff.elem_count() as f64)).expect("scale");
+    opt.step_with(&net.backward(&trace, &d_output).expect("backward")).expect("step");
 }
 
 fn bench_ensemble(c: &mut Criterion) {
@@ -44,37 +51,30 @@ fn bench_ensemble(c: &mut Criterion) {
     let batch = 256;
     let x = Tensor::from_vec(random(K * batch * 2, &mut r), (K, batch, 2), &Device::Cpu).expect("x");
     let y = Tensor::from_vec(random(K * batch * 2, &mut r), (K, batch, 2), &Device::Cpu).expect("y");
-    let params = ParamsAdamW { lr: 3e-4, weight_decay: 0.0, ..ParamsAdamW::default() };
-    let mut opt = AdamW::new(batched.vars(), params.clone()).expect("adam");
-    let mut opts: Vec<AdamW> =
-        separate.iter().map(|m| AdamW::new(m.vars(), params.clone()).expect("adam")).collect();
+    let mut opt = Adam::new(batched.vars(), 3e-4);
+    let mut opts: Vec<Adam> = separate.iter().map(|m| Adam::new(m.vars(), 3e-4)).collect();
     let xs: Vec<Tensor> =
         (0..K).map(|k| x.narrow(0, k, 1).expect("narrow").contiguous().expect("c")).collect();
     let ys: Vec<Tensor> =
         (0..K).map(|k| y.narrow(0, k, 1).expect("narrow").contiguous().expect("c")).collect();
     let mut group = c.benchmark_group("ensemble_train_step_batch_256");
     group.throughput(Throughput::Elements((3 * 2 * K * batch * macs) as u64));
-    group.bench_function("batched", |b| {
-        b.iter(|| {
-            let loss = candle_nn::loss::mse(&batched.forward(&x).expect("forward"), &y).expect("loss");
-            opt.backward_step(&loss).expect("step");
-        })
-    });
-    let fused_net = batched.clone();
-    let mut fused = fleet_policies::Adam::new(fused_net.vars(), 3e-4);
-    group.bench_function("batched_fused_adam", |b| {
-        b.iter(|| {
-            let loss = candle_nn::loss::mse(&fused_net.forward(&x).expect("forward"), &y).expect("loss");
-            fused.backward_step(&loss).expect("step");
-        })
-    });
+    // The agent's step: forward with a trace, the written-out backward pass, fused Adam.
+    group.bench_function("batched", |b| b.iter(|| mse_step(&batched, &mut opt, &x, &y)));
     group.bench_function("separate", |b| {
         b.iter(|| {
             for k in 0..K {
-                let loss = candle_nn::loss::mse(&separate[k].forward(&xs[k]).expect("forward"), &ys[k])
-                    .expect("loss");
-                opts[k].backward_step(&loss).expect("step");
+                mse_step(&separate[k], &mut opts[k], &xs[k], &ys[k]);
             }
+        })
+    });
+    // The same step through candle's autograd, for the side-by-side effect of the backward pass.
+    let autograd_net = batched.clone();
+    let mut autograd_opt = Adam::new(autograd_net.vars(), 3e-4);
+    group.bench_function("batched_autograd", |b| {
+        b.iter(|| {
+            let loss = candle_nn::loss::mse(&autograd_net.forward(&x).expect("forward"), &y).expect("loss");
+            autograd_opt.backward_step(&loss).expect("step");
         })
     });
     group.finish();

@@ -14,5 +14,5 @@ pub use classifier::{ClassifierNet, ConvEncoder};
 pub use error::PolicyError;
 pub use learned::{CriticConfig, LearnedAgent, LearnedAgentConfig, PretrainingConfig};
 pub use memory::{Demonstrations, Sample, Transitions};
-pub use mlp::{BatchedMlp, Head};
+pub use mlp::{BatchedMlp, Head, Trace};
 pub use normalize::Normalizer;
