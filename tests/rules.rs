@@ -270,6 +270,43 @@ fn every_allocation_preset_keeps_the_rules() {
     }
 }
 
+/// Budget-matched Random spends its budget: the human actions of a run come within 5% of it,
+/// at a budget close to M·T (where humans freed after a teleoperation must go straight back to
+/// work) and at half of it.
+#[test]
+fn budget_matched_random_spends_its_budget() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_random.ron");
+    let dir = tempfile::tempdir().expect("temp dir");
+    for budget in [1440.0, 800.0] {
+        let overrides: Vec<String> = [
+            "agent=Expert((noise: 0.5))".to_string(),
+            "fleet.robots=20".into(),
+            "fleet.humans=4".into(),
+            "fleet.steps=400".into(),
+            format!("allocation.budget={budget}"),
+        ]
+        .to_vec();
+        let resolved = fleet::scene::load(&path, &overrides).expect("scene");
+        let out = dir.path().join(format!("budget-{budget}"));
+        fleet::run::run(
+            &resolved,
+            &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet },
+        )
+        .expect("run");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+                .expect("json");
+        let spent = summary["human_actions"].as_f64().expect("human actions");
+        assert!((spent - budget).abs() <= 0.05 * budget, "budget {budget}: {spent} human actions");
+        let rules = common::Rules { robots: 20, humans: 4, min_teleop: 5, hard_reset: 5 };
+        common::check(
+            rules,
+            &common::read_trace(&out.join("trace.jsonl")),
+            &common::read_metrics(&out.join("metrics.csv")),
+        );
+    }
+}
+
 #[test]
 fn thrifty_without_a_goal_critic_is_rejected() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_cur.ron");

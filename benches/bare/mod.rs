@@ -65,6 +65,7 @@ pub struct BareFleet {
     reset_elapsed: Vec<u32>,
     reset_due: Vec<bool>,
     human: Vec<Option<usize>>,
+    held: Vec<bool>,
     // Per human.
     interventions: Vec<Option<BareIntervention>>,
     observations: Batch,
@@ -129,6 +130,7 @@ impl BareFleet {
             reset_elapsed: vec![0; n],
             reset_due: vec![false; n],
             human: vec![None; n],
+            held: vec![false; n],
             interventions: vec![None; m],
             observations: Batch::zeros(n, obs_dims),
             next_observations: Batch::zeros(n, obs_dims),
@@ -165,28 +167,32 @@ impl BareFleet {
                 RobotMetrics { constraint: self.constraint[i], ..Default::default() };
         }
         self.agent.estimate(&self.observations, &self.proposed, &mut self.allocation_metrics);
+        self.assignments.clear();
+        self.held.fill(false);
+        for (h, iv) in self.interventions.iter().enumerate() {
+            if let Some(iv) = iv {
+                let a = Assignment {
+                    human: h,
+                    robot: iv.robot,
+                    started_as: iv.started_as,
+                    elapsed: iv.elapsed,
+                    robot_in_constraint: self.constraint[iv.robot],
+                };
+                self.held[iv.robot] = a.is_held(self.config.min_teleop);
+                self.assignments.push(a);
+            }
+        }
         let context = PriorityContext {
             t: self.t,
             metrics: &self.allocation_metrics,
             human_of: &self.human,
+            held: &self.held,
             humans: self.config.humans,
         };
         self.ranking.clear();
         self.priority.rank(&context, &mut self.priority_rng, &mut self.ranking);
 
         // Allocate.
-        self.assignments.clear();
-        for (h, iv) in self.interventions.iter().enumerate() {
-            if let Some(iv) = iv {
-                self.assignments.push(Assignment {
-                    human: h,
-                    robot: iv.robot,
-                    started_as: iv.started_as,
-                    elapsed: iv.elapsed,
-                    robot_in_constraint: self.constraint[iv.robot],
-                });
-            }
-        }
         let c = &self.config;
         self.allocator.plan(
             c.robots,

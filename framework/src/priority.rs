@@ -4,7 +4,8 @@ use bevy_app::{App, Plugin, Update};
 use bevy_ecs::prelude::*;
 use rand::Rng;
 
-use crate::fleet::{AllocationMetrics, FleetClock, Ranking, Robot, RobotMetrics, RobotStatus};
+use crate::allocation::Assignment;
+use crate::fleet::{AllocationMetrics, FleetClock, Intervention, Ranking, Robot, RobotMetrics, RobotStatus};
 use crate::rng::FleetRng;
 use crate::sets::ScoreSystems;
 
@@ -17,6 +18,12 @@ pub struct PriorityContext<'a> {
     pub metrics: &'a [RobotMetrics],
     /// The human helping each robot since the previous step, by robot index.
     pub human_of: &'a [Option<usize>],
+    /// Whether the allocator's rules keep each robot's human this step whatever the ranking
+    /// (a hard reset under way, or a teleoperation within t_T: [`Assignment::is_held`]), by
+    /// robot index. A helped robot that is not held loses its human unless it is ranked.
+    ///
+    /// [`Assignment::is_held`]: crate::allocation::Assignment::is_held
+    pub held: &'a [bool],
     /// M, the number of humans.
     pub humans: usize,
 }
@@ -104,16 +111,29 @@ pub fn rank_robots<P: PriorityFunction>(
     metrics: Res<AllocationMetrics>,
     config: Res<crate::FleetConfig>,
     robots: Query<(&Robot, &RobotStatus)>,
-    mut human_of: Local<Vec<Option<usize>>>,
+    interventions: Query<&Intervention>,
+    mut scratch: Local<(Vec<Option<usize>>, Vec<bool>)>,
     mut ranking: ResMut<Ranking>,
 ) {
+    let (human_of, held) = &mut *scratch;
     human_of.clear();
     human_of.resize(metrics.0.len(), None);
+    held.clear();
+    held.resize(metrics.0.len(), false);
     for (robot, status) in &robots {
         human_of[robot.index] = status.human;
     }
-    let context =
-        PriorityContext { t: clock.t, metrics: &metrics.0, human_of: &human_of, humans: config.humans };
+    for iv in &interventions {
+        let assignment = Assignment {
+            human: iv.human,
+            robot: iv.robot,
+            started_as: iv.started_as,
+            elapsed: iv.elapsed,
+            robot_in_constraint: metrics.0[iv.robot].constraint,
+        };
+        held[iv.robot] = assignment.is_held(config.min_teleop);
+    }
+    let context = PriorityContext { t: clock.t, metrics: &metrics.0, human_of, held, humans: config.humans };
     let Priority { function, rng } = &mut *priority;
     ranking.0.clear();
     function.rank(&context, rng, &mut ranking.0);

@@ -41,34 +41,42 @@ impl BudgetRandomConfig {
     }
 }
 
-/// Each step, the number of busy humans is drawn from N(budget / T, (std · M)²), rounded and
-/// clamped to [0, M]. Robots that have a human count towards it; the rest goes to robots without
-/// one, (optionally) violators first, then in a random order. Robots with a human are not ranked:
-/// those within their minimum teleop or reset time keep their human by the allocator's rules, the
-/// others are released, so human time follows the draw (ranking them would keep teleoperated
-/// robots forever, by the no-switch rule, and leave violators idle).
+/// Each step, the number of busy humans is drawn from N(μ_t, (std · M)²), rounded and clamped
+/// to [0, M], where μ_t spreads what is left of the budget over the steps left:
+/// (budget − human actions so far) / (T − t), capped at M (budget / T at the start). The rules
+/// keep humans beyond some draws (a reset or a teleoperation under way cannot be cut short), and
+/// spreading what is left corrects for it, so the run spends its budget. Robots whose human the allocator's rules hold this step (a reset under way,
+/// a teleoperation within t_T) count towards it; the rest goes to robots without a human,
+/// (optionally) violators first, then in a random order. Robots with a human are not ranked:
+/// held ones keep it by the rules, the others are released and their humans go to the ranked
+/// robots in the same step, so human time follows the draw (ranking them would keep
+/// teleoperated robots forever, by the no-switch rule, and leave violators idle; counting the
+/// released ones too would leave their humans idle for a step).
 #[derive(Clone, Debug)]
 pub struct BudgetRandomPriority {
     config: BudgetRandomConfig,
     steps: u64,
     order: Vec<usize>,
+    spent: u64,
 }
 
 impl BudgetRandomPriority {
     /// The priority function for a run of `steps` steps (unless the config names its own).
     pub fn new(config: BudgetRandomConfig, steps: u64) -> Self {
         let steps = config.steps.unwrap_or(steps).max(1);
-        Self { config, steps, order: Vec::new() }
+        Self { config, steps, order: Vec::new(), spent: 0 }
     }
 
-    /// The mean number of busy humans per step, budget / T, capped at M.
-    pub fn mean_busy(&self, humans: usize) -> f64 {
-        (self.config.budget.get() / self.steps as f64).min(humans as f64)
+    /// The mean number of busy humans for step `t`, what is left of the budget over the steps
+    /// left, in [0, M].
+    pub fn mean_busy(&self, t: u64, humans: usize) -> f64 {
+        let left = (self.config.budget.get() - self.spent as f64).max(0.0);
+        (left / self.steps.saturating_sub(t).max(1) as f64).min(humans as f64)
     }
 
-    /// A draw of how many humans are busy this step.
-    pub fn draw_busy(&self, humans: usize, rng: &mut FleetRng) -> usize {
-        let mean = self.mean_busy(humans);
+    /// A draw of how many humans are busy at step `t`.
+    pub fn draw_busy(&self, t: u64, humans: usize, rng: &mut FleetRng) -> usize {
+        let mean = self.mean_busy(t, humans);
         let std = self.config.std.get() * humans as f64;
         let x = match Normal::new(mean, std) {
             Ok(normal) if std > 0.0 => normal.sample(rng),
@@ -80,7 +88,9 @@ impl BudgetRandomPriority {
 
 impl PriorityFunction for BudgetRandomPriority {
     fn rank(&mut self, context: &PriorityContext<'_>, rng: &mut FleetRng, ranking: &mut Vec<usize>) {
-        let busy = self.draw_busy(context.humans, rng);
+        // Robots with a human now had it during the previous step: that step's human actions.
+        self.spent += context.human_of.iter().filter(|h| h.is_some()).count() as u64;
+        let busy = self.draw_busy(context.t, context.humans, rng);
         let n = context.metrics.len();
         self.order.clear();
         self.order.extend((0..n).filter(|&i| context.human_of[i].is_none()));
@@ -89,9 +99,9 @@ impl PriorityFunction for BudgetRandomPriority {
             // Stable: violators keep their random order among themselves.
             self.order.sort_by_key(|&i| !context.metrics[i].constraint);
         }
-        let helped = context.human_of.iter().filter(|h| h.is_some()).count();
+        let held = context.held.iter().filter(|h| **h).count();
         ranking.clear();
-        ranking.extend(self.order.iter().take(busy.saturating_sub(helped)));
+        ranking.extend(self.order.iter().take(busy.saturating_sub(held)));
     }
 }
 
@@ -104,29 +114,50 @@ mod tests {
     fn the_budget_is_met_in_expectation_and_clamped_to_m() {
         let p = BudgetRandomPriority::new(BudgetRandomConfig::new(30_000.0).expect("valid"), 10_000);
         let mut r = rng::stream(1, "t");
-        let draws: Vec<usize> = (0..20_000).map(|_| p.draw_busy(10, &mut r)).collect();
+        let draws: Vec<usize> = (0..20_000).map(|_| p.draw_busy(0, 10, &mut r)).collect();
         let mean = draws.iter().sum::<usize>() as f64 / draws.len() as f64;
         assert!((mean - 3.0).abs() < 0.05, "mean busy humans {mean}");
         assert!(draws.iter().all(|d| *d <= 10));
         let greedy = BudgetRandomPriority::new(BudgetRandomConfig::new(1e9).expect("valid"), 10);
-        assert_eq!(greedy.mean_busy(10), 10.0, "budget / T above M is capped at M");
+        assert_eq!(greedy.mean_busy(0, 10), 10.0, "budget / T above M is capped at M");
     }
 
     #[test]
-    fn robots_with_a_human_count_towards_the_draw_and_violators_come_first() {
+    fn what_is_left_of_the_budget_is_spread_over_the_steps_left() {
+        let mut p = BudgetRandomPriority::new(BudgetRandomConfig::new(50.0).expect("valid"), 10);
+        assert_eq!(p.mean_busy(0, 10), 5.0);
+        // Step 5 sees 8 robots with a human: 8 human actions spent, 42 left over 5 steps.
+        let metrics = vec![RobotMetrics::default(); 12];
+        let human_of: Vec<Option<usize>> = (0..12).map(|i| (i < 8).then_some(i)).collect();
+        let held = vec![true; 12];
+        let context =
+            PriorityContext { t: 5, metrics: &metrics, human_of: &human_of, held: &held, humans: 10 };
+        p.rank(&context, &mut rng::stream(1, "t"), &mut Vec::new());
+        assert!((p.mean_busy(5, 10) - 42.0 / 5.0).abs() < 1e-12, "{}", p.mean_busy(5, 10));
+        assert_eq!(p.mean_busy(9, 4), 4.0, "capped at M");
+    }
+
+    #[test]
+    fn held_robots_count_towards_the_draw_and_violators_come_first() {
         let mut config = BudgetRandomConfig::new(50.0).expect("valid");
         config.std = NonNegative::try_from(0.0).expect("zero");
         config.violators_first = true;
         let mut p = BudgetRandomPriority::new(config, 10); // 5 busy humans per step
         let metrics: Vec<RobotMetrics> =
             (0..12).map(|i| RobotMetrics { constraint: i == 7 || i == 9, ..Default::default() }).collect();
+        // Robot 4's human is held by the rules; robot 5's assignment has run its course and is
+        // released this step, so its human is free for the draw.
         let mut human_of = vec![None; 12];
         human_of[4] = Some(0);
-        let context = PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, humans: 6 };
+        human_of[5] = Some(1);
+        let mut held = vec![false; 12];
+        held[4] = true;
+        let context =
+            PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, held: &held, humans: 6 };
         let mut ranking = Vec::new();
         p.rank(&context, &mut rng::stream(2, "t"), &mut ranking);
-        assert_eq!(ranking.len(), 4, "5 busy humans, one already helping robot 4");
-        assert!(!ranking.contains(&4), "robots with a human are not ranked");
+        assert_eq!(ranking.len(), 4, "5 busy humans, one held on robot 4; robot 5's is free again");
+        assert!(!ranking.contains(&4) && !ranking.contains(&5), "robots with a human are not ranked");
         let mut violators = ranking[..2].to_vec();
         violators.sort();
         assert_eq!(violators, vec![7, 9]);

@@ -160,7 +160,8 @@ mod tests {
 
     fn rank(config: CurConfig, metrics: &[RobotMetrics], t: u64, humans: usize) -> Vec<usize> {
         let human_of = vec![None; metrics.len()];
-        let context = PriorityContext { t, metrics, human_of: &human_of, humans };
+        let held = vec![false; metrics.len()];
+        let context = PriorityContext { t, metrics, human_of: &human_of, held: &held, humans };
         let mut out = Vec::new();
         CurPriority::new(config).expect("valid").rank(&context, &mut rng::stream(1, "t"), &mut out);
         out

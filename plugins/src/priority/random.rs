@@ -49,7 +49,9 @@ mod tests {
     fn rank(threshold: f64, seed: u64) -> Vec<usize> {
         let metrics = vec![RobotMetrics::default(); 200];
         let human_of = vec![None; 200];
-        let context = PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, humans: 5 };
+        let held = vec![false; 200];
+        let context =
+            PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, held: &held, humans: 5 };
         let mut p = RandomPriority::new(RandomConfig {
             threshold: Probability::try_from(threshold).expect("probability"),
         });
