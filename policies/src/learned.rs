@@ -240,15 +240,9 @@ pub struct LearnedAgent {
     scratch_act: Vec<f32>,
 }
 
-/// The number of values a mean-reduced loss averages over, as the factor's denominator.
-fn loss_elements(t: &Tensor) -> f64 {
-    t.elem_count() as f64
-}
-
-/// `[B, 1]` action indices as `[1, B, n]` one-hot rows, to pick (and route gradients to) the
-/// taken action's Q-value out of a discrete critic's `[2, B, n]` outputs.
-fn one_hot_actions(actions: &Tensor, n: usize) -> Result<Tensor, PolicyError> {
-    let indices = actions.flatten_all()?.to_vec1::<f32>()?;
+/// Action indices as `[1, B, n]` one-hot rows, to pick (and route gradients to) the taken
+/// action's Q-value out of a discrete critic's `[2, B, n]` outputs.
+fn one_hot_actions(indices: &[f32], n: usize) -> Result<Tensor, PolicyError> {
     let mut data = vec![0.0f32; indices.len() * n];
     for (row, &a) in indices.iter().enumerate() {
         data[row * n + (a.round().max(0.0) as usize).min(n - 1)] = 1.0;
@@ -462,7 +456,7 @@ impl LearnedAgent {
                 let trace = net.forward_trace(&x)?;
                 let diff = (trace.output() - &y)?;
                 let loss = diff.sqr()?.mean_all()?;
-                let d_output = (diff * (2.0 / loss_elements(trace.output())))?;
+                let d_output = (diff * (2.0 / trace.output().elem_count() as f64))?;
                 let grads = net.backward(&trace, &d_output)?;
                 self.optimizer.step_with(&grads)?;
                 self.finish_policy_step(loss, obs, act)?;
@@ -550,7 +544,7 @@ impl LearnedAgent {
         let (trace, taken) = match &self.spaces.action {
             ActionSpace::Continuous { .. } => (critic.net.forward_trace(&Tensor::cat(&[&s, &a], 1)?)?, None),
             ActionSpace::Discrete { n } => {
-                let one_hot = one_hot_actions(&a, *n)?;
+                let one_hot = one_hot_actions(&sample.actions, *n)?;
                 (critic.net.forward_trace(&s)?, Some(one_hot))
             }
         };
@@ -559,7 +553,7 @@ impl LearnedAgent {
             Some(one_hot) => trace.output().broadcast_mul(one_hot)?.sum_keepdim(2)?,
         };
         let diff = q.broadcast_sub(&target.unsqueeze(0)?)?;
-        let d_q = (&diff * (4.0 / loss_elements(&diff)))?;
+        let d_q = (&diff * (4.0 / diff.elem_count() as f64))?;
         let d_output = match &taken {
             None => d_q,
             Some(one_hot) => one_hot.broadcast_mul(&d_q)?,
