@@ -50,10 +50,14 @@ for t in $THREADS; do
     line=$("$VENV/bin/python" benches/pytorch_train_step.py --threads "$t")
     echo "$line" >&2
     torch_ms=$(sed -E 's/.*pytorch_train_step_ms=([0-9.]+).*/\1/' <<<"$line")
-    rows+=("$(awk -v t="$t" -v c="$candle_ms" -v p="$torch_ms" -v f="$FLOPS" \
-        'BEGIN { printf "%7s %10.3f %11.3f %6.2f %13.1f %14.1f", t, c, p, p / c, f / c / 1e6, f / p / 1e6 }')")
+    # PyTorch again with subnormal floats flushed to zero, as our kernels flush them.
+    line=$("$VENV/bin/python" benches/pytorch_train_step.py --threads "$t" --flush-denormal)
+    echo "$line" >&2
+    flush_ms=$(sed -E 's/.*pytorch_train_step_ms=([0-9.]+).*/\1/' <<<"$line")
+    rows+=("$(awk -v t="$t" -v c="$candle_ms" -v p="$torch_ms" -v q="$flush_ms" -v f="$FLOPS" \
+        'BEGIN { printf "%7s %10.3f %11.3f %6.2f %12.3f %6.2f %13.1f %14.1f", t, c, p, p / c, q, q / c, f / c / 1e6, f / (p < q ? p : q) / 1e6 }')")
 done
 rm -f "$marker"
 
-echo "threads   candle_ms  pytorch_ms  ratio  candle_GFLOPs  pytorch_GFLOPs   (ratio = PyTorch/candle; >1: ours faster)"
+echo "threads   candle_ms  pytorch_ms  ratio  pytorch_ftz  ratio  candle_GFLOPs  pytorch_GFLOPs   (ratio = PyTorch/candle, >1: ours faster; ftz: PyTorch with set_flush_denormal(True); pytorch_GFLOPs: the faster of its two)"
 printf '%s\n' "${rows[@]}"

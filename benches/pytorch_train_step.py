@@ -12,7 +12,7 @@ The same step as criterion's `agent_train_step_batch_256/ensemble5+safety_critic
 
 Run: target/pytorch-venv/bin/python benches/pytorch_train_step.py [--threads N]
 (benches/compare_pytorch.sh sets up the venv and runs this beside the Rust bench.)
-Prints one line: pytorch_train_step_ms=<median ms> gflops=<rate> threads=<n>
+Prints one line: pytorch_train_step_ms=<median ms> gflops=<rate> threads=<n> flush_denormal=<bool>
 """
 
 import argparse
@@ -63,8 +63,12 @@ def main():
     ap.add_argument("--steps", type=int, default=200, help="steps per repetition")
     ap.add_argument("--reps", type=int, default=5, help="repetitions (the median is reported)")
     ap.add_argument("--warmup", type=int, default=50)
+    ap.add_argument("--flush-denormal", action="store_true",
+                    help="torch.set_flush_denormal(True): subnormal floats become 0, as ours are flushed")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    if args.flush_denormal and not torch.set_flush_denormal(True):
+        raise SystemExit("this CPU does not support flushing denormals")
     torch.manual_seed(0)
 
     ensemble = BatchedMlp(K, ENSEMBLE, torch.tanh)
@@ -118,7 +122,8 @@ def main():
             step()
         times.append((time.perf_counter() - start) / args.steps)
     med = statistics.median(times)
-    print(f"pytorch_train_step_ms={med * 1e3:.4f} gflops={FLOPS / med / 1e9:.2f} threads={torch.get_num_threads()}")
+    print(f"pytorch_train_step_ms={med * 1e3:.4f} gflops={FLOPS / med / 1e9:.2f} threads={torch.get_num_threads()}"
+          f" flush_denormal={args.flush_denormal}")
 
 
 if __name__ == "__main__":

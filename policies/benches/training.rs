@@ -11,7 +11,8 @@ use candle_core::{Device, Tensor};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use fleet_framework::prelude::*;
 use fleet_framework::rng;
-use fleet_policies::{Adam, BatchedMlp, Head, LearnedAgent, LearnedAgentConfig, PretrainingConfig};
+use fleet_policies::Gradients;
+use fleet_policies::{Adam, BatchedMlp, Head, LearnedAgent, LearnedAgentConfig, PretrainingConfig, Trace};
 use rand::Rng;
 
 #[global_allocator]
@@ -24,12 +25,28 @@ fn random(n: usize, r: &mut FleetRng) -> Vec<f32> {
     (0..n).map(|_| r.random_range(-1.0..1.0)).collect()
 }
 
-/// One mean-squared-error step as the agent takes it.
-fn mse_step(net: &BatchedMlp, opt: &mut Adam, x: &Tensor, y: &Tensor) {
-    let trace = net.forward_trace(x).expect("forward");
-    let diff = (trace.output() - y).expect("diff");
-    let d_output = (&diff * (2.0 / diff.elem_count() as f64)).expect("scale");
-    opt.step_with(&net.backward(&trace, &d_output).expect("backward")).expect("step");
+/// A network with its optimizer and the buffers its updates reuse, as the agent keeps them.
+struct Learner {
+    net: BatchedMlp,
+    opt: Adam,
+    trace: Trace,
+    grads: Gradients,
+}
+
+impl Learner {
+    fn new(net: BatchedMlp) -> Self {
+        let opt = Adam::new(net.vars(), 3e-4);
+        Self { net, opt, trace: Trace::default(), grads: Gradients::default() }
+    }
+
+    /// One mean-squared-error step as the agent takes it.
+    fn mse_step(&mut self, x: &Tensor, y: &Tensor) {
+        let output = self.net.forward_trace_into(x, &mut self.trace).expect("forward");
+        let diff = (output - y).expect("diff");
+        let d_output = (&diff * (2.0 / diff.elem_count() as f64)).expect("scale");
+        self.net.backward_into(&self.trace, &d_output, &mut self.grads).expect("backward");
+        self.opt.step_with(self.grads.values()).expect("step");
+    }
 }
 
 fn bench_ensemble(c: &mut Criterion) {
@@ -42,17 +59,18 @@ fn bench_ensemble(c: &mut Criterion) {
     let robots = Tensor::from_vec(random(100 * 2, &mut r), (100, 2), &Device::Cpu).expect("x");
     let mut group = c.benchmark_group("ensemble_inference_100_robots");
     group.throughput(Throughput::Elements((2 * K * 100 * macs) as u64));
-    group.bench_function("batched", |b| b.iter(|| batched.forward(&robots).expect("forward")));
+    group.bench_function("batched", |b| b.iter(|| batched.infer(&robots).expect("forward")));
     group.bench_function("separate", |b| {
-        b.iter(|| separate.iter().map(|m| m.forward(&robots).expect("forward")).collect::<Vec<_>>())
+        b.iter(|| separate.iter().map(|m| m.infer(&robots).expect("forward")).collect::<Vec<_>>())
     });
     group.finish();
 
     let batch = 256;
     let x = Tensor::from_vec(random(K * batch * 2, &mut r), (K, batch, 2), &Device::Cpu).expect("x");
     let y = Tensor::from_vec(random(K * batch * 2, &mut r), (K, batch, 2), &Device::Cpu).expect("y");
-    let mut opt = Adam::new(batched.vars(), 3e-4);
-    let mut opts: Vec<Adam> = separate.iter().map(|m| Adam::new(m.vars(), 3e-4)).collect();
+    let autograd_net = batched.clone();
+    let mut batched = Learner::new(batched);
+    let mut separate: Vec<Learner> = separate.into_iter().map(Learner::new).collect();
     let xs: Vec<Tensor> =
         (0..K).map(|k| x.narrow(0, k, 1).expect("narrow").contiguous().expect("c")).collect();
     let ys: Vec<Tensor> =
@@ -60,16 +78,15 @@ fn bench_ensemble(c: &mut Criterion) {
     let mut group = c.benchmark_group("ensemble_train_step_batch_256");
     group.throughput(Throughput::Elements((3 * 2 * K * batch * macs) as u64));
     // The agent's step: forward with a trace, the written-out backward pass, fused Adam.
-    group.bench_function("batched", |b| b.iter(|| mse_step(&batched, &mut opt, &x, &y)));
+    group.bench_function("batched", |b| b.iter(|| batched.mse_step(&x, &y)));
     group.bench_function("separate", |b| {
         b.iter(|| {
-            for k in 0..K {
-                mse_step(&separate[k], &mut opts[k], &xs[k], &ys[k]);
+            for (k, learner) in separate.iter_mut().enumerate() {
+                learner.mse_step(&xs[k], &ys[k]);
             }
         })
     });
     // The same step through candle's autograd, for the side-by-side effect of the backward pass.
-    let autograd_net = batched.clone();
     let mut autograd_opt = Adam::new(autograd_net.vars(), 3e-4);
     group.bench_function("batched_autograd", |b| {
         b.iter(|| {

@@ -2,8 +2,11 @@
 //! operations that each allocate (candle's `AdamW` does the latter).
 
 use candle_core::{Tensor, Var, backprop::GradStore};
+use rayon::prelude::*;
 
 use crate::error::PolicyError;
+use crate::kernels::flush;
+use crate::mlp::Values;
 
 /// Adam without weight decay (β₁ = 0.9, β₂ = 0.999, ε = 1e-8), as in PyTorch's default.
 pub struct Adam {
@@ -30,41 +33,95 @@ impl Adam {
 
     /// One step with the gradients in `grads`.
     pub fn step(&mut self, grads: &GradStore) -> Result<(), PolicyError> {
-        let grads: Vec<Option<Tensor>> =
-            self.vars.iter().map(|v| grads.get(v.as_tensor()).cloned()).collect();
-        self.update(&grads)
+        let mut values = Vec::with_capacity(self.vars.len());
+        for v in &self.vars {
+            values.push(match grads.get(v.as_tensor()) {
+                Some(g) => Some(g.flatten_all()?.to_vec1::<f32>()?),
+                None => None,
+            });
+        }
+        self.update(&values)
     }
 
-    /// One step with one gradient per variable, in the order the optimizer was given them.
-    pub fn step_with(&mut self, grads: &[Tensor]) -> Result<(), PolicyError> {
+    /// One step with one gradient per variable (its values in row-major order), in the order
+    /// the optimizer was given them.
+    pub fn step_with(&mut self, grads: &[Vec<f32>]) -> Result<(), PolicyError> {
         if grads.len() != self.vars.len() {
             let message = format!("{} gradients for {} parameters", grads.len(), self.vars.len());
             return Err(candle_core::Error::Msg(message).into());
         }
-        let grads: Vec<Option<Tensor>> = grads.iter().cloned().map(Some).collect();
-        self.update(&grads)
+        let grads: Vec<Option<&[f32]>> = grads.iter().map(|g| Some(g.as_slice())).collect();
+        self.update_slices(&grads)
     }
 
-    fn update(&mut self, grads: &[Option<Tensor>]) -> Result<(), PolicyError> {
-        const B1: f32 = 0.9;
-        const B2: f32 = 0.999;
-        const EPS: f32 = 1e-8;
+    fn update(&mut self, grads: &[Option<Vec<f32>>]) -> Result<(), PolicyError> {
+        let grads: Vec<Option<&[f32]>> = grads.iter().map(|g| g.as_deref()).collect();
+        self.update_slices(&grads)
+    }
+
+    fn update_slices(&mut self, grads: &[Option<&[f32]>]) -> Result<(), PolicyError> {
         self.steps += 1;
-        let scale_m = 1.0 / (1.0 - B1.powi(self.steps));
-        let scale_v = 1.0 / (1.0 - B2.powi(self.steps));
-        let lr = self.learning_rate as f32;
+        let step = AdamStep {
+            lr: self.learning_rate as f32,
+            scale_m: 1.0 / (1.0 - B1.powi(self.steps)),
+            scale_v: 1.0 / (1.0 - B2.powi(self.steps)),
+        };
         for (((var, m), v), g) in self.vars.iter().zip(&mut self.first).zip(&mut self.second).zip(grads) {
             let Some(g) = g else { continue };
-            let g = g.flatten_all()?.to_vec1::<f32>()?;
-            let mut theta = var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
-            for k in 0..theta.len() {
-                m[k] = B1 * m[k] + (1.0 - B1) * g[k];
-                v[k] = B2 * v[k] + (1.0 - B2) * g[k] * g[k];
-                theta[k] -= lr * (m[k] * scale_m) / ((v[k] * scale_v).sqrt() + EPS);
+            if g.len() != m.len() {
+                let message = format!("a gradient of {} values for a parameter of {}", g.len(), m.len());
+                return Err(candle_core::Error::Msg(message).into());
             }
+            let values = Values::of([var.as_tensor()])?;
+            let mut theta = vec![0.0; m.len()];
+            let old = values.get(0);
+            if rayon::current_num_threads() > 1 && m.len() > CHUNK {
+                let chunks = (
+                    theta.par_chunks_mut(CHUNK),
+                    old.par_chunks(CHUNK),
+                    g.par_chunks(CHUNK),
+                    m.par_chunks_mut(CHUNK),
+                    v.par_chunks_mut(CHUNK),
+                );
+                chunks.into_par_iter().for_each(|(t, o, g, m, v)| step.apply(t, o, g, m, v));
+            } else {
+                step.apply(&mut theta, old, g, m, v);
+            }
+            drop(values);
             var.set(&Tensor::from_vec(theta, var.as_tensor().shape(), var.as_tensor().device())?)?;
         }
         Ok(())
+    }
+}
+
+/// Adam's constants (β₁ = 0.9, β₂ = 0.999, ε = 1e-8, as PyTorch's default).
+const B1: f32 = 0.9;
+const B2: f32 = 0.999;
+const EPS: f32 = 1e-8;
+/// Values per task when the update runs on several threads.
+const CHUNK: usize = 16 * 1024;
+
+/// One step's scalars.
+#[derive(Clone, Copy)]
+struct AdamStep {
+    lr: f32,
+    scale_m: f32,
+    scale_v: f32,
+}
+
+impl AdamStep {
+    /// The update of one run of values: plain indexed loops over equal lengths, which the
+    /// compiler vectorizes (an iterator chain collecting into a new vector did not).
+    fn apply(self, theta: &mut [f32], old: &[f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+        let n = theta.len();
+        let (old, g, m, v) = (&old[..n], &g[..n], &mut m[..n], &mut v[..n]);
+        for i in 0..n {
+            // Without flushing, the moments of parameters whose gradients vanish decay into
+            // subnormal numbers, on which arithmetic is two orders of magnitude slower.
+            m[i] = flush(B1 * m[i] + (1.0 - B1) * g[i]);
+            v[i] = flush(B2 * v[i] + (1.0 - B2) * g[i] * g[i]);
+            theta[i] = old[i] - self.lr * (m[i] * self.scale_m) / ((v[i] * self.scale_v).sqrt() + EPS);
+        }
     }
 }
 

@@ -14,7 +14,7 @@ use crate::adam::Adam;
 use crate::classifier::ClassifierNet;
 use crate::error::PolicyError;
 use crate::memory::{Demonstrations, Sample, Transitions};
-use crate::mlp::{BatchedMlp, Head};
+use crate::mlp::{BatchedMlp, Gradients, Head, Trace};
 use crate::normalize::Normalizer;
 
 /// Scene configuration of [`LearnedAgent`].
@@ -207,6 +207,9 @@ struct Critic {
     memory: Transitions,
     updates: u64,
     sample: Sample,
+    /// The update's forward pass and gradients, kept between updates for their buffers.
+    trace: Trace,
+    grads: Gradients,
 }
 
 /// The policy network(s).
@@ -238,6 +241,9 @@ pub struct LearnedAgent {
     cached_observations: Vec<f32>,
     scratch_obs: Vec<f32>,
     scratch_act: Vec<f32>,
+    /// The policy update's forward pass and gradients, kept between updates for their buffers.
+    policy_trace: Trace,
+    policy_grads: Gradients,
 }
 
 /// Action indices as `[1, B, n]` one-hot rows, to pick (and route gradients to) the taken
@@ -318,6 +324,8 @@ impl LearnedAgent {
                 memory: Transitions::new(o, a_dims, config.replay_capacity),
                 updates: 0,
                 sample: Sample::default(),
+                trace: Trace::default(),
+                grads: Gradients::default(),
             })
         };
         let safety =
@@ -341,6 +349,8 @@ impl LearnedAgent {
             cached_observations: Vec::new(),
             scratch_obs: Vec::new(),
             scratch_act: Vec::new(),
+            policy_trace: Trace::default(),
+            policy_grads: Gradients::default(),
         };
         agent.pretrain(demonstrations, constraint_data)?;
         Ok(agent)
@@ -400,7 +410,7 @@ impl LearnedAgent {
                     self.normalize_actions(self.demonstrations.actions()),
                     (n, self.spaces.action.dims()),
                 )?;
-                let pred = net.forward(&x)?;
+                let pred = net.infer(&x)?;
                 pred.broadcast_sub(&y.unsqueeze(0)?)?.sqr()?.mean_all()?
             }
             Policy::Classifier(net) => {
@@ -453,12 +463,12 @@ impl LearnedAgent {
                 let y = tensor(self.normalize_actions(&act), (k, batch, self.spaces.action.dims()))?;
                 // Mean squared error; its gradient 2·(ŷ − y)/n goes through the written-out
                 // backward pass.
-                let trace = net.forward_trace(&x)?;
-                let diff = (trace.output() - &y)?;
+                let output = net.forward_trace_into(&x, &mut self.policy_trace)?;
+                let diff = (&output - &y)?;
                 let loss = diff.sqr()?.mean_all()?;
-                let d_output = (diff * (2.0 / trace.output().elem_count() as f64))?;
-                let grads = net.backward(&trace, &d_output)?;
-                self.optimizer.step_with(&grads)?;
+                let d_output = (diff * (2.0 / output.elem_count() as f64))?;
+                net.backward_into(&self.policy_trace, &d_output, &mut self.policy_grads)?;
+                self.optimizer.step_with(self.policy_grads.values())?;
                 self.finish_policy_step(loss, obs, act)?;
                 return Ok(());
             }
@@ -487,7 +497,7 @@ impl LearnedAgent {
     /// (ensemble mean, or one-hot argmax index for a classifier).
     fn policy_actions(&self, x: &Tensor) -> Result<Tensor, PolicyError> {
         Ok(match &self.policy {
-            Policy::Ensemble(net) => net.forward(x)?.mean(0)?,
+            Policy::Ensemble(net) => net.infer(x)?.mean(0)?,
             Policy::Classifier(net) => {
                 net.logits(x)?.argmax(D::Minus1)?.to_dtype(DType::F32)?.unsqueeze(1)?
             }
@@ -541,16 +551,18 @@ impl LearnedAgent {
         // Loss: the sum over both twins of their mean squared error, i.e. 2 · the mean over
         // [2, B, 1]; its gradient 4·(Q − target)/(2B) enters the written-out backward pass at
         // the taken action's output.
-        let (trace, taken) = match &self.spaces.action {
-            ActionSpace::Continuous { .. } => (critic.net.forward_trace(&Tensor::cat(&[&s, &a], 1)?)?, None),
+        let (output, taken) = match &self.spaces.action {
+            ActionSpace::Continuous { .. } => {
+                (critic.net.forward_trace_into(&Tensor::cat(&[&s, &a], 1)?, &mut critic.trace)?, None)
+            }
             ActionSpace::Discrete { n } => {
                 let one_hot = one_hot_actions(&sample.actions, *n)?;
-                (critic.net.forward_trace(&s)?, Some(one_hot))
+                (critic.net.forward_trace_into(&s, &mut critic.trace)?, Some(one_hot))
             }
         };
         let q = match &taken {
-            None => trace.output().clone(),
-            Some(one_hot) => trace.output().broadcast_mul(one_hot)?.sum_keepdim(2)?,
+            None => output,
+            Some(one_hot) => output.broadcast_mul(one_hot)?.sum_keepdim(2)?,
         };
         let diff = q.broadcast_sub(&target.unsqueeze(0)?)?;
         let d_q = (&diff * (4.0 / diff.elem_count() as f64))?;
@@ -558,8 +570,8 @@ impl LearnedAgent {
             None => d_q,
             Some(one_hot) => one_hot.broadcast_mul(&d_q)?,
         };
-        let grads = critic.net.backward(&trace, &d_output)?;
-        critic.optimizer.step_with(&grads)?;
+        critic.net.backward_into(&critic.trace, &d_output, &mut critic.grads)?;
+        critic.optimizer.step_with(critic.grads.values())?;
         critic.target.soft_update(&critic.net, critic.tau)?;
         critic.updates += 1;
         critic.sample = sample;
@@ -569,9 +581,9 @@ impl LearnedAgent {
     /// Both twins' Q(s, a), `[2, B, 1]`.
     fn q_values(&self, net: &BatchedMlp, s: &Tensor, a: &Tensor) -> Result<Tensor, PolicyError> {
         Ok(match &self.spaces.action {
-            ActionSpace::Continuous { .. } => net.forward(&Tensor::cat(&[s, a], 1)?)?,
+            ActionSpace::Continuous { .. } => net.infer(&Tensor::cat(&[s, a], 1)?)?,
             ActionSpace::Discrete { .. } => {
-                let q = net.forward(s)?; // [2, B, n]
+                let q = net.infer(s)?; // [2, B, n]
                 let (_, b, _) = q.dims3()?;
                 let idx =
                     a.to_dtype(DType::U32)?.reshape((1, b, 1))?.broadcast_as((2, b, 1))?.contiguous()?;
@@ -603,7 +615,7 @@ impl LearnedAgent {
         let n = observations.rows();
         match &self.policy {
             Policy::Ensemble(net) => {
-                let out = net.forward(&x)?; // [K, N, A]
+                let out = net.infer(&x)?; // [K, N, A]
                 self.cache = out.flatten_all()?.to_vec1::<f32>()?;
                 let (k, a) = (net.members(), self.spaces.action.dims());
                 let ActionSpace::Continuous { low, high } = &self.spaces.action else {

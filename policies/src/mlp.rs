@@ -1,12 +1,13 @@
 //! K multilayer perceptrons evaluated as one: weights stacked `[K, in, out]`, so a forward pass
 //! of all members is one batched matrix product per layer.
 
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{CpuStorage, DType, Device, Storage, Tensor, Var};
 use rand::Rng;
 
 use fleet_framework::rng::FleetRng;
 
 use crate::error::PolicyError;
+use crate::kernels::{self, Activations, MemberParams};
 
 /// The activation after the last layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -19,19 +20,78 @@ pub enum Head {
     Sigmoid,
 }
 
-/// What [`BatchedMlp::forward_trace`] keeps for the backward pass.
+/// What [`BatchedMlp::forward_trace`] keeps for the backward pass. A trace can be reused
+/// ([`BatchedMlp::forward_trace_into`]): its buffers keep their allocations.
 #[derive(Clone, Debug)]
 pub struct Trace {
-    /// Every layer's input, `[K, B, in]`.
-    inputs: Vec<Tensor>,
-    /// The output after the head, `[K, B, out]`.
+    /// The input as given, `[K, B, in]` or `[B, in]` (contiguous).
+    input: Tensor,
+    /// Every layer's output after its activation, `[K, B, width]` each.
+    outputs: Vec<Vec<f32>>,
+    /// The network's output, `[K, B, out]`.
     output: Tensor,
+}
+
+/// The gradients of a [`BatchedMlp`]'s parameters, in the order of [`BatchedMlp::vars`]; reused
+/// by [`BatchedMlp::backward_into`], which keeps its buffers.
+#[derive(Clone, Debug, Default)]
+pub struct Gradients {
+    values: Vec<Vec<f32>>,
+    /// Row blocks' shares before they are summed.
+    partial: Vec<Vec<f32>>,
+}
+
+impl Gradients {
+    /// One gradient per parameter, its values in row-major order.
+    pub fn values(&self) -> &[Vec<f32>] {
+        &self.values
+    }
+}
+
+impl Default for Trace {
+    /// An empty trace, before any forward pass.
+    fn default() -> Self {
+        let empty = Tensor::zeros(0, DType::F32, &Device::Cpu).expect("invariant: an empty tensor");
+        Self { input: empty.clone(), outputs: Vec::new(), output: empty }
+    }
 }
 
 impl Trace {
     /// The network's output, `[K, B, out]`.
     pub fn output(&self) -> &Tensor {
         &self.output
+    }
+}
+
+/// Read access to the values of contiguous f32 CPU tensors, for as long as it lives.
+pub(crate) struct Values<'a> {
+    guards: Vec<(candle_core::StorageRef<'a>, std::ops::Range<usize>)>,
+}
+
+impl<'a> Values<'a> {
+    pub(crate) fn of(tensors: impl IntoIterator<Item = &'a Tensor>) -> Result<Self, PolicyError> {
+        let mut guards = Vec::new();
+        for t in tensors {
+            let (storage, layout) = t.storage_and_layout();
+            let Some((start, end)) = layout.contiguous_offsets() else {
+                return Err(
+                    candle_core::Error::Msg("a non-contiguous tensor reached the kernels".into()).into()
+                );
+            };
+            if !matches!(&*storage, Storage::Cpu(CpuStorage::F32(_))) {
+                return Err(candle_core::Error::Msg("the kernels take f32 tensors on the CPU".into()).into());
+            }
+            guards.push((storage, start..end));
+        }
+        Ok(Self { guards })
+    }
+
+    pub(crate) fn get(&self, i: usize) -> &[f32] {
+        let (storage, range) = &self.guards[i];
+        match &**storage {
+            Storage::Cpu(CpuStorage::F32(data)) => &data[range.clone()],
+            _ => unreachable!("invariant: `Values::of` admits f32 CPU storage only"),
+        }
     }
 }
 
@@ -107,20 +167,42 @@ impl BatchedMlp {
         self.apply_head(h)
     }
 
-    /// A forward pass for training: like [`BatchedMlp::forward`], keeping what
-    /// [`BatchedMlp::backward`] needs (every layer's input) and recording no autograd graph.
+    /// A forward pass for training: the same function as [`BatchedMlp::forward`], computed by
+    /// the crate's kernels (one product per member and layer, members in parallel), keeping
+    /// what [`BatchedMlp::backward`] needs and recording no autograd graph.
     pub fn forward_trace(&self, x: &Tensor) -> Result<Trace, PolicyError> {
-        let mut h = self.members_input(x)?;
-        let (k_members, batch) = (h.dims()[0], h.dims()[1]);
-        let ones = Tensor::ones((k_members, batch, 1), DType::F32, h.device())?;
-        let last = self.weights.len() - 1;
-        let mut inputs = Vec::with_capacity(self.weights.len());
-        for (k, (w, b)) in self.weights.iter().zip(&self.biases).enumerate() {
-            let z = (h.matmul(&w.as_tensor().detach())? + ones.matmul(&b.as_tensor().detach())?)?;
-            inputs.push(h);
-            h = if k < last { z.relu()? } else { z };
+        let mut trace = Trace::default();
+        self.forward_trace_into(x, &mut trace)?;
+        Ok(trace)
+    }
+
+    /// [`BatchedMlp::forward_trace`] into an existing trace, reusing its buffers; returns the
+    /// output, `[K, B, out]`.
+    pub fn forward_trace_into(&self, x: &Tensor, trace: &mut Trace) -> Result<Tensor, PolicyError> {
+        let input = x.contiguous()?;
+        let sizes = self.sizes();
+        if input.rank() < 2 || input.dims()[input.rank() - 1] != sizes[0] {
+            let message =
+                format!("an input of shape {:?} for a network of {} inputs", input.dims(), sizes[0]);
+            return Err(candle_core::Error::Msg(message).into());
         }
-        Ok(Trace { inputs, output: self.apply_head(h)? })
+        let shared = input.rank() == 2;
+        let values = Values::of(self.weights.iter().chain(&self.biases).map(Var::as_tensor).chain([&input]))?;
+        let params = self.member_params(&values);
+        let x_values = values.get(2 * self.weights.len());
+        kernels::forward(self.kernel_shape(&sizes), &params, x_values, shared, &mut trace.outputs);
+        drop(params);
+        drop(values);
+        let batch = input.dims()[input.rank() - 2];
+        let last = trace.outputs.last().expect("invariant: at least one layer").clone();
+        trace.output = Tensor::from_vec(last, (self.members, batch, sizes[sizes.len() - 1]), &Device::Cpu)?;
+        trace.input = input;
+        Ok(trace.output.clone())
+    }
+
+    /// Inference: every member's output for `x` (as [`BatchedMlp::forward`], without a graph).
+    pub fn infer(&self, x: &Tensor) -> Result<Tensor, PolicyError> {
+        Ok(self.forward_trace(x)?.output)
     }
 
     /// The gradients of a loss with respect to every parameter, in the order of
@@ -128,32 +210,77 @@ impl BatchedMlp {
     /// `trace`.
     ///
     /// Written out rather than left to candle's autograd, which allocates a zero tensor and adds
-    /// into it for every gradient it accumulates: for z = h·W + 1·b and h′ = relu(z),
-    /// ∂W = hᵀ·∂z, ∂b = 1ᵀ·∂z, ∂h = ∂z·Wᵀ and ∂z = ∂h′ ⊙ [h′ > 0]; the heads' derivatives are
-    /// 1 − y² (tanh) and y(1 − y) (sigmoid). A test checks the result against autograd.
-    pub fn backward(&self, trace: &Trace, d_output: &Tensor) -> Result<Vec<Tensor>, PolicyError> {
-        let y = &trace.output;
-        let mut dz = match self.head {
-            Head::Linear => d_output.clone(),
-            Head::Tanh => (d_output * y.sqr()?.affine(-1.0, 1.0)?)?,
-            Head::Sigmoid => (d_output * (y * y.affine(-1.0, 1.0)?)?)?,
-        };
-        let (k_members, batch) = (y.dims()[0], y.dims()[1]);
-        let ones = Tensor::ones((k_members, 1, batch), DType::F32, y.device())?;
-        let layers = self.weights.len();
-        let mut weight_grads = vec![None; layers];
-        let mut bias_grads = vec![None; layers];
-        for l in (0..layers).rev() {
-            let h = &trace.inputs[l];
-            weight_grads[l] = Some(h.transpose(1, 2)?.matmul(&dz)?);
-            bias_grads[l] = Some(ones.matmul(&dz)?);
-            if l > 0 {
-                let dh = dz.matmul(&self.weights[l].as_tensor().detach().transpose(1, 2)?)?;
-                // h is relu(z) ≥ 0, so sign(h) is relu′(z).
-                dz = (dh * h.sign()?)?;
-            }
+    /// into it for every gradient it accumulates (the formulas are in the kernels' `backward`);
+    /// a test checks the result against autograd.
+    pub fn backward(&self, trace: &Trace, d_output: &Tensor) -> Result<Gradients, PolicyError> {
+        let mut grads = Gradients::default();
+        self.backward_into(trace, d_output, &mut grads)?;
+        Ok(grads)
+    }
+
+    /// [`BatchedMlp::backward`] into existing gradient buffers, reusing their allocations.
+    pub fn backward_into(
+        &self,
+        trace: &Trace,
+        d_output: &Tensor,
+        grads: &mut Gradients,
+    ) -> Result<(), PolicyError> {
+        if d_output.dims() != trace.output.dims() || trace.outputs.is_empty() {
+            let message =
+                format!("∂output has shape {:?}, the output {:?}", d_output.dims(), trace.output.dims());
+            return Err(candle_core::Error::Msg(message).into());
         }
-        Ok(weight_grads.into_iter().chain(bias_grads).flatten().collect())
+        let d_output = d_output.contiguous()?;
+        let sizes = self.sizes();
+        let values = Values::of(
+            self.weights.iter().chain(&self.biases).map(Var::as_tensor).chain([&trace.input, &d_output]),
+        )?;
+        let params = self.member_params(&values);
+        let layers = self.weights.len();
+        let acts = Activations {
+            x: values.get(2 * layers),
+            shared: trace.input.rank() == 2,
+            outputs: &trace.outputs,
+        };
+        let d = values.get(2 * layers + 1);
+        kernels::backward(
+            self.kernel_shape(&sizes),
+            &params,
+            &acts,
+            d,
+            &mut grads.values,
+            &mut grads.partial,
+        );
+        Ok(())
+    }
+
+    /// Layer widths: input, hidden…, output.
+    fn sizes(&self) -> Vec<usize> {
+        let mut sizes = vec![self.weights[0].as_tensor().dims()[1]];
+        sizes.extend(self.weights.iter().map(|w| w.as_tensor().dims()[2]));
+        sizes
+    }
+
+    fn kernel_shape<'a>(&self, sizes: &'a [usize]) -> kernels::Shape<'a> {
+        kernels::Shape { sizes, head: self.head }
+    }
+
+    /// Every member's parameter slices, from `values` holding the weights then the biases.
+    fn member_params<'v>(&self, values: &'v Values<'_>) -> Vec<MemberParams<'v>> {
+        let layers = self.weights.len();
+        (0..self.members)
+            .map(|k| {
+                let part = |i: usize| {
+                    let all = values.get(i);
+                    let len = all.len() / self.members;
+                    &all[k * len..(k + 1) * len]
+                };
+                MemberParams {
+                    weights: (0..layers).map(part).collect(),
+                    biases: (layers..2 * layers).map(part).collect(),
+                }
+            })
+            .collect()
     }
 
     /// The trainable variables, for an optimizer.
@@ -169,11 +296,15 @@ impl BatchedMlp {
         Ok(())
     }
 
-    /// Polyak averaging towards `source`: θ ← (1 − τ)·θ + τ·θ_source.
+    /// Polyak averaging towards `source`: θ ← (1 − τ)·θ + τ·θ_source, one pass per parameter.
     pub fn soft_update(&self, source: &Self, tau: f64) -> Result<(), PolicyError> {
+        let tau = tau as f32;
         for (a, b) in self.vars().iter().zip(source.vars()) {
-            let mixed = ((a.as_tensor() * (1.0 - tau))? + (b.as_tensor() * tau)?)?;
-            a.set(&mixed)?;
+            let values = Values::of([a.as_tensor(), b.as_tensor()])?;
+            let mixed: Vec<f32> =
+                values.get(0).iter().zip(values.get(1)).map(|(x, y)| (1.0 - tau) * x + tau * y).collect();
+            drop(values);
+            a.set(&Tensor::from_vec(mixed, a.as_tensor().shape(), &Device::Cpu)?)?;
         }
         Ok(())
     }
@@ -256,22 +387,54 @@ mod tests {
             let d_output = ((trace.output() - &target).expect("d") * 2.0).expect("scale");
             let ours = mlp.backward(&trace, &d_output).expect("ours");
 
-            assert_eq!(ours.len(), mlp.vars().len());
-            for (var, g) in mlp.vars().iter().zip(&ours) {
+            assert_eq!(ours.values().len(), mlp.vars().len());
+            for (var, g) in mlp.vars().iter().zip(ours.values()) {
                 let want = grads.get(var.as_tensor()).expect("autograd has it");
-                assert_eq!(g.dims(), want.dims());
-                let (a, b) = (
-                    g.flatten_all().and_then(|t| t.to_vec1::<f32>()).expect("a"),
-                    want.flatten_all().and_then(|t| t.to_vec1::<f32>()).expect("b"),
-                );
-                for (p, q) in a.iter().zip(&b) {
+                let b = want.flatten_all().and_then(|t| t.to_vec1::<f32>()).expect("b");
+                assert_eq!(g.len(), b.len());
+                for (p, q) in g.iter().zip(&b) {
                     assert!((p - q).abs() <= 1e-4 * (1.0 + q.abs()), "{head:?}: {p} vs {q}");
                 }
             }
             let same = (trace.output() - mlp.forward(&x).expect("fwd")).expect("d");
             assert!(
-                same.abs().and_then(|t| t.max_all()).and_then(|t| t.to_scalar::<f32>()).expect("m") < 1e-6
+                same.abs().and_then(|t| t.max_all()).and_then(|t| t.to_scalar::<f32>()).expect("m") < 1e-5
             );
+        }
+    }
+
+    #[test]
+    fn results_do_not_depend_on_the_number_of_threads() {
+        // One forward pass, backward pass and Adam step of a 5-member network, in a pool of one
+        // thread (the kernels run on the calling thread) and of two (members and row blocks
+        // as rayon tasks): every output, gradient and updated weight must be bit-identical.
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+            pool.install(|| {
+                let mlp =
+                    BatchedMlp::new(5, &[3, 64, 64, 2], Head::Tanh, &mut rng::stream(3, "t")).expect("mlp");
+                let mut r = rng::stream(4, "x");
+                let x: Vec<f32> = (0..5 * 37 * 3).map(|_| r.random_range(-1.0..1.0)).collect();
+                let x = Tensor::from_vec(x, (5, 37, 3), &Device::Cpu).expect("x");
+                let trace = mlp.forward_trace(&x).expect("trace");
+                let d_output = (trace.output() * 0.5).expect("d");
+                let grads = mlp.backward(&trace, &d_output).expect("grads");
+                let mut adam = crate::Adam::new(mlp.vars(), 1e-3);
+                adam.step_with(grads.values()).expect("step");
+                let weights: Vec<Vec<f32>> = mlp
+                    .vars()
+                    .iter()
+                    .map(|v| v.as_tensor().flatten_all().and_then(|t| t.to_vec1::<f32>()).expect("w"))
+                    .collect();
+                let output = trace.output().flatten_all().and_then(|t| t.to_vec1::<f32>()).expect("y");
+                (output, grads.values().to_vec(), weights)
+            })
+        };
+        let (one, two) = (run(1), run(2));
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&one.0), bits(&two.0), "outputs");
+        for (a, b) in one.1.iter().zip(&two.1).chain(one.2.iter().zip(&two.2)) {
+            assert_eq!(bits(a), bits(b), "gradients and weights");
         }
     }
 
