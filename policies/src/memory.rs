@@ -6,7 +6,7 @@ use rand::Rng;
 use fleet_framework::rng::FleetRng;
 
 /// A ring buffer of (s, a, label, s′, mask) transitions. The label and the done flag are kept as
-/// one byte per transition (bits [`LABEL`] and [`DONE`]), not two `f32`s: at 100 robots over
+/// one byte per transition (bits `LABEL` and `DONE`), not two `f32`s: at 100 robots over
 /// 10,000 steps the memory holds about a million transitions.
 #[derive(Clone, Debug)]
 pub struct Transitions {
