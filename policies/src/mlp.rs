@@ -181,9 +181,14 @@ impl BatchedMlp {
     pub fn forward_trace_into(&self, x: &Tensor, trace: &mut Trace) -> Result<Tensor, PolicyError> {
         let input = x.contiguous()?;
         let sizes = self.sizes();
-        if input.rank() < 2 || input.dims()[input.rank() - 1] != sizes[0] {
-            let message =
-                format!("an input of shape {:?} for a network of {} inputs", input.dims(), sizes[0]);
+        let members_ok = input.rank() == 2 || (input.rank() == 3 && input.dims()[0] == self.members);
+        if !members_ok || input.dims()[input.rank() - 1] != sizes[0] {
+            let message = format!(
+                "an input of shape {:?} for {} members of {} inputs",
+                input.dims(),
+                self.members,
+                sizes[0]
+            );
             return Err(candle_core::Error::Msg(message).into());
         }
         let shared = input.rank() == 2;
@@ -401,6 +406,19 @@ mod tests {
                 same.abs().and_then(|t| t.max_all()).and_then(|t| t.to_scalar::<f32>()).expect("m") < 1e-5
             );
         }
+    }
+
+    #[test]
+    fn inputs_of_the_wrong_shape_are_refused() {
+        let mlp = BatchedMlp::new(3, &[4, 8, 1], Head::Linear, &mut rng::stream(1, "t")).expect("mlp");
+        for dims in [vec![5, 3], vec![2, 5, 4], vec![5], vec![1, 3, 5, 4]] {
+            let n: usize = dims.iter().product();
+            let x = Tensor::zeros(dims.as_slice(), DType::F32, &Device::Cpu).expect("x");
+            let err = mlp.forward_trace(&x).expect_err("a wrong shape");
+            assert!(err.to_string().contains("for 3 members of 4 inputs"), "{n}: {err}");
+        }
+        let ok = Tensor::zeros((3, 5, 4), DType::F32, &Device::Cpu).expect("x");
+        assert_eq!(mlp.forward_trace(&ok).expect("fits").output().dims(), &[3, 5, 1]);
     }
 
     #[test]
