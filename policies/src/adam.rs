@@ -40,7 +40,8 @@ impl Adam {
                 None => None,
             });
         }
-        self.update(&values)
+        let grads: Vec<Option<&[f32]>> = values.iter().map(|g| g.as_deref()).collect();
+        self.update(&grads)
     }
 
     /// One step with one gradient per variable (its values in row-major order), in the order
@@ -51,15 +52,10 @@ impl Adam {
             return Err(candle_core::Error::Msg(message).into());
         }
         let grads: Vec<Option<&[f32]>> = grads.iter().map(|g| Some(g.as_slice())).collect();
-        self.update_slices(&grads)
+        self.update(&grads)
     }
 
-    fn update(&mut self, grads: &[Option<Vec<f32>>]) -> Result<(), PolicyError> {
-        let grads: Vec<Option<&[f32]>> = grads.iter().map(|g| g.as_deref()).collect();
-        self.update_slices(&grads)
-    }
-
-    fn update_slices(&mut self, grads: &[Option<&[f32]>]) -> Result<(), PolicyError> {
+    fn update(&mut self, grads: &[Option<&[f32]>]) -> Result<(), PolicyError> {
         self.steps += 1;
         let step = AdamStep {
             lr: self.learning_rate as f32,
