@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use fleet_framework::{FleetMetrics, Mode, Robot, RobotStatus};
+use fleet_framework::{FleetMetrics, RobotStates};
 
 fn main() -> anyhow::Result<()> {
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
@@ -23,13 +23,12 @@ fn main() -> anyhow::Result<()> {
 
     for t in 0..30 {
         app.update();
-        let mut robots = app.world_mut().query::<(&Robot, &RobotStatus)>();
-        let mut row: Vec<(usize, Mode, Option<usize>)> =
-            robots.iter(app.world()).map(|(r, s)| (r.index, s.mode, s.human)).collect();
-        row.sort_by_key(|r| r.0);
-        let cells: Vec<String> = row
+        let robots = app.world().resource::<RobotStates>();
+        let cells: Vec<String> = robots
+            .mode
             .iter()
-            .map(|(_, mode, human)| match human {
+            .zip(&robots.human)
+            .map(|(mode, human)| match human {
                 Some(h) => format!("{}:{h}", mode.as_str()),
                 None => mode.as_str().to_owned(),
             })

@@ -9,7 +9,7 @@ use crate::dataset::{StepTransitions, StepView};
 use crate::error::FrameworkError;
 use crate::fleet::{
     AllocationMetrics, Batch, ExecutedActions, FleetClock, NextObservations, Observations, ProposedActions,
-    Robot, RobotMetrics, RobotStatus,
+    RobotMetrics, RobotStates,
 };
 use crate::sets::{FleetSystems, ScoreSystems};
 
@@ -140,13 +140,13 @@ pub fn estimate_metrics<A: Agent>(
     mut agent: ResMut<AgentRes<A>>,
     observations: Res<Observations>,
     proposed: Res<ProposedActions>,
-    robots: Query<(&Robot, &RobotStatus)>,
+    robots: Res<RobotStates>,
     mut metrics: ResMut<AllocationMetrics>,
 ) {
-    metrics.0.resize(observations.0.rows(), RobotMetrics::default());
-    for (robot, status) in &robots {
-        metrics.0[robot.index] = RobotMetrics { constraint: status.constraint, ..RobotMetrics::default() };
-    }
+    metrics.0.clear();
+    metrics.0.extend(
+        robots.constraint.iter().map(|&constraint| RobotMetrics { constraint, ..RobotMetrics::default() }),
+    );
     agent.0.estimate(&observations.0, &proposed.0, &mut metrics.0);
 }
 

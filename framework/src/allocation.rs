@@ -6,7 +6,7 @@
 use bevy_ecs::prelude::*;
 
 use crate::config::FleetConfig;
-use crate::fleet::{FleetIndex, HumanStatus, Intervention, InterventionKind, Mode, Ranking, RobotStatus};
+use crate::fleet::{FleetIndex, HumanStatus, Intervention, InterventionKind, Mode, Ranking, RobotStates};
 use crate::metrics::FleetMetrics;
 
 /// An assignment in force at the start of a step, as the allocator sees it.
@@ -164,21 +164,21 @@ pub fn allocate_humans(
     index: Res<FleetIndex>,
     mut scratch: Local<AllocationScratch>,
     interventions: Query<(Entity, &Intervention)>,
-    mut robots: Query<&mut RobotStatus>,
+    mut robots: ResMut<RobotStates>,
     mut humans: Query<&mut HumanStatus>,
     mut metrics: ResMut<FleetMetrics>,
 ) {
     let AllocationScratch { allocator, assignments, entities, plan, released } = &mut *scratch;
+    let robots = &mut *robots;
     assignments.clear();
     entities.clear();
     for (entity, iv) in &interventions {
-        let robot = robots.get(index.robots[iv.robot]).expect("invariant: robot entity exists");
         assignments.push(Assignment {
             human: iv.human,
             robot: iv.robot,
             started_as: iv.started_as,
             elapsed: iv.elapsed,
-            robot_in_constraint: robot.constraint,
+            robot_in_constraint: robots.constraint[iv.robot],
         });
         entities.push(entity);
     }
@@ -194,25 +194,23 @@ pub fn allocate_humans(
         }
         released[a.robot] = false;
         commands.entity(entities[k]).despawn();
-        let mut robot = robots.get_mut(index.robots[a.robot]).expect("invariant: robot entity exists");
-        robot.human = None;
-        robot.intervention = None;
+        robots.human[a.robot] = None;
+        robots.intervention[a.robot] = None;
         humans.get_mut(index.humans[a.human]).expect("invariant: human entity exists").intervention = None;
         metrics.switches += 1;
     }
     for &(h, r) in &plan.assign {
-        let mut robot = robots.get_mut(index.robots[r]).expect("invariant: robot entity exists");
-        let kind = if robot.constraint { InterventionKind::HardReset } else { InterventionKind::Teleop };
+        let kind = if robots.constraint[r] { InterventionKind::HardReset } else { InterventionKind::Teleop };
         let entity =
             commands.spawn(Intervention { human: h, robot: r, started_as: kind, kind, elapsed: 0 }).id();
-        robot.human = Some(h);
-        robot.intervention = Some(entity);
+        robots.human[r] = Some(h);
+        robots.intervention[r] = Some(entity);
         humans.get_mut(index.humans[h]).expect("invariant: human entity exists").intervention = Some(entity);
         metrics.switches += 1;
     }
 
-    for mut robot in &mut robots {
-        robot.mode = match (robot.human.is_some(), robot.constraint) {
+    for ((mode, human), &constraint) in robots.mode.iter_mut().zip(&robots.human).zip(&robots.constraint) {
+        *mode = match (human.is_some(), constraint) {
             (true, true) => Mode::Reset,
             (true, false) => Mode::Teleop,
             (false, true) => Mode::Idle,

@@ -10,7 +10,7 @@ use crate::config::FleetConfig;
 use crate::dataset::{HumanDataset, StepTransitions, collect_transitions};
 use crate::fleet::{
     AllocationMetrics, FleetClock, FleetIndex, Human, HumanStatus, Intervention, InterventionKind, Mode,
-    Ranking, Robot, RobotStatus, StepOutcomes,
+    Ranking, Robot, RobotStates, StepOutcomes,
 };
 use crate::metrics::{FleetMetrics, StepRecord, TraceEnabled, record_step};
 use crate::sets::{FleetSystems, ScoreSystems, StepSystems};
@@ -26,10 +26,12 @@ pub struct FleetSeed(pub u64);
 /// ([`AgentPlugin`](crate::AgentPlugin)) and a priority function
 /// ([`PriorityPlugin`](crate::PriorityPlugin)) after it; each `app.update()` is one fleet step.
 ///
-/// A step runs the `Update` schedule alone (and the startup schedules once, before the first
-/// step): bevy's other main schedules (`First`, `PreUpdate`, the fixed-timestep loop,
-/// `PostUpdate`, `Last`) hold nothing in a headless fleet, and running them empty cost 5% of the
-/// instructions of a step at N = 100 (`benches/overhead.rs`, BENCHMARKS.md).
+/// `app.update()` runs the `Update` schedule alone, not bevy's `Main` with its other schedules
+/// (`First`, `PreUpdate`, the fixed-timestep loop, `PostUpdate`, `Last`): they hold nothing in a
+/// headless fleet, and running them empty cost 5% of the instructions of a step at N = 100
+/// (`benches/overhead.rs`, BENCHMARKS.md). The startup schedules (`Startup` and its neighbours)
+/// run once when the app is finished, in [`Plugin::cleanup`] (`app.finish(); app.cleanup();`, as
+/// `App::run` and `fleet::build_app` do), so they still come before the first step.
 #[derive(Clone, Debug)]
 pub struct FleetPlugin {
     /// Sizes and times.
@@ -52,9 +54,7 @@ impl FleetPlugin {
 impl Plugin for FleetPlugin {
     fn build(&self, app: &mut App) {
         let world = app.world_mut();
-        let robots = (0..self.config.robots)
-            .map(|index| world.spawn((Robot { index }, RobotStatus::default())).id())
-            .collect();
+        let robots = (0..self.config.robots).map(|index| world.spawn(Robot { index }).id()).collect();
         let humans = (0..self.config.humans)
             .map(|index| world.spawn((Human { index }, HumanStatus::default())).id())
             .collect();
@@ -62,6 +62,7 @@ impl Plugin for FleetPlugin {
             .insert_resource(self.config.clone())
             .insert_resource(FleetSeed(self.seed))
             .insert_resource(TraceEnabled(self.trace))
+            .insert_resource(RobotStates::new(self.config.robots))
             .insert_resource(StepOutcomes(vec![Default::default(); self.config.robots]))
             .insert_resource(AllocationMetrics(vec![Default::default(); self.config.robots]))
             .init_resource::<FleetClock>()
@@ -71,7 +72,9 @@ impl Plugin for FleetPlugin {
             .init_resource::<StepTransitions>()
             .init_resource::<HumanDataset>();
 
-        app.world_mut().resource_mut::<MainScheduleOrder>().labels = vec![Update.intern()];
+        // A step is one run of `Update`, straight from `app.update()`, without bevy's `Main`
+        // schedule around it; the startup schedules run once in `cleanup` instead.
+        app.main_mut().update_schedule = Some(Update.intern());
 
         // The step order, declared once.
         app.configure_sets(
@@ -112,22 +115,29 @@ impl Plugin for FleetPlugin {
             });
         }
     }
+
+    fn cleanup(&self, app: &mut App) {
+        let startup = app.world().resource::<MainScheduleOrder>().startup_labels.clone();
+        for label in startup {
+            let _ = app.world_mut().try_run_schedule(label);
+        }
+    }
 }
 
 /// Intervene: a human on a robot in a constraint state performs the hard reset (one more of its
 /// t_R steps); on any other robot, teleoperation.
 pub fn perform_interventions(
     config: Res<FleetConfig>,
-    index: Res<FleetIndex>,
     mut interventions: Query<&mut Intervention>,
-    mut robots: Query<&mut RobotStatus>,
+    mut robots: ResMut<RobotStates>,
 ) {
+    let robots = &mut *robots;
     for mut iv in &mut interventions {
-        let mut robot = robots.get_mut(index.robots[iv.robot]).expect("invariant: robot entity exists");
-        if robot.constraint {
+        let r = iv.robot;
+        if robots.constraint[r] {
             iv.kind = InterventionKind::HardReset;
-            robot.reset_elapsed += 1;
-            robot.reset_due = robot.reset_elapsed >= config.hard_reset;
+            robots.reset_elapsed[r] += 1;
+            robots.reset_due[r] = robots.reset_elapsed[r] >= config.hard_reset;
         } else {
             iv.kind = InterventionKind::Teleop;
         }
@@ -139,26 +149,27 @@ pub fn perform_interventions(
 pub fn conclude_step(
     outcomes: Res<StepOutcomes>,
     mut metrics: ResMut<FleetMetrics>,
-    mut robots: Query<(&Robot, &mut RobotStatus)>,
+    mut robots: ResMut<RobotStates>,
     mut interventions: Query<&mut Intervention>,
 ) {
-    for (robot, mut status) in &mut robots {
-        let o = outcomes.0[robot.index];
+    let metrics = &mut *metrics;
+    let RobotStates { mode, episode_step, reset_elapsed, reset_due, human, .. } = &mut *robots;
+    for (i, o) in outcomes.0.iter().enumerate() {
         metrics.successes += u64::from(o.successes);
         metrics.reward += o.reward;
         metrics.violations += u64::from(o.violated);
-        metrics.idle_time += u64::from(status.mode == Mode::Idle);
-        metrics.human_actions += u64::from(status.human.is_some());
+        metrics.idle_time += u64::from(mode[i] == Mode::Idle);
+        metrics.human_actions += u64::from(human[i].is_some());
         if o.moved {
-            status.episode_step += 1;
+            episode_step[i] += 1;
         }
         if o.hard_reset {
             metrics.hard_resets += 1;
-            status.reset_elapsed = 0;
-            status.reset_due = false;
+            reset_elapsed[i] = 0;
+            reset_due[i] = false;
         }
         if o.soft_reset || o.hard_reset {
-            status.episode_step = 0;
+            episode_step[i] = 0;
         }
     }
     for mut iv in &mut interventions {

@@ -2,7 +2,7 @@
 
 use bevy_ecs::prelude::*;
 
-use crate::fleet::{Batch, ExecutedActions, Mode, Observations, Robot, RobotStatus, StepOutcomes};
+use crate::fleet::{Batch, ExecutedActions, Mode, Observations, RobotStates, StepOutcomes};
 
 /// The transitions of robots that moved this step (teleoperated or autonomous), by robot.
 #[derive(Resource, Clone, Debug, Default)]
@@ -33,7 +33,7 @@ pub struct HumanDataset {
 
 /// Aggregate: builds [`StepTransitions`] and appends the teleop pairs to [`HumanDataset`].
 pub fn collect_transitions(
-    robots: Query<(&Robot, &RobotStatus)>,
+    robots: Res<RobotStates>,
     outcomes: Res<StepOutcomes>,
     observations: Res<Observations>,
     executed: Res<ExecutedActions>,
@@ -46,20 +46,19 @@ pub fn collect_transitions(
     t.constraint.clear();
     t.success.clear();
     t.done.clear();
-    for (robot, status) in &robots {
-        let o = outcomes.0[robot.index];
+    for (i, (o, mode)) in outcomes.0.iter().zip(&robots.mode).enumerate() {
         if !o.moved {
             continue;
         }
-        let teleop = status.mode == Mode::Teleop;
-        t.robots.push(robot.index);
+        let teleop = *mode == Mode::Teleop;
+        t.robots.push(i);
         t.teleop.push(teleop);
         t.constraint.push(o.violated);
         t.success.push(o.success);
         t.done.push(o.violated || o.soft_reset);
         if teleop {
-            dataset.observations.extend_from_slice(observations.0.row(robot.index));
-            dataset.actions.extend_from_slice(executed.0.row(robot.index));
+            dataset.observations.extend_from_slice(observations.0.row(i));
+            dataset.actions.extend_from_slice(executed.0.row(i));
             dataset.len += 1;
         }
     }

@@ -7,8 +7,8 @@ use bevy_app::{App, Plugin, Update};
 use bevy_ecs::prelude::*;
 
 use crate::fleet::{
-    Batch, ExecutedActions, Mode, NextObservations, Observations, ProposedActions, Robot, RobotStatus,
-    StepOutcome, StepOutcomes,
+    Batch, ExecutedActions, Mode, NextObservations, Observations, ProposedActions, RobotStates, StepOutcome,
+    StepOutcomes,
 };
 use crate::rng::FleetRng;
 use crate::sets::{FleetSystems, StepSystems};
@@ -222,11 +222,11 @@ pub struct EnvironmentSpaces(pub Spaces);
 pub fn observe_robots<E: Environment>(
     env: Res<Env<E>>,
     mut observations: ResMut<Observations>,
-    mut robots: Query<(&Robot, &mut RobotStatus)>,
+    mut robots: ResMut<RobotStates>,
 ) {
-    for (robot, mut status) in &mut robots {
-        env.env.observe(robot.index, observations.0.row_mut(robot.index));
-        status.constraint = env.env.constraint(robot.index);
+    for (i, constraint) in robots.constraint.iter_mut().enumerate() {
+        env.env.observe(i, observations.0.row_mut(i));
+        *constraint = env.env.constraint(i);
     }
 }
 
@@ -238,13 +238,12 @@ pub fn teleoperate<E: Environment>(
     spaces: Res<EnvironmentSpaces>,
     proposed: Res<ProposedActions>,
     mut executed: ResMut<ExecutedActions>,
-    robots: Query<(&Robot, &RobotStatus)>,
+    robots: Res<RobotStates>,
 ) {
     let Sup { supervisor, rng } = &mut *supervisor;
-    for (robot, status) in &robots {
-        let i = robot.index;
+    for (i, mode) in robots.mode.iter().enumerate() {
         let out = executed.0.row_mut(i);
-        match status.mode {
+        match mode {
             Mode::Robot => out.copy_from_slice(proposed.0.row(i)),
             Mode::Teleop => supervisor.act(&env.env, i, rng, out),
             Mode::Reset | Mode::Idle => out.fill(0.0),
@@ -267,25 +266,21 @@ pub fn advance_robots<E: Environment>(
     executed: Res<ExecutedActions>,
     mut next: ResMut<NextObservations>,
     mut outcomes: ResMut<StepOutcomes>,
-    robots: Query<(&Robot, &RobotStatus)>,
+    robots: Res<RobotStates>,
     mut scratch: Local<AdvanceScratch>,
 ) {
     let Env { env, rng } = &mut *env;
     let n = env.robots();
     let AdvanceScratch { moving, moved } = &mut *scratch;
     moving.clear();
-    moving.resize(n, false);
+    moving.extend(robots.mode.iter().map(|m| m.moves()));
     moved.clear();
     moved.resize(n, Moved::default());
-    for (robot, status) in &robots {
-        moving[robot.index] = status.mode.moves();
-    }
     env.step(&executed.0, moving, rng, moved);
 
     outcomes.0.resize(n, StepOutcome::default());
     let horizon = env.horizon();
-    for (robot, status) in &robots {
-        let i = robot.index;
+    for i in 0..n {
         env.observe(i, next.0.row_mut(i));
         let mut outcome = StepOutcome { moved: moving[i], ..StepOutcome::default() };
         if outcome.moved {
@@ -293,9 +288,10 @@ pub fn advance_robots<E: Environment>(
             outcome.successes = moved[i].successes;
             outcome.reward = moved[i].reward;
             outcome.violated = env.constraint(i);
-            outcome.soft_reset = !outcome.violated && (outcome.success || status.episode_step + 1 >= horizon);
+            outcome.soft_reset =
+                !outcome.violated && (outcome.success || robots.episode_step[i] + 1 >= horizon);
         }
-        outcome.hard_reset = status.reset_due;
+        outcome.hard_reset = robots.reset_due[i];
         if outcome.soft_reset || outcome.hard_reset {
             env.reset(i, rng);
         }

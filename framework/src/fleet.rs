@@ -49,23 +49,55 @@ impl Mode {
     }
 }
 
-/// The state of a robot the core keeps, beside whatever its environment keeps.
-#[derive(Component, Clone, Debug, Default)]
-pub struct RobotStatus {
+/// The state the core keeps for every robot, beside whatever its environment keeps: one column
+/// per field, indexed by robot index like every other per-robot array of the fleet
+/// ([`Observations`], [`AllocationMetrics`], [`StepOutcomes`]).
+///
+/// Robots are entities ([`Robot`]) that users can give components of their own; the core's state
+/// of them lives here, in columns, so that the per-robot passes of a step are loops over slices
+/// (at N = 100 the same state in components cost 16% more instructions per step than a plain
+/// loop, BENCHMARKS.md).
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct RobotStates {
     /// c(s) at the start of the current step.
-    pub constraint: bool,
+    pub constraint: Vec<bool>,
     /// What the robot does this step (set by the allocator).
-    pub mode: Mode,
+    pub mode: Vec<Mode>,
     /// Steps taken in the current episode (for the horizon).
-    pub episode_step: u32,
+    pub episode_step: Vec<u32>,
     /// Steps of the current hard reset already performed.
-    pub reset_elapsed: u32,
+    pub reset_elapsed: Vec<u32>,
     /// Whether the hard reset finishes at the end of this step.
-    pub reset_due: bool,
+    pub reset_due: Vec<bool>,
     /// The helping human's index, if any.
-    pub human: Option<usize>,
+    pub human: Vec<Option<usize>>,
     /// The intervention entity linking the robot to its human, if any.
-    pub intervention: Option<Entity>,
+    pub intervention: Vec<Option<Entity>>,
+}
+
+impl RobotStates {
+    /// `robots` robots in their initial state: no constraint, no human, autonomous.
+    pub fn new(robots: usize) -> Self {
+        Self {
+            constraint: vec![false; robots],
+            mode: vec![Mode::Robot; robots],
+            episode_step: vec![0; robots],
+            reset_elapsed: vec![0; robots],
+            reset_due: vec![false; robots],
+            human: vec![None; robots],
+            intervention: vec![None; robots],
+        }
+    }
+
+    /// The number of robots.
+    pub fn len(&self) -> usize {
+        self.mode.len()
+    }
+
+    /// Whether the fleet has no robots.
+    pub fn is_empty(&self) -> bool {
+        self.mode.is_empty()
+    }
 }
 
 /// The state of a human supervisor.

@@ -29,7 +29,7 @@ pub use error::FrameworkError;
 pub use fleet::{
     AllocationMetrics, Batch, ExecutedActions, FleetClock, FleetIndex, Human, HumanStatus, Intervention,
     InterventionKind, Mode, NextObservations, Observations, ProposedActions, Ranking, Robot, RobotMetrics,
-    RobotStatus, StepOutcome, StepOutcomes,
+    RobotStates, StepOutcome, StepOutcomes,
 };
 pub use metrics::{FleetMetrics, StepRecord, TraceEnabled};
 pub use priority::{

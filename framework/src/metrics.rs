@@ -4,7 +4,7 @@ use std::fmt::Write as _;
 
 use bevy_ecs::prelude::*;
 
-use crate::fleet::{FleetClock, Mode, Ranking, Robot, RobotStatus, StepOutcomes};
+use crate::fleet::{FleetClock, Ranking, RobotStates, StepOutcome, StepOutcomes};
 
 /// Cumulative metrics from t = 0, as defined in DESIGN.md.
 #[derive(Resource, Clone, Debug, Default, PartialEq)]
@@ -71,15 +71,6 @@ pub struct StepRecord {
     pub trace: Option<String>,
 }
 
-/// Per-robot values of the step being recorded, reused between steps.
-#[derive(Default)]
-pub struct TraceScratch {
-    human_of: Vec<i64>,
-    mode: Vec<Mode>,
-    constraint: Vec<bool>,
-    success: Vec<bool>,
-}
-
 /// Record: stores the step's metrics and trace line in [`StepRecord`] and advances the clock.
 pub fn record_step(
     mut clock: ResMut<FleetClock>,
@@ -87,55 +78,38 @@ pub fn record_step(
     trace: Res<TraceEnabled>,
     ranking: Res<Ranking>,
     outcomes: Res<StepOutcomes>,
-    robots: Query<(&Robot, &RobotStatus)>,
+    robots: Res<RobotStates>,
     mut record: ResMut<StepRecord>,
-    mut scratch: Local<TraceScratch>,
 ) {
     record.t = clock.t;
     record.metrics.clone_from(&metrics);
-    record.trace = trace.0.then(|| {
-        let n = outcomes.0.len();
-        let s = &mut *scratch;
-        s.human_of.clear();
-        s.human_of.resize(n, -1);
-        s.mode.clear();
-        s.mode.resize(n, Mode::Robot);
-        s.constraint.clear();
-        s.constraint.resize(n, false);
-        s.success.clear();
-        s.success.resize(n, false);
-        for (robot, status) in &robots {
-            let i = robot.index;
-            s.human_of[i] = status.human.map_or(-1, |h| h as i64);
-            s.mode[i] = status.mode;
-            s.constraint[i] = status.constraint;
-            s.success[i] = outcomes.0[i].success;
-        }
-        trace_line(clock.t, &ranking.0, s)
-    });
+    record.trace = trace.0.then(|| trace_line(clock.t, &ranking.0, &robots, &outcomes.0));
     clock.t += 1;
 }
 
-fn trace_line(t: u64, rank: &[usize], s: &TraceScratch) -> String {
-    let mut out = String::with_capacity(64 + 24 * s.mode.len());
+fn trace_line(t: u64, rank: &[usize], robots: &RobotStates, outcomes: &[StepOutcome]) -> String {
+    let mut out = String::with_capacity(64 + 24 * robots.len());
     let _ = write!(out, "{{\"t\":{t},\"rank\":[");
     join(&mut out, rank.iter(), |o, r| {
         let _ = write!(o, "{r}");
     });
     out.push_str("],\"human_of\":[");
-    join(&mut out, s.human_of.iter(), |o, h| {
-        let _ = write!(o, "{h}");
+    join(&mut out, robots.human.iter(), |o, h| match h {
+        Some(h) => {
+            let _ = write!(o, "{h}");
+        }
+        None => o.push_str("-1"),
     });
     out.push_str("],\"mode\":[");
-    join(&mut out, s.mode.iter(), |o, m| {
+    join(&mut out, robots.mode.iter(), |o, m| {
         o.push('"');
         o.push_str(m.as_str());
         o.push('"');
     });
     out.push_str("],\"constraint\":[");
-    join(&mut out, s.constraint.iter(), |o, c| o.push_str(if *c { "true" } else { "false" }));
+    join(&mut out, robots.constraint.iter(), |o, c| o.push_str(if *c { "true" } else { "false" }));
     out.push_str("],\"success\":[");
-    join(&mut out, s.success.iter(), |o, c| o.push_str(if *c { "true" } else { "false" }));
+    join(&mut out, outcomes.iter(), |o, c| o.push_str(if c.success { "true" } else { "false" }));
     out.push_str("]}");
     out
 }
@@ -152,6 +126,7 @@ fn join<T>(out: &mut String, items: impl Iterator<Item = T>, mut each: impl FnMu
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fleet::Mode;
 
     #[test]
     fn rohe_is_successes_per_hundred_human_steps() {
@@ -176,13 +151,14 @@ mod tests {
 
     #[test]
     fn trace_lines_are_json() {
-        let s = TraceScratch {
-            human_of: vec![-1, 0],
+        let robots = RobotStates {
+            human: vec![None, Some(0)],
             mode: vec![Mode::Idle, Mode::Teleop],
             constraint: vec![true, false],
-            success: vec![false, true],
+            ..RobotStates::new(2)
         };
-        let line = trace_line(4, &[1, 0], &s);
+        let outcomes = [StepOutcome::default(), StepOutcome { success: true, ..StepOutcome::default() }];
+        let line = trace_line(4, &[1, 0], &robots, &outcomes);
         assert_eq!(
             line,
             r#"{"t":4,"rank":[1,0],"human_of":[-1,0],"mode":["idle","teleop"],"constraint":[true,false],"success":[false,true]}"#

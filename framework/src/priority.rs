@@ -5,7 +5,7 @@ use bevy_ecs::prelude::*;
 use rand::Rng;
 
 use crate::allocation::Assignment;
-use crate::fleet::{AllocationMetrics, FleetClock, Intervention, Ranking, Robot, RobotMetrics, RobotStatus};
+use crate::fleet::{AllocationMetrics, FleetClock, Intervention, Ranking, RobotMetrics, RobotStates};
 use crate::rng::FleetRng;
 use crate::sets::ScoreSystems;
 
@@ -110,19 +110,13 @@ pub fn rank_robots<P: PriorityFunction>(
     clock: Res<FleetClock>,
     metrics: Res<AllocationMetrics>,
     config: Res<crate::FleetConfig>,
-    robots: Query<(&Robot, &RobotStatus)>,
+    robots: Res<RobotStates>,
     interventions: Query<&Intervention>,
-    mut scratch: Local<(Vec<Option<usize>>, Vec<bool>)>,
+    mut held: Local<Vec<bool>>,
     mut ranking: ResMut<Ranking>,
 ) {
-    let (human_of, held) = &mut *scratch;
-    human_of.clear();
-    human_of.resize(metrics.0.len(), None);
     held.clear();
     held.resize(metrics.0.len(), false);
-    for (robot, status) in &robots {
-        human_of[robot.index] = status.human;
-    }
     for iv in &interventions {
         let assignment = Assignment {
             human: iv.human,
@@ -133,7 +127,13 @@ pub fn rank_robots<P: PriorityFunction>(
         };
         held[iv.robot] = assignment.is_held(config.min_teleop);
     }
-    let context = PriorityContext { t: clock.t, metrics: &metrics.0, human_of, held, humans: config.humans };
+    let context = PriorityContext {
+        t: clock.t,
+        metrics: &metrics.0,
+        human_of: &robots.human,
+        held: &held,
+        humans: config.humans,
+    };
     let Priority { function, rng } = &mut *priority;
     ranking.0.clear();
     function.rank(&context, rng, &mut ranking.0);

@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use bevy_app::{App, Update};
 use bevy_ecs::prelude::*;
 use fleet_framework::prelude::*;
-use fleet_framework::{Env, FleetMetrics, Mode, Robot, RobotStatus, Sup};
+use fleet_framework::{Env, FleetMetrics, Mode, RobotStates, Sup};
 
 /// Robots that violate a constraint exactly when scripted: robot i entering a constraint state
 /// during global step t if `(i, t)` is in `violations` and it moves then.
@@ -87,6 +87,21 @@ fn app(
     violations: &[(usize, u64)],
     ranks: &[(u64, &[usize])],
 ) -> App {
+    let mut app = unfinished_app(robots, humans, min_teleop, hard_reset, violations, ranks);
+    app.finish();
+    app.cleanup();
+    app
+}
+
+/// The scripted fleet with every plugin added, before `finish` and `cleanup`.
+fn unfinished_app(
+    robots: usize,
+    humans: usize,
+    min_teleop: u32,
+    hard_reset: u32,
+    violations: &[(usize, u64)],
+    ranks: &[(u64, &[usize])],
+) -> App {
     let config = FleetConfig { robots, humans, min_teleop, hard_reset, steps: 100 };
     let mut app = App::new();
     app.add_plugins(FleetPlugin { strict_ambiguity: true, ..FleetPlugin::new(config, 1) });
@@ -99,8 +114,6 @@ fn app(
         .add_plugins(EnvironmentPlugin::<Scripted>::default())
         .add_plugins(AgentPlugin::new(Still))
         .add_plugins(PriorityPlugin::new(Script(ranks.iter().map(|(t, r)| (*t, r.to_vec())).collect())));
-    app.finish();
-    app.cleanup();
     app
 }
 
@@ -109,9 +122,8 @@ fn follow(app: &mut App, i: usize, steps: u64) -> Vec<(Option<usize>, Mode)> {
     (0..steps)
         .map(|_| {
             app.update();
-            let mut q = app.world_mut().query::<(&Robot, &RobotStatus)>();
-            let (_, s) = q.iter(app.world()).find(|(r, _)| r.index == i).expect("robot");
-            (s.human, s.mode)
+            let robots = app.world().resource::<RobotStates>();
+            (robots.human[i], robots.mode[i])
         })
         .collect()
 }
@@ -195,4 +207,31 @@ fn unordered_systems_on_the_same_data_fail_the_ambiguity_check() {
     a.add_systems(Update, (first, second).in_set(FleetSystems::Score));
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| a.update()));
     assert!(result.is_err(), "an ambiguous schedule was accepted");
+}
+
+#[test]
+fn startup_systems_run_once_before_the_first_step_and_update_once_per_step() {
+    // `app.update()` runs `Update` directly, not bevy's `Main`; the startup schedules still run,
+    // once, when the app is finished.
+    #[derive(Resource, Default)]
+    struct Runs {
+        startup: u32,
+        startup_seen_by_first_step: Option<u32>,
+        steps: u32,
+    }
+    let mut a = unfinished_app(2, 1, 1, 1, &[], &[]);
+    a.init_resource::<Runs>();
+    a.add_systems(bevy_app::Startup, |mut runs: ResMut<Runs>| runs.startup += 1);
+    a.add_systems(Update, |mut runs: ResMut<Runs>| {
+        let startup = runs.startup;
+        runs.startup_seen_by_first_step.get_or_insert(startup);
+        runs.steps += 1;
+    });
+    a.finish();
+    a.cleanup();
+    for _ in 0..3 {
+        a.update();
+    }
+    let runs = a.world().resource::<Runs>();
+    assert_eq!((runs.startup, runs.startup_seen_by_first_step, runs.steps), (1, Some(1), 3));
 }
