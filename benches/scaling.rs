@@ -7,6 +7,7 @@
 
 #![allow(missing_docs)] // criterion_group! generates undocumented functions
 
+#[allow(dead_code)] // the learner's pair, which only the overhead bench runs
 mod bare;
 
 use bare::{BareFleet, WARM_UP, app, check_same_work, scene};

@@ -1,11 +1,13 @@
-//! The fleet as plain vectors: the same work as one `app.update()` on the navigation scene with
-//! the expert agent, written as one function in the order of the system sets. Shared by the
-//! `overhead` and `scaling` benches.
+//! The fleet as plain vectors: the same work as one `app.update()` on the navigation scene,
+//! written as one function in the order of the system sets, with the scene's agent (the expert,
+//! or the learner built and pretrained as the app builds it). Shared by the `overhead` and
+//! `scaling` benches.
 
 use std::path::Path;
 
 use bevy_app::App;
-use fleet::scene::{AgentConfig, EnvironmentConfig};
+use fleet::app::SceneAgent;
+use fleet::scene::EnvironmentConfig;
 use fleet_framework::prelude::*;
 use fleet_framework::{
     AllocationPlan, Allocator, Assignment, FleetMetrics, HumanDataset, InterventionKind, Mode, StepOutcome,
@@ -13,20 +15,28 @@ use fleet_framework::{
 };
 use fleet_plugins::navigation::{Navigation, NavigationSupervisor};
 use fleet_plugins::priority::CurPriority;
-use fleet_policies::fixed::ExpertAgent;
 
 /// Past the warmup of C.U.R. (500 steps), where humans start helping.
 pub const WARM_UP: usize = 1000;
 
 pub fn scene(robots: usize, humans: usize) -> fleet::ResolvedScene {
+    // The fixed agent: this measures the loop, not the learner (see the policies benches).
+    navigation(robots, humans, &["agent=Expert((noise: 0.5))"])
+}
+
+/// The navigation scene as written (the learner, pretrained), with online training or without.
+pub fn learned_scene(training: bool) -> fleet::ResolvedScene {
+    navigation(100, 10, if training { &[] } else { &["agent.online_updates=false"] })
+}
+
+fn navigation(robots: usize, humans: usize, set: &[&str]) -> fleet::ResolvedScene {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
-    let overrides = vec![
+    let mut overrides = vec![
         format!("fleet.robots={robots}"),
         format!("fleet.humans={humans}"),
         "fleet.steps=1000000".into(),
-        // The fixed agent: this measures the loop, not the learner (see the policies benches).
-        "agent=Expert((noise: 0.5))".into(),
     ];
+    overrides.extend(set.iter().map(|s| s.to_string()));
     fleet::scene::load(&path, &overrides).expect("valid scene")
 }
 
@@ -50,7 +60,7 @@ pub struct BareFleet {
     env_rng: FleetRng,
     supervisor: NavigationSupervisor,
     supervisor_rng: FleetRng,
-    agent: ExpertAgent,
+    agent: SceneAgent,
     action_space: ActionSpace,
     priority: CurPriority,
     priority_rng: FleetRng,
@@ -97,17 +107,9 @@ impl BareFleet {
         let mut env_rng = rng::stream(scene.seed, "environment");
         let env = Navigation::new(map.clone(), nav.clone(), n, &mut env_rng);
         let supervisor = NavigationSupervisor::new(&map, nav.supervisor.clone());
-        let AgentConfig::Expert(agent_config) = &scene.agent else {
-            panic!("the expert agent");
-        };
-        let expert = fleet::app::observation_expert(resolved).expect("navigation has an expert");
+        // The scene's agent, built (and a learner pretrained) exactly as the app builds it.
+        let agent = fleet::app::scene_agent(resolved, &env, fleet::app::observation_expert(resolved), true);
         let action_space = env.spaces().action;
-        let agent = ExpertAgent::new(
-            expert,
-            action_space.clone(),
-            agent_config.clone(),
-            rng::stream(scene.seed, "agent"),
-        );
         let cur = scene.allocation.cur_config().expect("a C.U.R. allocation");
         let (obs_dims, act_dims) = (env.spaces().observation_dims, action_space.dims());
         Self {
@@ -149,80 +151,112 @@ impl BareFleet {
         }
     }
 
+    /// One fleet step. The per-robot passes are written as the systems write theirs (iterating
+    /// slices, the fields borrowed apart), so that the two sides differ in the framework alone,
+    /// not in how tightly the compiler can compile a loop.
     pub fn step(&mut self) {
-        let n = self.config.robots;
+        let Self {
+            config,
+            env,
+            env_rng,
+            supervisor,
+            supervisor_rng,
+            agent,
+            action_space,
+            priority,
+            priority_rng,
+            allocator,
+            plan,
+            assignments,
+            released,
+            constraint,
+            mode,
+            episode_step,
+            reset_elapsed,
+            reset_due,
+            human,
+            held,
+            interventions,
+            observations,
+            next_observations,
+            proposed,
+            executed,
+            allocation_metrics,
+            ranking,
+            moving,
+            moved,
+            outcomes,
+            transitions,
+            dataset,
+            metrics,
+            record,
+            t,
+        } = self;
+        let n = config.robots;
+        let agent = agent.as_agent();
 
         // Observe.
-        for i in 0..n {
-            self.env.observe(i, self.observations.row_mut(i));
-            self.constraint[i] = self.env.constraint(i);
+        for (i, c) in constraint.iter_mut().enumerate() {
+            env.observe(i, observations.row_mut(i));
+            *c = env.constraint(i);
         }
 
         // Act.
-        self.agent.act(&self.observations, &mut self.proposed);
+        agent.act(observations, proposed);
 
         // Score: estimate, then rank.
-        for i in 0..n {
-            self.allocation_metrics[i] =
-                RobotMetrics { constraint: self.constraint[i], ..Default::default() };
-        }
-        self.agent.estimate(&self.observations, &self.proposed, &mut self.allocation_metrics);
-        self.assignments.clear();
-        self.held.fill(false);
-        for (h, iv) in self.interventions.iter().enumerate() {
+        allocation_metrics.clear();
+        allocation_metrics
+            .extend(constraint.iter().map(|&constraint| RobotMetrics { constraint, ..Default::default() }));
+        agent.estimate(observations, proposed, allocation_metrics);
+        assignments.clear();
+        held.clear();
+        held.resize(n, false);
+        for (h, iv) in interventions.iter().enumerate() {
             if let Some(iv) = iv {
                 let a = Assignment {
                     human: h,
                     robot: iv.robot,
                     started_as: iv.started_as,
                     elapsed: iv.elapsed,
-                    robot_in_constraint: self.constraint[iv.robot],
+                    robot_in_constraint: constraint[iv.robot],
                 };
-                self.held[iv.robot] = a.is_held(self.config.min_teleop);
-                self.assignments.push(a);
+                held[iv.robot] = a.is_held(config.min_teleop);
+                assignments.push(a);
             }
         }
         let context = PriorityContext {
-            t: self.t,
-            metrics: &self.allocation_metrics,
-            human_of: &self.human,
-            held: &self.held,
-            humans: self.config.humans,
+            t: *t,
+            metrics: allocation_metrics,
+            human_of: human,
+            held,
+            humans: config.humans,
         };
-        self.ranking.clear();
-        self.priority.rank(&context, &mut self.priority_rng, &mut self.ranking);
+        ranking.clear();
+        priority.rank(&context, priority_rng, ranking);
 
         // Allocate.
-        let c = &self.config;
-        self.allocator.plan(
-            c.robots,
-            c.humans,
-            c.min_teleop,
-            &self.ranking,
-            &self.assignments,
-            &mut self.plan,
-        );
-        for &r in &self.plan.release {
-            self.released[r] = true;
+        allocator.plan(config.robots, config.humans, config.min_teleop, ranking, assignments, plan);
+        for &r in &plan.release {
+            released[r] = true;
         }
-        for a in &self.assignments {
-            if !self.released[a.robot] {
+        for a in assignments.iter() {
+            if !released[a.robot] {
                 continue;
             }
-            self.released[a.robot] = false;
-            self.interventions[a.human] = None;
-            self.human[a.robot] = None;
-            self.metrics.switches += 1;
+            released[a.robot] = false;
+            interventions[a.human] = None;
+            human[a.robot] = None;
+            metrics.switches += 1;
         }
-        for &(h, r) in &self.plan.assign {
-            let kind =
-                if self.constraint[r] { InterventionKind::HardReset } else { InterventionKind::Teleop };
-            self.interventions[h] = Some(BareIntervention { robot: r, started_as: kind, kind, elapsed: 0 });
-            self.human[r] = Some(h);
-            self.metrics.switches += 1;
+        for &(h, r) in &plan.assign {
+            let kind = if constraint[r] { InterventionKind::HardReset } else { InterventionKind::Teleop };
+            interventions[h] = Some(BareIntervention { robot: r, started_as: kind, kind, elapsed: 0 });
+            human[r] = Some(h);
+            metrics.switches += 1;
         }
-        for i in 0..n {
-            self.mode[i] = match (self.human[i].is_some(), self.constraint[i]) {
+        for ((m, h), &c) in mode.iter_mut().zip(human.iter()).zip(constraint.iter()) {
+            *m = match (h.is_some(), c) {
                 (true, true) => Mode::Reset,
                 (true, false) => Mode::Teleop,
                 (false, true) => Mode::Idle,
@@ -231,108 +265,100 @@ impl BareFleet {
         }
 
         // Intervene: hard resets count down, teleop replaces the action.
-        for iv in self.interventions.iter_mut().flatten() {
+        for iv in interventions.iter_mut().flatten() {
             let r = iv.robot;
-            if self.constraint[r] {
+            if constraint[r] {
                 iv.kind = InterventionKind::HardReset;
-                self.reset_elapsed[r] += 1;
-                self.reset_due[r] = self.reset_elapsed[r] >= self.config.hard_reset;
+                reset_elapsed[r] += 1;
+                reset_due[r] = reset_elapsed[r] >= config.hard_reset;
             } else {
                 iv.kind = InterventionKind::Teleop;
             }
         }
-        for i in 0..n {
-            let out = self.executed.row_mut(i);
-            match self.mode[i] {
-                Mode::Robot => out.copy_from_slice(self.proposed.row(i)),
-                Mode::Teleop => self.supervisor.act(&self.env, i, &mut self.supervisor_rng, out),
+        for (i, m) in mode.iter().enumerate() {
+            let out = executed.row_mut(i);
+            match m {
+                Mode::Robot => out.copy_from_slice(proposed.row(i)),
+                Mode::Teleop => supervisor.act(env, i, supervisor_rng, out),
                 Mode::Reset | Mode::Idle => out.fill(0.0),
             }
-            self.action_space.clip(out);
+            action_space.clip(out);
         }
 
         // Step: advance, then conclude.
+        moving.clear();
+        moving.extend(mode.iter().map(|m| m.moves()));
+        moved.clear();
+        moved.resize(n, Moved::default());
+        env.step(executed, moving, env_rng, moved);
+        let horizon = env.horizon();
         for i in 0..n {
-            self.moving[i] = self.mode[i].moves();
-            self.moved[i] = Moved::default();
-        }
-        self.env.step(&self.executed, &self.moving, &mut self.env_rng, &mut self.moved);
-        let horizon = self.env.horizon();
-        for i in 0..n {
-            self.env.observe(i, self.next_observations.row_mut(i));
-            let mut o = StepOutcome { moved: self.moving[i], ..StepOutcome::default() };
+            env.observe(i, next_observations.row_mut(i));
+            let mut o = StepOutcome { moved: moving[i], ..StepOutcome::default() };
             if o.moved {
-                o.success = self.moved[i].success;
-                o.successes = self.moved[i].successes;
-                o.reward = self.moved[i].reward;
-                o.violated = self.env.constraint(i);
-                o.soft_reset = !o.violated && (o.success || self.episode_step[i] + 1 >= horizon);
+                o.success = moved[i].success;
+                o.successes = moved[i].successes;
+                o.reward = moved[i].reward;
+                o.violated = env.constraint(i);
+                o.soft_reset = !o.violated && (o.success || episode_step[i] + 1 >= horizon);
             }
-            o.hard_reset = self.reset_due[i];
+            o.hard_reset = reset_due[i];
             if o.soft_reset || o.hard_reset {
-                self.env.reset(i, &mut self.env_rng);
+                env.reset(i, env_rng);
             }
-            self.outcomes[i] = o;
+            outcomes[i] = o;
         }
-        for i in 0..n {
-            let o = self.outcomes[i];
-            let m = &mut self.metrics;
-            m.successes += u64::from(o.successes);
-            m.reward += o.reward;
-            m.violations += u64::from(o.violated);
-            m.idle_time += u64::from(self.mode[i] == Mode::Idle);
-            m.human_actions += u64::from(self.human[i].is_some());
+        for (i, o) in outcomes.iter().enumerate() {
+            metrics.successes += u64::from(o.successes);
+            metrics.reward += o.reward;
+            metrics.violations += u64::from(o.violated);
+            metrics.idle_time += u64::from(mode[i] == Mode::Idle);
+            metrics.human_actions += u64::from(human[i].is_some());
             if o.moved {
-                self.episode_step[i] += 1;
+                episode_step[i] += 1;
             }
             if o.hard_reset {
-                m.hard_resets += 1;
-                self.reset_elapsed[i] = 0;
-                self.reset_due[i] = false;
+                metrics.hard_resets += 1;
+                reset_elapsed[i] = 0;
+                reset_due[i] = false;
             }
             if o.soft_reset || o.hard_reset {
-                self.episode_step[i] = 0;
+                episode_step[i] = 0;
             }
         }
-        for iv in self.interventions.iter_mut().flatten() {
+        for iv in interventions.iter_mut().flatten() {
             iv.elapsed += 1;
         }
 
         // Aggregate.
-        let tr = &mut self.transitions;
+        let tr = &mut *transitions;
         tr.robots.clear();
         tr.teleop.clear();
         tr.constraint.clear();
         tr.success.clear();
         tr.done.clear();
-        for i in 0..n {
-            let o = self.outcomes[i];
+        for (i, (o, m)) in outcomes.iter().zip(mode.iter()).enumerate() {
             if !o.moved {
                 continue;
             }
-            let teleop = self.mode[i] == Mode::Teleop;
+            let teleop = *m == Mode::Teleop;
             tr.robots.push(i);
             tr.teleop.push(teleop);
             tr.constraint.push(o.violated);
             tr.success.push(o.success);
             tr.done.push(o.violated || o.soft_reset);
             if teleop {
-                self.dataset.observations.extend_from_slice(self.observations.row(i));
-                self.dataset.actions.extend_from_slice(self.executed.row(i));
-                self.dataset.len += 1;
+                dataset.observations.extend_from_slice(observations.row(i));
+                dataset.actions.extend_from_slice(executed.row(i));
+                dataset.len += 1;
             }
         }
-        self.agent.observe_step(StepView {
-            transitions: &self.transitions,
-            observations: &self.observations,
-            actions: &self.executed,
-            next_observations: &self.next_observations,
-        });
+        agent.observe_step(StepView { transitions, observations, actions: executed, next_observations });
 
         // Train, Record.
-        self.agent.train(self.t);
-        self.record.clone_from(&self.metrics);
-        self.t += 1;
+        agent.train(*t);
+        record.clone_from(metrics);
+        *t += 1;
     }
 }
 
@@ -340,6 +366,13 @@ impl BareFleet {
 pub fn check_same_work(resolved: &fleet::ResolvedScene, steps: usize, every_rule: bool) {
     let mut app = app(resolved);
     let mut bare = BareFleet::new(resolved);
+    step_side_by_side(&mut app, &mut bare, steps, every_rule);
+}
+
+/// Steps `app` and `bare` `steps` times side by side; panics at the first step where their
+/// metrics differ, or if their datasets differ at the end. With `every_rule`, the steps must have
+/// seen successes, hard resets, human actions and switches.
+pub fn step_side_by_side(app: &mut App, bare: &mut BareFleet, steps: usize, every_rule: bool) {
     for t in 0..steps {
         app.update();
         bare.step();

@@ -79,22 +79,8 @@ impl PriorityFunction for Script {
     }
 }
 
-fn app(
-    robots: usize,
-    humans: usize,
-    min_teleop: u32,
-    hard_reset: u32,
-    violations: &[(usize, u64)],
-    ranks: &[(u64, &[usize])],
-) -> App {
-    let mut app = unfinished_app(robots, humans, min_teleop, hard_reset, violations, ranks);
-    app.finish();
-    app.cleanup();
-    app
-}
-
 /// The scripted fleet with every plugin added, before `finish` and `cleanup`.
-fn unfinished_app(
+fn scripted(
     robots: usize,
     humans: usize,
     min_teleop: u32,
@@ -117,6 +103,13 @@ fn unfinished_app(
     app
 }
 
+/// `app`, finished as `fleet::build_app` finishes its apps.
+fn finished(mut app: App) -> App {
+    app.finish();
+    app.cleanup();
+    app
+}
+
 /// Steps `steps` times and returns robot `i`'s (human, mode) per step.
 fn follow(app: &mut App, i: usize, steps: u64) -> Vec<(Option<usize>, Mode)> {
     (0..steps)
@@ -134,7 +127,7 @@ use Mode::*;
 fn a_violation_during_teleop_turns_into_a_reset_by_the_same_human_then_teleop_until_t_t() {
     // t_T = 6, t_R = 2: teleop from t = 0, violation during step 1, reset at t = 2, 3,
     // teleop again at 4, 5 (t_T not done), released at 6.
-    let mut a = app(3, 1, 6, 2, &[(0, 1)], &[(0, &[0])]);
+    let mut a = finished(scripted(3, 1, 6, 2, &[(0, 1)], &[(0, &[0])]));
     let got = follow(&mut a, 0, 8);
     let h = Some(0);
     assert_eq!(
@@ -157,7 +150,7 @@ fn a_violation_during_teleop_turns_into_a_reset_by_the_same_human_then_teleop_un
 #[test]
 fn a_reset_after_a_short_teleop_holds_the_human_for_t_r_only_once_t_t_is_done() {
     // t_T = 2, t_R = 3: teleop t = 0, 1 (violation during 1), reset t = 2, 3, 4, free at 5.
-    let mut a = app(2, 1, 2, 3, &[(0, 1)], &[(0, &[0])]);
+    let mut a = finished(scripted(2, 1, 2, 3, &[(0, 1)], &[(0, &[0])]));
     let got = follow(&mut a, 0, 6);
     let h = Some(0);
     assert_eq!(got, vec![(h, Teleop), (h, Teleop), (h, Reset), (h, Reset), (h, Reset), (None, Robot)]);
@@ -167,7 +160,7 @@ fn a_reset_after_a_short_teleop_holds_the_human_for_t_r_only_once_t_t_is_done() 
 fn an_assignment_that_starts_with_a_reset_ignores_t_t() {
     // Robot 1 violates during step 0, idles at 1, is ranked at 2: reset at 2, 3 (t_R = 2), then
     // free although t_T = 10.
-    let mut a = app(2, 1, 10, 2, &[(1, 0)], &[(2, &[1])]);
+    let mut a = finished(scripted(2, 1, 10, 2, &[(1, 0)], &[(2, &[1])]));
     let got = follow(&mut a, 1, 6);
     let h = Some(0);
     assert_eq!(got, vec![(None, Robot), (None, Idle), (h, Reset), (h, Reset), (None, Robot), (None, Robot)]);
@@ -178,7 +171,7 @@ fn an_assignment_that_starts_with_a_reset_ignores_t_t() {
 #[test]
 fn a_robot_ranked_high_step_after_step_keeps_its_human() {
     let ranks: Vec<(u64, &[usize])> = (0..8).map(|t| (t, &[2usize, 0][..])).collect();
-    let mut a = app(3, 1, 1, 1, &[], &ranks);
+    let mut a = finished(scripted(3, 1, 1, 1, &[], &ranks));
     let got = follow(&mut a, 2, 8);
     assert!(got.iter().all(|g| *g == (Some(0), Teleop)), "{got:?}");
     assert_eq!(a.world().resource::<FleetMetrics>().switches, 1, "one assignment, no switch");
@@ -188,7 +181,7 @@ fn a_robot_ranked_high_step_after_step_keeps_its_human() {
 fn a_human_whose_hold_ends_goes_to_the_new_top_robot() {
     // t_T = 2: robot 0 teleop at 0, 1; at 2 robot 1 ranks first and gets the human; robot 0,
     // ranked second with one human, loses it.
-    let mut a = app(3, 1, 2, 1, &[], &[(0, &[0]), (1, &[0]), (2, &[1, 0]), (3, &[1, 0])]);
+    let mut a = finished(scripted(3, 1, 2, 1, &[], &[(0, &[0]), (1, &[0]), (2, &[1, 0]), (3, &[1, 0])]));
     let r0 = follow(&mut a, 0, 4);
     assert_eq!(r0, vec![(Some(0), Teleop), (Some(0), Teleop), (None, Robot), (None, Robot)]);
 }
@@ -203,7 +196,7 @@ fn unordered_systems_on_the_same_data_fail_the_ambiguity_check() {
     fn second(mut r: ResMut<fleet_framework::Ranking>) {
         r.0.push(0);
     }
-    let mut a = app(2, 1, 1, 1, &[], &[]);
+    let mut a = finished(scripted(2, 1, 1, 1, &[], &[]));
     a.add_systems(Update, (first, second).in_set(FleetSystems::Score));
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| a.update()));
     assert!(result.is_err(), "an ambiguous schedule was accepted");
@@ -219,7 +212,7 @@ fn startup_systems_run_once_before_the_first_step_and_update_once_per_step() {
         startup_seen_by_first_step: Option<u32>,
         steps: u32,
     }
-    let mut a = unfinished_app(2, 1, 1, 1, &[], &[]);
+    let mut a = scripted(2, 1, 1, 1, &[], &[]);
     a.init_resource::<Runs>();
     a.add_systems(bevy_app::Startup, |mut runs: ResMut<Runs>| runs.startup += 1);
     a.add_systems(Update, |mut runs: ResMut<Runs>| {

@@ -160,6 +160,7 @@ impl Map {
     }
 
     /// The cell containing point (x, y), or `None` outside the map.
+    #[inline]
     pub fn cell_of(&self, x: f64, y: f64) -> Option<Cell> {
         if !(x >= 0.0 && y >= 0.0) {
             return None;
@@ -169,6 +170,7 @@ impl Map {
     }
 
     /// Whether (x, y) is in an obstacle; anything outside the map is.
+    #[inline]
     pub fn is_obstacle(&self, x: f64, y: f64) -> bool {
         self.cell_of(x, y).is_none_or(|c| self.obstacle[c.row * self.cols + c.col])
     }
@@ -179,6 +181,7 @@ impl Map {
     }
 
     /// Whether (x, y) is in a goal cell.
+    #[inline]
     pub fn is_goal(&self, x: f64, y: f64) -> bool {
         self.cell_of(x, y).is_some_and(|c| self.goal[c.row * self.cols + c.col])
     }

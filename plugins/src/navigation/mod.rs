@@ -246,11 +246,15 @@ impl Environment for Navigation {
         self.config.horizon
     }
 
+    // Per-robot accessors, called 2N times a step: inlinable across crates, so a caller's loop
+    // (the fleet's systems, a hand-written loop) pays no call for them.
+    #[inline]
     fn observe(&self, i: usize, observation: &mut [f32]) {
         observation[0] = self.positions[i][0] as f32;
         observation[1] = self.positions[i][1] as f32;
     }
 
+    #[inline]
     fn constraint(&self, i: usize) -> bool {
         let [x, y] = self.positions[i];
         self.map.is_obstacle(x, y)
