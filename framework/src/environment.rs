@@ -199,6 +199,15 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
             panic!("EnvironmentPlugin<{}> needs the Env resource first", std::any::type_name::<E>())
         });
         let n = app.world().resource::<Env<E>>().env.robots();
+        if let Some(fleet) = app.world().get_resource::<crate::FleetConfig>() {
+            assert_eq!(
+                n,
+                fleet.robots,
+                "EnvironmentPlugin<{}>: the environment has {n} robots, the fleet {}",
+                std::any::type_name::<E>(),
+                fleet.robots
+            );
+        }
         let world = app.world_mut();
         world.insert_resource(Observations(Batch::zeros(n, spaces.observation_dims)));
         world.insert_resource(NextObservations(Batch::zeros(n, spaces.observation_dims)));

@@ -228,3 +228,18 @@ fn startup_systems_run_once_before_the_first_step_and_update_once_per_step() {
     let runs = a.world().resource::<Runs>();
     assert_eq!((runs.startup, runs.startup_seen_by_first_step, runs.steps), (1, Some(1), 3));
 }
+
+#[test]
+fn an_environment_with_another_number_of_robots_than_the_fleet_is_refused() {
+    let config = FleetConfig { robots: 2, humans: 1, min_teleop: 1, hard_reset: 1, steps: 10 };
+    let mut a = App::new();
+    a.add_plugins(FleetPlugin::new(config, 1));
+    let env = Scripted { robots: 3, violations: Vec::new(), in_constraint: vec![false; 3], t: 0 };
+    a.insert_resource(Env { env, rng: fleet_framework::rng::stream(1, "environment") });
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        a.add_plugins(EnvironmentPlugin::<Scripted>::default());
+    }));
+    let message = result.expect_err("a 3-robot environment in a 2-robot fleet was accepted");
+    let text = message.downcast_ref::<String>().map(String::as_str).unwrap_or_default();
+    assert!(text.contains("the environment has 3 robots, the fleet 2"), "{text}");
+}
