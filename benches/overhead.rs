@@ -24,7 +24,7 @@ use bare::{BareFleet, WARM_UP, app, check_same_work, learned_scene, scene, step_
 use criterion::{Criterion, criterion_group, criterion_main};
 
 fn bench_overhead(c: &mut Criterion) {
-    let robots = std::env::var("FLEET_PROFILE_ROBOTS").ok().and_then(|s| s.parse().ok()).unwrap_or(100);
+    let robots = env_count("FLEET_PROFILE_ROBOTS").unwrap_or(100);
     let resolved = scene(robots, robots / 10);
     check_same_work(&resolved, if robots == 100 { 3000 } else { WARM_UP + 100 }, robots == 100);
     let mut group = c.benchmark_group("overhead");
@@ -34,7 +34,7 @@ fn bench_overhead(c: &mut Criterion) {
         app.update();
         bare.step();
     }
-    if let Some(steps) = std::env::var("FLEET_PROFILE_STEPS").ok().and_then(|s| s.parse().ok()) {
+    if let Some(steps) = env_count("FLEET_PROFILE_STEPS") {
         profile_app(&mut app, steps);
         profile_bare(&mut bare, steps);
     }
@@ -42,6 +42,11 @@ fn bench_overhead(c: &mut Criterion) {
     group.bench_function(format!("app/{size}"), |b| b.iter(|| app.update()));
     group.bench_function(format!("bare/{size}"), |b| b.iter(|| bare.step()));
     group.finish();
+}
+
+/// A count from the environment variable `name`, if it is set to one.
+fn env_count(name: &str) -> Option<usize> {
+    std::env::var(name).ok()?.parse().ok()
 }
 
 /// Steps the app `steps` times, in steady state (schedule built, warm-up done).
@@ -64,7 +69,7 @@ fn profile_bare(bare: &mut BareFleet, steps: usize) {
 /// training. Checked equal over the first 600 steps (humans start helping after C.U.R.'s warmup
 /// of 500), then timed from there.
 fn bench_learned(c: &mut Criterion) {
-    if std::env::var_os("FLEET_PROFILE_STEPS").is_some() {
+    if env_count("FLEET_PROFILE_STEPS").is_some() {
         return; // counting the expert pair's instructions: no learner to pretrain under valgrind
     }
     let mut group = c.benchmark_group("overhead-learned");

@@ -55,8 +55,8 @@ impl Mode {
 ///
 /// Robots are entities ([`Robot`]) that users can give components of their own; the core's state
 /// of them lives here, in columns, so that the per-robot passes of a step are loops over slices
-/// (at N = 100 the same state in components cost 16% more instructions per step than a plain
-/// loop, BENCHMARKS.md).
+/// (at N = 100, a step with this state in components took 23% more instructions than a plain
+/// loop doing the same work, and takes 9% more with it in columns: BENCHMARKS.md).
 #[derive(Resource, Clone, Debug, Default, PartialEq)]
 pub struct RobotStates {
     /// c(s) at the start of the current step.

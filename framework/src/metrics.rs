@@ -94,11 +94,8 @@ fn trace_line(t: u64, rank: &[usize], robots: &RobotStates, outcomes: &[StepOutc
         let _ = write!(o, "{r}");
     });
     out.push_str("],\"human_of\":[");
-    join(&mut out, robots.human.iter(), |o, h| match h {
-        Some(h) => {
-            let _ = write!(o, "{h}");
-        }
-        None => o.push_str("-1"),
+    join(&mut out, robots.human.iter(), |o, h| {
+        let _ = write!(o, "{}", h.map_or(-1, |h| h as i64));
     });
     out.push_str("],\"mode\":[");
     join(&mut out, robots.mode.iter(), |o, m| {
