@@ -12,12 +12,27 @@
 use std::fmt::Write as _;
 
 /// The metrics of `metrics.csv` after `t`, in column order.
-pub const METRICS: [&str; 8] =
-    ["successes", "hard_resets", "violations", "idle_time", "human_actions", "switches", "reward", "rohe"];
+pub const METRICS: [&str; COUNT] = [
+    "successes",
+    "hard_resets",
+    "violations",
+    "idle_time",
+    "human_actions",
+    "switches",
+    "reward",
+    "rohe",
+    "waiting_time",
+];
+
+/// How many metrics a row holds.
+pub const COUNT: usize = 9;
 
 /// The header `metrics.csv` starts with.
 pub const METRICS_HEADER: &str =
-    "t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe";
+    "t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe,waiting_time";
+
+/// The header of runs written before `waiting_time` was added; their rows read with it empty.
+const OLD_HEADER: &str = "t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe";
 
 /// The index of a metric in [`METRICS`] by name.
 pub fn metric_index(name: &str) -> Option<usize> {
@@ -31,18 +46,19 @@ pub struct RunSeries {
     pub t: Vec<u64>,
     /// Each row's metrics, in [`METRICS`] order; `None` where the file has an empty cell (ROHE
     /// before any human help).
-    pub rows: Vec<[Option<f64>; 8]>,
+    pub rows: Vec<[Option<f64>; COUNT]>,
 }
 
 impl RunSeries {
     /// Parses the text of a `metrics.csv`.
     pub fn parse(text: &str) -> Result<Self, String> {
         let mut lines = text.lines();
-        match lines.next() {
-            Some(h) if h == METRICS_HEADER => {}
+        let columns = match lines.next() {
+            Some(h) if h == METRICS_HEADER => COUNT,
+            Some(h) if h == OLD_HEADER => COUNT - 1,
             Some(h) => return Err(format!("the header is `{h}`, expected `{METRICS_HEADER}`")),
             None => return Err("the file is empty".into()),
-        }
+        };
         let mut series = RunSeries::default();
         for (k, line) in lines.enumerate() {
             let row = k + 2;
@@ -51,8 +67,8 @@ impl RunSeries {
                 .next()
                 .and_then(|c| c.parse::<u64>().ok())
                 .ok_or_else(|| format!("line {row}: `t` is not a timestep"))?;
-            let mut values = [None; 8];
-            for (j, value) in values.iter_mut().enumerate() {
+            let mut values = [None; COUNT];
+            for (j, value) in values.iter_mut().enumerate().take(columns) {
                 let cell = cells.next().ok_or_else(|| format!("line {row}: `{}` is missing", METRICS[j]))?;
                 if !cell.is_empty() {
                     *value =
@@ -62,7 +78,7 @@ impl RunSeries {
                 }
             }
             if cells.next().is_some() {
-                return Err(format!("line {row}: more than {} columns", METRICS.len() + 1));
+                return Err(format!("line {row}: more than {} columns", columns + 1));
             }
             series.t.push(t);
             series.rows.push(values);
@@ -119,12 +135,23 @@ pub struct GroupAggregate {
     /// The timesteps: those of the shortest run.
     pub t: Vec<u64>,
     /// Per timestep, the statistics of every metric in [`METRICS`] order.
-    pub stats: Vec<[Stat; 8]>,
+    pub stats: Vec<[Stat; COUNT]>,
 }
 
 impl GroupAggregate {
+    /// The group without values of `metric` (e.g. no ROHE for Behavior Cloning, as in the paper):
+    /// its statistics become undefined at every timestep.
+    pub fn without(mut self, metric: &str) -> Self {
+        if let Some(j) = metric_index(metric) {
+            for row in &mut self.stats {
+                row[j] = Stat::default();
+            }
+        }
+        self
+    }
+
     /// The statistics of the last timestep, if any.
-    pub fn last(&self) -> Option<&[Stat; 8]> {
+    pub fn last(&self) -> Option<&[Stat; COUNT]> {
         self.stats.last()
     }
 }
@@ -194,8 +221,19 @@ pub fn aggregate_csv(groups: &[GroupAggregate]) -> String {
 }
 
 /// Column titles of the final-metrics table, in [`METRICS`] order.
-const TITLES: [&str; 8] =
-    ["successes", "hard resets", "violations", "idle time", "human actions", "switches", "reward", "ROHE"];
+/// `violations` is what the paper's figures call "hard resets"; `hard_resets` counts the resets
+/// completed.
+const TITLES: [&str; COUNT] = [
+    "successes",
+    "completed resets",
+    "hard resets",
+    "idle time",
+    "human actions",
+    "switches",
+    "reward",
+    "ROHE",
+    "waiting time",
+];
 
 fn cell(stat: &Stat, decimals: usize) -> String {
     match (stat.mean, stat.std) {
@@ -219,7 +257,7 @@ pub fn summary_markdown(groups: &[GroupAggregate]) -> String {
         let t = g.t.last().map_or_else(|| "–".to_owned(), u64::to_string);
         write!(out, "| {} | {} | {t} |", g.label.replace('|', "\\|"), g.runs)
             .expect("invariant: writing to a String succeeds");
-        let empty = [Stat::default(); 8];
+        let empty = [Stat::default(); COUNT];
         for (j, stat) in g.last().unwrap_or(&empty).iter().enumerate() {
             let decimals = if METRICS[j] == "rohe" { 3 } else { 1 };
             write!(out, " {} |", cell(stat, decimals)).expect("invariant: writing to a String succeeds");
@@ -240,7 +278,7 @@ mod tests {
 
     #[test]
     fn parses_rows_with_empty_rohe() {
-        let r = run(&["0,0,0,0,0,0,0,0,", "1,1,0,1,2,3,1,1,33.333333333333336"]);
+        let r = run(&["0,0,0,0,0,0,0,0,,0", "1,1,0,1,2,3,1,1,33.333333333333336,0"]);
         assert_eq!(r.t, vec![0, 1]);
         assert_eq!(r.rows[0][7], None);
         assert_eq!(r.rows[1][0], Some(1.0));
@@ -251,18 +289,28 @@ mod tests {
     #[test]
     fn rejects_a_wrong_header_and_bad_cells() {
         assert!(RunSeries::parse("t,x\n0,1\n").expect_err("header").contains("header"));
-        let bad = format!("{METRICS_HEADER}\n0,a,0,0,0,0,0,0,\n");
+        let bad = format!("{METRICS_HEADER}\n0,a,0,0,0,0,0,0,,0\n");
         assert!(RunSeries::parse(&bad).expect_err("cell").contains("successes"));
         let short = format!("{METRICS_HEADER}\n0,1,0\n");
         assert!(RunSeries::parse(&short).expect_err("short").contains("missing"));
     }
 
     #[test]
+    fn runs_written_before_waiting_time_read_with_it_empty() {
+        let text = format!("{OLD_HEADER}\n0,1,0,0,2,3,1,1,33.3\n");
+        let r = RunSeries::parse(&text).expect("an older run");
+        assert_eq!(r.rows[0][3], Some(2.0));
+        assert_eq!(r.rows[0][8], None);
+        let long = format!("{OLD_HEADER}\n0,1,0,0,2,3,1,1,33.3,4\n");
+        assert!(RunSeries::parse(&long).expect_err("ten columns").contains("more than 9"));
+    }
+
+    #[test]
     fn mean_and_sample_std_by_hand() {
         // Successes at the last step: 2, 4, 9 → mean 5, sample variance ((9 + 1 + 16) / 2) = 13.
-        let a = run(&["0,0,0,0,0,0,0,0,", "1,2,1,0,0,0,0,2,"]);
-        let b = run(&["0,1,0,0,0,2,0,1,50", "1,4,1,0,0,4,0,4,100"]);
-        let c = run(&["0,3,0,0,0,6,0,3,50", "1,9,1,0,0,6,0,9,150"]);
+        let a = run(&["0,0,0,0,0,0,0,0,,0", "1,2,1,0,0,0,0,2,,0"]);
+        let b = run(&["0,1,0,0,0,2,0,1,50,0", "1,4,1,0,0,4,0,4,100,0"]);
+        let c = run(&["0,3,0,0,0,6,0,3,50,0", "1,9,1,0,0,6,0,9,150,0"]);
         let g = aggregate("C.U.R.", &[a, b, c]);
         assert_eq!((g.runs, g.t.clone()), (3, vec![0, 1]));
         let last = g.last().expect("rows");
@@ -286,8 +334,8 @@ mod tests {
 
     #[test]
     fn runs_are_cut_to_the_shortest() {
-        let long = run(&["0,1,0,0,0,1,0,1,100", "1,2,0,0,0,1,0,2,200"]);
-        let short = run(&["0,3,0,0,0,1,0,3,300"]);
+        let long = run(&["0,1,0,0,0,1,0,1,100,0", "1,2,0,0,0,1,0,2,200,0"]);
+        let short = run(&["0,3,0,0,0,1,0,3,300,0"]);
         let g = aggregate("g", &[long, short]);
         assert_eq!(g.t, vec![0]);
         assert_eq!(g.stats[0][0].mean, Some(2.0));
@@ -295,22 +343,22 @@ mod tests {
 
     #[test]
     fn csv_and_markdown_are_written_in_group_order() {
-        let a = aggregate("b, first", &[run(&["0,1,0,0,0,1,0,1,100"]), run(&["0,3,0,0,0,1,0,3,300"])]);
-        let b = aggregate("a|second", &[run(&["0,0,0,0,0,0,0,0,"])]);
+        let a = aggregate("b, first", &[run(&["0,1,0,0,0,1,0,1,100,0"]), run(&["0,3,0,0,0,1,0,3,300,0"])]);
+        let b = aggregate("a|second", &[run(&["0,0,0,0,0,0,0,0,,0"])]);
         let csv = aggregate_csv(&[a.clone(), b.clone()]);
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(lines[0], aggregate_header());
         assert_eq!(lines[0].split(',').count(), 3 + 2 * METRICS.len());
         assert!(lines[1].starts_with("\"b, first\",0,2,2,1.4142135623730951,0,0,"), "{}", lines[1]);
-        assert!(lines[1].ends_with(",200,141.4213562373095"), "{}", lines[1]);
-        assert_eq!(lines[2], "a|second,0,1,0,,0,,0,,0,,0,,0,,0,,,");
+        assert!(lines[1].ends_with(",200,141.4213562373095,0,0"), "{}", lines[1]);
+        assert_eq!(lines[2], "a|second,0,1,0,,0,,0,,0,,0,,0,,0,,,,0,");
         let md = summary_markdown(&[a, b]);
         let rows: Vec<&str> = md.lines().collect();
         assert_eq!(rows.len(), 4);
         assert!(rows[2].starts_with("| b, first | 2 | 0 | 2.0 ± 1.4 |"), "{}", rows[2]);
-        assert!(rows[2].ends_with("| 200.000 ± 141.421 |"), "{}", rows[2]);
+        assert!(rows[2].ends_with("| 200.000 ± 141.421 | 0.0 ± 0.0 |"), "{}", rows[2]);
         assert!(
-            rows[3].starts_with("| a\\|second | 1 | 0 | 0.0 |") && rows[3].ends_with("| – |"),
+            rows[3].starts_with("| a\\|second | 1 | 0 | 0.0 |") && rows[3].ends_with("| – | 0.0 |"),
             "{}",
             rows[3]
         );

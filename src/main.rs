@@ -106,7 +106,7 @@ enum Command {
         /// Sweep output directories or run directories.
         #[arg(required = true)]
         dirs: Vec<PathBuf>,
-        /// A metric to draw (repeatable) [default: successes, hard_resets, idle_time, rohe].
+        /// A metric to draw (repeatable) [default: successes, violations (the paper's hard resets), idle_time, rohe].
         #[arg(long)]
         metric: Vec<String>,
         /// Output file; .svg and .png are written [default: DIR/plot for one DIR, else plot].
@@ -230,6 +230,9 @@ fn sweep_command(
     let plan = fleet::sweep::plan(sweep)?;
     if check {
         println!("ok: {} — {} cells in {} groups", sweep.display(), plan.cells.len(), plan.groups.len());
+        for d in &plan.derived {
+            println!("derived after its cells run: {}", d.describe(&plan));
+        }
         return Ok(());
     }
     let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));

@@ -15,8 +15,9 @@ use plotters::prelude::*;
 use crate::aggregate::{self, GroupAggregate, METRICS, RunSeries};
 use crate::sweep::Manifest;
 
-/// The metrics drawn unless others are asked for: the paper's four.
-pub const DEFAULT_METRICS: [&str; 4] = ["successes", "hard_resets", "idle_time", "rohe"];
+/// The metrics drawn unless others are asked for: the paper's four, by its definitions — its
+/// "hard resets" are constraint violations (`violations`).
+pub const DEFAULT_METRICS: [&str; 4] = ["successes", "violations", "idle_time", "rohe"];
 
 /// The font family name the embedded font is registered under.
 const FONT: &str = "sans-serif";
@@ -49,9 +50,10 @@ pub enum PlotError {
 fn describe(metric: &str) -> (&'static str, &'static str) {
     match metric {
         "successes" => ("Cumulative successes", "successes (count)"),
-        "hard_resets" => ("Cumulative hard resets", "hard resets (count)"),
-        "violations" => ("Cumulative constraint violations", "violations (count)"),
-        "idle_time" => ("Cumulative idle time", "idle time (robot-timesteps)"),
+        "hard_resets" => ("Cumulative completed resets", "completed resets (count)"),
+        "violations" => ("Cumulative hard resets", "hard resets (constraint violations)"),
+        "idle_time" => ("Cumulative idle time", "idle time (robot-timesteps in c(s) = 1)"),
+        "waiting_time" => ("Cumulative waiting time", "waiting time (robot-timesteps, no human)"),
         "human_actions" => ("Cumulative human effort", "human actions (robot-timesteps)"),
         "switches" => ("Cumulative switches", "switches (count)"),
         "reward" => ("Cumulative reward", "reward (sum over robots)"),
@@ -118,12 +120,21 @@ fn run_label(dir: &Path) -> String {
     }
 }
 
+/// The resolved scene of a run directory, if it has a readable one.
+fn run_scene(dir: &Path) -> Option<crate::Scene> {
+    let path = dir.join("scene.ron");
+    let text = fs::read_to_string(&path).ok()?;
+    fleet_framework::scene::parse::<crate::Scene>(&path, &text).ok()
+}
+
+/// Whether the run in `dir` is Behavior Cloning's, whose ROHE is not reported.
+fn is_behavior_cloning(dir: &Path) -> bool {
+    run_scene(dir).is_some_and(|s| s.allocation.is_behavior_cloning())
+}
+
 /// What groups run directories: their resolved scene without its seed.
 fn run_key(dir: &Path) -> String {
-    let path = dir.join("scene.ron");
-    fs::read_to_string(&path)
-        .ok()
-        .and_then(|text| fleet_framework::scene::parse::<crate::Scene>(&path, &text).ok())
+    run_scene(dir)
         .map(|mut scene| {
             scene.seed = 0;
             fleet_framework::scene::to_ron(&scene)
@@ -137,7 +148,8 @@ fn run_key(dir: &Path) -> String {
 /// its seed suffix.
 pub fn load_groups(dirs: &[PathBuf]) -> Result<Vec<GroupAggregate>, PlotError> {
     // (label, runs) in order of first appearance; run groups are found again by their key.
-    let mut groups: Vec<(String, Vec<RunSeries>)> = Vec::new();
+    // The third field: Behavior Cloning's group, drawn without ROHE.
+    let mut groups: Vec<(String, Vec<RunSeries>, bool)> = Vec::new();
     let mut run_groups: HashMap<String, usize> = HashMap::new();
     for dir in dirs {
         let manifest_path = dir.join("manifest.json");
@@ -147,19 +159,21 @@ pub fn load_groups(dirs: &[PathBuf]) -> Result<Vec<GroupAggregate>, PlotError> {
             let manifest: Manifest =
                 serde_json::from_str(&text).map_err(|e| input(&manifest_path, e.to_string()))?;
             let mut runs: Vec<Vec<RunSeries>> = vec![Vec::new(); manifest.groups.len()];
+            let mut bc = vec![false; manifest.groups.len()];
             for cell in &manifest.cells {
                 let cell_dir = dir.join("cells").join(&cell.id);
                 if cell.group < runs.len() && cell_dir.join("summary.json").is_file() {
                     runs[cell.group].push(read_series(&cell_dir.join("metrics.csv"))?);
+                    bc[cell.group] |= is_behavior_cloning(&cell_dir);
                 }
             }
-            for (label, runs) in manifest.groups.iter().zip(runs) {
+            for ((label, runs), bc) in manifest.groups.iter().zip(runs).zip(bc) {
                 if runs.is_empty() {
                     continue;
                 }
                 let label =
                     if dirs.len() > 1 { format!("{}: {label}", manifest.sweep) } else { label.clone() };
-                groups.push((label, runs));
+                groups.push((label, runs, bc));
             }
         } else if dir.join("metrics.csv").is_file() {
             let series = read_series(&dir.join("metrics.csv"))?;
@@ -168,7 +182,7 @@ pub fn load_groups(dirs: &[PathBuf]) -> Result<Vec<GroupAggregate>, PlotError> {
                 Some(&g) => groups[g].1.push(series),
                 None => {
                     run_groups.insert(key, groups.len());
-                    groups.push((run_label(dir), vec![series]));
+                    groups.push((run_label(dir), vec![series], is_behavior_cloning(dir)));
                 }
             }
         } else {
@@ -183,11 +197,12 @@ pub fn load_groups(dirs: &[PathBuf]) -> Result<Vec<GroupAggregate>, PlotError> {
     let mut seen: HashMap<String, usize> = HashMap::new();
     Ok(groups
         .into_iter()
-        .map(|(label, runs)| {
+        .map(|(label, runs, bc)| {
             let count = seen.entry(label.clone()).or_insert(0);
             *count += 1;
             let label = if *count > 1 { format!("{label} ({count})") } else { label };
-            aggregate::aggregate(&label, &runs)
+            let group = aggregate::aggregate(&label, &runs);
+            if bc { group.without("rohe") } else { group }
         })
         .collect())
 }
@@ -399,7 +414,7 @@ mod tests {
 
     #[test]
     fn draws_both_files_and_rejects_unknown_metrics() {
-        let text = format!("{}\n0,0,0,0,0,0,0,0,\n1,1,0,0,0,2,0,1,50\n", aggregate::METRICS_HEADER);
+        let text = format!("{}\n0,0,0,0,0,0,0,0,,0\n1,1,0,0,0,2,0,1,50,0\n", aggregate::METRICS_HEADER);
         let a = RunSeries::parse(&text).expect("valid");
         let groups = vec![aggregate::aggregate("g", &[a.clone(), a])];
         let dir = tempfile::tempdir().expect("temp dir");

@@ -201,6 +201,7 @@ fn summary_json(s: &RunSummary) -> String {
         "switches": m.switches,
         "reward": m.reward,
         "rohe": m.rohe(),
+        "waiting_time": m.waiting_time,
         "dataset_size": s.dataset,
         "policy_updates": s.training.policy_updates,
         "critic_updates": s.training.critic_updates,
@@ -276,7 +277,7 @@ fn live_metrics(m: &FleetMetrics) -> String {
     let rohe = m.rohe().map_or_else(|| "-".to_owned(), |r| format!("{r:.2}"));
     format!(
         "successes {} · hard resets {} · idle {} · human actions {} · ROHE {rohe}",
-        m.successes, m.hard_resets, m.idle_time, m.human_actions
+        m.successes, m.violations, m.idle_time, m.human_actions
     )
 }
 
@@ -286,9 +287,10 @@ pub fn summary_table(s: &RunSummary) -> String {
     let rohe = m.rohe().map_or_else(|| "-".to_owned(), |r| format!("{r:.3}"));
     let rows = [
         ("successes", m.successes.to_string()),
-        ("hard resets", m.hard_resets.to_string()),
-        ("violations", m.violations.to_string()),
+        ("hard resets (violations)", m.violations.to_string()),
+        ("completed resets", m.hard_resets.to_string()),
         ("idle time", m.idle_time.to_string()),
+        ("waiting time", m.waiting_time.to_string()),
         ("human actions", m.human_actions.to_string()),
         ("switches", m.switches.to_string()),
         ("reward", m.reward.to_string()),
@@ -303,8 +305,9 @@ pub fn summary_table(s: &RunSummary) -> String {
         s.steps_per_second(),
         s.dir.display()
     );
+    let width = rows.iter().map(|(name, _)| name.chars().count()).max().unwrap_or(0) + 2;
     for (name, value) in rows {
-        out.push_str(&format!("  {name:<14}{value:>12}\n"));
+        out.push_str(&format!("  {name:<width$}{value:>12}\n"));
     }
     out
 }

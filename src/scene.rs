@@ -111,6 +111,11 @@ pub struct EnsembleConfig {
 }
 
 impl AllocationConfig {
+    /// Whether this is Behavior Cloning's allocation, for which no ROHE is reported.
+    pub fn is_behavior_cloning(&self) -> bool {
+        matches!(self, AllocationConfig::BehaviorCloning)
+    }
+
     /// The C.U.R.-family function a preset stands for, if it is one.
     pub fn cur_config(&self) -> Option<CurConfig> {
         match self {

@@ -216,6 +216,9 @@ fn the_fleet_learns_from_its_humans() {
         "agent.pretraining.critic_steps=300",
         "agent.pretraining.constraint_data=3000",
         "allocation.warmup=100",
+        // A low û keeps the humans teleoperating uncertain robots, which is what this test is
+        // about (the scene's paper threshold, 0.05, asks for help less at this small size).
+        "allocation.uncertainty_threshold=0.002",
         "seed=1",
     ]
     .map(String::from);

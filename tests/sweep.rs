@@ -97,7 +97,7 @@ fn the_smoke_sweep_runs_aggregates_plots_skips_and_resumes_to_the_same_bytes() {
     let aggregate = std::fs::read_to_string(out.join("aggregate.csv")).expect("aggregate");
     let header = aggregate.lines().next().expect("header");
     assert!(header.starts_with("group,t,runs,successes_mean,successes_std,"), "{header}");
-    assert!(header.ends_with("rohe_mean,rohe_std"));
+    assert!(header.ends_with("rohe_mean,rohe_std,waiting_time_mean,waiting_time_std"), "{header}");
     assert_eq!(aggregate.lines().count(), 1 + 4 * 400);
     assert!(aggregate.lines().nth(1).expect("row").starts_with("\"C.U.R., M=1\",0,2,"));
 
@@ -156,6 +156,116 @@ fn the_smoke_sweep_runs_aggregates_plots_skips_and_resumes_to_the_same_bytes() {
     let svg = svg_text(&dir.path().join("fig.svg"));
     assert!(svg.contains("Cumulative human effort") && !svg.contains("Cumulative successes"));
     png_size(&dir.path().join("fig.png"));
+}
+
+/// The final `human_actions` of a cell, from its `metrics.csv`.
+fn final_human_actions(cell_dir: &Path) -> f64 {
+    let text = std::fs::read_to_string(cell_dir.join("metrics.csv")).expect("metrics");
+    let last = text.lines().last().expect("rows");
+    last.split(',').nth(5).expect("human_actions").parse().expect("a number")
+}
+
+fn derived_sweep(dir: &Path) -> PathBuf {
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_cur.ron");
+    let text = format!(
+        r#"Sweep(
+    name: "derived",
+    scene: "{}",
+    seeds: [1, 2],
+    set: ["fleet.robots=10", "fleet.humans=2", "fleet.steps=120", "agent.members=2", "agent.hidden=[16]",
+          "agent.batch_size=16", "agent.pretraining.demonstrations=200", "agent.pretraining.policy_steps=20",
+          "agent.pretraining.constraint_data=200", "agent.pretraining.critic_steps=10"],
+    presets: [
+        (name: "C.U.R.", allocation: Cur((order: "CUR", uncertainty_threshold: 0.0, warmup: 10))),
+        (name: "Random", allocation: BudgetRandom((budget: 0, std: 0.05)),
+         derive: [(path: "allocation.budget", from: "C.U.R.")]),
+        (name: "Behavior Cloning", allocation: BehaviorCloning, set: ["agent.online_updates=false"],
+         derive: [(path: "agent.pretraining.demonstrations", from: "C.U.R.", add: true)]),
+    ],
+)
+"#,
+        base.display()
+    );
+    let path = dir.join("derived.ron");
+    std::fs::write(&path, text).expect("write sweep");
+    path
+}
+
+/// Random's budget and Behavior Cloning's extra offline data are C.U.R.'s mean human actions over
+/// the sweep's seeds, derived after its cells ran, written into the dependent cells' scenes and
+/// the manifest; a resumed sweep derives the same values.
+#[test]
+fn derived_budgets_come_from_the_reference_cells_and_resume_to_the_same_values() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sweep = derived_sweep(dir.path());
+    let sweep_arg = sweep.display().to_string();
+    let check = ok(&fleet(&["sweep", &sweep_arg, "--check"], dir.path()));
+    assert!(
+        check.contains("\"Random\": allocation.budget = the mean `human_actions` of \"C.U.R.\" (2 seeds)"),
+        "{check}"
+    );
+    assert!(check.contains("agent.pretraining.demonstrations = 200 + the mean"), "{check}");
+
+    let out = dir.path().join("out");
+    let out_arg = out.display().to_string();
+    ok(&fleet(&["sweep", &sweep_arg, "--out", &out_arg, "--jobs", "2"], dir.path()));
+    let manifest_text = std::fs::read_to_string(out.join("manifest.json")).expect("manifest");
+    let manifest: serde_json::Value = serde_json::from_str(&manifest_text).expect("json");
+    let cells = manifest["cells"].as_array().expect("cells");
+    let dir_of = |k: usize| out.join("cells").join(cells[k]["id"].as_str().expect("id"));
+    let mean = (final_human_actions(&dir_of(0)) + final_human_actions(&dir_of(1))) / 2.0;
+    assert!(mean > 0.0, "C.U.R. asked for help");
+    let derived = manifest["derived"].as_array().expect("derived");
+    assert_eq!(derived.len(), 2);
+    assert_eq!(derived[0]["value"].as_f64(), Some(mean.round()));
+    assert_eq!(derived[1]["value"].as_f64(), Some(200.0 + mean.round()));
+
+    // Each dependent cell's resolved scene holds the value, so it runs alone.
+    let scene = |k: usize| fleet::scene::load(&dir_of(k).join("scene.ron"), &[]).expect("cell scene").scene;
+    for k in [2, 3] {
+        match &scene(k).allocation {
+            fleet::scene::AllocationConfig::BudgetRandom(c) => assert_eq!(c.budget.get(), mean.round()),
+            other => panic!("cell {k}: {other:?}"),
+        }
+    }
+    for k in [4, 5] {
+        match &scene(k).agent {
+            fleet::scene::AgentConfig::Learned(a) => {
+                assert_eq!(a.pretraining.demonstrations as f64, 200.0 + mean.round())
+            }
+            other => panic!("cell {k}: {other:?}"),
+        }
+    }
+    // No ROHE for Behavior Cloning in the summary table.
+    let summary = std::fs::read_to_string(out.join("summary.md")).expect("summary");
+    let bc = summary.lines().find(|l| l.starts_with("| Behavior Cloning |")).expect("BC row");
+    assert_eq!(bc.split('|').nth(11).map(str::trim), Some("–"), "{summary}");
+
+    // Interrupted: a reference cell and a dependent cell lost their outputs. The rerun derives
+    // the same values and writes the same manifest and scenes.
+    let scenes_before: Vec<String> =
+        (0..6).map(|k| std::fs::read_to_string(dir_of(k).join("scene.ron")).expect("scene")).collect();
+    std::fs::remove_file(dir_of(1).join("summary.json")).expect("remove");
+    std::fs::remove_dir_all(dir_of(4)).expect("remove");
+    let again = ok(&fleet(&["sweep", &sweep_arg, "--out", &out_arg], dir.path()));
+    assert!(again.contains("2 cells run, 4 skipped"), "{again}");
+    assert_eq!(std::fs::read_to_string(out.join("manifest.json")).expect("manifest"), manifest_text);
+    for (k, before) in scenes_before.iter().enumerate() {
+        assert_eq!(&std::fs::read_to_string(dir_of(k).join("scene.ron")).expect("scene"), before, "cell {k}");
+    }
+}
+
+#[test]
+fn a_derive_naming_no_preset_is_rejected_with_its_position() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sweep = derived_sweep(dir.path());
+    let text =
+        std::fs::read_to_string(&sweep).expect("sweep").replace("from: \"C.U.R.\")]", "from: \"CUR\")]");
+    std::fs::write(&sweep, text).expect("write");
+    let out = fleet(&["sweep", &sweep.display().to_string(), "--check"], dir.path());
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("derived.ron:") && stderr.contains("no preset \"CUR\""), "{stderr}");
 }
 
 #[test]

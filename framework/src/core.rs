@@ -158,7 +158,9 @@ pub fn conclude_step(
         metrics.successes += u64::from(o.successes);
         metrics.reward += o.reward;
         metrics.violations += u64::from(o.violated);
-        metrics.idle_time += u64::from(mode[i] == Mode::Idle);
+        // In a constraint state: waiting for a human (idle) or being reset.
+        metrics.idle_time += u64::from(matches!(mode[i], Mode::Idle | Mode::Reset));
+        metrics.waiting_time += u64::from(mode[i] == Mode::Idle);
         metrics.human_actions += u64::from(human[i].is_some());
         if o.moved {
             episode_step[i] += 1;

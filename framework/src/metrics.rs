@@ -15,7 +15,8 @@ pub struct FleetMetrics {
     pub hard_resets: u64,
     /// Entries into a constraint state.
     pub violations: u64,
-    /// Robot-timesteps spent idle (in a constraint state with no human).
+    /// Robot-timesteps in a constraint state, waiting for a human or being reset (the paper's
+    /// idle time, §6.1, as its code logs it).
     pub idle_time: u64,
     /// Robot-timesteps with a human (teleop or reset).
     pub human_actions: u64,
@@ -23,12 +24,14 @@ pub struct FleetMetrics {
     pub switches: u64,
     /// Reward collected by the fleet.
     pub reward: f64,
+    /// The part of `idle_time` with no human on the robot: constraint states waiting for help.
+    pub waiting_time: u64,
 }
 
 impl FleetMetrics {
     /// The header of `metrics.csv`.
     pub const CSV_HEADER: &'static str =
-        "t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe";
+        "t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe,waiting_time";
 
     /// Return on human effort: successes per hundred human timesteps; `None` before any help.
     pub fn rohe(&self) -> Option<f64> {
@@ -51,7 +54,7 @@ impl FleetMetrics {
         if let Some(rohe) = self.rohe() {
             let _ = write!(out, "{rohe}");
         }
-        out.push('\n');
+        let _ = writeln!(out, ",{}", self.waiting_time);
     }
 }
 
@@ -138,12 +141,20 @@ mod tests {
         let mut out = String::new();
         let m = FleetMetrics { successes: 2, reward: 2.0, ..Default::default() };
         m.write_csv_row(7, &mut out);
-        assert_eq!(out, "7,2,0,0,0,0,0,2,\n");
-        let m = FleetMetrics { successes: 1, human_actions: 200, reward: 1.5, ..Default::default() };
+        assert_eq!(out, "7,2,0,0,0,0,0,2,,0\n");
+        let m = FleetMetrics {
+            successes: 1,
+            human_actions: 200,
+            reward: 1.5,
+            idle_time: 7,
+            waiting_time: 3,
+            ..Default::default()
+        };
         out.clear();
         m.write_csv_row(8, &mut out);
-        assert_eq!(out, "8,1,0,0,0,200,0,1.5,0.5\n");
-        assert_eq!(FleetMetrics::CSV_HEADER.split(',').count(), 9);
+        assert_eq!(out, "8,1,0,0,7,200,0,1.5,0.5,3\n");
+        assert_eq!(FleetMetrics::CSV_HEADER.split(',').count(), 10);
+        assert!(FleetMetrics::CSV_HEADER.ends_with(",rohe,waiting_time"), "new columns go last");
     }
 
     #[test]

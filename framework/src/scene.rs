@@ -173,6 +173,12 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
     })
 }
 
+/// The value of a scene's field at a dotted `--set` path (variants stepped through), as JSON.
+pub fn value_at<S: Serialize>(scene: &S, path: &str) -> Result<Value, String> {
+    let mut tree = serde_json::to_value(scene).expect("invariant: scenes serialize to a value tree");
+    locate(&mut tree, path).map(|v| v.take())
+}
+
 /// The dotted path of a field, without enum variant names, as `--set` takes it.
 fn field_path(path: &serde_path_to_error::Path) -> String {
     let p = path.to_string();

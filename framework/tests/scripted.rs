@@ -144,7 +144,11 @@ fn a_violation_during_teleop_turns_into_a_reset_by_the_same_human_then_teleop_un
         ]
     );
     let m = a.world().resource::<FleetMetrics>();
-    assert_eq!((m.violations, m.hard_resets, m.human_actions, m.switches, m.idle_time), (1, 1, 6, 2, 0));
+    // Idle time counts the two reset steps (a constraint state); no step was spent waiting.
+    assert_eq!(
+        (m.violations, m.hard_resets, m.human_actions, m.switches, m.idle_time, m.waiting_time),
+        (1, 1, 6, 2, 2, 0)
+    );
 }
 
 #[test]
@@ -165,7 +169,8 @@ fn an_assignment_that_starts_with_a_reset_ignores_t_t() {
     let h = Some(0);
     assert_eq!(got, vec![(None, Robot), (None, Idle), (h, Reset), (h, Reset), (None, Robot), (None, Robot)]);
     let m = a.world().resource::<FleetMetrics>();
-    assert_eq!((m.idle_time, m.hard_resets), (1, 1));
+    // One step waiting, two being reset: all three in a constraint state.
+    assert_eq!((m.idle_time, m.waiting_time, m.hard_resets), (3, 1, 1));
 }
 
 #[test]

@@ -48,9 +48,37 @@ pub fn read_metrics(path: &Path) -> Vec<Vec<String>> {
     let mut lines = text.lines();
     assert_eq!(
         lines.next(),
-        Some("t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe")
+        Some("t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe,waiting_time")
     );
     lines.map(|l| l.split(',').map(str::to_owned).collect()).collect()
+}
+
+/// Which robots the rules hold at each step (a reset under way, or a teleoperation within t_T of
+/// its first step), from the trace alone: such robots keep their human whatever the ranking.
+pub fn held_per_step(rules: Rules, trace: &[TraceStep]) -> Vec<Vec<bool>> {
+    let n = rules.robots;
+    let mut current: Vec<Option<Assignment>> = vec![None; n];
+    let mut out = Vec::with_capacity(trace.len());
+    for step in trace {
+        let t = step.t;
+        let held: Vec<bool> = (0..n)
+            .map(|i| {
+                current[i].is_some_and(|a| {
+                    step.constraint[i] || (!a.started_with_reset && t - a.start < rules.min_teleop)
+                })
+            })
+            .collect();
+        for i in 0..n {
+            let h = step.human_of[i];
+            if h < 0 {
+                current[i] = None;
+            } else if current[i].is_none_or(|a| a.human != h) {
+                current[i] = Some(Assignment { human: h, start: t, started_with_reset: step.constraint[i] });
+            }
+        }
+        out.push(held);
+    }
+    out
 }
 
 /// How an environment credits successes and reward.
@@ -67,7 +95,8 @@ pub enum Credit {
 }
 
 /// Checks every rule on the trace, and that the metrics are what the trace implies.
-/// Returns the totals it derived (successes, hard resets, violations, idle, human actions, switches).
+/// Returns the totals it derived (successes, hard resets, violations, idle, human actions, switches);
+/// idle is the paper's idle time, every robot-step in a constraint state (waiting or being reset).
 #[allow(dead_code)]
 pub fn check(rules: Rules, trace: &[TraceStep], metrics: &[Vec<String>]) -> [u64; 6] {
     check_with(rules, Credit::Sparse, trace, metrics)
@@ -86,6 +115,7 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
     let mut moving_steps = 0u64;
     let [mut successes, mut hard_resets, mut violations, mut idle, mut human_actions, mut switches] =
         [0u64; 6];
+    let mut waiting = 0u64;
 
     for (k, step) in trace.iter().enumerate() {
         let t = step.t;
@@ -208,6 +238,9 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
             } else if current[i].is_none_or(|a| a.human != h) {
                 current[i] = Some(Assignment { human: h, start: t, started_with_reset: step.constraint[i] });
             }
+            // Idle time counts every robot-step in a constraint state; waiting time, those with
+            // no human on the robot.
+            idle += u64::from(step.constraint[i]);
             match step.mode[i].as_str() {
                 "reset" => {
                     reset_steps[i] += 1;
@@ -219,7 +252,7 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
                 }
                 "idle" => {
                     assert_eq!(reset_steps[i], 0, "{}", ctx(&format!("robot {i} left mid-reset")));
-                    idle += 1;
+                    waiting += 1;
                 }
                 _ => {}
             }
@@ -255,6 +288,7 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
         }
         assert_eq!(num(2), hard_resets, "t={t}: hard_resets");
         assert_eq!(num(4), idle, "t={t}: idle_time");
+        assert_eq!(num(9), waiting, "t={t}: waiting_time");
         assert_eq!(num(5), human_actions, "t={t}: human_actions");
         assert_eq!(num(6), switches, "t={t}: switches");
         if credit != Credit::Episodes {

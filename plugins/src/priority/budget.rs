@@ -41,17 +41,19 @@ impl BudgetRandomConfig {
     }
 }
 
-/// Each step, the number of busy humans is drawn from N(μ_t, (std · M)²), rounded and clamped
-/// to [0, M], where μ_t spreads what is left of the budget over the steps left:
-/// (budget − human actions so far) / (T − t), capped at M (budget / T at the start). The rules
-/// keep humans beyond some draws (a reset or a teleoperation under way cannot be cut short), and
-/// spreading what is left corrects for it, so the run spends its budget. Robots whose human the allocator's rules hold this step (a reset under way,
-/// a teleoperation within t_T) count towards it; the rest goes to robots without a human,
-/// (optionally) violators first, then in a random order. Robots with a human are not ranked:
-/// held ones keep it by the rules, the others are released and their humans go to the ranked
-/// robots in the same step, so human time follows the draw (ranking them would keep
-/// teleoperated robots forever, by the no-switch rule, and leave violators idle; counting the
-/// released ones too would leave their humans idle for a step).
+/// The paper's Random baseline. Each step the number of busy humans is drawn from
+/// N(μ_t, (std · M)²), rounded and clamped to [0, M], where μ_t spreads what is left of the
+/// budget over the steps left, (budget − human actions so far) / (T − t), at most M: budget / T
+/// while the run is on track. The paper asks that Random reach the budget in expectation by T
+/// (§6.2); with the fixed mean budget / T of its benchmark code, the holds (a reset or a
+/// teleoperation cannot be cut short when the draw is low) make a run overspend (by 6.5% in
+/// `tests/protocol.rs`'s setting), and spreading what is left corrects for them. Robots whose human the allocator's
+/// rules hold this step (a reset under way, a teleoperation within t_T) count towards it; the
+/// rest of the draw goes to the other robots in a uniformly random order — violators among
+/// them, not first (the paper's Random is not C-prioritized; `violators_first` is the
+/// C-prioritized variant). A robot whose assignment has run its course competes like any other:
+/// drawn again, it keeps its human (the no-switch rule); not drawn, its human is free for the
+/// robots that are.
 #[derive(Clone, Debug)]
 pub struct BudgetRandomPriority {
     config: BudgetRandomConfig,
@@ -67,8 +69,8 @@ impl BudgetRandomPriority {
         Self { config, steps, order: Vec::new(), spent: 0 }
     }
 
-    /// The mean number of busy humans for step `t`, what is left of the budget over the steps
-    /// left, in [0, M].
+    /// The mean number of busy humans for step `t`: what is left of the budget over the steps
+    /// left, in [0, M] (budget / T at the start).
     pub fn mean_busy(&self, t: u64, humans: usize) -> f64 {
         let left = (self.config.budget.get() - self.spent as f64).max(0.0);
         (left / self.steps.saturating_sub(t).max(1) as f64).min(humans as f64)
@@ -93,13 +95,13 @@ impl PriorityFunction for BudgetRandomPriority {
         let busy = self.draw_busy(context.t, context.humans, rng);
         let n = context.metrics.len();
         self.order.clear();
-        self.order.extend((0..n).filter(|&i| context.human_of[i].is_none()));
+        self.order.extend((0..n).filter(|&i| !context.held[i]));
         self.order.shuffle(rng);
         if self.config.violators_first {
             // Stable: violators keep their random order among themselves.
             self.order.sort_by_key(|&i| !context.metrics[i].constraint);
         }
-        let held = context.held.iter().filter(|h| **h).count();
+        let held = n - self.order.len();
         ranking.clear();
         ranking.extend(self.order.iter().take(busy.saturating_sub(held)));
     }
@@ -137,29 +139,65 @@ mod tests {
         assert_eq!(p.mean_busy(9, 4), 4.0, "capped at M");
     }
 
+    fn context<'a>(
+        metrics: &'a [RobotMetrics],
+        human_of: &'a [Option<usize>],
+        held: &'a [bool],
+        humans: usize,
+    ) -> PriorityContext<'a> {
+        PriorityContext { t: 0, metrics, human_of, held, humans }
+    }
+
     #[test]
-    fn held_robots_count_towards_the_draw_and_violators_come_first() {
+    fn held_robots_count_towards_the_draw_and_released_ones_compete_again() {
         let mut config = BudgetRandomConfig::new(50.0).expect("valid");
         config.std = NonNegative::try_from(0.0).expect("zero");
-        config.violators_first = true;
-        let mut p = BudgetRandomPriority::new(config, 10); // 5 busy humans per step
-        let metrics: Vec<RobotMetrics> =
-            (0..12).map(|i| RobotMetrics { constraint: i == 7 || i == 9, ..Default::default() }).collect();
-        // Robot 4's human is held by the rules; robot 5's assignment has run its course and is
-        // released this step, so its human is free for the draw.
+        let metrics = vec![RobotMetrics::default(); 12];
+        // Robot 4's human is held by the rules; robot 5's assignment has run its course.
         let mut human_of = vec![None; 12];
         human_of[4] = Some(0);
         human_of[5] = Some(1);
         let mut held = vec![false; 12];
         held[4] = true;
-        let context =
-            PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, held: &held, humans: 6 };
         let mut ranking = Vec::new();
-        p.rank(&context, &mut rng::stream(2, "t"), &mut ranking);
-        assert_eq!(ranking.len(), 4, "5 busy humans, one held on robot 4; robot 5's is free again");
-        assert!(!ranking.contains(&4) && !ranking.contains(&5), "robots with a human are not ranked");
-        let mut violators = ranking[..2].to_vec();
-        violators.sort();
-        assert_eq!(violators, vec![7, 9]);
+        let mut r = rng::stream(2, "t");
+        let mut five_drawn = 0;
+        for _ in 0..200 {
+            let mut p = BudgetRandomPriority::new(config.clone(), 10); // 5 busy humans per step
+            p.rank(&context(&metrics, &human_of, &held, 6), &mut r, &mut ranking);
+            assert_eq!(ranking.len(), 4, "5 busy humans, one held on robot 4");
+            assert!(!ranking.contains(&4), "a held robot is not ranked");
+            five_drawn += usize::from(ranking.contains(&5));
+        }
+        // Robot 5 is one of 11 unheld robots, 4 of which are drawn: about 73 of 200 times.
+        assert!((40..110).contains(&five_drawn), "robot 5 drawn {five_drawn} of 200 times");
+    }
+
+    #[test]
+    fn violators_are_not_first_unless_asked() {
+        let mut config = BudgetRandomConfig::new(20.0).expect("valid");
+        config.std = NonNegative::try_from(0.0).expect("zero");
+        let metrics: Vec<RobotMetrics> =
+            (0..12).map(|i| RobotMetrics { constraint: i == 7 || i == 9, ..Default::default() }).collect();
+        let human_of = vec![None; 12];
+        let held = vec![false; 12];
+        let mut ranking = Vec::new();
+        let mut r = rng::stream(3, "t");
+        // Two busy humans among twelve robots: the two violators are both drawn 1 time in 66.
+        let mut p = BudgetRandomPriority::new(config.clone(), 10);
+        let both = (0..660)
+            .filter(|_| {
+                p.rank(&context(&metrics, &human_of, &held, 4), &mut r, &mut ranking);
+                let mut drawn = ranking.clone();
+                drawn.sort();
+                drawn == vec![7, 9]
+            })
+            .count();
+        assert!(both < 40, "violators drawn together {both} of 660 times");
+        config.violators_first = true;
+        let mut p = BudgetRandomPriority::new(config, 10);
+        p.rank(&context(&metrics, &human_of, &held, 4), &mut r, &mut ranking);
+        ranking.sort();
+        assert_eq!(ranking, vec![7, 9], "the C-prioritized variant serves violators first");
     }
 }

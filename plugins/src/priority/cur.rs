@@ -20,8 +20,9 @@ pub struct CurConfig {
     /// r̂: risk below this counts 0.
     #[serde(default = "default_risk")]
     pub risk_threshold: Probability,
-    /// t_W: for the first `warmup` steps constraint violators count 0 (they idle while the
-    /// humans teleoperate).
+    /// t_W: for the first `warmup` steps constraint violators get zero priority in every
+    /// component, as in the paper (they idle while the humans teleoperate the others; one that a
+    /// human was teleoperating keeps that human for its reset, by the allocation rules).
     #[serde(default)]
     pub warmup: u64,
     /// At most this fraction of M violators count at once; the rest, drawn at random, count 0.
@@ -127,8 +128,13 @@ impl PriorityFunction for CurPriority {
             }
         }
         let (u_hat, r_hat) = (self.config.uncertainty_threshold.get(), self.config.risk_threshold.get());
+        let warming_up = context.t < self.config.warmup;
         self.builder.clear();
         for (i, m) in context.metrics.iter().enumerate() {
+            if warming_up && m.constraint {
+                // Zero priority: not ranked at all.
+                continue;
+            }
             let mut key = [0.0; 3];
             for (slot, component) in key.iter_mut().zip(&self.order) {
                 *slot = match component {
@@ -196,11 +202,12 @@ mod tests {
     }
 
     #[test]
-    fn violators_count_zero_during_warmup() {
-        let metrics = [m(true, 0.0, 0.0), m(false, 0.1, 0.0)];
+    fn violators_get_zero_priority_in_every_component_during_warmup() {
+        // Robot 0 violates and is also uncertain and risky: during warmup none of it counts.
+        let metrics = [m(true, 0.3, 0.9), m(false, 0.1, 0.0), m(true, 0.0, 0.0)];
         let warm = CurConfig { warmup: 10, ..cfg("CUR") };
         assert_eq!(rank(warm.clone(), &metrics, 9, 1), vec![1]);
-        assert_eq!(rank(warm, &metrics, 10, 1), vec![0, 1]);
+        assert_eq!(rank(warm, &metrics, 10, 1), vec![0, 2, 1]);
     }
 
     #[test]

@@ -23,6 +23,9 @@
 //! any engine can run cell *i* alone with `fleet run cells/<id>/scene.ron --out cells/<id>`),
 //! runs the unfinished cells, and writes `aggregate.csv`, `summary.md` and `plot.svg`/`plot.png`.
 //!
+//! A preset can derive a field of its scenes from another preset's results (`derive`, the
+//! paper's budget matching: [`derive`]); such cells run after the cells they depend on.
+//!
 //! Each cell runs as a child process of the `fleet` binary, exactly the command the manifest
 //! names: a crash or abort in one cell (a panic in a plugin, an allocation failure) ends that
 //! cell only, the others go on and a rerun resumes; each child gets `RAYON_NUM_THREADS=1` so `J`
@@ -41,6 +44,10 @@ use std::time::Duration;
 
 use fleet_framework::scene::{self as scene_files, SceneError};
 use serde::{Deserialize, Serialize};
+
+mod derive;
+
+pub use derive::{Derive, DerivedValue};
 
 use crate::aggregate::{self, GroupAggregate, RunSeries};
 use crate::run::{Progress, RunError};
@@ -82,6 +89,9 @@ pub struct Preset {
     /// `PATH=VALUE` overrides of this preset, applied after `allocation`.
     #[serde(default)]
     pub set: Vec<String>,
+    /// Fields derived from another preset's results, set after its cells have run.
+    #[serde(default)]
+    pub derive: Vec<Derive>,
 }
 
 /// One axis: every value of a scene field by its dotted `--set` path.
@@ -124,6 +134,8 @@ pub struct Plan {
     pub groups: Vec<String>,
     /// The cells, group by group, seeds in the file's order.
     pub cells: Vec<Cell>,
+    /// The fields derived from other groups' results, by dependent group.
+    pub derived: Vec<DerivedValue>,
 }
 
 /// `manifest.json` of a sweep's output directory.
@@ -137,6 +149,28 @@ pub struct Manifest {
     pub groups: Vec<String>,
     /// Every cell.
     pub cells: Vec<ManifestCell>,
+    /// The derived fields, with their values once the cells they come from have finished.
+    #[serde(default)]
+    pub derived: Vec<ManifestDerived>,
+}
+
+/// A derived field in `manifest.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ManifestDerived {
+    /// The label of the group whose cells get the value.
+    pub group: String,
+    /// The field, by its dotted path.
+    pub path: String,
+    /// The label of the group it comes from.
+    pub from: String,
+    /// The metric averaged over that group's seeds.
+    pub metric: String,
+    /// Whether the mean is added to the scene's own value, `base`.
+    pub add: bool,
+    /// The field's value before derivation.
+    pub base: f64,
+    /// The value the dependent cells run with; `null` until the reference cells have finished.
+    pub value: Option<f64>,
 }
 
 /// One cell in `manifest.json`.
@@ -174,7 +208,31 @@ impl Plan {
                 command: format!("fleet run cells/{0}/scene.ron --out cells/{0}", c.id),
             })
             .collect();
-        Manifest { sweep: self.name.clone(), source: self.source.clone(), groups: self.groups.clone(), cells }
+        let derived = self
+            .derived
+            .iter()
+            .map(|d| ManifestDerived {
+                group: self.groups[d.group].clone(),
+                path: d.path.clone(),
+                from: self.groups[d.from_group].clone(),
+                metric: d.metric.clone(),
+                add: d.add,
+                base: d.base,
+                value: d.value,
+            })
+            .collect();
+        Manifest {
+            sweep: self.name.clone(),
+            source: self.source.clone(),
+            groups: self.groups.clone(),
+            cells,
+            derived,
+        }
+    }
+
+    /// Whether the cells of `group` wait for derived values.
+    pub fn is_dependent(&self, group: usize) -> bool {
+        self.derived.iter().any(|d| d.group == group)
     }
 }
 
@@ -321,6 +379,40 @@ pub fn plan(path: &Path) -> Result<Plan, SweepError> {
             ));
         }
     }
+    for (p, preset) in sweep.presets.iter().enumerate() {
+        let at = find_text(&text, &format!("\"{}\"", preset.name)).or_else(|| field_at("presets"));
+        let what = format!("preset `{}`", preset.name);
+        for d in &preset.derive {
+            let Some(q) = sweep.presets.iter().position(|o| o.name == d.from) else {
+                let known: Vec<&str> = sweep.presets.iter().map(|o| o.name.as_str()).collect();
+                return Err(invalid(
+                    at,
+                    what,
+                    format!("`derive` names no preset \"{}\"; the presets are: {}", d.from, known.join(", ")),
+                ));
+            };
+            if q == p {
+                return Err(invalid(at, what, "a preset cannot derive a value from itself".into()));
+            }
+            if !sweep.presets[q].derive.is_empty() {
+                return Err(invalid(
+                    at,
+                    what,
+                    format!(
+                        "preset \"{}\" derives values itself: derive from a preset that does not",
+                        d.from
+                    ),
+                ));
+            }
+            if aggregate::metric_index(&d.metric).is_none() {
+                return Err(invalid(
+                    at,
+                    what,
+                    format!("`{}` is not a metric: use one of {}", d.metric, aggregate::METRICS.join(", ")),
+                ));
+            }
+        }
+    }
     let mut paths = BTreeSet::new();
     let mut axis_values = Vec::with_capacity(sweep.axes.len());
     for axis in &sweep.axes {
@@ -399,7 +491,39 @@ pub fn plan(path: &Path) -> Result<Plan, SweepError> {
             groups.push(label);
         }
     }
-    Ok(Plan { name, source: path.to_owned(), groups, cells })
+    // Derived fields: a dependent group takes its value from the group of the preset it names
+    // with the same axis values.
+    let mut derived = Vec::new();
+    for (g, group_cells) in cells.chunk_by(|a, b| a.group == b.group).enumerate() {
+        let (p, combo) = (g / combos.len(), g % combos.len());
+        let Some(Some(preset)) = presets.get(p).map(|p| p.map(|p| &sweep.presets[p])) else { continue };
+        for d in &preset.derive {
+            let q = sweep.presets.iter().position(|o| o.name == d.from).expect("checked above");
+            let at = find_text(&text, &format!("\"{}\"", preset.name));
+            let what = format!("preset `{}`", preset.name);
+            let scene = &group_cells[0].scene.scene;
+            let base = scene_files::value_at(scene, &d.path)
+                .map_err(|m| invalid(at, what.clone(), format!("`derive` path `{}`: {m}", d.path)))?
+                .as_f64()
+                .ok_or_else(|| {
+                    invalid(
+                        at,
+                        what.clone(),
+                        format!("`derive` path `{}` is not a number in the scene", d.path),
+                    )
+                })?;
+            derived.push(DerivedValue {
+                group: g,
+                path: d.path.clone(),
+                from_group: q * combos.len() + combo,
+                metric: d.metric.clone(),
+                add: d.add,
+                base,
+                value: None,
+            });
+        }
+    }
+    Ok(Plan { name, source: path.to_owned(), groups, cells, derived })
 }
 
 /// The error of a cell whose scene does not resolve, pointed at what in the sweep file set it.
@@ -484,17 +608,60 @@ pub fn default_dir(plan: &Plan) -> PathBuf {
 
 /// Writes the manifest and the cells' scenes, runs the unfinished cells, then aggregates and
 /// plots. A cell is finished when its directory has a `summary.json` and the same `scene.ron`
-/// as the plan's (a changed sweep file reruns the cells it changed).
+/// as the plan's (a changed sweep file reruns the cells it changed). Cells with derived values
+/// run after the cells they derive from, which must all have finished; the values are computed
+/// from those cells' outputs, so a resumed sweep derives the same ones.
 pub fn run(plan: &Plan, options: &SweepOptions) -> Result<SweepReport, SweepError> {
     let dir = options.out.clone().unwrap_or_else(|| default_dir(plan));
     let cells_dir = dir.join("cells");
     io(&cells_dir, fs::create_dir_all(&cells_dir))?;
+    let mut plan = plan.clone();
+    write_manifest(&plan, &dir)?;
+
+    // The cells that need no derived value first, then (their results known) the others.
+    let (independent, dependent): (Vec<usize>, Vec<usize>) =
+        (0..plan.cells.len()).partition(|&i| !plan.is_dependent(plan.cells[i].group));
+    let pending = prepare_cells(&plan, &independent, &cells_dir)?;
+    let mut skipped = independent.len() - pending.len();
+    let failed = run_cells(&plan, &pending, &cells_dir, options, skipped);
+    let mut ran = pending.len();
+    if !failed.is_empty() {
+        return Err(SweepError::Cells { ran, failed });
+    }
+    if !dependent.is_empty() {
+        derive::derive(&mut plan, &cells_dir)?;
+        write_manifest(&plan, &dir)?;
+        let pending = prepare_cells(&plan, &dependent, &cells_dir)?;
+        let done = skipped + ran + dependent.len() - pending.len();
+        let failed = run_cells(&plan, &pending, &cells_dir, options, done);
+        skipped += dependent.len() - pending.len();
+        ran += pending.len();
+        if !failed.is_empty() {
+            return Err(SweepError::Cells { ran, failed });
+        }
+    }
+
+    let groups = aggregate_plan(&plan, &cells_dir)?;
+    write_if_changed(&dir.join("aggregate.csv"), &aggregate::aggregate_csv(&groups))?;
+    write_if_changed(&dir.join("summary.md"), &summary_text(&plan, &groups))?;
+    let metrics = crate::plot::DEFAULT_METRICS.map(String::from);
+    let plots = crate::plot::draw(&groups, &metrics, &dir.join("plot"))
+        .map_err(|e| SweepError::Output(e.to_string()))?;
+    Ok(SweepReport { dir, skipped, ran, groups, plots })
+}
+
+fn write_manifest(plan: &Plan, dir: &Path) -> Result<(), SweepError> {
     let manifest =
         serde_json::to_string_pretty(&plan.manifest()).expect("invariant: the manifest serializes");
-    write_if_changed(&dir.join("manifest.json"), &format!("{manifest}\n"))?;
+    write_if_changed(&dir.join("manifest.json"), &format!("{manifest}\n"))
+}
 
+/// Writes the scenes of the cells `indices` and returns those left to run. A cell is finished
+/// when its directory has a `summary.json` and the same `scene.ron` as the plan's.
+fn prepare_cells(plan: &Plan, indices: &[usize], cells_dir: &Path) -> Result<Vec<usize>, SweepError> {
     let mut pending = Vec::new();
-    for (i, cell) in plan.cells.iter().enumerate() {
+    for &i in indices {
+        let cell = &plan.cells[i];
         let cell_dir = cells_dir.join(&cell.id);
         let scene = cell.scene.to_ron();
         let scene_path = cell_dir.join("scene.ron");
@@ -510,20 +677,7 @@ pub fn run(plan: &Plan, options: &SweepOptions) -> Result<SweepReport, SweepErro
         write_if_changed(&scene_path, &scene)?;
         pending.push(i);
     }
-    let skipped = plan.cells.len() - pending.len();
-
-    let failed = run_cells(plan, &pending, &cells_dir, options, skipped);
-    if !failed.is_empty() {
-        return Err(SweepError::Cells { ran: pending.len(), failed });
-    }
-
-    let groups = aggregate_plan(plan, &cells_dir)?;
-    write_if_changed(&dir.join("aggregate.csv"), &aggregate::aggregate_csv(&groups))?;
-    write_if_changed(&dir.join("summary.md"), &summary_text(plan, &groups))?;
-    let metrics = crate::plot::DEFAULT_METRICS.map(String::from);
-    let plots = crate::plot::draw(&groups, &metrics, &dir.join("plot"))
-        .map_err(|e| SweepError::Output(e.to_string()))?;
-    Ok(SweepReport { dir, skipped, ran: pending.len(), groups, plots })
+    Ok(pending)
 }
 
 fn write_if_changed(path: &Path, text: &str) -> Result<(), SweepError> {
@@ -552,7 +706,21 @@ pub fn aggregate_plan(plan: &Plan, cells_dir: &Path) -> Result<Vec<GroupAggregat
             RunSeries::parse(&text).map_err(|m| SweepError::Output(format!("{}: {m}", path.display())))?;
         runs[cell.group].push(series);
     }
-    Ok(plan.groups.iter().zip(&runs).map(|(label, runs)| aggregate::aggregate(label, runs)).collect())
+    let mut behavior_cloning = vec![false; plan.groups.len()];
+    for cell in &plan.cells {
+        behavior_cloning[cell.group] |= cell.scene.scene.allocation.is_behavior_cloning();
+    }
+    Ok(plan
+        .groups
+        .iter()
+        .zip(&runs)
+        .zip(behavior_cloning)
+        .map(|((label, runs), bc)| {
+            let group = aggregate::aggregate(label, runs);
+            // The paper reports no ROHE for Behavior Cloning (its humans only reset robots).
+            if bc { group.without("rohe") } else { group }
+        })
+        .collect())
 }
 
 /// What a cell's child process tells the sweep.
@@ -666,7 +834,7 @@ fn live_metrics(row: &str) -> String {
     format!(
         "successes {} · hard resets {} · idle {} · human {} · ROHE {rohe}",
         get("successes").unwrap_or("0"),
-        get("hard_resets").unwrap_or("0"),
+        get("violations").unwrap_or("0"),
         get("idle_time").unwrap_or("0"),
         get("human_actions").unwrap_or("0"),
     )
@@ -693,7 +861,7 @@ impl SweepView {
         let show = progress == Progress::Auto;
         if show {
             eprintln!(
-                "sweep {}: {} cells in {} groups; {skipped} already finished, {} to run",
+                "sweep {}: {} cells in {} groups; {skipped} finished, {} to run",
                 plan.name,
                 plan.cells.len(),
                 plan.groups.len(),
