@@ -63,7 +63,7 @@ pub fn evaluate(
             let env = BlockPush::new(config.clone(), episodes, &mut env_rng);
             let agent =
                 needed(policy, agent, || scene_agent(resolved, &env, observation_expert(resolved), true));
-            roll_out(env, BlockPushSupervisor::new(config.supervisor.clone()), agent, env_rng)
+            roll_out(env, BlockPushSupervisor::for_table(config), agent, env_rng)
         }
         EnvironmentConfig::BallBalance(config) => {
             let env = BallBalance::new(config.clone(), episodes, &mut env_rng);

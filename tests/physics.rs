@@ -154,13 +154,16 @@ fn eval(file: &str, policy: &str, extra: &[&str]) -> (f64, String) {
 fn supervisors_succeed_and_random_policies_do_not() {
     // A noisy expert stands in for a random policy: noise far beyond the action range.
     let random = "agent=Expert((noise: 5.0))";
-    for (file, extra) in [
-        ("cartpole.ron", vec![]),
-        ("ball_balance.ron", vec![]),
-        ("block_push_fleet.ron", vec!["environment.horizon=30"]),
+    // The supervisors' success rates measured with `fleet eval`: 100% of 200 episodes (cartpole),
+    // 94% of 1,000 (ball balancing with starts and goals near the edge) and 87% of 1,000 (block
+    // pushing around the keep-out disc); the floors leave room for the 40 episodes drawn here.
+    for (file, extra, floor) in [
+        ("cartpole.ron", vec![], 0.95),
+        ("ball_balance.ron", vec![], 0.85),
+        ("block_push_fleet.ron", vec![], 0.75),
     ] {
         let (supervisor, out) = eval(file, "supervisor", &extra);
-        assert!(supervisor >= 0.95, "{file} supervisor: {out}");
+        assert!(supervisor >= floor, "{file} supervisor: {out}");
         let mut with_random = extra.clone();
         with_random.push(random);
         let (agent, out) = eval(file, "agent", &with_random);

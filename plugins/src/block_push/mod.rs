@@ -9,7 +9,8 @@
 //!
 //! The constraint is the band of width `edge_band` along the table's edges (the red region of
 //! the paper's Figure 3): a cube whose centre enters it, or falls off, violates and waits for a
-//! hard reset. Successes are counted as in the paper: 1 for a push that brings the cube closer to
+//! hard reset. An optional keep-out disc of radius `keep_out` at the table's centre is a second
+//! constraint region, an obstacle the supervisor pushes around. Successes are counted as in the paper: 1 for a push that brings the cube closer to
 //! the goal, 5 for reaching it (within `goal_tolerance`), which ends the episode; the soft reset
 //! then places a fresh cube and goal. Reward equals the successes credited.
 //!
@@ -71,6 +72,9 @@ pub struct BlockPushConfig {
     pub table: f32,
     /// Width of the constraint band along the table's edges, m.
     pub edge_band: f32,
+    /// Radius of a keep-out disc at the table's centre, m: a cube whose centre enters it violates
+    /// (an obstacle between starts and goals that the supervisor pushes around); 0 for none.
+    pub keep_out: f32,
     /// Side of the cube, m.
     pub cube_size: f32,
     /// Mass of the cube, kg.
@@ -107,6 +111,7 @@ impl Default for BlockPushConfig {
         Self {
             table: 1.0,
             edge_band: 0.1,
+            keep_out: 0.0,
             cube_size: 0.05,
             cube_mass: 0.1,
             friction: 0.5,
@@ -141,6 +146,7 @@ impl BlockPushConfig {
         }
         for (field, value) in [
             ("edge_band", self.edge_band),
+            ("keep_out", self.keep_out),
             ("friction", self.friction),
             ("start_region", self.start_region),
             ("goal_region", self.goal_region),
@@ -163,6 +169,19 @@ impl BlockPushConfig {
             return err(
                 "start_region",
                 format!("{} m reaches outside the allowed region (half-side {allowed} m)", self.start_region),
+            );
+        }
+        // Starts and goals are drawn outside the keep-out disc with a cube's clearance: the
+        // regions must reach beyond it.
+        let clear = self.keep_out + self.cube_size;
+        if self.keep_out > 0.0 && (self.start_region <= clear || self.goal_region <= clear) {
+            return err(
+                "keep_out",
+                format!(
+                    "a disc of {} m leaves no room for starts and goals: start_region and goal_region \
+                     must exceed {clear} m",
+                    self.keep_out
+                ),
             );
         }
         if self.dt > 0.1 {
@@ -287,7 +306,11 @@ impl BlockPush {
     /// the table.
     pub fn in_constraint(&self, cube: [f32; 2], height: f32) -> bool {
         let limit = self.config.table / 2.0 - self.config.edge_band;
-        cube[0].abs() > limit || cube[1].abs() > limit || height < 0.0
+        let keep_out = self.config.keep_out;
+        cube[0].abs() > limit
+            || cube[1].abs() > limit
+            || height < 0.0
+            || (keep_out > 0.0 && cube[0] * cube[0] + cube[1] * cube[1] < keep_out * keep_out)
     }
 
     fn distance(a: [f32; 2], b: [f32; 2]) -> f32 {
@@ -305,10 +328,18 @@ impl BlockPush {
     fn draw_start(&self, rng: &mut FleetRng) -> ([f32; 2], [f32; 2]) {
         let c = &self.config;
         let uniform = |rng: &mut FleetRng, h: f32| if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
-        let cube = [uniform(rng, c.start_region), uniform(rng, c.start_region)];
+        // Outside the keep-out disc with a cube's clearance (the check leaves room for it).
+        let clear = c.keep_out + c.cube_size;
+        let outside = |p: [f32; 2]| c.keep_out == 0.0 || Self::distance(p, [0.0, 0.0]) >= clear;
+        let mut cube = [uniform(rng, c.start_region), uniform(rng, c.start_region)];
+        while !outside(cube) {
+            cube = [uniform(rng, c.start_region), uniform(rng, c.start_region)];
+        }
         let mut goal = [uniform(rng, c.goal_region), uniform(rng, c.goal_region)];
-        for _ in 0..100 {
-            if Self::distance(cube, goal) >= 2.0 * c.goal_tolerance {
+        // Apart from the cube (given up after 100 draws, for tiny regions), never in the disc.
+        for tries in 0.. {
+            let apart = Self::distance(cube, goal) >= 2.0 * c.goal_tolerance;
+            if outside(goal) && (apart || tries >= 100) {
                 break;
             }
             goal = [uniform(rng, c.goal_region), uniform(rng, c.goal_region)];
@@ -576,7 +607,7 @@ impl Environment for BlockPush {
     fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
         let copies = self.config.augmentations as usize;
         let base = transitions.div_ceil(copies);
-        let supervisor = BlockPushSupervisor::new(self.config.supervisor.clone());
+        let supervisor = BlockPushSupervisor::for_table(&self.config);
         let demos = self.collect(
             base,
             self.config.horizon as usize,
@@ -638,7 +669,7 @@ impl Plugin for BlockPushPlugin {
         crate::physics::add_to_fleet(
             app,
             |robots, rng| BlockPush::new(self.config.clone(), robots, rng),
-            BlockPushSupervisor::new(self.config.supervisor.clone()),
+            BlockPushSupervisor::for_table(&self.config),
         );
     }
 }

@@ -58,11 +58,23 @@ fn the_edge_band_is_a_constraint_and_reaching_the_goal_earns_five() {
 }
 
 fn supervisor_episodes(config: BlockPushConfig, random: bool) -> (usize, usize) {
+    let (successes, _, episodes) = episodes_of(config, random, BlockPushSupervisor::for_table);
+    (successes, episodes)
+}
+
+/// 50 episodes of the supervisor `make` builds (or of random pushes): successes, violations and
+/// episodes.
+fn episodes_of(
+    config: BlockPushConfig,
+    random: bool,
+    make: impl Fn(&BlockPushConfig) -> BlockPushSupervisor,
+) -> (usize, usize, usize) {
     let horizon = config.horizon;
     let (mut e, mut r) = env(50, config);
-    let sup = BlockPushSupervisor::new(e.config().supervisor.clone());
+    let sup = make(e.config());
     let mut done = [false; 50];
     let mut successes = 0;
+    let mut violations = 0;
     for _ in 0..horizon {
         let mut actions = Batch::zeros(50, 1);
         for i in 0..50 {
@@ -83,11 +95,44 @@ fn supervisor_episodes(config: BlockPushConfig, random: bool) -> (usize, usize) 
                 successes += 1;
                 done[i] = true;
             } else if e.constraint(i) {
+                violations += 1;
                 done[i] = true;
             }
         }
     }
-    (successes, 50)
+    (successes, violations, 50)
+}
+
+fn keep_out_table() -> BlockPushConfig {
+    BlockPushConfig { keep_out: 0.2, start_region: 0.36, goal_region: 0.36, ..Default::default() }
+}
+
+#[test]
+fn the_keep_out_disc_is_a_constraint_and_no_cube_or_goal_starts_in_it() {
+    let (mut e, mut r) = env(200, keep_out_table());
+    for i in 0..200 {
+        let (cube, goal) = (e.cube(i), e.goal(i));
+        for p in [cube, goal] {
+            assert!((p[0] * p[0] + p[1] * p[1]).sqrt() >= 0.25 - 1e-6, "robot {i} starts at {p:?}");
+        }
+        assert!(!e.constraint(i));
+    }
+    e.place(0, [0.21, 0.0], [0.3, 0.3]);
+    assert!(!e.constraint(0), "just outside the disc");
+    push_once(&mut e, &mut r, &[true; 200], 1);
+    assert!(e.constraint(0), "pushed into the disc: {:?}", e.cube(0));
+}
+
+#[test]
+fn the_supervisor_pushes_around_the_keep_out_disc() {
+    let config = BlockPushConfig { horizon: 60, ..keep_out_table() };
+    let (successes, violations, episodes) =
+        episodes_of(config.clone(), false, BlockPushSupervisor::for_table);
+    assert!(successes >= 40 && violations <= 1, "{successes} goals, {violations} violations of {episodes}");
+    // Heading straight for the goal, as without the disc, runs into it.
+    let blind = |c: &BlockPushConfig| BlockPushSupervisor::new(c.supervisor.clone());
+    let (_, straight, _) = episodes_of(config, false, blind);
+    assert!(straight >= 8, "the straight way crosses the disc: {straight} violations");
 }
 
 #[test]
@@ -178,4 +223,6 @@ fn bad_layouts_are_rejected_naming_the_field() {
     assert_eq!(bad(BlockPushConfig { cube_mass: -1.0, ..Default::default() }), "cube_mass");
     assert_eq!(bad(BlockPushConfig { dt: 0.0, ..Default::default() }), "dt");
     assert_eq!(bad(BlockPushConfig { friction: f32::NAN, ..Default::default() }), "friction");
+    assert_eq!(bad(BlockPushConfig { keep_out: 0.2, ..Default::default() }), "keep_out");
+    assert_eq!(bad(BlockPushConfig { keep_out: -0.1, ..Default::default() }), "keep_out");
 }
