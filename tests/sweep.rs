@@ -208,7 +208,14 @@ fn derived_budgets_come_from_the_reference_cells_and_resume_to_the_same_values()
 
     let out = dir.path().join("out");
     let out_arg = out.display().to_string();
-    ok(&fleet(&["sweep", &sweep_arg, "--out", &out_arg, "--jobs", "2"], dir.path()));
+    let first = fleet(&["sweep", &sweep_arg, "--out", &out_arg, "--jobs", "2"], dir.path());
+    ok(&first);
+    // C.U.R.'s cells run first; the others start only once both have finished.
+    let log = String::from_utf8_lossy(&first.stderr);
+    let at = |what: &str| log.find(what).unwrap_or_else(|| panic!("no `{what}` in {log}"));
+    let reference_done = at("finished 00-c-u-r-s1").max(at("finished 00-c-u-r-s2"));
+    assert!(at("started  01-random-s1") > reference_done, "{log}");
+    assert!(at("started  02-behavior-cloning-s1") > reference_done, "{log}");
     let manifest_text = std::fs::read_to_string(out.join("manifest.json")).expect("manifest");
     let manifest: serde_json::Value = serde_json::from_str(&manifest_text).expect("json");
     let cells = manifest["cells"].as_array().expect("cells");

@@ -234,6 +234,11 @@ impl Plan {
     pub fn is_dependent(&self, group: usize) -> bool {
         self.derived.iter().any(|d| d.group == group)
     }
+
+    /// Whether other groups derive values from the cells of `group`.
+    pub fn is_reference(&self, group: usize) -> bool {
+        self.derived.iter().any(|d| d.from_group == group)
+    }
 }
 
 /// Why a sweep failed.
@@ -608,9 +613,9 @@ pub fn default_dir(plan: &Plan) -> PathBuf {
 
 /// Writes the manifest and the cells' scenes, runs the unfinished cells, then aggregates and
 /// plots. A cell is finished when its directory has a `summary.json` and the same `scene.ron`
-/// as the plan's (a changed sweep file reruns the cells it changed). Cells with derived values
-/// run after the cells they derive from, which must all have finished; the values are computed
-/// from those cells' outputs, so a resumed sweep derives the same ones.
+/// as the plan's (a changed sweep file reruns the cells it changed). When values are derived,
+/// the cells they come from run first, and must all finish; then every other cell runs. The
+/// values are computed from those cells' outputs, so a resumed sweep derives the same ones.
 pub fn run(plan: &Plan, options: &SweepOptions) -> Result<SweepReport, SweepError> {
     let dir = options.out.clone().unwrap_or_else(|| default_dir(plan));
     let cells_dir = dir.join("cells");
@@ -618,11 +623,15 @@ pub fn run(plan: &Plan, options: &SweepOptions) -> Result<SweepReport, SweepErro
     let mut plan = plan.clone();
     write_manifest(&plan, &dir)?;
 
-    // The cells that need no derived value first, then (their results known) the others.
-    let (independent, dependent): (Vec<usize>, Vec<usize>) =
-        (0..plan.cells.len()).partition(|&i| !plan.is_dependent(plan.cells[i].group));
-    let pending = prepare_cells(&plan, &independent, &cells_dir)?;
-    let mut skipped = independent.len() - pending.len();
+    // The cells that others derive values from first; then, their results known, all the others
+    // (the dependent cells beside the ones that need nothing derived).
+    let (first, dependent): (Vec<usize>, Vec<usize>) = if plan.derived.is_empty() {
+        ((0..plan.cells.len()).collect(), Vec::new())
+    } else {
+        (0..plan.cells.len()).partition(|&i| plan.is_reference(plan.cells[i].group))
+    };
+    let pending = prepare_cells(&plan, &first, &cells_dir)?;
+    let mut skipped = first.len() - pending.len();
     let failed = run_cells(&plan, &pending, &cells_dir, options, skipped);
     let mut ran = pending.len();
     if !failed.is_empty() {
