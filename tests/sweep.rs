@@ -127,9 +127,18 @@ fn the_smoke_sweep_runs_aggregates_plots_skips_and_resumes_to_the_same_bytes() {
         .map(|c| out.join("cells").join(c["id"].as_str().expect("id")).join("summary.json"))
         .collect();
     let before: Vec<_> = summaries.iter().map(|p| mtime(p)).collect();
+    // One cell's scene as an older `fleet` wrote it, before a field with a default existed: the
+    // same scene, so the cell stands (and its file is brought up to date).
+    let aged = out.join("cells").join(cells[2]["id"].as_str().expect("id")).join("scene.ron");
+    let current = std::fs::read_to_string(&aged).expect("scene");
+    assert!(current.contains("checkpoint_every: 0,"), "{current}");
+    let older = current.replace("    checkpoint_every: 0,\n", "");
+    assert_ne!(older, current);
+    std::fs::write(&aged, older).expect("write");
     let second = ok(&fleet(&["sweep", &smoke(), "--out", &out_arg], dir.path()));
     assert!(second.contains("0 cells run, 8 skipped"), "{second}");
     assert_eq!(before, summaries.iter().map(|p| mtime(p)).collect::<Vec<_>>());
+    assert_eq!(std::fs::read_to_string(&aged).expect("scene"), current);
     assert_eq!(std::fs::read_to_string(out.join("aggregate.csv")).expect("aggregate"), aggregate);
 
     // An interrupted sweep: one cell crashed mid-run (no summary, a leftover `.incomplete`), the

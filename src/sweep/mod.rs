@@ -674,8 +674,14 @@ fn prepare_cells(plan: &Plan, indices: &[usize], cells_dir: &Path) -> Result<Vec
         let cell_dir = cells_dir.join(&cell.id);
         let scene = cell.scene.to_ron();
         let scene_path = cell_dir.join("scene.ron");
-        let same_scene = fs::read_to_string(&scene_path).is_ok_and(|s| s == scene);
+        // The same scene, also when an older version of `fleet` wrote it without a field added
+        // since with its default value: then the cell's outputs stand and the file is rewritten.
+        let same_scene = fs::read_to_string(&scene_path).is_ok_and(|old| {
+            old == scene
+                || scene_files::parse::<crate::Scene>(&scene_path, &old).is_ok_and(|s| s == cell.scene.scene)
+        });
         if cell_dir.join("summary.json").is_file() && same_scene {
+            write_if_changed(&scene_path, &scene)?;
             continue;
         }
         if !same_scene && cell_dir.exists() {
