@@ -312,7 +312,8 @@ impl BareFleet {
             metrics.successes += u64::from(o.successes);
             metrics.reward += o.reward;
             metrics.violations += u64::from(o.violated);
-            metrics.idle_time += u64::from(mode[i] == Mode::Idle);
+            metrics.idle_time += u64::from(matches!(mode[i], Mode::Idle | Mode::Reset));
+            metrics.waiting_time += u64::from(mode[i] == Mode::Idle);
             metrics.human_actions += u64::from(human[i].is_some());
             if o.moved {
                 episode_step[i] += 1;
