@@ -76,6 +76,14 @@ fn random_serves_violators_in_no_special_order_and_spends_its_budget() {
     let target = budget / STEPS as f64;
     assert!((mean_busy - target).abs() <= 0.05 * target, "mean busy humans {mean_busy}, budget / T {target}");
 
+    // A budget far below std · M (5% of M·T, a mean of 0.25 human against a std of 0.25): the
+    // rounded, clipped draws would spend several times the budget without the pacing.
+    let small = 0.05 * (M as f64) * STEPS as f64;
+    let (_, summary) =
+        run(dir.path(), "small-random", agent, &format!("BudgetRandom((budget: {small}, std: 0.05))"));
+    let spent = summary["human_actions"].as_f64().expect("human actions");
+    assert!((spent - small).abs() <= 0.05 * small, "budget {small}: {spent} human actions");
+
     // The statistic tells the two orders apart: violators first always serves one first.
     let (trace, _) = run(
         dir.path(),

@@ -43,8 +43,8 @@ impl BudgetRandomConfig {
 
 /// The paper's Random baseline. Each step the number of busy humans is drawn from
 /// N(μ_t, (std · M)²), rounded and clamped to [0, M], where μ_t spreads what is left of the
-/// budget over the steps left, (budget − human actions so far) / (T − t), at most M: budget / T
-/// while the run is on track. The paper asks that Random reach the budget in expectation by T
+/// budget over the steps left, (budget − human actions so far) / (T − t), at most M (and below 0
+/// when the run is ahead of its budget): budget / T while the run is on track. The paper asks that Random reach the budget in expectation by T
 /// (§6.2); with the fixed mean budget / T of its benchmark code, the holds (a reset or a
 /// teleoperation cannot be cut short when the draw is low) make a run overspend (by 6.5% in
 /// `tests/protocol.rs`'s setting), and spreading what is left corrects for them. Robots whose human the allocator's
@@ -69,10 +69,13 @@ impl BudgetRandomPriority {
         Self { config, steps, order: Vec::new(), spent: 0 }
     }
 
-    /// The mean number of busy humans for step `t`: what is left of the budget over the steps
-    /// left, in [0, M] (budget / T at the start).
+    /// The mean of the draw for step `t`: what is left of the budget over the steps left, at most
+    /// M (budget / T at the start). It goes below 0 once the run has spent more than its share:
+    /// a draw rounded and clipped to [0, M] spends more than its mean when the mean is small
+    /// against std · M (a mean of 0.1 human with std 0.5 draws a human 18% of the time), and a
+    /// negative mean is what brings the run back to its budget.
     pub fn mean_busy(&self, t: u64, humans: usize) -> f64 {
-        let left = (self.config.budget.get() - self.spent as f64).max(0.0);
+        let left = self.config.budget.get() - self.spent as f64;
         (left / self.steps.saturating_sub(t).max(1) as f64).min(humans as f64)
     }
 
