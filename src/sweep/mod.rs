@@ -230,11 +230,6 @@ impl Plan {
         }
     }
 
-    /// Whether the cells of `group` wait for derived values.
-    pub fn is_dependent(&self, group: usize) -> bool {
-        self.derived.iter().any(|d| d.group == group)
-    }
-
     /// Whether other groups derive values from the cells of `group`.
     pub fn is_reference(&self, group: usize) -> bool {
         self.derived.iter().any(|d| d.from_group == group)
