@@ -13,9 +13,19 @@ const M: usize = 5;
 const STEPS: u64 = 600;
 
 fn run(dir: &Path, name: &str, agent: &str, allocation: &str) -> (Vec<common::TraceStep>, serde_json::Value) {
+    run_for(dir, name, STEPS, agent, allocation)
+}
+
+fn run_for(
+    dir: &Path,
+    name: &str,
+    steps: u64,
+    agent: &str,
+    allocation: &str,
+) -> (Vec<common::TraceStep>, serde_json::Value) {
     let path = dir.join(format!("{name}.ron"));
     let text = format!(
-        "Scene(seed: 4, fleet: (robots: {N}, humans: {M}, min_teleop: 5, hard_reset: 5, steps: {STEPS}),
+        "Scene(seed: 4, fleet: (robots: {N}, humans: {M}, min_teleop: 5, hard_reset: 5, steps: {steps}),
          environment: Navigation(()), agent: {agent}, allocation: {allocation})"
     );
     std::fs::write(&path, text).expect("write scene");
@@ -83,6 +93,19 @@ fn random_serves_violators_in_no_special_order_and_spends_its_budget() {
         run(dir.path(), "small-random", agent, &format!("BudgetRandom((budget: {small}, std: 0.05))"));
     let spent = summary["human_actions"].as_f64().expect("human actions");
     assert!((spent - small).abs() <= 0.05 * small, "budget {small}: {spent} human actions");
+    // Navigation's matched budget at the paper's scale is 1.1% of M·T: a mean of 0.055 human here,
+    // a human drawn once in twenty steps or so, and each draw held t_T = 5 steps.
+    let steps = 6_000;
+    let tiny = (M as u64 * steps) as f64 * 11.0 / 1_000.0;
+    let (_, summary) = run_for(
+        dir.path(),
+        "tiny-random",
+        steps,
+        agent,
+        &format!("BudgetRandom((budget: {tiny}, std: 0.1))"),
+    );
+    let spent = summary["human_actions"].as_f64().expect("human actions");
+    assert!((spent - tiny).abs() <= 0.05 * tiny, "budget {tiny}: {spent} human actions");
 
     // The statistic tells the two orders apart: violators first always serves one first.
     let (trace, _) = run(

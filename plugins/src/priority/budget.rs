@@ -42,18 +42,23 @@ impl BudgetRandomConfig {
 }
 
 /// The paper's Random baseline. Each step the number of busy humans is drawn from
-/// N(μ_t, (std · M)²), rounded and clamped to [0, M], where μ_t spreads what is left of the
-/// budget over the steps left, (budget − human actions so far) / (T − t), at most M (and below 0
-/// when the run is ahead of its budget): budget / T while the run is on track. The paper asks that Random reach the budget in expectation by T
-/// (§6.2); with the fixed mean budget / T of its benchmark code, the holds (a reset or a
-/// teleoperation cannot be cut short when the draw is low) make a run overspend (by 6.5% in
-/// `tests/protocol.rs`'s setting), and spreading what is left corrects for them. Robots whose human the allocator's
-/// rules hold this step (a reset under way, a teleoperation within t_T) count towards it; the
-/// rest of the draw goes to the other robots in a uniformly random order — violators among
-/// them, not first (the paper's Random is not C-prioritized; `violators_first` is the
-/// C-prioritized variant). A robot whose assignment has run its course competes like any other:
-/// drawn again, it keeps its human (the no-switch rule); not drawn, its human is free for the
-/// robots that are.
+/// N(μ_t, (std · M)²), rounded and clamped to [0, M]. Robots whose human the allocator's rules hold
+/// this step (a reset under way, a teleoperation within t_T) count towards the draw; the rest of
+/// it goes to the other robots in a uniformly random order — violators among them, not first (the
+/// paper's Random is not C-prioritized; `violators_first` is the C-prioritized variant). A robot
+/// whose assignment has run its course competes like any other: drawn again, it keeps its human
+/// (the no-switch rule); not drawn, its human is free for the robots that are.
+///
+/// The paper asks that Random spend the budget in expectation by T (§6.2). Its benchmark code
+/// draws around the fixed mean budget / T, which overspends: a draw cannot cut a hold short, and
+/// a draw rounded and clipped at 0 spends more than its mean when that mean is small against
+/// std · M (navigation's matched budget is a mean of 0.11 human against a std of 0.5, and a
+/// human drawn there stays t_T steps). So μ_t is chosen each step for what the run should spend
+/// now, not taken as that: the pace ([`Self::pace`]) is budget / T, less what the run is ahead of
+/// its even share budget · t / T, spread over the next [`PACE_WINDOW`] steps (over the steps
+/// left near the end), and μ_t is the mean whose rounded, clipped draw, counting the held
+/// robots, busies that many humans in expectation ([`draw_mean`]). A run on track draws around
+/// budget / T whenever that mean is large against std · M and no holds are left over.
 #[derive(Clone, Debug)]
 pub struct BudgetRandomPriority {
     config: BudgetRandomConfig,
@@ -69,20 +74,24 @@ impl BudgetRandomPriority {
         Self { config, steps, order: Vec::new(), spent: 0 }
     }
 
-    /// The mean of the draw for step `t`: what is left of the budget over the steps left, at most
-    /// M (budget / T at the start). It goes below 0 once the run has spent more than its share:
-    /// a draw rounded and clipped to [0, M] spends more than its mean when the mean is small
-    /// against std · M (a mean of 0.1 human with std 0.5 draws a human 18% of the time), and a
-    /// negative mean is what brings the run back to its budget.
-    pub fn mean_busy(&self, t: u64, humans: usize) -> f64 {
-        let left = self.config.budget.get() - self.spent as f64;
-        (left / self.steps.saturating_sub(t).max(1) as f64).min(humans as f64)
+    /// The busy humans step `t` should have in expectation: budget / T, less what the run has
+    /// spent beyond its even share budget · t / T spread over the next [`PACE_WINDOW`] steps (over
+    /// the steps left, once fewer are left: the last steps spend exactly what is left), at most
+    /// M. It is below the number of held robots when the run is ahead of its budget, and then no
+    /// robot gets a new human.
+    pub fn pace(&self, t: u64, humans: usize) -> f64 {
+        let budget = self.config.budget.get();
+        let steps = self.steps as f64;
+        let ahead = self.spent as f64 - budget * t.min(self.steps) as f64 / steps;
+        let window = self.steps.saturating_sub(t).clamp(1, PACE_WINDOW) as f64;
+        (budget / steps - ahead / window).min(humans as f64)
     }
 
-    /// A draw of how many humans are busy at step `t`.
-    pub fn draw_busy(&self, t: u64, humans: usize, rng: &mut FleetRng) -> usize {
-        let mean = self.mean_busy(t, humans);
+    /// A draw of how many humans are busy at step `t`, when `held` robots' humans are held by the
+    /// rules: at least `held` of them are busy whatever the draw.
+    pub fn draw_busy(&self, t: u64, humans: usize, held: usize, rng: &mut FleetRng) -> usize {
         let std = self.config.std.get() * humans as f64;
+        let Some(mean) = draw_mean(self.pace(t, humans), held, humans, std) else { return 0 };
         let x = match Normal::new(mean, std) {
             Ok(normal) if std > 0.0 => normal.sample(rng),
             _ => mean,
@@ -91,20 +100,67 @@ impl BudgetRandomPriority {
     }
 }
 
+/// How many steps ahead a run that has spent more (or less) than its share of the budget makes it
+/// up: short against T, so that the human time is spread evenly over the run rather than spent
+/// early, long against t_T, so that the draw stays a draw.
+pub const PACE_WINDOW: u64 = 100;
+
+/// The mean μ of a draw N(μ, std²), rounded and clipped to [0, M], for which the busy humans,
+/// max(draw, held), are `pace` in expectation; `None` when no draw spends that little (the held
+/// robots alone reach it). With `std` 0 the draw is its mean.
+pub fn draw_mean(pace: f64, held: usize, humans: usize, std: f64) -> Option<f64> {
+    if pace <= held as f64 || humans == 0 {
+        return None;
+    }
+    if std <= 0.0 {
+        return Some(pace);
+    }
+    let m = humans as f64;
+    if pace >= m {
+        return Some(m);
+    }
+    // E[max(D, h)] = h + Σ_{k > h} P(D ≥ k), with P(D ≥ k) = P(X ≥ k − ½): increasing in μ.
+    let expected = |mu: f64| {
+        held as f64 + (held + 1..=humans).map(|k| normal_cdf((mu - (k as f64 - 0.5)) / std)).sum::<f64>()
+    };
+    let (mut lo, mut hi) = (held as f64 - 10.0 * std, m + 10.0 * std);
+    for _ in 0..64 {
+        let mid = 0.5 * (lo + hi);
+        if expected(mid) < pace {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Some(0.5 * (lo + hi))
+}
+
+/// Φ(z), the standard normal distribution function (Abramowitz and Stegun 7.1.26 for erf, absolute
+/// error below 1.5e-7).
+fn normal_cdf(z: f64) -> f64 {
+    let x = z.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * x);
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erf = 1.0 - poly * (-x * x).exp();
+    if z >= 0.0 { 0.5 * (1.0 + erf) } else { 0.5 * (1.0 - erf) }
+}
+
 impl PriorityFunction for BudgetRandomPriority {
     fn rank(&mut self, context: &PriorityContext<'_>, rng: &mut FleetRng, ranking: &mut Vec<usize>) {
         // Robots with a human now had it during the previous step: that step's human actions.
         self.spent += context.human_of.iter().filter(|h| h.is_some()).count() as u64;
-        let busy = self.draw_busy(context.t, context.humans, rng);
         let n = context.metrics.len();
         self.order.clear();
         self.order.extend((0..n).filter(|&i| !context.held[i]));
+        let held = n - self.order.len();
+        let busy = self.draw_busy(context.t, context.humans, held, rng);
         self.order.shuffle(rng);
         if self.config.violators_first {
             // Stable: violators keep their random order among themselves.
             self.order.sort_by_key(|&i| !context.metrics[i].constraint);
         }
-        let held = n - self.order.len();
         ranking.clear();
         ranking.extend(self.order.iter().take(busy.saturating_sub(held)));
     }
@@ -119,27 +175,90 @@ mod tests {
     fn the_budget_is_met_in_expectation_and_clamped_to_m() {
         let p = BudgetRandomPriority::new(BudgetRandomConfig::new(30_000.0).expect("valid"), 10_000);
         let mut r = rng::stream(1, "t");
-        let draws: Vec<usize> = (0..20_000).map(|_| p.draw_busy(0, 10, &mut r)).collect();
+        let draws: Vec<usize> = (0..20_000).map(|_| p.draw_busy(0, 10, 0, &mut r)).collect();
         let mean = draws.iter().sum::<usize>() as f64 / draws.len() as f64;
         assert!((mean - 3.0).abs() < 0.05, "mean busy humans {mean}");
         assert!(draws.iter().all(|d| *d <= 10));
         let greedy = BudgetRandomPriority::new(BudgetRandomConfig::new(1e9).expect("valid"), 10);
-        assert_eq!(greedy.mean_busy(0, 10), 10.0, "budget / T above M is capped at M");
+        assert_eq!(greedy.pace(0, 10), 10.0, "budget / T above M is capped at M");
     }
 
     #[test]
-    fn what_is_left_of_the_budget_is_spread_over_the_steps_left() {
-        let mut p = BudgetRandomPriority::new(BudgetRandomConfig::new(50.0).expect("valid"), 10);
-        assert_eq!(p.mean_busy(0, 10), 5.0);
-        // Step 5 sees 8 robots with a human: 8 human actions spent, 42 left over 5 steps.
-        let metrics = vec![RobotMetrics::default(); 12];
-        let human_of: Vec<Option<usize>> = (0..12).map(|i| (i < 8).then_some(i)).collect();
-        let held = vec![true; 12];
+    fn a_run_ahead_of_its_budget_makes_it_up_over_the_pace_window_and_the_last_steps_spend_what_is_left() {
+        let mut p = BudgetRandomPriority::new(BudgetRandomConfig::new(10_000.0).expect("valid"), 1_000);
+        assert_eq!(p.pace(0, 20), 10.0);
+        // Step 5 sees 80 robots with a human: 80 spent against an even share of 50.
+        let metrics = vec![RobotMetrics::default(); 100];
+        let human_of: Vec<Option<usize>> = (0..100).map(|i| (i < 80).then_some(i)).collect();
+        let held = vec![true; 100];
         let context =
-            PriorityContext { t: 5, metrics: &metrics, human_of: &human_of, held: &held, humans: 10 };
+            PriorityContext { t: 5, metrics: &metrics, human_of: &human_of, held: &held, humans: 80 };
         p.rank(&context, &mut rng::stream(1, "t"), &mut Vec::new());
-        assert!((p.mean_busy(5, 10) - 42.0 / 5.0).abs() < 1e-12, "{}", p.mean_busy(5, 10));
-        assert_eq!(p.mean_busy(9, 4), 4.0, "capped at M");
+        let expected = 10.0 - 30.0 / PACE_WINDOW as f64;
+        assert!((p.pace(5, 20) - expected).abs() < 1e-12, "{}", p.pace(5, 20));
+        // Ten steps before the end, what is left (9,920) goes over those ten steps, capped at M.
+        assert!((p.pace(990, 2_000) - 9_920.0 / 10.0).abs() < 1e-9, "{}", p.pace(990, 2_000));
+        assert_eq!(p.pace(990, 20), 20.0, "capped at M");
+    }
+
+    #[test]
+    fn the_draw_busies_the_pace_in_expectation_counting_the_held_robots() {
+        let mut r = rng::stream(5, "t");
+        for (pace, held, humans, std) in
+            [(0.11, 0, 10, 0.5), (0.4, 0, 5, 0.25), (2.3, 1, 10, 1.0), (3.7, 3, 10, 0.5)]
+        {
+            let mean = draw_mean(pace, held, humans, std).expect("a draw reaches the pace");
+            let normal = Normal::new(mean, std).expect("normal");
+            let draws = 200_000;
+            let busy: usize = (0..draws)
+                .map(|_| (normal.sample(&mut r).round().clamp(0.0, humans as f64) as usize).max(held))
+                .sum();
+            let busy = busy as f64 / draws as f64;
+            assert!(
+                (busy - pace).abs() < 0.01 * pace.max(1.0),
+                "pace {pace}, held {held}: {busy} busy on average"
+            );
+        }
+        assert_eq!(draw_mean(0.9, 1, 10, 0.5), None, "the held robot alone is more than the pace");
+        assert_eq!(draw_mean(-0.2, 0, 10, 0.5), None, "a run ahead of its budget draws nobody");
+        assert_eq!(draw_mean(12.0, 0, 10, 0.5), Some(10.0), "capped at M");
+    }
+
+    /// Navigation's matched budget at the paper's scale (1.1% of M·T; a human drawn stays t_T = 5
+    /// steps) with the allocator's rules played out: the run spends its budget, and evenly.
+    #[test]
+    fn a_budget_far_below_std_times_m_is_spent_evenly_over_the_run() {
+        const N: usize = 100;
+        const M: usize = 10;
+        const T: u64 = 10_000;
+        const MIN_TELEOP: u32 = 5;
+        let budget = 1_128.0;
+        let mut config = BudgetRandomConfig::new(budget).expect("valid");
+        config.std = NonNegative::try_from(0.05).expect("valid");
+        let mut p = BudgetRandomPriority::new(config, T);
+        let metrics = vec![RobotMetrics::default(); N];
+        let mut elapsed: Vec<Option<u32>> = vec![None; N];
+        let (mut ranking, mut r) = (Vec::new(), rng::stream(6, "t"));
+        let mut spent_by_half = [0usize; 2];
+        for t in 0..T {
+            let human_of: Vec<Option<usize>> = elapsed.iter().map(|e| e.map(|_| 0)).collect();
+            let held: Vec<bool> = elapsed.iter().map(|e| e.is_some_and(|e| e < MIN_TELEOP)).collect();
+            let context =
+                PriorityContext { t, metrics: &metrics, human_of: &human_of, held: &held, humans: M };
+            p.rank(&context, &mut r, &mut ranking);
+            for i in 0..N {
+                elapsed[i] = match (held[i] || ranking.contains(&i), elapsed[i]) {
+                    (true, Some(e)) => Some(e + 1),
+                    (true, None) => Some(1),
+                    (false, _) => None,
+                };
+            }
+            spent_by_half[usize::from(t >= T / 2)] += elapsed.iter().filter(|e| e.is_some()).count();
+        }
+        let spent = (spent_by_half[0] + spent_by_half[1]) as f64;
+        assert!((spent - budget).abs() <= 0.05 * budget, "budget {budget}: {spent} human actions");
+        let [first, second] = spent_by_half.map(|s| s as f64);
+        assert!((first - second).abs() <= 0.15 * spent, "first half {first}, second half {second}");
     }
 
     fn context<'a>(
