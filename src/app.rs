@@ -1,17 +1,11 @@
 //! Building the fleet app of a scene: the facade that picks each plugin from the scene's enums.
 
-use bevy_app::{App, Plugin};
+use bevy_app::App;
 use fleet_framework::prelude::*;
-use fleet_framework::{Checkpoints, Env, rng};
-use fleet_plugins::ball_balance::{BallBalance, BallBalancePlugin, BallBalanceSupervisor};
-use fleet_plugins::block_push::{BlockObservation, BlockPush, BlockPushPlugin, push_toward};
-use fleet_plugins::cartpole::{Cartpole, CartpolePlugin, CartpoleSupervisor};
-use fleet_plugins::navigation::{Map, Navigation, NavigationPlugin, NavigationSupervisor};
+use fleet_framework::{AgentContext, Checkpoints, rng};
 use fleet_plugins::priority::{BudgetRandomPriority, CurPriority, RandomPriority, ThriftyPriority};
-use fleet_policies::LearnedAgent;
-use fleet_policies::fixed::{ExpertAgent, ExpertFn};
 
-use crate::scene::{AgentConfig, AllocationConfig, EnvironmentConfig, ResolvedScene};
+use crate::scene::{AllocationConfig, ResolvedScene};
 
 /// Options of an app that do not belong in the scene.
 #[derive(Clone, Debug, Default)]
@@ -24,133 +18,52 @@ pub struct AppOptions {
     pub checkpoints: Option<std::path::PathBuf>,
 }
 
-/// The agent a scene names, built for its environment.
-pub enum SceneAgent {
-    /// The fixed expert.
-    Expert(Box<ExpertAgent>),
-    /// The learner, already pretrained on the environment's offline data.
-    Learned(Box<LearnedAgent>),
-}
-
-/// The scene's agent for the navigation environment `env` on `map`. A learner draws its
-/// offline demonstrations and constraint data from `env` and pretrains; `pretrain: false` skips
-/// the gradient steps (for an agent about to load a checkpoint).
-pub fn navigation_agent(resolved: &ResolvedScene, map: &Map, env: &Navigation, pretrain: bool) -> SceneAgent {
-    let EnvironmentConfig::Navigation(config) = &resolved.scene.environment else {
-        panic!("navigation_agent needs a navigation scene");
-    };
-    let expert = NavigationSupervisor::new(map, config.supervisor.clone());
-    let expert_fn: ExpertFn = Box::new(move |obs: &[f32], out: &mut [f32]| {
-        let mut a = [0.0f32; 2];
-        expert.action_at([f64::from(obs[0]), f64::from(obs[1])], &mut a);
-        out.copy_from_slice(&a);
-    });
-    scene_agent(resolved, env, Some(expert_fn), pretrain)
-}
-
-/// The supervisor's action as a function of a robot's observation, for the scene's `Expert`
-/// agent; `None` where the observation does not determine it (images).
-pub fn observation_expert(resolved: &ResolvedScene) -> Option<ExpertFn> {
-    match &resolved.scene.environment {
-        EnvironmentConfig::Navigation(config) => {
-            let map = resolved.map.clone()?;
-            let expert = NavigationSupervisor::new(&map, config.supervisor.clone());
-            Some(Box::new(move |obs: &[f32], out: &mut [f32]| {
-                let mut a = [0.0f32; 2];
-                expert.action_at([f64::from(obs[0]), f64::from(obs[1])], &mut a);
-                out.copy_from_slice(&a);
-            }))
-        }
-        EnvironmentConfig::BlockPush(config) => match config.observation {
-            BlockObservation::State => Some(Box::new(|obs: &[f32], out: &mut [f32]| {
-                out[0] = push_toward([obs[0], obs[1]], [obs[2], obs[3]]) as f32;
-            })),
-            BlockObservation::Image(_) => None,
-        },
-        EnvironmentConfig::BallBalance(config) => {
-            let sup = BallBalanceSupervisor::new(config);
-            Some(Box::new(move |obs: &[f32], out: &mut [f32]| sup.action(obs, out)))
-        }
-        EnvironmentConfig::Cartpole(config) => {
-            let sup = CartpoleSupervisor::new(config);
-            Some(Box::new(move |obs: &[f32], out: &mut [f32]| out[0] = sup.action(obs)))
-        }
-    }
-}
-
-/// The scene's agent for environment `env`: the fixed expert (following `expert`), or the
-/// learner with offline demonstrations and constraint data drawn from `env`, pretrained unless
-/// `pretrain` is false (for an agent about to load a checkpoint).
-pub fn scene_agent<E: Environment>(
+/// The scene's agent on its own (not in an app), built for a stand-alone copy of the scene's
+/// environment with `robots` robots: pretrained as the scene says unless `pretrain` is false
+/// (for an agent about to load a checkpoint).
+pub fn build_agent(
     resolved: &ResolvedScene,
-    env: &E,
-    expert: Option<ExpertFn>,
+    robots: usize,
     pretrain: bool,
-) -> SceneAgent {
+) -> Result<Box<dyn Agent>, BuildError> {
+    with_agent_context(resolved, robots, pretrain, |context| resolved.scene.agent.build(context))
+}
+
+/// [`build_agent`] as its own type `A`, for a scene whose agent is `A`.
+pub fn build_agent_as<A: NamedAgent>(
+    resolved: &ResolvedScene,
+    robots: usize,
+    pretrain: bool,
+) -> Result<A, BuildError> {
+    let agent = &resolved.scene.agent;
+    let config = agent.config::<A>().ok_or_else(|| BuildError {
+        field: "agent".into(),
+        message: format!("the scene's agent is {}, not {}", agent.name(), A::NAME),
+    })?;
+    with_agent_context(resolved, robots, pretrain, |context| A::from_config(config, context))
+}
+
+fn with_agent_context<R>(
+    resolved: &ResolvedScene,
+    robots: usize,
+    pretrain: bool,
+    build: impl FnOnce(AgentContext<'_>) -> Result<R, fleet_framework::ConfigError>,
+) -> Result<R, BuildError> {
     let scene = &resolved.scene;
-    match &scene.agent {
-        AgentConfig::Expert(agent) => {
-            let expert = expert.unwrap_or_else(|| {
-                panic!("invariant: a checked scene has an Expert agent only where observations determine the action")
-            });
-            let space = env.spaces().action;
-            let rng = rng::stream(scene.seed, "agent");
-            SceneAgent::Expert(Box::new(ExpertAgent::new(expert, space, agent.clone(), rng)))
-        }
-        AgentConfig::Learned(agent) => {
-            let mut agent = agent.clone();
-            if !pretrain {
-                agent.pretraining.policy_steps = 0;
-                agent.pretraining.critic_steps = 0;
-            }
-            let demos = env.task_demos(
-                agent.pretraining.demonstrations,
-                &mut rng::stream(scene.seed, "offline-demonstrations"),
-            );
-            let constraint_data = match agent.safety_critic {
-                Some(_) => env.constraint_data(
-                    agent.pretraining.constraint_data,
-                    &mut rng::stream(scene.seed, "offline-constraints"),
-                ),
-                None => Vec::new(),
-            };
-            let learned = LearnedAgent::new(
-                agent,
-                env.spaces(),
-                scene.fleet.humans,
-                &demos,
-                &constraint_data,
-                rng::stream(scene.seed, "agent"),
-            )
-            .unwrap_or_else(|e| panic!("invariant: a checked agent config builds: {e}"));
-            SceneAgent::Learned(Box::new(learned))
-        }
-    }
-}
-
-impl SceneAgent {
-    /// The agent behind the contract.
-    pub fn as_agent(&mut self) -> &mut dyn Agent {
-        match self {
-            SceneAgent::Expert(a) => a.as_mut(),
-            SceneAgent::Learned(a) => a.as_mut(),
-        }
-    }
-}
-
-fn add_agent(app: &mut App, agent: SceneAgent) {
-    match agent {
-        SceneAgent::Expert(a) => app.add_plugins(AgentPlugin::new(*a)),
-        SceneAgent::Learned(a) => app.add_plugins(AgentPlugin::new(*a)),
-    };
-}
-
-/// Adds environment plugin `plugin` (which inserts `Env<E>`) and the scene's agent for it.
-fn add_environment<E: Environment>(app: &mut App, resolved: &ResolvedScene, plugin: impl Plugin) {
-    app.add_plugins(plugin);
-    let env = &app.world().resource::<Env<E>>().env;
-    let agent = scene_agent(resolved, env, observation_expert(resolved), true);
-    add_agent(app, agent);
+    let environment = &scene.environment;
+    let mut env_rng = rng::stream(scene.seed, "eval-environment");
+    environment
+        .with_built(robots, &mut env_rng, |env, offline| {
+            build(AgentContext {
+                environment: env,
+                offline,
+                expert: environment.expert(),
+                fleet: &scene.fleet,
+                seed: scene.seed,
+                pretrain,
+            })
+        })
+        .map_err(|e| BuildError::new("agent", e))
 }
 
 /// Why a scene's app could not be built (a part it names is not available).
@@ -158,9 +71,16 @@ fn add_environment<E: Environment>(app: &mut App, resolved: &ResolvedScene, plug
 #[error("field `{field}`: {message}")]
 pub struct BuildError {
     /// The scene field naming the part.
-    pub field: &'static str,
+    pub field: String,
     /// What is wrong.
     pub message: String,
+}
+
+impl BuildError {
+    fn new(part: &str, e: fleet_framework::ConfigError) -> Self {
+        let e = e.within(part);
+        Self { field: e.field, message: e.message }
+    }
 }
 
 /// The fleet app of a resolved scene, ready to step with `app.update()`.
@@ -173,7 +93,7 @@ pub fn build_app(resolved: &ResolvedScene, options: AppOptions) -> App {
 }
 
 /// The fleet app of a resolved scene, after `register` has added the user's own parts (e.g.
-/// [`PriorityAppExt::register_priority`](fleet_framework::PriorityAppExt::register_priority)).
+/// [`PriorityAppExt::register_priority`]).
 pub fn build_app_with(
     resolved: &ResolvedScene,
     options: AppOptions,
@@ -187,25 +107,8 @@ pub fn build_app_with(
         trace: options.trace,
         strict_ambiguity: options.strict_ambiguity,
     });
-    match &scene.environment {
-        EnvironmentConfig::Navigation(config) => {
-            let map = resolved.map.clone().expect("invariant: a resolved navigation scene has its map");
-            add_environment::<Navigation>(
-                &mut app,
-                resolved,
-                NavigationPlugin { config: config.clone(), map },
-            );
-        }
-        EnvironmentConfig::BlockPush(config) => {
-            add_environment::<BlockPush>(&mut app, resolved, BlockPushPlugin { config: config.clone() });
-        }
-        EnvironmentConfig::BallBalance(config) => {
-            add_environment::<BallBalance>(&mut app, resolved, BallBalancePlugin { config: config.clone() });
-        }
-        EnvironmentConfig::Cartpole(config) => {
-            add_environment::<Cartpole>(&mut app, resolved, CartpolePlugin { config: config.clone() });
-        }
-    }
+    scene.environment.install(&mut app);
+    scene.agent.install(&mut app, &scene.environment, true).map_err(|e| BuildError::new("agent", e))?;
     register(&mut app);
     if let Some(config) = scene.allocation.cur_config() {
         let cur =
@@ -229,7 +132,7 @@ pub fn build_app_with(
         }
         AllocationConfig::Custom { name, config } => {
             app.add_named_priority(name, config)
-                .map_err(|message| BuildError { field: "allocation.name", message })?;
+                .map_err(|message| BuildError { field: "allocation.name".into(), message })?;
         }
     }
     app.insert_resource(Checkpoints { dir: options.checkpoints.clone(), every: scene.checkpoint_every });

@@ -1,14 +1,12 @@
 //! `fleet eval`: one policy alone (no humans) for K episodes: success rate and mean return.
 
 use fleet_framework::prelude::*;
-use fleet_framework::{Moved, rng};
-use fleet_plugins::ball_balance::{BallBalance, BallBalanceSupervisor};
-use fleet_plugins::block_push::{BlockPush, BlockPushSupervisor};
-use fleet_plugins::cartpole::{Cartpole, CartpoleSupervisor};
-use fleet_plugins::navigation::{Navigation, NavigationSupervisor};
+use fleet_policies::fixed::ExpertAgent;
 
-use crate::app::{SceneAgent, navigation_agent, observation_expert, scene_agent};
-use crate::scene::{EnvironmentConfig, ResolvedScene};
+use crate::app::build_agent;
+use crate::scene::ResolvedScene;
+
+pub use fleet_framework::eval::EvalReport;
 
 /// Which policy to roll out.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -19,26 +17,6 @@ pub enum EvalPolicy {
     Agent,
 }
 
-/// What an evaluation found.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct EvalReport {
-    /// Episodes rolled out.
-    pub episodes: usize,
-    /// Episodes that succeeded.
-    pub successes: usize,
-    /// Episodes that ended in a constraint violation.
-    pub violations: usize,
-    /// Mean total reward per episode.
-    pub mean_return: f64,
-}
-
-impl EvalReport {
-    /// Share of episodes that succeeded.
-    pub fn success_rate(&self) -> f64 {
-        if self.episodes == 0 { 0.0 } else { self.successes as f64 / self.episodes as f64 }
-    }
-}
-
 /// Rolls `policy` out for `episodes` episodes of the scene's environment, side by side (one
 /// robot per episode), each until success, violation or the horizon.
 ///
@@ -47,109 +25,25 @@ pub fn evaluate(
     resolved: &ResolvedScene,
     policy: EvalPolicy,
     episodes: usize,
-    agent: Option<SceneAgent>,
+    agent: Option<Box<dyn Agent>>,
 ) -> EvalReport {
     let scene = &resolved.scene;
-    let mut env_rng = rng::stream(scene.seed, "eval-environment");
-    match &scene.environment {
-        EnvironmentConfig::Navigation(config) => {
-            let map = resolved.map.clone().expect("invariant: a resolved navigation scene has its map");
-            let env = Navigation::new(map.clone(), config.clone(), episodes, &mut env_rng);
-            let agent = needed(policy, agent, || navigation_agent(resolved, &map, &env, true));
-            let supervisor = NavigationSupervisor::new(&map, config.supervisor.clone());
-            roll_out(env, supervisor, agent, env_rng)
-        }
-        EnvironmentConfig::BlockPush(config) => {
-            let env = BlockPush::new(config.clone(), episodes, &mut env_rng);
-            let agent =
-                needed(policy, agent, || scene_agent(resolved, &env, observation_expert(resolved), true));
-            roll_out(env, BlockPushSupervisor::for_table(config), agent, env_rng)
-        }
-        EnvironmentConfig::BallBalance(config) => {
-            let env = BallBalance::new(config.clone(), episodes, &mut env_rng);
-            let agent =
-                needed(policy, agent, || scene_agent(resolved, &env, observation_expert(resolved), true));
-            roll_out(env, BallBalanceSupervisor::new(config), agent, env_rng)
-        }
-        EnvironmentConfig::Cartpole(config) => {
-            let env = Cartpole::new(config.clone(), episodes, &mut env_rng);
-            let agent =
-                needed(policy, agent, || scene_agent(resolved, &env, observation_expert(resolved), true));
-            roll_out(env, CartpoleSupervisor::new(config), agent, env_rng)
-        }
-    }
-}
-
-/// The agent to roll out: `given`, or the scene's own built by `build`; none for the supervisor.
-fn needed(
-    policy: EvalPolicy,
-    given: Option<SceneAgent>,
-    build: impl FnOnce() -> SceneAgent,
-) -> Option<SceneAgent> {
     match policy {
-        EvalPolicy::Supervisor => None,
-        EvalPolicy::Agent => Some(given.unwrap_or_else(build)),
-    }
-}
-
-/// One episode per robot of `env`, all side by side, with `agent` (or the supervisor when
-/// `None`).
-fn roll_out<E: Environment>(
-    mut env: E,
-    mut supervisor: impl Supervisor<E>,
-    mut agent: Option<SceneAgent>,
-    mut rng: FleetRng,
-) -> EvalReport {
-    let episodes = env.robots();
-    let spaces = env.spaces();
-    let mut observations = Batch::zeros(episodes, spaces.observation_dims);
-    let mut actions = Batch::zeros(episodes, spaces.action.dims());
-    let mut active = vec![true; episodes];
-    let mut returns = vec![0.0f64; episodes];
-    let mut moved = vec![Moved::default(); episodes];
-    let mut supervisor_rng = rng::stream(0, "eval-supervisor");
-    let (mut successes, mut violations) = (0, 0);
-    for _ in 0..env.horizon() {
-        if !active.iter().any(|a| *a) {
-            break;
-        }
-        for i in 0..episodes {
-            env.observe(i, observations.row_mut(i));
-        }
-        match &mut agent {
-            Some(agent) => agent.as_agent().act(&observations, &mut actions),
-            None => {
-                for i in 0..episodes {
-                    supervisor.act(&env, i, &mut supervisor_rng, actions.row_mut(i));
-                }
-            }
-        }
-        for i in 0..episodes {
-            spaces.action.clip(actions.row_mut(i));
-        }
-        env.step(&actions, &active, &mut rng, &mut moved);
-        for i in 0..episodes {
-            if !active[i] {
-                continue;
-            }
-            returns[i] += moved[i].reward;
-            if moved[i].success {
-                successes += 1;
-                active[i] = false;
-            } else if env.constraint(i) {
-                violations += 1;
-                active[i] = false;
-            }
+        EvalPolicy::Supervisor => scene.environment.roll_out(episodes, scene.seed, None),
+        EvalPolicy::Agent => {
+            let mut agent = agent.unwrap_or_else(|| {
+                build_agent(resolved, episodes, true)
+                    .unwrap_or_else(|e| panic!("invariant: a checked scene's agent builds: {e}"))
+            });
+            scene.environment.roll_out(episodes, scene.seed, Some(agent.as_mut()))
         }
     }
-    let mean_return = if episodes == 0 { 0.0 } else { returns.iter().sum::<f64>() / episodes as f64 };
-    EvalReport { episodes, successes, violations, mean_return }
 }
 
 /// The scene's agent with the weights of the checkpoint in `dir` (a run directory, its
 /// `checkpoints/` or one checkpoint inside it).
-pub fn load_agent(resolved: &ResolvedScene, dir: &std::path::Path) -> Result<SceneAgent, String> {
-    if let crate::scene::AgentConfig::Expert(_) = resolved.scene.agent {
+pub fn load_agent(resolved: &ResolvedScene, dir: &std::path::Path) -> Result<Box<dyn Agent>, String> {
+    if resolved.scene.agent.config::<ExpertAgent>().is_some() {
         return Err(format!(
             "--checkpoint {}: the scene's agent (Expert) has no weights to load",
             dir.display()
@@ -159,32 +53,9 @@ pub fn load_agent(resolved: &ResolvedScene, dir: &std::path::Path) -> Result<Sce
         .into_iter()
         .find(|d| d.join("agent.json").is_file())
         .ok_or_else(|| format!("{}: no checkpoint here (looked for agent.json in checkpoints/final, final and the directory itself)", dir.display()))?;
-    let mut r = rng::stream(resolved.scene.seed, "eval-environment");
-    let agent = match &resolved.scene.environment {
-        EnvironmentConfig::Navigation(config) => {
-            let map = resolved.map.clone().expect("invariant: a resolved navigation scene has its map");
-            let env = Navigation::new(map.clone(), config.clone(), 1, &mut r);
-            navigation_agent(resolved, &map, &env, false)
-        }
-        EnvironmentConfig::BlockPush(config) => {
-            scene_agent(resolved, &BlockPush::new(config.clone(), 1, &mut r), None, false)
-        }
-        EnvironmentConfig::BallBalance(config) => {
-            scene_agent(resolved, &BallBalance::new(config.clone(), 1, &mut r), None, false)
-        }
-        EnvironmentConfig::Cartpole(config) => {
-            scene_agent(resolved, &Cartpole::new(config.clone(), 1, &mut r), None, false)
-        }
-    };
-    match agent {
-        SceneAgent::Expert(_) => {
-            Err(format!("--checkpoint {}: the scene's agent (Expert) has no weights to load", dir.display()))
-        }
-        SceneAgent::Learned(mut agent) => {
-            agent.load_from(&checkpoint).map_err(|e| e.to_string())?;
-            Ok(SceneAgent::Learned(agent))
-        }
-    }
+    let mut agent = build_agent(resolved, 1, false).map_err(|e| e.to_string())?;
+    agent.load(&checkpoint).map_err(|e| e.to_string())?;
+    Ok(agent)
 }
 
 #[cfg(test)]

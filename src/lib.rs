@@ -4,6 +4,7 @@ pub mod aggregate;
 pub mod app;
 pub mod eval;
 pub mod plot;
+pub mod registry;
 pub mod run;
 pub mod scene;
 pub mod schedule;

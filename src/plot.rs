@@ -124,7 +124,7 @@ fn run_label(dir: &Path) -> String {
 fn run_scene(dir: &Path) -> Option<crate::Scene> {
     let path = dir.join("scene.ron");
     let text = fs::read_to_string(&path).ok()?;
-    fleet_framework::scene::parse::<crate::Scene>(&path, &text).ok()
+    crate::scene::parse(&path, &text).ok()
 }
 
 /// Whether the run in `dir` is Behavior Cloning's, whose ROHE is not reported.

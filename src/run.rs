@@ -105,7 +105,7 @@ pub fn run_with(
 
     // The app first: a scene naming a part that does not exist fails before anything is written.
     if options.progress == Progress::Auto
-        && matches!(resolved.scene.agent, crate::scene::AgentConfig::Learned(_))
+        && resolved.scene.agent.config::<fleet_policies::LearnedAgent>().is_some()
     {
         eprintln!("pretraining the agent on offline data …");
     }

@@ -2,17 +2,11 @@
 
 use std::path::{Path, PathBuf};
 
-use fleet_framework::FleetConfig;
-use fleet_framework::NonNegative;
 use fleet_framework::scene::{self, SceneError};
-use fleet_plugins::ball_balance::BallBalanceConfig;
-use fleet_plugins::block_push::{BlockObservation, BlockPushConfig};
-use fleet_plugins::cartpole::CartpoleConfig;
-use fleet_plugins::navigation::{Map, NavigationConfig};
-use fleet_plugins::physics::PhysicsConfigError;
+use fleet_framework::{AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, NonNegative};
 use fleet_plugins::priority::{BudgetRandomConfig, CurConfig, RandomConfig, ThriftyConfig, parse_order};
-use fleet_policies::LearnedAgentConfig;
-use fleet_policies::fixed::ExpertAgentConfig;
+use fleet_policies::LearnedAgent;
+use fleet_policies::fixed::ExpertAgent;
 use serde::{Deserialize, Serialize};
 
 /// A fleet experiment, as written in a `.ron` scene file.
@@ -33,40 +27,17 @@ pub struct Scene {
     pub seed: u64,
     /// N, M, t_T, t_R and T.
     pub fleet: FleetConfig,
-    /// The task the robots perform.
-    pub environment: EnvironmentConfig,
-    /// The fleet's policy.
-    pub agent: AgentConfig,
+    /// The task the robots perform: a registered environment by name, with its config
+    /// (`Navigation(())`, `BlockPush((…))`, or `Custom(name: "…", config: (…))`).
+    pub environment: EnvironmentChoice,
+    /// The fleet's policy: a registered agent by name, with its config (`Expert((noise: 0.3))`,
+    /// `Learned((…))`, or `Custom(…)`).
+    pub agent: AgentChoice,
     /// The priority function that ranks robots for the humans.
     pub allocation: AllocationConfig,
     /// Save the agent every this many steps (besides the final save); 0 saves only at the end.
     #[serde(default)]
     pub checkpoint_every: u64,
-}
-
-/// The environment of a scene.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub enum EnvironmentConfig {
-    /// Point robots through a corridor map (the benchmark's PointBot).
-    Navigation(NavigationConfig),
-    /// Pushing a cube to a goal on a table, with four discrete pushes (rapier3d).
-    BlockPush(BlockPushConfig),
-    /// Rolling a ball to a goal on a plate tilted by two joint motors (rapier3d).
-    BallBalance(BallBalanceConfig),
-    /// Balancing a pole on a cart on a rail (rapier3d).
-    Cartpole(CartpoleConfig),
-}
-
-/// The agent of a scene.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub enum AgentConfig {
-    /// The supervisor's action plus noise, with fixed estimates; it does not learn.
-    Expert(ExpertAgentConfig),
-    /// The Fleet-DAgger learner: a bootstrapped ensemble (or a classifier for discrete
-    /// actions), a safety critic and optionally a goal critic, trained with candle.
-    Learned(LearnedAgentConfig),
 }
 
 /// The priority function of a scene.
@@ -142,8 +113,6 @@ pub struct ResolvedScene {
     pub scene: Scene,
     /// The file it was read from.
     pub path: PathBuf,
-    /// The parsed navigation map, for navigation scenes.
-    pub(crate) map: Option<Map>,
 }
 
 impl ResolvedScene {
@@ -158,11 +127,22 @@ impl ResolvedScene {
     }
 }
 
-/// Reads the scene at `path`, applies `overrides` (`PATH=VALUE`), and checks and resolves it.
+/// Reads the scene at `path`, applies `overrides` (`PATH=VALUE`), and checks and resolves it,
+/// with the environments and agents of the registry in scope (the built-in ones when none is:
+/// see [`crate::registry::scoped`]).
 ///
 /// A check that fails after parsing points at the override that set the field, or else at the
 /// field's line and column in the file.
 pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedScene, SceneError> {
+    crate::registry::scoped(|| load_scoped(path, overrides))
+}
+
+/// Parses scene `text` read from `path` (for the messages), without checking it further.
+pub fn parse(path: &Path, text: &str) -> Result<Scene, SceneError> {
+    crate::registry::scoped(|| scene::parse(path, text))
+}
+
+fn load_scoped(path: &Path, overrides: &[String]) -> Result<ResolvedScene, SceneError> {
     let scene: Scene = scene::load(path, overrides)?;
     resolve(scene, path).map_err(|e| match e {
         SceneError::Invalid { path, field, message } => {
@@ -186,29 +166,11 @@ pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedScene, SceneErr
 /// Checks and resolves an already parsed scene read from `path`.
 pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneError> {
     let dir = path.parent().unwrap_or(Path::new("."));
-    let map = match &scene.environment {
-        EnvironmentConfig::Navigation(config) => {
-            let (resolved, map) = config.resolve(dir).map_err(|e| SceneError::Invalid {
-                path: path.to_owned(),
-                field: format!("environment.{}", e.field),
-                message: e.message,
-            })?;
-            scene.environment = EnvironmentConfig::Navigation(resolved);
-            Some(map)
-        }
-        EnvironmentConfig::BlockPush(config) => {
-            config.check().map_err(|e| physics_error(path, e))?;
-            None
-        }
-        EnvironmentConfig::BallBalance(config) => {
-            config.check().map_err(|e| physics_error(path, e))?;
-            None
-        }
-        EnvironmentConfig::Cartpole(config) => {
-            config.check().map_err(|e| physics_error(path, e))?;
-            None
-        }
+    let within = |part: &str, e: ConfigError| {
+        let e = e.within(part);
+        SceneError::Invalid { path: path.to_owned(), field: e.field, message: e.message }
     };
+    scene.environment = scene.environment.check(dir).map_err(|e| within("environment", e))?;
     let invalid = |field: &str, message: String| SceneError::Invalid {
         path: path.to_owned(),
         field: field.to_owned(),
@@ -223,7 +185,11 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
         return Err(invalid("allocation.warmup", "CurNoWarmup has no warmup: use Cur for one".into()));
     }
     if let AllocationConfig::Thrifty(_) = &scene.allocation {
-        let has_goal_critic = matches!(&scene.agent, AgentConfig::Learned(a) if a.goal_critic.is_some());
+        // The built-in agents say whether they estimate goal risk; a user's agent is trusted to.
+        let has_goal_critic = match scene.agent.config::<LearnedAgent>() {
+            Some(learned) => learned.goal_critic.is_some(),
+            None => scene.agent.config::<ExpertAgent>().is_none(),
+        };
         if !has_goal_critic {
             return Err(invalid(
                 "allocation",
@@ -231,25 +197,6 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
             ));
         }
     }
-    if let (AgentConfig::Expert(_), EnvironmentConfig::BlockPush(env)) = (&scene.agent, &scene.environment)
-        && let BlockObservation::Image(_) = env.observation
-    {
-        return Err(invalid(
-            "agent",
-            "the Expert agent acts from state observations: use observation: State, or a Learned agent"
-                .into(),
-        ));
-    }
-    if let AgentConfig::Learned(config) = &scene.agent {
-        config.check().map_err(|(field, m)| invalid(&format!("agent.{field}"), m))?;
-    }
-    Ok(ResolvedScene { scene, path: path.to_owned(), map })
-}
-
-fn physics_error(path: &Path, e: PhysicsConfigError) -> SceneError {
-    SceneError::Invalid {
-        path: path.to_owned(),
-        field: format!("environment.{}", e.field),
-        message: e.message,
-    }
+    scene.agent.check(&scene.environment).map_err(|e| within("agent", e))?;
+    Ok(ResolvedScene { scene, path: path.to_owned() })
 }

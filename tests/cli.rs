@@ -207,6 +207,11 @@ fn check_accepts_every_shipped_scene() {
     let mut checked = 0;
     for entry in std::fs::read_dir(scenes()).expect("scenes/").flatten() {
         let path = entry.path();
+        // The scene of a user's own environment reads only in its own program (its test checks
+        // what the stock `fleet check` says of it).
+        if path.file_name().is_some_and(|n| n == "custom_environment.ron") {
+            continue;
+        }
         if path.extension().is_some_and(|e| e == "ron") {
             let o =
                 fleet(&["check", path.to_str().expect("utf-8 path")], Path::new(env!("CARGO_MANIFEST_DIR")));

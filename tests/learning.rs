@@ -3,11 +3,10 @@
 
 use std::path::Path;
 
-use fleet::app::{SceneAgent, navigation_agent};
 use fleet::eval::{EvalPolicy, evaluate};
 use fleet::run::{Progress, RunOptions};
 use fleet_framework::prelude::*;
-use fleet_framework::{AgentRes, Env, HumanDataset, rng};
+use fleet_framework::{AgentRes, Env, HumanDataset};
 use fleet_plugins::navigation::Navigation;
 use fleet_policies::LearnedAgent;
 
@@ -46,15 +45,7 @@ fn agent(app: &bevy_app::App) -> &LearnedAgent {
 }
 
 fn learned(resolved: &fleet::ResolvedScene, pretrain: bool) -> Box<LearnedAgent> {
-    let fleet::scene::EnvironmentConfig::Navigation(config) = &resolved.scene.environment else {
-        panic!("a navigation scene")
-    };
-    let map = fleet_plugins::navigation::Map::default_map();
-    let env = Navigation::new(map.clone(), config.clone(), 1, &mut rng::stream(1, "test"));
-    match navigation_agent(resolved, &map, &env, pretrain) {
-        SceneAgent::Learned(agent) => agent,
-        SceneAgent::Expert(_) => unreachable!("the scene names a learned agent"),
-    }
+    Box::new(fleet::app::build_agent_as::<LearnedAgent>(resolved, 1, pretrain).expect("a learned agent"))
 }
 
 fn batch(rows: &[[f32; 2]]) -> Batch {
@@ -269,24 +260,9 @@ fn the_cnn_classifier_learns_to_push_blocks_from_overhead_images() {
         fleet::scene::load(&path, &overrides).expect("valid")
     };
     let trained = load(200);
-    let agent = match fleet::app::scene_agent(
-        &trained,
-        &fleet_plugins::block_push::BlockPush::new(
-            match &trained.scene.environment {
-                fleet::scene::EnvironmentConfig::BlockPush(c) => c.clone(),
-                _ => panic!("a block-pushing scene"),
-            },
-            1,
-            &mut rng::stream(1, "test"),
-        ),
-        None,
-        true,
-    ) {
-        SceneAgent::Learned(agent) => agent,
-        SceneAgent::Expert(_) => unreachable!("the scene names a learned agent"),
-    };
+    let agent = fleet::app::build_agent_as::<LearnedAgent>(&trained, 1, true).expect("a learned agent");
     assert!(agent.is_convolutional(), "image observations are read by the CNN");
-    let after = evaluate(&trained, EvalPolicy::Agent, 50, Some(SceneAgent::Learned(agent)));
+    let after = evaluate(&trained, EvalPolicy::Agent, 50, Some(Box::new(agent)));
     let before = evaluate(&load(0), EvalPolicy::Agent, 50, None);
     assert!(before.success_rate() <= 0.2, "untrained: {before:?}");
     assert!(after.success_rate() >= 0.5, "after pretraining: {after:?}");

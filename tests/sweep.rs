@@ -245,12 +245,9 @@ fn derived_budgets_come_from_the_reference_cells_and_resume_to_the_same_values()
         }
     }
     for k in [4, 5] {
-        match &scene(k).agent {
-            fleet::scene::AgentConfig::Learned(a) => {
-                assert_eq!(a.pretraining.demonstrations as f64, 200.0 + mean.round())
-            }
-            other => panic!("cell {k}: {other:?}"),
-        }
+        let scene = scene(k);
+        let learned = scene.agent.config::<fleet_policies::LearnedAgent>().expect("a learned agent");
+        assert_eq!(learned.pretraining.demonstrations as f64, 200.0 + mean.round());
     }
     // No ROHE for Behavior Cloning in the summary table.
     let summary = std::fs::read_to_string(out.join("summary.md")).expect("summary");

@@ -6,8 +6,7 @@
 use std::path::Path;
 
 use bevy_app::App;
-use fleet::app::SceneAgent;
-use fleet::scene::EnvironmentConfig;
+
 use fleet_framework::prelude::*;
 use fleet_framework::{
     AllocationPlan, Allocator, Assignment, FleetMetrics, HumanDataset, InterventionKind, Mode, StepOutcome,
@@ -60,7 +59,7 @@ pub struct BareFleet {
     env_rng: FleetRng,
     supervisor: NavigationSupervisor,
     supervisor_rng: FleetRng,
-    agent: SceneAgent,
+    agent: Box<dyn Agent>,
     action_space: ActionSpace,
     priority: CurPriority,
     priority_rng: FleetRng,
@@ -98,17 +97,14 @@ impl BareFleet {
     /// The same parts the app builds for `resolved`, from the same generator streams.
     pub fn new(resolved: &fleet::ResolvedScene) -> Self {
         let scene = &resolved.scene;
-        let EnvironmentConfig::Navigation(nav) = &scene.environment else {
-            panic!("a navigation scene");
-        };
-        let scene_dir = resolved.path.parent().expect("the scene is in a folder");
-        let (nav, map) = nav.resolve(scene_dir).expect("a valid navigation config");
+        let nav = scene.environment.config::<Navigation>().expect("a navigation scene");
+        let map = nav.checked_map();
         let (n, m) = (scene.fleet.robots, scene.fleet.humans);
         let mut env_rng = rng::stream(scene.seed, "environment");
         let env = Navigation::new(map.clone(), nav.clone(), n, &mut env_rng);
         let supervisor = NavigationSupervisor::new(&map, nav.supervisor.clone());
         // The scene's agent, built (and a learner pretrained) exactly as the app builds it.
-        let agent = fleet::app::scene_agent(resolved, &env, fleet::app::observation_expert(resolved), true);
+        let agent = fleet::app::build_agent(resolved, n, true).expect("the scene's agent builds");
         let action_space = env.spaces().action;
         let cur = scene.allocation.cur_config().expect("a C.U.R. allocation");
         let (obs_dims, act_dims) = (env.spaces().observation_dims, action_space.dims());
@@ -193,7 +189,7 @@ impl BareFleet {
             t,
         } = self;
         let n = config.robots;
-        let agent = agent.as_agent();
+        let agent = agent.as_mut();
 
         // Observe.
         for (i, c) in constraint.iter_mut().enumerate() {

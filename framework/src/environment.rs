@@ -1,8 +1,6 @@
 //! The environment and supervisor contracts, and the plugin that runs any environment in the
 //! fleet loop.
 
-use std::marker::PhantomData;
-
 use bevy_app::{App, Plugin, Update};
 use bevy_ecs::prelude::*;
 
@@ -151,10 +149,6 @@ pub trait Environment: Send + Sync + 'static {
     fn step(&mut self, actions: &Batch, moving: &[bool], rng: &mut FleetRng, moved: &mut [Moved]);
     /// Puts robot `i` into a fresh initial state (soft or hard reset alike).
     fn reset(&mut self, i: usize, rng: &mut FleetRng);
-    /// Offline task demonstrations by the supervisor: about `transitions` of them.
-    fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition>;
-    /// Offline constraint data: transitions labelled with c(s′), for the safety critic.
-    fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition>;
 }
 
 /// The human supervisors' policy π_H for environment `E`.
@@ -182,23 +176,28 @@ pub struct Sup<E: Environment> {
 }
 
 /// Runs environment `E` and its supervisor in the fleet loop: Observe, teleoperation in
-/// Intervene, and Step.
+/// Intervene, and Step. It installs the [`Env`] and [`Sup`] resources it is given.
 pub struct EnvironmentPlugin<E: Environment> {
-    _env: PhantomData<fn() -> E>,
+    parts: std::sync::Mutex<Option<(Env<E>, Sup<E>)>>,
 }
 
-impl<E: Environment> Default for EnvironmentPlugin<E> {
-    fn default() -> Self {
-        Self { _env: PhantomData }
+impl<E: Environment> EnvironmentPlugin<E> {
+    /// A plugin that installs `env` and `supervisor`, each with its random stream.
+    pub fn new(env: Env<E>, supervisor: Sup<E>) -> Self {
+        Self { parts: std::sync::Mutex::new(Some((env, supervisor))) }
     }
 }
 
 impl<E: Environment> Plugin for EnvironmentPlugin<E> {
     fn build(&self, app: &mut App) {
-        let spaces = app.world().get_resource::<Env<E>>().map(|e| e.env.spaces()).unwrap_or_else(|| {
-            panic!("EnvironmentPlugin<{}> needs the Env resource first", std::any::type_name::<E>())
-        });
-        let n = app.world().resource::<Env<E>>().env.robots();
+        let (env, supervisor) = self
+            .parts
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take()
+            .expect("invariant: an EnvironmentPlugin is built once");
+        let spaces = env.env.spaces();
+        let n = env.env.robots();
         if let Some(fleet) = app.world().get_resource::<crate::FleetConfig>() {
             assert_eq!(
                 n,
@@ -208,6 +207,7 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
                 fleet.robots
             );
         }
+        app.insert_resource(env).insert_resource(supervisor);
         let world = app.world_mut();
         world.insert_resource(Observations(Batch::zeros(n, spaces.observation_dims)));
         world.insert_resource(NextObservations(Batch::zeros(n, spaces.observation_dims)));

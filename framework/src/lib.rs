@@ -7,9 +7,11 @@ mod core;
 mod dataset;
 mod environment;
 mod error;
+pub mod eval;
 mod fleet;
 mod metrics;
 mod priority;
+mod registry;
 pub mod rng;
 pub mod scene;
 mod sets;
@@ -36,13 +38,18 @@ pub use priority::{
     NamedPriority, Priority, PriorityAppExt, PriorityContext, PriorityFunction, PriorityPlugin,
     PriorityRegistry, RankBuilder,
 };
+pub use registry::{
+    AgentChoice, AgentContext, ConfigError, EnvironmentChoice, ExpertFn, NamedAgent, NamedEnvironment,
+    OFFLINE_ROBOTS, OfflineData, Registry, SceneConfig, random_action, roll_out_offline,
+};
 pub use sets::{FleetSystems, ScoreSystems, StepSystems};
 
 /// The names most plugins need.
 pub mod prelude {
     pub use crate::{
         ActionSpace, Agent, AgentPlugin, Batch, Env, Environment, EnvironmentPlugin, FleetConfig,
-        FleetPlugin, FleetSystems, Moved, NamedPriority, PriorityAppExt, PriorityContext, PriorityFunction,
-        PriorityPlugin, RankBuilder, RobotMetrics, Spaces, Supervisor, Transition, rng::FleetRng,
+        FleetPlugin, FleetSystems, Moved, NamedAgent, NamedEnvironment, NamedPriority, PriorityAppExt,
+        PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder, Registry, RobotMetrics, Spaces,
+        Supervisor, Transition, rng::FleetRng,
     };
 }

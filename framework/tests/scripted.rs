@@ -48,12 +48,6 @@ impl Environment for Scripted {
     fn reset(&mut self, i: usize, _rng: &mut FleetRng) {
         self.in_constraint[i] = false;
     }
-    fn task_demos(&self, _: usize, _: &mut FleetRng) -> Vec<Transition> {
-        Vec::new()
-    }
-    fn constraint_data(&self, _: usize, _: &mut FleetRng) -> Vec<Transition> {
-        Vec::new()
-    }
 }
 
 struct Zero;
@@ -92,14 +86,12 @@ fn scripted(
     let mut app = App::new();
     app.add_plugins(FleetPlugin { strict_ambiguity: true, ..FleetPlugin::new(config, 1) });
     let env = Scripted { robots, violations: violations.to_vec(), in_constraint: vec![false; robots], t: 0 };
-    app.insert_resource(Env { env, rng: fleet_framework::rng::stream(1, "environment") })
-        .insert_resource(Sup::<Scripted> {
-            supervisor: Box::new(Zero),
-            rng: fleet_framework::rng::stream(1, "supervisor"),
-        })
-        .add_plugins(EnvironmentPlugin::<Scripted>::default())
-        .add_plugins(AgentPlugin::new(Still))
-        .add_plugins(PriorityPlugin::new(Script(ranks.iter().map(|(t, r)| (*t, r.to_vec())).collect())));
+    app.add_plugins(EnvironmentPlugin::new(
+        Env { env, rng: fleet_framework::rng::stream(1, "environment") },
+        Sup::<Scripted> { supervisor: Box::new(Zero), rng: fleet_framework::rng::stream(1, "supervisor") },
+    ))
+    .add_plugins(AgentPlugin::new(Still))
+    .add_plugins(PriorityPlugin::new(Script(ranks.iter().map(|(t, r)| (*t, r.to_vec())).collect())));
     app
 }
 
@@ -240,9 +232,12 @@ fn an_environment_with_another_number_of_robots_than_the_fleet_is_refused() {
     let mut a = App::new();
     a.add_plugins(FleetPlugin::new(config, 1));
     let env = Scripted { robots: 3, violations: Vec::new(), in_constraint: vec![false; 3], t: 0 };
-    a.insert_resource(Env { env, rng: fleet_framework::rng::stream(1, "environment") });
+    let plugin = EnvironmentPlugin::new(
+        Env { env, rng: fleet_framework::rng::stream(1, "environment") },
+        Sup::<Scripted> { supervisor: Box::new(Zero), rng: fleet_framework::rng::stream(1, "supervisor") },
+    );
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        a.add_plugins(EnvironmentPlugin::<Scripted>::default());
+        a.add_plugins(plugin);
     }));
     let message = result.expect_err("a 3-robot environment in a 2-robot fleet was accepted");
     let text = message.downcast_ref::<String>().map(String::as_str).unwrap_or_default();

@@ -13,8 +13,10 @@
 //! the environment Fleet-ThriftyDAgger's goal critic is compared on. The supervisor is a PD
 //! controller on the ball's position that commands the tilt its acceleration needs.
 
-use bevy_app::{App, Plugin};
+use std::path::Path;
+
 use fleet_framework::prelude::*;
+use fleet_framework::{ConfigError, ExpertFn};
 
 use rand::Rng;
 use rapier3d::prelude::*;
@@ -454,8 +456,11 @@ impl Environment for BallBalance {
         let (ball, goal) = self.draw_start(rng);
         self.place(i, ball, goal);
     }
+}
 
-    fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+impl BallBalance {
+    /// Offline task demonstrations: the supervisor from fresh starts.
+    pub fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
         let sup = BallBalanceSupervisor::new(&self.config);
         self.rollout(
             transitions,
@@ -466,7 +471,8 @@ impl Environment for BallBalance {
         )
     }
 
-    fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+    /// Offline constraint data: transitions labelled with c of their next state.
+    pub fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
         // Balls anywhere on the plate under random tilt rates: those near the edge roll off.
         let reach = self.config.plate / 2.0 - self.config.ball_radius;
         let goal_region = self.config.goal_region;
@@ -492,20 +498,44 @@ impl Environment for BallBalance {
     }
 }
 
-/// Adds the ball-balancing environment and its PD supervisor for the fleet of the
-/// [`FleetPlugin`].
-pub struct BallBalancePlugin {
-    /// The checked config.
-    pub config: BallBalanceConfig,
-}
+impl NamedEnvironment for BallBalance {
+    const NAME: &'static str = "BallBalance";
+    type Config = BallBalanceConfig;
 
-impl Plugin for BallBalancePlugin {
-    fn build(&self, app: &mut App) {
-        crate::physics::add_to_fleet(
-            app,
-            |robots, rng| BallBalance::new(self.config.clone(), robots, rng),
-            BallBalanceSupervisor::new(&self.config),
-        );
+    fn check(config: &BallBalanceConfig, _scene_dir: &Path) -> Result<BallBalanceConfig, ConfigError> {
+        config.check()?;
+        Ok(config.clone())
+    }
+
+    fn from_config(config: &BallBalanceConfig, robots: usize, rng: &mut FleetRng) -> Self {
+        BallBalance::new(config.clone(), robots, rng)
+    }
+
+    fn supervisor(config: &BallBalanceConfig, _env: &Self) -> Box<dyn Supervisor<Self>> {
+        Box::new(BallBalanceSupervisor::new(config))
+    }
+
+    fn expert(config: &BallBalanceConfig) -> Option<ExpertFn> {
+        let supervisor = BallBalanceSupervisor::new(config);
+        Some(Box::new(move |obs: &[f32], out: &mut [f32]| supervisor.action(obs, out)))
+    }
+
+    fn demonstrations(
+        _config: &BallBalanceConfig,
+        env: &Self,
+        transitions: usize,
+        rng: &mut FleetRng,
+    ) -> Vec<Transition> {
+        env.task_demos(transitions, rng)
+    }
+
+    fn constraint_data(
+        _config: &BallBalanceConfig,
+        env: &Self,
+        transitions: usize,
+        rng: &mut FleetRng,
+    ) -> Vec<Transition> {
+        env.constraint_data(transitions, rng)
     }
 }
 

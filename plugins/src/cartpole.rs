@@ -9,9 +9,11 @@
 //! on the model linearized about upright (a rigid rod on a cart), discretized with the control
 //! period, its gain from the discrete Riccati equation.
 
-use bevy_app::{App, Plugin};
+use std::path::Path;
+
 use fleet_framework::prelude::*;
 use fleet_framework::rng;
+use fleet_framework::{ConfigError, ExpertFn};
 use rand::Rng;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -528,8 +530,11 @@ impl Environment for Cartpole {
         self.rigs[i].steps = 0;
         self.rigs[i].episode_return = 0.0;
     }
+}
 
-    fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+impl Cartpole {
+    /// Offline task demonstrations: the supervisor from fresh starts.
+    pub fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
         let sup = CartpoleSupervisor::new(&self.config);
         let mut data = self.rollout(
             transitions,
@@ -544,7 +549,8 @@ impl Environment for Cartpole {
         data
     }
 
-    fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+    /// Offline constraint data: transitions labelled with c of their next state.
+    pub fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
         // Random forces from states spread over most of the safe set: many fall within a few
         // steps.
         let spread = self.config.angle_limit * 0.8;
@@ -552,19 +558,44 @@ impl Environment for Cartpole {
     }
 }
 
-/// Adds the cartpole environment and its LQR supervisor for the fleet of the [`FleetPlugin`].
-pub struct CartpolePlugin {
-    /// The checked config.
-    pub config: CartpoleConfig,
-}
+impl NamedEnvironment for Cartpole {
+    const NAME: &'static str = "Cartpole";
+    type Config = CartpoleConfig;
 
-impl Plugin for CartpolePlugin {
-    fn build(&self, app: &mut App) {
-        crate::physics::add_to_fleet(
-            app,
-            |robots, rng| Cartpole::new(self.config.clone(), robots, rng),
-            CartpoleSupervisor::new(&self.config),
-        );
+    fn check(config: &CartpoleConfig, _scene_dir: &Path) -> Result<CartpoleConfig, ConfigError> {
+        config.check()?;
+        Ok(config.clone())
+    }
+
+    fn from_config(config: &CartpoleConfig, robots: usize, rng: &mut FleetRng) -> Self {
+        Cartpole::new(config.clone(), robots, rng)
+    }
+
+    fn supervisor(config: &CartpoleConfig, _env: &Self) -> Box<dyn Supervisor<Self>> {
+        Box::new(CartpoleSupervisor::new(config))
+    }
+
+    fn expert(config: &CartpoleConfig) -> Option<ExpertFn> {
+        let supervisor = CartpoleSupervisor::new(config);
+        Some(Box::new(move |obs: &[f32], out: &mut [f32]| out[0] = supervisor.action(obs)))
+    }
+
+    fn demonstrations(
+        _config: &CartpoleConfig,
+        env: &Self,
+        transitions: usize,
+        rng: &mut FleetRng,
+    ) -> Vec<Transition> {
+        env.task_demos(transitions, rng)
+    }
+
+    fn constraint_data(
+        _config: &CartpoleConfig,
+        env: &Self,
+        transitions: usize,
+        rng: &mut FleetRng,
+    ) -> Vec<Transition> {
+        env.constraint_data(transitions, rng)
     }
 }
 

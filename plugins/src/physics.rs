@@ -7,9 +7,6 @@
 //! [`FleetWorld::hold`] and [`FleetWorld::release`], which restore their bodies' poses and
 //! velocities exactly.
 
-use bevy_app::App;
-use fleet_framework::prelude::*;
-use fleet_framework::{Env, FleetSeed, Sup, rng};
 use rapier3d::prelude::*;
 
 /// A body's kinematic state, as saved by [`FleetWorld::hold`].
@@ -94,23 +91,6 @@ impl FleetWorld {
     }
 }
 
-/// Inserts the environment `build` makes for the fleet's N robots (from the seed's
-/// "environment" stream) and its `supervisor` (with the "supervisor" stream), and runs it in the
-/// fleet loop: what every physical environment's plugin does.
-pub fn add_to_fleet<E: Environment>(
-    app: &mut App,
-    build: impl FnOnce(usize, &mut FleetRng) -> E,
-    supervisor: impl Supervisor<E>,
-) {
-    let seed = app.world().resource::<FleetSeed>().0;
-    let robots = app.world().resource::<FleetConfig>().robots;
-    let mut env_rng = rng::stream(seed, "environment");
-    let env = build(robots, &mut env_rng);
-    app.insert_resource(Env { env, rng: env_rng })
-        .insert_resource(Sup::<E> { supervisor: Box::new(supervisor), rng: rng::stream(seed, "supervisor") })
-        .add_plugins(EnvironmentPlugin::<E>::default());
-}
-
 /// A field of a physical environment's config that is out of its range.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{message}")]
@@ -119,6 +99,12 @@ pub struct PhysicsConfigError {
     pub field: &'static str,
     /// What is wrong.
     pub message: String,
+}
+
+impl From<PhysicsConfigError> for fleet_framework::ConfigError {
+    fn from(e: PhysicsConfigError) -> Self {
+        Self::new(e.field, e.message)
+    }
 }
 
 /// Checks that `value` of `field` is finite and strictly positive.

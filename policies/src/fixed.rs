@@ -6,7 +6,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use fleet_framework::prelude::*;
-use fleet_framework::{NonNegative, Probability};
+use fleet_framework::{AgentContext, ConfigError, EnvironmentChoice, NonNegative, Probability, rng};
 
 /// Scene configuration of [`ExpertAgent`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -30,8 +30,7 @@ fn zero_probability() -> Probability {
     Probability::try_from(0.0).expect("0 is a probability")
 }
 
-/// A function from one observation to the supervisor's action for it.
-pub type ExpertFn = Box<dyn Fn(&[f32], &mut [f32]) + Send + Sync>;
+pub use fleet_framework::ExpertFn;
 
 /// An agent that acts like the supervisor (from the observation), plus Gaussian noise, clipped
 /// to the action space. It does not learn.
@@ -70,6 +69,33 @@ impl Agent for ExpertAgent {
             m.uncertainty = self.config.uncertainty.get() as f32;
             m.risk = self.config.risk.get() as f32;
         }
+    }
+}
+
+impl NamedAgent for ExpertAgent {
+    const NAME: &'static str = "Expert";
+    type Config = ExpertAgentConfig;
+
+    fn check(_config: &ExpertAgentConfig, environment: &EnvironmentChoice) -> Result<(), ConfigError> {
+        match environment.expert() {
+            Some(_) => Ok(()),
+            None => Err(ConfigError::new(
+                "",
+                format!(
+                    "the Expert agent acts from the supervisor's action for an observation, which `{}` does not \
+                     give here (e.g. image observations): use a Learned agent",
+                    environment.name()
+                ),
+            )),
+        }
+    }
+
+    fn from_config(config: &ExpertAgentConfig, context: AgentContext<'_>) -> Result<Self, ConfigError> {
+        let expert = context.expert.ok_or_else(|| {
+            ConfigError::new("", "the environment gives no supervisor action for an observation")
+        })?;
+        let space = context.environment.spaces().action;
+        Ok(ExpertAgent::new(expert, space, config.clone(), rng::stream(context.seed, "agent")))
     }
 }
 

@@ -8,7 +8,7 @@ use candle_core::{D, DType, Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use fleet_framework::prelude::*;
-use fleet_framework::{FrameworkError, NonNegative, Probability, StepView, TrainReport};
+use fleet_framework::{FrameworkError, NonNegative, Probability, StepView, TrainReport, rng};
 
 use crate::adam::Adam;
 use crate::classifier::ClassifierNet;
@@ -851,6 +851,52 @@ impl Agent for LearnedAgent {
 
     fn load(&mut self, dir: &Path) -> Result<(), FrameworkError> {
         self.load_from(dir).map_err(|e| FrameworkError::Agent(e.to_string()))
+    }
+}
+
+impl NamedAgent for LearnedAgent {
+    const NAME: &'static str = "Learned";
+    type Config = LearnedAgentConfig;
+
+    fn check(
+        config: &LearnedAgentConfig,
+        _environment: &fleet_framework::EnvironmentChoice,
+    ) -> Result<(), fleet_framework::ConfigError> {
+        config.check().map_err(|(field, message)| fleet_framework::ConfigError::new(field, message))
+    }
+
+    /// Offline demonstrations (stream `offline-demonstrations`) and, with a safety critic,
+    /// constraint data (`offline-constraints`) from the environment, then pretraining unless
+    /// `context.pretrain` is false; the agent's own stream is `agent`.
+    fn from_config(
+        config: &LearnedAgentConfig,
+        context: fleet_framework::AgentContext<'_>,
+    ) -> Result<Self, fleet_framework::ConfigError> {
+        let mut config = config.clone();
+        if !context.pretrain {
+            config.pretraining.policy_steps = 0;
+            config.pretraining.critic_steps = 0;
+        }
+        let demos = context.offline.demonstrations(
+            config.pretraining.demonstrations,
+            &mut rng::stream(context.seed, "offline-demonstrations"),
+        );
+        let constraint_data = match config.safety_critic {
+            Some(_) => context.offline.constraint_data(
+                config.pretraining.constraint_data,
+                &mut rng::stream(context.seed, "offline-constraints"),
+            ),
+            None => Vec::new(),
+        };
+        LearnedAgent::new(
+            config,
+            context.environment.spaces(),
+            context.fleet.humans,
+            &demos,
+            &constraint_data,
+            rng::stream(context.seed, "agent"),
+        )
+        .map_err(|e| fleet_framework::ConfigError::new("", e.to_string()))
     }
 }
 

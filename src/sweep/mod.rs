@@ -31,7 +31,7 @@
 //! cell only, the others go on and a rerun resumes; each child gets `RAYON_NUM_THREADS=1` so `J`
 //! cells use `J` cores; and there is no shared global state (rayon pool, allocator, plugin
 //! registries) between cells. A child reports its live metrics on stderr
-//! ([`Progress::Lines`](crate::run::Progress::Lines)).
+//! ([`crate::run::Progress::Lines`]).
 
 use std::collections::{BTreeSet, VecDeque};
 use std::fmt;
@@ -672,8 +672,7 @@ fn prepare_cells(plan: &Plan, indices: &[usize], cells_dir: &Path) -> Result<Vec
         // The same scene, also when an older version of `fleet` wrote it without a field added
         // since with its default value: then the cell's outputs stand and the file is rewritten.
         let same_scene = fs::read_to_string(&scene_path).is_ok_and(|old| {
-            old == scene
-                || scene_files::parse::<crate::Scene>(&scene_path, &old).is_ok_and(|s| s == cell.scene.scene)
+            old == scene || crate::scene::parse(&scene_path, &old).is_ok_and(|s| s == cell.scene.scene)
         });
         if cell_dir.join("summary.json").is_file() && same_scene {
             write_if_changed(&scene_path, &scene)?;

@@ -20,8 +20,10 @@
 
 mod supervisor;
 
-use bevy_app::{App, Plugin};
+use std::path::Path;
+
 use fleet_framework::prelude::*;
+use fleet_framework::{ConfigError, ExpertFn};
 use fleet_framework::{ImageShape, Probability};
 use rand::Rng;
 use rapier3d::prelude::*;
@@ -603,8 +605,17 @@ impl Environment for BlockPush {
         let (cube, goal) = self.draw_start(rng);
         self.place(i, cube, goal);
     }
+}
 
-    fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+impl Supervisor<BlockPush> for BlockPushSupervisor {
+    fn act(&mut self, env: &BlockPush, i: usize, rng: &mut FleetRng, action: &mut [f32]) {
+        action[0] = self.choose(env.cube(i), env.goal(i), rng) as f32;
+    }
+}
+
+impl BlockPush {
+    /// Offline task demonstrations: the supervisor from fresh starts.
+    pub fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
         let copies = self.config.augmentations as usize;
         let base = transitions.div_ceil(copies);
         let supervisor = BlockPushSupervisor::for_table(&self.config);
@@ -631,7 +642,8 @@ impl Environment for BlockPush {
         out
     }
 
-    fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+    /// Offline constraint data: transitions labelled with c of their next state.
+    pub fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
         let limit = self.config.table / 2.0 - self.config.edge_band;
         let goal_region = self.config.goal_region;
         let data = self.collect(
@@ -652,25 +664,48 @@ impl Environment for BlockPush {
     }
 }
 
-impl Supervisor<BlockPush> for BlockPushSupervisor {
-    fn act(&mut self, env: &BlockPush, i: usize, rng: &mut FleetRng, action: &mut [f32]) {
-        action[0] = self.choose(env.cube(i), env.goal(i), rng) as f32;
+impl NamedEnvironment for BlockPush {
+    const NAME: &'static str = "BlockPush";
+    type Config = BlockPushConfig;
+
+    fn check(config: &BlockPushConfig, _scene_dir: &Path) -> Result<BlockPushConfig, ConfigError> {
+        config.check()?;
+        Ok(config.clone())
     }
-}
 
-/// Adds the block-pushing environment and its supervisor for the fleet of the [`FleetPlugin`].
-pub struct BlockPushPlugin {
-    /// The checked config.
-    pub config: BlockPushConfig,
-}
+    fn from_config(config: &BlockPushConfig, robots: usize, rng: &mut FleetRng) -> Self {
+        BlockPush::new(config.clone(), robots, rng)
+    }
 
-impl Plugin for BlockPushPlugin {
-    fn build(&self, app: &mut App) {
-        crate::physics::add_to_fleet(
-            app,
-            |robots, rng| BlockPush::new(self.config.clone(), robots, rng),
-            BlockPushSupervisor::for_table(&self.config),
-        );
+    fn supervisor(config: &BlockPushConfig, _env: &Self) -> Box<dyn Supervisor<Self>> {
+        Box::new(BlockPushSupervisor::for_table(config))
+    }
+
+    fn expert(config: &BlockPushConfig) -> Option<ExpertFn> {
+        match config.observation {
+            BlockObservation::State => Some(Box::new(|obs: &[f32], out: &mut [f32]| {
+                out[0] = push_toward([obs[0], obs[1]], [obs[2], obs[3]]) as f32;
+            })),
+            BlockObservation::Image(_) => None,
+        }
+    }
+
+    fn demonstrations(
+        _config: &BlockPushConfig,
+        env: &Self,
+        transitions: usize,
+        rng: &mut FleetRng,
+    ) -> Vec<Transition> {
+        env.task_demos(transitions, rng)
+    }
+
+    fn constraint_data(
+        _config: &BlockPushConfig,
+        env: &Self,
+        transitions: usize,
+        rng: &mut FleetRng,
+    ) -> Vec<Transition> {
+        env.constraint_data(transitions, rng)
     }
 }
 

@@ -11,9 +11,9 @@ mod supervisor;
 
 use std::path::Path;
 
-use bevy_app::{App, Plugin};
+use fleet_framework::NonNegative;
 use fleet_framework::prelude::*;
-use fleet_framework::{Env, FleetSeed, NonNegative, Sup, rng};
+use fleet_framework::{ConfigError, ExpertFn};
 use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
@@ -276,8 +276,19 @@ impl Environment for Navigation {
     fn reset(&mut self, i: usize, rng: &mut FleetRng) {
         self.positions[i] = self.initial_position(rng);
     }
+}
 
-    fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+impl Supervisor<Navigation> for NavigationSupervisor {
+    fn act(&mut self, env: &Navigation, i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
+        let mut a = [0.0f32; 2];
+        self.action_at(env.position(i), &mut a);
+        action.copy_from_slice(&a);
+    }
+}
+
+impl Navigation {
+    /// Offline task demonstrations: the supervisor from fresh starts.
+    pub fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
         let supervisor = self.supervisor();
         let mut out = Vec::with_capacity(transitions);
         while out.len() < transitions {
@@ -299,7 +310,8 @@ impl Environment for Navigation {
         out
     }
 
-    fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+    /// Offline constraint data: transitions labelled with c of their next state.
+    pub fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
         let (w, h) = self.map.size();
         let noise = self.config.noise.get();
         let mut out = Vec::with_capacity(transitions);
@@ -318,43 +330,73 @@ impl Environment for Navigation {
     }
 }
 
-impl Supervisor<Navigation> for NavigationSupervisor {
-    fn act(&mut self, env: &Navigation, i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
-        let mut a = [0.0f32; 2];
-        self.action_at(env.position(i), &mut a);
-        action.copy_from_slice(&a);
+impl NavigationConfig {
+    /// The map of a checked config (its map inlined by [`NavigationConfig::resolve`]).
+    ///
+    /// # Panics
+    /// If the map is still a file, or does not parse: the config was not checked.
+    pub fn checked_map(&self) -> Map {
+        match &self.map {
+            MapSource::Default => Map::default_map(),
+            MapSource::Inline(text) => Map::parse(text).expect("invariant: a checked map parses"),
+            MapSource::File(file) => {
+                panic!("invariant: a checked navigation config has its map inline, not {file}")
+            }
+        }
     }
 }
 
-/// Adds the navigation environment and its supervisor for the fleet of the [`FleetPlugin`].
-///
-/// The config must have been [resolved](NavigationConfig::resolve) (`map` given by `map`).
-pub struct NavigationPlugin {
-    /// The resolved config.
-    pub config: NavigationConfig,
-    /// The parsed map.
-    pub map: Map,
-}
+impl NamedEnvironment for Navigation {
+    const NAME: &'static str = "Navigation";
+    type Config = NavigationConfig;
 
-impl Plugin for NavigationPlugin {
-    fn build(&self, app: &mut App) {
-        let seed = app.world().resource::<FleetSeed>().0;
-        let robots = app.world().resource::<FleetConfig>().robots;
-        let mut env_rng = rng::stream(seed, "environment");
-        let env = Navigation::new(self.map.clone(), self.config.clone(), robots, &mut env_rng);
-        let supervisor = env.supervisor();
-        app.insert_resource(Env { env, rng: env_rng })
-            .insert_resource(Sup::<Navigation> {
-                supervisor: Box::new(supervisor),
-                rng: rng::stream(seed, "supervisor"),
-            })
-            .add_plugins(EnvironmentPlugin::<Navigation>::default());
+    fn check(config: &NavigationConfig, scene_dir: &Path) -> Result<NavigationConfig, ConfigError> {
+        config
+            .resolve(scene_dir)
+            .map(|(resolved, _)| resolved)
+            .map_err(|e| ConfigError::new(e.field, e.message))
+    }
+
+    fn from_config(config: &NavigationConfig, robots: usize, rng: &mut FleetRng) -> Self {
+        Navigation::new(config.checked_map(), config.clone(), robots, rng)
+    }
+
+    fn supervisor(_config: &NavigationConfig, env: &Self) -> Box<dyn Supervisor<Self>> {
+        Box::new(env.supervisor())
+    }
+
+    fn expert(config: &NavigationConfig) -> Option<ExpertFn> {
+        let expert = NavigationSupervisor::new(&config.checked_map(), config.supervisor.clone());
+        Some(Box::new(move |obs: &[f32], out: &mut [f32]| {
+            let mut a = [0.0f32; 2];
+            expert.action_at([f64::from(obs[0]), f64::from(obs[1])], &mut a);
+            out.copy_from_slice(&a);
+        }))
+    }
+
+    fn demonstrations(
+        _config: &NavigationConfig,
+        env: &Self,
+        transitions: usize,
+        rng: &mut FleetRng,
+    ) -> Vec<Transition> {
+        env.task_demos(transitions, rng)
+    }
+
+    fn constraint_data(
+        _config: &NavigationConfig,
+        env: &Self,
+        transitions: usize,
+        rng: &mut FleetRng,
+    ) -> Vec<Transition> {
+        env.constraint_data(transitions, rng)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use fleet_framework::rng;
 
     fn env(robots: usize, seed: u64) -> (Navigation, FleetRng) {
         let mut r = rng::stream(seed, "test");

@@ -55,9 +55,9 @@ impl BudgetRandomConfig {
 /// std · M (navigation's matched budget is a mean of 0.11 human against a std of 0.5, and a
 /// human drawn there stays t_T steps). So μ_t is chosen each step for what the run should spend
 /// now, not taken as that: the pace ([`Self::pace`]) is budget / T, less what the run is ahead of
-/// its even share budget · t / T, spread over the next [`PACE_WINDOW`] steps (over the steps
+/// its even share budget · t / T, spread over the next `PACE_WINDOW` steps (over the steps
 /// left near the end), and μ_t is the mean whose rounded, clipped draw, counting the held
-/// robots, busies that many humans in expectation ([`draw_mean`]). A run on track draws around
+/// robots, busies that many humans in expectation (`draw_mean`). A run on track draws around
 /// budget / T whenever that mean is large against std · M and no holds are left over.
 #[derive(Clone, Debug)]
 pub struct BudgetRandomPriority {
@@ -75,7 +75,7 @@ impl BudgetRandomPriority {
     }
 
     /// The busy humans step `t` should have in expectation: budget / T, less what the run has
-    /// spent beyond its even share budget · t / T spread over the next [`PACE_WINDOW`] steps (over
+    /// spent beyond its even share budget · t / T spread over the next `PACE_WINDOW` steps (over
     /// the steps left, once fewer are left: the last steps spend exactly what is left), at most
     /// M. It is below the number of held robots when the run is ahead of its budget, and then no
     /// robot gets a new human.

@@ -1,0 +1,29 @@
+//! The environments and agents the command line knows: the built-in ones, registered exactly as
+//! a user's own are (see `examples/custom_environment.rs`).
+
+use fleet_framework::Registry;
+use fleet_plugins::ball_balance::BallBalance;
+use fleet_plugins::block_push::BlockPush;
+use fleet_plugins::cartpole::Cartpole;
+use fleet_plugins::navigation::Navigation;
+use fleet_policies::LearnedAgent;
+use fleet_policies::fixed::ExpertAgent;
+
+/// The built-in environments (navigation, block pushing, ball balancing, cartpole) and agents
+/// (the expert and the learner).
+pub fn builtin() -> Registry {
+    let mut registry = Registry::default();
+    registry
+        .environment::<Navigation>()
+        .environment::<BlockPush>()
+        .environment::<BallBalance>()
+        .environment::<Cartpole>()
+        .agent::<ExpertAgent>()
+        .agent::<LearnedAgent>();
+    registry
+}
+
+/// Runs `f` with the registry in scope, or with the built-in one when none is.
+pub fn scoped<R>(f: impl FnOnce() -> R) -> R {
+    if Registry::in_scope() { f() } else { builtin().scope(f) }
+}
