@@ -4,7 +4,8 @@
 //! gone without a human. The plugin is a struct with a serde config, registered by name on the
 //! app, and a scene selects it with `allocation: Custom(name: "longest_waiting", config: (…))`.
 //!
-//! Run with `cargo run --release --example custom_allocation`; it writes `runs/custom_allocation`.
+//! The program is a whole `fleet` with the plugin registered (`fleet::cli::main_with`):
+//! `cargo run --release --example custom_allocation -- run scenes/navigation_custom.ron`.
 
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -72,9 +73,8 @@ pub fn run_example(overrides: &[String], out: &Path) -> anyhow::Result<fleet::ru
 }
 
 #[allow(dead_code)] // a test includes this file for its plugin and calls `run_example`
-fn main() -> anyhow::Result<()> {
-    let summary = run_example(&[], Path::new("runs/custom_allocation"))?;
-    print!("{}", fleet::run::summary_table(&summary));
-    println!("LongestWaiting ranked the fleet {} times", CALLS.load(Ordering::Relaxed));
-    Ok(())
+fn main() -> std::process::ExitCode {
+    fleet::cli::main_with(fleet::registry::builtin(), |app| {
+        app.register_priority::<LongestWaiting>("longest_waiting");
+    })
 }

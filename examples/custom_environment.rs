@@ -8,8 +8,14 @@
 //! (`scenes/custom_environment.ron`). Offline data for a learner comes from the framework's
 //! default supervisor rollout: nothing to write for it.
 //!
-//! Run with `cargo run --release --example custom_environment`; it writes
-//! `runs/custom_environment`.
+//! The program is a whole `fleet` with these two added (`fleet::cli::main_with`): every
+//! subcommand works on scenes that name them, and a sweep over such a scene runs its cells with
+//! this program. Try
+//!
+//! ```sh
+//! cargo run --release --example custom_environment -- run scenes/custom_environment.ron
+//! cargo run --release --example custom_environment -- eval scenes/custom_environment.ron --policy supervisor
+//! ```
 
 use std::path::Path;
 
@@ -259,8 +265,6 @@ pub fn run_example(overrides: &[String], out: &Path) -> anyhow::Result<fleet::ru
 }
 
 #[allow(dead_code)] // a test includes this file for its plugins and calls `run_example`
-fn main() -> anyhow::Result<()> {
-    let summary = run_example(&[], Path::new("runs/custom_environment"))?;
-    print!("{}", fleet::run::summary_table(&summary));
-    Ok(())
+fn main() -> std::process::ExitCode {
+    fleet::cli::main_with(registry(), |_| {})
 }

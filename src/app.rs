@@ -16,6 +16,8 @@ pub struct AppOptions {
     pub strict_ambiguity: bool,
     /// Where the agent saves its checkpoints (none when `None`).
     pub checkpoints: Option<std::path::PathBuf>,
+    /// Say on stderr when a learner starts its pretraining (which can take minutes).
+    pub announce_pretraining: bool,
 }
 
 /// The scene's agent on its own (not in an app), built for a stand-alone copy of the scene's
@@ -66,6 +68,16 @@ fn with_agent_context<R>(
         .map_err(|e| BuildError::new("agent", e))
 }
 
+/// What is said of a `Custom` priority function that nothing registered.
+pub fn unregistered_priority(name: &str, known: &[String]) -> String {
+    format!(
+        "no priority function is registered as `{name}` (registered: {}); register yours with \
+         App::register_priority and run the scene with your own program (fleet::cli::main_with), as \
+         examples/custom_allocation.rs shows",
+        if known.is_empty() { "none".to_owned() } else { known.join(", ") }
+    )
+}
+
 /// Why a scene's app could not be built (a part it names is not available).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("field `{field}`: {message}")]
@@ -107,9 +119,26 @@ pub fn build_app_with(
         trace: options.trace,
         strict_ambiguity: options.strict_ambiguity,
     });
-    scene.environment.install(&mut app);
-    scene.agent.install(&mut app, &scene.environment, true).map_err(|e| BuildError::new("agent", e))?;
+    // The user's registrations first, so that a priority function nothing registered fails
+    // before the agent pretrains.
     register(&mut app);
+    if let AllocationConfig::Custom { name, .. } = &scene.allocation {
+        let known: Vec<String> = app
+            .world()
+            .get_resource::<fleet_framework::PriorityRegistry>()
+            .map_or_else(Vec::new, |r| r.names().into_iter().map(str::to_owned).collect());
+        if !known.contains(name) {
+            return Err(BuildError {
+                field: "allocation.name".into(),
+                message: unregistered_priority(name, &known),
+            });
+        }
+    }
+    scene.environment.install(&mut app);
+    if options.announce_pretraining && scene.agent.config::<fleet_policies::LearnedAgent>().is_some() {
+        eprintln!("pretraining the agent on offline data …");
+    }
+    scene.agent.install(&mut app, &scene.environment, true).map_err(|e| BuildError::new("agent", e))?;
     if let Some(config) = scene.allocation.cur_config() {
         let cur =
             CurPriority::new(config).unwrap_or_else(|e| panic!("invariant: a checked order parses: {e}"));
@@ -132,7 +161,7 @@ pub fn build_app_with(
         }
         AllocationConfig::Custom { name, config } => {
             app.add_named_priority(name, config)
-                .map_err(|message| BuildError { field: "allocation.name".into(), message })?;
+                .map_err(|message| BuildError { field: "allocation".into(), message })?;
         }
     }
     app.insert_resource(Checkpoints { dir: options.checkpoints.clone(), every: scene.checkpoint_every });

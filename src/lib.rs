@@ -2,6 +2,7 @@
 
 pub mod aggregate;
 pub mod app;
+pub mod cli;
 pub mod eval;
 pub mod plot;
 pub mod registry;

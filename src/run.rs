@@ -61,18 +61,44 @@ impl RunSummary {
     }
 }
 
-/// A file operation that failed, with the file.
+/// Why a run stopped before its outputs were complete.
 #[derive(Debug, thiserror::Error)]
-#[error("{}: {source}", path.display())]
-pub struct RunError {
-    /// The file or directory.
-    pub path: PathBuf,
-    /// What went wrong.
-    pub source: std::io::Error,
+pub enum RunError {
+    /// A file operation failed.
+    #[error("{}: {error}", path.display())]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// What went wrong.
+        error: std::io::Error,
+    },
+    /// The scene names a part the program does not have (nothing was written).
+    #[error("{}: {error}", path.display())]
+    Build {
+        /// The scene file.
+        path: PathBuf,
+        /// The part and what is wrong with it.
+        error: crate::app::BuildError,
+    },
+    /// The agent could not save a checkpoint.
+    #[error("{}: a checkpoint could not be saved: {message}", path.display())]
+    Checkpoint {
+        /// The checkpoint directory.
+        path: PathBuf,
+        /// The agent's reason.
+        message: String,
+    },
+}
+
+impl RunError {
+    /// A failed file operation on `path`.
+    pub fn io(path: &Path, error: std::io::Error) -> Self {
+        Self::Io { path: path.to_owned(), error }
+    }
 }
 
 fn io<T>(path: &Path, result: std::io::Result<T>) -> Result<T, RunError> {
-    result.map_err(|source| RunError { path: path.to_owned(), source })
+    result.map_err(|error| RunError::io(path, error))
 }
 
 /// The default output directory of a scene: `runs/<scene>-<seed>`.
@@ -104,20 +130,14 @@ pub fn run_with(
     let work = incomplete_dir(&dir);
 
     // The app first: a scene naming a part that does not exist fails before anything is written.
-    if options.progress == Progress::Auto
-        && resolved.scene.agent.config::<fleet_policies::LearnedAgent>().is_some()
-    {
-        eprintln!("pretraining the agent on offline data …");
-    }
     let app_options = AppOptions {
         trace: options.trace,
         checkpoints: Some(work.join("checkpoints")),
+        announce_pretraining: options.progress == Progress::Auto,
         ..AppOptions::default()
     };
-    let mut app = build_app_with(resolved, app_options, register).map_err(|e| RunError {
-        path: resolved.path.clone(),
-        source: std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()),
-    })?;
+    let mut app = build_app_with(resolved, app_options, register)
+        .map_err(|error| RunError::Build { path: resolved.path.clone(), error })?;
 
     if work.exists() {
         io(&work, fs::remove_dir_all(&work))?;
@@ -162,10 +182,7 @@ pub fn run_with(
     if let Some(errors) = app.world().get_resource::<CheckpointErrors>()
         && let Some(first) = errors.0.first()
     {
-        return Err(RunError {
-            path: work.join("checkpoints"),
-            source: std::io::Error::other(format!("a checkpoint could not be saved: {first}")),
-        });
+        return Err(RunError::Checkpoint { path: work.join("checkpoints"), message: first.clone() });
     }
     let summary = RunSummary { dir: dir.clone(), steps, metrics, dataset, training, wall_seconds };
     let summary_path = work.join("summary.json");

@@ -207,9 +207,9 @@ fn check_accepts_every_shipped_scene() {
     let mut checked = 0;
     for entry in std::fs::read_dir(scenes()).expect("scenes/").flatten() {
         let path = entry.path();
-        // The scene of a user's own environment reads only in its own program (its test checks
-        // what the stock `fleet check` says of it).
-        if path.file_name().is_some_and(|n| n == "custom_environment.ron") {
+        // The scenes of a user's own environment and priority function check only in their own
+        // programs (their tests check what the stock `fleet check` says of them).
+        if path.file_name().is_some_and(|n| n == "custom_environment.ron" || n == "navigation_custom.ron") {
             continue;
         }
         if path.extension().is_some_and(|e| e == "ron") {

@@ -62,5 +62,24 @@ fn fleet_run_names_an_unregistered_plugin_and_writes_nothing() {
         !o.status.success() && stderr.contains("longest_waiting") && stderr.contains("register_priority"),
         "{stderr}"
     );
+    assert_eq!(stderr.matches("no priority function is registered").count(), 1, "said once: {stderr}");
+    assert!(!stderr.contains("pretraining"), "it fails before the agent pretrains: {stderr}");
     assert!(!dir.path().join("out").exists() && !dir.path().join("out.incomplete").exists());
+}
+
+#[test]
+fn fleet_check_names_an_unregistered_plugin_once_with_its_line() {
+    let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_custom.ron");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(["check", scene.to_str().expect("utf-8")])
+        .output()
+        .expect("fleet runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("navigation_custom.ron:13:") && stderr.contains("field `allocation.name`"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.matches("no priority function is registered").count(), 1, "said once: {stderr}");
+    assert!(stderr.contains("main_with"), "{stderr}");
 }

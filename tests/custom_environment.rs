@@ -159,3 +159,57 @@ fn an_agent_checks_the_environment_it_is_given() {
         "state observations determine the supervisor's push"
     );
 }
+
+/// The example's own binary (built by `cargo test` beside the test binaries).
+fn example_binary() -> std::path::PathBuf {
+    let exe = std::env::current_exe().expect("the test binary");
+    let profile = exe.parent().and_then(Path::parent).expect("target/<profile>/deps");
+    let program =
+        profile.join("examples").join(format!("custom_environment{}", std::env::consts::EXE_SUFFIX));
+    assert!(
+        program.is_file(),
+        "{} is built by `cargo test` (all targets) or `cargo build --example custom_environment`",
+        program.display()
+    );
+    program
+}
+
+#[test]
+fn a_sweep_started_from_the_users_own_program_runs_its_cells_with_it() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sweep = dir.path().join("drift_sweep.ron");
+    let scene = example::scene_path();
+    std::fs::write(
+        &sweep,
+        format!(
+            "Sweep(\n    scene: {:?},\n    seeds: [1, 2],\n    set: [\"fleet.steps=60\"],\n    presets: [\n        \
+             (name: \"C.R.\", allocation: Cur((order: \"CR\", risk_threshold: 0.5))),\n        \
+             (name: \"Behavior Cloning\", allocation: BehaviorCloning),\n    ],\n)\n",
+            scene.display().to_string()
+        ),
+    )
+    .expect("write sweep");
+    let out = dir.path().join("out");
+    let program = example_binary();
+    let o = std::process::Command::new(&program)
+        .args(["sweep", sweep.to_str().expect("utf-8"), "--jobs", "2", "--out", out.to_str().expect("utf-8")])
+        .output()
+        .unwrap_or_else(|e| panic!("{}: {e}", program.display()));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cells: Vec<_> =
+        std::fs::read_dir(out.join("cells")).expect("cells").flatten().map(|e| e.path()).collect();
+    assert_eq!(cells.len(), 4, "{cells:?}");
+    for cell in &cells {
+        let written = std::fs::read_to_string(cell.join("scene.ron")).expect("the cell's scene");
+        assert!(written.contains("Drift"), "{written}");
+        let rows = std::fs::read_to_string(cell.join("metrics.csv")).expect("metrics").lines().count();
+        assert_eq!(rows, 61, "{}: a header and 60 steps", cell.display());
+    }
+    // The stock binary cannot read such a sweep, and says which environment it lacks.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(["sweep", sweep.to_str().expect("utf-8"), "--check"])
+        .output()
+        .expect("fleet runs");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no environment is registered as `Drift`"));
+}

@@ -214,8 +214,7 @@ pub fn run(resolved: &ResolvedSandingScene, out: Option<PathBuf>) -> Result<Sche
     let s = &resolved.scene;
     let dir = out.unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-{}", resolved.name(), s.seed)));
     let work = incomplete_dir(&dir);
-    let io =
-        |path: &Path, r: std::io::Result<()>| r.map_err(|source| RunError { path: path.to_owned(), source });
+    let io = |path: &Path, r: std::io::Result<()>| r.map_err(|error| RunError::io(path, error));
 
     let output = study(resolved);
     let dt = s.task.sample_period();
@@ -256,7 +255,7 @@ pub fn run(resolved: &ResolvedSandingScene, out: Option<PathBuf>) -> Result<Sche
     });
 
     if work.exists() {
-        fs::remove_dir_all(&work).map_err(|source| RunError { path: work.clone(), source })?;
+        fs::remove_dir_all(&work).map_err(|error| RunError::io(&work, error))?;
     }
     io(&work, fs::create_dir_all(&work))?;
     io(&work.join("scene.ron"), fs::write(work.join("scene.ron"), scene::to_ron(s)))?;
@@ -267,11 +266,11 @@ pub fn run(resolved: &ResolvedSandingScene, out: Option<PathBuf>) -> Result<Sche
         ("study.svg", plot::svg(&output, dt, &work.join("study.svg"))),
         ("study.png", plot::png(&output, dt, &work.join("study.png"))),
     ] {
-        result.map_err(|e| RunError { path: work.join(name), source: std::io::Error::other(e) })?;
+        result.map_err(|e| RunError::io(&work.join(name), std::io::Error::other(e)))?;
     }
     if dir.exists() {
-        fs::remove_dir_all(&dir).map_err(|source| RunError { path: dir.clone(), source })?;
+        fs::remove_dir_all(&dir).map_err(|error| RunError::io(&dir, error))?;
     }
-    fs::rename(&work, &dir).map_err(|source| RunError { path: dir.clone(), source })?;
+    fs::rename(&work, &dir).map_err(|error| RunError::io(&dir, error))?;
     Ok(summary)
 }

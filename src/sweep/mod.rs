@@ -298,7 +298,7 @@ impl From<RunError> for SweepError {
 }
 
 fn io<T>(path: &Path, result: std::io::Result<T>) -> Result<T, SweepError> {
-    result.map_err(|source| SweepError::Io(RunError { path: path.to_owned(), source }))
+    result.map_err(|error| SweepError::Io(RunError::io(path, error)))
 }
 
 /// Where an override of a cell comes from, to point errors at the sweep file.

@@ -1,0 +1,314 @@
+//! The `fleet` command line as a library: [`main`] is the stock `fleet`, and [`main_with`] the same
+//! command line with a program's own environments, agents and priority functions (see
+//! `examples/custom_environment.rs`). A sweep started from such a program runs its cells with
+//! that program.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use bevy_app::App;
+use clap::{Parser, Subcommand};
+use fleet_framework::{PriorityRegistry, Registry};
+
+use crate::eval::EvalPolicy;
+use crate::run::{Progress, RunOptions};
+use crate::scene::AllocationConfig;
+
+#[derive(Parser)]
+#[command(
+    name = "fleet",
+    version,
+    about = "Interactive fleet learning: N robots, M humans, one shared policy."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scene and write scene.ron, metrics.csv, summary.json (and trace.jsonl).
+    Run {
+        /// The scene file (.ron).
+        scene: PathBuf,
+        /// Override the scene's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Override the number of fleet steps T.
+        #[arg(long)]
+        steps: Option<u64>,
+        /// Output directory [default: runs/<scene>-<seed>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Also write trace.jsonl, one line per step.
+        #[arg(long)]
+        trace: bool,
+        /// Override any scene field by its dotted path, e.g. fleet.humans=1.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+        /// No progress output.
+        #[arg(long, short)]
+        quiet: bool,
+        /// Progress as `progress DONE STEPS ROW` lines on stderr, for `fleet sweep`.
+        #[arg(long, hide = true)]
+        progress_lines: bool,
+    },
+    /// Roll out one policy alone (no humans) and print success rate and mean return.
+    Eval {
+        /// The scene file (.ron).
+        scene: PathBuf,
+        /// Which policy: the supervisor π_H or the scene's agent.
+        #[arg(long, value_enum)]
+        policy: PolicyArg,
+        /// Episodes to roll out.
+        #[arg(long, default_value_t = 100)]
+        episodes: usize,
+        /// Load the agent's weights from this run directory's checkpoints.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Override any scene field by its dotted path.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+    },
+    /// Run the corrective shared-autonomy study of a sanding scene and write its outputs.
+    Schedule {
+        /// The sanding scene file (.ron).
+        scene: PathBuf,
+        /// Output directory [default: runs/<scene>-<seed>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override any scene field by its dotted path, e.g. study.trials=1.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+    },
+    /// Validate a scene (with overrides): exit 0, or print what is wrong.
+    Check {
+        /// The scene file (.ron).
+        scene: PathBuf,
+        /// Override any scene field by its dotted path.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+    },
+    /// Run a sweep's cells (presets × axes × seeds) in parallel, resumably; aggregate and plot.
+    Sweep {
+        /// The sweep file (.ron).
+        sweep: PathBuf,
+        /// Cells run at once [default: the available cores].
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Output directory [default: runs/<sweep>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Check the sweep file and every cell's scene, write nothing.
+        #[arg(long)]
+        check: bool,
+    },
+    /// Plot metrics over time (mean ± 1 std per group) of sweep outputs or run directories.
+    Plot {
+        /// Sweep output directories or run directories.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// A metric to draw (repeatable) [default: successes, violations (the paper's hard resets), idle_time, rohe].
+        #[arg(long)]
+        metric: Vec<String>,
+        /// Output file; .svg and .png are written [default: DIR/plot for one DIR, else plot].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum PolicyArg {
+    Supervisor,
+    Agent,
+}
+
+/// The stock `fleet`: the built-in environments, agents and priority functions.
+pub fn main() -> ExitCode {
+    main_with(crate::registry::builtin(), |_| {})
+}
+
+/// `fleet` with `registry`'s environments and agents (start from [`crate::registry::builtin`]
+/// and add yours) and the priority functions `register` adds to every run's app (with
+/// [`PriorityAppExt::register_priority`](fleet_framework::PriorityAppExt::register_priority)).
+/// Every subcommand works as in the stock `fleet`, and `sweep` launches this program for its
+/// cells.
+pub fn main_with(registry: Registry, register: impl Fn(&mut App)) -> ExitCode {
+    let cli = Cli::parse();
+    match registry.scope(|| run(cli, &register)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// A scene's `Custom` priority function that `register` does not add, as an error at the
+/// scene's `allocation.name`.
+fn check_priority_registered(
+    resolved: &crate::ResolvedScene,
+    register: &impl Fn(&mut App),
+) -> anyhow::Result<()> {
+    let AllocationConfig::Custom { name, .. } = &resolved.scene.allocation else { return Ok(()) };
+    let mut app = App::new();
+    register(&mut app);
+    let known: Vec<String> = app
+        .world()
+        .get_resource::<PriorityRegistry>()
+        .map(|r| r.names().into_iter().map(str::to_owned).collect())
+        .unwrap_or_default();
+    if known.contains(name) {
+        return Ok(());
+    }
+    let message = crate::app::unregistered_priority(name, &known);
+    let text = std::fs::read_to_string(&resolved.path).unwrap_or_default();
+    let error = match fleet_framework::scene::locate_field(&text, "allocation.name") {
+        Some((line, column)) => fleet_framework::scene::SceneError::Parse {
+            path: resolved.path.clone(),
+            line,
+            column,
+            field: "allocation.name".into(),
+            message,
+        },
+        None => fleet_framework::scene::SceneError::Invalid {
+            path: resolved.path.clone(),
+            field: "allocation.name".into(),
+            message,
+        },
+    };
+    Err(error.into())
+}
+
+fn run(cli: Cli, register: &impl Fn(&mut App)) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Run { scene, seed, steps, out, trace, mut set, quiet, progress_lines } => {
+            set.extend(seed.map(|s| format!("seed={s}")));
+            set.extend(steps.map(|t| format!("fleet.steps={t}")));
+            let resolved = crate::scene::load(&scene, &set)?;
+            let progress = match (progress_lines, quiet) {
+                (true, _) => Progress::Lines,
+                (false, true) => Progress::Quiet,
+                (false, false) => Progress::Auto,
+            };
+            let options = RunOptions { out, trace, progress };
+            let summary = crate::run::run_with(&resolved, &options, register)?;
+            print!("{}", crate::run::summary_table(&summary));
+        }
+        Command::Eval { scene, policy, episodes, checkpoint, set } => {
+            let resolved = crate::scene::load(&scene, &set)?;
+            let agent = checkpoint
+                .map(|dir| crate::eval::load_agent(&resolved, &dir))
+                .transpose()
+                .map_err(anyhow::Error::msg)?;
+            if episodes == 0 {
+                anyhow::bail!("--episodes must be at least 1");
+            }
+            let policy = match policy {
+                PolicyArg::Supervisor => EvalPolicy::Supervisor,
+                PolicyArg::Agent => EvalPolicy::Agent,
+            };
+            let report = crate::eval::evaluate(&resolved, policy, episodes, agent);
+            println!(
+                "{} episodes: success rate {:.3}, mean return {:.3}, violations {}",
+                report.episodes,
+                report.success_rate(),
+                report.mean_return,
+                report.violations
+            );
+        }
+        Command::Schedule { scene, out, set } => {
+            let resolved = crate::schedule::load(&scene, &set)?;
+            let s = crate::schedule::run(&resolved, out)?;
+            println!(
+                "{}: task length {:.1} s → {:.1} s, high confidence {:.1}% (ground truth {:.1}%), {} overlaps, sampling {:.2} s for {} schedules",
+                s.dir.display(),
+                s.first_total_time,
+                s.last_total_time,
+                100.0 * s.last_high_confidence,
+                100.0 * s.ground_truth_high_confidence,
+                s.overlaps,
+                s.sampling_seconds,
+                s.schedules
+            );
+        }
+        Command::Check { scene, set } if is_sanding_scene(&scene) => {
+            let resolved = crate::schedule::load(&scene, &set)?;
+            println!("ok: {} — a corrective shared-autonomy study ({})", scene.display(), resolved.name());
+        }
+        Command::Check { scene, set } => {
+            let resolved = crate::scene::load(&scene, &set)?;
+            check_priority_registered(&resolved, register)?;
+            let f = &resolved.scene.fleet;
+            println!(
+                "ok: {} — {} robots, {} humans, t_T = {}, t_R = {}, {} steps, seed {}",
+                scene.display(),
+                f.robots,
+                f.humans,
+                f.min_teleop,
+                f.hard_reset,
+                f.steps,
+                resolved.scene.seed
+            );
+        }
+        Command::Sweep { sweep, jobs, out, check } => sweep_command(&sweep, jobs, out, check)?,
+        Command::Plot { dirs, metric, out } => {
+            let groups = crate::plot::load_groups(&dirs)?;
+            let metrics = if metric.is_empty() {
+                crate::plot::DEFAULT_METRICS.map(String::from).to_vec()
+            } else {
+                metric
+            };
+            let out = out.unwrap_or_else(|| match dirs.as_slice() {
+                [dir] => dir.join("plot"),
+                _ => PathBuf::from("plot"),
+            });
+            for file in crate::plot::draw(&groups, &metrics, &out)? {
+                println!("{}", file.display());
+            }
+        }
+    }
+    Ok(())
+}
+
+fn sweep_command(
+    sweep: &std::path::Path,
+    jobs: Option<usize>,
+    out: Option<PathBuf>,
+    check: bool,
+) -> anyhow::Result<()> {
+    let plan = crate::sweep::plan(sweep)?;
+    if check {
+        println!("ok: {} — {} cells in {} groups", sweep.display(), plan.cells.len(), plan.groups.len());
+        for d in &plan.derived {
+            println!("derived after its cells run: {}", d.describe(&plan));
+        }
+        return Ok(());
+    }
+    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    anyhow::ensure!(jobs >= 1, "--jobs must be at least 1");
+    let options =
+        crate::sweep::SweepOptions { out, jobs, program: std::env::current_exe()?, progress: Progress::Auto };
+    let report = crate::sweep::run(&plan, &options)?;
+    println!(
+        "{} cells run, {} skipped (already finished) → {}",
+        report.ran,
+        report.skipped,
+        report.dir.display()
+    );
+    print!("{}", crate::aggregate::summary_markdown(&report.groups));
+    for file in &report.plots {
+        println!("{}", file.display());
+    }
+    Ok(())
+}
+
+/// Whether the file at `path` holds a corrective shared-autonomy scene (`SandingScene(…)`) rather
+/// than a fleet `Scene(…)`: its first item after comments and blank lines says so.
+fn is_sanding_scene(path: &std::path::Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(path) else { return false };
+    text.lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with("//") && !l.starts_with("#!"))
+        .is_some_and(|l| l.starts_with("SandingScene"))
+}
