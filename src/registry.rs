@@ -2,6 +2,7 @@
 //! a user's own are (see `examples/custom_environment.rs`).
 
 use fleet_framework::Registry;
+use fleet_plugins::arm::Arm;
 use fleet_plugins::ball_balance::BallBalance;
 use fleet_plugins::block_push::BlockPush;
 use fleet_plugins::cartpole::Cartpole;
@@ -9,12 +10,14 @@ use fleet_plugins::navigation::Navigation;
 use fleet_policies::LearnedAgent;
 use fleet_policies::fixed::ExpertAgent;
 
-/// The built-in environments (navigation, block pushing, ball balancing, cartpole) and agents
+/// The built-in environments (navigation, block pushing, ball balancing, cartpole, the arm) and
+/// agents
 /// (the expert and the learner).
 pub fn builtin() -> Registry {
     let mut registry = Registry::default();
     registry
         .environment::<Navigation>()
+        .environment::<Arm>()
         .environment::<BlockPush>()
         .environment::<BallBalance>()
         .environment::<Cartpole>()

@@ -112,14 +112,14 @@ fn an_unregistered_environment_is_named_with_the_registered_ones() {
     assert!(!o.status.success());
     assert!(stderr.contains("drift.ron:4:"), "{stderr}");
     assert!(stderr.contains("no environment is registered as `Drift`"), "{stderr}");
-    assert!(stderr.contains("BallBalance, BlockPush, Cartpole, Navigation"), "{stderr}");
+    assert!(stderr.contains("Arm, BallBalance, BlockPush, Cartpole, Navigation"), "{stderr}");
     assert_eq!(stderr.matches("no environment is registered").count(), 1, "said once: {stderr}");
 }
 
 #[test]
 fn every_built_in_environment_and_agent_goes_through_the_registry() {
     let registry = fleet::registry::builtin();
-    assert_eq!(registry.environments(), ["BallBalance", "BlockPush", "Cartpole", "Navigation"]);
+    assert_eq!(registry.environments(), ["Arm", "BallBalance", "BlockPush", "Cartpole", "Navigation"]);
     assert_eq!(registry.agents(), ["Expert", "Learned"]);
     // And each is read from a scene by its registration: every scene file names one of them.
     let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");

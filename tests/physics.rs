@@ -102,9 +102,22 @@ fn cartpole_scenes_keep_the_rules() {
 }
 
 #[test]
+fn arm_scenes_keep_the_rules_with_every_preset() {
+    run_checked("arm.ron", &["allocation.warmup=10"], Credit::Episodes, 5, 5);
+    // Goal-conditioned: Fleet-ThriftyDAgger applies.
+    run_checked("arm.ron", &["allocation=Thrifty((alpha: 0.25, threshold: 3.25))"], Credit::Episodes, 5, 5);
+    // A noisy expert runs into the wall and the table, and humans reset it.
+    let noisy = "agent=Expert((noise: 1.5, uncertainty: 0.0, risk: 0.0))";
+    let metrics = run_checked("arm.ron", &[noisy, "allocation=BehaviorCloning"], Credit::Episodes, 5, 5);
+    let last: Vec<u64> =
+        metrics.lines().last().expect("rows").split(',').take(6).map(|v| v.parse().expect("int")).collect();
+    assert!(last[2] > 0 && last[3] > 0, "violations and hard resets happen: {last:?}");
+}
+
+#[test]
 fn physics_runs_are_deterministic() {
     let noisy = "agent=Expert((noise: 1.0, uncertainty: 0.3, risk: 0.0))";
-    for file in ["ball_balance.ron", "cartpole.ron", "block_push_fleet.ron"] {
+    for file in ["ball_balance.ron", "cartpole.ron", "block_push_fleet.ron", "arm.ron"] {
         let a = run_checked(
             file,
             &[noisy, "allocation=Random((threshold: 0.5))"],
@@ -155,15 +168,23 @@ fn supervisors_succeed_and_random_policies_do_not() {
     // A noisy expert stands in for a random policy: noise far beyond the action range.
     let random = "agent=Expert((noise: 5.0))";
     // The supervisors' success rates measured with `fleet eval`: 100% of 200 episodes (cartpole),
-    // 94% of 1,000 (ball balancing with starts and goals near the edge) and 87% of 1,000 (block
-    // pushing around the keep-out disc); the floors leave room for the 40 episodes drawn here.
+    // 94% of 1,000 (ball balancing with starts and goals near the edge), 87% of 1,000 (block
+    // pushing around the keep-out disc) and 98.3% of 1,000 with no violation (the arm reaching
+    // over the wall); the floors leave room for the 40 episodes drawn here.
     for (file, extra, floor) in [
         ("cartpole.ron", vec![], 0.95),
         ("ball_balance.ron", vec![], 0.85),
         ("block_push_fleet.ron", vec![], 0.75),
+        ("arm.ron", vec![], 0.9),
     ] {
         let (supervisor, out) = eval(file, "supervisor", &extra);
         assert!(supervisor >= floor, "{file} supervisor: {out}");
+        if file == "arm.ron" {
+            assert!(
+                out.trim_end().ends_with("violations 0"),
+                "the arm's supervisor never touches the wall: {out}"
+            );
+        }
         let mut with_random = extra.clone();
         with_random.push(random);
         let (agent, out) = eval(file, "agent", &with_random);

@@ -26,6 +26,49 @@ pub struct TrainReport {
 
 /// The fleet's policy: one agent acts for every robot, in batches.
 ///
+/// A fixed policy that steers every robot towards the origin and reports its distance from it
+/// as its uncertainty, named `Homing` for scenes:
+///
+/// ```
+/// use fleet_framework::prelude::*;
+/// use fleet_framework::{AgentContext, ConfigError};
+///
+/// #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+/// struct HomingConfig { gain: f32 }
+///
+/// struct Homing { gain: f32 }
+///
+/// impl Agent for Homing {
+///     fn act(&mut self, observations: &Batch, actions: &mut Batch) {
+///         for i in 0..observations.rows() {
+///             for (a, o) in actions.row_mut(i).iter_mut().zip(observations.row(i)) {
+///                 *a = -self.gain * o;
+///             }
+///         }
+///     }
+///     fn estimate(&mut self, observations: &Batch, _actions: &Batch, metrics: &mut [RobotMetrics]) {
+///         for (i, m) in metrics.iter_mut().enumerate() {
+///             m.uncertainty = observations.row(i).iter().map(|o| o * o).sum::<f32>().sqrt();
+///         }
+///     }
+/// }
+///
+/// impl NamedAgent for Homing {
+///     const NAME: &'static str = "Homing";
+///     type Config = HomingConfig;
+///     fn from_config(config: &HomingConfig, _context: AgentContext<'_>) -> Result<Self, ConfigError> {
+///         Ok(Homing { gain: config.gain })
+///     }
+/// }
+///
+/// let mut agent = Homing { gain: 0.5 };
+/// let mut observations = Batch::zeros(1, 2);
+/// observations.row_mut(0).copy_from_slice(&[2.0, -4.0]);
+/// let mut actions = Batch::zeros(1, 2);
+/// agent.act(&observations, &mut actions);
+/// assert_eq!(actions.row(0), &[-1.0, 2.0]);
+/// ```
+///
 /// A stateless agent (a fixed policy) keeps the provided `observe_step`, `train`, `save` and
 /// `load`, which have nothing to learn, store or restore.
 pub trait Agent: Send + Sync + 'static {

@@ -132,7 +132,10 @@ impl Moved {
 ///
 /// The environment owns the state of all robots (e.g. one rapier world with an island per robot)
 /// and is stepped for the whole fleet at once. The core decides who moves and when robots are
-/// reset; the environment does the physics.
+/// reset; the environment does the physics. A complete environment with its supervisor and its
+/// [`NamedEnvironment`](crate::NamedEnvironment) registration, compiled and run as a test, opens
+/// the [`Registry`](crate::Registry)'s documentation; `examples/custom_environment.rs` is a
+/// larger one.
 pub trait Environment: Send + Sync + 'static {
     /// Observation and action spaces.
     fn spaces(&self) -> Spaces;

@@ -32,6 +32,39 @@ pub struct PriorityContext<'a> {
 ///
 /// Robots it leaves out have priority 0 and get no human. The allocator of the core reads the
 /// ranking; exactly one priority function is active in a fleet.
+///
+/// Violators first, then the riskiest robots above a threshold:
+///
+/// ```
+/// use fleet_framework::prelude::*;
+///
+/// struct ViolatorsThenRisk { threshold: f32, builder: RankBuilder }
+///
+/// impl PriorityFunction for ViolatorsThenRisk {
+///     fn rank(&mut self, context: &PriorityContext<'_>, rng: &mut FleetRng, ranking: &mut Vec<usize>) {
+///         self.builder.clear();
+///         for (i, m) in context.metrics.iter().enumerate() {
+///             let violating = f64::from(u8::from(m.constraint));
+///             let risk = if m.risk >= self.threshold { f64::from(m.risk) } else { 0.0 };
+///             // Keys compare lexicographically; all zeros mean priority 0.
+///             self.builder.push(i, [violating, risk, 0.0], rng);
+///         }
+///         self.builder.finish(ranking);
+///     }
+/// }
+///
+/// let metrics = [
+///     RobotMetrics { risk: 0.9, ..Default::default() },
+///     RobotMetrics { constraint: true, ..Default::default() },
+///     RobotMetrics { risk: 0.1, ..Default::default() },
+/// ];
+/// let (human_of, held) = ([None; 3], [false; 3]);
+/// let context = PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, held: &held, humans: 1 };
+/// let mut p = ViolatorsThenRisk { threshold: 0.5, builder: RankBuilder::default() };
+/// let mut ranking = Vec::new();
+/// p.rank(&context, &mut fleet_framework::rng::stream(1, "doc"), &mut ranking);
+/// assert_eq!(ranking, [1, 0]);
+/// ```
 pub trait PriorityFunction: Send + Sync + 'static {
     /// Writes the ranking into `ranking` (cleared beforehand). Ties are broken with `rng`.
     fn rank(&mut self, context: &PriorityContext<'_>, rng: &mut FleetRng, ranking: &mut Vec<usize>);
