@@ -11,6 +11,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use fleet::run::{Progress, RunOptions};
+use fleet_framework::ConfigError;
 use fleet_framework::prelude::*;
 use serde::Deserialize;
 
@@ -35,9 +36,12 @@ pub struct LongestWaiting {
 impl NamedPriority for LongestWaiting {
     type Config = LongestWaitingConfig;
 
-    fn from_config(config: Self::Config, fleet: &FleetConfig) -> Result<Self, String> {
+    fn from_config(config: Self::Config, fleet: &FleetConfig) -> Result<Self, ConfigError> {
         if !(0.0..=1.0).contains(&config.risk_threshold) {
-            return Err(format!("risk_threshold must be in [0, 1], got {}", config.risk_threshold));
+            return Err(ConfigError::new(
+                "risk_threshold",
+                format!("must be in [0, 1], got {}", config.risk_threshold),
+            ));
         }
         Ok(Self { config, last_helped: vec![0; fleet.robots], builder: RankBuilder::default() })
     }

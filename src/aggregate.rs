@@ -49,15 +49,26 @@ pub struct RunSeries {
     pub rows: Vec<[Option<f64>; COUNT]>,
 }
 
+/// A `metrics.csv` that does not read: the line (1-based, the header is 1) and what is wrong.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("line {line}: {message}")]
+pub struct MetricsFileError {
+    /// The line.
+    pub line: usize,
+    /// What is wrong.
+    pub message: String,
+}
+
 impl RunSeries {
     /// Parses the text of a `metrics.csv`.
-    pub fn parse(text: &str) -> Result<Self, String> {
+    pub fn parse(text: &str) -> Result<Self, MetricsFileError> {
+        let error = |line: usize, message: String| MetricsFileError { line, message };
         let mut lines = text.lines();
         let columns = match lines.next() {
             Some(h) if h == METRICS_HEADER => COUNT,
             Some(h) if h == OLD_HEADER => COUNT - 1,
-            Some(h) => return Err(format!("the header is `{h}`, expected `{METRICS_HEADER}`")),
-            None => return Err("the file is empty".into()),
+            Some(h) => return Err(error(1, format!("the header is `{h}`, expected `{METRICS_HEADER}`"))),
+            None => return Err(error(1, "the file is empty".into())),
         };
         let mut series = RunSeries::default();
         for (k, line) in lines.enumerate() {
@@ -66,19 +77,19 @@ impl RunSeries {
             let t = cells
                 .next()
                 .and_then(|c| c.parse::<u64>().ok())
-                .ok_or_else(|| format!("line {row}: `t` is not a timestep"))?;
+                .ok_or_else(|| error(row, "`t` is not a timestep".into()))?;
             let mut values = [None; COUNT];
             for (j, value) in values.iter_mut().enumerate().take(columns) {
-                let cell = cells.next().ok_or_else(|| format!("line {row}: `{}` is missing", METRICS[j]))?;
+                let cell = cells.next().ok_or_else(|| error(row, format!("`{}` is missing", METRICS[j])))?;
                 if !cell.is_empty() {
                     *value =
                         Some(cell.parse::<f64>().map_err(|_| {
-                            format!("line {row}: `{}` is not a number: `{cell}`", METRICS[j])
+                            error(row, format!("`{}` is not a number: `{cell}`", METRICS[j]))
                         })?);
                 }
             }
             if cells.next().is_some() {
-                return Err(format!("line {row}: more than {} columns", columns + 1));
+                return Err(error(row, format!("more than {} columns", columns + 1)));
             }
             series.t.push(t);
             series.rows.push(values);
@@ -288,11 +299,11 @@ mod tests {
 
     #[test]
     fn rejects_a_wrong_header_and_bad_cells() {
-        assert!(RunSeries::parse("t,x\n0,1\n").expect_err("header").contains("header"));
+        assert!(RunSeries::parse("t,x\n0,1\n").expect_err("header").to_string().contains("header"));
         let bad = format!("{METRICS_HEADER}\n0,a,0,0,0,0,0,0,,0\n");
-        assert!(RunSeries::parse(&bad).expect_err("cell").contains("successes"));
+        assert!(RunSeries::parse(&bad).expect_err("cell").to_string().contains("successes"));
         let short = format!("{METRICS_HEADER}\n0,1,0\n");
-        assert!(RunSeries::parse(&short).expect_err("short").contains("missing"));
+        assert!(RunSeries::parse(&short).expect_err("short").to_string().contains("missing"));
     }
 
     #[test]
@@ -302,7 +313,7 @@ mod tests {
         assert_eq!(r.rows[0][3], Some(2.0));
         assert_eq!(r.rows[0][8], None);
         let long = format!("{OLD_HEADER}\n0,1,0,0,2,3,1,1,33.3,4\n");
-        assert!(RunSeries::parse(&long).expect_err("ten columns").contains("more than 9"));
+        assert!(RunSeries::parse(&long).expect_err("ten columns").to_string().contains("more than 9"));
     }
 
     #[test]

@@ -160,8 +160,7 @@ pub fn build_app_with(
             app.add_plugins(PriorityPlugin::new(budget));
         }
         AllocationConfig::Custom { name, config } => {
-            app.add_named_priority(name, config)
-                .map_err(|message| BuildError { field: "allocation".into(), message })?;
+            app.add_named_priority(name, config).map_err(|e| BuildError::new("allocation", e))?;
         }
     }
     app.insert_resource(Checkpoints { dir: options.checkpoints.clone(), every: scene.checkpoint_every });

@@ -197,10 +197,7 @@ fn run(cli: Cli, register: &impl Fn(&mut App)) -> anyhow::Result<()> {
         }
         Command::Eval { scene, policy, episodes, checkpoint, set } => {
             let resolved = crate::scene::load(&scene, &set)?;
-            let agent = checkpoint
-                .map(|dir| crate::eval::load_agent(&resolved, &dir))
-                .transpose()
-                .map_err(anyhow::Error::msg)?;
+            let agent = checkpoint.map(|dir| crate::eval::load_agent(&resolved, &dir)).transpose()?;
             if episodes == 0 {
                 anyhow::bail!("--episodes must be at least 1");
             }

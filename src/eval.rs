@@ -40,21 +40,46 @@ pub fn evaluate(
     }
 }
 
+/// Why a checkpoint's agent could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadAgentError {
+    /// The scene's agent has no weights (the fixed expert).
+    #[error("--checkpoint {}: the scene's agent (Expert) has no weights to load", dir.display())]
+    NoWeights {
+        /// The directory given.
+        dir: std::path::PathBuf,
+    },
+    /// No checkpoint in the directory given.
+    #[error("{}: no checkpoint here (looked for agent.json in checkpoints/final, final and the directory itself)", dir.display())]
+    NotFound {
+        /// The directory given.
+        dir: std::path::PathBuf,
+    },
+    /// The scene's agent could not be built.
+    #[error("{0}")]
+    Build(crate::app::BuildError),
+    /// The checkpoint does not fit the scene's agent, or cannot be read.
+    #[error("{}: {error}", dir.display())]
+    Load {
+        /// The checkpoint directory.
+        dir: std::path::PathBuf,
+        /// What the agent reported.
+        error: fleet_framework::FrameworkError,
+    },
+}
+
 /// The scene's agent with the weights of the checkpoint in `dir` (a run directory, its
 /// `checkpoints/` or one checkpoint inside it).
-pub fn load_agent(resolved: &ResolvedScene, dir: &std::path::Path) -> Result<Box<dyn Agent>, String> {
+pub fn load_agent(resolved: &ResolvedScene, dir: &std::path::Path) -> Result<Box<dyn Agent>, LoadAgentError> {
     if resolved.scene.agent.config::<ExpertAgent>().is_some() {
-        return Err(format!(
-            "--checkpoint {}: the scene's agent (Expert) has no weights to load",
-            dir.display()
-        ));
+        return Err(LoadAgentError::NoWeights { dir: dir.to_owned() });
     }
     let checkpoint = [dir.join("checkpoints/final"), dir.join("final"), dir.to_path_buf()]
         .into_iter()
         .find(|d| d.join("agent.json").is_file())
-        .ok_or_else(|| format!("{}: no checkpoint here (looked for agent.json in checkpoints/final, final and the directory itself)", dir.display()))?;
-    let mut agent = build_agent(resolved, 1, false).map_err(|e| e.to_string())?;
-    agent.load(&checkpoint).map_err(|e| e.to_string())?;
+        .ok_or_else(|| LoadAgentError::NotFound { dir: dir.to_owned() })?;
+    let mut agent = build_agent(resolved, 1, false).map_err(LoadAgentError::Build)?;
+    agent.load(&checkpoint).map_err(|error| LoadAgentError::Load { dir: checkpoint.clone(), error })?;
     Ok(agent)
 }
 

@@ -96,7 +96,7 @@ fn input(path: &Path, message: impl Into<String>) -> PlotError {
 
 fn read_series(path: &Path) -> Result<RunSeries, PlotError> {
     let text = fs::read_to_string(path).map_err(|e| input(path, e.to_string()))?;
-    RunSeries::parse(&text).map_err(|m| input(path, m))
+    RunSeries::parse(&text).map_err(|e| input(path, e.to_string()))
 }
 
 /// A run directory's name without its seed suffix (`navigation-3` → `navigation`,

@@ -177,7 +177,7 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
         message,
     };
     if let Some(config) = scene.allocation.cur_config() {
-        parse_order(&config.order).map_err(|m| invalid("allocation.order", m))?;
+        parse_order(&config.order).map_err(|e| within("allocation", e))?;
     }
     if let AllocationConfig::CurNoWarmup(config) = &scene.allocation
         && config.warmup != 0

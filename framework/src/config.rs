@@ -3,6 +3,8 @@
 use bevy_ecs::resource::Resource;
 use serde::{Deserialize, Serialize};
 
+use crate::ConfigError;
+
 /// Sizes and times of one fleet run, validated when deserialized.
 ///
 /// ```ron
@@ -34,26 +36,32 @@ struct RawFleetConfig {
 }
 
 impl TryFrom<RawFleetConfig> for FleetConfig {
-    type Error = String;
+    type Error = ConfigError;
 
     fn try_from(raw: RawFleetConfig) -> Result<Self, Self::Error> {
-        fn at_least_one(name: &str, value: i64) -> Result<i64, String> {
-            if value < 1 { Err(format!("`{name}` must be at least 1, got {value}")) } else { Ok(value) }
-        }
+        // The messages name the field themselves: the error is reported at the fleet's position.
+        let error = |message: String| ConfigError::new("", message);
+        let at_least_one = |name: &str, value: i64| {
+            if value < 1 {
+                Err(error(format!("`{name}` must be at least 1, got {value}")))
+            } else {
+                Ok(value)
+            }
+        };
         let robots = at_least_one("robots", raw.robots)?;
         if raw.humans < 0 {
-            return Err(format!("`humans` must not be negative, got {}", raw.humans));
+            return Err(error(format!("`humans` must not be negative, got {}", raw.humans)));
         }
         if raw.humans > robots {
-            return Err(format!(
+            return Err(error(format!(
                 "`humans` ({}) must not exceed `robots` ({robots}): each human helps one robot at a time",
                 raw.humans
-            ));
+            )));
         }
         let min_teleop = at_least_one("min_teleop", raw.min_teleop)?;
         let hard_reset = at_least_one("hard_reset", raw.hard_reset)?;
         let steps = at_least_one("steps", raw.steps)?;
-        let too_large = |name: &str| format!("`{name}` is too large");
+        let too_large = |name: &str| error(format!("`{name}` is too large"));
         Ok(Self {
             robots: usize::try_from(robots).map_err(|_| too_large("robots"))?,
             humans: usize::try_from(raw.humans).map_err(|_| too_large("humans"))?,
@@ -90,12 +98,12 @@ impl Probability {
 }
 
 impl TryFrom<f64> for Probability {
-    type Error = String;
-    fn try_from(value: f64) -> Result<Self, String> {
+    type Error = ConfigError;
+    fn try_from(value: f64) -> Result<Self, ConfigError> {
         if (0.0..=1.0).contains(&value) {
             Ok(Self(value))
         } else {
-            Err(format!("a probability must be in [0, 1], got {value}"))
+            Err(ConfigError::new("", format!("a probability must be in [0, 1], got {value}")))
         }
     }
 }
@@ -119,12 +127,12 @@ impl NonNegative {
 }
 
 impl TryFrom<f64> for NonNegative {
-    type Error = String;
-    fn try_from(value: f64) -> Result<Self, String> {
+    type Error = ConfigError;
+    fn try_from(value: f64) -> Result<Self, ConfigError> {
         if value.is_finite() && value >= 0.0 {
             Ok(Self(value))
         } else {
-            Err(format!("expected a finite number ≥ 0, got {value}"))
+            Err(ConfigError::new("", format!("expected a finite number ≥ 0, got {value}")))
         }
     }
 }

@@ -213,10 +213,10 @@ pub trait NamedPriority: PriorityFunction + Sized {
     /// Its scene configuration (a plain serde struct).
     type Config: serde::de::DeserializeOwned;
     /// Builds it from its configuration, for the fleet `fleet`.
-    fn from_config(config: Self::Config, fleet: &crate::FleetConfig) -> Result<Self, String>;
+    fn from_config(config: Self::Config, fleet: &crate::FleetConfig) -> Result<Self, crate::ConfigError>;
 }
 
-type Installer = Box<dyn Fn(&mut App, &ron::Value) -> Result<(), String> + Send + Sync>;
+type Installer = Box<dyn Fn(&mut App, &ron::Value) -> Result<(), crate::ConfigError> + Send + Sync>;
 
 /// Priority functions registered by name.
 #[derive(Resource, Default)]
@@ -236,19 +236,22 @@ pub trait PriorityAppExt {
     /// Makes `P` available to scenes as `Custom(name: "<name>", config: …)`.
     fn register_priority<P: NamedPriority>(&mut self, name: &str) -> &mut Self;
     /// Installs the priority function registered as `name`, with `config` from the scene.
-    fn add_named_priority(&mut self, name: &str, config: &ron::Value) -> Result<&mut Self, String>;
+    fn add_named_priority(
+        &mut self,
+        name: &str,
+        config: &ron::Value,
+    ) -> Result<&mut Self, crate::ConfigError>;
 }
 
 impl PriorityAppExt for App {
     fn register_priority<P: NamedPriority>(&mut self, name: &str) -> &mut Self {
         let owned = name.to_owned();
         let installer: Installer = Box::new(move |app: &mut App, config: &ron::Value| {
-            let config: P::Config = config
-                .clone()
-                .into_rust()
-                .map_err(|e| format!("the config of `{owned}` does not fit: {e}"))?;
+            let config: P::Config = config.clone().into_rust().map_err(|e| {
+                crate::ConfigError::new("config", format!("the config of `{owned}` does not fit: {e}"))
+            })?;
             let fleet = app.world().resource::<crate::FleetConfig>().clone();
-            let function = P::from_config(config, &fleet).map_err(|e| format!("`{owned}`: {e}"))?;
+            let function = P::from_config(config, &fleet).map_err(|e| e.within("config"))?;
             app.add_plugins(PriorityPlugin::new(function));
             Ok(())
         });
@@ -259,16 +262,23 @@ impl PriorityAppExt for App {
         self
     }
 
-    fn add_named_priority(&mut self, name: &str, config: &ron::Value) -> Result<&mut Self, String> {
+    fn add_named_priority(
+        &mut self,
+        name: &str,
+        config: &ron::Value,
+    ) -> Result<&mut Self, crate::ConfigError> {
         let registry = self.world_mut().remove_resource::<PriorityRegistry>().unwrap_or_default();
         let result = match registry.installers.get(name) {
             Some(install) => install(self, config),
             None => {
                 let known = registry.names();
-                Err(format!(
-                    "no priority function is registered as `{name}` (registered: {}); register yours with \
-                     App::register_priority, as examples/custom_allocation.rs shows",
-                    if known.is_empty() { "none".to_owned() } else { known.join(", ") }
+                Err(crate::ConfigError::new(
+                    "name",
+                    format!(
+                        "no priority function is registered as `{name}` (registered: {}); register yours with \
+                         App::register_priority, as examples/custom_allocation.rs shows",
+                        if known.is_empty() { "none".to_owned() } else { known.join(", ") }
+                    ),
                 ))
             }
         };

@@ -174,9 +174,9 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
 }
 
 /// The value of a scene's field at a dotted `--set` path (variants stepped through), as JSON.
-pub fn value_at<S: Serialize>(scene: &S, path: &str) -> Result<Value, String> {
+pub fn value_at<S: Serialize>(scene: &S, path: &str) -> Result<Value, crate::ConfigError> {
     let mut tree = serde_json::to_value(scene).expect("invariant: scenes serialize to a value tree");
-    locate(&mut tree, path).map(|v| v.take())
+    locate(&mut tree, path).map(|v| v.take()).map_err(|message| crate::ConfigError::new(path, message))
 }
 
 /// The dotted path of a field, without enum variant names, as `--set` takes it.

@@ -151,35 +151,41 @@ impl Default for LearnedAgentConfig {
 
 impl LearnedAgentConfig {
     /// Checks the values a serde type cannot: returns the field and the problem.
-    pub fn check(&self) -> Result<(), (&'static str, String)> {
+    pub fn check(&self) -> Result<(), fleet_framework::ConfigError> {
         if self.members == 0 {
-            return Err(("members", "must be at least 1".into()));
+            return Err(fleet_framework::ConfigError::new("members", "must be at least 1"));
         }
         if self.batch_size == 0 {
-            return Err(("batch_size", "must be at least 1".into()));
+            return Err(fleet_framework::ConfigError::new("batch_size", "must be at least 1"));
         }
         if self.conv_channels.contains(&0) {
-            return Err(("conv_channels", "convolutions need at least 1 output plane".into()));
+            return Err(fleet_framework::ConfigError::new(
+                "conv_channels",
+                "convolutions need at least 1 output plane",
+            ));
         }
         if self.hidden.contains(&0) {
-            return Err(("hidden", "layer widths must be at least 1".into()));
+            return Err(fleet_framework::ConfigError::new("hidden", "layer widths must be at least 1"));
         }
         if self.updates_per_step < -1 {
-            return Err((
+            return Err(fleet_framework::ConfigError::new(
                 "updates_per_step",
                 format!("must be ≥ 0, or −1 for one per human, got {}", self.updates_per_step),
             ));
         }
         if self.pretraining.demonstrations == 0 {
-            return Err(("pretraining.demonstrations", "the policy needs at least one demonstration".into()));
+            return Err(fleet_framework::ConfigError::new(
+                "pretraining.demonstrations",
+                "the policy needs at least one demonstration",
+            ));
         }
         if self.safety_critic.is_some()
             && self.pretraining.constraint_data == 0
             && self.pretraining.critic_steps > 0
         {
-            return Err((
+            return Err(fleet_framework::ConfigError::new(
                 "pretraining.constraint_data",
-                "the safety critic pretrains on constraint data: give some, or set critic_steps: 0".into(),
+                "the safety critic pretrains on constraint data: give some, or set critic_steps: 0",
             ));
         }
         Ok(())
@@ -271,7 +277,7 @@ impl LearnedAgent {
         constraint_data: &[Transition],
         mut rng: FleetRng,
     ) -> Result<Self, PolicyError> {
-        config.check().map_err(|(f, m)| PolicyError::Config(format!("{f}: {m}")))?;
+        config.check().map_err(|e| PolicyError::Config(format!("{}: {}", e.field, e.message)))?;
         let o = spaces.observation_dims;
         let mut sizes = vec![o];
         sizes.extend(&config.hidden);
@@ -862,7 +868,7 @@ impl NamedAgent for LearnedAgent {
         config: &LearnedAgentConfig,
         _environment: &fleet_framework::EnvironmentChoice,
     ) -> Result<(), fleet_framework::ConfigError> {
-        config.check().map_err(|(field, message)| fleet_framework::ConfigError::new(field, message))
+        config.check()
     }
 
     /// Offline demonstrations (stream `offline-demonstrations`) and, with a safety critic,
@@ -1032,7 +1038,7 @@ mod tests {
 
     #[test]
     fn bad_configs_are_named() {
-        let bad = |c: LearnedAgentConfig| c.check().expect_err("invalid").0;
+        let bad = |c: LearnedAgentConfig| c.check().expect_err("invalid").field;
         assert_eq!(bad(LearnedAgentConfig { members: 0, ..Default::default() }), "members");
         assert_eq!(
             bad(LearnedAgentConfig { updates_per_step: -2, ..Default::default() }),

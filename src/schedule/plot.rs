@@ -3,6 +3,8 @@
 //! coloured timelines, and the share of high-confidence samples against the ground truth.
 
 use std::path::Path;
+
+use crate::plot::PlotError;
 use std::sync::Once;
 
 use fleet_plugins::corrective::schedule::Schedule;
@@ -31,19 +33,23 @@ fn register_font() {
 }
 
 /// Writes the picture as SVG.
-pub fn svg(output: &StudyOutput, dt: f64, path: &Path) -> Result<(), String> {
+pub fn svg(output: &StudyOutput, dt: f64, path: &Path) -> Result<(), PlotError> {
     register_font();
+    let failed =
+        |e: &dyn std::fmt::Display| PlotError::Draw { path: path.to_owned(), message: e.to_string() };
     let root = SVGBackend::new(path, SIZE).into_drawing_area();
-    draw(&root, output, dt).map_err(|e| e.to_string())?;
-    root.present().map_err(|e| e.to_string())
+    draw(&root, output, dt).map_err(|e| failed(&e))?;
+    root.present().map_err(|e| failed(&e))
 }
 
 /// Writes the picture as PNG.
-pub fn png(output: &StudyOutput, dt: f64, path: &Path) -> Result<(), String> {
+pub fn png(output: &StudyOutput, dt: f64, path: &Path) -> Result<(), PlotError> {
     register_font();
+    let failed =
+        |e: &dyn std::fmt::Display| PlotError::Draw { path: path.to_owned(), message: e.to_string() };
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    draw(&root, output, dt).map_err(|e| e.to_string())?;
-    root.present().map_err(|e| e.to_string())
+    draw(&root, output, dt).map_err(|e| failed(&e))?;
+    root.present().map_err(|e| failed(&e))
 }
 
 /// Mean and standard deviation over trials of a per-iteration value.

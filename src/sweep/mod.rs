@@ -503,7 +503,7 @@ pub fn plan(path: &Path) -> Result<Plan, SweepError> {
             let what = format!("preset `{}`", preset.name);
             let scene = &group_cells[0].scene.scene;
             let base = scene_files::value_at(scene, &d.path)
-                .map_err(|m| invalid(at, what.clone(), format!("`derive` path `{}`: {m}", d.path)))?
+                .map_err(|e| invalid(at, what.clone(), format!("`derive` path `{}`: {}", d.path, e.message)))?
                 .as_f64()
                 .ok_or_else(|| {
                     invalid(

@@ -117,7 +117,7 @@ impl NavigationConfig {
         })?;
         self.supervisor
             .check(&map)
-            .map_err(|message| NavigationConfigError { field: "supervisor", message })?;
+            .map_err(|e| NavigationConfigError { field: "supervisor", message: e.message })?;
         let mut resolved = self.clone();
         if origin.is_some() {
             resolved.map = MapSource::Inline(text);

@@ -22,13 +22,18 @@ pub enum SupervisorRule {
 
 impl SupervisorRule {
     /// Checks that the rule can steer on `map`.
-    pub fn check(&self, map: &Map) -> Result<(), String> {
+    pub fn check(&self, map: &Map) -> Result<(), fleet_framework::ConfigError> {
         match self {
-            SupervisorRule::PointBot if map.rows() < 2 || map.cols() < 19 => Err(format!(
-                "the PointBot rule steers through cells (1, 1) and (1, 18), outside this {} × {} map: use ShortestPath",
-                map.rows(),
-                map.cols()
-            )),
+            SupervisorRule::PointBot if map.rows() < 2 || map.cols() < 19 => {
+                Err(fleet_framework::ConfigError::new(
+                    "",
+                    format!(
+                        "the PointBot rule steers through cells (1, 1) and (1, 18), outside this {} × {} map: use ShortestPath",
+                        map.rows(),
+                        map.cols()
+                    ),
+                ))
+            }
             _ => Ok(()),
         }
     }

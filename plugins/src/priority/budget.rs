@@ -31,9 +31,9 @@ fn default_std() -> NonNegative {
 
 impl BudgetRandomConfig {
     /// A budget of `budget` human actions, other fields default.
-    pub fn new(budget: f64) -> Result<Self, String> {
+    pub fn new(budget: f64) -> Result<Self, fleet_framework::ConfigError> {
         Ok(Self {
-            budget: NonNegative::try_from(budget)?,
+            budget: NonNegative::try_from(budget).map_err(|e| e.within("budget"))?,
             std: default_std(),
             violators_first: false,
             steps: None,

@@ -1,6 +1,7 @@
 //! The C.U.R. family (Hoque et al. §4.2): constraint violators, then uncertain robots, then
 //! risky ones — and every ablation of that order.
 
+use fleet_framework::ConfigError;
 use fleet_framework::prelude::*;
 use fleet_framework::{NonNegative, Probability};
 use rand::seq::SliceRandom;
@@ -63,23 +64,27 @@ pub enum Component {
     R,
 }
 
-/// Parses an order string: a non-empty sequence of distinct `C`, `U`, `R`.
-pub fn parse_order(order: &str) -> Result<Vec<Component>, String> {
+/// Parses an order string: a non-empty sequence of distinct `C`, `U`, `R`. Errors are the
+/// config's field `order`.
+pub fn parse_order(order: &str) -> Result<Vec<Component>, ConfigError> {
+    let error = |message: String| ConfigError::new("order", message);
     let mut out = Vec::new();
     for ch in order.chars() {
         let c = match ch {
             'C' => Component::C,
             'U' => Component::U,
             'R' => Component::R,
-            other => return Err(format!("`{other}` is not a component: use C, U and R, e.g. \"CUR\"")),
+            other => {
+                return Err(error(format!("`{other}` is not a component: use C, U and R, e.g. \"CUR\"")));
+            }
         };
         if out.contains(&c) {
-            return Err(format!("`{ch}` appears twice in \"{order}\""));
+            return Err(error(format!("`{ch}` appears twice in \"{order}\"")));
         }
         out.push(c);
     }
     if out.is_empty() {
-        return Err("the order is empty: use e.g. \"CUR\"".into());
+        return Err(error("the order is empty: use e.g. \"CUR\"".into()));
     }
     Ok(out)
 }
@@ -96,7 +101,7 @@ pub struct CurPriority {
 
 impl CurPriority {
     /// The priority function for `config`; rejects an invalid order.
-    pub fn new(config: CurConfig) -> Result<Self, String> {
+    pub fn new(config: CurConfig) -> Result<Self, ConfigError> {
         Ok(Self {
             order: parse_order(&config.order)?,
             config,
