@@ -63,9 +63,63 @@ fn with_agent_context<R>(
                 fleet: &scene.fleet,
                 seed: scene.seed,
                 pretrain,
+                progress: None,
             })
         })
         .map_err(|e| BuildError::new("agent", e))
+}
+
+/// The pretraining's progress on stderr: a bar with its ETA on a terminal, a line per finished
+/// phase otherwise.
+struct PretrainingView {
+    bar: Option<indicatif::ProgressBar>,
+    started: std::time::Instant,
+}
+
+impl PretrainingView {
+    fn start() -> Self {
+        use std::io::IsTerminal;
+        eprintln!("pretraining the agent on offline data …");
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = indicatif::ProgressBar::new(0);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:30}] {pos}/{len} {msg} steps ({per_sec}, eta {eta})",
+                )
+                .expect("invariant: the template is valid")
+                .progress_chars("=> "),
+            );
+            bar
+        });
+        Self { bar, started: std::time::Instant::now() }
+    }
+
+    fn report(&self, phase: &str, done: usize, total: usize) {
+        match &self.bar {
+            Some(bar) => {
+                if done == 1 {
+                    bar.reset();
+                    bar.set_length(total as u64);
+                    bar.set_message(phase.to_owned());
+                }
+                bar.set_position(done as u64);
+                if done == total {
+                    bar.finish_and_clear();
+                    eprintln!(
+                        "pretrained the {phase}: {total} steps ({:.1} s so far)",
+                        self.started.elapsed().as_secs_f64()
+                    );
+                }
+            }
+            None if done == total => {
+                eprintln!(
+                    "pretrained the {phase}: {total} steps ({:.1} s so far)",
+                    self.started.elapsed().as_secs_f64()
+                );
+            }
+            None => {}
+        }
+    }
 }
 
 /// What is said of a `Custom` priority function that nothing registered.
@@ -135,10 +189,23 @@ pub fn build_app_with(
         }
     }
     scene.environment.install(&mut app);
-    if options.announce_pretraining && scene.agent.config::<fleet_policies::LearnedAgent>().is_some() {
-        eprintln!("pretraining the agent on offline data …");
-    }
-    scene.agent.install(&mut app, &scene.environment, true).map_err(|e| BuildError::new("agent", e))?;
+    let view = (options.announce_pretraining
+        && scene.agent.config::<fleet_policies::LearnedAgent>().is_some())
+    .then(PretrainingView::start);
+    let report = |phase: &str, done: usize, total: usize| {
+        if let Some(view) = &view {
+            view.report(phase, done, total);
+        }
+    };
+    scene
+        .agent
+        .install(
+            &mut app,
+            &scene.environment,
+            true,
+            view.as_ref().map(|_| &report as &fleet_framework::PretrainingProgress<'_>),
+        )
+        .map_err(|e| BuildError::new("agent", e))?;
     if let Some(config) = scene.allocation.cur_config() {
         let cur =
             CurPriority::new(config).unwrap_or_else(|e| panic!("invariant: a checked order parses: {e}"));

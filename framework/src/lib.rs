@@ -40,7 +40,7 @@ pub use priority::{
 };
 pub use registry::{
     AgentChoice, AgentContext, ConfigError, EnvironmentChoice, ExpertFn, NamedAgent, NamedEnvironment,
-    OFFLINE_ROBOTS, OfflineData, Registry, SceneConfig, random_action, roll_out_offline,
+    OFFLINE_ROBOTS, OfflineData, PretrainingProgress, Registry, SceneConfig, random_action, roll_out_offline,
 };
 pub use sets::{FleetSystems, ScoreSystems, StepSystems};
 

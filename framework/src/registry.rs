@@ -298,7 +298,13 @@ pub struct AgentContext<'a> {
     pub seed: u64,
     /// Whether to pretrain on offline data (false for an agent about to load a checkpoint).
     pub pretrain: bool,
+    /// Where a pretraining agent reports how far it is: `(phase, done, total)`, e.g.
+    /// `("policy", 300, 1000)`; `None` when nobody watches.
+    pub progress: Option<&'a PretrainingProgress<'a>>,
 }
+
+/// A pretraining progress report: `(phase, steps done, steps in the phase)`.
+pub type PretrainingProgress<'a> = dyn Fn(&str, usize, usize) + Sync + 'a;
 
 /// An agent that scenes can name: implement it for your agent, register it with
 /// [`Registry::agent`], and a scene can say `agent: <NAME>(config)` (or `Custom(…)`).
@@ -558,19 +564,29 @@ impl AgentChoice {
         self.0.build(context)
     }
 
-    /// Builds the agent for the environment installed on `app` (pretrained, if `pretrain`) and
-    /// installs it, as its own type: `AgentRes<YourAgent>` is the resource.
+    /// Builds the agent for the environment installed on `app` (pretrained, if `pretrain`,
+    /// reporting to `progress`) and installs it, as its own type: `AgentRes<YourAgent>` is the
+    /// resource.
     pub fn install(
         &self,
         app: &mut App,
         environment: &EnvironmentChoice,
         pretrain: bool,
+        progress: Option<&PretrainingProgress<'_>>,
     ) -> Result<(), ConfigError> {
         let fleet = app.world().resource::<FleetConfig>().clone();
         let seed = app.world().resource::<FleetSeed>().0;
         let expert = environment.expert();
         let installer = environment.with_installed(app, |environment, offline| {
-            self.0.installer(AgentContext { environment, offline, expert, fleet: &fleet, seed, pretrain })
+            self.0.installer(AgentContext {
+                environment,
+                offline,
+                expert,
+                fleet: &fleet,
+                seed,
+                pretrain,
+                progress,
+            })
         })?;
         installer(app);
         Ok(())

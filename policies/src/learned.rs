@@ -275,7 +275,21 @@ impl LearnedAgent {
         humans: usize,
         demonstrations: &[Transition],
         constraint_data: &[Transition],
+        rng: FleetRng,
+    ) -> Result<Self, PolicyError> {
+        Self::with_progress(config, spaces, humans, demonstrations, constraint_data, rng, None)
+    }
+
+    /// [`LearnedAgent::new`], reporting the pretraining's progress to `progress` as
+    /// `("policy", done, total)` and then `("critics", done, total)`.
+    pub fn with_progress(
+        config: LearnedAgentConfig,
+        spaces: Spaces,
+        humans: usize,
+        demonstrations: &[Transition],
+        constraint_data: &[Transition],
         mut rng: FleetRng,
+        progress: Option<&fleet_framework::PretrainingProgress<'_>>,
     ) -> Result<Self, PolicyError> {
         config.check().map_err(|e| PolicyError::Config(format!("{}: {}", e.field, e.message)))?;
         let o = spaces.observation_dims;
@@ -358,7 +372,7 @@ impl LearnedAgent {
             policy_trace: Trace::default(),
             policy_grads: Gradients::default(),
         };
-        agent.pretrain(demonstrations, constraint_data)?;
+        agent.pretrain(demonstrations, constraint_data, progress.unwrap_or(&|_, _, _| {}))?;
         Ok(agent)
     }
 
@@ -366,11 +380,14 @@ impl LearnedAgent {
         &mut self,
         demonstrations: &[Transition],
         constraint_data: &[Transition],
+        progress: &fleet_framework::PretrainingProgress<'_>,
     ) -> Result<(), PolicyError> {
         let pairs = demonstrations.iter().map(|t| (t.observation.clone(), t.action.clone()));
         self.demonstrations.pretrain_fill(pairs, &mut self.rng);
-        for _ in 0..self.config.pretraining.policy_steps {
+        let policy_steps = self.config.pretraining.policy_steps;
+        for k in 0..policy_steps {
             self.policy_step()?;
+            progress("policy", k + 1, policy_steps);
         }
         if let Some(critic) = &mut self.safety {
             for t in constraint_data {
@@ -382,8 +399,14 @@ impl LearnedAgent {
                 critic.memory.push(&t.observation, &t.action, t.success, &t.next_observation, t.done);
             }
         }
-        for _ in 0..self.config.pretraining.critic_steps {
+        let critic_steps = if self.safety.is_some() || self.goal.is_some() {
+            self.config.pretraining.critic_steps
+        } else {
+            0
+        };
+        for k in 0..critic_steps {
             self.critic_steps()?;
+            progress("critics", k + 1, critic_steps);
         }
         Ok(())
     }
@@ -894,13 +917,14 @@ impl NamedAgent for LearnedAgent {
             ),
             None => Vec::new(),
         };
-        LearnedAgent::new(
+        LearnedAgent::with_progress(
             config,
             context.environment.spaces(),
             context.fleet.humans,
             &demos,
             &constraint_data,
             rng::stream(context.seed, "agent"),
+            context.progress,
         )
         .map_err(|e| fleet_framework::ConfigError::new("", e.to_string()))
     }
@@ -942,6 +966,54 @@ mod tests {
 
     fn quadrant(s: [f32; 2]) -> f32 {
         f32::from(u8::from(s[0] > 0.0) + 2 * u8::from(s[1] > 0.0))
+    }
+
+    #[test]
+    fn pretraining_reports_each_phase_to_its_end_and_watching_changes_nothing() {
+        let mut r = rng::stream(7, "data");
+        let demos: Vec<Transition> = (0..200)
+            .map(|_| {
+                let s = [r.random_range(-1.0..1.0), r.random_range(-1.0..1.0)];
+                transition(s, s[0] - s[1], false)
+            })
+            .collect();
+        let spaces = Spaces {
+            observation_dims: 2,
+            image: None,
+            action: ActionSpace::Continuous { low: vec![-2.0], high: vec![2.0] },
+        };
+        let mut config = small(2);
+        config.pretraining.policy_steps = 30;
+        config.pretraining.critic_steps = 20;
+        let reports = std::sync::Mutex::new(Vec::new());
+        let progress = |phase: &str, done: usize, total: usize| {
+            reports.lock().expect("reports").push((phase.to_owned(), done, total));
+        };
+        let build = |progress: Option<&fleet_framework::PretrainingProgress<'_>>| {
+            LearnedAgent::with_progress(
+                config.clone(),
+                spaces.clone(),
+                1,
+                &demos,
+                &demos,
+                rng::stream(8, "agent"),
+                progress,
+            )
+            .expect("agent")
+        };
+        let mut watched = build(Some(&progress));
+        let reports = reports.into_inner().expect("reports");
+        assert_eq!(reports.len(), 50, "one report per step");
+        assert_eq!(reports[0], ("policy".to_owned(), 1, 30));
+        assert_eq!(reports[29], ("policy".to_owned(), 30, 30));
+        assert_eq!(reports[49], ("critics".to_owned(), 20, 20));
+        let mut unwatched = build(None);
+        let mut obs = Batch::zeros(3, 2);
+        obs.as_mut_slice().copy_from_slice(&[0.1, 0.2, -0.5, 0.4, 0.9, -0.3]);
+        let (mut a, mut b) = (Batch::zeros(3, 1), Batch::zeros(3, 1));
+        watched.act(&obs, &mut a);
+        unwatched.act(&obs, &mut b);
+        assert_eq!(a.as_slice(), b.as_slice(), "the same weights, bit for bit");
     }
 
     #[test]
