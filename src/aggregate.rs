@@ -63,17 +63,31 @@ impl RunSeries {
     /// Parses the text of a `metrics.csv`.
     pub fn parse(text: &str) -> Result<Self, MetricsFileError> {
         let error = |line: usize, message: String| MetricsFileError { line, message };
-        let mut lines = text.lines();
-        let columns = match lines.next() {
-            Some(h) if h == METRICS_HEADER => COUNT,
-            Some(h) if h == OLD_HEADER => COUNT - 1,
-            Some(h) => return Err(error(1, format!("the header is `{h}`, expected `{METRICS_HEADER}`"))),
+        let mut reader =
+            csv::ReaderBuilder::new().has_headers(false).flexible(true).from_reader(text.as_bytes());
+        let mut records = reader.records();
+        let read = |record: Option<csv::Result<csv::StringRecord>>, line: usize| match record {
+            None => Ok(None),
+            Some(Ok(record)) => Ok(Some(record)),
+            Some(Err(e)) => {
+                let line = e.position().map_or(line, |p| p.line() as usize);
+                Err(error(line, e.to_string()))
+            }
+        };
+        let columns = match read(records.next(), 1)? {
+            Some(h) if h.iter().eq(METRICS_HEADER.split(',')) => COUNT,
+            Some(h) if h.iter().eq(OLD_HEADER.split(',')) => COUNT - 1,
+            Some(h) => {
+                let h = h.iter().collect::<Vec<_>>().join(",");
+                return Err(error(1, format!("the header is `{h}`, expected `{METRICS_HEADER}`")));
+            }
             None => return Err(error(1, "the file is empty".into())),
         };
         let mut series = RunSeries::default();
-        for (k, line) in lines.enumerate() {
-            let row = k + 2;
-            let mut cells = line.split(',');
+        let mut row = 1;
+        while let Some(record) = read(records.next(), row + 1)? {
+            row = record.position().map_or(row + 1, |p| p.line() as usize);
+            let mut cells = record.iter();
             let t = cells
                 .next()
                 .and_then(|c| c.parse::<u64>().ok())
@@ -185,19 +199,10 @@ pub fn aggregate(label: &str, runs: &[RunSeries]) -> GroupAggregate {
     GroupAggregate { label: label.to_owned(), runs: runs.len(), t, stats }
 }
 
-fn csv_field(text: &str) -> String {
-    if text.contains([',', '"', '\n']) {
-        format!("\"{}\"", text.replace('"', "\"\""))
-    } else {
-        text.to_owned()
-    }
-}
-
-fn push_number(out: &mut String, value: Option<f64>) {
-    if let Some(v) = value {
-        // Rust's shortest round-trip formatting: the same bits give the same text.
-        write!(out, "{v}").expect("invariant: writing to a String succeeds");
-    }
+/// A value as text, empty where undefined; Rust's shortest round-trip formatting, so the same
+/// bits give the same text.
+fn number(value: Option<f64>) -> String {
+    value.map_or_else(String::new, |v| v.to_string())
 }
 
 /// The header of `aggregate.csv`: `group,t,runs`, then `<metric>_mean,<metric>_std` for each
@@ -215,17 +220,16 @@ pub fn aggregate_header() -> String {
 pub fn aggregate_csv(groups: &[GroupAggregate]) -> String {
     let mut out = aggregate_header();
     out.push('\n');
+    let mut fields: Vec<String> = Vec::with_capacity(3 + 2 * COUNT);
     for g in groups {
-        let label = csv_field(&g.label);
         for (t, stats) in g.t.iter().zip(&g.stats) {
-            write!(out, "{label},{t},{}", g.runs).expect("invariant: writing to a String succeeds");
+            fields.clear();
+            fields.extend([g.label.clone(), t.to_string(), g.runs.to_string()]);
             for s in stats {
-                out.push(',');
-                push_number(&mut out, s.mean);
-                out.push(',');
-                push_number(&mut out, s.std);
+                fields.push(number(s.mean));
+                fields.push(number(s.std));
             }
-            out.push('\n');
+            out.push_str(&crate::run::csv_line(&fields));
         }
     }
     out
@@ -304,6 +308,34 @@ mod tests {
         assert!(RunSeries::parse(&bad).expect_err("cell").to_string().contains("successes"));
         let short = format!("{METRICS_HEADER}\n0,1,0\n");
         assert!(RunSeries::parse(&short).expect_err("short").to_string().contains("missing"));
+    }
+
+    #[test]
+    fn reads_csv_as_csv_quoted_fields_and_crlf_line_ends() {
+        // A metrics.csv saved again by a spreadsheet: CRLF line ends, numbers quoted.
+        let text = format!("{}\r\n\"0\",\"2\",0,0,0,4,0,2,\"50\",0\r\n", METRICS_HEADER);
+        let r = RunSeries::parse(&text).expect("valid metrics");
+        assert_eq!(r.t, vec![0]);
+        assert_eq!(r.rows[0][0], Some(2.0));
+        assert_eq!(r.rows[0][7], Some(50.0));
+        assert_eq!(r.rows[0][8], Some(0.0));
+        // A bad cell is still reported at its line.
+        let bad = format!("{METRICS_HEADER}\n0,1,0,0,0,0,0,1,,0\n1,x,0,0,0,0,0,1,,0\n");
+        let e = RunSeries::parse(&bad).expect_err("bad cell");
+        assert_eq!(e.line, 3, "{e}");
+    }
+
+    #[test]
+    fn aggregate_csv_reads_back_with_labels_that_need_quoting() {
+        let g = aggregate("C.U.R.(-w), \"fast\"", &[run(&["0,1,0,0,0,1,0,1,100,0"])]);
+        let text = aggregate_csv(&[g]);
+        let mut reader = csv::Reader::from_reader(text.as_bytes());
+        let header = reader.headers().expect("header").clone();
+        let rows: Vec<csv::StringRecord> = reader.records().map(|r| r.expect("row")).collect();
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].len(), header.len());
+        assert_eq!(&rows[0][0], "C.U.R.(-w), \"fast\"");
+        assert_eq!(&rows[0][3], "1");
     }
 
     #[test]

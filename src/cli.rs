@@ -250,7 +250,7 @@ fn run(cli: Cli, register: &impl Fn(&mut App)) -> anyhow::Result<()> {
         }
         Command::Sweep { sweep, jobs, out, check } => sweep_command(&sweep, jobs, out, check)?,
         Command::Plot { dirs, metric, out } => {
-            let groups = crate::plot::load_groups(&dirs)?;
+            let groups = crate::results::load_groups(&dirs)?;
             let metrics = if metric.is_empty() {
                 crate::plot::DEFAULT_METRICS.map(String::from).to_vec()
             } else {

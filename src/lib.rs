@@ -6,6 +6,7 @@ pub mod cli;
 pub mod eval;
 pub mod plot;
 pub mod registry;
+pub mod results;
 pub mod run;
 pub mod scene;
 pub mod schedule;

@@ -4,7 +4,6 @@
 //! The text is drawn with the embedded DejaVu Sans (`assets/DejaVuSans.ttf`), so the figures look
 //! the same on every machine and need no system fonts.
 
-use std::collections::HashMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -12,8 +11,7 @@ use std::sync::OnceLock;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::aggregate::{self, GroupAggregate, METRICS, RunSeries};
-use crate::sweep::Manifest;
+use crate::aggregate::{self, GroupAggregate, METRICS};
 
 /// The metrics drawn unless others are asked for: the paper's four, by its definitions — its
 /// "hard resets" are constraint violations (`violations`).
@@ -88,123 +86,6 @@ fn register_font() -> Result<(), String> {
             .map_err(|_| "the embedded font assets/DejaVuSans.ttf is not a valid font".to_owned())
         })
         .clone()
-}
-
-fn input(path: &Path, message: impl Into<String>) -> PlotError {
-    PlotError::Input { path: path.to_owned(), message: message.into() }
-}
-
-fn read_series(path: &Path) -> Result<RunSeries, PlotError> {
-    let text = fs::read_to_string(path).map_err(|e| input(path, e.to_string()))?;
-    RunSeries::parse(&text).map_err(|e| input(path, e.to_string()))
-}
-
-/// A run directory's name without its seed suffix (`navigation-3` → `navigation`,
-/// `00-cur-s2` → `00-cur`).
-fn run_label(dir: &Path) -> String {
-    let name = dir
-        .canonicalize()
-        .unwrap_or_else(|_| dir.to_owned())
-        .file_name()
-        .map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned());
-    match name.rsplit_once('-') {
-        Some((stem, seed))
-            if !stem.is_empty()
-                && !seed.is_empty()
-                && seed.trim_start_matches('s').chars().all(|c| c.is_ascii_digit())
-                && seed != "s" =>
-        {
-            stem.to_owned()
-        }
-        _ => name,
-    }
-}
-
-/// The resolved scene of a run directory, if it has a readable one.
-fn run_scene(dir: &Path) -> Option<crate::Scene> {
-    let path = dir.join("scene.ron");
-    let text = fs::read_to_string(&path).ok()?;
-    crate::scene::parse(&path, &text).ok()
-}
-
-/// Whether the run in `dir` is Behavior Cloning's, whose ROHE is not reported.
-fn is_behavior_cloning(dir: &Path) -> bool {
-    run_scene(dir).is_some_and(|s| s.allocation.is_behavior_cloning())
-}
-
-/// What groups run directories: their resolved scene without its seed.
-fn run_key(dir: &Path) -> String {
-    run_scene(dir)
-        .map(|mut scene| {
-            scene.seed = 0;
-            fleet_framework::scene::to_ron(&scene)
-        })
-        .unwrap_or_else(|| format!("dir:{}", dir.display()))
-}
-
-/// Reads the groups of `dirs` and aggregates them, in order: a sweep's output directory (with
-/// `manifest.json`) gives its groups (finished cells only); run directories (with `metrics.csv`)
-/// whose scenes differ only in the seed form one group, named after the first directory without
-/// its seed suffix.
-pub fn load_groups(dirs: &[PathBuf]) -> Result<Vec<GroupAggregate>, PlotError> {
-    // (label, runs) in order of first appearance; run groups are found again by their key.
-    // The third field: Behavior Cloning's group, drawn without ROHE.
-    let mut groups: Vec<(String, Vec<RunSeries>, bool)> = Vec::new();
-    let mut run_groups: HashMap<String, usize> = HashMap::new();
-    for dir in dirs {
-        let manifest_path = dir.join("manifest.json");
-        if manifest_path.is_file() {
-            let text =
-                fs::read_to_string(&manifest_path).map_err(|e| input(&manifest_path, e.to_string()))?;
-            let manifest: Manifest =
-                serde_json::from_str(&text).map_err(|e| input(&manifest_path, e.to_string()))?;
-            let mut runs: Vec<Vec<RunSeries>> = vec![Vec::new(); manifest.groups.len()];
-            let mut bc = vec![false; manifest.groups.len()];
-            for cell in &manifest.cells {
-                let cell_dir = dir.join("cells").join(&cell.id);
-                if cell.group < runs.len() && cell_dir.join("summary.json").is_file() {
-                    runs[cell.group].push(read_series(&cell_dir.join("metrics.csv"))?);
-                    bc[cell.group] |= is_behavior_cloning(&cell_dir);
-                }
-            }
-            for ((label, runs), bc) in manifest.groups.iter().zip(runs).zip(bc) {
-                if runs.is_empty() {
-                    continue;
-                }
-                let label =
-                    if dirs.len() > 1 { format!("{}: {label}", manifest.sweep) } else { label.clone() };
-                groups.push((label, runs, bc));
-            }
-        } else if dir.join("metrics.csv").is_file() {
-            let series = read_series(&dir.join("metrics.csv"))?;
-            let key = run_key(dir);
-            match run_groups.get(&key) {
-                Some(&g) => groups[g].1.push(series),
-                None => {
-                    run_groups.insert(key, groups.len());
-                    groups.push((run_label(dir), vec![series], is_behavior_cloning(dir)));
-                }
-            }
-        } else {
-            return Err(input(dir, "neither a sweep's output (manifest.json) nor a run (metrics.csv)"));
-        }
-    }
-    if groups.is_empty() {
-        let path = dirs.first().cloned().unwrap_or_default();
-        return Err(input(&path, "no finished runs to plot"));
-    }
-    // Two groups of the same name are told apart by their position.
-    let mut seen: HashMap<String, usize> = HashMap::new();
-    Ok(groups
-        .into_iter()
-        .map(|(label, runs, bc)| {
-            let count = seen.entry(label.clone()).or_insert(0);
-            *count += 1;
-            let label = if *count > 1 { format!("{label} ({count})") } else { label };
-            let group = aggregate::aggregate(&label, &runs);
-            if bc { group.without("rohe") } else { group }
-        })
-        .collect())
 }
 
 /// The two files a plot writes for `out`: `out` with the extensions `svg` and `png`.
@@ -387,6 +268,7 @@ fn panel<DB: DrawingBackend>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::aggregate::RunSeries;
 
     #[test]
     fn output_paths_replace_or_add_the_extension() {
@@ -395,13 +277,6 @@ mod tests {
             [PathBuf::from("a/plot.svg"), PathBuf::from("a/plot.png")]
         );
         assert_eq!(output_paths(Path::new("fig.png")), [PathBuf::from("fig.svg"), PathBuf::from("fig.png")]);
-    }
-
-    #[test]
-    fn run_labels_drop_the_seed() {
-        assert_eq!(run_label(Path::new("runs/navigation-3")), "navigation");
-        assert_eq!(run_label(Path::new("cells/00-cur-s2")), "00-cur");
-        assert_eq!(run_label(Path::new("runs/plain")), "plain");
     }
 
     #[test]

@@ -146,8 +146,9 @@ pub fn run_with(
     io(&work.join("scene.ron"), fs::write(work.join("scene.ron"), resolved.to_ron()))?;
 
     let metrics_path = work.join("metrics.csv");
-    let mut metrics_file = BufWriter::new(io(&metrics_path, File::create(&metrics_path))?);
-    io(&metrics_path, writeln!(metrics_file, "{}", FleetMetrics::CSV_HEADER))?;
+    let mut metrics_file =
+        csv::Writer::from_writer(BufWriter::new(io(&metrics_path, File::create(&metrics_path))?));
+    io(&metrics_path, metrics_file.write_record(FleetMetrics::CSV_COLUMNS).map_err(std::io::Error::from))?;
     let trace_path = work.join("trace.jsonl");
     let mut trace_file = match options.trace {
         true => Some(BufWriter::new(io(&trace_path, File::create(&trace_path))?)),
@@ -156,14 +157,12 @@ pub fn run_with(
 
     let steps = resolved.scene.fleet.steps;
     let mut view = ProgressView::new(options.progress, steps);
-    let mut row = String::with_capacity(128);
     let started = Instant::now();
     for _ in 0..steps {
         app.update();
         let record = app.world().resource::<StepRecord>();
-        row.clear();
-        record.metrics.write_csv_row(record.t, &mut row);
-        io(&metrics_path, metrics_file.write_all(row.as_bytes()))?;
+        let row = record.metrics.csv_record(record.t);
+        io(&metrics_path, metrics_file.write_record(&row).map_err(std::io::Error::from))?;
         if let (Some(file), Some(line)) = (trace_file.as_mut(), record.trace.as_deref()) {
             io(&trace_path, file.write_all(line.as_bytes()).and_then(|()| file.write_all(b"\n")))?;
         }
@@ -264,11 +263,11 @@ impl ProgressView {
         }
     }
 
-    fn update(&mut self, record: &StepRecord, row: &str) {
+    fn update(&mut self, record: &StepRecord, row: &[String]) {
         let done = record.t + 1;
         if self.lines {
             if done >= self.next_line || done == self.steps {
-                eprint!("progress {done} {} {row}", self.steps);
+                eprint!("progress {done} {} {}", self.steps, csv_line(row));
                 self.next_line = done + self.steps.div_ceil(100);
             }
         } else if let Some(bar) = &self.bar {
@@ -327,4 +326,16 @@ pub fn summary_table(s: &RunSummary) -> String {
         out.push_str(&format!("  {name:<width$}{value:>12}\n"));
     }
     out
+}
+
+/// One CSV record as a line (with its newline), quoted where a field needs it.
+pub(crate) fn csv_line<I, T>(fields: I) -> String
+where
+    I: IntoIterator<Item = T>,
+    T: AsRef<[u8]>,
+{
+    let mut writer = csv::Writer::from_writer(Vec::with_capacity(128));
+    writer.write_record(fields).expect("invariant: writing to memory succeeds");
+    String::from_utf8(writer.into_inner().expect("invariant: flushing to memory succeeds"))
+        .expect("invariant: the fields are text")
 }

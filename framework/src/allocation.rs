@@ -25,6 +25,18 @@ pub struct Assignment {
 }
 
 impl Assignment {
+    /// The assignment that an intervention entity stands for, with its robot's constraint state
+    /// at the start of the step.
+    pub fn of(intervention: &Intervention, robot_in_constraint: bool) -> Self {
+        Self {
+            human: intervention.human,
+            robot: intervention.robot,
+            started_as: intervention.started_as,
+            elapsed: intervention.elapsed,
+            robot_in_constraint,
+        }
+    }
+
     /// Whether the rules hold the human on this robot regardless of priority: a robot in a
     /// constraint state keeps its human until the hard reset is done (exactly t_R steps, since
     /// only the reset clears the constraint), and a teleoperation keeps its human for at least
@@ -173,13 +185,7 @@ pub fn allocate_humans(
     assignments.clear();
     entities.clear();
     for (entity, iv) in &interventions {
-        assignments.push(Assignment {
-            human: iv.human,
-            robot: iv.robot,
-            started_as: iv.started_as,
-            elapsed: iv.elapsed,
-            robot_in_constraint: robots.constraint[iv.robot],
-        });
+        assignments.push(Assignment::of(iv, robots.constraint[iv.robot]));
         entities.push(entity);
     }
     allocator.plan(config.robots, config.humans, config.min_teleop, &ranking.0, assignments, plan);

@@ -29,32 +29,40 @@ pub struct FleetMetrics {
 }
 
 impl FleetMetrics {
-    /// The header of `metrics.csv`.
-    pub const CSV_HEADER: &'static str =
-        "t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe,waiting_time";
+    /// The columns of `metrics.csv`, its header; new columns go last.
+    pub const CSV_COLUMNS: [&'static str; 10] = [
+        "t",
+        "successes",
+        "hard_resets",
+        "violations",
+        "idle_time",
+        "human_actions",
+        "switches",
+        "reward",
+        "rohe",
+        "waiting_time",
+    ];
 
     /// Return on human effort: successes per hundred human timesteps; `None` before any help.
     pub fn rohe(&self) -> Option<f64> {
         (self.human_actions > 0).then(|| self.successes as f64 / (self.human_actions as f64 / 100.0))
     }
 
-    /// Appends the `metrics.csv` row for timestep `t` (with a newline).
-    pub fn write_csv_row(&self, t: u64, out: &mut String) {
-        let _ = write!(
-            out,
-            "{t},{},{},{},{},{},{},{},",
-            self.successes,
-            self.hard_resets,
-            self.violations,
-            self.idle_time,
-            self.human_actions,
-            self.switches,
-            self.reward
-        );
-        if let Some(rohe) = self.rohe() {
-            let _ = write!(out, "{rohe}");
-        }
-        let _ = writeln!(out, ",{}", self.waiting_time);
+    /// The `metrics.csv` row for timestep `t`, a field per [`FleetMetrics::CSV_COLUMNS`]:
+    /// numbers in Rust's shortest round-trip form, ROHE empty before any help.
+    pub fn csv_record(&self, t: u64) -> [String; 10] {
+        [
+            t.to_string(),
+            self.successes.to_string(),
+            self.hard_resets.to_string(),
+            self.violations.to_string(),
+            self.idle_time.to_string(),
+            self.human_actions.to_string(),
+            self.switches.to_string(),
+            self.reward.to_string(),
+            self.rohe().map_or_else(String::new, |r| r.to_string()),
+            self.waiting_time.to_string(),
+        ]
     }
 }
 
@@ -138,10 +146,8 @@ mod tests {
 
     #[test]
     fn csv_rows_leave_rohe_empty_before_any_help() {
-        let mut out = String::new();
         let m = FleetMetrics { successes: 2, reward: 2.0, ..Default::default() };
-        m.write_csv_row(7, &mut out);
-        assert_eq!(out, "7,2,0,0,0,0,0,2,,0\n");
+        assert_eq!(m.csv_record(7).join(","), "7,2,0,0,0,0,0,2,,0");
         let m = FleetMetrics {
             successes: 1,
             human_actions: 200,
@@ -150,11 +156,8 @@ mod tests {
             waiting_time: 3,
             ..Default::default()
         };
-        out.clear();
-        m.write_csv_row(8, &mut out);
-        assert_eq!(out, "8,1,0,0,7,200,0,1.5,0.5,3\n");
-        assert_eq!(FleetMetrics::CSV_HEADER.split(',').count(), 10);
-        assert!(FleetMetrics::CSV_HEADER.ends_with(",rohe,waiting_time"), "new columns go last");
+        assert_eq!(m.csv_record(8).join(","), "8,1,0,0,7,200,0,1.5,0.5,3");
+        assert_eq!(FleetMetrics::CSV_COLUMNS[8..], ["rohe", "waiting_time"], "new columns go last");
     }
 
     #[test]

@@ -151,14 +151,7 @@ pub fn rank_robots<P: PriorityFunction>(
     held.clear();
     held.resize(metrics.0.len(), false);
     for iv in &interventions {
-        let assignment = Assignment {
-            human: iv.human,
-            robot: iv.robot,
-            started_as: iv.started_as,
-            elapsed: iv.elapsed,
-            robot_in_constraint: metrics.0[iv.robot].constraint,
-        };
-        held[iv.robot] = assignment.is_held(config.min_teleop);
+        held[iv.robot] = Assignment::of(iv, metrics.0[iv.robot].constraint).is_held(config.min_teleop);
     }
     let context = PriorityContext {
         t: clock.t,

@@ -173,17 +173,7 @@ impl ClassifierNet {
         if let Some(e) = &self.encoder {
             for (k, (w, b)) in e.kernels.iter().zip(&e.biases).enumerate() {
                 for (name, var) in [(format!("{prefix}.conv{k}.w"), w), (format!("{prefix}.conv{k}.b"), b)] {
-                    let t = tensors
-                        .get(&name)
-                        .ok_or_else(|| PolicyError::Checkpoint(format!("missing tensor {name}")))?;
-                    if t.dims() != var.as_tensor().dims() {
-                        return Err(PolicyError::Checkpoint(format!(
-                            "{name}: shape {:?}, the network has {:?}",
-                            t.dims(),
-                            var.as_tensor().dims()
-                        )));
-                    }
-                    var.set(t)?;
+                    crate::learned::load_var(tensors, &name, var)?;
                 }
             }
         }

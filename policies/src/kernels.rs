@@ -13,7 +13,16 @@
 
 use rayon::prelude::*;
 
-use crate::mlp::Head;
+/// The activation after the last layer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Head {
+    /// Raw outputs (logits, or values fed to a loss that applies its own squashing).
+    Linear,
+    /// `tanh`, for actions in [−1, 1].
+    Tanh,
+    /// The logistic sigmoid, for probabilities.
+    Sigmoid,
+}
 
 /// A matrix over a slice, with row and column strides (a transpose swaps them).
 #[derive(Clone, Copy, Debug)]

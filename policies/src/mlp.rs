@@ -7,18 +7,8 @@ use rand::Rng;
 use fleet_framework::rng::FleetRng;
 
 use crate::error::PolicyError;
+pub use crate::kernels::Head;
 use crate::kernels::{self, Activations, MemberParams};
-
-/// The activation after the last layer.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Head {
-    /// Raw outputs (logits, or values fed to a loss that applies its own squashing).
-    Linear,
-    /// `tanh`, for actions in [−1, 1].
-    Tanh,
-    /// The logistic sigmoid, for probabilities.
-    Sigmoid,
-}
 
 /// What [`BatchedMlp::forward_trace`] keeps for the backward pass. A trace can be reused
 /// ([`BatchedMlp::forward_trace_into`]): its buffers keep their allocations.
@@ -336,17 +326,7 @@ impl BatchedMlp {
             .map(|(k, v)| (format!("{prefix}.w{k}"), v))
             .chain(self.biases.iter().enumerate().map(|(k, v)| (format!("{prefix}.b{k}"), v)))
         {
-            let t = tensors
-                .get(&name)
-                .ok_or_else(|| PolicyError::Checkpoint(format!("missing tensor `{name}`")))?;
-            if t.dims() != var.as_tensor().dims() {
-                return Err(PolicyError::Checkpoint(format!(
-                    "tensor `{name}` has shape {:?}, the model expects {:?}",
-                    t.dims(),
-                    var.as_tensor().dims()
-                )));
-            }
-            var.set(&t.to_dtype(DType::F32)?)?;
+            crate::learned::load_var(tensors, &name, var)?;
         }
         Ok(())
     }

@@ -5,26 +5,8 @@
 //! global time t_i. An increment of Δt_s follows the schedule; ψ̇^F Δt_s is the fastest and
 //! ψ̇^S Δt_s the slowest the demonstrations allow (eq. 17).
 
-use super::schedule::{RobotPlan, regions_of};
-
-/// How much faster (F ≥ 1) and slower (S ≤ 1) than scheduled a robot can move (eq. 17).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Rates {
-    /// ψ̇^S = ψ̇_E / ψ̇^max.
-    pub slower: f64,
-    /// ψ̇^F = ψ̇_E / ψ̇^min.
-    pub faster: f64,
-}
-
-impl Rates {
-    /// The rates of a scheduled gradient within the demonstrated bounds (eq. 17).
-    pub fn of(scheduled: f64, min: f64, max: f64) -> Self {
-        Self { slower: scheduled / max, faster: scheduled / min }
-    }
-
-    /// A robot that is not running: no adaptation.
-    pub const IDLE: Rates = Rates { slower: 1.0, faster: 1.0 };
-}
+pub use super::plan::Rates;
+use super::plan::{RobotPlan, regions_of};
 
 /// δt^resp of a robot responding to the other's deviation `delta` = t_i − t_other (eq. 18): as slow
 /// as possible when ahead, the move that cancels the deviation when it can, else as fast as possible.
@@ -117,7 +99,7 @@ pub fn check_margin(plans: &[RobotPlan<'_>], ip: usize, t_prev: f64, ic: usize, 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::corrective::schedule::{Execution, RobotPlan};
+    use crate::corrective::plan::{Execution, RobotPlan};
 
     #[test]
     fn the_response_of_eq_18() {

@@ -68,6 +68,7 @@ pub mod confidence;
 pub mod demonstrations;
 pub mod execution;
 pub mod margins;
+pub mod plan;
 pub mod schedule;
 pub mod study;
 pub mod warping;

@@ -5,218 +5,24 @@
 use std::path::Path;
 
 use candle_core::{D, DType, Device, Tensor};
-use serde::{Deserialize, Serialize};
 
 use fleet_framework::prelude::*;
-use fleet_framework::{FrameworkError, NonNegative, Probability, StepView, TrainReport, rng};
+use fleet_framework::{FrameworkError, StepView, TrainReport, rng};
 
 use crate::adam::Adam;
 use crate::classifier::ClassifierNet;
 use crate::error::PolicyError;
-use crate::memory::{Demonstrations, Sample, Transitions};
+use crate::memory::Demonstrations;
 use crate::mlp::{BatchedMlp, Gradients, Head, Trace};
 use crate::normalize::Normalizer;
 
-/// Scene configuration of [`LearnedAgent`].
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LearnedAgentConfig {
-    /// K, the ensemble's members (continuous actions; a classifier is one network).
-    #[serde(default = "default_members")]
-    pub members: usize,
-    /// Hidden layer widths.
-    #[serde(default = "default_hidden")]
-    pub hidden: Vec<usize>,
-    /// Adam's learning rate.
-    #[serde(default = "default_learning_rate")]
-    pub learning_rate: NonNegative,
-    /// Minibatch size of every update.
-    #[serde(default = "default_batch")]
-    pub batch_size: usize,
-    /// Gradient steps per fleet step; −1 means one per human.
-    #[serde(default = "default_updates")]
-    pub updates_per_step: i64,
-    /// Train online at all (`false` is Behavior Cloning: offline data only).
-    #[serde(default = "yes")]
-    pub online_updates: bool,
-    /// The policy trains online once |D| exceeds this (default: `batch_size`).
-    #[serde(default)]
-    pub train_after: Option<usize>,
-    /// Offline data and pretraining.
-    #[serde(default)]
-    pub pretraining: PretrainingConfig,
-    /// The safety critic Q_risk, for the risk estimate.
-    #[serde(default = "default_safety")]
-    pub safety_critic: Option<CriticConfig>,
-    /// The goal critic, for the goal risk (Fleet-ThriftyDAgger).
-    #[serde(default)]
-    pub goal_critic: Option<CriticConfig>,
-    /// Transitions each critic's replay memory keeps.
-    #[serde(default = "default_capacity")]
-    pub replay_capacity: usize,
-    /// Output planes of the classifier's convolutions on image observations (each a 3 × 3
-    /// convolution with stride 2); empty reads images with the MLP alone.
-    #[serde(default = "default_conv")]
-    pub conv_channels: Vec<usize>,
-}
+mod checkpoint;
+mod config;
+mod critic;
 
-fn default_conv() -> Vec<usize> {
-    vec![16, 32]
-}
-
-/// Offline data the agent starts from.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PretrainingConfig {
-    /// Offline task demonstration transitions (s, π_H(s)) for D.
-    pub demonstrations: usize,
-    /// Gradient steps on them before the fleet starts.
-    pub policy_steps: usize,
-    /// Offline constraint transitions for the safety critic.
-    pub constraint_data: usize,
-    /// Gradient steps of each critic on its offline data.
-    pub critic_steps: usize,
-}
-
-impl Default for PretrainingConfig {
-    fn default() -> Self {
-        Self { demonstrations: 1000, policy_steps: 1000, constraint_data: 10_000, critic_steps: 1000 }
-    }
-}
-
-/// A twin-Q critic.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CriticConfig {
-    /// Discount γ of the critic's backup.
-    pub gamma: Probability,
-    /// Soft target update τ after every update.
-    #[serde(default = "default_tau")]
-    pub tau: Probability,
-    /// Share of each batch drawn from positive (violating or succeeding) transitions.
-    #[serde(default)]
-    pub positive_fraction: Option<Probability>,
-}
-
-fn default_members() -> usize {
-    5
-}
-fn default_hidden() -> Vec<usize> {
-    vec![256, 256]
-}
-fn default_learning_rate() -> NonNegative {
-    NonNegative::try_from(3e-4).expect("positive")
-}
-fn default_batch() -> usize {
-    256
-}
-fn default_updates() -> i64 {
-    1
-}
-fn yes() -> bool {
-    true
-}
-fn default_tau() -> Probability {
-    Probability::try_from(0.0002).expect("a probability")
-}
-fn default_capacity() -> usize {
-    1_000_000
-}
-fn default_safety() -> Option<CriticConfig> {
-    Some(CriticConfig {
-        gamma: Probability::try_from(0.5).expect("a probability"),
-        tau: default_tau(),
-        positive_fraction: None,
-    })
-}
-
-impl Default for LearnedAgentConfig {
-    fn default() -> Self {
-        Self {
-            members: default_members(),
-            hidden: default_hidden(),
-            learning_rate: default_learning_rate(),
-            batch_size: default_batch(),
-            updates_per_step: default_updates(),
-            online_updates: true,
-            train_after: None,
-            pretraining: PretrainingConfig::default(),
-            safety_critic: default_safety(),
-            goal_critic: None,
-            replay_capacity: default_capacity(),
-            conv_channels: default_conv(),
-        }
-    }
-}
-
-impl LearnedAgentConfig {
-    /// Checks the values a serde type cannot: returns the field and the problem.
-    pub fn check(&self) -> Result<(), fleet_framework::ConfigError> {
-        if self.members == 0 {
-            return Err(fleet_framework::ConfigError::new("members", "must be at least 1"));
-        }
-        if self.batch_size == 0 {
-            return Err(fleet_framework::ConfigError::new("batch_size", "must be at least 1"));
-        }
-        if self.conv_channels.contains(&0) {
-            return Err(fleet_framework::ConfigError::new(
-                "conv_channels",
-                "convolutions need at least 1 output plane",
-            ));
-        }
-        if self.hidden.contains(&0) {
-            return Err(fleet_framework::ConfigError::new("hidden", "layer widths must be at least 1"));
-        }
-        if self.updates_per_step < -1 {
-            return Err(fleet_framework::ConfigError::new(
-                "updates_per_step",
-                format!("must be ≥ 0, or −1 for one per human, got {}", self.updates_per_step),
-            ));
-        }
-        if self.pretraining.demonstrations == 0 {
-            return Err(fleet_framework::ConfigError::new(
-                "pretraining.demonstrations",
-                "the policy needs at least one demonstration",
-            ));
-        }
-        if self.safety_critic.is_some()
-            && self.pretraining.constraint_data == 0
-            && self.pretraining.critic_steps > 0
-        {
-            return Err(fleet_framework::ConfigError::new(
-                "pretraining.constraint_data",
-                "the safety critic pretrains on constraint data: give some, or set critic_steps: 0",
-            ));
-        }
-        Ok(())
-    }
-}
-
-/// Which value a critic estimates.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum CriticKind {
-    /// P(constraint violation): labels c(s′), the max of the twins (pessimistic about safety).
-    Risk,
-    /// P(reaching the goal): success labels, the min of the twins.
-    Goal,
-}
-
-/// Twin Q networks with sigmoid outputs and their target copies.
-struct Critic {
-    kind: CriticKind,
-    net: BatchedMlp,
-    target: BatchedMlp,
-    optimizer: Adam,
-    gamma: f64,
-    tau: f64,
-    positive_fraction: Option<f64>,
-    memory: Transitions,
-    updates: u64,
-    sample: Sample,
-    /// The update's forward pass and gradients, kept between updates for their buffers.
-    trace: Trace,
-    grads: Gradients,
-}
+pub(crate) use checkpoint::load_var;
+pub use config::{CriticConfig, LearnedAgentConfig, PretrainingConfig};
+use critic::{Critic, CriticKind};
 
 /// The policy network(s).
 enum Policy {
@@ -250,16 +56,6 @@ pub struct LearnedAgent {
     /// The policy update's forward pass and gradients, kept between updates for their buffers.
     policy_trace: Trace,
     policy_grads: Gradients,
-}
-
-/// Action indices as `[1, B, n]` one-hot rows, to pick (and route gradients to) the taken
-/// action's Q-value out of a discrete critic's `[2, B, n]` outputs.
-fn one_hot_actions(indices: &[f32], n: usize) -> Result<Tensor, PolicyError> {
-    let mut data = vec![0.0f32; indices.len() * n];
-    for (row, &a) in indices.iter().enumerate() {
-        data[row * n + (a.round().max(0.0) as usize).min(n - 1)] = 1.0;
-    }
-    tensor(data, (1, indices.len(), n))
 }
 
 fn tensor(data: Vec<f32>, shape: impl Into<candle_core::Shape>) -> Result<Tensor, PolicyError> {
@@ -322,35 +118,16 @@ impl LearnedAgent {
             if spaces.image.is_some() { Normalizer::identity(o) } else { Normalizer::fit(&offline_obs, o) };
 
         let a_dims = spaces.action.dims();
-        let critic = |c: &CriticConfig, kind, rng: &mut FleetRng| -> Result<Critic, PolicyError> {
-            let (input, out) = match &spaces.action {
-                ActionSpace::Continuous { low, .. } => (o + low.len(), 1),
-                ActionSpace::Discrete { n } => (o, *n),
-            };
-            let mut sizes = vec![input];
-            sizes.extend(&config.hidden);
-            sizes.push(out);
-            let net = BatchedMlp::new(2, &sizes, Head::Sigmoid, rng)?;
-            let target = BatchedMlp::new(2, &sizes, Head::Sigmoid, rng)?;
-            target.copy_from(&net)?;
-            Ok(Critic {
-                kind,
-                optimizer: Adam::new(net.vars(), config.learning_rate.get()),
-                net,
-                target,
-                gamma: c.gamma.get(),
-                tau: c.tau.get(),
-                positive_fraction: c.positive_fraction.map(Probability::get),
-                memory: Transitions::new(o, a_dims, config.replay_capacity),
-                updates: 0,
-                sample: Sample::default(),
-                trace: Trace::default(),
-                grads: Gradients::default(),
-            })
-        };
-        let safety =
-            config.safety_critic.as_ref().map(|c| critic(c, CriticKind::Risk, &mut rng)).transpose()?;
-        let goal = config.goal_critic.as_ref().map(|c| critic(c, CriticKind::Goal, &mut rng)).transpose()?;
+        let safety = config
+            .safety_critic
+            .as_ref()
+            .map(|c| Critic::new(c, CriticKind::Risk, &config, &spaces, &mut rng))
+            .transpose()?;
+        let goal = config
+            .goal_critic
+            .as_ref()
+            .map(|c| Critic::new(c, CriticKind::Goal, &config, &spaces, &mut rng))
+            .transpose()?;
 
         let mut agent = Self {
             demonstrations: Demonstrations::new(o, a_dims, members),
@@ -533,104 +310,6 @@ impl LearnedAgent {
         })
     }
 
-    /// One update of each critic that has data.
-    fn critic_steps(&mut self) -> Result<bool, PolicyError> {
-        let mut any = false;
-        for which in [CriticKind::Risk, CriticKind::Goal] {
-            let Some(mut critic) = (match which {
-                CriticKind::Risk => self.safety.take(),
-                CriticKind::Goal => self.goal.take(),
-            }) else {
-                continue;
-            };
-            let result = self.critic_step(&mut critic);
-            match which {
-                CriticKind::Risk => self.safety = Some(critic),
-                CriticKind::Goal => self.goal = Some(critic),
-            }
-            any |= result?;
-        }
-        Ok(any)
-    }
-
-    fn critic_step(&mut self, critic: &mut Critic) -> Result<bool, PolicyError> {
-        if critic.memory.is_empty() {
-            return Ok(false);
-        }
-        let batch = self.config.batch_size.min(critic.memory.len());
-        let mut sample = std::mem::take(&mut critic.sample);
-        critic.memory.sample(batch, critic.positive_fraction, &mut self.rng, &mut sample);
-        let o = self.spaces.observation_dims;
-        let mut s = Vec::new();
-        self.normalizer.apply(&sample.observations, &mut s);
-        let mut s2 = Vec::new();
-        self.normalizer.apply(&sample.next_observations, &mut s2);
-        let s = tensor(s, (batch, o))?;
-        let s2 = tensor(s2, (batch, o))?;
-        let a = tensor(self.normalize_actions(&sample.actions), (batch, self.spaces.action.dims()))?;
-        let labels = tensor(sample.labels.clone(), (batch, 1))?;
-        let masks = tensor(sample.masks.clone(), (batch, 1))?;
-        let next_action = self.policy_actions(&s2)?.detach();
-        let next_q = self.q_values(&critic.target, &s2, &next_action)?; // [2, B, 1]
-        let next_q = match critic.kind {
-            CriticKind::Risk => next_q.max(0)?,
-            CriticKind::Goal => next_q.min(0)?,
-        };
-        let target = (labels + (masks * critic.gamma)?.mul(&next_q)?)?.detach();
-        // Loss: the sum over both twins of their mean squared error, i.e. 2 · the mean over
-        // [2, B, 1]; its gradient 4·(Q − target)/(2B) enters the written-out backward pass at
-        // the taken action's output.
-        let (output, taken) = match &self.spaces.action {
-            ActionSpace::Continuous { .. } => {
-                (critic.net.forward_trace_into(&Tensor::cat(&[&s, &a], 1)?, &mut critic.trace)?, None)
-            }
-            ActionSpace::Discrete { n } => {
-                let one_hot = one_hot_actions(&sample.actions, *n)?;
-                (critic.net.forward_trace_into(&s, &mut critic.trace)?, Some(one_hot))
-            }
-        };
-        let q = match &taken {
-            None => output,
-            Some(one_hot) => output.broadcast_mul(one_hot)?.sum_keepdim(2)?,
-        };
-        let diff = q.broadcast_sub(&target.unsqueeze(0)?)?;
-        let d_q = (&diff * (4.0 / diff.elem_count() as f64))?;
-        let d_output = match &taken {
-            None => d_q,
-            Some(one_hot) => one_hot.broadcast_mul(&d_q)?,
-        };
-        critic.net.backward_into(&critic.trace, &d_output, &mut critic.grads)?;
-        critic.optimizer.step_with(critic.grads.values())?;
-        critic.target.soft_update(&critic.net, critic.tau)?;
-        critic.updates += 1;
-        critic.sample = sample;
-        Ok(true)
-    }
-
-    /// Both twins' Q(s, a), `[2, B, 1]`.
-    fn q_values(&self, net: &BatchedMlp, s: &Tensor, a: &Tensor) -> Result<Tensor, PolicyError> {
-        Ok(match &self.spaces.action {
-            ActionSpace::Continuous { .. } => net.infer(&Tensor::cat(&[s, a], 1)?)?,
-            ActionSpace::Discrete { .. } => {
-                let q = net.infer(s)?; // [2, B, n]
-                let (_, b, _) = q.dims3()?;
-                let idx =
-                    a.to_dtype(DType::U32)?.reshape((1, b, 1))?.broadcast_as((2, b, 1))?.contiguous()?;
-                q.gather(&idx, 2)?
-            }
-        })
-    }
-
-    /// The critic's value of (s, a) for every robot: max (risk) or min (goal) of the twins.
-    fn critic_value(&self, critic: &Critic, s: &Tensor, a: &Tensor) -> Result<Vec<f32>, PolicyError> {
-        let q = self.q_values(&critic.net, s, a)?;
-        let v = match critic.kind {
-            CriticKind::Risk => q.max(0)?,
-            CriticKind::Goal => q.min(0)?,
-        };
-        Ok(v.flatten_all()?.to_vec1::<f32>()?)
-    }
-
     fn observations_tensor(&self, observations: &Batch) -> Result<Tensor, PolicyError> {
         let mut normalized = Vec::with_capacity(observations.as_slice().len());
         self.normalizer.apply(observations.as_slice(), &mut normalized);
@@ -756,89 +435,6 @@ impl LearnedAgent {
         }
         Ok(report)
     }
-
-    /// Writes the weights (`policy.safetensors`, `critics.safetensors`) and `agent.json`.
-    pub fn save_to(&self, dir: &Path) -> Result<(), PolicyError> {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.display())))?;
-        let policy = match &self.policy {
-            Policy::Ensemble(n) => n.named_tensors("ensemble"),
-            Policy::Classifier(n) => n.named_tensors("classifier"),
-        };
-        save_tensors(policy, &dir.join("policy.safetensors"))?;
-        let mut critics = Vec::new();
-        for (name, c) in [("safety", &self.safety), ("goal", &self.goal)] {
-            if let Some(c) = c {
-                critics.extend(c.net.named_tensors(&format!("{name}.net")));
-                critics.extend(c.target.named_tensors(&format!("{name}.target")));
-            }
-        }
-        save_tensors(critics, &dir.join("critics.safetensors"))?;
-        let state = AgentState {
-            normalizer: self.normalizer.clone(),
-            policy_updates: self.policy_updates,
-            safety_updates: self.safety.as_ref().map_or(0, |c| c.updates),
-            goal_updates: self.goal.as_ref().map_or(0, |c| c.updates),
-            dataset: self.demonstrations.len(),
-        };
-        let json =
-            serde_json::to_string_pretty(&state).map_err(|e| PolicyError::Checkpoint(e.to_string()))?;
-        std::fs::write(dir.join("agent.json"), json)
-            .map_err(|e| PolicyError::Checkpoint(format!("agent.json: {e}")))
-    }
-
-    /// Restores weights, normalizer and counters from a [`LearnedAgent::save_to`] directory.
-    pub fn load_from(&mut self, dir: &Path) -> Result<(), PolicyError> {
-        let read = |name: &str| {
-            candle_core::safetensors::load(dir.join(name), &Device::Cpu)
-                .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join(name).display())))
-        };
-        let policy = read("policy.safetensors")?;
-        match &self.policy {
-            Policy::Ensemble(n) => n.load_tensors("ensemble", &policy)?,
-            Policy::Classifier(n) => n.load_tensors("classifier", &policy)?,
-        }
-        let critics = read("critics.safetensors")?;
-        for (name, c) in [("safety", &self.safety), ("goal", &self.goal)] {
-            if let Some(c) = c {
-                c.net.load_tensors(&format!("{name}.net"), &critics)?;
-                c.target.load_tensors(&format!("{name}.target"), &critics)?;
-            }
-        }
-        let text = std::fs::read_to_string(dir.join("agent.json"))
-            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join("agent.json").display())))?;
-        let state: AgentState =
-            serde_json::from_str(&text).map_err(|e| PolicyError::Checkpoint(format!("agent.json: {e}")))?;
-        if state.normalizer.mean.len() != self.spaces.observation_dims {
-            return Err(PolicyError::Checkpoint(
-                "agent.json: the normalizer does not fit the observations".into(),
-            ));
-        }
-        self.normalizer = state.normalizer;
-        self.policy_updates = state.policy_updates;
-        if let Some(c) = &mut self.safety {
-            c.updates = state.safety_updates;
-        }
-        if let Some(c) = &mut self.goal {
-            c.updates = state.goal_updates;
-        }
-        Ok(())
-    }
-}
-
-#[derive(Serialize, Deserialize)]
-struct AgentState {
-    normalizer: Normalizer,
-    policy_updates: u64,
-    safety_updates: u64,
-    goal_updates: u64,
-    dataset: usize,
-}
-
-fn save_tensors(tensors: Vec<(String, Tensor)>, path: &Path) -> Result<(), PolicyError> {
-    let map: std::collections::HashMap<String, Tensor> = tensors.into_iter().collect();
-    candle_core::safetensors::save(&map, path)
-        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))
 }
 
 fn fail(what: &str, e: PolicyError) -> ! {
@@ -934,6 +530,7 @@ impl NamedAgent for LearnedAgent {
 mod tests {
     use super::*;
     use fleet_framework::rng;
+    use fleet_framework::{NonNegative, Probability};
     use rand::Rng;
 
     fn small(members: usize) -> LearnedAgentConfig {

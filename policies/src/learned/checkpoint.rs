@@ -1,0 +1,111 @@
+//! Checkpoints: the weights as safetensors (`policy.safetensors`, `critics.safetensors`) and
+//! the normalizer and counters as `agent.json`.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use candle_core::{DType, Device, Tensor, Var};
+use serde::{Deserialize, Serialize};
+
+use super::{LearnedAgent, Policy};
+use crate::error::PolicyError;
+use crate::normalize::Normalizer;
+
+impl LearnedAgent {
+    /// Writes the weights (`policy.safetensors`, `critics.safetensors`) and `agent.json`.
+    pub fn save_to(&self, dir: &Path) -> Result<(), PolicyError> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.display())))?;
+        let policy = match &self.policy {
+            Policy::Ensemble(n) => n.named_tensors("ensemble"),
+            Policy::Classifier(n) => n.named_tensors("classifier"),
+        };
+        save_tensors(policy, &dir.join("policy.safetensors"))?;
+        let mut critics = Vec::new();
+        for (name, c) in [("safety", &self.safety), ("goal", &self.goal)] {
+            if let Some(c) = c {
+                critics.extend(c.net.named_tensors(&format!("{name}.net")));
+                critics.extend(c.target.named_tensors(&format!("{name}.target")));
+            }
+        }
+        save_tensors(critics, &dir.join("critics.safetensors"))?;
+        let state = AgentState {
+            normalizer: self.normalizer.clone(),
+            policy_updates: self.policy_updates,
+            safety_updates: self.safety.as_ref().map_or(0, |c| c.updates),
+            goal_updates: self.goal.as_ref().map_or(0, |c| c.updates),
+            dataset: self.demonstrations.len(),
+        };
+        let json =
+            serde_json::to_string_pretty(&state).map_err(|e| PolicyError::Checkpoint(e.to_string()))?;
+        std::fs::write(dir.join("agent.json"), json)
+            .map_err(|e| PolicyError::Checkpoint(format!("agent.json: {e}")))
+    }
+
+    /// Restores weights, normalizer and counters from a [`LearnedAgent::save_to`] directory.
+    pub fn load_from(&mut self, dir: &Path) -> Result<(), PolicyError> {
+        let read = |name: &str| {
+            candle_core::safetensors::load(dir.join(name), &Device::Cpu)
+                .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join(name).display())))
+        };
+        let policy = read("policy.safetensors")?;
+        match &self.policy {
+            Policy::Ensemble(n) => n.load_tensors("ensemble", &policy)?,
+            Policy::Classifier(n) => n.load_tensors("classifier", &policy)?,
+        }
+        let critics = read("critics.safetensors")?;
+        for (name, c) in [("safety", &self.safety), ("goal", &self.goal)] {
+            if let Some(c) = c {
+                c.net.load_tensors(&format!("{name}.net"), &critics)?;
+                c.target.load_tensors(&format!("{name}.target"), &critics)?;
+            }
+        }
+        let text = std::fs::read_to_string(dir.join("agent.json"))
+            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join("agent.json").display())))?;
+        let state: AgentState =
+            serde_json::from_str(&text).map_err(|e| PolicyError::Checkpoint(format!("agent.json: {e}")))?;
+        if state.normalizer.mean.len() != self.spaces.observation_dims {
+            return Err(PolicyError::Checkpoint(
+                "agent.json: the normalizer does not fit the observations".into(),
+            ));
+        }
+        self.normalizer = state.normalizer;
+        self.policy_updates = state.policy_updates;
+        if let Some(c) = &mut self.safety {
+            c.updates = state.safety_updates;
+        }
+        if let Some(c) = &mut self.goal {
+            c.updates = state.goal_updates;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct AgentState {
+    normalizer: Normalizer,
+    policy_updates: u64,
+    safety_updates: u64,
+    goal_updates: u64,
+    dataset: usize,
+}
+
+fn save_tensors(tensors: Vec<(String, Tensor)>, path: &Path) -> Result<(), PolicyError> {
+    let map: std::collections::HashMap<String, Tensor> = tensors.into_iter().collect();
+    candle_core::safetensors::save(&map, path)
+        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))
+}
+
+/// Sets `var` to the tensor `name` of a checkpoint, which must have its shape.
+pub(crate) fn load_var(tensors: &HashMap<String, Tensor>, name: &str, var: &Var) -> Result<(), PolicyError> {
+    let t = tensors.get(name).ok_or_else(|| PolicyError::Checkpoint(format!("missing tensor `{name}`")))?;
+    if t.dims() != var.as_tensor().dims() {
+        return Err(PolicyError::Checkpoint(format!(
+            "tensor `{name}` has shape {:?}, the model expects {:?}",
+            t.dims(),
+            var.as_tensor().dims()
+        )));
+    }
+    var.set(&t.to_dtype(DType::F32)?)?;
+    Ok(())
+}

@@ -1,0 +1,180 @@
+//! The learned agent's scene configuration and its checks.
+
+use serde::{Deserialize, Serialize};
+
+use fleet_framework::{NonNegative, Probability};
+
+/// Scene configuration of [`LearnedAgent`](super::LearnedAgent).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnedAgentConfig {
+    /// K, the ensemble's members (continuous actions; a classifier is one network).
+    #[serde(default = "default_members")]
+    pub members: usize,
+    /// Hidden layer widths.
+    #[serde(default = "default_hidden")]
+    pub hidden: Vec<usize>,
+    /// Adam's learning rate.
+    #[serde(default = "default_learning_rate")]
+    pub learning_rate: NonNegative,
+    /// Minibatch size of every update.
+    #[serde(default = "default_batch")]
+    pub batch_size: usize,
+    /// Gradient steps per fleet step; −1 means one per human.
+    #[serde(default = "default_updates")]
+    pub updates_per_step: i64,
+    /// Train online at all (`false` is Behavior Cloning: offline data only).
+    #[serde(default = "yes")]
+    pub online_updates: bool,
+    /// The policy trains online once |D| exceeds this (default: `batch_size`).
+    #[serde(default)]
+    pub train_after: Option<usize>,
+    /// Offline data and pretraining.
+    #[serde(default)]
+    pub pretraining: PretrainingConfig,
+    /// The safety critic Q_risk, for the risk estimate.
+    #[serde(default = "default_safety")]
+    pub safety_critic: Option<CriticConfig>,
+    /// The goal critic, for the goal risk (Fleet-ThriftyDAgger).
+    #[serde(default)]
+    pub goal_critic: Option<CriticConfig>,
+    /// Transitions each critic's replay memory keeps.
+    #[serde(default = "default_capacity")]
+    pub replay_capacity: usize,
+    /// Output planes of the classifier's convolutions on image observations (each a 3 × 3
+    /// convolution with stride 2); empty reads images with the MLP alone.
+    #[serde(default = "default_conv")]
+    pub conv_channels: Vec<usize>,
+}
+
+fn default_conv() -> Vec<usize> {
+    vec![16, 32]
+}
+
+/// Offline data the agent starts from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PretrainingConfig {
+    /// Offline task demonstration transitions (s, π_H(s)) for D.
+    pub demonstrations: usize,
+    /// Gradient steps on them before the fleet starts.
+    pub policy_steps: usize,
+    /// Offline constraint transitions for the safety critic.
+    pub constraint_data: usize,
+    /// Gradient steps of each critic on its offline data.
+    pub critic_steps: usize,
+}
+
+impl Default for PretrainingConfig {
+    fn default() -> Self {
+        Self { demonstrations: 1000, policy_steps: 1000, constraint_data: 10_000, critic_steps: 1000 }
+    }
+}
+
+/// A twin-Q critic.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CriticConfig {
+    /// Discount γ of the critic's backup.
+    pub gamma: Probability,
+    /// Soft target update τ after every update.
+    #[serde(default = "default_tau")]
+    pub tau: Probability,
+    /// Share of each batch drawn from positive (violating or succeeding) transitions.
+    #[serde(default)]
+    pub positive_fraction: Option<Probability>,
+}
+
+fn default_members() -> usize {
+    5
+}
+fn default_hidden() -> Vec<usize> {
+    vec![256, 256]
+}
+fn default_learning_rate() -> NonNegative {
+    NonNegative::try_from(3e-4).expect("positive")
+}
+fn default_batch() -> usize {
+    256
+}
+fn default_updates() -> i64 {
+    1
+}
+fn yes() -> bool {
+    true
+}
+fn default_tau() -> Probability {
+    Probability::try_from(0.0002).expect("a probability")
+}
+fn default_capacity() -> usize {
+    1_000_000
+}
+fn default_safety() -> Option<CriticConfig> {
+    Some(CriticConfig {
+        gamma: Probability::try_from(0.5).expect("a probability"),
+        tau: default_tau(),
+        positive_fraction: None,
+    })
+}
+
+impl Default for LearnedAgentConfig {
+    fn default() -> Self {
+        Self {
+            members: default_members(),
+            hidden: default_hidden(),
+            learning_rate: default_learning_rate(),
+            batch_size: default_batch(),
+            updates_per_step: default_updates(),
+            online_updates: true,
+            train_after: None,
+            pretraining: PretrainingConfig::default(),
+            safety_critic: default_safety(),
+            goal_critic: None,
+            replay_capacity: default_capacity(),
+            conv_channels: default_conv(),
+        }
+    }
+}
+
+impl LearnedAgentConfig {
+    /// Checks the values a serde type cannot: returns the field and the problem.
+    pub fn check(&self) -> Result<(), fleet_framework::ConfigError> {
+        if self.members == 0 {
+            return Err(fleet_framework::ConfigError::new("members", "must be at least 1"));
+        }
+        if self.batch_size == 0 {
+            return Err(fleet_framework::ConfigError::new("batch_size", "must be at least 1"));
+        }
+        if self.conv_channels.contains(&0) {
+            return Err(fleet_framework::ConfigError::new(
+                "conv_channels",
+                "convolutions need at least 1 output plane",
+            ));
+        }
+        if self.hidden.contains(&0) {
+            return Err(fleet_framework::ConfigError::new("hidden", "layer widths must be at least 1"));
+        }
+        if self.updates_per_step < -1 {
+            return Err(fleet_framework::ConfigError::new(
+                "updates_per_step",
+                format!("must be ≥ 0, or −1 for one per human, got {}", self.updates_per_step),
+            ));
+        }
+        if self.pretraining.demonstrations == 0 {
+            return Err(fleet_framework::ConfigError::new(
+                "pretraining.demonstrations",
+                "the policy needs at least one demonstration",
+            ));
+        }
+        if self.safety_critic.is_some()
+            && self.pretraining.constraint_data == 0
+            && self.pretraining.critic_steps > 0
+        {
+            return Err(fleet_framework::ConfigError::new(
+                "pretraining.constraint_data",
+                "the safety critic pretrains on constraint data: give some, or set critic_steps: 0",
+            ));
+        }
+        Ok(())
+    }
+}
