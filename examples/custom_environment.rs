@@ -266,5 +266,5 @@ pub fn run_example(overrides: &[String], out: &Path) -> anyhow::Result<fleet::ru
 
 #[allow(dead_code)] // a test includes this file for its plugins and calls `run_example`
 fn main() -> std::process::ExitCode {
-    fleet::cli::main_with(registry(), |_| {})
+    fleet::cli::main_with(registry())
 }

@@ -122,16 +122,6 @@ impl PretrainingView {
     }
 }
 
-/// What is said of a `Custom` priority function that nothing registered.
-pub fn unregistered_priority(name: &str, known: &[String]) -> String {
-    format!(
-        "no priority function is registered as `{name}` (registered: {}); register yours with \
-         App::register_priority and run the scene with your own program (fleet::cli::main_with), as \
-         examples/custom_allocation.rs shows",
-        if known.is_empty() { "none".to_owned() } else { known.join(", ") }
-    )
-}
-
 /// Why a scene's app could not be built (a part it names is not available).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("field `{field}`: {message}")]
@@ -152,14 +142,14 @@ impl BuildError {
 /// The fleet app of a resolved scene, ready to step with `app.update()`.
 ///
 /// # Panics
-/// If the scene names a part the app does not have (a `Custom` priority function): use
-/// [`build_app_with`] to register it.
+/// If a part cannot be built from its config (the agent's, or a `Custom` priority function's
+/// beyond what [`crate::scene::resolve`] checks): [`build_app_with`] returns the error instead.
 pub fn build_app(resolved: &ResolvedScene, options: AppOptions) -> App {
     build_app_with(resolved, options, |_| {}).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// The fleet app of a resolved scene, after `register` has added the user's own parts (e.g.
-/// [`PriorityAppExt::register_priority`]).
+/// The fleet app of a resolved scene, after `register` has added the user's own systems or
+/// plugins to it (a logger, an extra metric).
 pub fn build_app_with(
     resolved: &ResolvedScene,
     options: AppOptions,
@@ -173,21 +163,7 @@ pub fn build_app_with(
         trace: options.trace,
         strict_ambiguity: options.strict_ambiguity,
     });
-    // The user's registrations first, so that a priority function nothing registered fails
-    // before the agent pretrains.
     register(&mut app);
-    if let AllocationConfig::Custom { name, .. } = &scene.allocation {
-        let known: Vec<String> = app
-            .world()
-            .get_resource::<fleet_framework::PriorityRegistry>()
-            .map_or_else(Vec::new, |r| r.names().into_iter().map(str::to_owned).collect());
-        if !known.contains(name) {
-            return Err(BuildError {
-                field: "allocation.name".into(),
-                message: unregistered_priority(name, &known),
-            });
-        }
-    }
     scene.environment.install(&mut app);
     let view = (options.announce_pretraining
         && scene.agent.config::<fleet_policies::LearnedAgent>().is_some())
@@ -226,8 +202,8 @@ pub fn build_app_with(
             let budget = BudgetRandomPriority::new(config.clone(), scene.fleet.steps);
             app.add_plugins(PriorityPlugin::new(budget));
         }
-        AllocationConfig::Custom { name, config } => {
-            app.add_named_priority(name, config).map_err(|e| BuildError::new("allocation", e))?;
+        AllocationConfig::Custom(choice) => {
+            choice.install(&mut app).map_err(|e| BuildError::new("allocation", e))?;
         }
     }
     app.insert_resource(Checkpoints { dir: options.checkpoints.clone(), every: scene.checkpoint_every });

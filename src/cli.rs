@@ -6,13 +6,11 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use bevy_app::App;
 use clap::{Parser, Subcommand};
-use fleet_framework::{PriorityRegistry, Registry};
+use fleet_framework::Registry;
 
 use crate::eval::EvalPolicy;
 use crate::run::{Progress, RunOptions};
-use crate::scene::AllocationConfig;
 
 #[derive(Parser)]
 #[command(
@@ -125,17 +123,15 @@ enum PolicyArg {
 
 /// The stock `fleet`: the built-in environments, agents and priority functions.
 pub fn main() -> ExitCode {
-    main_with(crate::registry::builtin(), |_| {})
+    main_with(crate::registry::builtin())
 }
 
-/// `fleet` with `registry`'s environments and agents (start from [`crate::registry::builtin`]
-/// and add yours) and the priority functions `register` adds to every run's app (with
-/// [`PriorityAppExt::register_priority`](fleet_framework::PriorityAppExt::register_priority)).
-/// Every subcommand works as in the stock `fleet`, and `sweep` launches this program for its
-/// cells.
-pub fn main_with(registry: Registry, register: impl Fn(&mut App)) -> ExitCode {
+/// `fleet` with `registry`'s environments, agents and priority functions (start from
+/// [`crate::registry::builtin`] and add yours). Every subcommand works as in the stock `fleet`,
+/// and `sweep` launches this program for its cells.
+pub fn main_with(registry: Registry) -> ExitCode {
     let cli = Cli::parse();
-    match registry.scope(|| run(cli, &register)) {
+    match registry.scope(|| run(cli)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
@@ -144,43 +140,7 @@ pub fn main_with(registry: Registry, register: impl Fn(&mut App)) -> ExitCode {
     }
 }
 
-/// A scene's `Custom` priority function that `register` does not add, as an error at the
-/// scene's `allocation.name`.
-fn check_priority_registered(
-    resolved: &crate::ResolvedScene,
-    register: &impl Fn(&mut App),
-) -> anyhow::Result<()> {
-    let AllocationConfig::Custom { name, .. } = &resolved.scene.allocation else { return Ok(()) };
-    let mut app = App::new();
-    register(&mut app);
-    let known: Vec<String> = app
-        .world()
-        .get_resource::<PriorityRegistry>()
-        .map(|r| r.names().into_iter().map(str::to_owned).collect())
-        .unwrap_or_default();
-    if known.contains(name) {
-        return Ok(());
-    }
-    let message = crate::app::unregistered_priority(name, &known);
-    let text = std::fs::read_to_string(&resolved.path).unwrap_or_default();
-    let error = match fleet_framework::scene::locate_field(&text, "allocation.name") {
-        Some((line, column)) => fleet_framework::scene::SceneError::Parse {
-            path: resolved.path.clone(),
-            line,
-            column,
-            field: "allocation.name".into(),
-            message,
-        },
-        None => fleet_framework::scene::SceneError::Invalid {
-            path: resolved.path.clone(),
-            field: "allocation.name".into(),
-            message,
-        },
-    };
-    Err(error.into())
-}
-
-fn run(cli: Cli, register: &impl Fn(&mut App)) -> anyhow::Result<()> {
+fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Run { scene, seed, steps, out, trace, mut set, quiet, progress_lines } => {
             set.extend(seed.map(|s| format!("seed={s}")));
@@ -192,7 +152,7 @@ fn run(cli: Cli, register: &impl Fn(&mut App)) -> anyhow::Result<()> {
                 (false, false) => Progress::Auto,
             };
             let options = RunOptions { out, trace, progress };
-            let summary = crate::run::run_with(&resolved, &options, register)?;
+            let summary = crate::run::run(&resolved, &options)?;
             print!("{}", crate::run::summary_table(&summary));
         }
         Command::Eval { scene, policy, episodes, checkpoint, set } => {
@@ -235,7 +195,6 @@ fn run(cli: Cli, register: &impl Fn(&mut App)) -> anyhow::Result<()> {
         }
         Command::Check { scene, set } => {
             let resolved = crate::scene::load(&scene, &set)?;
-            check_priority_registered(&resolved, register)?;
             let f = &resolved.scene.fleet;
             println!(
                 "ok: {} — {} robots, {} humans, t_T = {}, t_R = {}, {} steps, seed {}",

@@ -3,7 +3,9 @@
 use std::path::{Path, PathBuf};
 
 use fleet_framework::scene::{self, SceneError};
-use fleet_framework::{AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, NonNegative};
+use fleet_framework::{
+    AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, NonNegative, PriorityChoice,
+};
 use fleet_plugins::priority::{BudgetRandomConfig, CurConfig, RandomConfig, ThriftyConfig, parse_order};
 use fleet_policies::LearnedAgent;
 use fleet_policies::fixed::ExpertAgent;
@@ -41,8 +43,7 @@ pub struct Scene {
 }
 
 /// The priority function of a scene.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum AllocationConfig {
     /// C.U.R. (constraint, uncertainty, risk), or any ablation by its `order`.
     Cur(CurConfig),
@@ -59,18 +60,83 @@ pub enum AllocationConfig {
     Random(RandomConfig),
     /// Random robots with a budget of human time, e.g. matched to another run.
     BudgetRandom(BudgetRandomConfig),
-    /// A priority function registered on the app by name (see `examples/custom_allocation.rs`).
-    Custom {
-        /// The name it was registered under.
-        name: String,
-        /// Its configuration, deserialized into the function's own config type.
-        #[serde(default = "unit")]
-        config: ron::Value,
-    },
+    /// A priority function registered by name, with its own typed config: a scene's
+    /// `Custom(name: "…", config: (…))` (see `examples/custom_allocation.rs`).
+    Custom(PriorityChoice),
 }
 
-fn unit() -> ron::Value {
-    ron::Value::Unit
+/// The built-in presets' names, in the order of [`AllocationConfig`].
+const PRESETS: &[&str] =
+    &["Cur", "CurNoWarmup", "Ensemble", "Thrifty", "BehaviorCloning", "Random", "BudgetRandom", "Custom"];
+
+impl Serialize for AllocationConfig {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        const NAME: &str = "AllocationConfig";
+        match self {
+            Self::Cur(c) => serializer.serialize_newtype_variant(NAME, 0, PRESETS[0], c),
+            Self::CurNoWarmup(c) => serializer.serialize_newtype_variant(NAME, 1, PRESETS[1], c),
+            Self::Ensemble(c) => serializer.serialize_newtype_variant(NAME, 2, PRESETS[2], c),
+            Self::Thrifty(c) => serializer.serialize_newtype_variant(NAME, 3, PRESETS[3], c),
+            Self::BehaviorCloning => serializer.serialize_unit_variant(NAME, 4, PRESETS[4]),
+            Self::Random(c) => serializer.serialize_newtype_variant(NAME, 5, PRESETS[5], c),
+            Self::BudgetRandom(c) => serializer.serialize_newtype_variant(NAME, 6, PRESETS[6], c),
+            // As the scene wrote it: `Custom(name: "…", config: …)`.
+            Self::Custom(choice) => choice.serialize(serializer),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for AllocationConfig {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        use serde::de::{self, EnumAccess, VariantAccess};
+
+        /// A variant's name, read as an identifier (RON writes it unquoted).
+        struct Name(String);
+        impl<'de> Deserialize<'de> for Name {
+            fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+                struct Visitor;
+                impl de::Visitor<'_> for Visitor {
+                    type Value = Name;
+                    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                        write!(f, "a name")
+                    }
+                    fn visit_str<E: de::Error>(self, v: &str) -> Result<Name, E> {
+                        Ok(Name(v.to_owned()))
+                    }
+                }
+                deserializer.deserialize_identifier(Visitor)
+            }
+        }
+
+        struct Presets;
+        impl<'de> de::Visitor<'de> for Presets {
+            type Value = AllocationConfig;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                write!(f, "a priority function: one of {} (a registered one by name)", PRESETS.join(", "))
+            }
+            fn visit_enum<A: EnumAccess<'de>>(self, data: A) -> Result<AllocationConfig, A::Error> {
+                let (Name(name), variant) = data.variant()?;
+                Ok(match name.as_str() {
+                    "Cur" => AllocationConfig::Cur(variant.newtype_variant()?),
+                    "CurNoWarmup" => AllocationConfig::CurNoWarmup(variant.newtype_variant()?),
+                    "Ensemble" => AllocationConfig::Ensemble(variant.newtype_variant()?),
+                    "Thrifty" => AllocationConfig::Thrifty(variant.newtype_variant()?),
+                    "BehaviorCloning" => {
+                        variant.unit_variant()?;
+                        AllocationConfig::BehaviorCloning
+                    }
+                    "Random" => AllocationConfig::Random(variant.newtype_variant()?),
+                    "BudgetRandom" => AllocationConfig::BudgetRandom(variant.newtype_variant()?),
+                    "Custom" => AllocationConfig::Custom(PriorityChoice::read_variant(&name, variant)?),
+                    other if PriorityChoice::is_registered(other) => {
+                        AllocationConfig::Custom(PriorityChoice::read_variant(other, variant)?)
+                    }
+                    other => return Err(de::Error::unknown_variant(other, PRESETS)),
+                })
+            }
+        }
+        deserializer.deserialize_enum("AllocationConfig", PRESETS, Presets)
+    }
 }
 
 /// Scene configuration of the Ensemble preset.
@@ -196,6 +262,9 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
                 "Thrifty ranks by goal risk: the agent needs a goal critic (agent: Learned((goal_critic: …)))".into(),
             ));
         }
+    }
+    if let AllocationConfig::Custom(choice) = &scene.allocation {
+        choice.check(&scene.fleet).map_err(|e| within("allocation", e))?;
     }
     scene.agent.check(&scene.environment).map_err(|e| within("agent", e))?;
     Ok(ResolvedScene { scene, path: path.to_owned() })

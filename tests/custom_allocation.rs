@@ -1,4 +1,6 @@
-//! The custom-allocation example compiles, runs its scene, and its plugin is the one ranking.
+//! The custom-allocation example compiles, runs its scene, and its plugin is the one ranking; a
+//! user's priority function is read from the scene by its own config type, with its enums, its
+//! errors' positions and `--set`.
 
 #[path = "../examples/custom_allocation.rs"]
 mod example;
@@ -59,7 +61,7 @@ fn fleet_run_names_an_unregistered_plugin_and_writes_nothing() {
         .expect("fleet runs");
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(
-        !o.status.success() && stderr.contains("longest_waiting") && stderr.contains("register_priority"),
+        !o.status.success() && stderr.contains("longest_waiting") && stderr.contains("Registry::priority"),
         "{stderr}"
     );
     assert_eq!(stderr.matches("no priority function is registered").count(), 1, "said once: {stderr}");
@@ -76,10 +78,121 @@ fn fleet_check_names_an_unregistered_plugin_once_with_its_line() {
         .expect("fleet runs");
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "{stderr}");
-    assert!(
-        stderr.contains("navigation_custom.ron:13:") && stderr.contains("field `allocation.name`"),
-        "{stderr}"
-    );
+    assert!(stderr.contains("navigation_custom.ron:13:") && stderr.contains("field `allocation"), "{stderr}");
     assert_eq!(stderr.matches("no priority function is registered").count(), 1, "said once: {stderr}");
     assert!(stderr.contains("main_with"), "{stderr}");
+}
+
+fn write_scene(dir: &std::path::Path, allocation: &str) -> std::path::PathBuf {
+    let path = dir.join("custom.ron");
+    let text = format!(
+        "Scene(\n    seed: 3,\n    fleet: (robots: 10, humans: 2, min_teleop: 5, hard_reset: 5, steps: 50),\n    \
+         environment: Navigation(()),\n    agent: Expert((noise: 0.0)),\n    allocation: {allocation},\n)\n"
+    );
+    std::fs::write(&path, text).expect("write scene");
+    path
+}
+
+#[test]
+fn a_custom_config_is_read_by_its_type_with_overrides() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = write_scene(dir.path(), "Custom(name: \"longest_waiting\", config: (risk_threshold: 0.3))");
+    let registry = example::registry();
+    let risk = |overrides: &[String]| {
+        let resolved = registry.scope(|| fleet::scene::load(&path, overrides)).expect("scene");
+        let fleet::scene::AllocationConfig::Custom(choice) = &resolved.scene.allocation else {
+            panic!("not custom: {:?}", resolved.scene.allocation)
+        };
+        choice.config::<example::LongestWaiting>().expect("its config type").risk_threshold
+    };
+    assert_eq!(risk(&[]), 0.3);
+    assert_eq!(risk(&["allocation.config.risk_threshold=0.75".to_string()]), 0.75);
+
+    // A typo in a field: the scene's line and the field.
+    let path = write_scene(dir.path(), "Custom(name: \"longest_waiting\", config: (risk_treshold: 0.3))");
+    let error = registry.scope(|| fleet::scene::load(&path, &[])).expect_err("typo").to_string();
+    assert!(error.contains("custom.ron:6:") && error.contains("risk_treshold"), "{error}");
+    // A value the function refuses, when the scene is checked, before anything runs.
+    let path = write_scene(dir.path(), "Custom(name: \"longest_waiting\", config: (risk_threshold: 1.5))");
+    let error = registry.scope(|| fleet::scene::load(&path, &[])).expect_err("range").to_string();
+    assert!(error.contains("allocation.config.risk_threshold") && error.contains("[0, 1]"), "{error}");
+}
+
+/// A priority function whose config is an enum: which end of the fleet goes first.
+struct ByIndex(End);
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+enum End {
+    Lowest,
+    Highest { skip: usize },
+}
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ByIndexConfig {
+    first: End,
+}
+
+impl fleet_framework::PriorityFunction for ByIndex {
+    fn rank(
+        &mut self,
+        context: &fleet_framework::PriorityContext<'_>,
+        _rng: &mut fleet_framework::rng::FleetRng,
+        ranking: &mut Vec<usize>,
+    ) {
+        ranking.extend(0..context.metrics.len());
+        if let End::Highest { skip } = self.0 {
+            ranking.reverse();
+            ranking.drain(..skip.min(ranking.len()));
+        }
+    }
+}
+
+impl fleet_framework::NamedPriority for ByIndex {
+    const NAME: &'static str = "ByIndex";
+    type Config = ByIndexConfig;
+    fn from_config(
+        config: &ByIndexConfig,
+        _fleet: &fleet_framework::FleetConfig,
+    ) -> Result<Self, fleet_framework::ConfigError> {
+        Ok(Self(config.first.clone()))
+    }
+}
+
+#[test]
+fn an_enum_in_a_custom_priority_config_is_its_variant_and_the_function_ranks() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut registry = fleet::registry::builtin();
+    registry.priority::<ByIndex>();
+    let first = |allocation: &str| {
+        let path = write_scene(dir.path(), allocation);
+        let resolved = registry.scope(|| fleet::scene::load(&path, &[])).expect("scene");
+        let fleet::scene::AllocationConfig::Custom(choice) = &resolved.scene.allocation else {
+            panic!("not custom")
+        };
+        (choice.config::<ByIndex>().expect("its type").first.clone(), resolved)
+    };
+    // Both spellings: `Custom(name: …, config: …)` and the registered name as the variant.
+    let (end, _) = first("Custom(name: \"ByIndex\", config: (first: Lowest))");
+    assert_eq!(end, End::Lowest);
+    let (end, resolved) = first("ByIndex((first: Highest(skip: 2)))");
+    assert_eq!(end, End::Highest { skip: 2 });
+
+    // A variant the enum does not have: an error at the scene's line.
+    let path = write_scene(dir.path(), "Custom(name: \"ByIndex\", config: (first: Middle))");
+    let error = registry.scope(|| fleet::scene::load(&path, &[])).expect_err("variant").to_string();
+    assert!(error.contains("custom.ron:6:") && error.contains("Middle"), "{error}");
+
+    // The run's scene.ron writes it back as the scene did, and it reads back the same.
+    let out = dir.path().join("run");
+    let options =
+        fleet::run::RunOptions { out: Some(out.clone()), trace: true, progress: fleet::run::Progress::Quiet };
+    registry.scope(|| fleet::run::run(&resolved, &options)).expect("runs");
+    let written = std::fs::read_to_string(out.join("scene.ron")).expect("scene.ron");
+    assert!(written.contains("allocation: ByIndex(") && written.contains("skip: 2"), "{written}");
+    let again = registry.scope(|| fleet::scene::load(&out.join("scene.ron"), &[])).expect("reads back");
+    assert_eq!(again.scene, resolved.scene);
+    // And it was the one ranking: robots from the highest index down, the top two skipped.
+    let trace = common::read_trace(&out.join("trace.jsonl"));
+    assert!(trace.iter().all(|s| s.rank == (0..8).rev().collect::<Vec<_>>()), "{:?}", trace[0].rank);
 }

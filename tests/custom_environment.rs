@@ -127,9 +127,11 @@ fn every_built_in_environment_and_agent_goes_through_the_registry() {
     for entry in std::fs::read_dir(&scenes).expect("scenes/") {
         let path = entry.expect("entry").path();
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_owned();
+        // The corrective-autonomy study, and the scenes of the examples' own parts.
         if path.extension().is_none_or(|e| e != "ron")
             || name == "sanding.ron"
             || name == "custom_environment.ron"
+            || name == "navigation_custom.ron"
         {
             continue;
         }

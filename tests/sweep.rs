@@ -321,6 +321,14 @@ fn bad_sweep_files_are_rejected_with_their_position_and_write_nothing() {
         ),
         ("scene.ron", good.replace("\"navigation.ron\"", "\"missing.ron\""), vec!["scene.ron:5:", "`scene`"]),
         ("seeds.ron", good.replace("seeds: [1, 2]", "seeds: [1, 1]"), vec!["seeds.ron:6:", "listed twice"]),
+        (
+            "custom.ron",
+            good.replace(
+                "allocation: Random((threshold: 0.6))",
+                "allocation: Custom(name: \"nobody\", config: ())",
+            ),
+            vec!["custom.ron:14:", "no priority function is registered as `nobody`", "Registry::priority"],
+        ),
     ];
     for (name, text, expected) in cases {
         std::fs::write(dir.path().join(name), text).expect("write");
@@ -336,23 +344,25 @@ fn bad_sweep_files_are_rejected_with_their_position_and_write_nothing() {
     }
 }
 
-/// A cell whose run fails (here: a priority function no one registered) ends alone: the other
-/// cells finish, the sweep names the failed cell, writes no aggregate, and exits non-zero.
+/// A cell whose run fails (here: a file stands where its run writes its outputs) ends alone: the
+/// other cells finish, the sweep names the failed cell, writes no aggregate, and exits non-zero.
 #[test]
 fn a_failing_cell_ends_alone_and_fails_the_sweep() {
     let dir = tempfile::tempdir().expect("temp dir");
     std::fs::copy(sweeps().join("../navigation.ron"), dir.path().join("navigation.ron")).expect("scene");
     let text = std::fs::read_to_string(sweeps().join("smoke.ron"))
         .expect("smoke")
-        .replace("\"../navigation.ron\"", "\"navigation.ron\"")
-        .replace("allocation: Random((threshold: 0.6))", "allocation: Custom(name: \"nobody\", config: ())");
+        .replace("\"../navigation.ron\"", "\"navigation.ron\"");
     std::fs::write(dir.path().join("failing.ron"), text).expect("write");
+    std::fs::create_dir_all(dir.path().join("out/cells")).expect("cells");
+    std::fs::write(dir.path().join("out/cells/02-random-m-1-s1.incomplete"), "in the way").expect("block");
     let out = fleet(&["sweep", "failing.ron", "--out", "out", "--jobs", "2"], dir.path());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(stderr.contains("4 of 8 cells failed") && stderr.contains("cells/02-random-m-1-s1"), "{stderr}");
-    assert!(stderr.contains("nobody"), "{stderr}");
+    assert!(stderr.contains("1 of 8 cells failed") && stderr.contains("cells/02-random-m-1-s1"), "{stderr}");
+    assert!(stderr.contains("02-random-m-1-s1.incomplete"), "{stderr}");
     assert!(dir.path().join("out/cells/00-c-u-r-m-1-s1/summary.json").is_file());
+    assert!(dir.path().join("out/cells/03-random-m-3-s2/summary.json").is_file());
     assert!(!dir.path().join("out/cells/02-random-m-1-s1/summary.json").exists());
     assert!(!dir.path().join("out/aggregate.csv").exists());
 }

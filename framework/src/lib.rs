@@ -34,13 +34,11 @@ pub use fleet::{
     RobotStates, StepOutcome, StepOutcomes,
 };
 pub use metrics::{FleetMetrics, StepRecord, TraceEnabled};
-pub use priority::{
-    NamedPriority, Priority, PriorityAppExt, PriorityContext, PriorityFunction, PriorityPlugin,
-    PriorityRegistry, RankBuilder,
-};
+pub use priority::{Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder};
 pub use registry::{
     AgentChoice, AgentContext, ConfigError, EnvironmentChoice, ExpertFn, NamedAgent, NamedEnvironment,
-    OFFLINE_ROBOTS, OfflineData, PretrainingProgress, Registry, SceneConfig, random_action, roll_out_offline,
+    NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, PriorityChoice, Registry, SceneConfig,
+    random_action, roll_out_offline,
 };
 pub use sets::{FleetSystems, ScoreSystems, StepSystems};
 
@@ -48,8 +46,8 @@ pub use sets::{FleetSystems, ScoreSystems, StepSystems};
 pub mod prelude {
     pub use crate::{
         ActionSpace, Agent, AgentPlugin, Batch, Env, Environment, EnvironmentPlugin, FleetConfig,
-        FleetPlugin, FleetSystems, Moved, NamedAgent, NamedEnvironment, NamedPriority, PriorityAppExt,
-        PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder, Registry, RobotMetrics, Spaces,
-        Supervisor, Transition, rng::FleetRng,
+        FleetPlugin, FleetSystems, Moved, NamedAgent, NamedEnvironment, NamedPriority, PriorityContext,
+        PriorityFunction, PriorityPlugin, RankBuilder, Registry, RobotMetrics, Spaces, Supervisor,
+        Transition, rng::FleetRng,
     };
 }

@@ -322,11 +322,69 @@ pub trait NamedAgent: Agent + Sized {
     fn from_config(config: &Self::Config, context: AgentContext<'_>) -> Result<Self, ConfigError>;
 }
 
+/// A priority function that scenes can name: implement it for yours, register it with
+/// [`Registry::priority`], and a scene can say `allocation: Custom(name: "<NAME>", config: (…))`
+/// (or `<NAME>((…))` when the name is an identifier). Its config is read from the scene's text
+/// into [`NamedPriority::Config`], so a typo in it is an error with the scene's line and column.
+///
+/// ```
+/// use fleet_framework::prelude::*;
+/// use fleet_framework::{ConfigError, PriorityChoice};
+/// use serde::{Deserialize, Serialize};
+///
+/// /// Violators only, lowest index first.
+/// struct Violators { skip: usize }
+///
+/// #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// #[serde(deny_unknown_fields)]
+/// struct ViolatorsConfig { skip: usize }
+///
+/// impl PriorityFunction for Violators {
+///     fn rank(&mut self, context: &PriorityContext<'_>, _rng: &mut FleetRng, ranking: &mut Vec<usize>) {
+///         let violators = context.metrics.iter().enumerate().filter(|(_, m)| m.constraint);
+///         ranking.extend(violators.map(|(i, _)| i).skip(self.skip));
+///     }
+/// }
+///
+/// impl NamedPriority for Violators {
+///     const NAME: &'static str = "violators";
+///     type Config = ViolatorsConfig;
+///     fn from_config(config: &ViolatorsConfig, fleet: &FleetConfig) -> Result<Self, ConfigError> {
+///         if config.skip >= fleet.robots {
+///             return Err(ConfigError::new("skip", "must be below the number of robots"));
+///         }
+///         Ok(Violators { skip: config.skip })
+///     }
+/// }
+///
+/// let mut registry = Registry::default();
+/// registry.priority::<Violators>();
+/// let choice: PriorityChoice = registry
+///     .scope(|| ron::from_str("Custom(name: \"violators\", config: (skip: 1))"))
+///     .expect("a registered priority function");
+/// assert_eq!(choice.config::<Violators>(), Some(&ViolatorsConfig { skip: 1 }));
+/// let fleet = FleetConfig { robots: 1, humans: 1, min_teleop: 5, hard_reset: 5, steps: 10 };
+/// assert_eq!(choice.check(&fleet).unwrap_err().field, "config.skip");
+/// ```
+pub trait NamedPriority: crate::PriorityFunction + Sized {
+    /// The name scenes use.
+    const NAME: &'static str;
+    /// Its scene configuration.
+    type Config: SceneConfig;
+    /// The function for the fleet `fleet`, or what is wrong with `config` (errors name the field
+    /// inside the config). `fleet check` calls it too, so a bad value fails before a run.
+    fn from_config(config: &Self::Config, fleet: &FleetConfig) -> Result<Self, ConfigError>;
+}
+
 /// The environment a scene names, with its typed config.
 pub struct EnvironmentChoice(Box<dyn EnvironmentSetup>, Form);
 
 /// The agent a scene names, with its typed config.
 pub struct AgentChoice(Box<dyn AgentSetup>, Form);
+
+/// The user's priority function a scene names, with its typed config (a scene's
+/// `allocation: Custom(…)`).
+pub struct PriorityChoice(Box<dyn PrioritySetup>, Form);
 
 /// How a scene wrote a choice, so that it is written back (and overridden) the same way.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -357,6 +415,16 @@ trait EnvironmentSetup: Send + Sync {
     fn roll_out(&self, episodes: usize, seed: u64, agent: Option<&mut dyn Agent>) -> crate::eval::EvalReport;
 }
 
+trait PrioritySetup: Send + Sync {
+    fn name(&self) -> &'static str;
+    fn config(&self) -> &dyn Any;
+    fn serialized(&self) -> &dyn erased_serde::Serialize;
+    fn debug(&self) -> &dyn fmt::Debug;
+    fn boxed(&self) -> Box<dyn PrioritySetup>;
+    fn check(&self, fleet: &FleetConfig) -> Result<(), ConfigError>;
+    fn install(&self, app: &mut App) -> Result<(), ConfigError>;
+}
+
 trait AgentSetup: Send + Sync {
     fn name(&self) -> &'static str;
     fn config(&self) -> &dyn Any;
@@ -374,6 +442,35 @@ type Installer = Box<dyn FnOnce(&mut App) + Send>;
 struct EnvironmentOf<E: NamedEnvironment>(E::Config);
 
 struct AgentOf<A: NamedAgent>(A::Config);
+
+struct PriorityOf<P: NamedPriority>(P::Config);
+
+impl<P: NamedPriority> PrioritySetup for PriorityOf<P> {
+    fn name(&self) -> &'static str {
+        P::NAME
+    }
+    fn config(&self) -> &dyn Any {
+        &self.0
+    }
+    fn serialized(&self) -> &dyn erased_serde::Serialize {
+        &self.0
+    }
+    fn debug(&self) -> &dyn fmt::Debug {
+        &self.0
+    }
+    fn boxed(&self) -> Box<dyn PrioritySetup> {
+        Box::new(Self(self.0.clone()))
+    }
+    fn check(&self, fleet: &FleetConfig) -> Result<(), ConfigError> {
+        P::from_config(&self.0, fleet).map(drop)
+    }
+    fn install(&self, app: &mut App) -> Result<(), ConfigError> {
+        let fleet = app.world().resource::<FleetConfig>().clone();
+        let function = P::from_config(&self.0, &fleet)?;
+        app.add_plugins(crate::PriorityPlugin::new(function));
+        Ok(())
+    }
+}
 
 impl<E: NamedEnvironment> EnvironmentSetup for EnvironmentOf<E> {
     fn name(&self) -> &'static str {
@@ -593,8 +690,63 @@ impl AgentChoice {
     }
 }
 
+impl PriorityChoice {
+    /// The priority function `P` with `config`, as a scene's `Custom(name: …, config: …)`.
+    pub fn new<P: NamedPriority>(config: P::Config) -> Self {
+        Self(Box::new(PriorityOf::<P>(config)), Form::Custom)
+    }
+
+    /// The name the function is registered under.
+    pub fn name(&self) -> &'static str {
+        self.0.name()
+    }
+
+    /// The config, if the function is `P`.
+    pub fn config<P: NamedPriority>(&self) -> Option<&P::Config> {
+        if self.0.name() != P::NAME {
+            return None;
+        }
+        self.0.config().downcast_ref()
+    }
+
+    /// Checks the config for `fleet` by building the function (see [`NamedPriority::from_config`]).
+    /// Errors name the field as the scene wrote it (under `config` for `Custom(…)`).
+    pub fn check(&self, fleet: &FleetConfig) -> Result<(), ConfigError> {
+        self.0.check(fleet).map_err(|e| self.1.within(e))
+    }
+
+    /// Builds the function for the fleet app's [`FleetConfig`] and installs it as the fleet's
+    /// priority function.
+    pub fn install(&self, app: &mut App) -> Result<(), ConfigError> {
+        self.0.install(app).map_err(|e| self.1.within(e))
+    }
+
+    /// Whether a priority function is registered as `name` in the registry scenes are being
+    /// read with.
+    pub fn is_registered(name: &str) -> bool {
+        Registry::with_current(|registry| registry.is_some_and(|r| r.priorities.contains_key(name)))
+    }
+
+    /// Reads the variant `name` of an enum that holds user priority functions beside its own
+    /// (a scene's `allocation`): `Custom(name: "…", config: (…))`, or `<NAME>((…))` for a
+    /// registered name.
+    pub fn read_variant<'de, A: VariantAccess<'de>>(name: &str, variant: A) -> Result<Self, A::Error> {
+        priority_visitor().read_variant(name, variant).map(|(setup, form)| Self(setup, form))
+    }
+}
+
+fn priority_visitor() -> ChoiceVisitor<dyn PrioritySetup> {
+    ChoiceVisitor {
+        what: "priority function",
+        hint: "register yours with Registry::priority and run the scene with your own program \
+               (fleet::cli::main_with), as examples/custom_allocation.rs shows",
+        table: |r: &Registry, name: &str| r.priorities.get(name).cloned(),
+        names: |r: &Registry| r.priorities.keys().copied().collect(),
+    }
+}
+
 macro_rules! choice_traits {
-    ($choice:ident, $what:literal, $table:ident) => {
+    ($choice:ident, $visitor:ident) => {
         impl Clone for $choice {
             fn clone(&self) -> Self {
                 Self(self.0.boxed(), self.1)
@@ -626,23 +778,36 @@ macro_rules! choice_traits {
         impl<'de> Deserialize<'de> for $choice {
             fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
                 deserializer
-                    .deserialize_enum(
-                        stringify!($choice),
-                        &[],
-                        ChoiceVisitor {
-                            what: $what,
-                            table: |r: &Registry, name: &str| r.$table.get(name).cloned(),
-                            names: |r: &Registry| r.$table.keys().copied().collect(),
-                        },
-                    )
+                    .deserialize_enum(stringify!($choice), &[], $visitor())
                     .map(|(setup, form)| Self(setup, form))
             }
         }
     };
 }
 
-choice_traits!(EnvironmentChoice, "environment", environments);
-choice_traits!(AgentChoice, "agent", agents);
+choice_traits!(EnvironmentChoice, environment_visitor);
+choice_traits!(AgentChoice, agent_visitor);
+choice_traits!(PriorityChoice, priority_visitor);
+
+fn environment_visitor() -> ChoiceVisitor<dyn EnvironmentSetup> {
+    ChoiceVisitor {
+        what: "environment",
+        hint: "register yours with Registry::environment and run the scene with your own program \
+               (fleet::cli::main_with), as examples/custom_environment.rs shows",
+        table: |r: &Registry, name: &str| r.environments.get(name).cloned(),
+        names: |r: &Registry| r.environments.keys().copied().collect(),
+    }
+}
+
+fn agent_visitor() -> ChoiceVisitor<dyn AgentSetup> {
+    ChoiceVisitor {
+        what: "agent",
+        hint: "register yours with Registry::agent and run the scene with your own program \
+               (fleet::cli::main_with), as examples/custom_environment.rs shows",
+        table: |r: &Registry, name: &str| r.agents.get(name).cloned(),
+        names: |r: &Registry| r.agents.keys().copied().collect(),
+    }
+}
 
 impl Form {
     fn within(self, e: ConfigError) -> ConfigError {
@@ -688,6 +853,17 @@ struct ReadEnvironment<E>(std::marker::PhantomData<fn() -> E>);
 
 struct ReadAgent<A>(std::marker::PhantomData<fn() -> A>);
 
+struct ReadPriority<P>(std::marker::PhantomData<fn() -> P>);
+
+impl<P: NamedPriority> Reader<dyn PrioritySetup> for ReadPriority<P> {
+    fn read(
+        &self,
+        deserializer: &mut dyn erased_serde::Deserializer<'_>,
+    ) -> Result<Box<dyn PrioritySetup>, erased_serde::Error> {
+        Ok(Box::new(PriorityOf::<P>(erased_serde::deserialize(deserializer)?)))
+    }
+}
+
 impl<E: NamedEnvironment> Reader<dyn EnvironmentSetup> for ReadEnvironment<E> {
     fn read(
         &self,
@@ -717,6 +893,7 @@ type Table<T> = BTreeMap<&'static str, SharedReader<T>>;
 pub struct Registry {
     environments: Table<dyn EnvironmentSetup>,
     agents: Table<dyn AgentSetup>,
+    priorities: Table<dyn PrioritySetup>,
 }
 
 thread_local! {
@@ -737,6 +914,12 @@ impl Registry {
         self
     }
 
+    /// Makes priority function `P` available to scenes as `allocation: Custom(name: "<NAME>", …)`.
+    pub fn priority<P: NamedPriority>(&mut self) -> &mut Self {
+        self.priorities.insert(P::NAME, Arc::new(ReadPriority::<P>(std::marker::PhantomData)));
+        self
+    }
+
     /// The registered environments' names, sorted.
     pub fn environments(&self) -> Vec<&'static str> {
         self.environments.keys().copied().collect()
@@ -745,6 +928,11 @@ impl Registry {
     /// The registered agents' names, sorted.
     pub fn agents(&self) -> Vec<&'static str> {
         self.agents.keys().copied().collect()
+    }
+
+    /// The registered priority functions' names, sorted.
+    pub fn priorities(&self) -> Vec<&'static str> {
+        self.priorities.keys().copied().collect()
     }
 
     /// Runs `f` with this registry as the one scenes are read with (on this thread).
@@ -791,6 +979,7 @@ impl<'de> Deserialize<'de> for Identifier {
 
 struct ChoiceVisitor<T: ?Sized + 'static> {
     what: &'static str,
+    hint: &'static str,
     table: fn(&Registry, &str) -> Option<SharedReader<T>>,
     names: fn(&Registry) -> Vec<&'static str>,
 }
@@ -805,13 +994,30 @@ impl<T: ?Sized + 'static> ChoiceVisitor<T> {
                 )));
             };
             (self.table)(registry, name).ok_or_else(|| {
+                let names = (self.names)(registry);
                 E::custom(format!(
-                    "no {} is registered as `{name}`; registered: {}",
+                    "no {} is registered as `{name}`; registered: {}; {}",
                     self.what,
-                    (self.names)(registry).join(", ")
+                    if names.is_empty() { "none".to_owned() } else { names.join(", ") },
+                    self.hint
                 ))
             })
         })
+    }
+}
+
+impl<T: ?Sized + 'static> ChoiceVisitor<T> {
+    /// The variant `name`: `Custom(name: "…", config: …)` or `Name(config)`.
+    fn read_variant<'de, A: VariantAccess<'de>>(
+        self,
+        name: &str,
+        variant: A,
+    ) -> Result<(Box<T>, Form), A::Error> {
+        if name == "Custom" {
+            return Ok((variant.struct_variant(&["name", "config"], CustomVisitor(self))?, Form::Custom));
+        }
+        let reader = self.reader(name)?;
+        Ok((variant.newtype_variant_seed(ReadSeed(reader))?, Form::Named))
     }
 }
 
@@ -824,11 +1030,7 @@ impl<'de, T: ?Sized + 'static> Visitor<'de> for ChoiceVisitor<T> {
 
     fn visit_enum<A: EnumAccess<'de>>(self, data: A) -> Result<Self::Value, A::Error> {
         let (Identifier(name), variant) = data.variant()?;
-        if name == "Custom" {
-            return Ok((variant.struct_variant(&["name", "config"], CustomVisitor(self))?, Form::Custom));
-        }
-        let reader = self.reader(&name)?;
-        Ok((variant.newtype_variant_seed(ReadSeed(reader))?, Form::Named))
+        self.read_variant(&name, variant)
     }
 }
 
