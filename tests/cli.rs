@@ -276,3 +276,52 @@ fn small_learner() -> Vec<String> {
     .map(String::from)
     .to_vec()
 }
+
+/// The README's quick-start commands, run as written (from a copy of `scenes/`), say what their
+/// comments say.
+#[test]
+fn the_readme_quick_start_commands_answer_as_it_says() {
+    let readme =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).expect("readme");
+    let section =
+        readme.split("## Quick start").nth(1).expect("a quick start").split("\n## ").next().expect("its end");
+    let block =
+        section.split("```sh\n").nth(2).expect("its second block").split("```").next().expect("block end");
+    let dir = tempfile::tempdir().expect("temp dir");
+    copy_dir(&scenes(), &dir.path().join("scenes"));
+    let mut ran = 0;
+    for line in block.lines().filter(|l| l.starts_with("fleet ")) {
+        let (command, comment) = line.split_once('#').expect("each command says what it answers");
+        let args: Vec<&str> = command.split_whitespace().skip(1).collect();
+        let out = fleet(&args, dir.path());
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{line}: {}", String::from_utf8_lossy(&out.stderr));
+        // The figures the comment quotes are in what the command printed, or the file it names exists.
+        for quoted in comment.split('"').skip(1).step_by(2) {
+            for part in quoted.split('…').map(str::trim).filter(|p| !p.is_empty()) {
+                assert!(stdout.contains(part), "{line}: `{part}` not in {stdout}");
+            }
+        }
+        for word in comment.split_whitespace().filter(|w| w.contains('/') && w.contains('.')) {
+            assert!(dir.path().join(word).is_file(), "{line}: {word} was not written");
+        }
+        if let Some(rate) = comment.split("success rate ").nth(1) {
+            assert!(stdout.contains(&format!("success rate {}", rate.trim())), "{line}: {stdout}");
+        }
+        ran += 1;
+    }
+    assert_eq!(ran, 3, "{block}");
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).expect("dir");
+    for entry in std::fs::read_dir(from).expect("read dir") {
+        let path = entry.expect("entry").path();
+        let target = to.join(path.file_name().expect("name"));
+        if path.is_dir() {
+            copy_dir(&path, &target);
+        } else {
+            std::fs::copy(&path, &target).expect("copy");
+        }
+    }
+}
