@@ -129,11 +129,11 @@ const LEGEND_ROW: u32 = 28;
 /// Legend entries laid out in rows: (row, x) of each group.
 fn legend_layout(groups: &[GroupAggregate]) -> Vec<(u32, u32)> {
     let (mut row, mut x) = (0, 20);
-    groups
+    legend_labels(groups, &same_as(groups))
         .iter()
-        .map(|g| {
+        .map(|label| {
             // About 9 px per character at 16 px DejaVu Sans, plus the line sample.
-            let width = 50 + 9 * g.label.chars().count() as u32;
+            let width = 50 + 9 * label.chars().count() as u32;
             if x > 20 && x + width > WIDTH - 20 {
                 row += 1;
                 x = 20;
@@ -162,14 +162,19 @@ fn figure<DB: DrawingBackend>(
     let legend_rows = layout.last().map_or(1, |(row, _)| row + 1);
     let (legend, panels) = root.split_vertically(16 + legend_rows * LEGEND_ROW);
     let text = TextStyle::from((FONT, 16).into_font()).color(&BLACK);
-    for (k, (g, &(row, x))) in groups.iter().zip(&layout).enumerate() {
+    let same = same_as(groups);
+    for (k, (label, &(row, x))) in legend_labels(groups, &same).iter().zip(&layout).enumerate() {
         let color = COLORS[k % COLORS.len()];
         let (x, y) = (x as i32, (10 + row * LEGEND_ROW) as i32);
-        legend.draw(&Rectangle::new([(x, y + 2), (x + 36, y + 18)], color.mix(0.2).filled())).map_err(e)?;
-        legend
-            .draw(&PathElement::new(vec![(x, y + 10), (x + 36, y + 10)], color.stroke_width(3)))
-            .map_err(e)?;
-        legend.draw(&Text::new(g.label.clone(), (x + 44, y + 1), text.clone())).map_err(e)?;
+        legend.draw(&Rectangle::new([(x, y + 2), (x + 36, y + 18)], color.mix(BAND).filled())).map_err(e)?;
+        // A group drawn dashed over an identical one is dashed here too.
+        let segments: &[(i32, i32)] = if same[k].is_some() { &[(0, 10), (16, 26)] } else { &[(0, 36)] };
+        for &(from, to) in segments {
+            legend
+                .draw(&PathElement::new(vec![(x + from, y + 10), (x + to, y + 10)], color.stroke_width(3)))
+                .map_err(e)?;
+        }
+        legend.draw(&Text::new(label.clone(), (x + 44, y + 1), text.clone())).map_err(e)?;
     }
     let cols = if columns.len() > 1 { 2 } else { 1 };
     let areas = panels.split_evenly((columns.len().div_ceil(cols).max(1), cols));
@@ -177,6 +182,67 @@ fn figure<DB: DrawingBackend>(
         panel(area, groups, metric)?;
     }
     root.present().map_err(e)
+}
+
+/// How strongly a group's colour tints its ± 1 std band: light, so that overlapping bands stay
+/// readable.
+const BAND: f64 = 0.1;
+
+/// For each group, the first earlier group with the very same curves (every metric at every
+/// timestep), if any. Such a group would be hidden behind that one: it is drawn dashed over it
+/// and named so in the legend (`C.U. (same as C.)`).
+fn same_as(groups: &[GroupAggregate]) -> Vec<Option<usize>> {
+    groups
+        .iter()
+        .enumerate()
+        .map(|(k, g)| groups[..k].iter().position(|h| h.t == g.t && h.stats == g.stats))
+        .collect()
+}
+
+fn legend_labels(groups: &[GroupAggregate], same: &[Option<usize>]) -> Vec<String> {
+    groups
+        .iter()
+        .zip(same)
+        .map(|(g, same)| match same {
+            Some(j) => format!("{} (same as {})", g.label, groups[*j].label),
+            None => g.label.clone(),
+        })
+        .collect()
+}
+
+/// ROHE divides by the human time so far, which is a handful of steps at first: its early
+/// values can be far above the rest of the run. They are left above the axis when they would
+/// flatten every curve, and the axis says so.
+const ROHE_SETTLED: f64 = 0.1;
+
+/// A panel's y range over the groups' mean ± std: `(low, high, clipped)`, `clipped` when ROHE's
+/// first tenth of the run reaches more than one and a half times the rest's highest value and so
+/// lies above `high`.
+fn y_range(groups: &[GroupAggregate], metric: usize) -> (f64, f64, bool) {
+    let t_max = groups.iter().filter_map(|g| g.t.last()).max().copied().unwrap_or(1).max(1) as f64;
+    // Counts and ROHE are never negative: their bands stop at 0 (a reward may be negative).
+    let floor = if METRICS[metric] == "reward" { f64::NEG_INFINITY } else { 0.0 };
+    let (mut lo, mut hi, mut hi_settled) = (0f64, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for g in groups {
+        for (t, s) in g.t.iter().zip(&g.stats) {
+            if let Some(m) = s[metric].mean {
+                let spread = s[metric].std.unwrap_or(0.0);
+                lo = lo.min((m - spread).max(floor));
+                hi = hi.max(m + spread);
+                if *t as f64 >= ROHE_SETTLED * t_max {
+                    hi_settled = hi_settled.max(m + spread);
+                }
+            }
+        }
+    }
+    let clipped = METRICS[metric] == "rohe" && hi_settled > lo && hi > 1.5 * hi_settled;
+    if clipped {
+        hi = hi_settled;
+    }
+    if !hi.is_finite() || hi <= lo {
+        hi = lo + 1.0;
+    }
+    (lo, hi + 0.05 * (hi - lo), clipped)
 }
 
 /// At most this many points per line: enough for a 600 px wide panel.
@@ -200,22 +266,9 @@ fn panel<DB: DrawingBackend>(
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     let (title, unit) = describe(METRICS[metric]);
     let t_max = groups.iter().filter_map(|g| g.t.last()).max().copied().unwrap_or(1).max(1) as f64;
-    // Counts and ROHE are never negative: their bands stop at 0 (a reward may be negative).
     let floor = if METRICS[metric] == "reward" { f64::NEG_INFINITY } else { 0.0 };
-    let (mut lo, mut hi) = (0f64, f64::NEG_INFINITY);
-    for g in groups {
-        for s in &g.stats {
-            if let Some(m) = s[metric].mean {
-                let spread = s[metric].std.unwrap_or(0.0);
-                lo = lo.min((m - spread).max(floor));
-                hi = hi.max(m + spread);
-            }
-        }
-    }
-    if !hi.is_finite() || hi <= lo {
-        hi = lo + 1.0;
-    }
-    let hi = hi + 0.05 * (hi - lo);
+    let (lo, hi, clipped) = y_range(groups, metric);
+    let unit = if clipped { format!("{unit}; early values above the axis") } else { unit.to_owned() };
 
     let mut chart = ChartBuilder::on(area)
         .margin(12)
@@ -227,7 +280,7 @@ fn panel<DB: DrawingBackend>(
     chart
         .configure_mesh()
         .x_desc("timestep t (fleet steps)")
-        .y_desc(unit)
+        .y_desc(unit.as_str())
         .x_labels(6)
         .y_labels(6)
         .x_label_formatter(&|v| tick(*v))
@@ -238,6 +291,9 @@ fn panel<DB: DrawingBackend>(
         .draw()
         .map_err(e)?;
 
+    // Every band first, then every line over them, so that no band hides a line.
+    let same = same_as(groups);
+    let mut lines = Vec::with_capacity(groups.len());
     for (k, g) in groups.iter().enumerate() {
         let color = COLORS[k % COLORS.len()];
         let stride = g.t.len().div_ceil(MAX_POINTS).max(1);
@@ -256,11 +312,18 @@ fn panel<DB: DrawingBackend>(
             }
         }
         line.dedup();
-        if upper.len() > 1 {
+        if upper.len() > 1 && same[k].is_none() {
             let band: Vec<(f64, f64)> = upper.into_iter().chain(lower.into_iter().rev()).collect();
-            chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.2).filled()))).map_err(e)?;
+            chart.draw_series(std::iter::once(Polygon::new(band, color.mix(BAND).filled()))).map_err(e)?;
         }
-        chart.draw_series(LineSeries::new(line, color.stroke_width(2))).map_err(e)?;
+        lines.push((color, line));
+    }
+    for (k, (color, line)) in lines.into_iter().enumerate() {
+        if same[k].is_some() {
+            chart.draw_series(DashedLineSeries::new(line, 10, 8, color.stroke_width(2))).map_err(e)?;
+        } else {
+            chart.draw_series(LineSeries::new(line, color.stroke_width(2))).map_err(e)?;
+        }
     }
     Ok(())
 }
@@ -301,5 +364,57 @@ mod tests {
         let svg = fs::read_to_string(&files[0]).expect("svg");
         assert!(svg.contains("<svg") && svg.contains("Cumulative successes"));
         assert!(matches!(draw(&groups, &["speed".into()], &out), Err(PlotError::Metric(_))));
+    }
+
+    fn group(label: &str, rows: &[(u64, f64)]) -> GroupAggregate {
+        // One run per group is enough here: `t`, successes and ROHE in their columns.
+        let mut text = format!("{}\n", aggregate::METRICS_HEADER);
+        for (t, rohe) in rows {
+            text.push_str(&format!("{t},{t},0,0,0,1,0,{t},{rohe},0\n"));
+        }
+        aggregate::aggregate(label, &[RunSeries::parse(&text).expect("valid")])
+    }
+
+    #[test]
+    fn an_identical_group_is_named_and_drawn_dashed_over_the_first() {
+        let rows: Vec<(u64, f64)> = (0..50).map(|t| (t, 2.0)).collect();
+        let other: Vec<(u64, f64)> = (0..50).map(|t| (t, 3.0)).collect();
+        let groups = vec![group("C.", &rows), group("R.", &other), group("C.U.", &rows)];
+        assert_eq!(same_as(&groups), [None, None, Some(0)]);
+        assert_eq!(legend_labels(&groups, &same_as(&groups))[2], "C.U. (same as C.)");
+        let dir = tempfile::tempdir().expect("temp dir");
+        let files = draw(&groups, &["rohe".to_string()], &dir.path().join("p")).expect("drawn");
+        let svg = fs::read_to_string(&files[0]).expect("svg");
+        assert!(svg.contains("C.U. (same as C.)"), "the legend names it");
+        // Dashed: its line is many short pieces, where a solid line is one polyline.
+        let dashed_pieces = svg
+            .matches(&format!("stroke=\"#{:02X}{:02X}{:02X}\"", COLORS[2].0, COLORS[2].1, COLORS[2].2))
+            .count();
+        let solid_pieces = svg
+            .matches(&format!("stroke=\"#{:02X}{:02X}{:02X}\"", COLORS[0].0, COLORS[0].1, COLORS[0].2))
+            .count();
+        assert!(
+            dashed_pieces > 5 * solid_pieces.max(1),
+            "dashed {dashed_pieces} against solid {solid_pieces}"
+        );
+    }
+
+    #[test]
+    fn rohe_clips_an_early_spike_and_says_so_but_nothing_else_is_clipped() {
+        let rohe = METRICS.iter().position(|m| *m == "rohe").expect("rohe");
+        let successes = METRICS.iter().position(|m| *m == "successes").expect("successes");
+        let spike: Vec<(u64, f64)> =
+            (0..100).map(|t| (t, if t < 3 { 1000.0 } else { 20.0 + t as f64 / 10.0 })).collect();
+        let calm: Vec<(u64, f64)> = (0..100).map(|t| (t, 20.0 + t as f64 / 10.0)).collect();
+        let (_, hi, clipped) = y_range(&[group("a", &spike), group("b", &calm)], rohe);
+        assert!(clipped && hi < 40.0, "{hi}");
+        let (_, hi, clipped) = y_range(&[group("b", &calm)], rohe);
+        assert!(!clipped && hi > 29.9, "{hi}");
+        let (_, hi, clipped) = y_range(&[group("a", &spike)], successes);
+        assert!(!clipped && hi >= 99.0, "{hi}");
+        let dir = tempfile::tempdir().expect("temp dir");
+        let files = draw(&[group("a", &spike)], &["rohe".to_string()], &dir.path().join("p")).expect("drawn");
+        let svg = fs::read_to_string(&files[0]).expect("svg");
+        assert!(svg.contains("early values above the axis"), "the axis says so");
     }
 }
