@@ -208,7 +208,41 @@ pub fn parse(path: &Path, text: &str) -> Result<Scene, SceneError> {
     crate::registry::scoped(|| scene::parse(path, text))
 }
 
+/// The kinds of file `fleet` reads, by their top-level name, and the command that takes each.
+const FILE_KINDS: [(&str, &str, &str); 3] = [
+    ("Scene", "a fleet scene", "fleet run"),
+    ("Sweep", "a sweep", "fleet sweep"),
+    ("SandingScene", "a corrective shared-autonomy study", "fleet schedule"),
+];
+
+/// If the file at `path` is of another kind than `expected` (a top-level name of
+/// [`FILE_KINDS`]), the error that says which command takes it, at its top-level name.
+pub fn wrong_kind(path: &Path, expected: &str) -> Option<SceneError> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let (line, found) = text.lines().enumerate().find_map(|(i, l)| {
+        let l = l.trim_start();
+        (!l.is_empty() && !l.starts_with("//") && !l.starts_with("#!")).then_some((i, l))
+    })?;
+    let name: String = found.chars().take_while(|c| c.is_ascii_alphanumeric() || *c == '_').collect();
+    let (_, what, command) = FILE_KINDS.iter().find(|(kind, ..)| *kind == name && *kind != expected)?;
+    let (_, wanted, _) = FILE_KINDS.iter().find(|(kind, ..)| *kind == expected)?;
+    let column = text.lines().nth(line).map_or(1, |l| l.len() - l.trim_start().len() + 1);
+    Some(SceneError::Parse {
+        path: path.to_owned(),
+        line: line + 1,
+        column,
+        field: String::new(),
+        message: format!(
+            "this is {what} (`{name}(…)`), not {wanted}: run it with `{command} {}`",
+            path.display()
+        ),
+    })
+}
+
 fn load_scoped(path: &Path, overrides: &[String]) -> Result<ResolvedScene, SceneError> {
+    if let Some(error) = wrong_kind(path, "Scene") {
+        return Err(error);
+    }
     let scene: Scene = scene::load(path, overrides)?;
     resolve(scene, path).map_err(|e| match e {
         SceneError::Invalid { path, field, message } => {

@@ -325,3 +325,42 @@ fn copy_dir(from: &Path, to: &Path) {
         }
     }
 }
+
+/// A file of one kind given to the command of another says which command takes it, at the
+/// file's top-level name, and writes nothing.
+#[test]
+fn a_file_given_to_the_wrong_command_names_the_command_that_takes_it() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sweep = scenes().join("sweeps/smoke.ron");
+    let sanding = scenes().join("sanding.ron");
+    let scene = scenes().join("navigation.ron");
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["run", sweep.to_str().expect("utf-8")],
+            "this is a sweep (`Sweep(…)`), not a fleet scene: run it with `fleet sweep",
+        ),
+        (vec!["check", sweep.to_str().expect("utf-8")], "run it with `fleet sweep"),
+        (vec!["eval", sweep.to_str().expect("utf-8"), "--policy", "supervisor"], "run it with `fleet sweep"),
+        (
+            vec!["run", sanding.to_str().expect("utf-8")],
+            "a corrective shared-autonomy study (`SandingScene(…)`), not a fleet scene: run it with `fleet schedule",
+        ),
+        (
+            vec!["sweep", scene.to_str().expect("utf-8")],
+            "this is a fleet scene (`Scene(…)`), not a sweep: run it with `fleet run",
+        ),
+        (
+            vec!["schedule", scene.to_str().expect("utf-8")],
+            "not a corrective shared-autonomy study: run it with `fleet run",
+        ),
+    ];
+    for (args, expected) in cases {
+        let out = fleet(&args, dir.path());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} was accepted");
+        assert!(stderr.contains(expected), "{args:?}: `{expected}` missing from {stderr}");
+        // At the top-level name: the first line that is not a comment.
+        assert!(stderr.contains(".ron:") && !stderr.contains("Expected struct"), "{args:?}: {stderr}");
+        assert!(std::fs::read_dir(dir.path()).expect("dir").next().is_none(), "{args:?} wrote output");
+    }
+}

@@ -113,6 +113,9 @@ impl ResolvedSandingScene {
 /// Reads a sanding scene, applies `overrides` and checks every value; an error names the file,
 /// line, column and field (or the override).
 pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedSandingScene, SceneError> {
+    if let Some(error) = crate::scene::wrong_kind(path, "SandingScene") {
+        return Err(error);
+    }
     let parsed: SandingScene = scene::load(path, overrides)?;
     let section = |name: &str, result: Result<(), CorrectiveError>| {
         result.map_err(|CorrectiveError::Invalid { field, message }| (format!("{name}.{field}"), message))

@@ -146,6 +146,9 @@ fn slug(label: &str) -> String {
 
 /// Reads and checks the sweep file at `path`: every cell's scene is resolved, nothing is written.
 pub fn plan(path: &Path) -> Result<Plan, SweepError> {
+    if let Some(error) = crate::scene::wrong_kind(path, "Sweep") {
+        return Err(SweepError::File(error));
+    }
     let text = fs::read_to_string(path)
         .map_err(|e| SweepError::File(SceneError::Read { path: path.to_owned(), reason: e.to_string() }))?;
     let sweep: SweepFile = scene_files::parse(path, &text).map_err(SweepError::File)?;
