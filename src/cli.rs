@@ -86,6 +86,10 @@ enum Command {
         /// Override any scene field by its dotted path.
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
+        /// Print the scene as resolved (overrides applied, defaults filled in, files it names
+        /// inlined) instead of `ok`: what a run of it records as its `scene.ron`.
+        #[arg(long)]
+        print: bool,
     },
     /// Run a sweep's cells (presets × axes × seeds) in parallel, resumably; aggregate and plot.
     Sweep {
@@ -189,11 +193,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 s.schedules
             );
         }
-        Command::Check { scene, set } if is_sanding_scene(&scene) => {
+        Command::Check { scene, set, print } if is_sanding_scene(&scene) => {
             let resolved = crate::schedule::load(&scene, &set)?;
+            anyhow::ensure!(!print, "--print is for fleet scenes; a corrective study is read as written");
             println!("ok: {} — a corrective shared-autonomy study ({})", scene.display(), resolved.name());
         }
-        Command::Check { scene, set } => {
+        Command::Check { scene, set, print: true } => {
+            print!("{}", crate::scene::load(&scene, &set)?.to_ron());
+        }
+        Command::Check { scene, set, print: false } => {
             let resolved = crate::scene::load(&scene, &set)?;
             let f = &resolved.scene.fleet;
             println!(

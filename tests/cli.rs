@@ -364,3 +364,34 @@ fn a_file_given_to_the_wrong_command_names_the_command_that_takes_it() {
         assert!(std::fs::read_dir(dir.path()).expect("dir").next().is_none(), "{args:?} wrote output");
     }
 }
+
+/// `check --print` writes the resolved scene, overrides applied; checked again, it is the same
+/// scene, and a run of it records the same `scene.ron`.
+#[test]
+fn check_print_writes_the_resolved_scene_which_checks_to_itself() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = scenes().join("navigation.ron");
+    let scene = scene.to_str().expect("utf-8");
+    let out = fleet(
+        &["check", scene, "--print", "--set", "allocation.warmup=123", "--set", "fleet.humans=4"],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let printed = String::from_utf8(out.stdout).expect("utf-8");
+    assert!(printed.contains("warmup: 123") && printed.contains("humans: 4"), "{printed}");
+    let path = write(dir.path(), "printed.ron", &printed);
+    let again = fleet(&["check", path.to_str().expect("utf-8"), "--print"], dir.path());
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert_eq!(
+        String::from_utf8(again.stdout).expect("utf-8"),
+        printed,
+        "the printed scene is a fixed point"
+    );
+    let resolved = fleet::scene::load(&path, &[]).expect("loads");
+    let original = fleet::scene::load(
+        std::path::Path::new(scene),
+        &["allocation.warmup=123".to_string(), "fleet.humans=4".to_string()],
+    )
+    .expect("loads");
+    assert_eq!(resolved.scene, original.scene);
+}
