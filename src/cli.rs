@@ -161,7 +161,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Eval { scene, policy, episodes, checkpoint, set } => {
             let resolved = crate::scene::load(&scene, &set)?;
-            let agent = checkpoint.map(|dir| crate::eval::load_agent(&resolved, &dir)).transpose()?;
+            let agent = checkpoint.as_ref().map(|dir| crate::eval::load_agent(&resolved, dir)).transpose()?;
             if episodes == 0 {
                 anyhow::bail!("--episodes must be at least 1");
             }
@@ -169,6 +169,27 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 PolicyArg::Supervisor => EvalPolicy::Supervisor,
                 PolicyArg::Agent => EvalPolicy::Agent,
             };
+            let used = match (policy, &checkpoint) {
+                (EvalPolicy::Supervisor, _) => "the supervisor".to_owned(),
+                (EvalPolicy::Agent, Some(dir)) => {
+                    format!("the agent ({}) from checkpoint {}", resolved.scene.agent.name(), dir.display())
+                }
+                (EvalPolicy::Agent, None) => {
+                    format!("the agent ({}), pretrained as the scene says", resolved.scene.agent.name())
+                }
+            };
+            let environment = &resolved.scene.environment;
+            let horizon = environment.with_built(
+                1,
+                &mut fleet_framework::rng::stream(resolved.scene.seed, "eval-horizon"),
+                |env, _| env.horizon(),
+            );
+            println!(
+                "eval: {used} on {} ({}), {episodes} episodes of at most {horizon} steps, seed {}",
+                environment.name(),
+                scene.display(),
+                resolved.scene.seed
+            );
             let report = crate::eval::evaluate(&resolved, policy, episodes, agent);
             println!(
                 "{} episodes: success rate {:.3}, mean return {:.3}, violations {}",

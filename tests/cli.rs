@@ -260,6 +260,12 @@ fn eval_reports_success_rate_and_mean_return() {
     let o = fleet(&["eval", "good.ron", "--policy", "supervisor", "--episodes", "20"], dir.path());
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && stdout.contains("20 episodes: success rate"), "{stdout}");
+    // What it evaluated, first: the policy, the environment, the episodes and their horizon.
+    let first = stdout.lines().next().unwrap_or_default();
+    assert_eq!(
+        first,
+        "eval: the supervisor on Navigation (good.ron), 20 episodes of at most 250 steps, seed 4"
+    );
     let o = fleet(&["eval", "good.ron", "--policy", "agent", "--checkpoint", "nowhere"], dir.path());
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("no weights"));
 }
