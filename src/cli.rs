@@ -150,6 +150,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             set.extend(seed.map(|s| format!("seed={s}")));
             set.extend(steps.map(|t| format!("fleet.steps={t}")));
             let resolved = crate::scene::load(&scene, &set)?;
+            for warning in crate::scene::warnings(&resolved.scene) {
+                eprintln!("warning: {}: {warning}", scene.display());
+            }
             let progress = match (progress_lines, quiet) {
                 (true, _) => Progress::Lines,
                 (false, true) => Progress::Quiet,
@@ -224,6 +227,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Check { scene, set, print: false } => {
             let resolved = crate::scene::load(&scene, &set)?;
+            for warning in crate::scene::warnings(&resolved.scene) {
+                eprintln!("warning: {}: {warning}", scene.display());
+            }
             let f = &resolved.scene.fleet;
             println!(
                 "ok: {} — {} robots, {} humans, t_T = {}, t_R = {}, {} steps, seed {}",

@@ -208,6 +208,41 @@ pub fn parse(path: &Path, text: &str) -> Result<Scene, SceneError> {
     crate::registry::scoped(|| scene::parse(path, text))
 }
 
+/// Settings that are valid but make a run say little: the whole run inside C.U.R.'s warmup, no
+/// humans for an allocation that assigns them, a Random budget beyond the humans' time. Each as
+/// the sentence `check` and `run` print after `warning: `.
+pub fn warnings(scene: &Scene) -> Vec<String> {
+    let mut out = Vec::new();
+    let fleet = &scene.fleet;
+    if let AllocationConfig::Cur(c) = &scene.allocation
+        && c.warmup >= fleet.steps
+    {
+        out.push(format!(
+            "the run ({} steps) lies inside C.U.R.'s warmup (allocation.warmup = {}): violators idle \
+             throughout and no human is ever sent to them; use a warmup below the steps (the paper's T/10)",
+            fleet.steps, c.warmup
+        ));
+    }
+    if fleet.humans == 0 && !scene.allocation.is_behavior_cloning() {
+        out.push(
+            "fleet.humans = 0: the allocation has nobody to assign, so no robot is ever helped or reset \
+             and ROHE is undefined"
+                .to_owned(),
+        );
+    }
+    if let AllocationConfig::BudgetRandom(c) = &scene.allocation {
+        let available = fleet.humans as f64 * fleet.steps as f64;
+        if c.budget.get() > available {
+            out.push(format!(
+                "allocation.budget = {} human actions is more than the humans have (M · T = {available}): \
+                 the budget cannot be spent",
+                c.budget.get()
+            ));
+        }
+    }
+    out
+}
+
 /// The kinds of file `fleet` reads, by their top-level name, and the command that takes each.
 const FILE_KINDS: [(&str, &str, &str); 3] = [
     ("Scene", "a fleet scene", "fleet run"),

@@ -401,3 +401,58 @@ fn check_print_writes_the_resolved_scene_which_checks_to_itself() {
     .expect("loads");
     assert_eq!(resolved.scene, original.scene);
 }
+
+/// `check` and `run` warn about settings that make a run say little, and not about the shipped
+/// scenes.
+#[test]
+fn meaningless_settings_are_warned_about_and_the_shipped_scenes_are_not() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = scenes().join("navigation.ron");
+    let scene = scene.to_str().expect("utf-8");
+    let cases: [(&[&str], &str); 3] = [
+        (&["--set", "fleet.steps=300", "--set", "allocation.warmup=500"], "lies inside C.U.R.'s warmup"),
+        (&["--set", "fleet.humans=0"], "nobody to assign"),
+        (&["--set", "allocation=BudgetRandom((budget: 40000))"], "more than the humans have (M · T = 30000)"),
+    ];
+    for (set, expected) in cases {
+        let check = fleet(&[&["check", scene], set].concat(), dir.path());
+        let stderr = String::from_utf8_lossy(&check.stderr);
+        assert!(check.status.success(), "a warning is not an error: {stderr}");
+        assert!(stderr.contains("warning: ") && stderr.contains(expected), "{set:?}: {stderr}");
+    }
+    // `run` says it too, before it starts.
+    let run = fleet(
+        &[
+            "run",
+            scene,
+            "--quiet",
+            "--out",
+            "r",
+            "--set",
+            "fleet.humans=0",
+            "--set",
+            "fleet.steps=2",
+            "--set",
+            "agent=Expert((noise: 0.0))",
+        ],
+        dir.path(),
+    );
+    assert!(run.status.success() && String::from_utf8_lossy(&run.stderr).contains("nobody to assign"));
+    for entry in std::fs::read_dir(scenes()).expect("scenes") {
+        let path = entry.expect("entry").path();
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_owned();
+        if path.extension().is_none_or(|e| e != "ron")
+            || name == "sanding.ron"
+            || name.ends_with("_custom.ron")
+            || name == "custom_environment.ron"
+        {
+            continue;
+        }
+        let resolved = fleet::scene::load(&path, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(
+            fleet::scene::warnings(&resolved.scene).is_empty(),
+            "{name}: {:?}",
+            fleet::scene::warnings(&resolved.scene)
+        );
+    }
+}
