@@ -2,7 +2,7 @@
 
 use bevy_app::App;
 use fleet_framework::prelude::*;
-use fleet_framework::{AgentContext, Checkpoints, rng};
+use fleet_framework::{AgentContext, Checkpoints, ConfigError, rng};
 use fleet_plugins::priority::{BudgetRandomPriority, CurPriority, RandomPriority, ThriftyPriority};
 
 use crate::scene::{AllocationConfig, ResolvedScene};
@@ -38,10 +38,7 @@ pub fn build_agent_as<A: NamedAgent>(
     pretrain: bool,
 ) -> Result<A, BuildError> {
     let agent = &resolved.scene.agent;
-    let config = agent.config::<A>().ok_or_else(|| BuildError {
-        field: "agent".into(),
-        message: format!("the scene's agent is {}, not {}", agent.name(), A::NAME),
-    })?;
+    let config = agent.config::<A>().ok_or(BuildError::AgentType { found: agent.name(), wanted: A::NAME })?;
     with_agent_context(resolved, robots, pretrain, |context| A::from_config(config, context))
 }
 
@@ -49,7 +46,7 @@ fn with_agent_context<R>(
     resolved: &ResolvedScene,
     robots: usize,
     pretrain: bool,
-    build: impl FnOnce(AgentContext<'_>) -> Result<R, fleet_framework::ConfigError>,
+    build: impl FnOnce(AgentContext<'_>) -> Result<R, ConfigError>,
 ) -> Result<R, BuildError> {
     let scene = &resolved.scene;
     let environment = &scene.environment;
@@ -66,7 +63,7 @@ fn with_agent_context<R>(
                 progress: None,
             })
         })
-        .map_err(|e| BuildError::new("agent", e))
+        .map_err(BuildError::agent)
 }
 
 /// The pretraining's progress on stderr: a bar with its ETA on a terminal, a line per finished
@@ -122,20 +119,33 @@ impl PretrainingView {
     }
 }
 
-/// Why a scene's app could not be built (a part it names is not available).
+/// Why a scene's app, or its agent, could not be built. Each error names the scene field at
+/// fault (`agent.…`, `allocation.config.…`).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("field `{field}`: {message}")]
-pub struct BuildError {
-    /// The scene field naming the part.
-    pub field: String,
-    /// What is wrong.
-    pub message: String,
+pub enum BuildError {
+    /// The agent could not be built from its config for the environment.
+    #[error("{0}")]
+    Agent(ConfigError),
+    /// The priority function could not be built from its config for the fleet.
+    #[error("{0}")]
+    Allocation(ConfigError),
+    /// The scene's agent is not of the type asked for ([`build_agent_as`]).
+    #[error("field `agent`: the scene's agent is {found}, not {wanted}")]
+    AgentType {
+        /// The scene's agent.
+        found: &'static str,
+        /// The type asked for.
+        wanted: &'static str,
+    },
 }
 
 impl BuildError {
-    fn new(part: &str, e: fleet_framework::ConfigError) -> Self {
-        let e = e.within(part);
-        Self { field: e.field, message: e.message }
+    fn agent(e: ConfigError) -> Self {
+        Self::Agent(e.within("agent"))
+    }
+
+    fn allocation(e: ConfigError) -> Self {
+        Self::Allocation(e.within("allocation"))
     }
 }
 
@@ -181,7 +191,7 @@ pub fn build_app_with(
             true,
             view.as_ref().map(|_| &report as &fleet_framework::PretrainingProgress<'_>),
         )
-        .map_err(|e| BuildError::new("agent", e))?;
+        .map_err(BuildError::agent)?;
     if let Some(config) = scene.allocation.cur_config() {
         let cur =
             CurPriority::new(config).unwrap_or_else(|e| panic!("invariant: a checked order parses: {e}"));
@@ -203,7 +213,7 @@ pub fn build_app_with(
             app.add_plugins(PriorityPlugin::new(budget));
         }
         AllocationConfig::Custom(choice) => {
-            choice.install(&mut app).map_err(|e| BuildError::new("allocation", e))?;
+            choice.install(&mut app).map_err(BuildError::allocation)?;
         }
     }
     app.insert_resource(Checkpoints { dir: options.checkpoints.clone(), every: scene.checkpoint_every });

@@ -251,7 +251,8 @@ const FILE_KINDS: [(&str, &str, &str); 3] = [
 ];
 
 /// If the file at `path` is of another kind than `expected` (a top-level name of
-/// [`FILE_KINDS`]), the error that says which command takes it, at its top-level name.
+/// `Scene`, `Sweep` or `SandingScene`), the error that says which command takes it, at its
+/// top-level name.
 pub fn wrong_kind(path: &Path, expected: &str) -> Option<SceneError> {
     let text = std::fs::read_to_string(path).ok()?;
     let (line, found) = text.lines().enumerate().find_map(|(i, l)| {

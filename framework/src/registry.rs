@@ -145,6 +145,9 @@ impl<T: Serialize + DeserializeOwned + Clone + PartialEq + fmt::Debug + Send + S
 /// [`Registry::environment`], and a scene can say `environment: <NAME>(config)` (or
 /// `Custom(name: "<NAME>", config: (…))`). `run`, `eval`, `check` and `sweep` need nothing else of
 /// it.
+///
+/// A complete one with its supervisor, compiled and run as a test, opens this module's
+/// documentation ([`Registry`]).
 pub trait NamedEnvironment: Environment + Sized {
     /// The name scenes use.
     const NAME: &'static str;
@@ -308,6 +311,7 @@ pub type PretrainingProgress<'a> = dyn Fn(&str, usize, usize) + Sync + 'a;
 
 /// An agent that scenes can name: implement it for your agent, register it with
 /// [`Registry::agent`], and a scene can say `agent: <NAME>(config)` (or `Custom(…)`).
+/// A complete one, compiled and run as a test, is in [`Agent`](crate::Agent)'s documentation.
 pub trait NamedAgent: Agent + Sized {
     /// The name scenes use.
     const NAME: &'static str;
