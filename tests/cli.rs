@@ -456,3 +456,38 @@ fn meaningless_settings_are_warned_about_and_the_shipped_scenes_are_not() {
         );
     }
 }
+
+/// Syntax errors say, in the scene's words, which field is wrong and what it takes.
+#[test]
+fn syntax_errors_name_the_field_and_what_it_takes() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let base = std::fs::read_to_string(scenes().join("navigation.ron")).expect("scene");
+    let cases = [
+        (
+            base.replace("robots: 100,", "robots: 100.5,"),
+            "field `fleet.robots`: `100.5` is not a whole number",
+        ),
+        (base.replace("warmup: 300", "warmup: -500"), "field `allocation.warmup`: `-500` is out of range"),
+        (base.replace("members: 5,", "members: five,"), "field `agent.members`: `five` is not a number"),
+        (base.trim_end().trim_end_matches(')').to_owned(), "the file ends before every `(` or `[` is closed"),
+    ];
+    for (text, expected) in cases {
+        let path = write(dir.path(), "bad.ron", &text);
+        let out = fleet(&["check", path.to_str().expect("utf-8")], dir.path());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && stderr.contains("bad.ron:") && stderr.contains(expected),
+            "{expected}: {stderr}"
+        );
+        assert!(!stderr.contains('?'), "no unknown field in {stderr}");
+    }
+    let scene = scenes().join("navigation.ron");
+    for (set, expected) in [
+        ("fleet=3", "expected a struct `(…)` (FleetConfig)"),
+        ("fleet.humans=abc", "invalid type: string \"abc\", expected a whole number"),
+    ] {
+        let out = fleet(&["check", scene.to_str().expect("utf-8"), "--set", set], dir.path());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && stderr.contains(expected), "{set}: {stderr}");
+    }
+}

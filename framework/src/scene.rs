@@ -94,12 +94,10 @@ pub fn load<S: DeserializeOwned + Serialize>(path: &Path, overrides: &[String]) 
 
 /// Parses scene `text` (read from `path`, for the messages).
 pub fn parse<S: DeserializeOwned>(path: &Path, text: &str) -> Result<S, SceneError> {
-    let spanned = |e: ron::error::SpannedError, field: String| SceneError::Parse {
-        path: path.to_owned(),
-        line: e.span.start.line,
-        column: e.span.start.col,
-        field,
-        message: e.code.to_string(),
+    let spanned = |e: ron::error::SpannedError, field: String| {
+        let (line, column) = (e.span.start.line, e.span.start.col);
+        let (field, message) = explain(&e.code, text, line, column, field);
+        SceneError::Parse { path: path.to_owned(), line, column, field, message }
     };
     // `Some(…)` may be left out: `train_after: 0` reads as `Some(0)`.
     let options = ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME);
@@ -112,6 +110,92 @@ pub fn parse<S: DeserializeOwned>(path: &Path, text: &str) -> Result<S, SceneErr
     })?;
     de.end().map_err(|code| spanned(de.span_error(code), String::new()))?;
     Ok(value)
+}
+
+/// The syntax error `code` at `line`:`column` of `text`, in the words of the scene: the value at
+/// fault quoted and what the field takes, the field's own name where the parser only knew its
+/// parent (`fleet.?` for `robots: 100.5`).
+fn explain(code: &ron::Error, text: &str, line: usize, column: usize, field: String) -> (String, String) {
+    let line_text = text.lines().nth(line.saturating_sub(1)).unwrap_or_default();
+    let chars: Vec<char> = line_text.chars().collect();
+    let at = column.saturating_sub(1).min(chars.len());
+    let delimiter = |c: &char| c.is_whitespace() || ",()[]:".contains(*c);
+    // The token at the position, or the one just before it.
+    let (mut start, mut end) = (at, at);
+    while start > 0 && !delimiter(&chars[start - 1]) {
+        start -= 1;
+    }
+    while end < chars.len() && !delimiter(&chars[end]) {
+        end += 1;
+    }
+    let token: String = chars[start..end].iter().collect();
+    // The key before the token (`robots` of `robots: 100.5`).
+    let before: String = chars[..start].iter().collect();
+    let key = before
+        .trim_end()
+        .strip_suffix(':')
+        .map(|b| {
+            b.trim_end().chars().rev().take_while(|c| c.is_alphanumeric() || *c == '_').collect::<String>()
+        })
+        .map(|k| k.chars().rev().collect::<String>())
+        .filter(|k| !k.is_empty());
+    let parent = field.trim_end_matches('?').trim_end_matches('.').to_owned();
+    let with_key = |key: &Option<String>| match (key, field.ends_with('?')) {
+        (Some(k), true) if parent.is_empty() => k.clone(),
+        (Some(k), true) => format!("{parent}.{k}"),
+        _ => parent.clone(),
+    };
+    let number = |t: &str| t.parse::<f64>().is_ok();
+    // By the message, not the variant: a config read through a registered type (an
+    // environment's, an agent's) carries the parser's error as its text.
+    let message = code.to_string();
+    match message.as_str() {
+        "Expected comma" if number(&token) && token.contains('.') => (
+            with_key(&key),
+            format!(
+                "`{token}` is not a whole number, which this field takes (e.g. `{}`)",
+                token.split('.').next().unwrap_or("1")
+            ),
+        ),
+        "Expected comma" => (
+            with_key(&key),
+            "expected `,` or a closing `)` here: is a comma or a bracket missing before?".to_owned(),
+        ),
+        "Integer is out of bounds" => {
+            (with_key(&key), format!("`{token}` is out of range: this field takes a whole number from 0 up"))
+        }
+        m if m.starts_with("Invalid digit") => {
+            (with_key(&key), format!("`{token}` is not a number: this field takes a whole number"))
+        }
+        "Unexpected end of RON" => {
+            (parent, "the file ends before every `(` or `[` is closed: a `)` or `]` is missing".to_owned())
+        }
+        _ => (parent, plain_types(&message)),
+    }
+}
+
+/// A serde message with its Rust type names in the scene's words: `expected i64` → `expected a
+/// whole number`, `expected struct RawFleetConfig` → `expected a struct `(…)` (FleetConfig)`.
+fn plain_types(message: &str) -> String {
+    let mut out = message.to_owned();
+    for (rust, plain) in [
+        ("expected i64", "expected a whole number"),
+        ("expected u64", "expected a whole number from 0 up"),
+        ("expected u32", "expected a whole number from 0 up"),
+        ("expected usize", "expected a whole number from 0 up"),
+        ("expected f64", "expected a number"),
+        ("expected f32", "expected a number"),
+        ("expected a boolean", "expected `true` or `false`"),
+    ] {
+        if let Some(rest) = out.strip_suffix(rust) {
+            out = format!("{rest}{plain}");
+        }
+    }
+    if let Some((head, name)) = out.rsplit_once("expected struct ") {
+        let name = name.strip_prefix("Raw").unwrap_or(name);
+        out = format!("{head}expected a struct `(…)` ({name})");
+    }
+    out
 }
 
 /// Writes a scene as RON that [`parse`] reads back to the same value.
@@ -168,7 +252,7 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
         SceneError::Override {
             assignment: blamed.join(" --set "),
             field,
-            message: e.into_inner().to_string(),
+            message: plain_types(&e.into_inner().to_string()),
         }
     })
 }
