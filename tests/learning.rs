@@ -267,3 +267,20 @@ fn the_cnn_classifier_learns_to_push_blocks_from_overhead_images() {
     assert!(before.success_rate() <= 0.2, "untrained: {before:?}");
     assert!(after.success_rate() >= 0.5, "after pretraining: {after:?}");
 }
+
+#[test]
+fn a_checkpoint_of_another_network_says_so_with_both_models() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let small = scene_sized(dir.path(), (200, 5, 5), (16, 32, 500), ", members: 2");
+    let agent = learned(&small, true);
+    agent.save_to(&dir.path().join("ckpt")).expect("save");
+    let wide = scene_sized(dir.path(), (200, 5, 5), (32, 32, 500), ", members: 2");
+    let mut other = learned(&wide, false);
+    let error = other.load_from(&dir.path().join("ckpt")).expect_err("another network").to_string();
+    assert!(error.contains("was made for another environment or network"), "{error}");
+    assert!(error.contains("widths [16, 16]") && error.contains("widths [32, 32]"), "{error}");
+    assert!(error.contains("2 observations and 2 continuous actions"), "{error}");
+    // The same network loads.
+    let mut same = learned(&small, false);
+    same.load_from(&dir.path().join("ckpt")).expect("the same network");
+}

@@ -35,6 +35,7 @@ impl LearnedAgent {
             safety_updates: self.safety.as_ref().map_or(0, |c| c.updates),
             goal_updates: self.goal.as_ref().map_or(0, |c| c.updates),
             dataset: self.demonstrations.len(),
+            model: Some(self.model()),
         };
         let json =
             serde_json::to_string_pretty(&state).map_err(|e| PolicyError::Checkpoint(e.to_string()))?;
@@ -44,6 +45,22 @@ impl LearnedAgent {
 
     /// Restores weights, normalizer and counters from a [`LearnedAgent::save_to`] directory.
     pub fn load_from(&mut self, dir: &Path) -> Result<(), PolicyError> {
+        // What the checkpoint was made for, before any tensor: a checkpoint of another
+        // environment or network says so rather than failing on a tensor's shape.
+        let text = std::fs::read_to_string(dir.join("agent.json"))
+            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join("agent.json").display())))?;
+        let state: AgentState =
+            serde_json::from_str(&text).map_err(|e| PolicyError::Checkpoint(format!("agent.json: {e}")))?;
+        let model = self.model();
+        if let Some(saved) = &state.model
+            && *saved != model
+        {
+            return Err(PolicyError::Checkpoint(format!(
+                "{} was made for another environment or network: it holds a model of {saved}; the \
+                 scene's agent is a model of {model}",
+                dir.display()
+            )));
+        }
         let read = |name: &str| {
             candle_core::safetensors::load(dir.join(name), &Device::Cpu)
                 .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join(name).display())))
@@ -60,10 +77,6 @@ impl LearnedAgent {
                 c.target.load_tensors(&format!("{name}.target"), &critics)?;
             }
         }
-        let text = std::fs::read_to_string(dir.join("agent.json"))
-            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join("agent.json").display())))?;
-        let state: AgentState =
-            serde_json::from_str(&text).map_err(|e| PolicyError::Checkpoint(format!("agent.json: {e}")))?;
         if state.normalizer.mean.len() != self.spaces.observation_dims {
             return Err(PolicyError::Checkpoint(
                 "agent.json: the normalizer does not fit the observations".into(),
@@ -88,6 +101,51 @@ struct AgentState {
     safety_updates: u64,
     goal_updates: u64,
     dataset: usize,
+    /// What the weights fit (absent in checkpoints written before it was recorded).
+    #[serde(default)]
+    model: Option<Model>,
+}
+
+/// The shape of a learned agent's model: what its checkpoint's tensors fit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct Model {
+    observations: usize,
+    actions: String,
+    policy: String,
+    critics: Vec<String>,
+}
+
+impl std::fmt::Display for Model {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} observations and {} ({}", self.observations, self.actions, self.policy)?;
+        if !self.critics.is_empty() {
+            write!(f, "; {} critic", self.critics.join(" and "))?;
+        }
+        write!(f, ")")
+    }
+}
+
+impl LearnedAgent {
+    fn model(&self) -> Model {
+        let actions = match &self.spaces.action {
+            fleet_framework::ActionSpace::Continuous { low, .. } => {
+                format!("{} continuous actions", low.len())
+            }
+            fleet_framework::ActionSpace::Discrete { n } => format!("{n} discrete actions"),
+        };
+        let policy = match &self.policy {
+            Policy::Ensemble(_) => {
+                format!("an ensemble of {} networks of widths {:?}", self.config.members, self.config.hidden)
+            }
+            Policy::Classifier(_) => format!("a classifier of widths {:?}", self.config.hidden),
+        };
+        let critics = [("safety", self.safety.is_some()), ("goal", self.goal.is_some())]
+            .into_iter()
+            .filter(|(_, present)| *present)
+            .map(|(name, _)| name.to_owned())
+            .collect();
+        Model { observations: self.spaces.observation_dims, actions, policy, critics }
+    }
 }
 
 fn save_tensors(tensors: Vec<(String, Tensor)>, path: &Path) -> Result<(), PolicyError> {
