@@ -11,28 +11,27 @@
 
 use std::fmt::Write as _;
 
+/// The columns of `metrics.csv`, as the run writes them (`t` first).
+const COLUMNS: [&str; COUNT + 1] = fleet_framework::FleetMetrics::CSV_COLUMNS;
+
 /// The metrics of `metrics.csv` after `t`, in column order.
-pub const METRICS: [&str; COUNT] = [
-    "successes",
-    "hard_resets",
-    "violations",
-    "idle_time",
-    "human_actions",
-    "switches",
-    "reward",
-    "rohe",
-    "waiting_time",
-];
+pub const METRICS: [&str; COUNT] = {
+    let mut out = [""; COUNT];
+    let mut i = 0;
+    while i < COUNT {
+        out[i] = COLUMNS[i + 1];
+        i += 1;
+    }
+    out
+};
 
 /// How many metrics a row holds.
-pub const COUNT: usize = 9;
+pub const COUNT: usize = fleet_framework::FleetMetrics::CSV_COLUMNS.len() - 1;
 
 /// The header `metrics.csv` starts with.
-pub const METRICS_HEADER: &str =
-    "t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe,waiting_time";
-
-/// The header of runs written before `waiting_time` was added; their rows read with it empty.
-const OLD_HEADER: &str = "t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe";
+pub fn metrics_header() -> String {
+    COLUMNS.join(",")
+}
 
 /// The index of a metric in [`METRICS`] by name.
 pub fn metric_index(name: &str) -> Option<usize> {
@@ -75,11 +74,12 @@ impl RunSeries {
             }
         };
         let columns = match read(records.next(), 1)? {
-            Some(h) if h.iter().eq(METRICS_HEADER.split(',')) => COUNT,
-            Some(h) if h.iter().eq(OLD_HEADER.split(',')) => COUNT - 1,
+            Some(h) if h.iter().eq(COLUMNS) => COUNT,
+            // Runs written before `waiting_time`, the last column, was added: read with it empty.
+            Some(h) if h.iter().eq(COLUMNS[..COUNT].iter().copied()) => COUNT - 1,
             Some(h) => {
                 let h = h.iter().collect::<Vec<_>>().join(",");
-                return Err(error(1, format!("the header is `{h}`, expected `{METRICS_HEADER}`")));
+                return Err(error(1, format!("the header is `{h}`, expected `{}`", metrics_header())));
             }
             None => return Err(error(1, "the file is empty".into())),
         };
@@ -284,10 +284,14 @@ pub fn summary_markdown(groups: &[GroupAggregate]) -> String {
 
 #[cfg(test)]
 mod tests {
+    /// The header of runs written before `waiting_time` was added.
+    const OLD_HEADER: &str =
+        "t,successes,hard_resets,violations,idle_time,human_actions,switches,reward,rohe";
+
     use super::*;
 
     fn run(rows: &[&str]) -> RunSeries {
-        let text = format!("{METRICS_HEADER}\n{}\n", rows.join("\n"));
+        let text = format!("{}\n{}\n", metrics_header(), rows.join("\n"));
         RunSeries::parse(&text).expect("valid metrics")
     }
 
@@ -304,23 +308,23 @@ mod tests {
     #[test]
     fn rejects_a_wrong_header_and_bad_cells() {
         assert!(RunSeries::parse("t,x\n0,1\n").expect_err("header").to_string().contains("header"));
-        let bad = format!("{METRICS_HEADER}\n0,a,0,0,0,0,0,0,,0\n");
+        let bad = format!("{}\n0,a,0,0,0,0,0,0,,0\n", metrics_header());
         assert!(RunSeries::parse(&bad).expect_err("cell").to_string().contains("successes"));
-        let short = format!("{METRICS_HEADER}\n0,1,0\n");
+        let short = format!("{}\n0,1,0\n", metrics_header());
         assert!(RunSeries::parse(&short).expect_err("short").to_string().contains("missing"));
     }
 
     #[test]
     fn reads_csv_as_csv_quoted_fields_and_crlf_line_ends() {
         // A metrics.csv saved again by a spreadsheet: CRLF line ends, numbers quoted.
-        let text = format!("{}\r\n\"0\",\"2\",0,0,0,4,0,2,\"50\",0\r\n", METRICS_HEADER);
+        let text = format!("{}\r\n\"0\",\"2\",0,0,0,4,0,2,\"50\",0\r\n", metrics_header());
         let r = RunSeries::parse(&text).expect("valid metrics");
         assert_eq!(r.t, vec![0]);
         assert_eq!(r.rows[0][0], Some(2.0));
         assert_eq!(r.rows[0][7], Some(50.0));
         assert_eq!(r.rows[0][8], Some(0.0));
         // A bad cell is still reported at its line.
-        let bad = format!("{METRICS_HEADER}\n0,1,0,0,0,0,0,1,,0\n1,x,0,0,0,0,0,1,,0\n");
+        let bad = format!("{}\n0,1,0,0,0,0,0,1,,0\n1,x,0,0,0,0,0,1,,0\n", metrics_header());
         let e = RunSeries::parse(&bad).expect_err("bad cell");
         assert_eq!(e.line, 3, "{e}");
     }

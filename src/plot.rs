@@ -352,7 +352,7 @@ mod tests {
 
     #[test]
     fn draws_both_files_and_rejects_unknown_metrics() {
-        let text = format!("{}\n0,0,0,0,0,0,0,0,,0\n1,1,0,0,0,2,0,1,50,0\n", aggregate::METRICS_HEADER);
+        let text = format!("{}\n0,0,0,0,0,0,0,0,,0\n1,1,0,0,0,2,0,1,50,0\n", aggregate::metrics_header());
         let a = RunSeries::parse(&text).expect("valid");
         let groups = vec![aggregate::aggregate("g", &[a.clone(), a])];
         let dir = tempfile::tempdir().expect("temp dir");
@@ -368,7 +368,7 @@ mod tests {
 
     fn group(label: &str, rows: &[(u64, f64)]) -> GroupAggregate {
         // One run per group is enough here: `t`, successes and ROHE in their columns.
-        let mut text = format!("{}\n", aggregate::METRICS_HEADER);
+        let mut text = format!("{}\n", aggregate::metrics_header());
         for (t, rohe) in rows {
             text.push_str(&format!("{t},{t},0,0,0,1,0,{t},{rohe},0\n"));
         }

@@ -566,19 +566,6 @@ impl EnvironmentChoice {
         Self(Box::new(EnvironmentOf::<E>(config)), Form::Named)
     }
 
-    /// The name the environment is registered under.
-    pub fn name(&self) -> &'static str {
-        self.0.name()
-    }
-
-    /// The config, if the environment is `E`.
-    pub fn config<E: NamedEnvironment>(&self) -> Option<&E::Config> {
-        if self.0.name() != E::NAME {
-            return None;
-        }
-        self.0.config().downcast_ref()
-    }
-
     /// The config checked, and resolved against the scene's directory (see
     /// [`NamedEnvironment::check`]). Errors name the field as the scene wrote it (under `config`
     /// for `Custom(…)`).
@@ -641,19 +628,6 @@ impl AgentChoice {
         Self(Box::new(AgentOf::<A>(config)), Form::Named)
     }
 
-    /// The name the agent is registered under.
-    pub fn name(&self) -> &'static str {
-        self.0.name()
-    }
-
-    /// The config, if the agent is `A`.
-    pub fn config<A: NamedAgent>(&self) -> Option<&A::Config> {
-        if self.0.name() != A::NAME {
-            return None;
-        }
-        self.0.config().downcast_ref()
-    }
-
     /// Checks the config for `environment` (see [`NamedAgent::check`]). Errors name the field
     /// as the scene wrote it (under `config` for `Custom(…)`).
     pub fn check(&self, environment: &EnvironmentChoice) -> Result<(), ConfigError> {
@@ -700,19 +674,6 @@ impl PriorityChoice {
         Self(Box::new(PriorityOf::<P>(config)), Form::Custom)
     }
 
-    /// The name the function is registered under.
-    pub fn name(&self) -> &'static str {
-        self.0.name()
-    }
-
-    /// The config, if the function is `P`.
-    pub fn config<P: NamedPriority>(&self) -> Option<&P::Config> {
-        if self.0.name() != P::NAME {
-            return None;
-        }
-        self.0.config().downcast_ref()
-    }
-
     /// Checks the config for `fleet` by building the function (see [`NamedPriority::from_config`]).
     /// Errors name the field as the scene wrote it (under `config` for `Custom(…)`).
     pub fn check(&self, fleet: &FleetConfig) -> Result<(), ConfigError> {
@@ -750,7 +711,22 @@ fn priority_visitor() -> ChoiceVisitor<dyn PrioritySetup> {
 }
 
 macro_rules! choice_traits {
-    ($choice:ident, $visitor:ident) => {
+    ($choice:ident, $named:ident, $visitor:ident) => {
+        impl $choice {
+            /// The name it is registered under.
+            pub fn name(&self) -> &'static str {
+                self.0.name()
+            }
+
+            #[doc = concat!("The config, if it is `T` (a [`", stringify!($named), "`]).")]
+            pub fn config<T: $named>(&self) -> Option<&T::Config> {
+                if self.0.name() != T::NAME {
+                    return None;
+                }
+                self.0.config().downcast_ref()
+            }
+        }
+
         impl Clone for $choice {
             fn clone(&self) -> Self {
                 Self(self.0.boxed(), self.1)
@@ -789,9 +765,9 @@ macro_rules! choice_traits {
     };
 }
 
-choice_traits!(EnvironmentChoice, environment_visitor);
-choice_traits!(AgentChoice, agent_visitor);
-choice_traits!(PriorityChoice, priority_visitor);
+choice_traits!(EnvironmentChoice, NamedEnvironment, environment_visitor);
+choice_traits!(AgentChoice, NamedAgent, agent_visitor);
+choice_traits!(PriorityChoice, NamedPriority, priority_visitor);
 
 fn environment_visitor() -> ChoiceVisitor<dyn EnvironmentSetup> {
     ChoiceVisitor {
