@@ -83,7 +83,9 @@ pub fn registry() -> Registry {
 pub fn run_example(overrides: &[String], out: &Path) -> anyhow::Result<fleet::run::RunSummary> {
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_custom.ron");
     let resolved = registry().scope(|| fleet::scene::load(&scene, overrides))?;
-    let options = RunOptions { out: Some(out.to_owned()), trace: true, progress: Progress::Auto };
+    // The example's own output directory: a second run replaces the first.
+    let options =
+        RunOptions { out: Some(out.to_owned()), trace: true, progress: Progress::Auto, force: true };
     Ok(fleet::run::run(&resolved, &options)?)
 }
 

@@ -260,7 +260,9 @@ pub fn scene_path() -> std::path::PathBuf {
 /// Runs the example's scene with `overrides`, writing into `out`.
 pub fn run_example(overrides: &[String], out: &Path) -> anyhow::Result<fleet::run::RunSummary> {
     let resolved = registry().scope(|| fleet::scene::load(&scene_path(), overrides))?;
-    let options = RunOptions { out: Some(out.to_owned()), trace: true, progress: Progress::Auto };
+    // The example's own output directory: a second run replaces the first.
+    let options =
+        RunOptions { out: Some(out.to_owned()), trace: true, progress: Progress::Auto, force: true };
     Ok(fleet::run::run(&resolved, &options)?)
 }
 

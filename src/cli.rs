@@ -41,6 +41,9 @@ enum Command {
         /// Also write trace.jsonl, one line per step.
         #[arg(long)]
         trace: bool,
+        /// Replace the output directory if it holds an earlier run (or anything else).
+        #[arg(long)]
+        force: bool,
         /// Override any scene field by its dotted path, e.g. fleet.humans=1.
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
@@ -78,6 +81,12 @@ enum Command {
         /// Override any scene field by its dotted path, e.g. study.trials=1.
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
+        /// Replace the output directory if it holds an earlier study (or anything else).
+        #[arg(long)]
+        force: bool,
+        /// No progress output.
+        #[arg(long, short)]
+        quiet: bool,
     },
     /// Validate a scene (with overrides): exit 0, or print what is wrong.
     Check {
@@ -104,6 +113,10 @@ enum Command {
         /// Check the sweep file and every cell's scene, write nothing.
         #[arg(long)]
         check: bool,
+        /// Write into the output directory even if it holds something other than this sweep's
+        /// outputs (the sweep's own directory resumes without it).
+        #[arg(long)]
+        force: bool,
     },
     /// Plot metrics over time (mean ± 1 std per group) of sweep outputs or run directories.
     Plot {
@@ -146,7 +159,7 @@ pub fn main_with(registry: Registry) -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { scene, seed, steps, out, trace, mut set, quiet, progress_lines } => {
+        Command::Run { scene, seed, steps, out, trace, force, mut set, quiet, progress_lines } => {
             set.extend(seed.map(|s| format!("seed={s}")));
             set.extend(steps.map(|t| format!("fleet.steps={t}")));
             let resolved = crate::scene::load(&scene, &set)?;
@@ -158,7 +171,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 (false, true) => Progress::Quiet,
                 (false, false) => Progress::Auto,
             };
-            let options = RunOptions { out, trace, progress };
+            let options = RunOptions { out, trace, progress, force };
             let summary = crate::run::run(&resolved, &options)?;
             print!("{}", crate::run::summary_table(&summary));
         }
@@ -202,9 +215,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 report.violations
             );
         }
-        Command::Schedule { scene, out, set } => {
+        Command::Schedule { scene, out, set, force, quiet } => {
             let resolved = crate::schedule::load(&scene, &set)?;
-            let s = crate::schedule::run(&resolved, out)?;
+            let progress = if quiet { Progress::Quiet } else { Progress::Auto };
+            let s = crate::schedule::run(&resolved, out, force, progress)?;
             println!(
                 "{}: task length {:.1} s → {:.1} s, high confidence {:.1}% (ground truth {:.1}%), {} overlaps, sampling {:.2} s for {} schedules",
                 s.dir.display(),
@@ -242,7 +256,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 resolved.scene.seed
             );
         }
-        Command::Sweep { sweep, jobs, out, check } => sweep_command(&sweep, jobs, out, check)?,
+        Command::Sweep { sweep, jobs, out, check, force } => sweep_command(&sweep, jobs, out, check, force)?,
         Command::Plot { dirs, metric, out } => {
             let groups = crate::results::load_groups(&dirs)?;
             let metrics = if metric.is_empty() {
@@ -267,6 +281,7 @@ fn sweep_command(
     jobs: Option<usize>,
     out: Option<PathBuf>,
     check: bool,
+    force: bool,
 ) -> anyhow::Result<()> {
     let plan = crate::sweep::plan(sweep)?;
     if check {
@@ -278,8 +293,13 @@ fn sweep_command(
     }
     let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     anyhow::ensure!(jobs >= 1, "--jobs must be at least 1");
-    let options =
-        crate::sweep::SweepOptions { out, jobs, program: std::env::current_exe()?, progress: Progress::Auto };
+    let options = crate::sweep::SweepOptions {
+        out,
+        jobs,
+        program: std::env::current_exe()?,
+        progress: Progress::Auto,
+        force,
+    };
     let report = crate::sweep::run(&plan, &options)?;
     println!(
         "{} cells run, {} skipped (already finished) → {}",

@@ -35,6 +35,8 @@ pub struct RunOptions {
     pub trace: bool,
     /// Progress reporting.
     pub progress: Progress,
+    /// Replace what `out` holds (otherwise a non-empty `out` is refused and left as it is).
+    pub force: bool,
 }
 
 /// What a finished run reports.
@@ -80,6 +82,18 @@ pub enum RunError {
         /// The part and what is wrong with it.
         error: crate::app::BuildError,
     },
+    /// The output directory holds something already and `force` was not given (nothing was
+    /// written).
+    #[error(
+        "{}: {what} is already there; give --force to replace it, or --out another directory",
+        path.display()
+    )]
+    Exists {
+        /// The output directory.
+        path: PathBuf,
+        /// What it holds (`a finished run`).
+        what: String,
+    },
     /// The agent could not save a checkpoint.
     #[error("{}: a checkpoint could not be saved: {message}", path.display())]
     Checkpoint {
@@ -106,6 +120,45 @@ pub fn default_dir(resolved: &ResolvedScene) -> PathBuf {
     PathBuf::from("runs").join(format!("{}-{}", resolved.name(), resolved.scene.seed))
 }
 
+/// Refuses an output directory that holds something unless `force`: an empty or missing one is
+/// fine.
+pub fn check_out_dir(dir: &Path, force: bool) -> Result<(), RunError> {
+    if force {
+        return Ok(());
+    }
+    let entries = match fs::read_dir(dir) {
+        Ok(entries) => entries.count(),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(_) if dir.exists() => {
+            return Err(RunError::Exists { path: dir.to_owned(), what: "a file".into() });
+        }
+        Err(e) => return Err(RunError::io(dir, e)),
+    };
+    let what = if dir.join("summary.json").is_file() {
+        "a finished run".to_owned()
+    } else {
+        format!("a directory of {entries} entr{}", if entries == 1 { "y" } else { "ies" })
+    };
+    match entries {
+        0 => Ok(()),
+        _ => Err(RunError::Exists { path: dir.to_owned(), what }),
+    }
+}
+
+/// What is left of a job `done` of `total` into it after `elapsed`: `about 2 min left`.
+pub(crate) fn time_left(elapsed: Duration, done: u64, total: u64) -> String {
+    if done == 0 {
+        return "time left unknown".to_owned();
+    }
+    let left = elapsed.as_secs_f64() * (total.saturating_sub(done)) as f64 / done as f64;
+    match left {
+        s if s < 1.0 => "done in a moment".to_owned(),
+        s if s < 90.0 => format!("about {s:.0} s left"),
+        s if s < 5400.0 => format!("about {:.0} min left", s / 60.0),
+        s => format!("about {:.1} h left", s / 3600.0),
+    }
+}
+
 /// The directory a run writes into while it is in progress.
 pub fn incomplete_dir(dir: &Path) -> PathBuf {
     let mut name = dir.file_name().map(|n| n.to_os_string()).unwrap_or_default();
@@ -127,6 +180,7 @@ pub fn run_with(
     register: impl FnOnce(&mut bevy_app::App),
 ) -> Result<RunSummary, RunError> {
     let dir = options.out.clone().unwrap_or_else(|| default_dir(resolved));
+    check_out_dir(&dir, options.force)?;
     let work = incomplete_dir(&dir);
 
     // The app first: a scene naming a part that does not exist fails before anything is written.
@@ -237,6 +291,7 @@ struct ProgressView {
     steps: u64,
     next_line: u64,
     last_message: Instant,
+    started: Instant,
 }
 
 impl ProgressView {
@@ -260,6 +315,7 @@ impl ProgressView {
             steps,
             next_line: if progress == Progress::Lines { steps.div_ceil(100) } else { steps.div_ceil(10) },
             last_message: Instant::now() - Duration::from_secs(1),
+            started: Instant::now(),
         }
     }
 
@@ -277,7 +333,8 @@ impl ProgressView {
                 self.last_message = Instant::now();
             }
         } else if self.plain && (done >= self.next_line || done == self.steps) {
-            eprintln!("step {done}/{}: {}", self.steps, live_metrics(&record.metrics));
+            let left = time_left(self.started.elapsed(), done, self.steps);
+            eprintln!("step {done}/{} ({left}): {}", self.steps, live_metrics(&record.metrics));
             self.next_line = done + self.steps.div_ceil(10);
         }
     }

@@ -97,17 +97,41 @@ fn overrides_change_the_run_and_land_in_the_resolved_scene() {
 }
 
 #[test]
-fn a_finished_run_replaces_an_older_one_only_when_complete() {
+fn an_output_directory_that_holds_something_is_refused_unless_forced() {
     let dir = tempfile::tempdir().expect("temp dir");
     write(dir.path(), "good.ron", GOOD);
+    let run = |out: &str, force: bool| {
+        let mut args = vec!["run", "good.ron", "--quiet", "--steps", "30", "--out", out];
+        args.extend(force.then_some("--force"));
+        fleet(&args, dir.path())
+    };
+    // Someone's files: refused, left as they were, nothing written beside them.
     std::fs::create_dir_all(dir.path().join("r")).expect("dir");
     std::fs::write(dir.path().join("r/old.txt"), "old").expect("old file");
-    let o = fleet(&["run", "good.ron", "--quiet", "--out", "r"], dir.path());
-    assert!(o.status.success());
+    let o = run("r", false);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "a directory with a file in it was written into");
+    assert!(stderr.contains("r: a directory of 1 entry is already there; give --force"), "{stderr}");
+    assert!(dir.path().join("r/old.txt").is_file() && !dir.path().join("r/summary.json").exists());
+    assert!(!dir.path().join("r.incomplete").exists());
+    // An earlier run: refused, its outputs untouched.
+    assert!(run("a", false).status.success());
+    let before = std::fs::read(dir.path().join("a/metrics.csv")).expect("metrics");
+    let o = run("a", false);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("a: a finished run is already there"));
+    assert_eq!(std::fs::read(dir.path().join("a/metrics.csv")).expect("metrics"), before);
+    // An empty directory is fine.
+    std::fs::create_dir_all(dir.path().join("empty")).expect("dir");
+    assert!(run("empty", false).status.success());
+    // --force replaces the older contents, once the new run is complete.
+    let o = run("r", true);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(!dir.path().join("r/old.txt").exists() && dir.path().join("r/summary.json").exists());
-    let leftovers: Vec<_> =
+    let mut left: Vec<_> =
         std::fs::read_dir(dir.path()).expect("list").flatten().map(|e| e.file_name()).collect();
-    assert_eq!(leftovers.len(), 2, "only the scene and the run remain: {leftovers:?}");
+    left.sort();
+    assert_eq!(left, ["a", "empty", "good.ron", "r"], "only the scene and the runs remain");
 }
 
 /// Each bad input: exit non-zero, name the file and position (or the override) and the field,
@@ -462,24 +486,58 @@ fn meaningless_settings_are_warned_about_and_the_shipped_scenes_are_not() {
 fn syntax_errors_name_the_field_and_what_it_takes() {
     let dir = tempfile::tempdir().expect("temp dir");
     let base = std::fs::read_to_string(scenes().join("navigation.ron")).expect("scene");
-    let cases = [
+    let line_of = |start: &str| base.lines().position(|l| l.starts_with(start)).expect("line") + 1;
+    let (fleet_line, environment_line, agent_line) =
+        (line_of("    fleet: ("), line_of("    environment: Navigation(("), line_of("    agent: Learned(("));
+    let cases: [(String, Vec<String>); 6] = [
         (
             base.replace("robots: 100,", "robots: 100.5,"),
-            "field `fleet.robots`: `100.5` is not a whole number",
+            vec!["field `fleet.robots`: `100.5` is not a whole number".into()],
         ),
-        (base.replace("warmup: 300", "warmup: -500"), "field `allocation.warmup`: `-500` is out of range"),
-        (base.replace("members: 5,", "members: five,"), "field `agent.members`: `five` is not a number"),
-        (base.trim_end().trim_end_matches(')').to_owned(), "the file ends before every `(` or `[` is closed"),
+        (
+            base.replace("warmup: 300", "warmup: -500"),
+            vec!["field `allocation.warmup`: `-500` is out of range".into()],
+        ),
+        (
+            base.replace("members: 5,", "members: five,"),
+            vec!["field `agent.members`: `five` is not a number".into()],
+        ),
+        (
+            base.trim_end().trim_end_matches(')').to_owned(),
+            vec!["the file ends before every `(` or `[` is closed".into()],
+        ),
+        // A `)` dropped before comments: the error is at the next field, not in the comments, and
+        // names the bracket left open.
+        (
+            base.replace("        noise: 0.25,\n    )),", "        noise: 0.25,\n    ),"),
+            vec![
+                format!("bad.ron:{agent_line}:5: field `environment`: expected a closing `)` before `agent`"),
+                format!("the `(` of `Navigation(` at {environment_line}:28 is still open"),
+            ],
+        ),
+        // A `)` dropped at the end of a line: the next field is read as the struct's own, and the
+        // message says the bracket may be missing — without the Rust type's name.
+        (
+            base.replace("steps: 3000),", "steps: 3000,"),
+            vec![
+                format!(
+                    "bad.ron:{environment_line}:5: field `fleet.environment`: Unexpected field named `environment`, expected one of `robots`"
+                ),
+                format!("a `)` is missing before it: the `(` of `fleet: (` at {fleet_line}:12 is still open"),
+            ],
+        ),
     ];
     for (text, expected) in cases {
+        assert_ne!(text, base, "the case changes the scene");
         let path = write(dir.path(), "bad.ron", &text);
         let out = fleet(&["check", path.to_str().expect("utf-8")], dir.path());
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(
-            !out.status.success() && stderr.contains("bad.ron:") && stderr.contains(expected),
-            "{expected}: {stderr}"
-        );
-        assert!(!stderr.contains('?'), "no unknown field in {stderr}");
+        assert!(!out.status.success() && stderr.contains("bad.ron:"), "{expected:?}: {stderr}");
+        for needle in &expected {
+            assert!(stderr.contains(needle.as_str()), "`{needle}` not in: {stderr}");
+        }
+        assert!(!stderr.contains(".?`") && !stderr.contains("`?`"), "no unknown field in {stderr}");
+        assert!(!stderr.contains("Config`"), "no Rust type in {stderr}");
     }
     let scene = scenes().join("navigation.ron");
     for (set, expected) in [

@@ -185,8 +185,12 @@ fn an_enum_in_a_custom_priority_config_is_its_variant_and_the_function_ranks() {
 
     // The run's scene.ron writes it back as the scene did, and it reads back the same.
     let out = dir.path().join("run");
-    let options =
-        fleet::run::RunOptions { out: Some(out.clone()), trace: true, progress: fleet::run::Progress::Quiet };
+    let options = fleet::run::RunOptions {
+        out: Some(out.clone()),
+        trace: true,
+        progress: fleet::run::Progress::Quiet,
+        force: false,
+    };
     registry.scope(|| fleet::run::run(&resolved, &options)).expect("runs");
     let written = std::fs::read_to_string(out.join("scene.ron")).expect("scene.ron");
     assert!(written.contains("allocation: ByIndex(") && written.contains("skip: 2"), "{written}");

@@ -169,7 +169,12 @@ fn runs_with_learning_are_deterministic_and_save_checkpoints() {
     let dir = tempfile::tempdir().expect("temp dir");
     let resolved = scene(dir.path(), (300, 20, 20), ", train_after: 0");
     let run = |out: &str| {
-        let options = RunOptions { out: Some(dir.path().join(out)), trace: true, progress: Progress::Quiet };
+        let options = RunOptions {
+            out: Some(dir.path().join(out)),
+            trace: true,
+            progress: Progress::Quiet,
+            force: false,
+        };
         fleet::run::run(&resolved, &options).expect("run")
     };
     let first = run("a");
@@ -217,7 +222,7 @@ fn the_fleet_learns_from_its_humans() {
     let out = dir.path().join("run");
     let summary = fleet::run::run(
         &resolved,
-        &RunOptions { out: Some(out.clone()), trace: false, progress: Progress::Quiet },
+        &RunOptions { out: Some(out.clone()), trace: false, progress: Progress::Quiet, force: false },
     )
     .expect("run");
     assert!(summary.dataset > 500, "humans teleoperated: {} pairs", summary.dataset);

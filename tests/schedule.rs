@@ -38,7 +38,7 @@ fn the_study_shortens_the_task_and_learns_the_ground_truth() {
     let scene: SandingScene =
         fleet_framework::scene::parse(Path::new("small.ron"), SMALL).expect("the test scene parses");
     let resolved = ResolvedSandingScene { scene, path: PathBuf::from("small.ron") };
-    let out = study(&resolved);
+    let out = study(&resolved, |_, _| {});
     let pairs = &out.trials[0].pairs;
     let (first, last) = (pairs.first().expect("pairs"), pairs.last().expect("pairs"));
     assert!(
@@ -149,7 +149,7 @@ fn schedules_that_passed_the_margin_check_never_overlap() {
     let scene: SandingScene =
         fleet_framework::scene::parse(Path::new("small.ron"), SMALL).expect("the test scene parses");
     let resolved = ResolvedSandingScene { scene, path: PathBuf::from("small.ron") };
-    let out = study(&resolved);
+    let out = study(&resolved, |_, _| {});
     let pairs = &out.trials[0].pairs;
     let checked: Vec<_> = pairs.iter().filter(|p| p.source != ScheduleSource::Serial).collect();
     assert!(checked.len() > pairs.len() / 2, "{} of {}", checked.len(), pairs.len());
@@ -194,6 +194,23 @@ fn schedule_writes_its_outputs_and_is_reproducible() {
     let other = fleet(&["schedule", "tiny.ron", "--set", "seed=4", "--out", "other"], dir.path());
     assert!(other.status.success(), "{}", String::from_utf8_lossy(&other.stderr));
     assert_ne!(csv.as_bytes(), std::fs::read(dir.path().join("other/iterations.csv")).expect("other"));
+    // An earlier study is not replaced unless told to.
+    let refused = fleet(&["schedule", "tiny.ron", "--set", "seed=4", "--out", "again"], dir.path());
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr)
+            .contains("again: a finished run is already there; give --force")
+    );
+    assert_eq!(csv.as_bytes(), std::fs::read(dir.path().join("again/iterations.csv")).expect("again"));
+    let forced = fleet(&["schedule", "tiny.ron", "--set", "seed=4", "--out", "again", "--force"], dir.path());
+    assert!(forced.status.success(), "{}", String::from_utf8_lossy(&forced.stderr));
+    assert_ne!(csv.as_bytes(), std::fs::read(dir.path().join("again/iterations.csv")).expect("again"));
+    // Progress, with what is left, when stderr is not a terminal.
+    let stderr = String::from_utf8_lossy(&forced.stderr);
+    assert!(
+        stderr.contains("pair of executions 3/3 (") && stderr.contains("left") || stderr.contains("moment"),
+        "{stderr}"
+    );
 }
 
 #[test]

@@ -281,6 +281,32 @@ fn a_derive_naming_no_preset_is_rejected_with_its_position() {
     assert!(stderr.contains("derived.ron:") && stderr.contains("no preset \"CUR\""), "{stderr}");
 }
 
+/// A sweep writes into its own directory (and resumes there), not into one holding something
+/// else, unless told `--force`.
+#[test]
+fn a_sweep_refuses_a_directory_that_is_not_its_own_unless_forced() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    std::fs::create_dir_all(dir.path().join("run")).expect("dir");
+    std::fs::write(dir.path().join("run/summary.json"), "{}").expect("a run's summary");
+    std::fs::create_dir_all(dir.path().join("other")).expect("dir");
+    std::fs::write(dir.path().join("other/manifest.json"), r#"{"sweep": "navigation_main"}"#)
+        .expect("manifest");
+    for (out, what) in
+        [("run", "a finished run"), ("other", "the output of another sweep (`navigation_main`)")]
+    {
+        let o = fleet(&["sweep", &smoke(), "--out", out], dir.path());
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "the sweep wrote into {out}");
+        assert!(stderr.contains(&format!("{out}: {what} is already there; give --force")), "{stderr}");
+        assert!(!dir.path().join(out).join("cells").exists(), "{out} was written into");
+    }
+    let o = fleet(&["sweep", &smoke(), "--out", "other", "--force", "--jobs", "2"], dir.path());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(dir.path().join("other/aggregate.csv").is_file());
+    let manifest = std::fs::read_to_string(dir.path().join("other/manifest.json")).expect("manifest");
+    assert!(manifest.contains("\"sweep\": \"smoke\""), "{manifest}");
+}
+
 #[test]
 fn a_cell_runs_alone_from_its_manifest_scene_to_the_same_metrics() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -356,7 +382,8 @@ fn a_failing_cell_ends_alone_and_fails_the_sweep() {
     std::fs::write(dir.path().join("failing.ron"), text).expect("write");
     std::fs::create_dir_all(dir.path().join("out/cells")).expect("cells");
     std::fs::write(dir.path().join("out/cells/02-random-m-1-s1.incomplete"), "in the way").expect("block");
-    let out = fleet(&["sweep", "failing.ron", "--out", "out", "--jobs", "2"], dir.path());
+    // `--force`: the directory holds the blocker and no manifest yet.
+    let out = fleet(&["sweep", "failing.ron", "--out", "out", "--jobs", "2", "--force"], dir.path());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(stderr.contains("1 of 8 cells failed") && stderr.contains("cells/02-random-m-1-s1"), "{stderr}");

@@ -13,6 +13,7 @@ mod metrics;
 mod priority;
 mod registry;
 pub mod rng;
+mod ron_text;
 pub mod scene;
 mod sets;
 

@@ -12,6 +12,8 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 use serde_json::Value;
 
+use crate::ron_text;
+
 /// Why a scene was rejected.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum SceneError {
@@ -95,8 +97,14 @@ pub fn load<S: DeserializeOwned + Serialize>(path: &Path, overrides: &[String]) 
 /// Parses scene `text` (read from `path`, for the messages).
 pub fn parse<S: DeserializeOwned>(path: &Path, text: &str) -> Result<S, SceneError> {
     let spanned = |e: ron::error::SpannedError, field: String| {
-        let (line, column) = (e.span.start.line, e.span.start.col);
-        let (field, message) = explain(&e.code, text, line, column, field);
+        let lexed = ron_text::lex(text);
+        let (mut line, mut column) = (e.span.start.line, e.span.start.col);
+        // The parser stops after the comments it skipped: the mistake is at the next token.
+        let next = lexed.at_token(lexed.offset(line, column)).copied();
+        if let Some(token) = next {
+            (line, column) = (token.line, token.column);
+        }
+        let (field, message) = explain(&e.code, text, &lexed, (line, column), field);
         SceneError::Parse { path: path.to_owned(), line, column, field, message }
     };
     // `Some(…)` may be left out: `train_after: 0` reads as `Some(0)`.
@@ -115,7 +123,13 @@ pub fn parse<S: DeserializeOwned>(path: &Path, text: &str) -> Result<S, SceneErr
 /// The syntax error `code` at `line`:`column` of `text`, in the words of the scene: the value at
 /// fault quoted and what the field takes, the field's own name where the parser only knew its
 /// parent (`fleet.?` for `robots: 100.5`).
-fn explain(code: &ron::Error, text: &str, line: usize, column: usize, field: String) -> (String, String) {
+fn explain(
+    code: &ron::Error,
+    text: &str,
+    lexed: &ron_text::Lexed<'_>,
+    (line, column): (usize, usize),
+    field: String,
+) -> (String, String) {
     let line_text = text.lines().nth(line.saturating_sub(1)).unwrap_or_default();
     let chars: Vec<char> = line_text.chars().collect();
     let at = column.saturating_sub(1).min(chars.len());
@@ -157,10 +171,19 @@ fn explain(code: &ron::Error, text: &str, line: usize, column: usize, field: Str
                 token.split('.').next().unwrap_or("1")
             ),
         ),
-        "Expected comma" => (
+        "Expected comma" if !token.is_empty() => (
             with_key(&key),
-            "expected `,` or a closing `)` here: is a comma or a bracket missing before?".to_owned(),
+            format!("expected `,` or a closing `)` before `{token}`: is a comma or a bracket missing?"),
         ),
+        "Expected comma" => {
+            // At the end of the file: a bracket opened earlier is still open.
+            let open = lexed.open_at(lexed.offset(line, column)).first().map(|&i| lexed.describe_open(i));
+            let open = open.map(|o| format!(" ({o} is still open)")).unwrap_or_default();
+            (
+                with_key(&key),
+                format!("expected `,` or a closing `)` here{open}: is a comma or a bracket missing before?"),
+            )
+        }
         "Integer is out of bounds" => {
             (with_key(&key), format!("`{token}` is out of range: this field takes a whole number from 0 up"))
         }
@@ -170,8 +193,59 @@ fn explain(code: &ron::Error, text: &str, line: usize, column: usize, field: Str
         "Unexpected end of RON" => {
             (parent, "the file ends before every `(` or `[` is closed: a `)` or `]` is missing".to_owned())
         }
-        _ => (parent, plain_types(&message)),
+        m if m.starts_with("Expected closing") => {
+            let close = m.trim_start_matches("Expected closing ").trim_matches('`');
+            let offset = lexed.offset(line, column);
+            let open = lexed.open_at(offset).last().map(|&i| lexed.describe_open(i));
+            let before = if token.is_empty() { String::new() } else { format!(" before `{token}`") };
+            let open = open.map(|o| format!(": {o} is still open")).unwrap_or_default();
+            (
+                parent,
+                format!(
+                    "expected a closing `{close}`{before}{open}; is a `{close}` missing here or earlier?"
+                ),
+            )
+        }
+        m if m.starts_with("Unexpected field named") => {
+            let message = without_type_names(m);
+            // A field written where its struct's bracket is still open, at the indentation of
+            // that bracket's line or further out: most likely the bracket was not closed.
+            let offset = lexed.offset(line, column);
+            let hint = lexed.open_at(offset).last().copied().filter(|&i| {
+                let open = &lexed.tokens[i];
+                open.line < line && lexed.indent(line) <= lexed.indent(open.line)
+            });
+            match hint {
+                Some(i) => (
+                    parent,
+                    format!(
+                        "{message}; if `{token}` belongs further out, a `)` is missing before it: {} is still open",
+                        lexed.describe_open(i)
+                    ),
+                ),
+                None => (parent, message),
+            }
+        }
+        _ => (parent, plain_types(&without_type_names(&message))),
     }
+}
+
+/// A parser message without the Rust type it names: ``Unexpected field named `x` in
+/// `FleetConfig`, …`` → ``Unexpected field named `x`, …`` (the field's path says where).
+fn without_type_names(message: &str) -> String {
+    let mut out = message.to_owned();
+    for marker in [" in enum `", " in `"] {
+        while let Some(start) = out.find(marker) {
+            let name_start = start + marker.len();
+            let Some(len) = out[name_start..].find('`') else { break };
+            let name = &out[name_start..name_start + len];
+            if !name.chars().next().is_some_and(char::is_uppercase) {
+                break;
+            }
+            out.replace_range(start..name_start + len + 1, "");
+        }
+    }
+    out
 }
 
 /// A serde message with its Rust type names in the scene's words: `expected i64` → `expected a
@@ -397,75 +471,27 @@ pub fn locate_field(text: &str, path: &str) -> Option<(usize, usize)> {
     let want: Vec<&str> = path.split('.').collect();
     // Field names by nesting depth; `None` where a depth has no field (a variant, a list).
     let mut stack: Vec<Option<&str>> = vec![None];
-    let bytes = text.as_bytes();
-    let (mut k, mut line, mut line_start) = (0usize, 1usize, 0usize);
-    while k < bytes.len() {
-        let c = bytes[k];
-        match c {
-            b'\n' => {
-                line += 1;
-                line_start = k + 1;
-                k += 1;
-            }
-            b'/' if bytes.get(k + 1) == Some(&b'/') => {
-                while k < bytes.len() && bytes[k] != b'\n' {
-                    k += 1;
-                }
-            }
-            b'/' if bytes.get(k + 1) == Some(&b'*') => {
-                k += 2;
-                while k + 1 < bytes.len() && !(bytes[k] == b'*' && bytes[k + 1] == b'/') {
-                    if bytes[k] == b'\n' {
-                        line += 1;
-                        line_start = k + 1;
-                    }
-                    k += 1;
-                }
-                k += 2;
-            }
-            b'"' => {
-                k += 1;
-                while k < bytes.len() && bytes[k] != b'"' {
-                    if bytes[k] == b'\\' {
-                        k += 1;
-                    } else if bytes[k] == b'\n' {
-                        line += 1;
-                        line_start = k + 1;
-                    }
-                    k += 1;
-                }
-                k += 1;
-            }
-            b'(' | b'[' | b'{' => {
-                stack.push(None);
-                k += 1;
-            }
-            b')' | b']' | b'}' => {
+    let tokens = ron_text::lex(text).tokens;
+    for (i, token) in tokens.iter().enumerate() {
+        match token.kind {
+            ron_text::Kind::Open(_) => stack.push(None),
+            ron_text::Kind::Close(_) => {
                 stack.pop();
                 if stack.is_empty() {
                     stack.push(None);
                 }
-                k += 1;
             }
-            c if c.is_ascii_alphabetic() || c == b'_' => {
-                let start = k;
-                while k < bytes.len() && (bytes[k].is_ascii_alphanumeric() || bytes[k] == b'_') {
-                    k += 1;
-                }
-                let mut j = k;
-                while j < bytes.len() && (bytes[j] == b' ' || bytes[j] == b'\t') {
-                    j += 1;
-                }
-                if bytes.get(j) == Some(&b':') {
-                    let depth = stack.len() - 1;
-                    stack[depth] = Some(&text[start..k]);
-                    let names: Vec<&str> = stack.iter().flatten().copied().collect();
-                    if names == want {
-                        return Some((line, text[line_start..start].chars().count() + 1));
-                    }
+            ron_text::Kind::Word
+                if tokens.get(i + 1).is_some_and(|t| t.kind == ron_text::Kind::Punct(':')) =>
+            {
+                let depth = stack.len() - 1;
+                stack[depth] = Some(token.text);
+                let names: Vec<&str> = stack.iter().flatten().copied().collect();
+                if names == want {
+                    return Some((token.line, token.column));
                 }
             }
-            _ => k += 1,
+            _ => {}
         }
     }
     None

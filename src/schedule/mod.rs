@@ -20,7 +20,7 @@ use fleet_plugins::corrective::study::{StudyConfig, TrialResult, ground_truth_hi
 use fleet_plugins::corrective::warping::{TaskModel, WarpWeights};
 use serde::{Deserialize, Serialize};
 
-use crate::run::{RunError, incomplete_dir};
+use crate::run::{Progress, RunError, check_out_dir, incomplete_dir, time_left};
 
 /// A corrective shared-autonomy scene, as written in a `.ron` file.
 ///
@@ -176,13 +176,22 @@ pub struct StudyOutput {
     pub ground_truth: f64,
 }
 
-/// Runs the study of a resolved scene.
-pub fn study(resolved: &ResolvedSandingScene) -> StudyOutput {
+/// Runs the study of a resolved scene; `progress(done, total)` is called after each pair of
+/// executions.
+pub fn study(resolved: &ResolvedSandingScene, mut progress: impl FnMut(u64, u64)) -> StudyOutput {
     let s = &resolved.scene;
     let demos = demonstrations(&s.task, &mut stream(s.seed, "demonstrations"));
     let model = TaskModel::learn(&demos, &s.model.weights, s.model.smoothing, s.model.correction_scale);
-    let trials =
-        (0..s.study.trials).map(|k| run_trial(&model, &s.task, s.confidence, &s.study, s.seed, k)).collect();
+    let total = (s.study.trials * s.study.pairs()) as u64;
+    let mut done = 0;
+    let trials = (0..s.study.trials)
+        .map(|k| {
+            run_trial(&model, &s.task, s.confidence, &s.study, s.seed, k, || {
+                done += 1;
+                progress(done, total);
+            })
+        })
+        .collect();
     let ground_truth =
         ground_truth_high_confidence(&model, s.task.variable_passes, &s.study, s.confidence.mu_c);
     StudyOutput { model, trials, ground_truth }
@@ -213,13 +222,22 @@ fn mean(values: impl Iterator<Item = f64>) -> f64 {
 
 /// Runs the study and writes `scene.ron`, `iterations.csv`, `summary.json` and the pictures
 /// (`study.svg`, `study.png`) into `out` (default `runs/<scene>-<seed>`).
-pub fn run(resolved: &ResolvedSandingScene, out: Option<PathBuf>) -> Result<ScheduleSummary, RunError> {
+/// A directory holding something already is refused unless `force`.
+pub fn run(
+    resolved: &ResolvedSandingScene,
+    out: Option<PathBuf>,
+    force: bool,
+    progress: Progress,
+) -> Result<ScheduleSummary, RunError> {
     let s = &resolved.scene;
     let dir = out.unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-{}", resolved.name(), s.seed)));
+    check_out_dir(&dir, force)?;
     let work = incomplete_dir(&dir);
     let io = |path: &Path, r: std::io::Result<()>| r.map_err(|error| RunError::io(path, error));
 
-    let output = study(resolved);
+    let mut view = StudyProgress::new(progress);
+    let output = study(resolved, |done, total| view.update(done, total));
+    view.finish();
     let dt = s.task.sample_period();
     let sampling: Duration = output.trials.iter().map(|t| t.sampling).sum();
     let schedules: usize = output.trials.iter().map(|t| t.schedules).sum();
@@ -276,4 +294,57 @@ pub fn run(resolved: &ResolvedSandingScene, out: Option<PathBuf>) -> Result<Sche
     }
     fs::rename(&work, &dir).map_err(|error| RunError::io(&dir, error))?;
     Ok(summary)
+}
+
+/// The live view of a study: a bar with its ETA on a terminal, a line per tenth otherwise.
+struct StudyProgress {
+    bar: Option<indicatif::ProgressBar>,
+    plain: bool,
+    next_line: u64,
+    started: std::time::Instant,
+}
+
+impl StudyProgress {
+    fn new(progress: Progress) -> Self {
+        let terminal = std::io::IsTerminal::is_terminal(&std::io::stderr());
+        Self {
+            bar: None,
+            plain: progress == Progress::Auto && !terminal,
+            next_line: 0,
+            started: std::time::Instant::now(),
+        }
+        .with_bar(progress == Progress::Auto && terminal)
+    }
+
+    fn with_bar(mut self, bar: bool) -> Self {
+        self.bar = bar.then(|| {
+            let bar = indicatif::ProgressBar::new(0);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:30}] {pos}/{len} pairs of executions (eta {eta})",
+                )
+                .expect("invariant: the template is valid")
+                .progress_chars("=> "),
+            );
+            bar
+        });
+        self
+    }
+
+    fn update(&mut self, done: u64, total: u64) {
+        if let Some(bar) = &self.bar {
+            bar.set_length(total);
+            bar.set_position(done);
+        } else if self.plain && (done >= self.next_line || done == total) {
+            let left = time_left(self.started.elapsed(), done, total);
+            eprintln!("pair of executions {done}/{total} ({left})");
+            self.next_line = done + total.div_ceil(10);
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
 }

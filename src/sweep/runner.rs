@@ -27,6 +27,8 @@ pub struct SweepOptions {
     pub program: PathBuf,
     /// Progress reporting: a multi-line view on a terminal, plain lines otherwise, or nothing.
     pub progress: Progress,
+    /// Write into `out` even when it holds something other than this sweep's outputs.
+    pub force: bool,
 }
 
 /// What a finished sweep reports.
@@ -56,6 +58,7 @@ pub fn default_dir(plan: &Plan) -> PathBuf {
 /// values are computed from those cells' outputs, so a resumed sweep derives the same ones.
 pub fn run(plan: &Plan, options: &SweepOptions) -> Result<SweepReport, SweepError> {
     let dir = options.out.clone().unwrap_or_else(|| default_dir(plan));
+    check_sweep_dir(plan, &dir, options.force)?;
     let cells_dir = dir.join("cells");
     io(&cells_dir, fs::create_dir_all(&cells_dir))?;
     let mut plan = plan.clone();
@@ -95,6 +98,30 @@ pub fn run(plan: &Plan, options: &SweepOptions) -> Result<SweepReport, SweepErro
     let plots = crate::plot::draw(&groups, &metrics, &dir.join("plot"))
         .map_err(|e| SweepError::Output(e.to_string()))?;
     Ok(SweepReport { dir, skipped, ran, groups, plots })
+}
+
+/// Refuses an output directory that holds something other than this sweep's outputs (another
+/// sweep's, a run's, anything) unless `force`; the sweep's own directory resumes.
+fn check_sweep_dir(plan: &Plan, dir: &Path, force: bool) -> Result<(), SweepError> {
+    let manifest = dir.join("manifest.json");
+    let Ok(text) = fs::read_to_string(&manifest) else {
+        return Ok(crate::run::check_out_dir(dir, force)?);
+    };
+    let name = serde_json::from_str::<serde_json::Value>(&text)
+        .ok()
+        .and_then(|v| v.get("sweep").and_then(|n| n.as_str()).map(str::to_owned));
+    match name {
+        Some(name) if name == plan.name => Ok(()),
+        _ if force => Ok(()),
+        Some(name) => Err(SweepError::Io(crate::run::RunError::Exists {
+            path: dir.to_owned(),
+            what: format!("the output of another sweep (`{name}`)"),
+        })),
+        None => Err(SweepError::Io(crate::run::RunError::Exists {
+            path: dir.to_owned(),
+            what: "a manifest.json that is not a sweep's".to_owned(),
+        })),
+    }
 }
 
 /// Writes the scenes of the cells `indices` and returns those left to run. A cell is finished
@@ -226,6 +253,7 @@ fn run_cell(
         .arg(dir.join("scene.ron"))
         .arg("--out")
         .arg(&dir)
+        .arg("--force")
         .arg("--progress-lines")
         .env("RAYON_NUM_THREADS", "1")
         .stdin(Stdio::null())

@@ -131,7 +131,8 @@ pub fn ground_truth_high_confidence(
     high as f64 / model.len().max(1) as f64
 }
 
-/// Runs one trial: an app with the corrective plugin, one update per pair.
+/// Runs one trial: an app with the corrective plugin, one update per pair, `after_pair` called
+/// after each (for progress).
 pub fn run_trial(
     model: &TaskModel,
     task: &super::demonstrations::SandingTaskConfig,
@@ -139,6 +140,7 @@ pub fn run_trial(
     study: &StudyConfig,
     seed: u64,
     trial: usize,
+    mut after_pair: impl FnMut(),
 ) -> TrialResult {
     let mut app = App::new();
     app.add_plugins(CorrectivePlugin {
@@ -155,6 +157,7 @@ pub fn run_trial(
     app.cleanup();
     for _ in 0..study.pairs() {
         app.update();
+        after_pair();
     }
     let mut pairs = std::mem::take(&mut app.world_mut().resource_mut::<PairLog>().0);
     let last = pairs.len().saturating_sub(1);
