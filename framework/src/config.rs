@@ -35,6 +35,9 @@ struct RawFleetConfig {
     steps: i64,
 }
 
+/// The most robots a fleet may have: far above any experiment, below what one machine holds.
+const MAX_ROBOTS: i64 = 1_000_000;
+
 impl TryFrom<RawFleetConfig> for FleetConfig {
     type Error = ConfigError;
 
@@ -49,6 +52,11 @@ impl TryFrom<RawFleetConfig> for FleetConfig {
             }
         };
         let robots = at_least_one("robots", raw.robots)?;
+        if robots > MAX_ROBOTS {
+            return Err(error(format!(
+                "`robots` is {robots}: at most {MAX_ROBOTS} (every step keeps arrays over all robots in memory)"
+            )));
+        }
         if raw.humans < 0 {
             return Err(error(format!("`humans` must not be negative, got {}", raw.humans)));
         }

@@ -136,6 +136,14 @@ impl Default for LearnedAgentConfig {
     }
 }
 
+/// Upper bounds of the agent's sizes: each far above any experiment, and below what would exhaust
+/// a machine's memory before the run could say so.
+const MAX_MEMBERS: usize = 1_000;
+const MAX_WIDTH: usize = 1 << 16;
+const MAX_WEIGHTS: usize = 1 << 30;
+const MAX_BATCH: usize = 1 << 20;
+const MAX_OFFLINE: usize = 100_000_000;
+
 impl LearnedAgentConfig {
     /// Checks the values a serde type cannot: returns the field and the problem.
     pub fn check(&self) -> Result<(), fleet_framework::ConfigError> {
@@ -154,6 +162,38 @@ impl LearnedAgentConfig {
         if self.hidden.contains(&0) {
             return Err(fleet_framework::ConfigError::new("hidden", "layer widths must be at least 1"));
         }
+        // Sizes no machine here could hold are refused before anything is allocated.
+        let at_most = |field: &str, value: usize, limit: usize, what: &str| match value > limit {
+            true => Err(fleet_framework::ConfigError::new(
+                field,
+                format!("{value} is too large: at most {limit} ({what})"),
+            )),
+            false => Ok(()),
+        };
+        at_most("members", self.members, MAX_MEMBERS, "ensemble members")?;
+        for &width in &self.hidden {
+            at_most("hidden", width, MAX_WIDTH, "units in a layer")?;
+        }
+        let weights = self.hidden.windows(2).fold(0usize, |n, w| n.saturating_add(w[0].saturating_mul(w[1])));
+        at_most(
+            "hidden",
+            weights.saturating_mul(self.members),
+            MAX_WEIGHTS,
+            "weights between hidden layers over all members",
+        )?;
+        at_most("batch_size", self.batch_size, MAX_BATCH, "transitions per batch")?;
+        at_most(
+            "pretraining.demonstrations",
+            self.pretraining.demonstrations,
+            MAX_OFFLINE,
+            "offline transitions",
+        )?;
+        at_most(
+            "pretraining.constraint_data",
+            self.pretraining.constraint_data,
+            MAX_OFFLINE,
+            "offline transitions",
+        )?;
         if self.updates_per_step < -1 {
             return Err(fleet_framework::ConfigError::new(
                 "updates_per_step",
