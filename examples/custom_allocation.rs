@@ -84,8 +84,13 @@ pub fn run_example(overrides: &[String], out: &Path) -> anyhow::Result<fleet::ru
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_custom.ron");
     let resolved = registry().scope(|| fleet::scene::load(&scene, overrides))?;
     // The example's own output directory: a second run replaces the first.
-    let options =
-        RunOptions { out: Some(out.to_owned()), trace: true, progress: Progress::Auto, force: true };
+    let options = RunOptions {
+        out: Some(out.to_owned()),
+        trace: true,
+        progress: Progress::Auto,
+        force: true,
+        resume: false,
+    };
     Ok(fleet::run::run(&resolved, &options)?)
 }
 

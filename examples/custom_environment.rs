@@ -261,8 +261,13 @@ pub fn scene_path() -> std::path::PathBuf {
 pub fn run_example(overrides: &[String], out: &Path) -> anyhow::Result<fleet::run::RunSummary> {
     let resolved = registry().scope(|| fleet::scene::load(&scene_path(), overrides))?;
     // The example's own output directory: a second run replaces the first.
-    let options =
-        RunOptions { out: Some(out.to_owned()), trace: true, progress: Progress::Auto, force: true };
+    let options = RunOptions {
+        out: Some(out.to_owned()),
+        trace: true,
+        progress: Progress::Auto,
+        force: true,
+        resume: false,
+    };
     Ok(fleet::run::run(&resolved, &options)?)
 }
 

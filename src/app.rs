@@ -18,6 +18,8 @@ pub struct AppOptions {
     pub checkpoints: Option<std::path::PathBuf>,
     /// Say on stderr when a learner starts its pretraining (which can take minutes).
     pub announce_pretraining: bool,
+    /// Build the agent without pretraining it (for a run about to restore a saved state).
+    pub skip_pretraining: bool,
 }
 
 /// The scene's agent on its own (not in an app), built for a stand-alone copy of the scene's
@@ -188,7 +190,7 @@ pub fn build_app_with(
         .install(
             &mut app,
             &scene.environment,
-            true,
+            !options.skip_pretraining,
             view.as_ref().map(|_| &report as &fleet_framework::PretrainingProgress<'_>),
         )
         .map_err(BuildError::agent)?;

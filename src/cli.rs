@@ -44,6 +44,10 @@ enum Command {
         /// Replace the output directory if it holds an earlier run (or anything else).
         #[arg(long)]
         force: bool,
+        /// Continue the interrupted run in DIR (its DIR.incomplete) from its last saved state;
+        /// the scene and overrides must be those it was started with.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "force"])]
+        resume: Option<PathBuf>,
         /// Override any scene field by its dotted path, e.g. fleet.humans=1.
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
@@ -159,7 +163,7 @@ pub fn main_with(registry: Registry) -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { scene, seed, steps, out, trace, force, mut set, quiet, progress_lines } => {
+        Command::Run { scene, seed, steps, out, trace, force, resume, mut set, quiet, progress_lines } => {
             set.extend(seed.map(|s| format!("seed={s}")));
             set.extend(steps.map(|t| format!("fleet.steps={t}")));
             let resolved = crate::scene::load(&scene, &set)?;
@@ -171,7 +175,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 (false, true) => Progress::Quiet,
                 (false, false) => Progress::Auto,
             };
-            let options = RunOptions { out, trace, progress, force };
+            let options =
+                RunOptions { out: resume.clone().or(out), trace, progress, force, resume: resume.is_some() };
             let summary = crate::run::run(&resolved, &options)?;
             print!("{}", crate::run::summary_table(&summary));
         }

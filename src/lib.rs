@@ -10,6 +10,7 @@ pub mod results;
 pub mod run;
 pub mod scene;
 pub mod schedule;
+pub mod state_file;
 pub mod sweep;
 
 pub use app::{AppOptions, BuildError, build_app, build_app_with};

@@ -12,6 +12,7 @@ use fleet_framework::{CheckpointErrors, FleetMetrics, HumanDataset, StepRecord, 
 
 use crate::app::{AppOptions, build_app_with};
 use crate::scene::ResolvedScene;
+use crate::state_file::RunState;
 
 /// How a run reports progress.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -37,6 +38,9 @@ pub struct RunOptions {
     pub progress: Progress,
     /// Replace what `out` holds (otherwise a non-empty `out` is refused and left as it is).
     pub force: bool,
+    /// Continue the interrupted run of this scene in `out` (its `DIR.incomplete`) from its last
+    /// saved state, instead of starting one.
+    pub resume: bool,
 }
 
 /// What a finished run reports.
@@ -54,12 +58,15 @@ pub struct RunSummary {
     pub training: TrainingTotals,
     /// Wall time of the steps.
     pub wall_seconds: f64,
+    /// The step a resumed run continued from (`None`: it ran from the start).
+    pub resumed_at: Option<u64>,
 }
 
 impl RunSummary {
     /// Fleet steps per wall second.
     pub fn steps_per_second(&self) -> f64 {
-        if self.wall_seconds > 0.0 { self.steps as f64 / self.wall_seconds } else { 0.0 }
+        let run = self.steps - self.resumed_at.unwrap_or(0);
+        if self.wall_seconds > 0.0 { run as f64 / self.wall_seconds } else { 0.0 }
     }
 }
 
@@ -94,6 +101,17 @@ pub enum RunError {
         /// What it holds (`a finished run`).
         what: String,
     },
+    /// `--resume` found nothing to continue, or a state that does not belong to this run.
+    #[error("{}: {message}", path.display())]
+    Resume {
+        /// The run directory (or the file at fault).
+        path: PathBuf,
+        /// What is wrong, and what to do.
+        message: String,
+    },
+    /// The saved state cannot be read.
+    #[error(transparent)]
+    State(#[from] crate::state_file::StateError),
     /// The agent could not save a checkpoint.
     #[error("{}: a checkpoint could not be saved: {message}", path.display())]
     Checkpoint {
@@ -180,39 +198,80 @@ pub fn run_with(
     register: impl FnOnce(&mut bevy_app::App),
 ) -> Result<RunSummary, RunError> {
     let dir = options.out.clone().unwrap_or_else(|| default_dir(resolved));
-    check_out_dir(&dir, options.force)?;
     let work = incomplete_dir(&dir);
+    let scene_text = resolved.to_ron();
+    let state = match options.resume {
+        true => resume_state(&dir, &work, &scene_text)?,
+        false => {
+            check_out_dir(&dir, options.force)?;
+            None
+        }
+    };
+    let trace = match &state {
+        Some(state) => state.trace_len.is_some(),
+        None => options.trace,
+    };
+    if options.resume && state.is_none() {
+        eprintln!(
+            "note: {}: no state was saved before the run stopped (the first is saved after {} steps, and only by a run whose parts can all save theirs): it starts again from step 0",
+            work.display(),
+            state_interval(resolved)
+        );
+    }
 
     // The app first: a scene naming a part that does not exist fails before anything is written.
+    // A resumed app skips pretraining: the saved state replaces all it would compute.
     let app_options = AppOptions {
-        trace: options.trace,
+        trace,
         checkpoints: Some(work.join("checkpoints")),
-        announce_pretraining: options.progress == Progress::Auto,
+        announce_pretraining: options.progress == Progress::Auto && state.is_none(),
+        skip_pretraining: state.is_some(),
         ..AppOptions::default()
     };
     let mut app = build_app_with(resolved, app_options, register)
         .map_err(|error| RunError::Build { path: resolved.path.clone(), error })?;
 
-    if work.exists() {
-        io(&work, fs::remove_dir_all(&work))?;
-    }
-    io(&work, fs::create_dir_all(&work))?;
-    io(&work.join("scene.ron"), fs::write(work.join("scene.ron"), resolved.to_ron()))?;
-
     let metrics_path = work.join("metrics.csv");
-    let mut metrics_file =
-        csv::Writer::from_writer(BufWriter::new(io(&metrics_path, File::create(&metrics_path))?));
-    io(&metrics_path, metrics_file.write_record(FleetMetrics::CSV_COLUMNS).map_err(std::io::Error::from))?;
     let trace_path = work.join("trace.jsonl");
-    let mut trace_file = match options.trace {
-        true => Some(BufWriter::new(io(&trace_path, File::create(&trace_path))?)),
-        false => None,
+    let (metrics_file, trace_file, first) = match &state {
+        Some(state) => {
+            fleet_framework::snapshot::restore(app.world_mut(), &state.parts).map_err(|e| {
+                RunError::Resume {
+                    path: work.join(crate::state_file::STATE_FILE),
+                    message: format!("{e}; the run cannot be resumed from it"),
+                }
+            })?;
+            let metrics = reopen(&metrics_path, state.metrics_len)?;
+            let trace = state.trace_len.map(|len| reopen(&trace_path, len)).transpose()?;
+            (metrics, trace, state.steps_done)
+        }
+        None => {
+            if work.exists() {
+                io(&work, fs::remove_dir_all(&work))?;
+            }
+            io(&work, fs::create_dir_all(&work))?;
+            io(&work.join("scene.ron"), fs::write(work.join("scene.ron"), &scene_text))?;
+            let metrics = io(&metrics_path, File::create(&metrics_path))?;
+            let trace = trace.then(|| io(&trace_path, File::create(&trace_path))).transpose()?;
+            (metrics, trace, 0)
+        }
     };
+    let mut metrics_file = csv::Writer::from_writer(BufWriter::new(metrics_file));
+    if first == 0 {
+        io(
+            &metrics_path,
+            metrics_file.write_record(FleetMetrics::CSV_COLUMNS).map_err(std::io::Error::from),
+        )?;
+    }
+    let mut trace_file = trace_file.map(BufWriter::new);
 
     let steps = resolved.scene.fleet.steps;
-    let mut view = ProgressView::new(options.progress, steps);
+    let every = state_interval(resolved);
+    let scene_digest = crate::state_file::digest(scene_text.as_bytes());
+    let mut resumable = true;
+    let mut view = ProgressView::new(options.progress, steps, first);
     let started = Instant::now();
-    for _ in 0..steps {
+    for done in first + 1..=steps {
         app.update();
         let record = app.world().resource::<StepRecord>();
         let row = record.metrics.csv_record(record.t);
@@ -221,6 +280,30 @@ pub fn run_with(
             io(&trace_path, file.write_all(line.as_bytes()).and_then(|()| file.write_all(b"\n")))?;
         }
         view.update(record, &row);
+        if crate::state_file::failpoint("after-step", done) {
+            std::process::abort(); // as a crash would: buffered rows are lost
+        }
+        if resumable && done < steps && done.is_multiple_of(every) {
+            // The outputs so far reach the disk before the state that counts on them.
+            io(&metrics_path, metrics_file.flush())?;
+            let metrics_len = io(&metrics_path, sync(metrics_file.get_ref().get_ref()))?;
+            let trace_len = match trace_file.as_mut() {
+                Some(file) => Some(io(&trace_path, file.flush().and_then(|()| sync(file.get_ref())))?),
+                None => None,
+            };
+            match fleet_framework::snapshot::save(app.world()) {
+                Ok(parts) => {
+                    let state = RunState { steps_done: done, metrics_len, trace_len, scene_digest, parts };
+                    crate::state_file::write(&work, &state)?;
+                }
+                Err(e) => {
+                    resumable = false;
+                    if options.progress == Progress::Auto {
+                        view.note(&format!("this run cannot be resumed if it stops: {e}"));
+                    }
+                }
+            }
+        }
     }
     let wall_seconds = started.elapsed().as_secs_f64();
     view.finish();
@@ -237,11 +320,97 @@ pub fn run_with(
     {
         return Err(RunError::Checkpoint { path: work.join("checkpoints"), message: first.clone() });
     }
-    let summary = RunSummary { dir: dir.clone(), steps, metrics, dataset, training, wall_seconds };
+    let resumed_at = state.as_ref().map(|s| s.steps_done);
+    let summary =
+        RunSummary { dir: dir.clone(), steps, metrics, dataset, training, wall_seconds, resumed_at };
     let summary_path = work.join("summary.json");
     io(&summary_path, fs::write(&summary_path, summary_json(&summary)))?;
+    // Complete: nothing left to resume.
+    for name in [crate::state_file::STATE_FILE.to_owned(), format!("{}.tmp", crate::state_file::STATE_FILE)] {
+        let path = work.join(name);
+        if path.exists() {
+            io(&path, fs::remove_file(&path))?;
+        }
+    }
     install(&work, &dir)?;
     Ok(summary)
+}
+
+/// Steps between two saved states: the scene's `checkpoint_every`, or a tenth of the run.
+pub fn state_interval(resolved: &ResolvedScene) -> u64 {
+    match resolved.scene.checkpoint_every {
+        0 => resolved.scene.fleet.steps.div_ceil(10).max(1),
+        every => every,
+    }
+}
+
+/// Flushes `file` to disk and returns its length.
+fn sync(file: &File) -> std::io::Result<u64> {
+    file.sync_data()?;
+    Ok(file.metadata()?.len())
+}
+
+/// Opens an output of an interrupted run to continue it: cut back to `len`, the length it had
+/// when the state was saved (rows written after it are written again, the same).
+fn reopen(path: &Path, len: u64) -> Result<File, RunError> {
+    let file = io(path, fs::OpenOptions::new().write(true).open(path))?;
+    let found = io(path, file.metadata())?.len();
+    if found < len {
+        return Err(RunError::Resume {
+            path: path.to_owned(),
+            message: format!(
+                "{found} bytes, shorter than the {len} it had when the run's state was saved: it was changed since, and the run cannot be resumed"
+            ),
+        });
+    }
+    io(path, file.set_len(len))?;
+    let mut file = file;
+    io(path, std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0)))?;
+    Ok(file)
+}
+
+/// The state `--resume` continues from: `None` when the run stopped before its first state was
+/// saved (it starts again from step 0). Nothing is changed on the way.
+fn resume_state(dir: &Path, work: &Path, scene_text: &str) -> Result<Option<RunState>, RunError> {
+    let error = |path: &Path, message: String| RunError::Resume { path: path.to_owned(), message };
+    if !work.is_dir() {
+        return Err(match dir.join("summary.json").is_file() {
+            true => error(dir, "the run is complete: there is nothing to resume".into()),
+            false => error(
+                work,
+                "no interrupted run is here (a run writes into DIR.incomplete until it finishes)".into(),
+            ),
+        });
+    }
+    let scene_path = work.join("scene.ron");
+    let written = fs::read_to_string(&scene_path).map_err(|e| error(&scene_path, e.to_string()))?;
+    if written != scene_text {
+        let line = written
+            .lines()
+            .zip(scene_text.lines())
+            .position(|(a, b)| a != b)
+            .unwrap_or_else(|| written.lines().count().min(scene_text.lines().count()));
+        return Err(error(
+            &scene_path,
+            format!(
+                "the interrupted run is of another scene (from line {}: `{}` there, `{}` here): resume it with the scene it was started with, e.g. `fleet run {} --resume {}`",
+                line + 1,
+                written.lines().nth(line).unwrap_or("").trim(),
+                scene_text.lines().nth(line).unwrap_or("").trim(),
+                scene_path.display(),
+                dir.display()
+            ),
+        ));
+    }
+    let Some(state) = crate::state_file::read(work)? else { return Ok(None) };
+    if state.scene_digest != crate::state_file::digest(scene_text.as_bytes()) {
+        return Err(error(
+            &work.join(crate::state_file::STATE_FILE),
+            "the state was saved for another scene than the run's scene.ron: the run cannot be resumed"
+                .into(),
+        ));
+    }
+    Ok(Some(state))
 }
 
 /// Moves the finished `work` directory to `dir`, replacing an older run there only now.
@@ -292,13 +461,15 @@ struct ProgressView {
     next_line: u64,
     last_message: Instant,
     started: Instant,
+    first: u64,
 }
 
 impl ProgressView {
-    fn new(progress: Progress, steps: u64) -> Self {
+    fn new(progress: Progress, steps: u64, first: u64) -> Self {
         let terminal = std::io::stderr().is_terminal();
         let bar = (progress == Progress::Auto && terminal).then(|| {
             let bar = indicatif::ProgressBar::new(steps);
+            bar.set_position(first);
             bar.set_style(
                 indicatif::ProgressStyle::with_template(
                     "{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}",
@@ -313,7 +484,9 @@ impl ProgressView {
             plain: progress == Progress::Auto && !terminal,
             lines: progress == Progress::Lines,
             steps,
-            next_line: if progress == Progress::Lines { steps.div_ceil(100) } else { steps.div_ceil(10) },
+            next_line: first
+                + if progress == Progress::Lines { steps.div_ceil(100) } else { steps.div_ceil(10) },
+            first,
             last_message: Instant::now() - Duration::from_secs(1),
             started: Instant::now(),
         }
@@ -333,7 +506,7 @@ impl ProgressView {
                 self.last_message = Instant::now();
             }
         } else if self.plain && (done >= self.next_line || done == self.steps) {
-            let left = time_left(self.started.elapsed(), done, self.steps);
+            let left = time_left(self.started.elapsed(), done - self.first, self.steps - self.first);
             eprintln!("step {done}/{} ({left}): {}", self.steps, live_metrics(&record.metrics));
             self.next_line = done + self.steps.div_ceil(10);
         }
@@ -342,6 +515,14 @@ impl ProgressView {
     fn finish(&self) {
         if let Some(bar) = &self.bar {
             bar.finish_and_clear();
+        }
+    }
+
+    /// A line for the person watching, above the bar if there is one.
+    fn note(&self, line: &str) {
+        match &self.bar {
+            Some(bar) => bar.println(format!("note: {line}")),
+            None => eprintln!("note: {line}"),
         }
     }
 }
@@ -371,8 +552,9 @@ pub fn summary_table(s: &RunSummary) -> String {
         ("teleop pairs", s.dataset.to_string()),
         ("policy updates", s.training.policy_updates.to_string()),
     ];
+    let resumed = s.resumed_at.map_or_else(String::new, |t| format!(" (resumed after {t} steps)"));
     let mut out = format!(
-        "{} steps in {:.2} s ({:.0} steps/s) → {}\n",
+        "{} steps{resumed} in {:.2} s ({:.0} steps/s) → {}\n",
         s.steps,
         s.wall_seconds,
         s.steps_per_second(),

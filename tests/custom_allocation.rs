@@ -190,6 +190,7 @@ fn an_enum_in_a_custom_priority_config_is_its_variant_and_the_function_ranks() {
         trace: true,
         progress: fleet::run::Progress::Quiet,
         force: false,
+        resume: false,
     };
     registry.scope(|| fleet::run::run(&resolved, &options)).expect("runs");
     let written = std::fs::read_to_string(out.join("scene.ron")).expect("scene.ron");

@@ -174,6 +174,7 @@ fn runs_with_learning_are_deterministic_and_save_checkpoints() {
             trace: true,
             progress: Progress::Quiet,
             force: false,
+            resume: false,
         };
         fleet::run::run(&resolved, &options).expect("run")
     };
@@ -222,7 +223,13 @@ fn the_fleet_learns_from_its_humans() {
     let out = dir.path().join("run");
     let summary = fleet::run::run(
         &resolved,
-        &RunOptions { out: Some(out.clone()), trace: false, progress: Progress::Quiet, force: false },
+        &RunOptions {
+            out: Some(out.clone()),
+            trace: false,
+            progress: Progress::Quiet,
+            force: false,
+            resume: false,
+        },
     )
     .expect("run");
     assert!(summary.dataset > 500, "humans teleoperated: {} pairs", summary.dataset);

@@ -33,7 +33,13 @@ fn run_and_check(c: &Case) -> [u64; 6] {
     std::fs::write(&path, scene_text(c)).expect("write scene");
     let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
     let out = dir.path().join("run");
-    let options = RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, force: false };
+    let options = RunOptions {
+        out: Some(out.clone()),
+        trace: true,
+        progress: Progress::Quiet,
+        force: false,
+        resume: false,
+    };
     fleet::run::run(&resolved, &options).expect("run");
     let rules = common::Rules {
         robots: c.robots,
@@ -125,7 +131,13 @@ fn the_default_scene_keeps_the_rules_at_a_reduced_size() {
     let out = dir.path().join("run");
     fleet::run::run(
         &resolved,
-        &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, force: false },
+        &RunOptions {
+            out: Some(out.clone()),
+            trace: true,
+            progress: Progress::Quiet,
+            force: false,
+            resume: false,
+        },
     )
     .expect("run");
     let rules = common::Rules { robots: 30, humans: 4, min_teleop: 5, hard_reset: 5 };
@@ -167,7 +179,13 @@ fn the_checker_rejects_broken_traces() {
     let out = dir.path().join("run");
     fleet::run::run(
         &resolved,
-        &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, force: false },
+        &RunOptions {
+            out: Some(out.clone()),
+            trace: true,
+            progress: Progress::Quiet,
+            force: false,
+            resume: false,
+        },
     )
     .expect("run");
     let rules = common::Rules { robots: 12, humans: 3, min_teleop: 4, hard_reset: 3 };
@@ -257,7 +275,13 @@ fn every_allocation_preset_keeps_the_rules() {
         let out = dir.path().join(format!("run-{k}"));
         fleet::run::run(
             &resolved,
-            &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, force: false },
+            &RunOptions {
+                out: Some(out.clone()),
+                trace: true,
+                progress: Progress::Quiet,
+                force: false,
+                resume: false,
+            },
         )
         .unwrap_or_else(|e| panic!("{file}: {e}"));
         let rules = common::Rules { robots: 12, humans: 3, min_teleop: 5, hard_reset: 5 };
@@ -290,7 +314,13 @@ fn budget_matched_random_spends_its_budget() {
         let out = dir.path().join(format!("budget-{budget}"));
         fleet::run::run(
             &resolved,
-            &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, force: false },
+            &RunOptions {
+                out: Some(out.clone()),
+                trace: true,
+                progress: Progress::Quiet,
+                force: false,
+                resume: false,
+            },
         )
         .expect("run");
         let summary: serde_json::Value =

@@ -307,6 +307,49 @@ fn a_sweep_refuses_a_directory_that_is_not_its_own_unless_forced() {
     assert!(manifest.contains("\"sweep\": \"smoke\""), "{manifest}");
 }
 
+/// A cell stopped midway (a crash, Ctrl-C) continues from its saved state when the sweep runs
+/// again: with its state damaged the cell fails naming it, with its state intact it ends as the
+/// uninterrupted cell did.
+#[test]
+fn a_sweep_resumes_a_cell_stopped_midway_from_its_saved_state() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("s");
+    let out_arg = out.display().to_string();
+    ok(&fleet(&["sweep", &smoke(), "--out", &out_arg, "--jobs", "2"], dir.path()));
+    let id = "03-random-m-3-s2";
+    let cell = out.join("cells").join(id);
+    let whole = std::fs::read(cell.join("metrics.csv")).expect("metrics");
+    let aggregate = std::fs::read(out.join("aggregate.csv")).expect("aggregate");
+    std::fs::copy(cell.join("scene.ron"), dir.path().join("cell.ron")).expect("scene");
+    std::fs::remove_dir_all(&cell).expect("remove the cell");
+    let crashed = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(["run", "cell.ron", "--out", &cell.display().to_string(), "--quiet"])
+        .env("FLEET_FAILPOINT", "after-step:150")
+        .current_dir(dir.path())
+        .output()
+        .expect("fleet runs");
+    assert!(!crashed.status.success());
+    let state = out.join("cells").join(format!("{id}.incomplete")).join("state.bin");
+    let good = std::fs::read(&state).expect("a state was saved");
+    let mut bad = good.clone();
+    bad[good.len() / 2] ^= 1;
+    std::fs::write(&state, &bad).expect("damage");
+    let failed = fleet(&["sweep", &smoke(), "--out", &out_arg, "--jobs", "2"], dir.path());
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert!(!failed.status.success(), "the damaged state was not read");
+    assert!(
+        stderr.contains(&format!("cells/{id}"))
+            && stderr.contains("state.bin")
+            && stderr.contains("checksum"),
+        "{stderr}"
+    );
+    std::fs::write(&state, &good).expect("repair");
+    let report = ok(&fleet(&["sweep", &smoke(), "--out", &out_arg, "--jobs", "2"], dir.path()));
+    assert!(report.contains("1 cells run, 7 skipped"), "{report}");
+    assert_eq!(std::fs::read(cell.join("metrics.csv")).expect("metrics"), whole);
+    assert_eq!(std::fs::read(out.join("aggregate.csv")).expect("aggregate"), aggregate);
+}
+
 #[test]
 fn a_cell_runs_alone_from_its_manifest_scene_to_the_same_metrics() {
     let dir = tempfile::tempdir().expect("temp dir");

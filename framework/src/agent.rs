@@ -12,6 +12,7 @@ use crate::fleet::{
     RobotMetrics, RobotStates,
 };
 use crate::sets::{FleetSystems, ScoreSystems};
+use crate::snapshot::StateAppExt;
 
 /// What one training call did, for the metrics and the progress view.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -91,6 +92,17 @@ pub trait Agent: Send + Sync + 'static {
     fn load(&mut self, _dir: &Path) -> Result<(), FrameworkError> {
         Ok(())
     }
+    /// Its whole state for a snapshot ([`snapshot`](crate::snapshot)), beyond what
+    /// [`Agent::save`] keeps: everything `act`, `estimate`, `observe_step` and `train` depend on
+    /// (weights, optimizer moments, data, random stream, counters), or why it cannot be saved.
+    /// The default says it is not implemented: runs with the agent cannot be resumed.
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Err("it does not implement Agent::save_state".into())
+    }
+    /// Restores what [`Agent::save_state`] wrote into an agent built from the same config.
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+        Err("it does not restore a state (Agent::restore_state)".into())
+    }
 }
 
 /// The fleet's agent, as a resource.
@@ -144,6 +156,7 @@ impl<A: Agent> Plugin for AgentPlugin<A> {
             .unwrap_or_else(|e| e.into_inner())
             .take()
             .expect("invariant: an AgentPlugin is built once");
+        app.add_state_part("agent", save_agent::<A>, restore_agent::<A>);
         app.insert_resource(AgentRes(agent))
             .init_resource::<LastTraining>()
             .init_resource::<TrainingTotals>()
@@ -167,6 +180,19 @@ impl<A: Agent> Plugin for AgentPlugin<A> {
     fn is_unique(&self) -> bool {
         true
     }
+}
+
+fn save_agent<A: Agent>(world: &World) -> Result<Vec<u8>, String> {
+    let name = std::any::type_name::<A>().rsplit("::").next().unwrap_or("agent");
+    world
+        .resource::<AgentRes<A>>()
+        .0
+        .save_state()
+        .map_err(|e| format!("the agent {name} cannot save its state: {e}"))
+}
+
+fn restore_agent<A: Agent>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+    world.resource_mut::<AgentRes<A>>().0.restore_state(bytes)
 }
 
 /// Act: one batched inference for the whole fleet.

@@ -14,6 +14,7 @@ use crate::fleet::{
 };
 use crate::metrics::{FleetMetrics, StepRecord, TraceEnabled, record_step};
 use crate::sets::{FleetSystems, ScoreSystems, StepSystems};
+use crate::snapshot::StateAppExt;
 
 /// The seed of the run, from which every generator's stream derives.
 #[derive(Resource, Clone, Copy, Debug, PartialEq, Eq)]
@@ -105,6 +106,7 @@ impl Plugin for FleetPlugin {
         .add_systems(Update, conclude_step.in_set(StepSystems::Conclude))
         .add_systems(Update, collect_transitions.in_set(FleetSystems::Aggregate))
         .add_systems(Update, record_step.in_set(FleetSystems::Record));
+        app.add_state_part("fleet", crate::core_state::save, crate::core_state::restore);
 
         if self.strict_ambiguity {
             app.edit_schedule(Update, |schedule| {

@@ -10,6 +10,7 @@ use crate::fleet::{
 };
 use crate::rng::FleetRng;
 use crate::sets::{FleetSystems, StepSystems};
+use crate::snapshot::{StateAppExt, decode, encode};
 
 /// The action space of an environment.
 #[derive(Clone, Debug, PartialEq)]
@@ -152,12 +153,33 @@ pub trait Environment: Send + Sync + 'static {
     fn step(&mut self, actions: &Batch, moving: &[bool], rng: &mut FleetRng, moved: &mut [Moved]);
     /// Puts robot `i` into a fresh initial state (soft or hard reset alike).
     fn reset(&mut self, i: usize, rng: &mut FleetRng);
+    /// Its state for a snapshot ([`snapshot`](crate::snapshot)): everything `observe`,
+    /// `constraint`, `step` and `reset` depend on besides the random stream they are given, e.g.
+    /// with [`snapshot::encode`](crate::snapshot::encode), or why it cannot be saved. The default
+    /// says it is not implemented: runs of the environment cannot be resumed.
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Err("it does not implement Environment::save_state".into())
+    }
+    /// Restores what [`Environment::save_state`] wrote into one built from the same config.
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+        Err("it does not restore a state (Environment::restore_state)".into())
+    }
 }
 
 /// The human supervisors' policy π_H for environment `E`.
 pub trait Supervisor<E: Environment>: Send + Sync + 'static {
     /// Writes the supervisor's action for robot `i`.
     fn act(&mut self, env: &E, i: usize, rng: &mut FleetRng, action: &mut [f32]);
+    /// Its state for a snapshot, as [`Environment::save_state`]; a supervisor that keeps
+    /// nothing between calls returns `Ok(Vec::new())`. The default says it is not implemented:
+    /// runs with it cannot be resumed.
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Err("it does not implement Supervisor::save_state".into())
+    }
+    /// Restores what [`Supervisor::save_state`] wrote.
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+        Err("it does not restore a state (Supervisor::restore_state)".into())
+    }
 }
 
 /// The environment of the fleet, as a resource.
@@ -211,6 +233,11 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
             );
         }
         app.insert_resource(env).insert_resource(supervisor);
+        app.add_state_part("environment", save_environment::<E>, restore_environment::<E>).add_state_part(
+            "supervisor",
+            save_supervisor::<E>,
+            restore_supervisor::<E>,
+        );
         let world = app.world_mut();
         world.insert_resource(Observations(Batch::zeros(n, spaces.observation_dims)));
         world.insert_resource(NextObservations(Batch::zeros(n, spaces.observation_dims)));
@@ -224,6 +251,45 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
             )
             .add_systems(Update, advance_robots::<E>.in_set(StepSystems::Advance));
     }
+}
+
+fn short_name<T: ?Sized>() -> &'static str {
+    let name = std::any::type_name::<T>();
+    name.split('<').next().unwrap_or(name).rsplit("::").next().unwrap_or(name)
+}
+
+fn save_environment<E: Environment>(world: &World) -> Result<Vec<u8>, String> {
+    let env = world.resource::<Env<E>>();
+    let state = env
+        .env
+        .save_state()
+        .map_err(|e| format!("the environment {} cannot save its state: {e}", short_name::<E>()))?;
+    Ok(encode(&(state, &env.rng)))
+}
+
+fn restore_environment<E: Environment>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+    let (state, rng): (Vec<u8>, FleetRng) = decode(bytes)?;
+    let mut env = world.resource_mut::<Env<E>>();
+    env.env.restore_state(&state)?;
+    env.rng = rng;
+    Ok(())
+}
+
+fn save_supervisor<E: Environment>(world: &World) -> Result<Vec<u8>, String> {
+    let sup = world.resource::<Sup<E>>();
+    let state = sup
+        .supervisor
+        .save_state()
+        .map_err(|e| format!("the supervisor of {} cannot save its state: {e}", short_name::<E>()))?;
+    Ok(encode(&(state, &sup.rng)))
+}
+
+fn restore_supervisor<E: Environment>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+    let (state, rng): (Vec<u8>, FleetRng) = decode(bytes)?;
+    let mut sup = world.resource_mut::<Sup<E>>();
+    sup.supervisor.restore_state(&state)?;
+    sup.rng = rng;
+    Ok(())
 }
 
 /// The spaces of the fleet's environment, for agents and tools that do not know its type.

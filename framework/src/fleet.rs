@@ -1,7 +1,7 @@
 //! Robots, humans and interventions: the entities of a fleet, and the per-step data they share.
 
 use bevy_ecs::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// A robot of the fleet; `index` is its position in every per-robot array and in the trace.
 #[derive(Component, Clone, Copy, Debug, PartialEq, Eq)]
@@ -18,7 +18,7 @@ pub struct Human {
 }
 
 /// What a robot does during the current timestep.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// Runs the fleet policy.
@@ -108,7 +108,7 @@ pub struct HumanStatus {
 }
 
 /// The kind of help a human gives.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum InterventionKind {
     /// Teleoperation with π_H.
     Teleop,

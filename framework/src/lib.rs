@@ -4,6 +4,7 @@ mod agent;
 mod allocation;
 mod config;
 mod core;
+mod core_state;
 mod dataset;
 mod environment;
 mod error;
@@ -16,6 +17,7 @@ pub mod rng;
 mod ron_text;
 pub mod scene;
 mod sets;
+pub mod snapshot;
 
 pub use agent::{
     Agent, AgentPlugin, AgentRes, CheckpointErrors, Checkpoints, LastTraining, TrainReport, TrainingTotals,

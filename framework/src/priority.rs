@@ -8,6 +8,7 @@ use crate::allocation::Assignment;
 use crate::fleet::{AllocationMetrics, FleetClock, Intervention, Ranking, RobotMetrics, RobotStates};
 use crate::rng::FleetRng;
 use crate::sets::ScoreSystems;
+use crate::snapshot::StateAppExt;
 
 /// What a priority function sees of the fleet at the start of a step.
 #[derive(Clone, Copy, Debug)]
@@ -68,6 +69,17 @@ pub struct PriorityContext<'a> {
 pub trait PriorityFunction: Send + Sync + 'static {
     /// Writes the ranking into `ranking` (cleared beforehand). Ties are broken with `rng`.
     fn rank(&mut self, context: &PriorityContext<'_>, rng: &mut FleetRng, ranking: &mut Vec<usize>);
+    /// Its state for a snapshot ([`snapshot`](crate::snapshot)): whatever `rank` carries from one
+    /// call to the next (running statistics, a budget spent); a function that keeps nothing
+    /// returns `Ok(Vec::new())`. The default says it is not implemented: runs with it cannot be
+    /// resumed.
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Err("it does not implement PriorityFunction::save_state".into())
+    }
+    /// Restores what [`PriorityFunction::save_state`] wrote.
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+        Err("it does not restore a state (PriorityFunction::restore_state)".into())
+    }
 }
 
 /// Lexicographic priority keys, sorted highest first with seeded random tie-breaks.
@@ -132,9 +144,28 @@ impl<P: PriorityFunction> Plugin for PriorityPlugin<P> {
             .take()
             .expect("invariant: a PriorityPlugin is built once");
         let seed = app.world().resource::<crate::FleetSeed>().0;
+        app.add_state_part("priority", save_priority::<P>, restore_priority::<P>);
         app.insert_resource(Priority { function, rng: crate::rng::stream(seed, "priority") })
             .add_systems(Update, rank_robots::<P>.in_set(ScoreSystems::Rank));
     }
+}
+
+fn save_priority<P: PriorityFunction>(world: &World) -> Result<Vec<u8>, String> {
+    let priority = world.resource::<Priority<P>>();
+    let name = std::any::type_name::<P>().rsplit("::").next().unwrap_or("priority function");
+    let state = priority
+        .function
+        .save_state()
+        .map_err(|e| format!("the priority function {name} cannot save its state: {e}"))?;
+    Ok(crate::snapshot::encode(&(state, &priority.rng)))
+}
+
+fn restore_priority<P: PriorityFunction>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+    let (state, rng): (Vec<u8>, FleetRng) = crate::snapshot::decode(bytes)?;
+    let mut priority = world.resource_mut::<Priority<P>>();
+    priority.function.restore_state(&state)?;
+    priority.rng = rng;
+    Ok(())
 }
 
 /// Score/Rank: runs the priority function and stores its ranking.

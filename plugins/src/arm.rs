@@ -544,6 +544,14 @@ impl Supervisor<Arm> for ArmSupervisor {
     fn act(&mut self, env: &Arm, i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
         self.action(env.angles(i), env.goal(i), action);
     }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Ok(Vec::new()) // nothing changes between calls
+    }
+
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 impl NamedEnvironment for Arm {

@@ -381,6 +381,14 @@ impl Supervisor<BallBalance> for BallBalanceSupervisor {
         env.observation(i, &mut obs);
         self.action(&obs, action);
     }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Ok(Vec::new()) // nothing changes between calls
+    }
+
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 impl Environment for BallBalance {

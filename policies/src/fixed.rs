@@ -70,6 +70,15 @@ impl Agent for ExpertAgent {
             m.risk = self.config.risk.get() as f32;
         }
     }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Ok(fleet_framework::snapshot::encode(&self.rng))
+    }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+        self.rng = fleet_framework::snapshot::decode(state)?;
+        Ok(())
+    }
 }
 
 impl NamedAgent for ExpertAgent {

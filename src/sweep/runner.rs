@@ -240,7 +240,8 @@ fn run_cells(
     failed
 }
 
-/// Runs one cell as `fleet run cells/<id>/scene.ron --out cells/<id>`, single-threaded.
+/// Runs one cell as `fleet run cells/<id>/scene.ron --out cells/<id>` (or `--resume cells/<id>`
+/// when it stopped midway), single-threaded.
 fn run_cell(
     program: &Path,
     cell: &Cell,
@@ -248,12 +249,18 @@ fn run_cell(
     mut progress: impl FnMut(u64, String),
 ) -> Result<(), String> {
     let dir = cells_dir.join(&cell.id);
-    let mut child = Command::new(program)
-        .arg("run")
-        .arg(dir.join("scene.ron"))
-        .arg("--out")
-        .arg(&dir)
-        .arg("--force")
+    // A cell stopped midway (a crash, Ctrl-C) continues from its last saved state, if that
+    // state is of the cell's scene; otherwise it runs from the start.
+    let work = crate::run::incomplete_dir(&dir);
+    let resumable = work.join(crate::state_file::STATE_FILE).is_file()
+        && fs::read_to_string(work.join("scene.ron")).is_ok_and(|text| text == cell.scene.to_ron());
+    let mut command = Command::new(program);
+    command.arg("run").arg(dir.join("scene.ron"));
+    match resumable {
+        true => command.arg("--resume").arg(&dir),
+        false => command.arg("--out").arg(&dir).arg("--force"),
+    };
+    let mut child = command
         .arg("--progress-lines")
         .env("RAYON_NUM_THREADS", "1")
         .stdin(Stdio::null())

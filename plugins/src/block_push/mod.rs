@@ -611,6 +611,14 @@ impl Supervisor<BlockPush> for BlockPushSupervisor {
     fn act(&mut self, env: &BlockPush, i: usize, rng: &mut FleetRng, action: &mut [f32]) {
         action[0] = self.choose(env.cube(i), env.goal(i), rng) as f32;
     }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Ok(Vec::new()) // nothing changes between calls
+    }
+
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 impl BlockPush {

@@ -159,6 +159,14 @@ impl Supervisor<Cartpole> for CartpoleSupervisor {
     fn act(&mut self, env: &Cartpole, i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
         action[0] = self.action(&env.state(i));
     }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Ok(Vec::new()) // nothing changes between calls
+    }
+
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 #[derive(Clone, Copy, Debug)]

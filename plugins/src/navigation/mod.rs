@@ -276,6 +276,19 @@ impl Environment for Navigation {
     fn reset(&mut self, i: usize, rng: &mut FleetRng) {
         self.positions[i] = self.initial_position(rng);
     }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Ok(fleet_framework::snapshot::encode(&self.positions))
+    }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+        let positions: Vec<[f64; 2]> = fleet_framework::snapshot::decode(state)?;
+        if positions.len() != self.positions.len() {
+            return Err(format!("{} robots' positions for {} robots", positions.len(), self.positions.len()));
+        }
+        self.positions = positions;
+        Ok(())
+    }
 }
 
 impl Supervisor<Navigation> for NavigationSupervisor {
@@ -283,6 +296,14 @@ impl Supervisor<Navigation> for NavigationSupervisor {
         let mut a = [0.0f32; 2];
         self.action_at(env.position(i), &mut a);
         action.copy_from_slice(&a);
+    }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Ok(Vec::new()) // nothing changes between calls
+    }
+
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+        Ok(())
     }
 }
 

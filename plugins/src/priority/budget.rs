@@ -164,6 +164,15 @@ impl PriorityFunction for BudgetRandomPriority {
         ranking.clear();
         ranking.extend(self.order.iter().take(busy.saturating_sub(held)));
     }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Ok(fleet_framework::snapshot::encode(&self.spent))
+    }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+        self.spent = fleet_framework::snapshot::decode(state)?;
+        Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -39,6 +39,14 @@ impl PriorityFunction for RandomPriority {
         }
         self.builder.finish(ranking);
     }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Ok(Vec::new()) // its scratch is cleared on every call
+    }
+
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 #[cfg(test)]

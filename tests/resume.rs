@@ -1,0 +1,285 @@
+//! Crash-safe runs: a run killed at any point (between steps, in the middle of writing its state)
+//! and resumed with `fleet run --resume` ends with the same outputs as one never interrupted; a
+//! damaged or foreign state is refused by name, with nothing changed.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn fleet(args: &[&str], cwd: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fleet")).args(args).current_dir(cwd).output().expect("fleet runs")
+}
+
+fn scenes() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes")
+}
+
+fn ok(o: &Output) -> String {
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// A run of a shipped scene, small enough for a test and long enough to be killed midway; a
+/// state is saved every 25 steps.
+fn args<'a>(scene: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec![
+        "run",
+        scene,
+        "--trace",
+        "--steps",
+        "200",
+        "--set",
+        "fleet.robots=60",
+        "--set",
+        "fleet.humans=6",
+        "--set",
+        "agent=Expert((noise: 0.6))",
+        "--set",
+        "checkpoint_every=25",
+    ];
+    args.extend_from_slice(extra);
+    args
+}
+
+/// `summary.json` without its wall-clock fields, which no two runs share.
+fn summary(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary");
+    let mut value: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let object = value.as_object_mut().expect("object");
+    object.remove("wall_seconds");
+    object.remove("steps_per_second");
+    value
+}
+
+fn assert_same_run(a: &Path, b: &Path) {
+    for file in ["scene.ron", "metrics.csv", "trace.jsonl"] {
+        let (x, y) = (std::fs::read(a.join(file)).expect("a"), std::fs::read(b.join(file)).expect("b"));
+        assert!(x == y, "{file} differs between {} and {}", a.display(), b.display());
+    }
+    assert_eq!(summary(a), summary(b));
+    let mut left: Vec<_> = std::fs::read_dir(b).expect("list").flatten().map(|e| e.file_name()).collect();
+    left.sort();
+    assert_eq!(left, ["metrics.csv", "scene.ron", "summary.json", "trace.jsonl"], "no state left behind");
+}
+
+/// Starts the run and kills it (SIGKILL) once its progress has passed `after` steps.
+fn kill_after(args: &[&str], cwd: &Path, after: u64) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(args)
+        .arg("--progress-lines")
+        .current_dir(cwd)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet starts");
+    let stderr = BufReader::new(child.stderr.take().expect("stderr"));
+    for line in stderr.lines() {
+        let line = line.expect("line");
+        let done = line.strip_prefix("progress ").and_then(|r| r.split(' ').next()?.parse::<u64>().ok());
+        if done.is_some_and(|d| d >= after) {
+            child.kill().expect("kill");
+            break;
+        }
+    }
+    let status = child.wait().expect("wait");
+    assert!(!status.success(), "the run finished before it was killed");
+}
+
+/// Runs `args` with `FLEET_FAILPOINT` set, which stops the process as a crash would.
+fn crash(args: &[&str], cwd: &Path, failpoint: &str) {
+    let o = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(args)
+        .env("FLEET_FAILPOINT", failpoint)
+        .current_dir(cwd)
+        .output()
+        .expect("fleet runs");
+    assert!(!o.status.success(), "the run did not stop at {failpoint}");
+}
+
+#[test]
+fn a_crashed_run_resumes_to_the_outputs_of_an_uninterrupted_one() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    for scene in ["navigation.ron", "navigation_random.ron"] {
+        let path = scenes().join(scene);
+        let path = path.to_str().expect("utf-8");
+        let whole = format!("whole-{scene}");
+        ok(&fleet(&args(path, &["--out", &whole, "--quiet"]), dir.path()));
+        // Before the first state (after 25 steps), on a state's step, and between two.
+        for after in [10, 50, 137] {
+            let out = format!("crashed-{after}-{scene}");
+            crash(&args(path, &["--out", &out, "--quiet"]), dir.path(), &format!("after-step:{after}"));
+            let incomplete = dir.path().join(format!("{out}.incomplete"));
+            assert!(incomplete.is_dir() && !dir.path().join(&out).exists(), "the crashed run left its work");
+            assert_eq!(incomplete.join("state.bin").is_file(), after >= 25, "{out}");
+            let resumed = fleet(&resume_args(path, &out), dir.path());
+            let stdout = ok(&resumed);
+            if after >= 25 {
+                // The crash comes after the step's rows and before its state.
+                let saved = (after - 1) / 25 * 25;
+                assert!(stdout.contains(&format!("(resumed after {saved} steps)")), "{after}: {stdout}");
+            } else {
+                assert!(String::from_utf8_lossy(&resumed.stderr).contains("starts again from step 0"));
+            }
+            assert_same_run(&dir.path().join(&whole), &dir.path().join(&out));
+        }
+    }
+}
+
+/// A real SIGKILL, wherever it lands, is no different.
+#[test]
+fn a_run_killed_with_sigkill_resumes_to_the_same_outputs() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = scenes().join("navigation.ron");
+    let path = path.to_str().expect("utf-8");
+    let long = |extra: &[&'static str]| {
+        let mut a = args(path, extra);
+        let steps = a.iter().position(|&x| x == "--steps").expect("steps") + 1;
+        a[steps] = "3000";
+        a
+    };
+    ok(&fleet(&long(&["--out", "whole", "--quiet"]), dir.path()));
+    kill_after(&long(&["--out", "killed"]), dir.path(), 300);
+    ok(&fleet(&long(&["--resume", "killed", "--quiet"]), dir.path()));
+    assert_same_run(&dir.path().join("whole"), &dir.path().join("killed"));
+}
+
+#[test]
+fn a_crash_while_the_state_is_written_leaves_the_previous_state_to_resume_from() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = scenes().join("navigation.ron");
+    let path = path.to_str().expect("utf-8");
+    ok(&fleet(&args(path, &["--out", "whole", "--quiet"]), dir.path()));
+    // The third state write (after 75 steps) stops the process halfway through, as a crash would.
+    let crashed = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(args(path, &["--out", "crashed", "--quiet"]))
+        .env("FLEET_FAILPOINT", "state-write:3")
+        .current_dir(dir.path())
+        .output()
+        .expect("fleet runs");
+    assert!(!crashed.status.success());
+    let incomplete = dir.path().join("crashed.incomplete");
+    assert!(incomplete.join("state.bin.tmp").is_file(), "the crash was in the write");
+    let resumed = ok(&fleet(&resume_args(path, "crashed"), dir.path()));
+    assert!(resumed.contains("(resumed after 50 steps)"), "{resumed}");
+    assert_same_run(&dir.path().join("whole"), &dir.path().join("crashed"));
+}
+
+/// `fleet run SCENE --resume DIR` with the options and overrides the run was started with.
+fn resume_args<'a>(path: &'a str, dir: &'a str) -> Vec<&'a str> {
+    args(path, &["--resume", dir, "--quiet"])
+}
+
+/// Everything under `dir`, with contents, to tell whether a refused resume changed anything.
+fn contents(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out: Vec<_> = std::fs::read_dir(dir)
+        .expect("list")
+        .flatten()
+        .map(|e| (e.path(), std::fs::read(e.path()).expect("read")))
+        .collect();
+    out.sort();
+    out
+}
+
+#[test]
+fn a_damaged_or_foreign_state_is_refused_by_name_and_nothing_changes() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = scenes().join("navigation.ron");
+    let path = path.to_str().expect("utf-8");
+    let crash = |out: &str| {
+        let o = Command::new(env!("CARGO_BIN_EXE_fleet"))
+            .args(args(path, &["--out", out, "--quiet"]))
+            .env("FLEET_FAILPOINT", "state-write:4")
+            .current_dir(dir.path())
+            .output()
+            .expect("fleet runs");
+        assert!(!o.status.success());
+        dir.path().join(format!("{out}.incomplete"))
+    };
+    let refused = |args: &[&str], needles: &[&str], work: &Path| {
+        let before = contents(work);
+        let o = fleet(args, dir.path());
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} resumed");
+        for needle in needles {
+            assert!(stderr.contains(needle), "`{needle}` not in: {stderr}");
+        }
+        assert!(contents(work) == before, "{args:?} changed the run's directory");
+    };
+
+    // A state whose bytes changed, or cut short.
+    let work = crash("flipped");
+    let state = work.join("state.bin");
+    let mut bytes = std::fs::read(&state).expect("state");
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x10;
+    std::fs::write(&state, &bytes).expect("flip");
+    refused(
+        &resume_args(path, "flipped"),
+        &["flipped.incomplete/state.bin", "checksum does not match"],
+        &work,
+    );
+    std::fs::write(&state, &bytes[..100]).expect("cut");
+    refused(&resume_args(path, "flipped"), &["state.bin", "checksum"], &work);
+
+    // Another scene, or another seed, than the run's.
+    let work = crash("other");
+    let mut other = resume_args(path, "other");
+    other.extend(["--set", "fleet.humans=5"]);
+    refused(&other, &["other.incomplete/scene.ron", "another scene", "humans: 5"], &work);
+    let mut seed = resume_args(path, "other");
+    seed.extend(["--seed", "9"]);
+    refused(&seed, &["another scene", "seed: 9"], &work);
+
+    // An output shortened after the state was saved.
+    let metrics = work.join("metrics.csv");
+    std::fs::write(&metrics, "t\n").expect("shorten");
+    refused(&resume_args(path, "other"), &["other.incomplete/metrics.csv", "shorter than"], &work);
+
+    // Nothing to resume.
+    let o = fleet(&resume_args(path, "nowhere"), dir.path());
+    assert!(
+        !o.status.success()
+            && String::from_utf8_lossy(&o.stderr).contains("nowhere.incomplete: no interrupted run")
+    );
+    ok(&fleet(&args(path, &["--out", "done", "--quiet"]), dir.path()));
+    let o = fleet(&resume_args(path, "done"), dir.path());
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("the run is complete"));
+}
+
+/// A run whose agent cannot save its state says so while it runs, and saves none.
+#[test]
+fn a_run_that_cannot_save_its_state_says_so() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = dir.path().join("custom.ron");
+    std::fs::write(
+        &scene,
+        std::fs::read_to_string(scenes().join("navigation.ron"))
+            .expect("scene")
+            .replace("allocation: Cur((", "checkpoint_every: 5,\n    allocation: Cur(("),
+    )
+    .expect("write");
+    let o = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args([
+            "run",
+            "custom.ron",
+            "--steps",
+            "12",
+            "--set",
+            "fleet.robots=8",
+            "--set",
+            "fleet.humans=2",
+            "--set",
+            "agent.pretraining=(demonstrations: 50, policy_steps: 5, constraint_data: 50, critic_steps: 5)",
+            "--out",
+            "r",
+        ])
+        .current_dir(dir.path())
+        .output()
+        .expect("fleet runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("this run cannot be resumed if it stops: the agent LearnedAgent cannot save its state: it does not implement Agent::save_state"),
+        "{stderr}"
+    );
+}
