@@ -133,6 +133,17 @@ impl Environment for Drift {
     fn reset(&mut self, i: usize, rng: &mut FleetRng) {
         self.positions[i] = Drift::start(rng);
     }
+
+    // What changes as the fleet runs, for `fleet run --resume` (the config is rebuilt from the
+    // scene; the random stream is saved by the framework).
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Ok(fleet_framework::snapshot::encode(&self.positions))
+    }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+        self.positions = fleet_framework::snapshot::decode(state)?;
+        Ok(())
+    }
 }
 
 /// The supervisor: straight for the pad at full speed.
@@ -149,6 +160,14 @@ impl StraightHome {
 impl Supervisor<Drift> for StraightHome {
     fn act(&mut self, env: &Drift, i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
         StraightHome::action(&env.positions[i], action);
+    }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Ok(Vec::new()) // it keeps nothing between calls
+    }
+
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+        Ok(())
     }
 }
 
@@ -217,6 +236,14 @@ impl Agent for Proportional {
             let edge = observations.row(i).iter().fold(0.0f32, |d, c| d.max(c.abs()));
             m.risk = (edge - 0.5).clamp(0.0, 0.5) * 2.0;
         }
+    }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        Ok(Vec::new()) // a fixed gain: nothing changes
+    }
+
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+        Ok(())
     }
 }
 

@@ -4,6 +4,7 @@ pub mod aggregate;
 pub mod app;
 pub mod cli;
 pub mod eval;
+pub mod human_log;
 pub mod plot;
 pub mod registry;
 pub mod results;

@@ -8,7 +8,11 @@ use std::io::{BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use fleet_framework::{CheckpointErrors, FleetMetrics, HumanDataset, StepRecord, TrainingTotals};
+use fleet_framework::{
+    CheckpointErrors, FleetMetrics, HumanDataset, StepRecord, StepTransitions, TrainingTotals,
+};
+
+use crate::human_log::HumanLog;
 
 use crate::app::{AppOptions, build_app_with};
 use crate::scene::ResolvedScene;
@@ -60,6 +64,9 @@ pub struct RunSummary {
     pub wall_seconds: f64,
     /// The step a resumed run continued from (`None`: it ran from the start).
     pub resumed_at: Option<u64>,
+    /// Why the run could not save its state (a part that does not implement it), if it could
+    /// not: such a run cannot be resumed.
+    pub not_resumable: Option<String>,
 }
 
 impl RunSummary {
@@ -256,6 +263,15 @@ pub fn run_with(
             (metrics, trace, 0)
         }
     };
+    let spaces = app.world().resource::<fleet_framework::EnvironmentSpaces>().0.clone();
+    let log_path = work.join(crate::human_log::HUMAN_LOG);
+    let mut human_log = match &state {
+        Some(state) => {
+            let logged = app.world().resource::<HumanDataset>().len;
+            HumanLog::reopen(reopen(&log_path, state.human_log_len)?, logged, &spaces)
+        }
+        None => io(&log_path, HumanLog::create(&log_path, &spaces))?,
+    };
     let mut metrics_file = csv::Writer::from_writer(BufWriter::new(metrics_file));
     if first == 0 {
         io(
@@ -268,12 +284,16 @@ pub fn run_with(
     let steps = resolved.scene.fleet.steps;
     let every = state_interval(resolved);
     let scene_digest = crate::state_file::digest(scene_text.as_bytes());
-    let mut resumable = true;
+    let mut not_resumable = None;
     let mut view = ProgressView::new(options.progress, steps, first);
     let started = Instant::now();
     for done in first + 1..=steps {
         app.update();
-        let record = app.world().resource::<StepRecord>();
+        // The step's teleoperated pairs reach the operating system before the step is reported.
+        let world = app.world();
+        let record = world.resource::<StepRecord>();
+        let (transitions, dataset) = (world.resource::<StepTransitions>(), world.resource::<HumanDataset>());
+        io(&log_path, human_log.append(record.t, transitions, dataset))?;
         let row = record.metrics.csv_record(record.t);
         io(&metrics_path, metrics_file.write_record(&row).map_err(std::io::Error::from))?;
         if let (Some(file), Some(line)) = (trace_file.as_mut(), record.trace.as_deref()) {
@@ -283,7 +303,7 @@ pub fn run_with(
         if crate::state_file::failpoint("after-step", done) {
             std::process::abort(); // as a crash would: buffered rows are lost
         }
-        if resumable && done < steps && done.is_multiple_of(every) {
+        if not_resumable.is_none() && done < steps && done.is_multiple_of(every) {
             // The outputs so far reach the disk before the state that counts on them.
             io(&metrics_path, metrics_file.flush())?;
             let metrics_len = io(&metrics_path, sync(metrics_file.get_ref().get_ref()))?;
@@ -291,16 +311,24 @@ pub fn run_with(
                 Some(file) => Some(io(&trace_path, file.flush().and_then(|()| sync(file.get_ref())))?),
                 None => None,
             };
+            let human_log_len = io(&log_path, human_log.sync())?;
             match fleet_framework::snapshot::save(app.world()) {
                 Ok(parts) => {
-                    let state = RunState { steps_done: done, metrics_len, trace_len, scene_digest, parts };
+                    let state = RunState {
+                        steps_done: done,
+                        metrics_len,
+                        trace_len,
+                        human_log_len,
+                        scene_digest,
+                        parts,
+                    };
                     crate::state_file::write(&work, &state)?;
                 }
                 Err(e) => {
-                    resumable = false;
                     if options.progress == Progress::Auto {
                         view.note(&format!("this run cannot be resumed if it stops: {e}"));
                     }
+                    not_resumable = Some(e.to_string());
                 }
             }
         }
@@ -311,6 +339,7 @@ pub fn run_with(
     if let Some(mut file) = trace_file {
         io(&trace_path, file.flush())?;
     }
+    io(&log_path, human_log.sync())?;
 
     let metrics = app.world().resource::<StepRecord>().metrics.clone();
     let dataset = app.world().resource::<HumanDataset>().len;
@@ -321,8 +350,16 @@ pub fn run_with(
         return Err(RunError::Checkpoint { path: work.join("checkpoints"), message: first.clone() });
     }
     let resumed_at = state.as_ref().map(|s| s.steps_done);
-    let summary =
-        RunSummary { dir: dir.clone(), steps, metrics, dataset, training, wall_seconds, resumed_at };
+    let summary = RunSummary {
+        dir: dir.clone(),
+        steps,
+        metrics,
+        dataset,
+        training,
+        wall_seconds,
+        resumed_at,
+        not_resumable,
+    };
     let summary_path = work.join("summary.json");
     io(&summary_path, fs::write(&summary_path, summary_json(&summary)))?;
     // Complete: nothing left to resume.

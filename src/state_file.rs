@@ -28,6 +28,8 @@ pub struct RunState {
     pub metrics_len: u64,
     /// Bytes of `trace.jsonl` then; `None` when the run writes no trace.
     pub trace_len: Option<u64>,
+    /// Bytes of `human_data.bin` then.
+    pub human_log_len: u64,
     /// Digest of the run's `scene.ron`.
     pub scene_digest: u64,
     /// The snapshot's parts.
@@ -138,6 +140,7 @@ mod tests {
             steps_done: 40,
             metrics_len: 1234,
             trace_len: Some(99),
+            human_log_len: 25,
             scene_digest: digest(b"Scene()"),
             parts: vec![("fleet".into(), vec![1, 2, 3]), ("agent".into(), Vec::new())],
         }

@@ -192,7 +192,14 @@ fn an_enum_in_a_custom_priority_config_is_its_variant_and_the_function_ranks() {
         force: false,
         resume: false,
     };
-    registry.scope(|| fleet::run::run(&resolved, &options)).expect("runs");
+    let summary = registry.scope(|| fleet::run::run(&resolved, &options)).expect("runs");
+    // `ByIndex` does not save a state: the run says it cannot be resumed, and why.
+    assert_eq!(
+        summary.not_resumable.as_deref(),
+        Some(
+            "the priority function ByIndex cannot save its state: it does not implement PriorityFunction::save_state"
+        )
+    );
     let written = std::fs::read_to_string(out.join("scene.ron")).expect("scene.ron");
     assert!(written.contains("allocation: ByIndex(") && written.contains("skip: 2"), "{written}");
     let again = registry.scope(|| fleet::scene::load(&out.join("scene.ron"), &[])).expect("reads back");

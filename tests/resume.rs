@@ -59,7 +59,12 @@ fn assert_same_run(a: &Path, b: &Path) {
     assert_eq!(summary(a), summary(b));
     let mut left: Vec<_> = std::fs::read_dir(b).expect("list").flatten().map(|e| e.file_name()).collect();
     left.sort();
-    assert_eq!(left, ["metrics.csv", "scene.ron", "summary.json", "trace.jsonl"], "no state left behind");
+    assert_eq!(
+        left,
+        ["human_data.bin", "metrics.csv", "scene.ron", "summary.json", "trace.jsonl"],
+        "no state left behind"
+    );
+    assert!(std::fs::read(a.join("human_data.bin")).ok() == std::fs::read(b.join("human_data.bin")).ok());
 }
 
 /// Starts the run and kills it (SIGKILL) once its progress has passed `after` steps.
@@ -123,6 +128,136 @@ fn a_crashed_run_resumes_to_the_outputs_of_an_uninterrupted_one() {
             assert_same_run(&dir.path().join(&whole), &dir.path().join(&out));
         }
     }
+}
+
+fn refs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+/// Each physical task — its whole rapier world saved, contacts and joints included — resumes to
+/// the outputs of the uninterrupted run.
+#[test]
+fn physical_tasks_resume_to_the_same_outputs() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    for scene in ["cartpole.ron", "ball_balance.ron", "block_push_fleet.ron", "arm.ron"] {
+        let path = scenes().join(scene);
+        let path = path.to_str().expect("utf-8");
+        let physical = |extra: &[&str]| -> Vec<String> {
+            let mut a = vec![
+                "run",
+                path,
+                "--trace",
+                "--steps",
+                "150",
+                "--set",
+                "fleet.robots=10",
+                "--set",
+                "fleet.humans=2",
+                "--set",
+                "checkpoint_every=40",
+                "--set",
+                "agent=Expert((noise: 0.2))",
+            ];
+            a.extend_from_slice(extra);
+            a.into_iter().map(str::to_owned).collect()
+        };
+        let (whole, crashed) = (format!("whole-{scene}"), format!("crashed-{scene}"));
+        ok(&fleet(&refs(&physical(&["--out", &whole, "--quiet"])), dir.path()));
+        crash(&refs(&physical(&["--out", &crashed, "--quiet"])), dir.path(), "after-step:110");
+        let resumed = ok(&fleet(&refs(&physical(&["--resume", &crashed, "--quiet"])), dir.path()));
+        assert!(resumed.contains("(resumed after 80 steps)"), "{scene}: {resumed}");
+        assert_same_run(&dir.path().join(&whole), &dir.path().join(&crashed));
+    }
+}
+
+/// A learning run — ensemble, safety critic, D growing from teleoperation, Adam's moments,
+/// checkpoints on the way — resumes to the same outputs and the same checkpoints.
+#[test]
+fn a_learning_run_resumes_to_the_same_outputs_and_checkpoints() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = scenes().join("navigation.ron");
+    let path = path.to_str().expect("utf-8");
+    let learning = |extra: &[&'static str]| {
+        let mut a = vec![
+            "run",
+            path,
+            "--trace",
+            "--steps",
+            "120",
+            "--set",
+            "fleet.robots=16",
+            "--set",
+            "fleet.humans=3",
+            "--set",
+            "checkpoint_every=40",
+            "--set",
+            "allocation.warmup=10",
+            "--set",
+            "agent.hidden=[32, 32]",
+            "--set",
+            "agent.batch_size=32",
+            "--set",
+            "agent.pretraining=(demonstrations: 100, policy_steps: 20, constraint_data: 200, critic_steps: 20)",
+        ];
+        a.extend_from_slice(extra);
+        a
+    };
+    ok(&fleet(&learning(&["--out", "whole", "--quiet"]), dir.path()));
+    crash(&learning(&["--out", "crashed", "--quiet"]), dir.path(), "after-step:100");
+    let resumed = ok(&fleet(&learning(&["--resume", "crashed", "--quiet"]), dir.path()));
+    assert!(resumed.contains("(resumed after 80 steps)"), "{resumed}");
+    let (whole, crashed) = (dir.path().join("whole"), dir.path().join("crashed"));
+    for file in ["scene.ron", "metrics.csv", "trace.jsonl"] {
+        assert!(
+            std::fs::read(whole.join(file)).ok() == std::fs::read(crashed.join(file)).ok(),
+            "{file} differs"
+        );
+    }
+    assert_eq!(summary(&whole), summary(&crashed));
+    assert!(summary(&whole)["dataset_size"].as_u64().is_some_and(|d| d > 0), "D grew from teleoperation");
+    for step in ["step-40", "step-80", "step-120", "final"] {
+        for file in ["policy.safetensors", "critics.safetensors", "agent.json"] {
+            let name = format!("checkpoints/{step}/{file}");
+            assert!(
+                std::fs::read(whole.join(&name)).ok() == std::fs::read(crashed.join(&name)).ok(),
+                "{name} differs"
+            );
+        }
+    }
+}
+
+/// Every teleoperated pair is in `human_data.bin` once its step is reported: a crash between two
+/// saved states loses none, and the resumed run's log holds them all, in the same order, as D does.
+#[test]
+fn no_teleoperated_pair_is_lost_in_a_crash() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = scenes().join("navigation.ron");
+    let path = path.to_str().expect("utf-8");
+    // An agent that asks for help everywhere: humans teleoperate from the first step.
+    let teleop = |extra: &[&'static str]| {
+        let mut a = args(path, extra);
+        a.extend(["--set", "agent=Expert((noise: 0.6, uncertainty: 1.0))"]);
+        a
+    };
+    ok(&fleet(&teleop(&["--out", "whole", "--quiet"]), dir.path()));
+    crash(&teleop(&["--out", "crashed", "--quiet"]), dir.path(), "after-step:137");
+    let logged = fleet::human_log::read(&dir.path().join("crashed.incomplete/human_data.bin")).expect("log");
+    // Pairs of the steps after the last state (after 125 steps) are there.
+    assert_eq!(logged.last().map(|p| p.t), Some(136), "the crashed step's pairs were logged");
+    assert!(logged.iter().filter(|p| p.t >= 125).count() > 10);
+    ok(&fleet(
+        &{
+            let mut a = teleop(&["--quiet"]);
+            a.extend(["--resume", "crashed"]);
+            a
+        },
+        dir.path(),
+    ));
+    let all = fleet::human_log::read(&dir.path().join("crashed/human_data.bin")).expect("log");
+    assert_eq!(&all[..logged.len()], &logged[..], "every pair logged before the crash is in D");
+    let d = summary(&dir.path().join("crashed"))["dataset_size"].as_u64().expect("size");
+    assert_eq!(all.len() as u64, d, "the log holds D");
+    assert_same_run(&dir.path().join("whole"), &dir.path().join("crashed"));
 }
 
 /// A real SIGKILL, wherever it lands, is no different.
@@ -244,42 +379,4 @@ fn a_damaged_or_foreign_state_is_refused_by_name_and_nothing_changes() {
     ok(&fleet(&args(path, &["--out", "done", "--quiet"]), dir.path()));
     let o = fleet(&resume_args(path, "done"), dir.path());
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("the run is complete"));
-}
-
-/// A run whose agent cannot save its state says so while it runs, and saves none.
-#[test]
-fn a_run_that_cannot_save_its_state_says_so() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let scene = dir.path().join("custom.ron");
-    std::fs::write(
-        &scene,
-        std::fs::read_to_string(scenes().join("navigation.ron"))
-            .expect("scene")
-            .replace("allocation: Cur((", "checkpoint_every: 5,\n    allocation: Cur(("),
-    )
-    .expect("write");
-    let o = Command::new(env!("CARGO_BIN_EXE_fleet"))
-        .args([
-            "run",
-            "custom.ron",
-            "--steps",
-            "12",
-            "--set",
-            "fleet.robots=8",
-            "--set",
-            "fleet.humans=2",
-            "--set",
-            "agent.pretraining=(demonstrations: 50, policy_steps: 5, constraint_data: 50, critic_steps: 5)",
-            "--out",
-            "r",
-        ])
-        .current_dir(dir.path())
-        .output()
-        .expect("fleet runs");
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{stderr}");
-    assert!(
-        stderr.contains("this run cannot be resumed if it stops: the agent LearnedAgent cannot save its state: it does not implement Agent::save_state"),
-        "{stderr}"
-    );
 }

@@ -391,6 +391,9 @@ impl Supervisor<BallBalance> for BallBalanceSupervisor {
     }
 }
 
+/// A table's state that changes as the fleet runs: tilt, goal, steps held at the goal.
+type TableState = ([f32; 2], [f32; 2], u32);
+
 impl Environment for BallBalance {
     fn spaces(&self) -> Spaces {
         Spaces {
@@ -463,6 +466,23 @@ impl Environment for BallBalance {
     fn reset(&mut self, i: usize, rng: &mut FleetRng) {
         let (ball, goal) = self.draw_start(rng);
         self.place(i, ball, goal);
+    }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        let robots: Vec<TableState> = self.tables.iter().map(|r| (r.tilt, r.goal, r.held)).collect();
+        Ok(fleet_framework::snapshot::encode(&(self.world.save_state(), robots)))
+    }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+        let (world, robots): (Vec<u8>, Vec<TableState>) = fleet_framework::snapshot::decode(state)?;
+        if robots.len() != self.tables.len() {
+            return Err(format!("{} robots' state for {} robots", robots.len(), self.tables.len()));
+        }
+        self.world.restore_state(&world)?;
+        for (r, saved) in self.tables.iter_mut().zip(robots) {
+            (r.tilt, r.goal, r.held) = saved;
+        }
+        Ok(())
     }
 }
 

@@ -30,6 +30,29 @@ pub struct FleetWorld {
 }
 
 impl FleetWorld {
+    /// The world's state for a run's snapshot: every body, collider and joint, the contacts with
+    /// their warm-start impulses, the islands and the broad phase, so that the restored world
+    /// steps exactly as this one would. Taken between steps (nothing held).
+    pub fn save_state(&self) -> Vec<u8> {
+        debug_assert!(self.held.is_empty(), "a world is saved between steps");
+        fleet_framework::snapshot::encode(&self.world)
+    }
+
+    /// Replaces the world with what [`FleetWorld::save_state`] wrote (for a world built from the
+    /// same config: the layout of islands is the builder's).
+    pub fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+        let world: PhysicsWorld = fleet_framework::snapshot::decode(state)?;
+        if world.bodies.len() != self.world.bodies.len() {
+            return Err(format!(
+                "a world of {} bodies for one of {}",
+                world.bodies.len(),
+                self.world.bodies.len()
+            ));
+        }
+        self.world = world;
+        Ok(())
+    }
+
     /// An empty world for `robots` islands `spacing` metres apart, stepped with `dt` seconds and
     /// standard gravity along −y.
     pub fn new(robots: usize, spacing: f32, dt: f32) -> Self {

@@ -17,7 +17,34 @@ pub struct Adam {
     steps: i32,
 }
 
+/// What an [`Adam`] carries from one step to the next: the moment estimates and the step count.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct AdamState {
+    first: Vec<Vec<f32>>,
+    second: Vec<Vec<f32>>,
+    steps: i32,
+}
+
 impl Adam {
+    /// The moments and step count, for a snapshot.
+    pub fn state(&self) -> AdamState {
+        AdamState { first: self.first.clone(), second: self.second.clone(), steps: self.steps }
+    }
+
+    /// Restores what [`Adam::state`] returned for an optimizer of the same parameters.
+    pub fn restore(&mut self, state: AdamState) -> Result<(), PolicyError> {
+        let sizes = |m: &[Vec<f32>]| m.iter().map(Vec::len).collect::<Vec<_>>();
+        if sizes(&state.first) != sizes(&self.first) || sizes(&state.second) != sizes(&self.second) {
+            return Err(PolicyError::Checkpoint(format!(
+                "the saved optimizer has moments of sizes {:?}, this one {:?}",
+                sizes(&state.first),
+                sizes(&self.first)
+            )));
+        }
+        (self.first, self.second, self.steps) = (state.first, state.second, state.steps);
+        Ok(())
+    }
+
     /// An optimizer of `vars` with `learning_rate`.
     pub fn new(vars: Vec<Var>, learning_rate: f64) -> Self {
         let first = vars.iter().map(|v| vec![0.0; v.as_tensor().elem_count()]).collect();

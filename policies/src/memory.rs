@@ -5,10 +5,12 @@ use rand::Rng;
 
 use fleet_framework::rng::FleetRng;
 
+use crate::error::PolicyError;
+
 /// A ring buffer of (s, a, label, s′, mask) transitions. The label and the done flag are kept as
 /// one byte per transition (bits `LABEL` and `DONE`), not two `f32`s: at 100 robots over
 /// 10,000 steps the memory holds about a million transitions.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Transitions {
     observation_dims: usize,
     action_dims: usize,
@@ -43,6 +45,20 @@ pub struct Sample {
 }
 
 impl Transitions {
+    /// Takes over a saved memory of the same dimensions and capacity (for a snapshot).
+    pub fn restore(&mut self, saved: Transitions) -> Result<(), PolicyError> {
+        let shape = |t: &Transitions| (t.observation_dims, t.action_dims, t.capacity);
+        if shape(&saved) != shape(self) {
+            return Err(PolicyError::Checkpoint(format!(
+                "the saved replay memory holds (observations, actions, capacity) {:?}, this one {:?}",
+                shape(&saved),
+                shape(self)
+            )));
+        }
+        *self = saved;
+        Ok(())
+    }
+
     /// An empty memory holding at most `capacity` transitions (the oldest are overwritten).
     pub fn new(observation_dims: usize, action_dims: usize, capacity: usize) -> Self {
         Self {
@@ -148,7 +164,7 @@ impl Transitions {
 
 /// The human dataset D of (s, π_H(s)) pairs, and the K bootstrap buffers of the ensemble, which
 /// hold indices into D.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Demonstrations {
     observation_dims: usize,
     action_dims: usize,
@@ -158,6 +174,20 @@ pub struct Demonstrations {
 }
 
 impl Demonstrations {
+    /// Takes over a saved D of the same dimensions and ensemble size (for a snapshot).
+    pub fn restore(&mut self, saved: Demonstrations) -> Result<(), PolicyError> {
+        let shape = |d: &Demonstrations| (d.observation_dims, d.action_dims, d.bootstraps.len());
+        if shape(&saved) != shape(self) {
+            return Err(PolicyError::Checkpoint(format!(
+                "the saved D holds (observations, actions, members) {:?}, this one {:?}",
+                shape(&saved),
+                shape(self)
+            )));
+        }
+        *self = saved;
+        Ok(())
+    }
+
     /// An empty D for `members` bootstrap buffers.
     pub fn new(observation_dims: usize, action_dims: usize, members: usize) -> Self {
         Self {

@@ -19,6 +19,7 @@ use crate::normalize::Normalizer;
 mod checkpoint;
 mod config;
 mod critic;
+mod state;
 
 pub(crate) use checkpoint::load_var;
 pub use config::{CriticConfig, LearnedAgentConfig, PretrainingConfig};
@@ -476,6 +477,14 @@ impl Agent for LearnedAgent {
 
     fn load(&mut self, dir: &Path) -> Result<(), FrameworkError> {
         self.load_from(dir).map_err(|e| FrameworkError::Agent(e.to_string()))
+    }
+
+    fn save_state(&self) -> Result<Vec<u8>, String> {
+        self.full_state().map_err(|e| e.to_string())
+    }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+        self.restore_full_state(state).map_err(|e| e.to_string())
     }
 }
 
