@@ -175,6 +175,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 (false, true) => Progress::Quiet,
                 (false, false) => Progress::Auto,
             };
+            // `--resume runs/x` and `--resume runs/x.incomplete` name the same run.
+            let resume = resume.map(|dir| match dir.to_str().and_then(|d| d.strip_suffix(".incomplete")) {
+                Some(name) => PathBuf::from(name),
+                None => dir,
+            });
             let options =
                 RunOptions { out: resume.clone().or(out), trace, progress, force, resume: resume.is_some() };
             let summary = crate::run::run(&resolved, &options)?;

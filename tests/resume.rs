@@ -294,7 +294,8 @@ fn a_crash_while_the_state_is_written_leaves_the_previous_state_to_resume_from()
     assert!(!crashed.status.success());
     let incomplete = dir.path().join("crashed.incomplete");
     assert!(incomplete.join("state.bin.tmp").is_file(), "the crash was in the write");
-    let resumed = ok(&fleet(&resume_args(path, "crashed"), dir.path()));
+    // The work directory's own name works too.
+    let resumed = ok(&fleet(&resume_args(path, "crashed.incomplete"), dir.path()));
     assert!(resumed.contains("(resumed after 50 steps)"), "{resumed}");
     assert_same_run(&dir.path().join("whole"), &dir.path().join("crashed"));
 }
