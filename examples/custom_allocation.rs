@@ -89,7 +89,7 @@ pub fn run_example(overrides: &[String], out: &Path) -> anyhow::Result<fleet::ru
         trace: true,
         progress: Progress::Auto,
         force: true,
-        resume: false,
+        ..RunOptions::default()
     };
     Ok(fleet::run::run(&resolved, &options)?)
 }

@@ -12,6 +12,29 @@ use fleet_framework::Registry;
 use crate::eval::EvalPolicy;
 use crate::run::{Progress, RunOptions};
 
+/// `print!` that ends the program quietly when stdout is a closed pipe (`fleet … | head -1`), as
+/// command-line tools do, instead of panicking.
+macro_rules! out {
+    ($($arg:tt)*) => { write_stdout(format_args!($($arg)*)) };
+}
+
+/// `println!`, the same way.
+macro_rules! outln {
+    ($($arg:tt)*) => { write_stdout(format_args!("{}\n", format_args!($($arg)*))) };
+}
+
+fn write_stdout(text: std::fmt::Arguments<'_>) {
+    use std::io::Write;
+    let mut stdout = std::io::stdout().lock();
+    if let Err(e) = stdout.write_fmt(text).and_then(|()| stdout.flush()) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("error: cannot write to stdout: {e}");
+        std::process::exit(1);
+    }
+}
+
 #[derive(Parser)]
 #[command(
     name = "fleet",
@@ -183,7 +206,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let options =
                 RunOptions { out: resume.clone().or(out), trace, progress, force, resume: resume.is_some() };
             let summary = crate::run::run(&resolved, &options)?;
-            print!("{}", crate::run::summary_table(&summary));
+            out!("{}", crate::run::summary_table(&summary));
         }
         Command::Eval { scene, policy, episodes, checkpoint, set } => {
             let resolved = crate::scene::load(&scene, &set)?;
@@ -210,14 +233,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 &mut fleet_framework::rng::stream(resolved.scene.seed, "eval-horizon"),
                 |env, _| env.horizon(),
             );
-            println!(
+            outln!(
                 "eval: {used} on {} ({}), {episodes} episodes of at most {horizon} steps, seed {}",
                 environment.name(),
                 scene.display(),
                 resolved.scene.seed
             );
             let report = crate::eval::evaluate(&resolved, policy, episodes, agent);
-            println!(
+            outln!(
                 "{} episodes: success rate {:.3}, mean return {:.3}, violations {}",
                 report.episodes,
                 report.success_rate(),
@@ -229,7 +252,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let resolved = crate::schedule::load(&scene, &set)?;
             let progress = if quiet { Progress::Quiet } else { Progress::Auto };
             let s = crate::schedule::run(&resolved, out, force, progress)?;
-            println!(
+            outln!(
                 "{}: task length {:.1} s → {:.1} s, high confidence {:.1}% (ground truth {:.1}%), {} overlaps, sampling {:.2} s for {} schedules",
                 s.dir.display(),
                 s.first_total_time,
@@ -244,10 +267,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Check { scene, set, print } if is_sanding_scene(&scene) => {
             let resolved = crate::schedule::load(&scene, &set)?;
             anyhow::ensure!(!print, "--print is for fleet scenes; a corrective study is read as written");
-            println!("ok: {} — a corrective shared-autonomy study ({})", scene.display(), resolved.name());
+            outln!("ok: {} — a corrective shared-autonomy study ({})", scene.display(), resolved.name());
         }
         Command::Check { scene, set, print: true } => {
-            print!("{}", crate::scene::load(&scene, &set)?.to_ron());
+            out!("{}", crate::scene::load(&scene, &set)?.to_ron());
         }
         Command::Check { scene, set, print: false } => {
             let resolved = crate::scene::load(&scene, &set)?;
@@ -255,7 +278,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 eprintln!("warning: {}: {warning}", scene.display());
             }
             let f = &resolved.scene.fleet;
-            println!(
+            outln!(
                 "ok: {} — {} robots, {} humans, t_T = {}, t_R = {}, {} steps, seed {}",
                 scene.display(),
                 f.robots,
@@ -279,7 +302,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 _ => PathBuf::from("plot"),
             });
             for file in crate::plot::draw(&groups, &metrics, &out)? {
-                println!("{}", file.display());
+                outln!("{}", file.display());
             }
         }
     }
@@ -295,9 +318,9 @@ fn sweep_command(
 ) -> anyhow::Result<()> {
     let plan = crate::sweep::plan(sweep)?;
     if check {
-        println!("ok: {} — {} cells in {} groups", sweep.display(), plan.cells.len(), plan.groups.len());
+        outln!("ok: {} — {} cells in {} groups", sweep.display(), plan.cells.len(), plan.groups.len());
         for d in &plan.derived {
-            println!("derived after its cells run: {}", d.describe(&plan));
+            outln!("derived after its cells run: {}", d.describe(&plan));
         }
         return Ok(());
     }
@@ -311,15 +334,15 @@ fn sweep_command(
         force,
     };
     let report = crate::sweep::run(&plan, &options)?;
-    println!(
+    outln!(
         "{} cells run, {} skipped (already finished) → {}",
         report.ran,
         report.skipped,
         report.dir.display()
     );
-    print!("{}", crate::aggregate::summary_markdown(&report.groups));
+    out!("{}", crate::aggregate::summary_markdown(&report.groups));
     for file in &report.plots {
-        println!("{}", file.display());
+        outln!("{}", file.display());
     }
     Ok(())
 }

@@ -549,3 +549,22 @@ fn syntax_errors_name_the_field_and_what_it_takes() {
         assert!(!out.status.success() && stderr.contains(expected), "{set}: {stderr}");
     }
 }
+
+/// `fleet … | head -1`: a reader that goes away ends the program quietly, not with a panic.
+#[test]
+fn a_closed_stdout_ends_the_program_quietly() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    write(dir.path(), "good.ron", GOOD);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(["run", "good.ron", "--quiet", "--out", "r"])
+        .current_dir(dir.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("fleet starts");
+    drop(child.stdout.take()); // the reader is gone before the summary is printed
+    let out = child.wait_with_output().expect("wait");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && !stderr.contains("panicked"), "{stderr}");
+    assert!(dir.path().join("r/summary.json").is_file(), "the run's outputs are complete");
+}

@@ -189,8 +189,7 @@ fn an_enum_in_a_custom_priority_config_is_its_variant_and_the_function_ranks() {
         out: Some(out.clone()),
         trace: true,
         progress: fleet::run::Progress::Quiet,
-        force: false,
-        resume: false,
+        ..Default::default()
     };
     let summary = registry.scope(|| fleet::run::run(&resolved, &options)).expect("runs");
     // `ByIndex` does not save a state: the run says it cannot be resumed, and why.

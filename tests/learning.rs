@@ -173,8 +173,7 @@ fn runs_with_learning_are_deterministic_and_save_checkpoints() {
             out: Some(dir.path().join(out)),
             trace: true,
             progress: Progress::Quiet,
-            force: false,
-            resume: false,
+            ..Default::default()
         };
         fleet::run::run(&resolved, &options).expect("run")
     };
@@ -223,13 +222,7 @@ fn the_fleet_learns_from_its_humans() {
     let out = dir.path().join("run");
     let summary = fleet::run::run(
         &resolved,
-        &RunOptions {
-            out: Some(out.clone()),
-            trace: false,
-            progress: Progress::Quiet,
-            force: false,
-            resume: false,
-        },
+        &RunOptions { out: Some(out.clone()), trace: false, progress: Progress::Quiet, ..Default::default() },
     )
     .expect("run");
     assert!(summary.dataset > 500, "humans teleoperated: {} pairs", summary.dataset);

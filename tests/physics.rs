@@ -33,13 +33,7 @@ fn run_checked(file: &str, extra: &[&str], credit: Credit, min_teleop: u64, hard
     let out = dir.path().join("run");
     fleet::run::run(
         &resolved,
-        &RunOptions {
-            out: Some(out.clone()),
-            trace: true,
-            progress: Progress::Quiet,
-            force: false,
-            resume: false,
-        },
+        &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() },
     )
     .unwrap_or_else(|e| panic!("{file}: {e}"));
     let rules = common::Rules { robots: 8, humans: 2, min_teleop, hard_reset };

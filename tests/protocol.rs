@@ -31,13 +31,8 @@ fn run_for(
     std::fs::write(&path, text).expect("write scene");
     let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
     let out = dir.join(name);
-    let options = RunOptions {
-        out: Some(out.clone()),
-        trace: true,
-        progress: Progress::Quiet,
-        force: false,
-        resume: false,
-    };
+    let options =
+        RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
     fleet::run::run(&resolved, &options).expect("run");
     let trace = common::read_trace(&out.join("trace.jsonl"));
     common::check(rules(), &trace, &common::read_metrics(&out.join("metrics.csv")));

@@ -33,13 +33,8 @@ fn run_and_check(c: &Case) -> [u64; 6] {
     std::fs::write(&path, scene_text(c)).expect("write scene");
     let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
     let out = dir.path().join("run");
-    let options = RunOptions {
-        out: Some(out.clone()),
-        trace: true,
-        progress: Progress::Quiet,
-        force: false,
-        resume: false,
-    };
+    let options =
+        RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
     fleet::run::run(&resolved, &options).expect("run");
     let rules = common::Rules {
         robots: c.robots,
@@ -131,13 +126,7 @@ fn the_default_scene_keeps_the_rules_at_a_reduced_size() {
     let out = dir.path().join("run");
     fleet::run::run(
         &resolved,
-        &RunOptions {
-            out: Some(out.clone()),
-            trace: true,
-            progress: Progress::Quiet,
-            force: false,
-            resume: false,
-        },
+        &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() },
     )
     .expect("run");
     let rules = common::Rules { robots: 30, humans: 4, min_teleop: 5, hard_reset: 5 };
@@ -179,13 +168,7 @@ fn the_checker_rejects_broken_traces() {
     let out = dir.path().join("run");
     fleet::run::run(
         &resolved,
-        &RunOptions {
-            out: Some(out.clone()),
-            trace: true,
-            progress: Progress::Quiet,
-            force: false,
-            resume: false,
-        },
+        &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() },
     )
     .expect("run");
     let rules = common::Rules { robots: 12, humans: 3, min_teleop: 4, hard_reset: 3 };
@@ -279,8 +262,7 @@ fn every_allocation_preset_keeps_the_rules() {
                 out: Some(out.clone()),
                 trace: true,
                 progress: Progress::Quiet,
-                force: false,
-                resume: false,
+                ..Default::default()
             },
         )
         .unwrap_or_else(|e| panic!("{file}: {e}"));
@@ -318,8 +300,7 @@ fn budget_matched_random_spends_its_budget() {
                 out: Some(out.clone()),
                 trace: true,
                 progress: Progress::Quiet,
-                force: false,
-                resume: false,
+                ..Default::default()
             },
         )
         .expect("run");
