@@ -8,7 +8,7 @@
 //! state as it was.
 
 use std::fs::{self, File};
-use std::io::Write;
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -59,26 +59,52 @@ pub enum StateError {
 
 /// A 64-bit FNV-1a digest: enough to tell a changed file from the one written.
 pub fn digest(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3))
+    fnv(FNV_START, bytes)
+}
+
+const FNV_START: u64 = 0xcbf2_9ce4_8422_2325;
+
+fn fnv(start: u64, bytes: &[u8]) -> u64 {
+    bytes.iter().fold(start, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3))
+}
+
+/// A writer that digests what passes through it.
+struct Digesting {
+    file: BufWriter<File>,
+    digest: u64,
+}
+
+impl Write for Digesting {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        let n = self.file.write(bytes)?;
+        self.digest = fnv(self.digest, &bytes[..n]);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.flush()
+    }
 }
 
 /// Writes `state` as `dir/state.bin`, atomically: a temporary file flushed to disk, renamed into
 /// place, and the directory flushed so the rename survives a crash.
 pub fn write(dir: &Path, state: &RunState) -> Result<(), StateError> {
-    let mut bytes = MAGIC.to_vec();
-    bytes.extend_from_slice(&FORMAT.to_le_bytes());
-    bytes.extend_from_slice(&fleet_framework::snapshot::encode(state));
-    bytes.extend_from_slice(&digest(&bytes).to_le_bytes());
     let path = dir.join(STATE_FILE);
     let temporary = dir.join(format!("{STATE_FILE}.tmp"));
     let io = |error| StateError::Io { path: path.clone(), error };
-    let mut file = File::create(&temporary).map_err(io)?;
+    // Encoded straight into the file, the checksum computed on the way: no copy of the state.
+    let mut file =
+        Digesting { file: BufWriter::new(File::create(&temporary).map_err(io)?), digest: FNV_START };
+    file.write_all(MAGIC).and_then(|()| file.write_all(&FORMAT.to_le_bytes())).map_err(io)?;
     if crash_now() {
-        // As a crash would: half the file written, nothing flushed or renamed.
-        let _ = file.write_all(&bytes[..bytes.len() / 2]);
+        // As a crash would: part of the file written, nothing flushed or renamed.
+        let _ = file.file.flush();
         std::process::abort();
     }
-    file.write_all(&bytes).and_then(|()| file.sync_all()).map_err(io)?;
+    let file = fleet_framework::snapshot::encode_to(state, file).map_err(io)?;
+    let sum = file.digest.to_le_bytes();
+    let mut file = file.file.into_inner().map_err(|e| io(e.into_error()))?;
+    file.write_all(&sum).and_then(|()| file.sync_all()).map_err(io)?;
     fs::rename(&temporary, &path).map_err(io)?;
     File::open(dir).and_then(|d| d.sync_all()).map_err(io)
 }

@@ -125,6 +125,11 @@ pub fn encode<T: Serialize + ?Sized>(value: &T) -> Vec<u8> {
     postcard::to_stdvec(value).expect("invariant: a state encodes to bytes")
 }
 
+/// [`encode`] into `writer`, without the bytes in memory; returns the writer.
+pub fn encode_to<T: Serialize + ?Sized, W: std::io::Write>(value: &T, writer: W) -> std::io::Result<W> {
+    postcard::to_io(value, writer).map_err(std::io::Error::other)
+}
+
 /// Decodes what [`encode`] wrote; an error says what did not read.
 pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
     postcard::from_bytes(bytes).map_err(|e| e.to_string())

@@ -38,39 +38,44 @@ impl Tensors {
     }
 }
 
+/// A critic's state; saved from references (`M = &Transitions`: the replay memory, the largest
+/// part of a state, is not copied), read back owned.
 #[derive(Serialize, Deserialize)]
-struct CriticState {
+struct CriticState<M> {
     tensors: Tensors,
     optimizer: AdamState,
     updates: u64,
-    memory: Transitions,
+    memory: M,
 }
 
+/// The agent's state, saved from references and read back owned, as [`CriticState`].
 #[derive(Serialize, Deserialize)]
-struct AgentState {
+struct AgentState<M, D, N, R> {
     policy: Tensors,
     optimizer: AdamState,
-    safety: Option<CriticState>,
-    goal: Option<CriticState>,
-    demonstrations: Demonstrations,
-    normalizer: Normalizer,
-    rng: FleetRng,
+    safety: Option<CriticState<M>>,
+    goal: Option<CriticState<M>>,
+    demonstrations: D,
+    normalizer: N,
+    rng: R,
     policy_updates: u64,
     last_loss: Option<f32>,
 }
 
-fn critic_state(c: &Critic) -> Result<CriticState, PolicyError> {
+type Owned = AgentState<Transitions, Demonstrations, Normalizer, FleetRng>;
+
+fn critic_state(c: &Critic) -> Result<CriticState<&Transitions>, PolicyError> {
     let mut named = c.net.named_tensors("net");
     named.extend(c.target.named_tensors("target"));
     Ok(CriticState {
         tensors: Tensors::of(named)?,
         optimizer: c.optimizer.state(),
         updates: c.updates,
-        memory: c.memory.clone(),
+        memory: &c.memory,
     })
 }
 
-fn restore_critic(c: &mut Critic, s: CriticState) -> Result<(), PolicyError> {
+fn restore_critic(c: &mut Critic, s: CriticState<Transitions>) -> Result<(), PolicyError> {
     let map = s.tensors.into_map()?;
     c.net.load_tensors("net", &map)?;
     c.target.load_tensors("target", &map)?;
@@ -92,9 +97,9 @@ impl LearnedAgent {
             optimizer: self.optimizer.state(),
             safety: self.safety.as_ref().map(critic_state).transpose()?,
             goal: self.goal.as_ref().map(critic_state).transpose()?,
-            demonstrations: self.demonstrations.clone(),
-            normalizer: self.normalizer.clone(),
-            rng: self.rng.clone(),
+            demonstrations: &self.demonstrations,
+            normalizer: &self.normalizer,
+            rng: &self.rng,
             policy_updates: self.policy_updates,
             last_loss: self.last_loss,
         };
@@ -103,7 +108,7 @@ impl LearnedAgent {
 
     /// Restores what [`LearnedAgent::full_state`] wrote into an agent of the same config.
     pub(crate) fn restore_full_state(&mut self, bytes: &[u8]) -> Result<(), PolicyError> {
-        let s: AgentState = fleet_framework::snapshot::decode(bytes).map_err(PolicyError::Checkpoint)?;
+        let s: Owned = fleet_framework::snapshot::decode(bytes).map_err(PolicyError::Checkpoint)?;
         let mismatch =
             |what: &str| PolicyError::Checkpoint(format!("the saved agent has {what} than this one"));
         if s.safety.is_some() != self.safety.is_some() || s.goal.is_some() != self.goal.is_some() {
