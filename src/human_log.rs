@@ -68,6 +68,9 @@ impl HumanLog {
         transitions: &StepTransitions,
         dataset: &HumanDataset,
     ) -> std::io::Result<()> {
+        if dataset.len == self.logged {
+            return Ok(()); // no teleoperation this step
+        }
         let robots = transitions.robots.iter().zip(&transitions.teleop).filter(|(_, teleop)| **teleop);
         let (o, a) = (self.observation_dims, self.action_dims);
         let mut record = Vec::new();

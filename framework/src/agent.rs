@@ -183,7 +183,7 @@ impl<A: Agent> Plugin for AgentPlugin<A> {
 }
 
 fn save_agent<A: Agent>(world: &World) -> Result<Vec<u8>, String> {
-    let name = std::any::type_name::<A>().rsplit("::").next().unwrap_or("agent");
+    let name = crate::snapshot::type_label::<A>();
     world
         .resource::<AgentRes<A>>()
         .0

@@ -10,7 +10,7 @@ use crate::fleet::{
 };
 use crate::rng::FleetRng;
 use crate::sets::{FleetSystems, StepSystems};
-use crate::snapshot::{StateAppExt, decode, encode};
+use crate::snapshot::{StateAppExt, restore_with_stream, save_with_stream, type_label};
 
 /// The action space of an environment.
 #[derive(Clone, Debug, PartialEq)]
@@ -253,43 +253,26 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
     }
 }
 
-fn short_name<T: ?Sized>() -> &'static str {
-    let name = std::any::type_name::<T>();
-    name.split('<').next().unwrap_or(name).rsplit("::").next().unwrap_or(name)
-}
-
 fn save_environment<E: Environment>(world: &World) -> Result<Vec<u8>, String> {
     let env = world.resource::<Env<E>>();
-    let state = env
-        .env
-        .save_state()
-        .map_err(|e| format!("the environment {} cannot save its state: {e}", short_name::<E>()))?;
-    Ok(encode(&(state, &env.rng)))
+    let what = format!("the environment {}", type_label::<E>());
+    save_with_stream(&what, env.env.save_state(), &env.rng)
 }
 
 fn restore_environment<E: Environment>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
-    let (state, rng): (Vec<u8>, FleetRng) = decode(bytes)?;
-    let mut env = world.resource_mut::<Env<E>>();
-    env.env.restore_state(&state)?;
-    env.rng = rng;
-    Ok(())
+    let env = &mut *world.resource_mut::<Env<E>>();
+    restore_with_stream(bytes, |state| env.env.restore_state(state), &mut env.rng)
 }
 
 fn save_supervisor<E: Environment>(world: &World) -> Result<Vec<u8>, String> {
     let sup = world.resource::<Sup<E>>();
-    let state = sup
-        .supervisor
-        .save_state()
-        .map_err(|e| format!("the supervisor of {} cannot save its state: {e}", short_name::<E>()))?;
-    Ok(encode(&(state, &sup.rng)))
+    let what = format!("the supervisor of {}", type_label::<E>());
+    save_with_stream(&what, sup.supervisor.save_state(), &sup.rng)
 }
 
 fn restore_supervisor<E: Environment>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
-    let (state, rng): (Vec<u8>, FleetRng) = decode(bytes)?;
-    let mut sup = world.resource_mut::<Sup<E>>();
-    sup.supervisor.restore_state(&state)?;
-    sup.rng = rng;
-    Ok(())
+    let sup = &mut *world.resource_mut::<Sup<E>>();
+    restore_with_stream(bytes, |state| sup.supervisor.restore_state(state), &mut sup.rng)
 }
 
 /// The spaces of the fleet's environment, for agents and tools that do not know its type.

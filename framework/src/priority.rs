@@ -152,20 +152,17 @@ impl<P: PriorityFunction> Plugin for PriorityPlugin<P> {
 
 fn save_priority<P: PriorityFunction>(world: &World) -> Result<Vec<u8>, String> {
     let priority = world.resource::<Priority<P>>();
-    let name = std::any::type_name::<P>().rsplit("::").next().unwrap_or("priority function");
-    let state = priority
-        .function
-        .save_state()
-        .map_err(|e| format!("the priority function {name} cannot save its state: {e}"))?;
-    Ok(crate::snapshot::encode(&(state, &priority.rng)))
+    let what = format!("the priority function {}", crate::snapshot::type_label::<P>());
+    crate::snapshot::save_with_stream(&what, priority.function.save_state(), &priority.rng)
 }
 
 fn restore_priority<P: PriorityFunction>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
-    let (state, rng): (Vec<u8>, FleetRng) = crate::snapshot::decode(bytes)?;
-    let mut priority = world.resource_mut::<Priority<P>>();
-    priority.function.restore_state(&state)?;
-    priority.rng = rng;
-    Ok(())
+    let priority = &mut *world.resource_mut::<Priority<P>>();
+    crate::snapshot::restore_with_stream(
+        bytes,
+        |state| priority.function.restore_state(state),
+        &mut priority.rng,
+    )
 }
 
 /// Score/Rank: runs the priority function and stores its ranking.

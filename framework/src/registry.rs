@@ -443,6 +443,28 @@ trait AgentSetup: Send + Sync {
 /// Adds a built agent to an app.
 type Installer = Box<dyn FnOnce(&mut App) + Send>;
 
+/// The accessors every setup has alike: its registered name, and its config as a value, as
+/// something to serialize and as something to print, and a copy of it.
+macro_rules! setup_accessors {
+    ($name:expr, $setup:ident) => {
+        fn name(&self) -> &'static str {
+            $name
+        }
+        fn config(&self) -> &dyn Any {
+            &self.0
+        }
+        fn serialized(&self) -> &dyn erased_serde::Serialize {
+            &self.0
+        }
+        fn debug(&self) -> &dyn fmt::Debug {
+            &self.0
+        }
+        fn boxed(&self) -> Box<dyn $setup> {
+            Box::new(Self(self.0.clone()))
+        }
+    };
+}
+
 struct EnvironmentOf<E: NamedEnvironment>(E::Config);
 
 struct AgentOf<A: NamedAgent>(A::Config);
@@ -450,21 +472,7 @@ struct AgentOf<A: NamedAgent>(A::Config);
 struct PriorityOf<P: NamedPriority>(P::Config);
 
 impl<P: NamedPriority> PrioritySetup for PriorityOf<P> {
-    fn name(&self) -> &'static str {
-        P::NAME
-    }
-    fn config(&self) -> &dyn Any {
-        &self.0
-    }
-    fn serialized(&self) -> &dyn erased_serde::Serialize {
-        &self.0
-    }
-    fn debug(&self) -> &dyn fmt::Debug {
-        &self.0
-    }
-    fn boxed(&self) -> Box<dyn PrioritySetup> {
-        Box::new(Self(self.0.clone()))
-    }
+    setup_accessors!(P::NAME, PrioritySetup);
     fn check(&self, fleet: &FleetConfig) -> Result<(), ConfigError> {
         P::from_config(&self.0, fleet).map(drop)
     }
@@ -477,21 +485,7 @@ impl<P: NamedPriority> PrioritySetup for PriorityOf<P> {
 }
 
 impl<E: NamedEnvironment> EnvironmentSetup for EnvironmentOf<E> {
-    fn name(&self) -> &'static str {
-        E::NAME
-    }
-    fn config(&self) -> &dyn Any {
-        &self.0
-    }
-    fn serialized(&self) -> &dyn erased_serde::Serialize {
-        &self.0
-    }
-    fn debug(&self) -> &dyn fmt::Debug {
-        &self.0
-    }
-    fn boxed(&self) -> Box<dyn EnvironmentSetup> {
-        Box::new(Self(self.0.clone()))
-    }
+    setup_accessors!(E::NAME, EnvironmentSetup);
     fn check(&self, scene_dir: &Path) -> Result<Box<dyn EnvironmentSetup>, ConfigError> {
         Ok(Box::new(Self(E::check(&self.0, scene_dir)?)))
     }
@@ -531,21 +525,7 @@ impl<E: NamedEnvironment> EnvironmentSetup for EnvironmentOf<E> {
 }
 
 impl<A: NamedAgent> AgentSetup for AgentOf<A> {
-    fn name(&self) -> &'static str {
-        A::NAME
-    }
-    fn config(&self) -> &dyn Any {
-        &self.0
-    }
-    fn serialized(&self) -> &dyn erased_serde::Serialize {
-        &self.0
-    }
-    fn debug(&self) -> &dyn fmt::Debug {
-        &self.0
-    }
-    fn boxed(&self) -> Box<dyn AgentSetup> {
-        Box::new(Self(self.0.clone()))
-    }
+    setup_accessors!(A::NAME, AgentSetup);
     fn check(&self, environment: &EnvironmentChoice) -> Result<(), ConfigError> {
         A::check(&self.0, environment)
     }

@@ -130,6 +130,36 @@ pub fn encode_to<T: Serialize + ?Sized, W: std::io::Write>(value: &T, writer: W)
     postcard::to_io(value, writer).map_err(std::io::Error::other)
 }
 
+/// A part made of a type's own state and the random stream it draws from, as one part's bytes;
+/// `what` names it where it cannot save (`the environment Cartpole`).
+pub(crate) fn save_with_stream(
+    what: &str,
+    state: Result<Vec<u8>, String>,
+    rng: &crate::rng::FleetRng,
+) -> Result<Vec<u8>, String> {
+    let state = state.map_err(|e| format!("{what} cannot save its state: {e}"))?;
+    Ok(encode(&(state, rng)))
+}
+
+/// Reads what [`save_with_stream`] wrote: the type's own state goes to `restore`, the stream
+/// into `rng`.
+pub(crate) fn restore_with_stream(
+    bytes: &[u8],
+    restore: impl FnOnce(&[u8]) -> Result<(), String>,
+    rng: &mut crate::rng::FleetRng,
+) -> Result<(), String> {
+    let (state, stream): (Vec<u8>, crate::rng::FleetRng) = decode(bytes)?;
+    restore(&state)?;
+    *rng = stream;
+    Ok(())
+}
+
+/// A type's name without its path or parameters, for messages: `Cartpole`, `LearnedAgent`.
+pub(crate) fn type_label<T: ?Sized>() -> &'static str {
+    let name = std::any::type_name::<T>();
+    name.split('<').next().unwrap_or(name).rsplit("::").next().unwrap_or(name)
+}
+
 /// Decodes what [`encode`] wrote; an error says what did not read.
 pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
     postcard::from_bytes(bytes).map_err(|e| e.to_string())

@@ -423,16 +423,12 @@ impl Environment for Arm {
 
     fn save_state(&self) -> Result<Vec<u8>, String> {
         let robots: Vec<([f32; 2], bool)> = self.robots.iter().map(|r| (r.goal, r.touched)).collect();
-        Ok(fleet_framework::snapshot::encode(&(self.world.save_state(), robots)))
+        Ok(self.world.save_state(&robots))
     }
 
     fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
-        let (world, robots): (Vec<u8>, Vec<([f32; 2], bool)>) = fleet_framework::snapshot::decode(state)?;
-        if robots.len() != self.robots.len() {
-            return Err(format!("{} robots' state for {} robots", robots.len(), self.robots.len()));
-        }
-        self.world.restore_state(&world)?;
-        for (r, saved) in self.robots.iter_mut().zip(robots) {
+        let saved: Vec<([f32; 2], bool)> = self.world.restore_state(state, self.robots.len())?;
+        for (r, saved) in self.robots.iter_mut().zip(saved) {
             (r.goal, r.touched) = saved;
         }
         Ok(())

@@ -470,16 +470,12 @@ impl Environment for BallBalance {
 
     fn save_state(&self) -> Result<Vec<u8>, String> {
         let robots: Vec<TableState> = self.tables.iter().map(|r| (r.tilt, r.goal, r.held)).collect();
-        Ok(fleet_framework::snapshot::encode(&(self.world.save_state(), robots)))
+        Ok(self.world.save_state(&robots))
     }
 
     fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
-        let (world, robots): (Vec<u8>, Vec<TableState>) = fleet_framework::snapshot::decode(state)?;
-        if robots.len() != self.tables.len() {
-            return Err(format!("{} robots' state for {} robots", robots.len(), self.tables.len()));
-        }
-        self.world.restore_state(&world)?;
-        for (r, saved) in self.tables.iter_mut().zip(robots) {
+        let saved: Vec<TableState> = self.world.restore_state(state, self.tables.len())?;
+        for (r, saved) in self.tables.iter_mut().zip(saved) {
             (r.tilt, r.goal, r.held) = saved;
         }
         Ok(())

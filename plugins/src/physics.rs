@@ -30,27 +30,33 @@ pub struct FleetWorld {
 }
 
 impl FleetWorld {
-    /// The world's state for a run's snapshot: every body, collider and joint, the contacts with
-    /// their warm-start impulses, the islands and the broad phase, so that the restored world
-    /// steps exactly as this one would. Taken between steps (nothing held).
-    pub fn save_state(&self) -> Vec<u8> {
+    /// The state of the world and of its robots (`robots`: what each environment keeps beside
+    /// the world, one entry per robot) for a run's snapshot: every body, collider and joint, the
+    /// contacts with their warm-start impulses, the islands and the broad phase, so that the
+    /// restored world steps exactly as this one would. Taken between steps (nothing held).
+    pub fn save_state<T: serde::Serialize>(&self, robots: &[T]) -> Vec<u8> {
         debug_assert!(self.held.is_empty(), "a world is saved between steps");
-        fleet_framework::snapshot::encode(&self.world)
+        fleet_framework::snapshot::encode(&(&self.world, robots))
     }
 
-    /// Replaces the world with what [`FleetWorld::save_state`] wrote (for a world built from the
-    /// same config: the layout of islands is the builder's).
-    pub fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
-        let world: PhysicsWorld = fleet_framework::snapshot::decode(state)?;
-        if world.bodies.len() != self.world.bodies.len() {
+    /// Restores what [`FleetWorld::save_state`] wrote into a world built from the same config
+    /// (the layout of islands is the builder's), and returns the `robots` entries saved with it.
+    pub fn restore_state<T: serde::de::DeserializeOwned>(
+        &mut self,
+        state: &[u8],
+        robots: usize,
+    ) -> Result<Vec<T>, String> {
+        let (world, saved): (PhysicsWorld, Vec<T>) = fleet_framework::snapshot::decode(state)?;
+        if world.bodies.len() != self.world.bodies.len() || saved.len() != robots {
             return Err(format!(
-                "a world of {} bodies for one of {}",
+                "a world of {} bodies and {} robots for one of {} bodies and {robots} robots",
                 world.bodies.len(),
+                saved.len(),
                 self.world.bodies.len()
             ));
         }
         self.world = world;
-        Ok(())
+        Ok(saved)
     }
 
     /// An empty world for `robots` islands `spacing` metres apart, stepped with `dt` seconds and

@@ -608,16 +608,12 @@ impl Environment for BlockPush {
 
     fn save_state(&self) -> Result<Vec<u8>, String> {
         let robots: Vec<[f32; 2]> = self.stations.iter().map(|r| r.goal).collect();
-        Ok(fleet_framework::snapshot::encode(&(self.world.save_state(), robots)))
+        Ok(self.world.save_state(&robots))
     }
 
     fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
-        let (world, robots): (Vec<u8>, Vec<[f32; 2]>) = fleet_framework::snapshot::decode(state)?;
-        if robots.len() != self.stations.len() {
-            return Err(format!("{} robots' state for {} robots", robots.len(), self.stations.len()));
-        }
-        self.world.restore_state(&world)?;
-        for (r, saved) in self.stations.iter_mut().zip(robots) {
+        let saved: Vec<[f32; 2]> = self.world.restore_state(state, self.stations.len())?;
+        for (r, saved) in self.stations.iter_mut().zip(saved) {
             r.goal = saved;
         }
         Ok(())

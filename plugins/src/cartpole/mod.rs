@@ -446,16 +446,12 @@ impl Environment for Cartpole {
 
     fn save_state(&self) -> Result<Vec<u8>, String> {
         let robots: Vec<(u32, f64)> = self.rigs.iter().map(|r| (r.steps, r.episode_return)).collect();
-        Ok(fleet_framework::snapshot::encode(&(self.world.save_state(), robots)))
+        Ok(self.world.save_state(&robots))
     }
 
     fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
-        let (world, robots): (Vec<u8>, Vec<(u32, f64)>) = fleet_framework::snapshot::decode(state)?;
-        if robots.len() != self.rigs.len() {
-            return Err(format!("{} robots' state for {} robots", robots.len(), self.rigs.len()));
-        }
-        self.world.restore_state(&world)?;
-        for (r, saved) in self.rigs.iter_mut().zip(robots) {
+        let saved: Vec<(u32, f64)> = self.world.restore_state(state, self.rigs.len())?;
+        for (r, saved) in self.rigs.iter_mut().zip(saved) {
             (r.steps, r.episode_return) = saved;
         }
         Ok(())
