@@ -128,22 +128,58 @@ enum Command {
         print: bool,
     },
     /// Run a sweep's cells (presets × axes × seeds) in parallel, resumably; aggregate and plot.
+    /// With `--engine slurm`, submit them to a Slurm cluster as job arrays; with a sweep's
+    /// output directory, run one of its cells, or report on, collect or resubmit its cells.
     Sweep {
-        /// The sweep file (.ron).
+        /// The sweep file (.ron), or a sweep's output directory (with --cell, --status,
+        /// --collect or --resubmit-failed).
         sweep: PathBuf,
-        /// Cells run at once [default: the available cores].
+        /// Cells run at once [default: the available cores; with --cell, the task's
+        /// SLURM_CPUS_PER_TASK, else 1].
         #[arg(long)]
         jobs: Option<usize>,
         /// Output directory [default: runs/<sweep>].
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Check the sweep file and every cell's scene, write nothing.
+        /// Check the sweep file and every cell's scene, write nothing (with --engine slurm, also
+        /// show the arrays it would submit).
         #[arg(long)]
         check: bool,
         /// Write into the output directory even if it holds something other than this sweep's
         /// outputs (the sweep's own directory resumes without it).
         #[arg(long)]
         force: bool,
+        /// Write the output directory (manifest.json, every cell's scene) and run nothing: any
+        /// scheduler then runs `fleet sweep DIR --cell I` for each cell.
+        #[arg(long, conflicts_with = "check")]
+        prepare: bool,
+        /// Where the cells run: here, or as Slurm job arrays (submitted with sbatch).
+        #[arg(long, value_enum, default_value_t = EngineArg::Local)]
+        engine: EngineArg,
+        /// An sbatch option for every array task (repeatable), e.g. --slurm-arg=--partition=batch;
+        /// after the sweep file's `slurm` settings, so it overrides them.
+        #[arg(long = "slurm-arg", value_name = "ARG", allow_hyphen_values = true)]
+        slurm_arg: Vec<String>,
+        /// Cells per Slurm array task.
+        #[arg(long, value_name = "K", default_value_t = 1)]
+        cells_per_task: usize,
+        /// At most P tasks of an array at once (Slurm's --array=…%P).
+        #[arg(long, value_name = "P")]
+        max_running: Option<usize>,
+        /// Run cell I of the sweep in DIR (its index from 0, or its id; repeatable): nothing to do
+        /// when finished, resumed when stopped midway. Without it, the index comes from
+        /// SLURM_ARRAY_TASK_ID (or JOB_COMPLETION_INDEX, a Kubernetes Indexed Job's).
+        #[arg(long, value_name = "I")]
+        cell: Vec<String>,
+        /// Show which cells of the sweep in DIR are done, running, pending or failed.
+        #[arg(long, conflicts_with_all = ["cell", "collect", "resubmit_failed"])]
+        status: bool,
+        /// Aggregate and plot the finished cells of the sweep in DIR.
+        #[arg(long, conflicts_with_all = ["cell", "resubmit_failed"])]
+        collect: bool,
+        /// Submit the failed cells of the sweep in DIR again, as a new array.
+        #[arg(long, conflicts_with_all = ["cell"])]
+        resubmit_failed: bool,
     },
     /// Plot metrics over time (mean ± 1 std per group) of sweep outputs or run directories.
     Plot {
@@ -157,6 +193,14 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum EngineArg {
+    /// Child processes on this machine.
+    Local,
+    /// Slurm job arrays.
+    Slurm,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -289,7 +333,67 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 resolved.scene.seed
             );
         }
-        Command::Sweep { sweep, jobs, out, check, force } => sweep_command(&sweep, jobs, out, check, force)?,
+        Command::Sweep {
+            sweep,
+            jobs,
+            out,
+            check,
+            force,
+            prepare,
+            engine,
+            slurm_arg,
+            cells_per_task,
+            max_running,
+            cell,
+            status,
+            collect,
+            resubmit_failed,
+        } => {
+            let slurm = crate::sweep::slurm::SlurmOptions {
+                args: slurm_arg,
+                cells_per_task,
+                max_running,
+                program: std::env::current_exe()?,
+            };
+            anyhow::ensure!(cells_per_task >= 1, "--cells-per-task must be at least 1");
+            anyhow::ensure!(max_running != Some(0), "--max-running must be at least 1");
+            if sweep.is_dir() {
+                let action = match (status, collect, resubmit_failed) {
+                    (true, _, _) => DirAction::Status,
+                    (_, true, _) => DirAction::Collect,
+                    (_, _, true) => DirAction::Resubmit,
+                    _ => DirAction::Cells(cell),
+                };
+                anyhow::ensure!(
+                    !check && out.is_none() && !force && !prepare,
+                    "{} is a sweep's output directory: --check, --out, --force and --prepare are for a sweep file",
+                    sweep.display()
+                );
+                sweep_dir_command(&sweep, action, jobs, &slurm)?;
+            } else {
+                anyhow::ensure!(
+                    cell.is_empty() && !status && !collect && !resubmit_failed,
+                    "--cell, --status, --collect and --resubmit-failed take a sweep's output directory, not a file: {}",
+                    sweep.display()
+                );
+                match engine {
+                    _ if prepare => {
+                        let plan = crate::sweep::plan(&sweep)?;
+                        let dir = out.unwrap_or_else(|| crate::sweep::default_dir(&plan));
+                        crate::sweep::prepare(&plan, &dir, force)?;
+                        outln!(
+                            "{}: {} cells, none run; run each with `fleet sweep {} --cell I` (I = 0 … {}), then --collect",
+                            dir.display(),
+                            plan.cells.len(),
+                            dir.display(),
+                            plan.cells.len() - 1
+                        );
+                    }
+                    EngineArg::Local => sweep_command(&sweep, jobs, out, check, force)?,
+                    EngineArg::Slurm => slurm_command(&sweep, out, check, force, &slurm)?,
+                }
+            }
+        }
         Command::Plot { dirs, metric, out } => {
             let groups = crate::results::load_groups(&dirs)?;
             let metrics = if metric.is_empty() {
@@ -345,6 +449,144 @@ fn sweep_command(
         outln!("{}", file.display());
     }
     Ok(())
+}
+
+/// What `fleet sweep DIR` does with a sweep's output directory.
+enum DirAction {
+    Cells(Vec<String>),
+    Status,
+    Collect,
+    Resubmit,
+}
+
+fn sweep_dir_command(
+    dir: &std::path::Path,
+    action: DirAction,
+    jobs: Option<usize>,
+    slurm: &crate::sweep::slurm::SlurmOptions,
+) -> anyhow::Result<()> {
+    match action {
+        DirAction::Cells(mut cells) => {
+            if cells.is_empty() {
+                let index = ["SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"]
+                    .iter()
+                    .find_map(|name| std::env::var(name).ok());
+                let Some(index) = index else {
+                    anyhow::bail!(
+                        "{} is a sweep's output directory: say what to do with it: --cell I, --status, --collect or --resubmit-failed",
+                        dir.display()
+                    );
+                };
+                cells.push(index);
+            }
+            let plan = crate::sweep::open(dir)?;
+            let indices =
+                cells.iter().map(|c| crate::sweep::cell_index(&plan, c)).collect::<Result<Vec<_>, _>>()?;
+            let jobs = jobs
+                .or_else(|| std::env::var("SLURM_CPUS_PER_TASK").ok().and_then(|n| n.parse().ok()))
+                .unwrap_or(1);
+            anyhow::ensure!(jobs >= 1, "--jobs must be at least 1");
+            let options = crate::sweep::SweepOptions {
+                out: Some(dir.to_owned()),
+                jobs,
+                program: std::env::current_exe()?,
+                progress: Progress::Auto,
+                force: false,
+            };
+            let report = crate::sweep::run_cells_in(dir, &indices, &options)?;
+            for id in &report.skipped {
+                outln!("cells/{id}: finished before, nothing to do");
+            }
+            for id in &report.ran {
+                outln!("cells/{id}: finished");
+            }
+        }
+        DirAction::Status => {
+            out!("{}", crate::sweep::slurm::status(dir)?.text());
+        }
+        DirAction::Collect => {
+            let report = crate::sweep::collect(dir)?;
+            let total = report.collected + report.missing.len();
+            outln!("{} of {total} cells collected → {}", report.collected, dir.display());
+            if !report.missing.is_empty() {
+                outln!("not finished, left out: {}", report.missing.join(", "));
+            }
+            out!("{}", crate::aggregate::summary_markdown(&report.groups));
+            for file in &report.plots {
+                outln!("{}", file.display());
+            }
+        }
+        DirAction::Resubmit => {
+            let submitted = crate::sweep::slurm::resubmit_failed(dir, slurm)?;
+            if submitted.is_empty() {
+                outln!("{}: no failed cells to resubmit", dir.display());
+            }
+            print_submissions(&submitted);
+        }
+    }
+    Ok(())
+}
+
+fn slurm_command(
+    sweep: &std::path::Path,
+    out: Option<PathBuf>,
+    check: bool,
+    force: bool,
+    slurm: &crate::sweep::slurm::SlurmOptions,
+) -> anyhow::Result<()> {
+    let plan = crate::sweep::plan(sweep)?;
+    let dir = out.unwrap_or_else(|| crate::sweep::default_dir(&plan));
+    if check {
+        outln!("ok: {} — {} cells in {} groups", sweep.display(), plan.cells.len(), plan.groups.len());
+        let dependent = plan.cells.iter().filter(|c| plan.is_dependent(c.group)).count();
+        let tasks = |n: usize| n.div_ceil(slurm.cells_per_task);
+        let first = plan.cells.len() - dependent;
+        outln!("array 1: {first} cells in {} tasks of at most {} cells", tasks(first), slurm.cells_per_task);
+        if dependent > 0 {
+            outln!(
+                "array 2: {dependent} cells in {} tasks, after array 1 (--dependency=afterok), deriving first:",
+                tasks(dependent)
+            );
+            for d in &plan.derived {
+                outln!("  {}", d.describe(&plan));
+            }
+        }
+        outln!("(cells already finished in {} are left out when submitted)", dir.display());
+        return Ok(());
+    }
+    let report = crate::sweep::slurm::submit(&plan, &dir, force, slurm)?;
+    if !report.queued.is_empty() {
+        outln!(
+            "{} cells left to the tasks of earlier submissions that hold them (queued or running): {}",
+            report.queued.len(),
+            report.queued.join(", ")
+        );
+    }
+    let submitted = report.submitted;
+    if submitted.is_empty() && report.queued.is_empty() {
+        outln!(
+            "{}: all {} cells have finished, nothing to submit; `fleet sweep {} --collect` aggregates them",
+            dir.display(),
+            plan.cells.len(),
+            dir.display()
+        );
+    }
+    print_submissions(&submitted);
+    Ok(())
+}
+
+fn print_submissions(submitted: &[crate::sweep::slurm::Submission]) {
+    for s in submitted {
+        let cells: usize = s.tasks.iter().map(Vec::len).sum();
+        let after =
+            if s.after.is_empty() { String::new() } else { format!(", after {}", s.after.join(", ")) };
+        outln!(
+            "submitted job {}: {cells} cells in {} array tasks{after} ({})",
+            s.job,
+            s.tasks.len(),
+            s.script.display()
+        );
+    }
 }
 
 /// Whether the file at `path` holds a corrective shared-autonomy scene (`SandingScene(…)`) rather

@@ -398,6 +398,21 @@ fn bad_sweep_files_are_rejected_with_their_position_and_write_nothing() {
             ),
             vec!["custom.ron:14:", "no priority function is registered as `nobody`", "Registry::priority"],
         ),
+        (
+            "slurm.ron",
+            good.replace("seeds: [1, 2],", "seeds: [1, 2],\n    slurm: (time: \"1:00\\nrm -rf /\"),"),
+            vec!["slurm.ron:7:", "field `slurm`", "`time` is \"1:00\\nrm -rf /\": one word"],
+        ),
+        (
+            "slurm_typo.ron",
+            good.replace("seeds: [1, 2],", "seeds: [1, 2],\n    slurm: (cpu: 2),"),
+            vec!["slurm_typo.ron:7:", "`slurm.cpu`"],
+        ),
+        (
+            "slurm_arg.ron",
+            good.replace("seeds: [1, 2],", "seeds: [1, 2],\n    slurm: (args: [\"partition=batch\"]),"),
+            vec!["slurm_arg.ron:7:", "one sbatch option"],
+        ),
     ];
     for (name, text, expected) in cases {
         std::fs::write(dir.path().join(name), text).expect("write");
@@ -519,4 +534,194 @@ fn plot_groups_run_directories_that_differ_only_in_the_seed() {
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unknown metric `speed`"));
     let none = fleet(&["plot", "good.ron"], dir.path());
     assert!(!none.status.success() && String::from_utf8_lossy(&none.stderr).contains("neither"));
+}
+
+fn fleet_env(args: &[&str], cwd: &Path, env: &[(&str, &str)]) -> Output {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_fleet"));
+    command.args(args).current_dir(cwd).env_remove("SLURM_ARRAY_TASK_ID").env_remove("JOB_COMPLETION_INDEX");
+    for (name, value) in env {
+        command.env(name, value);
+    }
+    command.output().expect("fleet runs")
+}
+
+/// `fleet sweep DIR --cell I`, the unit of work of a cluster's array task: a finished cell is
+/// left alone, a missing one runs, one stopped midway resumes, each to the bytes of the whole
+/// sweep; the index may come from SLURM_ARRAY_TASK_ID; a bad index or a bare DIR is refused.
+#[test]
+fn a_cell_of_a_sweep_directory_runs_by_its_index_once_and_resumes() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("s");
+    let out_arg = out.display().to_string();
+    ok(&fleet(&["sweep", &smoke(), "--out", &out_arg, "--jobs", "2"], dir.path()));
+    let id = "03-random-m-3-s2";
+    let cell = out.join("cells").join(id);
+    let whole = std::fs::read(cell.join("metrics.csv")).expect("metrics");
+    let summary_time = mtime(&cell.join("summary.json"));
+
+    // Finished: nothing to do, nothing written.
+    let again = ok(&fleet_env(&["sweep", &out_arg, "--cell", "7"], dir.path(), &[]));
+    assert!(again.contains(&format!("cells/{id}: finished before, nothing to do")), "{again}");
+    assert_eq!(mtime(&cell.join("summary.json")), summary_time);
+
+    // Lost: runs again, by id as well as by index, to the same bytes.
+    std::fs::remove_dir_all(&cell).expect("remove");
+    let ran = ok(&fleet_env(&["sweep", &out_arg, "--cell", id], dir.path(), &[]));
+    assert!(ran.contains(&format!("cells/{id}: finished")), "{ran}");
+    assert_eq!(std::fs::read(cell.join("metrics.csv")).expect("metrics"), whole);
+
+    // Stopped midway: the task is killed after a state was saved; run again, it resumes.
+    std::fs::remove_dir_all(&cell).expect("remove");
+    let crashed = fleet_env(
+        &["sweep", &out_arg],
+        dir.path(),
+        &[("SLURM_ARRAY_TASK_ID", "7"), ("FLEET_FAILPOINT", "after-step:150")],
+    );
+    assert!(!crashed.status.success(), "the failpoint did not stop the cell");
+    assert!(out.join("cells").join(format!("{id}.incomplete/state.bin")).is_file());
+    let resumed = fleet_env(&["sweep", &out_arg], dir.path(), &[("SLURM_ARRAY_TASK_ID", "7")]);
+    ok(&resumed);
+    let log = String::from_utf8_lossy(&resumed.stderr);
+    assert!(log.contains(&format!("resumed  {id} from its saved state")), "{log}");
+    assert_eq!(std::fs::read(cell.join("metrics.csv")).expect("metrics"), whole);
+
+    for (args, expected) in [
+        (vec!["sweep", &out_arg, "--cell", "8"], "has no cell 8: its 8 cells are 0 to 7"),
+        (vec!["sweep", &out_arg, "--cell", "no-such-cell"], "has no cell no-such-cell"),
+        (
+            vec!["sweep", &out_arg],
+            "say what to do with it: --cell I, --status, --collect or --resubmit-failed",
+        ),
+        (vec!["sweep", &smoke(), "--cell", "1"], "take a sweep's output directory, not a file"),
+        (vec!["sweep", &dir.path().display().to_string(), "--cell", "1"], "not a sweep's output directory"),
+    ] {
+        let o = fleet_env(&args, dir.path(), &[]);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && stderr.contains(expected), "{args:?}: {stderr}");
+    }
+}
+
+/// `--collect` aggregates the finished cells alone: with every cell finished, the local engine's
+/// bytes; with one missing, it says so and its group has one run fewer.
+#[test]
+fn collect_aggregates_the_finished_cells_to_the_local_engines_bytes() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("s");
+    let out_arg = out.display().to_string();
+    ok(&fleet(&["sweep", &smoke(), "--out", &out_arg, "--jobs", "2"], dir.path()));
+    let files = ["aggregate.csv", "summary.md", "plot.svg", "plot.png"];
+    let local: Vec<Vec<u8>> = files.iter().map(|f| std::fs::read(out.join(f)).expect("output")).collect();
+    for f in files {
+        std::fs::remove_file(out.join(f)).expect("remove");
+    }
+    let collected = ok(&fleet_env(&["sweep", &out_arg, "--collect"], dir.path(), &[]));
+    assert!(collected.contains("8 of 8 cells collected"), "{collected}");
+    for (f, bytes) in files.iter().zip(&local) {
+        assert_eq!(&std::fs::read(out.join(f)).expect("collected"), bytes, "{f}");
+    }
+    std::fs::remove_file(out.join("cells/03-random-m-3-s2/summary.json")).expect("remove");
+    let partial = ok(&fleet_env(&["sweep", &out_arg, "--collect"], dir.path(), &[]));
+    assert!(
+        partial.contains("7 of 8 cells collected") && partial.contains("left out: 03-random-m-3-s2"),
+        "{partial}"
+    );
+    let summary = std::fs::read_to_string(out.join("summary.md")).expect("summary");
+    assert!(summary.lines().any(|l| l.starts_with("| Random, M=3 | 1 |")), "{summary}");
+}
+
+/// A dependent cell run by index before its reference cells have finished is refused, naming
+/// them; nothing is run or derived.
+#[test]
+fn a_dependent_cell_waits_for_its_reference_cells() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sweep = derived_sweep(dir.path());
+    let out = dir.path().join("out");
+    let out_arg = out.display().to_string();
+    ok(&fleet(&["sweep", &sweep.display().to_string(), "--out", &out_arg, "--jobs", "2"], dir.path()));
+    // As before derivation: no values, a reference cell unfinished, the dependent cells not run.
+    let text = std::fs::read_to_string(out.join("manifest.json")).expect("manifest");
+    let mut manifest: serde_json::Value = serde_json::from_str(&text).expect("json");
+    for d in manifest["derived"].as_array_mut().expect("derived") {
+        d["value"] = serde_json::Value::Null;
+    }
+    // The derived override is the last of each dependent cell's.
+    for c in manifest["cells"].as_array_mut().expect("cells") {
+        if c["group"] != 0 {
+            c["overrides"].as_array_mut().expect("overrides").pop();
+        }
+    }
+    std::fs::write(out.join("manifest.json"), serde_json::to_string_pretty(&manifest).expect("json"))
+        .expect("write");
+    std::fs::remove_file(out.join("cells/00-c-u-r-s2/summary.json")).expect("remove");
+    std::fs::remove_dir_all(out.join("cells/01-random-s1")).expect("remove");
+    let o = fleet_env(&["sweep", &out_arg, "--cell", "2"], dir.path(), &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "the dependent cell ran");
+    assert!(
+        stderr.contains("derived from \"C.U.R.\"") && stderr.contains("not all finished: 00-c-u-r-s2"),
+        "{stderr}"
+    );
+    assert!(!out.join("cells/01-random-s1").exists());
+    let after: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).expect("manifest"))
+            .expect("json");
+    assert!(after["derived"][0]["value"].is_null());
+}
+
+/// The contract any other scheduler uses: `--prepare` writes the directory and runs nothing,
+/// `--cell I` for every cell (the dependent ones deriving their values first), `--collect` —
+/// and every output is the local engine's, byte for byte.
+#[test]
+fn a_prepared_directory_run_cell_by_cell_gives_the_local_engines_outputs() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sweep = derived_sweep(dir.path()).display().to_string();
+    let out = dir.path().join("cells-by-hand");
+    let out_arg = out.display().to_string();
+    let prepared = ok(&fleet_env(&["sweep", &sweep, "--prepare", "--out", &out_arg], dir.path(), &[]));
+    assert!(prepared.contains("6 cells, none run; run each with `fleet sweep"), "{prepared}");
+    assert!(!out.join("cells/00-c-u-r-s1/metrics.csv").exists(), "--prepare ran a cell");
+    for i in 0..6 {
+        ok(&fleet_env(&["sweep", &out_arg, "--cell", &i.to_string()], dir.path(), &[]));
+    }
+    ok(&fleet_env(&["sweep", &out_arg, "--collect"], dir.path(), &[]));
+
+    let local = dir.path().join("local");
+    ok(&fleet(&["sweep", &sweep, "--out", &local.display().to_string(), "--jobs", "2"], dir.path()));
+    let manifest = std::fs::read_to_string(local.join("manifest.json")).expect("manifest");
+    assert_eq!(std::fs::read_to_string(out.join("manifest.json")).expect("manifest"), manifest);
+    let manifest: serde_json::Value = serde_json::from_str(&manifest).expect("json");
+    for cell in manifest["cells"].as_array().expect("cells") {
+        let id = cell["id"].as_str().expect("id");
+        for file in ["scene.ron", "metrics.csv"] {
+            assert!(
+                std::fs::read(out.join("cells").join(id).join(file)).expect("by hand")
+                    == std::fs::read(local.join("cells").join(id).join(file)).expect("local"),
+                "cells/{id}/{file}"
+            );
+        }
+    }
+    for file in ["aggregate.csv", "summary.md", "plot.svg"] {
+        assert!(
+            std::fs::read(out.join(file)).expect("by hand")
+                == std::fs::read(local.join(file)).expect("local"),
+            "{file}"
+        );
+    }
+}
+
+/// `--engine slurm` where Slurm's commands are missing says so and writes nothing.
+#[test]
+fn the_slurm_engine_without_sbatch_says_so_and_writes_nothing() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let empty = dir.path().join("no-slurm");
+    std::fs::create_dir_all(&empty).expect("dir");
+    let o = fleet_env(
+        &["sweep", &smoke(), "--engine", "slurm", "--out", "out"],
+        dir.path(),
+        &[("PATH", &empty.display().to_string())],
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "submitted without sbatch");
+    assert!(stderr.contains("`sbatch` is not on this machine's PATH"), "{stderr}");
+    assert!(!dir.path().join("out").exists(), "the output directory was written");
 }

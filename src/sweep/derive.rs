@@ -22,8 +22,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::{Plan, SweepError, io};
+use super::{Cell, Plan, SweepError, io};
 use crate::aggregate::{self, RunSeries};
+use crate::scene::ResolvedScene;
+use fleet_framework::scene::SceneError;
 
 /// A field of a preset's scenes set from the results of another preset's cells.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -101,15 +103,27 @@ fn reference_mean(plan: &Plan, cells_dir: &Path, group: usize, metric: &str) -> 
 /// Computes every derived value from the finished reference cells and re-resolves the dependent
 /// cells' scenes with it (the `PATH=VALUE` override is appended to their overrides).
 pub fn derive(plan: &mut Plan, cells_dir: &Path) -> Result<(), SweepError> {
+    derive_with(plan, cells_dir, |cell, _| crate::scene::load(&cell.scene.path, &cell.overrides))
+}
+
+/// [`derive`], with the dependent cells' scenes resolved by `resolve(cell, assignments)`: `cell`
+/// with the derived overrides appended, and those overrides alone.
+pub(super) fn derive_with(
+    plan: &mut Plan,
+    cells_dir: &Path,
+    resolve: impl Fn(&Cell, &[String]) -> Result<ResolvedScene, SceneError>,
+) -> Result<(), SweepError> {
+    let mut assignments: Vec<Vec<String>> = vec![Vec::new(); plan.cells.len()];
     for k in 0..plan.derived.len() {
         let d = &plan.derived[k];
         let mean = reference_mean(plan, cells_dir, d.from_group, &d.metric)?;
         let value = if d.add { d.base + mean.round() } else { mean.round() };
         let (group, assignment) = (d.group, format!("{}={value}", d.path));
         plan.derived[k].value = Some(value);
-        for cell in plan.cells.iter_mut().filter(|c| c.group == group) {
+        for (i, cell) in plan.cells.iter_mut().enumerate().filter(|(_, c)| c.group == group) {
             cell.overrides.push(assignment.clone());
-            cell.scene = crate::scene::load(&cell.scene.path, &cell.overrides).map_err(|e| {
+            assignments[i].push(assignment.clone());
+            cell.scene = resolve(cell, &assignments[i]).map_err(|e| {
                 SweepError::Output(format!("cell {}: the derived {assignment} does not fit: {e}", cell.id))
             })?;
         }

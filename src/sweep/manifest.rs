@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::runner::write_if_changed;
+use super::slurm::SlurmResources;
 use super::{Plan, SweepError};
 
 /// `manifest.json` of a sweep's output directory.
@@ -22,6 +23,9 @@ pub struct Manifest {
     /// The derived fields, with their values once the cells they come from have finished.
     #[serde(default)]
     pub derived: Vec<ManifestDerived>,
+    /// What each task asks of a Slurm cluster, from the sweep file.
+    #[serde(default, skip_serializing_if = "SlurmResources::is_empty")]
+    pub slurm: SlurmResources,
 }
 
 /// A derived field in `manifest.json`.
@@ -97,6 +101,7 @@ impl Plan {
             groups: self.groups.clone(),
             cells,
             derived,
+            slurm: self.slurm.clone(),
         }
     }
 }

@@ -37,15 +37,18 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 mod derive;
+mod dir;
 mod manifest;
 mod plan;
 mod progress;
 mod runner;
+pub mod slurm;
 
 pub use derive::{Derive, DerivedValue};
+pub use dir::{CellsReport, CollectReport, cell_index, collect, finished, open, run_cells_in};
 pub use manifest::{Manifest, ManifestCell, ManifestDerived};
 pub use plan::{Axis, Cell, Plan, Preset, SweepFile, plan};
-pub use runner::{SweepOptions, SweepReport, aggregate_plan, default_dir, run};
+pub use runner::{SweepOptions, SweepReport, aggregate_plan, default_dir, prepare, run};
 
 use crate::run::RunError;
 use fleet_framework::scene::SceneError;

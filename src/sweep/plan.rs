@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::SweepError;
 use super::derive::{Derive, DerivedValue};
+use super::slurm::SlurmResources;
 use crate::aggregate;
 use crate::scene::{AllocationConfig, ResolvedScene};
 
@@ -33,6 +34,9 @@ pub struct SweepFile {
     /// Further axes: a `--set` path and its values.
     #[serde(default)]
     pub axes: Vec<Axis>,
+    /// What each task asks of a Slurm cluster (`fleet sweep --engine slurm`).
+    #[serde(default)]
+    pub slurm: SlurmResources,
 }
 
 /// One allocation preset: a named priority function, and the overrides that go with it (e.g.
@@ -95,12 +99,19 @@ pub struct Plan {
     pub cells: Vec<Cell>,
     /// The fields derived from other groups' results, by dependent group.
     pub derived: Vec<DerivedValue>,
+    /// What each task asks of a Slurm cluster.
+    pub slurm: SlurmResources,
 }
 
 impl Plan {
     /// Whether other groups derive values from the cells of `group`.
     pub fn is_reference(&self, group: usize) -> bool {
         self.derived.iter().any(|d| d.from_group == group)
+    }
+
+    /// Whether `group` derives values from another group's results.
+    pub fn is_dependent(&self, group: usize) -> bool {
+        self.derived.iter().any(|d| d.group == group)
     }
 }
 
@@ -219,6 +230,9 @@ pub fn plan(path: &Path) -> Result<Plan, SweepError> {
             }
         }
     }
+    if let Err(message) = sweep.slurm.check() {
+        return Err(invalid(field_at("slurm"), "field `slurm`".into(), message));
+    }
     let mut paths = BTreeSet::new();
     let mut axis_values = Vec::with_capacity(sweep.axes.len());
     for axis in &sweep.axes {
@@ -329,7 +343,7 @@ pub fn plan(path: &Path) -> Result<Plan, SweepError> {
             });
         }
     }
-    Ok(Plan { name, source: path.to_owned(), groups, cells, derived })
+    Ok(Plan { name, source: path.to_owned(), groups, cells, derived, slurm: sweep.slurm.clone() })
 }
 
 /// The error of a cell whose scene does not resolve, pointed at what in the sweep file set it.

@@ -65,7 +65,7 @@ impl SweepView {
 
     pub(super) fn handle(&mut self, event: &Event) {
         match event {
-            Event::Started(cell) => {
+            Event::Started { cell, resumed } => {
                 if let Some((multi, overall)) = &self.multi {
                     let bar = multi.insert_before(overall, indicatif::ProgressBar::new(self.steps[*cell]));
                     bar.set_style(
@@ -76,10 +76,17 @@ impl SweepView {
                         .progress_chars("=> "),
                     );
                     bar.set_prefix(self.ids[*cell].clone());
-                    bar.set_message("starting (pretraining, if any) …");
+                    bar.set_message(if *resumed {
+                        "resuming from its saved state …"
+                    } else {
+                        "starting (pretraining, if any) …"
+                    });
                     self.bars[*cell] = Some(bar);
                 } else if self.plain {
-                    eprintln!("started  {}", self.ids[*cell]);
+                    match resumed {
+                        true => eprintln!("resumed  {} from its saved state", self.ids[*cell]),
+                        false => eprintln!("started  {}", self.ids[*cell]),
+                    }
                 }
             }
             Event::Progress { cell, done, row } => {
@@ -122,9 +129,20 @@ impl SweepView {
 
 /// What a cell's child process tells the sweep.
 pub(super) enum Event {
-    Started(usize),
-    Progress { cell: usize, done: u64, row: String },
-    Finished { cell: usize, result: Result<(), String> },
+    /// A cell started; `resumed` when it continues from its saved state.
+    Started {
+        cell: usize,
+        resumed: bool,
+    },
+    Progress {
+        cell: usize,
+        done: u64,
+        row: String,
+    },
+    Finished {
+        cell: usize,
+        result: Result<(), String>,
+    },
 }
 
 /// A step's metrics for a progress line, from its `metrics.csv` row.

@@ -58,18 +58,16 @@ pub fn default_dir(plan: &Plan) -> PathBuf {
 /// values are computed from those cells' outputs, so a resumed sweep derives the same ones.
 pub fn run(plan: &Plan, options: &SweepOptions) -> Result<SweepReport, SweepError> {
     let dir = options.out.clone().unwrap_or_else(|| default_dir(plan));
-    check_sweep_dir(plan, &dir, options.force)?;
+    prepare_dir(plan, &dir, options.force)?;
     let cells_dir = dir.join("cells");
-    io(&cells_dir, fs::create_dir_all(&cells_dir))?;
     let mut plan = plan.clone();
-    write_manifest(&plan, &dir)?;
 
     // The cells that others derive values from first; then, their results known, all the others
     // (the dependent cells beside the ones that need nothing derived).
     let (first, dependent): (Vec<usize>, Vec<usize>) = if plan.derived.is_empty() {
         ((0..plan.cells.len()).collect(), Vec::new())
     } else {
-        (0..plan.cells.len()).partition(|&i| plan.is_reference(plan.cells[i].group))
+        (0..plan.cells.len()).partition(|&i| !plan.is_dependent(plan.cells[i].group))
     };
     let pending = prepare_cells(&plan, &first, &cells_dir)?;
     let mut skipped = first.len() - pending.len();
@@ -91,18 +89,59 @@ pub fn run(plan: &Plan, options: &SweepOptions) -> Result<SweepReport, SweepErro
         }
     }
 
-    let groups = aggregate_plan(&plan, &cells_dir)?;
+    let (groups, plots) = write_aggregate(&plan, &dir)?;
+    Ok(SweepReport { dir, skipped, ran, groups, plots })
+}
+
+/// Makes `dir` the output directory of `plan` before any cell runs: refuses another's (unless
+/// `force`), writes `manifest.json` and every cell's scene as planned (`scenes/<id>.ron`, before
+/// derived values), so that the directory alone says how to run, derive and collect every cell
+/// ([`super::open`]).
+pub(super) fn prepare_dir(plan: &Plan, dir: &Path, force: bool) -> Result<(), SweepError> {
+    check_sweep_dir(plan, dir, force)?;
+    let cells_dir = dir.join("cells");
+    io(&cells_dir, fs::create_dir_all(&cells_dir))?;
+    write_manifest(plan, dir)?;
+    let planned = dir.join(super::dir::PLANNED);
+    io(&planned, fs::create_dir_all(&planned))?;
+    for cell in &plan.cells {
+        debug_assert!(
+            plan.derived.iter().all(|d| d.value.is_none()),
+            "planned scenes come before derivation"
+        );
+        write_if_changed(&planned.join(format!("{}.ron", cell.id)), &cell.scene.to_ron())?;
+    }
+    Ok(())
+}
+
+/// Writes the output directory of `plan` and runs nothing: the manifest, every cell's scene as
+/// planned, and the scenes of the cells that derive nothing in their own folders; then any
+/// engine runs `fleet sweep DIR --cell I`.
+pub fn prepare(plan: &Plan, dir: &Path, force: bool) -> Result<(), SweepError> {
+    prepare_dir(plan, dir, force)?;
+    let independent: Vec<usize> =
+        (0..plan.cells.len()).filter(|&i| !plan.is_dependent(plan.cells[i].group)).collect();
+    prepare_cells(plan, &independent, &dir.join("cells"))?;
+    Ok(())
+}
+
+/// Writes `aggregate.csv`, `summary.md` and the plots of `plan`'s cells, all finished, into `dir`.
+pub(super) fn write_aggregate(
+    plan: &Plan,
+    dir: &Path,
+) -> Result<(Vec<GroupAggregate>, Vec<PathBuf>), SweepError> {
+    let groups = aggregate_plan(plan, &dir.join("cells"))?;
     write_if_changed(&dir.join("aggregate.csv"), &aggregate::aggregate_csv(&groups))?;
-    write_if_changed(&dir.join("summary.md"), &summary_text(&plan, &groups))?;
+    write_if_changed(&dir.join("summary.md"), &summary_text(plan, &groups))?;
     let metrics = crate::plot::DEFAULT_METRICS.map(String::from);
     let plots = crate::plot::draw(&groups, &metrics, &dir.join("plot"))
         .map_err(|e| SweepError::Output(e.to_string()))?;
-    Ok(SweepReport { dir, skipped, ran, groups, plots })
+    Ok((groups, plots))
 }
 
 /// Refuses an output directory that holds something other than this sweep's outputs (another
 /// sweep's, a run's, anything) unless `force`; the sweep's own directory resumes.
-fn check_sweep_dir(plan: &Plan, dir: &Path, force: bool) -> Result<(), SweepError> {
+pub(super) fn check_sweep_dir(plan: &Plan, dir: &Path, force: bool) -> Result<(), SweepError> {
     let manifest = dir.join("manifest.json");
     let Ok(text) = fs::read_to_string(&manifest) else {
         return Ok(crate::run::check_out_dir(dir, force)?);
@@ -124,20 +163,35 @@ fn check_sweep_dir(plan: &Plan, dir: &Path, force: bool) -> Result<(), SweepErro
     }
 }
 
-/// Writes the scenes of the cells `indices` and returns those left to run. A cell is finished
-/// when its directory has a `summary.json` and the same `scene.ron` as the plan's.
-fn prepare_cells(plan: &Plan, indices: &[usize], cells_dir: &Path) -> Result<Vec<usize>, SweepError> {
+/// Whether `cell` has finished in `cells_dir`: its directory has a `summary.json` and the same
+/// `scene.ron` as the plan's (also when an older version of `fleet` wrote it without a field
+/// added since, with its default value).
+pub(super) fn is_finished(cell: &Cell, cells_dir: &Path) -> bool {
+    let cell_dir = cells_dir.join(&cell.id);
+    cell_dir.join("summary.json").is_file() && has_scene(cell, &cell_dir)
+}
+
+fn has_scene(cell: &Cell, cell_dir: &Path) -> bool {
+    let scene_path = cell_dir.join("scene.ron");
+    fs::read_to_string(&scene_path).is_ok_and(|old| {
+        old == cell.scene.to_ron()
+            || crate::scene::parse(&scene_path, &old).is_ok_and(|s| s == cell.scene.scene)
+    })
+}
+
+/// Writes the scenes of the cells `indices` and returns those left to run (see [`is_finished`]).
+pub(super) fn prepare_cells(
+    plan: &Plan,
+    indices: &[usize],
+    cells_dir: &Path,
+) -> Result<Vec<usize>, SweepError> {
     let mut pending = Vec::new();
     for &i in indices {
         let cell = &plan.cells[i];
         let cell_dir = cells_dir.join(&cell.id);
         let scene = cell.scene.to_ron();
         let scene_path = cell_dir.join("scene.ron");
-        // The same scene, also when an older version of `fleet` wrote it without a field added
-        // since with its default value: then the cell's outputs stand and the file is rewritten.
-        let same_scene = fs::read_to_string(&scene_path).is_ok_and(|old| {
-            old == scene || crate::scene::parse(&scene_path, &old).is_ok_and(|s| s == cell.scene.scene)
-        });
+        let same_scene = has_scene(cell, &cell_dir);
         if cell_dir.join("summary.json").is_file() && same_scene {
             write_if_changed(&scene_path, &scene)?;
             continue;
@@ -153,11 +207,18 @@ fn prepare_cells(plan: &Plan, indices: &[usize], cells_dir: &Path) -> Result<Vec
     Ok(pending)
 }
 
+/// Writes `text` to `path` unless it already holds it, through a temporary file renamed into
+/// place: a reader (another task of the same sweep on a cluster) sees the old file or the new one,
+/// never a part.
 pub(super) fn write_if_changed(path: &Path, text: &str) -> Result<(), SweepError> {
     if fs::read_to_string(path).is_ok_and(|old| old == text) {
         return Ok(());
     }
-    io(path, fs::write(path, text))
+    let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    name.push(format!(".{}.tmp", std::process::id()));
+    let temp = path.with_file_name(name);
+    io(&temp, fs::write(&temp, text))?;
+    io(path, fs::rename(&temp, path))
 }
 
 /// The markdown summary of a sweep: a heading and the final-metrics table.
@@ -197,7 +258,7 @@ pub fn aggregate_plan(plan: &Plan, cells_dir: &Path) -> Result<Vec<GroupAggregat
 }
 
 /// Runs the cells `pending` with up to `options.jobs` children at once; returns the failures.
-fn run_cells(
+pub(super) fn run_cells(
     plan: &Plan,
     pending: &[usize],
     cells_dir: &Path,
@@ -219,7 +280,8 @@ fn run_cells(
                 loop {
                     let next = queue.lock().map(|mut q| q.pop_front()).unwrap_or(None);
                     let Some(cell) = next else { break };
-                    let _ = tx.send(Event::Started(cell));
+                    let resumed = resumable(&plan.cells[cell], cells_dir);
+                    let _ = tx.send(Event::Started { cell, resumed });
                     let result = run_cell(&options.program, &plan.cells[cell], cells_dir, |done, row| {
                         let _ = tx.send(Event::Progress { cell, done, row });
                     });
@@ -240,6 +302,14 @@ fn run_cells(
     failed
 }
 
+/// Whether `cell` stopped midway (a crash, Ctrl-C, a cancelled cluster task) with a saved state
+/// of its scene, from which it continues; otherwise it runs from the start.
+fn resumable(cell: &Cell, cells_dir: &Path) -> bool {
+    let work = crate::run::incomplete_dir(&cells_dir.join(&cell.id));
+    work.join(crate::state_file::STATE_FILE).is_file()
+        && fs::read_to_string(work.join("scene.ron")).is_ok_and(|text| text == cell.scene.to_ron())
+}
+
 /// Runs one cell as `fleet run cells/<id>/scene.ron --out cells/<id>` (or `--resume cells/<id>`
 /// when it stopped midway), single-threaded.
 fn run_cell(
@@ -249,11 +319,7 @@ fn run_cell(
     mut progress: impl FnMut(u64, String),
 ) -> Result<(), String> {
     let dir = cells_dir.join(&cell.id);
-    // A cell stopped midway (a crash, Ctrl-C) continues from its last saved state, if that
-    // state is of the cell's scene; otherwise it runs from the start.
-    let work = crate::run::incomplete_dir(&dir);
-    let resumable = work.join(crate::state_file::STATE_FILE).is_file()
-        && fs::read_to_string(work.join("scene.ron")).is_ok_and(|text| text == cell.scene.to_ron());
+    let resumable = resumable(cell, cells_dir);
     let mut command = Command::new(program);
     command.arg("run").arg(dir.join("scene.ron"));
     match resumable {
