@@ -50,6 +50,10 @@ pub struct CartpoleConfig {
     pub horizon: u32,
     /// Success needs at least this share of the supervisor's mean return.
     pub success_share: f32,
+    /// Standard deviation of the sensors' noise, added to every state variable the robot's
+    /// policy observes (drawn afresh each step); the supervisor acts on the true state, as a
+    /// person watching the cart would. 0: exact observations.
+    pub observation_noise: f32,
 }
 
 impl Default for CartpoleConfig {
@@ -66,6 +70,7 @@ impl Default for CartpoleConfig {
             substeps: 4,
             horizon: 200,
             success_share: 0.95,
+            observation_noise: 0.0,
         }
     }
 }
@@ -91,6 +96,9 @@ impl CartpoleConfig {
             && self.start_spread < self.angle_limit)
         {
             return err("start_spread", format!("must be in [0, angle_limit), got {}", self.start_spread));
+        }
+        if !(self.observation_noise.is_finite() && self.observation_noise >= 0.0) {
+            return err("observation_noise", format!("must be 0 or more, got {}", self.observation_noise));
         }
         if self.angle_limit >= std::f32::consts::FRAC_PI_2 {
             return err("angle_limit", "must be below π/2 (the pole is upright within it)".into());
@@ -176,6 +184,8 @@ struct Rig {
     pole: RigidBodyHandle,
     steps: u32,
     episode_return: f64,
+    /// The sensors' error of this step's observation.
+    noise: [f32; 4],
 }
 
 /// The cartpole environment: a cart and pole per robot in one rapier world.
@@ -239,7 +249,7 @@ impl Cartpole {
                     .local_anchor2(Vector::new(0.0, -half, 0.0))
                     .contacts_enabled(false),
             );
-            rigs.push(Rig { origin, cart, pole, steps: 0, episode_return: 0.0 });
+            rigs.push(Rig { origin, cart, pole, steps: 0, episode_return: 0.0, noise: [0.0; 4] });
         }
         let mut env = Self { config, world, rigs, success_return: f64::INFINITY };
         for i in 0..robots {
@@ -348,8 +358,10 @@ impl Cartpole {
         let mut moved = vec![Moved::default(); n];
         let mut out = Vec::with_capacity(transitions);
         let all = vec![true; n];
+        env.draw_noise(rng);
         while out.len() < transitions {
             let before: Vec<[f32; 4]> = (0..n).map(|i| env.state(i)).collect();
+            let observed: Vec<[f32; 4]> = (0..n).map(|i| env.observed(i)).collect();
             for (i, s) in before.iter().enumerate() {
                 actions.row_mut(i)[0] = policy(s, rng);
             }
@@ -360,9 +372,9 @@ impl Cartpole {
                 steps[i] += 1;
                 let done = constraint || steps[i] >= length;
                 out.push(Transition {
-                    observation: before[i].to_vec(),
+                    observation: observed[i].to_vec(),
                     action: vec![actions.row(i)[0]],
-                    next_observation: next.to_vec(),
+                    next_observation: env.observed(i).to_vec(),
                     reward: moved[i].reward,
                     constraint,
                     success: false,
@@ -397,14 +409,14 @@ impl Environment for Cartpole {
     }
 
     fn observe(&self, i: usize, observation: &mut [f32]) {
-        observation.copy_from_slice(&self.state(i));
+        observation.copy_from_slice(&self.observed(i));
     }
 
     fn constraint(&self, i: usize) -> bool {
         self.violates(&self.state(i))
     }
 
-    fn step(&mut self, actions: &Batch, moving: &[bool], _rng: &mut FleetRng, moved: &mut [Moved]) {
+    fn step(&mut self, actions: &Batch, moving: &[bool], rng: &mut FleetRng, moved: &mut [Moved]) {
         for (i, r) in self.rigs.iter().enumerate() {
             let cart = &mut self.world.world.bodies[r.cart];
             cart.reset_forces(true);
@@ -434,6 +446,7 @@ impl Environment for Cartpole {
             let success = rig.steps >= self.config.horizon && rig.episode_return >= self.success_return;
             moved[i] = Moved { success, successes: u32::from(success), reward };
         }
+        self.draw_noise(rng);
     }
 
     fn reset(&mut self, i: usize, rng: &mut FleetRng) {
@@ -445,20 +458,37 @@ impl Environment for Cartpole {
     }
 
     fn save_state(&self) -> Result<Vec<u8>, String> {
-        let robots: Vec<(u32, f64)> = self.rigs.iter().map(|r| (r.steps, r.episode_return)).collect();
+        let robots: Vec<(u32, f64, [f32; 4])> =
+            self.rigs.iter().map(|r| (r.steps, r.episode_return, r.noise)).collect();
         Ok(self.world.save_state(&robots))
     }
 
     fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
-        let saved: Vec<(u32, f64)> = self.world.restore_state(state, self.rigs.len())?;
+        let saved: Vec<(u32, f64, [f32; 4])> = self.world.restore_state(state, self.rigs.len())?;
         for (r, saved) in self.rigs.iter_mut().zip(saved) {
-            (r.steps, r.episode_return) = saved;
+            (r.steps, r.episode_return, r.noise) = saved;
         }
         Ok(())
     }
 }
 
 impl Cartpole {
+    /// What robot `i`'s sensors report: its state with this step's noise.
+    pub fn observed(&self, i: usize) -> [f32; 4] {
+        let (s, noise) = (self.state(i), self.rigs[i].noise);
+        [0, 1, 2, 3].map(|k| s[k] + noise[k])
+    }
+
+    /// Draws every robot's sensor noise for the next observation (nothing when exact).
+    fn draw_noise(&mut self, rng: &mut FleetRng) {
+        let sigma = self.config.observation_noise;
+        if sigma > 0.0 {
+            for rig in &mut self.rigs {
+                rig.noise = [(); 4].map(|_| sigma * rng.sample::<f32, _>(rand_distr::StandardNormal));
+            }
+        }
+    }
+
     /// Offline task demonstrations: the supervisor from fresh starts.
     pub fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
         let sup = CartpoleSupervisor::new(&self.config);
@@ -647,5 +677,73 @@ mod tests {
         assert_eq!(bad(CartpoleConfig { pole_mass: -0.1, ..Default::default() }), "pole_mass");
         assert_eq!(bad(CartpoleConfig { dt: 0.0, ..Default::default() }), "dt");
         assert_eq!(bad(CartpoleConfig { substeps: 0, ..Default::default() }), "substeps");
+        assert_eq!(
+            bad(CartpoleConfig { observation_noise: -0.1, ..Default::default() }),
+            "observation_noise"
+        );
+        assert_eq!(
+            bad(CartpoleConfig { observation_noise: f32::NAN, ..Default::default() }),
+            "observation_noise"
+        );
+    }
+
+    /// The policy observes the state with fresh noise of the configured σ each step (none by
+    /// default); the supervisor and the offline demonstrations' actions use the true state, and
+    /// the demonstrations record what the sensors reported.
+    #[test]
+    fn sensor_noise_is_in_the_observations_only() {
+        let (exact, mut r) = env(4);
+        let mut observation = [0.0; 4];
+        exact.observe(0, &mut observation);
+        assert_eq!(observation, exact.state(0));
+
+        let config = CartpoleConfig { observation_noise: 0.01, ..Default::default() };
+        let mut r2 = rng::stream(3, "test");
+        let mut noisy = Cartpole::new(config.clone(), 64, &mut r2);
+        let (n, mut errors) = (noisy.robots(), Vec::new());
+        let actions = Batch::zeros(n, 1);
+        let mut moved = vec![Moved::default(); n];
+        let mut previous = vec![[0.0f32; 4]; n];
+        for step in 0..20 {
+            noisy.step(&actions, &vec![true; n], &mut r2, &mut moved);
+            for (i, previous) in previous.iter_mut().enumerate() {
+                noisy.observe(i, &mut observation);
+                let s = noisy.state(i);
+                let error: [f32; 4] = [0, 1, 2, 3].map(|k| observation[k] - s[k]);
+                assert_ne!(error, *previous, "step {step}: the noise was not drawn afresh");
+                *previous = error;
+                errors.extend(error);
+            }
+        }
+        let sd = (errors.iter().map(|e| e * e).sum::<f32>() / errors.len() as f32).sqrt();
+        assert!((sd - 0.01).abs() < 0.001, "noise sd {sd}");
+        let supervisor = CartpoleSupervisor::new(&config);
+        let mut action = [0.0];
+        let mut sup = supervisor.clone();
+        sup.act(&noisy, 5, &mut r2, &mut action);
+        assert_eq!(action[0], supervisor.action(&noisy.state(5)));
+        noisy.observe(5, &mut observation);
+        assert_ne!(action[0], supervisor.action(&observation));
+
+        let demos = noisy.task_demos(200, &mut r2);
+        let gain_error = demos
+            .iter()
+            .map(|t| {
+                (t.action[0]
+                    - supervisor.action(&[
+                        t.observation[0],
+                        t.observation[1],
+                        t.observation[2],
+                        t.observation[3],
+                    ]))
+                .abs()
+            })
+            .fold(0.0f32, f32::max);
+        assert!(gain_error > 0.0, "the demonstrations recorded the true states");
+        let exact_demos = exact.task_demos(200, &mut r);
+        for t in &exact_demos {
+            let s = [t.observation[0], t.observation[1], t.observation[2], t.observation[3]];
+            assert_eq!(t.action[0], supervisor.action(&s));
+        }
     }
 }
