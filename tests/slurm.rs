@@ -214,28 +214,7 @@ fn the_derived_budget_chain_runs_as_two_dependent_arrays_with_the_local_values()
         return;
     }
     let dir = tempfile::tempdir().expect("temp dir");
-    let sweep = write_sweep(
-        dir.path(),
-        "derived",
-        &format!(
-            r#"Sweep(
-    scene: "{}",
-    seeds: [1, 2],
-    set: ["fleet.robots=10", "fleet.humans=2", "fleet.steps=120", "agent.members=2", "agent.hidden=[16]",
-          "agent.batch_size=16", "agent.pretraining.demonstrations=200", "agent.pretraining.policy_steps=20",
-          "agent.pretraining.constraint_data=200", "agent.pretraining.critic_steps=10"],
-    presets: [
-        (name: "C.U.R.", allocation: Cur((order: "CUR", uncertainty_threshold: 0.0, warmup: 10))),
-        (name: "Random", allocation: BudgetRandom((budget: 0, std: 0.05)),
-         derive: [(path: "allocation.budget", from: "C.U.R.")]),
-        (name: "Behavior Cloning", allocation: BehaviorCloning, set: ["agent.online_updates=false"],
-         derive: [(path: "agent.pretraining.demonstrations", from: "C.U.R.", add: true)]),
-    ],
-)
-"#,
-            root().join("scenes/navigation_cur.ron").display()
-        ),
-    );
+    let sweep = root().join("tests/fixtures/derived.ron");
     let sweep_arg = sweep.display().to_string();
     let out = dir.path().join("cluster");
     let out_arg = out.display().to_string();

@@ -174,30 +174,23 @@ fn final_human_actions(cell_dir: &Path) -> f64 {
     last.split(',').nth(5).expect("human_actions").parse().expect("a number")
 }
 
+/// `tests/fixtures/derived.ron`, copied into `dir` (its base scene named by absolute path).
 fn derived_sweep(dir: &Path) -> PathBuf {
-    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_cur.ron");
-    let text = format!(
-        r#"Sweep(
-    name: "derived",
-    scene: "{}",
-    seeds: [1, 2],
-    set: ["fleet.robots=10", "fleet.humans=2", "fleet.steps=120", "agent.members=2", "agent.hidden=[16]",
-          "agent.batch_size=16", "agent.pretraining.demonstrations=200", "agent.pretraining.policy_steps=20",
-          "agent.pretraining.constraint_data=200", "agent.pretraining.critic_steps=10"],
-    presets: [
-        (name: "C.U.R.", allocation: Cur((order: "CUR", uncertainty_threshold: 0.0, warmup: 10))),
-        (name: "Random", allocation: BudgetRandom((budget: 0, std: 0.05)),
-         derive: [(path: "allocation.budget", from: "C.U.R.")]),
-        (name: "Behavior Cloning", allocation: BehaviorCloning, set: ["agent.online_updates=false"],
-         derive: [(path: "agent.pretraining.demonstrations", from: "C.U.R.", add: true)]),
-    ],
-)
-"#,
-        base.display()
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("tests/fixtures/derived.ron")).expect("fixture").replace(
+        "\"../../scenes/navigation_cur.ron\"",
+        &format!("\"{}\"", root.join("scenes/navigation_cur.ron").display()),
     );
     let path = dir.join("derived.ron");
     std::fs::write(&path, text).expect("write sweep");
     path
+}
+
+/// The smoke sweep, run into `dir/s` with two cells at a time; returns that directory.
+fn finished_smoke(dir: &Path) -> PathBuf {
+    let out = dir.join("s");
+    ok(&fleet(&["sweep", &smoke(), "--out", &out.display().to_string(), "--jobs", "2"], dir));
+    out
 }
 
 /// Random's budget and Behavior Cloning's extra offline data are C.U.R.'s mean human actions over
@@ -313,9 +306,8 @@ fn a_sweep_refuses_a_directory_that_is_not_its_own_unless_forced() {
 #[test]
 fn a_sweep_resumes_a_cell_stopped_midway_from_its_saved_state() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let out = dir.path().join("s");
+    let out = finished_smoke(dir.path());
     let out_arg = out.display().to_string();
-    ok(&fleet(&["sweep", &smoke(), "--out", &out_arg, "--jobs", "2"], dir.path()));
     let id = "03-random-m-3-s2";
     let cell = out.join("cells").join(id);
     let whole = std::fs::read(cell.join("metrics.csv")).expect("metrics");
@@ -353,8 +345,7 @@ fn a_sweep_resumes_a_cell_stopped_midway_from_its_saved_state() {
 #[test]
 fn a_cell_runs_alone_from_its_manifest_scene_to_the_same_metrics() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let out = dir.path().join("s");
-    ok(&fleet(&["sweep", &smoke(), "--out", &out.display().to_string(), "--jobs", "2"], dir.path()));
+    let out = finished_smoke(dir.path());
     let id = "03-random-m-3-s2";
     ok(&fleet(&["run", &format!("cells/{id}/scene.ron"), "--out", "alone", "--quiet"], &out));
     assert_eq!(
@@ -551,9 +542,8 @@ fn fleet_env(args: &[&str], cwd: &Path, env: &[(&str, &str)]) -> Output {
 #[test]
 fn a_cell_of_a_sweep_directory_runs_by_its_index_once_and_resumes() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let out = dir.path().join("s");
+    let out = finished_smoke(dir.path());
     let out_arg = out.display().to_string();
-    ok(&fleet(&["sweep", &smoke(), "--out", &out_arg, "--jobs", "2"], dir.path()));
     let id = "03-random-m-3-s2";
     let cell = out.join("cells").join(id);
     let whole = std::fs::read(cell.join("metrics.csv")).expect("metrics");
@@ -606,9 +596,8 @@ fn a_cell_of_a_sweep_directory_runs_by_its_index_once_and_resumes() {
 #[test]
 fn collect_aggregates_the_finished_cells_to_the_local_engines_bytes() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let out = dir.path().join("s");
+    let out = finished_smoke(dir.path());
     let out_arg = out.display().to_string();
-    ok(&fleet(&["sweep", &smoke(), "--out", &out_arg, "--jobs", "2"], dir.path()));
     let files = ["aggregate.csv", "summary.md", "plot.svg", "plot.png"];
     let local: Vec<Vec<u8>> = files.iter().map(|f| std::fs::read(out.join(f)).expect("output")).collect();
     for f in files {
