@@ -4,10 +4,11 @@
 //! flushed to disk with every saved state and at the end; a resumed run cuts it back to its
 //! length at the state, and the replayed steps append the same pairs again.
 //!
-//! Layout (little-endian): the magic line `fleet human data\n`, then `u32` observation and
-//! action dimensions, then one record per pair: `u64` step index t, `u32` robot index, the
-//! observation's and the action's `f32` values, and a `u64` FNV-1a checksum of the record's
-//! bytes before it (a record cut short by a crash fails its checksum and is not read).
+//! Layout (little-endian): the magic line `fleet human data 2\n`, then `u32` observation and
+//! action dimensions, then one record per pair: `u64` step index t, `u32` robot index, `u32`
+//! index of the human who gave it (a person's seat is their human index), the observation's and
+//! the action's `f32` values, and a `u64` FNV-1a checksum of the record's bytes before it (a
+//! record cut short by a crash fails its checksum and is not read).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -19,7 +20,9 @@ use crate::state_file::digest;
 
 /// The file's name in a run's directory.
 pub const HUMAN_LOG: &str = "human_data.bin";
-const MAGIC: &[u8] = b"fleet human data\n";
+const MAGIC: &[u8] = b"fleet human data 2\n";
+/// The first format's magic, without the human of each record.
+const MAGIC_1: &[u8] = b"fleet human data\n";
 
 /// One teleoperated pair as read back.
 #[derive(Clone, Debug, PartialEq)]
@@ -28,6 +31,8 @@ pub struct HumanPair {
     pub t: u64,
     /// The robot.
     pub robot: u32,
+    /// The human who gave it.
+    pub human: u32,
     /// s.
     pub observation: Vec<f32>,
     /// π_H(s).
@@ -78,6 +83,7 @@ impl HumanLog {
             record.clear();
             record.extend_from_slice(&t.to_le_bytes());
             record.extend_from_slice(&(robot as u32).to_le_bytes());
+            record.extend_from_slice(&dataset.humans.get(k).copied().unwrap_or(u32::MAX).to_le_bytes());
             for v in
                 dataset.observations[k * o..(k + 1) * o].iter().chain(&dataset.actions[k * a..(k + 1) * a])
             {
@@ -102,6 +108,12 @@ impl HumanLog {
 /// Reads a log: its complete records, in order (a last record cut short is left out).
 pub fn read(path: &Path) -> Result<Vec<HumanPair>, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    if bytes.starts_with(MAGIC_1) {
+        return Err(format!(
+            "{}: a human-data log of an older fleet (format 1, without the human of each pair)",
+            path.display()
+        ));
+    }
     let body =
         bytes.strip_prefix(MAGIC).ok_or_else(|| format!("{}: not a human-data log", path.display()))?;
     if body.len() < 8 {
@@ -109,7 +121,7 @@ pub fn read(path: &Path) -> Result<Vec<HumanPair>, String> {
     }
     let dims = |k: usize| u32::from_le_bytes(body[k..k + 4].try_into().expect("4 bytes")) as usize;
     let (o, a) = (dims(0), dims(4));
-    let size = 8 + 4 + 4 * (o + a);
+    let size = 8 + 4 + 4 + 4 * (o + a);
     let mut out = Vec::new();
     for chunk in body[8..].chunks(size + 8) {
         if chunk.len() < size + 8 {
@@ -120,10 +132,11 @@ pub fn read(path: &Path) -> Result<Vec<HumanPair>, String> {
             return Err(format!("{}: record {} does not match its checksum", path.display(), out.len()));
         }
         let floats: Vec<f32> =
-            record[12..].chunks(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
+            record[16..].chunks(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
         out.push(HumanPair {
             t: u64::from_le_bytes(record[..8].try_into().expect("8 bytes")),
             robot: u32::from_le_bytes(record[8..12].try_into().expect("4 bytes")),
+            human: u32::from_le_bytes(record[12..16].try_into().expect("4 bytes")),
             observation: floats[..o].to_vec(),
             action: floats[o..].to_vec(),
         });

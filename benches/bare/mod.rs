@@ -232,7 +232,7 @@ impl BareFleet {
         priority.rank(&context, priority_rng, ranking);
 
         // Allocate.
-        allocator.plan(config.robots, config.humans, config.min_teleop, ranking, assignments, plan);
+        allocator.plan(config.robots, config.humans, config.min_teleop, ranking, assignments, &[], plan);
         for &r in &plan.release {
             released[r] = true;
         }

@@ -77,9 +77,11 @@ impl Allocator {
     /// Decides who helps whom this step.
     ///
     /// `ranking` lists robots with positive priority, highest first; `assignments` are those in
-    /// force from the previous step. Held robots keep their human; the free humans go to the
-    /// highest-ranked robots that are not held, in rank order; such a robot that already has a
-    /// human keeps that same human; every other assignment ends.
+    /// force from the previous step; `away[h]` says human h cannot help this step (an empty slice:
+    /// everyone can). Held robots keep their human; the free humans go to the highest-ranked
+    /// robots that are not held, in rank order; such a robot that already has a human keeps that
+    /// same human; every other assignment ends. A human who is away is not free, and their
+    /// assignment ends whatever held it: its robot is released, and ranks like any other.
     ///
     /// # Panics
     /// If the ranking names a robot index ≥ `robots`: a priority function bug.
@@ -90,6 +92,7 @@ impl Allocator {
         min_teleop: u32,
         ranking: &[usize],
         assignments: &[Assignment],
+        away: &[bool],
         plan: &mut AllocationPlan,
     ) {
         plan.keep.clear();
@@ -99,20 +102,29 @@ impl Allocator {
         self.robot_flags.resize(robots, NONE);
         self.human_busy.clear();
         self.human_busy.resize(humans, false);
+        let mut busy = 0;
+        for (h, &is_away) in away.iter().enumerate().take(humans) {
+            if is_away {
+                self.human_busy[h] = true;
+                busy += 1;
+            }
+        }
 
-        let mut held = 0;
         for a in assignments {
-            if a.is_held(min_teleop) {
+            if self.human_busy[a.human] {
+                // The human is away: the robot is released and may be chosen again below.
+                plan.release.push(a.robot);
+            } else if a.is_held(min_teleop) {
                 self.robot_flags[a.robot] = HELD;
                 self.human_busy[a.human] = true;
                 plan.keep.push(a.robot);
-                held += 1;
+                busy += 1;
             } else {
                 self.robot_flags[a.robot] = EXPIRED;
             }
         }
 
-        let free = humans.saturating_sub(held);
+        let free = humans.saturating_sub(busy);
         let mut taken = 0;
         for &r in ranking {
             if taken == free {
@@ -165,6 +177,7 @@ pub struct AllocationScratch {
     entities: Vec<Entity>,
     plan: AllocationPlan,
     released: Vec<bool>,
+    away: Vec<bool>,
 }
 
 /// Allocate: applies [`Allocator::plan`] to robots, humans and intervention entities, and sets
@@ -180,7 +193,7 @@ pub fn allocate_humans(
     mut humans: Query<&mut HumanStatus>,
     mut metrics: ResMut<FleetMetrics>,
 ) {
-    let AllocationScratch { allocator, assignments, entities, plan, released } = &mut *scratch;
+    let AllocationScratch { allocator, assignments, entities, plan, released, away } = &mut *scratch;
     let robots = &mut *robots;
     assignments.clear();
     entities.clear();
@@ -188,7 +201,12 @@ pub fn allocate_humans(
         assignments.push(Assignment::of(iv, robots.constraint[iv.robot]));
         entities.push(entity);
     }
-    allocator.plan(config.robots, config.humans, config.min_teleop, &ranking.0, assignments, plan);
+    away.clear();
+    away.resize(config.humans, false);
+    for (h, &entity) in index.humans.iter().enumerate() {
+        away[h] = humans.get(entity).is_ok_and(|status| status.away);
+    }
+    allocator.plan(config.robots, config.humans, config.min_teleop, &ranking.0, assignments, away, plan);
 
     released.resize(config.robots, false);
     for &r in &plan.release {
@@ -203,7 +221,10 @@ pub fn allocate_humans(
         robots.human[a.robot] = None;
         robots.intervention[a.robot] = None;
         humans.get_mut(index.humans[a.human]).expect("invariant: human entity exists").intervention = None;
-        metrics.switches += 1;
+        // A robot released by a human who is away and given another one counts one switch.
+        if !plan.assign.iter().any(|&(_, r)| r == a.robot) {
+            metrics.switches += 1;
+        }
     }
     for &(h, r) in &plan.assign {
         let kind = if robots.constraint[r] { InterventionKind::HardReset } else { InterventionKind::Teleop };
@@ -242,7 +263,7 @@ mod tests {
         current: &[Assignment],
     ) -> AllocationPlan {
         let mut p = AllocationPlan::default();
-        Allocator::default().plan(robots, humans, t_t, ranking, current, &mut p);
+        Allocator::default().plan(robots, humans, t_t, ranking, current, &[], &mut p);
         p
     }
 
@@ -322,8 +343,25 @@ mod tests {
     fn scratch_is_clean_between_calls() {
         let mut alloc = Allocator::default();
         let mut p = AllocationPlan::default();
-        alloc.plan(4, 2, 5, &[3, 2], &[a(0, 1, Teleop, 0, false)], &mut p);
-        alloc.plan(4, 2, 5, &[3, 2], &[], &mut p);
+        alloc.plan(4, 2, 5, &[3, 2], &[a(0, 1, Teleop, 0, false)], &[true, false], &mut p);
+        alloc.plan(4, 2, 5, &[3, 2], &[], &[], &mut p);
         assert_eq!(p.assign, vec![(0, 3), (1, 2)]);
+    }
+
+    #[test]
+    fn a_human_who_is_away_is_not_assigned_and_releases_even_a_held_robot() {
+        let mut p = AllocationPlan::default();
+        // Human 0 is away; human 1 is free: only one robot is served.
+        Allocator::default().plan(5, 2, 3, &[4, 1, 3], &[], &[true, false], &mut p);
+        assert_eq!(p.assign, vec![(1, 4)]);
+        // Human 1 held robot 2 (constraint, so held) and goes away: robot 2 is released, ranks
+        // first, and gets human 0.
+        Allocator::default().plan(5, 2, 3, &[2, 4], &[a(1, 2, HardReset, 1, true)], &[false, true], &mut p);
+        assert_eq!(p.release, vec![2]);
+        assert_eq!(p.assign, vec![(0, 2)]);
+        assert!(p.keep.is_empty());
+        // Everyone away: nothing assigned, every assignment released.
+        Allocator::default().plan(3, 1, 3, &[0], &[a(0, 1, Teleop, 0, false)], &[true], &mut p);
+        assert_eq!((p.assign.len(), p.keep.len(), p.release.clone()), (0, 0, vec![1]));
     }
 }

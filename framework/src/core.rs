@@ -127,9 +127,10 @@ impl Plugin for FleetPlugin {
 }
 
 /// Intervene: a human on a robot in a constraint state performs the hard reset (one more of its
-/// t_R steps); on any other robot, teleoperation.
+/// t_R steps, once a person has confirmed it); on any other robot, teleoperation.
 pub fn perform_interventions(
     config: Res<FleetConfig>,
+    people: Option<Res<crate::people::People>>,
     mut interventions: Query<&mut Intervention>,
     mut robots: ResMut<RobotStates>,
 ) {
@@ -138,6 +139,10 @@ pub fn perform_interventions(
         let r = iv.robot;
         if robots.constraint[r] {
             iv.kind = InterventionKind::HardReset;
+            // A person's reset starts when they confirm it.
+            if people.as_ref().is_some_and(|p| p.reset_waiting[r]) {
+                continue;
+            }
             robots.reset_elapsed[r] += 1;
             robots.reset_due[r] = robots.reset_elapsed[r] >= config.hard_reset;
         } else {

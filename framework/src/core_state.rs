@@ -27,7 +27,7 @@ struct CoreState {
     metrics: [u64; 7],
     reward: f64,
     training: (u64, u64),
-    dataset: (Vec<f32>, Vec<f32>, usize),
+    dataset: (Vec<f32>, Vec<f32>, usize, Vec<u32>, Vec<u64>),
     checkpoint_errors: Vec<String>,
 }
 
@@ -63,7 +63,13 @@ pub(crate) fn save(world: &World) -> Result<Vec<u8>, String> {
         ],
         reward: m.reward,
         training: (training.policy_updates, training.critic_updates),
-        dataset: (dataset.observations.clone(), dataset.actions.clone(), dataset.len),
+        dataset: (
+            dataset.observations.clone(),
+            dataset.actions.clone(),
+            dataset.len,
+            dataset.humans.clone(),
+            dataset.steps.clone(),
+        ),
         checkpoint_errors: world.get_resource::<CheckpointErrors>().map(|e| e.0.clone()).unwrap_or_default(),
     };
     Ok(encode(&state))
@@ -118,8 +124,8 @@ pub(crate) fn restore(world: &mut World, bytes: &[u8]) -> Result<(), String> {
     if let Some(mut totals) = world.get_resource_mut::<TrainingTotals>() {
         (totals.policy_updates, totals.critic_updates) = s.training;
     }
-    let (observations, actions, len) = s.dataset;
-    *world.resource_mut::<HumanDataset>() = HumanDataset { observations, actions, len };
+    let (observations, actions, len, humans, steps) = s.dataset;
+    *world.resource_mut::<HumanDataset>() = HumanDataset { observations, actions, len, humans, steps };
     if let Some(mut errors) = world.get_resource_mut::<CheckpointErrors>() {
         errors.0 = s.checkpoint_errors;
     }

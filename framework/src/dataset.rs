@@ -29,10 +29,16 @@ pub struct HumanDataset {
     pub actions: Vec<f32>,
     /// Number of pairs.
     pub len: usize,
+    /// The human who gave each pair (their index).
+    pub humans: Vec<u32>,
+    /// The step of each pair.
+    pub steps: Vec<u64>,
 }
 
 /// Aggregate: builds [`StepTransitions`] and appends the teleop pairs to [`HumanDataset`].
 pub fn collect_transitions(
+    clock: Res<crate::fleet::FleetClock>,
+    people: Option<Res<crate::people::People>>,
     robots: Res<RobotStates>,
     outcomes: Res<StepOutcomes>,
     observations: Res<Observations>,
@@ -50,7 +56,8 @@ pub fn collect_transitions(
         if !o.moved {
             continue;
         }
-        let teleop = *mode == Mode::Teleop;
+        // A person's unanswered step was the policy's action: not a human label.
+        let teleop = *mode == Mode::Teleop && !people.as_ref().is_some_and(|p| p.unanswered[i]);
         t.robots.push(i);
         t.teleop.push(teleop);
         t.constraint.push(o.violated);
@@ -59,6 +66,8 @@ pub fn collect_transitions(
         if teleop {
             dataset.observations.extend_from_slice(observations.0.row(i));
             dataset.actions.extend_from_slice(executed.0.row(i));
+            dataset.humans.push(robots.human[i].map_or(u32::MAX, |h| h as u32));
+            dataset.steps.push(clock.t);
             dataset.len += 1;
         }
     }

@@ -291,8 +291,8 @@ pub fn observe_robots<E: Environment>(
     }
 }
 
-/// Intervene: each robot's executed action — the policy's, the supervisor's under teleop, or a
-/// no-op for robots that do not move.
+/// Intervene: each robot's executed action — the policy's, the supervisor's (or a person's) under
+/// teleop, or a no-op for robots that do not move.
 pub fn teleoperate<E: Environment>(
     env: Res<Env<E>>,
     mut supervisor: ResMut<Sup<E>>,
@@ -300,12 +300,20 @@ pub fn teleoperate<E: Environment>(
     proposed: Res<ProposedActions>,
     mut executed: ResMut<ExecutedActions>,
     robots: Res<RobotStates>,
+    people: Option<Res<crate::people::People>>,
 ) {
     let Sup { supervisor, rng } = &mut *supervisor;
     for (i, mode) in robots.mode.iter().enumerate() {
         let out = executed.0.row_mut(i);
         match mode {
             Mode::Robot => out.copy_from_slice(proposed.0.row(i)),
+            // A person's action; their robot's own policy when they did not answer in time.
+            Mode::Teleop if people.as_ref().is_some_and(|p| p.answered[i]) => {
+                out.copy_from_slice(people.as_ref().expect("checked").actions.row(i));
+            }
+            Mode::Teleop if people.as_ref().is_some_and(|p| p.unanswered[i]) => {
+                out.copy_from_slice(proposed.0.row(i));
+            }
             Mode::Teleop => supervisor.act(&env.env, i, rng, out),
             Mode::Reset | Mode::Idle => out.fill(0.0),
         }

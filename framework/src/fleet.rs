@@ -105,6 +105,9 @@ impl RobotStates {
 pub struct HumanStatus {
     /// The intervention the human performs, if any.
     pub intervention: Option<Entity>,
+    /// The human cannot help this step (a person who is not connected): the allocator assigns
+    /// them nothing and releases the robot they held.
+    pub away: bool,
 }
 
 /// The kind of help a human gives.

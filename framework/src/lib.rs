@@ -11,6 +11,7 @@ mod error;
 pub mod eval;
 mod fleet;
 mod metrics;
+pub mod people;
 mod priority;
 mod registry;
 pub mod rng;
@@ -37,6 +38,7 @@ pub use fleet::{
     RobotStates, StepOutcome, StepOutcomes,
 };
 pub use metrics::{FleetMetrics, StepRecord, TraceEnabled};
+pub use people::{PeopleInput, PeoplePlugin, PersonAnswer, PersonRequest};
 pub use priority::{Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder};
 pub use registry::{
     AgentChoice, AgentContext, ConfigError, EnvironmentChoice, ExpertFn, NamedAgent, NamedEnvironment,

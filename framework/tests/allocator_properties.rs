@@ -54,7 +54,7 @@ proptest! {
     #[test]
     fn allocation_keeps_every_rule(s in state()) {
         let mut plan = AllocationPlan::default();
-        Allocator::default().plan(s.robots, s.humans, s.min_teleop, &s.ranking, &s.assignments, &mut plan);
+        Allocator::default().plan(s.robots, s.humans, s.min_teleop, &s.ranking, &s.assignments, &[], &mut plan);
 
         // The resulting assignment: kept ones with their human, plus the new ones.
         let mut human_of = vec![None; s.robots];
