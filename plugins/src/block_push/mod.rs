@@ -106,6 +106,10 @@ pub struct BlockPushConfig {
     pub augmentations: u32,
     /// The supervisor.
     pub supervisor: BlockSupervisorConfig,
+    /// Standard deviation of the error in the cube's sensed position, m, drawn afresh each push
+    /// for every table: what the robot's policy observes (state or image) is the cube there; the
+    /// supervisor and the physics use the true position. 0: exact.
+    pub observation_noise: f32,
 }
 
 impl Default for BlockPushConfig {
@@ -128,6 +132,7 @@ impl Default for BlockPushConfig {
             observation: BlockObservation::State,
             augmentations: 10,
             supervisor: BlockSupervisorConfig::default(),
+            observation_noise: 0.0,
         }
     }
 }
@@ -153,6 +158,7 @@ impl BlockPushConfig {
             ("start_region", self.start_region),
             ("goal_region", self.goal_region),
             ("settle_time", self.settle_time),
+            ("observation_noise", self.observation_noise),
         ] {
             non_negative(field, value)?;
         }
@@ -219,6 +225,8 @@ struct Station {
     cube: RigidBodyHandle,
     pusher: RigidBodyHandle,
     goal: [f32; 2],
+    /// The error in the sensed position of the cube this push.
+    noise: [f32; 2],
 }
 
 /// The block-pushing environment: one table, cube and pusher per robot in one rapier world.
@@ -257,7 +265,7 @@ impl BlockPush {
                     .friction(config.friction),
                 Some(pusher),
             );
-            stations.push(Station { origin, cube, pusher, goal: [0.0; 2] });
+            stations.push(Station { origin, cube, pusher, goal: [0.0; 2], noise: [0.0; 2] });
         }
         let mut env = Self { config, world, stations };
         for i in 0..robots {
@@ -431,6 +439,15 @@ impl BlockPush {
                 let credit = if constraint { 0 } else { env.credit(cube, next, goal) };
                 steps[i] += 1;
                 let done = constraint || credit == 5 || steps[i] >= rollout;
+                // What the sensors reported before and after the push (labels use the truth).
+                let sensed = |p: [f32; 2], rng: &mut FleetRng| match self.config.observation_noise > 0.0 {
+                    true => {
+                        let e = self.sensor_error(rng);
+                        [p[0] + e[0], p[1] + e[1]]
+                    }
+                    false => p,
+                };
+                let (cube, next) = (sensed(cube, rng), sensed(next, rng));
                 out.push(StateTransition {
                     cube,
                     goal,
@@ -449,6 +466,12 @@ impl BlockPush {
         }
         out.truncate(transitions);
         out
+    }
+
+    /// One draw of the error in a cube's sensed position.
+    fn sensor_error(&self, rng: &mut FleetRng) -> [f32; 2] {
+        let sigma = self.config.observation_noise;
+        [(); 2].map(|_| sigma * rng.sample::<f32, _>(rand_distr::StandardNormal))
     }
 
     /// Successes a push from `before` to `after` earns towards `goal`.
@@ -577,14 +600,15 @@ impl Environment for BlockPush {
     }
 
     fn observe(&self, i: usize, observation: &mut [f32]) {
-        self.render(self.cube(i), self.goal(i), observation);
+        let ([x, z], [dx, dz]) = (self.cube(i), self.stations[i].noise);
+        self.render([x + dx, z + dz], self.goal(i), observation);
     }
 
     fn constraint(&self, i: usize) -> bool {
         self.in_constraint(self.cube(i), self.cube_height(i))
     }
 
-    fn step(&mut self, actions: &Batch, moving: &[bool], _rng: &mut FleetRng, moved: &mut [Moved]) {
+    fn step(&mut self, actions: &Batch, moving: &[bool], rng: &mut FleetRng, moved: &mut [Moved]) {
         let before: Vec<[f32; 2]> = (0..self.stations.len()).map(|i| self.cube(i)).collect();
         let pushes: Vec<Option<usize>> = (0..self.stations.len())
             .map(|i| moving[i].then(|| actions.row(i)[0].round().clamp(0.0, 3.0) as usize))
@@ -599,6 +623,11 @@ impl Environment for BlockPush {
                 if self.constraint(i) { 0 } else { self.credit(before[i], after, self.stations[i].goal) };
             moved[i] = Moved { success: credit == 5, successes: credit, reward: f64::from(credit) };
         }
+        if self.config.observation_noise > 0.0 {
+            for i in 0..self.stations.len() {
+                self.stations[i].noise = self.sensor_error(rng);
+            }
+        }
     }
 
     fn reset(&mut self, i: usize, rng: &mut FleetRng) {
@@ -607,14 +636,14 @@ impl Environment for BlockPush {
     }
 
     fn save_state(&self) -> Result<Vec<u8>, String> {
-        let robots: Vec<[f32; 2]> = self.stations.iter().map(|r| r.goal).collect();
+        let robots: Vec<([f32; 2], [f32; 2])> = self.stations.iter().map(|r| (r.goal, r.noise)).collect();
         Ok(self.world.save_state(&robots))
     }
 
     fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
-        let saved: Vec<[f32; 2]> = self.world.restore_state(state, self.stations.len())?;
+        let saved: Vec<([f32; 2], [f32; 2])> = self.world.restore_state(state, self.stations.len())?;
         for (r, saved) in self.stations.iter_mut().zip(saved) {
-            r.goal = saved;
+            (r.goal, r.noise) = saved;
         }
         Ok(())
     }

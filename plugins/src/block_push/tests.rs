@@ -225,4 +225,53 @@ fn bad_layouts_are_rejected_naming_the_field() {
     assert_eq!(bad(BlockPushConfig { friction: f32::NAN, ..Default::default() }), "friction");
     assert_eq!(bad(BlockPushConfig { keep_out: 0.2, ..Default::default() }), "keep_out");
     assert_eq!(bad(BlockPushConfig { keep_out: -0.1, ..Default::default() }), "keep_out");
+    assert_eq!(bad(BlockPushConfig { observation_noise: -0.01, ..Default::default() }), "observation_noise");
+}
+
+/// The policy's sensors report the cube with fresh error of the configured σ after every push
+/// (none by default); the supervisor, the physics and the offline labels use the true position.
+#[test]
+fn sensor_noise_is_in_the_observations_only() {
+    let (exact, _) = env(2, BlockPushConfig::default());
+    let mut observation = [0.0; 4];
+    exact.observe(0, &mut observation);
+    assert_eq!([observation[0], observation[1]], exact.cube(0));
+
+    let sigma = 0.01;
+    let (mut noisy, mut r) =
+        env(64, BlockPushConfig { observation_noise: sigma, ..BlockPushConfig::default() });
+    let mut errors = Vec::new();
+    let mut previous = vec![[0.0f32; 2]; 64];
+    for _ in 0..5 {
+        push_once(&mut noisy, &mut r, &[false; 64], 0);
+        for (i, previous) in previous.iter_mut().enumerate() {
+            noisy.observe(i, &mut observation);
+            let cube = noisy.cube(i);
+            let error = [observation[0] - cube[0], observation[1] - cube[1]];
+            assert_ne!(error, *previous, "the error was not drawn afresh");
+            assert_eq!([observation[2], observation[3]], noisy.goal(i), "the goal is known exactly");
+            *previous = error;
+            errors.extend(error);
+        }
+    }
+    let sd = (errors.iter().map(|e| e * e).sum::<f32>() / errors.len() as f32).sqrt();
+    assert!((sd - sigma).abs() < 0.1 * sigma, "error sd {sd}");
+
+    // Demonstrations: the supervisor's choice from the true cube, recorded as sensed.
+    let config = BlockPushConfig { observation_noise: sigma, augmentations: 1, ..BlockPushConfig::default() };
+    let (noisy, mut r) = env(4, config);
+    let demos = noisy.task_demos(300, &mut r);
+    let off: usize = demos
+        .iter()
+        .filter(|t| {
+            push_toward([t.observation[0], t.observation[1]], [t.observation[2], t.observation[3]]) as f32
+                != t.action[0]
+        })
+        .count();
+    assert!(off > 0, "every recorded observation gives the supervisor's push: the noise is missing");
+    let (exact, mut r) = env(4, BlockPushConfig { augmentations: 1, ..BlockPushConfig::default() });
+    for t in exact.task_demos(300, &mut r) {
+        let chosen = push_toward([t.observation[0], t.observation[1]], [t.observation[2], t.observation[3]]);
+        assert_eq!(chosen as f32, t.action[0]);
+    }
 }
