@@ -81,6 +81,28 @@ enum Command {
         #[arg(long, hide = true)]
         progress_lines: bool,
     },
+    /// Run a scene with some of its humans as seats for people in browsers (the scene's
+    /// `people`); prints each seat's URL and the dashboard's, then writes the outputs of `run`
+    /// and seats.json.
+    Serve {
+        /// The scene file (.ron).
+        scene: PathBuf,
+        /// Address to listen on (loopback unless told otherwise; port 0 picks a free one).
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        bind: std::net::SocketAddr,
+        /// Output directory [default: runs/<scene>-<seed>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Also write trace.jsonl, one line per step.
+        #[arg(long)]
+        trace: bool,
+        /// Replace the output directory if it holds an earlier run (or anything else).
+        #[arg(long)]
+        force: bool,
+        /// Override any scene field by its dotted path.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+    },
     /// Roll out one policy alone (no humans) and print success rate and mean return.
     Eval {
         /// The scene file (.ron).
@@ -251,6 +273,30 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 RunOptions { out: resume.clone().or(out), trace, progress, force, resume: resume.is_some() };
             let summary = crate::run::run(&resolved, &options)?;
             out!("{}", crate::run::summary_table(&summary));
+        }
+        Command::Serve { scene, bind, out, trace, force, set } => {
+            let resolved = crate::scene::load(&scene, &set)?;
+            let options = crate::serve::ServeOptions {
+                bind,
+                run: RunOptions { out, trace, progress: Progress::Quiet, force, resume: false },
+            };
+            let (summary, seats) = crate::serve::serve(&resolved, &options, |urls| {
+                for (k, url) in urls.seats.iter().enumerate() {
+                    outln!("seat {k}: {url}");
+                }
+                outln!("dashboard: {}", urls.dashboard);
+            })?;
+            out!("{}", crate::run::summary_table(&summary));
+            for s in &seats {
+                outln!(
+                    "seat {}: {} actions, {} unanswered, {} resets, away {} steps",
+                    s.seat,
+                    s.stats.actions,
+                    s.stats.unanswered,
+                    s.stats.resets,
+                    s.stats.away_steps
+                );
+            }
         }
         Command::Eval { scene, policy, episodes, checkpoint, set } => {
             let resolved = crate::scene::load(&scene, &set)?;

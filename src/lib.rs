@@ -11,6 +11,7 @@ pub mod results;
 pub mod run;
 pub mod scene;
 pub mod schedule;
+pub mod serve;
 pub mod state_file;
 pub mod sweep;
 

@@ -40,6 +40,49 @@ pub struct Scene {
     /// Save the agent every this many steps (besides the final save); 0 saves only at the end.
     #[serde(default)]
     pub checkpoint_every: u64,
+    /// People in browsers as some of the humans, for `fleet serve` (none by default).
+    #[serde(default)]
+    pub people: PeopleConfig,
+}
+
+/// `fleet serve`'s people: the first `seats` of the M humans are seats for people in browsers;
+/// the others stay algorithmic supervisors.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PeopleConfig {
+    /// Seats for people (humans 0 … seats − 1); at most M.
+    pub seats: usize,
+    /// Steps per second the fleet runs at; `None`: as fast as the people answer.
+    pub step_rate: Option<f64>,
+    /// Seconds a seat has to answer before the robot's own policy acts for that step.
+    pub answer_timeout: f64,
+}
+
+impl Default for PeopleConfig {
+    fn default() -> Self {
+        Self { seats: 0, step_rate: None, answer_timeout: 10.0 }
+    }
+}
+
+impl PeopleConfig {
+    /// Checks the values against the fleet's M.
+    pub fn check(&self, humans: usize) -> Result<(), (&'static str, String)> {
+        if self.seats > humans {
+            return Err(("seats", format!("{} seats for {humans} humans: at most M", self.seats)));
+        }
+        if !(self.answer_timeout.is_finite() && self.answer_timeout > 0.0) {
+            return Err((
+                "answer_timeout",
+                format!("must be a positive number of seconds, got {}", self.answer_timeout),
+            ));
+        }
+        if let Some(rate) = self.step_rate
+            && !(rate.is_finite() && rate > 0.0)
+        {
+            return Err(("step_rate", format!("must be a positive number of steps per second, got {rate}")));
+        }
+        Ok(())
+    }
 }
 
 /// The priority function of a scene.
@@ -315,6 +358,10 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
     if let Some(config) = scene.allocation.cur_config() {
         parse_order(&config.order).map_err(|e| within("allocation", e))?;
     }
+    scene
+        .people
+        .check(scene.fleet.humans)
+        .map_err(|(field, message)| invalid(&format!("people.{field}"), message))?;
     if let AllocationConfig::CurNoWarmup(config) = &scene.allocation
         && config.warmup != 0
     {

@@ -1,0 +1,260 @@
+//! The web server of `fleet serve`: the pages (embedded in the binary), each seat's WebSocket
+//! and the dashboard's, behind random tokens.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use axum::Router;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{Path, Query, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use fleet_framework::PersonAnswer;
+use serde::Deserialize;
+use tokio::sync::mpsc;
+
+use super::hub::{Hub, ToSeat};
+
+/// The largest message a page may send, bytes.
+pub const MAX_MESSAGE: usize = 4096;
+
+const SEAT_PAGE: &str = include_str!("pages/seat.html");
+const DASHBOARD_PAGE: &str = include_str!("pages/dashboard.html");
+
+/// The tokens of the seats and of the dashboard.
+#[derive(Clone, Debug)]
+pub struct Tokens {
+    /// One per seat.
+    pub seats: Vec<String>,
+    /// The dashboard's.
+    pub dashboard: String,
+}
+
+impl Tokens {
+    /// Fresh random tokens (128 bits each, from the operating system).
+    pub fn random(seats: usize) -> std::io::Result<Self> {
+        let token = || -> std::io::Result<String> {
+            let mut bytes = [0u8; 16];
+            getrandom::fill(&mut bytes).map_err(|e| std::io::Error::other(e.to_string()))?;
+            Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
+        };
+        Ok(Self { seats: (0..seats).map(|_| token()).collect::<Result<_, _>>()?, dashboard: token()? })
+    }
+}
+
+/// Compares two tokens in time that does not depend on where they differ.
+fn same_token(given: &str, expected: &str) -> bool {
+    let (a, b) = (given.as_bytes(), expected.as_bytes());
+    let mut diff = u8::from(a.len() != b.len());
+    for (i, &x) in b.iter().enumerate() {
+        diff |= x ^ a.get(i).copied().unwrap_or(0);
+    }
+    diff == 0
+}
+
+#[derive(Clone)]
+struct AppState {
+    hub: Arc<Hub>,
+    tokens: Arc<Tokens>,
+}
+
+/// The router of the pages and sockets.
+pub fn router(hub: Arc<Hub>, tokens: Tokens) -> Router {
+    let state = AppState { hub, tokens: Arc::new(tokens) };
+    Router::new()
+        .route("/seat/{seat}", get(seat_page))
+        .route("/dashboard", get(dashboard_page))
+        .route("/ws/seat/{seat}", get(seat_socket))
+        .route("/ws/dashboard", get(dashboard_socket))
+        .with_state(state)
+}
+
+fn token_of(query: &HashMap<String, String>) -> &str {
+    query.get("token").map_or("", String::as_str)
+}
+
+fn refused(status: StatusCode, message: &str) -> Response {
+    (status, message.to_owned()).into_response()
+}
+
+fn html(page: &'static str) -> Response {
+    ([(header::CONTENT_TYPE, "text/html; charset=utf-8")], page).into_response()
+}
+
+fn seat_allowed(state: &AppState, seat: usize, query: &HashMap<String, String>) -> Result<(), Response> {
+    match state.tokens.seats.get(seat) {
+        None => Err(refused(StatusCode::NOT_FOUND, "no such seat")),
+        Some(expected) if same_token(token_of(query), expected) => Ok(()),
+        Some(_) => Err(refused(StatusCode::UNAUTHORIZED, "a wrong or missing token")),
+    }
+}
+
+async fn seat_page(
+    State(state): State<AppState>,
+    Path(seat): Path<usize>,
+    Query(query): Query<HashMap<String, String>>,
+) -> Response {
+    match seat_allowed(&state, seat, &query) {
+        Ok(()) => html(SEAT_PAGE),
+        Err(response) => response,
+    }
+}
+
+async fn dashboard_page(
+    State(state): State<AppState>,
+    Query(query): Query<HashMap<String, String>>,
+) -> Response {
+    match same_token(token_of(&query), &state.tokens.dashboard) {
+        true => html(DASHBOARD_PAGE),
+        false => refused(StatusCode::UNAUTHORIZED, "a wrong or missing token"),
+    }
+}
+
+/// What a seat's page sends.
+#[derive(Debug, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+enum FromSeat {
+    /// The action for `robot` at step `t`.
+    Action { t: u64, robot: usize, action: Vec<f32> },
+    /// The hard reset of `robot` may start (step `t`).
+    ConfirmReset { t: u64, robot: usize },
+}
+
+async fn seat_socket(
+    State(state): State<AppState>,
+    Path(seat): Path<usize>,
+    Query(query): Query<HashMap<String, String>>,
+    ws: WebSocketUpgrade,
+) -> Response {
+    if let Err(response) = seat_allowed(&state, seat, &query) {
+        return response;
+    }
+    // One page per seat: a second connection is refused while the first is open.
+    let (tx, rx) = mpsc::unbounded_channel();
+    {
+        let Ok(mut seats) = state.hub.seats.lock() else {
+            return refused(StatusCode::SERVICE_UNAVAILABLE, "the fleet stopped");
+        };
+        if seats[seat].outbox.is_some() {
+            return refused(StatusCode::CONFLICT, "this seat is taken: another page is connected to it");
+        }
+        seats[seat].outbox = Some(tx);
+    }
+    let hub = state.hub.clone();
+    ws.max_message_size(MAX_MESSAGE).on_upgrade(move |socket| async move {
+        run_seat(socket, seat, hub.clone(), rx).await;
+        hub.set_outbox(seat, None);
+    })
+}
+
+async fn run_seat(
+    mut socket: WebSocket,
+    seat: usize,
+    hub: Arc<Hub>,
+    mut rx: mpsc::UnboundedReceiver<ToSeat>,
+) {
+    let send = |message: &ToSeat| {
+        Message::Text(serde_json::to_string(message).expect("invariant: messages serialize").into())
+    };
+    loop {
+        tokio::select! {
+            outgoing = rx.recv() => {
+                let Some(message) = outgoing else { return };
+                if socket.send(send(&message)).await.is_err() {
+                    return;
+                }
+            }
+            incoming = socket.recv() => {
+                let text = match incoming {
+                    Some(Ok(Message::Text(text))) => text,
+                    Some(Ok(Message::Ping(_) | Message::Pong(_))) => continue,
+                    Some(Ok(Message::Close(_))) | None => return,
+                    Some(Ok(Message::Binary(_))) => {
+                        let _ = socket.send(send(&ToSeat::Error { message: "messages are JSON text".into() })).await;
+                        return;
+                    }
+                    Some(Err(e)) => {
+                        // Too long, or not a WebSocket frame: this connection ends, the fleet goes on.
+                        let _ = socket.send(send(&ToSeat::Error { message: format!("{e}") })).await;
+                        return;
+                    }
+                };
+                match serde_json::from_str::<FromSeat>(text.as_str()) {
+                    Ok(message) => {
+                        let (t, robot, answer) = match message {
+                            FromSeat::Action { t, robot, action } => (t, robot, PersonAnswer::Action(action)),
+                            FromSeat::ConfirmReset { t, robot } => (t, robot, PersonAnswer::ConfirmReset),
+                        };
+                        if let Err(reason) = hub.answer(seat, t, robot, answer) {
+                            let refusal = ToSeat::Error { message: format!("refused: {reason}") };
+                            if socket.send(send(&refusal)).await.is_err() {
+                                return;
+                            }
+                        }
+                    }
+                    Err(e) => {
+                        let _ = socket.send(send(&ToSeat::Error { message: format!("malformed message: {e}") })).await;
+                        return;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// What the dashboard sends.
+#[derive(Debug, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+enum FromDashboard {
+    Pause,
+    Resume,
+}
+
+async fn dashboard_socket(
+    State(state): State<AppState>,
+    Query(query): Query<HashMap<String, String>>,
+    ws: WebSocketUpgrade,
+) -> Response {
+    if !same_token(token_of(&query), &state.tokens.dashboard) {
+        return refused(StatusCode::UNAUTHORIZED, "a wrong or missing token");
+    }
+    let hub = state.hub.clone();
+    ws.max_message_size(MAX_MESSAGE).on_upgrade(move |mut socket| async move {
+        let mut view = hub.view.subscribe();
+        loop {
+            let text = view.borrow_and_update().clone();
+            if socket.send(Message::Text(text.into())).await.is_err() {
+                return;
+            }
+            tokio::select! {
+                changed = view.changed() => if changed.is_err() { return },
+                incoming = socket.recv() => match incoming {
+                    Some(Ok(Message::Text(text))) => match serde_json::from_str::<FromDashboard>(text.as_str()) {
+                        Ok(FromDashboard::Pause) => { if let Ok(mut p) = hub.paused.lock() { *p = true; } }
+                        Ok(FromDashboard::Resume) => { if let Ok(mut p) = hub.paused.lock() { *p = false; } }
+                        Err(_) => return,
+                    },
+                    Some(Ok(_)) => {}
+                    _ => return,
+                },
+            }
+            // At most ten views a second.
+            tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::same_token;
+
+    #[test]
+    fn tokens_compare_whole() {
+        assert!(same_token("abc", "abc"));
+        assert!(!same_token("abd", "abc"));
+        assert!(!same_token("ab", "abc"));
+        assert!(!same_token("abcd", "abc"));
+        assert!(!same_token("", "abc"));
+    }
+}

@@ -1,0 +1,264 @@
+//! The meeting point of the fleet's thread and the web server's: which seats are connected,
+//! what each seat is asked this step, the answers, and the latest view for the dashboard.
+
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+use fleet_framework::{InterventionKind, PeopleInput, PersonAnswer, PersonRequest};
+use serde::Serialize;
+use tokio::sync::{mpsc, watch};
+
+/// A message the server sends a seat's page.
+#[derive(Clone, Debug, Serialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ToSeat {
+    /// The allocator gave the seat this robot for step `t`.
+    Assign {
+        /// The step.
+        t: u64,
+        /// The robot.
+        robot: usize,
+        /// `teleop` (send an action) or `reset` (confirm the hard reset).
+        kind: &'static str,
+        /// What the robot observes.
+        observation: Vec<f32>,
+        /// The robot's own policy's action (acts if the seat does not answer in time).
+        proposed: Vec<f32>,
+        /// Milliseconds left to answer.
+        deadline_ms: u64,
+    },
+    /// Step `t` is over for this seat (answered or timed out).
+    Done {
+        /// The step.
+        t: u64,
+        /// Whether the seat's answer was used.
+        answered: bool,
+    },
+    /// A message the server did not take, and why; a malformed one also closes the connection.
+    Error {
+        /// What was wrong.
+        message: String,
+    },
+}
+
+/// One seat's connection.
+#[derive(Default)]
+pub struct Seat {
+    /// Its page's outbox while connected.
+    pub outbox: Option<mpsc::UnboundedSender<ToSeat>>,
+}
+
+/// A request of the current step, as the server checks answers against it.
+#[derive(Clone, Debug)]
+pub struct Open {
+    /// The seat asked.
+    pub seat: usize,
+    /// The robot.
+    pub robot: usize,
+    /// What is asked.
+    pub kind: InterventionKind,
+    /// The answer, once given.
+    pub answer: Option<PersonAnswer>,
+}
+
+/// The requests of the step being run.
+#[derive(Debug)]
+pub struct Current {
+    /// The step.
+    pub t: u64,
+    /// Its open requests.
+    pub open: Vec<Open>,
+    /// When they were sent.
+    pub asked_at: Instant,
+}
+
+/// Shared by the fleet's thread and the server.
+pub struct Hub {
+    /// The seats.
+    pub seats: Mutex<Vec<Seat>>,
+    /// The step's requests and answers.
+    pub current: Mutex<Option<Current>>,
+    /// Woken when an answer arrives or a seat disconnects.
+    pub changed: Condvar,
+    /// The dashboard's latest view (JSON).
+    pub view: watch::Sender<String>,
+    /// Paused from the dashboard.
+    pub paused: Mutex<bool>,
+    /// Seconds a seat has to answer.
+    pub timeout: Duration,
+    /// Steps per second, if set.
+    pub step_rate: Option<f64>,
+    /// The action space of a robot, for checking actions: its dimensions.
+    pub action_dims: Mutex<usize>,
+    /// Each seat's response times, seconds.
+    pub responses: Mutex<Vec<Vec<f64>>>,
+}
+
+impl Hub {
+    /// A hub for `seats` seats.
+    pub fn new(seats: usize, timeout: Duration, step_rate: Option<f64>) -> Arc<Self> {
+        Arc::new(Self {
+            seats: Mutex::new((0..seats).map(|_| Seat::default()).collect()),
+            current: Mutex::new(None),
+            changed: Condvar::new(),
+            view: watch::channel(String::from("{}")).0,
+            paused: Mutex::new(false),
+            timeout,
+            step_rate,
+            action_dims: Mutex::new(0),
+            responses: Mutex::new(vec![Vec::new(); seats]),
+        })
+    }
+
+    /// Whether seat `seat` has a page connected.
+    pub fn connected(&self, seat: usize) -> bool {
+        self.seats.lock().map(|s| s.get(seat).is_some_and(|s| s.outbox.is_some())).unwrap_or(false)
+    }
+
+    fn send(&self, seat: usize, message: ToSeat) {
+        if let Ok(seats) = self.seats.lock()
+            && let Some(outbox) = seats.get(seat).and_then(|s| s.outbox.as_ref())
+        {
+            let _ = outbox.send(message);
+        }
+    }
+
+    /// Takes a seat's answer for robot `robot` at step `t`, or says why not.
+    pub fn answer(&self, seat: usize, t: u64, robot: usize, answer: PersonAnswer) -> Result<(), String> {
+        let mut current = self.current.lock().map_err(|_| "the fleet stopped".to_owned())?;
+        let Some(current) = current.as_mut() else {
+            return Err(format!("step {t} is not waiting for answers"));
+        };
+        if current.t != t {
+            return Err(format!("step {t} is over: the fleet is at step {}", current.t));
+        }
+        let Some(open) = current.open.iter_mut().find(|o| o.seat == seat && o.robot == robot) else {
+            return Err(format!("this seat does not hold robot {robot} at step {t}"));
+        };
+        match (&answer, open.kind) {
+            (PersonAnswer::Action(a), InterventionKind::Teleop) => {
+                let dims = *self.action_dims.lock().map_err(|_| "the fleet stopped".to_owned())?;
+                if a.len() != dims || a.iter().any(|v| !v.is_finite()) {
+                    return Err(format!("an action has {dims} finite numbers, got {a:?}"));
+                }
+            }
+            (PersonAnswer::ConfirmReset, InterventionKind::HardReset) => {}
+            (_, InterventionKind::Teleop) => return Err(format!("robot {robot} wants an action")),
+            (_, InterventionKind::HardReset) => {
+                return Err(format!("robot {robot} is in a constraint state: confirm its hard reset"));
+            }
+        }
+        if open.answer.is_some() {
+            return Err(format!("robot {robot} was answered already at step {t}"));
+        }
+        open.answer = Some(answer);
+        if let Ok(mut responses) = self.responses.lock()
+            && let Some(list) = responses.get_mut(seat)
+        {
+            list.push(current.asked_at.elapsed().as_secs_f64());
+        }
+        self.changed.notify_all();
+        Ok(())
+    }
+
+    /// Each seat's response times so far, seconds.
+    pub fn response_seconds(&self) -> Vec<Vec<f64>> {
+        self.responses.lock().map(|r| r.clone()).unwrap_or_default()
+    }
+
+    /// A seat's page connected (its outbox) or left (`None`).
+    pub fn set_outbox(&self, seat: usize, outbox: Option<mpsc::UnboundedSender<ToSeat>>) {
+        if let Ok(mut seats) = self.seats.lock()
+            && let Some(s) = seats.get_mut(seat)
+        {
+            s.outbox = outbox;
+        }
+        self.changed.notify_all();
+    }
+}
+
+/// The people's input of `fleet serve`: the seats' pages through the hub.
+pub struct SeatsInput {
+    /// The hub.
+    pub hub: Arc<Hub>,
+    last_step: Option<Instant>,
+}
+
+impl SeatsInput {
+    /// The input of `hub`'s seats.
+    pub fn new(hub: Arc<Hub>) -> Self {
+        Self { hub, last_step: None }
+    }
+}
+
+impl PeopleInput for SeatsInput {
+    fn present(&mut self, _t: u64, present: &mut [bool]) {
+        // The step rate, and a pause from the dashboard, hold the fleet here.
+        if let Some(rate) = self.hub.step_rate
+            && let Some(last) = self.last_step
+        {
+            let period = Duration::from_secs_f64(1.0 / rate);
+            if let Some(left) = period.checked_sub(last.elapsed()) {
+                std::thread::sleep(left);
+            }
+        }
+        while self.hub.paused.lock().map(|p| *p).unwrap_or(false) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.last_step = Some(Instant::now());
+        for (seat, p) in present.iter_mut().enumerate() {
+            *p = self.hub.connected(seat);
+        }
+    }
+
+    fn exchange(&mut self, t: u64, requests: &[PersonRequest<'_>], answers: &mut Vec<PersonAnswer>) {
+        let hub = &self.hub;
+        if let Ok(mut dims) = hub.action_dims.lock() {
+            *dims = requests.first().map_or(*dims, |r| r.proposed.len());
+        }
+        let deadline = Instant::now() + hub.timeout;
+        {
+            let mut current = hub.current.lock().expect("invariant: the hub's lock is not poisoned");
+            *current = Some(Current {
+                t,
+                open: requests
+                    .iter()
+                    .map(|r| Open { seat: r.seat, robot: r.robot, kind: r.kind, answer: None })
+                    .collect(),
+                asked_at: Instant::now(),
+            });
+        }
+        for r in requests {
+            hub.send(
+                r.seat,
+                ToSeat::Assign {
+                    t,
+                    robot: r.robot,
+                    kind: if r.kind == InterventionKind::Teleop { "teleop" } else { "reset" },
+                    observation: r.observation.to_vec(),
+                    proposed: r.proposed.to_vec(),
+                    deadline_ms: hub.timeout.as_millis() as u64,
+                },
+            );
+        }
+        // Wait until every connected seat has answered, or the time is up.
+        let mut current = hub.current.lock().expect("invariant: the hub's lock is not poisoned");
+        loop {
+            let waiting = current
+                .as_ref()
+                .is_some_and(|c| c.open.iter().any(|o| o.answer.is_none() && hub.connected(o.seat)));
+            let now = Instant::now();
+            if !waiting || now >= deadline {
+                break;
+            }
+            current = hub.changed.wait_timeout(current, deadline - now).expect("invariant: not poisoned").0;
+        }
+        let done = current.take();
+        drop(current);
+        for open in done.map(|d| d.open).unwrap_or_default() {
+            let answered = open.answer.is_some();
+            answers.push(open.answer.unwrap_or(PersonAnswer::NoAnswer));
+            hub.send(open.seat, ToSeat::Done { t, answered });
+        }
+    }
+}

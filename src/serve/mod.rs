@@ -1,0 +1,227 @@
+//! `fleet serve`: the fleet runs as `fleet run` does, with the first K of its M humans seats for
+//! people in browsers (the scene's `people`), served by the binary itself.
+//!
+//! Each seat has a page, `/seat/<k>?token=…`, and the operator a dashboard, `/dashboard?token=…`;
+//! the tokens are random, printed at start, and compared in constant time. The server binds
+//! loopback unless told otherwise. A seat's page talks to the fleet over a WebSocket: the fleet
+//! sends it the robot the allocator gave it (`assign`: step, robot, teleop or reset, observation,
+//! the policy's proposal, the time left), the page answers with an action or the confirmation of a
+//! hard reset; an answer for a robot the seat does not hold, for another step, or of the wrong
+//! kind is refused with a reason; a malformed message (or one over 4 KiB) gets an error and closes
+//! that connection only; a second page on a taken seat is refused. A seat without a page is away
+//! (not assigned), and one that does not answer in time lets the policy act
+//! ([`fleet_framework::people`]). Outputs are those of `fleet run`, plus `seats.json`.
+
+mod http;
+mod hub;
+
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use bevy_ecs::prelude::*;
+use fleet_framework::people::{People, SeatStats};
+use fleet_framework::{FleetClock, FleetMetrics, FleetSystems, Mode, PeoplePlugin, Ranking, RobotStates};
+use serde::Serialize;
+
+pub use http::{MAX_MESSAGE, Tokens};
+pub use hub::{Hub, SeatsInput, ToSeat};
+
+use crate::run::{RunError, RunOptions, RunSummary};
+use crate::scene::ResolvedScene;
+
+/// Options of `fleet serve` beyond the scene.
+#[derive(Clone, Debug)]
+pub struct ServeOptions {
+    /// Where the server listens (loopback by default; port 0 picks a free one).
+    pub bind: SocketAddr,
+    /// The run's outputs.
+    pub run: RunOptions,
+}
+
+/// Why `fleet serve` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    /// The scene has no seats.
+    #[error("{0}: the scene has no seats for people: give it `people: (seats: K)` (K ≤ M)")]
+    NoSeats(String),
+    /// The server could not start.
+    #[error("cannot serve on {bind}: {error}")]
+    Bind {
+        /// The address.
+        bind: SocketAddr,
+        /// What went wrong.
+        error: std::io::Error,
+    },
+    /// The run failed.
+    #[error(transparent)]
+    Run(#[from] RunError),
+}
+
+/// The URLs `fleet serve` prints: one per seat, and the dashboard's.
+#[derive(Clone, Debug)]
+pub struct Urls {
+    /// Each seat's page.
+    pub seats: Vec<String>,
+    /// The dashboard.
+    pub dashboard: String,
+}
+
+/// Each seat's figures, as `seats.json` holds them.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SeatReport {
+    /// The seat.
+    pub seat: usize,
+    /// Its human index.
+    pub human: usize,
+    /// What the person did.
+    #[serde(flatten)]
+    pub stats: SeatStats,
+    /// Median seconds from a request to its answer (answered requests only).
+    pub median_response_seconds: Option<f64>,
+}
+
+#[derive(Resource)]
+struct ServeHub {
+    hub: Arc<Hub>,
+    stats: Arc<Mutex<Vec<SeatStats>>>,
+    last_view: Option<Instant>,
+    started: Instant,
+}
+
+/// Runs the scene with its seats served on `options.bind`; `announce` gets the URLs once the
+/// server listens, before the first step.
+pub fn serve(
+    resolved: &ResolvedScene,
+    options: &ServeOptions,
+    announce: impl FnOnce(&Urls),
+) -> Result<(RunSummary, Vec<SeatReport>), ServeError> {
+    let people = &resolved.scene.people;
+    if people.seats == 0 {
+        return Err(ServeError::NoSeats(resolved.path.display().to_string()));
+    }
+    let seats = people.seats;
+    let hub = Hub::new(seats, Duration::from_secs_f64(people.answer_timeout), people.step_rate);
+    let tokens = Tokens::random(seats).map_err(|error| ServeError::Bind { bind: options.bind, error })?;
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|error| ServeError::Bind { bind: options.bind, error })?;
+    let listener = runtime
+        .block_on(tokio::net::TcpListener::bind(options.bind))
+        .map_err(|error| ServeError::Bind { bind: options.bind, error })?;
+    let address = listener.local_addr().map_err(|error| ServeError::Bind { bind: options.bind, error })?;
+    let urls = Urls {
+        seats: tokens
+            .seats
+            .iter()
+            .enumerate()
+            .map(|(k, t)| format!("http://{address}/seat/{k}?token={t}"))
+            .collect(),
+        dashboard: format!("http://{address}/dashboard?token={}", tokens.dashboard),
+    };
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let router = http::router(hub.clone(), tokens);
+    let server = std::thread::spawn(move || {
+        runtime.block_on(async move {
+            let _ = axum::serve(listener, router)
+                .with_graceful_shutdown(async move {
+                    let _ = stopped.await;
+                })
+                .await;
+        });
+    });
+    announce(&urls);
+
+    let stats = Arc::new(Mutex::new(vec![SeatStats::default(); seats]));
+    let input = SeatsInput::new(hub.clone());
+    let serve_hub =
+        ServeHub { hub: hub.clone(), stats: stats.clone(), last_view: None, started: Instant::now() };
+    let result = crate::run::run_with(resolved, &options.run, move |app| {
+        app.add_plugins(PeoplePlugin::new((0..seats).collect(), Box::new(input)))
+            .insert_resource(serve_hub)
+            .add_systems(bevy_app::Update, publish_view.in_set(FleetSystems::Record));
+    });
+    // The pages see the end: their sockets close with the server.
+    let _ = stop.send(());
+    let _ = server.join();
+    let summary = result?;
+    let stats = stats.lock().map(|s| s.clone()).unwrap_or_default();
+    let responses = hub.response_seconds();
+    let reports: Vec<SeatReport> = stats
+        .into_iter()
+        .enumerate()
+        .map(|(seat, stats)| SeatReport {
+            seat,
+            human: seat,
+            stats,
+            median_response_seconds: median(responses.get(seat).cloned().unwrap_or_default()),
+        })
+        .collect();
+    let text = serde_json::to_string_pretty(&reports).expect("invariant: seat reports serialize");
+    std::fs::write(summary.dir.join("seats.json"), format!("{text}\n"))
+        .map_err(|e| RunError::io(&summary.dir.join("seats.json"), e))?;
+    Ok((summary, reports))
+}
+
+fn median(mut values: Vec<f64>) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    values.sort_by(f64::total_cmp);
+    Some(values[values.len() / 2])
+}
+
+#[derive(Serialize)]
+struct View<'a> {
+    t: u64,
+    steps_per_second: f64,
+    mode: Vec<&'static str>,
+    human_of: Vec<i64>,
+    constraint: &'a [bool],
+    ranking: &'a [usize],
+    metrics: serde_json::Value,
+}
+
+/// Record: the seats' figures every step, and the dashboard's view at most ten times a second.
+fn publish_view(
+    clock: Res<FleetClock>,
+    robots: Res<RobotStates>,
+    ranking: Res<Ranking>,
+    metrics: Res<FleetMetrics>,
+    people: Res<People>,
+    mut serve: ResMut<ServeHub>,
+) {
+    if let Ok(mut stats) = serve.stats.lock() {
+        stats.clone_from(&people.seats);
+    }
+    let now = Instant::now();
+    if serve.last_view.is_some_and(|last| now - last < Duration::from_millis(100)) {
+        return;
+    }
+    serve.last_view = Some(now);
+    let view = View {
+        t: clock.t,
+        steps_per_second: (clock.t + 1) as f64 / serve.started.elapsed().as_secs_f64().max(1e-9),
+        mode: robots
+            .mode
+            .iter()
+            .map(|m| match m {
+                Mode::Robot => "robot",
+                Mode::Teleop => "teleop",
+                Mode::Reset => "reset",
+                Mode::Idle => "idle",
+            })
+            .collect(),
+        human_of: robots.human.iter().map(|h| h.map_or(-1, |h| h as i64)).collect(),
+        constraint: &robots.constraint,
+        ranking: &ranking.0[..ranking.0.len().min(20)],
+        metrics: serde_json::json!({
+            "successes": metrics.successes,
+            "violations": metrics.violations,
+            "idle_time": metrics.idle_time,
+            "human_actions": metrics.human_actions,
+        }),
+    };
+    let _ = serve.hub.view.send(serde_json::to_string(&view).expect("invariant: the view serializes"));
+}

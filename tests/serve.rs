@@ -1,0 +1,211 @@
+//! `fleet serve` over its WebSocket protocol, from a client in the test: tokens, a seat's
+//! actions landing in D labelled with its human at their steps, refusals, a malformed message
+//! closing only its connection, a taken seat, and time-outs that never become data.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use futures_util::{SinkExt, StreamExt};
+use tokio_tungstenite::tungstenite::Message;
+
+fn start(dir: &Path, extra: &[&str]) -> (Child, Vec<String>, String) {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
+    let mut args = vec![
+        "serve".to_owned(),
+        scene.display().to_string(),
+        "--bind".into(),
+        "127.0.0.1:0".into(),
+        "--out".into(),
+        dir.join("run").display().to_string(),
+    ];
+    for set in [
+        "fleet.robots=8",
+        "fleet.humans=2",
+        "fleet.steps=60",
+        "agent=Expert((noise: 0.8))",
+        "allocation=Random((threshold: 0.2))",
+    ]
+    .iter()
+    .chain(extra)
+    {
+        args.push("--set".into());
+        args.push((*set).to_owned());
+    }
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(&args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet serve starts");
+    let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
+    let mut seats = Vec::new();
+    let dashboard = loop {
+        let line = lines.next().expect("fleet serve printed its URLs").expect("a line");
+        if let Some(url) = line.strip_prefix("dashboard: ") {
+            break url.to_owned();
+        }
+        if let Some((_, url)) = line.split_once(": ") {
+            seats.push(url.to_owned());
+        }
+    };
+    // The rest of stdout (the summary) is drained so the run never blocks on it.
+    std::thread::spawn(move || for _ in lines {});
+    (child, seats, dashboard)
+}
+
+/// `http://host/seat/0?token=…` → (`host`, `/seat/0?token=…`).
+fn split(url: &str) -> (String, String) {
+    let rest = url.strip_prefix("http://").expect("an http URL");
+    let slash = rest.find('/').expect("a path");
+    (rest[..slash].to_owned(), rest[slash..].to_owned())
+}
+
+/// The status code of a GET.
+fn get_status(url: &str) -> u16 {
+    let (host, path) = split(url);
+    let mut stream = TcpStream::connect(&host).expect("connect");
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n").expect("request");
+    let mut response = String::new();
+    let _ = stream.read_to_string(&mut response);
+    response.split_whitespace().nth(1).and_then(|c| c.parse().ok()).expect("a status line")
+}
+
+fn ws_url(url: &str) -> String {
+    let (host, path) = split(url);
+    format!("ws://{host}/ws{path}")
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn a_seat_supervises_through_its_socket_and_only_its_answers_are_data() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (mut child, seats, dashboard) =
+        start(dir.path(), &["people=(seats: 1, step_rate: Some(15.0), answer_timeout: 0.4)"]);
+    assert_eq!(seats.len(), 1);
+    let seat = &seats[0];
+
+    // Tokens: the pages and sockets need them.
+    assert_eq!(get_status(seat), 200);
+    assert_eq!(get_status(&dashboard), 200);
+    let (host, _) = split(seat);
+    assert_eq!(get_status(&format!("http://{host}/seat/0?token=0000")), 401);
+    assert_eq!(get_status(&format!("http://{host}/seat/0")), 401);
+    assert_eq!(get_status(&format!("http://{host}/dashboard?token={}", "f".repeat(32))), 401);
+    assert_eq!(get_status(&format!("http://{host}/seat/7?token=x")), 404);
+    assert!(tokio_tungstenite::connect_async(format!("ws://{host}/ws/seat/0?token=nope")).await.is_err());
+
+    let (mut socket, _) = tokio_tungstenite::connect_async(ws_url(seat)).await.expect("the seat connects");
+    // A second page on the taken seat is refused.
+    assert!(tokio_tungstenite::connect_async(ws_url(seat)).await.is_err(), "a second page took the seat");
+
+    let mut given: Vec<(u64, u32, Vec<f32>)> = Vec::new();
+    let mut skipped: Vec<(u64, u32)> = Vec::new();
+    let (mut assigned, mut refusals, mut malformed_sent) = (0, 0, false);
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(120) {
+        let Some(message) = socket.next().await else { break };
+        let Ok(Message::Text(text)) = message else { break };
+        let m: serde_json::Value = serde_json::from_str(text.as_str()).expect("JSON from the server");
+        match m["type"].as_str() {
+            Some("assign") => {
+                assigned += 1;
+                let (t, robot) = (m["t"].as_u64().expect("t"), m["robot"].as_u64().expect("robot") as u32);
+                if m["kind"] == "reset" {
+                    let confirm = serde_json::json!({"type": "confirm_reset", "t": t, "robot": robot});
+                    socket.send(Message::text(confirm.to_string())).await.expect("send");
+                } else if assigned % 5 == 0 {
+                    skipped.push((t, robot)); // left to time out
+                } else {
+                    // First a refused answer (a robot the seat does not hold), then the real one.
+                    if refusals == 0 {
+                        let wrong = serde_json::json!({"type": "action", "t": t, "robot": robot + 100, "action": [0.0, 0.0]});
+                        socket.send(Message::text(wrong.to_string())).await.expect("send");
+                    }
+                    let action = vec![0.5f32, -0.25];
+                    let answer =
+                        serde_json::json!({"type": "action", "t": t, "robot": robot, "action": action});
+                    socket.send(Message::text(answer.to_string())).await.expect("send");
+                    given.push((t, robot, action));
+                }
+            }
+            Some("error") => {
+                let message = m["message"].as_str().unwrap_or_default().to_owned();
+                if message.starts_with("refused:") {
+                    assert!(message.contains("does not hold robot"), "{message}");
+                    refusals += 1;
+                } else {
+                    assert!(message.starts_with("malformed message"), "{message}");
+                }
+            }
+            _ => {}
+        }
+        // Halfway, a malformed message: this connection closes, the run goes on, the seat reconnects.
+        if given.len() == 10 && !malformed_sent {
+            malformed_sent = true;
+            socket.send(Message::text("{\"type\": \"jump\"}")).await.expect("send");
+            loop {
+                match socket.next().await {
+                    Some(Ok(Message::Text(text))) if text.as_str().contains("malformed") => {}
+                    Some(Ok(Message::Text(_))) => {}
+                    _ => break,
+                }
+            }
+            let mut again = None;
+            for _ in 0..50 {
+                if let Ok((s, _)) = tokio_tungstenite::connect_async(ws_url(seat)).await {
+                    again = Some(s);
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            socket = again.expect("the seat reconnects after its connection closed");
+        }
+    }
+    let status = child.wait().expect("fleet serve ends");
+    let mut stderr = String::new();
+    child.stderr.take().expect("stderr").read_to_string(&mut stderr).expect("stderr");
+    assert!(status.success(), "{stderr}");
+    assert!(
+        malformed_sent && refusals >= 1 && given.len() > 10 && !skipped.is_empty(),
+        "{assigned} assigned"
+    );
+
+    // D: exactly the seat's answers, labelled with its human (0) at their steps; no time-out.
+    let pairs = fleet::human_log::read(&dir.path().join("run/human_data.bin")).expect("log");
+    let by_seat: Vec<(u64, u32, Vec<f32>)> =
+        pairs.iter().filter(|p| p.human == 0).map(|p| (p.t, p.robot, p.action.clone())).collect();
+    assert_eq!(by_seat, given);
+    assert!(pairs.iter().all(|p| !skipped.contains(&(p.t, p.robot))));
+    let seats_json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("run/seats.json")).expect("seats.json"),
+    )
+    .expect("json");
+    assert_eq!(seats_json[0]["actions"].as_u64(), Some(given.len() as u64));
+    assert!(seats_json[0]["unanswered"].as_u64().is_some_and(|n| n >= skipped.len() as u64));
+    assert!(
+        seats_json[0]["away_steps"].as_u64().is_some_and(|n| n > 0),
+        "the seat was away before it connected"
+    );
+}
+
+#[test]
+fn a_scene_without_seats_is_refused() {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
+    let o = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(["serve", &scene.display().to_string(), "--bind", "127.0.0.1:0", "--out", "/nonexistent/never"])
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && stderr.contains("has no seats for people"), "{stderr}");
+    let o = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(["check", &scene.display().to_string(), "--set", "people=(seats: 11)"])
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && stderr.contains("people.seats") && stderr.contains("at most M"),
+        "{stderr}"
+    );
+}
