@@ -58,15 +58,8 @@ enum Command {
         /// Override the number of fleet steps T.
         #[arg(long)]
         steps: Option<u64>,
-        /// Output directory [default: runs/<scene>-<seed>].
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Also write trace.jsonl, one line per step.
-        #[arg(long)]
-        trace: bool,
-        /// Replace the output directory if it holds an earlier run (or anything else).
-        #[arg(long)]
-        force: bool,
+        #[command(flatten)]
+        outputs: RunOutputs,
         /// Continue the interrupted run in DIR (its DIR.incomplete) from its last saved state;
         /// the scene and overrides must be those it was started with.
         #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "force"])]
@@ -90,15 +83,8 @@ enum Command {
         /// Address to listen on (loopback unless told otherwise; port 0 picks a free one).
         #[arg(long, default_value = "127.0.0.1:8080")]
         bind: std::net::SocketAddr,
-        /// Output directory [default: runs/<scene>-<seed>].
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Also write trace.jsonl, one line per step.
-        #[arg(long)]
-        trace: bool,
-        /// Replace the output directory if it holds an earlier run (or anything else).
-        #[arg(long)]
-        force: bool,
+        #[command(flatten)]
+        outputs: RunOutputs,
         /// Override any scene field by its dotted path.
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
@@ -217,6 +203,20 @@ enum Command {
     },
 }
 
+/// Where a run writes, as `run` and `serve` take it.
+#[derive(clap::Args)]
+struct RunOutputs {
+    /// Output directory [default: runs/<scene>-<seed>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Also write trace.jsonl, one line per step.
+    #[arg(long)]
+    trace: bool,
+    /// Replace the output directory if it holds an earlier run (or anything else).
+    #[arg(long)]
+    force: bool,
+}
+
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum EngineArg {
     /// Child processes on this machine.
@@ -252,7 +252,16 @@ pub fn main_with(registry: Registry) -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { scene, seed, steps, out, trace, force, resume, mut set, quiet, progress_lines } => {
+        Command::Run {
+            scene,
+            seed,
+            steps,
+            outputs: RunOutputs { out, trace, force },
+            resume,
+            mut set,
+            quiet,
+            progress_lines,
+        } => {
             set.extend(seed.map(|s| format!("seed={s}")));
             set.extend(steps.map(|t| format!("fleet.steps={t}")));
             let resolved = crate::scene::load(&scene, &set)?;
@@ -274,7 +283,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let summary = crate::run::run(&resolved, &options)?;
             out!("{}", crate::run::summary_table(&summary));
         }
-        Command::Serve { scene, bind, out, trace, force, set } => {
+        Command::Serve { scene, bind, outputs: RunOutputs { out, trace, force }, set } => {
             let resolved = crate::scene::load(&scene, &set)?;
             let options = crate::serve::ServeOptions {
                 bind,

@@ -14,7 +14,7 @@
 //!   robot's own policy act for that step: it is counted, and it never enters D as a human label.
 //!
 //! The input decides how long to wait (a step rate, a time-out); the fleet waits for its answer.
-//! Each person's pairs enter D with the human's index and the step ([`HumanDataset`]).
+//! Each person's pairs enter D with the human's index and the step ([`HumanDataset`](crate::HumanDataset)).
 
 use bevy_app::{App, Plugin, Update};
 use bevy_ecs::prelude::*;
