@@ -85,6 +85,10 @@ enum Command {
         bind: std::net::SocketAddr,
         #[command(flatten)]
         outputs: RunOutputs,
+        /// Continue the interrupted served run in DIR from its last saved state (the people's
+        /// pairs so far are in its D); the scene and overrides must be those it was started with.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "force"])]
+        resume: Option<PathBuf>,
         /// Override any scene field by its dotted path.
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
@@ -273,21 +277,24 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 (false, true) => Progress::Quiet,
                 (false, false) => Progress::Auto,
             };
-            // `--resume runs/x` and `--resume runs/x.incomplete` name the same run.
-            let resume = resume.map(|dir| match dir.to_str().and_then(|d| d.strip_suffix(".incomplete")) {
-                Some(name) => PathBuf::from(name),
-                None => dir,
-            });
+            let resume = resume.map(run_dir_of);
             let options =
                 RunOptions { out: resume.clone().or(out), trace, progress, force, resume: resume.is_some() };
             let summary = crate::run::run(&resolved, &options)?;
             out!("{}", crate::run::summary_table(&summary));
         }
-        Command::Serve { scene, bind, outputs: RunOutputs { out, trace, force }, set } => {
+        Command::Serve { scene, bind, outputs: RunOutputs { out, trace, force }, resume, set } => {
             let resolved = crate::scene::load(&scene, &set)?;
+            let resume = resume.map(run_dir_of);
             let options = crate::serve::ServeOptions {
                 bind,
-                run: RunOptions { out, trace, progress: Progress::Quiet, force, resume: false },
+                run: RunOptions {
+                    out: resume.clone().or(out),
+                    trace,
+                    progress: Progress::Quiet,
+                    force,
+                    resume: resume.is_some(),
+                },
             };
             let (summary, seats) = crate::serve::serve(&resolved, &options, |urls| {
                 for (k, url) in urls.seats.iter().enumerate() {
@@ -504,6 +511,14 @@ fn sweep_command(
         outln!("{}", file.display());
     }
     Ok(())
+}
+
+/// The run directory `--resume` names: `runs/x` and `runs/x.incomplete` are the same run.
+fn run_dir_of(dir: PathBuf) -> PathBuf {
+    match dir.to_str().and_then(|d| d.strip_suffix(".incomplete")) {
+        Some(name) => PathBuf::from(name),
+        None => dir,
+    }
 }
 
 /// What `fleet sweep DIR` does with a sweep's output directory.

@@ -209,3 +209,47 @@ fn a_scene_without_seats_is_refused() {
         "{stderr}"
     );
 }
+
+/// A served run killed midway resumes with `fleet serve --resume` to the outputs of one never
+/// interrupted (here with nobody connected, so that both runs are the same).
+#[test]
+fn a_served_run_resumes_from_its_saved_state() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
+    let scene = scene.display().to_string();
+    let sets = [
+        "fleet.robots=8",
+        "fleet.humans=2",
+        "fleet.steps=120",
+        "checkpoint_every=25",
+        "agent=Expert((noise: 0.8))",
+        "allocation=Random((threshold: 0.2))",
+        "people=(seats: 1)",
+    ];
+    let serve = |extra: &[&str], failpoint: Option<&str>| {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_fleet"));
+        command.args(["serve", &scene, "--bind", "127.0.0.1:0"]).args(extra).current_dir(dir.path());
+        for s in sets {
+            command.args(["--set", s]);
+        }
+        if let Some(point) = failpoint {
+            command.env("FLEET_FAILPOINT", point);
+        }
+        command.output().expect("fleet serve runs")
+    };
+    assert!(serve(&["--out", "whole"], None).status.success());
+    assert!(
+        !serve(&["--out", "crashed"], Some("after-step:60")).status.success(),
+        "the failpoint did not stop it"
+    );
+    assert!(dir.path().join("crashed.incomplete/state.bin").is_file());
+    let resumed = serve(&["--resume", "crashed"], None);
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    for file in ["metrics.csv", "scene.ron", "seats.json"] {
+        assert!(
+            std::fs::read(dir.path().join("whole").join(file)).expect("whole")
+                == std::fs::read(dir.path().join("crashed").join(file)).expect("resumed"),
+            "{file} differs"
+        );
+    }
+}
