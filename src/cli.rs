@@ -60,10 +60,6 @@ enum Command {
         steps: Option<u64>,
         #[command(flatten)]
         outputs: RunOutputs,
-        /// Continue the interrupted run in DIR (its DIR.incomplete) from its last saved state;
-        /// the scene and overrides must be those it was started with.
-        #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "force"])]
-        resume: Option<PathBuf>,
         /// Override any scene field by its dotted path, e.g. fleet.humans=1.
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
@@ -85,10 +81,6 @@ enum Command {
         bind: std::net::SocketAddr,
         #[command(flatten)]
         outputs: RunOutputs,
-        /// Continue the interrupted served run in DIR from its last saved state (the people's
-        /// pairs so far are in its D); the scene and overrides must be those it was started with.
-        #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "force"])]
-        resume: Option<PathBuf>,
         /// Override any scene field by its dotted path.
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
@@ -219,6 +211,28 @@ struct RunOutputs {
     /// Replace the output directory if it holds an earlier run (or anything else).
     #[arg(long)]
     force: bool,
+    /// Continue the interrupted run in DIR (its DIR.incomplete) from its last saved state;
+    /// the scene and overrides must be those it was started with.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "force"])]
+    resume: Option<PathBuf>,
+}
+
+impl RunOutputs {
+    /// The run's options, with `progress`.
+    fn options(self, progress: Progress) -> RunOptions {
+        // `--resume runs/x` and `--resume runs/x.incomplete` name the same run.
+        let resume = self.resume.map(|dir| match dir.to_str().and_then(|d| d.strip_suffix(".incomplete")) {
+            Some(name) => PathBuf::from(name),
+            None => dir,
+        });
+        RunOptions {
+            out: resume.clone().or(self.out),
+            trace: self.trace,
+            progress,
+            force: self.force,
+            resume: resume.is_some(),
+        }
+    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -256,16 +270,7 @@ pub fn main_with(registry: Registry) -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run {
-            scene,
-            seed,
-            steps,
-            outputs: RunOutputs { out, trace, force },
-            resume,
-            mut set,
-            quiet,
-            progress_lines,
-        } => {
+        Command::Run { scene, seed, steps, outputs, mut set, quiet, progress_lines } => {
             set.extend(seed.map(|s| format!("seed={s}")));
             set.extend(steps.map(|t| format!("fleet.steps={t}")));
             let resolved = crate::scene::load(&scene, &set)?;
@@ -277,25 +282,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 (false, true) => Progress::Quiet,
                 (false, false) => Progress::Auto,
             };
-            let resume = resume.map(run_dir_of);
-            let options =
-                RunOptions { out: resume.clone().or(out), trace, progress, force, resume: resume.is_some() };
+            let options = outputs.options(progress);
             let summary = crate::run::run(&resolved, &options)?;
             out!("{}", crate::run::summary_table(&summary));
         }
-        Command::Serve { scene, bind, outputs: RunOutputs { out, trace, force }, resume, set } => {
+        Command::Serve { scene, bind, outputs, set } => {
             let resolved = crate::scene::load(&scene, &set)?;
-            let resume = resume.map(run_dir_of);
-            let options = crate::serve::ServeOptions {
-                bind,
-                run: RunOptions {
-                    out: resume.clone().or(out),
-                    trace,
-                    progress: Progress::Quiet,
-                    force,
-                    resume: resume.is_some(),
-                },
-            };
+            let options = crate::serve::ServeOptions { bind, run: outputs.options(Progress::Quiet) };
             let (summary, seats) = crate::serve::serve(&resolved, &options, |urls| {
                 for (k, url) in urls.seats.iter().enumerate() {
                     outln!("seat {k}: {url}");
@@ -511,14 +504,6 @@ fn sweep_command(
         outln!("{}", file.display());
     }
     Ok(())
-}
-
-/// The run directory `--resume` names: `runs/x` and `runs/x.incomplete` are the same run.
-fn run_dir_of(dir: PathBuf) -> PathBuf {
-    match dir.to_str().and_then(|d| d.strip_suffix(".incomplete")) {
-        Some(name) => PathBuf::from(name),
-        None => dir,
-    }
 }
 
 /// What `fleet sweep DIR` does with a sweep's output directory.
