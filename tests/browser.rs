@@ -1,7 +1,9 @@
 //! `fleet serve` in a real headless Chromium, driven over WebDriver (Debian's chromium and
-//! chromium-driver; `.ci/run` installs them): a seat's page is given robots and answered with key
-//! presses, which land in D labelled with the seat at their steps; the dashboard renders a tile
-//! per robot, and its screenshot is saved beside the run's outputs.
+//! chromium-driver; `.ci/run` installs them): a seat's page is given robots, draws them as their
+//! environment does and is answered with key presses, which land in D labelled with the seat at
+//! their steps; two people in two browsers supervise the paper's four block-pushing robots; the
+//! dashboard renders a tile per robot and the four metric curves, and screenshots of the pages
+//! are saved beside the run's outputs (and in `$FLEET_ARTIFACTS`).
 //!
 //! `.ci/run` sets `FLEET_REQUIRE_BROWSER=1`: there a missing browser fails the test; elsewhere it
 //! says on stderr that it skips.
@@ -69,7 +71,7 @@ impl Driver {
             "binary": "/usr/bin/chromium",
             "args": ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                      "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                     "--window-size=1200,900", format!("--user-data-dir={}", profile.display())],
+                     "--window-size=1280,900", format!("--user-data-dir={}", profile.display())],
         }}}});
         let created = http(port, "POST", "/session", Some(&capabilities));
         let session =
@@ -210,6 +212,12 @@ fn a_person_in_a_browser_supervises_with_the_keyboard_and_the_dashboard_renders(
     let done: u64 =
         driver.script("return Number(document.getElementById('done').textContent);").as_u64().unwrap_or(0);
     assert!(done >= 1, "the page counted no answered step");
+    // The robot as navigation draws it (walls, goal cells, the robot), and the map's keys.
+    let shapes = driver
+        .script("const c = document.querySelector('canvas.view'); return c ? Number(c.dataset.shapes) : 0;");
+    assert!(shapes.as_u64().is_some_and(|n| n >= 3), "no map on the seat's page: {shapes}");
+    let keys = driver.script("return document.querySelectorAll('#keys li').length;");
+    assert_eq!(keys.as_u64(), Some(4), "the arrow keys' legend");
 
     driver.open(&dashboard);
     let start = Instant::now();
@@ -223,6 +231,7 @@ fn a_person_in_a_browser_supervises_with_the_keyboard_and_the_dashboard_renders(
     }
     let metrics = driver.script("return document.getElementById('metrics').textContent;");
     assert!(metrics.as_str().is_some_and(|m| m.contains("successes")), "{metrics}");
+    wait_for_curves(&driver);
     driver.screenshot(&dir.path().join("dashboard.png"));
 
     // The run goes on without the seat (away) and ends.
@@ -244,4 +253,158 @@ fn a_person_in_a_browser_supervises_with_the_keyboard_and_the_dashboard_renders(
     let by_seat: Vec<(u64, u32)> = pairs.iter().filter(|p| p.human == 0).map(|p| (p.t, p.robot)).collect();
     assert_eq!(by_seat, pressed);
     assert!(pairs.iter().filter(|p| p.human == 0).all(|p| p.action == vec![1.0, 0.0]));
+}
+
+/// Waits until the dashboard draws its four curves with more than one point each.
+fn wait_for_curves(driver: &Driver) {
+    let start = Instant::now();
+    loop {
+        let points = driver.script(
+            "return Array.from(document.querySelectorAll('svg.curve')).map(s => [s.dataset.metric, Number(s.dataset.points), s.querySelector('polyline').getAttribute('points').split(' ').length]);",
+        );
+        let curves = points.as_array().cloned().unwrap_or_default();
+        let drawn = curves.len() == 4
+            && curves
+                .iter()
+                .all(|c| c[1].as_u64().is_some_and(|n| n >= 2) && c[2].as_u64().is_some_and(|n| n >= 2));
+        if drawn {
+            let names: Vec<&str> = curves.iter().filter_map(|c| c[0].as_str()).collect();
+            assert_eq!(
+                names,
+                ["Cumulative successes", "Cumulative hard resets", "Cumulative idle time", "ROHE"]
+            );
+            return;
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "the dashboard drew no curves: {points}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn keep(out: &Path, from: &Path, name: &str) {
+    std::fs::copy(from, out.join(name)).expect("keep the screenshot");
+    if let Ok(artifacts) = std::env::var("FLEET_ARTIFACTS") {
+        let _ = std::fs::create_dir_all(&artifacts);
+        let _ = std::fs::copy(from, Path::new(&artifacts).join(name));
+    }
+}
+
+#[test]
+fn two_people_in_two_browsers_supervise_the_four_block_pushing_robots() {
+    if !browser("two_people_in_two_browsers") {
+        return;
+    }
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/block_push.ron");
+    let out = dir.path().join("run");
+    // The paper's setup as the scene has it (4 robots, 2 seats, images, C.U.R.), with a short
+    // pretraining and run, ten steps a second.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(["serve", &scene.display().to_string(), "--bind", "127.0.0.1:0", "--out", &out.display().to_string()])
+        .args(["--set", "fleet.steps=400"])
+        .args(["--set", "agent.pretraining=(demonstrations: 200, policy_steps: 20, constraint_data: 200, critic_steps: 20)"])
+        .args(["--set", "people=(seats: 2, step_rate: Some(10.0), answer_timeout: 20.0)"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet serve starts");
+    let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
+    let mut url =
+        || lines.next().expect("a line").expect("text").split_once(": ").expect("NAME: URL").1.to_owned();
+    let (seat0, seat1, dashboard) = (url(), url(), url());
+    std::thread::spawn(move || for _ in lines {});
+
+    let profiles = [
+        tempfile::tempdir().expect("profile"),
+        tempfile::tempdir().expect("profile"),
+        tempfile::tempdir().expect("profile"),
+    ];
+    let people = [Driver::start(profiles[0].path()), Driver::start(profiles[1].path())];
+    let viewer = Driver::start(profiles[2].path());
+    people[0].open(&seat0);
+    people[1].open(&seat1);
+    // Seat 0 pushes +x (ArrowRight, action 0), seat 1 −z (ArrowUp, action 3).
+    let keys = [("\u{E014}", 0.0f32), ("\u{E013}", 3.0f32)];
+    let mut pressed: [Vec<(u64, u32)>; 2] = [Vec::new(), Vec::new()];
+    let mut last = [None, None];
+    let mut drew = [false, false];
+    let start = Instant::now();
+    while pressed.iter().any(|p| p.len() < 4) {
+        assert!(
+            start.elapsed() < Duration::from_secs(240),
+            "the two seats were not given robots: {pressed:?}"
+        );
+        for (seat, driver) in people.iter().enumerate() {
+            let current = driver.script("return (typeof current !== 'undefined' && current) ? [current.t, current.robot, current.kind] : null;");
+            let Some([t, robot, kind]) = current.as_array().map(|a| a.as_slice()) else { continue };
+            let key = (t.as_u64().expect("t"), robot.as_u64().expect("robot") as u32);
+            if last[seat] == Some(key) {
+                continue;
+            }
+            last[seat] = Some(key);
+            if kind == "reset" {
+                driver.press("\u{E007}");
+                continue;
+            }
+            // The overhead view (table, band, goal, cube) and the image the robot sees.
+            if !drew[seat] {
+                let drawn = driver.script("const v = document.querySelector('canvas.view'); return [v ? Number(v.dataset.shapes) : 0, document.querySelectorAll('canvas.image').length, document.querySelectorAll('#keys li').length];");
+                assert_eq!(
+                    drawn,
+                    json!([4, 1, 4]),
+                    "seat {seat}'s page: overhead shapes, robot's image, keys"
+                );
+                drew[seat] = true;
+            }
+            if seat == 0 && pressed[0].len() == 3 {
+                driver.screenshot(&dir.path().join("seat.png"));
+            }
+            driver.press(keys[seat].0);
+            pressed[seat].push(key);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // The queue with its reasons, on a seat's page.
+    let queue = people[0].script("return Array.from(document.querySelectorAll('#queue tbody tr')).map(r => r.children[2].textContent);");
+    assert!(queue.as_array().is_some_and(|q| !q.is_empty()), "no queue on the seat's page: {queue}");
+
+    // The people leave (their seats are away, the robots go on alone); the operator looks.
+    drop(people);
+    viewer.open(&dashboard);
+    wait_for_curves(&viewer);
+    // The robots go on alone at ten steps a second: the dashboard follows them.
+    let start = Instant::now();
+    while viewer
+        .script("return Number(document.getElementById('t').textContent);")
+        .as_u64()
+        .is_none_or(|t| t < 100)
+    {
+        assert!(start.elapsed() < Duration::from_secs(120), "the dashboard did not follow the run");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let helpers = viewer.script("return document.getElementById('helpers').textContent;");
+    assert!(helpers.as_str().is_some_and(|h| h.contains("human") || h.contains("nobody")), "{helpers}");
+    viewer.screenshot(&dir.path().join("dashboard.png"));
+    drop(viewer);
+
+    let status = child.wait().expect("fleet serve ends");
+    let mut stderr = String::new();
+    child.stderr.take().expect("stderr").read_to_string(&mut stderr).expect("stderr");
+    assert!(status.success(), "{stderr}");
+    keep(&out, &dir.path().join("seat.png"), "block_push_seat.png");
+    keep(&out, &dir.path().join("dashboard.png"), "block_push_dashboard.png");
+
+    // D: each person's pushes, for the robots they held at those steps, labelled with their seat.
+    let pairs = fleet::human_log::read(&out.join("human_data.bin")).expect("log");
+    for (seat, (_, action)) in keys.iter().enumerate() {
+        let by_seat: Vec<(u64, u32)> =
+            pairs.iter().filter(|p| p.human == seat as u32).map(|p| (p.t, p.robot)).collect();
+        assert_eq!(by_seat, pressed[seat], "seat {seat}");
+        assert!(pairs.iter().filter(|p| p.human == seat as u32).all(|p| p.action == vec![*action]));
+    }
+    let seats: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("seats.json")).expect("seats.json"))
+            .expect("json");
+    for seat in 0..2 {
+        assert_eq!(seats[seat]["actions"].as_u64(), Some(pressed[seat].len() as u64), "{seats}");
+    }
 }

@@ -4,6 +4,7 @@
 use bevy_app::{App, Plugin, Update};
 use bevy_ecs::prelude::*;
 
+use crate::drawing::{ActionKey, Drawing};
 use crate::fleet::{
     Batch, ExecutedActions, Mode, NextObservations, Observations, ProposedActions, RobotStates, StepOutcome,
     StepOutcomes,
@@ -164,6 +165,20 @@ pub trait Environment: Send + Sync + 'static {
     fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
         Err("it does not restore a state (Environment::restore_state)".into())
     }
+    /// Robot `i`'s situation as a person supervising it sees it (`fleet serve`'s seat page): a
+    /// top view of its table, a side view of its cart, in world coordinates
+    /// ([`drawing`](crate::drawing)). Called only for robots a person holds, never by
+    /// `fleet run`. The default draws nothing: the page then shows the observation's values, or
+    /// its planes when observations are images.
+    fn draw(&self, _i: usize) -> Option<Drawing> {
+        None
+    }
+    /// The keys a person teleoperates with, each an action (the arrow keys for block pushing's
+    /// four pushes). The default, empty, lets the page map 1–9 to discrete actions and the arrow
+    /// keys to the first two dimensions of a continuous action space.
+    fn keys(&self) -> Vec<ActionKey> {
+        Vec::new()
+    }
 }
 
 /// The human supervisors' policy π_H for environment `E`.
@@ -222,6 +237,7 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
             .take()
             .expect("invariant: an EnvironmentPlugin is built once");
         let spaces = env.env.spaces();
+        let keys = env.env.keys();
         let n = env.env.robots();
         if let Some(fleet) = app.world().get_resource::<crate::FleetConfig>() {
             assert_eq!(
@@ -244,7 +260,12 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
         world.insert_resource(ProposedActions(Batch::zeros(n, spaces.action.dims())));
         world.insert_resource(ExecutedActions(Batch::zeros(n, spaces.action.dims())));
         world.insert_resource(EnvironmentSpaces(spaces));
+        world.insert_resource(EnvironmentKeys(keys));
         app.add_systems(Update, observe_robots::<E>.in_set(FleetSystems::Observe))
+            .add_systems(
+                Update,
+                draw_for_people::<E>.in_set(FleetSystems::Intervene).before(crate::people::ask_people),
+            )
             .add_systems(
                 Update,
                 teleoperate::<E>.in_set(FleetSystems::Intervene).after(crate::core::perform_interventions),
@@ -278,6 +299,25 @@ fn restore_supervisor<E: Environment>(world: &mut World, bytes: &[u8]) -> Result
 /// The spaces of the fleet's environment, for agents and tools that do not know its type.
 #[derive(Resource, Clone, Debug)]
 pub struct EnvironmentSpaces(pub Spaces);
+
+/// The keys a person teleoperates the fleet's environment with ([`Environment::keys`]).
+#[derive(Resource, Clone, Debug, Default)]
+pub struct EnvironmentKeys(pub Vec<ActionKey>);
+
+/// Intervene, before the people are asked: draws each robot a person holds
+/// ([`Environment::draw`]). Without people (`fleet run`) it does nothing.
+pub fn draw_for_people<E: Environment>(
+    env: Res<Env<E>>,
+    robots: Res<RobotStates>,
+    people: Option<ResMut<crate::people::People>>,
+) {
+    let Some(mut people) = people else { return };
+    let people = &mut *people;
+    for (r, human) in robots.human.iter().enumerate() {
+        let held = human.is_some_and(|h| people.seat_of(h).is_some());
+        people.drawings[r] = if held { env.env.draw(r) } else { None };
+    }
+}
 
 /// Observe: every robot's observation and its c(s) at the start of the step.
 pub fn observe_robots<E: Environment>(

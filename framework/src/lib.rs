@@ -6,6 +6,7 @@ mod config;
 mod core;
 mod core_state;
 mod dataset;
+pub mod drawing;
 mod environment;
 mod error;
 pub mod eval;
@@ -28,8 +29,8 @@ pub use config::{FleetConfig, NonNegative, Probability};
 pub use core::{FleetPlugin, FleetSeed, conclude_step, perform_interventions};
 pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
 pub use environment::{
-    ActionSpace, Env, Environment, EnvironmentPlugin, EnvironmentSpaces, ImageShape, Moved, Spaces, Sup,
-    Supervisor, Transition,
+    ActionSpace, Env, Environment, EnvironmentKeys, EnvironmentPlugin, EnvironmentSpaces, ImageShape, Moved,
+    Spaces, Sup, Supervisor, Transition,
 };
 pub use error::FrameworkError;
 pub use fleet::{
@@ -39,7 +40,9 @@ pub use fleet::{
 };
 pub use metrics::{FleetMetrics, StepRecord, TraceEnabled};
 pub use people::{PeopleInput, PeoplePlugin, PersonAnswer, PersonRequest};
-pub use priority::{Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder};
+pub use priority::{
+    Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder, RankReasons, Reasons,
+};
 pub use registry::{
     AgentChoice, AgentContext, ConfigError, EnvironmentChoice, ExpertFn, NamedAgent, NamedEnvironment,
     NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, PriorityChoice, Registry, SceneConfig,

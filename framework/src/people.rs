@@ -20,6 +20,8 @@ use bevy_app::{App, Plugin, Update};
 use bevy_ecs::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::drawing::{ActionKey, Drawing};
+use crate::environment::{EnvironmentKeys, EnvironmentSpaces, Spaces};
 use crate::fleet::{
     Batch, FleetClock, FleetIndex, HumanStatus, InterventionKind, Observations, ProposedActions, RobotStates,
 };
@@ -41,6 +43,8 @@ pub struct PersonRequest<'a> {
     pub observation: &'a [f32],
     /// The robot's own policy's action, which acts if the person does not answer.
     pub proposed: &'a [f32],
+    /// The robot as its environment draws it, if it does ([`Environment::draw`](crate::Environment::draw)).
+    pub drawing: Option<&'a Drawing>,
 }
 
 /// A person's answer to a [`PersonRequest`].
@@ -56,6 +60,10 @@ pub enum PersonAnswer {
 
 /// Where the people's presence and answers come from.
 pub trait PeopleInput: Send + Sync + 'static {
+    /// Called once, before the first step: the environment's spaces and the keys it is
+    /// teleoperated with ([`Environment::keys`](crate::Environment::keys)).
+    fn prepare(&mut self, _spaces: &Spaces, _keys: &[ActionKey]) {}
+
     /// Sets `present[seat]` for every seat: whether that person can help this step (connected).
     fn present(&mut self, t: u64, present: &mut [bool]);
 
@@ -93,6 +101,9 @@ pub struct People {
     pub actions: Batch,
     /// Per robot: `actions` holds this step's answer.
     pub answered: Vec<bool>,
+    /// Per robot: its drawing this step, for the robots people hold.
+    pub drawings: Vec<Option<Drawing>>,
+    prepared: bool,
     confirmed: Vec<Option<usize>>,
     seat_of: Vec<Option<usize>>,
     input: Box<dyn PeopleInput>,
@@ -145,6 +156,8 @@ impl Plugin for PeoplePlugin {
             // Sized to the environment's actions at the first step.
             actions: Batch::zeros(n, 0),
             answered: vec![false; n],
+            drawings: vec![None; n],
+            prepared: false,
             confirmed: vec![None; n],
             seat_of,
             input,
@@ -161,10 +174,18 @@ impl Plugin for PeoplePlugin {
 pub fn mark_away(
     clock: Res<FleetClock>,
     index: Res<FleetIndex>,
+    spaces: Option<Res<EnvironmentSpaces>>,
+    keys: Option<Res<EnvironmentKeys>>,
     mut people: ResMut<People>,
     mut humans: Query<&mut HumanStatus>,
 ) {
     let people = &mut *people;
+    if !people.prepared
+        && let Some(spaces) = spaces
+    {
+        people.input.prepare(&spaces.0, keys.as_ref().map_or(&[][..], |k| &k.0));
+        people.prepared = true;
+    }
     people.present.fill(true);
     people.input.present(clock.t, &mut people.present);
     for (seat, &h) in people.humans.iter().enumerate() {
@@ -212,6 +233,7 @@ pub fn ask_people(
             kind,
             observation: observations.0.row(r),
             proposed: proposed.0.row(r),
+            drawing: people.drawings[r].as_ref(),
         });
     }
     if requests.is_empty() {

@@ -80,6 +80,44 @@ pub trait PriorityFunction: Send + Sync + 'static {
     fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
         Err("it does not restore a state (PriorityFunction::restore_state)".into())
     }
+    /// Why robot `i` is in the ranking `rank` just wrote with `context`: which of constraint
+    /// violation, uncertainty and risk put it there, for the people who watch the fleet
+    /// (`fleet serve`'s pages; [`RankReasons`]). The default names none, as for a random order.
+    fn reasons(&self, _context: &PriorityContext<'_>, _i: usize) -> Reasons {
+        Reasons::default()
+    }
+}
+
+/// Which of C.U.R.'s components rank a robot ([`PriorityFunction::reasons`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Reasons {
+    /// C: it is in a constraint state, and that counts.
+    pub constraint: bool,
+    /// U: its uncertainty is above the threshold.
+    pub uncertainty: bool,
+    /// R: its risk is above the threshold.
+    pub risk: bool,
+}
+
+impl Reasons {
+    /// The reasons as letters, "C", "UR", or "" for none.
+    pub fn letters(&self) -> String {
+        [(self.constraint, 'C'), (self.uncertainty, 'U'), (self.risk, 'R')]
+            .iter()
+            .filter(|(on, _)| *on)
+            .map(|(_, c)| *c)
+            .collect()
+    }
+}
+
+/// The reasons of the highest-ranked robots, each step, when inserted (`fleet serve` does):
+/// `reasons[k]` is why `Ranking.0[k]` is ranked, for the first `top` of the ranking.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct RankReasons {
+    /// How many of the ranking to explain.
+    pub top: usize,
+    /// Their reasons, in ranking order.
+    pub reasons: Vec<Reasons>,
 }
 
 /// Lexicographic priority keys, sorted highest first with seeded random tie-breaks.
@@ -175,6 +213,7 @@ pub fn rank_robots<P: PriorityFunction>(
     interventions: Query<&Intervention>,
     mut held: Local<Vec<bool>>,
     mut ranking: ResMut<Ranking>,
+    reasons: Option<ResMut<RankReasons>>,
 ) {
     held.clear();
     held.resize(metrics.0.len(), false);
@@ -191,6 +230,12 @@ pub fn rank_robots<P: PriorityFunction>(
     let Priority { function, rng } = &mut *priority;
     ranking.0.clear();
     function.rank(&context, rng, &mut ranking.0);
+    if let Some(mut reasons) = reasons {
+        let reasons = &mut *reasons;
+        reasons.reasons.clear();
+        let top = reasons.top.min(ranking.0.len());
+        reasons.reasons.extend(ranking.0[..top].iter().map(|&i| function.reasons(&context, i)));
+    }
 }
 
 #[cfg(test)]

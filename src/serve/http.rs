@@ -139,6 +139,9 @@ async fn seat_socket(
         if seats[seat].outbox.is_some() {
             return refused(StatusCode::CONFLICT, "this seat is taken: another page is connected to it");
         }
+        if let Some(hello) = state.hub.hello(seat) {
+            let _ = tx.send(hello);
+        }
         seats[seat].outbox = Some(tx);
     }
     let hub = state.hub.clone();
@@ -157,8 +160,19 @@ async fn run_seat(
     let send = |message: &ToSeat| {
         Message::Text(serde_json::to_string(message).expect("invariant: messages serialize").into())
     };
+    // The fleet's view (the queue, the seats' figures), as often as it changes: ten a second at most.
+    let mut view = hub.view.subscribe();
     loop {
         tokio::select! {
+            changed = view.changed() => {
+                if changed.is_err() {
+                    return;
+                }
+                let text = view.borrow_and_update().clone();
+                if socket.send(Message::Text(text.into())).await.is_err() {
+                    return;
+                }
+            }
             outgoing = rx.recv() => {
                 let Some(message) = outgoing else { return };
                 if socket.send(send(&message)).await.is_err() {
@@ -222,6 +236,12 @@ async fn dashboard_socket(
     let hub = state.hub.clone();
     ws.max_message_size(MAX_MESSAGE).on_upgrade(move |mut socket| async move {
         let mut view = hub.view.subscribe();
+        // The curves so far, then the views as they come.
+        let history = hub.curves.lock().map(|c| c.points.clone()).unwrap_or_default();
+        let history = serde_json::json!({ "type": "history", "points": history }).to_string();
+        if socket.send(Message::Text(history.into())).await.is_err() {
+            return;
+        }
         loop {
             let text = view.borrow_and_update().clone();
             if socket.send(Message::Text(text.into())).await.is_err() {

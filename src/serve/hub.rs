@@ -4,7 +4,10 @@
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-use fleet_framework::{InterventionKind, PeopleInput, PersonAnswer, PersonRequest};
+use fleet_framework::drawing::{ActionKey, Drawing};
+use fleet_framework::{
+    ActionSpace, ImageShape, InterventionKind, PeopleInput, PersonAnswer, PersonRequest, Spaces,
+};
 use serde::Serialize;
 use tokio::sync::{mpsc, watch};
 
@@ -12,6 +15,22 @@ use tokio::sync::{mpsc, watch};
 #[derive(Clone, Debug, Serialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ToSeat {
+    /// Sent once the fleet starts (and on connecting after): how the seat's robots are shown and
+    /// teleoperated.
+    Hello {
+        /// The seat.
+        seat: usize,
+        /// Discrete actions: how many; `None` for a continuous space.
+        discrete: Option<usize>,
+        /// A continuous space's lower and upper bounds.
+        low: Vec<f32>,
+        /// Its upper bounds.
+        high: Vec<f32>,
+        /// The layout of image observations (`[channels, height, width]`), if images.
+        image: Option<[usize; 3]>,
+        /// The keys and the actions they send.
+        keys: Vec<ActionKey>,
+    },
     /// The allocator gave the seat this robot for step `t`.
     Assign {
         /// The step.
@@ -26,7 +45,10 @@ pub enum ToSeat {
         proposed: Vec<f32>,
         /// Milliseconds left to answer.
         deadline_ms: u64,
+        /// The robot as its environment draws it, if it does.
+        drawing: Option<Drawing>,
     },
+
     /// Step `t` is over for this seat (answered or timed out).
     Done {
         /// The step.
@@ -92,6 +114,37 @@ pub struct Hub {
     pub action_dims: Mutex<usize>,
     /// Each seat's response times, seconds.
     pub responses: Mutex<Vec<Vec<f64>>>,
+    /// The environment's spaces and keys, once the fleet has started.
+    pub setup: Mutex<Option<(Spaces, Vec<ActionKey>)>>,
+    /// The metric curves so far, for dashboards that connect late: `[t, successes, hard resets,
+    /// idle time, ROHE]` points, thinned to at most [`Hub::CURVE_POINTS`].
+    pub curves: Mutex<Curves>,
+}
+
+/// The dashboard's metric curves: one point per published view, every other point dropped
+/// whenever the curve would grow past [`Hub::CURVE_POINTS`] (the stride then doubles).
+#[derive(Debug, Default)]
+pub struct Curves {
+    /// The points kept.
+    pub points: Vec<[f64; 5]>,
+    stride: u64,
+    seen: u64,
+}
+
+impl Curves {
+    /// Adds a point (kept if it falls on the stride).
+    pub fn push(&mut self, point: [f64; 5]) {
+        self.stride = self.stride.max(1);
+        if self.seen.is_multiple_of(self.stride) {
+            self.points.push(point);
+            if self.points.len() > Hub::CURVE_POINTS {
+                let kept: Vec<[f64; 5]> = self.points.iter().step_by(2).copied().collect();
+                self.points = kept;
+                self.stride *= 2;
+            }
+        }
+        self.seen += 1;
+    }
 }
 
 impl Hub {
@@ -107,6 +160,29 @@ impl Hub {
             step_rate,
             action_dims: Mutex::new(0),
             responses: Mutex::new(vec![Vec::new(); seats]),
+            setup: Mutex::new(None),
+            curves: Mutex::new(Curves::default()),
+        })
+    }
+
+    /// The most points a dashboard's curve holds.
+    pub const CURVE_POINTS: usize = 1000;
+
+    /// The hello message for `seat`, once the fleet has started.
+    pub fn hello(&self, seat: usize) -> Option<ToSeat> {
+        let setup = self.setup.lock().ok()?;
+        let (spaces, keys) = setup.as_ref()?;
+        let (discrete, low, high) = match &spaces.action {
+            ActionSpace::Discrete { n } => (Some(*n), Vec::new(), Vec::new()),
+            ActionSpace::Continuous { low, high } => (None, low.clone(), high.clone()),
+        };
+        Some(ToSeat::Hello {
+            seat,
+            discrete,
+            low,
+            high,
+            image: spaces.image.map(|ImageShape { channels, height, width }| [channels, height, width]),
+            keys: keys.clone(),
         })
     }
 
@@ -115,7 +191,8 @@ impl Hub {
         self.seats.lock().map(|s| s.get(seat).is_some_and(|s| s.outbox.is_some())).unwrap_or(false)
     }
 
-    fn send(&self, seat: usize, message: ToSeat) {
+    /// Queues `message` for seat `seat`'s page, if connected.
+    pub fn send(&self, seat: usize, message: ToSeat) {
         if let Ok(seats) = self.seats.lock()
             && let Some(outbox) = seats.get(seat).and_then(|s| s.outbox.as_ref())
         {
@@ -140,6 +217,12 @@ impl Hub {
                 let dims = *self.action_dims.lock().map_err(|_| "the fleet stopped".to_owned())?;
                 if a.len() != dims || a.iter().any(|v| !v.is_finite()) {
                     return Err(format!("an action has {dims} finite numbers, got {a:?}"));
+                }
+                let setup = self.setup.lock().map_err(|_| "the fleet stopped".to_owned())?;
+                if let Some((Spaces { action: ActionSpace::Discrete { n }, .. }, _)) = setup.as_ref()
+                    && !a.iter().all(|v| v.fract() == 0.0 && (0.0..*n as f32).contains(v))
+                {
+                    return Err(format!("a discrete action is one of 0 … {}, got {a:?}", n - 1));
                 }
             }
             (PersonAnswer::ConfirmReset, InterventionKind::HardReset) => {}
@@ -192,6 +275,21 @@ impl SeatsInput {
 }
 
 impl PeopleInput for SeatsInput {
+    fn prepare(&mut self, spaces: &Spaces, keys: &[ActionKey]) {
+        if let Ok(mut dims) = self.hub.action_dims.lock() {
+            *dims = spaces.action.dims();
+        }
+        if let Ok(mut setup) = self.hub.setup.lock() {
+            *setup = Some((spaces.clone(), keys.to_vec()));
+        }
+        let seats = self.hub.seats.lock().map(|s| s.len()).unwrap_or(0);
+        for seat in 0..seats {
+            if let Some(hello) = self.hub.hello(seat) {
+                self.hub.send(seat, hello);
+            }
+        }
+    }
+
     fn present(&mut self, _t: u64, present: &mut [bool]) {
         // The step rate, and a pause from the dashboard, hold the fleet here.
         if let Some(rate) = self.hub.step_rate
@@ -213,9 +311,6 @@ impl PeopleInput for SeatsInput {
 
     fn exchange(&mut self, t: u64, requests: &[PersonRequest<'_>], answers: &mut Vec<PersonAnswer>) {
         let hub = &self.hub;
-        if let Ok(mut dims) = hub.action_dims.lock() {
-            *dims = requests.first().map_or(*dims, |r| r.proposed.len());
-        }
         let deadline = Instant::now() + hub.timeout;
         {
             let mut current = hub.current.lock().expect("invariant: the hub's lock is not poisoned");
@@ -238,6 +333,7 @@ impl PeopleInput for SeatsInput {
                     observation: r.observation.to_vec(),
                     proposed: r.proposed.to_vec(),
                     deadline_ms: hub.timeout.as_millis() as u64,
+                    drawing: r.drawing.cloned(),
                 },
             );
         }
@@ -260,5 +356,43 @@ impl PeopleInput for SeatsInput {
             answers.push(open.answer.unwrap_or(PersonAnswer::NoAnswer));
             hub.send(open.seat, ToSeat::Done { t, answered });
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Current, Curves, Hub, Open};
+    use fleet_framework::{ActionSpace, InterventionKind, PersonAnswer, Spaces};
+    use std::time::{Duration, Instant};
+
+    #[test]
+    fn a_discrete_action_must_be_one_of_the_actions() {
+        let hub = Hub::new(1, Duration::from_secs(1), None);
+        let spaces = Spaces { observation_dims: 4, image: None, action: ActionSpace::Discrete { n: 4 } };
+        *hub.setup.lock().expect("lock") = Some((spaces, Vec::new()));
+        *hub.action_dims.lock().expect("lock") = 1;
+        let open = Open { seat: 0, robot: 1, kind: InterventionKind::Teleop, answer: None };
+        *hub.current.lock().expect("lock") =
+            Some(Current { t: 7, open: vec![open], asked_at: Instant::now() });
+        for wrong in [1.5, 4.0, -1.0] {
+            let refused = hub.answer(0, 7, 1, PersonAnswer::Action(vec![wrong])).expect_err("refused");
+            assert!(refused.contains("one of 0 … 3"), "{refused}");
+        }
+        assert!(hub.answer(0, 7, 1, PersonAnswer::Action(vec![3.0])).is_ok());
+    }
+
+    #[test]
+    fn curves_thin_to_a_bounded_even_stride() {
+        let mut curves = Curves::default();
+        for t in 0..5000u32 {
+            curves.push([f64::from(t), 0.0, 0.0, 0.0, 0.0]);
+        }
+        let ts: Vec<f64> = curves.points.iter().map(|p| p[0]).collect();
+        assert!(ts.len() <= Hub::CURVE_POINTS && ts.len() > Hub::CURVE_POINTS / 2, "{}", ts.len());
+        assert_eq!(ts[0], 0.0);
+        // Evenly spaced over the whole run: the stride doubled each time the curve filled.
+        let stride = ts[1] - ts[0];
+        assert!(ts.windows(2).all(|w| w[1] - w[0] == stride), "uneven: {stride}");
+        assert!(ts[ts.len() - 1] >= 5000.0 - stride);
     }
 }

@@ -21,7 +21,10 @@ use std::time::{Duration, Instant};
 
 use bevy_ecs::prelude::*;
 use fleet_framework::people::{People, SeatStats};
-use fleet_framework::{FleetClock, FleetMetrics, FleetSystems, Mode, PeoplePlugin, Ranking, RobotStates};
+use fleet_framework::{
+    AllocationMetrics, FleetClock, FleetMetrics, FleetSystems, Mode, PeoplePlugin, RankReasons, Ranking,
+    RobotStates,
+};
 use serde::Serialize;
 
 pub use http::{MAX_MESSAGE, Tokens};
@@ -140,6 +143,7 @@ pub fn serve(
     let result = crate::run::run_with(resolved, &options.run, move |app| {
         app.add_plugins(PeoplePlugin::new((0..seats).collect(), Box::new(input)))
             .insert_resource(serve_hub)
+            .insert_resource(RankReasons { top: QUEUE, reasons: Vec::new() })
             .add_systems(bevy_app::Update, publish_view.in_set(FleetSystems::Record));
     });
     // The pages see the end: their sockets close with the server.
@@ -172,15 +176,33 @@ fn median(mut values: Vec<f64>) -> Option<f64> {
     Some(values[values.len() / 2])
 }
 
+/// How many of the ranking the pages show, with their reasons.
+const QUEUE: usize = 20;
+
 #[derive(Serialize)]
 struct View<'a> {
+    r#type: &'static str,
     t: u64,
+    steps: u64,
     steps_per_second: f64,
+    paused: bool,
     mode: Vec<&'static str>,
     human_of: Vec<i64>,
     constraint: &'a [bool],
-    ranking: &'a [usize],
+    queue: Vec<QueueEntry>,
+    seats: &'a [SeatStats],
     metrics: serde_json::Value,
+    point: [f64; 5],
+}
+
+/// One robot of the queue: its rank's reasons (C, U, R) and estimates.
+#[derive(Serialize)]
+struct QueueEntry {
+    robot: usize,
+    reasons: String,
+    uncertainty: f32,
+    risk: f32,
+    human: i64,
 }
 
 /// Record: the seats' figures every step, and the dashboard's view at most ten times a second.
@@ -189,6 +211,9 @@ fn publish_view(
     robots: Res<RobotStates>,
     ranking: Res<Ranking>,
     metrics: Res<FleetMetrics>,
+    estimates: Res<AllocationMetrics>,
+    reasons: Res<RankReasons>,
+    config: Res<fleet_framework::FleetConfig>,
     people: Res<People>,
     mut serve: ResMut<ServeHub>,
 ) {
@@ -200,8 +225,34 @@ fn publish_view(
         return;
     }
     serve.last_view = Some(now);
+    let point = [
+        clock.t as f64,
+        metrics.successes as f64,
+        metrics.violations as f64,
+        metrics.idle_time as f64,
+        metrics.rohe().unwrap_or(0.0),
+    ];
+    if let Ok(mut curves) = serve.hub.curves.lock() {
+        curves.push(point);
+    }
+    let queue = ranking
+        .0
+        .iter()
+        .take(QUEUE)
+        .enumerate()
+        .map(|(k, &robot)| QueueEntry {
+            robot,
+            reasons: reasons.reasons.get(k).map(|r| r.letters()).unwrap_or_default(),
+            uncertainty: estimates.0[robot].uncertainty,
+            risk: estimates.0[robot].risk,
+            human: robots.human[robot].map_or(-1, |h| h as i64),
+        })
+        .collect();
     let view = View {
+        r#type: "view",
         t: clock.t,
+        steps: config.steps,
+        paused: serve.hub.paused.lock().map(|p| *p).unwrap_or(false),
         steps_per_second: (clock.t + 1) as f64 / serve.started.elapsed().as_secs_f64().max(1e-9),
         mode: robots
             .mode
@@ -215,13 +266,17 @@ fn publish_view(
             .collect(),
         human_of: robots.human.iter().map(|h| h.map_or(-1, |h| h as i64)).collect(),
         constraint: &robots.constraint,
-        ranking: &ranking.0[..ranking.0.len().min(20)],
+        queue,
+        seats: &people.seats,
         metrics: serde_json::json!({
             "successes": metrics.successes,
-            "violations": metrics.violations,
-            "idle_time": metrics.idle_time,
-            "human_actions": metrics.human_actions,
+            "hard resets": metrics.violations,
+            "idle time": metrics.idle_time,
+            "human actions": metrics.human_actions,
+            "ROHE": metrics.rohe(),
         }),
+        point,
     };
-    let _ = serve.hub.view.send(serde_json::to_string(&view).expect("invariant: the view serializes"));
+    // Kept even while nobody watches (`send` would drop it), for the next page that connects.
+    serve.hub.view.send_replace(serde_json::to_string(&view).expect("invariant: the view serializes"));
 }

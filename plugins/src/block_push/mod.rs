@@ -22,6 +22,7 @@ mod supervisor;
 
 use std::path::Path;
 
+use fleet_framework::drawing::{ActionKey, Drawing, Role, View};
 use fleet_framework::prelude::*;
 use fleet_framework::{ConfigError, ExpertFn};
 use fleet_framework::{ImageShape, Probability};
@@ -633,6 +634,42 @@ impl Environment for BlockPush {
     fn reset(&mut self, i: usize, rng: &mut FleetRng) {
         let (cube, goal) = self.draw_start(rng);
         self.place(i, cube, goal);
+    }
+
+    /// The overhead view of the paper's setup: the table with its red band (and the keep-out
+    /// disc), the goal with its tolerance, the cube as it lies. Screen up is −z, as in the
+    /// overhead image (row 0 is the table's −z edge).
+    fn draw(&self, i: usize) -> Option<Drawing> {
+        let c = &self.config;
+        let half = c.table / 2.0;
+        let inner = c.table - 2.0 * c.edge_band;
+        let [x, z] = self.cube(i);
+        let [gx, gz] = self.goal(i);
+        let s = &self.stations[i];
+        let heading = self.world.world.bodies[s.cube].rotation() * Vector::X;
+        let mut top = View::new("overhead", [-half, half], [-half, half])
+            .rect([0.0, 0.0], [c.table, c.table], 0.0, Role::Constraint)
+            .rect([0.0, 0.0], [inner, inner], 0.0, Role::Surface);
+        if c.keep_out > 0.0 {
+            top = top.circle([0.0, 0.0], c.keep_out, Role::Constraint);
+        }
+        let top = top.circle([gx, -gz], c.goal_tolerance, Role::Goal).rect(
+            [x, -z],
+            [c.cube_size, c.cube_size],
+            (-heading.z).atan2(heading.x),
+            Role::Body,
+        );
+        Some(Drawing::from(top))
+    }
+
+    /// The arrow keys push the cube the way they point on the overhead view.
+    fn keys(&self) -> Vec<ActionKey> {
+        vec![
+            ActionKey::new("ArrowRight", "push +x (right)", vec![0.0]),
+            ActionKey::new("ArrowLeft", "push −x (left)", vec![1.0]),
+            ActionKey::new("ArrowDown", "push +z (down)", vec![2.0]),
+            ActionKey::new("ArrowUp", "push −z (up)", vec![3.0]),
+        ]
     }
 
     fn save_state(&self) -> Result<Vec<u8>, String> {

@@ -3,7 +3,7 @@
 
 use fleet_framework::ConfigError;
 use fleet_framework::prelude::*;
-use fleet_framework::{NonNegative, Probability};
+use fleet_framework::{NonNegative, Probability, Reasons};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
@@ -163,6 +163,22 @@ impl PriorityFunction for CurPriority {
         Ok(Vec::new()) // its scratch is cleared on every call
     }
 
+    fn reasons(&self, context: &PriorityContext<'_>, i: usize) -> Reasons {
+        let (u_hat, r_hat) = (self.config.uncertainty_threshold.get(), self.config.risk_threshold.get());
+        let m = &context.metrics[i];
+        let mut reasons = Reasons::default();
+        for component in &self.order {
+            match component {
+                Component::C => reasons.constraint = self.counted.get(i).copied().unwrap_or(false),
+                Component::U => {
+                    reasons.uncertainty = f64::from(m.uncertainty) >= u_hat && m.uncertainty > 0.0
+                }
+                Component::R => reasons.risk = f64::from(m.risk) >= r_hat && m.risk > 0.0,
+            }
+        }
+        reasons
+    }
+
     fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
         Ok(())
     }
@@ -188,6 +204,32 @@ mod tests {
 
     fn cfg(order: &str) -> CurConfig {
         CurConfig { order: order.into(), ..CurConfig::default() }
+    }
+
+    #[test]
+    fn reasons_name_the_components_that_rank_a_robot() {
+        let metrics = [m(true, 0.0, 0.9), m(false, 0.3, 0.1), m(false, 0.3, 0.9)];
+        let (human_of, held) = (vec![None; 3], vec![false; 3]);
+        let letters = |config: CurConfig, t: u64| {
+            let context =
+                PriorityContext { t, metrics: &metrics, human_of: &human_of, held: &held, humans: 2 };
+            let mut p = CurPriority::new(config).expect("valid");
+            let mut ranking = Vec::new();
+            p.rank(&context, &mut rng::stream(1, "t"), &mut ranking);
+            ranking.iter().map(|&i| (i, p.reasons(&context, i).letters())).collect::<Vec<_>>()
+        };
+        let config = CurConfig {
+            uncertainty_threshold: NonNegative::try_from(0.2).expect("valid"),
+            risk_threshold: Probability::try_from(0.5).expect("valid"),
+            warmup: 10,
+            ..cfg("CUR")
+        };
+        assert_eq!(letters(config.clone(), 20), [(0, "CR".into()), (2, "UR".into()), (1, "U".into())]);
+        // During warmup the violator is not ranked; a component outside the order is no reason.
+        assert_eq!(letters(config.clone(), 5), [(2, "UR".into()), (1, "U".into())]);
+        let mut only_u = letters(CurConfig { order: "U".into(), ..config }, 20);
+        only_u.sort();
+        assert_eq!(only_u, [(1, "U".into()), (2, "U".into())]);
     }
 
     #[test]
