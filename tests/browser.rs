@@ -322,13 +322,14 @@ fn two_people_in_two_browsers_supervise_the_four_block_pushing_robots() {
     let viewer = Driver::start(profiles[2].path());
     people[0].open(&seat0);
     people[1].open(&seat1);
+    viewer.open(&dashboard);
     // Seat 0 pushes +x (ArrowRight, action 0), seat 1 −z (ArrowUp, action 3).
     let keys = [("\u{E014}", 0.0f32), ("\u{E013}", 3.0f32)];
     let mut pressed: [Vec<(u64, u32)>; 2] = [Vec::new(), Vec::new()];
     let mut last = [None, None];
     let mut drew = [false, false];
     let start = Instant::now();
-    while pressed.iter().any(|p| p.len() < 4) {
+    while pressed.iter().any(|p| p.len() < 12) {
         assert!(
             start.elapsed() < Duration::from_secs(240),
             "the two seats were not given robots: {pressed:?}"
@@ -358,6 +359,9 @@ fn two_people_in_two_browsers_supervise_the_four_block_pushing_robots() {
             if seat == 0 && pressed[0].len() == 3 {
                 driver.screenshot(&dir.path().join("seat.png"));
             }
+            if seat == 1 && pressed[1].len() == 10 {
+                viewer.screenshot(&dir.path().join("dashboard.png"));
+            }
             driver.press(keys[seat].0);
             pressed[seat].push(key);
         }
@@ -369,7 +373,6 @@ fn two_people_in_two_browsers_supervise_the_four_block_pushing_robots() {
 
     // The people leave (their seats are away, the robots go on alone); the operator looks.
     drop(people);
-    viewer.open(&dashboard);
     wait_for_curves(&viewer);
     // The robots go on alone at ten steps a second: the dashboard follows them.
     let start = Instant::now();
@@ -383,7 +386,6 @@ fn two_people_in_two_browsers_supervise_the_four_block_pushing_robots() {
     }
     let helpers = viewer.script("return document.getElementById('helpers').textContent;");
     assert!(helpers.as_str().is_some_and(|h| h.contains("human") || h.contains("nobody")), "{helpers}");
-    viewer.screenshot(&dir.path().join("dashboard.png"));
     drop(viewer);
 
     let status = child.wait().expect("fleet serve ends");

@@ -4,9 +4,11 @@
 //! Each seat has a page, `/seat/<k>?token=…`, and the operator a dashboard, `/dashboard?token=…`;
 //! the tokens are random, printed at start, and compared in constant time. The server binds
 //! loopback unless told otherwise. A seat's page talks to the fleet over a WebSocket: the fleet
-//! sends it the robot the allocator gave it (`assign`: step, robot, teleop or reset, observation,
-//! the policy's proposal, the time left), the page answers with an action or the confirmation of a
-//! hard reset; an answer for a robot the seat does not hold, for another step, or of the wrong
+//! sends it once how its robots are teleoperated (`hello`: the action space, the image layout,
+//! the environment's keys), then the robot the allocator gave it (`assign`: step, robot, teleop
+//! or reset, observation, the policy's proposal, the time left, the environment's drawing) and
+//! the fleet's view (`view`: the queue with its reasons, each seat's figures; also the
+//! dashboard's); the page answers with an action or the confirmation of a hard reset; an answer for a robot the seat does not hold, for another step, or of the wrong
 //! kind is refused with a reason; a malformed message (or one over 4 KiB) gets an error and closes
 //! that connection only; a second page on a taken seat is refused. A seat without a page is away
 //! (not assigned), and one that does not answer in time lets the policy act
@@ -88,8 +90,10 @@ pub struct SeatReport {
 struct ServeHub {
     hub: Arc<Hub>,
     stats: Arc<Mutex<Vec<SeatStats>>>,
-    last_view: Option<Instant>,
-    started: Instant,
+    /// When the last view was published, and at which step.
+    last_view: Option<(Instant, u64)>,
+    /// The step rate between the last two views.
+    rate: f64,
 }
 
 /// Runs the scene with its seats served on `options.bind`; `announce` gets the URLs once the
@@ -127,6 +131,12 @@ pub fn serve(
     let router = http::router(hub.clone(), tokens);
     let server = std::thread::spawn(move || {
         runtime.block_on(async move {
+            // No Nagle delay: a page's small messages (an action, `done`) go out at once, not
+            // after the peer's delayed acknowledgement (40 ms here; BENCHMARKS.md).
+            let listener =
+                axum::serve::ListenerExt::tap_io(listener, |stream: &mut tokio::net::TcpStream| {
+                    let _ = stream.set_nodelay(true);
+                });
             let _ = axum::serve(listener, router)
                 .with_graceful_shutdown(async move {
                     let _ = stopped.await;
@@ -138,8 +148,7 @@ pub fn serve(
 
     let stats = Arc::new(Mutex::new(vec![SeatStats::default(); seats]));
     let input = SeatsInput::new(hub.clone());
-    let serve_hub =
-        ServeHub { hub: hub.clone(), stats: stats.clone(), last_view: None, started: Instant::now() };
+    let serve_hub = ServeHub { hub: hub.clone(), stats: stats.clone(), last_view: None, rate: 0.0 };
     let result = crate::run::run_with(resolved, &options.run, move |app| {
         app.add_plugins(PeoplePlugin::new((0..seats).collect(), Box::new(input)))
             .insert_resource(serve_hub)
@@ -221,10 +230,14 @@ fn publish_view(
         stats.clone_from(&people.seats);
     }
     let now = Instant::now();
-    if serve.last_view.is_some_and(|last| now - last < Duration::from_millis(100)) {
-        return;
+    if let Some((last, t)) = serve.last_view {
+        let elapsed = now - last;
+        if elapsed < Duration::from_millis(100) {
+            return;
+        }
+        serve.rate = (clock.t - t) as f64 / elapsed.as_secs_f64();
     }
-    serve.last_view = Some(now);
+    serve.last_view = Some((now, clock.t));
     let point = [
         clock.t as f64,
         metrics.successes as f64,
@@ -253,7 +266,7 @@ fn publish_view(
         t: clock.t,
         steps: config.steps,
         paused: serve.hub.paused.lock().map(|p| *p).unwrap_or(false),
-        steps_per_second: (clock.t + 1) as f64 / serve.started.elapsed().as_secs_f64().max(1e-9),
+        steps_per_second: serve.rate,
         mode: robots
             .mode
             .iter()
