@@ -218,6 +218,12 @@ fn a_person_in_a_browser_supervises_with_the_keyboard_and_the_dashboard_renders(
     assert!(shapes.as_u64().is_some_and(|n| n >= 3), "no map on the seat's page: {shapes}");
     let keys = driver.script("return document.querySelectorAll('#keys li').length;");
     assert_eq!(keys.as_u64(), Some(4), "the arrow keys' legend");
+    // The observation's values, as a page shows them for every environment (and alone for one
+    // without a drawing): navigation's is the position (x, y).
+    let observation = driver.script("return document.getElementById('observation').textContent;");
+    let values: Vec<f64> =
+        observation.as_str().unwrap_or_default().split(", ").filter_map(|v| v.parse().ok()).collect();
+    assert_eq!(values.len(), 2, "the observation's values: {observation}");
 
     driver.open(&dashboard);
     let start = Instant::now();

@@ -264,7 +264,10 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
         app.add_systems(Update, observe_robots::<E>.in_set(FleetSystems::Observe))
             .add_systems(
                 Update,
-                draw_for_people::<E>.in_set(FleetSystems::Intervene).before(crate::people::ask_people),
+                draw_for_people::<E>
+                    .in_set(FleetSystems::Intervene)
+                    .before(crate::people::ask_people)
+                    .before(crate::core::perform_interventions),
             )
             .add_systems(
                 Update,
