@@ -47,7 +47,7 @@ fn bench_plan(c: &mut Criterion) {
     c.bench_function("allocation/plan/N=10000,M=1000", |b| {
         b.iter(|| {
             k = (k + 1) % rankings.len();
-            allocator.plan(N, M, 5, &rankings[k], &assignments, &[], &mut plan);
+            allocator.plan(N, M, 5, &rankings[k], &assignments, &[], &[], &mut plan);
             plan.assign.len()
         })
     });

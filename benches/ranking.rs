@@ -24,8 +24,14 @@ fn bench_cur(c: &mut Criterion) {
             .collect();
         let human_of = vec![None; n];
         let held = vec![false; n];
-        let context =
-            PriorityContext { t: 1000, metrics: &metrics, human_of: &human_of, held: &held, humans: n / 10 };
+        let context = PriorityContext {
+            t: 1000,
+            metrics: &metrics,
+            human_of: &human_of,
+            held: &held,
+            humans: n / 10,
+            reachable: &[],
+        };
         let config =
             CurConfig { uncertainty_threshold: 0.002.try_into().expect("valid"), ..CurConfig::default() };
         let mut cur = CurPriority::new(config).expect("valid");

@@ -175,6 +175,12 @@ pub fn build_app_with(
         trace: options.trace,
         strict_ambiguity: options.strict_ambiguity,
     });
+    if let Some(c) = scene.connectivity {
+        app.add_plugins(fleet_framework::connectivity::ConnectivityPlugin {
+            outage: c.outage,
+            recovery: c.recovery,
+        });
+    }
     register(&mut app);
     scene.environment.install(&mut app);
     let view = (options.announce_pretraining

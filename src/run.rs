@@ -67,6 +67,8 @@ pub struct RunSummary {
     /// Why the run could not save its state (a part that does not implement it), if it could
     /// not: such a run cannot be resumed.
     pub not_resumable: Option<String>,
+    /// Robot-steps spent out of the supervisors' reach, with the scene's outage model.
+    pub unreachable_time: Option<u64>,
 }
 
 impl RunSummary {
@@ -350,6 +352,8 @@ pub fn run_with(
         return Err(RunError::Checkpoint { path: work.join("checkpoints"), message: first.clone() });
     }
     let resumed_at = state.as_ref().map(|s| s.steps_done);
+    let unreachable_time =
+        app.world().get_resource::<fleet_framework::connectivity::Connectivity>().map(|c| c.unreachable_time);
     let summary = RunSummary {
         dir: dir.clone(),
         steps,
@@ -359,6 +363,7 @@ pub fn run_with(
         wall_seconds,
         resumed_at,
         not_resumable,
+        unreachable_time,
     };
     let summary_path = work.join("summary.json");
     io(&summary_path, fs::write(&summary_path, summary_json(&summary)))?;
@@ -484,6 +489,10 @@ fn summary_json(s: &RunSummary) -> String {
         "wall_seconds": s.wall_seconds,
         "steps_per_second": s.steps_per_second(),
     });
+    let mut value = value;
+    if let (Some(time), Some(map)) = (s.unreachable_time, value.as_object_mut()) {
+        map.insert("unreachable_time".into(), time.into());
+    }
     let mut text = serde_json::to_string_pretty(&value).expect("invariant: the summary serializes");
     text.push('\n');
     text

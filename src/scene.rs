@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use fleet_framework::scene::{self, SceneError};
 use fleet_framework::{
-    AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, NonNegative, PriorityChoice,
+    AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, NonNegative, PriorityChoice, Probability,
 };
 use fleet_plugins::priority::{BudgetRandomConfig, CurConfig, RandomConfig, ThriftyConfig, parse_order};
 use fleet_policies::LearnedAgent;
@@ -43,6 +43,21 @@ pub struct Scene {
     /// People in browsers as some of the humans, for `fleet serve` (none by default).
     #[serde(default)]
     pub people: PeopleConfig,
+    /// Robots that lose contact with the supervisors for stretches: the outage model
+    /// ([`fleet_framework::connectivity`]); `None` (the default): always reachable.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub connectivity: Option<ConnectivityConfig>,
+}
+
+/// The outage model of a scene: per step, a reachable robot loses contact with probability
+/// `outage` and an unreachable one regains it with probability `recovery`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConnectivityConfig {
+    /// Chance per step that a reachable robot loses contact.
+    pub outage: Probability,
+    /// Chance per step that an unreachable robot regains it.
+    pub recovery: Probability,
 }
 
 /// `fleet serve`'s people: the first `seats` of the M humans are seats for people in browsers;

@@ -381,3 +381,28 @@ fn a_damaged_or_foreign_state_is_refused_by_name_and_nothing_changes() {
     let o = fleet(&resume_args(path, "done"), dir.path());
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("the run is complete"));
 }
+
+#[test]
+fn a_run_with_outages_resumes_to_the_same_outages() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = scenes().join("navigation_random.ron");
+    let path = path.to_str().expect("utf-8");
+    let with = |extra: &[&'static str]| -> Vec<String> {
+        let mut a: Vec<String> = args(path, extra).into_iter().map(str::to_owned).collect();
+        a.extend(["--set".to_owned(), "connectivity=Some((outage: 0.05, recovery: 0.2))".to_owned()]);
+        a
+    };
+    ok(&fleet(&refs(&with(&["--out", "whole", "--quiet"])), dir.path()));
+    crash(&refs(&with(&["--out", "crashed", "--quiet"])), dir.path(), "after-step:137");
+    ok(&fleet(&refs(&with(&["--resume", "crashed", "--quiet"])), dir.path()));
+    assert_same_run(&dir.path().join("whole"), &dir.path().join("crashed"));
+    let trace = std::fs::read_to_string(dir.path().join("whole/trace.jsonl")).expect("trace");
+    let outages = trace
+        .lines()
+        .filter(|l| {
+            let step: serde_json::Value = serde_json::from_str(l).expect("JSON");
+            step["reachable"].as_array().is_some_and(|r| r.iter().any(|v| v == false))
+        })
+        .count();
+    assert!(outages > 100, "{outages} steps with a robot out of reach");
+}

@@ -325,3 +325,92 @@ fn thrifty_without_a_goal_critic_is_rejected() {
         fleet::scene::load(&path, &["allocation=Thrifty((alpha: 0.5))".into()]).expect_err("no goal critic");
     assert!(err.to_string().contains("goal critic"), "{err}");
 }
+
+#[test]
+fn robots_out_of_reach_get_no_human_and_their_help_is_cut_off() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("case.ron");
+    let c = Case { agent_noise: 1.5, steps: 400, ..case(20, 4, 4, 3, RANDOM) };
+    // In the long run a robot is out of reach outage / (outage + recovery) = 20% of the time.
+    let text = scene_text(&c).replacen(
+        "allocation:",
+        "connectivity: Some((outage: 0.05, recovery: 0.2)), allocation:",
+        1,
+    );
+    std::fs::write(&path, text).expect("write scene");
+    let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
+    let out = dir.path().join("run");
+    let options =
+        RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
+    fleet::run::run(&resolved, &options).expect("run");
+    let rules = common::Rules { robots: 20, humans: 4, min_teleop: 4, hard_reset: 3 };
+    let trace = common::read_trace(&out.join("trace.jsonl"));
+    // The rules, extended: an unreachable robot is never held or served.
+    common::check(rules, &trace, &common::read_metrics(&out.join("metrics.csv")));
+
+    let unreachable: u64 = trace.iter().map(|s| s.reachable.iter().filter(|r| !**r).count() as u64).sum();
+    let share = unreachable as f64 / (20.0 * 400.0);
+    assert!((0.15..0.25).contains(&share), "out of reach {share:.3} of the time, not about 0.2");
+    for s in &trace {
+        for i in 0..20 {
+            assert!(s.reachable(i) || s.human_of[i] < 0, "t = {}: robot {i} out of reach has a human", s.t);
+        }
+    }
+    // Help under way is cut off when the robot loses contact (held or not).
+    let cut_off =
+        trace.windows(2).filter(|w| (0..20).any(|i| w[0].human_of[i] >= 0 && !w[1].reachable(i))).count();
+    assert!(cut_off > 0, "no help was cut off");
+    // Ranked robots out of reach are passed over for lower-ranked reachable ones.
+    let passed_over = trace.iter().filter(|s| s.rank.iter().any(|&r| !s.reachable(r))).count();
+    assert!(passed_over > 0);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("json");
+    assert_eq!(summary["unreachable_time"].as_u64(), Some(unreachable));
+    // scene.ron reproduces the model.
+    let written = fleet::scene::load(&out.join("scene.ron"), &[]).expect("scene.ron loads");
+    assert_eq!(written.scene.connectivity, resolved.scene.connectivity);
+    assert!(written.scene.connectivity.is_some());
+}
+
+#[test]
+fn the_checker_rejects_a_human_on_a_robot_out_of_reach() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("case.ron");
+    let c = Case { agent_noise: 1.5, steps: 200, ..case(12, 3, 4, 3, RANDOM) };
+    std::fs::write(&path, scene_text(&c)).expect("write scene");
+    let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
+    let out = dir.path().join("run");
+    let options =
+        RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
+    fleet::run::run(&resolved, &options).expect("run");
+    let rules = common::Rules { robots: 12, humans: 3, min_teleop: 4, hard_reset: 3 };
+    let metrics = common::read_metrics(&out.join("metrics.csv"));
+    let mut trace = common::read_trace(&out.join("trace.jsonl"));
+    common::check(rules, &trace, &metrics);
+    // Mark a helped robot as out of reach at that step: the checker must refuse the trace.
+    let k = trace.iter().position(|s| s.human_of.iter().any(|h| *h >= 0)).expect("some help");
+    let i = trace[k].human_of.iter().position(|h| *h >= 0).expect("helped");
+    for s in &mut trace {
+        s.reachable = vec![true; 12];
+    }
+    trace[k].reachable[i] = false;
+    let result =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| common::check(rules, &trace, &metrics)));
+    assert!(result.is_err(), "the checker accepted a human on a robot out of reach");
+}
+
+#[test]
+fn a_bad_outage_model_names_its_field_and_line() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("case.ron");
+    let text = scene_text(&case(4, 1, 2, 2, RANDOM)).replacen(
+        "allocation:",
+        "\nconnectivity: Some((outage: 1.5, recovery: 0.2)),\nallocation:",
+        1,
+    );
+    std::fs::write(&path, text).expect("write scene");
+    let message = fleet::scene::load(&path, &[]).expect_err("refused").to_string();
+    assert!(message.contains("case.ron") && message.contains(":3:"), "{message}");
+    assert!(message.contains("connectivity.outage") && message.contains("1.5"), "{message}");
+}

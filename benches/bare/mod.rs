@@ -227,12 +227,13 @@ impl BareFleet {
             human_of: human,
             held,
             humans: config.humans,
+            reachable: &[],
         };
         ranking.clear();
         priority.rank(&context, priority_rng, ranking);
 
         // Allocate.
-        allocator.plan(config.robots, config.humans, config.min_teleop, ranking, assignments, &[], plan);
+        allocator.plan(config.robots, config.humans, config.min_teleop, ranking, assignments, &[], &[], plan);
         for &r in &plan.release {
             released[r] = true;
         }

@@ -82,6 +82,9 @@ impl Allocator {
     /// robots that are not held, in rank order; such a robot that already has a human keeps that
     /// same human; every other assignment ends. A human who is away is not free, and their
     /// assignment ends whatever held it: its robot is released, and ranks like any other.
+    /// `reachable[r]` says robot r can be reached this step (an empty slice: all can): an
+    /// unreachable robot is never chosen, and its assignment is cut off whatever held it (its
+    /// human is free for the others).
     ///
     /// # Panics
     /// If the ranking names a robot index ≥ `robots`: a priority function bug.
@@ -93,8 +96,10 @@ impl Allocator {
         ranking: &[usize],
         assignments: &[Assignment],
         away: &[bool],
+        reachable: &[bool],
         plan: &mut AllocationPlan,
     ) {
+        let unreachable = |r: usize| reachable.get(r).is_some_and(|ok| !ok);
         plan.keep.clear();
         plan.release.clear();
         plan.assign.clear();
@@ -111,8 +116,9 @@ impl Allocator {
         }
 
         for a in assignments {
-            if self.human_busy[a.human] {
-                // The human is away: the robot is released and may be chosen again below.
+            if self.human_busy[a.human] || unreachable(a.robot) {
+                // The human is away, or the robot out of reach: the robot is released (and may be
+                // chosen again below if it is reachable).
                 plan.release.push(a.robot);
             } else if a.is_held(min_teleop) {
                 self.robot_flags[a.robot] = HELD;
@@ -129,6 +135,9 @@ impl Allocator {
         for &r in ranking {
             if taken == free {
                 break;
+            }
+            if unreachable(r) {
+                continue;
             }
             let flag = self
                 .robot_flags
@@ -192,8 +201,10 @@ pub fn allocate_humans(
     mut robots: ResMut<RobotStates>,
     mut humans: Query<&mut HumanStatus>,
     mut metrics: ResMut<FleetMetrics>,
+    connectivity: Option<Res<crate::connectivity::Connectivity>>,
 ) {
     let AllocationScratch { allocator, assignments, entities, plan, released, away } = &mut *scratch;
+    let reachable = connectivity.as_ref().map_or(&[][..], |c| &c.reachable[..]);
     let robots = &mut *robots;
     assignments.clear();
     entities.clear();
@@ -206,7 +217,16 @@ pub fn allocate_humans(
     for (h, &entity) in index.humans.iter().enumerate() {
         away[h] = humans.get(entity).is_ok_and(|status| status.away);
     }
-    allocator.plan(config.robots, config.humans, config.min_teleop, &ranking.0, assignments, away, plan);
+    allocator.plan(
+        config.robots,
+        config.humans,
+        config.min_teleop,
+        &ranking.0,
+        assignments,
+        away,
+        reachable,
+        plan,
+    );
 
     released.resize(config.robots, false);
     for &r in &plan.release {
@@ -263,7 +283,7 @@ mod tests {
         current: &[Assignment],
     ) -> AllocationPlan {
         let mut p = AllocationPlan::default();
-        Allocator::default().plan(robots, humans, t_t, ranking, current, &[], &mut p);
+        Allocator::default().plan(robots, humans, t_t, ranking, current, &[], &[], &mut p);
         p
     }
 
@@ -343,25 +363,50 @@ mod tests {
     fn scratch_is_clean_between_calls() {
         let mut alloc = Allocator::default();
         let mut p = AllocationPlan::default();
-        alloc.plan(4, 2, 5, &[3, 2], &[a(0, 1, Teleop, 0, false)], &[true, false], &mut p);
-        alloc.plan(4, 2, 5, &[3, 2], &[], &[], &mut p);
+        alloc.plan(4, 2, 5, &[3, 2], &[a(0, 1, Teleop, 0, false)], &[true, false], &[], &mut p);
+        alloc.plan(4, 2, 5, &[3, 2], &[], &[], &[], &mut p);
         assert_eq!(p.assign, vec![(0, 3), (1, 2)]);
+    }
+
+    #[test]
+    fn an_unreachable_robot_is_not_chosen_and_its_assignment_is_cut_off() {
+        let mut p = AllocationPlan::default();
+        // Robot 4 ranks first but is out of reach: the two humans go to 1 and 3.
+        Allocator::default().plan(5, 2, 3, &[4, 1, 3], &[], &[], &[true, true, true, true, false], &mut p);
+        assert_eq!(p.assign, vec![(0, 1), (1, 3)]);
+        // Human 1 is resetting robot 2 (held) when it goes out of reach: released, and human 1
+        // takes the top reachable robot.
+        let reachable = [true, true, false, true, true];
+        Allocator::default().plan(5, 2, 3, &[2, 4], &[a(1, 2, HardReset, 1, true)], &[], &reachable, &mut p);
+        assert_eq!(p.release, vec![2]);
+        assert!(p.keep.is_empty());
+        assert_eq!(p.assign, vec![(0, 4)]);
+        assert_eq!(p.assign.len() + p.keep.len(), 1, "one ranked reachable robot for two free humans");
     }
 
     #[test]
     fn a_human_who_is_away_is_not_assigned_and_releases_even_a_held_robot() {
         let mut p = AllocationPlan::default();
         // Human 0 is away; human 1 is free: only one robot is served.
-        Allocator::default().plan(5, 2, 3, &[4, 1, 3], &[], &[true, false], &mut p);
+        Allocator::default().plan(5, 2, 3, &[4, 1, 3], &[], &[true, false], &[], &mut p);
         assert_eq!(p.assign, vec![(1, 4)]);
         // Human 1 held robot 2 (constraint, so held) and goes away: robot 2 is released, ranks
         // first, and gets human 0.
-        Allocator::default().plan(5, 2, 3, &[2, 4], &[a(1, 2, HardReset, 1, true)], &[false, true], &mut p);
+        Allocator::default().plan(
+            5,
+            2,
+            3,
+            &[2, 4],
+            &[a(1, 2, HardReset, 1, true)],
+            &[false, true],
+            &[],
+            &mut p,
+        );
         assert_eq!(p.release, vec![2]);
         assert_eq!(p.assign, vec![(0, 2)]);
         assert!(p.keep.is_empty());
         // Everyone away: nothing assigned, every assignment released.
-        Allocator::default().plan(3, 1, 3, &[0], &[a(0, 1, Teleop, 0, false)], &[true], &mut p);
+        Allocator::default().plan(3, 1, 3, &[0], &[a(0, 1, Teleop, 0, false)], &[true], &[], &mut p);
         assert_eq!((p.assign.len(), p.keep.len(), p.release.clone()), (0, 0, vec![1]));
     }
 }

@@ -3,6 +3,7 @@
 mod agent;
 mod allocation;
 mod config;
+pub mod connectivity;
 mod core;
 mod core_state;
 mod dataset;

@@ -91,14 +91,23 @@ pub fn record_step(
     outcomes: Res<StepOutcomes>,
     robots: Res<RobotStates>,
     mut record: ResMut<StepRecord>,
+    connectivity: Option<Res<crate::connectivity::Connectivity>>,
 ) {
     record.t = clock.t;
     record.metrics.clone_from(&metrics);
-    record.trace = trace.0.then(|| trace_line(clock.t, &ranking.0, &robots, &outcomes.0));
+    let reachable = connectivity.as_ref().map(|c| &c.reachable[..]);
+    record.trace = trace.0.then(|| trace_line(clock.t, &ranking.0, &robots, &outcomes.0, reachable));
     clock.t += 1;
 }
 
-fn trace_line(t: u64, rank: &[usize], robots: &RobotStates, outcomes: &[StepOutcome]) -> String {
+/// One step's trace line; `reachable` (with the outage model only) comes last.
+fn trace_line(
+    t: u64,
+    rank: &[usize],
+    robots: &RobotStates,
+    outcomes: &[StepOutcome],
+    reachable: Option<&[bool]>,
+) -> String {
     let mut out = String::with_capacity(64 + 24 * robots.len());
     let _ = write!(out, "{{\"t\":{t},\"rank\":[");
     join(&mut out, rank.iter(), |o, r| {
@@ -118,6 +127,10 @@ fn trace_line(t: u64, rank: &[usize], robots: &RobotStates, outcomes: &[StepOutc
     join(&mut out, robots.constraint.iter(), |o, c| o.push_str(if *c { "true" } else { "false" }));
     out.push_str("],\"success\":[");
     join(&mut out, outcomes.iter(), |o, c| o.push_str(if c.success { "true" } else { "false" }));
+    if let Some(reachable) = reachable {
+        out.push_str("],\"reachable\":[");
+        join(&mut out, reachable.iter(), |o, c| o.push_str(if *c { "true" } else { "false" }));
+    }
     out.push_str("]}");
     out
 }
@@ -169,11 +182,15 @@ mod tests {
             ..RobotStates::new(2)
         };
         let outcomes = [StepOutcome::default(), StepOutcome { success: true, ..StepOutcome::default() }];
-        let line = trace_line(4, &[1, 0], &robots, &outcomes);
+        let line = trace_line(4, &[1, 0], &robots, &outcomes, None);
         assert_eq!(
             line,
             r#"{"t":4,"rank":[1,0],"human_of":[-1,0],"mode":["idle","teleop"],"constraint":[true,false],"success":[false,true]}"#
         );
+        serde_json::from_str::<serde_json::Value>(&line).expect("valid JSON");
+        // With the outage model, who is reachable comes last.
+        let line = trace_line(4, &[1, 0], &robots, &outcomes, Some(&[true, false]));
+        assert!(line.ends_with(r#""success":[false,true],"reachable":[true,false]}"#), "{line}");
         serde_json::from_str::<serde_json::Value>(&line).expect("valid JSON");
     }
 }

@@ -27,6 +27,10 @@ pub struct PriorityContext<'a> {
     pub held: &'a [bool],
     /// M, the number of humans.
     pub humans: usize,
+    /// Whether each robot can be reached by the supervisors this step, by robot index; empty when
+    /// all always can ([`connectivity`](crate::connectivity)). The allocator never gives an
+    /// unreachable robot a human, whatever its rank.
+    pub reachable: &'a [bool],
 }
 
 /// A priority function p̂: ranks the robots with positive priority, highest first.
@@ -60,7 +64,7 @@ pub struct PriorityContext<'a> {
 ///     RobotMetrics { risk: 0.1, ..Default::default() },
 /// ];
 /// let (human_of, held) = ([None; 3], [false; 3]);
-/// let context = PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, held: &held, humans: 1 };
+/// let context = PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, held: &held, humans: 1, reachable: &[] };
 /// let mut p = ViolatorsThenRisk { threshold: 0.5, builder: RankBuilder::default() };
 /// let mut ranking = Vec::new();
 /// p.rank(&context, &mut fleet_framework::rng::stream(1, "doc"), &mut ranking);
@@ -214,6 +218,7 @@ pub fn rank_robots<P: PriorityFunction>(
     mut held: Local<Vec<bool>>,
     mut ranking: ResMut<Ranking>,
     reasons: Option<ResMut<RankReasons>>,
+    connectivity: Option<Res<crate::connectivity::Connectivity>>,
 ) {
     held.clear();
     held.resize(metrics.0.len(), false);
@@ -226,6 +231,7 @@ pub fn rank_robots<P: PriorityFunction>(
         human_of: &robots.human,
         held: &held,
         humans: config.humans,
+        reachable: connectivity.as_ref().map_or(&[][..], |c| &c.reachable[..]),
     };
     let Priority { function, rng } = &mut *priority;
     ranking.0.clear();

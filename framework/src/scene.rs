@@ -305,6 +305,14 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
             return Err(error("", "the path before `=` is empty".into()));
         }
         let value = parse_value(raw.trim()).map_err(|m| error(path, m))?;
+        // A top-level field a scene leaves out while unset (an `Option` that is `None`, not
+        // written) can still be set whole; a name that is no field is refused when the scene is
+        // read back.
+        if !path.contains('.')
+            && let Value::Object(map) = &mut tree
+        {
+            map.entry(path.to_owned()).or_insert(Value::Null);
+        }
         *locate(&mut tree, path).map_err(|m| error(path, m))? = value;
         paths.push(path);
     }

@@ -17,6 +17,16 @@ pub struct TraceStep {
     pub mode: Vec<String>,
     pub constraint: Vec<bool>,
     pub success: Vec<bool>,
+    /// With the outage model only: whether each robot could be reached this step.
+    #[serde(default)]
+    pub reachable: Vec<bool>,
+}
+
+impl TraceStep {
+    /// Whether robot `i` could be reached (always, without the outage model).
+    pub fn reachable(&self, i: usize) -> bool {
+        self.reachable.get(i).copied().unwrap_or(true)
+    }
 }
 
 /// The rules' parameters.
@@ -63,9 +73,10 @@ pub fn held_per_step(rules: Rules, trace: &[TraceStep]) -> Vec<Vec<bool>> {
         let t = step.t;
         let held: Vec<bool> = (0..n)
             .map(|i| {
-                current[i].is_some_and(|a| {
-                    step.constraint[i] || (!a.started_with_reset && t - a.start < rules.min_teleop)
-                })
+                step.reachable(i)
+                    && current[i].is_some_and(|a| {
+                        step.constraint[i] || (!a.started_with_reset && t - a.start < rules.min_teleop)
+                    })
             })
             .collect();
         for i in 0..n {
@@ -108,6 +119,8 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
     assert_eq!(trace.len(), metrics.len(), "one metrics row per trace step");
     let mut current: Vec<Option<Assignment>> = vec![None; n];
     let mut reset_steps = vec![0u64; n];
+    // Resets cut short by a loss of contact, waiting for a human to finish them.
+    let mut cut_short = vec![false; n];
     let mut reset_finished = vec![false; n];
     let mut previous_human = vec![-1i64; n];
     let mut previous_constraint: Option<Vec<bool>> = None;
@@ -179,10 +192,12 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
             assert_eq!(step.mode[i], expected, "{}", ctx(&format!("mode of robot {i}")));
         }
 
-        // Held robots keep their human.
+        // Held robots keep their human; a robot out of reach is cut off, held or not.
         let mut held = vec![false; n];
         for i in 0..n {
-            if let Some(a) = current[i] {
+            if let Some(a) = current[i]
+                && step.reachable(i)
+            {
                 let teleop_minimum = !a.started_with_reset && t - a.start < rules.min_teleop;
                 if step.constraint[i] || teleop_minimum {
                     held[i] = true;
@@ -205,7 +220,8 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
             seen[r] = true;
         }
         let free = rules.humans - held_count;
-        let served: Vec<usize> = step.rank.iter().copied().filter(|&r| !held[r]).take(free).collect();
+        let served: Vec<usize> =
+            step.rank.iter().copied().filter(|&r| !held[r] && step.reachable(r)).take(free).collect();
         let mut should_have = held.clone();
         for &r in &served {
             should_have[r] = true;
@@ -246,12 +262,22 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
                     reset_steps[i] += 1;
                     if reset_steps[i] == rules.hard_reset {
                         reset_finished[i] = true;
+                        cut_short[i] = false;
                         reset_steps[i] = 0;
                         hard_resets += 1;
                     }
                 }
                 "idle" => {
-                    assert_eq!(reset_steps[i], 0, "{}", ctx(&format!("robot {i} left mid-reset")));
+                    // Only losing contact cuts a reset short; it keeps its progress, and the next
+                    // human finishes it.
+                    if reset_steps[i] > 0 && !step.reachable(i) {
+                        cut_short[i] = true;
+                    }
+                    assert!(
+                        reset_steps[i] == 0 || cut_short[i],
+                        "{}",
+                        ctx(&format!("robot {i} left mid-reset"))
+                    );
                     waiting += 1;
                 }
                 _ => {}

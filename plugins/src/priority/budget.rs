@@ -200,8 +200,14 @@ mod tests {
         let metrics = vec![RobotMetrics::default(); 100];
         let human_of: Vec<Option<usize>> = (0..100).map(|i| (i < 80).then_some(i)).collect();
         let held = vec![true; 100];
-        let context =
-            PriorityContext { t: 5, metrics: &metrics, human_of: &human_of, held: &held, humans: 80 };
+        let context = PriorityContext {
+            t: 5,
+            metrics: &metrics,
+            human_of: &human_of,
+            held: &held,
+            humans: 80,
+            reachable: &[],
+        };
         p.rank(&context, &mut rng::stream(1, "t"), &mut Vec::new());
         let expected = 10.0 - 30.0 / PACE_WINDOW as f64;
         assert!((p.pace(5, 20) - expected).abs() < 1e-12, "{}", p.pace(5, 20));
@@ -252,8 +258,14 @@ mod tests {
         for t in 0..T {
             let human_of: Vec<Option<usize>> = elapsed.iter().map(|e| e.map(|_| 0)).collect();
             let held: Vec<bool> = elapsed.iter().map(|e| e.is_some_and(|e| e < MIN_TELEOP)).collect();
-            let context =
-                PriorityContext { t, metrics: &metrics, human_of: &human_of, held: &held, humans: M };
+            let context = PriorityContext {
+                t,
+                metrics: &metrics,
+                human_of: &human_of,
+                held: &held,
+                humans: M,
+                reachable: &[],
+            };
             p.rank(&context, &mut r, &mut ranking);
             for i in 0..N {
                 elapsed[i] = match (held[i] || ranking.contains(&i), elapsed[i]) {
@@ -276,7 +288,7 @@ mod tests {
         held: &'a [bool],
         humans: usize,
     ) -> PriorityContext<'a> {
-        PriorityContext { t: 0, metrics, human_of, held, humans }
+        PriorityContext { t: 0, metrics, human_of, held, humans, reachable: &[] }
     }
 
     #[test]

@@ -196,7 +196,8 @@ mod tests {
     fn rank(config: CurConfig, metrics: &[RobotMetrics], t: u64, humans: usize) -> Vec<usize> {
         let human_of = vec![None; metrics.len()];
         let held = vec![false; metrics.len()];
-        let context = PriorityContext { t, metrics, human_of: &human_of, held: &held, humans };
+        let context =
+            PriorityContext { t, metrics, human_of: &human_of, held: &held, humans, reachable: &[] };
         let mut out = Vec::new();
         CurPriority::new(config).expect("valid").rank(&context, &mut rng::stream(1, "t"), &mut out);
         out
@@ -211,8 +212,14 @@ mod tests {
         let metrics = [m(true, 0.0, 0.9), m(false, 0.3, 0.1), m(false, 0.3, 0.9)];
         let (human_of, held) = (vec![None; 3], vec![false; 3]);
         let letters = |config: CurConfig, t: u64| {
-            let context =
-                PriorityContext { t, metrics: &metrics, human_of: &human_of, held: &held, humans: 2 };
+            let context = PriorityContext {
+                t,
+                metrics: &metrics,
+                human_of: &human_of,
+                held: &held,
+                humans: 2,
+                reachable: &[],
+            };
             let mut p = CurPriority::new(config).expect("valid");
             let mut ranking = Vec::new();
             p.rank(&context, &mut rng::stream(1, "t"), &mut ranking);

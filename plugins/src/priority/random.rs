@@ -58,8 +58,14 @@ mod tests {
         let metrics = vec![RobotMetrics::default(); 200];
         let human_of = vec![None; 200];
         let held = vec![false; 200];
-        let context =
-            PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, held: &held, humans: 5 };
+        let context = PriorityContext {
+            t: 0,
+            metrics: &metrics,
+            human_of: &human_of,
+            held: &held,
+            humans: 5,
+            reachable: &[],
+        };
         let mut p = RandomPriority::new(RandomConfig {
             threshold: Probability::try_from(threshold).expect("probability"),
         });

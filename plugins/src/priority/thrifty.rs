@@ -145,8 +145,14 @@ mod tests {
             RobotMetrics { constraint: false, uncertainty: 0.1, goal_risk: 0.1, risk: 0.0 },
         ];
         let human_of = [None; 4];
-        let context =
-            PriorityContext { t: 0, metrics: &metrics, human_of: &human_of, held: &[false; 4], humans: 2 };
+        let context = PriorityContext {
+            t: 0,
+            metrics: &metrics,
+            human_of: &human_of,
+            held: &[false; 4],
+            humans: 2,
+            reachable: &[],
+        };
         let mut p = ThriftyPriority::new(ThriftyConfig::default());
         let mut ranking = Vec::new();
         p.rank(&context, &mut rng::stream(1, "t"), &mut ranking);
