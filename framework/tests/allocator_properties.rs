@@ -54,7 +54,7 @@ proptest! {
     #[test]
     fn allocation_keeps_every_rule(s in state()) {
         let mut plan = AllocationPlan::default();
-        Allocator::default().plan(s.robots, s.humans, s.min_teleop, &s.ranking, &s.assignments, &[], &mut plan);
+        Allocator::default().plan(s.robots, s.humans, s.min_teleop, &s.ranking, &s.assignments, &[], &[], &mut plan);
 
         // The resulting assignment: kept ones with their human, plus the new ones.
         let mut human_of = vec![None; s.robots];
@@ -101,6 +101,40 @@ proptest! {
             if plan.keep.contains(&a.robot) {
                 prop_assert_eq!(human_of[a.robot], Some(a.human));
             }
+        }
+    }
+
+    #[test]
+    fn robots_out_of_reach_are_never_helped(s in state(), seed in any::<u64>()) {
+        // Every third robot, shifted by the seed, is out of reach.
+        let reachable: Vec<bool> = (0..s.robots).map(|r| !(r as u64 + seed % 3).is_multiple_of(3)).collect();
+        let mut plan = AllocationPlan::default();
+        Allocator::default().plan(s.robots, s.humans, s.min_teleop, &s.ranking, &s.assignments, &[], &reachable, &mut plan);
+        let mut human_of = vec![None; s.robots];
+        for a in &s.assignments {
+            if plan.keep.contains(&a.robot) {
+                human_of[a.robot] = Some(a.human);
+            }
+        }
+        for &(h, r) in &plan.assign {
+            human_of[r] = Some(h);
+        }
+        for (r, h) in human_of.iter().enumerate() {
+            prop_assert!(reachable[r] || h.is_none(), "robot {} out of reach is helped", r);
+        }
+        for a in &s.assignments {
+            // Cut off out of reach, whatever held it; held and reachable, kept.
+            if !reachable[a.robot] {
+                prop_assert!(plan.release.contains(&a.robot));
+            } else if a.is_held(s.min_teleop) {
+                prop_assert!(plan.keep.contains(&a.robot));
+            }
+        }
+        // The reachable ranked robots are served first while humans are free.
+        let helped = human_of.iter().flatten().count();
+        let free = s.humans - helped;
+        if let Some(k) = s.ranking.iter().position(|r| reachable[*r] && human_of[*r].is_none()) {
+            prop_assert_eq!(free, 0, "robot {} unhelped with {} humans free", s.ranking[k], free);
         }
     }
 }
