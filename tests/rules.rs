@@ -27,15 +27,28 @@ fn scene_text(c: &Case) -> String {
     )
 }
 
-fn run_and_check(c: &Case) -> [u64; 6] {
+/// A traced run of the scene `text`: its temporary directory (kept alive by the caller), the
+/// resolved scene and the run's output directory.
+struct TracedRun {
+    _dir: tempfile::TempDir,
+    resolved: fleet::scene::ResolvedScene,
+    out: std::path::PathBuf,
+}
+
+fn traced_run(text: &str) -> TracedRun {
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("case.ron");
-    std::fs::write(&path, scene_text(c)).expect("write scene");
+    std::fs::write(&path, text).expect("write scene");
     let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
     let out = dir.path().join("run");
     let options =
         RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
     fleet::run::run(&resolved, &options).expect("run");
+    TracedRun { _dir: dir, resolved, out }
+}
+
+fn run_and_check(c: &Case) -> [u64; 6] {
+    let TracedRun { out, _dir, .. } = traced_run(&scene_text(c));
     let rules = common::Rules {
         robots: c.robots,
         humans: c.humans,
@@ -160,17 +173,8 @@ proptest! {
 /// The checker is only worth something if it rejects traces that break a rule.
 #[test]
 fn the_checker_rejects_broken_traces() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let path = dir.path().join("case.ron");
     let c = Case { agent_noise: 0.8, steps: 200, ..case(12, 3, 4, 3, RANDOM) };
-    std::fs::write(&path, scene_text(&c)).expect("write scene");
-    let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
-    let out = dir.path().join("run");
-    fleet::run::run(
-        &resolved,
-        &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() },
-    )
-    .expect("run");
+    let TracedRun { out, _dir, .. } = traced_run(&scene_text(&c));
     let rules = common::Rules { robots: 12, humans: 3, min_teleop: 4, hard_reset: 3 };
     let metrics = common::read_metrics(&out.join("metrics.csv"));
     let fresh = || common::read_trace(&out.join("trace.jsonl"));
@@ -328,8 +332,6 @@ fn thrifty_without_a_goal_critic_is_rejected() {
 
 #[test]
 fn robots_out_of_reach_get_no_human_and_their_help_is_cut_off() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let path = dir.path().join("case.ron");
     let c = Case { agent_noise: 1.5, steps: 400, ..case(20, 4, 4, 3, RANDOM) };
     // In the long run a robot is out of reach outage / (outage + recovery) = 20% of the time.
     let text = scene_text(&c).replacen(
@@ -337,12 +339,7 @@ fn robots_out_of_reach_get_no_human_and_their_help_is_cut_off() {
         "connectivity: Some((outage: 0.05, recovery: 0.2)), allocation:",
         1,
     );
-    std::fs::write(&path, text).expect("write scene");
-    let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
-    let out = dir.path().join("run");
-    let options =
-        RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
-    fleet::run::run(&resolved, &options).expect("run");
+    let TracedRun { out, resolved, _dir } = traced_run(&text);
     let rules = common::Rules { robots: 20, humans: 4, min_teleop: 4, hard_reset: 3 };
     let trace = common::read_trace(&out.join("trace.jsonl"));
     // The rules, extended: an unreachable robot is never held or served.
@@ -375,15 +372,8 @@ fn robots_out_of_reach_get_no_human_and_their_help_is_cut_off() {
 
 #[test]
 fn the_checker_rejects_a_human_on_a_robot_out_of_reach() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let path = dir.path().join("case.ron");
     let c = Case { agent_noise: 1.5, steps: 200, ..case(12, 3, 4, 3, RANDOM) };
-    std::fs::write(&path, scene_text(&c)).expect("write scene");
-    let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
-    let out = dir.path().join("run");
-    let options =
-        RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
-    fleet::run::run(&resolved, &options).expect("run");
+    let TracedRun { out, _dir, .. } = traced_run(&scene_text(&c));
     let rules = common::Rules { robots: 12, humans: 3, min_teleop: 4, hard_reset: 3 };
     let metrics = common::read_metrics(&out.join("metrics.csv"));
     let mut trace = common::read_trace(&out.join("trace.jsonl"));
