@@ -181,6 +181,9 @@ pub fn build_app_with(
             recovery: c.recovery,
         });
     }
+    if let Some(distribution) = scene.reset_time {
+        app.add_plugins(fleet_framework::reset_time::ResetTimePlugin { distribution });
+    }
     register(&mut app);
     scene.environment.install(&mut app);
     let view = (options.announce_pretraining

@@ -47,6 +47,10 @@ pub struct Scene {
     /// ([`fleet_framework::connectivity`]); `None` (the default): always reachable.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub connectivity: Option<ConnectivityConfig>,
+    /// Hard resets of varying length: each one's t_R drawn from this distribution
+    /// ([`fleet_framework::reset_time`]); `None` (the default): `fleet.hard_reset` steps each.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reset_time: Option<fleet_framework::reset_time::ResetTime>,
 }
 
 /// The outage model of a scene: per step, a reachable robot loses contact with probability
@@ -377,6 +381,9 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
         .people
         .check(scene.fleet.humans)
         .map_err(|(field, message)| invalid(&format!("people.{field}"), message))?;
+    if let Some(reset_time) = &scene.reset_time {
+        reset_time.check().map_err(|(field, message)| invalid(&format!("reset_time.{field}"), message))?;
+    }
     if let AllocationConfig::CurNoWarmup(config) = &scene.allocation
         && config.warmup != 0
     {

@@ -406,3 +406,34 @@ fn a_run_with_outages_resumes_to_the_same_outages() {
         .count();
     assert!(outages > 100, "{outages} steps with a robot out of reach");
 }
+
+#[test]
+fn a_run_with_drawn_reset_lengths_resumes_to_the_same_resets() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = scenes().join("navigation_random.ron");
+    let path = path.to_str().expect("utf-8");
+    let with = |extra: &[&'static str]| -> Vec<String> {
+        let mut a: Vec<String> = args(path, extra).into_iter().map(str::to_owned).collect();
+        // A noisier fleet than the other runs here, so that it violates and resets often.
+        a.extend(
+            ["--set", "reset_time=Geometric((min: 2, mean: 6.0))", "--set", "agent=Expert((noise: 2.0))"]
+                .map(str::to_owned),
+        );
+        a
+    };
+    ok(&fleet(&refs(&with(&["--out", "whole", "--quiet"])), dir.path()));
+    crash(&refs(&with(&["--out", "crashed", "--quiet"])), dir.path(), "after-step:137");
+    ok(&fleet(&refs(&with(&["--resume", "crashed", "--quiet"])), dir.path()));
+    assert_same_run(&dir.path().join("whole"), &dir.path().join("crashed"));
+    let trace = std::fs::read_to_string(dir.path().join("whole/trace.jsonl")).expect("trace");
+    let lengths: std::collections::BTreeSet<u64> = trace
+        .lines()
+        .flat_map(|l| {
+            let step: serde_json::Value = serde_json::from_str(l).expect("JSON");
+            step["reset_length"].as_array().cloned().unwrap_or_default()
+        })
+        .filter_map(|v| v.as_u64())
+        .filter(|l| *l > 0)
+        .collect();
+    assert!(lengths.len() >= 3, "drawn lengths: {lengths:?}");
+}

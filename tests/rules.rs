@@ -404,3 +404,57 @@ fn a_bad_outage_model_names_its_field_and_line() {
     assert!(message.contains("case.ron") && message.contains(":3:"), "{message}");
     assert!(message.contains("connectivity.outage") && message.contains("1.5"), "{message}");
 }
+
+#[test]
+fn resets_of_drawn_length_keep_the_rules_and_their_lengths() {
+    let c = Case { agent_noise: 2.0, steps: 400, ..case(20, 4, 2, 3, RANDOM) };
+    let text = scene_text(&c).replacen(
+        "allocation:",
+        "reset_time: Some(Uniform((low: 2, high: 9))), allocation:",
+        1,
+    );
+    let TracedRun { out, resolved, _dir } = traced_run(&text);
+    let rules = common::Rules { robots: 20, humans: 4, min_teleop: 2, hard_reset: 3 };
+    let trace = common::read_trace(&out.join("trace.jsonl"));
+    // The rules, with each reset lasting its drawn length (the checker counts it out).
+    let [_, hard_resets, ..] = common::check(rules, &trace, &common::read_metrics(&out.join("metrics.csv")));
+    assert!(hard_resets > 20, "{hard_resets} resets");
+    let lengths: std::collections::BTreeSet<u64> =
+        trace.iter().flat_map(|s| s.reset_length.iter().copied()).filter(|l| *l > 0).collect();
+    assert!(lengths.iter().all(|l| (2..=9).contains(l)), "{lengths:?}");
+    assert!(lengths.len() >= 5, "the lengths vary: {lengths:?}");
+    let written = fleet::scene::load(&out.join("scene.ron"), &[]).expect("scene.ron loads");
+    assert_eq!(written.scene.reset_time, resolved.scene.reset_time);
+}
+
+#[test]
+fn the_checker_rejects_a_reset_that_changes_length() {
+    let c = Case { agent_noise: 2.0, steps: 200, ..case(12, 3, 2, 3, RANDOM) };
+    let text = scene_text(&c).replacen(
+        "allocation:",
+        "reset_time: Some(Uniform((low: 3, high: 6))), allocation:",
+        1,
+    );
+    let TracedRun { out, _dir, .. } = traced_run(&text);
+    let rules = common::Rules { robots: 12, humans: 3, min_teleop: 2, hard_reset: 3 };
+    let metrics = common::read_metrics(&out.join("metrics.csv"));
+    let mut trace = common::read_trace(&out.join("trace.jsonl"));
+    common::check(rules, &trace, &metrics);
+    // A reset shown one step longer than it lasted.
+    let (k, i) = trace
+        .iter()
+        .enumerate()
+        .find_map(|(k, s)| s.reset_length.iter().position(|l| *l > 0).map(|i| (k, i)))
+        .expect("a reset");
+    let length = trace[k].reset_length[i];
+    for s in &mut trace[k..] {
+        if s.reset_length[i] == length {
+            s.reset_length[i] = length + 1;
+        } else {
+            break;
+        }
+    }
+    let result =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| common::check(rules, &trace, &metrics)));
+    assert!(result.is_err(), "the checker accepted a reset longer than it lasted");
+}

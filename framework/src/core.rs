@@ -133,6 +133,7 @@ pub fn perform_interventions(
     people: Option<Res<crate::people::People>>,
     mut interventions: Query<&mut Intervention>,
     mut robots: ResMut<RobotStates>,
+    mut reset_times: Option<ResMut<crate::reset_time::ResetTimes>>,
 ) {
     let robots = &mut *robots;
     for mut iv in &mut interventions {
@@ -143,8 +144,15 @@ pub fn perform_interventions(
             if people.as_ref().is_some_and(|p| p.reset_waiting[r]) {
                 continue;
             }
+            // A drawn length, when resets vary, from the reset's first step.
+            if robots.reset_elapsed[r] == 0
+                && let Some(times) = reset_times.as_mut()
+            {
+                times.draw(r);
+            }
             robots.reset_elapsed[r] += 1;
-            robots.reset_due[r] = robots.reset_elapsed[r] >= config.hard_reset;
+            let length = reset_times.as_ref().map_or(config.hard_reset, |times| times.length[r]);
+            robots.reset_due[r] = robots.reset_elapsed[r] >= length;
         } else {
             iv.kind = InterventionKind::Teleop;
         }

@@ -16,6 +16,7 @@ mod metrics;
 pub mod people;
 mod priority;
 mod registry;
+pub mod reset_time;
 pub mod rng;
 mod ron_text;
 pub mod scene;

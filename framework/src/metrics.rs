@@ -92,21 +92,34 @@ pub fn record_step(
     robots: Res<RobotStates>,
     mut record: ResMut<StepRecord>,
     connectivity: Option<Res<crate::connectivity::Connectivity>>,
+    reset_times: Option<Res<crate::reset_time::ResetTimes>>,
 ) {
     record.t = clock.t;
     record.metrics.clone_from(&metrics);
-    let reachable = connectivity.as_ref().map(|c| &c.reachable[..]);
-    record.trace = trace.0.then(|| trace_line(clock.t, &ranking.0, &robots, &outcomes.0, reachable));
+    let extra = TraceExtras {
+        reachable: connectivity.as_ref().map(|c| &c.reachable[..]),
+        reset_length: reset_times.as_ref().map(|r| &r.length[..]),
+    };
+    record.trace = trace.0.then(|| trace_line(clock.t, &ranking.0, &robots, &outcomes.0, extra));
     clock.t += 1;
 }
 
-/// One step's trace line; `reachable` (with the outage model only) comes last.
+/// The trace fields of the optional models, written last and only when the model is on.
+#[derive(Clone, Copy, Default)]
+struct TraceExtras<'a> {
+    /// The outage model: who is reachable.
+    reachable: Option<&'a [bool]>,
+    /// Drawn reset lengths: each resetting robot's (0 for the others).
+    reset_length: Option<&'a [u32]>,
+}
+
+/// One step's trace line.
 fn trace_line(
     t: u64,
     rank: &[usize],
     robots: &RobotStates,
     outcomes: &[StepOutcome],
-    reachable: Option<&[bool]>,
+    extra: TraceExtras<'_>,
 ) -> String {
     let mut out = String::with_capacity(64 + 24 * robots.len());
     let _ = write!(out, "{{\"t\":{t},\"rank\":[");
@@ -127,9 +140,15 @@ fn trace_line(
     join(&mut out, robots.constraint.iter(), |o, c| o.push_str(if *c { "true" } else { "false" }));
     out.push_str("],\"success\":[");
     join(&mut out, outcomes.iter(), |o, c| o.push_str(if c.success { "true" } else { "false" }));
-    if let Some(reachable) = reachable {
+    if let Some(reachable) = extra.reachable {
         out.push_str("],\"reachable\":[");
         join(&mut out, reachable.iter(), |o, c| o.push_str(if *c { "true" } else { "false" }));
+    }
+    if let Some(length) = extra.reset_length {
+        out.push_str("],\"reset_length\":[");
+        join(&mut out, length.iter().zip(&robots.mode), |o, (l, m)| {
+            let _ = write!(o, "{}", if *m == crate::fleet::Mode::Reset { *l } else { 0 });
+        });
     }
     out.push_str("]}");
     out
@@ -182,14 +201,15 @@ mod tests {
             ..RobotStates::new(2)
         };
         let outcomes = [StepOutcome::default(), StepOutcome { success: true, ..StepOutcome::default() }];
-        let line = trace_line(4, &[1, 0], &robots, &outcomes, None);
+        let line = trace_line(4, &[1, 0], &robots, &outcomes, TraceExtras::default());
         assert_eq!(
             line,
             r#"{"t":4,"rank":[1,0],"human_of":[-1,0],"mode":["idle","teleop"],"constraint":[true,false],"success":[false,true]}"#
         );
         serde_json::from_str::<serde_json::Value>(&line).expect("valid JSON");
         // With the outage model, who is reachable comes last.
-        let line = trace_line(4, &[1, 0], &robots, &outcomes, Some(&[true, false]));
+        let extra = TraceExtras { reachable: Some(&[true, false]), ..TraceExtras::default() };
+        let line = trace_line(4, &[1, 0], &robots, &outcomes, extra);
         assert!(line.ends_with(r#""success":[false,true],"reachable":[true,false]}"#), "{line}");
         serde_json::from_str::<serde_json::Value>(&line).expect("valid JSON");
     }

@@ -20,6 +20,9 @@ pub struct TraceStep {
     /// With the outage model only: whether each robot could be reached this step.
     #[serde(default)]
     pub reachable: Vec<bool>,
+    /// With drawn reset lengths only: each resetting robot's t_R for this reset (0 otherwise).
+    #[serde(default)]
+    pub reset_length: Vec<u64>,
 }
 
 impl TraceStep {
@@ -121,6 +124,8 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
     let mut reset_steps = vec![0u64; n];
     // Resets cut short by a loss of contact, waiting for a human to finish them.
     let mut cut_short = vec![false; n];
+    // The length of each robot's reset under way, when lengths are drawn.
+    let mut length_of = vec![0u64; n];
     let mut reset_finished = vec![false; n];
     let mut previous_human = vec![-1i64; n];
     let mut previous_constraint: Option<Vec<bool>> = None;
@@ -259,8 +264,25 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
             idle += u64::from(step.constraint[i]);
             match step.mode[i].as_str() {
                 "reset" => {
+                    // t_R: fixed, or this reset's drawn length, the same on every step of it.
+                    let length = match step.reset_length.get(i) {
+                        None => rules.hard_reset,
+                        Some(&l) => {
+                            assert!(l >= 1, "{}", ctx(&format!("robot {i} resets for {l} steps")));
+                            if reset_steps[i] == 0 {
+                                length_of[i] = l;
+                            }
+                            assert_eq!(
+                                l,
+                                length_of[i],
+                                "{}",
+                                ctx(&format!("robot {i}'s reset changed length"))
+                            );
+                            l
+                        }
+                    };
                     reset_steps[i] += 1;
-                    if reset_steps[i] == rules.hard_reset {
+                    if reset_steps[i] == length {
                         reset_finished[i] = true;
                         cut_short[i] = false;
                         reset_steps[i] = 0;
