@@ -382,14 +382,17 @@ fn a_damaged_or_foreign_state_is_refused_by_name_and_nothing_changes() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("the run is complete"));
 }
 
-#[test]
-fn a_run_with_outages_resumes_to_the_same_outages() {
+/// A run of `navigation_random.ron` with `sets` as extra overrides, whole and crashed after step
+/// 137 then resumed: asserts the two are the same run and returns the whole one's trace lines.
+fn resumes_the_same_with(sets: &[&str]) -> Vec<serde_json::Value> {
     let dir = tempfile::tempdir().expect("temp dir");
     let path = scenes().join("navigation_random.ron");
     let path = path.to_str().expect("utf-8");
-    let with = |extra: &[&'static str]| -> Vec<String> {
+    let with = |extra: &[&str]| -> Vec<String> {
         let mut a: Vec<String> = args(path, extra).into_iter().map(str::to_owned).collect();
-        a.extend(["--set".to_owned(), "connectivity=Some((outage: 0.05, recovery: 0.2))".to_owned()]);
+        for set in sets {
+            a.extend(["--set".to_owned(), (*set).to_owned()]);
+        }
         a
     };
     ok(&fleet(&refs(&with(&["--out", "whole", "--quiet"])), dir.path()));
@@ -397,41 +400,27 @@ fn a_run_with_outages_resumes_to_the_same_outages() {
     ok(&fleet(&refs(&with(&["--resume", "crashed", "--quiet"])), dir.path()));
     assert_same_run(&dir.path().join("whole"), &dir.path().join("crashed"));
     let trace = std::fs::read_to_string(dir.path().join("whole/trace.jsonl")).expect("trace");
+    trace.lines().map(|l| serde_json::from_str(l).expect("JSON")).collect()
+}
+
+#[test]
+fn a_run_with_outages_resumes_to_the_same_outages() {
+    let trace = resumes_the_same_with(&["connectivity=Some((outage: 0.05, recovery: 0.2))"]);
     let outages = trace
-        .lines()
-        .filter(|l| {
-            let step: serde_json::Value = serde_json::from_str(l).expect("JSON");
-            step["reachable"].as_array().is_some_and(|r| r.iter().any(|v| v == false))
-        })
+        .iter()
+        .filter(|step| step["reachable"].as_array().is_some_and(|r| r.iter().any(|v| v == false)))
         .count();
     assert!(outages > 100, "{outages} steps with a robot out of reach");
 }
 
 #[test]
 fn a_run_with_drawn_reset_lengths_resumes_to_the_same_resets() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let path = scenes().join("navigation_random.ron");
-    let path = path.to_str().expect("utf-8");
-    let with = |extra: &[&'static str]| -> Vec<String> {
-        let mut a: Vec<String> = args(path, extra).into_iter().map(str::to_owned).collect();
-        // A noisier fleet than the other runs here, so that it violates and resets often.
-        a.extend(
-            ["--set", "reset_time=Geometric((min: 2, mean: 6.0))", "--set", "agent=Expert((noise: 2.0))"]
-                .map(str::to_owned),
-        );
-        a
-    };
-    ok(&fleet(&refs(&with(&["--out", "whole", "--quiet"])), dir.path()));
-    crash(&refs(&with(&["--out", "crashed", "--quiet"])), dir.path(), "after-step:137");
-    ok(&fleet(&refs(&with(&["--resume", "crashed", "--quiet"])), dir.path()));
-    assert_same_run(&dir.path().join("whole"), &dir.path().join("crashed"));
-    let trace = std::fs::read_to_string(dir.path().join("whole/trace.jsonl")).expect("trace");
+    // A noisier fleet than the other runs here, so that it violates and resets often.
+    let trace =
+        resumes_the_same_with(&["reset_time=Geometric((min: 2, mean: 6.0))", "agent=Expert((noise: 2.0))"]);
     let lengths: std::collections::BTreeSet<u64> = trace
-        .lines()
-        .flat_map(|l| {
-            let step: serde_json::Value = serde_json::from_str(l).expect("JSON");
-            step["reset_length"].as_array().cloned().unwrap_or_default()
-        })
+        .iter()
+        .flat_map(|step| step["reset_length"].as_array().cloned().unwrap_or_default())
         .filter_map(|v| v.as_u64())
         .filter(|l| *l > 0)
         .collect();

@@ -110,8 +110,6 @@ pub struct Hub {
     pub timeout: Duration,
     /// Steps per second, if set.
     pub step_rate: Option<f64>,
-    /// The action space of a robot, for checking actions: its dimensions.
-    pub action_dims: Mutex<usize>,
     /// Each seat's response times, seconds.
     pub responses: Mutex<Vec<Vec<f64>>>,
     /// The environment's spaces and keys, once the fleet has started.
@@ -158,7 +156,6 @@ impl Hub {
             paused: Mutex::new(false),
             timeout,
             step_rate,
-            action_dims: Mutex::new(0),
             responses: Mutex::new(vec![Vec::new(); seats]),
             setup: Mutex::new(None),
             curves: Mutex::new(Curves::default()),
@@ -214,12 +211,14 @@ impl Hub {
         };
         match (&answer, open.kind) {
             (PersonAnswer::Action(a), InterventionKind::Teleop) => {
-                let dims = *self.action_dims.lock().map_err(|_| "the fleet stopped".to_owned())?;
+                // The action space, from the fleet's start (a request implies it has started).
+                let setup = self.setup.lock().map_err(|_| "the fleet stopped".to_owned())?;
+                let space = setup.as_ref().map(|(spaces, _)| &spaces.action);
+                let dims = space.map_or(0, ActionSpace::dims);
                 if a.len() != dims || a.iter().any(|v| !v.is_finite()) {
                     return Err(format!("an action has {dims} finite numbers, got {a:?}"));
                 }
-                let setup = self.setup.lock().map_err(|_| "the fleet stopped".to_owned())?;
-                if let Some((Spaces { action: ActionSpace::Discrete { n }, .. }, _)) = setup.as_ref()
+                if let Some(ActionSpace::Discrete { n }) = space
                     && !a.iter().all(|v| v.fract() == 0.0 && (0.0..*n as f32).contains(v))
                 {
                     return Err(format!("a discrete action is one of 0 … {}, got {a:?}", n - 1));
@@ -276,9 +275,6 @@ impl SeatsInput {
 
 impl PeopleInput for SeatsInput {
     fn prepare(&mut self, spaces: &Spaces, keys: &[ActionKey]) {
-        if let Ok(mut dims) = self.hub.action_dims.lock() {
-            *dims = spaces.action.dims();
-        }
         if let Ok(mut setup) = self.hub.setup.lock() {
             *setup = Some((spaces.clone(), keys.to_vec()));
         }
@@ -370,7 +366,6 @@ mod tests {
         let hub = Hub::new(1, Duration::from_secs(1), None);
         let spaces = Spaces { observation_dims: 4, image: None, action: ActionSpace::Discrete { n: 4 } };
         *hub.setup.lock().expect("lock") = Some((spaces, Vec::new()));
-        *hub.action_dims.lock().expect("lock") = 1;
         let open = Open { seat: 0, robot: 1, kind: InterventionKind::Teleop, answer: None };
         *hub.current.lock().expect("lock") =
             Some(Current { t: 7, open: vec![open], asked_at: Instant::now() });
