@@ -10,7 +10,7 @@ use bevy_app::App;
 use bevy_ecs::prelude::*;
 use criterion::{Criterion, criterion_group, criterion_main};
 use fleet_framework::{
-    AllocationPlan, Allocator, Assignment, FleetConfig, FleetPlugin, InterventionKind, Ranking,
+    AllocationPlan, Allocator, Assignment, FleetConfig, FleetPlugin, InterventionKind, PlanInput, Ranking,
     allocate_humans, rng,
 };
 use rand::seq::SliceRandom;
@@ -39,6 +39,7 @@ fn bench_plan(c: &mut Criterion) {
             started_as: if h % 3 == 0 { InterventionKind::HardReset } else { InterventionKind::Teleop },
             elapsed: (h % 9) as u32,
             robot_in_constraint: h % 5 == 0,
+            latency: 0,
         })
         .collect();
     let mut allocator = Allocator::default();
@@ -47,7 +48,15 @@ fn bench_plan(c: &mut Criterion) {
     c.bench_function("allocation/plan/N=10000,M=1000", |b| {
         b.iter(|| {
             k = (k + 1) % rankings.len();
-            allocator.plan(N, M, 5, &rankings[k], &assignments, &[], &[], &mut plan);
+            let input = PlanInput {
+                robots: N,
+                humans: M,
+                min_teleop: 5,
+                ranking: &rankings[k],
+                assignments: &assignments,
+                ..PlanInput::default()
+            };
+            allocator.plan(&input, &mut plan);
             plan.assign.len()
         })
     });

@@ -2,6 +2,7 @@
 
 use bevy_app::App;
 use fleet_framework::prelude::*;
+use fleet_framework::steps::Steps;
 use fleet_framework::{AgentContext, Checkpoints, ConfigError, rng};
 use fleet_plugins::priority::{BudgetRandomPriority, CurPriority, RandomPriority, ThriftyPriority};
 
@@ -181,8 +182,23 @@ pub fn build_app_with(
             recovery: c.recovery,
         });
     }
-    if let Some(distribution) = scene.reset_time {
-        app.add_plugins(fleet_framework::reset_time::ResetTimePlugin { distribution });
+    // Reset lengths vary when the scene draws them, or when a group of humans has its own.
+    let own_reset_times = scene.team.as_ref().map(|team| team.reset_times()).unwrap_or_default();
+    if scene.reset_time.is_some() || own_reset_times.iter().any(Option::is_some) {
+        let everyone = scene.reset_time.unwrap_or(Steps::Fixed(scene.fleet.hard_reset));
+        let by_human = (0..scene.fleet.humans)
+            .map(|h| own_reset_times.get(h).copied().flatten().unwrap_or(everyone))
+            .collect();
+        app.add_plugins(fleet_framework::reset_time::ResetTimePlugin { by_human });
+    }
+    if let Some(steps) = scene.latency {
+        app.add_plugins(fleet_framework::latency::LatencyPlugin { steps });
+    }
+    if let Some(team) = &scene.team {
+        app.add_plugins(fleet_framework::team::TeamPlugin { config: team.clone() });
+    }
+    if !scene.learning {
+        app.insert_resource(fleet_framework::Learning(false));
     }
     register(&mut app);
     scene.environment.install(&mut app);

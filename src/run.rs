@@ -67,8 +67,12 @@ pub struct RunSummary {
     /// Why the run could not save its state (a part that does not implement it), if it could
     /// not: such a run cannot be resumed.
     pub not_resumable: Option<String>,
-    /// Robot-steps spent out of the supervisors' reach, with the scene's outage model.
-    pub unreachable_time: Option<u64>,
+    /// What the scene's optional models measure, by name, in the order `summary.json` lists
+    /// them: `unreachable_time` (robot-steps out of the supervisors' reach, with the outage
+    /// model), `switching_time` (human-steps spent taking over robots, with switching latency),
+    /// `off_duty_time` (human-steps off shift or on a break, with a team whose availability
+    /// varies). Empty without them.
+    pub model_times: Vec<(&'static str, u64)>,
 }
 
 impl RunSummary {
@@ -352,8 +356,7 @@ pub fn run_with(
         return Err(RunError::Checkpoint { path: work.join("checkpoints"), message: first.clone() });
     }
     let resumed_at = state.as_ref().map(|s| s.steps_done);
-    let unreachable_time =
-        app.world().get_resource::<fleet_framework::connectivity::Connectivity>().map(|c| c.unreachable_time);
+    let model_times = model_times(app.world());
     let summary = RunSummary {
         dir: dir.clone(),
         steps,
@@ -363,7 +366,7 @@ pub fn run_with(
         wall_seconds,
         resumed_at,
         not_resumable,
-        unreachable_time,
+        model_times,
     };
     let summary_path = work.join("summary.json");
     io(&summary_path, fs::write(&summary_path, summary_json(&summary)))?;
@@ -470,6 +473,22 @@ fn install(work: &Path, dir: &Path) -> Result<(), RunError> {
     Ok(())
 }
 
+/// The times the run's optional models measured (see [`RunSummary::model_times`]).
+fn model_times(world: &bevy_ecs::world::World) -> Vec<(&'static str, u64)> {
+    use fleet_framework::{connectivity::Connectivity, latency::SwitchLatency, team::TeamState};
+    let mut times = Vec::new();
+    if let Some(c) = world.get_resource::<Connectivity>() {
+        times.push(("unreachable_time", c.unreachable_time));
+    }
+    if let Some(l) = world.get_resource::<SwitchLatency>() {
+        times.push(("switching_time", l.switching_time));
+    }
+    if let Some(t) = world.get_resource::<TeamState>().filter(|t| t.varies) {
+        times.push(("off_duty_time", t.off_duty_time));
+    }
+    times
+}
+
 fn summary_json(s: &RunSummary) -> String {
     let m = &s.metrics;
     let value = serde_json::json!({
@@ -490,8 +509,10 @@ fn summary_json(s: &RunSummary) -> String {
         "steps_per_second": s.steps_per_second(),
     });
     let mut value = value;
-    if let (Some(time), Some(map)) = (s.unreachable_time, value.as_object_mut()) {
-        map.insert("unreachable_time".into(), time.into());
+    if let Some(map) = value.as_object_mut() {
+        for &(name, time) in &s.model_times {
+            map.insert(name.into(), time.into());
+        }
     }
     let mut text = serde_json::to_string_pretty(&value).expect("invariant: the summary serializes");
     text.push('\n');

@@ -3,6 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use fleet_framework::scene::{self, SceneError};
+use fleet_framework::steps::Steps;
+use fleet_framework::team::{TeamConfig, Teleop};
 use fleet_framework::{
     AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, NonNegative, PriorityChoice, Probability,
 };
@@ -50,7 +52,29 @@ pub struct Scene {
     /// Hard resets of varying length: each one's t_R drawn from this distribution
     /// ([`fleet_framework::reset_time`]); `None` (the default): `fleet.hard_reset` steps each.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub reset_time: Option<fleet_framework::reset_time::ResetTime>,
+    pub reset_time: Option<Steps>,
+    /// Switching latency: the steps a human spends taking over a robot before acting on it,
+    /// fixed or drawn per assignment ([`fleet_framework::latency`]); `None` (the default): none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latency: Option<Steps>,
+    /// Different people: groups of humans with their own teleoperation quality, reset time and
+    /// availability, and the matching of humans to robots ([`fleet_framework::team`]); `None`
+    /// (the default): M interchangeable humans, always there.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub team: Option<TeamConfig>,
+    /// Whether the fleet learns while it runs (the default). `false` deploys it as it is: the
+    /// policy and critics stay as pretrained (the Train step never runs), the humans only keep
+    /// the fleet going; everything else, metrics included, is the same.
+    #[serde(default = "learning_default", skip_serializing_if = "is_learning")]
+    pub learning: bool,
+}
+
+fn learning_default() -> bool {
+    true
+}
+
+fn is_learning(learning: &bool) -> bool {
+    *learning
 }
 
 /// The outage model of a scene: per step, a reachable robot loses contact with probability
@@ -351,7 +375,16 @@ fn load_scoped(path: &Path, overrides: &[String]) -> Result<ResolvedScene, Scene
             if let Some(assignment) = overridden {
                 return SceneError::Override { assignment: assignment.clone(), field, message };
             }
-            let located = std::fs::read_to_string(&path).ok().and_then(|t| scene::locate_field(&t, &field));
+            // A field inside a list item (`team.groups[1].teleop`) is shown at the list.
+            let located = std::fs::read_to_string(&path).ok().and_then(|text| {
+                let mut at = field.as_str();
+                loop {
+                    if let Some(found) = scene::locate_field(&text, at) {
+                        return Some(found);
+                    }
+                    at = &at[..at.rfind(['.', '['])?];
+                }
+            });
             match located {
                 Some((line, column)) => SceneError::Parse { path, line, column, field, message },
                 None => SceneError::Invalid { path, field, message },
@@ -381,8 +414,25 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
         .people
         .check(scene.fleet.humans)
         .map_err(|(field, message)| invalid(&format!("people.{field}"), message))?;
+    let steps_field =
+        |name: &str, field: &str| if field.is_empty() { name.to_owned() } else { format!("{name}.{field}") };
     if let Some(reset_time) = &scene.reset_time {
-        reset_time.check().map_err(|(field, message)| invalid(&format!("reset_time.{field}"), message))?;
+        reset_time
+            .check(1)
+            .map_err(|(field, message)| invalid(&steps_field("reset_time", field), message))?;
+    }
+    if let Some(latency) = &scene.latency {
+        latency.check(0).map_err(|(field, message)| invalid(&steps_field("latency", field), message))?;
+    }
+    if let Some(team) = &scene.team {
+        // The action space only matters to noisy teleoperation, which needs continuous actions.
+        let noisy = team.groups.iter().any(|g| matches!(g.teleop, Teleop::Noise(_)));
+        let action = noisy.then(|| {
+            let mut rng = fleet_framework::rng::stream(scene.seed, "check");
+            scene.environment.with_built(1, &mut rng, |env, _| env.spaces().action.clone())
+        });
+        team.check(scene.fleet.humans, action.as_ref())
+            .map_err(|(field, message)| invalid(&format!("team.{field}"), message))?;
     }
     if let AllocationConfig::CurNoWarmup(config) = &scene.allocation
         && config.warmup != 0

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 pub const STATE_FILE: &str = "state.bin";
 const MAGIC: &[u8] = b"fleet run state\n";
 /// Raised whenever the layout of the state changes; older files are refused, by name.
-pub const FORMAT: u32 = 2;
+pub const FORMAT: u32 = 3;
 
 /// What `state.bin` holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -144,6 +144,36 @@ fn behavior_cloning_mode_does_not_train_online() {
 }
 
 #[test]
+fn a_fleet_deployed_without_learning_keeps_its_pretrained_policy() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let resolved = scene(dir.path(), (300, 10, 10), ", train_after: 0");
+    let run = |learning: bool| {
+        let mut resolved = resolved.clone();
+        resolved.scene.learning = learning;
+        let mut app = fleet::build_app(&resolved, fleet::AppOptions::default());
+        let states = [[7.5, 60.0], [30.0, 7.5], [60.0, 47.5]];
+        let outputs = |app: &mut bevy_app::App| {
+            estimates(&mut app.world_mut().resource_mut::<AgentRes<LearnedAgent>>().0, &states)
+        };
+        let before = outputs(&mut app);
+        for _ in 0..30 {
+            app.update();
+        }
+        let after = outputs(&mut app);
+        let dataset = app.world().resource::<HumanDataset>().len;
+        (agent(&app).policy_updates(), before == after, dataset)
+    };
+    // Learning: updates online. Deployed: the pretraining's 10 updates only, the same outputs after
+    // 30 steps, and the humans' pairs still recorded.
+    let (updates, unchanged, _) = run(true);
+    assert!(updates > 10 && !unchanged, "{updates} updates");
+    let (updates, unchanged, dataset) = run(false);
+    assert_eq!(updates, 10);
+    assert!(unchanged, "a deployed fleet's policy changed");
+    assert!(dataset > 0);
+}
+
+#[test]
 fn a_saved_agent_loads_to_identical_outputs() {
     let dir = tempfile::tempdir().expect("temp dir");
     let resolved = scene(dir.path(), (500, 50, 50), "");

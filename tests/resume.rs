@@ -426,3 +426,24 @@ fn a_run_with_drawn_reset_lengths_resumes_to_the_same_resets() {
         .collect();
     assert!(lengths.len() >= 3, "drawn lengths: {lengths:?}");
 }
+
+#[test]
+fn a_run_with_latency_and_different_people_resumes_to_the_same_run() {
+    let team = "team=(groups: [(humans: 3, teleop: Noise(0.3)), (humans: 3, \
+                reset_time: Some(Geometric((min: 2, mean: 5.0))), shift: Some((on: 70, off: 30)), \
+                breaks: Some((start: 0.01, end: 0.1)))], matching: SkilledFirst)";
+    let trace =
+        resumes_the_same_with(&["latency=Uniform((low: 0, high: 3))", team, "agent=Expert((noise: 2.0))"]);
+    let switching = trace
+        .iter()
+        .filter(|step| step["latency"].as_array().is_some_and(|l| l.iter().any(|v| v.as_u64() > Some(0))))
+        .count();
+    let off_duty = trace
+        .iter()
+        .filter(|step| step["available"].as_array().is_some_and(|a| a.iter().any(|v| v == false)))
+        .count();
+    assert!(
+        switching > 100 && off_duty > 100,
+        "{switching} steps with latencies, {off_duty} with someone off duty"
+    );
+}

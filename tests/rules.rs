@@ -458,3 +458,248 @@ fn the_checker_rejects_a_reset_that_changes_length() {
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| common::check(rules, &trace, &metrics)));
     assert!(result.is_err(), "the checker accepted a reset longer than it lasted");
 }
+
+/// `text` with `fields` (scene fields, comma-terminated) added before its allocation.
+fn with_fields(text: &str, fields: &str) -> String {
+    text.replacen("allocation:", &format!("{fields} allocation:"), 1)
+}
+
+fn summary_of(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json")
+}
+
+/// Runs `text` and checks every rule on its trace; returns the run and its trace.
+fn checked_run(text: &str, rules: common::Rules) -> (TracedRun, Vec<common::TraceStep>) {
+    let run = traced_run(text);
+    let trace = common::read_trace(&run.out.join("trace.jsonl"));
+    common::check(rules, &trace, &common::read_metrics(&run.out.join("metrics.csv")));
+    (run, trace)
+}
+
+/// Each assignment in the trace: (robot, human, first step, steps it lasted).
+fn assignments(trace: &[common::TraceStep]) -> Vec<(usize, i64, u64, u64)> {
+    let mut open: Vec<Option<(i64, u64)>> = vec![None; trace[0].human_of.len()];
+    let mut done = Vec::new();
+    for step in trace {
+        for (i, (slot, &h)) in open.iter_mut().zip(&step.human_of).enumerate() {
+            if let Some((g, start)) = *slot
+                && g != h
+            {
+                done.push((i, g, start, step.t - start));
+                *slot = None;
+            }
+            if h >= 0 && slot.is_none() {
+                *slot = Some((h, step.t));
+            }
+        }
+    }
+    done
+}
+
+#[test]
+fn a_switching_latency_holds_the_human_who_acts_only_after_it() {
+    let c = Case { agent_noise: 1.5, steps: 400, ..case(20, 4, 3, 3, RANDOM) };
+    let rules = common::Rules { robots: 20, humans: 4, min_teleop: 3, hard_reset: 3 };
+    let (run, trace) = checked_run(&with_fields(&scene_text(&c), "latency: Some(Fixed(2)),"), rules);
+    // Every assignment pays the latency: its first two steps the human does not act.
+    let finished = assignments(&trace);
+    assert!(finished.len() > 30, "{} assignments", finished.len());
+    let mut switching = 0;
+    for &(i, _, start, length) in &finished {
+        assert!(length >= 2, "an assignment ended within its latency");
+        for k in 0..2 {
+            let mode = &trace[(start + k) as usize].mode[i];
+            assert!(mode == "robot" || mode == "idle", "robot {i} at {}: {mode} while switching", start + k);
+            assert_eq!(trace[(start + k) as usize].latency[i], 2);
+        }
+        // Then it acts, for t_T steps at least when it teleoperates.
+        let first = &trace[(start + 2) as usize];
+        if first.mode[i] == "teleop" {
+            assert!(length >= 2 + 3, "a teleoperation left before t_T steps of acting");
+        }
+        switching += 2;
+    }
+    // Human time includes the switching; D holds only the acting teleop steps.
+    let summary = summary_of(&run.out);
+    let in_trace: u64 = trace.iter().map(|s| s.human_of.iter().filter(|h| **h >= 0).count() as u64).sum();
+    assert_eq!(summary["human_actions"].as_u64(), Some(in_trace));
+    let open_switching = summary["switching_time"].as_u64().expect("switching_time") - switching;
+    assert!(open_switching <= 2 * 4, "switching of the assignments still open at the end: {open_switching}");
+    let teleop: usize = trace.iter().map(|s| s.mode.iter().filter(|m| *m == "teleop").count()).sum();
+    let pairs = fleet::human_log::read(&run.out.join("human_data.bin")).expect("log");
+    assert_eq!(pairs.len(), teleop);
+}
+
+#[test]
+fn drawn_latencies_keep_the_rules_and_the_checker_refuses_a_human_acting_early() {
+    let c = Case { agent_noise: 1.5, steps: 300, ..case(16, 4, 2, 3, RANDOM) };
+    let rules = common::Rules { robots: 16, humans: 4, min_teleop: 2, hard_reset: 3 };
+    let text = with_fields(&scene_text(&c), "latency: Some(Uniform((low: 0, high: 4))),");
+    let (run, mut trace) = checked_run(&text, rules);
+    let drawn: std::collections::BTreeSet<u64> =
+        assignments(&trace).iter().map(|&(i, _, start, _)| trace[start as usize].latency[i]).collect();
+    assert_eq!(drawn, (0..=4).collect(), "every latency of 0 ..= 4 drawn");
+    // A human shown acting on the first step of a latency of 3: refused.
+    let (i, _, start, _) = *assignments(&trace)
+        .iter()
+        .find(|&&(i, _, start, _)| {
+            trace[start as usize].latency[i] == 3 && !trace[start as usize].constraint[i]
+        })
+        .expect("a teleoperation with latency 3");
+    trace[start as usize].mode[i] = "teleop".into();
+    let metrics = common::read_metrics(&run.out.join("metrics.csv"));
+    let result =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| common::check(rules, &trace, &metrics)));
+    assert!(result.is_err(), "the checker accepted a human acting within the latency");
+}
+
+const TWO_GROUPS_OF_RESETTERS: &str = "team: Some((groups: [
+        (humans: 2, reset_time: Some(Fixed(2))),
+        (humans: 2, reset_time: Some(Uniform((low: 6, high: 9)))),
+    ])),";
+
+#[test]
+fn each_group_of_humans_resets_in_its_own_time() {
+    let c = Case { agent_noise: 2.0, steps: 400, ..case(20, 4, 2, 3, RANDOM) };
+    let rules = common::Rules { robots: 20, humans: 4, min_teleop: 2, hard_reset: 3 };
+    let (run, trace) = checked_run(&with_fields(&scene_text(&c), TWO_GROUPS_OF_RESETTERS), rules);
+    let mut lengths = [Vec::new(), Vec::new()];
+    for s in &trace {
+        for i in 0..20 {
+            if s.mode[i] == "reset" {
+                lengths[usize::from(s.human_of[i] >= 2)].push(s.reset_length[i]);
+            }
+        }
+    }
+    assert!(lengths.iter().all(|l| l.len() > 30), "resets by both groups: {:?}", lengths.map(|l| l.len()));
+    assert!(lengths[0].iter().all(|l| *l == 2), "the first group's resets last 2 steps");
+    assert!(lengths[1].iter().all(|l| (6..=9).contains(l)), "the second's 6 ..= 9");
+    let written = fleet::scene::load(&run.out.join("scene.ron"), &[]).expect("scene.ron loads");
+    assert_eq!(written.scene.team, run.resolved.scene.team);
+}
+
+#[test]
+fn humans_off_shift_or_on_a_break_help_nobody() {
+    let c = Case { agent_noise: 1.5, steps: 400, ..case(20, 4, 3, 3, RANDOM) };
+    let rules = common::Rules { robots: 20, humans: 4, min_teleop: 3, hard_reset: 3 };
+    let team = "team: Some((groups: [
+            (humans: 2, shift: Some((on: 60, off: 40))),
+            (humans: 2, breaks: Some((start: 0.02, end: 0.1))),
+        ])),";
+    let (run, mut trace) = checked_run(&with_fields(&scene_text(&c), team), rules);
+    let off: Vec<u64> = (0..4).map(|h| trace.iter().filter(|s| !s.available[h]).count() as u64).collect();
+    assert_eq!(&off[..2], &[160, 160], "40 of every 100 steps off shift");
+    // Breaks: in the long run off start / (start + end) = 1/6 of the time.
+    assert!(off[2..].iter().all(|&o| (30..120).contains(&o)), "on a break {off:?} of 400 steps");
+    assert_eq!(summary_of(&run.out)["off_duty_time"].as_u64(), Some(off.iter().sum()));
+    // Help under way ends when its human goes off duty.
+    let left = trace
+        .windows(2)
+        .filter(|w| (0..20).any(|i| w[0].human_of[i] >= 0 && !w[1].available(w[0].human_of[i])))
+        .count();
+    assert!(left > 3, "{left} times help ended with a shift or break");
+    // A human shown off duty while helping: refused.
+    let (k, i) = trace
+        .iter()
+        .enumerate()
+        .find_map(|(k, s)| s.human_of.iter().position(|h| *h >= 0).map(|i| (k, i)))
+        .expect("some help");
+    let h = trace[k].human_of[i] as usize;
+    trace[k].available[h] = false;
+    let metrics = common::read_metrics(&run.out.join("metrics.csv"));
+    let result =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| common::check(rules, &trace, &metrics)));
+    assert!(result.is_err(), "the checker accepted an off-duty human helping");
+}
+
+/// Steps at which a careless human (0 or 1) got a new robot while a careful one (2 or 3) stayed
+/// free.
+fn careless_chosen_over_careful(trace: &[common::TraceStep]) -> usize {
+    trace
+        .windows(2)
+        .filter(|w| {
+            let new =
+                |h: i64| (0..w[1].human_of.len()).any(|i| w[1].human_of[i] == h && w[0].human_of[i] != h);
+            let free = |h: i64| !w[1].human_of.contains(&h);
+            (new(0) || new(1)) && (free(2) || free(3))
+        })
+        .count()
+}
+
+#[test]
+fn skilled_first_sends_careful_humans_before_careless_ones() {
+    // Few robots ranked per step, so that humans are often free to choose from.
+    let c = Case { agent_noise: 1.5, steps: 300, ..case(20, 4, 2, 3, "Random((threshold: 0.95))") };
+    let rules = common::Rules { robots: 20, humans: 4, min_teleop: 2, hard_reset: 3 };
+    let team = |matching: &str| {
+        format!(
+            "team: Some((groups: [(humans: 2, teleop: Mistakes(0.5)), (humans: 2)], matching: {matching})),"
+        )
+    };
+    let (_run, skilled) = checked_run(&with_fields(&scene_text(&c), &team("SkilledFirst")), rules);
+    assert_eq!(careless_chosen_over_careful(&skilled), 0);
+    // The paper's order (humans by index) does send careless humans first.
+    let (_run, in_order) = checked_run(&with_fields(&scene_text(&c), &team("InOrder")), rules);
+    let count = careless_chosen_over_careful(&in_order);
+    assert!(count > 10, "{count}");
+}
+
+#[test]
+fn a_careless_humans_mistakes_are_what_enters_the_dataset() {
+    let c = Case { agent_noise: 1.5, steps: 300, ..case(20, 4, 2, 3, RANDOM) };
+    let team = "team: Some((groups: [(humans: 2), (humans: 2, teleop: Mistakes(1.0))])),";
+    let run = traced_run(&with_fields(&scene_text(&c), team));
+    let expert = run.resolved.scene.environment.expert().expect("navigation has an expert");
+    let pairs = fleet::human_log::read(&run.out.join("human_data.bin")).expect("log");
+    let mut off = [(0usize, 0usize), (0, 0)];
+    for p in &pairs {
+        let mut want = vec![0.0; p.action.len()];
+        expert(&p.observation, &mut want);
+        let group = usize::from(p.human >= 2);
+        off[group].0 += 1;
+        off[group].1 += usize::from(want.iter().zip(&p.action).any(|(a, b)| (a - b).abs() > 1e-4));
+    }
+    assert!(off[0].0 > 50 && off[1].0 > 50, "{off:?}");
+    assert_eq!(off[0].1, 0, "the careful humans give the supervisor's action");
+    assert_eq!(off[1].1, off[1].0, "every action of the careless ones is a random one");
+}
+
+#[test]
+fn a_team_of_one_perfect_group_and_no_latency_is_the_paper_s_fleet() {
+    let c = Case { agent_noise: 1.5, steps: 200, ..case(16, 4, 2, 3, RANDOM) };
+    let plain = traced_run(&scene_text(&c));
+    let text = with_fields(&scene_text(&c), "latency: Some(Fixed(0)), team: Some((groups: [(humans: 4)])),");
+    let modelled = traced_run(&text);
+    let read = |run: &TracedRun, name: &str| std::fs::read(run.out.join(name)).expect("output");
+    assert_eq!(read(&plain, "metrics.csv"), read(&modelled, "metrics.csv"));
+    assert_eq!(read(&plain, "human_data.bin"), read(&modelled, "human_data.bin"));
+    // The traces differ only by the latency field (all zeros).
+    let trace = common::read_trace(&modelled.out.join("trace.jsonl"));
+    assert!(trace.iter().all(|s| s.latency.iter().all(|l| *l == 0) && s.available.is_empty()));
+    let plain_trace = common::read_trace(&plain.out.join("trace.jsonl"));
+    for (a, b) in plain_trace.iter().zip(&trace) {
+        assert_eq!((&a.rank, &a.human_of, &a.mode), (&b.rank, &b.human_of, &b.mode));
+    }
+}
+
+#[test]
+fn bad_models_name_their_field_and_line() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("case.ron");
+    let base = scene_text(&case(4, 2, 2, 2, RANDOM));
+    for (fields, field, words) in [
+        ("\nlatency: Some(Uniform((low: 5, high: 2))),", "latency.high", "got 2"),
+        ("\nteam: Some((groups: [(humans: 1)])),", "team.groups", "add up to M"),
+        ("\nteam: Some((groups: [(humans: 2, teleop: Noise(-1.0))])),", "team.groups[0].teleop", "-1"),
+        (
+            "\nteam: Some((groups: [(humans: 2, shift: Some((on: 0, off: 3)))])),",
+            "team.groups[0].shift.on",
+            "at least",
+        ),
+    ] {
+        std::fs::write(&path, with_fields(&base, fields)).expect("write scene");
+        let message = fleet::scene::load(&path, &[]).expect_err("refused").to_string();
+        assert!(message.contains("case.ron:3:"), "{message}");
+        assert!(message.contains(field) && message.contains(words), "{message}");
+    }
+}

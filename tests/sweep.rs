@@ -400,6 +400,11 @@ fn bad_sweep_files_are_rejected_with_their_position_and_write_nothing() {
             vec!["slurm_typo.ron:7:", "`slurm.cpu`"],
         ),
         (
+            "texts.ron",
+            good.replace("values: [1, 3]", "values: [1, 3], texts: [\"1\"]"),
+            vec!["texts.ron:17:", "`values` or `texts`, not both"],
+        ),
+        (
             "slurm_arg.ron",
             good.replace("seeds: [1, 2],", "seeds: [1, 2],\n    slurm: (args: [\"partition=batch\"]),"),
             vec!["slurm_arg.ron:7:", "one sbatch option"],
@@ -459,6 +464,16 @@ fn every_sweep_file_resolves_all_its_cells() {
         let ids: std::collections::BTreeSet<&str> = plan.cells.iter().map(|c| c.id.as_str()).collect();
         assert_eq!(ids.len(), plan.cells.len(), "{}: cell ids are unique", file.display());
     }
+}
+
+#[test]
+fn an_axis_of_texts_sets_values_that_hold_variants() {
+    let file = sweeps().join("assumptions_latency.ron");
+    let plan = fleet::sweep::plan(&file).unwrap_or_else(|e| panic!("{e}"));
+    let latencies: std::collections::BTreeSet<String> =
+        plan.cells.iter().map(|c| format!("{:?}", c.scene.scene.latency)).collect();
+    assert_eq!(latencies.len(), 3, "{latencies:?}");
+    assert!(latencies.contains("None") && latencies.contains("Some(Fixed(5))"), "{latencies:?}");
 }
 
 #[test]

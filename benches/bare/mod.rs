@@ -9,8 +9,8 @@ use bevy_app::App;
 
 use fleet_framework::prelude::*;
 use fleet_framework::{
-    AllocationPlan, Allocator, Assignment, FleetMetrics, HumanDataset, InterventionKind, Mode, StepOutcome,
-    StepRecord, StepTransitions, StepView, rng,
+    AllocationPlan, Allocator, Assignment, FleetMetrics, HumanDataset, InterventionKind, Mode, PlanInput,
+    StepOutcome, StepRecord, StepTransitions, StepView, rng,
 };
 use fleet_plugins::navigation::{Navigation, NavigationSupervisor};
 use fleet_plugins::priority::CurPriority;
@@ -216,6 +216,7 @@ impl BareFleet {
                     started_as: iv.started_as,
                     elapsed: iv.elapsed,
                     robot_in_constraint: constraint[iv.robot],
+                    latency: 0,
                 };
                 held[iv.robot] = a.is_held(config.min_teleop);
                 assignments.push(a);
@@ -233,7 +234,15 @@ impl BareFleet {
         priority.rank(&context, priority_rng, ranking);
 
         // Allocate.
-        allocator.plan(config.robots, config.humans, config.min_teleop, ranking, assignments, &[], &[], plan);
+        let input = PlanInput {
+            robots: config.robots,
+            humans: config.humans,
+            min_teleop: config.min_teleop,
+            ranking,
+            assignments,
+            ..PlanInput::default()
+        };
+        allocator.plan(&input, plan);
         for &r in &plan.release {
             released[r] = true;
         }

@@ -20,6 +20,16 @@ use crate::snapshot::StateAppExt;
 #[derive(Resource, Clone, Copy, Debug, PartialEq, Eq)]
 pub struct FleetSeed(pub u64);
 
+/// Whether the fleet learns while it runs: with `Learning(false)` the [`FleetSystems::Train`] step
+/// never runs (the policy and critics stay as they are: a fleet deployed at execution time, its
+/// humans there for reliability alone). Without the resource the fleet learns.
+#[derive(Resource, Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Learning(pub bool);
+
+fn learning(learning: Option<Res<Learning>>) -> bool {
+    learning.is_none_or(|l| l.0)
+}
+
 /// The core of every fleet app: spawns N robots and M humans, declares the step order once and
 /// adds the allocator, the intervention bookkeeping, aggregation of D and recording.
 ///
@@ -93,6 +103,7 @@ impl Plugin for FleetPlugin {
             )
                 .chain(),
         )
+        .configure_sets(Update, FleetSystems::Train.run_if(learning))
         .configure_sets(
             Update,
             (ScoreSystems::Estimate, ScoreSystems::Rank).chain().in_set(FleetSystems::Score),
@@ -140,6 +151,10 @@ pub fn perform_interventions(
         let r = iv.robot;
         if robots.constraint[r] {
             iv.kind = InterventionKind::HardReset;
+            // A human still taking over the robot does not reset it yet.
+            if robots.mode[r] != Mode::Reset {
+                continue;
+            }
             // A person's reset starts when they confirm it.
             if people.as_ref().is_some_and(|p| p.reset_waiting[r]) {
                 continue;
@@ -148,7 +163,7 @@ pub fn perform_interventions(
             if robots.reset_elapsed[r] == 0
                 && let Some(times) = reset_times.as_mut()
             {
-                times.draw(r);
+                times.draw(r, iv.human);
             }
             robots.reset_elapsed[r] += 1;
             let length = reset_times.as_ref().map_or(config.hard_reset, |times| times.length[r]);

@@ -22,7 +22,7 @@ struct CoreState {
     reset_due: Vec<bool>,
     human: Vec<Option<usize>>,
     /// In the order the world's query visits them, so a restored world visits them alike.
-    interventions: Vec<(usize, usize, InterventionKind, InterventionKind, u32)>,
+    interventions: Vec<(usize, usize, InterventionKind, InterventionKind, u32, u32)>,
     ranking: Vec<usize>,
     metrics: [u64; 7],
     reward: f64,
@@ -39,7 +39,7 @@ pub(crate) fn save(world: &World) -> Result<Vec<u8>, String> {
     let mut interventions = Vec::new();
     for entity in world.iter_entities() {
         if let Some(iv) = entity.get::<Intervention>() {
-            interventions.push((iv.human, iv.robot, iv.started_as, iv.kind, iv.elapsed));
+            interventions.push((iv.human, iv.robot, iv.started_as, iv.kind, iv.elapsed, iv.latency));
         }
     }
     let state = CoreState {
@@ -91,8 +91,8 @@ pub(crate) fn restore(world: &mut World, bytes: &[u8]) -> Result<(), String> {
     world.resource_mut::<Ranking>().0 = s.ranking;
     let human_entities = world.resource::<FleetIndex>().humans.clone();
     let mut links = Vec::with_capacity(s.interventions.len());
-    for (human, robot, started_as, kind, elapsed) in s.interventions {
-        let entity = world.spawn(Intervention { human, robot, started_as, kind, elapsed }).id();
+    for (human, robot, started_as, kind, elapsed, latency) in s.interventions {
+        let entity = world.spawn(Intervention { human, robot, started_as, kind, elapsed, latency }).id();
         if let Some(mut status) = world.get_mut::<HumanStatus>(human_entities[human]) {
             status.intervention = Some(entity);
         }

@@ -344,6 +344,7 @@ pub fn teleoperate<E: Environment>(
     mut executed: ResMut<ExecutedActions>,
     robots: Res<RobotStates>,
     people: Option<Res<crate::people::People>>,
+    mut team: Option<ResMut<crate::team::TeamState>>,
 ) {
     let Sup { supervisor, rng } = &mut *supervisor;
     for (i, mode) in robots.mode.iter().enumerate() {
@@ -357,7 +358,13 @@ pub fn teleoperate<E: Environment>(
             Mode::Teleop if people.as_ref().is_some_and(|p| p.unanswered[i]) => {
                 out.copy_from_slice(proposed.0.row(i));
             }
-            Mode::Teleop => supervisor.act(&env.env, i, rng, out),
+            Mode::Teleop => {
+                supervisor.act(&env.env, i, rng, out);
+                // The human's own quality of teleoperation, when people differ.
+                if let (Some(team), Some(h)) = (team.as_mut(), robots.human[i]) {
+                    team.execute(h, &spaces.0.action, out);
+                }
+            }
             Mode::Reset | Mode::Idle => out.fill(0.0),
         }
         spaces.0.action.clip(out);

@@ -111,9 +111,10 @@ pub struct HumanStatus {
 }
 
 /// The kind of help a human gives.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum InterventionKind {
     /// Teleoperation with π_H.
+    #[default]
     Teleop,
     /// A hard reset.
     HardReset,
@@ -133,6 +134,9 @@ pub struct Intervention {
     pub kind: InterventionKind,
     /// Timesteps completed since the assignment's first step.
     pub elapsed: u32,
+    /// Steps the human spends taking over the robot before acting on it (the switching latency,
+    /// drawn on assignment; 0 without the latency model).
+    pub latency: u32,
 }
 
 /// Entities by index, for the systems that go from a robot or human index to its entity.

@@ -12,6 +12,7 @@ mod environment;
 mod error;
 pub mod eval;
 mod fleet;
+pub mod latency;
 mod metrics;
 pub mod people;
 mod priority;
@@ -22,13 +23,18 @@ mod ron_text;
 pub mod scene;
 mod sets;
 pub mod snapshot;
+pub mod steps;
+pub mod team;
 
 pub use agent::{
     Agent, AgentPlugin, AgentRes, CheckpointErrors, Checkpoints, LastTraining, TrainReport, TrainingTotals,
 };
-pub use allocation::{AllocationPlan, Allocator, Assignment, allocate_humans};
+pub use allocation::{
+    AllocationPlan, Allocator, Assignment, HumanMatching, InOrder, Matching, PlanInput, SkilledFirst,
+    allocate_humans,
+};
 pub use config::{FleetConfig, NonNegative, Probability};
-pub use core::{FleetPlugin, FleetSeed, conclude_step, perform_interventions};
+pub use core::{FleetPlugin, FleetSeed, Learning, conclude_step, perform_interventions};
 pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
 pub use environment::{
     ActionSpace, Env, Environment, EnvironmentKeys, EnvironmentPlugin, EnvironmentSpaces, ImageShape, Moved,

@@ -93,12 +93,16 @@ pub fn record_step(
     mut record: ResMut<StepRecord>,
     connectivity: Option<Res<crate::connectivity::Connectivity>>,
     reset_times: Option<Res<crate::reset_time::ResetTimes>>,
+    latency: Option<Res<crate::latency::SwitchLatency>>,
+    team: Option<Res<crate::team::TeamState>>,
 ) {
     record.t = clock.t;
     record.metrics.clone_from(&metrics);
     let extra = TraceExtras {
         reachable: connectivity.as_ref().map(|c| &c.reachable[..]),
         reset_length: reset_times.as_ref().map(|r| &r.length[..]),
+        latency: latency.as_ref().map(|l| &l.latency[..]),
+        off_duty: team.as_ref().filter(|t| t.varies).map(|t| &t.off_duty[..]),
     };
     record.trace = trace.0.then(|| trace_line(clock.t, &ranking.0, &robots, &outcomes.0, extra));
     clock.t += 1;
@@ -111,6 +115,10 @@ struct TraceExtras<'a> {
     reachable: Option<&'a [bool]>,
     /// Drawn reset lengths: each resetting robot's (0 for the others).
     reset_length: Option<&'a [u32]>,
+    /// The latency model: each robot's current assignment's latency (0 without a human).
+    latency: Option<&'a [u32]>,
+    /// Shifts or breaks: who is off duty, per human.
+    off_duty: Option<&'a [bool]>,
 }
 
 /// One step's trace line.
@@ -149,6 +157,16 @@ fn trace_line(
         join(&mut out, length.iter().zip(&robots.mode), |o, (l, m)| {
             let _ = write!(o, "{}", if *m == crate::fleet::Mode::Reset { *l } else { 0 });
         });
+    }
+    if let Some(latency) = extra.latency {
+        out.push_str("],\"latency\":[");
+        join(&mut out, latency.iter(), |o, l| {
+            let _ = write!(o, "{l}");
+        });
+    }
+    if let Some(off_duty) = extra.off_duty {
+        out.push_str("],\"available\":[");
+        join(&mut out, off_duty.iter(), |o, off| o.push_str(if *off { "false" } else { "true" }));
     }
     out.push_str("]}");
     out

@@ -410,29 +410,142 @@ fn parse_value(raw: &str) -> Result<Value, String> {
     if raw.is_empty() {
         return Err("the value after `=` is empty".into());
     }
-    let is_ident = |s: &str| {
-        s.starts_with(|c: char| c.is_ascii_alphabetic() || c == '_')
-            && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
-    };
-    if is_ident(raw) && !matches!(raw, "true" | "false" | "None" | "inf" | "NaN") {
-        return Ok(Value::String(raw.to_owned()));
+    let lexed = ron_text::lex(raw);
+    let mut parser = ValueParser { tokens: &lexed.tokens, next: 0, raw };
+    let value = parser.value()?;
+    if let Some(extra) = parser.tokens.get(parser.next) {
+        return Err(format!("`{raw}` is not a valid value: `{}` after its end", extra.text));
     }
-    if let Some(open) = raw.find('(') {
-        let name = &raw[..open];
-        if is_ident(name) && name != "Some" && raw.ends_with(')') {
-            let inner = &raw[open + 1..raw.len() - 1];
-            let inner = inner.trim();
-            // A struct variant's fields (`Custom(name: "x")`) read as the struct `(name: "x")`.
-            let inner = match inner {
-                "" => Value::Null,
-                _ => parse_value(inner).or_else(|e| parse_value(&format!("({inner})")).map_err(|_| e))?,
-            };
-            return Ok(Value::Object([(name.to_owned(), inner)].into_iter().collect()));
+    Ok(value)
+}
+
+/// A `--set` value as the JSON tree the scene serializes to, enum variants by name at any depth
+/// (`Some(Fixed(9))`, `[(humans: 2, teleop: Noise(0.5))]`), as RON writes them.
+struct ValueParser<'t, 'a> {
+    tokens: &'t [ron_text::Token<'a>],
+    next: usize,
+    raw: &'a str,
+}
+
+impl ValueParser<'_, '_> {
+    fn invalid(&self, why: &str) -> String {
+        format!("`{}` is not a valid value: {why}", self.raw)
+    }
+
+    fn peek(&self) -> Option<ron_text::Kind> {
+        self.tokens.get(self.next).map(|t| t.kind)
+    }
+
+    fn expect(&mut self, kind: ron_text::Kind, what: &str) -> Result<(), String> {
+        if self.peek() == Some(kind) {
+            self.next += 1;
+            Ok(())
+        } else {
+            Err(self.invalid(&format!("expected {what}")))
         }
     }
-    let value: ron::Value =
-        ron::from_str(raw).map_err(|e| format!("`{raw}` is not a valid value: {}", e.code))?;
-    ron_to_json(value)
+
+    fn value(&mut self) -> Result<Value, String> {
+        use ron_text::Kind;
+        let token = *self.tokens.get(self.next).ok_or_else(|| self.invalid("a value is missing"))?;
+        self.next += 1;
+        match token.kind {
+            Kind::Open('[') => {
+                let mut items = Vec::new();
+                while self.peek() != Some(Kind::Close(']')) {
+                    items.push(self.value()?);
+                    if self.peek() != Some(Kind::Close(']')) {
+                        self.expect(Kind::Punct(','), "`,` or `]`")?;
+                    }
+                }
+                self.next += 1;
+                Ok(Value::Array(items))
+            }
+            Kind::Open('{') => {
+                let mut map = serde_json::Map::new();
+                while self.peek() != Some(Kind::Close('}')) {
+                    let key = match self.value()? {
+                        Value::String(key) => key,
+                        other => return Err(self.invalid(&format!("map keys must be names, got {other}"))),
+                    };
+                    self.expect(Kind::Punct(':'), "`:` after a map key")?;
+                    map.insert(key, self.value()?);
+                    if self.peek() != Some(Kind::Close('}')) {
+                        self.expect(Kind::Punct(','), "`,` or `}`")?;
+                    }
+                }
+                self.next += 1;
+                Ok(Value::Object(map))
+            }
+            Kind::Open('(') => self.group(),
+            Kind::Word if self.peek() == Some(Kind::Open('(')) => {
+                // `Some(x)` is x; any other `Name(…)` is the variant `Name` holding what is inside.
+                self.next += 1;
+                let inner = self.group()?;
+                if token.text == "Some" {
+                    Ok(inner)
+                } else {
+                    Ok(Value::Object([(token.text.to_owned(), inner)].into_iter().collect()))
+                }
+            }
+            Kind::Word => match token.text {
+                "true" => Ok(Value::Bool(true)),
+                "false" => Ok(Value::Bool(false)),
+                "None" => Ok(Value::Null),
+                word if word.starts_with(|c: char| c.is_ascii_alphabetic() || c == '_')
+                    && !matches!(word, "inf" | "NaN") =>
+                {
+                    // A unit variant, by name.
+                    Ok(Value::String(word.to_owned()))
+                }
+                word => {
+                    let value: ron::Value =
+                        ron::from_str(word).map_err(|e| self.invalid(&e.code.to_string()))?;
+                    ron_to_json(value)
+                }
+            },
+            Kind::Str => {
+                let text: String =
+                    ron::from_str(token.text).map_err(|e| self.invalid(&e.code.to_string()))?;
+                Ok(Value::String(text))
+            }
+            Kind::Open(c) | Kind::Close(c) | Kind::Punct(c) => {
+                Err(self.invalid(&format!("unexpected `{c}`")))
+            }
+        }
+    }
+
+    /// After a `(`: a struct's named fields (an object), one value (itself: a newtype variant's
+    /// content, or a value in brackets), several (an array), or none (unit).
+    fn group(&mut self) -> Result<Value, String> {
+        use ron_text::Kind;
+        let named = self.peek() == Some(Kind::Word)
+            && self.tokens.get(self.next + 1).map(|t| t.kind) == Some(Kind::Punct(':'));
+        let mut fields = serde_json::Map::new();
+        let mut items = Vec::new();
+        while self.peek() != Some(Kind::Close(')')) {
+            if named {
+                let name =
+                    self.tokens.get(self.next).filter(|t| t.kind == Kind::Word).map(|t| t.text.to_owned());
+                let name = name.ok_or_else(|| self.invalid("expected a field name"))?;
+                self.next += 1;
+                self.expect(Kind::Punct(':'), &format!("`:` after `{name}`"))?;
+                fields.insert(name, self.value()?);
+            } else {
+                items.push(self.value()?);
+            }
+            if self.peek() != Some(Kind::Close(')')) {
+                self.expect(Kind::Punct(','), "`,` or `)`")?;
+            }
+        }
+        self.next += 1;
+        Ok(match (named, items.len()) {
+            (true, _) => Value::Object(fields),
+            (false, 0) => Value::Null,
+            (false, 1) => items.pop().expect("one item"),
+            (false, _) => Value::Array(items),
+        })
+    }
 }
 
 fn ron_to_json(value: ron::Value) -> Result<Value, String> {
@@ -598,6 +711,33 @@ mod tests {
             set(&["kind=Tuned((gain: 3.0))"]).expect("variant").kind,
             Kind::Tuned(Tuned { gain: 3.0 })
         );
+    }
+
+    #[test]
+    fn override_values_keep_variants_at_any_depth() {
+        let json = |raw: &str| parse_value(raw).map(|v| v.to_string());
+        assert_eq!(json("Some(Fixed(9))").as_deref(), Ok(r#"{"Fixed":9}"#));
+        assert_eq!(
+            json(
+                "(groups: [(humans: 2, teleop: Noise(0.5), shift: Some((on: 5, off: 1)))], matching: InOrder)"
+            )
+            .as_deref(),
+            Ok(
+                r#"{"groups":[{"humans":2,"shift":{"off":1,"on":5},"teleop":{"Noise":0.5}}],"matching":"InOrder"}"#
+            )
+        );
+        assert_eq!(
+            json("[1, -2.5, \"a, b\", None, true, (3, 4), ()]").as_deref(),
+            Ok(r#"[1,-2.5,"a, b",null,true,[3,4],null]"#)
+        );
+        assert_eq!(
+            json("Custom(name: \"x\", config: ())").as_deref(),
+            Ok(r#"{"Custom":{"config":null,"name":"x"}}"#)
+        );
+        assert_eq!(json("{\"k\": 1}").as_deref(), Ok(r#"{"k":1}"#));
+        for bad in ["(a: 1", "[1, 2", "Fixed(9))", "(a 1)", "inf", "[1 2]"] {
+            assert!(parse_value(bad).is_err(), "{bad} is refused");
+        }
     }
 
     #[test]

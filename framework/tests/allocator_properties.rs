@@ -2,7 +2,7 @@
 
 use std::collections::BTreeSet;
 
-use fleet_framework::{AllocationPlan, Allocator, Assignment, InterventionKind};
+use fleet_framework::{AllocationPlan, Allocator, Assignment, InterventionKind, PlanInput};
 use proptest::prelude::*;
 
 #[derive(Debug, Clone)]
@@ -14,6 +14,19 @@ struct State {
     assignments: Vec<Assignment>,
 }
 
+impl State {
+    fn input(&self) -> PlanInput<'_> {
+        PlanInput {
+            robots: self.robots,
+            humans: self.humans,
+            min_teleop: self.min_teleop,
+            ranking: &self.ranking,
+            assignments: &self.assignments,
+            ..PlanInput::default()
+        }
+    }
+}
+
 fn state() -> impl Strategy<Value = State> {
     (1usize..40, 0.0f64..=1.0, 1u32..6).prop_flat_map(|(robots, share, min_teleop)| {
         let humans = ((robots as f64) * share).round() as usize;
@@ -21,7 +34,7 @@ fn state() -> impl Strategy<Value = State> {
             proptest::sample::subsequence((0..robots).collect::<Vec<_>>(), 0..=robots).prop_shuffle();
         let current = (
             proptest::sample::subsequence((0..robots).collect::<Vec<_>>(), 0..=humans).prop_shuffle(),
-            proptest::collection::vec((any::<bool>(), 0u32..8, any::<bool>()), humans),
+            proptest::collection::vec((any::<bool>(), 0u32..8, any::<bool>(), 0u32..3), humans),
             proptest::sample::subsequence((0..humans).collect::<Vec<_>>(), humans).prop_shuffle(),
         );
         (Just(robots), Just(humans), Just(min_teleop), ranking, current).prop_map(
@@ -30,7 +43,7 @@ fn state() -> impl Strategy<Value = State> {
                     .iter()
                     .zip(&human_order)
                     .zip(&details)
-                    .map(|((&robot, &human), &(reset, elapsed, c))| Assignment {
+                    .map(|((&robot, &human), &(reset, elapsed, c, latency))| Assignment {
                         human,
                         robot,
                         started_as: if reset {
@@ -40,6 +53,7 @@ fn state() -> impl Strategy<Value = State> {
                         },
                         elapsed,
                         robot_in_constraint: c,
+                        latency,
                     })
                     .collect();
                 State { robots, humans, min_teleop, ranking, assignments }
@@ -54,7 +68,7 @@ proptest! {
     #[test]
     fn allocation_keeps_every_rule(s in state()) {
         let mut plan = AllocationPlan::default();
-        Allocator::default().plan(s.robots, s.humans, s.min_teleop, &s.ranking, &s.assignments, &[], &[], &mut plan);
+        Allocator::default().plan(&s.input(), &mut plan);
 
         // The resulting assignment: kept ones with their human, plus the new ones.
         let mut human_of = vec![None; s.robots];
@@ -109,7 +123,7 @@ proptest! {
         // Every third robot, shifted by the seed, is out of reach.
         let reachable: Vec<bool> = (0..s.robots).map(|r| !(r as u64 + seed % 3).is_multiple_of(3)).collect();
         let mut plan = AllocationPlan::default();
-        Allocator::default().plan(s.robots, s.humans, s.min_teleop, &s.ranking, &s.assignments, &[], &reachable, &mut plan);
+        Allocator::default().plan(&PlanInput { reachable: &reachable, ..s.input() }, &mut plan);
         let mut human_of = vec![None; s.robots];
         for a in &s.assignments {
             if plan.keep.contains(&a.robot) {

@@ -66,9 +66,13 @@ pub struct Axis {
     /// The name in group labels (e.g. `M`); the path if left out.
     #[serde(default)]
     pub label: Option<String>,
-    /// The values: RON numbers, booleans, strings or lists (a variant value is a preset, or a
-    /// string for a unit variant).
+    /// The values: RON numbers, booleans, strings or lists (a string for a unit variant).
+    #[serde(default)]
     pub values: Vec<ron::Value>,
+    /// The values as `--set` text, for values that hold variants (`["None", "Fixed(2)",
+    /// "Uniform((low: 1, high: 9))"]`); instead of `values`.
+    #[serde(default)]
+    pub texts: Vec<String>,
 }
 
 /// One run of a sweep.
@@ -244,15 +248,21 @@ pub fn plan(path: &Path) -> Result<Plan, SweepError> {
         if !paths.insert(axis.path.as_str()) {
             return Err(invalid(at, what, "two axes set this path".into()));
         }
-        if axis.values.is_empty() {
+        if !axis.values.is_empty() && !axis.texts.is_empty() {
+            return Err(invalid(at, what, "give `values` or `texts`, not both".into()));
+        }
+        if axis.values.is_empty() && axis.texts.is_empty() {
             return Err(invalid(at, what, "list at least one value".into()));
         }
-        let values = axis
-            .values
-            .iter()
-            .map(value_text)
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|m| invalid(at, what.clone(), m))?;
+        let values = if axis.texts.is_empty() {
+            axis.values
+                .iter()
+                .map(value_text)
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|m| invalid(at, what.clone(), m))?
+        } else {
+            axis.texts.iter().map(|t| t.trim().to_owned()).collect()
+        };
         axis_values.push(values);
     }
 

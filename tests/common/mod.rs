@@ -23,12 +23,29 @@ pub struct TraceStep {
     /// With drawn reset lengths only: each resetting robot's t_R for this reset (0 otherwise).
     #[serde(default)]
     pub reset_length: Vec<u64>,
+    /// With switching latency only: the latency of each robot's current assignment (0 without a
+    /// human).
+    #[serde(default)]
+    pub latency: Vec<u64>,
+    /// With shifts or breaks only: whether each human is on duty this step.
+    #[serde(default)]
+    pub available: Vec<bool>,
 }
 
 impl TraceStep {
     /// Whether robot `i` could be reached (always, without the outage model).
     pub fn reachable(&self, i: usize) -> bool {
         self.reachable.get(i).copied().unwrap_or(true)
+    }
+
+    /// Whether human `h` is on duty (always, without shifts or breaks).
+    pub fn available(&self, h: i64) -> bool {
+        usize::try_from(h).ok().and_then(|h| self.available.get(h).copied()).unwrap_or(true)
+    }
+
+    /// The latency of robot `i`'s assignment (0 without the latency model).
+    pub fn latency(&self, i: usize) -> u64 {
+        self.latency.get(i).copied().unwrap_or(0)
     }
 }
 
@@ -46,6 +63,17 @@ struct Assignment {
     human: i64,
     start: u64,
     started_with_reset: bool,
+    /// Steps of switching latency at its start.
+    latency: u64,
+}
+
+impl Assignment {
+    /// Held by the rules at `t` whatever the ranking: through the switching latency, then a
+    /// teleoperation for t_T more steps (a reset is held by the constraint flag).
+    fn held_at(&self, t: u64, min_teleop: u64) -> bool {
+        let minimum = if self.started_with_reset { 0 } else { min_teleop };
+        t - self.start < self.latency + minimum
+    }
 }
 
 pub fn read_trace(path: &Path) -> Vec<TraceStep> {
@@ -78,7 +106,7 @@ pub fn held_per_step(rules: Rules, trace: &[TraceStep]) -> Vec<Vec<bool>> {
             .map(|i| {
                 step.reachable(i)
                     && current[i].is_some_and(|a| {
-                        step.constraint[i] || (!a.started_with_reset && t - a.start < rules.min_teleop)
+                        step.available(a.human) && (step.constraint[i] || a.held_at(t, rules.min_teleop))
                     })
             })
             .collect();
@@ -87,7 +115,12 @@ pub fn held_per_step(rules: Rules, trace: &[TraceStep]) -> Vec<Vec<bool>> {
             if h < 0 {
                 current[i] = None;
             } else if current[i].is_none_or(|a| a.human != h) {
-                current[i] = Some(Assignment { human: h, start: t, started_with_reset: step.constraint[i] });
+                current[i] = Some(Assignment {
+                    human: h,
+                    start: t,
+                    started_with_reset: step.constraint[i],
+                    latency: step.latency(i),
+                });
             }
         }
         out.push(held);
@@ -186,9 +219,25 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
             }
         }
 
-        // Modes follow from the human and the constraint.
+        // Nobody off duty helps; a latency stays what it was drawn for the whole assignment.
         for i in 0..n {
-            let expected = match (step.human_of[i] >= 0, step.constraint[i]) {
+            let h = step.human_of[i];
+            assert!(h < 0 || step.available(h), "{}", ctx(&format!("human {h}, off duty, helps robot {i}")));
+            if h < 0 {
+                assert_eq!(step.latency(i), 0, "{}", ctx(&format!("robot {i} has no human and a latency")));
+            } else if let Some(a) = current[i].filter(|a| a.human == h) {
+                assert_eq!(step.latency(i), a.latency, "{}", ctx(&format!("robot {i}'s latency changed")));
+            }
+        }
+        // The human taking over a robot: the first `latency` steps of an assignment.
+        let switching = |i: usize| {
+            let start = current[i].filter(|a| a.human == step.human_of[i]).map_or(t, |a| a.start);
+            step.human_of[i] >= 0 && t - start < step.latency(i)
+        };
+
+        // Modes follow from the human (once it acts) and the constraint.
+        for i in 0..n {
+            let expected = match (step.human_of[i] >= 0 && !switching(i), step.constraint[i]) {
                 (true, true) => "reset",
                 (true, false) => "teleop",
                 (false, true) => "idle",
@@ -202,17 +251,16 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
         for i in 0..n {
             if let Some(a) = current[i]
                 && step.reachable(i)
+                && step.available(a.human)
+                && (step.constraint[i] || a.held_at(t, rules.min_teleop))
             {
-                let teleop_minimum = !a.started_with_reset && t - a.start < rules.min_teleop;
-                if step.constraint[i] || teleop_minimum {
-                    held[i] = true;
-                    assert_eq!(
-                        step.human_of[i],
-                        a.human,
-                        "{}",
-                        ctx(&format!("robot {i} is held and must keep human {}", a.human))
-                    );
-                }
+                held[i] = true;
+                assert_eq!(
+                    step.human_of[i],
+                    a.human,
+                    "{}",
+                    ctx(&format!("robot {i} is held and must keep human {}", a.human))
+                );
             }
         }
         let held_count = held.iter().filter(|h| **h).count();
@@ -224,7 +272,8 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
             assert!(!seen[r], "{}", ctx(&format!("robot {r} ranked twice")));
             seen[r] = true;
         }
-        let free = rules.humans - held_count;
+        let on_duty = (0..rules.humans as i64).filter(|&h| step.available(h)).count();
+        let free = on_duty - held_count;
         let served: Vec<usize> =
             step.rank.iter().copied().filter(|&r| !held[r] && step.reachable(r)).take(free).collect();
         let mut should_have = held.clone();
@@ -254,10 +303,20 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
             if h != previous_human[i] {
                 switches += 1;
             }
+            // A reset loses its human when the robot loses contact or the human goes off duty;
+            // it keeps its progress for the next human.
+            if reset_steps[i] > 0 && current[i].is_some_and(|a| a.human != h && !step.available(a.human)) {
+                cut_short[i] = true;
+            }
             if h < 0 {
                 current[i] = None;
             } else if current[i].is_none_or(|a| a.human != h) {
-                current[i] = Some(Assignment { human: h, start: t, started_with_reset: step.constraint[i] });
+                current[i] = Some(Assignment {
+                    human: h,
+                    start: t,
+                    started_with_reset: step.constraint[i],
+                    latency: step.latency(i),
+                });
             }
             // Idle time counts every robot-step in a constraint state; waiting time, those with
             // no human on the robot.
@@ -290,8 +349,8 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
                     }
                 }
                 "idle" => {
-                    // Only losing contact cuts a reset short; it keeps its progress, and the next
-                    // human finishes it.
+                    // Only losing contact or its human cuts a reset short (or a new human still
+                    // taking over); it keeps its progress, and the next human finishes it.
                     if reset_steps[i] > 0 && !step.reachable(i) {
                         cut_short[i] = true;
                     }

@@ -29,6 +29,15 @@ pub struct CurConfig {
     /// At most this fraction of M violators count at once; the rest, drawn at random, count 0.
     #[serde(default)]
     pub violator_cap: Option<Probability>,
+    /// Latency-aware: a robot a human is already on, with positive priority, ranks right after
+    /// the counted violators, ahead of robots without a human, so that the human stays rather
+    /// than pays a switching latency elsewhere ([`fleet_framework::latency`]). Off by default.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub keep_helped: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 fn default_order() -> String {
@@ -49,6 +58,7 @@ impl Default for CurConfig {
             risk_threshold: default_risk(),
             warmup: 0,
             violator_cap: None,
+            keep_helped: false,
         }
     }
 }
@@ -97,6 +107,7 @@ pub struct CurPriority {
     builder: RankBuilder,
     violators: Vec<usize>,
     counted: Vec<bool>,
+    rest: Vec<usize>,
 }
 
 impl CurPriority {
@@ -108,6 +119,7 @@ impl CurPriority {
             builder: RankBuilder::default(),
             violators: Vec::new(),
             counted: Vec::new(),
+            rest: Vec::new(),
         })
     }
 }
@@ -157,6 +169,28 @@ impl PriorityFunction for CurPriority {
             self.builder.push(i, key, rng);
         }
         self.builder.finish(ranking);
+        if self.config.keep_helped {
+            // Counted violators (when C leads the order), then robots with a human, then the
+            // others, each in rank order.
+            let helped = |i: usize| context.human_of.get(i).is_some_and(Option::is_some);
+            let c_first = self.order.first() == Some(&Component::C);
+            let counted = &self.counted;
+            let leading = |i: usize| c_first && counted[i];
+            self.rest.clear();
+            self.rest.extend(ranking.iter().copied().filter(|&i| !leading(i) && !helped(i)));
+            let mut k = 0;
+            for j in 0..ranking.len() {
+                let i = ranking[j];
+                if leading(i) || helped(i) {
+                    ranking[k] = i;
+                    k += 1;
+                }
+            }
+            // Stable: the violators keep their order in front, the helped robots theirs after.
+            ranking[..k].sort_by_key(|&i| !leading(i));
+            ranking.truncate(k);
+            ranking.extend_from_slice(&self.rest);
+        }
     }
 
     fn save_state(&self) -> Result<Vec<u8>, String> {
@@ -205,6 +239,40 @@ mod tests {
 
     fn cfg(order: &str) -> CurConfig {
         CurConfig { order: order.into(), ..CurConfig::default() }
+    }
+
+    #[test]
+    fn keeping_helped_robots_ranks_them_after_violators_and_before_the_rest() {
+        // Robot 0 violates; 1 and 3 are uncertain, 3 the most; 2 is risky only; 3 has no human,
+        // 1 and 2 have one; robot 4 has a human and priority 0.
+        let metrics = [
+            m(true, 0.0, 0.0),
+            m(false, 0.2, 0.0),
+            m(false, 0.0, 0.9),
+            m(false, 0.4, 0.0),
+            m(false, 0.0, 0.0),
+        ];
+        let human_of = [None, Some(0), Some(1), None, Some(2)];
+        let held = [false; 5];
+        let rank = |keep_helped| {
+            let context = PriorityContext {
+                t: 0,
+                metrics: &metrics,
+                human_of: &human_of,
+                held: &held,
+                humans: 2,
+                reachable: &[],
+            };
+            let mut out = Vec::new();
+            CurPriority::new(CurConfig { keep_helped, ..cfg("CUR") }).expect("valid").rank(
+                &context,
+                &mut rng::stream(1, "t"),
+                &mut out,
+            );
+            out
+        };
+        assert_eq!(rank(false), [0, 3, 1, 2]);
+        assert_eq!(rank(true), [0, 1, 2, 3]);
     }
 
     #[test]
