@@ -139,3 +139,62 @@ fn people_answer_for_the_robots_they_hold_and_only_their_answers_are_data() {
     }
     assert!(person_resets > 0, "no reset by a person completed");
 }
+
+/// Records every request and answers each: the supervisor-like action, or a confirmed reset.
+#[derive(Clone, Default)]
+struct Recorder {
+    asked: Arc<Mutex<Vec<(u64, usize)>>>,
+}
+
+impl PeopleInput for Recorder {
+    fn present(&mut self, _t: u64, _present: &mut [bool]) {}
+
+    fn exchange(&mut self, t: u64, requests: &[PersonRequest<'_>], answers: &mut Vec<PersonAnswer>) {
+        for r in requests {
+            self.asked.lock().expect("lock").push((t, r.robot));
+            answers.push(match r.kind {
+                InterventionKind::Teleop => PersonAnswer::Action(vec![0.5, -0.5]),
+                InterventionKind::HardReset => PersonAnswer::ConfirmReset,
+            });
+        }
+    }
+}
+
+#[test]
+fn a_person_is_asked_only_once_they_have_taken_over_the_robot() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
+    let overrides = [
+        "fleet.robots=12",
+        "fleet.humans=2",
+        "fleet.steps=200",
+        "agent=Expert((noise: 1.0))",
+        "allocation=Random((threshold: 0.5))",
+        "latency=Some(Fixed(3))",
+    ];
+    let resolved = fleet::scene::load(&scene, &overrides.map(String::from)).expect("scene");
+    let recorder = Recorder::default();
+    let input = recorder.clone();
+    let out = dir.path().join("run");
+    let options =
+        RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
+    fleet::run::run_with(&resolved, &options, move |app| {
+        app.add_plugins(PeoplePlugin::new(vec![0], Box::new(input)));
+    })
+    .expect("the run");
+    let trace = common::read_trace(&out.join("trace.jsonl"));
+    let asked = recorder.asked.lock().expect("lock").clone();
+    assert!(asked.len() > 30, "{} requests", asked.len());
+    for &(t, r) in &asked {
+        let step = &trace[t as usize];
+        assert_eq!(step.human_of[r], 0, "t = {t}: the person was asked about a robot they do not hold");
+        assert!(
+            matches!(step.mode[r].as_str(), "teleop" | "reset"),
+            "t = {t}: asked while taking over robot {r}"
+        );
+    }
+    // The person did hold robots while taking them over, and was not asked then.
+    let switching =
+        trace.iter().filter(|s| (0..12).any(|r| s.human_of[r] == 0 && s.mode[r] == "robot")).count();
+    assert!(switching > 10, "{switching} steps of the person taking over a robot");
+}

@@ -23,7 +23,8 @@ use serde::{Deserialize, Serialize};
 use crate::drawing::{ActionKey, Drawing};
 use crate::environment::{EnvironmentKeys, EnvironmentSpaces, Spaces};
 use crate::fleet::{
-    Batch, FleetClock, FleetIndex, HumanStatus, InterventionKind, Observations, ProposedActions, RobotStates,
+    Batch, FleetClock, FleetIndex, HumanStatus, InterventionKind, Mode, Observations, ProposedActions,
+    RobotStates,
 };
 use crate::sets::FleetSystems;
 use crate::snapshot::{StateAppExt, decode, encode};
@@ -220,6 +221,10 @@ pub fn ask_people(
         };
         if !robots.constraint[r] {
             people.confirmed[r] = None;
+        }
+        // A person still taking over the robot (switching latency) is not asked yet.
+        if !matches!(robots.mode[r], Mode::Teleop | Mode::Reset) {
+            continue;
         }
         let kind = if robots.constraint[r] { InterventionKind::HardReset } else { InterventionKind::Teleop };
         // A reset this person confirmed goes on without asking again.
