@@ -466,7 +466,7 @@ fn meaningless_settings_are_warned_about_and_the_shipped_scenes_are_not() {
         let path = entry.expect("entry").path();
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_owned();
         if path.extension().is_none_or(|e| e != "ron")
-            || name == "sanding.ron"
+            || name.starts_with("sanding")
             || name.ends_with("_custom.ron")
             || name == "custom_environment.ron"
         {

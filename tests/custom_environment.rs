@@ -129,7 +129,7 @@ fn every_built_in_environment_and_agent_goes_through_the_registry() {
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_owned();
         // The corrective-autonomy study, and the scenes of the examples' own parts.
         if path.extension().is_none_or(|e| e != "ron")
-            || name == "sanding.ron"
+            || name.starts_with("sanding")
             || name == "custom_environment.ron"
             || name == "navigation_custom.ron"
         {

@@ -175,7 +175,8 @@ fn schedule_writes_its_outputs_and_is_reproducible() {
     assert_eq!(csv.lines().next(), Some(ITERATIONS_HEADER));
     assert_eq!(
         ITERATIONS_HEADER,
-        "trial,iteration,total_time,serial_time,high_confidence_fraction,overlaps,corrections"
+        "trial,iteration,total_time,serial_time,high_confidence_fraction,overlaps,corrections,\
+         wrongly_high,operator_idle,switches,task_time,adversary"
     );
     assert_eq!(csv.lines().count(), 1 + 3, "one row per pair");
     let summary: serde_json::Value =
@@ -236,6 +237,28 @@ fn a_bad_scene_names_the_field_and_writes_nothing() {
     let out = fleet(&["schedule", "typo.ron"], dir.path());
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("trails"));
+
+    // More operators than robots, an unknown sampler, executions that do not fill whole rounds,
+    // the paper's paired strategy for three robots: each named, nothing written.
+    for (change, field) in [
+        ("study: (team: (robots: 2, operators: 3), ", "study.team.operators"),
+        ("study: (sampler: \"fastest\", ", "study.sampler"),
+        ("study: (team: (robots: 4), ", "study.executions"),
+        ("study: (team: (robots: 3, coordination: Paired), ", "study.team.coordination"),
+    ] {
+        // 60 executions do not fill rounds of 4 robots once 62 are asked for.
+        let text = SMALL.replace("study: (", change).replace("executions: 60", "executions: 62");
+        write(dir.path(), "team.ron", &text);
+        let out = fleet(&["schedule", "team.ron", "--out", "team"], dir.path());
+        assert!(!out.status.success(), "{change}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("team.ron:5:") && err.contains(field), "{change}: {err}");
+        assert!(!dir.path().join("team").exists());
+    }
+    let unknown = SMALL.replace("study: (", "study: (sampler: \"fastest\", ");
+    write(dir.path(), "unknown.ron", &unknown);
+    let err = String::from_utf8_lossy(&fleet(&["schedule", "unknown.ron"], dir.path()).stderr).into_owned();
+    assert!(err.contains("known: anytime, sequencing"), "{err}");
 
     let zero = SMALL.replace("sampling_iterations: 300", "sampling_iterations: 0");
     write(dir.path(), "zero.ron", &zero);

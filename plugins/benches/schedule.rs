@@ -12,6 +12,7 @@ use fleet_framework::rng::stream;
 use fleet_plugins::corrective::confidence::{ConfidenceConfig, ConfidenceModel, Observations};
 use fleet_plugins::corrective::demonstrations::{Phase, SandingTaskConfig, demonstrations};
 use fleet_plugins::corrective::schedule::{SamplingConfig, optimize};
+use fleet_plugins::corrective::study::{StudyConfig, run_trial, run_trial_batch};
 use fleet_plugins::corrective::warping::{TaskModel, WarpWeights};
 
 fn bench(c: &mut Criterion) {
@@ -34,6 +35,19 @@ fn bench(c: &mut Criterion) {
         let mut rng = stream(2, "sampling");
         group.bench_function(name, |b| b.iter(|| optimize(&model, conf, None, &config, &mut rng)));
     }
+    group.finish();
+
+    // The tick-by-tick plugin against the paper's loop without the ECS, the same trial (the task
+    // at 4 Hz, 10 pairs, 50 samples per schedule): what one app.update() per control step costs.
+    let small = SandingTaskConfig { sample_rate: 4.0, ..Default::default() };
+    let demos = demonstrations(&small, &mut stream(1, "demonstrations"));
+    let model = TaskModel::learn(&demos, &WarpWeights::default(), 3, 2.0);
+    let study = StudyConfig { trials: 1, executions: 20, sampling_iterations: 50, ..StudyConfig::default() };
+    let confidence = ConfidenceConfig::default();
+    let mut group = c.benchmark_group("trial");
+    group.sample_size(10);
+    group.bench_function("ticks", |b| b.iter(|| run_trial(&model, &small, confidence, &study, 1, 0, || {})));
+    group.bench_function("batch", |b| b.iter(|| run_trial_batch(&model, &small, confidence, &study, 1, 0)));
     group.finish();
 }
 

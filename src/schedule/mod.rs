@@ -16,6 +16,7 @@ use fleet_framework::scene::{self, SceneError};
 use fleet_plugins::corrective::CorrectiveError;
 use fleet_plugins::corrective::confidence::ConfidenceConfig;
 use fleet_plugins::corrective::demonstrations::{SandingTaskConfig, demonstrations};
+use fleet_plugins::corrective::sampler::{Problem, alternating};
 use fleet_plugins::corrective::study::{StudyConfig, TrialResult, ground_truth_high_confidence, run_trial};
 use fleet_plugins::corrective::warping::{TaskModel, WarpWeights};
 use serde::{Deserialize, Serialize};
@@ -142,8 +143,8 @@ pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedSandingScene, S
 }
 
 /// The header of `iterations.csv`.
-pub const ITERATIONS_HEADER: &str =
-    "trial,iteration,total_time,serial_time,high_confidence_fraction,overlaps,corrections";
+pub const ITERATIONS_HEADER: &str = "trial,iteration,total_time,serial_time,high_confidence_fraction,overlaps,\
+corrections,wrongly_high,operator_idle,switches,task_time,adversary";
 
 /// What a finished study reports.
 #[derive(Clone, Debug)]
@@ -158,8 +159,10 @@ pub struct ScheduleSummary {
     pub last_high_confidence: f64,
     /// The ground truth high-confidence share.
     pub ground_truth_high_confidence: f64,
-    /// Steps with both robots low confidence, over all executions.
+    /// Steps with a low-confidence robot and no operator at it, over the study's executions.
     pub overlaps: usize,
+    /// The same over the adversary's executions.
+    pub adversary_overlaps: usize,
     /// Wall time spent sampling schedules.
     pub sampling_seconds: f64,
     /// Schedules sampled.
@@ -168,32 +171,68 @@ pub struct ScheduleSummary {
 
 /// The study's numbers, before they are written.
 pub struct StudyOutput {
-    /// The learned model (from the demonstrations only).
+    /// The first trial's learned model (from its demonstrations only).
     pub model: TaskModel,
     /// One result per trial.
     pub trials: Vec<TrialResult>,
-    /// The ground truth high-confidence share.
+    /// The ground truth high-confidence share, averaged over the trials' models.
     pub ground_truth: f64,
 }
 
-/// Runs the study of a resolved scene; `progress(done, total)` is called after each pair of
-/// executions.
+/// The task model of trial `trial`, learned from its own demonstrations (each trial draws new
+/// ones, so the trials are independent).
+pub fn learn(scene: &SandingScene, trial: usize) -> TaskModel {
+    let demos = demonstrations(&scene.task, &mut stream(scene.seed, &format!("demonstrations-{trial}")));
+    let m = &scene.model;
+    TaskModel::learn(&demos, &m.weights, m.smoothing, m.correction_scale)
+}
+
+/// Runs the study of a resolved scene, its independent trials on the machine's cores (each has
+/// its own random streams, so the results do not depend on how many run at once);
+/// `progress(done, total)` is called after each round of executions.
 pub fn study(resolved: &ResolvedSandingScene, mut progress: impl FnMut(u64, u64)) -> StudyOutput {
     let s = &resolved.scene;
-    let demos = demonstrations(&s.task, &mut stream(s.seed, "demonstrations"));
-    let model = TaskModel::learn(&demos, &s.model.weights, s.model.smoothing, s.model.correction_scale);
-    let total = (s.study.trials * s.study.pairs()) as u64;
-    let mut done = 0;
-    let trials = (0..s.study.trials)
-        .map(|k| {
-            run_trial(&model, &s.task, s.confidence, &s.study, s.seed, k, || {
-                done += 1;
-                progress(done, total);
+    let total = (s.study.trials * (s.study.pairs() + s.study.adversary_rounds)) as u64;
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(s.study.trials).max(1);
+    let (sender, receiver) = std::sync::mpsc::channel::<()>();
+    let mut results: Vec<Option<(TaskModel, TrialResult)>> = (0..s.study.trials).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|worker| {
+                let sender = sender.clone();
+                scope.spawn(move || {
+                    (worker..s.study.trials)
+                        .step_by(threads)
+                        .map(|k| {
+                            let model = learn(s, k);
+                            let trial = run_trial(&model, &s.task, s.confidence, &s.study, s.seed, k, || {
+                                // The receiver outlives the workers.
+                                let _ = sender.send(());
+                            });
+                            (k, model, trial)
+                        })
+                        .collect::<Vec<_>>()
+                })
             })
-        })
-        .collect();
-    let ground_truth =
-        ground_truth_high_confidence(&model, s.task.variable_passes, &s.study, s.confidence.mu_c);
+            .collect();
+        drop(sender);
+        for (done, ()) in receiver.iter().enumerate() {
+            progress(done as u64 + 1, total);
+        }
+        for worker in workers {
+            for (k, model, trial) in worker.join().expect("a trial panicked") {
+                results[k] = Some((model, trial));
+            }
+        }
+    });
+    let (models, trials): (Vec<TaskModel>, Vec<TrialResult>) =
+        results.into_iter().map(|r| r.expect("invariant: every trial ran")).unzip();
+    let ground_truth = mean(
+        models
+            .iter()
+            .map(|m| ground_truth_high_confidence(m, s.task.variable_passes, &s.study, s.confidence.mu_c)),
+    );
+    let model = models.into_iter().next().expect("invariant: a scene has at least one trial");
     StudyOutput { model, trials, ground_truth }
 }
 
@@ -203,16 +242,30 @@ pub fn iterations_csv(output: &StudyOutput, sample_period: f64) -> String {
     for (trial, result) in output.trials.iter().enumerate() {
         for (k, p) in result.pairs.iter().enumerate() {
             csv.push_str(&format!(
-                "{trial},{k},{:.2},{:.2},{:.4},{},{}\n",
+                "{trial},{k},{:.2},{:.2},{:.4},{},{},{},{:.2},{},{:.2},{}\n",
                 p.total_time * sample_period,
                 p.serial_time * sample_period,
                 p.high_confidence_fraction,
                 p.overlaps,
-                p.corrections
+                p.corrections,
+                p.wrongly_high,
+                p.operator_idle as f64 * sample_period,
+                p.switches,
+                p.task_time * sample_period,
+                u8::from(p.adversary),
             ));
         }
     }
     csv
+}
+
+/// T_total of the hand-built alternating schedule for the first trial's last confidence, if one
+/// is feasible (a diagnostic of whether the passes can interleave at all).
+fn alternating_time(output: &StudyOutput, s: &SandingScene) -> Option<f64> {
+    let last = output.trials.first()?.pairs.iter().rfind(|p| !p.adversary)?;
+    let (_, conf) = last.schedule.as_ref()?;
+    let problem = Problem { model: &output.model, conf, team: s.study.team };
+    alternating(&problem).map(|schedule| schedule.total_time())
 }
 
 fn mean(values: impl Iterator<Item = f64>) -> f64 {
@@ -242,8 +295,9 @@ pub fn run(
     let sampling: Duration = output.trials.iter().map(|t| t.sampling).sum();
     let schedules: usize = output.trials.iter().map(|t| t.schedules).sum();
     let firsts = || output.trials.iter().filter_map(|t| t.pairs.first());
-    let lasts = || output.trials.iter().filter_map(|t| t.pairs.last());
-    let all = || output.trials.iter().flat_map(|t| &t.pairs);
+    let lasts = || output.trials.iter().filter_map(|t| t.pairs.iter().rfind(|p| !p.adversary));
+    let all = || output.trials.iter().flat_map(|t| t.pairs.iter().filter(|p| !p.adversary));
+    let attacked = || output.trials.iter().flat_map(|t| t.pairs.iter().filter(|p| p.adversary));
     let summary = ScheduleSummary {
         dir: dir.clone(),
         first_total_time: mean(firsts().map(|p| p.total_time * dt)),
@@ -251,6 +305,7 @@ pub fn run(
         last_high_confidence: mean(lasts().map(|p| p.high_confidence_fraction)),
         ground_truth_high_confidence: output.ground_truth,
         overlaps: all().map(|p| p.overlaps).sum(),
+        adversary_overlaps: attacked().map(|p| p.overlaps).sum(),
         sampling_seconds: sampling.as_secs_f64(),
         schedules,
     };
@@ -273,6 +328,19 @@ pub fn run(
         "executed_time_mean_last": mean(lasts().map(|p| p.executed_steps as f64 * dt)),
         "overlaps": summary.overlaps,
         "corrections": all().map(|p| p.corrections).sum::<usize>(),
+        "robots": s.study.team.robots,
+        "operators": s.study.team.operators,
+        "sampler": s.study.sampler,
+        "last_wrongly_high_mean": mean(lasts().map(|p| p.wrongly_high as f64)),
+        "last_operator_idle_mean": mean(lasts().map(|p| p.operator_idle as f64 * dt)),
+        "last_switches_mean": mean(lasts().map(|p| p.switches as f64)),
+        "last_task_time_mean": mean(lasts().map(|p| p.task_time * dt)),
+        "adversary_rounds": s.study.adversary_rounds,
+        "adversary_executions": attacked().count() * s.study.team.robots,
+        "adversary_overlaps": summary.adversary_overlaps,
+        "adversary_closest_handover_min": attacked().filter_map(|p| p.closest_handover).min(),
+        "adversary_closest_call_min": attacked().filter_map(|p| p.closest_call).min(),
+        "alternating_schedule_time": alternating_time(&output, s).map(|t| t * dt),
     });
 
     if work.exists() {

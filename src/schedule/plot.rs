@@ -22,6 +22,8 @@ const ROBOT_1: RGBColor = RGBColor(31, 90, 180);
 /// Robot 2 low confidence.
 const ROBOT_2: RGBColor = RGBColor(200, 40, 40);
 /// Running, high confidence.
+/// The low-confidence colours of robots 1, 2, … in the timelines.
+const ROBOTS: [RGBColor; 4] = [ROBOT_1, ROBOT_2, RGBColor(40, 150, 60), RGBColor(150, 80, 170)];
 const HIGH: RGBColor = RGBColor(170, 170, 170);
 
 fn register_font() {
@@ -164,10 +166,8 @@ fn runs(schedule: &Schedule, model: &TaskModel, conf: &[bool], robot: usize) -> 
             None
         } else if plans[robot].conf(t) {
             Some(HIGH)
-        } else if robot == 0 {
-            Some(ROBOT_1)
         } else {
-            Some(ROBOT_2)
+            Some(ROBOTS[robot % ROBOTS.len()])
         };
         match (colour, out.last_mut()) {
             (Some(c), Some(last)) if last.2 == c && last.1 == t => last.1 = t + 1.0,
@@ -187,18 +187,16 @@ fn timelines<DB: DrawingBackend>(
     let kept: Vec<(usize, &(Schedule, Vec<bool>))> =
         trial.pairs.iter().enumerate().filter_map(|(k, p)| p.schedule.as_ref().map(|s| (k, s))).collect();
     let longest = kept.iter().map(|(_, (s, _))| s.total_time()).fold(1.0, f64::max) * dt;
-    let rows = 2 * kept.len();
+    let robots = kept.first().map_or(2, |(_, (s, _))| s.executions.len());
+    let rows = robots * kept.len();
     let mut chart = ChartBuilder::on(area)
-        .caption(
-            "First and last schedules (blue: robot 1 low confidence, red: robot 2, gray: high)",
-            ("sans-serif", 18),
-        )
+        .caption("First and last schedules (colour: a robot low confidence, gray: high)", ("sans-serif", 18))
         .margin(12)
         .x_label_area_size(36)
         .y_label_area_size(150)
         .build_cartesian_2d(0.0..longest * 1.02, 0.0..rows as f64)?;
     let labels: Vec<String> =
-        kept.iter().flat_map(|(k, _)| [format!("iter {k}: robot 1"), format!("iter {k}: robot 2")]).collect();
+        kept.iter().flat_map(|(k, _)| (1..=robots).map(move |r| format!("iter {k}: robot {r}"))).collect();
     chart
         .configure_mesh()
         .disable_y_mesh()
@@ -214,8 +212,8 @@ fn timelines<DB: DrawingBackend>(
         .x_desc("time (s)")
         .draw()?;
     for (j, (_, (schedule, conf))) in kept.iter().enumerate() {
-        for robot in 0..2 {
-            let row = 2 * j + robot;
+        for robot in 0..robots {
+            let row = robots * j + robot;
             let y1 = (rows - row) as f64 - 0.1;
             let y0 = y1 - 0.8;
             chart.draw_series(

@@ -28,11 +28,17 @@
 //!
 //! Time is counted in samples of the reference demonstration's sample period Δt_s.
 //!
-//! In the ECS, the robots and the operator are entities; the task model, the corrections
-//! observed, the confidence and the active schedule are resources; each `app.update()` of an app
-//! with [`CorrectivePlugin`] is one pair of executions: update the confidence, sample a
-//! schedule, execute it, record the corrections ([`CorrectiveSystems`], in that order). The
-//! numerical core is plain functions the systems call.
+//! In the ECS ([`ticks`]), robots and operators are entities with components (progress along
+//! the execution, low confidence, the robot an operator is at); the task model, the
+//! observations, the confidence and the schedule are resources; each `app.update()` is one
+//! control tick of Δt_s, in the sets of [`CorrectiveSystems`]. Corrections are [`Correction`]
+//! messages, from the simulated operator of the paper's study, the [`adversary`], or from
+//! outside (a person, a real robot's interface); [`ScheduleChosen`] and [`RoundFinished`] tell
+//! others what happened. The sampler is a [`sampler::ScheduleSampler`], chosen by name from
+//! the [`sampler::SamplerRegistry`] (the paper's `"anytime"` sampler, `"sequencing"`, or a
+//! user's own). The numerical core is plain functions the systems call; [`study::run_trial`]
+//! drives the ticks and [`study::run_trial_batch`] is the paper's loop without the ECS, the
+//! reference the plugin is tested against.
 //!
 //! Interpretation choices:
 //! - Eq. 21 moves the mean behaviour μ̂ with every execution; the warp statistics (eq. 5, 14)
@@ -53,38 +59,33 @@
 //!   region that ends before both robots run needs no margin (the second robot's start shifts
 //!   with the first robot's deviation).
 //!
-//! More robots and operators: [`schedule::Schedule`] holds any number of executions and
-//! offsets, [`schedule::Schedule::low_confidence_regions`] gives every robot's regions and
-//! [`schedule::Schedule::low_confidence_timeline`] counts low robots on the grid against M
-//! operators. The sampler and the margin check are built for two robots and one operator; for N
-//! robots and M operators the check generalizes by treating each operator as a resource: the
-//! regions form an interval graph, a schedule is feasible when at most M regions overlap at any
-//! step, and CHECK_MARGIN is run between each region and the M-th latest-ending region before it
-//! (with one operator, the previous one), with all robots not in those two regions responding
-//! by eq. 18. The real-time strategy generalizes Algorithm 1 by letting every high-confidence
-//! robot track the slowest robot ahead of it.
+//! More robots and operators ([`coordination`]): the paper's real-time strategy and
+//! Algorithm 2 are for two robots and one operator ([`coordination::Coordination::Paired`]).
+//! For any N robots and M ≤ N operators, with a switching time between robots,
+//! [`coordination::Coordination::Clock`] lets every high-confidence robot track a common clock;
+//! deviations then depend on each robot's own corrections only, so a per-robot worst-case reach
+//! is sound for the fleet and a roster of operators over the robots' low-confidence windows is
+//! the proof of feasibility (the module doc says why pairwise worst cases do not compose).
 
+pub mod adversary;
 pub mod confidence;
+pub mod coordination;
 pub mod demonstrations;
 pub mod execution;
 pub mod margins;
 pub mod plan;
+pub mod sampler;
 pub mod schedule;
 pub mod study;
+pub mod ticks;
 pub mod warping;
 
-use std::time::{Duration, Instant};
-
-use bevy_app::{App, Plugin, Update};
-use bevy_ecs::prelude::*;
-use fleet_framework::rng::{FleetRng, stream};
-
-use confidence::{ConfidenceConfig, ConfidenceModel, Observations, high_confidence_fraction};
-use demonstrations::{SandingTaskConfig, Workpiece};
-use execution::{OperatorModel, PairOutcome, execute_pair};
-use schedule::{SamplingConfig, Schedule, ScheduleSource, optimize, serial_schedule};
-use study::PairRecord;
-use warping::TaskModel;
+pub use execution::OperatorModel;
+pub use ticks::{
+    ActiveSchedule, Attending, ConfidenceState, Correction, CorrectivePlugin, CorrectiveSystems, Corrector,
+    CorrectorInUse, CurrentWorkpiece, ExecutionRecord, Operator, PairLog, Progress, Round, RoundFinished,
+    ScheduleChosen, ScheduledRobot,
+};
 
 /// Why a corrective-autonomy configuration was rejected.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -100,268 +101,7 @@ pub enum CorrectiveError {
 }
 
 impl CorrectiveError {
-    fn invalid(field: &str, message: &str) -> Self {
+    pub(crate) fn invalid(field: &str, message: &str) -> Self {
         Self::Invalid { field: field.to_owned(), message: message.to_owned() }
-    }
-}
-
-/// The phases of one pair of executions, in this order (chained by [`CorrectivePlugin`]).
-#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum CorrectiveSystems {
-    /// conf(t) from the prior and the corrections observed so far.
-    Confidence,
-    /// The anytime sampler picks the schedule.
-    Schedule,
-    /// The robots execute it, the operator corrects.
-    Execute,
-    /// Corrections and executed behaviours join the observations and the model.
-    Observe,
-}
-
-/// A robot of the corrective-autonomy pair.
-#[derive(Component, Clone, Copy, Debug, PartialEq, Eq)]
-pub struct ScheduledRobot {
-    /// Its index in the schedule.
-    pub index: usize,
-}
-
-/// The workpiece a robot sands this execution.
-#[derive(Component, Clone, Debug, PartialEq)]
-pub struct CurrentWorkpiece(pub Workpiece);
-
-/// What a robot's last execution observed: corrections per reference sample and its behaviour.
-#[derive(Component, Clone, Debug, Default, PartialEq)]
-pub struct ExecutionRecord {
-    /// At each reference sample watched, whether it was corrected.
-    pub observed: Vec<Option<bool>>,
-    /// The executed behaviour on the reference samples.
-    pub executed: Vec<demonstrations::State>,
-}
-
-/// The operator who corrects the robots.
-#[derive(Component, Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Operator;
-
-/// The task model (μ̂, warp statistics, corrections).
-#[derive(Resource, Clone, Debug)]
-pub struct CorrectiveModel(pub TaskModel);
-
-/// The sanding task, for drawing workpieces.
-#[derive(Resource, Clone, Debug)]
-pub struct SandingTask {
-    /// The task.
-    pub task: SandingTaskConfig,
-    /// Share of the variable strokes painted on each workpiece.
-    pub correction_rate: f64,
-}
-
-/// The prior and the corrections observed so far, and the confidence they give.
-#[derive(Resource, Clone, Debug)]
-pub struct ConfidenceState {
-    /// The priors.
-    pub model: ConfidenceModel,
-    /// z_t, as counts.
-    pub observations: Observations,
-    /// conf(t) at each reference sample.
-    pub conf: Vec<bool>,
-}
-
-/// The schedule in force, if one has been chosen.
-#[derive(Resource, Clone, Debug, Default)]
-pub struct ActiveSchedule {
-    /// The schedule.
-    pub schedule: Option<Schedule>,
-    /// Where it came from.
-    pub source: Option<ScheduleSource>,
-}
-
-/// The sampler's settings.
-#[derive(Resource, Clone, Copy, Debug)]
-pub struct Sampling(pub SamplingConfig);
-
-/// Wall time spent sampling schedules (not part of any reproducible output).
-#[derive(Resource, Clone, Copy, Debug, Default)]
-pub struct SamplingClock {
-    /// Total time.
-    pub elapsed: Duration,
-    /// Schedules sampled.
-    pub schedules: usize,
-}
-
-/// The generators of the plugin, one stream each.
-#[derive(Resource, Debug)]
-pub struct CorrectiveRngs {
-    /// Candidate schedules.
-    pub sampling: FleetRng,
-    /// Workpieces.
-    pub workpieces: FleetRng,
-    /// The operator's corrections and errors.
-    pub operator: FleetRng,
-}
-
-/// One record per pair of executions.
-#[derive(Resource, Clone, Debug, Default)]
-pub struct PairLog(pub Vec<PairRecord>);
-
-/// A schedule was chosen for the next pair.
-#[derive(Message, Clone, Copy, Debug, PartialEq)]
-pub struct ScheduleChosen {
-    /// Its T_total in samples.
-    pub total_time: f64,
-    /// Where it came from.
-    pub source: ScheduleSource,
-}
-
-/// A pair of executions finished.
-#[derive(Message, Clone, Copy, Debug, PartialEq, Eq)]
-pub struct PairExecuted {
-    /// Steps with both robots low confidence.
-    pub overlaps: usize,
-    /// Steps with a correction.
-    pub corrections: usize,
-}
-
-/// Corrective shared autonomy for two robots and one operator on a learned task model.
-#[derive(Clone, Debug)]
-pub struct CorrectivePlugin {
-    /// The task model learned from the demonstrations.
-    pub model: TaskModel,
-    /// The task, for workpieces.
-    pub task: SandingTaskConfig,
-    /// Prior and confidence test.
-    pub confidence: ConfidenceConfig,
-    /// The sampler.
-    pub sampling: SamplingConfig,
-    /// Share of the variable strokes painted on each workpiece.
-    pub correction_rate: f64,
-    /// The operator's error rate.
-    pub error_rate: f64,
-    /// The seed of the run.
-    pub seed: u64,
-    /// The trial, for distinct random streams.
-    pub trial: usize,
-}
-
-impl Plugin for CorrectivePlugin {
-    fn build(&self, app: &mut App) {
-        let n = self.model.len();
-        let confidence = ConfidenceModel::new(&self.model.variance, self.confidence);
-        let observations = Observations::new(n);
-        let conf = confidence.confidence(&observations);
-        let world = app.world_mut();
-        for index in 0..2 {
-            world.spawn((ScheduledRobot { index }, ExecutionRecord::default()));
-        }
-        world.spawn((Operator, OperatorModel { error_rate: self.error_rate }));
-        let purpose = |p: &str| stream(self.seed, &format!("corrective-{p}-{}", self.trial));
-        app.insert_resource(CorrectiveModel(self.model.clone()))
-            .insert_resource(SandingTask { task: self.task.clone(), correction_rate: self.correction_rate })
-            .insert_resource(ConfidenceState { model: confidence, observations, conf })
-            .insert_resource(Sampling(self.sampling))
-            .insert_resource(CorrectiveRngs {
-                sampling: purpose("sampling"),
-                workpieces: purpose("workpieces"),
-                operator: purpose("operator"),
-            })
-            .init_resource::<ActiveSchedule>()
-            .init_resource::<SamplingClock>()
-            .init_resource::<PairLog>()
-            .add_message::<ScheduleChosen>()
-            .add_message::<PairExecuted>()
-            .configure_sets(
-                Update,
-                (
-                    CorrectiveSystems::Confidence,
-                    CorrectiveSystems::Schedule,
-                    CorrectiveSystems::Execute,
-                    CorrectiveSystems::Observe,
-                )
-                    .chain(),
-            )
-            .add_systems(Update, update_confidence.in_set(CorrectiveSystems::Confidence))
-            .add_systems(Update, plan_schedule.in_set(CorrectiveSystems::Schedule))
-            .add_systems(Update, execute_schedule.in_set(CorrectiveSystems::Execute))
-            .add_systems(Update, record_corrections.in_set(CorrectiveSystems::Observe));
-    }
-}
-
-/// conf(t) from the prior and the observations (eq. 9, 12).
-pub fn update_confidence(mut state: ResMut<ConfidenceState>) {
-    let conf = state.model.confidence(&state.observations);
-    state.conf = conf;
-}
-
-/// Samples a schedule for the current confidence, falling back on the previous or serial one.
-pub fn plan_schedule(
-    model: Res<CorrectiveModel>,
-    state: Res<ConfidenceState>,
-    sampling: Res<Sampling>,
-    mut rngs: ResMut<CorrectiveRngs>,
-    mut active: ResMut<ActiveSchedule>,
-    mut clock: ResMut<SamplingClock>,
-    mut chosen: MessageWriter<ScheduleChosen>,
-) {
-    let started = Instant::now();
-    let out = optimize(&model.0, &state.conf, active.schedule.as_ref(), &sampling.0, &mut rngs.sampling);
-    clock.elapsed += started.elapsed();
-    clock.schedules += 1;
-    chosen.write(ScheduleChosen { total_time: out.schedule.total_time(), source: out.source });
-    active.schedule = Some(out.schedule);
-    active.source = Some(out.source);
-}
-
-/// Draws a workpiece per robot and executes the active schedule with the operator.
-pub fn execute_schedule(
-    model: Res<CorrectiveModel>,
-    task: Res<SandingTask>,
-    state: Res<ConfidenceState>,
-    active: Res<ActiveSchedule>,
-    operator: Query<&OperatorModel, With<Operator>>,
-    mut robots: Query<(&ScheduledRobot, &mut ExecutionRecord)>,
-    mut rngs: ResMut<CorrectiveRngs>,
-    mut log: ResMut<PairLog>,
-    mut commands: Commands,
-    entities: Query<(Entity, &ScheduledRobot)>,
-    mut executed: MessageWriter<PairExecuted>,
-) {
-    let (Some(schedule), Ok(&operator)) = (active.schedule.as_ref(), operator.single()) else { return };
-    let rngs = &mut *rngs;
-    let mut workpieces = vec![None; 2];
-    for (entity, robot) in &entities {
-        let w = Workpiece::random(&task.task, task.correction_rate, &mut rngs.workpieces);
-        commands.entity(entity).insert(CurrentWorkpiece(w.clone()));
-        workpieces[robot.index] = Some(w);
-    }
-    let workpieces: Vec<Workpiece> = workpieces.into_iter().flatten().collect();
-    let outcome: PairOutcome =
-        execute_pair(schedule, &model.0, &state.conf, &workpieces, operator, &mut rngs.operator);
-    for (robot, mut record) in &mut robots {
-        record.observed = outcome.observed[robot.index].clone();
-        record.executed = outcome.executed[robot.index].clone();
-    }
-    executed.write(PairExecuted { overlaps: outcome.overlaps, corrections: outcome.corrections });
-    log.0.push(PairRecord {
-        total_time: schedule.total_time(),
-        serial_time: serial_schedule(&model.0, &state.conf, 2).total_time(),
-        high_confidence_fraction: high_confidence_fraction(&state.conf),
-        overlaps: outcome.overlaps,
-        corrections: outcome.corrections,
-        executed_steps: outcome.steps,
-        source: active.source.unwrap_or(ScheduleSource::Serial),
-        schedule: Some((schedule.clone(), state.conf.clone())),
-    });
-}
-
-/// Appends the corrections observed and the executed behaviours (eq. 21).
-pub fn record_corrections(
-    robots: Query<&ExecutionRecord, With<ScheduledRobot>>,
-    mut state: ResMut<ConfidenceState>,
-    mut model: ResMut<CorrectiveModel>,
-) {
-    for record in &robots {
-        if !record.observed.is_empty() {
-            state.observations.record(&record.observed);
-            model.0.append_execution(&record.executed);
-        }
     }
 }

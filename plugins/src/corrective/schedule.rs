@@ -72,23 +72,29 @@ impl Schedule {
         regions_of(&self.plans(model, conf))
     }
 
-    /// Whether the schedule meets eq. 20: gradients within the demonstrated bounds, the mean
-    /// gradient where low confidence, 0 ≤ τ ≤ |ψ_E,1|, never two robots low at once (at any
-    /// global time, not only on the grid), and SUFFICIENT_MARGINS.
-    pub fn is_feasible(&self, model: &TaskModel, conf: &[bool]) -> bool {
+    /// Whether every gradient lies within the demonstrated bounds and follows the mean where
+    /// the robot is low confidence (eq. 20).
+    pub fn within_bounds(&self, model: &TaskModel, conf: &[bool]) -> bool {
         let tolerance = 1e-9;
-        let bounded = self.executions.iter().all(|e| {
-            e.gradients.iter().enumerate().all(|(k, &g)| {
-                let mean = model.gradient_mean[k];
-                g >= model.gradient_min[k] - tolerance
-                    && g <= model.gradient_max[k] + tolerance
-                    && (conf[k] || (g - mean).abs() <= tolerance)
-            })
-        });
+        self.executions.iter().all(|e| {
+            e.gradients.len() == model.len()
+                && e.gradients.iter().enumerate().all(|(k, &g)| {
+                    let mean = model.gradient_mean[k];
+                    g >= model.gradient_min[k] - tolerance
+                        && g <= model.gradient_max[k] + tolerance
+                        && (conf[k] || (g - mean).abs() <= tolerance)
+                })
+        })
+    }
+
+    /// Whether the schedule meets eq. 20 for two paired robots: gradients within the demonstrated
+    /// bounds, the mean gradient where low confidence, 0 ≤ τ ≤ |ψ_E,1|, never two robots low at
+    /// once (at any global time, not only on the grid), and SUFFICIENT_MARGINS.
+    pub fn is_feasible(&self, model: &TaskModel, conf: &[bool]) -> bool {
         let first = self.executions.first().map_or(0.0, Execution::length);
         let offsets =
             self.offsets.first() == Some(&0.0) && self.offsets.iter().all(|&t| (0.0..=first).contains(&t));
-        bounded && offsets && sufficient_margins(&self.plans(model, conf), 1.0)
+        self.within_bounds(model, conf) && offsets && sufficient_margins(&self.plans(model, conf), 1.0)
     }
 }
 
@@ -164,8 +170,8 @@ pub struct Optimized {
     pub feasible_samples: usize,
 }
 
-/// One candidate execution: a draw per high-confidence segment.
-fn sample_execution(
+/// One candidate execution: a draw per high-confidence segment, into `out`.
+pub fn sample_execution(
     model: &TaskModel,
     conf: &[bool],
     config: &SamplingConfig,

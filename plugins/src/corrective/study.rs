@@ -6,11 +6,14 @@ use std::time::Duration;
 use bevy_app::App;
 use serde::{Deserialize, Serialize};
 
-use super::confidence::ConfidenceConfig;
-use super::demonstrations::Phase;
-use super::schedule::{SamplingConfig, Schedule, ScheduleSource};
+use super::confidence::{ConfidenceConfig, ConfidenceModel, Observations, high_confidence_fraction};
+use super::coordination::Team;
+use super::demonstrations::{Phase, SandingTaskConfig, Workpiece};
+use super::execution::{OperatorModel, execute_pair};
+use super::schedule::{SamplingConfig, Schedule, ScheduleSource, optimize, serial_schedule};
 use super::warping::TaskModel;
-use super::{CorrectiveError, CorrectivePlugin, PairLog, SamplingClock};
+use super::{ConfidenceState, CorrectiveError, CorrectivePlugin, Corrector, CorrectorInUse, PairLog, Round};
+use fleet_framework::rng::stream;
 
 /// The study's size and its simulated operator.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -28,6 +31,13 @@ pub struct StudyConfig {
     pub sampling_iterations: usize,
     /// Chance a high-confidence segment of a candidate runs at its fastest.
     pub fastest_probability: f64,
+    /// The sampler, by name: `"anytime"` (the paper's) or `"sequencing"`.
+    pub sampler: String,
+    /// Robots, operators and how they coordinate.
+    pub team: Team,
+    /// Rounds per trial, after the executions, in which an adversary corrects and the
+    /// confidence is frozen.
+    pub adversary_rounds: usize,
 }
 
 impl Default for StudyConfig {
@@ -39,6 +49,9 @@ impl Default for StudyConfig {
             error_rate: 0.01,
             sampling_iterations: 5000,
             fastest_probability: 0.5,
+            sampler: "anytime".into(),
+            team: Team::default(),
+            adversary_rounds: 0,
         }
     }
 }
@@ -49,8 +62,21 @@ impl StudyConfig {
         if self.trials == 0 {
             return Err(CorrectiveError::invalid("trials", "must be at least 1"));
         }
-        if self.executions < 2 || !self.executions.is_multiple_of(2) {
-            return Err(CorrectiveError::invalid("executions", "must be a positive even number (pairs)"));
+        self.team.check().map_err(|CorrectiveError::Invalid { field, message }| {
+            CorrectiveError::Invalid { field: format!("team.{field}"), message }
+        })?;
+        let robots = self.team.robots;
+        if self.executions == 0 || !self.executions.is_multiple_of(robots) {
+            return Err(CorrectiveError::invalid(
+                "executions",
+                &format!(
+                    "must be a positive multiple of the robots ({robots}): one execution per robot per round"
+                ),
+            ));
+        }
+        let registry = super::sampler::SamplerRegistry::default();
+        if let Err(message) = registry.build(&self.sampler, self.sampling()) {
+            return Err(CorrectiveError::invalid("sampler", &message));
         }
         for (field, p) in [("correction_rate", self.correction_rate), ("error_rate", self.error_rate)] {
             if !(0.0..=1.0).contains(&p) {
@@ -70,13 +96,14 @@ impl StudyConfig {
         SamplingConfig { iterations: self.sampling_iterations, fastest_probability: self.fastest_probability }
     }
 
-    /// Pairs of executions per trial.
+    /// Rounds (one execution per robot) per trial, adversary rounds not counted.
     pub fn pairs(&self) -> usize {
-        self.executions / 2
+        self.executions / self.team.robots
     }
 }
 
-/// One pair of executions: the schedule used and what happened.
+/// One round of executions (one per robot; a pair for two robots): the schedule used and what
+/// happened.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PairRecord {
     /// T_total of the schedule, in samples.
@@ -85,9 +112,10 @@ pub struct PairRecord {
     pub serial_time: f64,
     /// Share of reference samples with high confidence when the schedule was made.
     pub high_confidence_fraction: f64,
-    /// Steps at which both robots were low confidence.
+    /// Steps at which a low-confidence robot had no operator (for two robots and one operator:
+    /// both were low).
     pub overlaps: usize,
-    /// Steps at which the operator corrected a robot.
+    /// Steps at which an operator corrected a robot.
     pub corrections: usize,
     /// Steps the pair took.
     pub executed_steps: usize,
@@ -95,16 +123,32 @@ pub struct PairRecord {
     pub source: ScheduleSource,
     /// The schedule, kept for the first and last pair of a trial only.
     pub schedule: Option<(Schedule, Vec<bool>)>,
+    /// Reference samples, summed over the robots, that were high confidence where the
+    /// workpiece needed a correction: the robot ran unsupervised where it should not have.
+    pub wrongly_high: usize,
+    /// Operator-steps with no low-confidence robot to attend.
+    pub operator_idle: usize,
+    /// Times an operator went to a different robot.
+    pub switches: usize,
+    /// Mean steps from the round's start until a robot finished.
+    pub task_time: f64,
+    /// Whether the adversary corrected this round.
+    pub adversary: bool,
+    /// The fewest steps between one robot leaving low confidence and another entering it
+    /// (negative: an overlap); `None` without two robots' low stretches.
+    pub closest_handover: Option<i64>,
+    /// How close more robots than operators came to being low at once ([`super::ticks::closest_call`]).
+    pub closest_call: Option<i64>,
 }
 
 /// One trial's records and the time its sampling took.
 #[derive(Clone, Debug)]
 pub struct TrialResult {
-    /// One record per pair.
+    /// One record per round (the adversary's rounds last).
     pub pairs: Vec<PairRecord>,
-    /// Wall time spent sampling schedules.
+    /// Wall time spent choosing schedules.
     pub sampling: Duration,
-    /// Schedules sampled.
+    /// Schedules chosen.
     pub schedules: usize,
 }
 
@@ -131,41 +175,142 @@ pub fn ground_truth_high_confidence(
     high as f64 / model.len().max(1) as f64
 }
 
-/// Runs one trial: an app with the corrective plugin, one update per pair, `after_pair` called
-/// after each (for progress).
+/// Runs one trial: an app with the corrective plugin, one update per control tick, until the
+/// rounds of the study are done (then, with learning frozen, the adversary's rounds);
+/// `after_pair` is called after each round (for progress).
 pub fn run_trial(
     model: &TaskModel,
-    task: &super::demonstrations::SandingTaskConfig,
+    task: &SandingTaskConfig,
+    confidence: ConfidenceConfig,
+    study: &StudyConfig,
+    seed: u64,
+    trial: usize,
+    after_pair: impl FnMut(),
+) -> TrialResult {
+    run_trial_in(App::new(), model, task, confidence, study, seed, trial, after_pair)
+}
+
+/// [`run_trial`] in a given app — one that registered its own sampler in a
+/// [`SamplerRegistry`](super::sampler::SamplerRegistry), for instance.
+#[allow(clippy::too_many_arguments)]
+pub fn run_trial_in(
+    mut app: App,
+    model: &TaskModel,
+    task: &SandingTaskConfig,
     confidence: ConfidenceConfig,
     study: &StudyConfig,
     seed: u64,
     trial: usize,
     mut after_pair: impl FnMut(),
 ) -> TrialResult {
-    let mut app = App::new();
     app.add_plugins(CorrectivePlugin {
         model: model.clone(),
         task: task.clone(),
         confidence,
         sampling: study.sampling(),
+        sampler: study.sampler.clone(),
+        team: study.team,
         correction_rate: study.correction_rate,
         error_rate: study.error_rate,
+        corrector: Corrector::Simulated,
         seed,
         trial,
     });
     app.finish();
     app.cleanup();
-    for _ in 0..study.pairs() {
-        app.update();
-        after_pair();
+    let mut sampling = Duration::ZERO;
+    let mut schedules = 0;
+    for phase in [Corrector::Simulated, Corrector::Adversary] {
+        let rounds = if phase == Corrector::Simulated { study.pairs() } else { study.adversary_rounds };
+        app.world_mut().resource_mut::<CorrectorInUse>().0 = phase;
+        app.world_mut().resource_mut::<ConfidenceState>().learning = phase == Corrector::Simulated;
+        for _ in 0..rounds {
+            let target = app.world().resource::<Round>().number + 1;
+            while app.world().resource::<Round>().number < target {
+                let planning = !app.world().resource::<Round>().running;
+                let started = std::time::Instant::now();
+                app.update();
+                if planning {
+                    // The first tick of a round is the sampler's; its other work is one tick.
+                    sampling += started.elapsed();
+                    schedules += 1;
+                }
+            }
+            if let Some(last) = app.world_mut().resource_mut::<PairLog>().0.last_mut() {
+                last.adversary = phase == Corrector::Adversary;
+            }
+            after_pair();
+        }
     }
     let mut pairs = std::mem::take(&mut app.world_mut().resource_mut::<PairLog>().0);
-    let last = pairs.len().saturating_sub(1);
+    keep_first_and_last_schedules(&mut pairs);
+    TrialResult { pairs, sampling, schedules }
+}
+
+fn keep_first_and_last_schedules(pairs: &mut [PairRecord]) {
+    let last = pairs.iter().rposition(|p| !p.adversary).unwrap_or(0);
     for (k, p) in pairs.iter_mut().enumerate() {
         if k != 0 && k != last {
             p.schedule = None;
         }
     }
-    let clock = app.world().resource::<SamplingClock>();
-    TrialResult { pairs, sampling: clock.elapsed, schedules: clock.schedules }
+}
+
+/// The same trial for two paired robots without the ECS: the paper's loop as plain function
+/// calls (update the confidence, sample, execute the pair in one go, record). The reference
+/// the tick-by-tick plugin is checked against.
+pub fn run_trial_batch(
+    model: &TaskModel,
+    task: &SandingTaskConfig,
+    confidence: ConfidenceConfig,
+    study: &StudyConfig,
+    seed: u64,
+    trial: usize,
+) -> Vec<PairRecord> {
+    let purpose = |p: &str| stream(seed, &format!("corrective-{p}-{trial}"));
+    let (mut sampling, mut workpieces, mut operator) =
+        (purpose("sampling"), purpose("workpieces"), purpose("operator"));
+    let mut model = model.clone();
+    let prior = ConfidenceModel::new(&model.variance, confidence);
+    let mut observations = Observations::new(model.len());
+    let mut previous: Option<Schedule> = None;
+    let mut records = Vec::new();
+    for _ in 0..study.pairs() {
+        let conf = prior.confidence(&observations);
+        let out = optimize(&model, &conf, previous.as_ref(), &study.sampling(), &mut sampling);
+        let pieces: Vec<Workpiece> =
+            (0..2).map(|_| Workpiece::random(task, study.correction_rate, &mut workpieces)).collect();
+        let outcome = execute_pair(
+            &out.schedule,
+            &model,
+            &conf,
+            &pieces,
+            OperatorModel { error_rate: study.error_rate },
+            &mut operator,
+        );
+        records.push(PairRecord {
+            total_time: out.schedule.total_time(),
+            serial_time: serial_schedule(&model, &conf, 2).total_time(),
+            high_confidence_fraction: high_confidence_fraction(&conf),
+            overlaps: outcome.overlaps,
+            corrections: outcome.corrections,
+            executed_steps: outcome.steps,
+            source: out.source,
+            schedule: Some((out.schedule.clone(), conf.clone())),
+            wrongly_high: 0,
+            operator_idle: 0,
+            switches: 0,
+            task_time: 0.0,
+            adversary: false,
+            closest_handover: None,
+            closest_call: None,
+        });
+        for (observed, executed) in outcome.observed.iter().zip(&outcome.executed) {
+            observations.record(observed);
+            model.append_execution(executed);
+        }
+        previous = Some(out.schedule);
+    }
+    keep_first_and_last_schedules(&mut records);
+    records
 }

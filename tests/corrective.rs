@@ -1,0 +1,165 @@
+//! The corrective plugin tick by tick: it reproduces the paper's batch loop for two robots, its
+//! schedules survive an adversarial operator for N = 2, 3, 4 robots and M = 1, 2 operators (and a
+//! deliberately unsound check does not), and the slow-transit scene alternates its passes.
+
+use std::path::{Path, PathBuf};
+
+use bevy_app::App;
+use fleet::schedule::{ResolvedSandingScene, SandingScene, learn, study};
+use fleet_framework::rng::FleetRng;
+use fleet_plugins::corrective::coordination::Team;
+use fleet_plugins::corrective::sampler::{Problem, SamplerRegistry, ScheduleSampler, alternating};
+use fleet_plugins::corrective::schedule::{
+    Execution, Optimized, SamplingConfig, Schedule, ScheduleSource, sample_execution,
+};
+use fleet_plugins::corrective::study::{run_trial, run_trial_batch, run_trial_in};
+use rand::Rng;
+
+/// The reduced study of `tests/schedule.rs`: the task at 4 Hz, 60 executions.
+const SMALL: &str = "SandingScene(
+    seed: 3,
+    task: (sample_rate: 4.0),
+    confidence: (mu_c: 0.15, gamma_c: 0.8),
+    study: (trials: 1, executions: 60, sampling_iterations: 300),
+)
+";
+
+fn scene(text: &str) -> SandingScene {
+    fleet_framework::scene::parse(Path::new("test.ron"), text).expect("the test scene parses")
+}
+
+#[test]
+fn the_tick_by_tick_plugin_reproduces_the_batch_loop_for_two_robots() {
+    let s = scene(SMALL);
+    let model = learn(&s, 0);
+    let ticks = run_trial(&model, &s.task, s.confidence, &s.study, s.seed, 0, || {}).pairs;
+    let batch = run_trial_batch(&model, &s.task, s.confidence, &s.study, s.seed, 0);
+    assert_eq!(ticks.len(), batch.len());
+    assert_eq!(ticks.len(), 30);
+    for (k, (a, b)) in ticks.iter().zip(&batch).enumerate() {
+        assert_eq!(a.total_time, b.total_time, "iteration {k}: schedule length");
+        assert_eq!(a.source, b.source, "iteration {k}");
+        assert_eq!(a.high_confidence_fraction, b.high_confidence_fraction, "iteration {k}");
+        assert_eq!(
+            (a.overlaps, a.corrections, a.executed_steps),
+            (b.overlaps, b.corrections, b.executed_steps),
+            "iteration {k}"
+        );
+        assert_eq!(a.serial_time, b.serial_time, "iteration {k}");
+        assert_eq!(a.schedule, b.schedule, "iteration {k}: the kept schedules");
+    }
+    // The study learns: the schedules are not all the same.
+    assert!(ticks.last().expect("rounds").total_time < ticks[0].total_time);
+}
+
+/// A sampler with a deliberately unsound check: the paper's random draws, kept when the
+/// robots' low-confidence regions do not overlap *as scheduled* (at most M robots low at every
+/// step, no worst case of corrections considered).
+struct NominalOnly(SamplingConfig);
+
+impl ScheduleSampler for NominalOnly {
+    fn choose(&mut self, problem: &Problem<'_>, _: Option<&Schedule>, rng: &mut FleetRng) -> Optimized {
+        let (m, conf, team) = (problem.model, problem.conf, problem.team);
+        let mut best = problem.serial();
+        let mut source = ScheduleSource::Serial;
+        let mut g = Vec::new();
+        for _ in 0..self.0.iterations {
+            let executions: Vec<Execution> = (0..team.robots)
+                .map(|_| {
+                    sample_execution(m, conf, &self.0, rng, &mut g);
+                    Execution::new(g.clone())
+                })
+                .collect();
+            let mut offsets = vec![0.0];
+            for i in 1..team.robots {
+                let step = rng.random_range(0..=executions[i - 1].length().floor() as u64) as f64;
+                offsets.push(offsets[i - 1] + step);
+            }
+            let candidate = Schedule { executions, offsets };
+            if candidate.total_time() < best.total_time()
+                && candidate.low_confidence_timeline(m, conf, team.operators).is_ok()
+            {
+                best = candidate;
+                source = ScheduleSource::Sampled;
+            }
+        }
+        Optimized { schedule: best, source, feasible_samples: 0 }
+    }
+}
+
+/// Learns on the reduced study with the simulated operator, then lets the adversary correct
+/// `rounds` rounds with the confidence frozen; the adversary's overlaps.
+fn attacked(robots: usize, operators: usize, sampler: &str, rounds: usize) -> (usize, usize) {
+    let mut s = scene(SMALL);
+    s.study.team = Team { robots, operators, ..Team::default() };
+    s.study.executions = 30 * robots;
+    s.study.adversary_rounds = rounds;
+    s.study.sampler = sampler.into();
+    let model = learn(&s, 0);
+    let mut app = App::new();
+    let mut registry = SamplerRegistry::default();
+    registry.register("nominal-only", |c| Box::new(NominalOnly(c)));
+    app.insert_resource(registry);
+    let result = run_trial_in(app, &model, &s.task, s.confidence, &s.study, s.seed, 0, || {});
+    let adversary: Vec<_> = result.pairs.iter().filter(|p| p.adversary).collect();
+    assert_eq!(adversary.len(), rounds);
+    let learned: usize = result.pairs.iter().filter(|p| !p.adversary).map(|p| p.overlaps).sum();
+    (adversary.iter().map(|p| p.overlaps).sum(), learned)
+}
+
+#[test]
+fn the_adversary_finds_no_overlap_in_checked_schedules() {
+    for (robots, operators) in [(2, 1), (2, 2), (3, 1), (3, 2), (4, 1), (4, 2)] {
+        let sampler = if robots == 2 && operators == 1 { "anytime" } else { "sequencing" };
+        let (overlaps, learned) = attacked(robots, operators, sampler, 40);
+        assert_eq!((overlaps, learned), (0, 0), "N = {robots}, M = {operators}");
+    }
+}
+
+#[test]
+fn the_adversary_breaks_schedules_of_an_unsound_check() {
+    for (robots, operators) in [(2, 1), (3, 1)] {
+        let (overlaps, _) = attacked(robots, operators, "nominal-only", 40);
+        assert!(overlaps > 0, "N = {robots}, M = {operators}: the adversary found nothing");
+    }
+}
+
+fn slow_transit() -> SandingScene {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/sanding_slow_transit.ron"),
+    )
+    .expect("the slow-transit scene");
+    let mut s = scene(&text);
+    // The reduced study: 4 Hz, one trial of 60 executions.
+    s.task.sample_rate = 4.0;
+    s.confidence.mu_c = 0.15;
+    s.confidence.gamma_c = 0.8;
+    s.study.trials = 1;
+    s.study.executions = 60;
+    s.study.sampling_iterations = 300;
+    s
+}
+
+#[test]
+fn the_slow_transit_scene_converges_to_alternating_passes() {
+    let passes = |s: &SandingScene| {
+        let out = study(&ResolvedSandingScene { scene: s.clone(), path: PathBuf::from("t.ron") }, |_, _| {});
+        let last = out.trials[0].pairs.last().expect("rounds").clone();
+        let (schedule, conf) = last.schedule.clone().expect("the last schedule is kept");
+        let problem = Problem { model: &out.model, conf: &conf, team: s.study.team };
+        (last, problem.check(&schedule).is_some(), alternating(&problem).is_some())
+    };
+    let slow = slow_transit();
+    let (last, feasible, handmade) = passes(&slow);
+    assert!(feasible, "the final schedule is feasible");
+    // Three variable strokes per robot, alternating: robot 1, 2, 1, 2, 1, 2 — five switches.
+    assert_eq!(last.switches, 2 * slow.task.variable_passes - 1, "{last:?}");
+    assert!(handmade, "a hand-built alternating schedule is feasible");
+    // At the default transit speed the strokes cannot interleave.
+    let mut fast = slow.clone();
+    fast.task.transit_speed = 0.028;
+    let (last, feasible, handmade) = passes(&fast);
+    assert!(feasible);
+    assert!(last.switches < 2 * fast.task.variable_passes - 1, "{last:?}");
+    assert!(!handmade, "no alternating schedule is feasible with fast transits");
+}
