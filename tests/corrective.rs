@@ -5,14 +5,18 @@
 use std::path::{Path, PathBuf};
 
 use bevy_app::App;
+use bevy_ecs::message::Messages;
 use fleet::schedule::{ResolvedSandingScene, SandingScene, learn, study};
 use fleet_framework::rng::FleetRng;
-use fleet_plugins::corrective::coordination::Team;
+use fleet_plugins::corrective::coordination::{Coordination, Team};
 use fleet_plugins::corrective::sampler::{Problem, SamplerRegistry, ScheduleSampler, alternating};
 use fleet_plugins::corrective::schedule::{
     Execution, Optimized, SamplingConfig, Schedule, ScheduleSource, sample_execution,
 };
 use fleet_plugins::corrective::study::{run_trial, run_trial_batch, run_trial_in};
+use fleet_plugins::corrective::{
+    ConfidenceState, Correction, CorrectivePlugin, Corrector, PairLog, RoundFinished, ScheduleChosen,
+};
 use rand::Rng;
 
 /// The reduced study of `tests/schedule.rs`: the task at 4 Hz, 60 executions.
@@ -89,9 +93,10 @@ impl ScheduleSampler for NominalOnly {
 
 /// Learns on the reduced study with the simulated operator, then lets the adversary correct
 /// `rounds` rounds with the confidence frozen; the adversary's overlaps.
-fn attacked(robots: usize, operators: usize, sampler: &str, rounds: usize) -> (usize, usize) {
+fn attacked(team: Team, sampler: &str, rounds: usize) -> (usize, usize) {
+    let robots = team.robots;
     let mut s = scene(SMALL);
-    s.study.team = Team { robots, operators, ..Team::default() };
+    s.study.team = team;
     s.study.executions = 30 * robots;
     s.study.adversary_rounds = rounds;
     s.study.sampler = sampler.into();
@@ -109,17 +114,20 @@ fn attacked(robots: usize, operators: usize, sampler: &str, rounds: usize) -> (u
 
 #[test]
 fn the_adversary_finds_no_overlap_in_checked_schedules() {
-    for (robots, operators) in [(2, 1), (2, 2), (3, 1), (3, 2), (4, 1), (4, 2)] {
-        let sampler = if robots == 2 && operators == 1 { "anytime" } else { "sequencing" };
-        let (overlaps, learned) = attacked(robots, operators, sampler, 40);
-        assert_eq!((overlaps, learned), (0, 0), "N = {robots}, M = {operators}");
+    for (robots, operators, switch_time) in
+        [(2, 1, 0), (2, 2, 0), (3, 1, 0), (3, 2, 0), (4, 1, 0), (4, 2, 0), (3, 2, 8)]
+    {
+        let team = Team { robots, operators, switch_time, ..Team::default() };
+        let sampler = if team.strategy() == Coordination::Paired { "anytime" } else { "sequencing" };
+        let (overlaps, learned) = attacked(team, sampler, 40);
+        assert_eq!((overlaps, learned), (0, 0), "N = {robots}, M = {operators}, switching {switch_time}");
     }
 }
 
 #[test]
 fn the_adversary_breaks_schedules_of_an_unsound_check() {
     for (robots, operators) in [(2, 1), (3, 1)] {
-        let (overlaps, _) = attacked(robots, operators, "nominal-only", 40);
+        let (overlaps, _) = attacked(Team { robots, operators, ..Team::default() }, "nominal-only", 40);
         assert!(overlaps > 0, "N = {robots}, M = {operators}: the adversary found nothing");
     }
 }
@@ -162,4 +170,62 @@ fn the_slow_transit_scene_converges_to_alternating_passes() {
     assert!(feasible);
     assert!(last.switches < 2 * fast.task.variable_passes - 1, "{last:?}");
     assert!(!handmade, "no alternating schedule is feasible with fast transits");
+}
+
+/// A person (or a real robot's interface) corrects from outside the app: with nobody pressing a
+/// round has no correction; pressing on every robot at every tick corrects every tick at which
+/// the operator is at a low-confidence robot, and the corrections reach the confidence. The
+/// schedule chosen and the round finished go out as messages another part can read.
+#[test]
+fn corrections_come_in_from_outside_and_schedules_go_out() {
+    let s = scene(SMALL);
+    let model = learn(&s, 0);
+    let mut app = App::new();
+    app.add_plugins(CorrectivePlugin {
+        model,
+        task: s.task.clone(),
+        confidence: s.confidence,
+        sampling: s.study.sampling(),
+        sampler: "anytime".into(),
+        team: s.study.team,
+        correction_rate: s.study.correction_rate,
+        error_rate: s.study.error_rate,
+        corrector: Corrector::External,
+        seed: s.seed,
+        trial: 0,
+    });
+    let mut chosen = app.world().resource::<Messages<ScheduleChosen>>().get_cursor();
+    let mut finished = app.world().resource::<Messages<RoundFinished>>().get_cursor();
+    let mut schedules = Vec::new();
+    let mut rounds = Vec::new();
+    let mut corrected = Vec::new();
+    for pressing in [false, true] {
+        loop {
+            if pressing {
+                for robot in 0..2 {
+                    app.world_mut().write_message(Correction { robot, u: 1.0 });
+                }
+            }
+            app.update();
+            let world = app.world();
+            schedules.extend(chosen.read(world.resource::<Messages<ScheduleChosen>>()).copied());
+            let done: Vec<RoundFinished> =
+                finished.read(world.resource::<Messages<RoundFinished>>()).copied().collect();
+            if let Some(&f) = done.first() {
+                rounds.push(f);
+                corrected
+                    .push(world.resource::<ConfidenceState>().observations.corrections.iter().sum::<u32>());
+                break;
+            }
+        }
+    }
+    assert_eq!(schedules.iter().map(|c| c.round).collect::<Vec<_>>(), vec![0, 1]);
+    assert_eq!(rounds.iter().map(|r| r.round).collect::<Vec<_>>(), vec![0, 1]);
+    let log = &app.world().resource::<PairLog>().0;
+    assert_eq!((rounds[0].corrections, log[0].corrections, corrected[0]), (0, 0, 0));
+    let attended = log[1].executed_steps - log[1].operator_idle;
+    assert!(attended > 0);
+    assert_eq!(rounds[1].corrections, attended, "every attended low tick is corrected");
+    assert!(corrected[1] > 0, "the corrections reach the observations");
+    assert_eq!(rounds[1].overlaps, 0);
 }

@@ -48,6 +48,21 @@ fn bench(c: &mut Criterion) {
     group.sample_size(10);
     group.bench_function("ticks", |b| b.iter(|| run_trial(&model, &small, confidence, &study, 1, 0, || {})));
     group.bench_function("batch", |b| b.iter(|| run_trial_batch(&model, &small, confidence, &study, 1, 0)));
+    // The same at the study's settings (10 Hz, 5,000 samples per schedule), 4 pairs.
+    let task = SandingTaskConfig::default();
+    let model = TaskModel::learn(
+        &demonstrations(&task, &mut stream(1, "demonstrations")),
+        &WarpWeights::default(),
+        3,
+        2.0,
+    );
+    let study = StudyConfig { trials: 1, executions: 8, ..StudyConfig::default() };
+    group.bench_function("ticks_study_settings", |b| {
+        b.iter(|| run_trial(&model, &task, confidence, &study, 1, 0, || {}))
+    });
+    group.bench_function("batch_study_settings", |b| {
+        b.iter(|| run_trial_batch(&model, &task, confidence, &study, 1, 0))
+    });
     group.finish();
 }
 

@@ -338,7 +338,9 @@ pub fn run(
         "adversary_rounds": s.study.adversary_rounds,
         "adversary_executions": attacked().count() * s.study.team.robots,
         "adversary_overlaps": summary.adversary_overlaps,
-        "adversary_closest_handover_min": attacked().filter_map(|p| p.closest_handover).min(),
+        "adversary_closest_handover_min": (s.study.team.operators == 1)
+            .then(|| attacked().filter_map(|p| p.closest_handover).min())
+            .flatten(),
         "adversary_closest_call_min": attacked().filter_map(|p| p.closest_call).min(),
         "alternating_schedule_time": alternating_time(&output, s).map(|t| t * dt),
     });

@@ -21,9 +21,9 @@ const SIZE: (u32, u32) = (1000, 1100);
 const ROBOT_1: RGBColor = RGBColor(31, 90, 180);
 /// Robot 2 low confidence.
 const ROBOT_2: RGBColor = RGBColor(200, 40, 40);
-/// Running, high confidence.
 /// The low-confidence colours of robots 1, 2, … in the timelines.
 const ROBOTS: [RGBColor; 4] = [ROBOT_1, ROBOT_2, RGBColor(40, 150, 60), RGBColor(150, 80, 170)];
+/// Running, high confidence.
 const HIGH: RGBColor = RGBColor(170, 170, 170);
 
 fn register_font() {
@@ -73,6 +73,12 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, output: &StudyOutput,
     root.fill(&WHITE)?;
     let (top, rest) = root.split_vertically(SIZE.1 * 2 / 5);
     let (middle, bottom) = rest.split_vertically(SIZE.1 * 3 / 10);
+    let (bottom, attack) = if output.trials.iter().any(|t| t.pairs.iter().any(|p| p.adversary)) {
+        let (left, right) = bottom.split_horizontally(SIZE.0 / 2);
+        (left, Some(right))
+    } else {
+        (bottom, None)
+    };
     let length = spread(output, |t, k| output.trials[t].pairs[k].total_time * dt);
     let serial = spread(output, |t, k| output.trials[t].pairs[k].serial_time * dt);
     let high = spread(output, |t, k| 100.0 * output.trials[t].pairs[k].high_confidence_fraction);
@@ -93,6 +99,36 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, output: &StudyOutput,
         None,
         Some(100.0 * output.ground_truth),
     )?;
+    if let Some(area) = attack {
+        closest_calls(&area, output, dt)?;
+    }
+    Ok(())
+}
+
+/// The adversary's rounds: how close more robots than operators came to being low at once.
+fn closest_calls<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    output: &StudyOutput,
+    dt: f64,
+) -> DrawResult<DB> {
+    let points: Vec<(f64, f64)> = output
+        .trials
+        .iter()
+        .flat_map(|t| t.pairs.iter().filter(|p| p.adversary).enumerate())
+        .filter_map(|(k, p)| p.closest_call.map(|c| (k as f64, c as f64 * dt)))
+        .collect();
+    let rounds = points.iter().map(|p| p.0).fold(1.0, f64::max);
+    let hi = points.iter().map(|p| p.1).fold(1.0, f64::max);
+    let lo = points.iter().map(|p| p.1).fold(-1.0, f64::min);
+    let mut chart = ChartBuilder::on(area)
+        .caption("Adversary: closest call per round (s; < 0 overlap)", ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..rounds * 1.02, lo * 1.1..hi * 1.1)?;
+    chart.configure_mesh().x_desc("adversary round").y_desc("closest call (s)").draw()?;
+    chart.draw_series(DashedLineSeries::new([(0.0, 0.0), (rounds, 0.0)], 8, 6, ROBOT_2.stroke_width(2)))?;
+    chart.draw_series(points.iter().map(|&p| Circle::new(p, 2, ROBOT_1.filled())))?;
     Ok(())
 }
 

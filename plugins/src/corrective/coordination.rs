@@ -181,11 +181,11 @@ pub fn windows(execution: &Execution, conf: &[bool], gradient_min: &[f64], gradi
         // value found cannot lower it; samples ending more than the fastest step below the
         // highest value cannot raise it: only the samples near each end are visited.
         let mut new_lo = f64::INFINITY;
-        for k in k_lo..=k_hi {
-            if b[k] >= new_lo {
+        for (k, &start) in b.iter().enumerate().take(k_hi + 1).skip(k_lo) {
+            if start >= new_lo {
                 break;
             }
-            new_lo = new_lo.min(step_lo(lo.max(b[k]), k, nominal));
+            new_lo = new_lo.min(step_lo(lo.max(start), k, nominal));
         }
         let mut new_hi = f64::NEG_INFINITY;
         for k in (k_lo..=k_hi).rev() {

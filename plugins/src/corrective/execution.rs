@@ -10,7 +10,7 @@
 use rand::Rng;
 
 use super::demonstrations::{State, Workpiece};
-use super::margins::{Rates, high_confidence, response};
+use super::margins::{Rates, paired_steps};
 use super::schedule::Schedule;
 use super::warping::TaskModel;
 
@@ -38,7 +38,8 @@ pub struct OperatorModel {
     pub error_rate: f64,
 }
 
-/// Executes `schedule` on two workpieces with a simulated operator.
+/// Executes `schedule` on two workpieces with a simulated operator (the paper's paired strategy:
+/// two robots only).
 pub fn execute_pair(
     schedule: &Schedule,
     model: &TaskModel,
@@ -49,6 +50,7 @@ pub fn execute_pair(
 ) -> PairOutcome {
     let plans = schedule.plans(model, conf);
     let robots = plans.len();
+    assert_eq!(robots, 2, "the paired strategy executes two robots");
     let n = model.len();
     let dt = 1.0;
     let mut t: Vec<f64> = vec![0.0; robots];
@@ -107,28 +109,15 @@ pub fn execute_pair(
                 }
             }
         }
-        let rates = |i: usize, ti: f64| if running[i] { plans[i].rates(ti) } else { Rates::IDLE };
-        if robots == 2 && running[0] && running[1] {
-            match (low[0], low[1]) {
-                (true, false) | (false, true) => {
-                    let (l, h) = if low[0] { (0, 1) } else { (1, 0) };
-                    step[h] = response(t[h] - (t[l] + step[l]), rates(h, t[h]), dt);
-                }
-                (false, false) => {
-                    let (a, b) = if t[0] >= t[1] { (0, 1) } else { (1, 0) };
-                    let (da, db) = high_confidence(t[a], t[b], rates(a, t[a]), rates(b, t[b]), dt);
-                    step[a] = da;
-                    step[b] = db;
-                }
-                (true, true) => {}
-            }
-        } else {
-            for i in 0..robots {
-                if running[i] && !low[i] {
-                    step[i] = rates(i, t[i]).faster * dt;
-                }
-            }
-        }
+        let rates = |i: usize| if running[i] { plans[i].rates(t[i]) } else { Rates::IDLE };
+        paired_steps(
+            [t[0], t[1]],
+            [running[0], running[1]],
+            [low[0], low[1]],
+            [rates(0), rates(1)],
+            &mut step,
+            dt,
+        );
         for i in 0..robots {
             if running[i] {
                 t[i] += step[i];

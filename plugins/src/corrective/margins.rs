@@ -33,6 +33,38 @@ pub fn high_confidence(t_a: f64, t_b: f64, a: Rates, b: Rates, dt: f64) -> (f64,
     }
 }
 
+/// The increments of two paired robots at schedule times `t` (eq. 18 for the high one while the
+/// other is low, Algorithm 1 while both are high, the fastest for a robot running alone); `step`
+/// holds the low robots' increments on entry and every running robot's on return.
+pub fn paired_steps(
+    t: [f64; 2],
+    running: [bool; 2],
+    low: [bool; 2],
+    rates: [Rates; 2],
+    step: &mut [f64],
+    dt: f64,
+) {
+    if running[0] && running[1] {
+        match (low[0], low[1]) {
+            (true, false) | (false, true) => {
+                let (l, h) = if low[0] { (0, 1) } else { (1, 0) };
+                step[h] = response(t[h] - (t[l] + step[l]), rates[h], dt);
+            }
+            (false, false) => {
+                let (a, b) = if t[0] >= t[1] { (0, 1) } else { (1, 0) };
+                let (da, db) = high_confidence(t[a], t[b], rates[a], rates[b], dt);
+                step[a] = da;
+                step[b] = db;
+            }
+            (true, true) => {}
+        }
+    } else {
+        for i in (0..2).filter(|&i| running[i] && !low[i]) {
+            step[i] = rates[i].faster * dt;
+        }
+    }
+}
+
 /// SUFFICIENT_MARGINS (Algorithm 2) for two robots, in steps of `dt`: no two robots are low
 /// confidence at once, and for each pair of adjacent low-confidence regions of different robots
 /// the worst case of corrections does not start the later region before the earlier one ends.

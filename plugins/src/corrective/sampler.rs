@@ -132,12 +132,7 @@ impl ScheduleSampler for Anytime {
         let robots = problem.team.robots;
         let mut gradients = Vec::with_capacity(problem.model.len());
         for _ in 0..self.0.iterations {
-            let executions: Vec<Execution> = (0..robots)
-                .map(|_| {
-                    sample_execution(problem.model, problem.conf, &self.0, rng, &mut gradients);
-                    Execution::new(gradients.clone())
-                })
-                .collect();
+            let executions = draw_executions(problem, &self.0, rng, &mut gradients);
             let mut offsets = vec![0.0];
             for i in 1..robots {
                 let step = rng.random_range(0..=executions[i - 1].length().floor() as u64) as f64;
@@ -173,12 +168,7 @@ impl ScheduleSampler for Sequencing {
                     executions[robot] = redraw_segment(problem, &executions[robot], rng);
                     executions
                 }
-                _ => (0..robots)
-                    .map(|_| {
-                        sample_execution(problem.model, problem.conf, &self.0, rng, &mut gradients);
-                        Execution::new(gradients.clone())
-                    })
-                    .collect(),
+                _ => draw_executions(problem, &self.0, rng, &mut gradients),
             };
             if let Some(schedule) = earliest_offsets(problem, executions, best.time) {
                 best.offer(schedule);
@@ -186,6 +176,21 @@ impl ScheduleSampler for Sequencing {
         }
         best.finish()
     }
+}
+
+/// One candidate execution per robot, drawn as the paper's sampler does.
+fn draw_executions(
+    problem: &Problem<'_>,
+    config: &SamplingConfig,
+    rng: &mut FleetRng,
+    gradients: &mut Vec<f64>,
+) -> Vec<Execution> {
+    (0..problem.team.robots)
+        .map(|_| {
+            sample_execution(problem.model, problem.conf, config, rng, gradients);
+            Execution::new(gradients.clone())
+        })
+        .collect()
 }
 
 /// One high-confidence segment of `execution` redrawn, uniformly between its bounds.
@@ -366,13 +371,13 @@ impl SamplerRegistry {
     }
 }
 
-/// The hand-built alternating schedule of two robots: both at their fastest, the second
+/// The hand-built alternating schedule of two robots and one operator: both at their fastest, the second
 /// started at the earliest whole step at which the low-confidence regions of the two robots
 /// alternate (each of one robot's regions followed by one of the other's) and the schedule is
 /// feasible. `None` if no offset gives one — with fast transits between the passes, the passes
 /// cannot interleave under the worst case.
 pub fn alternating(problem: &Problem<'_>) -> Option<Schedule> {
-    if problem.team.robots != 2 {
+    if problem.team.robots != 2 || problem.team.operators != 1 {
         return None;
     }
     let execution = fastest_execution(problem.model, problem.conf);

@@ -127,11 +127,14 @@ pub struct SamplingConfig {
     /// Chance that a high-confidence segment runs at its fastest rather than at a uniform draw
     /// between the bounds.
     pub fastest_probability: f64,
+    /// Chance that it runs at its slowest (a slow transit leaves room for the other robot's
+    /// stroke); 0 in the paper.
+    pub slowest_probability: f64,
 }
 
 impl Default for SamplingConfig {
     fn default() -> Self {
-        Self { iterations: 5000, fastest_probability: 0.5 }
+        Self { iterations: 5000, fastest_probability: 0.5, slowest_probability: 0.0 }
     }
 }
 
@@ -143,6 +146,12 @@ impl SamplingConfig {
         }
         if !(0.0..=1.0).contains(&self.fastest_probability) {
             return Err(CorrectiveError::invalid("fastest_probability", "must be a probability in [0, 1]"));
+        }
+        if !(0.0..=1.0 - self.fastest_probability).contains(&self.slowest_probability) {
+            return Err(CorrectiveError::invalid(
+                "slowest_probability",
+                "must be a probability in [0, 1 − fastest_probability]",
+            ));
         }
         Ok(())
     }
@@ -183,8 +192,14 @@ pub fn sample_execution(
     for k in 0..model.len() {
         if conf[k] {
             if k == 0 || !conf[k - 1] {
-                lambda =
-                    if rng.random::<f64>() < config.fastest_probability { 0.0 } else { rng.random::<f64>() };
+                let r = rng.random::<f64>();
+                lambda = if r < config.fastest_probability {
+                    0.0
+                } else if r < config.fastest_probability + config.slowest_probability {
+                    1.0
+                } else {
+                    rng.random::<f64>()
+                };
             }
             out.push(model.gradient_min[k] + lambda * (model.gradient_max[k] - model.gradient_min[k]));
         } else {

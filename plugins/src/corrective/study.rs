@@ -31,6 +31,8 @@ pub struct StudyConfig {
     pub sampling_iterations: usize,
     /// Chance a high-confidence segment of a candidate runs at its fastest.
     pub fastest_probability: f64,
+    /// Chance it runs at its slowest (0 in the paper).
+    pub slowest_probability: f64,
     /// The sampler, by name: `"anytime"` (the paper's) or `"sequencing"`.
     pub sampler: String,
     /// Robots, operators and how they coordinate.
@@ -49,6 +51,7 @@ impl Default for StudyConfig {
             error_rate: 0.01,
             sampling_iterations: 5000,
             fastest_probability: 0.5,
+            slowest_probability: 0.0,
             sampler: "anytime".into(),
             team: Team::default(),
             adversary_rounds: 0,
@@ -93,7 +96,11 @@ impl StudyConfig {
 
     /// The sampler's settings.
     pub fn sampling(&self) -> SamplingConfig {
-        SamplingConfig { iterations: self.sampling_iterations, fastest_probability: self.fastest_probability }
+        SamplingConfig {
+            iterations: self.sampling_iterations,
+            fastest_probability: self.fastest_probability,
+            slowest_probability: self.slowest_probability,
+        }
     }
 
     /// Rounds (one execution per robot) per trial, adversary rounds not counted.

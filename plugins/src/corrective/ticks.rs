@@ -21,7 +21,7 @@ use super::confidence::{ConfidenceConfig, ConfidenceModel, Observations, high_co
 use super::coordination::{Coordination, Team, track};
 use super::demonstrations::{SandingTaskConfig, State, Workpiece};
 use super::execution::OperatorModel;
-use super::margins::{Rates, high_confidence, response};
+use super::margins::{Rates, paired_steps};
 use super::sampler::{Feasible, Problem, SamplerRegistry, ScheduleSampler};
 use super::schedule::{SamplingConfig, Schedule, ScheduleSource};
 use super::study::PairRecord;
@@ -319,6 +319,9 @@ pub struct CorrectivePlugin {
 
 impl Plugin for CorrectivePlugin {
     fn build(&self, app: &mut App) {
+        if let Err(e) = self.team.check() {
+            panic!("corrective plugin, team: {e}");
+        }
         let n = self.model.len();
         let confidence = ConfidenceModel::new(&self.model.variance, self.confidence);
         let observations = Observations::new(n);
@@ -593,23 +596,9 @@ pub fn adapt(
                 step[i] = track(t[i], target, r.slower, r.faster, dt);
             }
         }
-        _ if running[0] && running[1] => match (low[0], low[1]) {
-            (true, false) | (false, true) => {
-                let (l, h) = if low[0] { (0, 1) } else { (1, 0) };
-                step[h] = response(t[h] - (t[l] + step[l]), rates(h, t[h]), dt);
-            }
-            (false, false) => {
-                let (a, b) = if t[0] >= t[1] { (0, 1) } else { (1, 0) };
-                let (da, db) = high_confidence(t[a], t[b], rates(a, t[a]), rates(b, t[b]), dt);
-                step[a] = da;
-                step[b] = db;
-            }
-            (true, true) => {}
-        },
         _ => {
-            for i in (0..robots_n).filter(|&i| running[i] && !low[i]) {
-                step[i] = rates(i, t[i]).faster * dt;
-            }
+            let r = [rates(0, t[0]), rates(1, t[1])];
+            paired_steps([t[0], t[1]], [running[0], running[1]], [low[0], low[1]], r, &mut step, dt);
         }
     }
     for (i, (_, p, _)) in all.iter_mut().enumerate() {
