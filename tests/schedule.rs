@@ -209,7 +209,7 @@ fn schedule_writes_its_outputs_and_is_reproducible() {
     // Progress, with what is left, when stderr is not a terminal.
     let stderr = String::from_utf8_lossy(&forced.stderr);
     assert!(
-        stderr.contains("pair of executions 3/3 (") && stderr.contains("left") || stderr.contains("moment"),
+        stderr.contains("round of executions 3/3 (") && stderr.contains("left") || stderr.contains("moment"),
         "{stderr}"
     );
 }

@@ -1,9 +1,10 @@
 //! `fleet schedule`: the corrective shared-autonomy study of a sanding scene (DESIGN.md, "CLI and
 //! outputs").
 //!
-//! The demonstrations are generated and aligned once; each trial then runs an app with the
-//! corrective plugin, one update per pair of executions. Outputs are written into
-//! `DIR.incomplete` and renamed into place when complete.
+//! Each trial generates and aligns its own demonstrations, then runs an app with the corrective
+//! plugin, one update per control step, until its rounds of executions (one per robot) are done;
+//! the trials run on the machine's cores. Outputs are written into `DIR.incomplete` and renamed
+//! into place when complete.
 
 pub mod plot;
 
@@ -391,7 +392,7 @@ impl StudyProgress {
             let bar = indicatif::ProgressBar::new(0);
             bar.set_style(
                 indicatif::ProgressStyle::with_template(
-                    "{elapsed_precise} [{bar:30}] {pos}/{len} pairs of executions (eta {eta})",
+                    "{elapsed_precise} [{bar:30}] {pos}/{len} rounds of executions (eta {eta})",
                 )
                 .expect("invariant: the template is valid")
                 .progress_chars("=> "),
@@ -407,7 +408,7 @@ impl StudyProgress {
             bar.set_position(done);
         } else if self.plain && (done >= self.next_line || done == total) {
             let left = time_left(self.started.elapsed(), done, total);
-            eprintln!("pair of executions {done}/{total} ({left})");
+            eprintln!("round of executions {done}/{total} ({left})");
             self.next_line = done + total.div_ceil(10);
         }
     }
