@@ -156,7 +156,7 @@ fn band_chart<DB: DrawingBackend>(
         .x_label_area_size(36)
         .y_label_area_size(64)
         .build_cartesian_2d(0.0..n - 1.0, lo..hi * 1.05 + 1e-9)?;
-    chart.configure_mesh().x_desc("iteration (pair of executions)").y_desc(y_label).draw()?;
+    chart.configure_mesh().x_desc("iteration (round of executions)").y_desc(y_label).draw()?;
     let mut band: Vec<(f64, f64)> = values.iter().enumerate().map(|(k, (m, s))| (k as f64, m + s)).collect();
     band.extend(values.iter().enumerate().rev().map(|(k, (m, s))| (k as f64, m - s)));
     chart.draw_series(std::iter::once(Polygon::new(band, ROBOT_1.mix(0.25).filled())))?;

@@ -1,0 +1,88 @@
+//! A scheduling strategy of one's own for the corrective plugin, as a user of fleet writes it:
+//! "pull forward". It starts from the fastest serial schedule and moves each robot's start
+//! earlier, a second at a time, for as long as the problem's check still accepts the schedule.
+//!
+//! A sampler implements `ScheduleSampler`, is registered by name in the app's `SamplerRegistry`
+//! before the plugin is added, and is chosen by that name (`study.sampler`). Whatever it returns,
+//! the plugin runs; the check (`Problem::check`) is what keeps it safe, so a sampler only has to
+//! keep to it.
+//!
+//! `cargo run --release --example custom_sampler` runs the reduced sanding study with it, beside
+//! the paper's anytime sampler.
+
+use bevy_app::App;
+use fleet::schedule::{SandingScene, learn};
+use fleet_framework::rng::FleetRng;
+use fleet_plugins::corrective::sampler::{Problem, SamplerRegistry, ScheduleSampler};
+use fleet_plugins::corrective::schedule::{Optimized, Schedule, ScheduleSource};
+use fleet_plugins::corrective::study::{PairRecord, run_trial_in};
+
+/// Pull forward: the serial schedule, each start moved earlier while the check accepts it.
+pub struct PullForward {
+    /// Steps (Δt_s) per move.
+    pub stride: usize,
+}
+
+impl ScheduleSampler for PullForward {
+    fn choose(&mut self, problem: &Problem<'_>, incumbent: Option<&Schedule>, _: &mut FleetRng) -> Optimized {
+        let mut schedule = problem.serial();
+        for robot in 1..schedule.offsets.len() {
+            while schedule.offsets[robot] >= (self.stride as f64) {
+                let mut earlier = schedule.clone();
+                earlier.offsets[robot] -= self.stride as f64;
+                // Robots keep their order: a start never passes the previous robot's.
+                if earlier.offsets[robot] < earlier.offsets[robot - 1] || problem.check(&earlier).is_none() {
+                    break;
+                }
+                schedule = earlier;
+            }
+        }
+        // Keep the schedule in force if it is still feasible and no longer.
+        if let Some(previous) = incumbent
+            && previous.total_time() <= schedule.total_time()
+            && problem.check(previous).is_some()
+        {
+            return Optimized {
+                schedule: previous.clone(),
+                source: ScheduleSource::Previous,
+                feasible_samples: 0,
+            };
+        }
+        Optimized { schedule, source: ScheduleSource::Sampled, feasible_samples: 1 }
+    }
+}
+
+/// The reduced study of the tests (4 Hz, one trial) with `sampler`: one record per round.
+pub fn run_study(sampler: &str) -> Vec<PairRecord> {
+    let text = "SandingScene(
+        seed: 3,
+        task: (sample_rate: 4.0),
+        confidence: (mu_c: 0.15, gamma_c: 0.8),
+        study: (trials: 1, executions: 60, sampling_iterations: 300),
+    )";
+    let mut scene: SandingScene =
+        fleet_framework::scene::parse(std::path::Path::new("example.ron"), text).expect("the scene parses");
+    scene.study.sampler = sampler.into();
+    let model = learn(&scene, 0);
+    let mut app = App::new();
+    let mut registry = SamplerRegistry::default();
+    // 4 steps of 0.25 s: a second per move.
+    registry.register("pull_forward", |_| Box::new(PullForward { stride: 4 }));
+    app.insert_resource(registry);
+    let s = &scene;
+    run_trial_in(app, &model, &s.task, s.confidence, &s.study, s.seed, 0, || {}).pairs
+}
+
+#[allow(dead_code)]
+fn main() {
+    for sampler in ["pull_forward", "anytime"] {
+        let rounds = run_study(sampler);
+        let (first, last) = (&rounds[0], &rounds[rounds.len() - 1]);
+        let overlaps: usize = rounds.iter().map(|r| r.overlaps).sum();
+        println!(
+            "{sampler:>12}: task length {:.1} s → {:.1} s, {overlaps} overlapping steps",
+            first.total_time * 0.25,
+            last.total_time * 0.25
+        );
+    }
+}
