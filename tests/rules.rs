@@ -183,9 +183,7 @@ fn the_checker_rejects_broken_traces() {
     let rejects = |mutate: &dyn Fn(&mut Vec<common::TraceStep>) -> bool, what: &str| {
         let mut trace = fresh();
         assert!(mutate(&mut trace), "the run has no step to break for: {what}");
-        let result =
-            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| common::check(rules, &trace, &metrics)));
-        assert!(result.is_err(), "the checker accepted a trace with {what}");
+        assert_refused(rules, &trace, &metrics, &format!("a trace with {what}"));
     };
     let first_helped =
         |trace: &[common::TraceStep]| trace.iter().position(|s| s.human_of.iter().any(|h| *h >= 0));
@@ -385,9 +383,7 @@ fn the_checker_rejects_a_human_on_a_robot_out_of_reach() {
         s.reachable = vec![true; 12];
     }
     trace[k].reachable[i] = false;
-    let result =
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| common::check(rules, &trace, &metrics)));
-    assert!(result.is_err(), "the checker accepted a human on a robot out of reach");
+    assert_refused(rules, &trace, &metrics, "a human on a robot out of reach");
 }
 
 #[test]
@@ -454,9 +450,7 @@ fn the_checker_rejects_a_reset_that_changes_length() {
             break;
         }
     }
-    let result =
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| common::check(rules, &trace, &metrics)));
-    assert!(result.is_err(), "the checker accepted a reset longer than it lasted");
+    assert_refused(rules, &trace, &metrics, "a reset longer than it lasted");
 }
 
 /// `text` with `fields` (scene fields, comma-terminated) added before its allocation.
@@ -548,9 +542,7 @@ fn drawn_latencies_keep_the_rules_and_the_checker_refuses_a_human_acting_early()
         .expect("a teleoperation with latency 3");
     trace[start as usize].mode[i] = "teleop".into();
     let metrics = common::read_metrics(&run.out.join("metrics.csv"));
-    let result =
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| common::check(rules, &trace, &metrics)));
-    assert!(result.is_err(), "the checker accepted a human acting within the latency");
+    assert_refused(rules, &trace, &metrics, "a human acting within the latency");
 }
 
 const TWO_GROUPS_OF_RESETTERS: &str = "team: Some((groups: [
@@ -607,9 +599,7 @@ fn humans_off_shift_or_on_a_break_help_nobody() {
     let h = trace[k].human_of[i] as usize;
     trace[k].available[h] = false;
     let metrics = common::read_metrics(&run.out.join("metrics.csv"));
-    let result =
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| common::check(rules, &trace, &metrics)));
-    assert!(result.is_err(), "the checker accepted an off-duty human helping");
+    assert_refused(rules, &trace, &metrics, "an off-duty human helping");
 }
 
 /// Steps at which a careless human (0 or 1) got a new robot while a careful one (2 or 3) stayed
@@ -726,4 +716,11 @@ fn without_the_optional_models_the_outputs_are_those_of_before_them() {
         let before = std::fs::read(fixture.join(kept)).expect("fixture");
         assert!(now == before, "{written} differs from tests/fixtures/defaults/{kept}");
     }
+}
+
+/// The rules' checker refuses `trace` (it panics); `what` says what was broken.
+fn assert_refused(rules: common::Rules, trace: &[common::TraceStep], metrics: &[Vec<String>], what: &str) {
+    let result =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| common::check(rules, trace, metrics)));
+    assert!(result.is_err(), "the checker accepted {what}");
 }
