@@ -3,7 +3,9 @@
 
 use std::time::Duration;
 
-use bevy_app::App;
+use bevy_app::{App, Update};
+use bevy_ecs::message::{message_update_condition, message_update_system};
+use bevy_ecs::schedule::{IntoScheduleConfigs, ScheduleLabel};
 use serde::{Deserialize, Serialize};
 
 use super::confidence::{ConfidenceConfig, ConfidenceModel, Observations, high_confidence_fraction};
@@ -210,6 +212,14 @@ pub fn run_trial_in(
     trial: usize,
     mut after_pair: impl FnMut(),
 ) -> TrialResult {
+    // A tick runs `Update` alone: bevy's `Main` would move seven empty schedules in and out of
+    // the world around it, most of a tick's cost (BENCHMARKS.md). The messages are updated at
+    // the tick's start instead of in `First`.
+    app.main_mut().update_schedule = Some(Update.intern());
+    app.add_systems(
+        Update,
+        message_update_system.run_if(message_update_condition).before(super::CorrectiveSystems::Plan),
+    );
     app.add_plugins(CorrectivePlugin {
         model: model.clone(),
         task: task.clone(),
