@@ -241,6 +241,14 @@ impl Roster {
         self.shifts.iter().find(|s| s.robot == robot && s.start <= tick && tick < s.end).map(|s| s.operator)
     }
 
+    /// The robot `operator` is at at `tick`, if any (an operator's shifts never overlap).
+    pub fn robot_of(&self, operator: usize, tick: usize) -> Option<usize> {
+        self.shifts
+            .iter()
+            .find(|s| s.operator == operator && s.start <= tick && tick < s.end)
+            .map(|s| s.robot)
+    }
+
     /// Times an operator goes from one robot to another.
     pub fn switches(&self) -> usize {
         let operators = self.shifts.iter().map(|s| s.operator + 1).max().unwrap_or(0);
@@ -352,6 +360,7 @@ mod tests {
         assert_eq!(r.switches(), 2, "a, b, a");
         assert_eq!(r.operator_at(1, 12), Some(0));
         assert_eq!(r.operator_at(1, 25), None);
+        assert_eq!((r.robot_of(0, 12), r.robot_of(0, 25), r.robot_of(0, 35)), (Some(1), None, Some(0)));
         assert!(roster(&[&a, &b], &[0, 5], 1, 0).is_none());
         assert!(roster(&[&a, &b], &[0, 5], 2, 0).is_some(), "a second operator takes it");
         // Switching takes 3 ticks: b must start 3 ticks after a's window and end 3 before a's next.

@@ -467,9 +467,7 @@ pub fn sense(
     ops.sort_by_key(|(o, _)| o.index);
     for (operator, mut a) in ops {
         let at = match (team.0.strategy(), active.feasible.as_ref().and_then(Feasible::roster)) {
-            (Coordination::Clock, Some(roster)) => {
-                (0..team.0.robots).find(|&r| roster.operator_at(r, tick) == Some(operator.index))
-            }
+            (Coordination::Clock, Some(roster)) => roster.robot_of(operator.index, tick),
             // Paired, or a schedule without a proof: stay with a low robot, else take the
             // first low robot nobody attends.
             _ => match a.robot {
