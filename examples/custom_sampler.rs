@@ -2,13 +2,20 @@
 //! "pull forward". It starts from the fastest serial schedule and moves each robot's start
 //! earlier, a second at a time, for as long as the problem's check still accepts the schedule.
 //!
-//! A sampler implements `ScheduleSampler`, is registered by name in the app's `SamplerRegistry`
-//! before the plugin is added, and is chosen by that name (`study.sampler`). Whatever it returns,
-//! the plugin runs; the check (`Problem::check`) is what keeps it safe, so a sampler only has to
-//! keep to it.
+//! A sampler implements `ScheduleSampler`, is registered by name in a `SamplerRegistry`, and is
+//! chosen by that name (`study.sampler`). Whatever it returns, the plugin runs; the check
+//! (`Problem::check`) is what keeps it safe, so a sampler only has to keep to it.
 //!
-//! `cargo run --release --example custom_sampler` runs the reduced sanding study with it, beside
-//! the paper's anytime sampler.
+//! The program is a whole `fleet` with the sampler registered (the registry keeps the samplers
+//! beside the environments and agents, `Registry::extend`), so every sanding scene can name it:
+//!
+//! ```sh
+//! cargo run --release --example custom_sampler -- schedule scenes/sanding.ron \
+//!     --set 'study.sampler="pull_forward"' --out results/pull_forward
+//! ```
+//!
+//! A program of one's own that builds the app itself inserts the `SamplerRegistry` as a resource
+//! before adding the plugin ([`run_study`]).
 
 use bevy_app::App;
 use fleet::schedule::{SandingScene, learn};
@@ -65,24 +72,27 @@ pub fn run_study(sampler: &str) -> Vec<PairRecord> {
     scene.study.sampler = sampler.into();
     let model = learn(&scene, 0);
     let mut app = App::new();
-    let mut registry = SamplerRegistry::default();
-    // 4 steps of 0.25 s: a second per move.
-    registry.register("pull_forward", |_| Box::new(PullForward { stride: 4 }));
-    app.insert_resource(registry);
+    app.insert_resource(samplers());
     let s = &scene;
     run_trial_in(app, &model, &s.task, s.confidence, &s.study, s.seed, 0, || {}).pairs
 }
 
-#[allow(dead_code)]
-fn main() {
-    for sampler in ["pull_forward", "anytime"] {
-        let rounds = run_study(sampler);
-        let (first, last) = (&rounds[0], &rounds[rounds.len() - 1]);
-        let overlaps: usize = rounds.iter().map(|r| r.overlaps).sum();
-        println!(
-            "{sampler:>12}: task length {:.1} s → {:.1} s, {overlaps} overlapping steps",
-            first.total_time * 0.25,
-            last.total_time * 0.25
-        );
-    }
+/// The built-in samplers and this one.
+pub fn samplers() -> SamplerRegistry {
+    let mut samplers = SamplerRegistry::default();
+    // 4 steps per move: a second at the reduced study's 4 Hz.
+    samplers.register("pull_forward", |_| Box::new(PullForward { stride: 4 }));
+    samplers
+}
+
+/// The stock registry with the samplers kept in it.
+pub fn registry() -> fleet_framework::Registry {
+    let mut registry = fleet::registry::builtin();
+    registry.extend(samplers());
+    registry
+}
+
+#[allow(dead_code)] // a test includes this file for its sampler and calls `run_study`
+fn main() -> std::process::ExitCode {
+    fleet::cli::main_with(registry())
 }

@@ -27,3 +27,56 @@ fn the_example_sampler_chooses_the_schedules() {
         "not the paper's sampler"
     );
 }
+
+/// The example program is a whole `fleet`: within its registry's scope (what
+/// `fleet::cli::main_with` sets up), a sanding scene names the example's sampler and `fleet
+/// schedule` runs with it; without the registry the name is refused, with the known ones.
+#[test]
+fn a_scene_names_the_example_sampler_within_its_registry() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = dir.path().join("pull.ron");
+    std::fs::write(
+        &scene,
+        "SandingScene(
+    seed: 3,
+    task: (sample_rate: 4.0),
+    confidence: (mu_c: 0.15, gamma_c: 0.8),
+    study: (trials: 1, executions: 60, sampling_iterations: 300, sampler: \"pull_forward\"),
+)
+",
+    )
+    .expect("scene written");
+
+    let refused = fleet::schedule::load(&scene, &[]).expect_err("not a built-in sampler");
+    let message = refused.to_string();
+    for part in ["pull.ron:5:", "study.sampler", "unknown sampler `pull_forward`", "anytime, sequencing"] {
+        assert!(message.contains(part), "{part:?} not in {message:?}");
+    }
+
+    let out = dir.path().join("out");
+    let summary = example::registry().scope(|| {
+        let resolved = fleet::schedule::load(&scene, &[]).expect("the registry knows the sampler");
+        fleet::schedule::run(&resolved, Some(out.clone()), false, fleet::run::Progress::Quiet)
+            .expect("the study runs")
+    });
+    assert_eq!(summary.overlaps, 0);
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("json");
+    assert_eq!(written["sampler"], "pull_forward");
+    // Its schedules, round by round: the same task lengths as the example's own app (0.25 s steps;
+    // the file keeps two decimals).
+    let csv = std::fs::read_to_string(out.join("iterations.csv")).expect("iterations");
+    let header: Vec<&str> = csv.lines().next().expect("header").split(',').collect();
+    let column = header.iter().position(|h| *h == "total_time").expect("total_time column");
+    let lengths: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(column).expect("field").parse().expect("number"))
+        .collect();
+    let expected: Vec<f64> = example::run_study("pull_forward").iter().map(|r| r.total_time * 0.25).collect();
+    assert_eq!(lengths.len(), expected.len());
+    for (got, want) in lengths.iter().zip(&expected) {
+        assert!((got - want).abs() <= 0.005 + 1e-9, "{got} against {want}");
+    }
+}

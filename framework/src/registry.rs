@@ -76,7 +76,7 @@
 //! assert!(typo.unwrap_err().to_string().contains("strat"));
 //! ```
 
-use std::any::Any;
+use std::any::{Any, TypeId};
 use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::fmt;
@@ -854,6 +854,8 @@ pub struct Registry {
     environments: Table<dyn EnvironmentSetup>,
     agents: Table<dyn AgentSetup>,
     priorities: Table<dyn PrioritySetup>,
+    /// Plugins' own tables (one value per type), such as the corrective plugin's samplers.
+    extensions: BTreeMap<TypeId, Arc<dyn Any + Send + Sync>>,
 }
 
 thread_local! {
@@ -878,6 +880,26 @@ impl Registry {
     pub fn priority<P: NamedPriority>(&mut self) -> &mut Self {
         self.priorities.insert(P::NAME, Arc::new(ReadPriority::<P>(std::marker::PhantomData)));
         self
+    }
+
+    /// Keeps `value` for the parts of a program that read scenes of other kinds — a plugin's own
+    /// table of named parts, such as the corrective plugin's `SamplerRegistry` — replacing a value
+    /// of the same type. Read back with [`Registry::extension`] or, within a scope,
+    /// [`Registry::current_extension`].
+    pub fn extend<T: Any + Send + Sync>(&mut self, value: T) -> &mut Self {
+        self.extensions.insert(TypeId::of::<T>(), Arc::new(value));
+        self
+    }
+
+    /// The value of type `T` kept with [`Registry::extend`], if any.
+    pub fn extension<T: Any + Send + Sync>(&self) -> Option<&T> {
+        self.extensions.get(&TypeId::of::<T>()).and_then(|v| v.downcast_ref())
+    }
+
+    /// A copy of the value of type `T` in the registry in scope on this thread, if a registry is
+    /// in scope and holds one.
+    pub fn current_extension<T: Any + Send + Sync + Clone>() -> Option<T> {
+        Self::with_current(|registry| registry.and_then(|r| r.extension::<T>().cloned()))
     }
 
     /// The registered environments' names, sorted.

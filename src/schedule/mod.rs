@@ -12,13 +12,17 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use bevy_app::App;
+use fleet_framework::Registry;
 use fleet_framework::rng::stream;
 use fleet_framework::scene::{self, SceneError};
 use fleet_plugins::corrective::CorrectiveError;
 use fleet_plugins::corrective::confidence::ConfidenceConfig;
 use fleet_plugins::corrective::demonstrations::{SandingTaskConfig, demonstrations};
-use fleet_plugins::corrective::sampler::{Problem, alternating};
-use fleet_plugins::corrective::study::{StudyConfig, TrialResult, ground_truth_high_confidence, run_trial};
+use fleet_plugins::corrective::sampler::{Problem, SamplerRegistry, alternating};
+use fleet_plugins::corrective::study::{
+    StudyConfig, TrialResult, ground_truth_high_confidence, run_trial_in,
+};
 use fleet_plugins::corrective::warping::{TaskModel, WarpWeights};
 use serde::{Deserialize, Serialize};
 
@@ -125,7 +129,7 @@ pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedSandingScene, S
     let checked = section("task", parsed.task.check())
         .and_then(|()| section("model", parsed.model.check()))
         .and_then(|()| section("confidence", parsed.confidence.check()))
-        .and_then(|()| section("study", parsed.study.check()));
+        .and_then(|()| section("study", parsed.study.check_with(&samplers())));
     if let Err((field, message)) = checked {
         let overridden = overrides.iter().find(|o| {
             let set = o.split_once('=').map_or(o.as_str(), |(p, _)| p.trim());
@@ -141,6 +145,13 @@ pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedSandingScene, S
         });
     }
     Ok(ResolvedSandingScene { scene: parsed, path: path.to_owned() })
+}
+
+/// The samplers studies can name: the built-in ones, or those a program keeps in the registry in
+/// scope (`registry.extend(samplers)`, then `fleet::cli::main_with(registry)`; see
+/// `examples/custom_sampler.rs`).
+pub fn samplers() -> SamplerRegistry {
+    Registry::current_extension::<SamplerRegistry>().unwrap_or_default()
 }
 
 /// The header of `iterations.csv`.
@@ -194,22 +205,27 @@ pub fn learn(scene: &SandingScene, trial: usize) -> TaskModel {
 pub fn study(resolved: &ResolvedSandingScene, mut progress: impl FnMut(u64, u64)) -> StudyOutput {
     let s = &resolved.scene;
     let total = (s.study.trials * (s.study.pairs() + s.study.adversary_rounds)) as u64;
+    // Read on this thread: the registry in scope is this thread's.
+    let samplers = samplers();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(s.study.trials).max(1);
     let (sender, receiver) = std::sync::mpsc::channel::<()>();
     let mut results: Vec<Option<(TaskModel, TrialResult)>> = (0..s.study.trials).map(|_| None).collect();
     std::thread::scope(|scope| {
         let workers: Vec<_> = (0..threads)
             .map(|worker| {
-                let sender = sender.clone();
+                let (sender, samplers) = (sender.clone(), &samplers);
                 scope.spawn(move || {
                     (worker..s.study.trials)
                         .step_by(threads)
                         .map(|k| {
                             let model = learn(s, k);
-                            let trial = run_trial(&model, &s.task, s.confidence, &s.study, s.seed, k, || {
-                                // The receiver outlives the workers.
-                                let _ = sender.send(());
-                            });
+                            let mut app = App::new();
+                            app.insert_resource(samplers.clone());
+                            let trial =
+                                run_trial_in(app, &model, &s.task, s.confidence, &s.study, s.seed, k, || {
+                                    // The receiver outlives the workers.
+                                    let _ = sender.send(());
+                                });
                             (k, model, trial)
                         })
                         .collect::<Vec<_>>()

@@ -62,8 +62,14 @@ impl Default for StudyConfig {
 }
 
 impl StudyConfig {
-    /// Checks the values; the error names the field.
+    /// Checks the values, the sampler's name against the built-in samplers; the error names the
+    /// field.
     pub fn check(&self) -> Result<(), CorrectiveError> {
+        self.check_with(&super::sampler::SamplerRegistry::default())
+    }
+
+    /// [`StudyConfig::check`], the sampler's name against `samplers` (a program's own included).
+    pub fn check_with(&self, samplers: &super::sampler::SamplerRegistry) -> Result<(), CorrectiveError> {
         if self.trials == 0 {
             return Err(CorrectiveError::invalid("trials", "must be at least 1"));
         }
@@ -79,8 +85,7 @@ impl StudyConfig {
                 ),
             ));
         }
-        let registry = super::sampler::SamplerRegistry::default();
-        if let Err(message) = registry.build(&self.sampler, self.sampling()) {
+        if let Err(message) = samplers.build(&self.sampler, self.sampling()) {
             return Err(CorrectiveError::invalid("sampler", &message));
         }
         for (field, p) in [("correction_rate", self.correction_rate), ("error_rate", self.error_rate)] {
