@@ -414,15 +414,11 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
         .people
         .check(scene.fleet.humans)
         .map_err(|(field, message)| invalid(&format!("people.{field}"), message))?;
-    let steps_field =
-        |name: &str, field: &str| if field.is_empty() { name.to_owned() } else { format!("{name}.{field}") };
     if let Some(reset_time) = &scene.reset_time {
-        reset_time
-            .check(1)
-            .map_err(|(field, message)| invalid(&steps_field("reset_time", field), message))?;
+        reset_time.check_field("reset_time", 1).map_err(|(field, message)| invalid(&field, message))?;
     }
     if let Some(latency) = &scene.latency {
-        latency.check(0).map_err(|(field, message)| invalid(&steps_field("latency", field), message))?;
+        latency.check_field("latency", 0).map_err(|(field, message)| invalid(&field, message))?;
     }
     if let Some(team) = &scene.team {
         // The action space only matters to noisy teleoperation, which needs continuous actions.

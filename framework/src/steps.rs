@@ -79,6 +79,14 @@ impl Steps {
         }
     }
 
+    /// [`Steps::check`] for the value of field `name`: the error's field is the whole path
+    /// (`"reset_time"` for a fixed number, `"reset_time.low"`, …).
+    pub fn check_field(&self, name: &str, least: u32) -> Result<(), (String, String)> {
+        self.check(least).map_err(|(field, message)| {
+            (if field.is_empty() { name.to_owned() } else { format!("{name}.{field}") }, message)
+        })
+    }
+
     /// Whether every draw is the same number (no random numbers are used).
     pub fn fixed(&self) -> Option<u32> {
         match *self {
@@ -152,5 +160,8 @@ mod tests {
         assert_eq!(field(Steps::Geometric(GeometricSteps { min: 3, mean: 3.0 }), 1), Ok(()));
         assert_eq!(field(Steps::Fixed(0), 1), Err(""));
         assert_eq!(field(Steps::Fixed(0), 0), Ok(()));
+        let path = |s: Steps| s.check_field("reset_time", 1).map_err(|e| e.0);
+        assert_eq!(path(Steps::Fixed(0)), Err("reset_time".to_owned()));
+        assert_eq!(path(Steps::Uniform(UniformSteps { low: 4, high: 3 })), Err("reset_time.high".to_owned()));
     }
 }

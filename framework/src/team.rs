@@ -177,11 +177,7 @@ impl TeamConfig {
                 }
             }
             if let Some(steps) = &g.reset_time {
-                steps.check(1).map_err(|(field, message)| {
-                    let field =
-                        if field.is_empty() { at("reset_time") } else { at(&format!("reset_time.{field}")) };
-                    (field, message)
-                })?;
+                steps.check_field("reset_time", 1).map_err(|(field, message)| (at(&field), message))?;
             }
             if let Some(shift) = &g.shift
                 && shift.on == 0
