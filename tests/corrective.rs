@@ -229,3 +229,36 @@ fn corrections_come_in_from_outside_and_schedules_go_out() {
     assert!(corrected[1] > 0, "the corrections reach the observations");
     assert_eq!(rounds[1].overlaps, 0);
 }
+
+/// The study's driver runs `Update` alone and updates the message buffers itself: over a whole
+/// trial they hold at most two ticks' messages (double buffering), not every message sent.
+#[test]
+fn the_drivers_message_buffers_stay_bounded() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    use bevy_app::Update;
+    use bevy_ecs::prelude::*;
+    use fleet_plugins::corrective::CorrectiveSystems;
+
+    let s = scene(SMALL);
+    let model = learn(&s, 0);
+    let (most, sent) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
+    let (m, n) = (most.clone(), sent.clone());
+    let mut app = App::new();
+    app.add_systems(
+        Update,
+        (move |corrections: Res<Messages<Correction>>, rounds: Res<Messages<RoundFinished>>| {
+            m.fetch_max(corrections.len() + rounds.len(), Ordering::Relaxed);
+            n.fetch_add(corrections.iter_current_update_messages().len(), Ordering::Relaxed);
+        })
+        .after(CorrectiveSystems::Observe),
+    );
+    let pairs = run_trial_in(app, &model, &s.task, s.confidence, &s.study, s.seed, 0, || {}).pairs;
+    let corrections: usize = pairs.iter().map(|p| p.corrections).sum();
+    assert!(corrections > 100, "the trial corrects: {corrections}");
+    assert_eq!(sent.load(Ordering::Relaxed), corrections, "every correction is a message");
+    let robots = s.study.team.robots;
+    let most = most.load(Ordering::Relaxed);
+    assert!(most <= 2 * (robots + 1), "{most} messages held at once of {corrections} sent");
+}
