@@ -10,9 +10,11 @@
 //! The constraint is the band of width `edge_band` along the table's edges (the red region of
 //! the paper's Figure 3): a cube whose centre enters it, or falls off, violates and waits for a
 //! hard reset. An optional keep-out disc of radius `keep_out` at the table's centre is a second
-//! constraint region, an obstacle the supervisor pushes around. Successes are counted as in the paper: 1 for a push that brings the cube closer to
-//! the goal, 5 for reaching it (within `goal_tolerance`), which ends the episode; the soft reset
-//! then places a fresh cube and goal. Reward equals the successes credited.
+//! constraint region, an obstacle the supervisor pushes around. Optional walls are fixed boxes
+//! standing on the table: not constraints, but the cube cannot pass them, a push against one
+//! stalls at contact, and the supervisor plans its way around them. Successes are counted as in
+//! the paper: 1 for a push that brings the cube closer to the goal, 5 for reaching it (within
+//! `goal_tolerance`), which ends the episode; the soft reset then places a fresh cube and goal. Reward equals the successes credited.
 //!
 //! Observations are either the state `[cube x, cube z, goal x, goal z]` in metres from the table's
 //! centre, or an overhead image of the table (two planes, cube and goal, rendered with area
@@ -67,6 +69,41 @@ impl Default for BlockSupervisorConfig {
     }
 }
 
+/// A wall standing on the table: an axis-aligned box, as high as the cube, fixed to the table.
+/// A cube cannot pass it: a push towards it stalls when the cube's face meets the wall, and a
+/// policy that keeps pushing into it makes no progress (it is not a constraint).
+///
+/// ```ron
+/// (centre: (0.0, 0.1), size: (0.4, 0.03))
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Wall {
+    /// Centre (x, z), m from the table's centre.
+    pub centre: [f32; 2],
+    /// Extent along x and along z, m.
+    pub size: [f32; 2],
+}
+
+impl Wall {
+    /// Whether a cube of half-side `a` centred at `p` overlaps the wall grown by `margin`.
+    pub fn blocks(&self, p: [f32; 2], a: f32, margin: f32) -> bool {
+        (0..2).all(|k| (p[k] - self.centre[k]).abs() < self.size[k] / 2.0 + a + margin)
+    }
+
+    /// How far a cube of half-side `a` at `p` can move along the unit axis direction `d` before
+    /// its face meets the wall (`f32::INFINITY` if it never does).
+    fn free_travel(&self, p: [f32; 2], d: [f32; 2], a: f32) -> f32 {
+        let (along, across) = if d[0] != 0.0 { (0, 1) } else { (1, 0) };
+        if (p[across] - self.centre[across]).abs() >= self.size[across] / 2.0 + a {
+            return f32::INFINITY;
+        }
+        let sign = d[along];
+        let gap = sign * (self.centre[along] - p[along]) - self.size[along] / 2.0 - a;
+        if gap < -1e-4 { f32::INFINITY } else { gap.max(0.0) }
+    }
+}
+
 /// Scene configuration of the block-pushing environment: its physical layout and task.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -111,6 +148,10 @@ pub struct BlockPushConfig {
     /// for every table: what the robot's policy observes (state or image) is the cube there; the
     /// supervisor and the physics use the true position. 0: exact.
     pub observation_noise: f32,
+    /// Walls on the table (none by default). The observation does not show them: they are the
+    /// same on every table and in every episode, so a policy learns where they are.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub walls: Vec<Wall>,
 }
 
 impl Default for BlockPushConfig {
@@ -134,13 +175,14 @@ impl Default for BlockPushConfig {
             augmentations: 10,
             supervisor: BlockSupervisorConfig::default(),
             observation_noise: 0.0,
+            walls: Vec::new(),
         }
     }
 }
 
 impl BlockPushConfig {
     /// Checks every value and the regions' layout on the table.
-    pub fn check(&self) -> Result<(), PhysicsConfigError> {
+    pub fn check(&self) -> Result<(), ConfigError> {
         for (field, value) in [
             ("table", self.table),
             ("cube_size", self.cube_size),
@@ -163,7 +205,7 @@ impl BlockPushConfig {
         ] {
             non_negative(field, value)?;
         }
-        let err = |field, message: String| Err(PhysicsConfigError { field, message });
+        let err = |field, message: String| Err(PhysicsConfigError { field, message }.into());
         let allowed = self.table / 2.0 - self.edge_band;
         if allowed <= self.cube_size / 2.0 {
             return err("edge_band", format!("leaves no room on a {} m table", self.table));
@@ -193,6 +235,42 @@ impl BlockPushConfig {
                 ),
             );
         }
+        for (k, wall) in self.walls.iter().enumerate() {
+            let field = |name: &str| format!("walls[{k}].{name}");
+            if !wall.size.iter().all(|v| v.is_finite() && *v > 0.0) {
+                return Err(ConfigError::new(
+                    field("size"),
+                    format!("must be positive, got {:?}", wall.size),
+                ));
+            }
+            if !wall.centre.iter().all(|v| v.is_finite())
+                || (0..2).any(|i| wall.centre[i].abs() + wall.size[i] / 2.0 > self.table / 2.0)
+            {
+                return Err(ConfigError::new(
+                    field("centre"),
+                    format!(
+                        "the wall at {:?} of {:?} reaches off the {} m table",
+                        wall.centre, wall.size, self.table
+                    ),
+                ));
+            }
+        }
+        if !self.walls.is_empty() {
+            // Starts and goals are drawn where no wall is: the regions must leave room for both.
+            for (field, region) in [("start_region", self.start_region), ("goal_region", self.goal_region)] {
+                let free = (0..=20)
+                    .flat_map(|i| (0..=20).map(move |j| (i, j)))
+                    .map(|(i, j)| [region * (i as f32 / 10.0 - 1.0), region * (j as f32 / 10.0 - 1.0)])
+                    .filter(|p| self.free_of_walls(*p))
+                    .count();
+                if free < 20 {
+                    return err(
+                        field,
+                        format!("the walls cover nearly all of it ({free} of 441 test points free)"),
+                    );
+                }
+            }
+        }
         if self.dt > 0.1 {
             return err("dt", format!("{} s is too coarse for contact (at most 0.1 s)", self.dt));
         }
@@ -208,6 +286,12 @@ impl BlockPushConfig {
             return err("observation", format!("an image of {size} pixels: choose 8 to 256"));
         }
         Ok(())
+    }
+
+    /// Whether a cube centred at `p` is clear of every wall, with a push's margin of room.
+    pub fn free_of_walls(&self, p: [f32; 2]) -> bool {
+        let a = self.cube_size / 2.0;
+        self.walls.iter().all(|w| !w.blocks(p, a, self.gap()))
     }
 
     fn pusher_thickness(&self) -> f32 {
@@ -254,6 +338,13 @@ impl BlockPush {
                 .translation(origin - Vector::Y * 0.025)
                 .friction(config.friction);
             w.insert_collider(table, None);
+            for wall in &config.walls {
+                let [cx, cz] = wall.centre;
+                let collider = ColliderBuilder::cuboid(wall.size[0] / 2.0, a, wall.size[1] / 2.0)
+                    .translation(origin + Vector::new(cx, a, cz))
+                    .friction(config.friction);
+                w.insert_collider(collider, None);
+            }
             let cube = w.insert_body(RigidBodyBuilder::dynamic().translation(origin + Vector::Y * a));
             w.insert_collider(
                 ColliderBuilder::cuboid(a, a, a).density(density).friction(config.friction),
@@ -341,7 +432,8 @@ impl BlockPush {
         let uniform = |rng: &mut FleetRng, h: f32| if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
         // Outside the keep-out disc with a cube's clearance (the check leaves room for it).
         let clear = c.keep_out + c.cube_size;
-        let outside = |p: [f32; 2]| c.keep_out == 0.0 || Self::distance(p, [0.0, 0.0]) >= clear;
+        let outside =
+            |p: [f32; 2]| (c.keep_out == 0.0 || Self::distance(p, [0.0, 0.0]) >= clear) && c.free_of_walls(p);
         let mut cube = [uniform(rng, c.start_region), uniform(rng, c.start_region)];
         while !outside(cube) {
             cube = [uniform(rng, c.start_region), uniform(rng, c.start_region)];
@@ -371,6 +463,11 @@ impl BlockPush {
             let d = PUSHES[k.min(3)];
             let dir = Vector::new(d[0], 0.0, d[1]);
             let cube = self.world.world.bodies[s.cube].translation();
+            // A push towards a wall stalls when the cube's face meets it: the pusher goes no
+            // further than the cube can.
+            let at = [cube.x - s.origin.x, cube.z - s.origin.z];
+            let free = c.walls.iter().map(|w| w.free_travel(at, d, a)).fold(f32::INFINITY, f32::min);
+            let stroke = travel.min(c.gap() + free);
             let start = Vector::new(cube.x, s.origin.y + a, cube.z) - dir * behind;
             let rotation = if d[0] == 0.0 {
                 Rotation::from_rotation_y(std::f32::consts::FRAC_PI_2)
@@ -379,13 +476,13 @@ impl BlockPush {
             };
             self.world.world.bodies[s.pusher].set_position(Pose::from_parts(start, rotation), true);
             self.world.world.bodies[s.cube].wake_up(true);
-            starts[i] = Some((start, rotation, dir));
+            starts[i] = Some((start, rotation, dir, stroke));
         }
         let sweep_steps = (travel / c.push_speed / c.dt).ceil() as usize;
         for step in 1..=sweep_steps {
-            let along = (step as f32 * c.push_speed * c.dt).min(travel);
             for (i, start) in starts.iter().enumerate() {
-                if let Some((start, rotation, dir)) = start {
+                if let Some((start, rotation, dir, stroke)) = start {
+                    let along = (step as f32 * c.push_speed * c.dt).min(*stroke);
                     let s = self.stations[i];
                     self.world.world.bodies[s.pusher]
                         .set_next_kinematic_position(Pose::from_parts(*start + *dir * along, *rotation));
@@ -653,6 +750,9 @@ impl Environment for BlockPush {
         if c.keep_out > 0.0 {
             top = top.circle([0.0, 0.0], c.keep_out, Role::Constraint);
         }
+        for wall in &c.walls {
+            top = top.rect([wall.centre[0], -wall.centre[1]], wall.size, 0.0, Role::Obstacle);
+        }
         let top = top.circle([gx, -gz], c.goal_tolerance, Role::Goal).rect(
             [x, -z],
             [c.cube_size, c.cube_size],
@@ -770,6 +870,12 @@ impl NamedEnvironment for BlockPush {
 
     fn expert(config: &BlockPushConfig) -> Option<ExpertFn> {
         match config.observation {
+            BlockObservation::State if !config.walls.is_empty() => {
+                let planner = BlockPushSupervisor::for_table(config);
+                Some(Box::new(move |obs: &[f32], out: &mut [f32]| {
+                    out[0] = planner.best([obs[0], obs[1]], [obs[2], obs[3]]) as f32;
+                }))
+            }
             BlockObservation::State => Some(Box::new(|obs: &[f32], out: &mut [f32]| {
                 out[0] = push_toward([obs[0], obs[1]], [obs[2], obs[3]]) as f32;
             })),

@@ -275,3 +275,71 @@ fn sensor_noise_is_in_the_observations_only() {
         assert_eq!(chosen as f32, t.action[0]);
     }
 }
+
+fn walled_table() -> BlockPushConfig {
+    BlockPushConfig {
+        start_region: 0.36,
+        goal_region: 0.36,
+        walls: vec![Wall { centre: [0.0, 0.0], size: [0.6, 0.03] }],
+        ..Default::default()
+    }
+}
+
+#[test]
+fn a_wall_stops_the_cube_and_a_push_into_it_stalls() {
+    let (mut e, mut r) = env(1, walled_table());
+    // 6 cm below the wall's face (at z = −0.015), pushed +z towards a goal behind it.
+    e.place(0, [0.1, -0.1], [0.1, 0.2]);
+    let mut credits = Vec::new();
+    for _ in 0..4 {
+        credits.push(push_once(&mut e, &mut r, &[true], 2)[0].successes);
+    }
+    let [x, z] = e.cube(0);
+    let a = e.config().cube_size / 2.0;
+    assert!(z <= -0.015 - a + 0.003 && z > -0.015 - a - 0.01, "the cube rests against the wall: {x}, {z}");
+    assert!((x - 0.1).abs() < 0.01, "and was not deflected along it: {x}");
+    assert!(
+        e.cube_height(0) > 0.0 && e.cube_height(0) < a + 0.005,
+        "still on the table: {}",
+        e.cube_height(0)
+    );
+    assert!(!e.constraint(0), "a wall is no constraint");
+    assert_eq!(credits[0], 1, "the first push still gets closer");
+    assert_eq!(&credits[2..], [0, 0], "pushing into the wall earns nothing");
+    // Along the wall the cube moves again.
+    push_once(&mut e, &mut r, &[true], 0);
+    assert!(e.cube(0)[0] > x + 0.03, "pushed +x along the wall: {:?}", e.cube(0));
+}
+
+#[test]
+fn no_cube_or_goal_starts_in_a_wall() {
+    let config = walled_table();
+    let (e, _) = env(200, config.clone());
+    for i in 0..200 {
+        for p in [e.cube(i), e.goal(i)] {
+            assert!(config.free_of_walls(p), "robot {i} starts in the wall at {p:?}");
+        }
+    }
+}
+
+#[test]
+fn the_supervisor_plans_around_a_wall_where_pushing_straight_gets_stuck() {
+    let config = BlockPushConfig { horizon: 60, ..walled_table() };
+    let (successes, violations, _) = episodes_of(config.clone(), false, BlockPushSupervisor::for_table);
+    assert!(successes >= 48 && violations == 0, "{successes} goals, {violations} violations of 50");
+    // Heading straight for the goal stalls at the wall whenever the goal is behind it.
+    let blind = |c: &BlockPushConfig| BlockPushSupervisor::new(c.supervisor.clone());
+    let (straight, _, _) = episodes_of(config, false, blind);
+    assert!(straight <= 35, "the straight way is blocked about half the time: {straight} of 50 reached");
+}
+
+#[test]
+fn bad_walls_are_rejected_naming_the_wall() {
+    let bad =
+        |walls: Vec<Wall>| BlockPushConfig { walls, ..walled_table() }.check().expect_err("invalid").field;
+    let wall = |centre, size| Wall { centre, size };
+    assert_eq!(bad(vec![wall([0.0, 0.0], [0.2, 0.0])]), "walls[0].size");
+    assert_eq!(bad(vec![wall([0.0, 0.0], [0.2, 0.03]), wall([0.45, 0.0], [0.2, 0.03])]), "walls[1].centre");
+    assert_eq!(bad(vec![wall([0.0, f32::NAN], [0.2, 0.03])]), "walls[0].centre");
+    assert_eq!(bad(vec![wall([0.0, 0.0], [0.9, 0.9])]), "start_region");
+}
