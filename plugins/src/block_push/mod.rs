@@ -294,6 +294,13 @@ impl BlockPushConfig {
         self.walls.iter().all(|w| !w.blocks(p, a, self.gap()))
     }
 
+    /// How far a cube at `p` can move along the unit axis direction `d` before it meets a wall
+    /// (`f32::INFINITY` if it never does).
+    fn free_travel(&self, p: [f32; 2], d: [f32; 2]) -> f32 {
+        let a = self.cube_size / 2.0;
+        self.walls.iter().map(|w| w.free_travel(p, d, a)).fold(f32::INFINITY, f32::min)
+    }
+
     fn pusher_thickness(&self) -> f32 {
         self.cube_size * 0.2
     }
@@ -466,8 +473,7 @@ impl BlockPush {
             // A push towards a wall stalls when the cube's face meets it: the pusher goes no
             // further than the cube can.
             let at = [cube.x - s.origin.x, cube.z - s.origin.z];
-            let free = c.walls.iter().map(|w| w.free_travel(at, d, a)).fold(f32::INFINITY, f32::min);
-            let stroke = travel.min(c.gap() + free);
+            let stroke = travel.min(c.gap() + c.free_travel(at, d));
             let start = Vector::new(cube.x, s.origin.y + a, cube.z) - dir * behind;
             let rotation = if d[0] == 0.0 {
                 Rotation::from_rotation_y(std::f32::consts::FRAC_PI_2)

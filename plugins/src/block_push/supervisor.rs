@@ -3,7 +3,7 @@
 use fleet_framework::rng::FleetRng;
 use rand::Rng;
 
-use super::{BlockPushConfig, BlockSupervisorConfig, PUSHES, Wall};
+use super::{BlockPushConfig, BlockSupervisorConfig, PUSHES};
 
 /// The push along the axis with the larger error, towards the goal (ties go to x).
 pub fn push_toward(cube: [f32; 2], goal: [f32; 2]) -> usize {
@@ -42,11 +42,8 @@ pub struct BlockPushSupervisor {
 /// The shortest way around walls on a grid over the allowed region of the table.
 #[derive(Clone, Debug)]
 struct Planner {
-    walls: Vec<Wall>,
-    /// Half-side of the cube.
-    half: f32,
-    /// Room kept between the cube and a wall.
-    margin: f32,
+    /// The table, walls and cube.
+    table: BlockPushConfig,
     /// Half-side of the region the grid covers (the allowed region).
     extent: f32,
     /// Grid cells per side.
@@ -73,14 +70,7 @@ impl BlockPushSupervisor {
         if !table.walls.is_empty() {
             let extent = table.table / 2.0 - table.edge_band;
             let cells = (2.0 * extent / CELL).ceil() as usize;
-            let mut planner = Planner {
-                walls: table.walls.clone(),
-                half: table.cube_size / 2.0,
-                margin: table.cube_size * 0.1,
-                extent,
-                cells,
-                free: Vec::new(),
-            };
+            let mut planner = Planner { table: table.clone(), extent, cells, free: Vec::new() };
             planner.free = (0..cells * cells)
                 .map(|c| {
                     let p = planner.centre(c);
@@ -173,8 +163,7 @@ impl BlockPushSupervisor {
     pub fn best(&self, cube: [f32; 2], goal: [f32; 2]) -> usize {
         match &self.planner {
             Some(planner) => {
-                let field = planner.distances(goal);
-                let values = self.push_values(planner, &field, cube);
+                let values = self.push_values(planner, &planner.distances(goal), cube);
                 argmin(&values).unwrap_or_else(|| push_toward(cube, goal))
             }
             None => push_toward(cube, goal),
@@ -199,8 +188,7 @@ impl BlockPushSupervisor {
     fn push_values(&self, planner: &Planner, field: &[f32], cube: [f32; 2]) -> [f32; 4] {
         std::array::from_fn(|k| {
             let d = PUSHES[k];
-            let free =
-                planner.walls.iter().map(|w| w.free_travel(cube, d, planner.half)).fold(self.step, f32::min);
+            let free = planner.table.free_travel(cube, d).min(self.step);
             let end = [cube[0] + d[0] * free, cube[1] + d[1] * free];
             if self.too_close(end) { f32::INFINITY } else { planner.value(field, end) }
         })
@@ -224,7 +212,7 @@ impl Planner {
     }
 
     fn clear(&self, p: [f32; 2]) -> bool {
-        self.walls.iter().all(|w| !w.blocks(p, self.half, self.margin))
+        self.table.free_of_walls(p)
     }
 
     /// The length of the shortest way from every cell to `goal`'s cell through free cells (eight
