@@ -426,6 +426,26 @@ fn check_print_writes_the_resolved_scene_which_checks_to_itself() {
     assert_eq!(resolved.scene, original.scene);
 }
 
+/// A field an environment's config leaves out (block pushing writes no `walls` when it has none)
+/// can be set from the command line; a misspelt one is refused with the fields there are.
+#[test]
+fn overrides_reach_fields_a_plugin_config_leaves_out() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = scenes().join("block_push.ron");
+    let scene = scene.to_str().expect("utf-8");
+    let wall = "=[(centre: (0.0, 0.0), size: (0.6, 0.03))]";
+    let out = fleet(&["check", scene, "--print", "--set", &format!("environment.walls{wall}")], dir.path());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let printed = String::from_utf8(out.stdout).expect("utf-8");
+    let loaded = fleet::scene::load(&write(dir.path(), "walled.ron", &printed), &[]).expect("loads");
+    let walls = fleet_framework::scene::value_at(&loaded.scene, "environment.walls").expect("walls");
+    assert_eq!(walls.as_array().map(Vec::len), Some(1), "{printed}");
+    let typo = fleet(&["check", scene, "--set", &format!("environment.wals{wall}")], dir.path());
+    let stderr = String::from_utf8_lossy(&typo.stderr);
+    assert_eq!(typo.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("`environment` has no field `wals`; its fields are:"), "{stderr}");
+}
+
 /// `check` and `run` warn about settings that make a run say little, and not about the shipped
 /// scenes.
 #[test]

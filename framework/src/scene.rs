@@ -291,6 +291,8 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
     }
     let mut tree = serde_json::to_value(&scene).expect("invariant: scenes serialize to a value tree");
     let mut paths = Vec::with_capacity(overrides.len());
+    // Fields the scene did not have: (path, assignment, why it may be no field).
+    let mut added: Vec<(&str, &String, String)> = Vec::new();
     for assignment in overrides {
         let error = |field: &str, message: String| SceneError::Override {
             assignment: assignment.clone(),
@@ -305,21 +307,42 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
             return Err(error("", "the path before `=` is empty".into()));
         }
         let value = parse_value(raw.trim()).map_err(|m| error(path, m))?;
-        // A top-level field a scene leaves out while unset (an `Option` that is `None`, not
-        // written) can still be set whole; a name that is no field is refused when the scene is
-        // read back.
-        if !path.contains('.')
-            && let Value::Object(map) = &mut tree
-        {
-            map.entry(path.to_owned()).or_insert(Value::Null);
+        // A field the scene leaves out while unset (`None`, an empty list: not written) can
+        // still be set, at any depth; whether it is a field at all is known only when the
+        // scene is read back.
+        let (slot, absent) = locate_for_set(&mut tree, path).map_err(|m| error(path, m))?;
+        *slot = value;
+        if let Some(no_field) = absent {
+            added.push((path, assignment, no_field));
         }
-        *locate(&mut tree, path).map_err(|m| error(path, m))? = value;
         paths.push(path);
     }
     // All overrides apply together (`robots` may be raised before `humans`); an error names the
-    // overrides that touch the offending field.
-    serde_path_to_error::deserialize::<_, S>(tree).map_err(|e| {
+    // overrides that touch the offending field. A field added above that the scene's types do not
+    // have is refused, whether they say so (`deny_unknown_fields`) or would ignore it.
+    let refuse_added = |(path, assignment, no_field): &(&str, &String, String)| SceneError::Override {
+        assignment: (*assignment).clone(),
+        field: (*path).to_owned(),
+        message: no_field.clone(),
+    };
+    let mut ignored = Vec::new();
+    let mut note_ignored = |p: serde_ignored::Path| ignored.push(without_variants(&p.to_string()));
+    let read =
+        serde_path_to_error::deserialize::<_, S>(serde_ignored::Deserializer::new(tree, &mut note_ignored));
+    if let Some(unknown) = added.iter().find(|(path, ..)| ignored.iter().any(|i| i == path)) {
+        return Err(refuse_added(unknown));
+    }
+    read.map_err(|e| {
         let field = field_path(e.path());
+        // serde names an unknown field's struct, or the field itself.
+        let names_added = |path: &&str| {
+            *path == field || path.rsplit_once('.').map_or(field.is_empty(), |(parent, _)| parent == field)
+        };
+        if e.inner().to_string().starts_with("unknown field")
+            && let Some(unknown) = added.iter().find(|(path, ..)| names_added(path))
+        {
+            return refuse_added(unknown);
+        }
         let related = |p: &str| {
             field.is_empty()
                 || p == field
@@ -347,11 +370,39 @@ pub fn value_at<S: Serialize>(scene: &S, path: &str) -> Result<Value, crate::Con
 
 /// The dotted path of a field, without enum variant names, as `--set` takes it.
 fn field_path(path: &serde_path_to_error::Path) -> String {
-    let p = path.to_string();
-    if p == "." {
-        return String::new();
+    without_variants(&path.to_string())
+}
+
+/// A dotted path as serde's path trackers print it (`.` for the root, `?` and type-named
+/// segments for variants and wrappers), as `--set` spells it.
+fn without_variants(path: &str) -> String {
+    path.split('.')
+        .filter(|s| !s.is_empty() && *s != "?" && !s.starts_with(|c: char| c.is_ascii_uppercase()))
+        .collect::<Vec<_>>()
+        .join(".")
+}
+
+/// Like [`locate`], for a value about to be set: a last segment the scene does not have is
+/// added to its struct, with what to say should it turn out to be no field.
+fn locate_for_set<'a>(tree: &'a mut Value, path: &str) -> Result<(&'a mut Value, Option<String>), String> {
+    let (parent, last) = match path.rsplit_once('.') {
+        Some((parent, last)) => (locate(tree, parent)?, last),
+        None => (tree, path),
+    };
+    let walked = path.rsplit_once('.').map_or("", |(p, _)| p);
+    let node = through_variants(parent, last);
+    let absent = match &*node {
+        Value::Object(map) if !last.is_empty() && !map.contains_key(last) => {
+            Some(no_field(walked, last, map))
+        }
+        _ => None,
+    };
+    match (node, absent) {
+        (Value::Object(map), Some(no_field)) => {
+            Ok((map.entry(last.to_owned()).or_insert(Value::Null), Some(no_field)))
+        }
+        (node, _) => step_into(node, last, walked).map(|v| (v, None)),
     }
-    p.split('.').filter(|s| !s.starts_with(|c: char| c.is_ascii_uppercase())).collect::<Vec<_>>().join(".")
 }
 
 /// Finds the value at a dotted path. Enum variants are stepped through, so `environment.map`
@@ -372,9 +423,19 @@ fn locate<'a>(tree: &'a mut Value, path: &str) -> Result<&'a mut Value, String> 
     Ok(node)
 }
 
-fn step_into<'a>(node: &'a mut Value, segment: &str, walked: &str) -> Result<&'a mut Value, String> {
-    let here = if walked.is_empty() { "the scene".to_owned() } else { format!("`{walked}`") };
-    // An externally tagged enum variant: one key, named like a type, not the segment itself.
+/// What is said of a field `segment` that the struct at `walked` does not have.
+fn no_field(walked: &str, segment: &str, map: &serde_json::Map<String, Value>) -> String {
+    let known: Vec<&str> = map.keys().map(String::as_str).collect();
+    format!("{} has no field `{segment}`; its fields are: {}", here(walked), known.join(", "))
+}
+
+fn here(walked: &str) -> String {
+    if walked.is_empty() { "the scene".to_owned() } else { format!("`{walked}`") }
+}
+
+/// Steps through externally tagged enum variants (one key, named like a type, not `segment`
+/// itself) to the value they hold.
+fn through_variants<'a>(node: &'a mut Value, segment: &str) -> &'a mut Value {
     let is_variant = |v: &Value| {
         v.as_object().is_some_and(|m| {
             m.len() == 1 && m.keys().all(|k| k != segment && k.starts_with(|c: char| c.is_ascii_uppercase()))
@@ -384,13 +445,17 @@ fn step_into<'a>(node: &'a mut Value, segment: &str, walked: &str) -> Result<&'a
     while is_variant(node) {
         node = node.as_object_mut().and_then(|m| m.values_mut().next()).expect("checked: one entry");
     }
-    match node {
+    node
+}
+
+fn step_into<'a>(node: &'a mut Value, segment: &str, walked: &str) -> Result<&'a mut Value, String> {
+    let here = here(walked);
+    match through_variants(node, segment) {
         Value::Object(map) => {
             if map.contains_key(segment) {
                 Ok(map.get_mut(segment).expect("checked: key exists"))
             } else {
-                let known: Vec<&str> = map.keys().map(String::as_str).collect();
-                Err(format!("{here} has no field `{segment}`; its fields are: {}", known.join(", ")))
+                Err(no_field(walked, segment, map))
             }
         }
         Value::Array(items) => {
@@ -630,6 +695,15 @@ mod tests {
         fleet: crate::FleetConfig,
         kind: Kind,
         weights: Vec<f64>,
+        #[serde(default)]
+        loose: Loose,
+    }
+
+    /// Without `deny_unknown_fields`: serde would ignore a misspelt field here.
+    #[derive(Debug, Default, PartialEq, Serialize, Deserialize)]
+    struct Loose {
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        limit: Option<f64>,
     }
 
     #[derive(Debug, PartialEq, Serialize, Deserialize)]
@@ -644,6 +718,8 @@ mod tests {
     #[serde(deny_unknown_fields)]
     struct Tuned {
         gain: f64,
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        extras: Vec<f64>,
     }
 
     const TEXT: &str = "Demo(\n  seed: 1,\n  fleet: (robots: 10, humans: 2, min_teleop: 5, hard_reset: 5, steps: 100),\n  kind: Tuned((gain: 0.5)),\n  weights: [1.0, 2.0],\n)\n";
@@ -655,7 +731,7 @@ mod tests {
     #[test]
     fn parses_and_round_trips() {
         let d = demo();
-        assert_eq!(d.kind, Kind::Tuned(Tuned { gain: 0.5 }));
+        assert_eq!(d.kind, Kind::Tuned(Tuned { gain: 0.5, extras: vec![] }));
         let again: Demo = parse(Path::new("x.ron"), &to_ron(&d)).expect("round trip");
         assert_eq!(again, d);
     }
@@ -704,12 +780,12 @@ mod tests {
         let set = |s: &[&str]| apply_overrides(demo(), &s.iter().map(|s| s.to_string()).collect::<Vec<_>>());
         let d = set(&["fleet.humans=1", "kind.gain=2", "weights.1=7.5", "seed=9"]).expect("valid");
         assert_eq!((d.fleet.humans, d.seed, d.weights[1]), (1, 9, 7.5));
-        assert_eq!(d.kind, Kind::Tuned(Tuned { gain: 2.0 }));
+        assert_eq!(d.kind, Kind::Tuned(Tuned { gain: 2.0, extras: vec![] }));
         assert_eq!(set(&["kind=Plain"]).expect("unit variant").kind, Kind::Plain);
         assert_eq!(set(&["kind=Named(gain: 4.0)"]).expect("struct variant").kind, Kind::Named { gain: 4.0 });
         assert_eq!(
             set(&["kind=Tuned((gain: 3.0))"]).expect("variant").kind,
-            Kind::Tuned(Tuned { gain: 3.0 })
+            Kind::Tuned(Tuned { gain: 3.0, extras: vec![] })
         );
     }
 
@@ -738,6 +814,26 @@ mod tests {
         for bad in ["(a: 1", "[1, 2", "Fixed(9))", "(a 1)", "inf", "[1 2]"] {
             assert!(parse_value(bad).is_err(), "{bad} is refused");
         }
+    }
+
+    #[test]
+    fn overrides_set_fields_the_scene_leaves_out_at_any_depth() {
+        let set = |s: &[&str]| apply_overrides(demo(), &s.iter().map(|s| s.to_string()).collect::<Vec<_>>());
+        let d = set(&["kind.extras=[1.5, 2]", "loose.limit=3"]).expect("known fields, left out");
+        assert_eq!(d.kind, Kind::Tuned(Tuned { gain: 0.5, extras: vec![1.5, 2.0] }));
+        assert_eq!(d.loose.limit, Some(3.0));
+        let msg = |s: &str| set(&[s]).expect_err(s).to_string();
+        // Misspelt: refused by the struct's own check, or found ignored when read back.
+        for (typo, field) in [("kind.extraz=[1]", "extraz"), ("loose.limt=3", "limt"), ("seeed=2", "seeed")] {
+            let m = msg(typo);
+            assert!(m.contains(&format!("has no field `{field}`")), "{typo}: {m}");
+        }
+        assert!(msg("loose.limt=3").contains("`loose`"), "{}", msg("loose.limt=3"));
+        // Only the last segment may be new: a left-out list is set whole.
+        assert!(msg("kind.extras.0=1").contains("has no field `extras`"), "{}", msg("kind.extras.0=1"));
+        assert!(msg("loose.deep.limit=1").contains("has no field `deep`"), "{}", msg("loose.deep.limit=1"));
+        // A known field left out still gets its value checked.
+        assert!(msg("kind.extras=5").contains("kind.extras"), "{}", msg("kind.extras=5"));
     }
 
     #[test]
