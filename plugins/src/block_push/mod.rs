@@ -141,6 +141,8 @@ pub struct BlockPushConfig {
     pub observation: BlockObservation,
     /// Offline demonstrations are this many symmetric copies (rotations and mirror images of the
     /// table, then small shifts) of each supervisor action: the paper's 10× data augmentation.
+    /// With walls, only the symmetries that keep the walls where they are, and no shift that
+    /// brings a wall into reach.
     pub augmentations: u32,
     /// The supervisor.
     pub supervisor: BlockSupervisorConfig,
@@ -620,31 +622,60 @@ struct StateTransition {
     done: bool,
 }
 
+/// Symmetry `k` of the square table (k in 0..8: four quarter turns, each after an optional
+/// mirror image in x) applied to a point or direction.
+fn symmetry(k: usize, p: [f32; 2]) -> [f32; 2] {
+    let [mut x, mut z] = p;
+    if k >= 4 {
+        x = -x;
+    }
+    for _ in 0..(k % 4) {
+        (x, z) = (-z, x);
+    }
+    [x, z]
+}
+
+impl BlockPushConfig {
+    /// The symmetries of the table (as [`symmetry`] numbers them) that map its walls onto
+    /// themselves: all eight without walls, the identity alone for a layout with none. Only
+    /// these may augment demonstrations: another one would show pushes through walls that are
+    /// not there and blocked where nothing stands.
+    fn wall_symmetries(&self) -> Vec<usize> {
+        let same = |a: [f32; 2], b: [f32; 2]| (a[0] - b[0]).abs() < 1e-4 && (a[1] - b[1]).abs() < 1e-4;
+        (0..8)
+            .filter(|&k| {
+                self.walls.iter().all(|w| {
+                    let centre = symmetry(k, w.centre);
+                    let size = if k % 2 == 1 { [w.size[1], w.size[0]] } else { w.size };
+                    self.walls.iter().any(|o| same(o.centre, centre) && same(o.size, size))
+                })
+            })
+            .collect()
+    }
+
+    /// Whether `shifted`, a copy of `exact` moved a little, is still a push that happens on this
+    /// table: both clear of every wall, and no wall within reach of either push.
+    fn keeps_shift(&self, exact: &StateTransition, shifted: &StateTransition) -> bool {
+        if self.walls.is_empty() {
+            return true;
+        }
+        let d = PUSHES[exact.action];
+        let reach = self.push_distance + self.cube_size;
+        [exact, shifted].iter().all(|t| {
+            self.free_of_walls(t.cube) && self.free_of_walls(t.next) && self.free_travel(t.cube, d) > reach
+        })
+    }
+}
+
 impl StateTransition {
-    /// The same transition under symmetry `k` of the square table (k in 0..8: four rotations,
-    /// each optionally mirrored), shifted by `shift`.
+    /// The same transition under symmetry `k` of the square table (see [`symmetry`]), shifted
+    /// by `shift`.
     fn transformed(&self, k: usize, shift: [f32; 2]) -> Self {
         let map = |p: [f32; 2]| {
-            let [mut x, mut z] = p;
-            if k >= 4 {
-                x = -x;
-            }
-            for _ in 0..(k % 4) {
-                (x, z) = (-z, x);
-            }
+            let [x, z] = symmetry(k, p);
             [x + shift[0], z + shift[1]]
         };
-        let d = PUSHES[self.action];
-        let [dx, dz] = {
-            let [mut x, mut z] = d;
-            if k >= 4 {
-                x = -x;
-            }
-            for _ in 0..(k % 4) {
-                (x, z) = (-z, x);
-            }
-            [x, z]
-        };
+        let [dx, dz] = symmetry(k, PUSHES[self.action]);
         let action = PUSHES
             .iter()
             .position(|p| (p[0] - dx).abs() < 0.5 && (p[1] - dz).abs() < 0.5)
@@ -819,16 +850,22 @@ impl BlockPush {
             |env, rng| env.draw_start(rng),
             |env, i, rng| supervisor.choose(env.cube(i), env.goal(i), rng),
         );
+        // Copies under the symmetries of the table and its walls first, then shifted ones; a
+        // shift that would bring a wall into play keeps the copy where it was.
+        let symmetries = self.config.wall_symmetries();
         let shift = self.config.cube_size * 0.2;
         let mut out = Vec::with_capacity(base * copies);
         for t in &demos {
             for k in 0..copies {
-                let offset = if k < 8 {
-                    [0.0, 0.0]
-                } else {
-                    [rng.random_range(-shift..=shift), rng.random_range(-shift..=shift)]
-                };
-                out.push(self.transition(&t.transformed(k % 8, offset)));
+                let exact = t.transformed(symmetries[k % symmetries.len()], [0.0, 0.0]);
+                if k < symmetries.len() {
+                    out.push(self.transition(&exact));
+                    continue;
+                }
+                let offset = [rng.random_range(-shift..=shift), rng.random_range(-shift..=shift)];
+                let shifted = t.transformed(symmetries[k % symmetries.len()], offset);
+                let copy = if self.config.keeps_shift(&exact, &shifted) { shifted } else { exact };
+                out.push(self.transition(&copy));
             }
         }
         out.truncate(transitions);

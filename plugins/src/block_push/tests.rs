@@ -334,6 +334,32 @@ fn the_supervisor_plans_around_a_wall_where_pushing_straight_gets_stuck() {
 }
 
 #[test]
+fn demonstrations_behind_a_wall_are_augmented_only_by_the_symmetries_that_keep_it() {
+    let config = walled_table();
+    assert_eq!(config.wall_symmetries(), [0, 2, 4, 6], "half-turn and the two mirror images");
+    let off_centre =
+        BlockPushConfig { walls: vec![Wall { centre: [0.1, 0.05], size: [0.3, 0.03] }], ..config.clone() };
+    assert_eq!(off_centre.wall_symmetries(), [0]);
+    assert_eq!(BlockPushConfig::default().wall_symmetries(), (0..8).collect::<Vec<_>>());
+    let (e, mut r) = env(1, config.clone());
+    let demos = e.task_demos(4_000, &mut r);
+    let a = config.cube_size / 2.0;
+    let wall = config.walls[0];
+    let mut along_the_wall = 0;
+    for t in &demos {
+        let (cube, next) =
+            ([t.observation[0], t.observation[1]], [t.next_observation[0], t.next_observation[1]]);
+        for p in [cube, next] {
+            assert!(!wall.blocks(p, a, -1e-3), "a demonstrated cube stands in the wall: {p:?}");
+        }
+        let crossed = cube[1].signum() != next[1].signum() && cube[0].abs().max(next[0].abs()) < 0.3 + a;
+        assert!(!crossed, "a demonstrated push goes through the wall: {cube:?} -> {next:?}");
+        along_the_wall += usize::from(cube[1].abs() < 0.1 && cube[0].abs() < 0.3);
+    }
+    assert!(along_the_wall > 100, "the demonstrations pass beside the wall: {along_the_wall}");
+}
+
+#[test]
 fn bad_walls_are_rejected_naming_the_wall() {
     let bad =
         |walls: Vec<Wall>| BlockPushConfig { walls, ..walled_table() }.check().expect_err("invalid").field;
