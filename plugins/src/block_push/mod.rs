@@ -44,7 +44,8 @@ pub const PUSHES: [[f32; 2]; 4] = [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1
 pub enum BlockObservation {
     /// `[cube x, cube z, goal x, goal z]`, metres from the table's centre.
     State,
-    /// A top-down image of the table, `size` × `size` pixels, two planes (cube, goal).
+    /// A top-down image of the table, `size` × `size` pixels, two planes (cube, goal), and a
+    /// third (the walls) on a table with walls.
     Image(usize),
 }
 
@@ -684,14 +685,34 @@ impl StateTransition {
     }
 }
 
-/// Renders the overhead image: plane 0 the cube's footprint, plane 1 the goal disc, each pixel the
-/// covered share of its area.
+/// Renders the overhead image: plane 0 the cube's footprint, plane 1 the goal disc, and on a
+/// table with walls plane 2 the walls, each pixel the covered share of its area.
 fn render_image(config: &BlockPushConfig, size: usize, cube: [f32; 2], goal: [f32; 2], out: &mut [f32]) {
     let half = config.table / 2.0;
     let px = config.table / size as f32;
     let a = config.cube_size / 2.0;
-    let overlap = |lo: f32, hi: f32, c: f32| ((c + a).min(hi) - (c - a).max(lo)).max(0.0);
-    let (cube_plane, goal_plane) = out.split_at_mut(size * size);
+    // The length of [c − h, c + h] inside [lo, hi].
+    let covered = |lo: f32, hi: f32, c: f32, h: f32| ((c + h).min(hi) - (c - h).max(lo)).max(0.0);
+    let overlap = |lo: f32, hi: f32, c: f32| covered(lo, hi, c, a);
+    let (cube_plane, rest) = out.split_at_mut(size * size);
+    let (goal_plane, wall_plane) = rest.split_at_mut(size * size);
+    if !config.walls.is_empty() {
+        for row in 0..size {
+            let z0 = -half + row as f32 * px;
+            for col in 0..size {
+                let x0 = -half + col as f32 * px;
+                let area: f32 = config
+                    .walls
+                    .iter()
+                    .map(|w| {
+                        covered(x0, x0 + px, w.centre[0], w.size[0] / 2.0)
+                            * covered(z0, z0 + px, w.centre[1], w.size[1] / 2.0)
+                    })
+                    .sum();
+                wall_plane[row * size + col] = (area / (px * px)).min(1.0);
+            }
+        }
+    }
     const SUB: usize = 4;
     for row in 0..size {
         let z0 = -half + row as f32 * px;
@@ -719,7 +740,8 @@ impl Environment for BlockPush {
         let (observation_dims, image) = match self.config.observation {
             BlockObservation::State => (4, None),
             BlockObservation::Image(size) => {
-                let shape = ImageShape { channels: 2, height: size, width: size };
+                let channels = if self.config.walls.is_empty() { 2 } else { 3 };
+                let shape = ImageShape { channels, height: size, width: size };
                 (shape.len(), Some(shape))
             }
         };

@@ -193,6 +193,30 @@ fn images_show_the_cube_and_the_goal_where_they_are() {
 }
 
 #[test]
+fn images_of_a_table_with_walls_show_the_walls_in_a_third_plane() {
+    let config = BlockPushConfig { observation: BlockObservation::Image(32), ..walled_table() };
+    let (e, _) = env(1, config);
+    let spaces = e.spaces();
+    assert_eq!(spaces.image, Some(ImageShape { channels: 3, height: 32, width: 32 }));
+    let mut img = vec![0.0; spaces.observation_dims];
+    e.render([0.25, -0.25], [-0.2, 0.1], &mut img);
+    let wall = &img[2 * 32 * 32..];
+    let px = e.config().table / 32.0;
+    let area: f32 = wall.iter().sum::<f32>() * px * px;
+    assert!((area - 0.6 * 0.03).abs() < 1e-5, "the wall's footprint: {area}");
+    // Across the table's middle rows, and only there.
+    for (k, v) in wall.iter().enumerate() {
+        let z = -e.config().table / 2.0 + ((k / 32) as f32 + 0.5) * px;
+        let x = -e.config().table / 2.0 + ((k % 32) as f32 + 0.5) * px;
+        if *v > 0.0 {
+            assert!(z.abs() < 0.015 + px && x.abs() < 0.3 + px, "wall drawn at {x}, {z}");
+        }
+    }
+    let (cube, _) = img.split_at(32 * 32);
+    assert!((cube.iter().sum::<f32>() * px * px - 0.05 * 0.05).abs() < 1e-5, "the cube as without walls");
+}
+
+#[test]
 fn demonstrations_are_augmented_by_the_table_symmetries() {
     let (e, mut r) = env(1, BlockPushConfig::default());
     let demos = e.task_demos(200, &mut r);
