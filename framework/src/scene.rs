@@ -335,8 +335,9 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
     read.map_err(|e| {
         let field = field_path(e.path());
         // serde names an unknown field's struct, or the field itself.
+        let plain = without_variants(&field);
         let names_added = |path: &&str| {
-            *path == field || path.rsplit_once('.').map_or(field.is_empty(), |(parent, _)| parent == field)
+            *path == plain || path.rsplit_once('.').map_or(plain.is_empty(), |(parent, _)| parent == plain)
         };
         if e.inner().to_string().starts_with("unknown field")
             && let Some(unknown) = added.iter().find(|(path, ..)| names_added(path))
@@ -368,13 +369,18 @@ pub fn value_at<S: Serialize>(scene: &S, path: &str) -> Result<Value, crate::Con
     locate(&mut tree, path).map(|v| v.take()).map_err(|message| crate::ConfigError::new(path, message))
 }
 
-/// The dotted path of a field, without enum variant names, as `--set` takes it.
+/// The dotted path of a field, without enum variant names, as `--set` takes it; a `?` where
+/// the parser knew only the parent stays (the syntax errors name the field from the text).
 fn field_path(path: &serde_path_to_error::Path) -> String {
-    without_variants(&path.to_string())
+    let p = path.to_string();
+    if p == "." {
+        return String::new();
+    }
+    p.split('.').filter(|s| !s.starts_with(|c: char| c.is_ascii_uppercase())).collect::<Vec<_>>().join(".")
 }
 
-/// A dotted path as serde's path trackers print it (`.` for the root, `?` and type-named
-/// segments for variants and wrappers), as `--set` spells it.
+/// A dotted path as `serde_ignored` prints it (`.` for the root, `?` for `Some` and newtype
+/// wrappers, type-named segments for variants), as `--set` spells it.
 fn without_variants(path: &str) -> String {
     path.split('.')
         .filter(|s| !s.is_empty() && *s != "?" && !s.starts_with(|c: char| c.is_ascii_uppercase()))
