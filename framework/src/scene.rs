@@ -391,11 +391,10 @@ fn without_variants(path: &str) -> String {
 /// Like [`locate`], for a value about to be set: a last segment the scene does not have is
 /// added to its struct, with what to say should it turn out to be no field.
 fn locate_for_set<'a>(tree: &'a mut Value, path: &str) -> Result<(&'a mut Value, Option<String>), String> {
-    let (parent, last) = match path.rsplit_once('.') {
-        Some((parent, last)) => (locate(tree, parent)?, last),
-        None => (tree, path),
+    let (parent, walked, last) = match path.rsplit_once('.') {
+        Some((walked, last)) => (locate(tree, walked)?, walked, last),
+        None => (tree, "", path),
     };
-    let walked = path.rsplit_once('.').map_or("", |(p, _)| p);
     let node = through_variants(parent, last);
     let absent = match &*node {
         Value::Object(map) if !last.is_empty() && !map.contains_key(last) => {

@@ -17,8 +17,9 @@
 //! `goal_tolerance`), which ends the episode; the soft reset then places a fresh cube and goal. Reward equals the successes credited.
 //!
 //! Observations are either the state `[cube x, cube z, goal x, goal z]` in metres from the table's
-//! centre, or an overhead image of the table (two planes, cube and goal, rendered with area
-//! coverage so sub-pixel positions show), for the CNN classifier.
+//! centre, or an overhead image of the table (two planes, cube and goal, and a third for the
+//! walls where there are any, rendered with area coverage so sub-pixel positions show), for the
+//! CNN classifier.
 
 mod supervisor;
 
@@ -151,8 +152,9 @@ pub struct BlockPushConfig {
     /// for every table: what the robot's policy observes (state or image) is the cube there; the
     /// supervisor and the physics use the true position. 0: exact.
     pub observation_noise: f32,
-    /// Walls on the table (none by default). The observation does not show them: they are the
-    /// same on every table and in every episode, so a policy learns where they are.
+    /// Walls on the table (none by default). A state observation does not show them (they are
+    /// the same on every table and in every episode, so a policy learns where they are); an
+    /// image shows them in its third plane.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub walls: Vec<Wall>,
 }
@@ -879,14 +881,15 @@ impl BlockPush {
         let mut out = Vec::with_capacity(base * copies);
         for t in &demos {
             for k in 0..copies {
-                let exact = t.transformed(symmetries[k % symmetries.len()], [0.0, 0.0]);
-                if k < symmetries.len() {
-                    out.push(self.transition(&exact));
-                    continue;
-                }
-                let offset = [rng.random_range(-shift..=shift), rng.random_range(-shift..=shift)];
-                let shifted = t.transformed(symmetries[k % symmetries.len()], offset);
-                let copy = if self.config.keeps_shift(&exact, &shifted) { shifted } else { exact };
+                let symmetry = symmetries[k % symmetries.len()];
+                let exact = t.transformed(symmetry, [0.0, 0.0]);
+                let copy = if k < symmetries.len() {
+                    exact
+                } else {
+                    let offset = [rng.random_range(-shift..=shift), rng.random_range(-shift..=shift)];
+                    let shifted = t.transformed(symmetry, offset);
+                    if self.config.keeps_shift(&exact, &shifted) { shifted } else { exact }
+                };
                 out.push(self.transition(&copy));
             }
         }
