@@ -21,6 +21,9 @@ pub struct AppOptions {
     pub announce_pretraining: bool,
     /// Build the agent without pretraining it (for a run about to restore a saved state).
     pub skip_pretraining: bool,
+    /// A store of shared pretrainings ([`crate::pretrained`]): a learned agent whose
+    /// pretraining is stored there starts from it, and one that pretrains stores its own.
+    pub pretrained: Option<std::path::PathBuf>,
 }
 
 /// The scene's agent on its own (not in an app), built for a stand-alone copy of the scene's
@@ -132,6 +135,9 @@ pub enum BuildError {
     /// The priority function could not be built from its config for the fleet.
     #[error("{0}")]
     Allocation(ConfigError),
+    /// A store of shared pretrainings could not be read or written.
+    #[error("shared pretraining: {0}")]
+    Pretrained(String),
     /// The scene's agent is not of the type asked for ([`build_agent_as`]).
     #[error("field `agent`: the scene's agent is {found}, not {wanted}")]
     AgentType {
@@ -202,9 +208,22 @@ pub fn build_app_with(
     }
     register(&mut app);
     scene.environment.install(&mut app);
-    let view = (options.announce_pretraining
-        && scene.agent.config::<fleet_policies::LearnedAgent>().is_some())
-    .then(PretrainingView::start);
+    let learned = scene.agent.config::<fleet_policies::LearnedAgent>().is_some();
+    // A shared pretraining: the entry stays locked until the agent's state is stored, so runs
+    // of the same key that start together pretrain once.
+    let entry = match &options.pretrained {
+        Some(dir) if learned && !options.skip_pretraining => Some(
+            crate::pretrained::Entry::lock(dir, &crate::pretrained::key(resolved))
+                .map_err(|e| BuildError::Pretrained(e.to_string()))?,
+        ),
+        _ => None,
+    };
+    let stored = entry.as_ref().and_then(crate::pretrained::Entry::load);
+    if let (Some(entry), Some(_), true) = (&entry, &stored, options.announce_pretraining) {
+        eprintln!("pretrained already: starting from {}", entry.path().display());
+    }
+    let pretrain = !options.skip_pretraining && stored.is_none();
+    let view = (options.announce_pretraining && learned && pretrain).then(PretrainingView::start);
     let report = |phase: &str, done: usize, total: usize| {
         if let Some(view) = &view {
             view.report(phase, done, total);
@@ -215,10 +234,24 @@ pub fn build_app_with(
         .install(
             &mut app,
             &scene.environment,
-            !options.skip_pretraining,
+            pretrain,
             view.as_ref().map(|_| &report as &fleet_framework::PretrainingProgress<'_>),
         )
         .map_err(BuildError::agent)?;
+    if let Some(entry) = &entry {
+        let shared =
+            |e: &dyn std::fmt::Display| BuildError::Pretrained(format!("{}: {e}", entry.path().display()));
+        match &stored {
+            Some(state) => fleet_framework::snapshot::restore_part(app.world_mut(), "agent", state)
+                .map_err(|e| shared(&e))?,
+            None => {
+                let state =
+                    fleet_framework::snapshot::save_part(app.world(), "agent").map_err(|e| shared(&e))?;
+                entry.store(&state).map_err(|e| shared(&e))?;
+            }
+        }
+    }
+    drop(entry);
     if let Some(config) = scene.allocation.cur_config() {
         let cur =
             CurPriority::new(config).unwrap_or_else(|e| panic!("invariant: a checked order parses: {e}"));

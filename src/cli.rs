@@ -215,6 +215,11 @@ struct RunOutputs {
     /// the scene and overrides must be those it was started with.
     #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "force"])]
     resume: Option<PathBuf>,
+    /// Share pretrainings through DIR: start from the one stored there for this scene's
+    /// environment, agent, N, M and seed, or pretrain and store it (`fleet sweep` does this for
+    /// its cells).
+    #[arg(long, value_name = "DIR")]
+    pretrained: Option<PathBuf>,
 }
 
 impl RunOutputs {
@@ -231,6 +236,7 @@ impl RunOutputs {
             progress,
             force: self.force,
             resume: resume.is_some(),
+            pretrained: self.pretrained,
         }
     }
 }

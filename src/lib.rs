@@ -6,6 +6,7 @@ pub mod cli;
 pub mod eval;
 pub mod human_log;
 pub mod plot;
+pub mod pretrained;
 pub mod registry;
 pub mod results;
 pub mod run;

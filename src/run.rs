@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use fleet_framework::{
-    CheckpointErrors, FleetMetrics, HumanDataset, StepRecord, StepTransitions, TrainingTotals,
+    AgentTime, CheckpointErrors, FleetMetrics, HumanDataset, StepRecord, StepTransitions, TrainingTotals,
 };
 
 use crate::human_log::HumanLog;
@@ -45,6 +45,8 @@ pub struct RunOptions {
     /// Continue the interrupted run of this scene in `out` (its `DIR.incomplete`) from its last
     /// saved state, instead of starting one.
     pub resume: bool,
+    /// A store of shared pretrainings ([`crate::pretrained`]) to start from, or add to.
+    pub pretrained: Option<PathBuf>,
 }
 
 /// What a finished run reports.
@@ -67,12 +69,37 @@ pub struct RunSummary {
     /// Why the run could not save its state (a part that does not implement it), if it could
     /// not: such a run cannot be resumed.
     pub not_resumable: Option<String>,
+    /// What the learner computed while the fleet stepped, if the agent counts it.
+    pub learner: Option<LearnerSummary>,
     /// What the scene's optional models measure, by name, in the order `summary.json` lists
     /// them: `unreachable_time` (robot-steps out of the supervisors' reach, with the outage
     /// model), `switching_time` (human-steps spent taking over robots, with switching latency),
     /// `off_duty_time` (human-steps off shift or on a break, with a team whose availability
     /// varies). Empty without them.
     pub model_times: Vec<(&'static str, u64)>,
+}
+
+/// The learner's arithmetic over a run's steps, against the machine's f32 peak.
+#[derive(Clone, Debug)]
+pub struct LearnerSummary {
+    /// Its products' floating-point operations during the steps, by part.
+    pub work: fleet_framework::LearnerWork,
+    /// Wall time in the agent's calls during the steps.
+    pub agent_seconds: f64,
+    /// The peak of the cores the learner ran on, where it could be told.
+    pub peak: Option<fleet_policies::cpu::F32Peak>,
+}
+
+impl LearnerSummary {
+    /// GFLOP/s of the products over `seconds`.
+    pub fn gflops_over(&self, seconds: f64) -> f64 {
+        if seconds > 0.0 { self.work.product_flops() as f64 / seconds / 1e9 } else { 0.0 }
+    }
+
+    /// The share of the f32 peak reached over `seconds`.
+    pub fn share_over(&self, seconds: f64) -> Option<f64> {
+        self.peak.as_ref().map(|p| self.gflops_over(seconds) / p.gflops())
+    }
 }
 
 impl RunSummary {
@@ -239,6 +266,7 @@ pub fn run_with(
         checkpoints: Some(work.join("checkpoints")),
         announce_pretraining: options.progress == Progress::Auto && state.is_none(),
         skip_pretraining: state.is_some(),
+        pretrained: options.pretrained.clone(),
         ..AppOptions::default()
     };
     let mut app = build_app_with(resolved, app_options, register)
@@ -292,6 +320,8 @@ pub fn run_with(
     let scene_digest = crate::state_file::digest(scene_text.as_bytes());
     let mut not_resumable = None;
     let mut view = ProgressView::new(options.progress, steps, first);
+    let work_before = fleet_framework::learner_work(app.world());
+    let agent_time_before = app.world().get_resource::<AgentTime>().map_or(0.0, |t| t.seconds);
     let started = Instant::now();
     for done in first + 1..=steps {
         app.update();
@@ -340,6 +370,11 @@ pub fn run_with(
         }
     }
     let wall_seconds = started.elapsed().as_secs_f64();
+    let learner = fleet_framework::learner_work(app.world()).map(|work| LearnerSummary {
+        work: work.since(&work_before.unwrap_or_default()),
+        agent_seconds: app.world().get_resource::<AgentTime>().map_or(0.0, |t| t.seconds) - agent_time_before,
+        peak: fleet_policies::cpu::f32_peak(fleet_policies::cpu::learner_threads()),
+    });
     view.finish();
     io(&metrics_path, metrics_file.flush())?;
     if let Some(mut file) = trace_file {
@@ -366,6 +401,7 @@ pub fn run_with(
         wall_seconds,
         resumed_at,
         not_resumable,
+        learner,
         model_times,
     };
     let summary_path = work.join("summary.json");
@@ -513,10 +549,33 @@ fn summary_json(s: &RunSummary) -> String {
         for &(name, time) in &s.model_times {
             map.insert(name.into(), time.into());
         }
+        if let Some(learner) = &s.learner {
+            map.insert("learner".into(), learner_json(learner, s.wall_seconds));
+        }
     }
     let mut text = serde_json::to_string_pretty(&value).expect("invariant: the summary serializes");
     text.push('\n');
     text
+}
+
+/// `summary.json`'s `learner`: the products' GFLOP (by part, Adam's parameter updates apart),
+/// their rate over the steps and over the agent's own time, and the share of the f32 peak.
+fn learner_json(l: &LearnerSummary, wall_seconds: f64) -> serde_json::Value {
+    let flops: serde_json::Map<String, serde_json::Value> =
+        l.work.parts().iter().map(|&(name, n)| (name.to_owned(), n.into())).collect();
+    let round = |v: f64, places: i32| (v * 10f64.powi(places)).round() / 10f64.powi(places);
+    serde_json::json!({
+        "gflop": round(l.work.product_flops() as f64 / 1e9, 3),
+        "gflop_per_s": round(l.gflops_over(wall_seconds), 3),
+        "agent_seconds": l.agent_seconds,
+        "gflop_per_s_in_agent": round(l.gflops_over(l.agent_seconds), 3),
+        "f32_peak_gflop_per_s": l.peak.as_ref().map(|p| round(p.gflops(), 3)),
+        "share_of_peak": l.share_over(wall_seconds).map(|v| round(v, 4)),
+        "share_of_peak_in_agent": l.share_over(l.agent_seconds).map(|v| round(v, 4)),
+        "peak": l.peak.as_ref().map(ToString::to_string),
+        "cpu_features": fleet_policies::cpu::features(),
+        "flops": flops,
+    })
 }
 
 /// The live view of a run: an indicatif bar on a terminal, a line per tenth otherwise.
@@ -630,6 +689,22 @@ pub fn summary_table(s: &RunSummary) -> String {
     let width = rows.iter().map(|(name, _)| name.chars().count()).max().unwrap_or(0) + 2;
     for (name, value) in rows {
         out.push_str(&format!("  {name:<width$}{value:>12}\n"));
+    }
+    if let Some(l) = &s.learner {
+        out.push_str(&format!(
+            "  learner: {:.1} GFLOP in products, {:.1} GFLOP/s over the steps",
+            l.work.product_flops() as f64 / 1e9,
+            l.gflops_over(s.wall_seconds)
+        ));
+        match (&l.peak, l.share_over(s.wall_seconds)) {
+            (Some(peak), Some(share)) => out.push_str(&format!(
+                ", {:.0}% of the f32 peak of {:.0} GFLOP/s ({peak}); {:.0}% in the agent's own time\n",
+                100.0 * share,
+                peak.gflops(),
+                100.0 * l.share_over(l.agent_seconds).unwrap_or(0.0)
+            )),
+            _ => out.push_str(" (this machine's f32 peak is not known)\n"),
+        }
     }
     out
 }

@@ -224,6 +224,62 @@ fn runs_with_learning_are_deterministic_and_save_checkpoints() {
     assert_eq!(report.episodes, 5);
 }
 
+/// A learning run counts its products' arithmetic during the steps (not the pretraining), by
+/// part, and reports it against the machine's peak in `summary.json` and the end-of-run table;
+/// a run without a learner reports none.
+#[test]
+fn a_learning_run_reports_its_arithmetic_against_the_peak() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    // 20 robots, 60 steps, 5 members of [64, 64] on 2 inputs and 2 outputs, batch 64, one
+    // policy and one critic update a step (the gate open from the start), the safety critic.
+    let resolved = scene(dir.path(), (300, 20, 20), ", train_after: 0");
+    let options =
+        RunOptions { out: Some(dir.path().join("a")), progress: Progress::Quiet, ..Default::default() };
+    let summary = fleet::run::run(&resolved, &options).expect("run");
+    let learner = summary.learner.as_ref().expect("a learner's arithmetic");
+    let w = learner.work;
+    let (policy_macs, critic_macs) = (2 * 64 + 64 * 64 + 64 * 2, 4 * 64 + 64 * 64 + 64);
+    let (steps, robots, batch) = (60u64, 20u64, 64u64);
+    assert_eq!(summary.training.policy_updates, steps);
+    assert_eq!(w.policy_forward, steps * 2 * 5 * batch * policy_macs);
+    assert_eq!(w.policy_backward, steps * 2 * 5 * batch * (2 * policy_macs - 2 * 64));
+    assert_eq!(w.policy_inference, steps * 2 * 5 * robots * policy_macs, "one inference a step, reused");
+    assert_eq!(w.critic_forward, summary.training.critic_updates * 2 * 2 * batch * critic_macs);
+    assert_eq!(
+        w.critic_inference,
+        steps * 2 * 2 * robots * critic_macs
+            + summary.training.critic_updates * (2 * 5 * batch * policy_macs + 2 * 2 * batch * critic_macs),
+        "risk estimates, and each update's next action and target values"
+    );
+    assert!(learner.agent_seconds > 0.0 && learner.agent_seconds <= summary.wall_seconds);
+    let text = std::fs::read_to_string(dir.path().join("a/summary.json")).expect("summary");
+    let json: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let gflop = json["learner"]["gflop"].as_f64().expect("gflop");
+    assert!((gflop - w.product_flops() as f64 / 1e9).abs() < 1e-3, "{gflop}");
+    assert_eq!(json["learner"]["flops"]["policy_forward"].as_u64(), Some(w.policy_forward));
+    if let Some(peak) = &learner.peak {
+        let share = json["learner"]["share_of_peak"].as_f64().expect("a share");
+        let want = w.product_flops() as f64 / summary.wall_seconds / 1e9 / peak.gflops();
+        assert!((share - want).abs() < 1e-3, "{share} vs {want}");
+        assert!(fleet::run::summary_table(&summary).contains("of the f32 peak"));
+    }
+
+    let path = dir.path().join("expert.ron");
+    std::fs::write(
+        &path,
+        "Scene(seed: 11, fleet: (robots: 20, humans: 4, min_teleop: 3, hard_reset: 3, steps: 60),
+           environment: Navigation(()), agent: Expert((noise: 0.5)), allocation: Random((threshold: 0.7)))",
+    )
+    .expect("write scene");
+    let expert = fleet::scene::load(&path, &[]).expect("valid scene");
+    let options =
+        RunOptions { out: Some(dir.path().join("b")), progress: Progress::Quiet, ..Default::default() };
+    let summary = fleet::run::run(&expert, &options).expect("run");
+    assert!(summary.learner.is_none());
+    let text = std::fs::read_to_string(dir.path().join("b/summary.json")).expect("summary");
+    assert!(!text.contains("\"learner\""), "{text}");
+}
+
 /// The main job in miniature (`scenes/navigation.ron` with 40 robots, 6 humans, small networks
 /// and 800 steps): the policy alone, evaluated before and after the run, improves from the
 /// humans' teleoperation. Measured: 1% → 33% (seed 1) and 0% → 49% (seed 2) over 100 episodes.

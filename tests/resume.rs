@@ -41,13 +41,15 @@ fn args<'a>(scene: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     args
 }
 
-/// `summary.json` without its wall-clock fields, which no two runs share.
+/// `summary.json` without its wall-clock fields and the learner's measured rates, which no two
+/// runs share (a resumed run's `learner` also counts only the steps after the resume).
 fn summary(dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary");
     let mut value: serde_json::Value = serde_json::from_str(&text).expect("json");
     let object = value.as_object_mut().expect("object");
     object.remove("wall_seconds");
     object.remove("steps_per_second");
+    object.remove("learner");
     value
 }
 

@@ -729,3 +729,82 @@ fn the_slurm_engine_without_sbatch_says_so_and_writes_nothing() {
     assert!(stderr.contains("`sbatch` is not on this machine's PATH"), "{stderr}");
     assert!(!dir.path().join("out").exists(), "the output directory was written");
 }
+
+/// A sweep of learners: two presets and two seeds of a tiny learned navigation fleet.
+fn learned_sweep(dir: &Path) -> PathBuf {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
+    let text = format!(
+        r#"Sweep(
+    scene: "{}",
+    seeds: [1, 2],
+    set: [
+        "fleet.robots=10",
+        "fleet.humans=2",
+        "fleet.steps=40",
+        "agent=Learned((members: 3, hidden: [24, 24], batch_size: 32, train_after: 0, pretraining: (demonstrations: 200, policy_steps: 25, constraint_data: 400, critic_steps: 25)))",
+    ],
+    presets: [
+        (name: "C.U.R.", allocation: Cur((order: "CUR", uncertainty_threshold: 0.05, risk_threshold: 0.5, warmup: 4))),
+        (name: "Random", allocation: Random((threshold: 0.6))),
+    ],
+)
+"#,
+        scene.display()
+    );
+    let path = dir.join("learned.ron");
+    std::fs::write(&path, text).expect("write sweep");
+    path
+}
+
+/// Every output of a run that must not depend on where its pretraining came from.
+fn same_outputs(a: &Path, b: &Path) {
+    for file in ["metrics.csv", "human_data.bin", "checkpoints/final/policy.safetensors"] {
+        let read =
+            |dir: &Path| std::fs::read(dir.join(file)).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+        assert!(read(a) == read(b), "{file} differs between {} and {}", a.display(), b.display());
+    }
+}
+
+#[test]
+fn cells_that_share_a_seed_and_an_agent_pretrain_once_to_the_same_bytes() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sweep = learned_sweep(dir.path());
+    ok(&fleet(&["sweep", &sweep.display().to_string(), "--out", "out", "--jobs", "2"], dir.path()));
+    let out = dir.path().join("out");
+    // One pretraining per seed, shared by both presets (which run at once and take turns).
+    let mut stored: Vec<String> = std::fs::read_dir(out.join("pretrained"))
+        .expect("a store")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|name| name.ends_with(".state"))
+        .collect();
+    stored.sort();
+    assert_eq!(stored.len(), 2, "{stored:?}");
+    // Each cell is what the same scene gives when it pretrains on its own.
+    let cells: Vec<PathBuf> =
+        std::fs::read_dir(out.join("cells")).expect("cells").flatten().map(|e| e.path()).collect();
+    assert_eq!(cells.len(), 4);
+    for cell in &cells {
+        let scene = cell.join("scene.ron").display().to_string();
+        let alone = dir.path().join(format!("alone-{}", cell.file_name().expect("a name").to_string_lossy()));
+        ok(&fleet(&["run", &scene, "--out", &alone.display().to_string(), "--quiet"], dir.path()));
+        same_outputs(cell, &alone);
+    }
+    // A damaged stored pretraining is computed again, replaced, and changes nothing.
+    let first = out.join("pretrained").join(&stored[0]);
+    let mut bytes = std::fs::read(&first).expect("stored");
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x55;
+    std::fs::write(&first, &bytes).expect("damage");
+    for cell in &cells {
+        let scene = cell.join("scene.ron").display().to_string();
+        let again = dir.path().join(format!("again-{}", cell.file_name().expect("a name").to_string_lossy()));
+        let store = out.join("pretrained").display().to_string();
+        ok(&fleet(
+            &["run", &scene, "--out", &again.display().to_string(), "--pretrained", &store, "--quiet"],
+            dir.path(),
+        ));
+        same_outputs(cell, &again);
+    }
+    assert_ne!(std::fs::read(&first).expect("stored"), bytes, "the damaged file was replaced");
+}

@@ -25,6 +25,67 @@ pub struct TrainReport {
     pub policy_loss: Option<f32>,
 }
 
+/// The arithmetic a learner has done so far: floating-point operations of its matrix products
+/// (two per multiply-accumulate, counted from each layer's shape as it is run), by part, and
+/// apart from them the parameter values its optimizer updated. Products with a layer's weights
+/// are what a learner's step is made of; the rest (activations, losses, Adam) is not counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LearnerWork {
+    /// The policy's forward passes in training.
+    pub policy_forward: u64,
+    /// The policy's backward passes.
+    pub policy_backward: u64,
+    /// The policy's inference: the fleet's actions and uncertainties, the dataset loss.
+    pub policy_inference: u64,
+    /// The critics' forward passes in training.
+    pub critic_forward: u64,
+    /// The critics' backward passes.
+    pub critic_backward: u64,
+    /// The critics' inference: risk estimates, and the targets of their updates (the policy's
+    /// next action and the target networks' values).
+    pub critic_inference: u64,
+    /// Parameter values the optimizer updated (Adam's work, not in the products' count).
+    pub optimizer_parameters: u64,
+}
+
+impl LearnerWork {
+    /// Floating-point operations of all the products.
+    pub fn product_flops(&self) -> u64 {
+        self.policy_forward
+            + self.policy_backward
+            + self.policy_inference
+            + self.critic_forward
+            + self.critic_backward
+            + self.critic_inference
+    }
+
+    /// What was done since `earlier` (a count taken before).
+    pub fn since(&self, earlier: &LearnerWork) -> LearnerWork {
+        LearnerWork {
+            policy_forward: self.policy_forward - earlier.policy_forward,
+            policy_backward: self.policy_backward - earlier.policy_backward,
+            policy_inference: self.policy_inference - earlier.policy_inference,
+            critic_forward: self.critic_forward - earlier.critic_forward,
+            critic_backward: self.critic_backward - earlier.critic_backward,
+            critic_inference: self.critic_inference - earlier.critic_inference,
+            optimizer_parameters: self.optimizer_parameters - earlier.optimizer_parameters,
+        }
+    }
+
+    /// The parts by name, in the order `summary.json` lists them.
+    pub fn parts(&self) -> [(&'static str, u64); 7] {
+        [
+            ("policy_forward", self.policy_forward),
+            ("policy_backward", self.policy_backward),
+            ("policy_inference", self.policy_inference),
+            ("critic_forward", self.critic_forward),
+            ("critic_backward", self.critic_backward),
+            ("critic_inference", self.critic_inference),
+            ("optimizer_parameters", self.optimizer_parameters),
+        ]
+    }
+}
+
 /// The fleet's policy: one agent acts for every robot, in batches.
 ///
 /// A fixed policy that steers every robot towards the origin and reports its distance from it
@@ -103,6 +164,11 @@ pub trait Agent: Send + Sync + 'static {
     fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
         Err("it does not restore a state (Agent::restore_state)".into())
     }
+    /// The arithmetic done since the agent was built (pretraining included), for a learner that
+    /// counts it; `None` (the default) for one that does not. Not part of the saved state.
+    fn work(&self) -> Option<LearnerWork> {
+        None
+    }
 }
 
 /// The fleet's agent, as a resource.
@@ -120,6 +186,36 @@ pub struct TrainingTotals {
     pub policy_updates: u64,
     /// Critic gradient steps.
     pub critic_updates: u64,
+}
+
+/// Wall time spent in the agent's calls (act, estimate, observe, train) since the app was built,
+/// beside the rest of the step. Measured, so never part of an output that must be reproducible.
+#[derive(Resource, Clone, Copy, Debug, Default)]
+pub struct AgentTime {
+    /// Seconds in the agent.
+    pub seconds: f64,
+}
+
+/// Reads the installed agent's [`Agent::work`] without knowing its type.
+#[derive(Resource, Clone, Copy)]
+struct WorkProbe(fn(&World) -> Option<LearnerWork>);
+
+fn work_of<A: Agent>(world: &World) -> Option<LearnerWork> {
+    world.get_resource::<AgentRes<A>>().and_then(|agent| agent.0.work())
+}
+
+/// The fleet agent's [`Agent::work`] so far: `None` without an agent, or for one that does not
+/// count its work.
+pub fn learner_work(world: &World) -> Option<LearnerWork> {
+    world.get_resource::<WorkProbe>().and_then(|probe| (probe.0)(world))
+}
+
+/// Runs `f` on the agent, adding its wall time to [`AgentTime`].
+fn timed<R>(time: &mut AgentTime, f: impl FnOnce() -> R) -> R {
+    let started = std::time::Instant::now();
+    let result = f();
+    time.seconds += started.elapsed().as_secs_f64();
+    result
 }
 
 /// Where and how often the agent saves checkpoints: `dir/step-<t>` every `every` steps (0:
@@ -158,6 +254,8 @@ impl<A: Agent> Plugin for AgentPlugin<A> {
             .expect("invariant: an AgentPlugin is built once");
         app.add_state_part("agent", save_agent::<A>, restore_agent::<A>);
         app.insert_resource(AgentRes(agent))
+            .insert_resource(WorkProbe(work_of::<A>))
+            .init_resource::<AgentTime>()
             .init_resource::<LastTraining>()
             .init_resource::<TrainingTotals>()
             .init_resource::<Checkpoints>()
@@ -200,8 +298,9 @@ pub fn propose_actions<A: Agent>(
     mut agent: ResMut<AgentRes<A>>,
     observations: Res<Observations>,
     mut proposed: ResMut<ProposedActions>,
+    mut time: ResMut<AgentTime>,
 ) {
-    agent.0.act(&observations.0, &mut proposed.0);
+    timed(&mut time, || agent.0.act(&observations.0, &mut proposed.0));
 }
 
 /// Score/Estimate: the allocation metrics of every robot.
@@ -211,12 +310,13 @@ pub fn estimate_metrics<A: Agent>(
     proposed: Res<ProposedActions>,
     robots: Res<RobotStates>,
     mut metrics: ResMut<AllocationMetrics>,
+    mut time: ResMut<AgentTime>,
 ) {
     metrics.0.clear();
     metrics.0.extend(
         robots.constraint.iter().map(|&constraint| RobotMetrics { constraint, ..RobotMetrics::default() }),
     );
-    agent.0.estimate(&observations.0, &proposed.0, &mut metrics.0);
+    timed(&mut time, || agent.0.estimate(&observations.0, &proposed.0, &mut metrics.0));
 }
 
 /// Aggregate: hands the step's transitions to the agent.
@@ -226,12 +326,15 @@ pub fn observe_transitions<A: Agent>(
     observations: Res<Observations>,
     actions: Res<ExecutedActions>,
     next: Res<NextObservations>,
+    mut time: ResMut<AgentTime>,
 ) {
-    agent.0.observe_step(StepView {
-        transitions: &transitions,
-        observations: &observations.0,
-        actions: &actions.0,
-        next_observations: &next.0,
+    timed(&mut time, || {
+        agent.0.observe_step(StepView {
+            transitions: &transitions,
+            observations: &observations.0,
+            actions: &actions.0,
+            next_observations: &next.0,
+        })
     });
 }
 
@@ -241,8 +344,9 @@ pub fn train_agent<A: Agent>(
     clock: Res<FleetClock>,
     mut last: ResMut<LastTraining>,
     mut totals: ResMut<TrainingTotals>,
+    mut time: ResMut<AgentTime>,
 ) {
-    last.0 = agent.0.train(clock.t);
+    last.0 = timed(&mut time, || agent.0.train(clock.t));
     totals.policy_updates += u64::from(last.0.updates);
     totals.critic_updates += u64::from(last.0.critic_updates);
 }

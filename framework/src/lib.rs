@@ -27,7 +27,8 @@ pub mod steps;
 pub mod team;
 
 pub use agent::{
-    Agent, AgentPlugin, AgentRes, CheckpointErrors, Checkpoints, LastTraining, TrainReport, TrainingTotals,
+    Agent, AgentPlugin, AgentRes, AgentTime, CheckpointErrors, Checkpoints, LastTraining, LearnerWork,
+    TrainReport, TrainingTotals, learner_work,
 };
 pub use allocation::{
     AllocationPlan, Allocator, Assignment, HumanMatching, InOrder, Matching, PlanInput, SkilledFirst,

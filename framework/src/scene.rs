@@ -481,7 +481,7 @@ fn parse_value(raw: &str) -> Result<Value, String> {
         return Err("the value after `=` is empty".into());
     }
     let lexed = ron_text::lex(raw);
-    let mut parser = ValueParser { tokens: &lexed.tokens, next: 0, raw };
+    let mut parser = ValueParser { tokens: &lexed.tokens, next: 0, raw, depth: 0 };
     let value = parser.value()?;
     if let Some(extra) = parser.tokens.get(parser.next) {
         return Err(format!("`{raw}` is not a valid value: `{}` after its end", extra.text));
@@ -495,7 +495,13 @@ struct ValueParser<'t, 'a> {
     tokens: &'t [ron_text::Token<'a>],
     next: usize,
     raw: &'a str,
+    /// Brackets open around the value being read.
+    depth: usize,
 }
+
+/// The deepest nesting of brackets a value may have (as RON's own parser allows): deeper ones
+/// are refused rather than read by a recursion that could exhaust the stack.
+const MAX_DEPTH: usize = 128;
 
 impl ValueParser<'_, '_> {
     fn invalid(&self, why: &str) -> String {
@@ -516,6 +522,16 @@ impl ValueParser<'_, '_> {
     }
 
     fn value(&mut self) -> Result<Value, String> {
+        if self.depth >= MAX_DEPTH {
+            return Err(self.invalid(&format!("brackets nest deeper than {MAX_DEPTH} levels")));
+        }
+        self.depth += 1;
+        let value = self.value_inside();
+        self.depth -= 1;
+        value
+    }
+
+    fn value_inside(&mut self) -> Result<Value, String> {
         use ron_text::Kind;
         let token = *self.tokens.get(self.next).ok_or_else(|| self.invalid("a value is missing"))?;
         self.next += 1;
@@ -819,6 +835,17 @@ mod tests {
         for bad in ["(a: 1", "[1, 2", "Fixed(9))", "(a 1)", "inf", "[1 2]"] {
             assert!(parse_value(bad).is_err(), "{bad} is refused");
         }
+        // Deep nesting is refused with a message, not read until the stack runs out (a thread
+        // with a small stack would overflow at a few hundred levels without the limit).
+        let deep = |levels: usize| format!("{}1{}", "(".repeat(levels), ")".repeat(levels));
+        assert_eq!(json(&deep(100)).as_deref(), Ok("1"));
+        let refused = std::thread::Builder::new()
+            .stack_size(1024 * 1024)
+            .spawn(move || parse_value(&deep(100_000)))
+            .expect("thread")
+            .join()
+            .expect("no overflow");
+        assert!(refused.expect_err("too deep").contains("deeper than 128 levels"));
     }
 
     #[test]

@@ -120,6 +120,30 @@ pub fn restore(world: &mut World, snapshot: &[(String, Vec<u8>)]) -> Result<(), 
     Ok(())
 }
 
+/// Saves the one part named `name` (a run's `agent`, say), to be restored into another app of
+/// the same scene with [`restore_part`].
+pub fn save_part(world: &World, name: &str) -> Result<Vec<u8>, SnapshotError> {
+    let part = find_part(world, name)?;
+    (part.save)(world).map_err(|reason| SnapshotError::NotResumable { part: part.name.to_owned(), reason })
+}
+
+/// Restores what [`save_part`] saved, leaving the other parts as they are.
+pub fn restore_part(world: &mut World, name: &str, bytes: &[u8]) -> Result<(), SnapshotError> {
+    let part = find_part(world, name)?;
+    (part.restore)(world, bytes)
+        .map_err(|reason| SnapshotError::Corrupt { part: part.name.to_owned(), reason })
+}
+
+fn find_part(world: &World, name: &str) -> Result<StatePart, SnapshotError> {
+    let parts = world.get_resource::<StateParts>().cloned().unwrap_or_default();
+    let names = parts.0.iter().map(|p| p.name).collect::<Vec<_>>().join(", ");
+    parts
+        .0
+        .into_iter()
+        .find(|p| p.name == name)
+        .ok_or(SnapshotError::Parts { found: name.to_owned(), expected: names })
+}
+
 /// Encodes a part's state: compact, and exact for every value (floats bit for bit).
 pub fn encode<T: Serialize + ?Sized>(value: &T) -> Vec<u8> {
     postcard::to_stdvec(value).expect("invariant: a state encodes to bytes")

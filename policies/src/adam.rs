@@ -52,6 +52,11 @@ impl Adam {
         Self { vars, first, second, learning_rate, steps: 0 }
     }
 
+    /// Parameter values it updates per step.
+    pub fn parameters(&self) -> u64 {
+        self.first.iter().map(|m| m.len() as u64).sum()
+    }
+
     /// Backpropagates `loss` and takes one step.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<(), PolicyError> {
         let grads = loss.backward()?;

@@ -104,6 +104,18 @@ impl ConvEncoder {
     fn vars(&self) -> Vec<Var> {
         self.kernels.iter().chain(&self.biases).cloned().collect()
     }
+
+    /// Floating-point operations of the convolutions' products for `batch` images: per layer
+    /// `[B·positions, in·9] × [in·9, out]`.
+    pub fn forward_flops(&self, batch: usize) -> u64 {
+        let per_image: usize = self
+            .kernels
+            .iter()
+            .zip(&self.gathers)
+            .map(|(k, gather)| gather.elem_count() * k.as_tensor().dims()[1])
+            .sum();
+        2 * (batch * per_image) as u64
+    }
 }
 
 /// Logits over the discrete actions.
@@ -146,6 +158,17 @@ impl ClassifierNet {
             None => x.clone(),
         };
         Ok(self.head.forward(&features)?.squeeze(0)?)
+    }
+
+    /// Floating-point operations of the products of one forward pass on `batch` observations.
+    pub fn forward_flops(&self, batch: usize) -> u64 {
+        self.encoder.as_ref().map_or(0, |e| e.forward_flops(batch)) + self.head.forward_flops(batch)
+    }
+
+    /// Floating-point operations of the products of a backward pass through candle's autograd,
+    /// which differentiates both operands of every product: twice the forward pass's.
+    pub fn backward_flops(&self, batch: usize) -> u64 {
+        2 * self.forward_flops(batch)
     }
 
     /// The trainable variables.

@@ -24,6 +24,36 @@ pub enum Head {
     Sigmoid,
 }
 
+/// The arithmetic of the products.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Precision {
+    /// f32 operands and f32 accumulation.
+    #[default]
+    F32,
+    /// bf16 products with f32 accumulation, as CPUs with AMX or AVX512-BF16 compute them, done in
+    /// software on any CPU: both operands rounded to bf16 (to nearest, ties to even), then
+    /// multiplied and summed in f32. A product of two bf16 values is exact in f32 (8 + 8
+    /// significant bits), so this is bf16 arithmetic up to the order of the sum; it is slower than
+    /// `F32` (the rounding is an extra pass), and meant for measuring what bf16 does to learning.
+    Bf16Emulated,
+}
+
+/// `x` rounded to the nearest bf16 (ties to even), as an f32: its upper 16 bits. NaN stays NaN.
+#[inline]
+pub(crate) fn round_bf16(x: f32) -> f32 {
+    let bits = x.to_bits();
+    if x.is_nan() {
+        return f32::from_bits((bits | 0x0040_0000) & 0xffff_0000);
+    }
+    let rounded = bits.wrapping_add(0x7fff + ((bits >> 16) & 1));
+    f32::from_bits(rounded & 0xffff_0000)
+}
+
+thread_local! {
+    /// Each thread's bf16-rounded copies of a product's operands.
+    static ROUNDED: std::cell::RefCell<(Vec<f32>, Vec<f32>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+}
+
 /// A matrix over a slice, with row and column strides (a transpose swaps them).
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct View<'a> {
@@ -60,8 +90,41 @@ impl<'a> View<'a> {
     }
 }
 
+#[cfg(test)]
+thread_local! {
+    /// Floating-point operations of the products this thread ran, for the tests that check the
+    /// learners' counts of them.
+    pub(crate) static PRODUCT_FLOPS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// Rounds every element `view` addresses to bf16 into `out`, row-major.
+fn rounded_copy<'o>(view: View<'_>, out: &'o mut Vec<f32>) -> View<'o> {
+    out.clear();
+    for i in 0..view.rows {
+        out.extend((0..view.cols).map(|j| round_bf16(view.data[i * view.row_stride + j * view.col_stride])));
+    }
+    View::new(out, view.rows, view.cols)
+}
+
+/// [`product`] in `precision`.
+pub(crate) fn product_in(precision: Precision, dst: &mut [f32], accumulate: bool, a: View<'_>, b: View<'_>) {
+    match precision {
+        Precision::F32 => product(dst, accumulate, a, b),
+        Precision::Bf16Emulated => {
+            a.check();
+            b.check();
+            ROUNDED.with_borrow_mut(|(ra, rb)| {
+                let (a, b) = (rounded_copy(a, ra), rounded_copy(b, rb));
+                product(dst, accumulate, a, b);
+            });
+        }
+    }
+}
+
 /// `dst = a · b` (`accumulate`: `dst += a · b`), with `dst` row-major `a.rows × b.cols`.
 pub(crate) fn product(dst: &mut [f32], accumulate: bool, a: View<'_>, b: View<'_>) {
+    #[cfg(test)]
+    PRODUCT_FLOPS.with(|f| f.set(f.get() + 2 * (a.rows * a.cols * b.cols) as u64));
     assert_eq!(a.cols, b.rows, "invariant: inner dimensions agree");
     assert_eq!(dst.len(), a.rows * b.cols, "invariant: the destination is a.rows × b.cols");
     a.check();
@@ -110,11 +173,12 @@ pub(crate) struct MemberParams<'a> {
     pub biases: Vec<&'a [f32]>,
 }
 
-/// Layer widths (input, hidden…, output) and the head of a network.
+/// Layer widths (input, hidden…, output), the head of a network and its products' precision.
 #[derive(Clone, Copy)]
 pub(crate) struct Shape<'a> {
     pub sizes: &'a [usize],
     pub head: Head,
+    pub precision: Precision,
 }
 
 /// Forward pass of one member on `x` (`batch × sizes[0]`): writes every layer's output after
@@ -127,7 +191,8 @@ fn forward_member(shape: Shape<'_>, params: &MemberParams<'_>, x: &[f32], output
         let (before, rest) = outputs.split_at_mut(l);
         let out = &mut *rest[0];
         let input = if l == 0 { x } else { &*before[l - 1] };
-        product(out, false, View::new(input, batch, fan_in), View::new(params.weights[l], fan_in, fan_out));
+        let (x, w) = (View::new(input, batch, fan_in), View::new(params.weights[l], fan_in, fan_out));
+        product_in(shape.precision, out, false, x, w);
         // The bias joins the activation's pass, while the product's output is still in cache.
         let bias = params.biases[l];
         if l + 1 < layers {
@@ -270,7 +335,13 @@ pub(crate) fn backward(
             for l in (0..layers).rev() {
                 let (fan_in, fan_out) = (shape.sizes[l], shape.sizes[l + 1]);
                 let h = if l == 0 { x } else { activation(l - 1) };
-                product(dw[l], false, View::new(h, rows, fan_in).t(), View::new(dz, rows, fan_out));
+                product_in(
+                    shape.precision,
+                    dw[l],
+                    false,
+                    View::new(h, rows, fan_in).t(),
+                    View::new(dz, rows, fan_out),
+                );
                 db[l].fill(0.0);
                 for row in dz.chunks_exact(fan_out) {
                     db[l].iter_mut().zip(row).for_each(|(s, v)| *s += v);
@@ -278,7 +349,7 @@ pub(crate) fn backward(
                 if l > 0 {
                     dh.resize(rows * fan_in, 0.0);
                     let w = View::new(params[k].weights[l], fan_in, fan_out).t();
-                    product(dh, false, View::new(dz, rows, fan_out), w);
+                    product_in(shape.precision, dh, false, View::new(dz, rows, fan_out), w);
                     // h is relu(z) ≥ 0, so [h > 0] is relu′(z). A product with the 0/1 mask, not
                     // a branch: the signs are random, and the branchy loop took a fifth of a step.
                     dh.iter_mut().zip(h).for_each(|(d, h)| *d = flush(*d * f32::from(u8::from(*h > 0.0))));
@@ -383,13 +454,76 @@ mod tests {
     }
 
     #[test]
+    fn bf16_rounding_keeps_eight_significant_bits_to_nearest_even() {
+        assert_eq!(round_bf16(1.0), 1.0);
+        // 1 + 2⁻⁸ lies halfway between bf16 neighbours 1 and 1 + 2⁻⁷: ties go to the even one.
+        assert_eq!(round_bf16(1.0 + 2f32.powi(-8)), 1.0);
+        assert_eq!(round_bf16(1.0 + 3.0 * 2f32.powi(-8)), 1.0 + 2.0 * 2f32.powi(-7));
+        assert_eq!(round_bf16(1.0 + 2f32.powi(-8) + 2f32.powi(-20)), 1.0 + 2f32.powi(-7));
+        assert_eq!(round_bf16(-1.5), -1.5, "a bf16 value is kept");
+        assert!(round_bf16(f32::NAN).is_nan());
+        assert_eq!(round_bf16(f32::MAX), f32::INFINITY, "beyond bf16's largest finite value");
+        let mut r = 0x1234_5678u32;
+        for _ in 0..10_000 {
+            r = r.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            let x = f32::from_bits(r & 0x7f7f_ffff) * if r & 1 == 0 { 1.0 } else { -1.0 };
+            if !x.is_normal() {
+                continue; // subnormals keep fewer significant bits
+            }
+            let y = round_bf16(x);
+            assert_eq!(y.to_bits() & 0xffff, 0, "a bf16 value");
+            assert!((y - x).abs() <= x.abs() * 2f32.powi(-8), "{x} → {y}: within half a bf16 ulp");
+        }
+    }
+
+    #[test]
+    fn bf16_products_are_within_bf16s_error_bound_and_exact_on_bf16_operands() {
+        let (m, k, n) = (9, 300, 7);
+        let mut r = 0x9e37_79b9u32;
+        let mut draw = || {
+            r = r.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (r >> 8) as f32 / (1u32 << 24) as f32 * 4.0 - 2.0
+        };
+        let a: Vec<f32> = (0..m * k).map(|_| draw()).collect();
+        let b: Vec<f32> = (0..k * n).map(|_| draw()).collect();
+        let mut dst = vec![0.0; m * n];
+        product_in(Precision::Bf16Emulated, &mut dst, false, View::new(&a, m, k), View::new(&b, k, n));
+        for i in 0..m {
+            for j in 0..n {
+                let exact: f64 = (0..k).map(|p| f64::from(a[i * k + p]) * f64::from(b[p * n + j])).sum();
+                let scale: f64 = (0..k).map(|p| f64::from((a[i * k + p] * b[p * n + j]).abs())).sum();
+                // Each operand is off by at most 2⁻⁸ of itself, so each product by 2·2⁻⁸ + 2⁻¹⁶;
+                // the f32 sum of k terms adds at most k·2⁻²⁴ of their magnitude.
+                let bound = scale * (2.0 * 2f64.powi(-8) + 2f64.powi(-16) + k as f64 * 2f64.powi(-24));
+                let got = f64::from(dst[i * n + j]);
+                assert!((got - exact).abs() <= bound, "({i}, {j}): {got} vs {exact}, bound {bound}");
+            }
+        }
+        // On operands that are bf16 already, the products are f32's (the same values summed).
+        let a16: Vec<f32> = a.iter().map(|v| round_bf16(*v)).collect();
+        let b16: Vec<f32> = b.iter().map(|v| round_bf16(*v)).collect();
+        let mut f32_dst = vec![0.0; m * n];
+        product(&mut f32_dst, false, View::new(&a16, m, k), View::new(&b16, k, n));
+        assert_eq!(dst, f32_dst);
+        // Transposed views are rounded as they are addressed.
+        let at: Vec<f32> = (0..k * m).map(|idx| a[(idx % m) * k + idx / m]).collect();
+        let mut t_dst = vec![0.0; m * n];
+        product_in(Precision::Bf16Emulated, &mut t_dst, false, View::new(&at, k, m).t(), View::new(&b, k, n));
+        assert_eq!(t_dst, dst);
+        // And bf16 differs from f32 on these operands: the rounding is not skipped.
+        let mut plain = vec![0.0; m * n];
+        product(&mut plain, false, View::new(&a, m, k), View::new(&b, k, n));
+        assert_ne!(plain, dst);
+    }
+
+    #[test]
     fn subnormal_numbers_are_flushed_to_zero() {
         assert_eq!(flush(1e-40).to_bits(), 0);
         assert_eq!(flush(-1e-40), 0.0);
         assert_eq!(flush(1e-30), 1e-30);
         assert_eq!(flush(-3.5), -3.5);
         // A saturated sigmoid head gives exactly 0, not the subnormal 1 / (1 + e^88).
-        let shape = Shape { sizes: &[1, 1], head: Head::Sigmoid };
+        let shape = Shape { sizes: &[1, 1], head: Head::Sigmoid, precision: Precision::F32 };
         let params = [MemberParams { weights: vec![&[1.0][..]], biases: vec![&[-88.0][..]] }];
         let mut outputs = Vec::new();
         forward(shape, &params, &[0.0], true, &mut outputs);

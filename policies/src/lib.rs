@@ -2,6 +2,7 @@
 
 mod adam;
 mod classifier;
+pub mod cpu;
 mod error;
 pub mod fixed;
 mod kernels;
@@ -15,5 +16,5 @@ pub use classifier::{ClassifierNet, ConvEncoder};
 pub use error::PolicyError;
 pub use learned::{CriticConfig, LearnedAgent, LearnedAgentConfig, PretrainingConfig};
 pub use memory::{Demonstrations, Sample, Transitions};
-pub use mlp::{BatchedMlp, Gradients, Head, Trace};
+pub use mlp::{BatchedMlp, Gradients, Head, Precision, Trace};
 pub use normalize::Normalizer;

@@ -7,8 +7,8 @@ use rand::Rng;
 use fleet_framework::rng::FleetRng;
 
 use crate::error::PolicyError;
-pub use crate::kernels::Head;
 use crate::kernels::{self, Activations, MemberParams};
+pub use crate::kernels::{Head, Precision};
 
 /// What [`BatchedMlp::forward_trace`] keeps for the backward pass. A trace can be reused
 /// ([`BatchedMlp::forward_trace_into`]): its buffers keep their allocations.
@@ -92,6 +92,7 @@ pub struct BatchedMlp {
     weights: Vec<Var>,
     biases: Vec<Var>,
     head: Head,
+    precision: Precision,
 }
 
 impl BatchedMlp {
@@ -112,7 +113,14 @@ impl BatchedMlp {
             weights.push(Var::from_tensor(&w)?);
             biases.push(Var::from_tensor(&b)?);
         }
-        Ok(Self { members, weights, biases, head })
+        Ok(Self { members, weights, biases, head, precision: Precision::F32 })
+    }
+
+    /// The same network, its kernels' products (training and [`BatchedMlp::infer`]) computed in
+    /// `precision`; [`BatchedMlp::forward`] (candle's autograd) stays f32.
+    pub fn with_precision(mut self, precision: Precision) -> Self {
+        self.precision = precision;
+        self
     }
 
     /// Number of members K.
@@ -257,7 +265,7 @@ impl BatchedMlp {
     }
 
     fn kernel_shape<'a>(&self, sizes: &'a [usize]) -> kernels::Shape<'a> {
-        kernels::Shape { sizes, head: self.head }
+        kernels::Shape { sizes, head: self.head, precision: self.precision }
     }
 
     /// Every member's parameter slices, from `values` holding the weights then the biases.
@@ -335,6 +343,20 @@ impl BatchedMlp {
     pub fn macs_per_sample(&self) -> usize {
         self.weights.iter().map(|w| w.as_tensor().dims()[1] * w.as_tensor().dims()[2]).sum()
     }
+
+    /// Floating-point operations of the products of a forward pass of every member on `batch`
+    /// rows each (two per multiply-accumulate: one product per layer).
+    pub fn forward_flops(&self, batch: usize) -> u64 {
+        2 * (self.members * batch * self.macs_per_sample()) as u64
+    }
+
+    /// Floating-point operations of the products of [`BatchedMlp::backward`] after a forward
+    /// pass on `batch` rows: ∂W of every layer, and ∂h of every layer but the first (the input
+    /// needs no gradient).
+    pub fn backward_flops(&self, batch: usize) -> u64 {
+        let first = self.weights[0].as_tensor().dims()[1] * self.weights[0].as_tensor().dims()[2];
+        2 * (self.members * batch * (2 * self.macs_per_sample() - first)) as u64
+    }
 }
 
 #[cfg(test)]
@@ -389,6 +411,33 @@ mod tests {
     }
 
     #[test]
+    fn bf16_gradients_are_the_f32_ones_within_bf16s_error() {
+        // The written-out backward pass in bf16 against the same pass in f32, layer by layer: each
+        // gradient is a product of bf16-rounded operands (inputs off by up to 2⁻⁸ of themselves,
+        // errors carried from the layers above), so it agrees with f32 to a few bf16 ulps of the
+        // gradient's scale, and no better than bf16 does (the arithmetic is not f32's).
+        let mlp = BatchedMlp::new(2, &[6, 32, 32, 3], Head::Tanh, &mut rng::stream(9, "t")).expect("mlp");
+        let half = mlp.clone().with_precision(Precision::Bf16Emulated);
+        let mut r = rng::stream(10, "x");
+        let x: Vec<f32> = (0..2 * 40 * 6).map(|_| r.random_range(-1.0..1.0)).collect();
+        let x = Tensor::from_vec(x, (2, 40, 6), &Device::Cpu).expect("x");
+        let (t32, t16) = (mlp.forward_trace(&x).expect("f32"), half.forward_trace(&x).expect("bf16"));
+        let d = (t32.output() * 0.1).expect("d");
+        let (g32, g16) = (mlp.backward(&t32, &d).expect("f32"), half.backward(&t16, &d).expect("bf16"));
+        let mut largest = 0.0f64;
+        for (a, b) in g32.values().iter().zip(g16.values()) {
+            let norm = a.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>().sqrt();
+            let error = a.iter().zip(b).map(|(p, q)| f64::from(p - q).powi(2)).sum::<f64>().sqrt();
+            // Three layers, each product off by at most 2·2⁻⁸ of its terms' magnitude, carried
+            // through the ones below it.
+            let bound = 3.0 * 3.0 * 2f64.powi(-8);
+            assert!(error <= bound * norm, "relative error {} above {bound}", error / norm);
+            largest = largest.max(error / norm);
+        }
+        assert!(largest > 2f64.powi(-16), "bf16's error is there ({largest}): the products were rounded");
+    }
+
+    #[test]
     fn inputs_of_the_wrong_shape_are_refused() {
         let mlp = BatchedMlp::new(3, &[4, 8, 1], Head::Linear, &mut rng::stream(1, "t")).expect("mlp");
         for dims in [vec![5, 3], vec![2, 5, 4], vec![5], vec![1, 3, 5, 4]] {
@@ -406,11 +455,12 @@ mod tests {
         // One forward pass, backward pass and Adam step of a 5-member network, in a pool of one
         // thread (the kernels run on the calling thread) and of two (members and row blocks
         // as rayon tasks): every output, gradient and updated weight must be bit-identical.
-        let run = |threads: usize| {
+        let run = |threads: usize, precision: Precision| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
             pool.install(|| {
-                let mlp =
-                    BatchedMlp::new(5, &[3, 64, 64, 2], Head::Tanh, &mut rng::stream(3, "t")).expect("mlp");
+                let mlp = BatchedMlp::new(5, &[3, 64, 64, 2], Head::Tanh, &mut rng::stream(3, "t"))
+                    .expect("mlp")
+                    .with_precision(precision);
                 let mut r = rng::stream(4, "x");
                 let x: Vec<f32> = (0..5 * 37 * 3).map(|_| r.random_range(-1.0..1.0)).collect();
                 let x = Tensor::from_vec(x, (5, 37, 3), &Device::Cpu).expect("x");
@@ -428,12 +478,46 @@ mod tests {
                 (output, grads.values().to_vec(), weights)
             })
         };
-        let (one, two) = (run(1), run(2));
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&one.0), bits(&two.0), "outputs");
-        for (a, b) in one.1.iter().zip(&two.1).chain(one.2.iter().zip(&two.2)) {
-            assert_eq!(bits(a), bits(b), "gradients and weights");
+        for precision in [Precision::F32, Precision::Bf16Emulated] {
+            let (one, two) = (run(1, precision), run(2, precision));
+            assert_eq!(bits(&one.0), bits(&two.0), "{precision:?} outputs");
+            for (a, b) in one.1.iter().zip(&two.1).chain(one.2.iter().zip(&two.2)) {
+                assert_eq!(bits(a), bits(b), "{precision:?} gradients and weights");
+            }
         }
+        assert_ne!(run(1, Precision::F32).0, run(1, Precision::Bf16Emulated).0, "the precision is used");
+    }
+
+    #[test]
+    fn the_counted_flops_are_the_products_the_kernels_run() {
+        // In a pool of one thread the kernels run on the calling thread, whose products the
+        // kernels' test counter adds up.
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+        pool.install(|| {
+            let counted = |f: &mut dyn FnMut()| {
+                kernels::PRODUCT_FLOPS.with(|c| c.set(0));
+                f();
+                kernels::PRODUCT_FLOPS.with(std::cell::Cell::get)
+            };
+            let mlp = BatchedMlp::new(3, &[5, 16, 8, 2], Head::Tanh, &mut rng::stream(3, "t")).expect("mlp");
+            for (x, batch) in [
+                (Tensor::zeros((3, 11, 5), DType::F32, &Device::Cpu).expect("x"), 11),
+                (Tensor::zeros((7, 5), DType::F32, &Device::Cpu).expect("x"), 7),
+            ] {
+                let mut trace = Trace::default();
+                let forward = counted(&mut || {
+                    mlp.forward_trace_into(&x, &mut trace).expect("trace");
+                });
+                assert_eq!(forward, mlp.forward_flops(batch));
+                assert_eq!(forward, 2 * 3 * batch as u64 * (5 * 16 + 16 * 8 + 8 * 2));
+                let d_output = trace.output().clone();
+                let backward = counted(&mut || {
+                    mlp.backward(&trace, &d_output).expect("grads");
+                });
+                assert_eq!(backward, mlp.backward_flops(batch));
+            }
+        });
     }
 
     #[test]

@@ -257,6 +257,9 @@ pub fn aggregate_plan(plan: &Plan, cells_dir: &Path) -> Result<Vec<GroupAggregat
         .collect())
 }
 
+/// The folder of a sweep's shared pretrainings, beside `cells/`.
+pub const PRETRAINED_DIR: &str = "pretrained";
+
 /// Runs the cells `pending` with up to `options.jobs` children at once; returns the failures.
 pub(super) fn run_cells(
     plan: &Plan,
@@ -311,7 +314,8 @@ fn resumable(cell: &Cell, cells_dir: &Path) -> bool {
 }
 
 /// Runs one cell as `fleet run cells/<id>/scene.ron --out cells/<id>` (or `--resume cells/<id>`
-/// when it stopped midway), single-threaded.
+/// when it stopped midway), single-threaded, sharing pretrainings with the sweep's other cells
+/// through `pretrained/` beside `cells/`.
 fn run_cell(
     program: &Path,
     cell: &Cell,
@@ -326,6 +330,9 @@ fn run_cell(
         true => command.arg("--resume").arg(&dir),
         false => command.arg("--out").arg(&dir).arg("--force"),
     };
+    if let Some(sweep_dir) = cells_dir.parent() {
+        command.arg("--pretrained").arg(sweep_dir.join(PRETRAINED_DIR));
+    }
     let mut child = command
         .arg("--progress-lines")
         .env("RAYON_NUM_THREADS", "1")

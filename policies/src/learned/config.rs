@@ -45,6 +45,15 @@ pub struct LearnedAgentConfig {
     /// convolution with stride 2); empty reads images with the MLP alone.
     #[serde(default = "default_conv")]
     pub conv_channels: Vec<usize>,
+    /// The arithmetic of the ensemble's and the critics' products: `F32`, or `Bf16Emulated`
+    /// (bf16 products with f32 accumulation, computed in software; the classifier of discrete
+    /// actions computes in f32 only).
+    #[serde(default, skip_serializing_if = "is_f32")]
+    pub precision: crate::Precision,
+}
+
+fn is_f32(precision: &crate::Precision) -> bool {
+    *precision == crate::Precision::F32
 }
 
 fn default_conv() -> Vec<usize> {
@@ -132,6 +141,7 @@ impl Default for LearnedAgentConfig {
             goal_critic: None,
             replay_capacity: default_capacity(),
             conv_channels: default_conv(),
+            precision: crate::Precision::F32,
         }
     }
 }

@@ -59,8 +59,8 @@ impl Critic {
         let mut sizes = vec![input];
         sizes.extend(&config.hidden);
         sizes.push(out);
-        let net = BatchedMlp::new(2, &sizes, Head::Sigmoid, rng)?;
-        let target = BatchedMlp::new(2, &sizes, Head::Sigmoid, rng)?;
+        let net = BatchedMlp::new(2, &sizes, Head::Sigmoid, rng)?.with_precision(config.precision);
+        let target = BatchedMlp::new(2, &sizes, Head::Sigmoid, rng)?.with_precision(config.precision);
         target.copy_from(&net)?;
         Ok(Self {
             kind,
@@ -158,10 +158,22 @@ impl LearnedAgent {
         };
         critic.net.backward_into(&critic.trace, &d_output, &mut critic.grads)?;
         critic.optimizer.step_with(critic.grads.values())?;
+        self.work.critic_inference += self.policy_forward_flops(batch) + critic.target.forward_flops(batch);
+        self.work.critic_forward += critic.net.forward_flops(batch);
+        self.work.critic_backward += critic.net.backward_flops(batch);
+        self.work.optimizer_parameters += critic.optimizer.parameters();
         critic.target.soft_update(&critic.net, critic.tau)?;
         critic.updates += 1;
         critic.sample = sample;
         Ok(true)
+    }
+
+    /// Floating-point operations of the products of one inference of the policy on `batch` rows.
+    fn policy_forward_flops(&self, batch: usize) -> u64 {
+        match &self.policy {
+            super::Policy::Ensemble(net) => net.forward_flops(batch),
+            super::Policy::Classifier(net) => net.forward_flops(batch),
+        }
     }
 
     /// Both twins' Q(s, a), `[2, B, 1]`.

@@ -7,7 +7,7 @@ use std::path::Path;
 use candle_core::{D, DType, Device, Tensor};
 
 use fleet_framework::prelude::*;
-use fleet_framework::{FrameworkError, StepView, TrainReport, rng};
+use fleet_framework::{FrameworkError, LearnerWork, StepView, TrainReport, rng};
 
 use crate::adam::Adam;
 use crate::classifier::ClassifierNet;
@@ -57,6 +57,8 @@ pub struct LearnedAgent {
     /// The policy update's forward pass and gradients, kept between updates for their buffers.
     policy_trace: Trace,
     policy_grads: Gradients,
+    /// The products' arithmetic so far (not saved: a measurement of this process).
+    work: LearnerWork,
 }
 
 fn tensor(data: Vec<f32>, shape: impl Into<candle_core::Shape>) -> Result<Tensor, PolicyError> {
@@ -95,10 +97,8 @@ impl LearnedAgent {
         let (policy, members) = match &spaces.action {
             ActionSpace::Continuous { low, .. } => {
                 sizes.push(low.len());
-                (
-                    Policy::Ensemble(BatchedMlp::new(config.members, &sizes, Head::Tanh, &mut rng)?),
-                    config.members,
-                )
+                let net = BatchedMlp::new(config.members, &sizes, Head::Tanh, &mut rng)?;
+                (Policy::Ensemble(net.with_precision(config.precision)), config.members)
             }
             ActionSpace::Discrete { n } => {
                 let net =
@@ -149,6 +149,7 @@ impl LearnedAgent {
             scratch_act: Vec::new(),
             policy_trace: Trace::default(),
             policy_grads: Gradients::default(),
+            work: LearnerWork::default(),
         };
         agent.pretrain(demonstrations, constraint_data, progress.unwrap_or(&|_, _, _| {}))?;
         Ok(agent)
@@ -276,6 +277,9 @@ impl LearnedAgent {
                 let d_output = (diff * (2.0 / output.elem_count() as f64))?;
                 net.backward_into(&self.policy_trace, &d_output, &mut self.policy_grads)?;
                 self.optimizer.step_with(self.policy_grads.values())?;
+                self.work.policy_forward += net.forward_flops(batch);
+                self.work.policy_backward += net.backward_flops(batch);
+                self.work.optimizer_parameters += self.optimizer.parameters();
                 self.finish_policy_step(loss, obs, act)?;
                 return Ok(());
             }
@@ -285,10 +289,13 @@ impl LearnedAgent {
                 self.normalizer.apply(&obs, &mut normalized);
                 let x = tensor(normalized, (batch, o))?;
                 let logits = net.logits(&x)?;
+                self.work.policy_forward += net.forward_flops(batch);
+                self.work.policy_backward += net.backward_flops(batch);
                 candle_nn::loss::cross_entropy(&logits, &self.labels(&act)?)?
             }
         };
         self.optimizer.backward_step(&loss)?;
+        self.work.optimizer_parameters += self.optimizer.parameters();
         self.finish_policy_step(loss, obs, act)
     }
 
@@ -325,6 +332,7 @@ impl LearnedAgent {
         match &self.policy {
             Policy::Ensemble(net) => {
                 let out = net.infer(&x)?; // [K, N, A]
+                self.work.policy_inference += net.forward_flops(n);
                 self.cache = out.flatten_all()?.to_vec1::<f32>()?;
                 let (k, a) = (net.members(), self.spaces.action.dims());
                 let ActionSpace::Continuous { low, high } = &self.spaces.action else {
@@ -341,6 +349,7 @@ impl LearnedAgent {
             }
             Policy::Classifier(net) => {
                 let logits = net.logits(&x)?;
+                self.work.policy_inference += net.forward_flops(n);
                 let probs = candle_nn::ops::softmax_last_dim(&logits)?;
                 self.cache = probs.flatten_all()?.to_vec1::<f32>()?;
                 let classes = self.cache.len() / n.max(1);
@@ -398,11 +407,13 @@ impl LearnedAgent {
             for (m, r) in metrics.iter_mut().zip(self.critic_value(critic, &s, &a)?) {
                 m.risk = r;
             }
+            self.work.critic_inference += critic.net.forward_flops(n);
         }
         if let Some(critic) = &self.goal {
             for (m, g) in metrics.iter_mut().zip(self.critic_value(critic, &s, &a)?) {
                 m.goal_risk = 1.0 - g;
             }
+            self.work.critic_inference += critic.net.forward_flops(n);
         }
         Ok(())
     }
@@ -486,6 +497,10 @@ impl Agent for LearnedAgent {
     fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
         self.restore_full_state(state).map_err(|e| e.to_string())
     }
+
+    fn work(&self) -> Option<LearnerWork> {
+        Some(self.work)
+    }
 }
 
 impl NamedAgent for LearnedAgent {
@@ -507,6 +522,17 @@ impl NamedAgent for LearnedAgent {
         context: fleet_framework::AgentContext<'_>,
     ) -> Result<Self, fleet_framework::ConfigError> {
         let mut config = config.clone();
+        if config.precision != crate::Precision::F32
+            && matches!(context.environment.spaces().action, ActionSpace::Discrete { .. })
+        {
+            return Err(fleet_framework::ConfigError::new(
+                "precision",
+                format!(
+                    "{:?} is for continuous actions: the classifier of discrete actions computes in F32 only",
+                    config.precision
+                ),
+            ));
+        }
         if !context.pretrain {
             config.pretraining.policy_steps = 0;
             config.pretraining.critic_steps = 0;
@@ -712,6 +738,42 @@ mod tests {
             metrics[1].goal_risk
         );
         assert_eq!(metrics[0].risk, 0.0, "no safety critic, no risk");
+    }
+
+    #[test]
+    fn an_ensemble_and_critic_in_bf16_learn_as_in_f32() {
+        let mut r = rng::stream(7, "data");
+        let demos: Vec<Transition> = (0..300)
+            .map(|_| {
+                let s = [r.random_range(-1.0..1.0), r.random_range(-1.0..1.0)];
+                transition(s, 0.5 * (s[0] - s[1]), s[0] > 0.5)
+            })
+            .collect();
+        let spaces = Spaces {
+            observation_dims: 2,
+            image: None,
+            action: ActionSpace::Continuous { low: vec![-2.0], high: vec![2.0] },
+        };
+        let build = |precision: crate::Precision| {
+            let config = LearnedAgentConfig { precision, ..small(3) };
+            LearnedAgent::new(config, spaces.clone(), 1, &demos, &demos, rng::stream(8, "agent"))
+                .expect("agent")
+        };
+        let (mut full, mut half) = (build(crate::Precision::F32), build(crate::Precision::Bf16Emulated));
+        let (l32, l16) = (full.dataset_loss().expect("loss"), half.dataset_loss().expect("loss"));
+        assert!(l32 < 0.01 && l16 < 0.01, "both fit the demonstrations: f32 {l32}, bf16 {l16}");
+        let mut obs = Batch::zeros(2, 2);
+        obs.as_mut_slice().copy_from_slice(&[0.9, 0.0, -0.9, 0.0]);
+        let (mut a, mut b) = (Batch::zeros(2, 1), Batch::zeros(2, 1));
+        full.act(&obs, &mut a);
+        half.act(&obs, &mut b);
+        assert_ne!(a.as_slice(), b.as_slice(), "the arithmetic differs");
+        let mut metrics = vec![RobotMetrics::default(); 2];
+        half.estimate(&obs, &b, &mut metrics);
+        assert!(
+            metrics[0].risk > metrics[1].risk + 0.3,
+            "the bf16 critic learned where violations are: {metrics:?}"
+        );
     }
 
     #[test]
