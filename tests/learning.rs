@@ -224,6 +224,30 @@ fn runs_with_learning_are_deterministic_and_save_checkpoints() {
     assert_eq!(report.episodes, 5);
 }
 
+/// A learning run's outputs are byte-identical with one thread and two, in f32 and in emulated
+/// bf16; the two precisions differ.
+#[test]
+fn learning_runs_are_the_same_on_one_and_two_threads_in_either_precision() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut outputs = Vec::new();
+    for precision in ["F32", "Bf16Emulated"] {
+        let resolved = scene(dir.path(), (300, 20, 20), &format!(", train_after: 0, precision: {precision}"));
+        let mut runs = Vec::new();
+        for threads in [1, 2] {
+            let out = dir.path().join(format!("{precision}-{threads}"));
+            let options =
+                RunOptions { out: Some(out.clone()), progress: Progress::Quiet, ..Default::default() };
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+            pool.install(|| fleet::run::run(&resolved, &options)).expect("run");
+            let read = |file: &str| std::fs::read(out.join(file)).expect("an output");
+            runs.push((read("metrics.csv"), read("checkpoints/final/policy.safetensors")));
+        }
+        assert!(runs[0] == runs[1], "{precision}: one thread and two differ");
+        outputs.push(runs.swap_remove(0));
+    }
+    assert!(outputs[0].1 != outputs[1].1, "bf16 weights are not f32's");
+}
+
 /// A learning run counts its products' arithmetic during the steps (not the pretraining), by
 /// part, and reports it against the machine's peak in `summary.json` and the end-of-run table;
 /// a run without a learner reports none.

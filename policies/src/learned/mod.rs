@@ -383,9 +383,9 @@ impl LearnedAgent {
                 for (i, m) in metrics.iter_mut().enumerate().take(n) {
                     let mut total = 0.0f32;
                     for d in 0..a {
-                        let v: Vec<f32> = (0..k).map(|j| self.cache[(j * n + i) * a + d]).collect();
-                        let mean = v.iter().sum::<f32>() / k as f32;
-                        total += v.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / k as f32;
+                        let member = |j: usize| self.cache[(j * n + i) * a + d];
+                        let mean = (0..k).map(member).sum::<f32>() / k as f32;
+                        total += (0..k).map(|j| (member(j) - mean).powi(2)).sum::<f32>() / k as f32;
                     }
                     m.uncertainty = total / a as f32;
                 }
