@@ -77,10 +77,11 @@ impl Entry {
 
     /// The stored state, if there is one that reads whole (a checksum guards it).
     pub fn load(&self) -> Option<Vec<u8>> {
-        let bytes = fs::read(&self.path).ok()?;
-        let (body, sum) = bytes.split_at_checked(bytes.len().checked_sub(8)?)?;
-        let sum = u64::from_le_bytes(sum.try_into().ok()?);
-        (crate::state_file::digest(body) == sum).then(|| body.to_vec())
+        let mut bytes = fs::read(&self.path).ok()?;
+        let body = bytes.len().checked_sub(8)?;
+        let sum = u64::from_le_bytes(bytes[body..].try_into().ok()?);
+        bytes.truncate(body);
+        (crate::state_file::digest(&bytes) == sum).then_some(bytes)
     }
 
     /// Stores `state`, atomically (a temporary file renamed into place).

@@ -35,7 +35,7 @@ pub struct LearnerWork {
     pub policy_forward: u64,
     /// The policy's backward passes.
     pub policy_backward: u64,
-    /// The policy's inference: the fleet's actions and uncertainties, the dataset loss.
+    /// The policy's inference: the fleet's actions and uncertainties.
     pub policy_inference: u64,
     /// The critics' forward passes in training.
     pub critic_forward: u64,
