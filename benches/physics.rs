@@ -3,7 +3,8 @@
 //! expert agent, C.U.R. allocation with a teleoperating human pool), side by side.
 //!
 //! `cargo bench --bench physics`; robot-steps/s = 100 / time, and the share of the fleet step
-//! spent in physics = physics time / fleet-step time.
+//! spent in physics = physics time / fleet-step time. Block pushing, whose fleet is split into
+//! rapier worlds stepped side by side, is timed on one thread and on two in the same run.
 
 #![allow(missing_docs)] // criterion_group! generates undocumented functions
 
@@ -31,15 +32,24 @@ fn scene(file: &str) -> fleet::ResolvedScene {
     fleet::scene::load(&path, &overrides).expect("valid scene")
 }
 
-/// Steps `env` with every robot moving under `supervisor`'s actions for the current state.
-fn physics<E: Environment>(c: &mut Criterion, name: &str, mut env: E, mut supervisor: impl Supervisor<E>) {
+/// Steps `env` with every robot moving under `supervisor`'s actions for the current state, on
+/// rayon's `threads` threads (`None`: the global pool).
+fn physics<E: Environment>(
+    c: &mut Criterion,
+    name: &str,
+    threads: Option<usize>,
+    mut env: E,
+    mut supervisor: impl Supervisor<E>,
+) {
     let mut r = rng::stream(1, "bench");
     let n = env.robots();
     let mut actions = Batch::zeros(n, env.spaces().action.dims());
     let moving = vec![true; n];
     let mut moved = vec![Moved::default(); n];
-    c.bench_function(&format!("physics/{name}/N={n}"), |b| {
-        b.iter(|| {
+    let pool = threads.map(|t| rayon::ThreadPoolBuilder::new().num_threads(t).build().expect("a pool"));
+    let label = threads.map_or(String::new(), |t| format!("/threads={t}"));
+    c.bench_function(&format!("physics/{name}/N={n}{label}"), |b| {
+        let mut step = || {
             for i in 0..n {
                 supervisor.act(&env, i, &mut r, actions.row_mut(i));
             }
@@ -49,7 +59,11 @@ fn physics<E: Environment>(c: &mut Criterion, name: &str, mut env: E, mut superv
                     env.reset(i, &mut r);
                 }
             }
-        })
+        };
+        match &pool {
+            Some(pool) => b.iter(|| pool.install(&mut step)),
+            None => b.iter(&mut step),
+        }
     });
 }
 
@@ -66,18 +80,27 @@ fn fleet_step(c: &mut Criterion, file: &str) {
 fn bench(c: &mut Criterion) {
     let mut r = rng::stream(1, "bench");
     let block = BlockPushConfig::default();
-    physics(
-        c,
-        "block_push",
-        BlockPush::new(block.clone(), N, &mut r),
-        BlockPushSupervisor::new(block.supervisor),
-    );
+    for threads in [1, 2] {
+        physics(
+            c,
+            "block_push",
+            Some(threads),
+            BlockPush::new(block.clone(), N, &mut r),
+            BlockPushSupervisor::new(block.supervisor.clone()),
+        );
+    }
     fleet_step(c, "block_push_fleet.ron");
     let ball = BallBalanceConfig::default();
-    physics(c, "ball_balance", BallBalance::new(ball.clone(), N, &mut r), BallBalanceSupervisor::new(&ball));
+    physics(
+        c,
+        "ball_balance",
+        None,
+        BallBalance::new(ball.clone(), N, &mut r),
+        BallBalanceSupervisor::new(&ball),
+    );
     fleet_step(c, "ball_balance.ron");
     let cart = CartpoleConfig::default();
-    physics(c, "cartpole", Cartpole::new(cart.clone(), N, &mut r), CartpoleSupervisor::new(&cart));
+    physics(c, "cartpole", None, Cartpole::new(cart.clone(), N, &mut r), CartpoleSupervisor::new(&cart));
     fleet_step(c, "cartpole.ron");
 }
 

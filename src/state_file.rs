@@ -17,7 +17,8 @@ use serde::{Deserialize, Serialize};
 pub const STATE_FILE: &str = "state.bin";
 const MAGIC: &[u8] = b"fleet run state\n";
 /// Raised whenever the layout of the state changes; older files are refused, by name.
-pub const FORMAT: u32 = 3;
+/// 4: a physical environment saves its rapier worlds as a list (block pushing splits its fleet).
+pub const FORMAT: u32 = 4;
 
 /// What `state.bin` holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -177,11 +177,11 @@ impl Arm {
     pub fn new(config: ArmConfig, robots: usize, rng: &mut FleetRng) -> Self {
         let reach: f32 = config.links.iter().sum();
         let mut world = FleetWorld::new(robots, 3.0 * reach, config.dt);
-        world.world.gravity = Vector::new(0.0, -9.81, 0.0);
+        world.set_gravity(Vector::new(0.0, -9.81, 0.0));
         let mut arms = Vec::with_capacity(robots);
         for i in 0..robots {
             let origin = world.origin(i);
-            let w = &mut world.world;
+            let w = world.of_mut(i);
             let ground = w.insert_body(RigidBodyBuilder::fixed().translation(origin));
             let table = w.insert_collider(
                 ColliderBuilder::cuboid(reach * 1.2, 0.05, 0.3).translation(Vector::new(0.0, -0.05, 0.0)),
@@ -259,7 +259,7 @@ impl Arm {
         let mut q = [0.0; 3];
         for (k, joint) in r.joints.iter().enumerate() {
             let (multibody, link) =
-                self.world.world.multibody_joints.get(*joint).expect("invariant: the arm's joint");
+                self.world.of(i).multibody_joints.get(*joint).expect("invariant: the arm's joint");
             q[k] = multibody.link(link).expect("invariant: the arm's link").joint().coords()[3];
         }
         q
@@ -269,7 +269,7 @@ impl Arm {
     pub fn velocities(&self, i: usize) -> [f32; 3] {
         let (multibody, _) = self
             .world
-            .world
+            .of(i)
             .multibody_joints
             .get(self.robots[i].joints[0])
             .expect("invariant: the arm's joint");
@@ -286,7 +286,7 @@ impl Arm {
     pub fn place(&mut self, i: usize, q: [f32; 3], goal: [f32; 2]) {
         let current = self.angles(i);
         let r = self.robots[i];
-        let w = &mut self.world.world;
+        let w = self.world.of_mut(i);
         let (multibody, _) = w.multibody_joints.get_mut(r.joints[0]).expect("invariant: the arm's joint");
         for (k, joint) in r.joints.iter().enumerate() {
             let _ = joint;
@@ -304,7 +304,7 @@ impl Arm {
     fn set_speeds(&mut self, i: usize, speeds: [f32; 3]) {
         let r = self.robots[i];
         let (multibody, _) =
-            self.world.world.multibody_joints.get_mut(r.joints[0]).expect("invariant: the arm's joint");
+            self.world.of_mut(i).multibody_joints.get_mut(r.joints[0]).expect("invariant: the arm's joint");
         for (k, speed) in speeds.iter().enumerate() {
             let link = multibody.link_mut(k + 1).expect("invariant: three links after the root");
             link.joint.data.set_motor_velocity(JointAxis::AngX, *speed, 1.0e4);
@@ -331,7 +331,7 @@ impl Arm {
 
     fn touching(&self, i: usize) -> bool {
         let r = &self.robots[i];
-        let w = &self.world.world;
+        let w = self.world.of(i);
         r.link_colliders.iter().any(|&link| {
             [r.table, r.wall]
                 .iter()
@@ -643,7 +643,7 @@ mod tests {
         }
         // The end effector's body sits where the forward kinematics says.
         let tip = arm.config.forward(q)[3];
-        let w = &arm.world.world;
+        let w = arm.world.of(1);
         let body = &w.bodies[w.colliders[arm.robots[1].link_colliders[2]].parent().expect("a link body")];
         let end = body.position() * Vector::new(arm.config.links[2], 0.0, 0.0) - arm.world.origin(1);
         assert!((end.x - tip[0]).abs() < 1e-4 && (end.y - tip[1]).abs() < 1e-4, "{end:?} vs {tip:?}");

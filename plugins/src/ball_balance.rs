@@ -181,7 +181,7 @@ impl BallBalance {
         let mut tables = Vec::with_capacity(robots);
         for i in 0..robots {
             let origin = world.origin(i) + Vector::Y * PLATE_HEIGHT;
-            let w = &mut world.world;
+            let w = world.of_mut(i);
             let base = w.insert_body(RigidBodyBuilder::fixed().translation(origin));
             let plate = w.insert_body(RigidBodyBuilder::dynamic().translation(origin).can_sleep(false));
             let plate_density = config.plate_mass / (config.plate * config.plate * 2.0 * PLATE_THICKNESS);
@@ -231,8 +231,8 @@ impl BallBalance {
     /// height above the plate's surface.
     pub fn ball(&self, i: usize) -> ([f32; 4], f32) {
         let t = &self.tables[i];
-        let plate = &self.world.world.bodies[t.plate];
-        let ball = &self.world.world.bodies[t.ball];
+        let plate = &self.world.of(i).bodies[t.plate];
+        let ball = &self.world.of(i).bodies[t.ball];
         let inverse = plate.rotation().inverse();
         let p = inverse * (ball.translation() - plate.translation());
         let v = inverse * (ball.linvel() - plate.linvel());
@@ -243,7 +243,7 @@ impl BallBalance {
     pub fn place(&mut self, i: usize, ball: [f32; 2], goal: [f32; 2]) {
         let t = self.tables[i];
         let r = self.config.ball_radius;
-        let bodies = &mut self.world.world.bodies;
+        let bodies = &mut self.world.of_mut(i).bodies;
         let plate = &mut bodies[t.plate];
         plate.set_position(Pose::from_translation(t.origin), true);
         plate.set_linvel(Vector::ZERO, true);
@@ -264,7 +264,7 @@ impl BallBalance {
     fn set_motors(&mut self, i: usize) {
         let t = self.tables[i];
         let c = &self.config;
-        if let Some(joint) = self.world.world.impulse_joints.get_mut(t.joint, true) {
+        if let Some(joint) = self.world.of_mut(i).impulse_joints.get_mut(t.joint, true) {
             joint.data.set_motor_position(JointAxis::AngX, t.tilt[1], c.motor_stiffness, c.motor_damping);
             joint.data.set_motor_position(JointAxis::AngZ, -t.tilt[0], c.motor_stiffness, c.motor_damping);
         }
@@ -460,7 +460,7 @@ impl Environment for BallBalance {
                 }
                 self.set_motors(i);
             } else {
-                self.world.hold(&[t.plate, t.ball]);
+                self.world.hold(i, &[t.plate, t.ball]);
             }
         }
         for _ in 0..self.config.substeps {

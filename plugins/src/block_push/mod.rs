@@ -338,14 +338,19 @@ impl BlockPush {
     ///
     /// The config must have passed [`BlockPushConfig::check`].
     pub fn new(config: BlockPushConfig, robots: usize, rng: &mut FleetRng) -> Self {
-        let mut world = FleetWorld::new(robots, config.table * 3.0, config.dt);
+        Self::split(config, robots, crate::physics::ROBOTS_PER_WORLD, rng)
+    }
+
+    /// As [`BlockPush::new`], with at most `per_world` robots in one rapier world.
+    fn split(config: BlockPushConfig, robots: usize, per_world: usize, rng: &mut FleetRng) -> Self {
+        let mut world = FleetWorld::split(robots, config.table * 3.0, config.dt, per_world);
         let half = config.table / 2.0;
         let a = config.cube_size / 2.0;
         let density = config.cube_mass / config.cube_size.powi(3);
         let mut stations = Vec::with_capacity(robots);
         for i in 0..robots {
             let origin = world.origin(i);
-            let w = &mut world.world;
+            let w = world.of_mut(i);
             let table = ColliderBuilder::cuboid(half, 0.025, half)
                 .translation(origin - Vector::Y * 0.025)
                 .friction(config.friction);
@@ -390,14 +395,14 @@ impl BlockPush {
     /// Robot `i`'s cube centre (x, z) from its table's centre.
     pub fn cube(&self, i: usize) -> [f32; 2] {
         let s = &self.stations[i];
-        let p = self.world.world.bodies[s.cube].translation() - s.origin;
+        let p = self.world.of(i).bodies[s.cube].translation() - s.origin;
         [p.x, p.z]
     }
 
     /// Height of robot `i`'s cube centre above its table.
     pub fn cube_height(&self, i: usize) -> f32 {
         let s = &self.stations[i];
-        (self.world.world.bodies[s.cube].translation() - s.origin).y
+        (self.world.of(i).bodies[s.cube].translation() - s.origin).y
     }
 
     /// Robot `i`'s goal (x, z) from its table's centre.
@@ -409,7 +414,7 @@ impl BlockPush {
     pub fn place(&mut self, i: usize, cube: [f32; 2], goal: [f32; 2]) {
         let s = self.stations[i];
         let a = self.config.cube_size / 2.0;
-        let body = &mut self.world.world.bodies[s.cube];
+        let body = &mut self.world.of_mut(i).bodies[s.cube];
         body.set_position(Pose::from_translation(s.origin + Vector::new(cube[0], a, cube[1])), true);
         body.set_linvel(Vector::ZERO, true);
         body.set_angvel(Vector::ZERO, true);
@@ -474,7 +479,7 @@ impl BlockPush {
             let s = self.stations[i];
             let d = PUSHES[k.min(3)];
             let dir = Vector::new(d[0], 0.0, d[1]);
-            let cube = self.world.world.bodies[s.cube].translation();
+            let cube = self.world.of(i).bodies[s.cube].translation();
             // A push towards a wall stalls when the cube's face meets it: the pusher goes no
             // further than the cube can.
             let at = [cube.x - s.origin.x, cube.z - s.origin.z];
@@ -485,8 +490,8 @@ impl BlockPush {
             } else {
                 Rotation::IDENTITY
             };
-            self.world.world.bodies[s.pusher].set_position(Pose::from_parts(start, rotation), true);
-            self.world.world.bodies[s.cube].wake_up(true);
+            self.world.of_mut(i).bodies[s.pusher].set_position(Pose::from_parts(start, rotation), true);
+            self.world.of_mut(i).bodies[s.cube].wake_up(true);
             starts[i] = Some((start, rotation, dir, stroke));
         }
         let sweep_steps = (travel / c.push_speed / c.dt).ceil() as usize;
@@ -495,7 +500,7 @@ impl BlockPush {
                 if let Some((start, rotation, dir, stroke)) = start {
                     let along = (step as f32 * c.push_speed * c.dt).min(*stroke);
                     let s = self.stations[i];
-                    self.world.world.bodies[s.pusher]
+                    self.world.of_mut(i).bodies[s.pusher]
                         .set_next_kinematic_position(Pose::from_parts(*start + *dir * along, *rotation));
                 }
             }
@@ -504,7 +509,7 @@ impl BlockPush {
         for (i, start) in starts.iter().enumerate() {
             if start.is_some() {
                 let s = self.stations[i];
-                self.world.world.bodies[s.pusher]
+                self.world.of_mut(i).bodies[s.pusher]
                     .set_position(Pose::from_translation(Self::parking(s.origin)), true);
             }
         }
@@ -804,7 +809,7 @@ impl Environment for BlockPush {
         let [x, z] = self.cube(i);
         let [gx, gz] = self.goal(i);
         let s = &self.stations[i];
-        let heading = self.world.world.bodies[s.cube].rotation() * Vector::X;
+        let heading = self.world.of(i).bodies[s.cube].rotation() * Vector::X;
         let mut top = View::new("overhead", [-half, half], [-half, half])
             .rect([0.0, 0.0], [c.table, c.table], 0.0, Role::Constraint)
             .rect([0.0, 0.0], [inner, inner], 0.0, Role::Surface);

@@ -393,3 +393,50 @@ fn bad_walls_are_rejected_naming_the_wall() {
     assert_eq!(bad(vec![wall([0.0, f32::NAN], [0.2, 0.03])]), "walls[0].centre");
     assert_eq!(bad(vec![wall([0.0, 0.0], [0.9, 0.9])]), "start_region");
 }
+
+/// Cube positions of `robots` robots after `pushes` steps of the supervisor, the fleet in worlds
+/// of at most `per_world` robots, stepped on `threads` threads.
+fn fleet_after(robots: usize, per_world: usize, threads: usize, pushes: usize) -> (usize, Vec<[u32; 3]>) {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a pool");
+    pool.install(|| {
+        let config = BlockPushConfig::default();
+        let mut r = rng::stream(7, "test");
+        let mut e = BlockPush::split(config.clone(), robots, per_world, &mut r);
+        let mut supervisor = BlockPushSupervisor::for_table(&config);
+        let mut actions = Batch::zeros(robots, 1);
+        let mut moved = vec![Moved::default(); robots];
+        // Every third robot rests each step, as idle and waiting robots do in a fleet.
+        for t in 0..pushes {
+            let moving: Vec<bool> = (0..robots).map(|i| (i + t) % 3 != 0).collect();
+            for i in 0..robots {
+                supervisor.act(&e, i, &mut r, actions.row_mut(i));
+            }
+            e.step(&actions, &moving, &mut r, &mut moved);
+            for (i, m) in moved.iter().enumerate() {
+                if m.success || e.constraint(i) {
+                    e.reset(i, &mut r);
+                }
+            }
+        }
+        let bits = (0..robots)
+            .map(|i| {
+                let [x, z] = e.cube(i);
+                [x.to_bits(), z.to_bits(), e.cube_height(i).to_bits()]
+            })
+            .collect();
+        (e.world.worlds(), bits)
+    })
+}
+
+#[test]
+fn a_fleet_split_into_worlds_steps_as_one_world_on_any_number_of_threads() {
+    let (one, single) = fleet_after(100, usize::MAX, 1, 6);
+    assert_eq!(one, 1);
+    let (worlds, split) = fleet_after(100, crate::physics::ROBOTS_PER_WORLD, 1, 6);
+    assert_eq!(worlds, 2, "100 robots in worlds of at most {}", crate::physics::ROBOTS_PER_WORLD);
+    let (_, parallel) = fleet_after(100, crate::physics::ROBOTS_PER_WORLD, 2, 6);
+    assert_eq!(split, single, "every cube where it is in one world, to the bit");
+    assert_eq!(parallel, split, "two threads step the worlds to the same bits");
+    let (_, fine) = fleet_after(100, 7, 2, 6);
+    assert_eq!(fine, single, "fifteen worlds of seven robots, to the same bits");
+}

@@ -217,7 +217,7 @@ impl Cartpole {
         let mut rigs = Vec::with_capacity(robots);
         for i in 0..robots {
             let origin = world.origin(i) + Vector::Y * RAIL_HEIGHT;
-            let w = &mut world.world;
+            let w = world.of_mut(i);
             let rail = w.insert_body(RigidBodyBuilder::fixed().translation(origin));
             let cart = w.insert_body(
                 RigidBodyBuilder::dynamic()
@@ -299,8 +299,8 @@ impl Cartpole {
     /// Robot `i`'s state `[x, ẋ, θ, θ̇]`.
     pub fn state(&self, i: usize) -> [f32; 4] {
         let r = &self.rigs[i];
-        let cart = &self.world.world.bodies[r.cart];
-        let pole = &self.world.world.bodies[r.pole];
+        let cart = &self.world.of(i).bodies[r.cart];
+        let pole = &self.world.of(i).bodies[r.pole];
         let up = *pole.rotation() * Vector::Y;
         let theta = up.x.atan2(up.y);
         [cart.translation().x - r.origin.x, cart.linvel().x, theta, -pole.angvel().z]
@@ -316,7 +316,7 @@ impl Cartpole {
         let rotation = Rotation::from_rotation_z(-theta);
         let offset = rotation * (Vector::Y * half);
         let angvel = Vector::Z * -omega;
-        let bodies = &mut self.world.world.bodies;
+        let bodies = &mut self.world.of_mut(i).bodies;
         let cart = &mut bodies[r.cart];
         cart.set_position(Pose::from_translation(cart_at), true);
         cart.set_linvel(Vector::X * v, true);
@@ -448,7 +448,7 @@ impl Environment for Cartpole {
 
     fn step(&mut self, actions: &Batch, moving: &[bool], rng: &mut FleetRng, moved: &mut [Moved]) {
         for (i, r) in self.rigs.iter().enumerate() {
-            let cart = &mut self.world.world.bodies[r.cart];
+            let cart = &mut self.world.of_mut(i).bodies[r.cart];
             cart.reset_forces(true);
             if moving[i] {
                 let force = actions.row(i)[0].clamp(-1.0, 1.0) * self.config.max_force;
@@ -457,7 +457,7 @@ impl Environment for Cartpole {
         }
         for (i, r) in self.rigs.iter().enumerate() {
             if !moving[i] {
-                self.world.hold(&[r.cart, r.pole]);
+                self.world.hold(i, &[r.cart, r.pole]);
             }
         }
         for _ in 0..self.config.substeps {
