@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # One training step of the learning agent (5-member ensemble + twin-Q safety critic, batch 256)
-# in candle (criterion bench `agent_train_step_batch_256/ensemble5+safety_critic`) beside the
-# same step in PyTorch on CPU (benches/pytorch_train_step.py), in one run, at 1 and 2 threads.
+# in our kernels (criterion bench `agent_train_step_batch_256/ensemble5+safety_critic`, in f32 and
+# with bf16 products emulated in software) beside the same step in PyTorch on CPU
+# (benches/pytorch_train_step.py: f32, f32 with denormals flushed, and bf16 autocast), in one run,
+# at 1 and 2 threads, each with its share of the machine's f32 peak.
 #
 # Run from anywhere: bash benches/compare_pytorch.sh   (THREADS="1 2" by default)
 # First run sets up target/pytorch-venv (~2.5 GB download, see below); later runs reuse it.
@@ -23,6 +25,7 @@ VENV=target/pytorch-venv
 TORCH_VERSION=${TORCH_VERSION:-2.15.0}
 THREADS=${THREADS:-"1 2"}
 EST=target/criterion/agent_train_step_batch_256/ensemble5+safety_critic/new/estimates.json
+EST_BF16=target/criterion/agent_train_step_batch_256/ensemble5+safety_critic_bf16_emulated/new/estimates.json
 FLOPS=955252736 # per step, as counted in policies/benches/training.rs
 
 if ! "$VENV/bin/python" -c "import torch" 2>/dev/null; then
@@ -40,24 +43,43 @@ echo "torch $("$VENV/bin/python" -W ignore -c 'import torch; print(torch.__versi
 
 cargo bench -p fleet-policies --bench training --no-run >&2
 marker=$(mktemp)
+log=$(mktemp)
+median_ms() { "$VENV/bin/python" -c "import json,sys; print(json.load(open(sys.argv[1]))['median']['point_estimate'] / 1e6)" "$1"; }
+torch_ms() { sed -E 's/.*pytorch_train_step_ms=([0-9.]+).*/\1/' <<<"$1"; }
 rows=()
 for t in $THREADS; do
     touch "$marker"
-    RAYON_NUM_THREADS=$t cargo bench -p fleet-policies --bench training -- agent_train_step >&2
+    RAYON_NUM_THREADS=$t cargo bench -p fleet-policies --bench training -- agent_train_step 2>&1 | tee "$log" >&2
     # Criterion prints the mean's interval; the median (ns) is in its estimates.json.
-    [ "$EST" -nt "$marker" ] || { echo "no fresh $EST" >&2; exit 1; }
-    candle_ms=$("$VENV/bin/python" -c "import json,sys; print(json.load(open(sys.argv[1]))['median']['point_estimate'] / 1e6)" "$EST")
+    for e in "$EST" "$EST_BF16"; do
+        [ "$e" -nt "$marker" ] || { echo "no fresh $e" >&2; exit 1; }
+    done
+    peak=$(sed -nE 's/^f32_peak_gflops=([0-9.]+).*/\1/p' "$log" | head -1)
+    [ -n "$peak" ] || peak=nan
+    candle_ms=$(median_ms "$EST")
+    candle_bf16_ms=$(median_ms "$EST_BF16")
     line=$("$VENV/bin/python" benches/pytorch_train_step.py --threads "$t")
     echo "$line" >&2
-    torch_ms=$(sed -E 's/.*pytorch_train_step_ms=([0-9.]+).*/\1/' <<<"$line")
+    torch_f32_ms=$(torch_ms "$line")
     # PyTorch again with subnormal floats flushed to zero, as our kernels flush them.
     line=$("$VENV/bin/python" benches/pytorch_train_step.py --threads "$t" --flush-denormal)
     echo "$line" >&2
-    flush_ms=$(sed -E 's/.*pytorch_train_step_ms=([0-9.]+).*/\1/' <<<"$line")
-    rows+=("$(awk -v t="$t" -v c="$candle_ms" -v p="$torch_ms" -v q="$flush_ms" -v f="$FLOPS" \
-        'BEGIN { printf "%7s %10.3f %11.3f %6.2f %12.3f %6.2f %13.1f %14.1f", t, c, p, p / c, q, q / c, f / c / 1e6, f / (p < q ? p : q) / 1e6 }')")
+    flush_ms=$(torch_ms "$line")
+    # bf16 autocast: far slower on a CPU without bf16 units, so fewer steps.
+    line=$("$VENV/bin/python" benches/pytorch_train_step.py --threads "$t" --autocast-bf16 --steps 20 --reps 3 --warmup 5)
+    echo "$line" >&2
+    autocast_ms=$(torch_ms "$line")
+    rows+=("$(awk -v t="$t" -v c="$candle_ms" -v cb="$candle_bf16_ms" -v p="$torch_f32_ms" -v q="$flush_ms" \
+        -v a="$autocast_ms" -v f="$FLOPS" -v peak="$peak" '
+        function share(ms) { return peak == "nan" ? "-" : sprintf("%.0f%%", 100 * f / ms / 1e6 / peak) }
+        BEGIN {
+            best = p < q ? p : q
+            printf "%7s %9.3f (%4s) %11.3f (%4s) %10.3f (%4s) %11.3f %12.3f (%4s) %7.2f\n", t, c, share(c), cb, share(cb), p, share(best), q, a, share(a), best / c
+        }')")
 done
-rm -f "$marker"
+rm -f "$marker" "$log"
 
-echo "threads   candle_ms  pytorch_ms  ratio  pytorch_ftz  ratio  candle_GFLOPs  pytorch_GFLOPs   (ratio = PyTorch/candle, >1: ours faster; ftz: PyTorch with set_flush_denormal(True); pytorch_GFLOPs: the faster of its two)"
+echo "(peak): share of the f32 peak at that thread count, as the bench prints it (policies/src/cpu.rs says how it is found)"
+echo "threads  ours_f32_ms (peak)  ours_bf16em_ms (peak)  pytorch_ms (peak)  pytorch_ftz  pytorch_bf16ac (peak)  pytorch/ours"
+echo "  (bf16em: our bf16 products rounded in software; bf16ac: PyTorch's torch.autocast(cpu, bfloat16); (peak): share of the f32 peak; pytorch/ours: the faster PyTorch f32 over ours, >1: ours faster)"
 printf '%s\n' "${rows[@]}"

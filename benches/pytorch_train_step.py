@@ -12,10 +12,15 @@ The same step as criterion's `agent_train_step_batch_256/ensemble5+safety_critic
 
 Run: target/pytorch-venv/bin/python benches/pytorch_train_step.py [--threads N]
 (benches/compare_pytorch.sh sets up the venv and runs this beside the Rust bench.)
+With --autocast-bf16 the forward passes run under torch.autocast("cpu", dtype=torch.bfloat16), as
+a PyTorch user trains in bf16 on a CPU (the batched products in bf16, the weights, Adam and the
+losses in f32).
 Prints one line: pytorch_train_step_ms=<median ms> gflops=<rate> threads=<n> flush_denormal=<bool>
+autocast_bf16=<bool>
 """
 
 import argparse
+import contextlib
 import statistics
 import time
 import warnings
@@ -65,7 +70,10 @@ def main():
     ap.add_argument("--warmup", type=int, default=50)
     ap.add_argument("--flush-denormal", action="store_true",
                     help="torch.set_flush_denormal(True): subnormal floats become 0, as ours are flushed")
+    ap.add_argument("--autocast-bf16", action="store_true",
+                    help="forward passes under torch.autocast('cpu', dtype=torch.bfloat16)")
     args = ap.parse_args()
+    autocast = (lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if args.autocast_bf16 else contextlib.nullcontext
     torch.set_num_threads(args.threads)
     if args.flush_denormal and not torch.set_flush_denormal(True):
         raise SystemExit("this CPU does not support flushing denormals")
@@ -92,7 +100,9 @@ def main():
     def step():
         # (a) Policy: every member on its own batch.
         i = torch.randint(0, 2000, (K, B))
-        loss = torch.nn.functional.mse_loss(ensemble.forward(demo_s[i]), demo_a[i])
+        with autocast():
+            out = ensemble.forward(demo_s[i])
+        loss = torch.nn.functional.mse_loss(out.float(), demo_a[i])
         policy_opt.zero_grad(set_to_none=True)
         loss.backward()
         policy_opt.step()
@@ -100,11 +110,12 @@ def main():
         # (b) Safety critic.
         j = torch.randint(0, 10_000, (B,))
         s, a, s2, c, m = mem_s[j], mem_a[j], mem_s2[j], mem_c[j], mem_mask[j]
-        with torch.no_grad():
+        with torch.no_grad(), autocast():
             a2 = ensemble.forward(s2).mean(0)
-            next_q = target.forward(torch.cat([s2, a2], 1)).amax(0)  # risk critic: max of twins
+            next_q = target.forward(torch.cat([s2, a2.to(s2.dtype)], 1)).amax(0).float()  # risk critic: max of twins
             y = c + m * GAMMA * next_q
-        q = twins.forward(torch.cat([s, a], 1))  # [2, B, 1]
+        with autocast():
+            q = twins.forward(torch.cat([s, a], 1)).float()  # [2, B, 1]
         closs = (q - y).square().mean() * 2  # = MSE(Q1) + MSE(Q2)
         critic_opt.zero_grad(set_to_none=True)
         closs.backward()
@@ -123,7 +134,7 @@ def main():
         times.append((time.perf_counter() - start) / args.steps)
     med = statistics.median(times)
     print(f"pytorch_train_step_ms={med * 1e3:.4f} gflops={FLOPS / med / 1e9:.2f} threads={torch.get_num_threads()}"
-          f" flush_denormal={args.flush_denormal}")
+          f" flush_denormal={args.flush_denormal} autocast_bf16={args.autocast_bf16}")
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use fleet_framework::prelude::*;
 use fleet_framework::rng;
 use fleet_policies::Gradients;
-use fleet_policies::{Adam, BatchedMlp, Head, LearnedAgent, LearnedAgentConfig, PretrainingConfig, Trace};
+use fleet_policies::{Adam, BatchedMlp, Head, LearnedAgent, LearnedAgentConfig, Precision, PretrainingConfig, Trace};
 use rand::Rng;
 
 #[global_allocator]
@@ -136,8 +136,16 @@ fn bench_agent(c: &mut Criterion) {
     };
     let demos = navigation_like_data(2000, &mut r);
     let constraint = navigation_like_data(10_000, &mut r);
-    let mut agent =
-        LearnedAgent::new(config, spaces, 10, &demos, &constraint, rng::stream(3, "agent")).expect("agent");
+    let mut agent = LearnedAgent::new(config.clone(), spaces.clone(), 10, &demos, &constraint, rng::stream(3, "agent"))
+        .expect("agent");
+    let emulated = LearnedAgentConfig { precision: Precision::Bf16Emulated, ..config };
+    let mut emulated =
+        LearnedAgent::new(emulated, spaces, 10, &demos, &constraint, rng::stream(3, "agent")).expect("agent");
+    // What benches/compare_pytorch.sh divides the rates by.
+    match fleet_policies::cpu::f32_peak(fleet_policies::cpu::learner_threads()) {
+        Some(peak) => eprintln!("f32_peak_gflops={:.1} ({peak})", peak.gflops()),
+        None => eprintln!("f32_peak_gflops=unknown"),
+    }
 
     // Policy step: fwd + bwd of K members. Critic step: π(s′) (K members), the target twins,
     // then fwd + bwd of the twins. Per sample and member: 66,560 MACs (ensemble), 66,816 (critic).
@@ -150,6 +158,13 @@ fn bench_agent(c: &mut Criterion) {
         bch.iter(|| {
             t += 1;
             agent.train(t)
+        })
+    });
+    // The same step with bf16 products (rounded in software, summed in f32).
+    group.bench_function("ensemble5+safety_critic/bf16_emulated", |bch| {
+        bch.iter(|| {
+            t += 1;
+            emulated.train(t)
         })
     });
     group.finish();
