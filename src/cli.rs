@@ -185,6 +185,31 @@ enum Command {
         #[arg(long, conflicts_with_all = ["cell"])]
         resubmit_failed: bool,
     },
+    /// Compare groups at one step: mean, interquartile mean with a 95% bootstrap interval, and
+    /// for every pair the difference and the probability of improvement; read the sweep's claims.
+    Compare {
+        /// Sweep output directories or run directories.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// A metric to compare (repeatable) [default: successes, violations, hard_resets, idle_time, rohe].
+        #[arg(long)]
+        metric: Vec<String>,
+        /// The step to compare at [default: the last step every run reached].
+        #[arg(long)]
+        at: Option<u64>,
+        /// Read the claims of this sweep file [default: those in DIR/manifest.json].
+        #[arg(long)]
+        claims: Option<PathBuf>,
+        /// Where compare.md, compare.json and claims.json go [default: the first DIR].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// The bootstrap's seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print nothing but errors.
+        #[arg(short, long)]
+        quiet: bool,
+    },
     /// Plot metrics over time (mean ± 1 std per group) of sweep outputs or run directories.
     Plot {
         /// Sweep output directories or run directories.
@@ -452,6 +477,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     }
                     EngineArg::Local => sweep_command(&sweep, jobs, out, check, force)?,
                     EngineArg::Slurm => slurm_command(&sweep, out, check, force, &slurm)?,
+                }
+            }
+        }
+        Command::Compare { dirs, metric, at, claims, out, seed, quiet } => {
+            let options = crate::compare::CompareOptions { dirs, metrics: metric, at, claims, out, seed };
+            let report = crate::compare::run(&options)?;
+            if !quiet {
+                outln!("{}", report.markdown.trim_end());
+                for file in &report.written {
+                    outln!("{}", file.display());
                 }
             }
         }

@@ -3,10 +3,12 @@
 pub mod aggregate;
 pub mod app;
 pub mod cli;
+pub mod compare;
 pub mod eval;
 pub mod human_log;
 pub mod plot;
 pub mod pretrained;
+pub mod provenance;
 pub mod registry;
 pub mod results;
 pub mod run;

@@ -61,11 +61,22 @@ fn run_key(dir: &Path) -> String {
         .unwrap_or_else(|| format!("dir:{}", dir.display()))
 }
 
-/// Reads the groups of `dirs` and aggregates them, in order: a sweep's output directory (with
-/// `manifest.json`) gives its groups (finished cells only); run directories (with `metrics.csv`)
-/// whose scenes differ only in the seed form one group, named after the first directory without
-/// its seed suffix.
+/// Reads the groups of `dirs` and aggregates them, in order: see [`load_runs`].
 pub fn load_groups(dirs: &[PathBuf]) -> Result<Vec<GroupAggregate>, PlotError> {
+    Ok(load_runs(dirs)?
+        .into_iter()
+        .map(|g| {
+            let group = aggregate::aggregate(&g.label, &g.runs);
+            if g.behavior_cloning { group.without("rohe") } else { group }
+        })
+        .collect())
+}
+
+/// Reads the groups of `dirs`, in order: a sweep's output directory (with `manifest.json`)
+/// gives its groups (finished cells only); run directories (with `metrics.csv`) whose scenes
+/// differ only in the seed form one group, named after the first directory without its seed
+/// suffix. With several directories a sweep's labels are prefixed by its name.
+pub fn load_runs(dirs: &[PathBuf]) -> Result<Vec<crate::compare::Group>, PlotError> {
     // (label, runs) in order of first appearance; run groups are found again by their key.
     // The third field: Behavior Cloning's group, drawn without ROHE.
     let mut groups: Vec<(String, Vec<RunSeries>, bool)> = Vec::new();
@@ -73,10 +84,7 @@ pub fn load_groups(dirs: &[PathBuf]) -> Result<Vec<GroupAggregate>, PlotError> {
     for dir in dirs {
         let manifest_path = dir.join("manifest.json");
         if manifest_path.is_file() {
-            let text =
-                fs::read_to_string(&manifest_path).map_err(|e| input(&manifest_path, e.to_string()))?;
-            let manifest: Manifest =
-                serde_json::from_str(&text).map_err(|e| input(&manifest_path, e.to_string()))?;
+            let manifest = read_manifest(dir)?;
             let mut runs: Vec<Vec<RunSeries>> = vec![Vec::new(); manifest.groups.len()];
             let mut bc = vec![false; manifest.groups.len()];
             for cell in &manifest.cells {
@@ -110,20 +118,26 @@ pub fn load_groups(dirs: &[PathBuf]) -> Result<Vec<GroupAggregate>, PlotError> {
     }
     if groups.is_empty() {
         let path = dirs.first().cloned().unwrap_or_default();
-        return Err(input(&path, "no finished runs to plot"));
+        return Err(input(&path, "no finished runs"));
     }
     // Two groups of the same name are told apart by their position.
     let mut seen: HashMap<String, usize> = HashMap::new();
     Ok(groups
         .into_iter()
-        .map(|(label, runs, bc)| {
+        .map(|(label, runs, behavior_cloning)| {
             let count = seen.entry(label.clone()).or_insert(0);
             *count += 1;
             let label = if *count > 1 { format!("{label} ({count})") } else { label };
-            let group = aggregate::aggregate(&label, &runs);
-            if bc { group.without("rohe") } else { group }
+            crate::compare::Group { label, runs, behavior_cloning }
         })
         .collect())
+}
+
+/// The `manifest.json` of the sweep output directory `dir`.
+pub fn read_manifest(dir: &Path) -> Result<Manifest, PlotError> {
+    let path = dir.join("manifest.json");
+    let text = fs::read_to_string(&path).map_err(|e| input(&path, e.to_string()))?;
+    serde_json::from_str(&text).map_err(|e| input(&path, e.to_string()))
 }
 
 #[cfg(test)]

@@ -77,6 +77,8 @@ pub struct RunSummary {
     /// `off_duty_time` (human-steps off shift or on a break, with a team whose availability
     /// varies). Empty without them.
     pub model_times: Vec<(&'static str, u64)>,
+    /// What made the run ([`crate::provenance::json`]): version, commit, kernels, scene digest.
+    pub provenance: serde_json::Value,
 }
 
 /// The learner's arithmetic over a run's steps, against the machine's f32 peak.
@@ -403,6 +405,7 @@ pub fn run_with(
         not_resumable,
         learner,
         model_times,
+        provenance: crate::provenance::json(&scene_text),
     };
     let summary_path = work.join("summary.json");
     io(&summary_path, fs::write(&summary_path, summary_json(&summary)))?;
@@ -552,6 +555,7 @@ fn summary_json(s: &RunSummary) -> String {
         if let Some(learner) = &s.learner {
             map.insert("learner".into(), learner_json(learner, s.wall_seconds));
         }
+        map.insert("provenance".into(), s.provenance.clone());
     }
     let mut text = serde_json::to_string_pretty(&value).expect("invariant: the summary serializes");
     text.push('\n');

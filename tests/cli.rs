@@ -51,6 +51,22 @@ fn run_writes_every_output_and_a_summary_table() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("successes") && stdout.contains("ROHE"), "{stdout}");
 
+    // What made the run: this version, the commit checked out, the kernels' instruction set on
+    // this CPU, and the SHA-256 of the scene.ron it wrote.
+    let p = &summary["provenance"];
+    assert_eq!(p["fleet"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(
+        p["commit"],
+        serde_json::json!((!fleet::provenance::COMMIT.is_empty()).then_some(fleet::provenance::COMMIT))
+    );
+    assert_eq!(p["dirty"], serde_json::json!(fleet::provenance::dirty()));
+    let features = fleet_policies::cpu::features();
+    assert_eq!(p["kernels"], fleet_policies::cpu::kernel_isa(&features));
+    assert_eq!(p["cpu_features"], serde_json::json!(features));
+    let scene = std::fs::read(run.join("scene.ron")).expect("scene");
+    assert_eq!(p["scene_sha256"], fleet::provenance::sha256(&scene));
+    assert_ne!(fleet::provenance::sha256(&scene), fleet::provenance::sha256(b"Scene()"));
+
     // The resolved scene reproduces the run.
     let again = fleet(&["run", "runs/good-4/scene.ron", "--trace", "--quiet", "--out", "again"], dir.path());
     assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));

@@ -808,3 +808,82 @@ fn cells_that_share_a_seed_and_an_agent_pretrain_once_to_the_same_bytes() {
     }
     assert_ne!(std::fs::read(&first).expect("stored"), bytes, "the damaged file was replaced");
 }
+
+/// The smoke sweep with claims: one that the cells decide, one against itself.
+fn claimed_sweep(dir: &Path, claims: &str) -> PathBuf {
+    let text = std::fs::read_to_string(sweeps().join("smoke.ron")).expect("smoke");
+    let text = text.replace("\"../navigation.ron\"", &format!("{:?}", sweeps().join("../navigation.ron")));
+    let body = text.trim_end().strip_suffix(')').expect("a sweep ends with )");
+    let path = dir.join("claimed.ron");
+    std::fs::write(&path, format!("{body}    claims: [{claims}],\n)\n")).expect("write");
+    path
+}
+
+/// `fleet compare` over a sweep with claims: every group and pair with intervals, the claims read
+/// by their intervals into claims.json and compare.md, the same bytes again; a claim naming no
+/// group is refused by the sweep with its position.
+#[test]
+fn compare_reads_a_sweeps_claims_from_its_cells_with_intervals() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let claims = r#"
+        (text: "C.U.R. has fewer violations with 3 humans", group: "C.U.R., M=3", metric: "violations", side: Lower, than: ["Random, M=3"]),
+        (text: "Three humans help more than one", group: "Random, M=3", metric: "human_actions", side: Higher, than: ["Random, M=1"]),
+    "#;
+    let sweep = claimed_sweep(dir.path(), claims);
+    ok(&fleet(&["sweep", &sweep.display().to_string(), "--out", "s", "--jobs", "2"], dir.path()));
+    let manifest = std::fs::read_to_string(dir.path().join("s/manifest.json")).expect("manifest");
+    assert!(manifest.contains("Three humans help more than one"), "the claims travel with the cells");
+    let stdout = ok(&fleet(&["compare", "s"], dir.path()));
+    assert!(stdout.contains("| claim | verdict |") && stdout.contains("### `rohe` at t = 399"), "{stdout}");
+    let claims: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("s/claims.json")).expect("claims"))
+            .expect("json");
+    let readings = claims["claims"].as_array().expect("claims");
+    assert_eq!(readings.len(), 2);
+    for reading in readings {
+        // The verdict follows from the intervals written beside it.
+        let lower = reading["claim"]["side"] == "Lower";
+        let sides: Vec<(f64, f64)> = reading["against"]
+            .as_array()
+            .expect("against")
+            .iter()
+            .map(|p| {
+                let (lo, hi) = (
+                    p["difference_interval"]["lo"].as_f64().expect("lo"),
+                    p["difference_interval"]["hi"].as_f64().expect("hi"),
+                );
+                if lower { (-hi, -lo) } else { (lo, hi) }
+            })
+            .collect();
+        let expected = if sides.iter().all(|&(lo, _)| lo > 0.0) {
+            "holds"
+        } else if sides.iter().any(|&(_, hi)| hi < 0.0) {
+            "does_not_hold"
+        } else {
+            "inconclusive"
+        };
+        assert_eq!(reading["verdict"], expected, "{reading}");
+    }
+    // With three humans, Random's humans act more than one human can: every seed, every resample.
+    assert_eq!(readings[1]["verdict"], "holds", "{}", readings[1]);
+    let compared = std::fs::read(dir.path().join("s/compare.json")).expect("compare.json");
+    ok(&fleet(&["compare", "s", "-q"], dir.path()));
+    assert_eq!(
+        std::fs::read(dir.path().join("s/compare.json")).expect("again"),
+        compared,
+        "seeded: same bytes"
+    );
+    let md = std::fs::read_to_string(dir.path().join("s/compare.md")).expect("compare.md");
+    assert!(md.contains("Three humans help more than one (t = 399) | **holds**"), "{md}");
+
+    // A claim about a group the sweep does not have: refused, naming it and where it is.
+    let bad = claimed_sweep(
+        dir.path(),
+        r#"(text: "Thrifty wins", group: "Thrifty", metric: "successes", side: Higher),"#,
+    );
+    let out = fleet(&["sweep", &bad.display().to_string(), "--out", "t"], dir.path());
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("claimed.ron:") && stderr.contains("no group `Thrifty`"), "{stderr}");
+    assert!(!dir.path().join("t").exists(), "nothing written");
+}

@@ -12,7 +12,9 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use fleet_framework::prelude::*;
 use fleet_framework::rng;
 use fleet_policies::Gradients;
-use fleet_policies::{Adam, BatchedMlp, Head, LearnedAgent, LearnedAgentConfig, Precision, PretrainingConfig, Trace};
+use fleet_policies::{
+    Adam, BatchedMlp, Head, LearnedAgent, LearnedAgentConfig, Precision, PretrainingConfig, Trace,
+};
 use rand::Rng;
 
 #[global_allocator]
@@ -136,8 +138,9 @@ fn bench_agent(c: &mut Criterion) {
     };
     let demos = navigation_like_data(2000, &mut r);
     let constraint = navigation_like_data(10_000, &mut r);
-    let mut agent = LearnedAgent::new(config.clone(), spaces.clone(), 10, &demos, &constraint, rng::stream(3, "agent"))
-        .expect("agent");
+    let mut agent =
+        LearnedAgent::new(config.clone(), spaces.clone(), 10, &demos, &constraint, rng::stream(3, "agent"))
+            .expect("agent");
     let emulated = LearnedAgentConfig { precision: Precision::Bf16Emulated, ..config };
     let mut emulated =
         LearnedAgent::new(emulated, spaces, 10, &demos, &constraint, rng::stream(3, "agent")).expect("agent");

@@ -81,6 +81,19 @@ pub fn features() -> Vec<&'static str> {
     found
 }
 
+/// The instruction set the matrix products dispatch on, given the CPU's `features` (as
+/// [`features`] names them): `"AVX-512"`, `"AVX2+FMA"` or `"SSE"`.
+pub fn kernel_isa(features: &[&str]) -> &'static str {
+    let has = |name: &str| features.contains(&name);
+    if has("avx512f") {
+        "AVX-512"
+    } else if has("avx2") && has("fma") {
+        "AVX2+FMA"
+    } else {
+        "SSE"
+    }
+}
+
 /// The f32 peak of `threads` cores of this machine, or `None` where it cannot be told (not
 /// x86-64, or no clock found).
 pub fn f32_peak(threads: usize) -> Option<F32Peak> {

@@ -91,6 +91,7 @@ pub fn open(dir: &Path) -> Result<Plan, SweepError> {
         cells,
         derived,
         slurm: manifest.slurm,
+        claims: manifest.claims,
     })
 }
 
@@ -210,6 +211,7 @@ pub fn collect(dir: &Path) -> Result<CollectReport, SweepError> {
             .collect(),
         derived: Vec::new(),
         slurm: plan.slurm.clone(),
+        claims: plan.claims.clone(),
     };
     let (groups, plots) = write_aggregate(&finished, dir)?;
     Ok(CollectReport {

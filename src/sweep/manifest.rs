@@ -26,6 +26,9 @@ pub struct Manifest {
     /// What each task asks of a Slurm cluster, from the sweep file.
     #[serde(default, skip_serializing_if = "SlurmResources::is_empty")]
     pub slurm: SlurmResources,
+    /// The claims the sweep tests, from the sweep file.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub claims: Vec<crate::compare::Claim>,
 }
 
 /// A derived field in `manifest.json`.
@@ -102,6 +105,7 @@ impl Plan {
             cells,
             derived,
             slurm: self.slurm.clone(),
+            claims: self.claims.clone(),
         }
     }
 }

@@ -37,6 +37,10 @@ pub struct SweepFile {
     /// What each task asks of a Slurm cluster (`fleet sweep --engine slurm`).
     #[serde(default)]
     pub slurm: SlurmResources,
+    /// The paper's claims the sweep tests, each a comparison of groups on a metric; `fleet
+    /// compare` reads them from the cells (README, "Comparing groups").
+    #[serde(default)]
+    pub claims: Vec<crate::compare::Claim>,
 }
 
 /// One allocation preset: a named priority function, and the overrides that go with it (e.g.
@@ -105,6 +109,8 @@ pub struct Plan {
     pub derived: Vec<DerivedValue>,
     /// What each task asks of a Slurm cluster.
     pub slurm: SlurmResources,
+    /// The claims the sweep tests.
+    pub claims: Vec<crate::compare::Claim>,
 }
 
 impl Plan {
@@ -353,7 +359,31 @@ pub fn plan(path: &Path) -> Result<Plan, SweepError> {
             });
         }
     }
-    Ok(Plan { name, source: path.to_owned(), groups, cells, derived, slurm: sweep.slurm.clone() })
+    for claim in &sweep.claims {
+        let at = find_text(&text, &format!("\"{}\"", claim.text)).or_else(|| field_at("claims"));
+        let what = format!("claim \"{}\"", claim.text);
+        if crate::aggregate::metric_index(&claim.metric).is_none() {
+            return Err(invalid(
+                at,
+                what,
+                format!("no metric `{}` (one of {})", claim.metric, crate::aggregate::METRICS.join(", ")),
+            ));
+        }
+        for name in std::iter::once(&claim.group).chain(&claim.than) {
+            if !groups.contains(name) {
+                return Err(invalid(at, what, format!("no group `{name}` (groups: {})", groups.join(", "))));
+            }
+        }
+    }
+    Ok(Plan {
+        name,
+        source: path.to_owned(),
+        groups,
+        cells,
+        derived,
+        slurm: sweep.slurm.clone(),
+        claims: sweep.claims.clone(),
+    })
 }
 
 /// The error of a cell whose scene does not resolve, pointed at what in the sweep file set it.

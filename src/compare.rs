@@ -1,0 +1,639 @@
+//! `fleet compare`: what a study's seeds say, with intervals, and the paper's claims read from
+//! them.
+//!
+//! Per group and metric, at one timestep: the mean, the interquartile mean (IQM: the mean of the
+//! middle half of the runs, 25% trimmed from each end, as Agarwal et al., NeurIPS 2021, report it)
+//! and a 95% percentile bootstrap interval of the IQM. For every pair of groups: the difference of
+//! their IQMs with its interval (each group's runs resampled on their own), and the probability
+//! of improvement, P(a run of A is better than a run of B) with ties counted half, with its
+//! interval. One study is one task, so the stratified bootstrap of the paper resamples the runs
+//! of each group. Every resampling draws from a stream seeded by the seed, the metric and the
+//! groups' labels: the same inputs give the same intervals, byte for byte.
+//!
+//! A claim compares one group with others on a metric ([`Claim`]): it **holds** when the interval
+//! of every difference lies on the claimed side of 0, **does not hold** when some interval lies
+//! wholly on the other side, and is **inconclusive** otherwise.
+
+use std::fmt::Write as _;
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::aggregate::{RunSeries, metric_index};
+
+/// Bootstrap resamples per interval.
+pub const RESAMPLES: usize = 10_000;
+
+/// The metrics compared when none is asked for.
+pub const DEFAULT_METRICS: [&str; 5] = ["successes", "violations", "hard_resets", "idle_time", "rohe"];
+
+/// Whether more of `metric` is better: successes, reward and ROHE; the costs (violations, hard
+/// resets, idle and waiting time, human actions, switches) are better lower.
+pub fn higher_is_better(metric: &str) -> bool {
+    matches!(metric, "successes" | "reward" | "rohe")
+}
+
+/// A two-sided 95% interval.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Interval {
+    /// 2.5th percentile.
+    pub lo: f64,
+    /// 97.5th percentile.
+    pub hi: f64,
+}
+
+/// The interquartile mean of `x`: the mean after dropping ⌊n/4⌋ runs from each end of the sorted
+/// values (scipy's `trim_mean(x, 0.25)`, rliable's IQM). With fewer than four runs, the mean.
+pub fn iqm(x: &[f64]) -> f64 {
+    let mut sorted = x.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let cut = sorted.len() / 4;
+    let middle = &sorted[cut..sorted.len() - cut];
+    middle.iter().sum::<f64>() / middle.len() as f64
+}
+
+fn mean(x: &[f64]) -> f64 {
+    x.iter().sum::<f64>() / x.len() as f64
+}
+
+/// The `q`-quantile of sorted `x` with linear interpolation between order statistics (numpy's
+/// default).
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let pos = q * (sorted.len() - 1) as f64;
+    let (i, frac) = (pos.floor() as usize, pos - pos.floor());
+    if i + 1 < sorted.len() { sorted[i] + frac * (sorted[i + 1] - sorted[i]) } else { sorted[i] }
+}
+
+fn percentile_interval(mut values: Vec<f64>) -> Interval {
+    values.sort_by(f64::total_cmp);
+    Interval { lo: quantile(&values, 0.025), hi: quantile(&values, 0.975) }
+}
+
+fn resample(x: &[f64], rng: &mut impl Rng, out: &mut Vec<f64>) {
+    out.clear();
+    out.extend((0..x.len()).map(|_| x[rng.random_range(0..x.len())]));
+}
+
+/// P(a > b) + ½ P(a = b) over every pair of a run of `a` and a run of `b`; "better" is larger
+/// when `higher` is true, smaller otherwise.
+pub fn probability_of_improvement(a: &[f64], b: &[f64], higher: bool) -> f64 {
+    let score: f64 = a
+        .iter()
+        .flat_map(|&x| b.iter().map(move |&y| (x, y)))
+        .map(|(x, y)| {
+            let (x, y) = if higher { (x, y) } else { (y, x) };
+            if x > y {
+                1.0
+            } else if x == y {
+                0.5
+            } else {
+                0.0
+            }
+        })
+        .sum();
+    score / (a.len() * b.len()) as f64
+}
+
+/// The 95% bootstrap interval of the IQM of `x`.
+pub fn iqm_interval(x: &[f64], resamples: usize, rng: &mut impl Rng) -> Interval {
+    let mut buffer = Vec::with_capacity(x.len());
+    let values = (0..resamples)
+        .map(|_| {
+            resample(x, rng, &mut buffer);
+            iqm(&buffer)
+        })
+        .collect();
+    percentile_interval(values)
+}
+
+/// The 95% bootstrap intervals of IQM(a) − IQM(b) and of the probability of improvement of `a`
+/// over `b`, each group resampled on its own, from the same resamples.
+pub fn pair_intervals(
+    a: &[f64],
+    b: &[f64],
+    higher: bool,
+    resamples: usize,
+    rng: &mut impl Rng,
+) -> (Interval, Interval) {
+    let (mut ra, mut rb) = (Vec::with_capacity(a.len()), Vec::with_capacity(b.len()));
+    let mut differences = Vec::with_capacity(resamples);
+    let mut improvements = Vec::with_capacity(resamples);
+    for _ in 0..resamples {
+        resample(a, rng, &mut ra);
+        resample(b, rng, &mut rb);
+        differences.push(iqm(&ra) - iqm(&rb));
+        improvements.push(probability_of_improvement(&ra, &rb, higher));
+    }
+    (percentile_interval(differences), percentile_interval(improvements))
+}
+
+/// One group's runs: the metric's final values of each seed.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GroupStats {
+    /// The group's label.
+    pub group: String,
+    /// Its runs' values at the timestep, in the order of the runs.
+    pub values: Vec<f64>,
+    /// Their mean.
+    pub mean: f64,
+    /// Their interquartile mean.
+    pub iqm: f64,
+    /// The 95% bootstrap interval of the IQM.
+    pub iqm_interval: Interval,
+}
+
+/// Two groups compared on a metric.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PairStats {
+    /// The first group.
+    pub a: String,
+    /// The second.
+    pub b: String,
+    /// IQM(a) − IQM(b).
+    pub difference: f64,
+    /// Its 95% bootstrap interval.
+    pub difference_interval: Interval,
+    /// The probability that a run of `a` is better than one of `b` (ties half).
+    pub probability_of_improvement: f64,
+    /// Its 95% bootstrap interval.
+    pub probability_interval: Interval,
+}
+
+/// Every group and pair on one metric at one timestep.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MetricComparison {
+    /// The metric, as `metrics.csv` names it.
+    pub metric: String,
+    /// Whether larger values are better.
+    pub higher_is_better: bool,
+    /// The timestep compared.
+    pub t: u64,
+    /// Each group with values at `t`.
+    pub groups: Vec<GroupStats>,
+    /// Each ordered pair (a before b in the groups' order).
+    pub pairs: Vec<PairStats>,
+}
+
+impl MetricComparison {
+    /// The pair of `a` and `b` in this order, with its difference and interval negated if the
+    /// comparison holds them the other way round.
+    pub fn pair(&self, a: &str, b: &str) -> Option<PairStats> {
+        self.pairs.iter().find_map(|p| {
+            if p.a == a && p.b == b {
+                Some(p.clone())
+            } else if p.a == b && p.b == a {
+                Some(PairStats {
+                    a: a.to_owned(),
+                    b: b.to_owned(),
+                    difference: -p.difference,
+                    difference_interval: Interval {
+                        lo: -p.difference_interval.hi,
+                        hi: -p.difference_interval.lo,
+                    },
+                    probability_of_improvement: 1.0 - p.probability_of_improvement,
+                    probability_interval: Interval {
+                        lo: 1.0 - p.probability_interval.hi,
+                        hi: 1.0 - p.probability_interval.lo,
+                    },
+                })
+            } else {
+                None
+            }
+        })
+    }
+}
+
+/// A group's runs for [`compare_metric`]: its label, its runs, and whether its ROHE is left out
+/// (Behavior Cloning's, as in the paper).
+#[derive(Clone, Debug)]
+pub struct Group {
+    /// The label.
+    pub label: String,
+    /// Its runs.
+    pub runs: Vec<RunSeries>,
+    /// Behavior Cloning's group: no ROHE.
+    pub behavior_cloning: bool,
+}
+
+/// What cannot be compared.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum CompareError {
+    /// The metric is not a column of `metrics.csv`.
+    #[error("no metric `{0}` (the columns of metrics.csv: {list})", list = crate::aggregate::METRICS.join(", "))]
+    Metric(String),
+    /// The timestep is past the end of a group's shortest run.
+    #[error("t = {t} is past the end of group `{group}`, whose shortest run ends at t = {last}")]
+    Timestep {
+        /// The timestep asked for.
+        t: u64,
+        /// The group.
+        group: String,
+        /// Its last timestep.
+        last: u64,
+    },
+}
+
+/// The last timestep every run of every group reached.
+pub fn last_common_t(groups: &[Group]) -> Option<u64> {
+    groups.iter().flat_map(|g| g.runs.iter()).filter_map(|r| r.t.last().copied()).min()
+}
+
+/// The value of `metric` (column `j`) of each run at `t`, or why not; `None` for a run without a
+/// value there (ROHE before any human help).
+fn values_at(group: &Group, j: usize, t: u64) -> Result<Vec<Option<f64>>, CompareError> {
+    group
+        .runs
+        .iter()
+        .map(|run| match run.t.iter().position(|&s| s == t) {
+            Some(i) => Ok(run.rows[i][j]),
+            None => Err(CompareError::Timestep {
+                t,
+                group: group.label.clone(),
+                last: group.runs.iter().filter_map(|r| r.t.last().copied()).min().unwrap_or(0),
+            }),
+        })
+        .collect()
+}
+
+/// Compares `groups` on `metric` at `t`, with intervals from `resamples` bootstrap resamples
+/// seeded by `seed`. Groups without a value in every run (Behavior Cloning on ROHE, a run with no
+/// human help) are left out of this metric.
+pub fn compare_metric(
+    groups: &[Group],
+    metric: &str,
+    t: u64,
+    seed: u64,
+    resamples: usize,
+) -> Result<MetricComparison, CompareError> {
+    let j = metric_index(metric).ok_or_else(|| CompareError::Metric(metric.to_owned()))?;
+    let higher = higher_is_better(metric);
+    let mut kept: Vec<(&str, Vec<f64>)> = Vec::new();
+    for group in groups {
+        if group.runs.is_empty() || (metric == "rohe" && group.behavior_cloning) {
+            continue;
+        }
+        let values: Option<Vec<f64>> = values_at(group, j, t)?.into_iter().collect();
+        if let Some(values) = values {
+            kept.push((&group.label, values));
+        }
+    }
+    let stats = kept
+        .iter()
+        .map(|(label, values)| {
+            let mut rng = fleet_framework::rng::stream(seed, &format!("compare/{metric}/{label}"));
+            GroupStats {
+                group: (*label).to_owned(),
+                values: values.clone(),
+                mean: mean(values),
+                iqm: iqm(values),
+                iqm_interval: iqm_interval(values, resamples, &mut rng),
+            }
+        })
+        .collect();
+    let mut pairs = Vec::new();
+    for (i, (a, va)) in kept.iter().enumerate() {
+        for (b, vb) in &kept[i + 1..] {
+            let mut rng = fleet_framework::rng::stream(seed, &format!("compare/{metric}/{a}/{b}"));
+            let (difference_interval, probability_interval) =
+                pair_intervals(va, vb, higher, resamples, &mut rng);
+            pairs.push(PairStats {
+                a: (*a).to_owned(),
+                b: (*b).to_owned(),
+                difference: iqm(va) - iqm(vb),
+                difference_interval,
+                probability_of_improvement: probability_of_improvement(va, vb, higher),
+                probability_interval,
+            });
+        }
+    }
+    Ok(MetricComparison { metric: metric.to_owned(), higher_is_better: higher, t, groups: stats, pairs })
+}
+
+/// Which side of the others a claim puts its group.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Side {
+    /// The group's values are larger.
+    Higher,
+    /// The group's values are smaller.
+    Lower,
+}
+
+/// A claim of the paper that a study tests: `group` ends `side` of every group in `than` (every
+/// other group with values, if empty) on `metric`.
+///
+/// ```ron
+/// (text: "C.U.R. has fewer violations than every other group", group: "C.U.R.", metric: "violations", side: Lower)
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Claim {
+    /// The claim in words, as tables show it.
+    pub text: String,
+    /// The group the claim is about.
+    pub group: String,
+    /// The metric, as `metrics.csv` names it.
+    pub metric: String,
+    /// Which side of the others the group is claimed to be.
+    pub side: Side,
+    /// The groups it is compared with; empty: every other group with values of the metric.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub than: Vec<String>,
+}
+
+/// A claim's reading.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// Every difference's interval lies on the claimed side of 0.
+    Holds,
+    /// Some difference's interval lies wholly on the other side.
+    DoesNotHold,
+    /// Neither: some interval contains 0 and none is wholly on the other side.
+    Inconclusive,
+}
+
+impl Verdict {
+    /// As tables write it.
+    pub fn words(self) -> &'static str {
+        match self {
+            Verdict::Holds => "holds",
+            Verdict::DoesNotHold => "does not hold",
+            Verdict::Inconclusive => "inconclusive",
+        }
+    }
+}
+
+/// A claim read from a comparison.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ClaimReading {
+    /// The claim.
+    pub claim: Claim,
+    /// The timestep.
+    pub t: u64,
+    /// The verdict.
+    pub verdict: Verdict,
+    /// The group against each other group: IQM difference (group − other), its interval and the
+    /// probability that the group is better.
+    pub against: Vec<PairStats>,
+}
+
+/// A claim that names what the comparison does not have.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("claim \"{claim}\": {message}")]
+pub struct ClaimError {
+    /// The claim's text.
+    pub claim: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// Reads `claim` from `comparison` (of the claim's metric).
+pub fn read_claim(claim: &Claim, comparison: &MetricComparison) -> Result<ClaimReading, ClaimError> {
+    let error = |message: String| ClaimError { claim: claim.text.clone(), message };
+    let names: Vec<&str> = comparison.groups.iter().map(|g| g.group.as_str()).collect();
+    if !names.contains(&claim.group.as_str()) {
+        return Err(error(format!(
+            "no group `{}` with values of `{}` (groups: {})",
+            claim.group,
+            claim.metric,
+            names.join(", ")
+        )));
+    }
+    let others: Vec<&str> = if claim.than.is_empty() {
+        names.iter().copied().filter(|n| *n != claim.group).collect()
+    } else {
+        claim.than.iter().map(String::as_str).collect()
+    };
+    if others.is_empty() {
+        return Err(error("no other group to compare with".into()));
+    }
+    let mut against = Vec::new();
+    for other in others {
+        let pair = comparison.pair(&claim.group, other).ok_or_else(|| {
+            error(format!(
+                "no group `{other}` with values of `{}` (groups: {})",
+                claim.metric,
+                names.join(", ")
+            ))
+        })?;
+        against.push(pair);
+    }
+    // The difference on the claimed side: positive for Higher, negative for Lower.
+    let sign = if claim.side == Side::Higher { 1.0 } else { -1.0 };
+    let claimed = |i: &Interval| (sign * i.lo).min(sign * i.hi) > 0.0;
+    let contrary = |i: &Interval| (sign * i.lo).max(sign * i.hi) < 0.0;
+    let verdict = if against.iter().all(|p| claimed(&p.difference_interval)) {
+        Verdict::Holds
+    } else if against.iter().any(|p| contrary(&p.difference_interval)) {
+        Verdict::DoesNotHold
+    } else {
+        Verdict::Inconclusive
+    };
+    Ok(ClaimReading { claim: claim.clone(), t: comparison.t, verdict, against })
+}
+
+fn number(v: f64) -> String {
+    let text = match v.abs() {
+        a if a >= 100.0 => format!("{v:.0}"),
+        a if a >= 1.0 => format!("{v:.1}"),
+        _ => format!("{v:.2}"),
+    };
+    // No "-0" for a value that rounds to zero, and 0 as 0.
+    if text
+        .trim_start_matches('-')
+        .trim_start_matches('0')
+        .trim_start_matches('.')
+        .trim_start_matches('0')
+        .is_empty()
+    {
+        "0".to_owned()
+    } else {
+        text
+    }
+}
+
+fn interval(i: &Interval) -> String {
+    format!("[{}, {}]", number(i.lo), number(i.hi))
+}
+
+/// The comparisons and claims as Markdown: per metric, a table of groups and one of pairs; then
+/// the claims with their verdicts.
+pub fn markdown(comparisons: &[MetricComparison], claims: &[ClaimReading]) -> String {
+    let mut out = String::new();
+    if !claims.is_empty() {
+        out.push_str(
+            "| claim | verdict | against (IQM difference, 95% interval; P(better)) |\n| --- | --- | --- |\n",
+        );
+        for c in claims {
+            let against: Vec<String> = c
+                .against
+                .iter()
+                .map(|p| {
+                    format!(
+                        "{}: {} {}; {:.2}",
+                        p.b,
+                        number(p.difference),
+                        interval(&p.difference_interval),
+                        p.probability_of_improvement
+                    )
+                })
+                .collect();
+            let _ = writeln!(
+                out,
+                "| {} (t = {}) | **{}** | {} |",
+                c.claim.text,
+                c.t,
+                c.verdict.words(),
+                against.join("; ")
+            );
+        }
+        out.push('\n');
+    }
+    for m in comparisons {
+        let better = if m.higher_is_better { "higher is better" } else { "lower is better" };
+        let _ = writeln!(out, "### `{}` at t = {} ({better})\n", m.metric, m.t);
+        out.push_str("| group | runs | mean | IQM | IQM 95% interval |\n| --- | --- | --- | --- | --- |\n");
+        for g in &m.groups {
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | {} | {} |",
+                g.group,
+                g.values.len(),
+                number(g.mean),
+                number(g.iqm),
+                interval(&g.iqm_interval)
+            );
+        }
+        if !m.pairs.is_empty() {
+            out.push_str(
+                "\n| A − B | IQM difference | 95% interval | P(A better than B) | 95% interval |\n| --- | --- | --- | --- | --- |\n",
+            );
+            for p in &m.pairs {
+                let _ = writeln!(
+                    out,
+                    "| {} − {} | {} | {} | {:.2} | [{:.2}, {:.2}] |",
+                    p.a,
+                    p.b,
+                    number(p.difference),
+                    interval(&p.difference_interval),
+                    p.probability_of_improvement,
+                    p.probability_interval.lo,
+                    p.probability_interval.hi
+                );
+            }
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// What `fleet compare` compares and where it writes.
+#[derive(Clone, Debug, Default)]
+pub struct CompareOptions {
+    /// Sweep output directories or run directories.
+    pub dirs: Vec<std::path::PathBuf>,
+    /// Metrics to compare; [`DEFAULT_METRICS`] and the claims' metrics if empty.
+    pub metrics: Vec<String>,
+    /// The timestep; the last one every run reached if `None`.
+    pub at: Option<u64>,
+    /// A sweep file whose claims are read; else the claims in the one directory's manifest.
+    pub claims: Option<std::path::PathBuf>,
+    /// Where `compare.md`, `compare.json` and `claims.json` go; the first directory if `None`.
+    pub out: Option<std::path::PathBuf>,
+    /// The bootstrap's seed.
+    pub seed: u64,
+}
+
+/// What `fleet compare` found and wrote.
+#[derive(Clone, Debug)]
+pub struct CompareReport {
+    /// Each metric's comparison.
+    pub comparisons: Vec<MetricComparison>,
+    /// Each claim's reading.
+    pub claims: Vec<ClaimReading>,
+    /// The Markdown written to `compare.md`.
+    pub markdown: String,
+    /// The files written.
+    pub written: Vec<std::path::PathBuf>,
+}
+
+/// Compares the groups of `options.dirs`, reads the claims, and writes `compare.md`,
+/// `compare.json` and (with claims) `claims.json`, each whole or not at all; nothing is written if
+/// anything cannot be compared.
+pub fn run(options: &CompareOptions) -> anyhow::Result<CompareReport> {
+    use anyhow::Context as _;
+    let groups = crate::results::load_runs(&options.dirs)?;
+    let claims: Vec<Claim> = match (&options.claims, options.dirs.as_slice()) {
+        (Some(path), _) => {
+            let text =
+                std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+            let sweep: crate::sweep::SweepFile = fleet_framework::scene::parse(path, &text)?;
+            sweep.claims
+        }
+        (None, [dir]) if dir.join("manifest.json").is_file() => crate::results::read_manifest(dir)?.claims,
+        _ => Vec::new(),
+    };
+    let t = match options.at {
+        Some(t) => t,
+        None => last_common_t(&groups).context("no run has a step to compare")?,
+    };
+    let mut metrics: Vec<String> = if options.metrics.is_empty() {
+        DEFAULT_METRICS.map(String::from).to_vec()
+    } else {
+        options.metrics.clone()
+    };
+    for claim in &claims {
+        if !metrics.contains(&claim.metric) {
+            metrics.push(claim.metric.clone());
+        }
+    }
+    let comparisons = metrics
+        .iter()
+        .map(|m| compare_metric(&groups, m, t, options.seed, RESAMPLES))
+        .collect::<Result<Vec<_>, _>>()?;
+    let readings = claims
+        .iter()
+        .map(|c| {
+            let m = comparisons
+                .iter()
+                .find(|m| m.metric == c.metric)
+                .expect("invariant: every claim's metric compared");
+            read_claim(c, m)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let markdown = markdown(&comparisons, &readings);
+    let out = options.out.clone().unwrap_or_else(|| options.dirs[0].clone());
+    if !out.is_dir() {
+        std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+    }
+    let mut files = vec![
+        (out.join("compare.md"), markdown.clone()),
+        (
+            out.join("compare.json"),
+            json_text(
+                &serde_json::json!({ "seed": options.seed, "resamples": RESAMPLES, "metrics": comparisons }),
+            ),
+        ),
+    ];
+    if !readings.is_empty() {
+        files.push((out.join("claims.json"), json_text(&serde_json::json!({ "t": t, "claims": readings }))));
+    }
+    let mut written = Vec::new();
+    for (path, text) in files {
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, text)
+            .and_then(|()| std::fs::rename(&tmp, &path))
+            .with_context(|| format!("{}: cannot write", path.display()))?;
+        written.push(path);
+    }
+    Ok(CompareReport { comparisons, claims: readings, markdown, written })
+}
+
+fn json_text(value: &serde_json::Value) -> String {
+    let mut text = serde_json::to_string_pretty(value).expect("invariant: the comparison serializes");
+    text.push('\n');
+    text
+}
+
+#[cfg(test)]
+mod tests;
