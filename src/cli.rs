@@ -184,6 +184,16 @@ enum Command {
         /// Submit the failed cells of the sweep in DIR again, as a new array.
         #[arg(long, conflicts_with_all = ["cell"])]
         resubmit_failed: bool,
+        /// Run the finished cells of the sweep in DIR again in a scratch directory and compare
+        /// their outputs with DIR's byte for byte, naming the first difference of each.
+        #[arg(long, conflicts_with_all = ["cell", "status", "collect", "resubmit_failed"])]
+        verify: bool,
+        /// With --verify: this many cells, chosen at random [default: every finished cell].
+        #[arg(long, value_name = "K", requires = "verify")]
+        cells: Option<usize>,
+        /// With --verify --cells: the seed of the choice.
+        #[arg(long, default_value_t = 1, requires = "cells")]
+        seed: u64,
     },
     /// Compare groups at one step: mean, interquartile mean with a 95% bootstrap interval, and
     /// for every pair the difference and the probability of improvement; read the sweep's claims.
@@ -434,6 +444,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             status,
             collect,
             resubmit_failed,
+            verify,
+            cells,
+            seed,
         } => {
             let slurm = crate::sweep::slurm::SlurmOptions {
                 args: slurm_arg,
@@ -443,6 +456,40 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             anyhow::ensure!(cells_per_task >= 1, "--cells-per-task must be at least 1");
             anyhow::ensure!(max_running != Some(0), "--max-running must be at least 1");
+            if verify {
+                anyhow::ensure!(
+                    sweep.is_dir(),
+                    "--verify takes a sweep's output directory, not a file: {}",
+                    sweep.display()
+                );
+                let jobs =
+                    jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+                let options =
+                    crate::sweep::VerifyOptions { cells, seed, program: std::env::current_exe()?, jobs };
+                let checks = crate::sweep::verify(&sweep, &options)?;
+                let differing = checks.iter().filter(|c| c.difference.is_some()).count();
+                for check in &checks {
+                    match &check.difference {
+                        None => outln!("cells/{}: reproduced", check.id),
+                        Some(d) => outln!("cells/{}: differs: {d}", check.id),
+                    }
+                    if let Some(kernels) = &check.other_kernels {
+                        outln!(
+                            "cells/{}: made with {kernels} kernels, re-run here with {}: learning runs' products may round differently",
+                            check.id,
+                            fleet_policies::cpu::kernel_isa(&fleet_policies::cpu::features())
+                        );
+                    }
+                }
+                anyhow::ensure!(
+                    differing == 0,
+                    "{}: {differing} of {} cells re-run differ from their outputs",
+                    sweep.display(),
+                    checks.len()
+                );
+                outln!("{}: {} cells re-run, every output the same", sweep.display(), checks.len());
+                return Ok(());
+            }
             if sweep.is_dir() {
                 let action = match (status, collect, resubmit_failed) {
                     (true, _, _) => DirAction::Status,

@@ -887,3 +887,49 @@ fn compare_reads_a_sweeps_claims_from_its_cells_with_intervals() {
     assert!(stderr.contains("claimed.ron:") && stderr.contains("no group `Thrifty`"), "{stderr}");
     assert!(!dir.path().join("t").exists(), "nothing written");
 }
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).expect("mkdir");
+    for entry in std::fs::read_dir(from).expect("read dir") {
+        let entry = entry.expect("entry");
+        let target = to.join(entry.file_name());
+        if entry.file_type().expect("type").is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), &target).expect("copy");
+        }
+    }
+}
+
+/// The committed smoke study (`results/smoke`, made by `fleet sweep scenes/sweeps/smoke.ron --out
+/// results/smoke`) is what this binary writes, cell for cell; a changed byte in a copy of it is
+/// found and named by file, row and column, and the verification fails.
+#[test]
+fn verify_reproduces_the_committed_smoke_study_and_names_a_changed_byte() {
+    let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("results/smoke");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let copy = dir.path().join("smoke");
+    copy_dir(&committed, &copy);
+    let stdout = ok(&fleet(&["sweep", "smoke", "--verify"], dir.path()));
+    assert!(stdout.contains("smoke: 8 cells re-run, every output the same"), "{stdout}");
+    let chosen = ok(&fleet(&["sweep", "smoke", "--verify", "--cells", "3", "--seed", "2"], dir.path()));
+    assert_eq!(chosen.lines().filter(|l| l.ends_with(": reproduced")).count(), 3, "{chosen}");
+
+    // One successes count of one cell, one higher.
+    let metrics = copy.join("cells/02-random-m-1-s2/metrics.csv");
+    let text = std::fs::read_to_string(&metrics).expect("metrics");
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let mut row: Vec<String> = lines[11].split(',').map(str::to_owned).collect();
+    row[1] = (row[1].parse::<u64>().expect("successes") + 1).to_string();
+    lines[11] = row.join(",");
+    std::fs::write(&metrics, lines.join("\n") + "\n").expect("write");
+    let out = fleet(&["sweep", "smoke", "--verify"], dir.path());
+    assert!(!out.status.success(), "a changed cell fails the verification");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("cells/02-random-m-1-s2: differs: metrics.csv: row 11 (t = 10), column successes:"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("cells/00-c-u-r-m-1-s1: reproduced"), "{stdout}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("1 of 8 cells re-run differ"));
+}

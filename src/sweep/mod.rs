@@ -43,12 +43,14 @@ mod plan;
 mod progress;
 mod runner;
 pub mod slurm;
+mod verify;
 
 pub use derive::{Derive, DerivedValue};
 pub use dir::{CellsReport, CollectReport, cell_index, collect, finished, open, run_cells_in};
 pub use manifest::{Manifest, ManifestCell, ManifestDerived};
 pub use plan::{Axis, Cell, Plan, Preset, SweepFile, plan};
 pub use runner::{SweepOptions, SweepReport, aggregate_plan, default_dir, prepare, run};
+pub use verify::{CellCheck, VerifyOptions, first_difference, verify};
 
 use crate::run::RunError;
 use fleet_framework::scene::SceneError;

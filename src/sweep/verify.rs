@@ -1,0 +1,237 @@
+//! `fleet sweep DIR --verify`: run a sweep's finished cells again into a scratch directory and
+//! compare what they write with what the directory holds, byte for byte.
+//!
+//! Compared: each cell's `scene.ron` and `metrics.csv` (and `trace.jsonl` where the cell has one)
+//! whole, and its `summary.json` without what is measured rather than computed (the wall time,
+//! the steps per second, the learner's rates and times) and without `provenance`. The first
+//! difference is named by file, row and column. A cell made where the learners' kernels used
+//! another instruction set than here is reported as such beside its difference: the products
+//! of the two may round differently.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use rand::seq::SliceRandom;
+
+use super::SweepError;
+use crate::results::read_manifest;
+
+/// What `--verify` runs.
+#[derive(Clone, Debug)]
+pub struct VerifyOptions {
+    /// Cells to run again: all finished cells if `None`, else this many chosen at random.
+    pub cells: Option<usize>,
+    /// The seed of that choice.
+    pub seed: u64,
+    /// The `fleet` binary that runs each cell.
+    pub program: PathBuf,
+    /// Cells run at once.
+    pub jobs: usize,
+}
+
+/// One cell's verdict.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CellCheck {
+    /// The cell's id.
+    pub id: String,
+    /// The first difference, if any.
+    pub difference: Option<String>,
+    /// The kernels' instruction set the committed cell was made with, where it is not this
+    /// CPU's.
+    pub other_kernels: Option<String>,
+}
+
+/// The first difference between two `metrics.csv`-like texts: row (the header is row 0),
+/// column name and both values; or of other texts, the line and the character.
+pub fn first_difference(file: &str, committed: &[u8], now: &[u8]) -> Option<String> {
+    if committed == now {
+        return None;
+    }
+    let (Ok(a), Ok(b)) = (std::str::from_utf8(committed), std::str::from_utf8(now)) else {
+        let at =
+            committed.iter().zip(now).position(|(x, y)| x != y).unwrap_or(committed.len().min(now.len()));
+        return Some(format!(
+            "{file}: byte {at} differs ({} bytes committed, {} now)",
+            committed.len(),
+            now.len()
+        ));
+    };
+    let (la, lb): (Vec<&str>, Vec<&str>) = (a.lines().collect(), b.lines().collect());
+    let line = la.iter().zip(&lb).position(|(x, y)| x != y).unwrap_or(la.len().min(lb.len()));
+    let (Some(x), Some(y)) = (la.get(line), lb.get(line)) else {
+        return Some(format!("{file}: {} lines committed, {} now", la.len(), lb.len()));
+    };
+    if file.ends_with(".csv") {
+        let header: Vec<&str> = la.first().map(|h| h.split(',').collect()).unwrap_or_default();
+        let (cx, cy): (Vec<&str>, Vec<&str>) = (x.split(',').collect(), y.split(',').collect());
+        if let Some(col) = cx.iter().zip(&cy).position(|(p, q)| p != q) {
+            let name = header.get(col).copied().unwrap_or("?");
+            let t = if line > 0 {
+                format!(" (t = {})", cx.first().copied().unwrap_or("?"))
+            } else {
+                String::new()
+            };
+            return Some(format!(
+                "{file}: row {line}{t}, column {name}: {} committed, {} now",
+                cx[col], cy[col]
+            ));
+        }
+    }
+    let col = x.chars().zip(y.chars()).position(|(p, q)| p != q).unwrap_or(x.len().min(y.len()));
+    Some(format!("{file}: line {}, column {}: `{x}` committed, `{y}` now", line + 1, col + 1))
+}
+
+/// `summary.json` without what a re-run cannot reproduce: timings, rates and provenance.
+fn computed_summary(text: &str) -> Option<String> {
+    let mut value: serde_json::Value = serde_json::from_str(text).ok()?;
+    let map = value.as_object_mut()?;
+    for key in ["wall_seconds", "steps_per_second", "provenance"] {
+        map.remove(key);
+    }
+    if let Some(learner) = map.get_mut("learner").and_then(|l| l.as_object_mut()) {
+        learner.retain(|key, _| matches!(key.as_str(), "gflop" | "flops"));
+    }
+    serde_json::to_string_pretty(&value).ok()
+}
+
+/// Compares cell `id`'s committed outputs in `committed` with a re-run's in `now`.
+pub fn compare_cell(id: &str, committed: &Path, now: &Path) -> CellCheck {
+    let read = |dir: &Path, name: &str| fs::read(dir.join(name)).ok();
+    let mut difference = None;
+    for name in ["scene.ron", "metrics.csv", "trace.jsonl"] {
+        let Some(old) = read(committed, name) else { continue };
+        let found = match read(now, name) {
+            Some(new) => first_difference(name, &old, &new),
+            None => Some(format!("{name}: not written by the re-run")),
+        };
+        if found.is_some() {
+            difference = found;
+            break;
+        }
+    }
+    let summaries = (read(committed, "summary.json"), read(now, "summary.json"));
+    if difference.is_none()
+        && let (Some(old), Some(new)) = summaries
+    {
+        let (old, new) = (String::from_utf8_lossy(&old), String::from_utf8_lossy(&new));
+        difference = match (computed_summary(&old), computed_summary(&new)) {
+            (Some(a), Some(b)) => first_difference("summary.json", a.as_bytes(), b.as_bytes()),
+            _ => Some("summary.json: does not read as JSON".to_owned()),
+        };
+    }
+    let here = fleet_policies::cpu::kernel_isa(&fleet_policies::cpu::features());
+    let other_kernels = fs::read_to_string(committed.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["provenance"]["kernels"].as_str().map(str::to_owned))
+        .filter(|k| k != here);
+    CellCheck { id: id.to_owned(), difference, other_kernels }
+}
+
+/// Runs the chosen finished cells of the sweep in `dir` again into a scratch directory and
+/// compares each with its committed outputs.
+pub fn verify(dir: &Path, options: &VerifyOptions) -> Result<Vec<CellCheck>, SweepError> {
+    let manifest = read_manifest(dir).map_err(|e| SweepError::Output(e.to_string()))?;
+    let mut finished: Vec<String> = manifest
+        .cells
+        .iter()
+        .filter(|c| dir.join("cells").join(&c.id).join("summary.json").is_file())
+        .map(|c| c.id.clone())
+        .collect();
+    if finished.is_empty() {
+        return Err(SweepError::Output(format!("{}: no finished cell to verify", dir.display())));
+    }
+    if let Some(k) = options.cells {
+        if k == 0 {
+            return Err(SweepError::Output("--cells must be at least 1".into()));
+        }
+        if k < finished.len() {
+            let mut rng = fleet_framework::rng::stream(options.seed, "verify");
+            let order: Vec<String> = finished.clone();
+            finished.shuffle(&mut rng);
+            finished.truncate(k);
+            finished.sort_by_key(|id| order.iter().position(|o| o == id));
+        }
+    }
+    let scratch = tempfile::Builder::new()
+        .prefix("fleet-verify-")
+        .tempdir()
+        .map_err(|e| SweepError::Output(format!("cannot make a scratch directory: {e}")))?;
+    let queue = std::sync::Mutex::new(finished.clone());
+    let errors = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..options.jobs.clamp(1, finished.len()) {
+            scope.spawn(|| {
+                while let Some(id) = queue.lock().ok().and_then(|mut q| q.pop()) {
+                    let out = scratch.path().join(&id);
+                    let status = Command::new(&options.program)
+                        .arg("run")
+                        .arg(dir.join("cells").join(&id).join("scene.ron"))
+                        .arg("--out")
+                        .arg(&out)
+                        .arg("--quiet")
+                        .arg("--pretrained")
+                        .arg(scratch.path().join("pretrained"))
+                        .args(dir.join("cells").join(&id).join("trace.jsonl").is_file().then_some("--trace"))
+                        .env("RAYON_NUM_THREADS", "1")
+                        .stdin(Stdio::null())
+                        .stdout(Stdio::null())
+                        .stderr(Stdio::piped())
+                        .output();
+                    match status {
+                        Ok(o) if o.status.success() => {}
+                        Ok(o) => errors.lock().expect("errors").push(format!(
+                            "cell {id}: the re-run failed: {}",
+                            String::from_utf8_lossy(&o.stderr).trim()
+                        )),
+                        Err(e) => {
+                            errors.lock().expect("errors").push(format!("cell {id}: cannot start: {e}"))
+                        }
+                    }
+                }
+            });
+        }
+    });
+    let errors = errors.into_inner().expect("errors");
+    if !errors.is_empty() {
+        return Err(SweepError::Output(errors.join("\n")));
+    }
+    Ok(finished
+        .iter()
+        .map(|id| compare_cell(id, &dir.join("cells").join(id), &scratch.path().join(id)))
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_first_difference_names_the_row_and_the_column() {
+        let a = b"t,successes,violations\n0,1,0\n1,2,0\n";
+        let b = b"t,successes,violations\n0,1,0\n1,2,1\n";
+        assert_eq!(first_difference("metrics.csv", a, a), None);
+        assert_eq!(
+            first_difference("metrics.csv", a, b).as_deref(),
+            Some("metrics.csv: row 2 (t = 1), column violations: 0 committed, 1 now")
+        );
+        assert_eq!(
+            first_difference("metrics.csv", a, &a[..a.len() - 6]).as_deref(),
+            Some("metrics.csv: 3 lines committed, 2 now")
+        );
+        assert_eq!(
+            first_difference("scene.ron", b"Scene(\n  seed: 1,\n)", b"Scene(\n  seed: 2,\n)").as_deref(),
+            Some("scene.ron: line 2, column 9: `  seed: 1,` committed, `  seed: 2,` now")
+        );
+    }
+
+    #[test]
+    fn a_summary_is_compared_without_its_timings_and_provenance() {
+        let a = r#"{"successes": 3, "wall_seconds": 1.0, "provenance": {"commit": "a"}, "learner": {"gflop": 2.0, "gflop_per_s": 9.0}}"#;
+        let b = r#"{"successes": 3, "wall_seconds": 2.5, "provenance": {"commit": "b"}, "learner": {"gflop": 2.0, "gflop_per_s": 4.0}}"#;
+        assert_eq!(computed_summary(a), computed_summary(b));
+        let c = b.replace("\"successes\": 3", "\"successes\": 4");
+        assert_ne!(computed_summary(a), computed_summary(&c));
+    }
+}
