@@ -219,6 +219,10 @@ enum Command {
         /// Print nothing but errors.
         #[arg(short, long)]
         quiet: bool,
+        /// Compute nothing: print the claims of each DIR's claims.json (written by an earlier
+        /// `fleet compare DIR`) as one table, a column per study.
+        #[arg(long, conflicts_with_all = ["metric", "at", "claims", "out"])]
+        table: bool,
     },
     /// Plot metrics over time (mean ± 1 std per group) of sweep outputs or run directories.
     Plot {
@@ -527,7 +531,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             }
         }
-        Command::Compare { dirs, metric, at, claims, out, seed, quiet } => {
+        Command::Compare { dirs, table: true, .. } => outln!("{}", crate::compare::glance(&dirs)?.trim_end()),
+        Command::Compare { dirs, metric, at, claims, out, seed, quiet, table: false } => {
             let options = crate::compare::CompareOptions { dirs, metrics: metric, at, claims, out, seed };
             let report = crate::compare::run(&options)?;
             if !quiet {

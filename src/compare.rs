@@ -629,6 +629,99 @@ pub fn run(options: &CompareOptions) -> anyhow::Result<CompareReport> {
     Ok(CompareReport { comparisons, claims: readings, markdown, written })
 }
 
+/// The claim readings of several studies as one table, from each directory's `claims.json`
+/// (written by [`run`]): a row per claim, a column per study, each cell the verdict with the pair
+/// that decides it (for `holds`, the difference nearest to 0; otherwise the one against the
+/// claim, or the one whose interval spans 0).
+pub fn glance(dirs: &[std::path::PathBuf]) -> anyhow::Result<String> {
+    use anyhow::Context as _;
+    let mut studies = Vec::new();
+    for dir in dirs {
+        let path = dir.join("claims.json");
+        let text = std::fs::read_to_string(&path).with_context(|| {
+            format!("{}: cannot read (run `fleet compare {}` first)", path.display(), dir.display())
+        })?;
+        let value: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+        let name = crate::results::read_manifest(dir).map_or_else(
+            |_| {
+                dir.file_name()
+                    .map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned())
+            },
+            |m| m.sweep,
+        );
+        studies.push((name, value));
+    }
+    let mut claims: Vec<String> = Vec::new();
+    for (_, value) in &studies {
+        for reading in value["claims"].as_array().into_iter().flatten() {
+            let text = reading["claim"]["text"].as_str().unwrap_or("?").to_owned();
+            if !claims.contains(&text) {
+                claims.push(text);
+            }
+        }
+    }
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "| claim | {} |",
+        studies.iter().map(|(n, _)| format!("`{n}`")).collect::<Vec<_>>().join(" | ")
+    );
+    let _ = writeln!(out, "| --- |{}", " --- |".repeat(studies.len()));
+    for claim in &claims {
+        let cells: Vec<String> = studies
+            .iter()
+            .map(|(_, value)| {
+                let reading = value["claims"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .find(|r| r["claim"]["text"].as_str() == Some(claim.as_str()));
+                reading.map_or_else(|| "–".to_owned(), glance_cell)
+            })
+            .collect();
+        let _ = writeln!(out, "| {claim} | {} |", cells.join(" | "));
+    }
+    Ok(out)
+}
+
+fn glance_cell(reading: &serde_json::Value) -> String {
+    let sign = if reading["claim"]["side"] == "Lower" { -1.0 } else { 1.0 };
+    let verdict = reading["verdict"].as_str().unwrap_or("?");
+    let pairs: Vec<(String, f64, f64, f64)> = reading["against"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|p| {
+            let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+            (
+                p["b"].as_str().unwrap_or("?").to_owned(),
+                f(&p["difference"]),
+                f(&p["difference_interval"]["lo"]),
+                f(&p["difference_interval"]["hi"]),
+            )
+        })
+        .collect();
+    // On the claimed side, the lower end of each interval: the deciding pair is the smallest
+    // (holds: nearest to 0; does not hold: the most contrary; inconclusive: one spanning 0).
+    let claimed_lo = |&(_, _, lo, hi): &(String, f64, f64, f64)| (sign * lo).min(sign * hi);
+    let deciding = match verdict {
+        "does_not_hold" => pairs.iter().find(|p| (sign * p.2).max(sign * p.3) < 0.0),
+        _ => pairs.iter().min_by(|a, b| claimed_lo(a).total_cmp(&claimed_lo(b))),
+    };
+    let words = match verdict {
+        "holds" => "holds",
+        "does_not_hold" => "does not hold",
+        _ => "inconclusive",
+    };
+    match deciding {
+        Some((b, d, lo, hi)) => {
+            format!("{words} (vs {b}: {} [{}, {}])", number(*d), number(*lo), number(*hi))
+        }
+        None => words.to_owned(),
+    }
+}
+
 fn json_text(value: &serde_json::Value) -> String {
     let mut text = serde_json::to_string_pretty(value).expect("invariant: the comparison serializes");
     text.push('\n');

@@ -875,6 +875,15 @@ fn compare_reads_a_sweeps_claims_from_its_cells_with_intervals() {
     );
     let md = std::fs::read_to_string(dir.path().join("s/compare.md")).expect("compare.md");
     assert!(md.contains("Three humans help more than one (t = 399) | **holds**"), "{md}");
+    // The claims of studies as one table, from their claims.json.
+    let table = ok(&fleet(&["compare", "--table", "s"], dir.path()));
+    let row = table
+        .lines()
+        .find(|l| l.starts_with("| Three humans help more than one |"))
+        .expect("the claim's row");
+    assert!(row.contains("| holds (vs Random, M=1: "), "{table}");
+    let missing = fleet(&["compare", "--table", "."], dir.path());
+    assert!(!missing.status.success() && String::from_utf8_lossy(&missing.stderr).contains("claims.json"));
 
     // A claim about a group the sweep does not have: refused, naming it and where it is.
     let bad = claimed_sweep(
