@@ -533,7 +533,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Compare { dirs, table: true, .. } => outln!("{}", crate::compare::glance(&dirs)?.trim_end()),
         Command::Compare { dirs, metric, at, claims, out, seed, quiet, table: false } => {
-            let options = crate::compare::CompareOptions { dirs, metrics: metric, at, claims, out, seed };
+            let options = crate::compare::CompareOptions {
+                dirs,
+                metrics: metric,
+                at,
+                claims,
+                out,
+                seed,
+                present_groups_only: false,
+            };
             let report = crate::compare::run(&options)?;
             if !quiet {
                 outln!("{}", report.markdown.trim_end());

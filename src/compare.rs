@@ -542,6 +542,9 @@ pub struct CompareOptions {
     pub out: Option<std::path::PathBuf>,
     /// The bootstrap's seed.
     pub seed: u64,
+    /// Leave out the claims that name a group without finished runs (a sweep's partial
+    /// collection) instead of refusing them.
+    pub present_groups_only: bool,
 }
 
 /// What `fleet compare` found and wrote.
@@ -572,6 +575,15 @@ pub fn run(options: &CompareOptions) -> anyhow::Result<CompareReport> {
         }
         (None, [dir]) if dir.join("manifest.json").is_file() => crate::results::read_manifest(dir)?.claims,
         _ => Vec::new(),
+    };
+    let claims: Vec<Claim> = match options.present_groups_only {
+        true => claims
+            .into_iter()
+            .filter(|c| {
+                std::iter::once(&c.group).chain(&c.than).all(|name| groups.iter().any(|g| &g.label == name))
+            })
+            .collect(),
+        false => claims,
     };
     let t = match options.at {
         Some(t) => t,

@@ -613,7 +613,7 @@ fn collect_aggregates_the_finished_cells_to_the_local_engines_bytes() {
     let dir = tempfile::tempdir().expect("temp dir");
     let out = finished_smoke(dir.path());
     let out_arg = out.display().to_string();
-    let files = ["aggregate.csv", "summary.md", "plot.svg", "plot.png"];
+    let files = ["aggregate.csv", "summary.md", "plot.svg", "plot.png", "compare.md", "compare.json"];
     let local: Vec<Vec<u8>> = files.iter().map(|f| std::fs::read(out.join(f)).expect("output")).collect();
     for f in files {
         std::fs::remove_file(out.join(f)).expect("remove");

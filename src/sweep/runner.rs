@@ -134,8 +134,18 @@ pub(super) fn write_aggregate(
     write_if_changed(&dir.join("aggregate.csv"), &aggregate::aggregate_csv(&groups))?;
     write_if_changed(&dir.join("summary.md"), &summary_text(plan, &groups))?;
     let metrics = crate::plot::DEFAULT_METRICS.map(String::from);
-    let plots = crate::plot::draw(&groups, &metrics, &dir.join("plot"))
+    let mut plots = crate::plot::draw(&groups, &metrics, &dir.join("plot"))
         .map_err(|e| SweepError::Output(e.to_string()))?;
+    // The groups' intervals and the sweep's claims (`fleet compare DIR` writes the same).
+    let options = crate::compare::CompareOptions {
+        dirs: vec![dir.to_owned()],
+        seed: 1,
+        present_groups_only: true,
+        ..Default::default()
+    };
+    let report = crate::compare::run(&options)
+        .map_err(|e| SweepError::Output(format!("comparing the groups: {e:#}")))?;
+    plots.extend(report.written);
     Ok((groups, plots))
 }
 
