@@ -143,6 +143,21 @@ pub enum RunError {
         /// What it holds (`a finished run`).
         what: String,
     },
+    /// An interrupted run of the same output directory is there and neither `--resume` nor
+    /// `--force` was given (nothing was written or removed).
+    #[error(
+        "{}: an interrupted run is here ({saved}); continue it with the same command and `--resume {}` instead of `--out`, or give --force to start over and discard it",
+        path.display(),
+        dir.display()
+    )]
+    Interrupted {
+        /// Its `DIR.incomplete`.
+        path: PathBuf,
+        /// The run's output directory.
+        dir: PathBuf,
+        /// What state it holds.
+        saved: String,
+    },
     /// `--resume` found nothing to continue, or a state that does not belong to this run.
     #[error("{}: {message}", path.display())]
     Resume {
@@ -246,6 +261,14 @@ pub fn run_with(
         true => resume_state(&dir, &work, &scene_text)?,
         false => {
             check_out_dir(&dir, options.force)?;
+            // An interrupted run of this output is kept unless the user says to discard it.
+            if !options.force && work.join(crate::state_file::STATE_FILE).is_file() {
+                let saved = match crate::state_file::read(&work) {
+                    Ok(Some(state)) => format!("its state saved after {} steps", state.steps_done),
+                    _ => "a saved state that does not read".to_owned(),
+                };
+                return Err(RunError::Interrupted { path: work.clone(), dir: dir.clone(), saved });
+            }
             None
         }
     };

@@ -449,3 +449,32 @@ fn a_run_with_latency_and_different_people_resumes_to_the_same_run() {
         "{switching} steps with latencies, {off_duty} with someone off duty"
     );
 }
+
+/// Running the same command again after a crash keeps the interrupted run: it is refused with
+/// the way to continue it (`--resume`) or to discard it (`--force`), and nothing is removed;
+/// `--resume` then finishes it as an uninterrupted run would.
+#[test]
+fn the_same_command_after_a_crash_keeps_the_interrupted_run_and_says_how_to_continue() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = scenes().join("navigation.ron");
+    let scene = scene.to_str().expect("utf-8");
+    ok(&fleet(&args(scene, &["--out", "whole"]), dir.path()));
+    crash(&args(scene, &["--out", "r"]), dir.path(), "after-step:120");
+    let before = contents(&dir.path().join("r.incomplete"));
+    let again = fleet(&args(scene, &["--out", "r"]), dir.path());
+    assert!(!again.status.success(), "the same command must not start over");
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(
+        stderr.contains("r.incomplete: an interrupted run is here (its state saved after 100 steps)")
+            && stderr.contains("--resume r")
+            && stderr.contains("--force"),
+        "{stderr}"
+    );
+    assert_eq!(contents(&dir.path().join("r.incomplete")), before, "nothing removed or written");
+    ok(&fleet(&args(scene, &["--resume", "r"]), dir.path()));
+    assert_same_run(&dir.path().join("whole"), &dir.path().join("r"));
+    // --force starts over instead.
+    crash(&args(scene, &["--out", "f"]), dir.path(), "after-step:60");
+    ok(&fleet(&args(scene, &["--out", "f", "--force"]), dir.path()));
+    assert_same_run(&dir.path().join("whole"), &dir.path().join("f"));
+}
