@@ -304,7 +304,10 @@ pub fn run_with(
             fleet_framework::snapshot::restore(app.world_mut(), &state.parts).map_err(|e| {
                 RunError::Resume {
                     path: work.join(crate::state_file::STATE_FILE),
-                    message: format!("{e}; the run cannot be resumed from it"),
+                    message: format!(
+                        "{e}; the run cannot be resumed from it. {}",
+                        crate::state_file::START_OVER
+                    ),
                 }
             })?;
             let metrics = reopen(&metrics_path, state.metrics_len)?;
@@ -466,7 +469,8 @@ fn reopen(path: &Path, len: u64) -> Result<File, RunError> {
         return Err(RunError::Resume {
             path: path.to_owned(),
             message: format!(
-                "{found} bytes, shorter than the {len} it had when the run's state was saved: it was changed since, and the run cannot be resumed"
+                "{found} bytes, shorter than the {len} it had when the run's state was saved: it was changed since, and the run cannot be resumed. {}",
+                crate::state_file::START_OVER
             ),
         });
     }
@@ -513,8 +517,10 @@ fn resume_state(dir: &Path, work: &Path, scene_text: &str) -> Result<Option<RunS
     if state.scene_digest != crate::state_file::digest(scene_text.as_bytes()) {
         return Err(error(
             &work.join(crate::state_file::STATE_FILE),
-            "the state was saved for another scene than the run's scene.ron: the run cannot be resumed"
-                .into(),
+            format!(
+                "the state was saved for another scene than the run's scene.ron: the run cannot be resumed. {}",
+                crate::state_file::START_OVER
+            ),
         ));
     }
     Ok(Some(state))

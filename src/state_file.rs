@@ -16,6 +16,9 @@ use serde::{Deserialize, Serialize};
 /// The file's name in a run's directory.
 pub const STATE_FILE: &str = "state.bin";
 const MAGIC: &[u8] = b"fleet run state\n";
+/// What every refusal to resume says to do instead.
+pub const START_OVER: &str = "To start the run over instead, run the same command with `--out DIR --force` in place of `--resume DIR`: what the interrupted run wrote is replaced";
+
 /// Raised whenever the layout of the state changes; older files are refused, by name.
 /// 4: a physical environment saves its rapier worlds as a list (block pushing splits its fleet).
 pub const FORMAT: u32 = 4;
@@ -49,7 +52,7 @@ pub enum StateError {
         error: std::io::Error,
     },
     /// It is not a state file, is cut short, or its bytes changed since it was written.
-    #[error("{}: {reason}; the run cannot be resumed from it", path.display())]
+    #[error("{}: {reason}; the run cannot be resumed from it. {START_OVER}", path.display())]
     Corrupt {
         /// The file.
         path: PathBuf,

@@ -353,7 +353,11 @@ fn a_damaged_or_foreign_state_is_refused_by_name_and_nothing_changes() {
     std::fs::write(&state, &bytes).expect("flip");
     refused(
         &resume_args(path, "flipped"),
-        &["flipped.incomplete/state.bin", "checksum does not match"],
+        &[
+            "flipped.incomplete/state.bin",
+            "checksum does not match",
+            "`--out DIR --force` in place of `--resume DIR`",
+        ],
         &work,
     );
     std::fs::write(&state, &bytes[..100]).expect("cut");
@@ -371,7 +375,7 @@ fn a_damaged_or_foreign_state_is_refused_by_name_and_nothing_changes() {
     // An output shortened after the state was saved.
     let metrics = work.join("metrics.csv");
     std::fs::write(&metrics, "t\n").expect("shorten");
-    refused(&resume_args(path, "other"), &["other.incomplete/metrics.csv", "shorter than"], &work);
+    refused(&resume_args(path, "other"), &["other.incomplete/metrics.csv", "shorter than", "--force"], &work);
 
     // Nothing to resume.
     let o = fleet(&resume_args(path, "nowhere"), dir.path());
