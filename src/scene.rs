@@ -316,6 +316,18 @@ pub fn warnings(scene: &Scene) -> Vec<String> {
                 .to_owned(),
         );
     }
+    if let Some(agent) = scene.agent.config::<LearnedAgent>() {
+        // Adam's steps are about the learning rate in size: far above the usual 1e-4–1e-3 the
+        // weights jump and the policy and critics diverge rather than learn.
+        let lr = agent.learning_rate.get();
+        if lr > 0.1 {
+            out.push(format!(
+                "agent.learning_rate = {lr} is far above what Adam trains with (1e-4 to 1e-3; the default \
+                 is {}): the networks are likely to diverge rather than learn",
+                fleet_policies::LearnedAgentConfig::default().learning_rate.get()
+            ));
+        }
+    }
     if let AllocationConfig::BudgetRandom(c) = &scene.allocation {
         let available = fleet.humans as f64 * fleet.steps as f64;
         if c.budget.get() > available {

@@ -469,8 +469,9 @@ fn meaningless_settings_are_warned_about_and_the_shipped_scenes_are_not() {
     let dir = tempfile::tempdir().expect("temp dir");
     let scene = scenes().join("navigation.ron");
     let scene = scene.to_str().expect("utf-8");
-    let cases: [(&[&str], &str); 3] = [
+    let cases: [(&[&str], &str); 4] = [
         (&["--set", "fleet.steps=300", "--set", "allocation.warmup=500"], "lies inside C.U.R.'s warmup"),
+        (&["--set", "agent.learning_rate=3"], "agent.learning_rate = 3 is far above what Adam trains with"),
         (&["--set", "fleet.humans=0"], "nobody to assign"),
         (&["--set", "allocation=BudgetRandom((budget: 40000))"], "more than the humans have (M · T = 30000)"),
     ];
