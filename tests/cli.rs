@@ -526,7 +526,8 @@ fn syntax_errors_name_the_field_and_what_it_takes() {
     let line_of = |start: &str| base.lines().position(|l| l.starts_with(start)).expect("line") + 1;
     let (fleet_line, environment_line, agent_line) =
         (line_of("    fleet: ("), line_of("    environment: Navigation(("), line_of("    agent: Learned(("));
-    let cases: [(String, Vec<String>); 6] = [
+    let hidden_line = line_of("        hidden: [");
+    let cases: [(String, Vec<String>); 8] = [
         (
             base.replace("robots: 100,", "robots: 100.5,"),
             vec!["field `fleet.robots`: `100.5` is not a whole number".into()],
@@ -551,6 +552,19 @@ fn syntax_errors_name_the_field_and_what_it_takes() {
                 format!("bad.ron:{agent_line}:5: field `environment`: expected a closing `)` before `agent`"),
                 format!("the `(` of `Navigation(` at {environment_line}:28 is still open"),
             ],
+        ),
+        // A value of the wrong kind: what was found, and a number in quotes told to drop them.
+        (
+            base.replace("robots: 100,", "robots: \"100\","),
+            vec!["field `fleet.robots`: expected a whole number, found `\"100\"` (write it without quotes: `100`)".into()],
+        ),
+        // A `]` dropped: the next field's name is where the list's next value would be.
+        (
+            base.replace("hidden: [256, 256],", "hidden: [256, 256,"),
+            vec![format!(
+                "field `agent.hidden`: `{}` is a field where the list takes its next value: a `]` is missing before it (the `[` of `hidden: [` at {hidden_line}:17 is still open)",
+                base.lines().nth(hidden_line).expect("the line after hidden").trim().split(':').next().expect("a key")
+            )],
         ),
         // A `)` dropped at the end of a line: the next field is read as the struct's own, and the
         // message says the bracket may be missing — without the Rust type's name.

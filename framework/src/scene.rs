@@ -184,6 +184,52 @@ fn explain(
                 format!("expected `,` or a closing `)` here{open}: is a comma or a bracket missing before?"),
             )
         }
+        m if m.starts_with("Expected ") && m != "Expected comma" && !m.starts_with("Expected closing") => {
+            // The value itself where the parser points at the space before it.
+            let (token, end) = match token.is_empty() {
+                false => (token.clone(), end),
+                true => {
+                    let from = (at..chars.len()).find(|&i| !chars[i].is_whitespace()).unwrap_or(chars.len());
+                    let to = (from..chars.len()).find(|&i| delimiter(&chars[i])).unwrap_or(chars.len());
+                    (chars[from..to].iter().collect::<String>(), to)
+                }
+            };
+            let what = match m.trim_start_matches("Expected ") {
+                "integer" => "a whole number".to_owned(),
+                "float" => "a number".to_owned(),
+                "boolean" => "`true` or `false`".to_owned(),
+                "string" => "a string in double quotes".to_owned(),
+                other => other.to_owned(),
+            };
+            // A field's name where a list takes its next value: the list's `]` is missing.
+            let offset = lexed.offset(line, column);
+            let list = lexed.open_at(offset).last().copied().filter(|&i| {
+                lexed.tokens[i].kind == ron_text::Kind::Open('[') && lexed.tokens[i].line < line
+            });
+            let is_key = chars[end..].iter().find(|c| !c.is_whitespace()) == Some(&':');
+            match list {
+                Some(i) if is_key => {
+                    let list_field = parent.rsplit_once('[').map_or(parent.as_str(), |(f, _)| f).to_owned();
+                    (
+                        list_field,
+                        format!(
+                            "`{token}` is a field where the list takes its next value: a `]` is missing before it ({} is still open)",
+                            lexed.describe_open(i)
+                        ),
+                    )
+                }
+                _ if token.is_empty() => (with_key(&key), plain_types(&without_type_names(m))),
+                _ => {
+                    let unquoted = token.trim_matches('"');
+                    let hint = if token.starts_with('"') && number(unquoted) {
+                        format!(" (write it without quotes: `{unquoted}`)")
+                    } else {
+                        String::new()
+                    };
+                    (with_key(&key), format!("expected {what}, found `{token}`{hint}"))
+                }
+            }
+        }
         "Integer is out of bounds" => {
             (with_key(&key), format!("`{token}` is out of range: this field takes a whole number from 0 up"))
         }
