@@ -52,17 +52,10 @@ enum Command {
     Run {
         /// The scene file (.ron).
         scene: PathBuf,
-        /// Override the scene's seed.
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Override the number of fleet steps T.
-        #[arg(long)]
-        steps: Option<u64>,
+        #[command(flatten)]
+        overrides: SceneOverrides,
         #[command(flatten)]
         outputs: RunOutputs,
-        /// Override any scene field by its dotted path, e.g. fleet.humans=1.
-        #[arg(long = "set", value_name = "PATH=VALUE")]
-        set: Vec<String>,
         /// No progress output.
         #[arg(long, short)]
         quiet: bool,
@@ -80,10 +73,13 @@ enum Command {
         #[arg(long, default_value = "127.0.0.1:8080")]
         bind: std::net::SocketAddr,
         #[command(flatten)]
+        overrides: SceneOverrides,
+        #[command(flatten)]
         outputs: RunOutputs,
-        /// Override any scene field by its dotted path.
-        #[arg(long = "set", value_name = "PATH=VALUE")]
-        set: Vec<String>,
+        /// Print nothing but the URLs, the end-of-run table and errors (the same as without it:
+        /// a served run shows no progress bar).
+        #[arg(long, short)]
+        quiet: bool,
     },
     /// Roll out one policy alone (no humans) and print success rate and mean return.
     Eval {
@@ -98,9 +94,11 @@ enum Command {
         /// Load the agent's weights from this run directory's checkpoints.
         #[arg(long)]
         checkpoint: Option<PathBuf>,
-        /// Override any scene field by its dotted path.
-        #[arg(long = "set", value_name = "PATH=VALUE")]
-        set: Vec<String>,
+        #[command(flatten)]
+        overrides: SceneOverrides,
+        /// Print the result line only.
+        #[arg(long, short)]
+        quiet: bool,
     },
     /// Run the corrective shared-autonomy study of a sanding scene and write its outputs.
     Schedule {
@@ -123,9 +121,12 @@ enum Command {
     Check {
         /// The scene file (.ron).
         scene: PathBuf,
-        /// Override any scene field by its dotted path.
-        #[arg(long = "set", value_name = "PATH=VALUE")]
-        set: Vec<String>,
+        #[command(flatten)]
+        overrides: SceneOverrides,
+        /// Print nothing on success (the exit code says it); warnings and errors still go to
+        /// stderr.
+        #[arg(long, short)]
+        quiet: bool,
         /// Print the scene as resolved (overrides applied, defaults filled in, files it names
         /// inlined) instead of `ok`: what a run of it records as its `scene.ron`.
         #[arg(long)]
@@ -238,6 +239,31 @@ enum Command {
     },
 }
 
+/// The overrides every subcommand that reads a fleet scene takes: `--seed`, `--steps` and `--set`.
+#[derive(clap::Args)]
+struct SceneOverrides {
+    /// Override the scene's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Override the number of fleet steps T.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Override any scene field by its dotted path, e.g. fleet.humans=1 (repeatable; later ones
+    /// win).
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    set: Vec<String>,
+}
+
+impl SceneOverrides {
+    /// The `--set` list, with `--seed` and `--steps` last.
+    fn list(self) -> Vec<String> {
+        let mut set = self.set;
+        set.extend(self.seed.map(|s| format!("seed={s}")));
+        set.extend(self.steps.map(|t| format!("fleet.steps={t}")));
+        set
+    }
+}
+
 /// Where a run writes, as `run` and `serve` take it.
 #[derive(clap::Args)]
 struct RunOutputs {
@@ -315,9 +341,8 @@ pub fn main_with(registry: Registry) -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { scene, seed, steps, outputs, mut set, quiet, progress_lines } => {
-            set.extend(seed.map(|s| format!("seed={s}")));
-            set.extend(steps.map(|t| format!("fleet.steps={t}")));
+        Command::Run { scene, overrides, outputs, quiet, progress_lines } => {
+            let set = overrides.list();
             let resolved = crate::scene::load(&scene, &set)?;
             for warning in crate::scene::warnings(&resolved.scene) {
                 eprintln!("warning: {}: {warning}", scene.display());
@@ -331,8 +356,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let summary = crate::run::run(&resolved, &options)?;
             out!("{}", crate::run::summary_table(&summary));
         }
-        Command::Serve { scene, bind, outputs, set } => {
-            let resolved = crate::scene::load(&scene, &set)?;
+        Command::Serve { scene, bind, overrides, outputs, quiet: _ } => {
+            let resolved = crate::scene::load(&scene, &overrides.list())?;
             let options = crate::serve::ServeOptions { bind, run: outputs.options(Progress::Quiet) };
             let (summary, seats) = crate::serve::serve(&resolved, &options, |urls| {
                 for (k, url) in urls.seats.iter().enumerate() {
@@ -352,8 +377,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 );
             }
         }
-        Command::Eval { scene, policy, episodes, checkpoint, set } => {
-            let resolved = crate::scene::load(&scene, &set)?;
+        Command::Eval { scene, policy, episodes, checkpoint, overrides, quiet } => {
+            let resolved = crate::scene::load(&scene, &overrides.list())?;
             let agent = checkpoint.as_ref().map(|dir| crate::eval::load_agent(&resolved, dir)).transpose()?;
             if episodes == 0 {
                 anyhow::bail!("--episodes must be at least 1");
@@ -377,12 +402,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 &mut fleet_framework::rng::stream(resolved.scene.seed, "eval-horizon"),
                 |env, _| env.horizon(),
             );
-            outln!(
-                "eval: {used} on {} ({}), {episodes} episodes of at most {horizon} steps, seed {}",
-                environment.name(),
-                scene.display(),
-                resolved.scene.seed
-            );
+            if !quiet {
+                outln!(
+                    "eval: {used} on {} ({}), {episodes} episodes of at most {horizon} steps, seed {}",
+                    environment.name(),
+                    scene.display(),
+                    resolved.scene.seed
+                );
+            }
             let report = crate::eval::evaluate(&resolved, policy, episodes, agent);
             outln!(
                 "{} episodes: success rate {:.3}, mean return {:.3}, violations {}",
@@ -408,30 +435,38 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 s.schedules
             );
         }
-        Command::Check { scene, set, print } if is_sanding_scene(&scene) => {
-            let resolved = crate::schedule::load(&scene, &set)?;
+        Command::Check { scene, overrides, print, quiet } if is_sanding_scene(&scene) => {
+            anyhow::ensure!(
+                overrides.seed.is_none() && overrides.steps.is_none(),
+                "--seed and --steps are for fleet scenes; set a corrective study's fields with --set"
+            );
+            let resolved = crate::schedule::load(&scene, &overrides.set)?;
             anyhow::ensure!(!print, "--print is for fleet scenes; a corrective study is read as written");
-            outln!("ok: {} — a corrective shared-autonomy study ({})", scene.display(), resolved.name());
+            if !quiet {
+                outln!("ok: {} — a corrective shared-autonomy study ({})", scene.display(), resolved.name());
+            }
         }
-        Command::Check { scene, set, print: true } => {
-            out!("{}", crate::scene::load(&scene, &set)?.to_ron());
+        Command::Check { scene, overrides, print: true, .. } => {
+            out!("{}", crate::scene::load(&scene, &overrides.list())?.to_ron());
         }
-        Command::Check { scene, set, print: false } => {
-            let resolved = crate::scene::load(&scene, &set)?;
+        Command::Check { scene, overrides, print: false, quiet } => {
+            let resolved = crate::scene::load(&scene, &overrides.list())?;
             for warning in crate::scene::warnings(&resolved.scene) {
                 eprintln!("warning: {}: {warning}", scene.display());
             }
             let f = &resolved.scene.fleet;
-            outln!(
-                "ok: {} — {} robots, {} humans, t_T = {}, t_R = {}, {} steps, seed {}",
-                scene.display(),
-                f.robots,
-                f.humans,
-                f.min_teleop,
-                f.hard_reset,
-                f.steps,
-                resolved.scene.seed
-            );
+            if !quiet {
+                outln!(
+                    "ok: {} — {} robots, {} humans, t_T = {}, t_R = {}, {} steps, seed {}",
+                    scene.display(),
+                    f.robots,
+                    f.humans,
+                    f.min_teleop,
+                    f.hard_reset,
+                    f.steps,
+                    resolved.scene.seed
+                );
+            }
         }
         Command::Sweep {
             sweep,

@@ -619,3 +619,38 @@ fn a_closed_stdout_ends_the_program_quietly() {
     assert!(out.status.success() && !stderr.contains("panicked"), "{stderr}");
     assert!(dir.path().join("r/summary.json").is_file(), "the run's outputs are complete");
 }
+
+/// `--seed`, `--steps`, `--set` and `-q` mean the same on every subcommand that reads a fleet
+/// scene; `check` and `eval` apply them as `run` does.
+#[test]
+fn every_scene_subcommand_takes_the_same_overrides() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    for sub in ["run", "serve", "check", "eval"] {
+        let help = fleet(&[sub, "--help"], dir.path());
+        let text = String::from_utf8_lossy(&help.stdout);
+        for flag in ["--seed <SEED>", "--steps <STEPS>", "--set <PATH=VALUE>", "-q, --quiet"] {
+            assert!(text.contains(flag), "`fleet {sub} --help` has no `{flag}`:\n{text}");
+        }
+    }
+    let schedule = fleet(&["schedule", "--help"], dir.path());
+    let text = String::from_utf8_lossy(&schedule.stdout);
+    assert!(text.contains("--set <PATH=VALUE>") && text.contains("-q, --quiet"), "{text}");
+
+    write(dir.path(), "good.ron", GOOD);
+    let check =
+        fleet(&["check", "good.ron", "--steps", "77", "--seed", "3", "--set", "fleet.humans=2"], dir.path());
+    let stdout = String::from_utf8_lossy(&check.stdout);
+    assert!(
+        check.status.success() && stdout.contains("2 humans") && stdout.contains("77 steps, seed 3"),
+        "{stdout}"
+    );
+    let quiet = fleet(&["check", "good.ron", "-q"], dir.path());
+    assert!(quiet.status.success() && quiet.stdout.is_empty(), "{}", String::from_utf8_lossy(&quiet.stdout));
+    let eval =
+        fleet(&["eval", "good.ron", "--policy", "supervisor", "--episodes", "2", "--seed", "3"], dir.path());
+    let stdout = String::from_utf8_lossy(&eval.stdout);
+    assert!(eval.status.success() && stdout.contains("seed 3"), "{stdout}");
+    let eval = fleet(&["eval", "good.ron", "--policy", "supervisor", "--episodes", "2", "-q"], dir.path());
+    let stdout = String::from_utf8_lossy(&eval.stdout);
+    assert!(stdout.lines().count() == 1 && stdout.starts_with("2 episodes: success rate"), "{stdout}");
+}
