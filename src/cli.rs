@@ -195,6 +195,10 @@ enum Command {
         /// With --verify --cells: the seed of the choice.
         #[arg(long, default_value_t = 1, requires = "cells")]
         seed: u64,
+        /// Override a scene field of every cell by its dotted path, after the sweep file's own
+        /// overrides, presets and axes (repeatable), e.g. fleet.steps=200 to shrink a study.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
     },
     /// Compare groups at one step: mean, interquartile mean with a 95% bootstrap interval, and
     /// for every pair the difference and the probability of improvement; read the sweep's claims.
@@ -486,6 +490,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             verify,
             cells,
             seed,
+            set,
         } => {
             let slurm = crate::sweep::slurm::SlurmOptions {
                 args: slurm_arg,
@@ -530,6 +535,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 return Ok(());
             }
             if sweep.is_dir() {
+                anyhow::ensure!(
+                    set.is_empty(),
+                    "{} is a sweep's output directory: its cells' scenes are fixed; --set is for a sweep file",
+                    sweep.display()
+                );
                 let action = match (status, collect, resubmit_failed) {
                     (true, _, _) => DirAction::Status,
                     (_, true, _) => DirAction::Collect,
@@ -550,7 +560,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 );
                 match engine {
                     _ if prepare => {
-                        let plan = crate::sweep::plan(&sweep)?;
+                        let plan = crate::sweep::plan_with(&sweep, &set)?;
                         let dir = out.unwrap_or_else(|| crate::sweep::default_dir(&plan));
                         crate::sweep::prepare(&plan, &dir, force)?;
                         outln!(
@@ -561,8 +571,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                             plan.cells.len() - 1
                         );
                     }
-                    EngineArg::Local => sweep_command(&sweep, jobs, out, check, force)?,
-                    EngineArg::Slurm => slurm_command(&sweep, out, check, force, &slurm)?,
+                    EngineArg::Local => sweep_command(&sweep, &set, jobs, out, check, force)?,
+                    EngineArg::Slurm => slurm_command(&sweep, &set, out, check, force, &slurm)?,
                 }
             }
         }
@@ -606,12 +616,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 
 fn sweep_command(
     sweep: &std::path::Path,
+    set: &[String],
     jobs: Option<usize>,
     out: Option<PathBuf>,
     check: bool,
     force: bool,
 ) -> anyhow::Result<()> {
-    let plan = crate::sweep::plan(sweep)?;
+    let plan = crate::sweep::plan_with(sweep, set)?;
     if check {
         outln!("ok: {} — {} cells in {} groups", sweep.display(), plan.cells.len(), plan.groups.len());
         for d in &plan.derived {
@@ -720,12 +731,13 @@ fn sweep_dir_command(
 
 fn slurm_command(
     sweep: &std::path::Path,
+    set: &[String],
     out: Option<PathBuf>,
     check: bool,
     force: bool,
     slurm: &crate::sweep::slurm::SlurmOptions,
 ) -> anyhow::Result<()> {
-    let plan = crate::sweep::plan(sweep)?;
+    let plan = crate::sweep::plan_with(sweep, set)?;
     let dir = out.unwrap_or_else(|| crate::sweep::default_dir(&plan));
     if check {
         outln!("ok: {} — {} cells in {} groups", sweep.display(), plan.cells.len(), plan.groups.len());

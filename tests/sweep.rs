@@ -942,3 +942,39 @@ fn verify_reproduces_the_committed_smoke_study_and_names_a_changed_byte() {
     assert!(stdout.contains("cells/00-c-u-r-m-1-s1: reproduced"), "{stdout}");
     assert!(String::from_utf8_lossy(&out.stderr).contains("1 of 8 cells re-run differ"));
 }
+
+/// `--set` on a sweep file applies to every cell after the file's own overrides: a study shrunk
+/// from the command line, each cell's scene and manifest entry saying so; a bad value is refused
+/// naming the command line, and a sweep's output directory refuses it.
+#[test]
+fn a_sweep_takes_set_for_every_cell() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let stdout =
+        ok(&fleet(&["sweep", &smoke(), "--out", "s", "--jobs", "2", "--set", "fleet.steps=50"], dir.path()));
+    assert!(stdout.contains("8 cells run"), "{stdout}");
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("s/manifest.json")).expect("manifest"))
+            .expect("json");
+    for cell in manifest["cells"].as_array().expect("cells") {
+        let overrides: Vec<&str> = cell["overrides"]
+            .as_array()
+            .expect("overrides")
+            .iter()
+            .map(|o| o.as_str().expect("text"))
+            .collect();
+        assert_eq!(overrides[overrides.len() - 2..], ["fleet.steps=50", &format!("seed={}", cell["seed"])]);
+        let id = cell["id"].as_str().expect("id");
+        let metrics = std::fs::read_to_string(dir.path().join("s/cells").join(id).join("metrics.csv"))
+            .expect("metrics");
+        assert_eq!(metrics.lines().count(), 51, "{id}: 50 steps and the header");
+    }
+    let bad = fleet(&["sweep", &smoke(), "--out", "t", "--set", "fleet.humans=500"], dir.path());
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && stderr.contains("the command line's `--set`"), "{stderr}");
+    assert!(!dir.path().join("t").exists(), "nothing written");
+    let on_dir = fleet(&["sweep", "s", "--status", "--set", "fleet.steps=5"], dir.path());
+    assert!(
+        !on_dir.status.success()
+            && String::from_utf8_lossy(&on_dir.stderr).contains("--set is for a sweep file")
+    );
+}

@@ -129,6 +129,7 @@ impl Plan {
 #[derive(Clone, Copy)]
 enum Source {
     Common,
+    CommandLine,
     Preset(usize),
     Axis(usize, usize),
     Seed,
@@ -167,6 +168,12 @@ fn slug(label: &str) -> String {
 
 /// Reads and checks the sweep file at `path`: every cell's scene is resolved, nothing is written.
 pub fn plan(path: &Path) -> Result<Plan, SweepError> {
+    plan_with(path, &[])
+}
+
+/// As [`plan`], with `set` (the command line's `--set`) applied to every cell after the sweep
+/// file's own overrides, presets and axes.
+pub fn plan_with(path: &Path, set: &[String]) -> Result<Plan, SweepError> {
     if let Some(error) = crate::scene::wrong_kind(path, "Sweep") {
         return Err(SweepError::File(error));
     }
@@ -314,6 +321,7 @@ pub fn plan(path: &Path) -> Result<Plan, SweepError> {
                 parts.push(format!("{}={value}", axis.label.as_deref().unwrap_or(&axis.path)));
                 overrides.push((format!("{}={value}", axis.path), Source::Axis(a, v)));
             }
+            overrides.extend(set.iter().map(|s| (s.clone(), Source::CommandLine)));
             let label = if parts.is_empty() { name.clone() } else { parts.join(", ") };
             for &seed in &sweep.seeds {
                 let mut all = overrides.clone();
@@ -424,6 +432,7 @@ fn cell_error(
             (find_text(text, &format!("\"{name}\"")), format!("preset `{name}`"))
         }
         Some(Source::Common) => (field_at("set"), "field `set`".into()),
+        Some(Source::CommandLine) => (None, "the command line's `--set`".into()),
         Some(Source::Seed) => (field_at("seeds"), format!("seed {seed}")),
         None => match &error {
             SceneError::Read { .. } => (field_at("scene"), "field `scene`".into()),
