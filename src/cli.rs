@@ -563,8 +563,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         let plan = crate::sweep::plan_with(&sweep, &set)?;
                         let dir = out.unwrap_or_else(|| crate::sweep::default_dir(&plan));
                         crate::sweep::prepare(&plan, &dir, force)?;
+                        let done = crate::sweep::finished(&plan, &dir).iter().filter(|&&f| f).count();
+                        let state = match done {
+                            0 => "none run".to_owned(),
+                            n if n == plan.cells.len() => "all finished".to_owned(),
+                            n => format!("{n} finished, {} to run", plan.cells.len() - n),
+                        };
                         outln!(
-                            "{}: {} cells, none run; run each with `fleet sweep {} --cell I` (I = 0 … {}), then --collect",
+                            "{}: {} cells, {state}; run each with `fleet sweep {} --cell I` (I = 0 … {}; a finished one is not run again), then --collect",
                             dir.display(),
                             plan.cells.len(),
                             dir.display(),

@@ -684,7 +684,11 @@ fn a_prepared_directory_run_cell_by_cell_gives_the_local_engines_outputs() {
     let prepared = ok(&fleet_env(&["sweep", &sweep, "--prepare", "--out", &out_arg], dir.path(), &[]));
     assert!(prepared.contains("6 cells, none run; run each with `fleet sweep"), "{prepared}");
     assert!(!out.join("cells/00-c-u-r-s1/metrics.csv").exists(), "--prepare ran a cell");
-    for i in 0..6 {
+    ok(&fleet_env(&["sweep", &out_arg, "--cell", "0"], dir.path(), &[]));
+    // Prepared again after a cell finished: the count says so.
+    let again = ok(&fleet_env(&["sweep", &sweep, "--prepare", "--out", &out_arg], dir.path(), &[]));
+    assert!(again.contains("6 cells, 1 finished, 5 to run;"), "{again}");
+    for i in 1..6 {
         ok(&fleet_env(&["sweep", &out_arg, "--cell", &i.to_string()], dir.path(), &[]));
     }
     ok(&fleet_env(&["sweep", &out_arg, "--collect"], dir.path(), &[]));
