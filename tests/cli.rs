@@ -527,7 +527,16 @@ fn syntax_errors_name_the_field_and_what_it_takes() {
     let (fleet_line, environment_line, agent_line) =
         (line_of("    fleet: ("), line_of("    environment: Navigation(("), line_of("    agent: Learned(("));
     let hidden_line = line_of("        hidden: [");
-    let cases: [(String, Vec<String>); 8] = [
+    let reset_column =
+        base.lines().nth(fleet_line - 1).and_then(|l| l.find("hard_reset")).expect("hard_reset") + 1;
+    let cases: [(String, Vec<String>); 9] = [
+        // A struct's own check, at the field it names rather than at the struct's end.
+        (
+            base.replace("hard_reset: 5,", "hard_reset: -5,"),
+            vec![format!(
+                "bad.ron:{fleet_line}:{reset_column}: field `fleet.hard_reset`: `hard_reset` must be at least 1, got -5"
+            )],
+        ),
         (
             base.replace("robots: 100,", "robots: 100.5,"),
             vec!["field `fleet.robots`: `100.5` is not a whole number".into()],

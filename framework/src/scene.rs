@@ -104,7 +104,13 @@ pub fn parse<S: DeserializeOwned>(path: &Path, text: &str) -> Result<S, SceneErr
         if let Some(token) = next {
             (line, column) = (token.line, token.column);
         }
-        let (field, message) = explain(&e.code, text, &lexed, (line, column), field);
+        let (mut field, message) = explain(&e.code, text, &lexed, (line, column), field);
+        // A struct's own check ("`hard_reset` must be at least 1") fails at its closing bracket:
+        // point at the field it names, inside that struct.
+        if let Some(key) = checked_field(&lexed, &message, (line, column)) {
+            (line, column) = (key.line, key.column);
+            field = if field.is_empty() { key.text.to_owned() } else { format!("{field}.{}", key.text) };
+        }
         SceneError::Parse { path: path.to_owned(), line, column, field, message }
     };
     // `Some(…)` may be left out: `train_after: 0` reads as `Some(0)`.
@@ -118,6 +124,43 @@ pub fn parse<S: DeserializeOwned>(path: &Path, text: &str) -> Result<S, SceneErr
     })?;
     de.end().map_err(|code| spanned(de.span_error(code), String::new()))?;
     Ok(value)
+}
+
+/// The key token of the field a struct's check names at the start of its `message`
+/// (``"`hard_reset` must be …"``), where the error sits at that struct's closing bracket and the
+/// struct writes the field.
+fn checked_field<'a>(
+    lexed: &ron_text::Lexed<'a>,
+    message: &str,
+    (line, column): (usize, usize),
+) -> Option<ron_text::Token<'a>> {
+    let name = message.strip_prefix('`')?.split_once('`')?.0;
+    if name.is_empty() || !name.chars().all(|c| c.is_alphanumeric() || c == '_') {
+        return None;
+    }
+    let offset = lexed.offset(line, column);
+    let at = lexed.tokens.iter().position(|t| t.start >= offset)?;
+    if !matches!(lexed.tokens[at].kind, ron_text::Kind::Close(_)) {
+        return None;
+    }
+    let open = *lexed.open_at(offset).last()?;
+    // The struct's own keys: depth 0 inside it, followed by `:`.
+    let mut depth = 0usize;
+    for i in open + 1..at {
+        match lexed.tokens[i].kind {
+            ron_text::Kind::Open(_) => depth += 1,
+            ron_text::Kind::Close(_) => depth = depth.saturating_sub(1),
+            ron_text::Kind::Word
+                if depth == 0
+                    && lexed.tokens[i].text == name
+                    && lexed.tokens.get(i + 1).is_some_and(|t| t.kind == ron_text::Kind::Punct(':')) =>
+            {
+                return Some(lexed.tokens[i]);
+            }
+            _ => {}
+        }
+    }
+    None
 }
 
 /// The syntax error `code` at `line`:`column` of `text`, in the words of the scene: the value at
@@ -817,7 +860,7 @@ mod tests {
         match parse::<Demo>(Path::new("demo.ron"), &bad).expect_err("too many humans") {
             SceneError::Parse { line, field, message, .. } => {
                 assert_eq!(line, 3);
-                assert_eq!(field, "fleet");
+                assert_eq!(field, "fleet.humans", "the field the struct's check names");
                 assert!(message.contains("must not exceed"), "{message}");
             }
             other => panic!("{other:?}"),
