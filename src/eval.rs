@@ -59,12 +59,18 @@ pub enum LoadAgentError {
     #[error("{0}")]
     Build(crate::app::BuildError),
     /// The checkpoint does not fit the scene's agent, or cannot be read.
-    #[error("{}: {error}", dir.display())]
+    #[error("{error}{}", run_scene.as_ref().map_or_else(String::new, |scene| format!(
+        "; the run that made it has its own scene: `fleet eval {} --policy agent --checkpoint {}`",
+        scene.display(),
+        given.display()
+    )))]
     Load {
-        /// The checkpoint directory.
-        dir: std::path::PathBuf,
-        /// What the agent reported.
-        error: fleet_framework::FrameworkError,
+        /// The directory given with `--checkpoint`.
+        given: std::path::PathBuf,
+        /// The `scene.ron` of the run the checkpoint belongs to, where there is one.
+        run_scene: Option<std::path::PathBuf>,
+        /// What the agent reported (it names the checkpoint).
+        error: Box<fleet_framework::FrameworkError>,
     },
 }
 
@@ -79,7 +85,16 @@ pub fn load_agent(resolved: &ResolvedScene, dir: &std::path::Path) -> Result<Box
         .find(|d| d.join("agent.json").is_file())
         .ok_or_else(|| LoadAgentError::NotFound { dir: dir.to_owned() })?;
     let mut agent = build_agent(resolved, 1, false).map_err(LoadAgentError::Build)?;
-    agent.load(&checkpoint).map_err(|error| LoadAgentError::Load { dir: checkpoint.clone(), error })?;
+    agent.load(&checkpoint).map_err(|error| {
+        // The run directory: the one given, or the checkpoint's run above `checkpoints/…`.
+        let run_scene = checkpoint
+            .ancestors()
+            .take(3)
+            .filter(|d| !d.as_os_str().is_empty())
+            .map(|d| d.join("scene.ron"))
+            .find(|p| p.is_file());
+        LoadAgentError::Load { given: dir.to_owned(), run_scene, error: Box::new(error) }
+    })?;
     Ok(agent)
 }
 

@@ -663,3 +663,40 @@ fn every_scene_subcommand_takes_the_same_overrides() {
     let stdout = String::from_utf8_lossy(&eval.stdout);
     assert!(stdout.lines().count() == 1 && stdout.starts_with("2 episodes: success rate"), "{stdout}");
 }
+
+/// `eval --checkpoint` with a scene whose agent is not the checkpoint's says so once, naming the
+/// checkpoint, and points at the run's own scene.ron.
+#[test]
+fn eval_with_another_scenes_checkpoint_suggests_the_runs_own_scene() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = scenes().join("navigation.ron");
+    let scene = scene.to_str().expect("utf-8");
+    let small = [
+        "--steps",
+        "20",
+        "--set",
+        "fleet.robots=10",
+        "--set",
+        "fleet.humans=2",
+        "--set",
+        "agent.pretraining.policy_steps=5",
+        "--set",
+        "agent.pretraining.critic_steps=5",
+        "--set",
+        "agent.hidden=[8, 8]",
+    ];
+    let run = fleet(&[&["run", scene, "--out", "r", "-q"], &small[..]].concat(), dir.path());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let eval =
+        fleet(&["eval", scene, "--policy", "agent", "--checkpoint", "r", "--episodes", "2"], dir.path());
+    let stderr = String::from_utf8_lossy(&eval.stderr);
+    assert!(!eval.status.success(), "{stderr}");
+    assert!(stderr.contains("was made for another environment or network"), "{stderr}");
+    assert_eq!(stderr.matches("r/checkpoints/final").count(), 1, "the checkpoint named once: {stderr}");
+    assert!(stderr.contains("`fleet eval r/scene.ron --policy agent --checkpoint r`"), "{stderr}");
+    let own = fleet(
+        &["eval", "r/scene.ron", "--policy", "agent", "--checkpoint", "r", "--episodes", "2", "-q"],
+        dir.path(),
+    );
+    assert!(own.status.success(), "{}", String::from_utf8_lossy(&own.stderr));
+}
