@@ -632,10 +632,7 @@ pub fn run(options: &CompareOptions) -> anyhow::Result<CompareReport> {
     }
     let mut written = Vec::new();
     for (path, text) in files {
-        let tmp = path.with_extension("tmp");
-        std::fs::write(&tmp, text)
-            .and_then(|()| std::fs::rename(&tmp, &path))
-            .with_context(|| format!("{}: cannot write", path.display()))?;
+        crate::sweep::write_if_changed(&path, &text)?;
         written.push(path);
     }
     Ok(CompareReport { comparisons, claims: readings, markdown, written })

@@ -28,19 +28,7 @@ fn exact_quantile(atoms: &mut [f64], q: f64) -> f64 {
 
 /// Every resample of `x` (n^n equally likely index tuples), through `f`.
 fn every_resample(x: &[f64], f: impl Fn(&[f64]) -> f64) -> Vec<f64> {
-    let n = x.len();
-    (0..n.pow(n as u32))
-        .map(|mut code| {
-            let sample: Vec<f64> = (0..n)
-                .map(|_| {
-                    let i = code % n;
-                    code /= n;
-                    x[i]
-                })
-                .collect();
-            f(&sample)
-        })
-        .collect()
+    every_resample_sets(x).iter().map(|sample| f(sample)).collect()
 }
 
 #[test]

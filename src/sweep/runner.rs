@@ -220,7 +220,7 @@ pub(super) fn prepare_cells(
 /// Writes `text` to `path` unless it already holds it, through a temporary file renamed into
 /// place: a reader (another task of the same sweep on a cluster) sees the old file or the new one,
 /// never a part.
-pub(super) fn write_if_changed(path: &Path, text: &str) -> Result<(), SweepError> {
+pub(crate) fn write_if_changed(path: &Path, text: &str) -> Result<(), SweepError> {
     if fs::read_to_string(path).is_ok_and(|old| old == text) {
         return Ok(());
     }
