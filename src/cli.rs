@@ -519,7 +519,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     }
                     if let Some(kernels) = &check.other_kernels {
                         outln!(
-                            "cells/{}: made with {kernels} kernels, re-run here with {}: learning runs' products may round differently",
+                            "cells/{}: made with {kernels} kernels, re-run here with {}: this version sums the products in one order on both, so a difference is not the CPU's (unless the cell was made by a version before it)",
                             check.id,
                             fleet_policies::cpu::kernel_isa(&fleet_policies::cpu::features())
                         );

@@ -399,3 +399,44 @@ fn a_checkpoint_of_another_network_says_so_with_both_models() {
     let mut same = learned(&small, false);
     same.load_from(&dir.path().join("ckpt")).expect("the same network");
 }
+
+/// A short run of the paper's learner (`tests/fixtures/learning/scene.ron`: pretraining, five
+/// [256, 256] members, batch 512, the safety critic) gives, byte for byte, the outputs committed
+/// beside it, on every CPU: the products' bits do not depend on the instruction set they run on
+/// (AVX2 or AVX-512) nor on the version unless a change means to move them. After such a change,
+/// write the fixture again with `fleet run tests/fixtures/learning/scene.ron --trace --out DIR`
+/// and copy `metrics.csv`, `trace.jsonl`, `human_data.bin`, `scene.ron` (as `resolved.ron`) and
+/// the checkpoint's digests (`sha256sum` in `DIR/checkpoints/final`) into the fixture.
+#[test]
+fn a_learning_run_gives_the_committed_bytes_on_any_cpu() {
+    use sha2::Digest;
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/learning");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let resolved = fleet::scene::load(&fixture.join("scene.ron"), &[]).expect("valid scene");
+    let out = dir.path().join("run");
+    let options =
+        RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
+    fleet::run::run(&resolved, &options).expect("run");
+    let features = fleet_policies::cpu::features();
+    let isa = fleet_policies::cpu::kernel_isa(&features);
+    for (written, kept) in [
+        ("metrics.csv", "metrics.csv"),
+        ("trace.jsonl", "trace.jsonl"),
+        ("human_data.bin", "human_data.bin"),
+        ("scene.ron", "resolved.ron"),
+    ] {
+        let now = std::fs::read(out.join(written)).expect("output");
+        let before = std::fs::read(fixture.join(kept)).expect("fixture");
+        if now != before {
+            let line = now.split(|b| *b == b'\n').zip(before.split(|b| *b == b'\n')).position(|(x, y)| x != y);
+            panic!("{written} differs from tests/fixtures/learning/{kept} (first at line {:?}; kernels: {isa})", line.map(|l| l + 1));
+        }
+    }
+    let digests = std::fs::read_to_string(fixture.join("checkpoint.sha256")).expect("fixture digests");
+    for line in digests.lines() {
+        let (digest, file) = line.split_once("  ").expect("`digest  file` lines");
+        let bytes = std::fs::read(out.join("checkpoints/final").join(file)).expect("checkpoint file");
+        let now = format!("{:x}", sha2::Sha256::digest(&bytes));
+        assert_eq!(now, digest, "checkpoints/final/{file} differs from the committed digest (kernels: {isa})");
+    }
+}

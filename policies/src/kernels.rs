@@ -7,11 +7,22 @@
 //! candle's batched matmul, by contrast, loops over the members and splits each small product
 //! across threads, which made two threads slower than one (BENCHMARKS.md, the learners).
 //!
+//! The bits do not depend on the CPU either: every element of a `gemm` product is one chain of
+//! fused multiply-adds over at most [`DEPTH_BLOCK`] terms, the same with AVX2 and AVX-512, and the
+//! products `gemm` would sum across its vector lanes are done by [`lanes`] in one order.
+//!
 //! This is the crate's only `unsafe`: the `gemm` call, whose bounds [`View::check`] and
-//! [`product`] assert beforehand.
+//! [`product`] assert beforehand, and [`lanes`]' call of its FMA-compiled loop.
 #![allow(unsafe_code)]
 
+mod lanes;
+
 use rayon::prelude::*;
+
+/// The longest inner dimension handed to one `gemm` call. Up to it `gemm` sums the whole inner
+/// dimension in one pass; beyond it the length of its passes depends on the CPU's cache sizes,
+/// so longer products are cut here into passes of this length, each added to the result.
+const DEPTH_BLOCK: usize = 512;
 
 /// The activation after the last layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -81,6 +92,16 @@ impl<'a> View<'a> {
         }
     }
 
+    /// Columns `[first, first + len)`.
+    fn columns(self, first: usize, len: usize) -> Self {
+        Self { data: &self.data[(first * self.col_stride).min(self.data.len())..], cols: len, ..self }
+    }
+
+    /// Rows `[first, first + len)`.
+    fn rows_from(self, first: usize, len: usize) -> Self {
+        Self { data: &self.data[(first * self.row_stride).min(self.data.len())..], rows: len, ..self }
+    }
+
     /// Panics unless every element the view addresses lies in its slice.
     fn check(&self) {
         if self.rows > 0 && self.cols > 0 {
@@ -139,9 +160,28 @@ pub(crate) fn product(dst: &mut [f32], accumulate: bool, a: View<'_>, b: View<'_
         }
         return;
     }
-    // SAFETY: `dst` holds exactly m·n contiguous elements with row stride n; `check` proved that
-    // every element of `a` (m × k) and `b` (k × n) under their strides lies inside their slices;
-    // the three slices are distinct borrows (one mutable), so they do not alias.
+    if let Some(route) = lanes::route(a, b) {
+        lanes::compute(route, dst, accumulate, a, b);
+        return;
+    }
+    let mut depth = 0;
+    while depth < k {
+        let len = DEPTH_BLOCK.min(k - depth);
+        let (a_part, b_part) = (a.columns(depth, len), b.rows_from(depth, len));
+        gemm_call(dst, accumulate || depth > 0, a_part, b_part);
+        depth += len;
+    }
+}
+
+/// One `gemm` call: `dst = a · b` (`accumulate`: `dst += a · b`), checked by [`product`].
+fn gemm_call(dst: &mut [f32], accumulate: bool, a: View<'_>, b: View<'_>) {
+    let (m, n, k) = (a.rows, b.cols, a.cols);
+    a.check();
+    b.check();
+    // SAFETY: `dst` holds exactly m·n contiguous elements with row stride n (asserted by
+    // `product`); `check` proved that every element of `a` (m × k) and `b` (k × n) under their
+    // strides lies inside their slices; the three slices are distinct borrows (one mutable), so
+    // they do not alias.
     unsafe {
         gemm::gemm(
             m,

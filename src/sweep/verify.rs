@@ -5,8 +5,9 @@
 //! whole, and its `summary.json` without what is measured rather than computed (the wall time,
 //! the steps per second, the learner's rates and times) and without `provenance`. The first
 //! difference is named by file, row and column. A cell made where the learners' kernels used
-//! another instruction set than here is reported as such beside its difference: the products
-//! of the two may round differently.
+//! another instruction set than here is reported as such: the products give the same bits on
+//! every instruction set (`policies/src/kernels/lanes.rs`), but cells made by versions before
+//! that did not.
 
 use std::fs;
 use std::path::{Path, PathBuf};
