@@ -107,9 +107,8 @@ enum Command {
         /// Output directory [default: runs/<scene>-<seed>].
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Override any scene field by its dotted path, e.g. study.trials=1.
-        #[arg(long = "set", value_name = "PATH=VALUE")]
-        set: Vec<String>,
+        #[command(flatten)]
+        overrides: SceneOverrides,
         /// Replace the output directory if it holds an earlier study (or anything else).
         #[arg(long)]
         force: bool,
@@ -196,9 +195,16 @@ enum Command {
         #[arg(long, default_value_t = 1, requires = "cells")]
         seed: u64,
         /// Override a scene field of every cell by its dotted path, after the sweep file's own
-        /// overrides, presets and axes (repeatable), e.g. fleet.steps=200 to shrink a study.
+        /// overrides, presets and axes (repeatable), e.g. fleet.humans=1.
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
+        /// Override the number of fleet steps T of every cell (after --set), e.g. to shrink a
+        /// study. (A sweep's seeds are its `seeds`; `--seed` here seeds --verify's choice.)
+        #[arg(long)]
+        steps: Option<u64>,
+        /// No progress output.
+        #[arg(long, short)]
+        quiet: bool,
     },
     /// Compare groups at one step: mean, interquartile mean with a 95% bootstrap interval, and
     /// for every pair the difference and the probability of improvement; read the sweep's claims.
@@ -249,11 +255,11 @@ struct SceneOverrides {
     /// Override the scene's seed.
     #[arg(long)]
     seed: Option<u64>,
-    /// Override the number of fleet steps T.
+    /// Override the number of fleet steps T (a corrective study's executions per trial).
     #[arg(long)]
     steps: Option<u64>,
-    /// Override any scene field by its dotted path, e.g. fleet.humans=1 (repeatable; later ones
-    /// win).
+    /// Override any scene field by its dotted path, e.g. fleet.humans=1 or study.trials=1
+    /// (repeatable; later ones win).
     #[arg(long = "set", value_name = "PATH=VALUE")]
     set: Vec<String>,
 }
@@ -264,6 +270,14 @@ impl SceneOverrides {
         let mut set = self.set;
         set.extend(self.seed.map(|s| format!("seed={s}")));
         set.extend(self.steps.map(|t| format!("fleet.steps={t}")));
+        set
+    }
+
+    /// The `--set` list for a corrective study: `--seed` its seed, `--steps` its executions.
+    fn list_for_study(self) -> Vec<String> {
+        let mut set = self.set;
+        set.extend(self.seed.map(|s| format!("seed={s}")));
+        set.extend(self.steps.map(|t| format!("study.executions={t}")));
         set
     }
 }
@@ -423,8 +437,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 report.violations
             );
         }
-        Command::Schedule { scene, out, set, force, quiet } => {
-            let resolved = crate::schedule::load(&scene, &set)?;
+        Command::Schedule { scene, out, overrides, force, quiet } => {
+            let resolved = crate::schedule::load(&scene, &overrides.list_for_study())?;
             let progress = if quiet { Progress::Quiet } else { Progress::Auto };
             let s = crate::schedule::run(&resolved, out, force, progress)?;
             outln!(
@@ -440,13 +454,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
         }
         Command::Check { scene, overrides, print, quiet } if is_sanding_scene(&scene) => {
-            anyhow::ensure!(
-                overrides.seed.is_none() && overrides.steps.is_none(),
-                "--seed and --steps are for fleet scenes; set a corrective study's fields with --set"
-            );
-            let resolved = crate::schedule::load(&scene, &overrides.set)?;
-            anyhow::ensure!(!print, "--print is for fleet scenes; a corrective study is read as written");
-            if !quiet {
+            let resolved = crate::schedule::load(&scene, &overrides.list_for_study())?;
+            if print {
+                out!("{}", crate::schedule::to_ron(&resolved));
+            } else if !quiet {
                 outln!("ok: {} — a corrective shared-autonomy study ({})", scene.display(), resolved.name());
             }
         }
@@ -490,8 +501,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             verify,
             cells,
             seed,
-            set,
+            mut set,
+            steps,
+            quiet,
         } => {
+            set.extend(steps.map(|t| format!("fleet.steps={t}")));
             let slurm = crate::sweep::slurm::SlurmOptions {
                 args: slurm_arg,
                 cells_per_task,
@@ -537,7 +551,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if sweep.is_dir() {
                 anyhow::ensure!(
                     set.is_empty(),
-                    "{} is a sweep's output directory: its cells' scenes are fixed; --set is for a sweep file",
+                    "{} is a sweep's output directory: its cells' scenes are fixed; --set and --steps are for a sweep file",
                     sweep.display()
                 );
                 let action = match (status, collect, resubmit_failed) {
@@ -559,6 +573,38 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     sweep.display()
                 );
                 match engine {
+                    EngineArg::Slurm if prepare => {
+                        let plan = crate::sweep::plan_with(&sweep, &set)?;
+                        let dir = out.unwrap_or_else(|| crate::sweep::default_dir(&plan));
+                        let arrays = crate::sweep::slurm::prepare(&plan, &dir, force, &slurm)?;
+                        let absolute = std::fs::canonicalize(&dir)?;
+                        let to_run: usize = arrays.iter().map(|a| a.cells.len()).sum();
+                        let finished = plan.cells.len() - to_run;
+                        outln!(
+                            "{}: {} cells, {finished} finished, {to_run} to run; {} written, nothing submitted",
+                            dir.display(),
+                            plan.cells.len(),
+                            match arrays.len() {
+                                0 => "no script".to_owned(),
+                                1 => "1 array script".to_owned(),
+                                n => format!("{n} array scripts"),
+                            }
+                        );
+                        for array in &arrays {
+                            let line = crate::sweep::slurm::sbatch_line(&absolute, array, &slurm, "JOB");
+                            outln!("  {line}");
+                        }
+                        if arrays.iter().any(|a| a.after_first) {
+                            outln!("  (JOB: the job id the first sbatch prints; the second array derives values from the first's cells)");
+                        }
+                        if !arrays.is_empty() {
+                            outln!(
+                                "submitted by hand, the arrays are not in `fleet sweep {} --status`; `fleet sweep {} --engine slurm` submits and follows them",
+                                dir.display(),
+                                sweep.display()
+                            );
+                        }
+                    }
                     _ if prepare => {
                         let plan = crate::sweep::plan_with(&sweep, &set)?;
                         let dir = out.unwrap_or_else(|| crate::sweep::default_dir(&plan));
@@ -577,7 +623,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                             plan.cells.len() - 1
                         );
                     }
-                    EngineArg::Local => sweep_command(&sweep, &set, jobs, out, check, force)?,
+                    EngineArg::Local => sweep_command(&sweep, &set, jobs, out, check, force, quiet)?,
                     EngineArg::Slurm => slurm_command(&sweep, &set, out, check, force, &slurm)?,
                 }
             }
@@ -627,6 +673,7 @@ fn sweep_command(
     out: Option<PathBuf>,
     check: bool,
     force: bool,
+    quiet: bool,
 ) -> anyhow::Result<()> {
     let plan = crate::sweep::plan_with(sweep, set)?;
     if check {
@@ -642,7 +689,7 @@ fn sweep_command(
         out,
         jobs,
         program: std::env::current_exe()?,
-        progress: Progress::Auto,
+        progress: if quiet { Progress::Quiet } else { Progress::Auto },
         force,
     };
     let report = crate::sweep::run(&plan, &options)?;
@@ -761,6 +808,12 @@ fn slurm_command(
             }
         }
         outln!("(cells already finished in {} are left out when submitted)", dir.display());
+        let absolute = std::path::absolute(&dir)?;
+        let finished = crate::sweep::finished(&plan, &dir);
+        for array in crate::sweep::slurm::arrays(&plan, &absolute, &finished, slurm) {
+            outln!("\n{} (`{}`):", array.script.display(), crate::sweep::slurm::sbatch_line(&absolute, &array, slurm, "JOB"));
+            out!("{}", array.text);
+        }
         return Ok(());
     }
     let report = crate::sweep::slurm::submit(&plan, &dir, force, slurm)?;

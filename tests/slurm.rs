@@ -255,3 +255,38 @@ fn the_derived_budget_chain_runs_as_two_dependent_arrays_with_the_local_values()
         );
     }
 }
+
+/// `--engine slurm --prepare` writes the array's script and submits nothing; `--check` shows the
+/// script; the `sbatch` line the hint prints runs the cells; preparing again counts them finished.
+#[test]
+fn a_prepared_array_submitted_with_the_printed_sbatch_line_runs_its_cells() {
+    if !cluster("a_prepared_array_submitted_with_the_printed_sbatch_line_runs_its_cells") {
+        return;
+    }
+    let dir = tempfile::tempdir().expect("temp dir");
+    let smoke = root().join("scenes/sweeps/smoke.ron").display().to_string();
+    let out = dir.path().join("prepared");
+    let out_arg = out.display().to_string();
+    let args = ["sweep", &smoke, "--engine", "slurm", "--out", &out_arg, "--cells-per-task", "4"];
+    let checked = ok(&fleet(&[&args[..], &["--check"]].concat(), dir.path()));
+    assert!(checked.contains("#SBATCH --array=0-1") && checked.contains("slurm/prepared-1.sh"), "{checked}");
+    assert!(!out.exists(), "--check wrote {}", out.display());
+    let prepared = ok(&fleet(&[&args[..], &["--prepare"]].concat(), dir.path()));
+    assert!(prepared.contains("8 cells, 0 finished, 8 to run; 1 array script written, nothing submitted"), "{prepared}");
+    let script = out.canonicalize().expect("the directory").join("slurm/prepared-1.sh");
+    assert_eq!(std::fs::read_to_string(&script).expect("the script"), checked.split_once("):\n").expect("the shown script").1);
+    assert!(!out.join("slurm/submissions.json").exists(), "--prepare submitted");
+    let line = prepared.lines().find_map(|l| l.trim().strip_prefix("sbatch ")).expect("an sbatch line");
+    assert_eq!(line, script.display().to_string());
+    let submitted = Command::new("sbatch").arg(line).output().expect("sbatch runs");
+    assert!(submitted.status.success(), "{}", String::from_utf8_lossy(&submitted.stderr));
+    let start = Instant::now();
+    while std::fs::read_dir(out.join("slurm/exit")).map_or(0, |d| d.count()) < 2 {
+        assert!(start.elapsed() < Duration::from_secs(900), "the two tasks did not end in 15 minutes");
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let again = ok(&fleet(&[&args[..], &["--prepare"]].concat(), dir.path()));
+    assert!(again.contains("8 cells, 8 finished, 0 to run; no script written"), "{again}");
+    let collected = ok(&fleet(&["sweep", &out_arg, "--collect"], dir.path()));
+    assert!(collected.contains("8 of 8 cells collected"), "{collected}");
+}

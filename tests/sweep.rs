@@ -979,6 +979,17 @@ fn a_sweep_takes_set_for_every_cell() {
     let on_dir = fleet(&["sweep", "s", "--status", "--set", "fleet.steps=5"], dir.path());
     assert!(
         !on_dir.status.success()
-            && String::from_utf8_lossy(&on_dir.stderr).contains("--set is for a sweep file")
+            && String::from_utf8_lossy(&on_dir.stderr).contains("--set and --steps are for a sweep file")
     );
+    // `--steps` is `--set fleet.steps=…` for every cell.
+    ok(&fleet(&["sweep", &smoke(), "--out", "u", "--steps", "20", "-q"], dir.path()));
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("u/manifest.json")).expect("manifest"))
+            .expect("json");
+    for cell in manifest["cells"].as_array().expect("cells") {
+        let id = cell["id"].as_str().expect("id");
+        let metrics = std::fs::read_to_string(dir.path().join("u/cells").join(id).join("metrics.csv"))
+            .expect("metrics");
+        assert_eq!(metrics.lines().count(), 21, "{id}: 20 steps and the header");
+    }
 }

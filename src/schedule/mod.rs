@@ -147,6 +147,12 @@ pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedSandingScene, S
     Ok(ResolvedSandingScene { scene: parsed, path: path.to_owned() })
 }
 
+/// The study as resolved (overrides applied, defaults filled in): what a run of it records as its
+/// `scene.ron`.
+pub fn to_ron(resolved: &ResolvedSandingScene) -> String {
+    scene::to_ron(&resolved.scene)
+}
+
 /// The samplers studies can name: the built-in ones, or those a program keeps in the registry in
 /// scope (`registry.extend(samplers)`, then `fleet::cli::main_with(registry)`; see
 /// `examples/custom_sampler.rs`).
@@ -366,7 +372,7 @@ pub fn run(
         fs::remove_dir_all(&work).map_err(|error| RunError::io(&work, error))?;
     }
     io(&work, fs::create_dir_all(&work))?;
-    io(&work.join("scene.ron"), fs::write(work.join("scene.ron"), scene::to_ron(s)))?;
+    io(&work.join("scene.ron"), fs::write(work.join("scene.ron"), to_ron(resolved)))?;
     io(&work.join("iterations.csv"), fs::write(work.join("iterations.csv"), iterations_csv(&output, dt)))?;
     let text = serde_json::to_string_pretty(&json).expect("invariant: the summary serializes") + "\n";
     io(&work.join("summary.json"), fs::write(work.join("summary.json"), text))?;

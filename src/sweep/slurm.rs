@@ -177,6 +177,74 @@ pub fn submit(
     Ok(SubmitReport { submitted, queued: queued.into_iter().map(|i| plan.cells[i].id.clone()).collect() })
 }
 
+/// One array's script as `--prepare` writes it (or `--check` shows it), for submitting by hand.
+#[derive(Clone, Debug)]
+pub struct PreparedArray {
+    /// The script, relative to the sweep's directory: `slurm/prepared-1.sh`, `…-2.sh`.
+    pub script: PathBuf,
+    /// Its text.
+    pub text: String,
+    /// Its cells, by index.
+    pub cells: Vec<usize>,
+    /// Whether it must wait for the first array (its cells derive values from that one's).
+    pub after_first: bool,
+}
+
+/// The arrays that would run the unfinished cells of `plan` in `dir` (absolute): the cells that
+/// derive nothing, then the dependent ones when their values are not known yet.
+pub fn arrays(plan: &Plan, dir: &Path, finished: &[bool], options: &SlurmOptions) -> Vec<PreparedArray> {
+    let pending: Vec<usize> = (0..plan.cells.len()).filter(|&i| !finished.get(i).copied().unwrap_or(false)).collect();
+    let (first, dependent): (Vec<usize>, Vec<usize>) =
+        pending.iter().partition(|&&i| !plan.is_dependent(plan.cells[i].group));
+    let known = plan.derived.iter().all(|d| d.value.is_some());
+    let mut arrays = Vec::new();
+    for (cells, after_first) in [(first, false), (dependent, !known)] {
+        if cells.is_empty() {
+            continue;
+        }
+        let tasks: Vec<Vec<usize>> = cells.chunks(options.cells_per_task.max(1)).map(<[usize]>::to_vec).collect();
+        let script = PathBuf::from(format!("slurm/prepared-{}.sh", arrays.len() + 1));
+        let text = script_text(plan, dir, &tasks, options);
+        arrays.push(PreparedArray { script, text, cells, after_first: after_first && !arrays.is_empty() });
+    }
+    arrays
+}
+
+/// The `sbatch` command line that submits `array` from `dir` (absolute), with the extra options;
+/// `first_job` stands for the first array's job id where this one must wait for it.
+pub fn sbatch_line(dir: &Path, array: &PreparedArray, options: &SlurmOptions, first_job: &str) -> String {
+    let mut words = vec!["sbatch".to_owned()];
+    if array.after_first {
+        words.push(format!("--dependency=afterok:{first_job}"));
+    }
+    words.extend(options.args.iter().map(|a| quote_if_needed(a)));
+    words.push(quote_if_needed(&dir.join(&array.script).display().to_string()));
+    words.join(" ")
+}
+
+/// `text` as one shell word: as it is when it holds nothing a shell reads specially.
+fn quote_if_needed(text: &str) -> String {
+    let plain = !text.is_empty()
+        && text.chars().all(|c| c.is_ascii_alphanumeric() || "-_=./:,%@+".contains(c));
+    if plain { text.to_owned() } else { quote(text) }
+}
+
+/// Prepares the output directory of `plan` as [`submit`] does and writes the scripts it would
+/// submit into `slurm/prepared-K.sh`, submitting nothing.
+pub fn prepare(plan: &Plan, out: &Path, force: bool, options: &SlurmOptions) -> Result<Vec<PreparedArray>, SweepError> {
+    runner::prepare(plan, out, force)?;
+    let dir = absolute(out)?;
+    let finished = dir::finished(plan, &dir);
+    let arrays = arrays(plan, &dir, &finished, options);
+    for folder in ["slurm/logs", "slurm/exit"] {
+        dir::create_dir(&dir.join(folder))?;
+    }
+    for array in &arrays {
+        write_if_changed(&dir.join(&array.script), &array.text)?;
+    }
+    Ok(arrays)
+}
+
 /// Submits `cells` of the sweep in `dir`: the cells that derive nothing as one array, the
 /// dependent ones as a second array after it (and after `wait_for`, tasks of earlier arrays that
 /// still run reference cells) when their values are not known yet.

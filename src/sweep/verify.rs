@@ -83,44 +83,71 @@ pub fn first_difference(file: &str, committed: &[u8], now: &[u8]) -> Option<Stri
     Some(format!("{file}: line {}, column {}: `{x}` committed, `{y}` now", line + 1, col + 1))
 }
 
-/// `summary.json` without what a re-run cannot reproduce: timings, rates and provenance.
-fn computed_summary(text: &str) -> Option<String> {
+/// `summary.json` without what a re-run cannot reproduce: timings, rates and provenance; and,
+/// given the committed text, without the top-level fields it lacks (returned by name).
+fn computed_summary(text: &str, committed: Option<&str>) -> Option<(String, Vec<String>)> {
     let mut value: serde_json::Value = serde_json::from_str(text).ok()?;
     let map = value.as_object_mut()?;
     for key in ["wall_seconds", "steps_per_second", "provenance"] {
         map.remove(key);
     }
+    let mut added = Vec::new();
+    if let Some(committed) = committed {
+        let committed: serde_json::Value = serde_json::from_str(committed).ok()?;
+        let keys = committed.as_object()?;
+        added = map.keys().filter(|k| !keys.contains_key(*k)).cloned().collect();
+        map.retain(|k, _| keys.contains_key(k));
+    }
     if let Some(learner) = map.get_mut("learner").and_then(|l| l.as_object_mut()) {
         learner.retain(|key, _| matches!(key.as_str(), "gflop" | "flops"));
     }
-    serde_json::to_string_pretty(&value).ok()
+    Some((serde_json::to_string_pretty(&value).ok()?, added))
 }
 
-/// Compares cell `id`'s committed outputs in `committed` with a re-run's in `now`.
+/// Compares cell `id`'s committed outputs in `committed` with a re-run's in `now`: every file,
+/// so that a scene or summary written with fields added since (a format change) is told apart
+/// from metrics that moved. Top-level fields of `summary.json` the committed one lacks are left
+/// out of the comparison and named.
 pub fn compare_cell(id: &str, committed: &Path, now: &Path) -> CellCheck {
     let read = |dir: &Path, name: &str| fs::read(dir.join(name)).ok();
-    let mut difference = None;
+    let mut differences = Vec::new();
+    let mut same = Vec::new();
     for name in ["scene.ron", "metrics.csv", "trace.jsonl"] {
         let Some(old) = read(committed, name) else { continue };
         let found = match read(now, name) {
             Some(new) => first_difference(name, &old, &new),
             None => Some(format!("{name}: not written by the re-run")),
         };
-        if found.is_some() {
-            difference = found;
-            break;
+        match found {
+            Some(d) => differences.push(d),
+            None => same.push(name),
         }
     }
-    let summaries = (read(committed, "summary.json"), read(now, "summary.json"));
-    if difference.is_none()
-        && let (Some(old), Some(new)) = summaries
-    {
+    if let (Some(old), Some(new)) = (read(committed, "summary.json"), read(now, "summary.json")) {
         let (old, new) = (String::from_utf8_lossy(&old), String::from_utf8_lossy(&new));
-        difference = match (computed_summary(&old), computed_summary(&new)) {
-            (Some(a), Some(b)) => first_difference("summary.json", a.as_bytes(), b.as_bytes()),
-            _ => Some("summary.json: does not read as JSON".to_owned()),
-        };
+        match (computed_summary(&old, None), computed_summary(&new, Some(&old))) {
+            (Some((a, _)), Some((b, added))) => {
+                match first_difference("summary.json", a.as_bytes(), b.as_bytes()) {
+                    Some(d) => differences.push(d),
+                    None => same.push("summary.json"),
+                }
+                if !added.is_empty() {
+                    differences.push(format!(
+                        "summary.json: fields the committed one lacks, not compared: {}",
+                        added.join(", ")
+                    ));
+                }
+            }
+            _ => differences.push("summary.json: does not read as JSON".to_owned()),
+        }
     }
+    let difference = (!differences.is_empty()).then(|| {
+        let mut text = differences.join("; ");
+        if !same.is_empty() {
+            text.push_str(&format!(" ({} the same)", same.join(", ")));
+        }
+        text
+    });
     let here = fleet_policies::cpu::kernel_isa(&fleet_policies::cpu::features());
     let other_kernels = fs::read_to_string(committed.join("summary.json"))
         .ok()
@@ -231,8 +258,34 @@ mod tests {
     fn a_summary_is_compared_without_its_timings_and_provenance() {
         let a = r#"{"successes": 3, "wall_seconds": 1.0, "provenance": {"commit": "a"}, "learner": {"gflop": 2.0, "gflop_per_s": 9.0}}"#;
         let b = r#"{"successes": 3, "wall_seconds": 2.5, "provenance": {"commit": "b"}, "learner": {"gflop": 2.0, "gflop_per_s": 4.0}}"#;
-        assert_eq!(computed_summary(a), computed_summary(b));
+        assert_eq!(computed_summary(a, None), computed_summary(b, Some(a)));
         let c = b.replace("\"successes\": 3", "\"successes\": 4");
-        assert_ne!(computed_summary(a), computed_summary(&c));
+        assert_ne!(computed_summary(a, None), computed_summary(&c, Some(a)));
+    }
+
+    /// A cell written before a field existed: the field is named and left out, the rest compared.
+    #[test]
+    fn fields_added_since_a_cell_was_made_are_named_and_the_rest_still_compared() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let (old, new) = (dir.path().join("old"), dir.path().join("new"));
+        for (d, summary, scene) in [
+            (&old, r#"{"successes": 3}"#, "Scene(\n  seed: 1,\n)"),
+            (&new, r#"{"successes": 3, "learner": {"gflop": 2.0}}"#, "Scene(\n  seed: 1,\n  noise: 0.0,\n)"),
+        ] {
+            fs::create_dir(d).expect("dir");
+            fs::write(d.join("summary.json"), summary).expect("summary");
+            fs::write(d.join("scene.ron"), scene).expect("scene");
+            fs::write(d.join("metrics.csv"), "t,successes\n0,3\n").expect("metrics");
+        }
+        let check = compare_cell("c", &old, &new);
+        assert_eq!(
+            check.difference.as_deref(),
+            Some(
+                "scene.ron: line 3, column 1: `)` committed, `  noise: 0.0,` now; summary.json: fields the committed one lacks, not compared: learner (metrics.csv, summary.json the same)"
+            )
+        );
+        fs::write(new.join("summary.json"), r#"{"successes": 4, "learner": {"gflop": 2.0}}"#).expect("summary");
+        let moved = compare_cell("c", &old, &new).difference.expect("a difference");
+        assert!(moved.contains("summary.json: line 2") && moved.contains("(metrics.csv the same)"), "{moved}");
     }
 }
