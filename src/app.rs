@@ -26,6 +26,12 @@ pub struct AppOptions {
     pub pretrained: Option<std::path::PathBuf>,
 }
 
+/// Someone else who follows the pretraining (`fleet serve`'s pages): inserted into the app by the
+/// `register` of [`build_app_with`], it is called with each phase's name, the steps done and
+/// its total steps.
+#[derive(bevy_ecs::prelude::Resource, Clone)]
+pub struct PretrainingObserver(pub std::sync::Arc<dyn Fn(&str, usize, usize) + Send + Sync>);
+
 /// The scene's agent on its own (not in an app), built for a stand-alone copy of the scene's
 /// environment with `robots` robots: pretrained as the scene says unless `pretrain` is false
 /// (for an agent about to load a checkpoint).
@@ -224,9 +230,14 @@ pub fn build_app_with(
     }
     let pretrain = !options.skip_pretraining && stored.is_none();
     let view = (options.announce_pretraining && learned && pretrain).then(PretrainingView::start);
+    let observer = app.world().get_resource::<PretrainingObserver>().map(|o| o.0.clone());
+    let followed = view.is_some() || observer.is_some();
     let report = |phase: &str, done: usize, total: usize| {
         if let Some(view) = &view {
             view.report(phase, done, total);
+        }
+        if let Some(observer) = &observer {
+            observer(phase, done, total);
         }
     };
     scene
@@ -235,7 +246,7 @@ pub fn build_app_with(
             &mut app,
             &scene.environment,
             pretrain,
-            view.as_ref().map(|_| &report as &fleet_framework::PretrainingProgress<'_>),
+            followed.then_some(&report as &fleet_framework::PretrainingProgress<'_>),
         )
         .map_err(BuildError::agent)?;
     if let Some(entry) = &entry {

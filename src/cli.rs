@@ -76,8 +76,11 @@ enum Command {
         overrides: SceneOverrides,
         #[command(flatten)]
         outputs: RunOutputs,
-        /// Print nothing but the URLs, the end-of-run table and errors (the same as without it:
-        /// a served run shows no progress bar).
+        /// Start stepping at the latest this many seconds after the server listens, whether or
+        /// not a person has taken a seat [default: wait until one does; 0: do not wait].
+        #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+        start_after: Option<f64>,
+        /// Print nothing but the URLs, the end-of-run table and errors (no progress).
         #[arg(long, short)]
         quiet: bool,
     },
@@ -374,9 +377,19 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let summary = crate::run::run(&resolved, &options)?;
             out!("{}", crate::run::summary_table(&summary));
         }
-        Command::Serve { scene, bind, overrides, outputs, quiet: _ } => {
+        Command::Serve { scene, bind, overrides, outputs, start_after, quiet } => {
+            let start_after = start_after
+                .map(|s| {
+                    anyhow::ensure!(s.is_finite() && s >= 0.0, "--start-after {s}: a number of seconds, 0 or more");
+                    Ok(std::time::Duration::from_secs_f64(s))
+                })
+                .transpose()?;
             let resolved = crate::scene::load(&scene, &overrides.list())?;
-            let options = crate::serve::ServeOptions { bind, run: outputs.options(Progress::Quiet) };
+            for warning in crate::scene::warnings(&resolved.scene) {
+                eprintln!("warning: {}: {warning}", scene.display());
+            }
+            let progress = if quiet { Progress::Quiet } else { Progress::Auto };
+            let options = crate::serve::ServeOptions { bind, run: outputs.options(progress), start_after };
             let (summary, seats) = crate::serve::serve(&resolved, &options, |urls| {
                 for (k, url) in urls.seats.iter().enumerate() {
                     outln!("seat {k}: {url}");

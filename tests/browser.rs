@@ -183,6 +183,12 @@ fn a_person_in_a_browser_supervises_with_the_keyboard_and_the_dashboard_renders(
 
     let profile = tempfile::tempdir().expect("profile");
     let driver = Driver::start(profile.path());
+    // Before anyone takes a seat, the fleet waits, and the dashboard says so.
+    driver.open(&dashboard);
+    let status = wait_for_text(&driver, "status", "waits for a person to take a seat");
+    std::thread::sleep(Duration::from_millis(500));
+    let t = driver.script("return document.getElementById('t').textContent;");
+    assert_eq!(t.as_str(), Some("–"), "the fleet stepped before a person took a seat ({status})");
     driver.open(&seat);
     let mut pressed: Vec<(u64, u32)> = Vec::new();
     let mut resets = 0;
@@ -240,7 +246,9 @@ fn a_person_in_a_browser_supervises_with_the_keyboard_and_the_dashboard_renders(
     wait_for_curves(&driver);
     driver.screenshot(&dir.path().join("dashboard.png"));
 
-    // The run goes on without the seat (away) and ends.
+    // The run goes on without the seat (away) and ends; the dashboard says so.
+    let ended = wait_for_text(&driver, "status", "The run has ended after 200 steps");
+    assert!(ended.contains(&out.display().to_string()), "{ended}");
     drop(driver);
     let status = child.wait().expect("fleet serve ends");
     let mut stderr = String::new();
@@ -259,6 +267,23 @@ fn a_person_in_a_browser_supervises_with_the_keyboard_and_the_dashboard_renders(
     let by_seat: Vec<(u64, u32)> = pairs.iter().filter(|p| p.human == 0).map(|p| (p.t, p.robot)).collect();
     assert_eq!(by_seat, pressed);
     assert!(pairs.iter().filter(|p| p.human == 0).all(|p| p.action == vec![1.0, 0.0]));
+}
+
+/// Waits until the element `id` of the open page holds `text`; returns its whole text.
+fn wait_for_text(driver: &Driver, id: &str, text: &str) -> String {
+    let start = Instant::now();
+    loop {
+        let found = driver.script(&format!("const e = document.getElementById('{id}'); return e ? e.textContent : null;"));
+        let found = found.as_str().unwrap_or_default().to_owned();
+        if found.contains(text) {
+            return found;
+        }
+        if start.elapsed() > Duration::from_secs(120) {
+            let t = driver.script("const e = document.getElementById('t'); return e ? e.textContent : null;");
+            panic!("#{id} never said {text:?}: {found:?} (step {t})");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
 }
 
 /// Waits until the dashboard draws its four curves with more than one point each.

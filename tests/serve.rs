@@ -237,14 +237,47 @@ fn a_served_run_resumes_from_its_saved_state() {
         }
         command.output().expect("fleet serve runs")
     };
-    assert!(serve(&["--out", "whole"], None).status.success());
+    assert!(serve(&["--out", "whole", "--start-after", "0"], None).status.success());
     assert!(
-        !serve(&["--out", "crashed"], Some("after-step:60")).status.success(),
+        !serve(&["--out", "crashed", "--start-after", "0"], Some("after-step:60")).status.success(),
         "the failpoint did not stop it"
     );
     assert!(dir.path().join("crashed.incomplete/state.bin").is_file());
-    let resumed = serve(&["--resume", "crashed"], None);
-    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    // Resumed, it waits up to two seconds for a person: a dashboard that connects meanwhile is
+    // given the curves from the first step, not from the resumed one (the state was saved after 50).
+    let mut command = Command::new(env!("CARGO_BIN_EXE_fleet"));
+    command.args(["serve", &scene, "--bind", "127.0.0.1:0", "--resume", "crashed", "--start-after", "2"]);
+    for s in sets {
+        command.args(["--set", s]);
+    }
+    let mut child = command
+        .current_dir(dir.path())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet serve starts");
+    let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
+    let dashboard = loop {
+        let line = lines.next().expect("the URLs").expect("a line");
+        if let Some(url) = line.strip_prefix("dashboard: ") {
+            break url.to_owned();
+        }
+    };
+    std::thread::spawn(move || for _ in lines {});
+    let history = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime").block_on(async {
+        let (mut socket, _) = tokio_tungstenite::connect_async(ws_url(&dashboard)).await.expect("connects");
+        let Some(Ok(Message::Text(text))) = socket.next().await else { panic!("no history") };
+        serde_json::from_str::<serde_json::Value>(text.as_str()).expect("json")
+    });
+    assert_eq!(history["type"], "history");
+    let ts: Vec<f64> =
+        history["points"].as_array().expect("points").iter().filter_map(|p| p[0].as_f64()).collect();
+    assert!(ts.first() == Some(&0.0) && ts.last() == Some(&49.0), "{ts:?}");
+    let status = child.wait().expect("it ends");
+    let mut stderr = String::new();
+    child.stderr.take().expect("stderr").read_to_string(&mut stderr).expect("stderr");
+    assert!(status.success(), "{stderr}");
+    assert!(stderr.contains("the tokens are new"), "{stderr}");
     for file in ["metrics.csv", "scene.ron", "seats.json"] {
         assert!(
             std::fs::read(dir.path().join("whole").join(file)).expect("whole")
@@ -252,4 +285,75 @@ fn a_served_run_resumes_from_its_saved_state() {
             "{file} differs"
         );
     }
+}
+
+/// With nobody at a seat the fleet does not step; it starts when a page takes one, so the seat is
+/// never away; the pages are told where the run stands and that it ended; `/` says how to join.
+#[tokio::test]
+async fn the_fleet_waits_for_a_person_and_tells_the_pages_where_it_stands() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (mut child, seats, dashboard) = start(dir.path(), &["people=(seats: 1, answer_timeout: 0.05)"]);
+    let (host, _) = split(&seats[0]);
+    let index = {
+        let mut stream = TcpStream::connect(&host).expect("connect");
+        write!(stream, "GET / HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n").expect("request");
+        let mut response = String::new();
+        let _ = stream.read_to_string(&mut response);
+        response
+    };
+    assert!(index.starts_with("HTTP/1.1 200") && index.contains("To take a seat"), "{index}");
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let metrics = std::fs::read_to_string(dir.path().join("run.incomplete/metrics.csv")).unwrap_or_default();
+    assert!(metrics.lines().count() <= 1, "the fleet stepped with nobody there:\n{metrics}");
+
+    let (mut watching, _) = tokio_tungstenite::connect_async(ws_url(&dashboard)).await.expect("the dashboard connects");
+    let (mut socket, _) = tokio_tungstenite::connect_async(ws_url(&seats[0])).await.expect("the seat connects");
+    let mut phases = Vec::new();
+    let mut ended = String::new();
+    while let Some(Ok(Message::Text(text))) = socket.next().await {
+        let m: serde_json::Value = serde_json::from_str(text.as_str()).expect("json");
+        if m["type"] == "status" {
+            phases.push(m["phase"].as_str().unwrap_or_default().to_owned());
+            if m["phase"] == "ended" {
+                ended = m["text"].as_str().unwrap_or_default().to_owned();
+            }
+        }
+    }
+    assert!(phases.first().is_some_and(|p| p == "waiting" || p == "stepping"), "{phases:?}");
+    let mut last = String::new();
+    while let Some(Ok(Message::Text(text))) = watching.next().await {
+        last = text.as_str().to_owned();
+    }
+    assert!(last.contains("The run has ended after 60 steps"), "the dashboard's last message: {last}");
+    assert!(ended.contains("The run has ended after 60 steps"), "{phases:?} {ended}");
+    let status = child.wait().expect("it ends");
+    let mut stderr = String::new();
+    child.stderr.take().expect("stderr").read_to_string(&mut stderr).expect("stderr");
+    assert!(status.success(), "{stderr}");
+    assert!(stderr.contains("waiting for a person to open a seat's URL"), "{stderr}");
+    let seats_json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("run/seats.json")).expect("seats.json"))
+            .expect("json");
+    assert_eq!(seats_json[0]["away_steps"].as_u64(), Some(0), "{seats_json}");
+}
+
+/// `--start-after S` starts without people after S seconds, and says so.
+#[test]
+fn start_after_starts_without_people() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
+    let out = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(["serve", &scene.display().to_string(), "--bind", "127.0.0.1:0", "--start-after", "0.3"])
+        .args(["--out", &dir.path().join("alone").display().to_string()])
+        .args(["--set", "fleet.robots=4", "--set", "fleet.humans=1", "--set", "fleet.steps=20"])
+        .args(["--set", "agent=Expert((noise: 0.8))", "--set", "people=(seats: 1)"])
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && stderr.contains("nobody has taken a seat"), "{stderr}");
+    let bad = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(["serve", &scene.display().to_string(), "--start-after", "-1", "--set", "people=(seats: 1)"])
+        .output()
+        .expect("runs");
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--start-after"));
 }

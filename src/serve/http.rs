@@ -21,6 +21,7 @@ pub const MAX_MESSAGE: usize = 4096;
 
 const SEAT_PAGE: &str = include_str!("pages/seat.html");
 const DASHBOARD_PAGE: &str = include_str!("pages/dashboard.html");
+const INDEX_PAGE: &str = include_str!("pages/index.html");
 
 /// The tokens of the seats and of the dashboard.
 #[derive(Clone, Debug)]
@@ -63,6 +64,7 @@ struct AppState {
 pub fn router(hub: Arc<Hub>, tokens: Tokens) -> Router {
     let state = AppState { hub, tokens: Arc::new(tokens) };
     Router::new()
+        .route("/", get(|| async { html(INDEX_PAGE) }))
         .route("/seat/{seat}", get(seat_page))
         .route("/dashboard", get(dashboard_page))
         .route("/ws/seat/{seat}", get(seat_socket))

@@ -248,6 +248,32 @@ impl Hub {
         self.responses.lock().map(|r| r.clone()).unwrap_or_default()
     }
 
+    /// Publishes where the run stands (`phase`: `pretraining`, `waiting`, `stepping`, `ended`)
+    /// to every page, as the latest message of the view channel: a page that connects later
+    /// gets it too.
+    pub fn status(&self, phase: &str, text: &str) {
+        let message = serde_json::json!({ "type": "status", "phase": phase, "text": text });
+        self.view.send_replace(message.to_string());
+    }
+
+    /// The first seat with a page, if any.
+    pub fn taken_seat(&self) -> Option<usize> {
+        self.seats.lock().ok()?.iter().position(|s| s.outbox.is_some())
+    }
+
+    /// Waits until a seat is taken or `until` passes (never, if `None`); returns the seat.
+    pub fn wait_for_a_seat(&self, until: Option<Instant>) -> Option<usize> {
+        loop {
+            if let Some(seat) = self.taken_seat() {
+                return Some(seat);
+            }
+            if until.is_some_and(|u| Instant::now() >= u) {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     /// A seat's page connected (its outbox) or left (`None`).
     pub fn set_outbox(&self, seat: usize, outbox: Option<mpsc::UnboundedSender<ToSeat>>) {
         if let Ok(mut seats) = self.seats.lock()

@@ -12,12 +12,16 @@
 //! kind is refused with a reason; a malformed message (or one over 4 KiB) gets an error and closes
 //! that connection only; a second page on a taken seat is refused. A seat without a page is away
 //! (not assigned), and one that does not answer in time lets the policy act
-//! ([`fleet_framework::people`]). Outputs are those of `fleet run`, plus `seats.json`.
+//! ([`fleet_framework::people`]). The first step waits until a person takes a seat (or
+//! [`ServeOptions::start_after`] passes); until then, and while the agent pretrains, both pages
+//! show where the run stands (`status` messages), and they are told when it has ended. `/`
+//! explains how to join. Outputs are those of `fleet run`, plus `seats.json`.
 
 mod http;
 mod hub;
 
 use std::net::SocketAddr;
+use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -42,6 +46,9 @@ pub struct ServeOptions {
     pub bind: SocketAddr,
     /// The run's outputs.
     pub run: RunOptions,
+    /// The fleet's first step waits until a person takes a seat, or at most this long after the
+    /// server starts listening (`None`: as long as it takes; zero: it does not wait).
+    pub start_after: Option<Duration>,
 }
 
 /// Why `fleet serve` failed.
@@ -145,17 +152,46 @@ pub fn serve(
         });
     });
     announce(&urls);
+    let listening = Instant::now();
+    let talk = options.run.progress != crate::run::Progress::Quiet;
+    if options.run.resume {
+        load_history(&hub, &crate::run::incomplete_dir(options.run.out.as_deref().unwrap_or(Path::new("."))));
+        if talk {
+            eprintln!("note: the tokens are new: pages of the interrupted serve must be opened again with the URLs above");
+        }
+    }
+    hub.status("starting", "The fleet is starting.");
 
     let stats = Arc::new(Mutex::new(vec![SeatStats::default(); seats]));
     let input = SeatsInput::new(hub.clone());
     let serve_hub = ServeHub { hub: hub.clone(), stats: stats.clone(), last_view: None, rate: 0.0 };
+    let waiting = WaitForPeople {
+        hub: hub.clone(),
+        until: options.start_after.map(|d| listening + d),
+        talk,
+        waited: false,
+    };
+    let observer = pretraining_observer(hub.clone());
     let result = crate::run::run_with(resolved, &options.run, move |app| {
         app.add_plugins(PeoplePlugin::new((0..seats).collect(), Box::new(input)))
             .insert_resource(serve_hub)
+            .insert_resource(waiting)
+            .insert_resource(observer)
             .insert_resource(RankReasons { top: QUEUE, reasons: Vec::new() })
+            .add_systems(bevy_app::Update, wait_for_people.in_set(FleetSystems::Observe))
             .add_systems(bevy_app::Update, publish_view.in_set(FleetSystems::Record));
     });
-    // The pages see the end: their sockets close with the server.
+    // The pages are told that the run has ended, then their sockets close with the server.
+    let ended = match &result {
+        Ok(summary) => format!(
+            "The run has ended after {} steps; its outputs are in {}. This page no longer updates.",
+            summary.steps,
+            summary.dir.display()
+        ),
+        Err(e) => format!("The run stopped: {e}. This page no longer updates."),
+    };
+    hub.status("ended", &ended);
+    std::thread::sleep(Duration::from_millis(300));
     let _ = stop.send(());
     let _ = server.join();
     let summary = result?;
@@ -175,6 +211,76 @@ pub fn serve(
     std::fs::write(summary.dir.join("seats.json"), format!("{text}\n"))
         .map_err(|e| RunError::io(&summary.dir.join("seats.json"), e))?;
     Ok((summary, reports))
+}
+
+/// The first step waits here for a person ([`ServeOptions::start_after`]).
+#[derive(Resource)]
+struct WaitForPeople {
+    hub: Arc<Hub>,
+    until: Option<Instant>,
+    talk: bool,
+    waited: bool,
+}
+
+/// Observe, once: holds the fleet until a seat is taken or the time to wait is up.
+fn wait_for_people(mut waiting: ResMut<WaitForPeople>) {
+    if waiting.waited {
+        return;
+    }
+    waiting.waited = true;
+    let hub = waiting.hub.clone();
+    if let Some(seat) = hub.taken_seat() {
+        hub.status("stepping", &format!("Seat {seat} is taken: the fleet steps."));
+        return;
+    }
+    let how_long = match waiting.until {
+        None => "until a person takes a seat".to_owned(),
+        Some(until) => format!(
+            "at most {:.0} s more (--start-after)",
+            until.saturating_duration_since(Instant::now()).as_secs_f64()
+        ),
+    };
+    if waiting.until.is_none_or(|u| u > Instant::now()) {
+        if waiting.talk {
+            eprintln!("waiting for a person to open a seat's URL: the fleet starts when one does ({how_long})");
+        }
+        hub.status("waiting", "The fleet is ready and waits for a person to take a seat.");
+    }
+    let text = match hub.wait_for_a_seat(waiting.until) {
+        Some(seat) => format!("Seat {seat} is taken: the fleet steps."),
+        None => "Nobody has taken a seat: the fleet steps without people (their seats count as away).".to_owned(),
+    };
+    if waiting.talk {
+        eprintln!("{}", text.to_lowercase().trim_end_matches('.'));
+    }
+    hub.status("stepping", &text);
+}
+
+/// Publishes the pretraining's progress to the pages, ten times a second at most.
+fn pretraining_observer(hub: Arc<Hub>) -> crate::app::PretrainingObserver {
+    let last = Mutex::new(None::<Instant>);
+    crate::app::PretrainingObserver(Arc::new(move |phase: &str, done: usize, total: usize| {
+        let Ok(mut last) = last.lock() else { return };
+        if done < total && last.is_some_and(|l: Instant| l.elapsed() < Duration::from_millis(100)) {
+            return;
+        }
+        *last = Some(Instant::now());
+        hub.status("pretraining", &format!("The agent pretrains on offline data: the {phase}, step {done} of {total}."));
+    }))
+}
+
+/// The curves of an interrupted serve, from its `metrics.csv`, so that a resumed one's dashboard
+/// draws them from the start.
+fn load_history(hub: &Hub, work: &Path) {
+    let Ok(mut reader) = csv::Reader::from_path(work.join("metrics.csv")) else { return };
+    let Ok(header) = reader.headers().cloned() else { return };
+    let column = |name: &str| header.iter().position(|h| h == name);
+    let columns = ["t", "successes", "violations", "idle_time", "rohe"].map(column);
+    let Ok(mut curves) = hub.curves.lock() else { return };
+    for record in reader.records().map_while(Result::ok) {
+        let value = |c: Option<usize>| c.and_then(|c| record.get(c)).and_then(|v| v.parse().ok()).unwrap_or(0.0);
+        curves.push(columns.map(value));
+    }
 }
 
 fn median(mut values: Vec<f64>) -> Option<f64> {
