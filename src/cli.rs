@@ -540,9 +540,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 let checks = crate::sweep::verify(&sweep, &options)?;
                 let differing = checks.iter().filter(|c| c.difference.is_some()).count();
                 for check in &checks {
+                    let notes =
+                        if check.notes.is_empty() { String::new() } else { format!(" ({})", check.notes.join("; ")) };
                     match &check.difference {
-                        None => outln!("cells/{}: reproduced", check.id),
-                        Some(d) => outln!("cells/{}: differs: {d}", check.id),
+                        None => outln!("cells/{}: reproduced{notes}", check.id),
+                        Some(d) => outln!("cells/{}: differs: {d}{notes}", check.id),
                     }
                     if let Some(kernels) = &check.other_kernels {
                         outln!(

@@ -38,6 +38,9 @@ pub struct CellCheck {
     pub id: String,
     /// The first difference, if any.
     pub difference: Option<String>,
+    /// What differs only in form: a scene written before fields it now spells out (with their
+    /// defaults), a summary without fields added since.
+    pub notes: Vec<String>,
     /// The kernels' instruction set the committed cell was made with, where it is not this
     /// CPU's.
     pub other_kernels: Option<String>,
@@ -83,6 +86,15 @@ pub fn first_difference(file: &str, committed: &[u8], now: &[u8]) -> Option<Stri
     Some(format!("{file}: line {}, column {}: `{x}` committed, `{y}` now", line + 1, col + 1))
 }
 
+/// Whether the committed scene, read by this version, is the re-run's scene: a scene written
+/// before a field existed reads with that field's default.
+fn same_scene(committed: &Path, now: &Path) -> bool {
+    let (Ok(resolved), Ok(text)) = (crate::scene::load(committed, &[]), fs::read_to_string(now)) else {
+        return false;
+    };
+    resolved.to_ron() == text
+}
+
 /// `summary.json` without what a re-run cannot reproduce: timings, rates and provenance; and,
 /// given the committed text, without the top-level fields it lacks (returned by name).
 fn computed_summary(text: &str, committed: Option<&str>) -> Option<(String, Vec<String>)> {
@@ -112,12 +124,17 @@ pub fn compare_cell(id: &str, committed: &Path, now: &Path) -> CellCheck {
     let read = |dir: &Path, name: &str| fs::read(dir.join(name)).ok();
     let mut differences = Vec::new();
     let mut same = Vec::new();
+    let mut notes = Vec::new();
     for name in ["scene.ron", "metrics.csv", "trace.jsonl"] {
         let Some(old) = read(committed, name) else { continue };
-        let found = match read(now, name) {
+        let mut found = match read(now, name) {
             Some(new) => first_difference(name, &old, &new),
             None => Some(format!("{name}: not written by the re-run")),
         };
+        if name == "scene.ron" && found.is_some() && same_scene(&committed.join(name), &now.join(name)) {
+            notes.push("scene.ron: the same scene, written before fields it now spells out with their defaults".to_owned());
+            found = None;
+        }
         match found {
             Some(d) => differences.push(d),
             None => same.push(name),
@@ -132,10 +149,7 @@ pub fn compare_cell(id: &str, committed: &Path, now: &Path) -> CellCheck {
                     None => same.push("summary.json"),
                 }
                 if !added.is_empty() {
-                    differences.push(format!(
-                        "summary.json: fields the committed one lacks, not compared: {}",
-                        added.join(", ")
-                    ));
+                    notes.push(format!("summary.json: fields added since, not compared: {}", added.join(", ")));
                 }
             }
             _ => differences.push("summary.json: does not read as JSON".to_owned()),
@@ -154,7 +168,7 @@ pub fn compare_cell(id: &str, committed: &Path, now: &Path) -> CellCheck {
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
         .and_then(|v| v["provenance"]["kernels"].as_str().map(str::to_owned))
         .filter(|k| k != here);
-    CellCheck { id: id.to_owned(), difference, other_kernels }
+    CellCheck { id: id.to_owned(), difference, notes, other_kernels }
 }
 
 /// Runs the chosen finished cells of the sweep in `dir` again into a scratch directory and
@@ -263,7 +277,8 @@ mod tests {
         assert_ne!(computed_summary(a, None), computed_summary(&c, Some(a)));
     }
 
-    /// A cell written before a field existed: the field is named and left out, the rest compared.
+    /// A summary written before a field existed: the field is named and left out, the rest
+    /// compared; a scene that differs in text and does not read as the same scene is a difference.
     #[test]
     fn fields_added_since_a_cell_was_made_are_named_and_the_rest_still_compared() {
         let dir = tempfile::tempdir().expect("temp dir");
@@ -280,12 +295,29 @@ mod tests {
         let check = compare_cell("c", &old, &new);
         assert_eq!(
             check.difference.as_deref(),
-            Some(
-                "scene.ron: line 3, column 1: `)` committed, `  noise: 0.0,` now; summary.json: fields the committed one lacks, not compared: learner (metrics.csv, summary.json the same)"
-            )
+            Some("scene.ron: line 3, column 1: `)` committed, `  noise: 0.0,` now (metrics.csv, summary.json the same)")
         );
+        assert_eq!(check.notes, ["summary.json: fields added since, not compared: learner"]);
         fs::write(new.join("summary.json"), r#"{"successes": 4, "learner": {"gflop": 2.0}}"#).expect("summary");
         let moved = compare_cell("c", &old, &new).difference.expect("a difference");
         assert!(moved.contains("summary.json: line 2") && moved.contains("(metrics.csv the same)"), "{moved}");
+    }
+
+    /// A scene written before fields it now spells out reads as the same scene: not a difference.
+    #[test]
+    fn a_scene_written_before_its_defaults_were_spelt_out_is_the_same_scene() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let (old, new) = (dir.path().join("old"), dir.path().join("new"));
+        let short = "Scene(seed: 2, fleet: (robots: 4, humans: 1, min_teleop: 2, hard_reset: 2, steps: 5),\n  environment: Navigation(()), agent: Expert((noise: 0.5)), allocation: Random((threshold: 0.5)))\n";
+        fs::create_dir(&old).expect("dir");
+        fs::create_dir(&new).expect("dir");
+        fs::write(old.join("scene.ron"), short).expect("scene");
+        let resolved = crate::scene::load(&old.join("scene.ron"), &[]).expect("loads");
+        fs::write(new.join("scene.ron"), resolved.to_ron()).expect("scene");
+        let check = compare_cell("c", &old, &new);
+        assert_eq!(check.difference, None);
+        assert_eq!(check.notes.len(), 1, "{:?}", check.notes);
+        fs::write(new.join("scene.ron"), resolved.to_ron().replace("seed: 2", "seed: 3")).expect("scene");
+        assert!(compare_cell("c", &old, &new).difference.is_some_and(|d| d.starts_with("scene.ron: line")));
     }
 }
