@@ -258,8 +258,19 @@ fn cell(stat: &Stat, decimals: usize) -> String {
     }
 }
 
+/// For each group, the first earlier group with the very same curves (every metric at every
+/// timestep), if any: the plots draw such a group dashed over that one and both the plots and
+/// the tables name it (`C.U. (same as C.)`), so that it is not read as a second result.
+pub fn same_as(groups: &[GroupAggregate]) -> Vec<Option<usize>> {
+    groups
+        .iter()
+        .enumerate()
+        .map(|(k, g)| groups[..k].iter().position(|h| h.t == g.t && h.stats == g.stats))
+        .collect()
+}
+
 /// `summary.md`: a markdown table of each group's metrics at its last timestep, mean ± sample
-/// standard deviation over its runs.
+/// standard deviation over its runs; a group identical to an earlier one is named so.
 pub fn summary_markdown(groups: &[GroupAggregate]) -> String {
     let mut out = String::from("| group | runs | t |");
     for title in TITLES {
@@ -268,9 +279,13 @@ pub fn summary_markdown(groups: &[GroupAggregate]) -> String {
     out.push_str("\n| --- | ---: | ---: |");
     out.push_str(&" ---: |".repeat(TITLES.len()));
     out.push('\n');
-    for g in groups {
+    for (g, same) in groups.iter().zip(same_as(groups)) {
         let t = g.t.last().map_or_else(|| "–".to_owned(), u64::to_string);
-        write!(out, "| {} | {} | {t} |", g.label.replace('|', "\\|"), g.runs)
+        let label = match same {
+            Some(j) => format!("{} (same as {})", g.label, groups[j].label),
+            None => g.label.clone(),
+        };
+        write!(out, "| {} | {} | {t} |", label.replace('|', "\\|"), g.runs)
             .expect("invariant: writing to a String succeeds");
         let empty = [Stat::default(); COUNT];
         for (j, stat) in g.last().unwrap_or(&empty).iter().enumerate() {
@@ -399,9 +414,10 @@ mod tests {
         assert!(lines[1].starts_with("\"b, first\",0,2,2,1.4142135623730951,0,0,"), "{}", lines[1]);
         assert!(lines[1].ends_with(",200,141.4213562373095,0,0"), "{}", lines[1]);
         assert_eq!(lines[2], "a|second,0,1,0,,0,,0,,0,,0,,0,,0,,,,0,");
-        let md = summary_markdown(&[a, b]);
+        let md = summary_markdown(&[a.clone(), b.clone(), GroupAggregate { label: "c".into(), ..b.clone() }]);
         let rows: Vec<&str> = md.lines().collect();
-        assert_eq!(rows.len(), 4);
+        assert_eq!(rows.len(), 5);
+        assert!(rows[4].starts_with("| c (same as a\\|second) | 1 |"), "{}", rows[4]);
         assert!(rows[2].starts_with("| b, first | 2 | 0 | 2.0 ± 1.4 |"), "{}", rows[2]);
         assert!(rows[2].ends_with("| 200.000 ± 141.421 | 0.0 ± 0.0 |"), "{}", rows[2]);
         assert!(

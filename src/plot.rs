@@ -129,7 +129,7 @@ const LEGEND_ROW: u32 = 28;
 /// Legend entries laid out in rows: (row, x) of each group.
 fn legend_layout(groups: &[GroupAggregate]) -> Vec<(u32, u32)> {
     let (mut row, mut x) = (0, 20);
-    legend_labels(groups, &same_as(groups))
+    legend_labels(groups, &crate::aggregate::same_as(groups))
         .iter()
         .map(|label| {
             // About 9 px per character at 16 px DejaVu Sans, plus the line sample.
@@ -162,7 +162,7 @@ fn figure<DB: DrawingBackend>(
     let legend_rows = layout.last().map_or(1, |(row, _)| row + 1);
     let (legend, panels) = root.split_vertically(16 + legend_rows * LEGEND_ROW);
     let text = TextStyle::from((FONT, 16).into_font()).color(&BLACK);
-    let same = same_as(groups);
+    let same = crate::aggregate::same_as(groups);
     for (k, (label, &(row, x))) in legend_labels(groups, &same).iter().zip(&layout).enumerate() {
         let color = COLORS[k % COLORS.len()];
         let (x, y) = (x as i32, (10 + row * LEGEND_ROW) as i32);
@@ -187,17 +187,6 @@ fn figure<DB: DrawingBackend>(
 /// How strongly a group's colour tints its ± 1 std band: light, so that overlapping bands stay
 /// readable.
 const BAND: f64 = 0.1;
-
-/// For each group, the first earlier group with the very same curves (every metric at every
-/// timestep), if any. Such a group would be hidden behind that one: it is drawn dashed over it
-/// and named so in the legend (`C.U. (same as C.)`).
-fn same_as(groups: &[GroupAggregate]) -> Vec<Option<usize>> {
-    groups
-        .iter()
-        .enumerate()
-        .map(|(k, g)| groups[..k].iter().position(|h| h.t == g.t && h.stats == g.stats))
-        .collect()
-}
 
 fn legend_labels(groups: &[GroupAggregate], same: &[Option<usize>]) -> Vec<String> {
     groups
@@ -292,7 +281,7 @@ fn panel<DB: DrawingBackend>(
         .map_err(e)?;
 
     // Every band first, then every line over them, so that no band hides a line.
-    let same = same_as(groups);
+    let same = crate::aggregate::same_as(groups);
     let mut lines = Vec::with_capacity(groups.len());
     for (k, g) in groups.iter().enumerate() {
         let color = COLORS[k % COLORS.len()];
@@ -380,8 +369,8 @@ mod tests {
         let rows: Vec<(u64, f64)> = (0..50).map(|t| (t, 2.0)).collect();
         let other: Vec<(u64, f64)> = (0..50).map(|t| (t, 3.0)).collect();
         let groups = vec![group("C.", &rows), group("R.", &other), group("C.U.", &rows)];
-        assert_eq!(same_as(&groups), [None, None, Some(0)]);
-        assert_eq!(legend_labels(&groups, &same_as(&groups))[2], "C.U. (same as C.)");
+        assert_eq!(crate::aggregate::same_as(&groups), [None, None, Some(0)]);
+        assert_eq!(legend_labels(&groups, &crate::aggregate::same_as(&groups))[2], "C.U. (same as C.)");
         let dir = tempfile::tempdir().expect("temp dir");
         let files = draw(&groups, &["rohe".to_string()], &dir.path().join("p")).expect("drawn");
         let svg = fs::read_to_string(&files[0]).expect("svg");

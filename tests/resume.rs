@@ -217,7 +217,9 @@ fn a_learning_run_resumes_to_the_same_outputs_and_checkpoints() {
     }
     assert_eq!(summary(&whole), summary(&crashed));
     assert!(summary(&whole)["dataset_size"].as_u64().is_some_and(|d| d > 0), "D grew from teleoperation");
-    for step in ["step-40", "step-80", "step-120", "final"] {
+    // The last step's checkpoint is `final`, not also `step-120`.
+    assert!(!whole.join("checkpoints/step-120").exists() && whole.join("checkpoints/final").is_dir());
+    for step in ["step-40", "step-80", "final"] {
         for file in ["policy.safetensors", "critics.safetensors", "agent.json"] {
             let name = format!("checkpoints/{step}/{file}");
             assert!(

@@ -364,7 +364,8 @@ pub fn save_checkpoints<A: Agent>(
     };
     let done = clock.t + 1;
     let mut targets = Vec::new();
-    if checkpoints.every > 0 && done.is_multiple_of(checkpoints.every) {
+    // The last step's checkpoint is `final` alone, not also `step-T`.
+    if checkpoints.every > 0 && done.is_multiple_of(checkpoints.every) && done < config.steps {
         targets.push(dir.join(format!("step-{done}")));
     }
     if done == config.steps {
