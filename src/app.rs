@@ -30,7 +30,10 @@ pub struct AppOptions {
 /// `register` of [`build_app_with`], it is called with each phase's name, the steps done and
 /// its total steps.
 #[derive(bevy_ecs::prelude::Resource, Clone)]
-pub struct PretrainingObserver(pub std::sync::Arc<dyn Fn(&str, usize, usize) + Send + Sync>);
+pub struct PretrainingObserver(pub std::sync::Arc<ObservePretraining>);
+
+/// What a [`PretrainingObserver`] calls: the phase's name, the steps done, its total steps.
+pub type ObservePretraining = dyn Fn(&str, usize, usize) + Send + Sync;
 
 /// The scene's agent on its own (not in an app), built for a stand-alone copy of the scene's
 /// environment with `robots` robots: pretrained as the scene says unless `pretrain` is false

@@ -380,7 +380,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Serve { scene, bind, overrides, outputs, start_after, quiet } => {
             let start_after = start_after
                 .map(|s| {
-                    anyhow::ensure!(s.is_finite() && s >= 0.0, "--start-after {s}: a number of seconds, 0 or more");
+                    anyhow::ensure!(
+                        s.is_finite() && s >= 0.0,
+                        "--start-after {s}: a number of seconds, 0 or more"
+                    );
                     Ok(std::time::Duration::from_secs_f64(s))
                 })
                 .transpose()?;
@@ -540,8 +543,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 let checks = crate::sweep::verify(&sweep, &options)?;
                 let differing = checks.iter().filter(|c| c.difference.is_some()).count();
                 for check in &checks {
-                    let notes =
-                        if check.notes.is_empty() { String::new() } else { format!(" ({})", check.notes.join("; ")) };
+                    let notes = if check.notes.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" ({})", check.notes.join("; "))
+                    };
                     match &check.difference {
                         None => outln!("cells/{}: reproduced{notes}", check.id),
                         Some(d) => outln!("cells/{}: differs: {d}{notes}", check.id),
@@ -610,7 +616,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                             outln!("  {line}");
                         }
                         if arrays.iter().any(|a| a.after_first) {
-                            outln!("  (JOB: the job id the first sbatch prints; the second array derives values from the first's cells)");
+                            outln!(
+                                "  (JOB: the job id the first sbatch prints; the second array derives values from the first's cells)"
+                            );
                         }
                         if !arrays.is_empty() {
                             outln!(
@@ -826,7 +834,11 @@ fn slurm_command(
         let absolute = std::path::absolute(&dir)?;
         let finished = crate::sweep::finished(&plan, &dir);
         for array in crate::sweep::slurm::arrays(&plan, &absolute, &finished, slurm) {
-            outln!("\n{} (`{}`):", array.script.display(), crate::sweep::slurm::sbatch_line(&absolute, &array, slurm, "JOB"));
+            outln!(
+                "\n{} (`{}`):",
+                array.script.display(),
+                crate::sweep::slurm::sbatch_line(&absolute, &array, slurm, "JOB")
+            );
             out!("{}", array.text);
         }
         return Ok(());

@@ -273,7 +273,8 @@ fn a_person_in_a_browser_supervises_with_the_keyboard_and_the_dashboard_renders(
 fn wait_for_text(driver: &Driver, id: &str, text: &str) -> String {
     let start = Instant::now();
     loop {
-        let found = driver.script(&format!("const e = document.getElementById('{id}'); return e ? e.textContent : null;"));
+        let found = driver
+            .script(&format!("const e = document.getElementById('{id}'); return e ? e.textContent : null;"));
         let found = found.as_str().unwrap_or_default().to_owned();
         if found.contains(text) {
             return found;

@@ -711,7 +711,9 @@ fn every_subcommand_that_reads_a_scene_has_the_same_flags() {
         String::from_utf8(out.stdout).expect("utf-8")
     };
     let line = |text: &str, flag: &str| -> Option<String> {
-        text.lines().find(|l| l.trim_start().starts_with(flag)).map(|l| l.split_whitespace().skip(2).collect::<Vec<_>>().join(" "))
+        text.lines()
+            .find(|l| l.trim_start().starts_with(flag))
+            .map(|l| l.split_whitespace().skip(2).collect::<Vec<_>>().join(" "))
     };
     let run = help("run");
     for sub in ["run", "check", "eval", "serve", "sweep", "schedule"] {
@@ -720,16 +722,27 @@ fn every_subcommand_that_reads_a_scene_has_the_same_flags() {
             assert!(line(&text, flag).is_some(), "`fleet {sub}` has no {flag}:\n{text}");
         }
         if sub != "sweep" {
-            assert_eq!(line(&text, "--seed <SEED>"), line(&run, "--seed <SEED>"), "`fleet {sub} --seed` differs from run's");
+            assert_eq!(
+                line(&text, "--seed <SEED>"),
+                line(&run, "--seed <SEED>"),
+                "`fleet {sub} --seed` differs from run's"
+            );
         }
     }
     // A corrective study's seed and executions, and its resolved scene.
     let sanding = scenes().join("sanding.ron");
-    let out = fleet(&["check", sanding.to_str().expect("utf-8"), "--print", "--seed", "9", "--steps", "12"], dir.path());
+    let out = fleet(
+        &["check", sanding.to_str().expect("utf-8"), "--print", "--seed", "9", "--steps", "12"],
+        dir.path(),
+    );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let printed = String::from_utf8(out.stdout).expect("utf-8");
     assert!(printed.contains("seed: 9,") && printed.contains("executions: 12,"), "{printed}");
     let path = write(dir.path(), "printed.ron", &printed);
     let again = fleet(&["check", path.to_str().expect("utf-8"), "--print"], dir.path());
-    assert_eq!(String::from_utf8(again.stdout).expect("utf-8"), printed, "the printed study is a fixed point");
+    assert_eq!(
+        String::from_utf8(again.stdout).expect("utf-8"),
+        printed,
+        "the printed study is a fixed point"
+    );
 }

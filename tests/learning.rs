@@ -428,8 +428,12 @@ fn a_learning_run_gives_the_committed_bytes_on_any_cpu() {
         let now = std::fs::read(out.join(written)).expect("output");
         let before = std::fs::read(fixture.join(kept)).expect("fixture");
         if now != before {
-            let line = now.split(|b| *b == b'\n').zip(before.split(|b| *b == b'\n')).position(|(x, y)| x != y);
-            panic!("{written} differs from tests/fixtures/learning/{kept} (first at line {:?}; kernels: {isa})", line.map(|l| l + 1));
+            let line =
+                now.split(|b| *b == b'\n').zip(before.split(|b| *b == b'\n')).position(|(x, y)| x != y);
+            panic!(
+                "{written} differs from tests/fixtures/learning/{kept} (first at line {:?}; kernels: {isa})",
+                line.map(|l| l + 1)
+            );
         }
     }
     let digests = std::fs::read_to_string(fixture.join("checkpoint.sha256")).expect("fixture digests");
@@ -437,6 +441,9 @@ fn a_learning_run_gives_the_committed_bytes_on_any_cpu() {
         let (digest, file) = line.split_once("  ").expect("`digest  file` lines");
         let bytes = std::fs::read(out.join("checkpoints/final").join(file)).expect("checkpoint file");
         let now = format!("{:x}", sha2::Sha256::digest(&bytes));
-        assert_eq!(now, digest, "checkpoints/final/{file} differs from the committed digest (kernels: {isa})");
+        assert_eq!(
+            now, digest,
+            "checkpoints/final/{file} differs from the committed digest (kernels: {isa})"
+        );
     }
 }

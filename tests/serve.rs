@@ -264,11 +264,15 @@ fn a_served_run_resumes_from_its_saved_state() {
         }
     };
     std::thread::spawn(move || for _ in lines {});
-    let history = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime").block_on(async {
-        let (mut socket, _) = tokio_tungstenite::connect_async(ws_url(&dashboard)).await.expect("connects");
-        let Some(Ok(Message::Text(text))) = socket.next().await else { panic!("no history") };
-        serde_json::from_str::<serde_json::Value>(text.as_str()).expect("json")
-    });
+    let history =
+        tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime").block_on(
+            async {
+                let (mut socket, _) =
+                    tokio_tungstenite::connect_async(ws_url(&dashboard)).await.expect("connects");
+                let Some(Ok(Message::Text(text))) = socket.next().await else { panic!("no history") };
+                serde_json::from_str::<serde_json::Value>(text.as_str()).expect("json")
+            },
+        );
     assert_eq!(history["type"], "history");
     let ts: Vec<f64> =
         history["points"].as_array().expect("points").iter().filter_map(|p| p[0].as_f64()).collect();
@@ -306,8 +310,10 @@ async fn the_fleet_waits_for_a_person_and_tells_the_pages_where_it_stands() {
     let metrics = std::fs::read_to_string(dir.path().join("run.incomplete/metrics.csv")).unwrap_or_default();
     assert!(metrics.lines().count() <= 1, "the fleet stepped with nobody there:\n{metrics}");
 
-    let (mut watching, _) = tokio_tungstenite::connect_async(ws_url(&dashboard)).await.expect("the dashboard connects");
-    let (mut socket, _) = tokio_tungstenite::connect_async(ws_url(&seats[0])).await.expect("the seat connects");
+    let (mut watching, _) =
+        tokio_tungstenite::connect_async(ws_url(&dashboard)).await.expect("the dashboard connects");
+    let (mut socket, _) =
+        tokio_tungstenite::connect_async(ws_url(&seats[0])).await.expect("the seat connects");
     let mut phases = Vec::new();
     let mut ended = String::new();
     while let Some(Ok(Message::Text(text))) = socket.next().await {
@@ -331,9 +337,10 @@ async fn the_fleet_waits_for_a_person_and_tells_the_pages_where_it_stands() {
     child.stderr.take().expect("stderr").read_to_string(&mut stderr).expect("stderr");
     assert!(status.success(), "{stderr}");
     assert!(stderr.contains("waiting for a person to open a seat's URL"), "{stderr}");
-    let seats_json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("run/seats.json")).expect("seats.json"))
-            .expect("json");
+    let seats_json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("run/seats.json")).expect("seats.json"),
+    )
+    .expect("json");
     assert_eq!(seats_json[0]["away_steps"].as_u64(), Some(0), "{seats_json}");
 }
 

@@ -272,9 +272,15 @@ fn a_prepared_array_submitted_with_the_printed_sbatch_line_runs_its_cells() {
     assert!(checked.contains("#SBATCH --array=0-1") && checked.contains("slurm/prepared-1.sh"), "{checked}");
     assert!(!out.exists(), "--check wrote {}", out.display());
     let prepared = ok(&fleet(&[&args[..], &["--prepare"]].concat(), dir.path()));
-    assert!(prepared.contains("8 cells, 0 finished, 8 to run; 1 array script written, nothing submitted"), "{prepared}");
+    assert!(
+        prepared.contains("8 cells, 0 finished, 8 to run; 1 array script written, nothing submitted"),
+        "{prepared}"
+    );
     let script = out.canonicalize().expect("the directory").join("slurm/prepared-1.sh");
-    assert_eq!(std::fs::read_to_string(&script).expect("the script"), checked.split_once("):\n").expect("the shown script").1);
+    assert_eq!(
+        std::fs::read_to_string(&script).expect("the script"),
+        checked.split_once("):\n").expect("the shown script").1
+    );
     assert!(!out.join("slurm/submissions.json").exists(), "--prepare submitted");
     let line = prepared.lines().find_map(|l| l.trim().strip_prefix("sbatch ")).expect("an sbatch line");
     assert_eq!(line, script.display().to_string());

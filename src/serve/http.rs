@@ -148,6 +148,7 @@ async fn seat_socket(
     }
     let hub = state.hub.clone();
     ws.max_message_size(MAX_MESSAGE).on_upgrade(move |socket| async move {
+        let _open = OpenPage::new(&hub);
         run_seat(socket, seat, hub.clone(), rx).await;
         hub.set_outbox(seat, None);
     })
@@ -171,7 +172,9 @@ async fn run_seat(
                     return;
                 }
                 let text = view.borrow_and_update().clone();
-                if socket.send(Message::Text(text.into())).await.is_err() {
+                let ended = Hub::is_ended(&text);
+                if socket.send(Message::Text(text.into())).await.is_err() || ended {
+                    let _ = socket.send(Message::Close(None)).await;
                     return;
                 }
             }
@@ -219,6 +222,22 @@ async fn run_seat(
     }
 }
 
+/// Counts a page's socket in [`Hub::open_pages`] while it lives.
+struct OpenPage(Arc<Hub>);
+
+impl OpenPage {
+    fn new(hub: &Arc<Hub>) -> Self {
+        hub.open_pages.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        Self(hub.clone())
+    }
+}
+
+impl Drop for OpenPage {
+    fn drop(&mut self) {
+        self.0.open_pages.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
 /// What the dashboard sends.
 #[derive(Debug, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
@@ -237,6 +256,7 @@ async fn dashboard_socket(
     }
     let hub = state.hub.clone();
     ws.max_message_size(MAX_MESSAGE).on_upgrade(move |mut socket| async move {
+        let _open = OpenPage::new(&hub);
         let mut view = hub.view.subscribe();
         // The curves so far, then the views as they come.
         let history = hub.curves.lock().map(|c| c.points.clone()).unwrap_or_default();
@@ -246,7 +266,9 @@ async fn dashboard_socket(
         }
         loop {
             let text = view.borrow_and_update().clone();
-            if socket.send(Message::Text(text.into())).await.is_err() {
+            let ended = Hub::is_ended(&text);
+            if socket.send(Message::Text(text.into())).await.is_err() || ended {
+                let _ = socket.send(Message::Close(None)).await;
                 return;
             }
             tokio::select! {

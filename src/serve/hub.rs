@@ -117,6 +117,9 @@ pub struct Hub {
     /// The metric curves so far, for dashboards that connect late: `[t, successes, hard resets,
     /// idle time, ROHE]` points, thinned to at most [`Hub::CURVE_POINTS`].
     pub curves: Mutex<Curves>,
+    /// Pages (seats and dashboards) whose sockets are open; each closes its socket once it has
+    /// sent the `ended` status.
+    pub open_pages: std::sync::atomic::AtomicUsize,
 }
 
 /// The dashboard's metric curves: one point per published view, every other point dropped
@@ -159,6 +162,7 @@ impl Hub {
             responses: Mutex::new(vec![Vec::new(); seats]),
             setup: Mutex::new(None),
             curves: Mutex::new(Curves::default()),
+            open_pages: std::sync::atomic::AtomicUsize::new(0),
         })
     }
 
@@ -254,6 +258,20 @@ impl Hub {
     pub fn status(&self, phase: &str, text: &str) {
         let message = serde_json::json!({ "type": "status", "phase": phase, "text": text });
         self.view.send_replace(message.to_string());
+    }
+
+    /// Whether `text`, a message of the view channel, is the `ended` status: a page's socket
+    /// closes after sending it.
+    pub fn is_ended(text: &str) -> bool {
+        text.contains(r#""type":"status""#) && text.contains(r#""phase":"ended""#)
+    }
+
+    /// Waits until every page has been sent the `ended` status and closed, or `at_most` passes.
+    pub fn wait_for_pages_to_close(&self, at_most: Duration) {
+        let until = Instant::now() + at_most;
+        while self.open_pages.load(std::sync::atomic::Ordering::SeqCst) > 0 && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(10));
+        }
     }
 
     /// The first seat with a page, if any.

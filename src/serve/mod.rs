@@ -157,7 +157,9 @@ pub fn serve(
     if options.run.resume {
         load_history(&hub, &crate::run::incomplete_dir(options.run.out.as_deref().unwrap_or(Path::new("."))));
         if talk {
-            eprintln!("note: the tokens are new: pages of the interrupted serve must be opened again with the URLs above");
+            eprintln!(
+                "note: the tokens are new: pages of the interrupted serve must be opened again with the URLs above"
+            );
         }
     }
     hub.status("starting", "The fleet is starting.");
@@ -191,7 +193,7 @@ pub fn serve(
         Err(e) => format!("The run stopped: {e}. This page no longer updates."),
     };
     hub.status("ended", &ended);
-    std::thread::sleep(Duration::from_millis(300));
+    hub.wait_for_pages_to_close(Duration::from_secs(5));
     let _ = stop.send(());
     let _ = server.join();
     let summary = result?;
@@ -242,13 +244,17 @@ fn wait_for_people(mut waiting: ResMut<WaitForPeople>) {
     };
     if waiting.until.is_none_or(|u| u > Instant::now()) {
         if waiting.talk {
-            eprintln!("waiting for a person to open a seat's URL: the fleet starts when one does ({how_long})");
+            eprintln!(
+                "waiting for a person to open a seat's URL: the fleet starts when one does ({how_long})"
+            );
         }
         hub.status("waiting", "The fleet is ready and waits for a person to take a seat.");
     }
     let text = match hub.wait_for_a_seat(waiting.until) {
         Some(seat) => format!("Seat {seat} is taken: the fleet steps."),
-        None => "Nobody has taken a seat: the fleet steps without people (their seats count as away).".to_owned(),
+        None => {
+            "Nobody has taken a seat: the fleet steps without people (their seats count as away).".to_owned()
+        }
     };
     if waiting.talk {
         eprintln!("{}", text.to_lowercase().trim_end_matches('.'));
@@ -265,7 +271,10 @@ fn pretraining_observer(hub: Arc<Hub>) -> crate::app::PretrainingObserver {
             return;
         }
         *last = Some(Instant::now());
-        hub.status("pretraining", &format!("The agent pretrains on offline data: the {phase}, step {done} of {total}."));
+        hub.status(
+            "pretraining",
+            &format!("The agent pretrains on offline data: the {phase}, step {done} of {total}."),
+        );
     }))
 }
 
@@ -278,7 +287,8 @@ fn load_history(hub: &Hub, work: &Path) {
     let columns = ["t", "successes", "violations", "idle_time", "rohe"].map(column);
     let Ok(mut curves) = hub.curves.lock() else { return };
     for record in reader.records().map_while(Result::ok) {
-        let value = |c: Option<usize>| c.and_then(|c| record.get(c)).and_then(|v| v.parse().ok()).unwrap_or(0.0);
+        let value =
+            |c: Option<usize>| c.and_then(|c| record.get(c)).and_then(|v| v.parse().ok()).unwrap_or(0.0);
         curves.push(columns.map(value));
     }
 }

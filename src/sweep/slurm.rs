@@ -193,7 +193,8 @@ pub struct PreparedArray {
 /// The arrays that would run the unfinished cells of `plan` in `dir` (absolute): the cells that
 /// derive nothing, then the dependent ones when their values are not known yet.
 pub fn arrays(plan: &Plan, dir: &Path, finished: &[bool], options: &SlurmOptions) -> Vec<PreparedArray> {
-    let pending: Vec<usize> = (0..plan.cells.len()).filter(|&i| !finished.get(i).copied().unwrap_or(false)).collect();
+    let pending: Vec<usize> =
+        (0..plan.cells.len()).filter(|&i| !finished.get(i).copied().unwrap_or(false)).collect();
     let (first, dependent): (Vec<usize>, Vec<usize>) =
         pending.iter().partition(|&&i| !plan.is_dependent(plan.cells[i].group));
     let known = plan.derived.iter().all(|d| d.value.is_some());
@@ -202,7 +203,8 @@ pub fn arrays(plan: &Plan, dir: &Path, finished: &[bool], options: &SlurmOptions
         if cells.is_empty() {
             continue;
         }
-        let tasks: Vec<Vec<usize>> = cells.chunks(options.cells_per_task.max(1)).map(<[usize]>::to_vec).collect();
+        let tasks: Vec<Vec<usize>> =
+            cells.chunks(options.cells_per_task.max(1)).map(<[usize]>::to_vec).collect();
         let script = PathBuf::from(format!("slurm/prepared-{}.sh", arrays.len() + 1));
         let text = script_text(plan, dir, &tasks, options);
         arrays.push(PreparedArray { script, text, cells, after_first: after_first && !arrays.is_empty() });
@@ -224,14 +226,19 @@ pub fn sbatch_line(dir: &Path, array: &PreparedArray, options: &SlurmOptions, fi
 
 /// `text` as one shell word: as it is when it holds nothing a shell reads specially.
 fn quote_if_needed(text: &str) -> String {
-    let plain = !text.is_empty()
-        && text.chars().all(|c| c.is_ascii_alphanumeric() || "-_=./:,%@+".contains(c));
+    let plain =
+        !text.is_empty() && text.chars().all(|c| c.is_ascii_alphanumeric() || "-_=./:,%@+".contains(c));
     if plain { text.to_owned() } else { quote(text) }
 }
 
 /// Prepares the output directory of `plan` as [`submit`] does and writes the scripts it would
 /// submit into `slurm/prepared-K.sh`, submitting nothing.
-pub fn prepare(plan: &Plan, out: &Path, force: bool, options: &SlurmOptions) -> Result<Vec<PreparedArray>, SweepError> {
+pub fn prepare(
+    plan: &Plan,
+    out: &Path,
+    force: bool,
+    options: &SlurmOptions,
+) -> Result<Vec<PreparedArray>, SweepError> {
     runner::prepare(plan, out, force)?;
     let dir = absolute(out)?;
     let finished = dir::finished(plan, &dir);

@@ -132,7 +132,10 @@ pub fn compare_cell(id: &str, committed: &Path, now: &Path) -> CellCheck {
             None => Some(format!("{name}: not written by the re-run")),
         };
         if name == "scene.ron" && found.is_some() && same_scene(&committed.join(name), &now.join(name)) {
-            notes.push("scene.ron: the same scene, written before fields it now spells out with their defaults".to_owned());
+            notes.push(
+                "scene.ron: the same scene, written before fields it now spells out with their defaults"
+                    .to_owned(),
+            );
             found = None;
         }
         match found {
@@ -149,7 +152,10 @@ pub fn compare_cell(id: &str, committed: &Path, now: &Path) -> CellCheck {
                     None => same.push("summary.json"),
                 }
                 if !added.is_empty() {
-                    notes.push(format!("summary.json: fields added since, not compared: {}", added.join(", ")));
+                    notes.push(format!(
+                        "summary.json: fields added since, not compared: {}",
+                        added.join(", ")
+                    ));
                 }
             }
             _ => differences.push("summary.json: does not read as JSON".to_owned()),
@@ -295,12 +301,18 @@ mod tests {
         let check = compare_cell("c", &old, &new);
         assert_eq!(
             check.difference.as_deref(),
-            Some("scene.ron: line 3, column 1: `)` committed, `  noise: 0.0,` now (metrics.csv, summary.json the same)")
+            Some(
+                "scene.ron: line 3, column 1: `)` committed, `  noise: 0.0,` now (metrics.csv, summary.json the same)"
+            )
         );
         assert_eq!(check.notes, ["summary.json: fields added since, not compared: learner"]);
-        fs::write(new.join("summary.json"), r#"{"successes": 4, "learner": {"gflop": 2.0}}"#).expect("summary");
+        fs::write(new.join("summary.json"), r#"{"successes": 4, "learner": {"gflop": 2.0}}"#)
+            .expect("summary");
         let moved = compare_cell("c", &old, &new).difference.expect("a difference");
-        assert!(moved.contains("summary.json: line 2") && moved.contains("(metrics.csv the same)"), "{moved}");
+        assert!(
+            moved.contains("summary.json: line 2") && moved.contains("(metrics.csv the same)"),
+            "{moved}"
+        );
     }
 
     /// A scene written before fields it now spells out reads as the same scene: not a difference.

@@ -140,7 +140,8 @@ fn row_major_gemv(x: &[f32], y: &[f32]) -> f32 {
         depth += 8 * LANES;
     }
     let add = |p: [f32; LANES], q: [f32; LANES]| std::array::from_fn::<f32, LANES, _>(|l| p[l] + q[l]);
-    let (a01, a23, a45, a67) = (add(acc[0], acc[1]), add(acc[2], acc[3]), add(acc[4], acc[5]), add(acc[6], acc[7]));
+    let (a01, a23, a45, a67) =
+        (add(acc[0], acc[1]), add(acc[2], acc[3]), add(acc[4], acc[5]), add(acc[6], acc[7]));
     let mut lanes = add(add(a01, a23), add(a45, a67));
     while depth < k_lanes {
         for (l, acc) in lanes.iter_mut().enumerate() {
@@ -160,8 +161,8 @@ fn row_major_gemv(x: &[f32], y: &[f32]) -> f32 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::{gemm_call, product, View};
-    use super::{route, Route};
+    use super::super::{View, gemm_call, product};
+    use super::{Route, route};
 
     /// Reproducible operands with magnitudes over six decades, signs mixed, some zeros.
     fn operand(len: usize, seed: u64) -> Vec<f32> {
@@ -207,7 +208,10 @@ mod tests {
     }
 
     fn digest(values: &[Vec<f32>]) -> u64 {
-        values.iter().flatten().fold(0xcbf2_9ce4_8422_2325, |h, v| (h ^ u64::from(v.to_bits())).wrapping_mul(0x100_0000_01b3))
+        values
+            .iter()
+            .flatten()
+            .fold(0xcbf2_9ce4_8422_2325, |h, v| (h ^ u64::from(v.to_bits())).wrapping_mul(0x100_0000_01b3))
     }
 
     #[test]
@@ -243,7 +247,12 @@ mod tests {
         let gemms = products(gemm_call);
         for (s, (ours, gemms)) in ours.iter().zip(&gemms).enumerate() {
             let same = ours.iter().zip(gemms).all(|(x, y)| x.to_bits() == y.to_bits());
-            assert!(same, "shape {:?} ({}): the sums differ from gemm's", SHAPES[s / 2], if s % 2 == 0 { "fresh" } else { "accumulated" });
+            assert!(
+                same,
+                "shape {:?} ({}): the sums differ from gemm's",
+                SHAPES[s / 2],
+                if s % 2 == 0 { "fresh" } else { "accumulated" }
+            );
         }
     }
 
