@@ -186,7 +186,7 @@ async fn a_seat_supervises_through_its_socket_and_only_its_answers_are_data() {
     assert!(seats_json[0]["unanswered"].as_u64().is_some_and(|n| n >= skipped.len() as u64));
     // How many steps ran before the page connected depends on the host's load (the run does not
     // wait for it), so only the count's presence is checked here; a seat that is away is never
-    // assigned, step by step, in tests/people.rs.
+    // assigned, step by step, in tests/suite/people.rs.
     assert!(seats_json[0]["away_steps"].as_u64().is_some(), "{seats_json}");
 }
 

@@ -1,7 +1,7 @@
 //! Runs of the whole program keep every Fleet-DAgger rule of DESIGN.md, checked on their trace
 //! by the independent checker in `common`.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

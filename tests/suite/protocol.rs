@@ -2,7 +2,7 @@
 //! baseline, C.U.R.'s warmup, and idle and waiting time by the paper's definitions, each checked
 //! on a run's trace.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

@@ -2,7 +2,7 @@
 //! pulled-forward serial schedules, not the paper's samples), the task gets shorter as the
 //! confidence grows, and nothing overlaps.
 
-#[path = "../examples/custom_sampler.rs"]
+#[path = "../../examples/custom_sampler.rs"]
 mod example;
 
 #[test]

@@ -19,7 +19,7 @@ use fleet_plugins::corrective::{
 };
 use rand::Rng;
 
-/// The reduced study of `tests/schedule.rs`: the task at 4 Hz, 60 executions.
+/// The reduced study of `tests/suite/schedule.rs`: the task at 4 Hz, 60 executions.
 const SMALL: &str = "SandingScene(
     seed: 3,
     task: (sample_rate: 4.0),

@@ -2,10 +2,10 @@
 //! user's priority function is read from the scene by its own config type, with its enums, its
 //! errors' positions and `--set`.
 
-#[path = "../examples/custom_allocation.rs"]
+#[path = "../../examples/custom_allocation.rs"]
 mod example;
 
-mod common;
+use crate::common;
 
 use std::sync::atomic::Ordering;
 

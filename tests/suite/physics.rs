@@ -1,7 +1,7 @@
 //! The physics environments run from their scenes with every agent and priority plugin that
 //! applies, and keep every Fleet-DAgger rule of DESIGN.md on their traces.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

@@ -10,7 +10,7 @@ use std::sync::{Arc, Mutex};
 use fleet::run::{Progress, RunOptions};
 use fleet_framework::{InterventionKind, PeopleInput, PeoplePlugin, PersonAnswer, PersonRequest};
 
-mod common;
+use crate::common;
 
 /// An action a person gave: (t, robot, human, action).
 type Given = (u64, u32, u32, Vec<f32>);

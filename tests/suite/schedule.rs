@@ -70,7 +70,7 @@ fn the_study_shortens_the_task_and_learns_the_ground_truth() {
 #[test]
 fn a_pair_that_overlapped_replays_and_its_schedule_is_rejected() {
     let fixture: serde_json::Value =
-        serde_json::from_str(include_str!("fixtures/overlapping-pair.json")).expect("fixture");
+        serde_json::from_str(include_str!("../fixtures/overlapping-pair.json")).expect("fixture");
     let scene: SandingScene =
         fleet_framework::scene::parse(Path::new("small.ron"), SMALL).expect("the test scene parses");
     let demos = demonstrations(&scene.task, &mut stream(scene.seed, "demonstrations"));

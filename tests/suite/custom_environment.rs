@@ -2,10 +2,10 @@
 //! scene: the example runs, its typed config keeps its enums and its errors their positions, and
 //! the built-in parts go through the same registration.
 
-#[path = "../examples/custom_environment.rs"]
+#[path = "../../examples/custom_environment.rs"]
 mod example;
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

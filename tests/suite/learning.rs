@@ -10,9 +10,6 @@ use fleet_framework::{AgentRes, Env, HumanDataset};
 use fleet_plugins::navigation::Navigation;
 use fleet_policies::LearnedAgent;
 
-#[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
 /// A learned navigation scene; `pretraining` is (demonstrations, policy steps, critic steps).
 fn scene(dir: &Path, pretraining: (usize, usize, usize), extra: &str) -> fleet::ResolvedScene {
     scene_sized(dir, pretraining, (64, 64, 4000), &format!(", members: 5{extra}"))

@@ -1,0 +1,27 @@
+//! The integration tests of `fleet`, one test binary: a module per subject, all linking the
+//! library and running the `fleet` binary once (one link of bevy, rapier and candle instead of
+//! one per file). `cargo test --test suite MODULE::` runs one subject, e.g. `serve::`.
+
+// The allocator the `fleet` binary uses, so that the library's runs here are timed as its are.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+mod common;
+
+mod browser;
+mod cli;
+mod corrective;
+mod custom_allocation;
+mod custom_environment;
+mod custom_sampler;
+mod learning;
+mod parsers;
+mod people;
+mod physics;
+mod protocol;
+mod resume;
+mod rules;
+mod schedule;
+mod serve;
+mod slurm;
+mod sweep;
