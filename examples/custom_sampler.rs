@@ -19,10 +19,10 @@
 
 use bevy_app::App;
 use fleet::schedule::{SandingScene, learn};
+use fleet_corrective::sampler::{Problem, SamplerRegistry, ScheduleSampler};
+use fleet_corrective::schedule::{Optimized, Schedule, ScheduleSource};
+use fleet_corrective::study::{PairRecord, run_trial_in};
 use fleet_framework::rng::FleetRng;
-use fleet_plugins::corrective::sampler::{Problem, SamplerRegistry, ScheduleSampler};
-use fleet_plugins::corrective::schedule::{Optimized, Schedule, ScheduleSource};
-use fleet_plugins::corrective::study::{PairRecord, run_trial_in};
 
 /// Pull forward: the serial schedule, each start moved earlier while the check accepts it.
 pub struct PullForward {

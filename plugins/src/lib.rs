@@ -4,7 +4,6 @@ pub mod arm;
 pub mod ball_balance;
 pub mod block_push;
 pub mod cartpole;
-pub mod corrective;
 pub mod navigation;
 pub mod physics;
 pub mod priority;

@@ -13,17 +13,15 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use bevy_app::App;
+use fleet_corrective::CorrectiveError;
+use fleet_corrective::confidence::ConfidenceConfig;
+use fleet_corrective::demonstrations::{SandingTaskConfig, demonstrations};
+use fleet_corrective::sampler::{Problem, SamplerRegistry, alternating};
+use fleet_corrective::study::{StudyConfig, TrialResult, ground_truth_high_confidence, run_trial_in};
+use fleet_corrective::warping::{TaskModel, WarpWeights};
 use fleet_framework::Registry;
 use fleet_framework::rng::stream;
 use fleet_framework::scene::{self, SceneError};
-use fleet_plugins::corrective::CorrectiveError;
-use fleet_plugins::corrective::confidence::ConfidenceConfig;
-use fleet_plugins::corrective::demonstrations::{SandingTaskConfig, demonstrations};
-use fleet_plugins::corrective::sampler::{Problem, SamplerRegistry, alternating};
-use fleet_plugins::corrective::study::{
-    StudyConfig, TrialResult, ground_truth_high_confidence, run_trial_in,
-};
-use fleet_plugins::corrective::warping::{TaskModel, WarpWeights};
 use serde::{Deserialize, Serialize};
 
 use crate::run::{Progress, RunError, check_out_dir, incomplete_dir, time_left};

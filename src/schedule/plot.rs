@@ -7,8 +7,8 @@ use std::path::Path;
 use crate::plot::PlotError;
 use std::sync::Once;
 
-use fleet_plugins::corrective::schedule::Schedule;
-use fleet_plugins::corrective::warping::TaskModel;
+use fleet_corrective::schedule::Schedule;
+use fleet_corrective::warping::TaskModel;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;

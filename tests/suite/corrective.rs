@@ -7,16 +7,16 @@ use std::path::{Path, PathBuf};
 use bevy_app::App;
 use bevy_ecs::message::Messages;
 use fleet::schedule::{ResolvedSandingScene, SandingScene, learn, study};
-use fleet_framework::rng::FleetRng;
-use fleet_plugins::corrective::coordination::{Coordination, Team};
-use fleet_plugins::corrective::sampler::{Problem, SamplerRegistry, ScheduleSampler, alternating};
-use fleet_plugins::corrective::schedule::{
+use fleet_corrective::coordination::{Coordination, Team};
+use fleet_corrective::sampler::{Problem, SamplerRegistry, ScheduleSampler, alternating};
+use fleet_corrective::schedule::{
     Execution, Optimized, SamplingConfig, Schedule, ScheduleSource, sample_execution,
 };
-use fleet_plugins::corrective::study::{run_trial, run_trial_batch, run_trial_in};
-use fleet_plugins::corrective::{
+use fleet_corrective::study::{run_trial, run_trial_batch, run_trial_in};
+use fleet_corrective::{
     ConfidenceState, Correction, CorrectivePlugin, Corrector, PairLog, RoundFinished, ScheduleChosen,
 };
+use fleet_framework::rng::FleetRng;
 use rand::Rng;
 
 /// The reduced study of `tests/suite/schedule.rs`: the task at 4 Hz, 60 executions.
@@ -239,7 +239,7 @@ fn the_drivers_message_buffers_stay_bounded() {
 
     use bevy_app::Update;
     use bevy_ecs::prelude::*;
-    use fleet_plugins::corrective::CorrectiveSystems;
+    use fleet_corrective::CorrectiveSystems;
 
     let s = scene(SMALL);
     let model = learn(&s, 0);

@@ -3,17 +3,17 @@
 //! corrections-free executions that every sample outside the painted strokes is confident
 //! (many candidates reach the margin check).
 //!
-//!     cargo bench -p fleet-plugins --bench schedule
+//!     cargo bench -p fleet-corrective --bench schedule
 
 #![allow(missing_docs)] // criterion_group! generates undocumented functions
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use fleet_corrective::confidence::{ConfidenceConfig, ConfidenceModel, Observations};
+use fleet_corrective::demonstrations::{Phase, SandingTaskConfig, demonstrations};
+use fleet_corrective::schedule::{SamplingConfig, optimize};
+use fleet_corrective::study::{StudyConfig, run_trial, run_trial_batch};
+use fleet_corrective::warping::{TaskModel, WarpWeights};
 use fleet_framework::rng::stream;
-use fleet_plugins::corrective::confidence::{ConfidenceConfig, ConfidenceModel, Observations};
-use fleet_plugins::corrective::demonstrations::{Phase, SandingTaskConfig, demonstrations};
-use fleet_plugins::corrective::schedule::{SamplingConfig, optimize};
-use fleet_plugins::corrective::study::{StudyConfig, run_trial, run_trial_batch};
-use fleet_plugins::corrective::warping::{TaskModel, WarpWeights};
 
 fn bench(c: &mut Criterion) {
     let task = SandingTaskConfig::default();

@@ -131,7 +131,7 @@ pub fn check_margin(plans: &[RobotPlan<'_>], ip: usize, t_prev: f64, ic: usize, 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::corrective::plan::{Execution, RobotPlan};
+    use crate::plan::{Execution, RobotPlan};
 
     #[test]
     fn the_response_of_eq_18() {

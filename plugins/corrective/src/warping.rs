@@ -445,7 +445,7 @@ mod tests {
 
     #[test]
     fn corrections_stay_within_the_demonstrated_warp_gradients() {
-        use crate::corrective::demonstrations::{SandingTaskConfig, demonstrations};
+        use crate::demonstrations::{SandingTaskConfig, demonstrations};
         let config = SandingTaskConfig { sample_rate: 4.0, ..Default::default() };
         let demos = demonstrations(&config, &mut fleet_framework::rng::stream(3, "d"));
         let model = TaskModel::learn(&demos, &WarpWeights::default(), 2, 2.0);

@@ -256,8 +256,8 @@ pub fn optimize(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::corrective::demonstrations::Phase;
-    use crate::corrective::warping::CorrectionDirection;
+    use crate::demonstrations::Phase;
+    use crate::warping::CorrectionDirection;
 
     /// A task of 60 samples: low on [10, 20) and [40, 50), high elsewhere with gradients in [0.5, 2].
     fn model() -> (TaskModel, Vec<bool>) {
