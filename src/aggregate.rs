@@ -258,6 +258,10 @@ fn cell(stat: &Stat, decimals: usize) -> String {
     }
 }
 
+/// The metrics drawn unless others are asked for: the paper's four, by its definitions — its
+/// "hard resets" are constraint violations (`violations`).
+pub const DEFAULT_METRICS: [&str; 4] = ["successes", "violations", "idle_time", "rohe"];
+
 /// For each group, the first earlier group with the very same curves (every metric at every
 /// timestep), if any: the plots draw such a group dashed over that one and both the plots and
 /// the tables name it (`C.U. (same as C.)`), so that it is not read as a second result.

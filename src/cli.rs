@@ -66,6 +66,7 @@ enum Command {
     /// Run a scene with some of its humans as seats for people in browsers (the scene's
     /// `people`); prints each seat's URL and the dashboard's, then writes the outputs of `run`
     /// and seats.json.
+    #[cfg(feature = "serve")]
     Serve {
         /// The scene file (.ron).
         scene: PathBuf,
@@ -239,6 +240,7 @@ enum Command {
         table: bool,
     },
     /// Plot metrics over time (mean ± 1 std per group) of sweep outputs or run directories.
+    #[cfg(feature = "plot")]
     Plot {
         /// Sweep output directories or run directories.
         #[arg(required = true)]
@@ -377,6 +379,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let summary = crate::run::run(&resolved, &options)?;
             out!("{}", crate::run::summary_table(&summary));
         }
+        #[cfg(feature = "serve")]
         Command::Serve { scene, bind, overrides, outputs, start_after, quiet } => {
             let start_after = start_after
                 .map(|s| {
@@ -670,10 +673,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             }
         }
+        #[cfg(feature = "plot")]
         Command::Plot { dirs, metric, out } => {
             let groups = crate::results::load_groups(&dirs)?;
             let metrics = if metric.is_empty() {
-                crate::plot::DEFAULT_METRICS.map(String::from).to_vec()
+                crate::aggregate::DEFAULT_METRICS.map(String::from).to_vec()
             } else {
                 metric
             };

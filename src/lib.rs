@@ -6,6 +6,7 @@ pub mod cli;
 pub mod compare;
 pub mod eval;
 pub mod human_log;
+#[cfg(feature = "plot")]
 pub mod plot;
 pub mod pretrained;
 pub mod provenance;
@@ -14,6 +15,7 @@ pub mod results;
 pub mod run;
 pub mod scene;
 pub mod schedule;
+#[cfg(feature = "serve")]
 pub mod serve;
 pub mod state_file;
 pub mod sweep;

@@ -11,38 +11,12 @@ use std::sync::OnceLock;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+pub use crate::aggregate::DEFAULT_METRICS;
 use crate::aggregate::{self, GroupAggregate, METRICS};
-
-/// The metrics drawn unless others are asked for: the paper's four, by its definitions — its
-/// "hard resets" are constraint violations (`violations`).
-pub const DEFAULT_METRICS: [&str; 4] = ["successes", "violations", "idle_time", "rohe"];
+pub use crate::results::PlotError;
 
 /// The font family name the embedded font is registered under.
 const FONT: &str = "sans-serif";
-
-/// Why a plot could not be drawn.
-#[derive(Debug, thiserror::Error)]
-pub enum PlotError {
-    /// An input directory or file is unusable.
-    #[error("{}: {message}", path.display())]
-    Input {
-        /// The directory or file.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-    /// A metric name is not a column of `metrics.csv`.
-    #[error("unknown metric `{0}`: use one of {list}", list = METRICS.join(", "))]
-    Metric(String),
-    /// Drawing or writing a figure failed.
-    #[error("drawing {}: {message}", path.display())]
-    Draw {
-        /// The figure file.
-        path: PathBuf,
-        /// What went wrong.
-        message: String,
-    },
-}
 
 /// A metric's panel title and y-axis label with its unit.
 fn describe(metric: &str) -> (&'static str, &'static str) {

@@ -5,9 +5,32 @@ use std::collections::HashMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use crate::aggregate::{self, GroupAggregate, RunSeries};
-use crate::plot::PlotError;
+use crate::aggregate::{self, GroupAggregate, METRICS, RunSeries};
 use crate::sweep::Manifest;
+
+/// Why a study's results could not be read, or a plot drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// An input directory or file is unusable.
+    #[error("{}: {message}", path.display())]
+    Input {
+        /// The directory or file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A metric name is not a column of `metrics.csv`.
+    #[error("unknown metric `{0}`: use one of {list}", list = METRICS.join(", "))]
+    Metric(String),
+    /// Drawing or writing a figure failed.
+    #[error("drawing {}: {message}", path.display())]
+    Draw {
+        /// The figure file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+}
 
 fn input(path: &Path, message: impl Into<String>) -> PlotError {
     PlotError::Input { path: path.to_owned(), message: message.into() }

@@ -6,6 +6,7 @@
 //! the trials run on the machine's cores. Outputs are written into `DIR.incomplete` and renamed
 //! into place when complete.
 
+#[cfg(feature = "plot")]
 pub mod plot;
 
 use std::fs;
@@ -374,6 +375,8 @@ pub fn run(
     io(&work.join("iterations.csv"), fs::write(work.join("iterations.csv"), iterations_csv(&output, dt)))?;
     let text = serde_json::to_string_pretty(&json).expect("invariant: the summary serializes") + "\n";
     io(&work.join("summary.json"), fs::write(work.join("summary.json"), text))?;
+    // The pictures, where this build draws them (the `plot` feature).
+    #[cfg(feature = "plot")]
     for (name, result) in [
         ("study.svg", plot::svg(&output, dt, &work.join("study.svg"))),
         ("study.png", plot::png(&output, dt, &work.join("study.png"))),

@@ -133,9 +133,15 @@ pub(super) fn write_aggregate(
     let groups = aggregate_plan(plan, &dir.join("cells"))?;
     write_if_changed(&dir.join("aggregate.csv"), &aggregate::aggregate_csv(&groups))?;
     write_if_changed(&dir.join("summary.md"), &summary_text(plan, &groups))?;
-    let metrics = crate::plot::DEFAULT_METRICS.map(String::from);
-    let mut plots = crate::plot::draw(&groups, &metrics, &dir.join("plot"))
-        .map_err(|e| SweepError::Output(e.to_string()))?;
+    // The plots, where this build draws them (the `plot` feature).
+    #[cfg(feature = "plot")]
+    let mut plots = {
+        let metrics = crate::aggregate::DEFAULT_METRICS.map(String::from);
+        crate::plot::draw(&groups, &metrics, &dir.join("plot"))
+            .map_err(|e| SweepError::Output(e.to_string()))?
+    };
+    #[cfg(not(feature = "plot"))]
+    let mut plots = Vec::new();
     // The groups' intervals and the sweep's claims (`fleet compare DIR` writes the same).
     let options = crate::compare::CompareOptions {
         dirs: vec![dir.to_owned()],

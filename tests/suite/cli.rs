@@ -746,3 +746,28 @@ fn every_subcommand_that_reads_a_scene_has_the_same_flags() {
         "the printed study is a fixed point"
     );
 }
+
+/// A program that uses the library without its tools (`default-features = false`) links neither
+/// the server's crates nor the plotting one; the `fleet` binary's build has both.
+#[test]
+fn the_library_without_its_tools_links_neither_axum_nor_plotters() {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+    let tree = |features: &[&str]| -> Vec<String> {
+        let out = Command::new(&cargo)
+            .args(["tree", "-p", "fleet", "-e", "normal", "--prefix", "none", "--offline", "--locked"])
+            .args(features)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .expect("cargo tree runs");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let text = String::from_utf8(out.stdout).expect("utf-8");
+        text.lines().filter_map(|l| l.split_whitespace().next()).map(str::to_owned).collect()
+    };
+    let bare = tree(&["--no-default-features"]);
+    for tool in ["axum", "tokio", "hyper", "plotters"] {
+        assert!(!bare.iter().any(|c| c == tool), "the library without its tools depends on {tool}");
+    }
+    assert!(bare.iter().any(|c| c == "fleet-framework"), "{bare:?}");
+    let full = tree(&[]);
+    assert!(full.iter().any(|c| c == "axum") && full.iter().any(|c| c == "plotters"), "{full:?}");
+}
