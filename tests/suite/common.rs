@@ -419,3 +419,38 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
     }
     [successes, hard_resets, violations, idle, human_actions, switches]
 }
+
+/// Runs the scene of the fixture `tests/fixtures/<name>/` with a trace into `dir` and checks that
+/// its outputs are the committed ones byte for byte (`scene.ron` against `resolved.ron`); a
+/// difference names the file and its first differing line. Returns the run's directory.
+pub fn run_matches_fixture(name: &str, dir: &Path) -> std::path::PathBuf {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name);
+    let resolved = fleet::scene::load(&fixture.join("scene.ron"), &[]).expect("valid scene");
+    let out = dir.join("run");
+    let options = fleet::run::RunOptions {
+        out: Some(out.clone()),
+        trace: true,
+        progress: fleet::run::Progress::Quiet,
+        ..Default::default()
+    };
+    fleet::run::run(&resolved, &options).expect("run");
+    let isa = fleet_policies::cpu::kernel_isa(&fleet_policies::cpu::features());
+    for (written, kept) in [
+        ("metrics.csv", "metrics.csv"),
+        ("trace.jsonl", "trace.jsonl"),
+        ("human_data.bin", "human_data.bin"),
+        ("scene.ron", "resolved.ron"),
+    ] {
+        let now = std::fs::read(out.join(written)).expect("output");
+        let before = std::fs::read(fixture.join(kept)).expect("fixture");
+        if now != before {
+            let line =
+                now.split(|b| *b == b'\n').zip(before.split(|b| *b == b'\n')).position(|(x, y)| x != y);
+            panic!(
+                "{written} differs from tests/fixtures/{name}/{kept} (first at line {:?}; kernels: {isa})",
+                line.map(|l| l + 1)
+            );
+        }
+    }
+    out
+}

@@ -407,32 +407,10 @@ fn a_checkpoint_of_another_network_says_so_with_both_models() {
 #[test]
 fn a_learning_run_gives_the_committed_bytes_on_any_cpu() {
     use sha2::Digest;
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/learning");
     let dir = tempfile::tempdir().expect("temp dir");
-    let resolved = fleet::scene::load(&fixture.join("scene.ron"), &[]).expect("valid scene");
-    let out = dir.path().join("run");
-    let options =
-        RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
-    fleet::run::run(&resolved, &options).expect("run");
-    let features = fleet_policies::cpu::features();
-    let isa = fleet_policies::cpu::kernel_isa(&features);
-    for (written, kept) in [
-        ("metrics.csv", "metrics.csv"),
-        ("trace.jsonl", "trace.jsonl"),
-        ("human_data.bin", "human_data.bin"),
-        ("scene.ron", "resolved.ron"),
-    ] {
-        let now = std::fs::read(out.join(written)).expect("output");
-        let before = std::fs::read(fixture.join(kept)).expect("fixture");
-        if now != before {
-            let line =
-                now.split(|b| *b == b'\n').zip(before.split(|b| *b == b'\n')).position(|(x, y)| x != y);
-            panic!(
-                "{written} differs from tests/fixtures/learning/{kept} (first at line {:?}; kernels: {isa})",
-                line.map(|l| l + 1)
-            );
-        }
-    }
+    let out = crate::common::run_matches_fixture("learning", dir.path());
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/learning");
+    let isa = fleet_policies::cpu::kernel_isa(&fleet_policies::cpu::features());
     let digests = std::fs::read_to_string(fixture.join("checkpoint.sha256")).expect("fixture digests");
     for line in digests.lines() {
         let (digest, file) = line.split_once("  ").expect("`digest  file` lines");

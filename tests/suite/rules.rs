@@ -699,23 +699,8 @@ fn bad_models_name_their_field_and_line() {
 /// switching latency and the team, before their changes).
 #[test]
 fn without_the_optional_models_the_outputs_are_those_of_before_them() {
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/defaults");
     let dir = tempfile::tempdir().expect("temp dir");
-    let resolved = fleet::scene::load(&fixture.join("scene.ron"), &[]).expect("valid scene");
-    let out = dir.path().join("run");
-    let options =
-        RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
-    fleet::run::run(&resolved, &options).expect("run");
-    for (written, kept) in [
-        ("metrics.csv", "metrics.csv"),
-        ("trace.jsonl", "trace.jsonl"),
-        ("human_data.bin", "human_data.bin"),
-        ("scene.ron", "resolved.ron"),
-    ] {
-        let now = std::fs::read(out.join(written)).expect("output");
-        let before = std::fs::read(fixture.join(kept)).expect("fixture");
-        assert!(now == before, "{written} differs from tests/fixtures/defaults/{kept}");
-    }
+    common::run_matches_fixture("defaults", dir.path());
 }
 
 /// The rules' checker refuses `trace` (it panics); `what` says what was broken.
