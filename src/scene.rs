@@ -379,29 +379,7 @@ fn load_scoped(path: &Path, overrides: &[String]) -> Result<ResolvedScene, Scene
     }
     let scene: Scene = scene::load(path, overrides)?;
     resolve(scene, path).map_err(|e| match e {
-        SceneError::Invalid { path, field, message } => {
-            let overridden = overrides.iter().find(|o| {
-                let set = o.split_once('=').map_or(o.as_str(), |(p, _)| p.trim());
-                field == set || field.starts_with(&format!("{set}.")) || set.starts_with(&format!("{field}."))
-            });
-            if let Some(assignment) = overridden {
-                return SceneError::Override { assignment: assignment.clone(), field, message };
-            }
-            // A field inside a list item (`team.groups[1].teleop`) is shown at the list.
-            let located = std::fs::read_to_string(&path).ok().and_then(|text| {
-                let mut at = field.as_str();
-                loop {
-                    if let Some(found) = scene::locate_field(&text, at) {
-                        return Some(found);
-                    }
-                    at = &at[..at.rfind(['.', '['])?];
-                }
-            });
-            match located {
-                Some((line, column)) => SceneError::Parse { path, line, column, field, message },
-                None => SceneError::Invalid { path, field, message },
-            }
-        }
+        SceneError::Invalid { path, field, message } => scene::place_error(&path, overrides, field, message),
         other => other,
     })
 }

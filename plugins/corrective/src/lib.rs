@@ -71,6 +71,7 @@ pub mod adversary;
 pub mod confidence;
 pub mod coordination;
 pub mod demonstrations;
+pub mod driver;
 pub mod execution;
 pub mod margins;
 pub mod plan;
