@@ -364,3 +364,47 @@ fn start_after_starts_without_people() {
         .expect("runs");
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--start-after"));
 }
+
+/// While the agent pretrains, the terminal and the pages say so, with the phase's steps.
+#[tokio::test]
+async fn the_pages_and_the_terminal_show_the_pretraining() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(["serve", &scene.display().to_string(), "--bind", "127.0.0.1:0", "--start-after", "0"])
+        .args(["--out", &dir.path().join("run").display().to_string()])
+        .args(["--set", "fleet.robots=4", "--set", "fleet.humans=1", "--set", "fleet.steps=5"])
+        .args(["--set", "agent.hidden=[32, 32]", "--set", "agent.batch_size=64", "--set", "people=(seats: 1)"])
+        .args(["--set", "agent.pretraining=(demonstrations: 500, policy_steps: 4000, constraint_data: 500, critic_steps: 8000)"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet serve starts");
+    let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
+    let dashboard = loop {
+        let line = lines.next().expect("the URLs").expect("a line");
+        if let Some(url) = line.strip_prefix("dashboard: ") {
+            break url.to_owned();
+        }
+    };
+    std::thread::spawn(move || for _ in lines {});
+    let (mut socket, _) = tokio_tungstenite::connect_async(ws_url(&dashboard)).await.expect("connects");
+    let mut pretraining = Vec::new();
+    while let Some(Ok(Message::Text(text))) = socket.next().await {
+        let m: serde_json::Value = serde_json::from_str(text.as_str()).expect("json");
+        if m["phase"] == "pretraining" {
+            pretraining.push(m["text"].as_str().unwrap_or_default().to_owned());
+        }
+    }
+    assert!(
+        pretraining
+            .iter()
+            .any(|t| t.contains("The agent pretrains on offline data") && t.contains(" of 4000")),
+        "{pretraining:?}"
+    );
+    let status = child.wait().expect("it ends");
+    let mut stderr = String::new();
+    child.stderr.take().expect("stderr").read_to_string(&mut stderr).expect("stderr");
+    assert!(status.success(), "{stderr}");
+    assert!(stderr.contains("pretraining the agent on offline data"), "{stderr}");
+}
