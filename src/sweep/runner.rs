@@ -142,6 +142,17 @@ pub(super) fn write_aggregate(
     };
     #[cfg(not(feature = "plot"))]
     let mut plots = Vec::new();
+    // A directory whose claims were read by `fleet compare DIR --claims SWEEP.ron` while its
+    // manifest holds none (one written before manifests kept them) keeps those readings: a
+    // comparison without claims would drop them.
+    if plan.claims.is_empty() && dir.join("claims.json").is_file() {
+        eprintln!(
+            "note: {}: compare.md, compare.json and claims.json are kept as they are: its manifest names no claims, its claims.json does (`fleet compare {} --claims SWEEP.ron` writes them again)",
+            dir.display(),
+            dir.display()
+        );
+        return Ok((groups, plots));
+    }
     // The groups' intervals and the sweep's claims (`fleet compare DIR` writes the same).
     let options = crate::compare::CompareOptions {
         dirs: vec![dir.to_owned()],

@@ -993,3 +993,29 @@ fn a_sweep_takes_set_for_every_cell() {
         assert_eq!(metrics.lines().count(), 21, "{id}: 20 steps and the header");
     }
 }
+
+/// A study whose claims were read by `fleet compare --claims` while its manifest names none
+/// (written before manifests kept them) keeps its claim readings through `--collect`.
+#[test]
+fn collecting_a_study_whose_manifest_names_no_claims_keeps_its_claim_readings() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let study = dir.path().join("arm_main");
+    copy_dir(&Path::new(env!("CARGO_MANIFEST_DIR")).join("results/arm_main"), &study);
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(study.join("manifest.json")).expect("manifest"))
+            .expect("json");
+    assert!(
+        manifest["claims"].as_array().is_none_or(|c| c.is_empty()),
+        "the fixture's manifest names claims"
+    );
+    let before = std::fs::read(study.join("compare.md")).expect("compare.md");
+    assert!(String::from_utf8_lossy(&before).contains("| claim | verdict |"));
+    let out = fleet(&["sweep", &study.display().to_string(), "--collect"], dir.path());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("are kept as they are"));
+    assert_eq!(
+        std::fs::read(study.join("compare.md")).expect("compare.md"),
+        before,
+        "the claims were dropped"
+    );
+}
