@@ -40,6 +40,13 @@ fn start(dir: &Path, extra: &[&str]) -> (Child, Vec<String>, String) {
         .stderr(Stdio::piped())
         .spawn()
         .expect("fleet serve starts");
+    let (seats, dashboard) = urls(&mut child);
+    (child, seats, dashboard)
+}
+
+/// The seats' URLs and the dashboard's, as a started `fleet serve` prints them first; the rest of
+/// its stdout (the summary) is drained so the run never blocks on it.
+fn urls(child: &mut Child) -> (Vec<String>, String) {
     let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
     let mut seats = Vec::new();
     let dashboard = loop {
@@ -51,9 +58,17 @@ fn start(dir: &Path, extra: &[&str]) -> (Child, Vec<String>, String) {
             seats.push(url.to_owned());
         }
     };
-    // The rest of stdout (the summary) is drained so the run never blocks on it.
     std::thread::spawn(move || for _ in lines {});
-    (child, seats, dashboard)
+    (seats, dashboard)
+}
+
+/// Waits for a `fleet serve` to end, checks that it succeeded, and returns its stderr.
+fn finished(mut child: Child) -> String {
+    let status = child.wait().expect("fleet serve ends");
+    let mut stderr = String::new();
+    child.stderr.take().expect("stderr").read_to_string(&mut stderr).expect("stderr");
+    assert!(status.success(), "{stderr}");
+    stderr
 }
 
 /// `http://host/seat/0?token=…` → (`host`, `/seat/0?token=…`).
@@ -81,7 +96,7 @@ fn ws_url(url: &str) -> String {
 #[tokio::test(flavor = "current_thread")]
 async fn a_seat_supervises_through_its_socket_and_only_its_answers_are_data() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let (mut child, seats, dashboard) =
+    let (child, seats, dashboard) =
         start(dir.path(), &["people=(seats: 1, step_rate: Some(15.0), answer_timeout: 0.4)"]);
     assert_eq!(seats.len(), 1);
     let seat = &seats[0];
@@ -163,10 +178,7 @@ async fn a_seat_supervises_through_its_socket_and_only_its_answers_are_data() {
             socket = again.expect("the seat reconnects after its connection closed");
         }
     }
-    let status = child.wait().expect("fleet serve ends");
-    let mut stderr = String::new();
-    child.stderr.take().expect("stderr").read_to_string(&mut stderr).expect("stderr");
-    assert!(status.success(), "{stderr}");
+    finished(child);
     assert!(
         malformed_sent && refusals >= 1 && given.len() > 10 && !skipped.is_empty(),
         "{assigned} assigned"
@@ -256,14 +268,7 @@ fn a_served_run_resumes_from_its_saved_state() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("fleet serve starts");
-    let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
-    let dashboard = loop {
-        let line = lines.next().expect("the URLs").expect("a line");
-        if let Some(url) = line.strip_prefix("dashboard: ") {
-            break url.to_owned();
-        }
-    };
-    std::thread::spawn(move || for _ in lines {});
+    let (_, dashboard) = urls(&mut child);
     let history =
         tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime").block_on(
             async {
@@ -277,10 +282,7 @@ fn a_served_run_resumes_from_its_saved_state() {
     let ts: Vec<f64> =
         history["points"].as_array().expect("points").iter().filter_map(|p| p[0].as_f64()).collect();
     assert!(ts.first() == Some(&0.0) && ts.last() == Some(&49.0), "{ts:?}");
-    let status = child.wait().expect("it ends");
-    let mut stderr = String::new();
-    child.stderr.take().expect("stderr").read_to_string(&mut stderr).expect("stderr");
-    assert!(status.success(), "{stderr}");
+    let stderr = finished(child);
     assert!(stderr.contains("the tokens are new"), "{stderr}");
     for file in ["metrics.csv", "scene.ron", "seats.json"] {
         assert!(
@@ -296,7 +298,7 @@ fn a_served_run_resumes_from_its_saved_state() {
 #[tokio::test]
 async fn the_fleet_waits_for_a_person_and_tells_the_pages_where_it_stands() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let (mut child, seats, dashboard) = start(dir.path(), &["people=(seats: 1, answer_timeout: 0.05)"]);
+    let (child, seats, dashboard) = start(dir.path(), &["people=(seats: 1, answer_timeout: 0.05)"]);
     let (host, _) = split(&seats[0]);
     let index = {
         let mut stream = TcpStream::connect(&host).expect("connect");
@@ -332,10 +334,7 @@ async fn the_fleet_waits_for_a_person_and_tells_the_pages_where_it_stands() {
     }
     assert!(last.contains("The run has ended after 60 steps"), "the dashboard's last message: {last}");
     assert!(ended.contains("The run has ended after 60 steps"), "{phases:?} {ended}");
-    let status = child.wait().expect("it ends");
-    let mut stderr = String::new();
-    child.stderr.take().expect("stderr").read_to_string(&mut stderr).expect("stderr");
-    assert!(status.success(), "{stderr}");
+    let stderr = finished(child);
     assert!(stderr.contains("waiting for a person to open a seat's URL"), "{stderr}");
     let seats_json: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.path().join("run/seats.json")).expect("seats.json"),
@@ -380,14 +379,7 @@ async fn the_pages_and_the_terminal_show_the_pretraining() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("fleet serve starts");
-    let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
-    let dashboard = loop {
-        let line = lines.next().expect("the URLs").expect("a line");
-        if let Some(url) = line.strip_prefix("dashboard: ") {
-            break url.to_owned();
-        }
-    };
-    std::thread::spawn(move || for _ in lines {});
+    let (_, dashboard) = urls(&mut child);
     let (mut socket, _) = tokio_tungstenite::connect_async(ws_url(&dashboard)).await.expect("connects");
     let mut pretraining = Vec::new();
     while let Some(Ok(Message::Text(text))) = socket.next().await {
@@ -402,9 +394,6 @@ async fn the_pages_and_the_terminal_show_the_pretraining() {
             .any(|t| t.contains("The agent pretrains on offline data") && t.contains(" of 4000")),
         "{pretraining:?}"
     );
-    let status = child.wait().expect("it ends");
-    let mut stderr = String::new();
-    child.stderr.take().expect("stderr").read_to_string(&mut stderr).expect("stderr");
-    assert!(status.success(), "{stderr}");
+    let stderr = finished(child);
     assert!(stderr.contains("pretraining the agent on offline data"), "{stderr}");
 }
