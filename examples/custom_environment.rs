@@ -136,11 +136,11 @@ impl Environment for Drift {
 
     // What changes as the fleet runs, for `fleet run --resume` (the config is rebuilt from the
     // scene; the random stream is saved by the framework).
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         Ok(fleet_framework::snapshot::encode(&self.positions))
     }
 
-    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), StateError> {
         self.positions = fleet_framework::snapshot::decode(state)?;
         Ok(())
     }
@@ -162,11 +162,11 @@ impl Supervisor<Drift> for StraightHome {
         StraightHome::action(&env.positions[i], action);
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         Ok(Vec::new()) // it keeps nothing between calls
     }
 
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
         Ok(())
     }
 }
@@ -238,11 +238,11 @@ impl Agent for Proportional {
         }
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         Ok(Vec::new()) // a fixed gain: nothing changes
     }
 
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
         Ok(())
     }
 }

@@ -105,19 +105,57 @@ impl HumanLog {
     }
 }
 
+/// Why a human-data log does not read.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    /// The file could not be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What failed.
+        source: std::io::Error,
+    },
+    /// The file is not a log this program reads.
+    #[error("{}: {what}", path.display())]
+    Unreadable {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong with it.
+        what: LogProblem,
+    },
+}
+
+/// What is wrong with a file read as a human-data log.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum LogProblem {
+    /// Written by an older fleet.
+    #[error("a human-data log of an older fleet (format 1, without the human of each pair)")]
+    OldFormat,
+    /// Not a human-data log at all.
+    #[error("not a human-data log")]
+    NotALog,
+    /// Shorter than its header.
+    #[error("cut short in its header")]
+    ShortHeader,
+    /// A complete record whose checksum does not match: the file was damaged.
+    #[error("record {record} does not match its checksum")]
+    Checksum {
+        /// The record's index.
+        record: usize,
+    },
+}
+
 /// Reads a log: its complete records, in order (a last record cut short is left out).
-pub fn read(path: &Path) -> Result<Vec<HumanPair>, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn read(path: &Path) -> Result<Vec<HumanPair>, LogError> {
+    let wrong = |what| LogError::Unreadable { path: path.to_owned(), what };
+    let bytes = std::fs::read(path).map_err(|e| LogError::Io { path: path.to_owned(), source: e })?;
     if bytes.starts_with(MAGIC_1) {
-        return Err(format!(
-            "{}: a human-data log of an older fleet (format 1, without the human of each pair)",
-            path.display()
-        ));
+        return Err(wrong(LogProblem::OldFormat));
     }
-    let body =
-        bytes.strip_prefix(MAGIC).ok_or_else(|| format!("{}: not a human-data log", path.display()))?;
+    let body = bytes.strip_prefix(MAGIC).ok_or_else(|| wrong(LogProblem::NotALog))?;
     if body.len() < 8 {
-        return Err(format!("{}: cut short in its header", path.display()));
+        return Err(wrong(LogProblem::ShortHeader));
     }
     let dims = |k: usize| u32::from_le_bytes(body[k..k + 4].try_into().expect("4 bytes")) as usize;
     let (o, a) = (dims(0), dims(4));
@@ -129,7 +167,7 @@ pub fn read(path: &Path) -> Result<Vec<HumanPair>, String> {
         }
         let (record, sum) = chunk.split_at(size);
         if digest(record).to_le_bytes() != sum {
-            return Err(format!("{}: record {} does not match its checksum", path.display(), out.len()));
+            return Err(wrong(LogProblem::Checksum { record: out.len() }));
         }
         let floats: Vec<f32> =
             record[16..].chunks(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
@@ -142,4 +180,53 @@ pub fn read(path: &Path) -> Result<Vec<HumanPair>, String> {
         });
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A log of one observation and one action dimension holding `pairs` records, by hand.
+    fn log_bytes(pairs: u64) -> Vec<u8> {
+        let mut bytes = [MAGIC, &1u32.to_le_bytes(), &1u32.to_le_bytes()].concat();
+        for t in 0..pairs {
+            let record = [
+                &t.to_le_bytes()[..],
+                &2u32.to_le_bytes(),
+                &0u32.to_le_bytes(),
+                &0.5f32.to_le_bytes(),
+                &(-1f32).to_le_bytes(),
+            ]
+            .concat();
+            bytes.extend_from_slice(&record);
+            bytes.extend_from_slice(&digest(&record).to_le_bytes());
+        }
+        bytes
+    }
+
+    #[test]
+    fn a_damaged_or_foreign_file_says_what_is_wrong_with_it() {
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join(HUMAN_LOG);
+        let problem = |bytes: &[u8]| {
+            std::fs::write(&path, bytes).expect("write");
+            match read(&path) {
+                Err(LogError::Unreadable { what, .. }) => what,
+                other => panic!("{other:?}"),
+            }
+        };
+        std::fs::write(&path, log_bytes(3)).expect("write");
+        let pairs = read(&path).expect("read");
+        assert_eq!(pairs.iter().map(|p| p.t).collect::<Vec<_>>(), [0, 1, 2]);
+        assert_eq!((pairs[1].robot, &pairs[1].action[..]), (2, &[-1.0][..]));
+
+        let mut damaged = log_bytes(3);
+        let second_record = MAGIC.len() + 8 + (8 + 4 + 4 + 8 + 8) + 5;
+        damaged[second_record] ^= 1;
+        assert_eq!(problem(&damaged), LogProblem::Checksum { record: 1 });
+        assert_eq!(problem(b"fleet human data\n\x01\0\0\0"), LogProblem::OldFormat);
+        assert_eq!(problem(b"something else"), LogProblem::NotALog);
+        assert_eq!(problem(MAGIC), LogProblem::ShortHeader);
+        assert!(matches!(read(&dir.path().join("missing.bin")), Err(LogError::Io { .. })));
+    }
 }

@@ -168,7 +168,7 @@ pub enum RunError {
     },
     /// The saved state cannot be read.
     #[error(transparent)]
-    State(#[from] crate::state_file::StateError),
+    State(#[from] crate::state_file::StateFileError),
     /// The agent could not save a checkpoint.
     #[error("{}: a checkpoint could not be saved: {message}", path.display())]
     Checkpoint {

@@ -109,12 +109,15 @@ impl Default for PeopleConfig {
 
 impl PeopleConfig {
     /// Checks the values against the fleet's M.
-    pub fn check(&self, humans: usize) -> Result<(), (&'static str, String)> {
+    pub fn check(&self, humans: usize) -> Result<(), ConfigError> {
         if self.seats > humans {
-            return Err(("seats", format!("{} seats for {humans} humans: at most M", self.seats)));
+            return Err(ConfigError::new(
+                "seats",
+                format!("{} seats for {humans} humans: at most M", self.seats),
+            ));
         }
         if !(self.answer_timeout.is_finite() && self.answer_timeout > 0.0) {
-            return Err((
+            return Err(ConfigError::new(
                 "answer_timeout",
                 format!("must be a positive number of seconds, got {}", self.answer_timeout),
             ));
@@ -122,7 +125,10 @@ impl PeopleConfig {
         if let Some(rate) = self.step_rate
             && !(rate.is_finite() && rate > 0.0)
         {
-            return Err(("step_rate", format!("must be a positive number of steps per second, got {rate}")));
+            return Err(ConfigError::new(
+                "step_rate",
+                format!("must be a positive number of steps per second, got {rate}"),
+            ));
         }
         Ok(())
     }
@@ -400,15 +406,12 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
     if let Some(config) = scene.allocation.cur_config() {
         parse_order(&config.order).map_err(|e| within("allocation", e))?;
     }
-    scene
-        .people
-        .check(scene.fleet.humans)
-        .map_err(|(field, message)| invalid(&format!("people.{field}"), message))?;
+    scene.people.check(scene.fleet.humans).map_err(|e| within("people", e))?;
     if let Some(reset_time) = &scene.reset_time {
-        reset_time.check_field("reset_time", 1).map_err(|(field, message)| invalid(&field, message))?;
+        reset_time.check(1).map_err(|e| within("reset_time", e))?;
     }
     if let Some(latency) = &scene.latency {
-        latency.check_field("latency", 0).map_err(|(field, message)| invalid(&field, message))?;
+        latency.check(0).map_err(|e| within("latency", e))?;
     }
     if let Some(team) = &scene.team {
         // The action space only matters to noisy teleoperation, which needs continuous actions.
@@ -417,8 +420,7 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
             let mut rng = fleet_framework::rng::stream(scene.seed, "check");
             scene.environment.with_built(1, &mut rng, |env, _| env.spaces().action.clone())
         });
-        team.check(scene.fleet.humans, action.as_ref())
-            .map_err(|(field, message)| invalid(&format!("team.{field}"), message))?;
+        team.check(scene.fleet.humans, action.as_ref()).map_err(|e| within("team", e))?;
     }
     if let AllocationConfig::CurNoWarmup(config) = &scene.allocation
         && config.warmup != 0

@@ -42,7 +42,7 @@ pub struct RunState {
 
 /// Why a state file was refused.
 #[derive(Debug, thiserror::Error)]
-pub enum StateError {
+pub enum StateFileError {
     /// It cannot be read.
     #[error("{}: {error}", path.display())]
     Io {
@@ -92,10 +92,10 @@ impl Write for Digesting {
 
 /// Writes `state` as `dir/state.bin`, atomically: a temporary file flushed to disk, renamed into
 /// place, and the directory flushed so the rename survives a crash.
-pub fn write(dir: &Path, state: &RunState) -> Result<(), StateError> {
+pub fn write(dir: &Path, state: &RunState) -> Result<(), StateFileError> {
     let path = dir.join(STATE_FILE);
     let temporary = dir.join(format!("{STATE_FILE}.tmp"));
-    let io = |error| StateError::Io { path: path.clone(), error };
+    let io = |error| StateFileError::Io { path: path.clone(), error };
     // Encoded straight into the file, the checksum computed on the way: no copy of the state.
     let mut file =
         Digesting { file: BufWriter::new(File::create(&temporary).map_err(io)?), digest: FNV_START };
@@ -131,14 +131,14 @@ pub(crate) fn failpoint(name: &str, n: u64) -> bool {
 }
 
 /// Reads `dir/state.bin`; `Ok(None)` when there is none.
-pub fn read(dir: &Path) -> Result<Option<RunState>, StateError> {
+pub fn read(dir: &Path) -> Result<Option<RunState>, StateFileError> {
     let path = dir.join(STATE_FILE);
     let bytes = match fs::read(&path) {
         Ok(bytes) => bytes,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(error) => return Err(StateError::Io { path, error }),
+        Err(error) => return Err(StateFileError::Io { path, error }),
     };
-    let corrupt = |reason: String| StateError::Corrupt { path: path.clone(), reason };
+    let corrupt = |reason: String| StateFileError::Corrupt { path: path.clone(), reason };
     let Some(body) = bytes.strip_prefix(MAGIC) else {
         return Err(corrupt("not a state file of `fleet run`".into()));
     };
@@ -157,7 +157,8 @@ pub fn read(dir: &Path) -> Result<Option<RunState>, StateError> {
             "its checksum does not match: it was cut short or changed after it was written".into(),
         ));
     }
-    let state = fleet_framework::snapshot::decode(&content[MAGIC.len() + 4..]).map_err(corrupt)?;
+    let state =
+        fleet_framework::snapshot::decode(&content[MAGIC.len() + 4..]).map_err(|e| corrupt(e.to_string()))?;
     Ok(Some(state))
 }
 

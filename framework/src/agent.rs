@@ -12,7 +12,7 @@ use crate::fleet::{
     RobotMetrics, RobotStates,
 };
 use crate::sets::{FleetSystems, ScoreSystems};
-use crate::snapshot::StateAppExt;
+use crate::snapshot::{StateAppExt, StateError};
 
 /// What one training call did, for the metrics and the progress view.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -157,12 +157,12 @@ pub trait Agent: Send + Sync + 'static {
     /// [`Agent::save`] keeps: everything `act`, `estimate`, `observe_step` and `train` depend on
     /// (weights, optimizer moments, data, random stream, counters), or why it cannot be saved.
     /// The default says it is not implemented: runs with the agent cannot be resumed.
-    fn save_state(&self) -> Result<Vec<u8>, String> {
-        Err("it does not implement Agent::save_state".into())
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
+        Err(StateError::NotImplemented("Agent::save_state"))
     }
     /// Restores what [`Agent::save_state`] wrote into an agent built from the same config.
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
-        Err("it does not restore a state (Agent::restore_state)".into())
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
+        Err(StateError::NotImplemented("Agent::restore_state"))
     }
     /// The arithmetic done since the agent was built (pretraining included), for a learner that
     /// counts it; `None` (the default) for one that does not. Not part of the saved state.
@@ -280,16 +280,16 @@ impl<A: Agent> Plugin for AgentPlugin<A> {
     }
 }
 
-fn save_agent<A: Agent>(world: &World) -> Result<Vec<u8>, String> {
+fn save_agent<A: Agent>(world: &World) -> Result<Vec<u8>, StateError> {
     let name = crate::snapshot::type_label::<A>();
     world
         .resource::<AgentRes<A>>()
         .0
         .save_state()
-        .map_err(|e| format!("the agent {name} cannot save its state: {e}"))
+        .map_err(|e| StateError::saving(format!("the agent {name}"), e))
 }
 
-fn restore_agent<A: Agent>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+fn restore_agent<A: Agent>(world: &mut World, bytes: &[u8]) -> Result<(), StateError> {
     world.resource_mut::<AgentRes<A>>().0.restore_state(bytes)
 }
 

@@ -20,7 +20,7 @@ use crate::config::Probability;
 use crate::core::FleetSeed;
 use crate::rng::{self, FleetRng};
 use crate::sets::FleetSystems;
-use crate::snapshot::{StateAppExt, decode, encode};
+use crate::snapshot::{StateAppExt, StateError, decode, encode};
 
 /// Who is reachable this step, and the outage model.
 #[derive(Resource, Clone, Debug)]
@@ -75,16 +75,20 @@ pub fn update_connectivity(mut connectivity: ResMut<Connectivity>) {
 
 type ConnectivityState = (Vec<bool>, u64, FleetRng);
 
-fn save_connectivity(world: &World) -> Result<Vec<u8>, String> {
+fn save_connectivity(world: &World) -> Result<Vec<u8>, StateError> {
     let c = world.resource::<Connectivity>();
     Ok(encode(&(c.reachable.clone(), c.unreachable_time, c.rng.clone())))
 }
 
-fn restore_connectivity(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+fn restore_connectivity(world: &mut World, bytes: &[u8]) -> Result<(), StateError> {
     let (reachable, unreachable_time, rng): ConnectivityState = decode(bytes)?;
     let mut c = world.resource_mut::<Connectivity>();
     if reachable.len() != c.reachable.len() {
-        return Err(format!("the state has {} robots, the run {}", reachable.len(), c.reachable.len()));
+        return Err(StateError::Mismatch(format!(
+            "the state has {} robots, the run {}",
+            reachable.len(),
+            c.reachable.len()
+        )));
     }
     (c.reachable, c.unreachable_time, c.rng) = (reachable, unreachable_time, rng);
     Ok(())

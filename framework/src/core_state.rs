@@ -10,7 +10,7 @@ use crate::fleet::{
     FleetClock, FleetIndex, HumanStatus, Intervention, InterventionKind, Mode, Ranking, RobotStates,
 };
 use crate::metrics::FleetMetrics;
-use crate::snapshot::{decode, encode};
+use crate::snapshot::{StateError, decode, encode};
 
 #[derive(Serialize, Deserialize)]
 struct CoreState {
@@ -31,7 +31,7 @@ struct CoreState {
     checkpoint_errors: Vec<String>,
 }
 
-pub(crate) fn save(world: &World) -> Result<Vec<u8>, String> {
+pub(crate) fn save(world: &World) -> Result<Vec<u8>, StateError> {
     let robots = world.resource::<RobotStates>();
     let m = world.resource::<FleetMetrics>();
     let training = world.get_resource::<TrainingTotals>().copied().unwrap_or_default();
@@ -75,17 +75,22 @@ pub(crate) fn save(world: &World) -> Result<Vec<u8>, String> {
     Ok(encode(&state))
 }
 
-pub(crate) fn restore(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+pub(crate) fn restore(world: &mut World, bytes: &[u8]) -> Result<(), StateError> {
     let s: CoreState = decode(bytes)?;
     let robots = world.resource::<RobotStates>().len();
     let humans = world.resource::<FleetIndex>().humans.len();
     let columns =
         [s.constraint.len(), s.mode.len(), s.episode_step.len(), s.reset_elapsed.len(), s.reset_due.len()];
     if columns.iter().chain([&s.human.len()]).any(|&n| n != robots) {
-        return Err(format!("it holds columns of {} robots, the fleet has {robots}", s.human.len()));
+        return Err(StateError::Mismatch(format!(
+            "it holds columns of {} robots, the fleet has {robots}",
+            s.human.len()
+        )));
     }
     if let Some(&(h, r, ..)) = s.interventions.iter().find(|&&(h, r, ..)| h >= humans || r >= robots) {
-        return Err(format!("an intervention of human {h} on robot {r} is outside the fleet"));
+        return Err(StateError::Mismatch(format!(
+            "an intervention of human {h} on robot {r} is outside the fleet"
+        )));
     }
     world.resource_mut::<FleetClock>().t = s.t;
     world.resource_mut::<Ranking>().0 = s.ranking;

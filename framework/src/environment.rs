@@ -11,7 +11,7 @@ use crate::fleet::{
 };
 use crate::rng::FleetRng;
 use crate::sets::{FleetSystems, StepSystems};
-use crate::snapshot::{StateAppExt, restore_with_stream, save_with_stream, type_label};
+use crate::snapshot::{StateAppExt, StateError, restore_with_stream, save_with_stream, type_label};
 
 /// The action space of an environment.
 #[derive(Clone, Debug, PartialEq)]
@@ -158,12 +158,12 @@ pub trait Environment: Send + Sync + 'static {
     /// `constraint`, `step` and `reset` depend on besides the random stream they are given, e.g.
     /// with [`snapshot::encode`](crate::snapshot::encode), or why it cannot be saved. The default
     /// says it is not implemented: runs of the environment cannot be resumed.
-    fn save_state(&self) -> Result<Vec<u8>, String> {
-        Err("it does not implement Environment::save_state".into())
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
+        Err(StateError::NotImplemented("Environment::save_state"))
     }
     /// Restores what [`Environment::save_state`] wrote into one built from the same config.
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
-        Err("it does not restore a state (Environment::restore_state)".into())
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
+        Err(StateError::NotImplemented("Environment::restore_state"))
     }
     /// Robot `i`'s situation as a person supervising it sees it (`fleet serve`'s seat page): a
     /// top view of its table, a side view of its cart, in world coordinates
@@ -188,12 +188,12 @@ pub trait Supervisor<E: Environment>: Send + Sync + 'static {
     /// Its state for a snapshot, as [`Environment::save_state`]; a supervisor that keeps
     /// nothing between calls returns `Ok(Vec::new())`. The default says it is not implemented:
     /// runs with it cannot be resumed.
-    fn save_state(&self) -> Result<Vec<u8>, String> {
-        Err("it does not implement Supervisor::save_state".into())
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
+        Err(StateError::NotImplemented("Supervisor::save_state"))
     }
     /// Restores what [`Supervisor::save_state`] wrote.
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
-        Err("it does not restore a state (Supervisor::restore_state)".into())
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
+        Err(StateError::NotImplemented("Supervisor::restore_state"))
     }
 }
 
@@ -277,24 +277,24 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
     }
 }
 
-fn save_environment<E: Environment>(world: &World) -> Result<Vec<u8>, String> {
+fn save_environment<E: Environment>(world: &World) -> Result<Vec<u8>, StateError> {
     let env = world.resource::<Env<E>>();
     let what = format!("the environment {}", type_label::<E>());
     save_with_stream(&what, env.env.save_state(), &env.rng)
 }
 
-fn restore_environment<E: Environment>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+fn restore_environment<E: Environment>(world: &mut World, bytes: &[u8]) -> Result<(), StateError> {
     let env = &mut *world.resource_mut::<Env<E>>();
     restore_with_stream(bytes, |state| env.env.restore_state(state), &mut env.rng)
 }
 
-fn save_supervisor<E: Environment>(world: &World) -> Result<Vec<u8>, String> {
+fn save_supervisor<E: Environment>(world: &World) -> Result<Vec<u8>, StateError> {
     let sup = world.resource::<Sup<E>>();
     let what = format!("the supervisor of {}", type_label::<E>());
     save_with_stream(&what, sup.supervisor.save_state(), &sup.rng)
 }
 
-fn restore_supervisor<E: Environment>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+fn restore_supervisor<E: Environment>(world: &mut World, bytes: &[u8]) -> Result<(), StateError> {
     let sup = &mut *world.resource_mut::<Sup<E>>();
     restore_with_stream(bytes, |state| sup.supervisor.restore_state(state), &mut sup.rng)
 }

@@ -1,22 +1,23 @@
 //! The framework's error type.
 
-use std::path::PathBuf;
-
-/// Errors of the framework: scene loading and the I/O of agents.
+/// Errors of the framework as one type, for a program that uses several of its parts and
+/// propagates with `?`: each part's own error converts into it.
 #[derive(Debug, thiserror::Error)]
 pub enum FrameworkError {
     /// A scene, or an override of it, is not valid.
     #[error("{0}")]
     Scene(#[from] crate::scene::SceneError),
-    /// Reading or writing a file failed.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// What went wrong.
-        source: std::io::Error,
-    },
-    /// Anything an agent reports on save or load.
+    /// A part's configuration is not valid.
+    #[error("{0}")]
+    Config(#[from] crate::registry::ConfigError),
+    /// A snapshot could not be taken or restored.
+    #[error("{0}")]
+    Snapshot(#[from] crate::snapshot::SnapshotError),
+    /// A type's state could not be saved or restored.
+    #[error("{0}")]
+    State(#[from] crate::snapshot::StateError),
+    /// What an agent reports when its checkpoint cannot be written or read
+    /// ([`Agent::save`](crate::Agent::save), [`Agent::load`](crate::Agent::load)).
     #[error("{0}")]
     Agent(String),
 }

@@ -18,7 +18,7 @@ use bevy_ecs::prelude::*;
 use crate::allocation::Assignment;
 use crate::core::FleetSeed;
 use crate::rng::{self, FleetRng};
-use crate::snapshot::{StateAppExt, decode, encode};
+use crate::snapshot::{StateAppExt, StateError, decode, encode};
 use crate::steps::Steps;
 
 /// Each robot's current switching latency, and the distribution it is drawn from.
@@ -85,12 +85,12 @@ impl Plugin for LatencyPlugin {
     }
 }
 
-fn save(world: &World) -> Result<Vec<u8>, String> {
+fn save(world: &World) -> Result<Vec<u8>, StateError> {
     let l = world.resource::<SwitchLatency>();
     Ok(encode(&(l.switching_time, l.rng.clone())))
 }
 
-fn restore(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+fn restore(world: &mut World, bytes: &[u8]) -> Result<(), StateError> {
     let (switching_time, rng): (u64, FleetRng) = decode(bytes)?;
     let mut l = world.resource_mut::<SwitchLatency>();
     (l.switching_time, l.rng) = (switching_time, rng);

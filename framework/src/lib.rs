@@ -58,13 +58,14 @@ pub use registry::{
     random_action, roll_out_offline,
 };
 pub use sets::{FleetSystems, ScoreSystems, StepSystems};
+pub use snapshot::StateError;
 
 /// The names most plugins need.
 pub mod prelude {
     pub use crate::{
         ActionSpace, Agent, AgentPlugin, Batch, Env, Environment, EnvironmentPlugin, FleetConfig,
         FleetPlugin, FleetSystems, Moved, NamedAgent, NamedEnvironment, NamedPriority, PriorityContext,
-        PriorityFunction, PriorityPlugin, RankBuilder, Registry, RobotMetrics, Spaces, Supervisor,
-        Transition, rng::FleetRng,
+        PriorityFunction, PriorityPlugin, RankBuilder, Registry, RobotMetrics, Spaces, StateError,
+        Supervisor, Transition, rng::FleetRng,
     };
 }

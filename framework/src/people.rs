@@ -27,7 +27,7 @@ use crate::fleet::{
     RobotStates,
 };
 use crate::sets::FleetSystems;
-use crate::snapshot::{StateAppExt, decode, encode};
+use crate::snapshot::{StateAppExt, StateError, decode, encode};
 
 /// What a person is asked this step about one robot they hold.
 #[derive(Clone, Copy, Debug)]
@@ -272,22 +272,22 @@ pub fn ask_people(
 
 type PeopleState = (Vec<SeatStats>, Vec<Option<usize>>);
 
-fn save_people(world: &World) -> Result<Vec<u8>, String> {
+fn save_people(world: &World) -> Result<Vec<u8>, StateError> {
     let people = world.resource::<People>();
     Ok(encode(&(people.seats.clone(), people.confirmed.clone())))
 }
 
-fn restore_people(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+fn restore_people(world: &mut World, bytes: &[u8]) -> Result<(), StateError> {
     let (seats, confirmed): PeopleState = decode(bytes)?;
     let mut people = world.resource_mut::<People>();
     if seats.len() != people.seats.len() || confirmed.len() != people.confirmed.len() {
-        return Err(format!(
+        return Err(StateError::Mismatch(format!(
             "the state has {} seats and {} robots, the run {} and {}",
             seats.len(),
             confirmed.len(),
             people.seats.len(),
             people.confirmed.len()
-        ));
+        )));
     }
     people.seats = seats;
     people.confirmed = confirmed;

@@ -8,7 +8,7 @@ use crate::allocation::Assignment;
 use crate::fleet::{AllocationMetrics, FleetClock, Intervention, Ranking, RobotMetrics, RobotStates};
 use crate::rng::FleetRng;
 use crate::sets::ScoreSystems;
-use crate::snapshot::StateAppExt;
+use crate::snapshot::{StateAppExt, StateError};
 
 /// What a priority function sees of the fleet at the start of a step.
 #[derive(Clone, Copy, Debug)]
@@ -77,12 +77,12 @@ pub trait PriorityFunction: Send + Sync + 'static {
     /// call to the next (running statistics, a budget spent); a function that keeps nothing
     /// returns `Ok(Vec::new())`. The default says it is not implemented: runs with it cannot be
     /// resumed.
-    fn save_state(&self) -> Result<Vec<u8>, String> {
-        Err("it does not implement PriorityFunction::save_state".into())
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
+        Err(StateError::NotImplemented("PriorityFunction::save_state"))
     }
     /// Restores what [`PriorityFunction::save_state`] wrote.
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
-        Err("it does not restore a state (PriorityFunction::restore_state)".into())
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
+        Err(StateError::NotImplemented("PriorityFunction::restore_state"))
     }
     /// Why robot `i` is in the ranking `rank` just wrote with `context`: which of constraint
     /// violation, uncertainty and risk put it there, for the people who watch the fleet
@@ -192,13 +192,13 @@ impl<P: PriorityFunction> Plugin for PriorityPlugin<P> {
     }
 }
 
-fn save_priority<P: PriorityFunction>(world: &World) -> Result<Vec<u8>, String> {
+fn save_priority<P: PriorityFunction>(world: &World) -> Result<Vec<u8>, StateError> {
     let priority = world.resource::<Priority<P>>();
     let what = format!("the priority function {}", crate::snapshot::type_label::<P>());
     crate::snapshot::save_with_stream(&what, priority.function.save_state(), &priority.rng)
 }
 
-fn restore_priority<P: PriorityFunction>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+fn restore_priority<P: PriorityFunction>(world: &mut World, bytes: &[u8]) -> Result<(), StateError> {
     let priority = &mut *world.resource_mut::<Priority<P>>();
     crate::snapshot::restore_with_stream(
         bytes,

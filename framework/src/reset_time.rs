@@ -11,7 +11,7 @@ use bevy_ecs::prelude::*;
 
 use crate::core::FleetSeed;
 use crate::rng::{self, FleetRng};
-use crate::snapshot::{StateAppExt, decode, encode};
+use crate::snapshot::{StateAppExt, StateError, decode, encode};
 use crate::steps::Steps;
 
 /// Each robot's current reset length, and each human's distribution they are drawn from.
@@ -60,16 +60,20 @@ impl Plugin for ResetTimePlugin {
     }
 }
 
-fn save_reset_times(world: &World) -> Result<Vec<u8>, String> {
+fn save_reset_times(world: &World) -> Result<Vec<u8>, StateError> {
     let r = world.resource::<ResetTimes>();
     Ok(encode(&(r.length.clone(), r.rng.clone())))
 }
 
-fn restore_reset_times(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+fn restore_reset_times(world: &mut World, bytes: &[u8]) -> Result<(), StateError> {
     let (length, rng): (Vec<u32>, FleetRng) = decode(bytes)?;
     let mut r = world.resource_mut::<ResetTimes>();
     if length.len() != r.length.len() {
-        return Err(format!("the state has {} robots, the run {}", length.len(), r.length.len()));
+        return Err(StateError::Mismatch(format!(
+            "the state has {} robots, the run {}",
+            length.len(),
+            r.length.len()
+        )));
     }
     (r.length, r.rng) = (length, rng);
     Ok(())

@@ -21,9 +21,35 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 /// Saves one part of the world's state, or says why it cannot.
-pub type SaveState = fn(&World) -> Result<Vec<u8>, String>;
+pub type SaveState = fn(&World) -> Result<Vec<u8>, StateError>;
 /// Restores one part from what [`SaveState`] wrote.
-pub type RestoreState = fn(&mut World, &[u8]) -> Result<(), String>;
+pub type RestoreState = fn(&mut World, &[u8]) -> Result<(), StateError>;
+
+/// Why a type's state cannot be saved or restored: what `save_state` and `restore_state` of
+/// [`Environment`](crate::Environment), [`Supervisor`](crate::Supervisor),
+/// [`Agent`](crate::Agent) and [`PriorityFunction`](crate::PriorityFunction) return.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum StateError {
+    /// The type keeps no state for snapshots (the traits' default, naming the method): runs
+    /// with it cannot be resumed.
+    #[error("it does not implement {0}")]
+    NotImplemented(&'static str),
+    /// The bytes do not decode as the state ([`decode`] says where).
+    #[error("{0}")]
+    Decode(String),
+    /// The bytes decode but are not this instance's state: saved by one built from another
+    /// config (`10 robots' positions for 8 robots`).
+    #[error("{0}")]
+    Mismatch(String),
+    /// What one named holder of a part (`the environment Cartpole`) said when asked to save.
+    #[error("{what} cannot save its state: {source}")]
+    Save {
+        /// Who was asked.
+        what: String,
+        /// What it said.
+        source: Box<StateError>,
+    },
+}
 
 /// One named part of a snapshot.
 #[derive(Clone, Copy, Debug)]
@@ -63,12 +89,12 @@ impl StateAppExt for App {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum SnapshotError {
     /// A part cannot save its state: the run cannot be resumed.
-    #[error("{reason}")]
+    #[error("{source}")]
     NotResumable {
         /// The part.
         part: String,
         /// Which type cannot, and why.
-        reason: String,
+        source: StateError,
     },
     /// The snapshot lacks a part the app has, or has one it lacks: made by another program or
     /// for another scene.
@@ -80,12 +106,12 @@ pub enum SnapshotError {
         expected: String,
     },
     /// A part's bytes do not decode.
-    #[error("the snapshot's {part} does not read: {reason}")]
+    #[error("the snapshot's {part} does not read: {source}")]
     Corrupt {
         /// The part.
         part: String,
         /// What failed.
-        reason: String,
+        source: StateError,
     },
 }
 
@@ -98,7 +124,7 @@ pub fn save(world: &World) -> Result<Vec<(String, Vec<u8>)>, SnapshotError> {
         .map(|part| {
             (part.save)(world)
                 .map(|bytes| (part.name.to_owned(), bytes))
-                .map_err(|reason| SnapshotError::NotResumable { part: part.name.to_owned(), reason })
+                .map_err(|source| SnapshotError::NotResumable { part: part.name.to_owned(), source })
         })
         .collect()
 }
@@ -115,7 +141,7 @@ pub fn restore(world: &mut World, snapshot: &[(String, Vec<u8>)]) -> Result<(), 
     }
     for (part, (_, bytes)) in parts.0.iter().zip(snapshot) {
         (part.restore)(world, bytes)
-            .map_err(|reason| SnapshotError::Corrupt { part: part.name.to_owned(), reason })?;
+            .map_err(|source| SnapshotError::Corrupt { part: part.name.to_owned(), source })?;
     }
     Ok(())
 }
@@ -124,14 +150,14 @@ pub fn restore(world: &mut World, snapshot: &[(String, Vec<u8>)]) -> Result<(), 
 /// the same scene with [`restore_part`].
 pub fn save_part(world: &World, name: &str) -> Result<Vec<u8>, SnapshotError> {
     let part = find_part(world, name)?;
-    (part.save)(world).map_err(|reason| SnapshotError::NotResumable { part: part.name.to_owned(), reason })
+    (part.save)(world).map_err(|source| SnapshotError::NotResumable { part: part.name.to_owned(), source })
 }
 
 /// Restores what [`save_part`] saved, leaving the other parts as they are.
 pub fn restore_part(world: &mut World, name: &str, bytes: &[u8]) -> Result<(), SnapshotError> {
     let part = find_part(world, name)?;
     (part.restore)(world, bytes)
-        .map_err(|reason| SnapshotError::Corrupt { part: part.name.to_owned(), reason })
+        .map_err(|source| SnapshotError::Corrupt { part: part.name.to_owned(), source })
 }
 
 fn find_part(world: &World, name: &str) -> Result<StatePart, SnapshotError> {
@@ -158,10 +184,10 @@ pub fn encode_to<T: Serialize + ?Sized, W: std::io::Write>(value: &T, writer: W)
 /// `what` names it where it cannot save (`the environment Cartpole`).
 pub(crate) fn save_with_stream(
     what: &str,
-    state: Result<Vec<u8>, String>,
+    state: Result<Vec<u8>, StateError>,
     rng: &crate::rng::FleetRng,
-) -> Result<Vec<u8>, String> {
-    let state = state.map_err(|e| format!("{what} cannot save its state: {e}"))?;
+) -> Result<Vec<u8>, StateError> {
+    let state = state.map_err(|e| StateError::saving(what, e))?;
     Ok(encode(&(state, rng)))
 }
 
@@ -169,9 +195,9 @@ pub(crate) fn save_with_stream(
 /// into `rng`.
 pub(crate) fn restore_with_stream(
     bytes: &[u8],
-    restore: impl FnOnce(&[u8]) -> Result<(), String>,
+    restore: impl FnOnce(&[u8]) -> Result<(), StateError>,
     rng: &mut crate::rng::FleetRng,
-) -> Result<(), String> {
+) -> Result<(), StateError> {
     let (state, stream): (Vec<u8>, crate::rng::FleetRng) = decode(bytes)?;
     restore(&state)?;
     *rng = stream;
@@ -185,8 +211,15 @@ pub(crate) fn type_label<T: ?Sized>() -> &'static str {
 }
 
 /// Decodes what [`encode`] wrote; an error says what did not read.
-pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
-    postcard::from_bytes(bytes).map_err(|e| e.to_string())
+pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, StateError> {
+    postcard::from_bytes(bytes).map_err(|e| StateError::Decode(e.to_string()))
+}
+
+impl StateError {
+    /// `source`, as said by `what` (`the agent LearnedAgent`) when asked to save.
+    pub fn saving(what: impl Into<String>, source: StateError) -> Self {
+        StateError::Save { what: what.into(), source: Box::new(source) }
+    }
 }
 
 #[cfg(test)]
@@ -222,7 +255,30 @@ mod tests {
         let e = restore(b.world_mut(), &other).expect_err("other parts");
         assert_eq!(e.to_string(), "the snapshot's parts (elsewhere) are not this run's (counter)");
         let truncated = vec![("counter".to_owned(), Vec::new())];
-        assert!(matches!(restore(b.world_mut(), &truncated), Err(SnapshotError::Corrupt { .. })));
+        let e = restore(b.world_mut(), &truncated).expect_err("no bytes");
+        assert!(
+            matches!(&e, SnapshotError::Corrupt { part, source: StateError::Decode(_) } if part == "counter"),
+            "{e:?}"
+        );
+    }
+
+    #[test]
+    fn a_part_that_cannot_save_is_named_with_its_reason() {
+        let mut app = App::new();
+        app.add_state_part(
+            "holder",
+            |_| Err(StateError::saving("the holder", StateError::NotImplemented("Holder::save_state"))),
+            |_, _| Ok(()),
+        );
+        let e = save(app.world()).expect_err("cannot save");
+        assert_eq!(
+            e.to_string(),
+            "the holder cannot save its state: it does not implement Holder::save_state"
+        );
+        let SnapshotError::NotResumable { part, source: StateError::Save { source, .. } } = e else {
+            panic!("{e:?}")
+        };
+        assert_eq!((part.as_str(), *source), ("holder", StateError::NotImplemented("Holder::save_state")));
     }
 
     #[test]

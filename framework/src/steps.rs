@@ -5,6 +5,7 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::registry::ConfigError;
 use crate::rng::FleetRng;
 
 /// A number of steps: fixed, or drawn from a distribution each time one is needed.
@@ -50,14 +51,14 @@ pub struct GeometricSteps {
 pub const MOST_STEPS: u32 = 1_000_000;
 
 impl Steps {
-    /// Checks the parameters, each draw being at least `least`: `(field, message)` on error, the
-    /// field relative to the variant (`"low"`, `"mean"`, …; empty for `Fixed`).
-    pub fn check(&self, least: u32) -> Result<(), (&'static str, String)> {
+    /// Checks the parameters, each draw being at least `least`; an error's field is relative to
+    /// the variant (`"low"`, `"mean"`, …; empty for `Fixed`).
+    pub fn check(&self, least: u32) -> Result<(), ConfigError> {
         let range = |name: &'static str, value: u32| {
             if (least..=MOST_STEPS).contains(&value) {
                 Ok(())
             } else {
-                Err((name, format!("must be in {least} ..= {MOST_STEPS}, got {value}")))
+                Err(ConfigError::new(name, format!("must be in {least} ..= {MOST_STEPS}, got {value}")))
             }
         };
         match *self {
@@ -65,14 +66,20 @@ impl Steps {
             Steps::Uniform(UniformSteps { low, high }) => {
                 range("low", low)?;
                 if high < low || high > MOST_STEPS {
-                    return Err(("high", format!("must be in {low} ..= {MOST_STEPS}, got {high}")));
+                    return Err(ConfigError::new(
+                        "high",
+                        format!("must be in {low} ..= {MOST_STEPS}, got {high}"),
+                    ));
                 }
                 Ok(())
             }
             Steps::Geometric(GeometricSteps { min, mean }) => {
                 range("min", min)?;
                 if !(mean.is_finite() && mean >= f64::from(min) && mean <= f64::from(MOST_STEPS)) {
-                    return Err(("mean", format!("must be a number in {min} ..= {MOST_STEPS}, got {mean}")));
+                    return Err(ConfigError::new(
+                        "mean",
+                        format!("must be a number in {min} ..= {MOST_STEPS}, got {mean}"),
+                    ));
                 }
                 Ok(())
             }
@@ -81,10 +88,8 @@ impl Steps {
 
     /// [`Steps::check`] for the value of field `name`: the error's field is the whole path
     /// (`"reset_time"` for a fixed number, `"reset_time.low"`, …).
-    pub fn check_field(&self, name: &str, least: u32) -> Result<(), (String, String)> {
-        self.check(least).map_err(|(field, message)| {
-            (if field.is_empty() { name.to_owned() } else { format!("{name}.{field}") }, message)
-        })
+    pub fn check_field(&self, name: &str, least: u32) -> Result<(), ConfigError> {
+        self.check(least).map_err(|e| e.within(name))
     }
 
     /// Whether every draw is the same number (no random numbers are used).
@@ -151,16 +156,16 @@ mod tests {
 
     #[test]
     fn bad_parameters_name_their_field() {
-        let field = |s: Steps, least| s.check(least).map_err(|e| e.0);
-        assert_eq!(field(Steps::Uniform(UniformSteps { low: 0, high: 3 }), 1), Err("low"));
+        let field = |s: Steps, least| s.check(least).map_err(|e| e.field);
+        assert_eq!(field(Steps::Uniform(UniformSteps { low: 0, high: 3 }), 1), Err("low".into()));
         assert_eq!(field(Steps::Uniform(UniformSteps { low: 0, high: 3 }), 0), Ok(()));
-        assert_eq!(field(Steps::Uniform(UniformSteps { low: 4, high: 3 }), 1), Err("high"));
-        assert_eq!(field(Steps::Geometric(GeometricSteps { min: 3, mean: 2.0 }), 1), Err("mean"));
-        assert_eq!(field(Steps::Geometric(GeometricSteps { min: 3, mean: f64::NAN }), 1), Err("mean"));
+        assert_eq!(field(Steps::Uniform(UniformSteps { low: 4, high: 3 }), 1), Err("high".into()));
+        assert_eq!(field(Steps::Geometric(GeometricSteps { min: 3, mean: 2.0 }), 1), Err("mean".into()));
+        assert_eq!(field(Steps::Geometric(GeometricSteps { min: 3, mean: f64::NAN }), 1), Err("mean".into()));
         assert_eq!(field(Steps::Geometric(GeometricSteps { min: 3, mean: 3.0 }), 1), Ok(()));
-        assert_eq!(field(Steps::Fixed(0), 1), Err(""));
+        assert_eq!(field(Steps::Fixed(0), 1), Err(String::new()));
         assert_eq!(field(Steps::Fixed(0), 0), Ok(()));
-        let path = |s: Steps| s.check_field("reset_time", 1).map_err(|e| e.0);
+        let path = |s: Steps| s.check_field("reset_time", 1).map_err(|e| e.field);
         assert_eq!(path(Steps::Fixed(0)), Err("reset_time".to_owned()));
         assert_eq!(path(Steps::Uniform(UniformSteps { low: 4, high: 3 })), Err("reset_time.high".to_owned()));
     }

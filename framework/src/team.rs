@@ -32,9 +32,10 @@ use crate::config::Probability;
 use crate::core::FleetSeed;
 use crate::environment::ActionSpace;
 use crate::fleet::FleetClock;
+use crate::registry::ConfigError;
 use crate::rng::{self, FleetRng};
 use crate::sets::FleetSystems;
-use crate::snapshot::{StateAppExt, decode, encode};
+use crate::snapshot::{StateAppExt, StateError, decode, encode};
 use crate::steps::Steps;
 
 /// The humans of a fleet, by group.
@@ -146,43 +147,42 @@ pub enum MatchingChoice {
 }
 
 impl TeamConfig {
-    /// Checks the groups against M and the action space: `(field, message)` on error, the field
-    /// relative to the team (`groups[1].teleop`).
-    pub fn check(&self, humans: usize, action: Option<&ActionSpace>) -> Result<(), (String, String)> {
+    /// Checks the groups against M and the action space; an error's field is relative to the
+    /// team (`groups[1].teleop`).
+    pub fn check(&self, humans: usize, action: Option<&ActionSpace>) -> Result<(), ConfigError> {
         let total: usize = self.groups.iter().map(|g| g.humans).sum();
         if total != humans {
-            return Err((
-                "groups".into(),
+            return Err(ConfigError::new(
+                "groups",
                 format!("the groups have {total} humans, the fleet has M = {humans}: they must add up to M"),
             ));
         }
         for (k, g) in self.groups.iter().enumerate() {
-            let at = |field: &str| format!("groups[{k}].{field}");
+            let at = |field: &str, message: String| {
+                ConfigError::new(field, message).within(&format!("groups[{k}]"))
+            };
             if g.humans == 0 {
-                return Err((at("humans"), "a group has at least one human".into()));
+                return Err(at("humans", "a group has at least one human".into()));
             }
             if let Teleop::Noise(sigma) = g.teleop {
                 if !(sigma.is_finite() && sigma >= 0.0) {
-                    return Err((
-                        at("teleop"),
-                        format!("the noise must be a finite number ≥ 0, got {sigma}"),
-                    ));
+                    return Err(at("teleop", format!("the noise must be a finite number ≥ 0, got {sigma}")));
                 }
                 if matches!(action, Some(ActionSpace::Discrete { .. })) {
-                    return Err((
-                        at("teleop"),
+                    return Err(at(
+                        "teleop",
                         "noise needs continuous actions; this environment's are discrete (use Mistakes(p))"
                             .into(),
                     ));
                 }
             }
             if let Some(steps) = &g.reset_time {
-                steps.check_field("reset_time", 1).map_err(|(field, message)| (at(&field), message))?;
+                steps.check_field("reset_time", 1).map_err(|e| e.within(&format!("groups[{k}]")))?;
             }
             if let Some(shift) = &g.shift
                 && shift.on == 0
             {
-                return Err((at("shift.on"), "a shift is on duty at least one step".into()));
+                return Err(at("shift.on", "a shift is on duty at least one step".into()));
             }
         }
         Ok(())
@@ -310,7 +310,7 @@ pub fn update_duty(clock: Res<FleetClock>, mut team: ResMut<TeamState>) {
 
 type TeamSnapshot = (Vec<bool>, Vec<bool>, u64, FleetRng, FleetRng);
 
-fn save(world: &World) -> Result<Vec<u8>, String> {
+fn save(world: &World) -> Result<Vec<u8>, StateError> {
     let t = world.resource::<TeamState>();
     Ok(encode(&(
         t.off_duty.clone(),
@@ -321,11 +321,15 @@ fn save(world: &World) -> Result<Vec<u8>, String> {
     )))
 }
 
-fn restore(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+fn restore(world: &mut World, bytes: &[u8]) -> Result<(), StateError> {
     let (off_duty, on_break, off_duty_time, quality_rng, breaks_rng): TeamSnapshot = decode(bytes)?;
     let mut t = world.resource_mut::<TeamState>();
     if off_duty.len() != t.off_duty.len() {
-        return Err(format!("the state has {} humans, the run {}", off_duty.len(), t.off_duty.len()));
+        return Err(StateError::Mismatch(format!(
+            "the state has {} humans, the run {}",
+            off_duty.len(),
+            t.off_duty.len()
+        )));
     }
     (t.off_duty, t.on_break, t.off_duty_time, t.quality_rng, t.breaks_rng) =
         (off_duty, on_break, off_duty_time, quality_rng, breaks_rng);
@@ -354,29 +358,32 @@ mod tests {
         let team = |groups| TeamConfig { groups, matching: MatchingChoice::InOrder };
         assert_eq!(team(vec![group(2), group(2)]).check(4, None), Ok(()));
         assert_eq!(
-            team(vec![group(2), group(1)]).check(4, None).err().map(|e| e.0).as_deref(),
+            team(vec![group(2), group(1)]).check(4, None).err().map(|e| e.field).as_deref(),
             Some("groups")
         );
         assert_eq!(
-            team(vec![group(4), group(0)]).check(4, None).err().map(|e| e.0).as_deref(),
+            team(vec![group(4), group(0)]).check(4, None).err().map(|e| e.field).as_deref(),
             Some("groups[1].humans")
         );
         let noisy = HumanGroup { teleop: Teleop::Noise(f64::NAN), ..group(4) };
-        assert_eq!(team(vec![noisy]).check(4, None).err().map(|e| e.0).as_deref(), Some("groups[0].teleop"));
+        assert_eq!(
+            team(vec![noisy]).check(4, None).err().map(|e| e.field).as_deref(),
+            Some("groups[0].teleop")
+        );
         let noisy = HumanGroup { teleop: Teleop::Noise(0.2), ..group(4) };
         let discrete = ActionSpace::Discrete { n: 4 };
         assert_eq!(
-            team(vec![noisy]).check(4, Some(&discrete)).err().map(|e| e.0).as_deref(),
+            team(vec![noisy]).check(4, Some(&discrete)).err().map(|e| e.field).as_deref(),
             Some("groups[0].teleop")
         );
         let slow = HumanGroup { reset_time: Some(Steps::Fixed(0)), ..group(4) };
         assert_eq!(
-            team(vec![slow]).check(4, None).err().map(|e| e.0).as_deref(),
+            team(vec![slow]).check(4, None).err().map(|e| e.field).as_deref(),
             Some("groups[0].reset_time")
         );
         let never = HumanGroup { shift: Some(Shift { on: 0, off: 5, offset: 0 }), ..group(4) };
         assert_eq!(
-            team(vec![never]).check(4, None).err().map(|e| e.0).as_deref(),
+            team(vec![never]).check(4, None).err().map(|e| e.field).as_deref(),
             Some("groups[0].shift.on")
         );
     }

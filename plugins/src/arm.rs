@@ -26,7 +26,7 @@ use rand::Rng;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::physics::{FleetWorld, PhysicsConfigError, non_negative, positive};
+use crate::physics::{FleetWorld, non_negative, positive};
 
 /// Scene configuration of the arm.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -82,7 +82,7 @@ impl Default for ArmConfig {
 
 impl ArmConfig {
     /// Checks every value's range.
-    pub fn check(&self) -> Result<(), PhysicsConfigError> {
+    pub fn check(&self) -> Result<(), ConfigError> {
         for (k, l) in self.links.iter().enumerate() {
             positive(["links.0", "links.1", "links.2"][k], *l)?;
         }
@@ -95,38 +95,29 @@ impl ArmConfig {
         positive("dt", self.dt)?;
         let [low, high] = self.shoulder_limits;
         if !(low.is_finite() && high.is_finite() && low < high) {
-            return Err(PhysicsConfigError {
-                field: "shoulder_limits",
-                message: "must be [low, high] with low < high".into(),
-            });
+            return Err(ConfigError::new("shoulder_limits", "must be [low, high] with low < high"));
         }
         let [wx, ww, wh] = self.wall;
         if !(wx.is_finite() && ww > 0.0 && wh > 0.0) {
-            return Err(PhysicsConfigError {
-                field: "wall",
-                message: "must be [x, width > 0, height > 0]".into(),
-            });
+            return Err(ConfigError::new("wall", "must be [x, width > 0, height > 0]"));
         }
         let [x0, x1, y0, y1] = self.goal_region;
         if !(x0 < x1 && y0 < y1 && y0 > self.link_radius) {
-            return Err(PhysicsConfigError {
-                field: "goal_region",
-                message: "must be [x low < x high, y low < y high], above the table".into(),
-            });
+            return Err(ConfigError::new(
+                "goal_region",
+                "must be [x low < x high, y low < y high], above the table",
+            ));
         }
         let reach: f32 = self.links.iter().sum();
         let far = (x1.max(x0.abs()).powi(2) + (y1 - self.base_height).powi(2)).sqrt();
         if far >= reach {
-            return Err(PhysicsConfigError {
-                field: "goal_region",
-                message: format!("reaches {far:.2} m, the arm {reach:.2} m"),
-            });
+            return Err(ConfigError::new("goal_region", format!("reaches {far:.2} m, the arm {reach:.2} m")));
         }
         if self.substeps == 0 {
-            return Err(PhysicsConfigError { field: "substeps", message: "must be at least 1".into() });
+            return Err(ConfigError::new("substeps", "must be at least 1"));
         }
         if self.horizon == 0 {
-            return Err(PhysicsConfigError { field: "horizon", message: "must be at least 1".into() });
+            return Err(ConfigError::new("horizon", "must be at least 1"));
         }
         Ok(())
     }
@@ -455,12 +446,12 @@ impl Environment for Arm {
         self.place(i, q, goal);
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         let robots: Vec<([f32; 2], bool)> = self.robots.iter().map(|r| (r.goal, r.touched)).collect();
         Ok(self.world.save_state(&robots))
     }
 
-    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), StateError> {
         let saved: Vec<([f32; 2], bool)> = self.world.restore_state(state, self.robots.len())?;
         for (r, saved) in self.robots.iter_mut().zip(saved) {
             (r.goal, r.touched) = saved;
@@ -592,11 +583,11 @@ impl Supervisor<Arm> for ArmSupervisor {
         self.action(env.angles(i), env.goal(i), action);
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         Ok(Vec::new()) // nothing changes between calls
     }
 
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
         Ok(())
     }
 }

@@ -23,7 +23,7 @@ use rand::Rng;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::physics::{FleetWorld, PhysicsConfigError, non_negative, positive};
+use crate::physics::{FleetWorld, non_negative, positive};
 
 /// Scene configuration of the ball-balancing environment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -91,7 +91,7 @@ impl Default for BallBalanceConfig {
 
 impl BallBalanceConfig {
     /// Checks every value and the regions' layout on the plate.
-    pub fn check(&self) -> Result<(), PhysicsConfigError> {
+    pub fn check(&self) -> Result<(), ConfigError> {
         for (field, value) in [
             ("plate", self.plate),
             ("plate_mass", self.plate_mass),
@@ -114,7 +114,7 @@ impl BallBalanceConfig {
         ] {
             non_negative(field, value)?;
         }
-        let err = |field, message: String| Err(PhysicsConfigError { field, message });
+        let err = |field, message: String| Err(ConfigError::new(field, message));
         let half = self.plate / 2.0;
         if self.goal_region + self.goal_tolerance > half {
             return err(
@@ -383,11 +383,11 @@ impl Supervisor<BallBalance> for BallBalanceSupervisor {
         self.action(&obs, action);
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         Ok(Vec::new()) // nothing changes between calls
     }
 
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
         Ok(())
     }
 }
@@ -497,12 +497,12 @@ impl Environment for BallBalance {
         self.place(i, ball, goal);
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         let robots: Vec<TableState> = self.tables.iter().map(|r| (r.tilt, r.goal, r.held)).collect();
         Ok(self.world.save_state(&robots))
     }
 
-    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), StateError> {
         let saved: Vec<TableState> = self.world.restore_state(state, self.tables.len())?;
         for (r, saved) in self.tables.iter_mut().zip(saved) {
             (r.tilt, r.goal, r.held) = saved;

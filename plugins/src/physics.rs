@@ -11,6 +11,7 @@
 //! with [`FleetWorld::hold`] and [`FleetWorld::release`], which restore their bodies' poses and
 //! velocities exactly.
 
+use fleet_framework::ConfigError;
 use rapier3d::prelude::*;
 use rayon::prelude::*;
 
@@ -57,16 +58,16 @@ impl FleetWorld {
         &mut self,
         state: &[u8],
         robots: usize,
-    ) -> Result<Vec<T>, String> {
+    ) -> Result<Vec<T>, fleet_framework::StateError> {
         let (worlds, saved): (Vec<PhysicsWorld>, Vec<T>) = fleet_framework::snapshot::decode(state)?;
         let bodies = |worlds: &[PhysicsWorld]| worlds.iter().map(|w| w.bodies.len()).collect::<Vec<_>>();
         if bodies(&worlds) != bodies(&self.worlds) || saved.len() != robots {
-            return Err(format!(
+            return Err(fleet_framework::StateError::Mismatch(format!(
                 "worlds of {:?} bodies and {} robots for worlds of {:?} bodies and {robots} robots",
                 bodies(&worlds),
                 saved.len(),
                 bodies(&self.worlds)
-            ));
+            )));
         }
         self.worlds = worlds;
         Ok(saved)
@@ -179,37 +180,21 @@ impl FleetWorld {
     }
 }
 
-/// A field of a physical environment's config that is out of its range.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{message}")]
-pub struct PhysicsConfigError {
-    /// Dotted path of the field inside the environment's config.
-    pub field: &'static str,
-    /// What is wrong.
-    pub message: String,
-}
-
-impl From<PhysicsConfigError> for fleet_framework::ConfigError {
-    fn from(e: PhysicsConfigError) -> Self {
-        Self::new(e.field, e.message)
-    }
-}
-
 /// Checks that `value` of `field` is finite and strictly positive.
-pub fn positive(field: &'static str, value: f32) -> Result<(), PhysicsConfigError> {
+pub fn positive(field: &'static str, value: f32) -> Result<(), ConfigError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(PhysicsConfigError { field, message: format!("must be a positive number, got {value}") })
+        Err(ConfigError::new(field, format!("must be a positive number, got {value}")))
     }
 }
 
 /// Checks that `value` of `field` is finite and not negative.
-pub fn non_negative(field: &'static str, value: f32) -> Result<(), PhysicsConfigError> {
+pub fn non_negative(field: &'static str, value: f32) -> Result<(), ConfigError> {
     if value.is_finite() && value >= 0.0 {
         Ok(())
     } else {
-        Err(PhysicsConfigError { field, message: format!("must be a non-negative number, got {value}") })
+        Err(ConfigError::new(field, format!("must be a non-negative number, got {value}")))
     }
 }
 

@@ -12,4 +12,18 @@ pub enum PolicyError {
     /// The configuration does not fit the environment.
     #[error("{0}")]
     Config(String),
+    /// A snapshot's state does not read or does not fit this agent.
+    #[error("{0}")]
+    State(#[from] fleet_framework::StateError),
+}
+
+impl From<PolicyError> for fleet_framework::StateError {
+    /// What a run's snapshot reports: a state's own error as it is, any other (a tensor of the
+    /// wrong shape, a counter that does not fit) as a state that is not this agent's.
+    fn from(e: PolicyError) -> Self {
+        match e {
+            PolicyError::State(e) => e,
+            other => fleet_framework::StateError::Mismatch(other.to_string()),
+        }
+    }
 }

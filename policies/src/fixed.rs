@@ -71,11 +71,11 @@ impl Agent for ExpertAgent {
         }
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         Ok(fleet_framework::snapshot::encode(&self.rng))
     }
 
-    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), StateError> {
         self.rng = fleet_framework::snapshot::decode(state)?;
         Ok(())
     }

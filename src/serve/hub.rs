@@ -94,6 +94,72 @@ pub struct Current {
     pub asked_at: Instant,
 }
 
+/// Why a seat's answer is refused; the page shows it as `refused: …`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Refusal {
+    /// The fleet's process is stopping.
+    #[error("the fleet stopped")]
+    Stopped,
+    /// No step is waiting for people.
+    #[error("step {t} is not waiting for answers")]
+    NotWaiting {
+        /// The step the answer names.
+        t: u64,
+    },
+    /// The answer is for a step that has ended.
+    #[error("step {t} is over: the fleet is at step {now}")]
+    Over {
+        /// The step the answer names.
+        t: u64,
+        /// The step waiting now.
+        now: u64,
+    },
+    /// The seat holds no intervention on the robot.
+    #[error("this seat does not hold robot {robot} at step {t}")]
+    NotHeld {
+        /// The robot.
+        robot: usize,
+        /// The step.
+        t: u64,
+    },
+    /// An action of the wrong length, or not finite.
+    #[error("an action has {dims} finite numbers, got {got:?}")]
+    Malformed {
+        /// The action space's dimensions.
+        dims: usize,
+        /// What came.
+        got: Vec<f32>,
+    },
+    /// A discrete action that is not one of the actions.
+    #[error("a discrete action is one of 0 … {last}, got {got:?}")]
+    NotAnAction {
+        /// The last action.
+        last: usize,
+        /// What came.
+        got: Vec<f32>,
+    },
+    /// A reset's confirmation for a robot being teleoperated.
+    #[error("robot {robot} wants an action")]
+    WantsAction {
+        /// The robot.
+        robot: usize,
+    },
+    /// An action for a robot that waits for its hard reset.
+    #[error("robot {robot} is in a constraint state: confirm its hard reset")]
+    WantsReset {
+        /// The robot.
+        robot: usize,
+    },
+    /// A second answer for the same robot and step.
+    #[error("robot {robot} was answered already at step {t}")]
+    Answered {
+        /// The robot.
+        robot: usize,
+        /// The step.
+        t: u64,
+    },
+}
+
 /// Shared by the fleet's thread and the server.
 pub struct Hub {
     /// The seats.
@@ -202,40 +268,38 @@ impl Hub {
     }
 
     /// Takes a seat's answer for robot `robot` at step `t`, or says why not.
-    pub fn answer(&self, seat: usize, t: u64, robot: usize, answer: PersonAnswer) -> Result<(), String> {
-        let mut current = self.current.lock().map_err(|_| "the fleet stopped".to_owned())?;
+    pub fn answer(&self, seat: usize, t: u64, robot: usize, answer: PersonAnswer) -> Result<(), Refusal> {
+        let mut current = self.current.lock().map_err(|_| Refusal::Stopped)?;
         let Some(current) = current.as_mut() else {
-            return Err(format!("step {t} is not waiting for answers"));
+            return Err(Refusal::NotWaiting { t });
         };
         if current.t != t {
-            return Err(format!("step {t} is over: the fleet is at step {}", current.t));
+            return Err(Refusal::Over { t, now: current.t });
         }
         let Some(open) = current.open.iter_mut().find(|o| o.seat == seat && o.robot == robot) else {
-            return Err(format!("this seat does not hold robot {robot} at step {t}"));
+            return Err(Refusal::NotHeld { robot, t });
         };
         match (&answer, open.kind) {
             (PersonAnswer::Action(a), InterventionKind::Teleop) => {
                 // The action space, from the fleet's start (a request implies it has started).
-                let setup = self.setup.lock().map_err(|_| "the fleet stopped".to_owned())?;
+                let setup = self.setup.lock().map_err(|_| Refusal::Stopped)?;
                 let space = setup.as_ref().map(|(spaces, _)| &spaces.action);
                 let dims = space.map_or(0, ActionSpace::dims);
                 if a.len() != dims || a.iter().any(|v| !v.is_finite()) {
-                    return Err(format!("an action has {dims} finite numbers, got {a:?}"));
+                    return Err(Refusal::Malformed { dims, got: a.clone() });
                 }
                 if let Some(ActionSpace::Discrete { n }) = space
                     && !a.iter().all(|v| v.fract() == 0.0 && (0.0..*n as f32).contains(v))
                 {
-                    return Err(format!("a discrete action is one of 0 … {}, got {a:?}", n - 1));
+                    return Err(Refusal::NotAnAction { last: n - 1, got: a.clone() });
                 }
             }
             (PersonAnswer::ConfirmReset, InterventionKind::HardReset) => {}
-            (_, InterventionKind::Teleop) => return Err(format!("robot {robot} wants an action")),
-            (_, InterventionKind::HardReset) => {
-                return Err(format!("robot {robot} is in a constraint state: confirm its hard reset"));
-            }
+            (_, InterventionKind::Teleop) => return Err(Refusal::WantsAction { robot }),
+            (_, InterventionKind::HardReset) => return Err(Refusal::WantsReset { robot }),
         }
         if open.answer.is_some() {
-            return Err(format!("robot {robot} was answered already at step {t}"));
+            return Err(Refusal::Answered { robot, t });
         }
         open.answer = Some(answer);
         if let Ok(mut responses) = self.responses.lock()
@@ -401,7 +465,7 @@ impl PeopleInput for SeatsInput {
 
 #[cfg(test)]
 mod tests {
-    use super::{Current, Curves, Hub, Open};
+    use super::{Current, Curves, Hub, Open, Refusal};
     use fleet_framework::{ActionSpace, InterventionKind, PersonAnswer, Spaces};
     use std::time::{Duration, Instant};
 
@@ -415,7 +479,8 @@ mod tests {
             Some(Current { t: 7, open: vec![open], asked_at: Instant::now() });
         for wrong in [1.5, 4.0, -1.0] {
             let refused = hub.answer(0, 7, 1, PersonAnswer::Action(vec![wrong])).expect_err("refused");
-            assert!(refused.contains("one of 0 … 3"), "{refused}");
+            assert_eq!(refused, Refusal::NotAnAction { last: 3, got: vec![wrong] });
+            assert!(refused.to_string().contains("one of 0 … 3"), "{refused}");
         }
         assert!(hub.answer(0, 7, 1, PersonAnswer::Action(vec![3.0])).is_ok());
     }

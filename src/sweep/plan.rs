@@ -247,8 +247,9 @@ pub fn plan_with(path: &Path, set: &[String]) -> Result<Plan, SweepError> {
             }
         }
     }
-    if let Err(message) = sweep.slurm.check() {
-        return Err(invalid(field_at("slurm"), "field `slurm`".into(), message));
+    if let Err(e) = sweep.slurm.check() {
+        let e = e.within("slurm");
+        return Err(invalid(field_at("slurm"), format!("field `{}`", e.field), e.message));
     }
     let mut paths = BTreeSet::new();
     let mut axis_values = Vec::with_capacity(sweep.axes.len());

@@ -22,6 +22,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use fleet_framework::ConfigError;
 use serde::{Deserialize, Serialize};
 
 use super::runner::{self, write_if_changed};
@@ -58,23 +59,25 @@ impl SlurmResources {
 
     /// Checks the values before they become `#SBATCH` lines of a script: each one line, without
     /// spaces in the memory and time, each extra argument an option.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), ConfigError> {
         if self.cpus == Some(0) {
-            return Err("`cpus` must be at least 1".into());
+            return Err(ConfigError::new("cpus", "must be at least 1"));
         }
         for (name, value) in [("memory", &self.memory), ("time", &self.time)] {
             if let Some(v) = value
                 && (v.is_empty() || v.chars().any(|c| c.is_whitespace() || c.is_control()))
             {
-                return Err(format!(
-                    "`{name}` is {v:?}: one word, as sbatch takes it (e.g. \"4G\", \"02:00:00\")"
+                return Err(ConfigError::new(
+                    name,
+                    format!("{v:?} is not one word, as sbatch takes it (e.g. \"4G\", \"02:00:00\")"),
                 ));
             }
         }
         for arg in &self.args {
             if !arg.starts_with('-') || arg.chars().any(char::is_control) {
-                return Err(format!(
-                    "`args` holds {arg:?}: each is one sbatch option on one line, e.g. \"--partition=batch\""
+                return Err(ConfigError::new(
+                    "args",
+                    format!("{arg:?} is not one sbatch option on one line, e.g. \"--partition=batch\""),
                 ));
             }
         }

@@ -392,7 +392,7 @@ fn bad_sweep_files_are_rejected_with_their_position_and_write_nothing() {
         (
             "slurm.ron",
             good.replace("seeds: [1, 2],", "seeds: [1, 2],\n    slurm: (time: \"1:00\\nrm -rf /\"),"),
-            vec!["slurm.ron:7:", "field `slurm`", "`time` is \"1:00\\nrm -rf /\": one word"],
+            vec!["slurm.ron:7:", "field `slurm.time`", "\"1:00\\nrm -rf /\" is not one word"],
         ),
         (
             "slurm_typo.ron",
@@ -407,7 +407,7 @@ fn bad_sweep_files_are_rejected_with_their_position_and_write_nothing() {
         (
             "slurm_arg.ron",
             good.replace("seeds: [1, 2],", "seeds: [1, 2],\n    slurm: (args: [\"partition=batch\"]),"),
-            vec!["slurm_arg.ron:7:", "one sbatch option"],
+            vec!["slurm_arg.ron:7:", "field `slurm.args`", "not one sbatch option"],
         ),
     ];
     for (name, text, expected) in cases {

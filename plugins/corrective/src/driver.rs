@@ -75,17 +75,11 @@ impl ModelConfig {
             ("weights.warp_gradient", w.warp_gradient),
         ] {
             if !(value.is_finite() && value > 0.0) {
-                return Err(CorrectiveError::Invalid {
-                    field: field.into(),
-                    message: "must be positive".into(),
-                });
+                return Err(CorrectiveError::invalid(field, "must be positive"));
             }
         }
         if !(self.correction_scale.is_finite() && self.correction_scale >= 0.0) {
-            return Err(CorrectiveError::Invalid {
-                field: "correction_scale".into(),
-                message: "must not be negative".into(),
-            });
+            return Err(CorrectiveError::invalid("correction_scale", "must not be negative"));
         }
         Ok(())
     }
@@ -111,15 +105,13 @@ impl ResolvedSandingScene {
 /// line, column and field (or the override).
 pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedSandingScene, SceneError> {
     let parsed: SandingScene = scene::load(path, overrides)?;
-    let section = |name: &str, result: Result<(), CorrectiveError>| {
-        result.map_err(|CorrectiveError::Invalid { field, message }| (format!("{name}.{field}"), message))
-    };
+    let section = |name: &str, result: Result<(), CorrectiveError>| result.map_err(|e| e.within(name));
     let checked = section("task", parsed.task.check())
         .and_then(|()| section("model", parsed.model.check()))
         .and_then(|()| section("confidence", parsed.confidence.check()))
         .and_then(|()| section("study", parsed.study.check_with(&samplers())));
-    if let Err((field, message)) = checked {
-        return Err(scene::place_error(path, overrides, field, message));
+    if let Err(CorrectiveError::Invalid(e)) = checked {
+        return Err(scene::place_error(path, overrides, e.field, e.message));
     }
     Ok(ResolvedSandingScene { scene: parsed, path: path.to_owned() })
 }

@@ -91,18 +91,19 @@ pub use ticks::{
 /// Why a corrective-autonomy configuration was rejected.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CorrectiveError {
-    /// A value is out of its range.
-    #[error("field `{field}`: {message}")]
-    Invalid {
-        /// The field, relative to its configuration.
-        field: String,
-        /// What is wrong.
-        message: String,
-    },
+    /// A value is out of its range: the field, relative to its configuration, and what is wrong.
+    #[error("{0}")]
+    Invalid(#[from] fleet_framework::ConfigError),
 }
 
 impl CorrectiveError {
     pub(crate) fn invalid(field: &str, message: &str) -> Self {
-        Self::Invalid { field: field.to_owned(), message: message.to_owned() }
+        Self::Invalid(fleet_framework::ConfigError::new(field, message))
+    }
+
+    /// The same error seen from the configuration that holds this one at `parent`.
+    pub fn within(self, parent: &str) -> Self {
+        let Self::Invalid(e) = self;
+        Self::Invalid(e.within(parent))
     }
 }

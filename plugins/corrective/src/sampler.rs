@@ -22,6 +22,7 @@ use super::schedule::{
     sample_execution, serial_schedule,
 };
 use super::warping::TaskModel;
+use crate::CorrectiveError;
 use fleet_framework::rng::FleetRng;
 
 /// What a schedule is chosen for: the task model, the confidence and the team.
@@ -357,11 +358,15 @@ impl SamplerRegistry {
         self.factories.insert(name.to_owned(), factory);
     }
 
-    /// The sampler named `name`, or the list of known names.
-    pub fn build(&self, name: &str, config: SamplingConfig) -> Result<Box<dyn ScheduleSampler>, String> {
+    /// The sampler named `name`, or an error of the field `sampler` listing the known names.
+    pub fn build(
+        &self,
+        name: &str,
+        config: SamplingConfig,
+    ) -> Result<Box<dyn ScheduleSampler>, CorrectiveError> {
         self.factories.get(name).map(|f| f(config)).ok_or_else(|| {
-            let known: Vec<&str> = self.factories.keys().map(String::as_str).collect();
-            format!("unknown sampler `{name}`; known: {}", known.join(", "))
+            let known = self.names().collect::<Vec<_>>().join(", ");
+            CorrectiveError::invalid("sampler", &format!("unknown sampler `{name}`; known: {known}"))
         })
     }
 

@@ -73,9 +73,7 @@ impl StudyConfig {
         if self.trials == 0 {
             return Err(CorrectiveError::invalid("trials", "must be at least 1"));
         }
-        self.team.check().map_err(|CorrectiveError::Invalid { field, message }| {
-            CorrectiveError::Invalid { field: format!("team.{field}"), message }
-        })?;
+        self.team.check().map_err(|e| e.within("team"))?;
         let robots = self.team.robots;
         if self.executions == 0 || !self.executions.is_multiple_of(robots) {
             return Err(CorrectiveError::invalid(
@@ -85,17 +83,15 @@ impl StudyConfig {
                 ),
             ));
         }
-        if let Err(message) = samplers.build(&self.sampler, self.sampling()) {
-            return Err(CorrectiveError::invalid("sampler", &message));
-        }
+        samplers.build(&self.sampler, self.sampling())?;
         for (field, p) in [("correction_rate", self.correction_rate), ("error_rate", self.error_rate)] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(CorrectiveError::invalid(field, "must be a probability in [0, 1]"));
             }
         }
         self.sampling().check().map_err(|e| match e {
-            CorrectiveError::Invalid { field, message } if field == "iterations" => {
-                CorrectiveError::invalid("sampling_iterations", &message)
+            CorrectiveError::Invalid(e) if e.field == "iterations" => {
+                CorrectiveError::invalid("sampling_iterations", &e.message)
             }
             other => other,
         })

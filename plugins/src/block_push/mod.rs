@@ -33,7 +33,7 @@ use rand::Rng;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::physics::{FleetWorld, PhysicsConfigError, non_negative, positive};
+use crate::physics::{FleetWorld, non_negative, positive};
 pub use supervisor::{BlockPushSupervisor, push_toward};
 
 /// The four pushes, by action index: the direction the cube is pushed, in table (x, z).
@@ -210,7 +210,7 @@ impl BlockPushConfig {
         ] {
             non_negative(field, value)?;
         }
-        let err = |field, message: String| Err(PhysicsConfigError { field, message }.into());
+        let err = |field, message: String| Err(ConfigError::new(field, message));
         let allowed = self.table / 2.0 - self.edge_band;
         if allowed <= self.cube_size / 2.0 {
             return err("edge_band", format!("leaves no room on a {} m table", self.table));
@@ -838,12 +838,12 @@ impl Environment for BlockPush {
         ]
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         let robots: Vec<([f32; 2], [f32; 2])> = self.stations.iter().map(|r| (r.goal, r.noise)).collect();
         Ok(self.world.save_state(&robots))
     }
 
-    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), StateError> {
         let saved: Vec<([f32; 2], [f32; 2])> = self.world.restore_state(state, self.stations.len())?;
         for (r, saved) in self.stations.iter_mut().zip(saved) {
             (r.goal, r.noise) = saved;
@@ -857,11 +857,11 @@ impl Supervisor<BlockPush> for BlockPushSupervisor {
         action[0] = self.choose(env.cube(i), env.goal(i), rng) as f32;
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         Ok(Vec::new()) // nothing changes between calls
     }
 
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
         Ok(())
     }
 }

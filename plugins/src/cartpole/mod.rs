@@ -19,7 +19,7 @@ use rand::Rng;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::physics::{FleetWorld, PhysicsConfigError, positive};
+use crate::physics::{FleetWorld, positive};
 
 mod lqr;
 
@@ -78,7 +78,7 @@ impl Default for CartpoleConfig {
 
 impl CartpoleConfig {
     /// Checks every value.
-    pub fn check(&self) -> Result<(), PhysicsConfigError> {
+    pub fn check(&self) -> Result<(), ConfigError> {
         for (field, value) in [
             ("cart_mass", self.cart_mass),
             ("pole_mass", self.pole_mass),
@@ -91,7 +91,7 @@ impl CartpoleConfig {
         ] {
             positive(field, value)?;
         }
-        let err = |field, message: String| Err(PhysicsConfigError { field, message });
+        let err = |field, message: String| Err(ConfigError::new(field, message));
         if !(self.start_spread.is_finite()
             && self.start_spread >= 0.0
             && self.start_spread < self.angle_limit)
@@ -169,11 +169,11 @@ impl Supervisor<Cartpole> for CartpoleSupervisor {
         action[0] = self.action(&env.state(i));
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         Ok(Vec::new()) // nothing changes between calls
     }
 
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
         Ok(())
     }
 }
@@ -487,13 +487,13 @@ impl Environment for Cartpole {
         self.rigs[i].episode_return = 0.0;
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         let robots: Vec<(u32, f64, [f32; 4])> =
             self.rigs.iter().map(|r| (r.steps, r.episode_return, r.noise)).collect();
         Ok(self.world.save_state(&robots))
     }
 
-    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), StateError> {
         let saved: Vec<(u32, f64, [f32; 4])> = self.world.restore_state(state, self.rigs.len())?;
         for (r, saved) in self.rigs.iter_mut().zip(saved) {
             (r.steps, r.episode_return, r.noise) = saved;

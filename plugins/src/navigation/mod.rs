@@ -80,45 +80,32 @@ impl Default for NavigationConfig {
     }
 }
 
-/// A problem with a navigation configuration, naming the field.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{message}")]
-pub struct NavigationConfigError {
-    /// Dotted path of the field inside the navigation config.
-    pub field: &'static str,
-    /// What is wrong.
-    pub message: String,
-}
-
 impl NavigationConfig {
     /// Loads and checks the map (a `File` relative to `scene_dir`) and the other values, and
     /// returns the config with the map inlined, so it reproduces the run on its own.
-    pub fn resolve(&self, scene_dir: &Path) -> Result<(Self, Map), NavigationConfigError> {
+    pub fn resolve(&self, scene_dir: &Path) -> Result<(Self, Map), ConfigError> {
         if self.horizon == 0 {
-            return Err(NavigationConfigError { field: "horizon", message: "must be at least 1".into() });
+            return Err(ConfigError::new("horizon", "must be at least 1"));
         }
         let (text, origin) = match &self.map {
             MapSource::Default => (DEFAULT_MAP.to_owned(), None),
             MapSource::Inline(text) => (text.clone(), None),
             MapSource::File(file) => {
                 let path = scene_dir.join(file);
-                let text = std::fs::read_to_string(&path).map_err(|e| NavigationConfigError {
-                    field: "map",
-                    message: format!("cannot read map file {}: {e}", path.display()),
+                let text = std::fs::read_to_string(&path).map_err(|e| {
+                    ConfigError::new("map", format!("cannot read map file {}: {e}", path.display()))
                 })?;
                 (text, Some(path))
             }
         };
-        let map = Map::parse(&text).map_err(|e| NavigationConfigError {
-            field: "map",
-            message: match &origin {
+        let map = Map::parse(&text).map_err(|e| {
+            let message = match &origin {
                 Some(path) => format!("{}: {e}", path.display()),
                 None => e.to_string(),
-            },
+            };
+            ConfigError::new("map", message)
         })?;
-        self.supervisor
-            .check(&map)
-            .map_err(|e| NavigationConfigError { field: "supervisor", message: e.message })?;
+        self.supervisor.check(&map).map_err(|e| ConfigError::new("supervisor", e.message))?;
         let mut resolved = self.clone();
         if origin.is_some() {
             resolved.map = MapSource::Inline(text);
@@ -318,14 +305,18 @@ impl Environment for Navigation {
         self.positions[i] = self.initial_position(rng);
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         Ok(fleet_framework::snapshot::encode(&self.positions))
     }
 
-    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), StateError> {
         let positions: Vec<[f64; 2]> = fleet_framework::snapshot::decode(state)?;
         if positions.len() != self.positions.len() {
-            return Err(format!("{} robots' positions for {} robots", positions.len(), self.positions.len()));
+            return Err(StateError::Mismatch(format!(
+                "{} robots' positions for {} robots",
+                positions.len(),
+                self.positions.len()
+            )));
         }
         self.positions = positions;
         Ok(())
@@ -339,11 +330,11 @@ impl Supervisor<Navigation> for NavigationSupervisor {
         action.copy_from_slice(&a);
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         Ok(Vec::new()) // nothing changes between calls
     }
 
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
         Ok(())
     }
 }
@@ -413,10 +404,7 @@ impl NamedEnvironment for Navigation {
     type Config = NavigationConfig;
 
     fn check(config: &NavigationConfig, scene_dir: &Path) -> Result<NavigationConfig, ConfigError> {
-        config
-            .resolve(scene_dir)
-            .map(|(resolved, _)| resolved)
-            .map_err(|e| ConfigError::new(e.field, e.message))
+        config.resolve(scene_dir).map(|(resolved, _)| resolved)
     }
 
     fn from_config(config: &NavigationConfig, robots: usize, rng: &mut FleetRng) -> Self {

@@ -165,11 +165,11 @@ impl PriorityFunction for BudgetRandomPriority {
         ranking.extend(self.order.iter().take(busy.saturating_sub(held)));
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         Ok(fleet_framework::snapshot::encode(&self.spent))
     }
 
-    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), StateError> {
         self.spent = fleet_framework::snapshot::decode(state)?;
         Ok(())
     }

@@ -193,7 +193,7 @@ impl PriorityFunction for CurPriority {
         }
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         Ok(Vec::new()) // its scratch is cleared on every call
     }
 
@@ -213,7 +213,7 @@ impl PriorityFunction for CurPriority {
         reasons
     }
 
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
         Ok(())
     }
 }

@@ -108,12 +108,12 @@ impl PriorityFunction for ThriftyPriority {
         self.builder.finish(ranking);
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
         let stats = |s: &RunningStats| (s.count, s.mean, s.m2);
         Ok(fleet_framework::snapshot::encode(&(stats(&self.uncertainty), stats(&self.goal_risk))))
     }
 
-    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), StateError> {
         type Stats = (u64, f64, f64);
         let (u, g): (Stats, Stats) = fleet_framework::snapshot::decode(state)?;
         let stats = |(count, mean, m2): Stats| RunningStats { count, mean, m2 };

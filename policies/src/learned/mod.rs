@@ -490,12 +490,12 @@ impl Agent for LearnedAgent {
         self.load_from(dir).map_err(|e| FrameworkError::Agent(e.to_string()))
     }
 
-    fn save_state(&self) -> Result<Vec<u8>, String> {
-        self.full_state().map_err(|e| e.to_string())
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
+        self.full_state().map_err(StateError::from)
     }
 
-    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
-        self.restore_full_state(state).map_err(|e| e.to_string())
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), StateError> {
+        self.restore_full_state(state).map_err(StateError::from)
     }
 
     fn work(&self) -> Option<LearnerWork> {

@@ -6,6 +6,7 @@
 use std::collections::HashMap;
 
 use candle_core::{Device, Tensor};
+use fleet_framework::StateError;
 use fleet_framework::rng::FleetRng;
 use serde::{Deserialize, Serialize};
 
@@ -108,14 +109,13 @@ impl LearnedAgent {
 
     /// Restores what [`LearnedAgent::full_state`] wrote into an agent of the same config.
     pub(crate) fn restore_full_state(&mut self, bytes: &[u8]) -> Result<(), PolicyError> {
-        let s: Owned = fleet_framework::snapshot::decode(bytes).map_err(PolicyError::Checkpoint)?;
-        let mismatch =
-            |what: &str| PolicyError::Checkpoint(format!("the saved agent has {what} than this one"));
+        let s: Owned = fleet_framework::snapshot::decode(bytes)?;
+        let mismatch = |what: &str| StateError::Mismatch(format!("the saved agent has {what} than this one"));
         if s.safety.is_some() != self.safety.is_some() || s.goal.is_some() != self.goal.is_some() {
-            return Err(mismatch("other critics"));
+            return Err(mismatch("other critics").into());
         }
         if s.normalizer.mean.len() != self.spaces.observation_dims {
-            return Err(mismatch("another number of observations"));
+            return Err(mismatch("another number of observations").into());
         }
         let map = s.policy.into_map()?;
         match &self.policy {
