@@ -4,9 +4,8 @@ use bevy_app::App;
 use fleet_framework::prelude::*;
 use fleet_framework::steps::Steps;
 use fleet_framework::{AgentContext, Checkpoints, ConfigError, rng};
-use fleet_plugins::priority::{BudgetRandomPriority, CurPriority, RandomPriority, ThriftyPriority};
 
-use crate::scene::{AllocationConfig, ResolvedScene};
+use crate::scene::ResolvedScene;
 
 /// Options of an app that do not belong in the scene.
 #[derive(Clone, Debug, Default)]
@@ -266,30 +265,7 @@ pub fn build_app_with(
         }
     }
     drop(entry);
-    if let Some(config) = scene.allocation.cur_config() {
-        let cur =
-            CurPriority::new(config).unwrap_or_else(|e| panic!("invariant: a checked order parses: {e}"));
-        app.add_plugins(PriorityPlugin::new(cur));
-    }
-    match &scene.allocation {
-        AllocationConfig::Cur(_)
-        | AllocationConfig::CurNoWarmup(_)
-        | AllocationConfig::Ensemble(_)
-        | AllocationConfig::BehaviorCloning => {}
-        AllocationConfig::Thrifty(config) => {
-            app.add_plugins(PriorityPlugin::new(ThriftyPriority::new(config.clone())));
-        }
-        AllocationConfig::Random(config) => {
-            app.add_plugins(PriorityPlugin::new(RandomPriority::new(config.clone())));
-        }
-        AllocationConfig::BudgetRandom(config) => {
-            let budget = BudgetRandomPriority::new(config.clone(), scene.fleet.steps);
-            app.add_plugins(PriorityPlugin::new(budget));
-        }
-        AllocationConfig::Custom(choice) => {
-            choice.install(&mut app).map_err(BuildError::allocation)?;
-        }
-    }
+    scene.allocation.install(&mut app).map_err(BuildError::allocation)?;
     app.insert_resource(Checkpoints { dir: options.checkpoints.clone(), every: scene.checkpoint_every });
     app.finish();
     app.cleanup();

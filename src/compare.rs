@@ -570,7 +570,8 @@ pub fn run(options: &CompareOptions) -> anyhow::Result<CompareReport> {
         (Some(path), _) => {
             let text =
                 std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
-            let sweep: crate::sweep::SweepFile = fleet_framework::scene::parse(path, &text)?;
+            let sweep: crate::sweep::SweepFile =
+                crate::registry::scoped(|| fleet_framework::scene::parse(path, &text))?;
             sweep.claims
         }
         (None, [dir]) if dir.join("manifest.json").is_file() => crate::results::read_manifest(dir)?.claims,

@@ -1,5 +1,6 @@
-//! The environments and agents the command line knows: the built-in ones, registered exactly as
-//! a user's own are (see `examples/custom_environment.rs`).
+//! The environments, agents and priority functions the command line knows: the built-in ones,
+//! registered exactly as a user's own are (see `examples/custom_environment.rs` and
+//! `examples/custom_allocation.rs`).
 
 use fleet_framework::Registry;
 use fleet_plugins::arm::Arm;
@@ -10,12 +11,12 @@ use fleet_plugins::navigation::Navigation;
 use fleet_policies::LearnedAgent;
 use fleet_policies::fixed::ExpertAgent;
 
-/// The built-in environments (navigation, block pushing, ball balancing, cartpole, the arm) and
-/// agents
-/// (the expert and the learner).
+/// The built-in environments (navigation, block pushing, ball balancing, cartpole, the arm),
+/// agents (the expert and the learner) and priority functions (C.U.R. and its ablations, the
+/// paper's baselines: `fleet_plugins::priority::register`).
 pub fn builtin() -> Registry {
     let mut registry = Registry::default();
-    registry
+    fleet_plugins::priority::register(&mut registry)
         .environment::<Navigation>()
         .environment::<Arm>()
         .environment::<BlockPush>()

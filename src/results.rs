@@ -71,7 +71,7 @@ fn run_scene(dir: &Path) -> Option<crate::Scene> {
 
 /// Whether the run in `dir` is Behavior Cloning's, whose ROHE is not reported.
 fn is_behavior_cloning(dir: &Path) -> bool {
-    run_scene(dir).is_some_and(|s| s.allocation.is_behavior_cloning())
+    run_scene(dir).is_some_and(|s| crate::scene::is_behavior_cloning(&s.allocation))
 }
 
 /// What groups run directories: their resolved scene without its seed.

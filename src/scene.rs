@@ -6,9 +6,9 @@ use fleet_framework::scene::{self, SceneError};
 use fleet_framework::steps::Steps;
 use fleet_framework::team::{TeamConfig, Teleop};
 use fleet_framework::{
-    AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, NonNegative, PriorityChoice, Probability,
+    AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, NamedPriority, PriorityChoice, Probability,
 };
-use fleet_plugins::priority::{BudgetRandomConfig, CurConfig, RandomConfig, ThriftyConfig, parse_order};
+use fleet_plugins::priority::{BehaviorCloning, BudgetRandomPriority, CurPriority, ThriftyPriority};
 use fleet_policies::LearnedAgent;
 use fleet_policies::fixed::ExpertAgent;
 use serde::{Deserialize, Serialize};
@@ -37,8 +37,9 @@ pub struct Scene {
     /// The fleet's policy: a registered agent by name, with its config (`Expert((noise: 0.3))`,
     /// `Learned((…))`, or `Custom(…)`).
     pub agent: AgentChoice,
-    /// The priority function that ranks robots for the humans.
-    pub allocation: AllocationConfig,
+    /// The priority function that ranks robots for the humans: a registered one by name, with
+    /// its config (`Cur((warmup: 1000))`, `BehaviorCloning`, or `Custom(name: "…", config: (…))`).
+    pub allocation: PriorityChoice,
     /// Save the agent every this many steps (besides the final save); 0 saves only at the end.
     #[serde(default)]
     pub checkpoint_every: u64,
@@ -134,133 +135,9 @@ impl PeopleConfig {
     }
 }
 
-/// The priority function of a scene.
-#[derive(Clone, Debug, PartialEq)]
-pub enum AllocationConfig {
-    /// C.U.R. (constraint, uncertainty, risk), or any ablation by its `order`.
-    Cur(CurConfig),
-    /// C.U.R.(-w): C.U.R. without the warmup.
-    CurNoWarmup(CurConfig),
-    /// Fleet-EnsembleDAgger: uncertain robots above the threshold, then violators ("UC").
-    Ensemble(EnsembleConfig),
-    /// Fleet-ThriftyDAgger: normalized uncertainty and goal risk, then violators. Needs an agent
-    /// with a goal critic.
-    Thrifty(ThriftyConfig),
-    /// Behavior Cloning's allocation, C-prioritization: humans only hard-reset violators.
-    BehaviorCloning,
-    /// Random priorities above a threshold (the paper's Random baseline).
-    Random(RandomConfig),
-    /// Random robots with a budget of human time, e.g. matched to another run.
-    BudgetRandom(BudgetRandomConfig),
-    /// A priority function registered by name, with its own typed config: a scene's
-    /// `Custom(name: "…", config: (…))` (see `examples/custom_allocation.rs`).
-    Custom(PriorityChoice),
-}
-
-/// The built-in presets' names, in the order of [`AllocationConfig`].
-const PRESETS: &[&str] =
-    &["Cur", "CurNoWarmup", "Ensemble", "Thrifty", "BehaviorCloning", "Random", "BudgetRandom", "Custom"];
-
-impl Serialize for AllocationConfig {
-    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        const NAME: &str = "AllocationConfig";
-        match self {
-            Self::Cur(c) => serializer.serialize_newtype_variant(NAME, 0, PRESETS[0], c),
-            Self::CurNoWarmup(c) => serializer.serialize_newtype_variant(NAME, 1, PRESETS[1], c),
-            Self::Ensemble(c) => serializer.serialize_newtype_variant(NAME, 2, PRESETS[2], c),
-            Self::Thrifty(c) => serializer.serialize_newtype_variant(NAME, 3, PRESETS[3], c),
-            Self::BehaviorCloning => serializer.serialize_unit_variant(NAME, 4, PRESETS[4]),
-            Self::Random(c) => serializer.serialize_newtype_variant(NAME, 5, PRESETS[5], c),
-            Self::BudgetRandom(c) => serializer.serialize_newtype_variant(NAME, 6, PRESETS[6], c),
-            // As the scene wrote it: `Custom(name: "…", config: …)`.
-            Self::Custom(choice) => choice.serialize(serializer),
-        }
-    }
-}
-
-impl<'de> Deserialize<'de> for AllocationConfig {
-    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        use serde::de::{self, EnumAccess, VariantAccess};
-
-        /// A variant's name, read as an identifier (RON writes it unquoted).
-        struct Name(String);
-        impl<'de> Deserialize<'de> for Name {
-            fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-                struct Visitor;
-                impl de::Visitor<'_> for Visitor {
-                    type Value = Name;
-                    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                        write!(f, "a name")
-                    }
-                    fn visit_str<E: de::Error>(self, v: &str) -> Result<Name, E> {
-                        Ok(Name(v.to_owned()))
-                    }
-                }
-                deserializer.deserialize_identifier(Visitor)
-            }
-        }
-
-        struct Presets;
-        impl<'de> de::Visitor<'de> for Presets {
-            type Value = AllocationConfig;
-            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                write!(f, "a priority function: one of {} (a registered one by name)", PRESETS.join(", "))
-            }
-            fn visit_enum<A: EnumAccess<'de>>(self, data: A) -> Result<AllocationConfig, A::Error> {
-                let (Name(name), variant) = data.variant()?;
-                Ok(match name.as_str() {
-                    "Cur" => AllocationConfig::Cur(variant.newtype_variant()?),
-                    "CurNoWarmup" => AllocationConfig::CurNoWarmup(variant.newtype_variant()?),
-                    "Ensemble" => AllocationConfig::Ensemble(variant.newtype_variant()?),
-                    "Thrifty" => AllocationConfig::Thrifty(variant.newtype_variant()?),
-                    "BehaviorCloning" => {
-                        variant.unit_variant()?;
-                        AllocationConfig::BehaviorCloning
-                    }
-                    "Random" => AllocationConfig::Random(variant.newtype_variant()?),
-                    "BudgetRandom" => AllocationConfig::BudgetRandom(variant.newtype_variant()?),
-                    "Custom" => AllocationConfig::Custom(PriorityChoice::read_variant(&name, variant)?),
-                    other if PriorityChoice::is_registered(other) => {
-                        AllocationConfig::Custom(PriorityChoice::read_variant(other, variant)?)
-                    }
-                    other => return Err(de::Error::unknown_variant(other, PRESETS)),
-                })
-            }
-        }
-        deserializer.deserialize_enum("AllocationConfig", PRESETS, Presets)
-    }
-}
-
-/// Scene configuration of the Ensemble preset.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct EnsembleConfig {
-    /// û: robots with uncertainty at or above this are ranked by it.
-    pub uncertainty_threshold: NonNegative,
-}
-
-impl AllocationConfig {
-    /// Whether this is Behavior Cloning's allocation, for which no ROHE is reported.
-    pub fn is_behavior_cloning(&self) -> bool {
-        matches!(self, AllocationConfig::BehaviorCloning)
-    }
-
-    /// The C.U.R.-family function a preset stands for, if it is one.
-    pub fn cur_config(&self) -> Option<CurConfig> {
-        match self {
-            AllocationConfig::Cur(c) => Some(c.clone()),
-            AllocationConfig::CurNoWarmup(c) => Some(CurConfig { warmup: 0, ..c.clone() }),
-            AllocationConfig::Ensemble(c) => Some(CurConfig {
-                order: "UC".into(),
-                uncertainty_threshold: c.uncertainty_threshold,
-                ..CurConfig::default()
-            }),
-            AllocationConfig::BehaviorCloning => {
-                Some(CurConfig { order: "C".into(), ..CurConfig::default() })
-            }
-            _ => None,
-        }
-    }
+/// Whether `allocation` is Behavior Cloning's, for which no ROHE is reported.
+pub fn is_behavior_cloning(allocation: &PriorityChoice) -> bool {
+    allocation.name() == <BehaviorCloning as NamedPriority>::NAME
 }
 
 /// A scene checked and resolved: files it names are read and inlined, so [`ResolvedScene::scene`]
@@ -306,7 +183,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Scene, SceneError> {
 pub fn warnings(scene: &Scene) -> Vec<String> {
     let mut out = Vec::new();
     let fleet = &scene.fleet;
-    if let AllocationConfig::Cur(c) = &scene.allocation
+    if let Some(c) = scene.allocation.config::<CurPriority>()
         && c.warmup >= fleet.steps
     {
         out.push(format!(
@@ -315,7 +192,7 @@ pub fn warnings(scene: &Scene) -> Vec<String> {
             fleet.steps, c.warmup
         ));
     }
-    if fleet.humans == 0 && !scene.allocation.is_behavior_cloning() {
+    if fleet.humans == 0 && !is_behavior_cloning(&scene.allocation) {
         out.push(
             "fleet.humans = 0: the allocation has nobody to assign, so no robot is ever helped or reset \
              and ROHE is undefined"
@@ -334,7 +211,7 @@ pub fn warnings(scene: &Scene) -> Vec<String> {
             ));
         }
     }
-    if let AllocationConfig::BudgetRandom(c) = &scene.allocation {
+    if let Some(c) = scene.allocation.config::<BudgetRandomPriority>() {
         let available = fleet.humans as f64 * fleet.steps as f64;
         if c.budget.get() > available {
             out.push(format!(
@@ -403,9 +280,6 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
         field: field.to_owned(),
         message,
     };
-    if let Some(config) = scene.allocation.cur_config() {
-        parse_order(&config.order).map_err(|e| within("allocation", e))?;
-    }
     scene.people.check(scene.fleet.humans).map_err(|e| within("people", e))?;
     if let Some(reset_time) = &scene.reset_time {
         reset_time.check(1).map_err(|e| within("reset_time", e))?;
@@ -422,12 +296,8 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
         });
         team.check(scene.fleet.humans, action.as_ref()).map_err(|e| within("team", e))?;
     }
-    if let AllocationConfig::CurNoWarmup(config) = &scene.allocation
-        && config.warmup != 0
-    {
-        return Err(invalid("allocation.warmup", "CurNoWarmup has no warmup: use Cur for one".into()));
-    }
-    if let AllocationConfig::Thrifty(_) = &scene.allocation {
+    scene.allocation.check(&scene.fleet).map_err(|e| within("allocation", e))?;
+    if scene.allocation.name() == <ThriftyPriority as NamedPriority>::NAME {
         // The built-in agents say whether they estimate goal risk; a user's agent is trusted to.
         let has_goal_critic = match scene.agent.config::<LearnedAgent>() {
             Some(learned) => learned.goal_critic.is_some(),
@@ -439,9 +309,6 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
                 "Thrifty ranks by goal risk: the agent needs a goal critic (agent: Learned((goal_critic: …)))".into(),
             ));
         }
-    }
-    if let AllocationConfig::Custom(choice) = &scene.allocation {
-        choice.check(&scene.fleet).map_err(|e| within("allocation", e))?;
     }
     scene.agent.check(&scene.environment).map_err(|e| within("agent", e))?;
     Ok(ResolvedScene { scene, path: path.to_owned() })

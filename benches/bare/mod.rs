@@ -106,7 +106,7 @@ impl BareFleet {
         // The scene's agent, built (and a learner pretrained) exactly as the app builds it.
         let agent = fleet::app::build_agent(resolved, n, true).expect("the scene's agent builds");
         let action_space = env.spaces().action;
-        let cur = scene.allocation.cur_config().expect("a C.U.R. allocation");
+        let cur = scene.allocation.config::<CurPriority>().expect("a C.U.R. allocation").clone();
         let (obs_dims, act_dims) = (env.spaces().observation_dims, action_space.dims());
         Self {
             config: scene.fleet.clone(),

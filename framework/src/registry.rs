@@ -386,8 +386,8 @@ pub struct EnvironmentChoice(Box<dyn EnvironmentSetup>, Form);
 /// The agent a scene names, with its typed config.
 pub struct AgentChoice(Box<dyn AgentSetup>, Form);
 
-/// The user's priority function a scene names, with its typed config (a scene's
-/// `allocation: Custom(…)`).
+/// The priority function a scene names (its `allocation`), built-in or a user's, with its typed
+/// config.
 pub struct PriorityChoice(Box<dyn PrioritySetup>, Form);
 
 /// How a scene wrote a choice, so that it is written back (and overridden) the same way.
@@ -665,19 +665,6 @@ impl PriorityChoice {
     pub fn install(&self, app: &mut App) -> Result<(), ConfigError> {
         self.0.install(app).map_err(|e| self.1.within(e))
     }
-
-    /// Whether a priority function is registered as `name` in the registry scenes are being
-    /// read with.
-    pub fn is_registered(name: &str) -> bool {
-        Registry::with_current(|registry| registry.is_some_and(|r| r.priorities.contains_key(name)))
-    }
-
-    /// Reads the variant `name` of an enum that holds user priority functions beside its own
-    /// (a scene's `allocation`): `Custom(name: "…", config: (…))`, or `<NAME>((…))` for a
-    /// registered name.
-    pub fn read_variant<'de, A: VariantAccess<'de>>(name: &str, variant: A) -> Result<Self, A::Error> {
-        priority_visitor().read_variant(name, variant).map(|(setup, form)| Self(setup, form))
-    }
 }
 
 fn priority_visitor() -> ChoiceVisitor<dyn PrioritySetup> {
@@ -731,7 +718,8 @@ macro_rules! choice_traits {
 
         impl Serialize for $choice {
             fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-                serialize_choice(self.name(), self.1, self.0.serialized(), serializer)
+                let unit = self.0.config().is::<()>();
+                serialize_choice(self.name(), self.1, unit, self.0.serialized(), serializer)
             }
         }
 
@@ -783,10 +771,14 @@ impl Form {
 fn serialize_choice<S: Serializer>(
     name: &'static str,
     form: Form,
+    unit: bool,
     config: &dyn erased_serde::Serialize,
     serializer: S,
 ) -> Result<S::Ok, S::Error> {
-    if form == Form::Named && is_identifier(name) && name != "Custom" {
+    let named = form == Form::Named && is_identifier(name) && name != "Custom";
+    if named && unit {
+        serializer.serialize_unit_variant("Choice", 0, name)
+    } else if named {
         serializer.serialize_newtype_variant("Choice", 0, name, config)
     } else {
         let mut variant = serializer.serialize_struct_variant("Choice", 0, "Custom", 2)?;
@@ -807,6 +799,14 @@ trait Reader<T: ?Sized>: Send + Sync {
         &self,
         deserializer: &mut dyn erased_serde::Deserializer<'_>,
     ) -> Result<Box<T>, erased_serde::Error>;
+    /// The choice when its config is `()`, which a scene writes as the bare name
+    /// (`allocation: BehaviorCloning`); `None` for a config with values.
+    fn unit(&self) -> Option<Box<T>>;
+}
+
+/// `()` as a value of the config type `C`, if `C` is `()`.
+fn unit_config<C: SceneConfig>() -> Option<C> {
+    (Box::new(()) as Box<dyn Any>).downcast::<C>().ok().map(|c| *c)
 }
 
 struct ReadEnvironment<E>(std::marker::PhantomData<fn() -> E>);
@@ -822,6 +822,9 @@ impl<P: NamedPriority> Reader<dyn PrioritySetup> for ReadPriority<P> {
     ) -> Result<Box<dyn PrioritySetup>, erased_serde::Error> {
         Ok(Box::new(PriorityOf::<P>(erased_serde::deserialize(deserializer)?)))
     }
+    fn unit(&self) -> Option<Box<dyn PrioritySetup>> {
+        unit_config::<P::Config>().map(|c| Box::new(PriorityOf::<P>(c)) as Box<dyn PrioritySetup>)
+    }
 }
 
 impl<E: NamedEnvironment> Reader<dyn EnvironmentSetup> for ReadEnvironment<E> {
@@ -831,6 +834,9 @@ impl<E: NamedEnvironment> Reader<dyn EnvironmentSetup> for ReadEnvironment<E> {
     ) -> Result<Box<dyn EnvironmentSetup>, erased_serde::Error> {
         Ok(Box::new(EnvironmentOf::<E>(erased_serde::deserialize(deserializer)?)))
     }
+    fn unit(&self) -> Option<Box<dyn EnvironmentSetup>> {
+        unit_config::<E::Config>().map(|c| Box::new(EnvironmentOf::<E>(c)) as Box<dyn EnvironmentSetup>)
+    }
 }
 
 impl<A: NamedAgent> Reader<dyn AgentSetup> for ReadAgent<A> {
@@ -839,6 +845,9 @@ impl<A: NamedAgent> Reader<dyn AgentSetup> for ReadAgent<A> {
         deserializer: &mut dyn erased_serde::Deserializer<'_>,
     ) -> Result<Box<dyn AgentSetup>, erased_serde::Error> {
         Ok(Box::new(AgentOf::<A>(erased_serde::deserialize(deserializer)?)))
+    }
+    fn unit(&self) -> Option<Box<dyn AgentSetup>> {
+        unit_config::<A::Config>().map(|c| Box::new(AgentOf::<A>(c)) as Box<dyn AgentSetup>)
     }
 }
 
@@ -999,6 +1008,10 @@ impl<T: ?Sized + 'static> ChoiceVisitor<T> {
             return Ok((variant.struct_variant(&["name", "config"], CustomVisitor(self))?, Form::Custom));
         }
         let reader = self.reader(name)?;
+        if let Some(choice) = reader.unit() {
+            variant.unit_variant()?;
+            return Ok((choice, Form::Named));
+        }
         Ok((variant.newtype_variant_seed(ReadSeed(reader))?, Form::Named))
     }
 }

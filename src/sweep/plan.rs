@@ -11,7 +11,7 @@ use super::SweepError;
 use super::derive::{Derive, DerivedValue};
 use super::slurm::SlurmResources;
 use crate::aggregate;
-use crate::scene::{AllocationConfig, ResolvedScene};
+use crate::scene::ResolvedScene;
 
 /// A sweep file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -52,7 +52,7 @@ pub struct Preset {
     pub name: String,
     /// The scene's `allocation`; the base scene's if left out.
     #[serde(default)]
-    pub allocation: Option<AllocationConfig>,
+    pub allocation: Option<fleet_framework::PriorityChoice>,
     /// `PATH=VALUE` overrides of this preset, applied after `allocation`.
     #[serde(default)]
     pub set: Vec<String>,
@@ -172,8 +172,13 @@ pub fn plan(path: &Path) -> Result<Plan, SweepError> {
 }
 
 /// As [`plan`], with `set` (the command line's `--set`) applied to every cell after the sweep
-/// file's own overrides, presets and axes.
+/// file's own overrides, presets and axes; with the registry in scope (the built-in one when
+/// none is), which the presets' allocations are read with.
 pub fn plan_with(path: &Path, set: &[String]) -> Result<Plan, SweepError> {
+    crate::registry::scoped(|| plan_scoped(path, set))
+}
+
+fn plan_scoped(path: &Path, set: &[String]) -> Result<Plan, SweepError> {
     if let Some(error) = crate::scene::wrong_kind(path, "Sweep") {
         return Err(SweepError::File(error));
     }

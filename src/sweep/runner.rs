@@ -269,7 +269,7 @@ pub fn aggregate_plan(plan: &Plan, cells_dir: &Path) -> Result<Vec<GroupAggregat
     }
     let mut behavior_cloning = vec![false; plan.groups.len()];
     for cell in &plan.cells {
-        behavior_cloning[cell.group] |= cell.scene.scene.allocation.is_behavior_cloning();
+        behavior_cloning[cell.group] |= crate::scene::is_behavior_cloning(&cell.scene.scene.allocation);
     }
     Ok(plan
         .groups

@@ -100,9 +100,7 @@ fn a_custom_config_is_read_by_its_type_with_overrides() {
     let registry = example::registry();
     let risk = |overrides: &[String]| {
         let resolved = registry.scope(|| fleet::scene::load(&path, overrides)).expect("scene");
-        let fleet::scene::AllocationConfig::Custom(choice) = &resolved.scene.allocation else {
-            panic!("not custom: {:?}", resolved.scene.allocation)
-        };
+        let choice = &resolved.scene.allocation;
         choice.config::<example::LongestWaiting>().expect("its config type").risk_threshold
     };
     assert_eq!(risk(&[]), 0.3);
@@ -167,9 +165,7 @@ fn an_enum_in_a_custom_priority_config_is_its_variant_and_the_function_ranks() {
     let first = |allocation: &str| {
         let path = write_scene(dir.path(), allocation);
         let resolved = registry.scope(|| fleet::scene::load(&path, &[])).expect("scene");
-        let fleet::scene::AllocationConfig::Custom(choice) = &resolved.scene.allocation else {
-            panic!("not custom")
-        };
+        let choice = &resolved.scene.allocation;
         (choice.config::<ByIndex>().expect("its type").first.clone(), resolved)
     };
     // Both spellings: `Custom(name: …, config: …)` and the registered name as the variant.
@@ -206,4 +202,58 @@ fn an_enum_in_a_custom_priority_config_is_its_variant_and_the_function_ranks() {
     // And it was the one ranking: robots from the highest index down, the top two skipped.
     let trace = common::read_trace(&out.join("trace.jsonl"));
     assert!(trace.iter().all(|s| s.rank == (0..8).rev().collect::<Vec<_>>()), "{:?}", trace[0].rank);
+}
+
+/// A priority function without settings: lowest index first.
+struct InOrder;
+
+impl fleet_framework::PriorityFunction for InOrder {
+    fn rank(
+        &mut self,
+        context: &fleet_framework::PriorityContext<'_>,
+        _rng: &mut fleet_framework::rng::FleetRng,
+        ranking: &mut Vec<usize>,
+    ) {
+        ranking.extend(0..context.metrics.len());
+    }
+}
+
+impl fleet_framework::NamedPriority for InOrder {
+    const NAME: &'static str = "InOrder";
+    type Config = ();
+    fn from_config(
+        _: &(),
+        _fleet: &fleet_framework::FleetConfig,
+    ) -> Result<Self, fleet_framework::ConfigError> {
+        Ok(Self)
+    }
+}
+
+#[test]
+fn a_priority_function_without_settings_is_named_bare_as_the_built_in_behavior_cloning_is() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut registry = fleet::registry::builtin();
+    registry.priority::<InOrder>();
+    let load =
+        |allocation: &str| registry.scope(|| fleet::scene::load(&write_scene(dir.path(), allocation), &[]));
+    for (written, name) in [("InOrder", "InOrder"), ("BehaviorCloning", "BehaviorCloning")] {
+        let resolved = load(written).expect("scene");
+        assert_eq!(resolved.scene.allocation.name(), name);
+        assert!(resolved.to_ron().contains(&format!("allocation: {name},")), "{}", resolved.to_ron());
+    }
+    assert!(fleet::scene::is_behavior_cloning(&load("BehaviorCloning").expect("scene").scene.allocation));
+    assert!(!fleet::scene::is_behavior_cloning(&load("InOrder").expect("scene").scene.allocation));
+    // A built-in is a registered name like any other: its config reaches it in either spelling.
+    let cur = load("Custom(name: \"Cur\", config: (warmup: 7))").expect("scene");
+    let config = cur.scene.allocation.config::<fleet_plugins::priority::CurPriority>().expect("C.U.R.");
+    assert_eq!(config.warmup, 7);
+    // Its checks are its own: CurNoWarmup refuses a warmup, at the field.
+    let error = load("CurNoWarmup((warmup: 3))").expect_err("a warmup").to_string();
+    assert!(error.contains("custom.ron:6:") && error.contains("allocation.warmup"), "{error}");
+    // A name nobody registered lists the registered ones, built-in and the program's own.
+    let error = load("Fifo").expect_err("unknown").to_string();
+    assert!(
+        error.contains("`Fifo`") && error.contains("BehaviorCloning") && error.contains("InOrder"),
+        "{error}"
+    );
 }

@@ -232,10 +232,9 @@ fn derived_budgets_come_from_the_reference_cells_and_resume_to_the_same_values()
     // Each dependent cell's resolved scene holds the value, so it runs alone.
     let scene = |k: usize| fleet::scene::load(&dir_of(k).join("scene.ron"), &[]).expect("cell scene").scene;
     for k in [2, 3] {
-        match &scene(k).allocation {
-            fleet::scene::AllocationConfig::BudgetRandom(c) => assert_eq!(c.budget.get(), mean.round()),
-            other => panic!("cell {k}: {other:?}"),
-        }
+        let allocation = scene(k).allocation;
+        let c = allocation.config::<fleet_plugins::priority::BudgetRandomPriority>();
+        assert_eq!(c.map(|c| c.budget.get()), Some(mean.round()), "cell {k}: {allocation:?}");
     }
     for k in [4, 5] {
         let scene = scene(k);
