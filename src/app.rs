@@ -216,7 +216,7 @@ pub fn build_app_with(
     }
     register(&mut app);
     scene.environment.install(&mut app);
-    let learned = scene.agent.config::<fleet_policies::LearnedAgent>().is_some();
+    let learned = scene.agent.capabilities().pretrains;
     // A shared pretraining: the entry stays locked until the agent's state is stored, so runs
     // of the same key that start together pretrain once.
     let entry = match &options.pretrained {

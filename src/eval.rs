@@ -1,7 +1,6 @@
 //! `fleet eval`: one policy alone (no humans) for K episodes: success rate and mean return.
 
 use fleet_framework::prelude::*;
-use fleet_policies::fixed::ExpertAgent;
 
 use crate::app::build_agent;
 use crate::scene::ResolvedScene;
@@ -44,16 +43,20 @@ pub fn evaluate(
 #[derive(Debug, thiserror::Error)]
 pub enum LoadAgentError {
     /// The scene's agent has no weights (the fixed expert).
-    #[error("--checkpoint {}: the scene's agent (Expert) has no weights to load", dir.display())]
+    #[error("--checkpoint {}: the scene's agent ({agent}) has no weights to load", dir.display())]
     NoWeights {
         /// The directory given.
         dir: std::path::PathBuf,
+        /// The agent's registered name.
+        agent: &'static str,
     },
     /// No checkpoint in the directory given.
-    #[error("{}: no checkpoint here (looked for agent.json in checkpoints/final, final and the directory itself)", dir.display())]
+    #[error("{}: no checkpoint here (looked for {file} in checkpoints/final, final and the directory itself)", dir.display())]
     NotFound {
         /// The directory given.
         dir: std::path::PathBuf,
+        /// The file a checkpoint of the scene's agent holds.
+        file: &'static str,
     },
     /// The scene's agent could not be built.
     #[error("{0}")]
@@ -77,13 +80,14 @@ pub enum LoadAgentError {
 /// The scene's agent with the weights of the checkpoint in `dir` (a run directory, its
 /// `checkpoints/` or one checkpoint inside it).
 pub fn load_agent(resolved: &ResolvedScene, dir: &std::path::Path) -> Result<Box<dyn Agent>, LoadAgentError> {
-    if resolved.scene.agent.config::<ExpertAgent>().is_some() {
-        return Err(LoadAgentError::NoWeights { dir: dir.to_owned() });
-    }
+    let agent = &resolved.scene.agent;
+    let Some(file) = agent.capabilities().checkpoint_file else {
+        return Err(LoadAgentError::NoWeights { dir: dir.to_owned(), agent: agent.name() });
+    };
     let checkpoint = [dir.join("checkpoints/final"), dir.join("final"), dir.to_path_buf()]
         .into_iter()
-        .find(|d| d.join("agent.json").is_file())
-        .ok_or_else(|| LoadAgentError::NotFound { dir: dir.to_owned() })?;
+        .find(|d| d.join(file).is_file())
+        .ok_or_else(|| LoadAgentError::NotFound { dir: dir.to_owned(), file })?;
     let mut agent = build_agent(resolved, 1, false).map_err(LoadAgentError::Build)?;
     agent.load(&checkpoint).map_err(|error| {
         // The run directory: the one given, or the checkpoint's run above `checkpoints/…`.
@@ -106,6 +110,17 @@ mod tests {
     fn scene(agent_noise: f64) -> ResolvedScene {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
         crate::scene::load(&path, &[format!("agent=Expert((noise: {agent_noise}))")]).expect("valid")
+    }
+
+    #[test]
+    fn a_checkpoint_is_looked_for_by_what_the_agent_declares() {
+        let dir = tempfile::tempdir().expect("dir");
+        let refused = load_agent(&scene(0.5), dir.path()).err().expect("the expert has no weights");
+        assert!(matches!(refused, LoadAgentError::NoWeights { agent: "Expert", .. }), "{refused}");
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_cur.ron");
+        let learned = crate::scene::load(&path, &[]).expect("valid");
+        let missing = load_agent(&learned, dir.path()).err().expect("no checkpoint in an empty directory");
+        assert!(matches!(missing, LoadAgentError::NotFound { file: "agent.json", .. }), "{missing}");
     }
 
     #[test]

@@ -10,7 +10,6 @@ use fleet_framework::{
 };
 use fleet_plugins::priority::{BehaviorCloning, BudgetRandomPriority, CurPriority, ThriftyPriority};
 use fleet_policies::LearnedAgent;
-use fleet_policies::fixed::ExpertAgent;
 use serde::{Deserialize, Serialize};
 
 /// A fleet experiment, as written in a `.ron` scene file.
@@ -297,18 +296,14 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
         team.check(scene.fleet.humans, action.as_ref()).map_err(|e| within("team", e))?;
     }
     scene.allocation.check(&scene.fleet).map_err(|e| within("allocation", e))?;
-    if scene.allocation.name() == <ThriftyPriority as NamedPriority>::NAME {
-        // The built-in agents say whether they estimate goal risk; a user's agent is trusted to.
-        let has_goal_critic = match scene.agent.config::<LearnedAgent>() {
-            Some(learned) => learned.goal_critic.is_some(),
-            None => scene.agent.config::<ExpertAgent>().is_none(),
-        };
-        if !has_goal_critic {
-            return Err(invalid(
-                "allocation",
-                "Thrifty ranks by goal risk: the agent needs a goal critic (agent: Learned((goal_critic: …)))".into(),
-            ));
-        }
+    if scene.allocation.name() == <ThriftyPriority as NamedPriority>::NAME
+        && !scene.agent.capabilities().goal_risk
+    {
+        return Err(invalid(
+            "allocation",
+            "Thrifty ranks by goal risk: the agent needs a goal critic (agent: Learned((goal_critic: …)))"
+                .into(),
+        ));
     }
     scene.agent.check(&scene.environment).map_err(|e| within("agent", e))?;
     Ok(ResolvedScene { scene, path: path.to_owned() })

@@ -53,9 +53,9 @@ pub use priority::{
     Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder, RankReasons, Reasons,
 };
 pub use registry::{
-    AgentChoice, AgentContext, ConfigError, EnvironmentChoice, ExpertFn, NamedAgent, NamedEnvironment,
-    NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, PriorityChoice, Registry, SceneConfig,
-    random_action, roll_out_offline,
+    AgentCapabilities, AgentChoice, AgentContext, ConfigError, EnvironmentChoice, ExpertFn, NamedAgent,
+    NamedEnvironment, NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, PriorityChoice,
+    Registry, SceneConfig, random_action, roll_out_offline,
 };
 pub use sets::{FleetSystems, ScoreSystems, StepSystems};
 pub use snapshot::StateError;

@@ -324,6 +324,34 @@ pub trait NamedAgent: Agent + Sized {
     }
     /// The agent, built (and pretrained, if `context.pretrain`) for `context.environment`.
     fn from_config(config: &Self::Config, context: AgentContext<'_>) -> Result<Self, ConfigError>;
+    /// What an agent of `config` does, for the parts of a program that treat agents differently
+    /// (see [`AgentCapabilities`]). The default: no pretraining, no checkpoint file, goal risk
+    /// estimated (a priority function that ranks by it is trusted to get it).
+    fn capabilities(_config: &Self::Config) -> AgentCapabilities {
+        AgentCapabilities::default()
+    }
+}
+
+/// What an agent declares about itself, asked instead of its type: whether its pretraining is
+/// worth sharing between runs and showing, whether a priority function that ranks by goal risk
+/// can use it, and how a checkpoint of it is found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct AgentCapabilities {
+    /// Building it pretrains on offline data ([`AgentContext::pretrain`]): `fleet` shares the
+    /// pretrained state between runs of the same key and shows its progress.
+    pub pretrains: bool,
+    /// It estimates goal risk (the [`RobotMetrics::risk`](crate::RobotMetrics::risk) of a goal
+    /// critic), which Fleet-ThriftyDAgger ranks by.
+    pub goal_risk: bool,
+    /// The file a checkpoint directory of it holds ([`Agent::save`]), by which `fleet eval
+    /// --checkpoint` finds one; `None` for an agent without weights to load.
+    pub checkpoint_file: Option<&'static str>,
+}
+
+impl Default for AgentCapabilities {
+    fn default() -> Self {
+        Self { pretrains: false, goal_risk: true, checkpoint_file: None }
+    }
 }
 
 /// A priority function that scenes can name: implement it for yours, register it with
@@ -438,6 +466,7 @@ trait AgentSetup: Send + Sync {
     fn check(&self, environment: &EnvironmentChoice) -> Result<(), ConfigError>;
     fn build(&self, context: AgentContext<'_>) -> Result<Box<dyn Agent>, ConfigError>;
     fn installer(&self, context: AgentContext<'_>) -> Result<Installer, ConfigError>;
+    fn capabilities(&self) -> AgentCapabilities;
 }
 
 /// Adds a built agent to an app.
@@ -538,6 +567,9 @@ impl<A: NamedAgent> AgentSetup for AgentOf<A> {
             app.add_plugins(AgentPlugin::new(agent));
         }))
     }
+    fn capabilities(&self) -> AgentCapabilities {
+        A::capabilities(&self.0)
+    }
 }
 
 impl EnvironmentChoice {
@@ -612,6 +644,11 @@ impl AgentChoice {
     /// as the scene wrote it (under `config` for `Custom(…)`).
     pub fn check(&self, environment: &EnvironmentChoice) -> Result<(), ConfigError> {
         self.0.check(environment).map_err(|e| self.1.within(e))
+    }
+
+    /// What the agent declares about itself ([`NamedAgent::capabilities`]).
+    pub fn capabilities(&self) -> AgentCapabilities {
+        self.0.capabilities()
     }
 
     /// The agent, boxed.

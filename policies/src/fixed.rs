@@ -6,7 +6,9 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use fleet_framework::prelude::*;
-use fleet_framework::{AgentContext, ConfigError, EnvironmentChoice, NonNegative, Probability, rng};
+use fleet_framework::{
+    AgentCapabilities, AgentContext, ConfigError, EnvironmentChoice, NonNegative, Probability, rng,
+};
 
 /// Scene configuration of [`ExpertAgent`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -97,6 +99,11 @@ impl NamedAgent for ExpertAgent {
                 ),
             )),
         }
+    }
+
+    /// Nothing to pretrain, no goal risk, no weights.
+    fn capabilities(_config: &ExpertAgentConfig) -> AgentCapabilities {
+        AgentCapabilities { pretrains: false, goal_risk: false, checkpoint_file: None }
     }
 
     fn from_config(config: &ExpertAgentConfig, context: AgentContext<'_>) -> Result<Self, ConfigError> {

@@ -326,6 +326,12 @@ fn thrifty_without_a_goal_critic_is_rejected() {
     let err =
         fleet::scene::load(&path, &["allocation=Thrifty((alpha: 0.5))".into()]).expect_err("no goal critic");
     assert!(err.to_string().contains("goal critic"), "{err}");
+    // The agent says so itself (its capabilities): the expert estimates no goal risk either.
+    let expert = ["allocation=Thrifty((alpha: 0.5))".into(), "agent=Expert((noise: 0.1))".into()];
+    let err = fleet::scene::load(&path, &expert).expect_err("the expert has no goal critic");
+    assert!(err.to_string().contains("allocation") && err.to_string().contains("goal risk"), "{err}");
+    let critic = ["allocation=Thrifty((alpha: 0.5))".into(), "agent.goal_critic=(gamma: 0.99)".into()];
+    assert!(fleet::scene::load(&path, &critic).is_ok());
 }
 
 #[test]

@@ -11,6 +11,9 @@ use super::{LearnedAgent, Policy};
 use crate::error::PolicyError;
 use crate::normalize::Normalizer;
 
+/// The file a checkpoint directory holds beside the weights: the config and counters.
+pub(crate) const AGENT_FILE: &str = "agent.json";
+
 impl LearnedAgent {
     /// Writes the weights (`policy.safetensors`, `critics.safetensors`) and `agent.json`.
     pub fn save_to(&self, dir: &Path) -> Result<(), PolicyError> {
@@ -39,7 +42,7 @@ impl LearnedAgent {
         };
         let json =
             serde_json::to_string_pretty(&state).map_err(|e| PolicyError::Checkpoint(e.to_string()))?;
-        std::fs::write(dir.join("agent.json"), json)
+        std::fs::write(dir.join(AGENT_FILE), json)
             .map_err(|e| PolicyError::Checkpoint(format!("agent.json: {e}")))
     }
 
@@ -47,8 +50,8 @@ impl LearnedAgent {
     pub fn load_from(&mut self, dir: &Path) -> Result<(), PolicyError> {
         // What the checkpoint was made for, before any tensor: a checkpoint of another
         // environment or network says so rather than failing on a tensor's shape.
-        let text = std::fs::read_to_string(dir.join("agent.json"))
-            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join("agent.json").display())))?;
+        let text = std::fs::read_to_string(dir.join(AGENT_FILE))
+            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", dir.join(AGENT_FILE).display())))?;
         let state: AgentState =
             serde_json::from_str(&text).map_err(|e| PolicyError::Checkpoint(format!("agent.json: {e}")))?;
         let model = self.model();

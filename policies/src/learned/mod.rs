@@ -514,6 +514,16 @@ impl NamedAgent for LearnedAgent {
         config.check()
     }
 
+    /// It pretrains; it estimates goal risk with a goal critic; a checkpoint holds `agent.json`
+    /// beside the weights.
+    fn capabilities(config: &LearnedAgentConfig) -> fleet_framework::AgentCapabilities {
+        fleet_framework::AgentCapabilities {
+            pretrains: true,
+            goal_risk: config.goal_critic.is_some(),
+            checkpoint_file: Some(checkpoint::AGENT_FILE),
+        }
+    }
+
     /// Offline demonstrations (stream `offline-demonstrations`) and, with a safety critic,
     /// constraint data (`offline-constraints`) from the environment, then pretraining unless
     /// `context.pretrain` is false; the agent's own stream is `agent`.
