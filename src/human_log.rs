@@ -76,14 +76,15 @@ impl HumanLog {
         if dataset.len == self.logged {
             return Ok(()); // no teleoperation this step
         }
+        debug_assert_eq!(self.logged + dataset.added(), dataset.len, "every step's pairs are logged");
         let robots = transitions.robots.iter().zip(&transitions.teleop).filter(|(_, teleop)| **teleop);
         let (o, a) = (self.observation_dims, self.action_dims);
         let mut record = Vec::new();
-        for (k, (&robot, _)) in (self.logged..dataset.len).zip(robots) {
+        for (k, (&robot, _)) in (0..dataset.added()).zip(robots) {
             record.clear();
             record.extend_from_slice(&t.to_le_bytes());
             record.extend_from_slice(&(robot as u32).to_le_bytes());
-            record.extend_from_slice(&dataset.humans.get(k).copied().unwrap_or(u32::MAX).to_le_bytes());
+            record.extend_from_slice(&dataset.humans[k].to_le_bytes());
             for v in
                 dataset.observations[k * o..(k + 1) * o].iter().chain(&dataset.actions[k * a..(k + 1) * a])
             {

@@ -344,6 +344,8 @@ impl BareFleet {
         tr.constraint.clear();
         tr.success.clear();
         tr.done.clear();
+        dataset.observations.clear();
+        dataset.actions.clear();
         for (i, (o, m)) in outcomes.iter().zip(mode.iter()).enumerate() {
             if !o.moved {
                 continue;

@@ -19,23 +19,34 @@ pub struct StepTransitions {
     pub done: Vec<bool>,
 }
 
-/// The dataset D of human teleoperation pairs (s, π_H(s)), growing as the fleet runs.
-/// Hard resets add nothing.
+/// The dataset D of human teleoperation pairs (s, π_H(s)) as the framework keeps it: its size,
+/// and the pairs the last step added (bounded by N; hard resets add nothing). D itself has one
+/// owner each for its two uses: the agent keeps what it trains on (it sees every pair in
+/// [`Agent::observe_step`](crate::Agent::observe_step); the learner's demonstrations), and
+/// `fleet run` appends every pair, as the step that added it ends, to the run's
+/// `human_data.bin`.
 #[derive(Resource, Clone, Debug, Default)]
 pub struct HumanDataset {
-    /// Observations, one row of `observation_dims` per pair.
+    /// The last step's pairs' observations, one row of `observation_dims` per pair.
     pub observations: Vec<f32>,
-    /// Supervisor actions, one row of `action_dims` per pair.
+    /// The last step's pairs' supervisor actions, one row of `action_dims` per pair.
     pub actions: Vec<f32>,
-    /// Number of pairs.
+    /// |D|: the pairs added since the run began, the last step's included.
     pub len: usize,
-    /// The human who gave each pair (their index).
+    /// The human who gave each of the last step's pairs (their index).
     pub humans: Vec<u32>,
-    /// The step of each pair.
+    /// The step of each of the last step's pairs.
     pub steps: Vec<u64>,
 }
 
-/// Aggregate: builds [`StepTransitions`] and appends the teleop pairs to [`HumanDataset`].
+impl HumanDataset {
+    /// How many pairs the last step added (the rows of the other fields).
+    pub fn added(&self) -> usize {
+        self.humans.len()
+    }
+}
+
+/// Aggregate: builds [`StepTransitions`] and puts the step's teleop pairs into [`HumanDataset`].
 pub fn collect_transitions(
     clock: Res<crate::fleet::FleetClock>,
     people: Option<Res<crate::people::People>>,
@@ -47,6 +58,10 @@ pub fn collect_transitions(
     mut dataset: ResMut<HumanDataset>,
 ) {
     let t = &mut *transitions;
+    dataset.observations.clear();
+    dataset.actions.clear();
+    dataset.humans.clear();
+    dataset.steps.clear();
     t.robots.clear();
     t.teleop.clear();
     t.constraint.clear();

@@ -117,10 +117,16 @@ fn teleop_pairs_join_d_exactly_and_the_loss_on_d_falls() {
     let before = agent(&app).dataset_len();
     assert_eq!(before, 300);
     let loss_before = agent(&app).dataset_loss().expect("loss");
+    let mut added = 0;
     for _ in 0..60 {
         app.update();
+        // The framework keeps |D| and the step's pairs only: bounded by the fleet.
+        let d = app.world().resource::<HumanDataset>();
+        assert!(d.added() <= 20 && d.observations.len() == d.added() * 2, "{} pairs", d.added());
+        added += d.added();
     }
     let teleop = app.world().resource::<HumanDataset>().len;
+    assert_eq!(added, teleop, "each pair is the last step's once");
     assert!(teleop > 50, "the random allocation teleoperates: {teleop} pairs");
     assert_eq!(agent(&app).dataset_len(), before + teleop, "D grows by exactly the teleop transitions");
     assert_eq!(agent(&app).policy_updates(), 20 + 60);
