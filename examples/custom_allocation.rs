@@ -9,12 +9,8 @@
 //! The program is a whole `fleet` with the plugin registered (`fleet::cli::main_with`):
 //! `cargo run --release --example custom_allocation -- run scenes/navigation_custom.ron`.
 
-use std::path::Path;
-use std::sync::atomic::{AtomicU64, Ordering};
-
-use fleet::run::{Progress, RunOptions};
-use fleet_framework::ConfigError;
 use fleet_framework::prelude::*;
+use fleet_framework::{ConfigError, Reasons, snapshot};
 use serde::{Deserialize, Serialize};
 
 /// The scene configuration of the plugin: `config: (risk_threshold: 0.3)`.
@@ -24,9 +20,6 @@ pub struct LongestWaitingConfig {
     /// Robots at or above this risk ask for help even when not stuck.
     pub risk_threshold: f32,
 }
-
-/// How many times any `LongestWaiting` ranked the fleet (so a test can see it is the one used).
-pub static CALLS: AtomicU64 = AtomicU64::new(0);
 
 /// Longest waiting first, among violators and risky robots.
 pub struct LongestWaiting {
@@ -56,7 +49,6 @@ impl NamedPriority for LongestWaiting {
 
 impl PriorityFunction for LongestWaiting {
     fn rank(&mut self, context: &PriorityContext<'_>, rng: &mut FleetRng, ranking: &mut Vec<usize>) {
-        CALLS.fetch_add(1, Ordering::Relaxed);
         self.builder.clear();
         for (i, m) in context.metrics.iter().enumerate() {
             if context.human_of[i].is_some() {
@@ -70,6 +62,31 @@ impl PriorityFunction for LongestWaiting {
         }
         self.builder.finish(ranking);
     }
+
+    /// What it carries from step to step, for a run's saved state: when each robot was last
+    /// helped (the builder is scratch). With it, runs resume exactly.
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
+        Ok(snapshot::encode(&self.last_helped))
+    }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), StateError> {
+        let last_helped: Vec<u64> = snapshot::decode(state)?;
+        if last_helped.len() != self.last_helped.len() {
+            return Err(StateError::Mismatch(format!(
+                "{} robots saved, {} here",
+                last_helped.len(),
+                self.last_helped.len()
+            )));
+        }
+        self.last_helped = last_helped;
+        Ok(())
+    }
+
+    /// Why a robot is ranked, for the people watching (`fleet serve`): stuck, or at risk.
+    fn reasons(&self, context: &PriorityContext<'_>, i: usize) -> Reasons {
+        let m = &context.metrics[i];
+        Reasons { constraint: m.constraint, risk: m.risk >= self.config.risk_threshold, ..Reasons::default() }
+    }
 }
 
 /// The built-in parts and this priority function.
@@ -79,22 +96,6 @@ pub fn registry() -> Registry {
     registry
 }
 
-/// Runs the navigation scene with this plugin and `overrides`, writing into `out`.
-pub fn run_example(overrides: &[String], out: &Path) -> anyhow::Result<fleet::run::RunSummary> {
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_custom.ron");
-    let resolved = registry().scope(|| fleet::scene::load(&scene, overrides))?;
-    // The example's own output directory: a second run replaces the first.
-    let options = RunOptions {
-        out: Some(out.to_owned()),
-        trace: true,
-        progress: Progress::Auto,
-        force: true,
-        ..RunOptions::default()
-    };
-    Ok(fleet::run::run(&resolved, &options)?)
-}
-
-#[allow(dead_code)] // a test includes this file for its plugin and calls `run_example`
 fn main() -> std::process::ExitCode {
     fleet::cli::main_with(registry())
 }

@@ -19,7 +19,6 @@
 
 use std::path::Path;
 
-use fleet::run::{Progress, RunOptions};
 use fleet_framework::prelude::*;
 use fleet_framework::{AgentContext, ConfigError, ExpertFn};
 use rand::Rng;
@@ -279,26 +278,6 @@ pub fn registry() -> Registry {
     registry
 }
 
-/// The example's scene.
-pub fn scene_path() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/custom_environment.ron")
-}
-
-/// Runs the example's scene with `overrides`, writing into `out`.
-pub fn run_example(overrides: &[String], out: &Path) -> anyhow::Result<fleet::run::RunSummary> {
-    let resolved = registry().scope(|| fleet::scene::load(&scene_path(), overrides))?;
-    // The example's own output directory: a second run replaces the first.
-    let options = RunOptions {
-        out: Some(out.to_owned()),
-        trace: true,
-        progress: Progress::Auto,
-        force: true,
-        ..RunOptions::default()
-    };
-    Ok(fleet::run::run(&resolved, &options)?)
-}
-
-#[allow(dead_code)] // a test includes this file for its plugins and calls `run_example`
 fn main() -> std::process::ExitCode {
     fleet::cli::main_with(registry())
 }

@@ -14,14 +14,11 @@
 //!     --set 'study.sampler="pull_forward"' --out results/pull_forward
 //! ```
 //!
-//! A program of one's own that builds the app itself inserts the `SamplerRegistry` as a resource
-//! before adding the plugin ([`run_study`]).
+//! A program of one's own that builds the app itself inserts the `SamplerRegistry` (here
+//! [`samplers`]) as a resource before adding the plugin.
 
-use bevy_app::App;
-use fleet::schedule::{SandingScene, learn};
 use fleet_corrective::sampler::{Problem, SamplerRegistry, ScheduleSampler};
 use fleet_corrective::schedule::{Optimized, Schedule, ScheduleSource};
-use fleet_corrective::study::{PairRecord, run_trial_in};
 use fleet_framework::rng::FleetRng;
 
 /// Pull forward: the serial schedule, each start moved earlier while the check accepts it.
@@ -59,24 +56,6 @@ impl ScheduleSampler for PullForward {
     }
 }
 
-/// The reduced study of the tests (4 Hz, one trial) with `sampler`: one record per round.
-pub fn run_study(sampler: &str) -> Vec<PairRecord> {
-    let text = "SandingScene(
-        seed: 3,
-        task: (sample_rate: 4.0),
-        confidence: (mu_c: 0.15, gamma_c: 0.8),
-        study: (trials: 1, executions: 60, sampling_iterations: 300),
-    )";
-    let mut scene: SandingScene =
-        fleet_framework::scene::parse(std::path::Path::new("example.ron"), text).expect("the scene parses");
-    scene.study.sampler = sampler.into();
-    let model = learn(&scene, 0);
-    let mut app = App::new();
-    app.insert_resource(samplers());
-    let s = &scene;
-    run_trial_in(app, &model, &s.task, s.confidence, &s.study, s.seed, 0, || {}).pairs
-}
-
 /// The built-in samplers and this one.
 pub fn samplers() -> SamplerRegistry {
     let mut samplers = SamplerRegistry::default();
@@ -92,7 +71,6 @@ pub fn registry() -> fleet_framework::Registry {
     registry
 }
 
-#[allow(dead_code)] // a test includes this file for its sampler and calls `run_study`
 fn main() -> std::process::ExitCode {
     fleet::cli::main_with(registry())
 }

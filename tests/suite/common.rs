@@ -420,6 +420,25 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
     [successes, hard_resets, violations, idle, human_actions, switches]
 }
 
+/// Runs the scene at `scene` with `overrides` within `registry` (a program's own parts beside the
+/// built-in ones), writing into `out` with a trace, as `fleet run --force` would.
+pub fn run_with(
+    registry: &fleet_framework::Registry,
+    scene: &Path,
+    overrides: &[String],
+    out: &Path,
+) -> fleet::run::RunSummary {
+    let resolved = registry.scope(|| fleet::scene::load(scene, overrides)).expect("the scene loads");
+    let options = fleet::run::RunOptions {
+        out: Some(out.to_owned()),
+        trace: true,
+        progress: fleet::run::Progress::Quiet,
+        force: true,
+        ..Default::default()
+    };
+    registry.scope(|| fleet::run::run(&resolved, &options)).expect("the scene runs")
+}
+
 /// Runs the scene of the fixture `tests/fixtures/<name>/` with a trace into `dir` and checks that
 /// its outputs are the committed ones byte for byte (`scene.ron` against `resolved.ron`); a
 /// difference names the file and its first differing line. Returns the run's directory.

@@ -3,11 +3,10 @@
 //! errors' positions and `--set`.
 
 #[path = "../../examples/custom_allocation.rs"]
+#[allow(dead_code)] // the example's `main`: the tests use its plugin and registry
 mod example;
 
 use crate::common;
-
-use std::sync::atomic::Ordering;
 
 #[test]
 fn the_example_plugin_ranks_the_fleet_longest_waiting_first() {
@@ -15,8 +14,8 @@ fn the_example_plugin_ranks_the_fleet_longest_waiting_first() {
     let out = dir.path().join("run");
     let overrides =
         ["fleet.steps=150".to_string(), "fleet.robots=20".to_string(), "fleet.humans=3".to_string()];
-    example::run_example(&overrides, &out).expect("the example runs");
-    assert_eq!(example::CALLS.load(Ordering::Relaxed), 150, "called once per step");
+    let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_custom.ron");
+    common::run_with(&example::registry(), &scene, &overrides, &out);
 
     let trace = common::read_trace(&out.join("trace.jsonl"));
     let rules = common::Rules { robots: 20, humans: 3, min_teleop: 5, hard_reset: 5 };
@@ -256,4 +255,70 @@ fn a_priority_function_without_settings_is_named_bare_as_the_built_in_behavior_c
         error.contains("`Fifo`") && error.contains("BehaviorCloning") && error.contains("InOrder"),
         "{error}"
     );
+}
+
+/// The example's own program (`cargo test` builds the examples beside `fleet`).
+fn example_program() -> std::path::PathBuf {
+    let fleet = std::path::Path::new(env!("CARGO_BIN_EXE_fleet"));
+    fleet.parent().expect("the binaries' directory").join("examples/custom_allocation")
+}
+
+#[test]
+fn a_run_of_the_example_plugin_crashed_midway_resumes_to_the_uninterrupted_run() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_custom.ron");
+    let run = |extra: &[&str], failpoint: Option<&str>| {
+        let mut command = std::process::Command::new(example_program());
+        command.args(["run", scene.to_str().expect("utf-8"), "--trace", "--quiet", "--steps", "300"]);
+        // A noisy fleet, so that robots are stuck often and the three humans help many of them.
+        command.args([
+            "--set",
+            "fleet.robots=20",
+            "--set",
+            "fleet.humans=3",
+            "--set",
+            "agent=Expert((noise: 2.0))",
+        ]);
+        if let Some(point) = failpoint {
+            command.env("FLEET_FAILPOINT", point);
+        }
+        command.args(extra).current_dir(dir.path()).output().expect("the example runs")
+    };
+    assert!(run(&["--out", "whole"], None).status.success());
+    // The crash midway resumes from the last saved state, with the plugin's own record of when
+    // each robot was last helped.
+    let crashed = run(&["--out", "crashed"], Some("after-step:150"));
+    assert!(!crashed.status.success(), "{}", String::from_utf8_lossy(&crashed.stdout));
+    let resumed = run(&["--resume", "crashed"], None);
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    assert!(String::from_utf8_lossy(&resumed.stdout).contains("(resumed after 1"), "from a saved state");
+    for file in ["metrics.csv", "trace.jsonl", "human_data.bin"] {
+        let read = |run: &str| std::fs::read(dir.path().join(run).join(file)).expect("output");
+        assert!(read("whole") == read("crashed"), "{file} differs after the resume");
+    }
+}
+
+#[test]
+fn the_example_plugin_gives_its_reasons_for_each_ranked_robot() {
+    let config = example::LongestWaitingConfig { risk_threshold: 0.3 };
+    let fleet: fleet_framework::FleetConfig =
+        ron::from_str("(robots: 3, humans: 1, min_teleop: 1, hard_reset: 1, steps: 10)").expect("fleet");
+    let function = <example::LongestWaiting as fleet_framework::NamedPriority>::from_config(&config, &fleet)
+        .expect("valid");
+    let metrics = [
+        fleet_framework::RobotMetrics { constraint: true, ..Default::default() },
+        fleet_framework::RobotMetrics { risk: 0.5, ..Default::default() },
+        fleet_framework::RobotMetrics { risk: 0.1, ..Default::default() },
+    ];
+    let context = fleet_framework::PriorityContext {
+        t: 4,
+        metrics: &metrics,
+        human_of: &[None; 3],
+        held: &[false; 3],
+        humans: 1,
+        reachable: &[],
+    };
+    use fleet_framework::PriorityFunction as _;
+    let letters: Vec<String> = (0..3).map(|i| function.reasons(&context, i).letters()).collect();
+    assert_eq!(letters, ["C", "R", ""]);
 }

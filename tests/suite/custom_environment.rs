@@ -3,6 +3,7 @@
 //! the built-in parts go through the same registration.
 
 #[path = "../../examples/custom_environment.rs"]
+#[allow(dead_code)] // the example's `main`: the tests use its plugins and registry
 mod example;
 
 use crate::common;
@@ -10,6 +11,11 @@ use crate::common;
 use std::path::Path;
 
 use example::{Drift, Proportional, Wind};
+
+/// The example's scene.
+fn scene_path() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/custom_environment.ron")
+}
 
 fn write_scene(dir: &Path, environment: &str) -> std::path::PathBuf {
     let path = dir.join("drift.ron");
@@ -28,8 +34,8 @@ fn the_example_environment_and_agent_run_from_a_scene_and_repeat_byte_for_byte()
     // One human for the forty robots: too few to catch every robot the wind takes to the edge.
     let overrides = ["fleet.steps=300".to_string(), "fleet.humans=1".to_string()];
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-    let summary = example::run_example(&overrides, &a).expect("the example runs");
-    example::run_example(&overrides, &b).expect("the example runs again");
+    let summary = common::run_with(&example::registry(), &scene_path(), &overrides, &a);
+    common::run_with(&example::registry(), &scene_path(), &overrides, &b);
     let read = |d: &Path| std::fs::read(d.join("metrics.csv")).expect("metrics");
     assert_eq!(read(&a), read(&b), "same scene and seed, same metrics");
 
@@ -50,7 +56,7 @@ fn the_example_environment_and_agent_run_from_a_scene_and_repeat_byte_for_byte()
         .scope(|| fleet::scene::load(&a.join("scene.ron"), &overrides))
         .expect("the written scene reads back");
     let original =
-        example::registry().scope(|| fleet::scene::load(&example::scene_path(), &overrides)).expect("scene");
+        example::registry().scope(|| fleet::scene::load(&scene_path(), &overrides)).expect("scene");
     assert_eq!(again.scene, original.scene);
 }
 
@@ -180,7 +186,7 @@ fn example_binary() -> std::path::PathBuf {
 fn a_sweep_started_from_the_users_own_program_runs_its_cells_with_it() {
     let dir = tempfile::tempdir().expect("temp dir");
     let sweep = dir.path().join("drift_sweep.ron");
-    let scene = example::scene_path();
+    let scene = scene_path();
     std::fs::write(
         &sweep,
         format!(

@@ -3,12 +3,35 @@
 //! confidence grows, and nothing overlaps.
 
 #[path = "../../examples/custom_sampler.rs"]
+#[allow(dead_code)] // the example's `main`: the tests use its sampler and registry
 mod example;
+
+use bevy_app::App;
+use fleet::schedule::{SandingScene, learn};
+use fleet_corrective::study::{PairRecord, run_trial_in};
+
+/// The reduced study of the tests (4 Hz, one trial) with `sampler`: one record per round.
+fn run_study(sampler: &str) -> Vec<PairRecord> {
+    let text = "SandingScene(
+        seed: 3,
+        task: (sample_rate: 4.0),
+        confidence: (mu_c: 0.15, gamma_c: 0.8),
+        study: (trials: 1, executions: 60, sampling_iterations: 300),
+    )";
+    let mut scene: SandingScene =
+        fleet_framework::scene::parse(std::path::Path::new("example.ron"), text).expect("the scene parses");
+    scene.study.sampler = sampler.into();
+    let model = learn(&scene, 0);
+    let mut app = App::new();
+    app.insert_resource(example::samplers());
+    let s = &scene;
+    run_trial_in(app, &model, &s.task, s.confidence, &s.study, s.seed, 0, || {}).pairs
+}
 
 #[test]
 fn the_example_sampler_chooses_the_schedules() {
-    let rounds = example::run_study("pull_forward");
-    let paper = example::run_study("anytime");
+    let rounds = run_study("pull_forward");
+    let paper = run_study("anytime");
     assert_eq!(rounds.len(), 30);
     assert!(rounds.iter().all(|r| r.overlaps == 0));
     let (first, last) = (&rounds[0], &rounds[rounds.len() - 1]);
@@ -74,7 +97,7 @@ fn a_scene_names_the_example_sampler_within_its_registry() {
         .skip(1)
         .map(|l| l.split(',').nth(column).expect("field").parse().expect("number"))
         .collect();
-    let expected: Vec<f64> = example::run_study("pull_forward").iter().map(|r| r.total_time * 0.25).collect();
+    let expected: Vec<f64> = run_study("pull_forward").iter().map(|r| r.total_time * 0.25).collect();
     assert_eq!(lengths.len(), expected.len());
     for (got, want) in lengths.iter().zip(&expected) {
         assert!((got - want).abs() <= 0.005 + 1e-9, "{got} against {want}");
