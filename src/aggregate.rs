@@ -48,6 +48,18 @@ pub struct RunSeries {
     pub rows: Vec<[Option<f64>; COUNT]>,
 }
 
+/// A group's runs for [`compare_metric`](crate::compare::compare_metric): its label, its runs, and whether its ROHE is left out
+/// (Behavior Cloning's, as in the paper).
+#[derive(Clone, Debug)]
+pub struct Group {
+    /// The label.
+    pub label: String,
+    /// Its runs.
+    pub runs: Vec<RunSeries>,
+    /// Behavior Cloning's group: no ROHE.
+    pub behavior_cloning: bool,
+}
+
 /// A `metrics.csv` that does not read: the line (1-based, the header is 1) and what is wrong.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("line {line}: {message}")]

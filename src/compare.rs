@@ -19,7 +19,7 @@ use std::fmt::Write as _;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::aggregate::{RunSeries, metric_index};
+use crate::aggregate::metric_index;
 
 /// Bootstrap resamples per interval.
 pub const RESAMPLES: usize = 10_000;
@@ -203,17 +203,7 @@ impl MetricComparison {
     }
 }
 
-/// A group's runs for [`compare_metric`]: its label, its runs, and whether its ROHE is left out
-/// (Behavior Cloning's, as in the paper).
-#[derive(Clone, Debug)]
-pub struct Group {
-    /// The label.
-    pub label: String,
-    /// Its runs.
-    pub runs: Vec<RunSeries>,
-    /// Behavior Cloning's group: no ROHE.
-    pub behavior_cloning: bool,
-}
+pub use crate::aggregate::Group;
 
 /// What cannot be compared.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]

@@ -99,7 +99,7 @@ pub fn load_groups(dirs: &[PathBuf]) -> Result<Vec<GroupAggregate>, PlotError> {
 /// gives its groups (finished cells only); run directories (with `metrics.csv`) whose scenes
 /// differ only in the seed form one group, named after the first directory without its seed
 /// suffix. With several directories a sweep's labels are prefixed by its name.
-pub fn load_runs(dirs: &[PathBuf]) -> Result<Vec<crate::compare::Group>, PlotError> {
+pub fn load_runs(dirs: &[PathBuf]) -> Result<Vec<crate::aggregate::Group>, PlotError> {
     // (label, runs) in order of first appearance; run groups are found again by their key.
     // The third field: Behavior Cloning's group, drawn without ROHE.
     let mut groups: Vec<(String, Vec<RunSeries>, bool)> = Vec::new();
@@ -151,7 +151,7 @@ pub fn load_runs(dirs: &[PathBuf]) -> Result<Vec<crate::compare::Group>, PlotErr
             let count = seen.entry(label.clone()).or_insert(0);
             *count += 1;
             let label = if *count > 1 { format!("{label} ({count})") } else { label };
-            crate::compare::Group { label, runs, behavior_cloning }
+            crate::aggregate::Group { label, runs, behavior_cloning }
         })
         .collect())
 }

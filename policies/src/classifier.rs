@@ -196,7 +196,7 @@ impl ClassifierNet {
         if let Some(e) = &self.encoder {
             for (k, (w, b)) in e.kernels.iter().zip(&e.biases).enumerate() {
                 for (name, var) in [(format!("{prefix}.conv{k}.w"), w), (format!("{prefix}.conv{k}.b"), b)] {
-                    crate::learned::load_var(tensors, &name, var)?;
+                    crate::weights::load_var(tensors, &name, var)?;
                 }
             }
         }

@@ -10,6 +10,7 @@ mod learned;
 mod memory;
 mod mlp;
 mod normalize;
+mod weights;
 
 pub use adam::Adam;
 pub use classifier::{ClassifierNet, ConvEncoder};

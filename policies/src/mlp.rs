@@ -334,7 +334,7 @@ impl BatchedMlp {
             .map(|(k, v)| (format!("{prefix}.w{k}"), v))
             .chain(self.biases.iter().enumerate().map(|(k, v)| (format!("{prefix}.b{k}"), v)))
         {
-            crate::learned::load_var(tensors, &name, var)?;
+            crate::weights::load_var(tensors, &name, var)?;
         }
         Ok(())
     }

@@ -1,5 +1,5 @@
 use super::*;
-use crate::aggregate::COUNT;
+use crate::aggregate::{COUNT, RunSeries};
 
 #[test]
 fn the_interquartile_mean_trims_a_quarter_from_each_end() {

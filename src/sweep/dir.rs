@@ -12,13 +12,11 @@
 use std::fs;
 use std::path::Path;
 
+use super::files::PLANNED;
 use super::manifest::{Manifest, write_manifest};
 use super::runner::{self, is_finished, prepare_cells, run_cells, write_aggregate};
-use super::{Cell, DerivedValue, Plan, SweepError, SweepOptions, derive, io};
+use super::{Cell, DerivedValue, Plan, SweepError, SweepOptions, derive};
 use crate::aggregate::GroupAggregate;
-
-/// The folder of the cells' scenes as planned (before derived values).
-pub(super) const PLANNED: &str = "scenes";
 
 /// The plan of the sweep whose outputs are in `dir`, read back from its `manifest.json` and the
 /// cells' scenes (the scenes of cells that wait for a derived value are those before it).
@@ -226,9 +224,4 @@ pub fn collect(dir: &Path) -> Result<CollectReport, SweepError> {
 pub fn finished(plan: &Plan, dir: &Path) -> Vec<bool> {
     let cells_dir = dir.join("cells");
     plan.cells.iter().map(|c| runner::is_finished(c, &cells_dir)).collect()
-}
-
-/// Creates `path`'s folder.
-pub(super) fn create_dir(path: &Path) -> Result<(), SweepError> {
-    io(path, fs::create_dir_all(path))
 }

@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::runner::write_if_changed;
-use super::slurm::SlurmResources;
+use super::files::write_if_changed;
+use super::plan::SlurmResources;
 use super::{Plan, SweepError};
 
 /// `manifest.json` of a sweep's output directory.

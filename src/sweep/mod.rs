@@ -38,6 +38,7 @@ use std::path::{Path, PathBuf};
 
 mod derive;
 mod dir;
+mod files;
 mod manifest;
 mod plan;
 mod progress;
@@ -47,9 +48,9 @@ mod verify;
 
 pub use derive::{Derive, DerivedValue};
 pub use dir::{CellsReport, CollectReport, cell_index, collect, finished, open, run_cells_in};
+pub(crate) use files::write_if_changed;
 pub use manifest::{Manifest, ManifestCell, ManifestDerived};
 pub use plan::{Axis, Cell, Plan, Preset, SweepFile, plan, plan_with};
-pub(crate) use runner::write_if_changed;
 pub use runner::{SweepOptions, SweepReport, aggregate_plan, default_dir, prepare, run};
 pub use verify::{CellCheck, VerifyOptions, first_difference, verify};
 

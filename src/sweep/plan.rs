@@ -4,12 +4,12 @@ use std::collections::BTreeSet;
 use std::fs;
 use std::path::{Path, PathBuf};
 
+use fleet_framework::ConfigError;
 use fleet_framework::scene::{self as scene_files, SceneError};
 use serde::{Deserialize, Serialize};
 
 use super::SweepError;
 use super::derive::{Derive, DerivedValue};
-use super::slurm::SlurmResources;
 use crate::aggregate;
 use crate::scene::ResolvedScene;
 
@@ -464,5 +464,62 @@ mod tests {
         assert_eq!(slug("C.U.R.(-w), M=5"), "c-u-r-w-m-5");
         assert_eq!(slug("..."), "");
         assert_eq!(find_text("a\n  \"x\"", "\"x\""), Some((2, 3)));
+    }
+}
+
+/// What each array task asks of the cluster, from the sweep file's `slurm` field; the cluster's
+/// defaults where left out. `--slurm-arg` on the command line adds to and overrides them.
+///
+/// ```ron
+/// slurm: (cpus: 1, memory: "4G", time: "02:00:00", args: ["--partition=batch"]),
+/// ```
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlurmResources {
+    /// CPUs per task (`--cpus-per-task`): the task runs that many of its cells at once.
+    #[serde(default)]
+    pub cpus: Option<u32>,
+    /// Memory per task (`--mem`), e.g. `"4G"`.
+    #[serde(default)]
+    pub memory: Option<String>,
+    /// Time limit per task (`--time`), e.g. `"02:00:00"`.
+    #[serde(default)]
+    pub time: Option<String>,
+    /// Further `sbatch` options for every task, e.g. `"--partition=batch"`, `"--account=lab"`.
+    #[serde(default)]
+    pub args: Vec<String>,
+}
+
+impl SlurmResources {
+    /// Whether nothing is asked beyond the cluster's defaults.
+    pub fn is_empty(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// Checks the values before they become `#SBATCH` lines of a script: each one line, without
+    /// spaces in the memory and time, each extra argument an option.
+    pub fn check(&self) -> Result<(), ConfigError> {
+        if self.cpus == Some(0) {
+            return Err(ConfigError::new("cpus", "must be at least 1"));
+        }
+        for (name, value) in [("memory", &self.memory), ("time", &self.time)] {
+            if let Some(v) = value
+                && (v.is_empty() || v.chars().any(|c| c.is_whitespace() || c.is_control()))
+            {
+                return Err(ConfigError::new(
+                    name,
+                    format!("{v:?} is not one word, as sbatch takes it (e.g. \"4G\", \"02:00:00\")"),
+                ));
+            }
+        }
+        for arg in &self.args {
+            if !arg.starts_with('-') || arg.chars().any(char::is_control) {
+                return Err(ConfigError::new(
+                    "args",
+                    format!("{arg:?} is not one sbatch option on one line, e.g. \"--partition=batch\""),
+                ));
+            }
+        }
+        Ok(())
     }
 }

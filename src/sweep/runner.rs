@@ -9,6 +9,7 @@ use std::process::{Command, Stdio};
 use std::sync::{Mutex, mpsc};
 
 use super::derive;
+use super::files::write_if_changed;
 use super::manifest::write_manifest;
 use super::plan::Cell;
 use super::progress::{Event, SweepView};
@@ -102,7 +103,7 @@ pub(super) fn prepare_dir(plan: &Plan, dir: &Path, force: bool) -> Result<(), Sw
     let cells_dir = dir.join("cells");
     io(&cells_dir, fs::create_dir_all(&cells_dir))?;
     write_manifest(plan, dir)?;
-    let planned = dir.join(super::dir::PLANNED);
+    let planned = dir.join(super::files::PLANNED);
     io(&planned, fs::create_dir_all(&planned))?;
     for cell in &plan.cells {
         debug_assert!(
@@ -232,20 +233,6 @@ pub(super) fn prepare_cells(
         pending.push(i);
     }
     Ok(pending)
-}
-
-/// Writes `text` to `path` unless it already holds it, through a temporary file renamed into
-/// place: a reader (another task of the same sweep on a cluster) sees the old file or the new one,
-/// never a part.
-pub(crate) fn write_if_changed(path: &Path, text: &str) -> Result<(), SweepError> {
-    if fs::read_to_string(path).is_ok_and(|old| old == text) {
-        return Ok(());
-    }
-    let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-    name.push(format!(".{}.tmp", std::process::id()));
-    let temp = path.with_file_name(name);
-    io(&temp, fs::write(&temp, text))?;
-    io(path, fs::rename(&temp, path))
 }
 
 /// The markdown summary of a sweep: a heading and the final-metrics table.

@@ -12,7 +12,7 @@ use super::confidence::{ConfidenceConfig, ConfidenceModel, Observations, high_co
 use super::coordination::Team;
 use super::demonstrations::{Phase, SandingTaskConfig, Workpiece};
 use super::execution::{OperatorModel, execute_pair};
-use super::schedule::{SamplingConfig, Schedule, ScheduleSource, optimize, serial_schedule};
+use super::schedule::{SamplingConfig, Schedule, optimize, serial_schedule};
 use super::warping::TaskModel;
 use super::{ConfidenceState, CorrectiveError, CorrectivePlugin, Corrector, CorrectorInUse, PairLog, Round};
 use fleet_framework::rng::stream;
@@ -112,44 +112,7 @@ impl StudyConfig {
     }
 }
 
-/// One round of executions (one per robot; a pair for two robots): the schedule used and what
-/// happened.
-#[derive(Clone, Debug, PartialEq)]
-pub struct PairRecord {
-    /// T_total of the schedule, in samples.
-    pub total_time: f64,
-    /// The fastest serial schedule's T_total under the same confidence, in samples.
-    pub serial_time: f64,
-    /// Share of reference samples with high confidence when the schedule was made.
-    pub high_confidence_fraction: f64,
-    /// Steps at which a low-confidence robot had no operator (for two robots and one operator:
-    /// both were low).
-    pub overlaps: usize,
-    /// Steps at which an operator corrected a robot.
-    pub corrections: usize,
-    /// Steps the pair took.
-    pub executed_steps: usize,
-    /// Where the schedule came from.
-    pub source: ScheduleSource,
-    /// The schedule, kept for the first and last pair of a trial only.
-    pub schedule: Option<(Schedule, Vec<bool>)>,
-    /// Reference samples, summed over the robots, that were high confidence where the
-    /// workpiece needed a correction: the robot ran unsupervised where it should not have.
-    pub wrongly_high: usize,
-    /// Operator-steps with no low-confidence robot to attend.
-    pub operator_idle: usize,
-    /// Times an operator went to a different robot.
-    pub switches: usize,
-    /// Mean steps from the round's start until a robot finished.
-    pub task_time: f64,
-    /// Whether the adversary corrected this round.
-    pub adversary: bool,
-    /// The fewest steps between one robot leaving low confidence and another entering it
-    /// (negative: an overlap); `None` without two robots' low stretches.
-    pub closest_handover: Option<i64>,
-    /// How close more robots than operators came to being low at once ([`super::ticks::closest_call`]).
-    pub closest_call: Option<i64>,
-}
+pub use super::ticks::PairRecord;
 
 /// One trial's records and the time its sampling took.
 #[derive(Clone, Debug)]
@@ -233,7 +196,8 @@ pub fn run_trial_in(
         corrector: Corrector::Simulated,
         seed,
         trial,
-    });
+    })
+    .add_plugins(super::adversary::AdversaryPlugin { seed, trial });
     app.finish();
     app.cleanup();
     let mut sampling = Duration::ZERO;

@@ -24,7 +24,6 @@ use super::execution::OperatorModel;
 use super::margins::{Rates, paired_steps};
 use super::sampler::{Feasible, Problem, SamplerRegistry, ScheduleSampler};
 use super::schedule::{SamplingConfig, Schedule, ScheduleSource};
-use super::study::PairRecord;
 use super::warping::TaskModel;
 use fleet_framework::rng::{FleetRng, stream};
 
@@ -269,6 +268,45 @@ pub fn closest_call(stretches: &[(usize, usize, usize)], operators: usize, ticks
     Some(if overlapping > 0 { -overlapping } else { best })
 }
 
+/// One round of executions (one per robot; a pair for two robots): the schedule used and what
+/// happened.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PairRecord {
+    /// T_total of the schedule, in samples.
+    pub total_time: f64,
+    /// The fastest serial schedule's T_total under the same confidence, in samples.
+    pub serial_time: f64,
+    /// Share of reference samples with high confidence when the schedule was made.
+    pub high_confidence_fraction: f64,
+    /// Steps at which a low-confidence robot had no operator (for two robots and one operator:
+    /// both were low).
+    pub overlaps: usize,
+    /// Steps at which an operator corrected a robot.
+    pub corrections: usize,
+    /// Steps the pair took.
+    pub executed_steps: usize,
+    /// Where the schedule came from.
+    pub source: ScheduleSource,
+    /// The schedule, kept for the first and last pair of a trial only.
+    pub schedule: Option<(Schedule, Vec<bool>)>,
+    /// Reference samples, summed over the robots, that were high confidence where the
+    /// workpiece needed a correction: the robot ran unsupervised where it should not have.
+    pub wrongly_high: usize,
+    /// Operator-steps with no low-confidence robot to attend.
+    pub operator_idle: usize,
+    /// Times an operator went to a different robot.
+    pub switches: usize,
+    /// Mean steps from the round's start until a robot finished.
+    pub task_time: f64,
+    /// Whether the adversary corrected this round.
+    pub adversary: bool,
+    /// The fewest steps between one robot leaving low confidence and another entering it
+    /// (negative: an overlap); `None` without two robots' low stretches.
+    pub closest_handover: Option<i64>,
+    /// How close more robots than operators came to being low at once ([`super::ticks::closest_call`]).
+    pub closest_call: Option<i64>,
+}
+
 /// One record per round.
 #[derive(Resource, Clone, Debug, Default)]
 pub struct PairLog(pub Vec<PairRecord>);
@@ -290,7 +328,8 @@ pub enum Corrector {
 pub struct CorrectorInUse(pub Corrector);
 
 /// Corrective shared autonomy for N robots and M operators on a learned task model, one control
-/// tick per update.
+/// tick per update. The simulated operator comes with it; for [`Corrector::Adversary`] add the
+/// [`AdversaryPlugin`](super::adversary::AdversaryPlugin) too (a study does).
 #[derive(Clone, Debug)]
 pub struct CorrectivePlugin {
     /// The task model learned from the demonstrations.
@@ -373,14 +412,12 @@ impl Plugin for CorrectivePlugin {
             .add_systems(Update, adapt.in_set(CorrectiveSystems::Adapt))
             .add_systems(Update, advance.in_set(CorrectiveSystems::Advance))
             .add_systems(Update, observe.in_set(CorrectiveSystems::Observe));
-        app.insert_resource(CorrectorInUse(self.corrector))
-            .add_systems(
-                Update,
-                simulated_operator
-                    .in_set(CorrectiveSystems::Correct)
-                    .run_if(|c: Res<CorrectorInUse>| c.0 == Corrector::Simulated),
-            )
-            .add_plugins(super::adversary::AdversaryPlugin { seed: self.seed, trial: self.trial });
+        app.insert_resource(CorrectorInUse(self.corrector)).add_systems(
+            Update,
+            simulated_operator
+                .in_set(CorrectiveSystems::Correct)
+                .run_if(|c: Res<CorrectorInUse>| c.0 == Corrector::Simulated),
+        );
     }
 }
 

@@ -1,10 +1,9 @@
 //! Checkpoints: the weights as safetensors (`policy.safetensors`, `critics.safetensors`) and
 //! the normalizer and counters as `agent.json`.
 
-use std::collections::HashMap;
 use std::path::Path;
 
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::{LearnedAgent, Policy};
@@ -155,18 +154,4 @@ fn save_tensors(tensors: Vec<(String, Tensor)>, path: &Path) -> Result<(), Polic
     let map: std::collections::HashMap<String, Tensor> = tensors.into_iter().collect();
     candle_core::safetensors::save(&map, path)
         .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))
-}
-
-/// Sets `var` to the tensor `name` of a checkpoint, which must have its shape.
-pub(crate) fn load_var(tensors: &HashMap<String, Tensor>, name: &str, var: &Var) -> Result<(), PolicyError> {
-    let t = tensors.get(name).ok_or_else(|| PolicyError::Checkpoint(format!("missing tensor `{name}`")))?;
-    if t.dims() != var.as_tensor().dims() {
-        return Err(PolicyError::Checkpoint(format!(
-            "tensor `{name}` has shape {:?}, the model expects {:?}",
-            t.dims(),
-            var.as_tensor().dims()
-        )));
-    }
-    var.set(&t.to_dtype(DType::F32)?)?;
-    Ok(())
 }

@@ -21,7 +21,6 @@ mod config;
 mod critic;
 mod state;
 
-pub(crate) use checkpoint::load_var;
 pub use config::{CriticConfig, LearnedAgentConfig, PretrainingConfig};
 use critic::{Critic, CriticKind};
 
