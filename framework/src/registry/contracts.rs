@@ -1,0 +1,314 @@
+//! The contracts of the parts a scene names: environments, agents and priority functions, their
+//! configs and what they are given.
+
+use super::*;
+
+/// The supervisor's action as a function of a robot's observation (`observation → action`).
+pub type ExpertFn = Box<dyn Fn(&[f32], &mut [f32]) + Send + Sync>;
+
+/// A config value that is out of its range, or a part that cannot be built from it: the dotted
+/// path of the field inside the config it was checked in, and what is wrong. Configs that nest
+/// compose it with [`ConfigError::within`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{}{message}", if field.is_empty() { String::new() } else { format!("field `{field}`: ") })]
+pub struct ConfigError {
+    /// Dotted path of the field, empty for the config as a whole.
+    pub field: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl ConfigError {
+    /// An error of `field` (a dotted path, or empty).
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self { field: field.into(), message: message.into() }
+    }
+
+    /// The same error seen from the config that holds this one at `parent`.
+    pub fn within(mut self, parent: &str) -> Self {
+        self.field = match (parent.is_empty(), self.field.is_empty()) {
+            (true, _) => self.field,
+            (false, true) => parent.to_owned(),
+            (false, false) => format!("{parent}.{}", self.field),
+        };
+        self
+    }
+}
+
+/// What a scene config type must be: plain serde data that can be compared and printed.
+pub trait SceneConfig:
+    Serialize + DeserializeOwned + Clone + PartialEq + fmt::Debug + Send + Sync + 'static
+{
+}
+
+impl<T: Serialize + DeserializeOwned + Clone + PartialEq + fmt::Debug + Send + Sync + 'static> SceneConfig
+    for T
+{
+}
+
+/// An environment that scenes can name. Implement it for your environment, register it with
+/// [`Registry::environment`], and a scene can say `environment: <NAME>(config)` (or
+/// `Custom(name: "<NAME>", config: (…))`). `run`, `eval`, `check` and `sweep` need nothing else of
+/// it.
+///
+/// A complete one with its supervisor, compiled and run as a test, opens this module's
+/// documentation ([`Registry`]).
+pub trait NamedEnvironment: Environment + Sized {
+    /// The name scenes use.
+    const NAME: &'static str;
+    /// Its scene configuration.
+    type Config: SceneConfig;
+    /// Checks `config` and resolves what it names relative to the scene's directory (a file it
+    /// reads, say), returning the config that reproduces the run on its own: what a run's
+    /// `scene.ron` records. Errors name the field inside the config.
+    fn check(config: &Self::Config, _scene_dir: &Path) -> Result<Self::Config, ConfigError> {
+        Ok(config.clone())
+    }
+    /// The environment with `robots` robots; `rng` is the environment's stream, which goes on
+    /// driving its soft resets and noise in the run.
+    fn from_config(config: &Self::Config, robots: usize, rng: &mut FleetRng) -> Self;
+    /// The human supervisors' policy π_H (what teleoperation executes).
+    fn supervisor(config: &Self::Config, env: &Self) -> Box<dyn Supervisor<Self>>;
+    /// The supervisor's action as a function of an observation, for the `Expert` agent; `None`
+    /// (the default) where the observation does not determine it (images, hidden state).
+    fn expert(_config: &Self::Config) -> Option<ExpertFn> {
+        None
+    }
+    /// About `transitions` offline task demonstrations, for pretraining a learner. By default
+    /// the supervisor from fresh starts on [`OFFLINE_ROBOTS`] robots of their own, each episode
+    /// until success, a violation or the horizon ([`roll_out_offline`]).
+    fn demonstrations(
+        config: &Self::Config,
+        _env: &Self,
+        transitions: usize,
+        rng: &mut FleetRng,
+    ) -> Vec<Transition> {
+        let mut scratch = Self::from_config(config, OFFLINE_ROBOTS, rng);
+        let mut supervisor = Self::supervisor(config, &scratch);
+        roll_out_offline(&mut scratch, transitions, rng, |env, i, rng, action| {
+            supervisor.act(env, i, rng, action)
+        })
+    }
+    /// About `transitions` offline transitions labelled with c of their next state, for the
+    /// safety critic. By default uniformly random actions from fresh starts, so that robots run
+    /// into the constraint.
+    fn constraint_data(
+        config: &Self::Config,
+        _env: &Self,
+        transitions: usize,
+        rng: &mut FleetRng,
+    ) -> Vec<Transition> {
+        let mut scratch = Self::from_config(config, OFFLINE_ROBOTS, rng);
+        let space = scratch.spaces().action;
+        roll_out_offline(&mut scratch, transitions, rng, |_, _, rng, action| {
+            random_action(&space, rng, action)
+        })
+    }
+}
+
+/// How many robots of its own an environment's default offline rollouts use.
+pub const OFFLINE_ROBOTS: usize = 32;
+
+/// Rolls `policy` out on every robot of `env` until `transitions` transitions are recorded: each
+/// robot from its current state, and reset when it succeeds, violates or reaches the horizon.
+pub fn roll_out_offline<E: Environment>(
+    env: &mut E,
+    transitions: usize,
+    rng: &mut FleetRng,
+    mut policy: impl FnMut(&E, usize, &mut FleetRng, &mut [f32]),
+) -> Vec<Transition> {
+    let robots = env.robots();
+    let spaces = env.spaces();
+    let mut observations = Batch::zeros(robots, spaces.observation_dims);
+    let mut actions = Batch::zeros(robots, spaces.action.dims());
+    let mut next = vec![0.0f32; spaces.observation_dims];
+    let moving = vec![true; robots];
+    let mut moved = vec![Moved::default(); robots];
+    let mut elapsed = vec![0u32; robots];
+    let mut out = Vec::with_capacity(transitions);
+    while out.len() < transitions && robots > 0 {
+        for i in 0..robots {
+            env.observe(i, observations.row_mut(i));
+            policy(env, i, rng, actions.row_mut(i));
+            spaces.action.clip(actions.row_mut(i));
+        }
+        env.step(&actions, &moving, rng, &mut moved);
+        for i in 0..robots {
+            env.observe(i, &mut next);
+            elapsed[i] += 1;
+            let constraint = env.constraint(i);
+            let success = moved[i].success;
+            let done = success || constraint || elapsed[i] >= env.horizon();
+            out.push(Transition {
+                observation: observations.row(i).to_vec(),
+                action: actions.row(i).to_vec(),
+                next_observation: next.clone(),
+                reward: moved[i].reward,
+                constraint,
+                success,
+                done,
+            });
+            if done {
+                env.reset(i, rng);
+                elapsed[i] = 0;
+            }
+        }
+    }
+    out.truncate(transitions);
+    out
+}
+
+/// A uniformly random action of `space`.
+pub fn random_action(space: &ActionSpace, rng: &mut FleetRng, action: &mut [f32]) {
+    match space {
+        ActionSpace::Continuous { low, high } => {
+            for ((a, lo), hi) in action.iter_mut().zip(low).zip(high) {
+                *a = rng.random_range(*lo..=*hi);
+            }
+        }
+        ActionSpace::Discrete { n } => action[0] = rng.random_range(0..*n) as f32,
+    }
+}
+
+/// An environment's offline data, for the agent being built.
+pub trait OfflineData {
+    /// See [`NamedEnvironment::demonstrations`].
+    fn demonstrations(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition>;
+    /// See [`NamedEnvironment::constraint_data`].
+    fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition>;
+}
+
+pub(super) struct OfflineOf<'a, E: NamedEnvironment> {
+    pub(super) config: &'a E::Config,
+    pub(super) env: &'a E,
+}
+
+impl<E: NamedEnvironment> OfflineData for OfflineOf<'_, E> {
+    fn demonstrations(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+        E::demonstrations(self.config, self.env, transitions, rng)
+    }
+    fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
+        E::constraint_data(self.config, self.env, transitions, rng)
+    }
+}
+
+/// What an agent is built from: the environment it acts in and the run's settings.
+pub struct AgentContext<'a> {
+    /// The environment (for its spaces).
+    pub environment: &'a dyn Environment,
+    /// Its offline demonstrations and constraint data.
+    pub offline: &'a dyn OfflineData,
+    /// The supervisor's action from an observation, where the environment has one.
+    pub expert: Option<ExpertFn>,
+    /// N, M, t_T, t_R and T.
+    pub fleet: &'a FleetConfig,
+    /// The run's seed (derive the agent's streams from it with [`rng::stream`]).
+    pub seed: u64,
+    /// Whether to pretrain on offline data (false for an agent about to load a checkpoint).
+    pub pretrain: bool,
+    /// Where a pretraining agent reports how far it is: `(phase, done, total)`, e.g.
+    /// `("policy", 300, 1000)`; `None` when nobody watches.
+    pub progress: Option<&'a PretrainingProgress<'a>>,
+}
+
+/// A pretraining progress report: `(phase, steps done, steps in the phase)`.
+pub type PretrainingProgress<'a> = dyn Fn(&str, usize, usize) + Sync + 'a;
+
+/// An agent that scenes can name: implement it for your agent, register it with
+/// [`Registry::agent`], and a scene can say `agent: <NAME>(config)` (or `Custom(…)`).
+/// A complete one, compiled and run as a test, is in [`Agent`](crate::Agent)'s documentation.
+pub trait NamedAgent: Agent + Sized {
+    /// The name scenes use.
+    const NAME: &'static str;
+    /// Its scene configuration.
+    type Config: SceneConfig;
+    /// Checks `config` for the scene's `environment` before anything is built; errors name the
+    /// field inside the config.
+    fn check(_config: &Self::Config, _environment: &EnvironmentChoice) -> Result<(), ConfigError> {
+        Ok(())
+    }
+    /// The agent, built (and pretrained, if `context.pretrain`) for `context.environment`.
+    fn from_config(config: &Self::Config, context: AgentContext<'_>) -> Result<Self, ConfigError>;
+    /// What an agent of `config` does, for the parts of a program that treat agents differently
+    /// (see [`AgentCapabilities`]). The default: no pretraining, no checkpoint file, goal risk
+    /// estimated (a priority function that ranks by it is trusted to get it).
+    fn capabilities(_config: &Self::Config) -> AgentCapabilities {
+        AgentCapabilities::default()
+    }
+}
+
+/// What an agent declares about itself, asked instead of its type: whether its pretraining is
+/// worth sharing between runs and showing, whether a priority function that ranks by goal risk
+/// can use it, and how a checkpoint of it is found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct AgentCapabilities {
+    /// Building it pretrains on offline data ([`AgentContext::pretrain`]): `fleet` shares the
+    /// pretrained state between runs of the same key and shows its progress.
+    pub pretrains: bool,
+    /// It estimates goal risk (the [`RobotMetrics::risk`](crate::RobotMetrics::risk) of a goal
+    /// critic), which Fleet-ThriftyDAgger ranks by.
+    pub goal_risk: bool,
+    /// The file a checkpoint directory of it holds ([`Agent::save`]), by which `fleet eval
+    /// --checkpoint` finds one; `None` for an agent without weights to load.
+    pub checkpoint_file: Option<&'static str>,
+}
+
+impl Default for AgentCapabilities {
+    fn default() -> Self {
+        Self { pretrains: false, goal_risk: true, checkpoint_file: None }
+    }
+}
+
+/// A priority function that scenes can name: implement it for yours, register it with
+/// [`Registry::priority`], and a scene can say `allocation: Custom(name: "<NAME>", config: (…))`
+/// (or `<NAME>((…))` when the name is an identifier). Its config is read from the scene's text
+/// into [`NamedPriority::Config`], so a typo in it is an error with the scene's line and column.
+///
+/// ```
+/// use fleet_framework::prelude::*;
+/// use fleet_framework::{ConfigError, PriorityChoice};
+/// use serde::{Deserialize, Serialize};
+///
+/// /// Violators only, lowest index first.
+/// struct Violators { skip: usize }
+///
+/// #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// #[serde(deny_unknown_fields)]
+/// struct ViolatorsConfig { skip: usize }
+///
+/// impl PriorityFunction for Violators {
+///     fn rank(&mut self, context: &PriorityContext<'_>, _rng: &mut FleetRng, ranking: &mut Vec<usize>) {
+///         let violators = context.metrics.iter().enumerate().filter(|(_, m)| m.constraint);
+///         ranking.extend(violators.map(|(i, _)| i).skip(self.skip));
+///     }
+/// }
+///
+/// impl NamedPriority for Violators {
+///     const NAME: &'static str = "violators";
+///     type Config = ViolatorsConfig;
+///     fn from_config(config: &ViolatorsConfig, fleet: &FleetConfig) -> Result<Self, ConfigError> {
+///         if config.skip >= fleet.robots {
+///             return Err(ConfigError::new("skip", "must be below the number of robots"));
+///         }
+///         Ok(Violators { skip: config.skip })
+///     }
+/// }
+///
+/// let mut registry = Registry::default();
+/// registry.priority::<Violators>();
+/// let choice: PriorityChoice = registry
+///     .scope(|| ron::from_str("Custom(name: \"violators\", config: (skip: 1))"))
+///     .expect("a registered priority function");
+/// assert_eq!(choice.config::<Violators>(), Some(&ViolatorsConfig { skip: 1 }));
+/// let fleet = FleetConfig { robots: 1, humans: 1, min_teleop: 5, hard_reset: 5, steps: 10 };
+/// assert_eq!(choice.check(&fleet).unwrap_err().field, "config.skip");
+/// ```
+pub trait NamedPriority: crate::PriorityFunction + Sized {
+    /// The name scenes use.
+    const NAME: &'static str;
+    /// Its scene configuration.
+    type Config: SceneConfig;
+    /// The function for the fleet `fleet`, or what is wrong with `config` (errors name the field
+    /// inside the config). `fleet check` calls it too, so a bad value fails before a run.
+    fn from_config(config: &Self::Config, fleet: &FleetConfig) -> Result<Self, ConfigError>;
+}
