@@ -3,7 +3,9 @@
 use fleet_framework::rng::FleetRng;
 use rand::Rng;
 
-use super::{BlockPushConfig, BlockSupervisorConfig, PUSHES};
+use fleet_framework::prelude::*;
+
+use super::{BlockPush, BlockPushConfig, BlockSupervisorConfig, PUSHES};
 
 /// The push along the axis with the larger error, towards the goal (ties go to x).
 pub fn push_toward(cube: [f32; 2], goal: [f32; 2]) -> usize {
@@ -281,5 +283,19 @@ impl Ord for Visit {
 impl PartialOrd for Visit {
     fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
         Some(self.cmp(other))
+    }
+}
+
+impl Supervisor<BlockPush> for BlockPushSupervisor {
+    fn act(&mut self, env: &BlockPush, i: usize, rng: &mut FleetRng, action: &mut [f32]) {
+        action[0] = self.choose(env.cube(i), env.goal(i), rng) as f32;
+    }
+
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
+        Ok(Vec::new()) // nothing changes between calls
+    }
+
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
+        Ok(())
     }
 }

@@ -6,113 +6,21 @@
 //! there until a human hard-resets it. Reaching `G` is a success (reward 1) and ends the episode,
 //! as does the horizon of 250 steps. The map is part of the scene.
 
+mod config;
 mod map;
 mod supervisor;
 
 use std::path::Path;
 
-use fleet_framework::NonNegative;
 use fleet_framework::drawing::{ActionKey, Drawing, Role, View};
 use fleet_framework::prelude::*;
 use fleet_framework::{ConfigError, ExpertFn};
 use rand::Rng;
 use rand_distr::StandardNormal;
-use serde::{Deserialize, Serialize};
 
+pub use config::{MapSource, NavigationConfig};
 pub use map::{CELL, Cell, DEFAULT_MAP, Map, MapError};
 pub use supervisor::{NavigationSupervisor, SupervisorRule};
-
-/// Where the map comes from.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub enum MapSource {
-    /// The PointBot map ([`DEFAULT_MAP`]).
-    #[default]
-    Default,
-    /// Map text written into the scene.
-    Inline(String),
-    /// A text file, relative to the scene file's folder.
-    File(String),
-}
-
-/// Scene configuration of the navigation environment.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct NavigationConfig {
-    /// The map.
-    #[serde(default)]
-    pub map: MapSource,
-    /// Episode length before a soft reset.
-    #[serde(default = "default_horizon")]
-    pub horizon: u32,
-    /// Scale of the clipped Gaussian noise added to each move.
-    #[serde(default = "default_noise")]
-    pub noise: NonNegative,
-    /// Standard deviation of the initial position around the centre of `S`.
-    #[serde(default = "default_start_std")]
-    pub start_std: NonNegative,
-    /// How the supervisor steers.
-    #[serde(default)]
-    pub supervisor: SupervisorRule,
-}
-
-fn default_horizon() -> u32 {
-    250
-}
-
-fn default_noise() -> NonNegative {
-    NonNegative::try_from(0.25).expect("0.25 is non-negative")
-}
-
-fn default_start_std() -> NonNegative {
-    NonNegative::try_from(1.0).expect("1 is non-negative")
-}
-
-impl Default for NavigationConfig {
-    fn default() -> Self {
-        Self {
-            map: MapSource::Default,
-            horizon: default_horizon(),
-            noise: default_noise(),
-            start_std: default_start_std(),
-            supervisor: SupervisorRule::default(),
-        }
-    }
-}
-
-impl NavigationConfig {
-    /// Loads and checks the map (a `File` relative to `scene_dir`) and the other values, and
-    /// returns the config with the map inlined, so it reproduces the run on its own.
-    pub fn resolve(&self, scene_dir: &Path) -> Result<(Self, Map), ConfigError> {
-        if self.horizon == 0 {
-            return Err(ConfigError::new("horizon", "must be at least 1"));
-        }
-        let (text, origin) = match &self.map {
-            MapSource::Default => (DEFAULT_MAP.to_owned(), None),
-            MapSource::Inline(text) => (text.clone(), None),
-            MapSource::File(file) => {
-                let path = scene_dir.join(file);
-                let text = std::fs::read_to_string(&path).map_err(|e| {
-                    ConfigError::new("map", format!("cannot read map file {}: {e}", path.display()))
-                })?;
-                (text, Some(path))
-            }
-        };
-        let map = Map::parse(&text).map_err(|e| {
-            let message = match &origin {
-                Some(path) => format!("{}: {e}", path.display()),
-                None => e.to_string(),
-            };
-            ConfigError::new("map", message)
-        })?;
-        self.supervisor.check(&map).map_err(|e| ConfigError::new("supervisor", e.message))?;
-        let mut resolved = self.clone();
-        if origin.is_some() {
-            resolved.map = MapSource::Inline(text);
-        }
-        Ok((resolved, map))
-    }
-}
 
 /// The navigation environment: the positions of all robots on one map.
 pub struct Navigation {
@@ -323,22 +231,6 @@ impl Environment for Navigation {
     }
 }
 
-impl Supervisor<Navigation> for NavigationSupervisor {
-    fn act(&mut self, env: &Navigation, i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
-        let mut a = [0.0f32; 2];
-        self.action_at(env.position(i), &mut a);
-        action.copy_from_slice(&a);
-    }
-
-    fn save_state(&self) -> Result<Vec<u8>, StateError> {
-        Ok(Vec::new()) // nothing changes between calls
-    }
-
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
-        Ok(())
-    }
-}
-
 impl Navigation {
     /// Offline task demonstrations: the supervisor from fresh starts.
     pub fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
@@ -380,22 +272,6 @@ impl Navigation {
         }
         out.truncate(transitions);
         out
-    }
-}
-
-impl NavigationConfig {
-    /// The map of a checked config (its map inlined by [`NavigationConfig::resolve`]).
-    ///
-    /// # Panics
-    /// If the map is still a file, or does not parse: the config was not checked.
-    pub fn checked_map(&self) -> Map {
-        match &self.map {
-            MapSource::Default => Map::default_map(),
-            MapSource::Inline(text) => Map::parse(text).expect("invariant: a checked map parses"),
-            MapSource::File(file) => {
-                panic!("invariant: a checked navigation config has its map inline, not {file}")
-            }
-        }
     }
 }
 
@@ -446,7 +322,7 @@ impl NamedEnvironment for Navigation {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use fleet_framework::rng;
+    use fleet_framework::{NonNegative, rng};
 
     fn env(robots: usize, seed: u64) -> (Navigation, FleetRng) {
         let mut r = rng::stream(seed, "test");

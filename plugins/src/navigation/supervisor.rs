@@ -4,6 +4,9 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
+use fleet_framework::prelude::*;
+
+use super::Navigation;
 use super::map::{Cell, Map};
 
 /// How the supervisor chooses where to head.
@@ -123,6 +126,22 @@ fn distances_to_goal(map: &Map) -> Vec<u32> {
         }
     }
     distance
+}
+
+impl Supervisor<Navigation> for NavigationSupervisor {
+    fn act(&mut self, env: &Navigation, i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
+        let mut a = [0.0f32; 2];
+        self.action_at(env.position(i), &mut a);
+        action.copy_from_slice(&a);
+    }
+
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
+        Ok(Vec::new()) // nothing changes between calls
+    }
+
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
+        Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -21,134 +21,14 @@ use fleet_framework::{ConfigError, ExpertFn};
 
 use rand::Rng;
 use rapier3d::prelude::*;
-use serde::{Deserialize, Serialize};
 
-use crate::physics::{FleetWorld, non_negative, positive};
+use crate::physics::FleetWorld;
 
-/// Scene configuration of the ball-balancing environment.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct BallBalanceConfig {
-    /// Side of the square plate, m.
-    pub plate: f32,
-    /// Mass of the plate, kg.
-    pub plate_mass: f32,
-    /// Radius of the ball, m.
-    pub ball_radius: f32,
-    /// Mass of the ball, kg.
-    pub ball_mass: f32,
-    /// Friction between ball and plate.
-    pub friction: f32,
-    /// The largest tilt of the plate, rad.
-    pub max_tilt: f32,
-    /// The largest tilt rate (action ±1), rad/s.
-    pub max_rate: f32,
-    /// Stiffness of the tilt motors.
-    pub motor_stiffness: f32,
-    /// Damping of the tilt motors.
-    pub motor_damping: f32,
-    /// Fresh balls start uniformly in the centred square of this half-side, m.
-    pub start_region: f32,
-    /// Goals are sampled uniformly in the centred square of this half-side, m.
-    pub goal_region: f32,
-    /// The ball is at the goal within this distance, m.
-    pub goal_tolerance: f32,
-    /// ... and slower than this, m/s.
-    pub hold_speed: f32,
-    /// Steps the ball must stay at the goal.
-    pub hold_steps: u32,
-    /// Physics time step, s.
-    pub dt: f32,
-    /// Physics steps per action.
-    pub substeps: u32,
-    /// Steps per episode.
-    pub horizon: u32,
-}
+mod config;
+mod supervisor;
 
-impl Default for BallBalanceConfig {
-    fn default() -> Self {
-        Self {
-            plate: 0.6,
-            plate_mass: 1.0,
-            ball_radius: 0.02,
-            ball_mass: 0.05,
-            friction: 0.8,
-            max_tilt: 0.15,
-            max_rate: 1.0,
-            motor_stiffness: 3000.0,
-            motor_damping: 110.0,
-            start_region: 0.15,
-            goal_region: 0.15,
-            goal_tolerance: 0.03,
-            hold_speed: 0.05,
-            hold_steps: 10,
-            dt: 1.0 / 200.0,
-            substeps: 4,
-            horizon: 200,
-        }
-    }
-}
-
-impl BallBalanceConfig {
-    /// Checks every value and the regions' layout on the plate.
-    pub fn check(&self) -> Result<(), ConfigError> {
-        for (field, value) in [
-            ("plate", self.plate),
-            ("plate_mass", self.plate_mass),
-            ("ball_radius", self.ball_radius),
-            ("ball_mass", self.ball_mass),
-            ("max_tilt", self.max_tilt),
-            ("max_rate", self.max_rate),
-            ("motor_stiffness", self.motor_stiffness),
-            ("goal_tolerance", self.goal_tolerance),
-            ("hold_speed", self.hold_speed),
-            ("dt", self.dt),
-        ] {
-            positive(field, value)?;
-        }
-        for (field, value) in [
-            ("friction", self.friction),
-            ("motor_damping", self.motor_damping),
-            ("start_region", self.start_region),
-            ("goal_region", self.goal_region),
-        ] {
-            non_negative(field, value)?;
-        }
-        let err = |field, message: String| Err(ConfigError::new(field, message));
-        let half = self.plate / 2.0;
-        if self.goal_region + self.goal_tolerance > half {
-            return err(
-                "goal_region",
-                format!("goals within {} m reach off a {} m plate", self.goal_region, self.plate),
-            );
-        }
-        if self.start_region >= half {
-            return err(
-                "start_region",
-                format!("{} m reaches off a {} m plate", self.start_region, self.plate),
-            );
-        }
-        if self.max_tilt >= 0.5 {
-            return err("max_tilt", "at most 0.5 rad: the ball must stay on the plate".into());
-        }
-        if self.substeps == 0 || self.horizon == 0 || self.hold_steps == 0 {
-            let field = if self.substeps == 0 {
-                "substeps"
-            } else if self.horizon == 0 {
-                "horizon"
-            } else {
-                "hold_steps"
-            };
-            return err(field, "must be at least 1".into());
-        }
-        Ok(())
-    }
-
-    /// The control period, s.
-    pub fn period(&self) -> f32 {
-        self.dt * self.substeps as f32
-    }
-}
+pub use config::BallBalanceConfig;
+pub use supervisor::BallBalanceSupervisor;
 
 #[derive(Clone, Copy, Debug)]
 struct Table {
@@ -341,54 +221,6 @@ impl BallBalance {
         }
         out.truncate(transitions);
         out
-    }
-}
-
-/// π_H for ball balancing: a PD law on the ball's position error gives the acceleration it
-/// needs, the tilt that produces it is the target, and the action is the rate that reaches the
-/// target within one control period (clipped).
-#[derive(Clone, Debug)]
-pub struct BallBalanceSupervisor {
-    config: BallBalanceConfig,
-    /// Proportional gain, 1/s².
-    pub kp: f32,
-    /// Derivative gain, 1/s.
-    pub kd: f32,
-}
-
-impl BallBalanceSupervisor {
-    /// The PD supervisor for `config`.
-    pub fn new(config: &BallBalanceConfig) -> Self {
-        Self { config: config.clone(), kp: 16.0, kd: 8.0 }
-    }
-
-    /// The action for observation `obs` (see the module docs).
-    pub fn action(&self, obs: &[f32], out: &mut [f32]) {
-        let c = &self.config;
-        let rolling = 5.0 / 7.0 * 9.81;
-        for k in 0..2 {
-            let (p, v, tilt, goal) = (obs[k], obs[2 + k], obs[4 + k], obs[6 + k]);
-            let accel = self.kp * (goal - p) - self.kd * v;
-            let target = (accel / rolling).clamp(-1.0, 1.0).asin().clamp(-c.max_tilt, c.max_tilt);
-            let rate = (target - tilt) / c.period();
-            out[k] = (rate / c.max_rate).clamp(-1.0, 1.0);
-        }
-    }
-}
-
-impl Supervisor<BallBalance> for BallBalanceSupervisor {
-    fn act(&mut self, env: &BallBalance, i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
-        let mut obs = [0.0; 8];
-        env.observation(i, &mut obs);
-        self.action(&obs, action);
-    }
-
-    fn save_state(&self) -> Result<Vec<u8>, StateError> {
-        Ok(Vec::new()) // nothing changes between calls
-    }
-
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
-        Ok(())
     }
 }
 
