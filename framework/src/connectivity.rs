@@ -17,8 +17,7 @@ use bevy_ecs::prelude::*;
 use rand::Rng;
 
 use crate::config::Probability;
-use crate::core::FleetSeed;
-use crate::rng::{self, FleetRng};
+use crate::rng::{self, FleetRng, FleetSeed};
 use crate::sets::FleetSystems;
 use crate::snapshot::{StateAppExt, StateError, decode, encode};
 

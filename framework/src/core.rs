@@ -13,12 +13,9 @@ use crate::fleet::{
     Ranking, Robot, RobotStates, StepOutcomes,
 };
 use crate::metrics::{FleetMetrics, StepRecord, TraceEnabled, record_step};
+use crate::rng::FleetSeed;
 use crate::sets::{FleetSystems, ScoreSystems, StepSystems};
 use crate::snapshot::StateAppExt;
-
-/// The seed of the run, from which every generator's stream derives.
-#[derive(Resource, Clone, Copy, Debug, PartialEq, Eq)]
-pub struct FleetSeed(pub u64);
 
 /// Whether the fleet learns while it runs: with `Learning(false)` the [`FleetSystems::Train`] step
 /// never runs (the policy and critics stay as they are: a fleet deployed at execution time, its

@@ -16,8 +16,7 @@ use bevy_app::{App, Plugin};
 use bevy_ecs::prelude::*;
 
 use crate::allocation::Assignment;
-use crate::core::FleetSeed;
-use crate::rng::{self, FleetRng};
+use crate::rng::{self, FleetRng, FleetSeed};
 use crate::snapshot::{StateAppExt, StateError, decode, encode};
 use crate::steps::Steps;
 

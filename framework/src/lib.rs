@@ -35,7 +35,7 @@ pub use allocation::{
     allocate_humans,
 };
 pub use config::{FleetConfig, NonNegative, Probability};
-pub use core::{FleetPlugin, FleetSeed, Learning, conclude_step, perform_interventions};
+pub use core::{FleetPlugin, Learning, conclude_step, perform_interventions};
 pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
 pub use environment::{
     ActionSpace, Env, Environment, EnvironmentKeys, EnvironmentPlugin, EnvironmentSpaces, ImageShape, Moved,
@@ -57,6 +57,7 @@ pub use registry::{
     NamedEnvironment, NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, PriorityChoice,
     Registry, SceneConfig, random_action, roll_out_offline,
 };
+pub use rng::FleetSeed;
 pub use sets::{FleetSystems, ScoreSystems, StepSystems};
 pub use snapshot::StateError;
 

@@ -9,8 +9,7 @@
 use bevy_app::{App, Plugin};
 use bevy_ecs::prelude::*;
 
-use crate::core::FleetSeed;
-use crate::rng::{self, FleetRng};
+use crate::rng::{self, FleetRng, FleetSeed};
 use crate::snapshot::{StateAppExt, StateError, decode, encode};
 use crate::steps::Steps;
 

@@ -1,7 +1,13 @@
 //! Seeded random number generators: every random draw in a run comes from one of these.
 
+use bevy_ecs::resource::Resource;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+
+/// The seed of the run, from which every generator's stream derives ([`stream`]): a resource of
+/// the fleet app, which each plugin that draws random numbers reads for its own stream.
+#[derive(Resource, Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FleetSeed(pub u64);
 
 /// The generator used throughout: fast, portable and reproducible across platforms.
 pub type FleetRng = ChaCha8Rng;

@@ -29,11 +29,10 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::config::Probability;
-use crate::core::FleetSeed;
 use crate::environment::ActionSpace;
 use crate::fleet::FleetClock;
 use crate::registry::ConfigError;
-use crate::rng::{self, FleetRng};
+use crate::rng::{self, FleetRng, FleetSeed};
 use crate::sets::FleetSystems;
 use crate::snapshot::{StateAppExt, StateError, decode, encode};
 use crate::steps::Steps;
