@@ -257,32 +257,11 @@ pub fn run_with(
     let dir = options.out.clone().unwrap_or_else(|| default_dir(resolved));
     let work = incomplete_dir(&dir);
     let scene_text = resolved.to_ron();
-    let state = match options.resume {
-        true => resume_state(&dir, &work, &scene_text)?,
-        false => {
-            check_out_dir(&dir, options.force)?;
-            // An interrupted run of this output is kept unless the user says to discard it.
-            if !options.force && work.join(crate::state_file::STATE_FILE).is_file() {
-                let saved = match crate::state_file::read(&work) {
-                    Ok(Some(state)) => format!("its state saved after {} steps", state.steps_done),
-                    _ => "a saved state that does not read".to_owned(),
-                };
-                return Err(RunError::Interrupted { path: work.clone(), dir: dir.clone(), saved });
-            }
-            None
-        }
-    };
+    let state = starting_state(resolved, options, &dir, &work, &scene_text)?;
     let trace = match &state {
         Some(state) => state.trace_len.is_some(),
         None => options.trace,
     };
-    if options.resume && state.is_none() {
-        eprintln!(
-            "note: {}: no state was saved before the run stopped (the first is saved after {} steps, and only by a run whose parts can all save theirs): it starts again from step 0",
-            work.display(),
-            state_interval(resolved)
-        );
-    }
 
     // The app first: a scene naming a part that does not exist fails before anything is written.
     // A resumed app skips pretraining: the saved state replaces all it would compute.
@@ -296,52 +275,14 @@ pub fn run_with(
     };
     let mut app = build_app_with(resolved, app_options, register)
         .map_err(|error| RunError::Build { path: resolved.path.clone(), error })?;
-
-    let metrics_path = work.join("metrics.csv");
-    let trace_path = work.join("trace.jsonl");
-    let (metrics_file, trace_file, first) = match &state {
-        Some(state) => {
-            fleet_framework::snapshot::restore(app.world_mut(), &state.parts).map_err(|e| {
-                RunError::Resume {
-                    path: work.join(crate::state_file::STATE_FILE),
-                    message: format!(
-                        "{e}; the run cannot be resumed from it. {}",
-                        crate::state_file::START_OVER
-                    ),
-                }
-            })?;
-            let metrics = reopen(&metrics_path, state.metrics_len)?;
-            let trace = state.trace_len.map(|len| reopen(&trace_path, len)).transpose()?;
-            (metrics, trace, state.steps_done)
-        }
-        None => {
-            if work.exists() {
-                io(&work, fs::remove_dir_all(&work))?;
-            }
-            io(&work, fs::create_dir_all(&work))?;
-            io(&work.join("scene.ron"), fs::write(work.join("scene.ron"), &scene_text))?;
-            let metrics = io(&metrics_path, File::create(&metrics_path))?;
-            let trace = trace.then(|| io(&trace_path, File::create(&trace_path))).transpose()?;
-            (metrics, trace, 0)
-        }
-    };
-    let spaces = app.world().resource::<fleet_framework::EnvironmentSpaces>().0.clone();
-    let log_path = work.join(crate::human_log::HUMAN_LOG);
-    let mut human_log = match &state {
-        Some(state) => {
-            let logged = app.world().resource::<HumanDataset>().len;
-            HumanLog::reopen(reopen(&log_path, state.human_log_len)?, logged, &spaces)
-        }
-        None => io(&log_path, HumanLog::create(&log_path, &spaces))?,
-    };
-    let mut metrics_file = csv::Writer::from_writer(BufWriter::new(metrics_file));
-    if first == 0 {
-        io(
-            &metrics_path,
-            metrics_file.write_record(FleetMetrics::CSV_COLUMNS).map_err(std::io::Error::from),
-        )?;
+    if let Some(state) = &state {
+        fleet_framework::snapshot::restore(app.world_mut(), &state.parts).map_err(|e| RunError::Resume {
+            path: work.join(crate::state_file::STATE_FILE),
+            message: format!("{e}; the run cannot be resumed from it. {}", crate::state_file::START_OVER),
+        })?;
     }
-    let mut trace_file = trace_file.map(BufWriter::new);
+    let mut outputs = Outputs::open(&work, state.as_ref(), &app, trace, &scene_text)?;
+    let first = state.as_ref().map_or(0, |s| s.steps_done);
 
     let steps = resolved.scene.fleet.steps;
     let every = state_interval(resolved);
@@ -353,29 +294,14 @@ pub fn run_with(
     let started = Instant::now();
     for done in first + 1..=steps {
         app.update();
-        // The step's teleoperated pairs reach the operating system before the step is reported.
-        let world = app.world();
-        let record = world.resource::<StepRecord>();
-        let (transitions, dataset) = (world.resource::<StepTransitions>(), world.resource::<HumanDataset>());
-        io(&log_path, human_log.append(record.t, transitions, dataset))?;
-        let row = record.metrics.csv_record(record.t);
-        io(&metrics_path, metrics_file.write_record(&row).map_err(std::io::Error::from))?;
-        if let (Some(file), Some(line)) = (trace_file.as_mut(), record.trace.as_deref()) {
-            io(&trace_path, file.write_all(line.as_bytes()).and_then(|()| file.write_all(b"\n")))?;
-        }
-        view.update(record, &row);
+        let row = outputs.write_step(app.world())?;
+        view.update(app.world().resource::<StepRecord>(), &row);
         if crate::state_file::failpoint("after-step", done) {
             std::process::abort(); // as a crash would: buffered rows are lost
         }
         if not_resumable.is_none() && done < steps && done.is_multiple_of(every) {
             // The outputs so far reach the disk before the state that counts on them.
-            io(&metrics_path, metrics_file.flush())?;
-            let metrics_len = io(&metrics_path, sync(metrics_file.get_ref().get_ref()))?;
-            let trace_len = match trace_file.as_mut() {
-                Some(file) => Some(io(&trace_path, file.flush().and_then(|()| sync(file.get_ref())))?),
-                None => None,
-            };
-            let human_log_len = io(&log_path, human_log.sync())?;
+            let (metrics_len, trace_len, human_log_len) = outputs.sync()?;
             match fleet_framework::snapshot::save(app.world()) {
                 Ok(parts) => {
                     let state = RunState {
@@ -404,37 +330,159 @@ pub fn run_with(
         peak: fleet_policies::cpu::f32_peak(fleet_policies::cpu::learner_threads()),
     });
     view.finish();
-    io(&metrics_path, metrics_file.flush())?;
-    if let Some(mut file) = trace_file {
-        io(&trace_path, file.flush())?;
-    }
-    io(&log_path, human_log.sync())?;
+    outputs.finish()?;
 
-    let metrics = app.world().resource::<StepRecord>().metrics.clone();
-    let dataset = app.world().resource::<HumanDataset>().len;
-    let training = app.world().get_resource::<TrainingTotals>().copied().unwrap_or_default();
-    if let Some(errors) = app.world().get_resource::<CheckpointErrors>()
+    let world = app.world();
+    if let Some(errors) = world.get_resource::<CheckpointErrors>()
         && let Some(first) = errors.0.first()
     {
         return Err(RunError::Checkpoint { path: work.join("checkpoints"), message: first.clone() });
     }
-    let resumed_at = state.as_ref().map(|s| s.steps_done);
-    let model_times = model_times(app.world());
     let summary = RunSummary {
         dir: dir.clone(),
         steps,
-        metrics,
-        dataset,
-        training,
+        metrics: world.resource::<StepRecord>().metrics.clone(),
+        dataset: world.resource::<HumanDataset>().len,
+        training: world.get_resource::<TrainingTotals>().copied().unwrap_or_default(),
         wall_seconds,
-        resumed_at,
+        resumed_at: state.as_ref().map(|s| s.steps_done),
         not_resumable,
         learner,
-        model_times,
+        model_times: model_times(world),
         provenance: crate::provenance::json(&scene_text),
     };
+    complete(&work, &dir, &summary)?;
+    Ok(summary)
+}
+
+/// The saved state a run continues from: the one in `work` when resuming (or none, said on
+/// stderr, when the run stopped before its first); none for a new run, after checking that `dir`
+/// may be written and that no interrupted run of it would be discarded.
+fn starting_state(
+    resolved: &ResolvedScene,
+    options: &RunOptions,
+    dir: &Path,
+    work: &Path,
+    scene_text: &str,
+) -> Result<Option<RunState>, RunError> {
+    if !options.resume {
+        check_out_dir(dir, options.force)?;
+        // An interrupted run of this output is kept unless the user says to discard it.
+        if !options.force && work.join(crate::state_file::STATE_FILE).is_file() {
+            let saved = match crate::state_file::read(work) {
+                Ok(Some(state)) => format!("its state saved after {} steps", state.steps_done),
+                _ => "a saved state that does not read".to_owned(),
+            };
+            return Err(RunError::Interrupted { path: work.to_owned(), dir: dir.to_owned(), saved });
+        }
+        return Ok(None);
+    }
+    let state = resume_state(dir, work, scene_text)?;
+    if state.is_none() {
+        eprintln!(
+            "note: {}: no state was saved before the run stopped (the first is saved after {} steps, and only by a run whose parts can all save theirs): it starts again from step 0",
+            work.display(),
+            state_interval(resolved)
+        );
+    }
+    Ok(state)
+}
+
+/// The files a run writes as it steps — `metrics.csv`, `trace.jsonl` and `human_data.bin` in
+/// the work directory — created for a new run, or cut back to their lengths at the saved state
+/// for a resumed one.
+struct Outputs {
+    metrics_path: PathBuf,
+    metrics: csv::Writer<BufWriter<File>>,
+    trace_path: PathBuf,
+    trace: Option<BufWriter<File>>,
+    log_path: PathBuf,
+    human_log: HumanLog,
+}
+
+impl Outputs {
+    /// Opens them in `work`; a new run's directory is made afresh, with its `scene.ron`.
+    fn open(
+        work: &Path,
+        state: Option<&RunState>,
+        app: &bevy_app::App,
+        trace: bool,
+        scene_text: &str,
+    ) -> Result<Self, RunError> {
+        let metrics_path = work.join("metrics.csv");
+        let trace_path = work.join("trace.jsonl");
+        let log_path = work.join(crate::human_log::HUMAN_LOG);
+        let spaces = &app.world().resource::<fleet_framework::EnvironmentSpaces>().0;
+        let (metrics_file, trace_file, human_log) = match state {
+            Some(state) => {
+                let metrics = reopen(&metrics_path, state.metrics_len)?;
+                let trace = state.trace_len.map(|len| reopen(&trace_path, len)).transpose()?;
+                let logged = app.world().resource::<HumanDataset>().len;
+                let log = HumanLog::reopen(reopen(&log_path, state.human_log_len)?, logged, spaces);
+                (metrics, trace, log)
+            }
+            None => {
+                if work.exists() {
+                    io(work, fs::remove_dir_all(work))?;
+                }
+                io(work, fs::create_dir_all(work))?;
+                io(&work.join("scene.ron"), fs::write(work.join("scene.ron"), scene_text))?;
+                let metrics = io(&metrics_path, File::create(&metrics_path))?;
+                let trace = trace.then(|| io(&trace_path, File::create(&trace_path))).transpose()?;
+                (metrics, trace, io(&log_path, HumanLog::create(&log_path, spaces))?)
+            }
+        };
+        let mut metrics = csv::Writer::from_writer(BufWriter::new(metrics_file));
+        if state.is_none() {
+            io(&metrics_path, metrics.write_record(FleetMetrics::CSV_COLUMNS).map_err(std::io::Error::from))?;
+        }
+        let trace = trace_file.map(BufWriter::new);
+        Ok(Self { metrics_path, metrics, trace_path, trace, log_path, human_log })
+    }
+
+    /// Writes the step `world` just took: its teleoperated pairs first (they reach the operating
+    /// system before the step is reported), then its `metrics.csv` row and trace line. Returns
+    /// the row.
+    fn write_step(&mut self, world: &bevy_ecs::world::World) -> Result<[String; 10], RunError> {
+        let record = world.resource::<StepRecord>();
+        let (transitions, dataset) = (world.resource::<StepTransitions>(), world.resource::<HumanDataset>());
+        io(&self.log_path, self.human_log.append(record.t, transitions, dataset))?;
+        let row = record.metrics.csv_record(record.t);
+        io(&self.metrics_path, self.metrics.write_record(&row).map_err(std::io::Error::from))?;
+        if let (Some(file), Some(line)) = (self.trace.as_mut(), record.trace.as_deref()) {
+            io(&self.trace_path, file.write_all(line.as_bytes()).and_then(|()| file.write_all(b"\n")))?;
+        }
+        Ok(row)
+    }
+
+    /// Flushes everything to disk and returns the files' lengths (metrics, trace, human log),
+    /// which a saved state records.
+    fn sync(&mut self) -> Result<(u64, Option<u64>, u64), RunError> {
+        io(&self.metrics_path, self.metrics.flush())?;
+        let metrics_len = io(&self.metrics_path, sync(self.metrics.get_ref().get_ref()))?;
+        let trace_len = match self.trace.as_mut() {
+            Some(file) => Some(io(&self.trace_path, file.flush().and_then(|()| sync(file.get_ref())))?),
+            None => None,
+        };
+        let human_log_len = io(&self.log_path, self.human_log.sync())?;
+        Ok((metrics_len, trace_len, human_log_len))
+    }
+
+    /// Flushes them at the run's end.
+    fn finish(mut self) -> Result<(), RunError> {
+        io(&self.metrics_path, self.metrics.flush())?;
+        if let Some(file) = self.trace.as_mut() {
+            io(&self.trace_path, file.flush())?;
+        }
+        io(&self.log_path, self.human_log.sync()).map(drop)
+    }
+}
+
+/// Completes a run: its `summary.json` written, the state it no longer needs removed, and the
+/// work directory moved into place as `dir`.
+fn complete(work: &Path, dir: &Path, summary: &RunSummary) -> Result<(), RunError> {
     let summary_path = work.join("summary.json");
-    io(&summary_path, fs::write(&summary_path, summary_json(&summary)))?;
+    io(&summary_path, fs::write(&summary_path, summary_json(summary)))?;
     // Complete: nothing left to resume.
     for name in [crate::state_file::STATE_FILE.to_owned(), format!("{}.tmp", crate::state_file::STATE_FILE)] {
         let path = work.join(name);
@@ -442,8 +490,7 @@ pub fn run_with(
             io(&path, fs::remove_file(&path))?;
         }
     }
-    install(&work, &dir)?;
-    Ok(summary)
+    install(work, dir)
 }
 
 /// Steps between two saved states: the scene's `checkpoint_every`, or a tenth of the run.
