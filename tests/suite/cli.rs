@@ -771,3 +771,69 @@ fn the_library_without_its_tools_links_neither_axum_nor_plotters() {
     let full = tree(&[]);
     assert!(full.iter().any(|c| c == "axum") && full.iter().any(|c| c == "plotters"), "{full:?}");
 }
+
+/// No public signature of the crates returns `Result<_, String>`: errors are typed (a public
+/// function or type alias, or a method of a public trait). Private helpers may keep strings.
+#[test]
+fn no_public_signature_returns_a_string_error() {
+    fn sources(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+        for entry in std::fs::read_dir(dir).expect("a source folder").flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                sources(&path, out);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                out.push(path);
+            }
+        }
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    for crate_src in ["src", "framework/src", "plugins/src", "plugins/corrective/src", "policies/src"] {
+        sources(&root.join(crate_src), &mut files);
+    }
+    assert!(files.len() > 50, "the crates' sources are read: {}", files.len());
+    let returns_string = |line: &str| {
+        line.split_once("->").is_some_and(|(_, ret)| ret.contains("Result<") && ret.contains(", String>"))
+            || (line.contains("type ") && line.contains("Result<") && line.contains(", String>"))
+    };
+    let mut found = Vec::new();
+    for file in &files {
+        let text = std::fs::read_to_string(file).expect("source");
+        let mut in_public_trait = false;
+        let lines: Vec<&str> = text.lines().collect();
+        for (n, line) in lines.iter().enumerate() {
+            let code = line.trim_start();
+            if line.starts_with("pub trait ") {
+                in_public_trait = true;
+            } else if *line == "}" {
+                in_public_trait = false;
+            }
+            let public = code.starts_with("pub fn ") || code.starts_with("pub type ");
+            let trait_method = in_public_trait && code.starts_with("fn ");
+            if !(public || trait_method) {
+                continue;
+            }
+            // The whole signature, over as many lines as it takes.
+            let mut signature = String::new();
+            for next in &lines[n..] {
+                signature.push_str(next.trim());
+                signature.push(' ');
+                if next.contains('{') || next.trim_end().ends_with(';') {
+                    break;
+                }
+            }
+            if returns_string(&signature) {
+                found.push(format!(
+                    "{}:{}: {signature}",
+                    file.strip_prefix(root).unwrap_or(file).display(),
+                    n + 1
+                ));
+            }
+        }
+    }
+    assert!(found.is_empty(), "public signatures with a string error:\n{}", found.join("\n"));
+    // The check sees such a signature where there is one.
+    assert!(returns_string("pub fn check(&self) -> Result<(), String> {"));
+    assert!(!returns_string("pub fn check(&self) -> Result<(), ConfigError> {"));
+    assert!(returns_string("pub fn build( &self, name: &str, ) -> Result<Box<dyn Sampler>, String> { "));
+}
