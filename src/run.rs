@@ -595,7 +595,7 @@ fn model_times(world: &bevy_ecs::world::World) -> Vec<(&'static str, u64)> {
     if let Some(c) = world.get_resource::<Connectivity>() {
         times.push(("unreachable_time", c.unreachable_time));
     }
-    if let Some(l) = world.get_resource::<SwitchLatency>() {
+    if let Some(l) = world.get_resource::<SwitchLatency>().filter(|l| l.modelled) {
         times.push(("switching_time", l.switching_time));
     }
     if let Some(t) = world.get_resource::<TeamState>().filter(|t| t.varies) {

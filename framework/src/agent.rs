@@ -11,7 +11,7 @@ use crate::fleet::{
     AllocationMetrics, Batch, ExecutedActions, FleetClock, NextObservations, Observations, ProposedActions,
     RobotMetrics, RobotStates,
 };
-use crate::sets::{FleetSystems, ScoreSystems};
+use crate::sets::{AggregateSystems, FleetSystems, RecordSystems, ScoreSystems};
 use crate::snapshot::{StateAppExt, StateError};
 
 /// What one training call did, for the metrics and the progress view.
@@ -262,17 +262,9 @@ impl<A: Agent> Plugin for AgentPlugin<A> {
             .init_resource::<CheckpointErrors>()
             .add_systems(Update, propose_actions::<A>.in_set(FleetSystems::Act))
             .add_systems(Update, estimate_metrics::<A>.in_set(ScoreSystems::Estimate))
-            .add_systems(
-                Update,
-                observe_transitions::<A>
-                    .in_set(FleetSystems::Aggregate)
-                    .after(crate::dataset::collect_transitions),
-            )
+            .add_systems(Update, observe_transitions::<A>.in_set(AggregateSystems::Absorb))
             .add_systems(Update, train_agent::<A>.in_set(FleetSystems::Train))
-            .add_systems(
-                Update,
-                save_checkpoints::<A>.in_set(FleetSystems::Record).before(crate::metrics::record_step),
-            );
+            .add_systems(Update, save_checkpoints::<A>.in_set(RecordSystems::Checkpoint));
     }
 
     fn is_unique(&self) -> bool {

@@ -7,6 +7,7 @@ use bevy_ecs::prelude::*;
 
 use crate::config::FleetConfig;
 use crate::fleet::{FleetIndex, HumanStatus, Intervention, InterventionKind, Mode, Ranking, RobotStates};
+use crate::humans::{Duty, Reachability, SwitchLatency};
 use crate::metrics::FleetMetrics;
 
 /// An assignment in force at the start of a step, as the allocator sees it.
@@ -317,9 +318,10 @@ pub struct AllocationScratch {
     away: Vec<bool>,
 }
 
-/// Allocate: applies [`Allocator::plan_with`] (with the run's [`Matching`], if any) to robots,
-/// humans and intervention entities, draws each new assignment's switching latency when the
-/// latency model is on, and sets every robot's [`Mode`] for the step: a human who is still taking
+/// Allocate/Assign: applies [`Allocator::plan_with`] (with the run's [`Matching`], if any) to
+/// robots, humans and intervention entities, with the humans who are away (a person not there,
+/// a human off duty: [`Duty`]) and the robots out of reach ([`Reachability`]); draws each new
+/// assignment's switching latency ([`SwitchLatency`], 0 unless modelled); and sets every robot's [`Mode`] for the step: a human who is still taking
 /// over a robot does not act on it yet (the robot runs its own policy, or idles in a constraint
 /// state).
 #[allow(clippy::too_many_arguments)]
@@ -333,13 +335,13 @@ pub fn allocate_humans(
     mut robots: ResMut<RobotStates>,
     mut humans: Query<&mut HumanStatus>,
     mut metrics: ResMut<FleetMetrics>,
-    connectivity: Option<Res<crate::connectivity::Connectivity>>,
+    reachability: Res<Reachability>,
+    duty: Res<Duty>,
     mut matching: Option<ResMut<Matching>>,
-    mut latency: Option<ResMut<crate::latency::SwitchLatency>>,
-    team: Option<Res<crate::team::TeamState>>,
+    mut latency: ResMut<SwitchLatency>,
 ) {
     let AllocationScratch { allocator, assignments, entities, plan, released, away } = &mut *scratch;
-    let reachable = connectivity.as_ref().map_or(&[][..], |c| &c.reachable[..]);
+    let reachable = &reachability.reachable[..];
     let robots = &mut *robots;
     assignments.clear();
     entities.clear();
@@ -350,8 +352,7 @@ pub fn allocate_humans(
     away.clear();
     away.resize(config.humans, false);
     for (h, &entity) in index.humans.iter().enumerate() {
-        let off_duty = team.as_ref().is_some_and(|team| team.off_duty[h]);
-        away[h] = off_duty || humans.get(entity).is_ok_and(|status| status.away);
+        away[h] = duty.off_duty[h] || humans.get(entity).is_ok_and(|status| status.away);
     }
     let input = PlanInput {
         robots: config.robots,
@@ -385,12 +386,10 @@ pub fn allocate_humans(
             metrics.switches += 1;
         }
     }
-    if let Some(latency) = latency.as_mut() {
-        latency.begin_step(assignments, &robots.human);
-    }
+    latency.begin_step(assignments, &robots.human);
     for &(h, r) in &plan.assign {
         let kind = if robots.constraint[r] { InterventionKind::HardReset } else { InterventionKind::Teleop };
-        let steps = latency.as_mut().map_or(0, |latency| latency.draw(r));
+        let steps = latency.draw(r);
         let intervention =
             Intervention { human: h, robot: r, started_as: kind, kind, elapsed: 0, latency: steps };
         let entity = commands.spawn(intervention).id();
@@ -400,14 +399,11 @@ pub fn allocate_humans(
         metrics.switches += 1;
     }
 
-    if let Some(latency) = latency.as_mut() {
-        latency.count();
-    }
-    let switching = latency.as_ref().map_or(&[][..], |latency| &latency.switching[..]);
-    for (r, ((mode, human), &constraint)) in
-        robots.mode.iter_mut().zip(&robots.human).zip(&robots.constraint).enumerate()
+    latency.count();
+    for ((mode, human), (&constraint, &switching)) in
+        robots.mode.iter_mut().zip(&robots.human).zip(robots.constraint.iter().zip(&latency.switching))
     {
-        let acting = human.is_some() && !switching.get(r).copied().unwrap_or(false);
+        let acting = human.is_some() && !switching;
         *mode = match (acting, constraint) {
             (true, true) => Mode::Reset,
             (true, false) => Mode::Teleop,

@@ -17,15 +17,14 @@ use bevy_ecs::prelude::*;
 use rand::Rng;
 
 use crate::config::Probability;
+use crate::humans::Reachability;
 use crate::rng::{self, FleetRng, FleetSeed};
 use crate::sets::FleetSystems;
 use crate::snapshot::{StateAppExt, StateError, decode, encode};
 
-/// Who is reachable this step, and the outage model.
+/// The outage model; who is reachable this step is the core's [`Reachability`], which it writes.
 #[derive(Resource, Clone, Debug)]
 pub struct Connectivity {
-    /// Per robot: it can be reached by the supervisors this step.
-    pub reachable: Vec<bool>,
     /// Robot-steps spent unreachable so far.
     pub unreachable_time: u64,
     outage: f64,
@@ -48,22 +47,22 @@ impl Plugin for ConnectivityPlugin {
     fn build(&self, app: &mut App) {
         let robots = app.world().resource::<crate::FleetConfig>().robots;
         let seed = app.world().resource::<FleetSeed>().0;
-        app.insert_resource(Connectivity {
-            reachable: vec![true; robots],
-            unreachable_time: 0,
-            outage: self.outage.get(),
-            recovery: self.recovery.get(),
-            rng: rng::stream(seed, "connectivity"),
-        })
-        .add_systems(Update, update_connectivity.in_set(FleetSystems::Observe))
-        .add_state_part("connectivity", save_connectivity, restore_connectivity);
+        app.insert_resource(Reachability { reachable: vec![true; robots], modelled: true })
+            .insert_resource(Connectivity {
+                unreachable_time: 0,
+                outage: self.outage.get(),
+                recovery: self.recovery.get(),
+                rng: rng::stream(seed, "connectivity"),
+            })
+            .add_systems(Update, update_connectivity.in_set(FleetSystems::Observe))
+            .add_state_part("connectivity", save_connectivity, restore_connectivity);
     }
 }
 
 /// Observe: each robot's contact this step, by the Markov model.
-pub fn update_connectivity(mut connectivity: ResMut<Connectivity>) {
-    let Connectivity { reachable, unreachable_time, outage, recovery, rng } = &mut *connectivity;
-    for r in reachable.iter_mut() {
+pub fn update_connectivity(mut connectivity: ResMut<Connectivity>, mut reachability: ResMut<Reachability>) {
+    let Connectivity { unreachable_time, outage, recovery, rng } = &mut *connectivity;
+    for r in reachability.reachable.iter_mut() {
         let p = if *r { *outage } else { *recovery };
         if p > 0.0 && rng.random::<f64>() < p {
             *r = !*r;
@@ -76,19 +75,21 @@ type ConnectivityState = (Vec<bool>, u64, FleetRng);
 
 fn save_connectivity(world: &World) -> Result<Vec<u8>, StateError> {
     let c = world.resource::<Connectivity>();
-    Ok(encode(&(c.reachable.clone(), c.unreachable_time, c.rng.clone())))
+    let reachable = &world.resource::<Reachability>().reachable;
+    Ok(encode(&(reachable.clone(), c.unreachable_time, c.rng.clone())))
 }
 
 fn restore_connectivity(world: &mut World, bytes: &[u8]) -> Result<(), StateError> {
     let (reachable, unreachable_time, rng): ConnectivityState = decode(bytes)?;
-    let mut c = world.resource_mut::<Connectivity>();
-    if reachable.len() != c.reachable.len() {
+    let robots = world.resource::<Reachability>().reachable.len();
+    if reachable.len() != robots {
         return Err(StateError::Mismatch(format!(
-            "the state has {} robots, the run {}",
-            reachable.len(),
-            c.reachable.len()
+            "the state has {} robots, the run {robots}",
+            reachable.len()
         )));
     }
-    (c.reachable, c.unreachable_time, c.rng) = (reachable, unreachable_time, rng);
+    world.resource_mut::<Reachability>().reachable = reachable;
+    let mut c = world.resource_mut::<Connectivity>();
+    (c.unreachable_time, c.rng) = (unreachable_time, rng);
     Ok(())
 }

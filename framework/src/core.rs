@@ -12,9 +12,13 @@ use crate::fleet::{
     AllocationMetrics, FleetClock, FleetIndex, Human, HumanStatus, Intervention, InterventionKind, Mode,
     Ranking, Robot, RobotStates, StepOutcomes,
 };
+use crate::humans::{Drawings, Duty, HumanInput, Reachability, ResetTimes, SwitchLatency, TeleopQuality};
 use crate::metrics::{FleetMetrics, StepRecord, TraceEnabled, record_step};
 use crate::rng::FleetSeed;
-use crate::sets::{FleetSystems, ScoreSystems, StepSystems};
+use crate::sets::{
+    AggregateSystems, AllocateSystems, FleetSystems, InterveneSystems, RecordSystems, ScoreSystems,
+    StepSystems,
+};
 use crate::snapshot::StateAppExt;
 
 /// Whether the fleet learns while it runs: with `Learning(false)` the [`FleetSystems::Train`] step
@@ -78,7 +82,15 @@ impl Plugin for FleetPlugin {
             .init_resource::<FleetMetrics>()
             .init_resource::<StepRecord>()
             .init_resource::<StepTransitions>()
-            .init_resource::<HumanDataset>();
+            .init_resource::<HumanDataset>()
+            // What the human models decide, with the paper's assumptions until one is added.
+            .insert_resource(Reachability { reachable: vec![true; self.config.robots], modelled: false })
+            .insert_resource(Duty { off_duty: vec![false; self.config.humans], modelled: false })
+            .insert_resource(TeleopQuality::perfect(self.config.humans, self.seed))
+            .insert_resource(ResetTimes::fixed(&self.config, self.seed))
+            .insert_resource(SwitchLatency::none(self.config.robots, self.seed))
+            .insert_resource(HumanInput::none(self.config.robots))
+            .init_resource::<Drawings>();
 
         // A step is one run of `Update`, straight from `app.update()`, without bevy's `Main`
         // schedule around it; the startup schedules run once in `cleanup` instead.
@@ -107,13 +119,36 @@ impl Plugin for FleetPlugin {
         )
         .configure_sets(
             Update,
+            (AllocateSystems::Availability, AllocateSystems::Assign).chain().in_set(FleetSystems::Allocate),
+        )
+        .configure_sets(
+            Update,
+            (
+                InterveneSystems::Draw,
+                InterveneSystems::Request,
+                InterveneSystems::Perform,
+                InterveneSystems::Teleoperate,
+            )
+                .chain()
+                .in_set(FleetSystems::Intervene),
+        )
+        .configure_sets(
+            Update,
             (StepSystems::Advance, StepSystems::Conclude).chain().in_set(FleetSystems::Step),
         )
-        .add_systems(Update, allocate_humans.in_set(FleetSystems::Allocate))
-        .add_systems(Update, perform_interventions.in_set(FleetSystems::Intervene))
+        .configure_sets(
+            Update,
+            (AggregateSystems::Collect, AggregateSystems::Absorb).chain().in_set(FleetSystems::Aggregate),
+        )
+        .configure_sets(
+            Update,
+            (RecordSystems::Checkpoint, RecordSystems::Write).chain().in_set(FleetSystems::Record),
+        )
+        .add_systems(Update, allocate_humans.in_set(AllocateSystems::Assign))
+        .add_systems(Update, perform_interventions.in_set(InterveneSystems::Perform))
         .add_systems(Update, conclude_step.in_set(StepSystems::Conclude))
-        .add_systems(Update, collect_transitions.in_set(FleetSystems::Aggregate))
-        .add_systems(Update, record_step.in_set(FleetSystems::Record));
+        .add_systems(Update, collect_transitions.in_set(AggregateSystems::Collect))
+        .add_systems(Update, record_step.in_set(RecordSystems::Write));
         app.add_state_part("fleet", crate::core_state::save, crate::core_state::restore);
 
         if self.strict_ambiguity {
@@ -137,11 +172,10 @@ impl Plugin for FleetPlugin {
 /// Intervene: a human on a robot in a constraint state performs the hard reset (one more of its
 /// t_R steps, once a person has confirmed it); on any other robot, teleoperation.
 pub fn perform_interventions(
-    config: Res<FleetConfig>,
-    people: Option<Res<crate::people::People>>,
+    input: Res<HumanInput>,
     mut interventions: Query<&mut Intervention>,
     mut robots: ResMut<RobotStates>,
-    mut reset_times: Option<ResMut<crate::reset_time::ResetTimes>>,
+    mut reset_times: ResMut<ResetTimes>,
 ) {
     let robots = &mut *robots;
     for mut iv in &mut interventions {
@@ -152,19 +186,16 @@ pub fn perform_interventions(
             if robots.mode[r] != Mode::Reset {
                 continue;
             }
-            // A person's reset starts when they confirm it.
-            if people.as_ref().is_some_and(|p| p.reset_waiting[r]) {
+            // A reset confirmed from outside (a person's) starts when they confirm it.
+            if input.reset_waiting[r] {
                 continue;
             }
-            // A drawn length, when resets vary, from the reset's first step.
-            if robots.reset_elapsed[r] == 0
-                && let Some(times) = reset_times.as_mut()
-            {
-                times.draw(r, iv.human);
+            // The reset's length, drawn at its first step (t_R unless resets vary).
+            if robots.reset_elapsed[r] == 0 {
+                reset_times.draw(r, iv.human);
             }
             robots.reset_elapsed[r] += 1;
-            let length = reset_times.as_ref().map_or(config.hard_reset, |times| times.length[r]);
-            robots.reset_due[r] = robots.reset_elapsed[r] >= length;
+            robots.reset_due[r] = robots.reset_elapsed[r] >= reset_times.length[r];
         } else {
             iv.kind = InterventionKind::Teleop;
         }

@@ -46,10 +46,10 @@ impl HumanDataset {
     }
 }
 
-/// Aggregate: builds [`StepTransitions`] and puts the step's teleop pairs into [`HumanDataset`].
+/// Aggregate/Collect: builds [`StepTransitions`] and puts the step's teleop pairs into [`HumanDataset`].
 pub fn collect_transitions(
     clock: Res<crate::fleet::FleetClock>,
-    people: Option<Res<crate::people::People>>,
+    input: Res<crate::humans::HumanInput>,
     robots: Res<RobotStates>,
     outcomes: Res<StepOutcomes>,
     observations: Res<Observations>,
@@ -71,8 +71,8 @@ pub fn collect_transitions(
         if !o.moved {
             continue;
         }
-        // A person's unanswered step was the policy's action: not a human label.
-        let teleop = *mode == Mode::Teleop && !people.as_ref().is_some_and(|p| p.unanswered[i]);
+        // A step left unanswered from outside (by a person) was the policy's: not a human label.
+        let teleop = *mode == Mode::Teleop && !input.unanswered[i];
         t.robots.push(i);
         t.teleop.push(teleop);
         t.constraint.push(o.violated);

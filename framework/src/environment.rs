@@ -9,8 +9,9 @@ use crate::fleet::{
     Batch, ExecutedActions, Mode, NextObservations, Observations, ProposedActions, RobotStates, StepOutcome,
     StepOutcomes,
 };
+use crate::humans::{Drawings, HumanInput, TeleopQuality};
 use crate::rng::FleetRng;
-use crate::sets::{FleetSystems, StepSystems};
+use crate::sets::{FleetSystems, InterveneSystems, StepSystems};
 use crate::snapshot::{StateAppExt, StateError, restore_with_stream, save_with_stream, type_label};
 
 /// The action space of an environment.
@@ -262,17 +263,8 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
         world.insert_resource(EnvironmentSpaces(spaces));
         world.insert_resource(EnvironmentKeys(keys));
         app.add_systems(Update, observe_robots::<E>.in_set(FleetSystems::Observe))
-            .add_systems(
-                Update,
-                draw_for_people::<E>
-                    .in_set(FleetSystems::Intervene)
-                    .before(crate::people::ask_people)
-                    .before(crate::core::perform_interventions),
-            )
-            .add_systems(
-                Update,
-                teleoperate::<E>.in_set(FleetSystems::Intervene).after(crate::core::perform_interventions),
-            )
+            .add_systems(Update, draw_robots::<E>.in_set(InterveneSystems::Draw))
+            .add_systems(Update, teleoperate::<E>.in_set(InterveneSystems::Teleoperate))
             .add_systems(Update, advance_robots::<E>.in_set(StepSystems::Advance));
     }
 }
@@ -307,18 +299,21 @@ pub struct EnvironmentSpaces(pub Spaces);
 #[derive(Resource, Clone, Debug, Default)]
 pub struct EnvironmentKeys(pub Vec<ActionKey>);
 
-/// Intervene, before the people are asked: draws each robot a person holds
-/// ([`Environment::draw`]). Without people (`fleet run`) it does nothing.
-pub fn draw_for_people<E: Environment>(
+/// Intervene/Draw: draws each robot whose human looks at it ([`Environment::draw`],
+/// [`Drawings`]). Without people (`fleet run`) nobody does, and it draws nothing.
+pub fn draw_robots<E: Environment>(
     env: Res<Env<E>>,
     robots: Res<RobotStates>,
-    people: Option<ResMut<crate::people::People>>,
+    mut drawings: ResMut<Drawings>,
 ) {
-    let Some(mut people) = people else { return };
-    let people = &mut *people;
+    let Drawings { wanted, robots: drawn } = &mut *drawings;
+    if !wanted.contains(&true) {
+        return;
+    }
+    drawn.resize(robots.human.len(), None);
     for (r, human) in robots.human.iter().enumerate() {
-        let held = human.is_some_and(|h| people.seat_of(h).is_some());
-        people.drawings[r] = if held { env.env.draw(r) } else { None };
+        let held = human.is_some_and(|h| wanted.get(h).copied().unwrap_or(false));
+        drawn[r] = if held { env.env.draw(r) } else { None };
     }
 }
 
@@ -343,26 +338,22 @@ pub fn teleoperate<E: Environment>(
     proposed: Res<ProposedActions>,
     mut executed: ResMut<ExecutedActions>,
     robots: Res<RobotStates>,
-    people: Option<Res<crate::people::People>>,
-    mut team: Option<ResMut<crate::team::TeamState>>,
+    input: Res<HumanInput>,
+    mut quality: ResMut<TeleopQuality>,
 ) {
     let Sup { supervisor, rng } = &mut *supervisor;
     for (i, mode) in robots.mode.iter().enumerate() {
         let out = executed.0.row_mut(i);
         match mode {
             Mode::Robot => out.copy_from_slice(proposed.0.row(i)),
-            // A person's action; their robot's own policy when they did not answer in time.
-            Mode::Teleop if people.as_ref().is_some_and(|p| p.answered[i]) => {
-                out.copy_from_slice(people.as_ref().expect("checked").actions.row(i));
-            }
-            Mode::Teleop if people.as_ref().is_some_and(|p| p.unanswered[i]) => {
-                out.copy_from_slice(proposed.0.row(i));
-            }
+            // An action from outside (a person's); the robot's own policy when none came in time.
+            Mode::Teleop if input.answered[i] => out.copy_from_slice(input.actions.row(i)),
+            Mode::Teleop if input.unanswered[i] => out.copy_from_slice(proposed.0.row(i)),
             Mode::Teleop => {
                 supervisor.act(&env.env, i, rng, out);
-                // The human's own quality of teleoperation, when people differ.
-                if let (Some(team), Some(h)) = (team.as_mut(), robots.human[i]) {
-                    team.execute(h, &spaces.0.action, out);
+                // The human's own quality of teleoperation (perfect unless people differ).
+                if let Some(h) = robots.human[i] {
+                    quality.execute(h, &spaces.0.action, out);
                 }
             }
             Mode::Reset | Mode::Idle => out.fill(0.0),

@@ -12,6 +12,7 @@ mod environment;
 mod error;
 pub mod eval;
 mod fleet;
+pub mod humans;
 pub mod latency;
 mod metrics;
 pub mod people;
@@ -58,7 +59,10 @@ pub use registry::{
     Registry, SceneConfig, random_action, roll_out_offline,
 };
 pub use rng::FleetSeed;
-pub use sets::{FleetSystems, ScoreSystems, StepSystems};
+pub use sets::{
+    AggregateSystems, AllocateSystems, FleetSystems, InterveneSystems, RecordSystems, ScoreSystems,
+    StepSystems,
+};
 pub use snapshot::StateError;
 
 /// The names most plugins need.

@@ -5,6 +5,7 @@ use std::fmt::Write as _;
 use bevy_ecs::prelude::*;
 
 use crate::fleet::{FleetClock, Ranking, RobotStates, StepOutcome, StepOutcomes};
+use crate::humans::{Duty, Reachability, ResetTimes, SwitchLatency};
 
 /// Cumulative metrics from t = 0, as defined in DESIGN.md.
 #[derive(Resource, Clone, Debug, Default, PartialEq)]
@@ -91,24 +92,25 @@ pub fn record_step(
     outcomes: Res<StepOutcomes>,
     robots: Res<RobotStates>,
     mut record: ResMut<StepRecord>,
-    connectivity: Option<Res<crate::connectivity::Connectivity>>,
-    reset_times: Option<Res<crate::reset_time::ResetTimes>>,
-    latency: Option<Res<crate::latency::SwitchLatency>>,
-    team: Option<Res<crate::team::TeamState>>,
+    reachability: Res<Reachability>,
+    reset_times: Res<ResetTimes>,
+    latency: Res<SwitchLatency>,
+    duty: Res<Duty>,
 ) {
     record.t = clock.t;
     record.metrics.clone_from(&metrics);
     let extra = TraceExtras {
-        reachable: connectivity.as_ref().map(|c| &c.reachable[..]),
-        reset_length: reset_times.as_ref().map(|r| &r.length[..]),
-        latency: latency.as_ref().map(|l| &l.latency[..]),
-        off_duty: team.as_ref().filter(|t| t.varies).map(|t| &t.off_duty[..]),
+        reachable: reachability.modelled.then_some(&reachability.reachable[..]),
+        reset_length: reset_times.modelled.then_some(&reset_times.length[..]),
+        latency: latency.modelled.then_some(&latency.latency[..]),
+        off_duty: duty.modelled.then_some(&duty.off_duty[..]),
     };
     record.trace = trace.0.then(|| trace_line(clock.t, &ranking.0, &robots, &outcomes.0, extra));
     clock.t += 1;
 }
 
-/// The trace fields of the optional models, written last and only when the model is on.
+/// The trace fields of the optional human models, written last and only when a model is on
+/// ([`humans`](crate::humans)).
 #[derive(Clone, Copy, Default)]
 struct TraceExtras<'a> {
     /// The outage model: who is reachable.

@@ -26,7 +26,8 @@ use crate::fleet::{
     Batch, FleetClock, FleetIndex, HumanStatus, InterventionKind, Mode, Observations, ProposedActions,
     RobotStates,
 };
-use crate::sets::FleetSystems;
+use crate::humans::{Drawings, HumanInput};
+use crate::sets::{AllocateSystems, InterveneSystems};
 use crate::snapshot::{StateAppExt, StateError, decode, encode};
 
 /// What a person is asked this step about one robot they hold.
@@ -86,24 +87,14 @@ pub struct SeatStats {
     pub away_steps: u64,
 }
 
-/// The people among the humans, their input and this step's answers.
+/// The people among the humans and their input; what they answered this step is the core's
+/// [`HumanInput`], which [`ask_people`] writes.
 #[derive(Resource)]
 pub struct People {
     /// The human index of each seat.
     pub humans: Vec<usize>,
     /// Each seat's figures.
     pub seats: Vec<SeatStats>,
-    /// Per robot: a person teleoperated it this step and did not answer (the policy acted; no
-    /// pair joins D).
-    pub unanswered: Vec<bool>,
-    /// Per robot: its hard reset waits for its person's confirmation (it does not progress).
-    pub reset_waiting: Vec<bool>,
-    /// Per robot: the person's action this step, where they answered with one.
-    pub actions: Batch,
-    /// Per robot: `actions` holds this step's answer.
-    pub answered: Vec<bool>,
-    /// Per robot: its drawing this step, for the robots people hold.
-    pub drawings: Vec<Option<Drawing>>,
     prepared: bool,
     confirmed: Vec<Option<usize>>,
     seat_of: Vec<Option<usize>>,
@@ -149,29 +140,25 @@ impl Plugin for PeoplePlugin {
             seat_of[h] = Some(seat);
         }
         let n = config.robots;
-        app.insert_resource(People {
-            humans: self.humans.clone(),
-            seats: vec![SeatStats::default(); self.humans.len()],
-            unanswered: vec![false; n],
-            reset_waiting: vec![false; n],
-            // Sized to the environment's actions at the first step.
-            actions: Batch::zeros(n, 0),
-            answered: vec![false; n],
-            drawings: vec![None; n],
-            prepared: false,
-            confirmed: vec![None; n],
-            seat_of,
-            input,
-            present: vec![true; self.humans.len()],
-            answers: Vec::new(),
-        })
-        .add_systems(Update, mark_away.in_set(FleetSystems::Allocate).before(crate::allocate_humans))
-        .add_systems(Update, ask_people.in_set(FleetSystems::Intervene).before(crate::perform_interventions))
-        .add_state_part("people", save_people, restore_people);
+        let wanted = seat_of.iter().map(Option::is_some).collect();
+        app.insert_resource(Drawings { wanted, robots: vec![None; n] })
+            .insert_resource(People {
+                humans: self.humans.clone(),
+                seats: vec![SeatStats::default(); self.humans.len()],
+                prepared: false,
+                confirmed: vec![None; n],
+                seat_of,
+                input,
+                present: vec![true; self.humans.len()],
+                answers: Vec::new(),
+            })
+            .add_systems(Update, mark_away.in_set(AllocateSystems::Availability))
+            .add_systems(Update, ask_people.in_set(InterveneSystems::Request))
+            .add_state_part("people", save_people, restore_people);
     }
 }
 
-/// Allocate, before the allocator: who of the people is there.
+/// Allocate/Availability: who of the people is there.
 pub fn mark_away(
     clock: Res<FleetClock>,
     index: Res<FleetIndex>,
@@ -198,21 +185,24 @@ pub fn mark_away(
     }
 }
 
-/// Intervene, before the interventions are performed: asks the people about the robots they hold.
+/// Intervene/Request: asks the people about the robots they hold, and writes their answers
+/// into [`HumanInput`].
 pub fn ask_people(
     clock: Res<FleetClock>,
     robots: Res<RobotStates>,
     observations: Res<Observations>,
     proposed: Res<ProposedActions>,
+    drawings: Res<Drawings>,
     mut people: ResMut<People>,
+    mut input: ResMut<HumanInput>,
 ) {
-    let people = &mut *people;
-    if people.actions.cols() != proposed.0.cols() {
-        people.actions = Batch::zeros(robots.human.len(), proposed.0.cols());
+    let (people, input) = (&mut *people, &mut *input);
+    if input.actions.cols() != proposed.0.cols() {
+        input.actions = Batch::zeros(robots.human.len(), proposed.0.cols());
     }
-    people.unanswered.fill(false);
-    people.reset_waiting.fill(false);
-    people.answered.fill(false);
+    input.unanswered.fill(false);
+    input.reset_waiting.fill(false);
+    input.answered.fill(false);
     let mut requests = Vec::new();
     for (r, human) in robots.human.iter().enumerate() {
         let Some((h, seat)) = human.and_then(|h| people.seat_of(h).map(|s| (h, s))) else {
@@ -238,7 +228,7 @@ pub fn ask_people(
             kind,
             observation: observations.0.row(r),
             proposed: proposed.0.row(r),
-            drawing: people.drawings[r].as_ref(),
+            drawing: drawings.robots.get(r).and_then(Option::as_ref),
         });
     }
     if requests.is_empty() {
@@ -251,21 +241,21 @@ pub fn ask_people(
         let (r, stats) = (request.robot, &mut people.seats[request.seat]);
         match (request.kind, answer) {
             (InterventionKind::Teleop, PersonAnswer::Action(action))
-                if action.len() == people.actions.cols() =>
+                if action.len() == input.actions.cols() =>
             {
-                people.actions.row_mut(r).copy_from_slice(action);
-                people.answered[r] = true;
+                input.actions.row_mut(r).copy_from_slice(action);
+                input.answered[r] = true;
                 stats.actions += 1;
             }
             (InterventionKind::Teleop, _) => {
-                people.unanswered[r] = true;
+                input.unanswered[r] = true;
                 stats.unanswered += 1;
             }
             (InterventionKind::HardReset, PersonAnswer::ConfirmReset) => {
                 people.confirmed[r] = Some(request.human);
                 stats.resets += 1;
             }
-            (InterventionKind::HardReset, _) => people.reset_waiting[r] = true,
+            (InterventionKind::HardReset, _) => input.reset_waiting[r] = true,
         }
     }
 }

@@ -27,9 +27,10 @@ pub struct PriorityContext<'a> {
     pub held: &'a [bool],
     /// M, the number of humans.
     pub humans: usize,
-    /// Whether each robot can be reached by the supervisors this step, by robot index; empty when
-    /// all always can ([`connectivity`](crate::connectivity)). The allocator never gives an
-    /// unreachable robot a human, whatever its rank.
+    /// Whether each robot can be reached by the supervisors this step, by robot index (all true
+    /// without an outage model, [`connectivity`](crate::connectivity); a context built by hand
+    /// may leave it empty: all can). The allocator never gives an unreachable robot a human,
+    /// whatever its rank.
     pub reachable: &'a [bool],
 }
 
@@ -218,7 +219,7 @@ pub fn rank_robots<P: PriorityFunction>(
     mut held: Local<Vec<bool>>,
     mut ranking: ResMut<Ranking>,
     reasons: Option<ResMut<RankReasons>>,
-    connectivity: Option<Res<crate::connectivity::Connectivity>>,
+    reachability: Res<crate::humans::Reachability>,
 ) {
     held.clear();
     held.resize(metrics.0.len(), false);
@@ -231,7 +232,7 @@ pub fn rank_robots<P: PriorityFunction>(
         human_of: &robots.human,
         held: &held,
         humans: config.humans,
-        reachable: connectivity.as_ref().map_or(&[][..], |c| &c.reachable[..]),
+        reachable: &reachability.reachable,
     };
     let Priority { function, rng } = &mut *priority;
     ranking.0.clear();

@@ -5,29 +5,17 @@
 //! ([`Steps`]) of the human who performs it, when its first step is performed ([`perform_interventions`](crate::perform_interventions)); the robot is then held
 //! for that many reset steps (and t_T, if the reset follows a teleoperation), as for a fixed
 //! t_R. Without the plugin every reset lasts `hard_reset` steps.
+//!
+//! The plugin sets the per-human distributions of the core's [`ResetTimes`], which the core
+//! draws from ([`humans`](crate::humans)).
 
 use bevy_app::{App, Plugin};
 use bevy_ecs::prelude::*;
 
-use crate::rng::{self, FleetRng, FleetSeed};
+pub use crate::humans::ResetTimes;
+use crate::rng::FleetRng;
 use crate::snapshot::{StateAppExt, StateError, decode, encode};
 use crate::steps::Steps;
-
-/// Each robot's current reset length, and each human's distribution they are drawn from.
-#[derive(Resource, Clone, Debug)]
-pub struct ResetTimes {
-    /// Per robot: the length of its current (or last) hard reset.
-    pub length: Vec<u32>,
-    by_human: Vec<Steps>,
-    rng: FleetRng,
-}
-
-impl ResetTimes {
-    /// Draws robot `r`'s next reset length, as human `human` performs it.
-    pub fn draw(&mut self, r: usize, human: usize) {
-        self.length[r] = self.by_human[human].draw(&mut self.rng);
-    }
-}
 
 /// Installs reset lengths drawn per reset from each human's distribution. Add it after the
 /// [`FleetPlugin`](crate::FleetPlugin).
@@ -47,15 +35,12 @@ impl ResetTimePlugin {
 
 impl Plugin for ResetTimePlugin {
     fn build(&self, app: &mut App) {
-        let config = app.world().resource::<crate::FleetConfig>().clone();
-        assert_eq!(self.by_human.len(), config.humans, "invariant: one reset time per human");
-        let seed = app.world().resource::<FleetSeed>().0;
-        app.insert_resource(ResetTimes {
-            length: vec![config.hard_reset; config.robots],
-            by_human: self.by_human.clone(),
-            rng: rng::stream(seed, "reset-time"),
-        })
-        .add_state_part("reset-time", save_reset_times, restore_reset_times);
+        let humans = app.world().resource::<crate::FleetConfig>().humans;
+        assert_eq!(self.by_human.len(), humans, "invariant: one reset time per human");
+        let mut times = app.world_mut().resource_mut::<ResetTimes>();
+        times.by_human.clone_from(&self.by_human);
+        times.modelled = true;
+        app.add_state_part("reset-time", save_reset_times, restore_reset_times);
     }
 }
 

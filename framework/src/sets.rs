@@ -14,18 +14,20 @@ pub enum FleetSystems {
     /// The agent writes allocation metrics, then the priority function ranks robots
     /// (see [`ScoreSystems`]).
     Score,
-    /// The Fleet-DAgger allocator assigns humans to robots.
+    /// Who can help, then the Fleet-DAgger allocator assigns humans to robots (see
+    /// [`AllocateSystems`]).
     Allocate,
     /// Teleoperation replaces a robot's action with the supervisor's; hard resets count down;
-    /// robots in a constraint state without a human idle.
+    /// robots in a constraint state without a human idle (see [`InterveneSystems`]).
     Intervene,
     /// Environments advance; successes, horizons and finished hard resets reset robots.
     Step,
-    /// Human-labelled transitions join the dataset D; constraint and goal labels feed the critics.
+    /// Human-labelled transitions join the dataset D; constraint and goal labels feed the critics
+    /// (see [`AggregateSystems`]).
     Aggregate,
     /// Policy and critic updates.
     Train,
-    /// Metrics, trace and checkpoints.
+    /// Checkpoints, then metrics and trace (see [`RecordSystems`]).
     Record,
 }
 
@@ -45,4 +47,47 @@ pub enum StepSystems {
     Advance,
     /// The core counts the outcomes: metrics, episode clocks, intervention durations.
     Conclude,
+}
+
+/// The two halves of [`FleetSystems::Allocate`], chained inside it.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum AllocateSystems {
+    /// Models of the humans say who is there ([`HumanStatus::away`](crate::HumanStatus)).
+    Availability,
+    /// The allocator assigns and releases humans and sets every robot's mode.
+    Assign,
+}
+
+/// The four parts of [`FleetSystems::Intervene`], chained inside it.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum InterveneSystems {
+    /// The environment draws the robots whose humans look at them
+    /// ([`Drawings`](crate::humans::Drawings)).
+    Draw,
+    /// Humans outside the program are asked about the robots they hold
+    /// ([`HumanInput`](crate::humans::HumanInput)).
+    Request,
+    /// The core performs the interventions: hard resets progress.
+    Perform,
+    /// The environment writes every robot's executed action.
+    Teleoperate,
+}
+
+/// The two halves of [`FleetSystems::Aggregate`], chained inside it.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum AggregateSystems {
+    /// The core collects the step's transitions and its pairs of D.
+    Collect,
+    /// The agent takes them in (its demonstrations, its critics' labels).
+    Absorb,
+}
+
+/// The two halves of [`FleetSystems::Record`], chained inside it.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum RecordSystems {
+    /// The agent saves its checkpoints (the clock still reads the step just run).
+    Checkpoint,
+    /// The core writes the step's metrics and trace line and advances the clock; front ends
+    /// read them.
+    Write,
 }

@@ -25,12 +25,12 @@
 use bevy_app::{App, Plugin, Update};
 use bevy_ecs::prelude::*;
 use rand::Rng;
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::config::Probability;
 use crate::environment::ActionSpace;
 use crate::fleet::FleetClock;
+use crate::humans::{Duty, TeleopQuality};
 use crate::registry::ConfigError;
 use crate::rng::{self, FleetRng, FleetSeed};
 use crate::sets::FleetSystems;
@@ -78,30 +78,7 @@ pub struct HumanGroup {
     pub breaks: Option<Breaks>,
 }
 
-/// How well a human teleoperates.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub enum Teleop {
-    /// The supervisor's action.
-    #[default]
-    Perfect,
-    /// The supervisor's action plus Gaussian noise of this standard deviation, as a fraction of
-    /// half of each dimension's range (continuous actions only).
-    Noise(f64),
-    /// With this probability per step, a uniformly random action instead of the supervisor's.
-    Mistakes(Probability),
-}
-
-impl Teleop {
-    /// How far from the supervisor the human acts, for [`MatchingChoice::SkilledFirst`]: σ for
-    /// noise, p for mistakes, 0 when perfect.
-    pub fn error(self) -> f64 {
-        match self {
-            Teleop::Perfect => 0.0,
-            Teleop::Noise(sigma) => sigma,
-            Teleop::Mistakes(p) => p.get(),
-        }
-    }
-}
+pub use crate::humans::Teleop;
 
 /// A repeating shift: on duty for `on` steps, then off for `off`, starting `offset` steps into
 /// the cycle at t = 0.
@@ -208,44 +185,19 @@ impl TeamConfig {
     }
 }
 
-/// The humans' qualities and who is on duty this step.
+/// The team's availability model: shifts, breaks and the time off duty; who is off duty this
+/// step is the core's [`Duty`], which it writes.
 #[derive(Resource, Clone, Debug)]
 pub struct TeamState {
-    /// Per human: off duty this step (off shift, or on a break).
-    pub off_duty: Vec<bool>,
     /// Per human: on a break.
     pub on_break: Vec<bool>,
     /// Human-steps off duty so far.
     pub off_duty_time: u64,
     /// Whether availability varies at all (the trace then says who is available).
     pub varies: bool,
-    teleop: Vec<Teleop>,
     shift: Vec<Option<Shift>>,
     breaks: Vec<Option<Breaks>>,
-    quality_rng: FleetRng,
     breaks_rng: FleetRng,
-}
-
-impl TeamState {
-    /// Human `h` executes `action`, the supervisor's: as they teleoperate, in `space`.
-    pub fn execute(&mut self, h: usize, space: &ActionSpace, action: &mut [f32]) {
-        match self.teleop[h] {
-            Teleop::Perfect => {}
-            Teleop::Noise(sigma) => {
-                if let ActionSpace::Continuous { low, high } = space {
-                    for ((a, lo), hi) in action.iter_mut().zip(low).zip(high) {
-                        let z: f64 = StandardNormal.sample(&mut self.quality_rng);
-                        *a += (z * sigma * f64::from(hi - lo) / 2.0) as f32;
-                    }
-                }
-            }
-            Teleop::Mistakes(p) => {
-                if self.quality_rng.random::<f64>() < p.get() {
-                    crate::registry::random_action(space, &mut self.quality_rng, action);
-                }
-            }
-        }
-    }
 }
 
 /// Installs a team. Add it after the [`FleetPlugin`](crate::FleetPlugin); the run's reset times
@@ -268,15 +220,15 @@ impl Plugin for TeamPlugin {
             let error: Vec<f64> = teleop.iter().map(|t| t.error()).collect();
             app.insert_resource(crate::Matching::new(crate::SkilledFirst::new(&error)));
         }
+        app.world_mut().resource_mut::<TeleopQuality>().by_human = teleop;
+        let varies = self.config.varies_availability();
+        app.world_mut().resource_mut::<Duty>().modelled = varies;
         app.insert_resource(TeamState {
-            off_duty: vec![false; humans],
             on_break: vec![false; humans],
             off_duty_time: 0,
-            varies: self.config.varies_availability(),
-            teleop,
+            varies,
             shift: groups.iter().map(|&k| self.config.groups[k].shift).collect(),
             breaks: groups.iter().map(|&k| self.config.groups[k].breaks).collect(),
-            quality_rng: rng::stream(seed, "teleop-quality"),
             breaks_rng: rng::stream(seed, "breaks"),
         })
         .add_systems(Update, update_duty.in_set(FleetSystems::Observe))
@@ -285,8 +237,9 @@ impl Plugin for TeamPlugin {
 }
 
 /// Observe: who is on duty this step, by shift and breaks.
-pub fn update_duty(clock: Res<FleetClock>, mut team: ResMut<TeamState>) {
-    let TeamState { off_duty, on_break, off_duty_time, shift, breaks, breaks_rng, .. } = &mut *team;
+pub fn update_duty(clock: Res<FleetClock>, mut team: ResMut<TeamState>, mut duty: ResMut<Duty>) {
+    let TeamState { on_break, off_duty_time, shift, breaks, breaks_rng, .. } = &mut *team;
+    let off_duty = &mut duty.off_duty;
     for h in 0..off_duty.len() {
         let on_shift = shift[h].is_none_or(|s| s.on_duty(clock.t));
         if let Some(b) = breaks[h] {
@@ -311,27 +264,30 @@ type TeamSnapshot = (Vec<bool>, Vec<bool>, u64, FleetRng, FleetRng);
 
 fn save(world: &World) -> Result<Vec<u8>, StateError> {
     let t = world.resource::<TeamState>();
+    let off_duty = &world.resource::<Duty>().off_duty;
+    let quality = &world.resource::<TeleopQuality>().rng;
     Ok(encode(&(
-        t.off_duty.clone(),
+        off_duty.clone(),
         t.on_break.clone(),
         t.off_duty_time,
-        t.quality_rng.clone(),
+        quality.clone(),
         t.breaks_rng.clone(),
     )))
 }
 
 fn restore(world: &mut World, bytes: &[u8]) -> Result<(), StateError> {
     let (off_duty, on_break, off_duty_time, quality_rng, breaks_rng): TeamSnapshot = decode(bytes)?;
-    let mut t = world.resource_mut::<TeamState>();
-    if off_duty.len() != t.off_duty.len() {
+    let humans = world.resource::<Duty>().off_duty.len();
+    if off_duty.len() != humans || on_break.len() != humans {
         return Err(StateError::Mismatch(format!(
-            "the state has {} humans, the run {}",
-            off_duty.len(),
-            t.off_duty.len()
+            "the state has {} humans, the run {humans}",
+            off_duty.len()
         )));
     }
-    (t.off_duty, t.on_break, t.off_duty_time, t.quality_rng, t.breaks_rng) =
-        (off_duty, on_break, off_duty_time, quality_rng, breaks_rng);
+    world.resource_mut::<Duty>().off_duty = off_duty;
+    world.resource_mut::<TeleopQuality>().rng = quality_rng;
+    let mut t = world.resource_mut::<TeamState>();
+    (t.on_break, t.off_duty_time, t.breaks_rng) = (on_break, off_duty_time, breaks_rng);
     Ok(())
 }
 
@@ -385,48 +341,5 @@ mod tests {
             team(vec![never]).check(4, None).err().map(|e| e.field).as_deref(),
             Some("groups[0].shift.on")
         );
-    }
-
-    #[test]
-    fn noise_and_mistakes_move_the_action_as_stated() {
-        let space = ActionSpace::Continuous { low: vec![-1.0, 0.0], high: vec![1.0, 4.0] };
-        let mut state = TeamState {
-            off_duty: vec![false; 3],
-            on_break: vec![false; 3],
-            off_duty_time: 0,
-            varies: false,
-            teleop: vec![
-                Teleop::Perfect,
-                Teleop::Noise(0.5),
-                Teleop::Mistakes(Probability::try_from(0.25).expect("a probability")),
-            ],
-            shift: vec![None; 3],
-            breaks: vec![None; 3],
-            quality_rng: rng::stream(1, "q"),
-            breaks_rng: rng::stream(1, "b"),
-        };
-        let mut a = [0.5, 2.0];
-        state.execute(0, &space, &mut a);
-        assert_eq!(a, [0.5, 2.0], "perfect");
-        // Noise: standard deviation 0.5 of half the range (0.5 and 1.0 here).
-        let k = 20_000;
-        let mut sq = [0.0f64; 2];
-        for _ in 0..k {
-            let mut a = [0.0, 2.0];
-            state.execute(1, &space, &mut a);
-            sq[0] += f64::from(a[0]).powi(2);
-            sq[1] += f64::from(a[1] - 2.0).powi(2);
-        }
-        let sd = sq.map(|s| (s / f64::from(k)).sqrt());
-        assert!((sd[0] - 0.5).abs() < 0.02 && (sd[1] - 1.0).abs() < 0.04, "{sd:?}");
-        // Mistakes: a quarter of the actions replaced.
-        let changed = (0..k)
-            .filter(|_| {
-                let mut a = [0.123, 1.234];
-                state.execute(2, &space, &mut a);
-                a != [0.123, 1.234]
-            })
-            .count();
-        assert!((changed as f64 / f64::from(k) - 0.25).abs() < 0.015, "{changed}");
     }
 }

@@ -774,18 +774,64 @@ fn the_library_without_its_tools_links_neither_axum_nor_plotters() {
 
 /// No public signature of the crates returns `Result<_, String>`: errors are typed (a public
 /// function or type alias, or a method of a public trait). Private helpers may keep strings.
+/// The Rust files under `dir`, recursively.
+fn sources(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+    for entry in std::fs::read_dir(dir).expect("a source folder").flatten() {
+        let path = entry.path();
+        if path.is_dir() {
+            sources(&path, out);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push(path);
+        }
+    }
+}
+
+/// The human models are plugins: the core never names one (it reads the resources of
+/// `fleet_framework::humans`), and no plugin orders its systems against another's by name —
+/// they join the step's sets and sub-sets only.
 #[test]
-fn no_public_signature_returns_a_string_error() {
-    fn sources(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
-        for entry in std::fs::read_dir(dir).expect("a source folder").flatten() {
-            let path = entry.path();
-            if path.is_dir() {
-                sources(&path, out);
-            } else if path.extension().is_some_and(|e| e == "rs") {
-                out.push(path);
+fn the_core_never_names_a_human_model_and_plugins_only_join_sets() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let code = |line: &str| {
+        let t = line.trim_start();
+        !(t.starts_with("//") || t.starts_with("///") || t.starts_with("//!"))
+    };
+    let models =
+        ["crate::people", "crate::team", "crate::connectivity", "crate::latency", "crate::reset_time"];
+    let core =
+        ["core", "allocation", "metrics", "environment", "dataset", "priority", "agent", "fleet", "humans"];
+    let mut found = Vec::new();
+    for file in core {
+        let path = root.join("framework/src").join(format!("{file}.rs"));
+        let text = std::fs::read_to_string(&path).expect("a core source");
+        for (n, line) in text.lines().enumerate().filter(|(_, l)| code(l)) {
+            if models.iter().any(|m| line.contains(m)) {
+                found.push(format!("framework/src/{file}.rs:{}: {}", n + 1, line.trim()));
             }
         }
     }
+    let mut files = Vec::new();
+    for crate_src in ["src", "framework/src", "plugins/src", "policies/src"] {
+        sources(&root.join(crate_src), &mut files);
+    }
+    for file in &files {
+        let text = std::fs::read_to_string(file).expect("source");
+        for (n, line) in text.lines().enumerate().filter(|(_, l)| code(l)) {
+            if line.contains(".before(") || line.contains(".after(") {
+                let shown = file.strip_prefix(root).unwrap_or(file).display();
+                found.push(format!("{shown}:{}: {}", n + 1, line.trim()));
+            }
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "the core names a model, or a plugin orders itself by name:\n{}",
+        found.join("\n")
+    );
+}
+
+#[test]
+fn no_public_signature_returns_a_string_error() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut files = Vec::new();
     for crate_src in ["src", "framework/src", "plugins/src", "plugins/corrective/src", "policies/src"] {
