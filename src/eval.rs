@@ -73,7 +73,7 @@ pub enum LoadAgentError {
         /// The `scene.ron` of the run the checkpoint belongs to, where there is one.
         run_scene: Option<std::path::PathBuf>,
         /// What the agent reported (it names the checkpoint).
-        error: Box<fleet_framework::FrameworkError>,
+        error: fleet_framework::CheckpointError,
     },
 }
 
@@ -97,7 +97,7 @@ pub fn load_agent(resolved: &ResolvedScene, dir: &std::path::Path) -> Result<Box
             .filter(|d| !d.as_os_str().is_empty())
             .map(|d| d.join("scene.ron"))
             .find(|p| p.is_file());
-        LoadAgentError::Load { given: dir.to_owned(), run_scene, error: Box::new(error) }
+        LoadAgentError::Load { given: dir.to_owned(), run_scene, error }
     })?;
     Ok(agent)
 }

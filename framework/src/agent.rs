@@ -6,13 +6,25 @@ use bevy_app::{App, Plugin, Update};
 use bevy_ecs::prelude::*;
 
 use crate::dataset::{StepTransitions, StepView};
-use crate::error::FrameworkError;
 use crate::fleet::{
     AllocationMetrics, Batch, ExecutedActions, FleetClock, NextObservations, Observations, ProposedActions,
     RobotMetrics, RobotStates,
 };
 use crate::sets::{AggregateSystems, FleetSystems, RecordSystems, ScoreSystems};
 use crate::snapshot::{StateAppExt, StateError};
+
+/// A checkpoint that could not be written or read ([`Agent::save`], [`Agent::load`]): what the
+/// agent reports, with its own error as the source (it names the file).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct CheckpointError(#[source] pub Box<dyn std::error::Error + Send + Sync>);
+
+impl CheckpointError {
+    /// The agent's own error as a checkpoint error.
+    pub fn new(error: impl std::error::Error + Send + Sync + 'static) -> Self {
+        Self(Box::new(error))
+    }
+}
 
 /// What one training call did, for the metrics and the progress view.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -146,11 +158,11 @@ pub trait Agent: Send + Sync + 'static {
         TrainReport::default()
     }
     /// Saves weights and counters into `dir`.
-    fn save(&self, _dir: &Path) -> Result<(), FrameworkError> {
+    fn save(&self, _dir: &Path) -> Result<(), CheckpointError> {
         Ok(())
     }
     /// Restores what [`Agent::save`] wrote.
-    fn load(&mut self, _dir: &Path) -> Result<(), FrameworkError> {
+    fn load(&mut self, _dir: &Path) -> Result<(), CheckpointError> {
         Ok(())
     }
     /// Its whole state for a snapshot ([`snapshot`](crate::snapshot)), beyond what

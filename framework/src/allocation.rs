@@ -307,6 +307,21 @@ impl Allocator {
     }
 }
 
+impl SwitchLatency {
+    /// The assignments that stay this step (their human still on the robot in `human_of`, once
+    /// the allocator released the others) keep their latency; the others end.
+    pub fn begin_step(&mut self, assignments: &[Assignment], human_of: &[Option<usize>]) {
+        self.latency.fill(0);
+        self.switching.fill(false);
+        for a in assignments {
+            if human_of[a.robot] == Some(a.human) {
+                self.latency[a.robot] = a.latency;
+                self.switching[a.robot] = a.elapsed < a.latency;
+            }
+        }
+    }
+}
+
 /// The scratch state of [`allocate_humans`].
 #[derive(Default)]
 pub struct AllocationScratch {

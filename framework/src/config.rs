@@ -1,9 +1,37 @@
-//! The `fleet` section of a scene: how many robots and humans, and the two intervention times.
+//! The `fleet` section of a scene (how many robots and humans, and the two intervention times),
+//! and the error of any config value out of its range.
 
 use bevy_ecs::resource::Resource;
 use serde::{Deserialize, Serialize};
 
-use crate::ConfigError;
+/// A config value that is out of its range, or a part that cannot be built from it: the dotted
+/// path of the field inside the config it was checked in, and what is wrong. Configs that nest
+/// compose it with [`ConfigError::within`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{}{message}", if field.is_empty() { String::new() } else { format!("field `{field}`: ") })]
+pub struct ConfigError {
+    /// Dotted path of the field, empty for the config as a whole.
+    pub field: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl ConfigError {
+    /// An error of `field` (a dotted path, or empty).
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self { field: field.into(), message: message.into() }
+    }
+
+    /// The same error seen from the config that holds this one at `parent`.
+    pub fn within(mut self, parent: &str) -> Self {
+        self.field = match (parent.is_empty(), self.field.is_empty()) {
+            (true, _) => self.field,
+            (false, true) => parent.to_owned(),
+            (false, false) => format!("{parent}.{}", self.field),
+        };
+        self
+    }
+}
 
 /// Sizes and times of one fleet run, validated when deserialized.
 ///

@@ -3,13 +3,15 @@
 
 use bevy_app::{App, Plugin, Update};
 use bevy_ecs::prelude::*;
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
 
 use crate::drawing::{ActionKey, Drawing};
 use crate::fleet::{
     Batch, ExecutedActions, Mode, NextObservations, Observations, ProposedActions, RobotStates, StepOutcome,
     StepOutcomes,
 };
-use crate::humans::{Drawings, HumanInput, TeleopQuality};
+use crate::humans::{Drawings, HumanInput, Teleop, TeleopQuality};
 use crate::rng::FleetRng;
 use crate::sets::{FleetSystems, InterveneSystems, StepSystems};
 use crate::snapshot::{StateAppExt, StateError, restore_with_stream, save_with_stream, type_label};
@@ -54,6 +56,18 @@ impl ActionSpace {
                 }
             }
         }
+    }
+}
+
+/// A uniformly random action of `space`.
+pub fn random_action(space: &ActionSpace, rng: &mut FleetRng, action: &mut [f32]) {
+    match space {
+        ActionSpace::Continuous { low, high } => {
+            for ((a, lo), hi) in action.iter_mut().zip(low).zip(high) {
+                *a = rng.random_range(*lo..=*hi);
+            }
+        }
+        ActionSpace::Discrete { n } => action[0] = rng.random_range(0..*n) as f32,
     }
 }
 
@@ -362,6 +376,28 @@ pub fn teleoperate<E: Environment>(
     }
 }
 
+impl TeleopQuality {
+    /// Human `h` executes `action`, the supervisor's: as they teleoperate, in `space`.
+    pub fn execute(&mut self, h: usize, space: &ActionSpace, action: &mut [f32]) {
+        match self.by_human[h] {
+            Teleop::Perfect => {}
+            Teleop::Noise(sigma) => {
+                if let ActionSpace::Continuous { low, high } = space {
+                    for ((a, lo), hi) in action.iter_mut().zip(low).zip(high) {
+                        let z: f64 = StandardNormal.sample(&mut self.rng);
+                        *a += (z * sigma * f64::from(hi - lo) / 2.0) as f32;
+                    }
+                }
+            }
+            Teleop::Mistakes(p) => {
+                if self.rng.random::<f64>() < p.get() {
+                    random_action(space, &mut self.rng, action);
+                }
+            }
+        }
+    }
+}
+
 /// Scratch space of [`advance_robots`].
 #[derive(Default)]
 pub struct AdvanceScratch {
@@ -406,5 +442,51 @@ pub fn advance_robots<E: Environment>(
             env.reset(i, rng);
         }
         outcomes.0[i] = outcome;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Probability;
+
+    #[test]
+    fn noise_and_mistakes_move_the_action_as_stated() {
+        let space = ActionSpace::Continuous { low: vec![-1.0, 0.0], high: vec![1.0, 4.0] };
+        let mut quality = TeleopQuality::perfect(3, 1);
+        quality.by_human[1] = Teleop::Noise(0.5);
+        quality.by_human[2] = Teleop::Mistakes(Probability::try_from(0.25).expect("a probability"));
+        let mut a = [0.5, 2.0];
+        quality.execute(0, &space, &mut a);
+        assert_eq!(a, [0.5, 2.0], "perfect");
+        // Noise: standard deviation 0.5 of half the range (0.5 and 1.0 here).
+        let k = 20_000;
+        let mut sq = [0.0f64; 2];
+        for _ in 0..k {
+            let mut a = [0.0, 2.0];
+            quality.execute(1, &space, &mut a);
+            sq[0] += f64::from(a[0]).powi(2);
+            sq[1] += f64::from(a[1] - 2.0).powi(2);
+        }
+        let sd = sq.map(|s| (s / f64::from(k)).sqrt());
+        assert!((sd[0] - 0.5).abs() < 0.02 && (sd[1] - 1.0).abs() < 0.04, "{sd:?}");
+        // Mistakes: a quarter of the actions replaced.
+        let changed = (0..k)
+            .filter(|_| {
+                let mut a = [0.123, 1.234];
+                quality.execute(2, &space, &mut a);
+                a != [0.123, 1.234]
+            })
+            .count();
+        assert!((changed as f64 / f64::from(k) - 0.25).abs() < 0.015, "{changed}");
+    }
+
+    #[test]
+    fn perfect_humans_draw_nothing() {
+        let mut quality = TeleopQuality::perfect(2, 9);
+        let space = ActionSpace::Continuous { low: vec![-1.0], high: vec![1.0] };
+        let mut a = [0.25];
+        quality.execute(1, &space, &mut a);
+        assert_eq!((a, quality.rng), ([0.25], crate::rng::stream(9, "teleop-quality")));
     }
 }

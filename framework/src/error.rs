@@ -9,7 +9,7 @@ pub enum FrameworkError {
     Scene(#[from] crate::scene::SceneError),
     /// A part's configuration is not valid.
     #[error("{0}")]
-    Config(#[from] crate::registry::ConfigError),
+    Config(#[from] crate::config::ConfigError),
     /// A snapshot could not be taken or restored.
     #[error("{0}")]
     Snapshot(#[from] crate::snapshot::SnapshotError),
@@ -19,5 +19,5 @@ pub enum FrameworkError {
     /// What an agent reports when its checkpoint cannot be written or read
     /// ([`Agent::save`](crate::Agent::save), [`Agent::load`](crate::Agent::load)).
     #[error("{0}")]
-    Agent(String),
+    Checkpoint(#[from] crate::agent::CheckpointError),
 }

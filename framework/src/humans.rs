@@ -29,14 +29,10 @@
 //! [`InterveneSystems::Teleoperate`]: crate::InterveneSystems::Teleoperate
 
 use bevy_ecs::prelude::*;
-use rand::Rng;
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::allocation::Assignment;
 use crate::config::{FleetConfig, Probability};
 use crate::drawing::Drawing;
-use crate::environment::ActionSpace;
 use crate::fleet::Batch;
 use crate::rng::{self, FleetRng};
 use crate::steps::Steps;
@@ -99,26 +95,6 @@ impl TeleopQuality {
     /// Every one of `humans` perfect, drawing (if ever) from the run's `seed`.
     pub fn perfect(humans: usize, seed: u64) -> Self {
         Self { by_human: vec![Teleop::Perfect; humans], rng: rng::stream(seed, "teleop-quality") }
-    }
-
-    /// Human `h` executes `action`, the supervisor's: as they teleoperate, in `space`.
-    pub fn execute(&mut self, h: usize, space: &ActionSpace, action: &mut [f32]) {
-        match self.by_human[h] {
-            Teleop::Perfect => {}
-            Teleop::Noise(sigma) => {
-                if let ActionSpace::Continuous { low, high } = space {
-                    for ((a, lo), hi) in action.iter_mut().zip(low).zip(high) {
-                        let z: f64 = StandardNormal.sample(&mut self.rng);
-                        *a += (z * sigma * f64::from(hi - lo) / 2.0) as f32;
-                    }
-                }
-            }
-            Teleop::Mistakes(p) => {
-                if self.rng.random::<f64>() < p.get() {
-                    crate::registry::random_action(space, &mut self.rng, action);
-                }
-            }
-        }
     }
 }
 
@@ -184,19 +160,6 @@ impl SwitchLatency {
         }
     }
 
-    /// The assignments that stay this step (their human still on the robot in `human_of`, once
-    /// the allocator released the others) keep their latency; the others end.
-    pub fn begin_step(&mut self, assignments: &[Assignment], human_of: &[Option<usize>]) {
-        self.latency.fill(0);
-        self.switching.fill(false);
-        for a in assignments {
-            if human_of[a.robot] == Some(a.human) {
-                self.latency[a.robot] = a.latency;
-                self.switching[a.robot] = a.elapsed < a.latency;
-            }
-        }
-    }
-
     /// Draws the latency of a new assignment to robot `r`.
     pub fn draw(&mut self, r: usize) -> u32 {
         let l = self.steps.draw(&mut self.rng);
@@ -249,65 +212,20 @@ pub struct Drawings {
     pub robots: Vec<Option<Drawing>>,
 }
 
-impl Drawings {
-    /// Whether human `h`'s robot is drawn.
-    pub fn wants(&self, h: usize) -> bool {
-        self.wanted.get(h).copied().unwrap_or(false)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn noise_and_mistakes_move_the_action_as_stated() {
-        let space = ActionSpace::Continuous { low: vec![-1.0, 0.0], high: vec![1.0, 4.0] };
-        let mut quality = TeleopQuality::perfect(3, 1);
-        quality.by_human[1] = Teleop::Noise(0.5);
-        quality.by_human[2] = Teleop::Mistakes(Probability::try_from(0.25).expect("a probability"));
-        let mut a = [0.5, 2.0];
-        quality.execute(0, &space, &mut a);
-        assert_eq!(a, [0.5, 2.0], "perfect");
-        // Noise: standard deviation 0.5 of half the range (0.5 and 1.0 here).
-        let k = 20_000;
-        let mut sq = [0.0f64; 2];
-        for _ in 0..k {
-            let mut a = [0.0, 2.0];
-            quality.execute(1, &space, &mut a);
-            sq[0] += f64::from(a[0]).powi(2);
-            sq[1] += f64::from(a[1] - 2.0).powi(2);
-        }
-        let sd = sq.map(|s| (s / f64::from(k)).sqrt());
-        assert!((sd[0] - 0.5).abs() < 0.02 && (sd[1] - 1.0).abs() < 0.04, "{sd:?}");
-        // Mistakes: a quarter of the actions replaced.
-        let changed = (0..k)
-            .filter(|_| {
-                let mut a = [0.123, 1.234];
-                quality.execute(2, &space, &mut a);
-                a != [0.123, 1.234]
-            })
-            .count();
-        assert!((changed as f64 / f64::from(k) - 0.25).abs() < 0.015, "{changed}");
-    }
-
-    #[test]
-    fn the_defaults_draw_nothing() {
+    fn fixed_reset_times_and_no_latency_draw_nothing() {
         let config = FleetConfig { robots: 3, humans: 2, min_teleop: 1, hard_reset: 4, steps: 1 };
         let mut resets = ResetTimes::fixed(&config, 9);
         let mut latency = SwitchLatency::none(3, 9);
-        let mut quality = TeleopQuality::perfect(2, 9);
-        let space = ActionSpace::Continuous { low: vec![-1.0], high: vec![1.0] };
         for r in 0..3 {
             resets.draw(r, r % 2);
             assert_eq!((resets.length[r], latency.draw(r)), (4, 0));
-            let mut a = [0.25];
-            quality.execute(r % 2, &space, &mut a);
-            assert_eq!(a, [0.25]);
         }
-        let untouched = |purpose| rng::stream(9, purpose);
-        assert_eq!(resets.rng, untouched("reset-time"));
-        assert_eq!(latency.rng, untouched("switch-latency"));
-        assert_eq!(quality.rng, untouched("teleop-quality"));
+        assert_eq!(resets.rng, rng::stream(9, "reset-time"));
+        assert_eq!(latency.rng, rng::stream(9, "switch-latency"));
     }
 }

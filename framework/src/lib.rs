@@ -28,19 +28,19 @@ pub mod steps;
 pub mod team;
 
 pub use agent::{
-    Agent, AgentPlugin, AgentRes, AgentTime, CheckpointErrors, Checkpoints, LastTraining, LearnerWork,
-    TrainReport, TrainingTotals, learner_work,
+    Agent, AgentPlugin, AgentRes, AgentTime, CheckpointError, CheckpointErrors, Checkpoints, LastTraining,
+    LearnerWork, TrainReport, TrainingTotals, learner_work,
 };
 pub use allocation::{
     AllocationPlan, Allocator, Assignment, HumanMatching, InOrder, Matching, PlanInput, SkilledFirst,
     allocate_humans,
 };
-pub use config::{FleetConfig, NonNegative, Probability};
+pub use config::{ConfigError, FleetConfig, NonNegative, Probability};
 pub use core::{FleetPlugin, Learning, conclude_step, perform_interventions};
 pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
 pub use environment::{
     ActionSpace, Env, Environment, EnvironmentKeys, EnvironmentPlugin, EnvironmentSpaces, ImageShape, Moved,
-    Spaces, Sup, Supervisor, Transition,
+    Spaces, Sup, Supervisor, Transition, random_action,
 };
 pub use error::FrameworkError;
 pub use fleet::{
@@ -54,9 +54,9 @@ pub use priority::{
     Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder, RankReasons, Reasons,
 };
 pub use registry::{
-    AgentCapabilities, AgentChoice, AgentContext, ConfigError, EnvironmentChoice, ExpertFn, NamedAgent,
-    NamedEnvironment, NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, PriorityChoice,
-    Registry, SceneConfig, random_action, roll_out_offline,
+    AgentCapabilities, AgentChoice, AgentContext, EnvironmentChoice, ExpertFn, NamedAgent, NamedEnvironment,
+    NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, PriorityChoice, Registry, SceneConfig,
+    roll_out_offline,
 };
 pub use rng::FleetSeed;
 pub use sets::{

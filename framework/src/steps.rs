@@ -5,7 +5,7 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::registry::ConfigError;
+use crate::config::ConfigError;
 use crate::rng::FleetRng;
 
 /// A number of steps: fixed, or drawn from a distribution each time one is needed.

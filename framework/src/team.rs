@@ -27,11 +27,11 @@ use bevy_ecs::prelude::*;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::config::ConfigError;
 use crate::config::Probability;
 use crate::environment::ActionSpace;
 use crate::fleet::FleetClock;
 use crate::humans::{Duty, TeleopQuality};
-use crate::registry::ConfigError;
 use crate::rng::{self, FleetRng, FleetSeed};
 use crate::sets::FleetSystems;
 use crate::snapshot::{StateAppExt, StateError, decode, encode};

@@ -6,35 +6,6 @@ use super::*;
 /// The supervisor's action as a function of a robot's observation (`observation → action`).
 pub type ExpertFn = Box<dyn Fn(&[f32], &mut [f32]) + Send + Sync>;
 
-/// A config value that is out of its range, or a part that cannot be built from it: the dotted
-/// path of the field inside the config it was checked in, and what is wrong. Configs that nest
-/// compose it with [`ConfigError::within`].
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{}{message}", if field.is_empty() { String::new() } else { format!("field `{field}`: ") })]
-pub struct ConfigError {
-    /// Dotted path of the field, empty for the config as a whole.
-    pub field: String,
-    /// What is wrong.
-    pub message: String,
-}
-
-impl ConfigError {
-    /// An error of `field` (a dotted path, or empty).
-    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
-        Self { field: field.into(), message: message.into() }
-    }
-
-    /// The same error seen from the config that holds this one at `parent`.
-    pub fn within(mut self, parent: &str) -> Self {
-        self.field = match (parent.is_empty(), self.field.is_empty()) {
-            (true, _) => self.field,
-            (false, true) => parent.to_owned(),
-            (false, false) => format!("{parent}.{}", self.field),
-        };
-        self
-    }
-}
-
 /// What a scene config type must be: plain serde data that can be compared and printed.
 pub trait SceneConfig:
     Serialize + DeserializeOwned + Clone + PartialEq + fmt::Debug + Send + Sync + 'static
@@ -156,18 +127,6 @@ pub fn roll_out_offline<E: Environment>(
     }
     out.truncate(transitions);
     out
-}
-
-/// A uniformly random action of `space`.
-pub fn random_action(space: &ActionSpace, rng: &mut FleetRng, action: &mut [f32]) {
-    match space {
-        ActionSpace::Continuous { low, high } => {
-            for ((a, lo), hi) in action.iter_mut().zip(low).zip(high) {
-                *a = rng.random_range(*lo..=*hi);
-            }
-        }
-        ActionSpace::Discrete { n } => action[0] = rng.random_range(0..*n) as f32,
-    }
 }
 
 /// An environment's offline data, for the agent being built.

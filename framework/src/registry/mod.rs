@@ -103,11 +103,10 @@ use serde::de::{self, DeserializeOwned, DeserializeSeed, EnumAccess, MapAccess, 
 use serde::ser::SerializeStructVariant;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-use rand::Rng;
-
 use crate::agent::{Agent, AgentPlugin};
+use crate::config::ConfigError;
 use crate::environment::{
-    ActionSpace, Env, Environment, EnvironmentPlugin, Moved, Sup, Supervisor, Transition,
+    Env, Environment, EnvironmentPlugin, Moved, Sup, Supervisor, Transition, random_action,
 };
 use crate::fleet::Batch;
 use crate::rng::{self, FleetRng};

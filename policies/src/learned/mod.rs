@@ -7,7 +7,7 @@ use std::path::Path;
 use candle_core::{D, DType, Device, Tensor};
 
 use fleet_framework::prelude::*;
-use fleet_framework::{FrameworkError, LearnerWork, StepView, TrainReport, rng};
+use fleet_framework::{CheckpointError, LearnerWork, StepView, TrainReport, rng};
 
 use crate::adam::Adam;
 use crate::classifier::ClassifierNet;
@@ -481,12 +481,12 @@ impl Agent for LearnedAgent {
         self.try_train().unwrap_or_else(|e| fail("train", e))
     }
 
-    fn save(&self, dir: &Path) -> Result<(), FrameworkError> {
-        self.save_to(dir).map_err(|e| FrameworkError::Agent(e.to_string()))
+    fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
+        self.save_to(dir).map_err(CheckpointError::new)
     }
 
-    fn load(&mut self, dir: &Path) -> Result<(), FrameworkError> {
-        self.load_from(dir).map_err(|e| FrameworkError::Agent(e.to_string()))
+    fn load(&mut self, dir: &Path) -> Result<(), CheckpointError> {
+        self.load_from(dir).map_err(CheckpointError::new)
     }
 
     fn save_state(&self) -> Result<Vec<u8>, StateError> {
