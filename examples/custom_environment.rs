@@ -17,8 +17,6 @@
 //! cargo run --release --example custom_environment -- eval scenes/custom_environment.ron --policy supervisor
 //! ```
 
-use std::path::Path;
-
 use fleet_framework::prelude::*;
 use fleet_framework::{AgentContext, ConfigError, ExpertFn};
 use rand::Rng;
@@ -95,8 +93,7 @@ impl Drift {
 
 impl Environment for Drift {
     fn spaces(&self) -> Spaces {
-        let (low, high) = (vec![-MAX_SPEED; 2], vec![MAX_SPEED; 2]);
-        Spaces { observation_dims: 2, image: None, action: ActionSpace::Continuous { low, high } }
+        Spaces::continuous(2, vec![-MAX_SPEED; 2], vec![MAX_SPEED; 2])
     }
 
     fn robots(&self) -> usize {
@@ -145,28 +142,10 @@ impl Environment for Drift {
     }
 }
 
-/// The supervisor: straight for the pad at full speed.
-pub struct StraightHome;
-
-impl StraightHome {
-    fn action(position: &[f32], action: &mut [f32]) {
-        for k in 0..2 {
-            action[k] = (-position[k]).clamp(-MAX_SPEED, MAX_SPEED);
-        }
-    }
-}
-
-impl Supervisor<Drift> for StraightHome {
-    fn act(&mut self, env: &Drift, i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
-        StraightHome::action(&env.positions[i], action);
-    }
-
-    fn save_state(&self) -> Result<Vec<u8>, StateError> {
-        Ok(Vec::new()) // it keeps nothing between calls
-    }
-
-    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
-        Ok(())
+/// The supervisor's action from a robot's position: straight for the pad at full speed.
+fn straight_home(position: &[f32], action: &mut [f32]) {
+    for k in 0..2 {
+        action[k] = (-position[k]).clamp(-MAX_SPEED, MAX_SPEED);
     }
 }
 
@@ -174,7 +153,7 @@ impl NamedEnvironment for Drift {
     const NAME: &'static str = "Drift";
     type Config = DriftConfig;
 
-    fn check(config: &DriftConfig, _scene_dir: &Path) -> Result<DriftConfig, ConfigError> {
+    fn check(config: &DriftConfig, _scene: &SceneContext<'_>) -> Result<DriftConfig, ConfigError> {
         if !(config.pad > 0.0 && config.pad < 1.0) {
             return Err(ConfigError::new("pad", format!("must be in (0, 1) m, got {}", config.pad)));
         }
@@ -197,12 +176,14 @@ impl NamedEnvironment for Drift {
         Drift { config: config.clone(), positions }
     }
 
+    // It keeps nothing between calls: a function is enough (and resumable as it is).
     fn supervisor(_config: &DriftConfig, _env: &Self) -> Box<dyn Supervisor<Self>> {
-        Box::new(StraightHome)
+        supervisor_fn(|env: &Drift, i, _rng, action| straight_home(&env.positions[i], action))
     }
 
+    // The same action from an observation (the position), for the `Expert` agent.
     fn expert(_config: &DriftConfig) -> Option<ExpertFn> {
-        Some(Box::new(StraightHome::action))
+        Some(Box::new(straight_home))
     }
 }
 
@@ -252,12 +233,12 @@ impl NamedAgent for Proportional {
 
     fn check(
         config: &ProportionalConfig,
-        _environment: &fleet_framework::EnvironmentChoice,
-    ) -> Result<(), ConfigError> {
+        _scene: &SceneContext<'_>,
+    ) -> Result<ProportionalConfig, ConfigError> {
         if !(config.gain.is_finite() && config.gain > 0.0) {
             return Err(ConfigError::new("gain", format!("must be positive, got {}", config.gain)));
         }
-        Ok(())
+        Ok(config.clone())
     }
 
     fn from_config(config: &ProportionalConfig, context: AgentContext<'_>) -> Result<Self, ConfigError> {

@@ -2,8 +2,9 @@
 //! "pull forward". It starts from the fastest serial schedule and moves each robot's start
 //! earlier, a second at a time, for as long as the problem's check still accepts the schedule.
 //!
-//! A sampler implements `ScheduleSampler`, is registered by name in a `SamplerRegistry`, and is
-//! chosen by that name (`study.sampler`). Whatever it returns, the plugin runs; the check
+//! A sampler implements `ScheduleSampler` and `NamedSampler` (its name, and how it is made from the
+//! study's sampling settings), is registered in a `SamplerRegistry`, and is chosen by its name
+//! (`study.sampler`). Whatever it returns, the plugin runs; the check
 //! (`Problem::check`) is what keeps it safe, so a sampler only has to keep to it.
 //!
 //! The program is a whole `fleet` with the sampler registered (the registry keeps the samplers
@@ -17,7 +18,8 @@
 //! A program of one's own that builds the app itself inserts the `SamplerRegistry` (here
 //! [`samplers`]) as a resource before adding the plugin.
 
-use fleet_corrective::sampler::{Problem, SamplerRegistry, ScheduleSampler};
+use fleet_corrective::sampler::{NamedSampler, Problem, SamplerRegistry, ScheduleSampler};
+use fleet_corrective::schedule::SamplingConfig;
 use fleet_corrective::schedule::{Optimized, Schedule, ScheduleSource};
 use fleet_framework::rng::FleetRng;
 
@@ -56,11 +58,20 @@ impl ScheduleSampler for PullForward {
     }
 }
 
+impl NamedSampler for PullForward {
+    const NAME: &'static str = "pull_forward";
+
+    // It draws no samples: the study's sampling settings do not concern it.
+    fn from_config(_: &SamplingConfig) -> Self {
+        // 4 steps per move: a second at the reduced study's 4 Hz.
+        PullForward { stride: 4 }
+    }
+}
+
 /// The built-in samplers and this one.
 pub fn samplers() -> SamplerRegistry {
     let mut samplers = SamplerRegistry::default();
-    // 4 steps per move: a second at the reduced study's 4 Hz.
-    samplers.register("pull_forward", |_| Box::new(PullForward { stride: 4 }));
+    samplers.sampler::<PullForward>();
     samplers
 }
 

@@ -7,6 +7,7 @@ use fleet_framework::steps::Steps;
 use fleet_framework::team::{TeamConfig, Teleop};
 use fleet_framework::{
     AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, NamedPriority, PriorityChoice, Probability,
+    SceneContext,
 };
 use fleet_plugins::priority::{BehaviorCloning, BudgetRandomPriority, CurPriority, ThriftyPriority};
 use fleet_policies::LearnedAgent;
@@ -273,7 +274,9 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
         let e = e.within(part);
         SceneError::Invalid { path: path.to_owned(), field: e.field, message: e.message }
     };
-    scene.environment = scene.environment.check(dir).map_err(|e| within("environment", e))?;
+    let unchecked = scene.environment.clone();
+    let context = SceneContext { scene_dir: dir, fleet: &scene.fleet, environment: &unchecked };
+    scene.environment = unchecked.check(&context).map_err(|e| within("environment", e))?;
     let invalid = |field: &str, message: String| SceneError::Invalid {
         path: path.to_owned(),
         field: field.to_owned(),
@@ -295,7 +298,8 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
         });
         team.check(scene.fleet.humans, action.as_ref()).map_err(|e| within("team", e))?;
     }
-    scene.allocation.check(&scene.fleet).map_err(|e| within("allocation", e))?;
+    let context = SceneContext { scene_dir: dir, fleet: &scene.fleet, environment: &scene.environment };
+    scene.allocation = scene.allocation.check(&context).map_err(|e| within("allocation", e))?;
     if scene.allocation.name() == <ThriftyPriority as NamedPriority>::NAME
         && !scene.agent.capabilities().goal_risk
     {
@@ -305,6 +309,7 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
                 .into(),
         ));
     }
-    scene.agent.check(&scene.environment).map_err(|e| within("agent", e))?;
+    let context = SceneContext { scene_dir: dir, fleet: &scene.fleet, environment: &scene.environment };
+    scene.agent = scene.agent.check(&context).map_err(|e| within("agent", e))?;
     Ok(ResolvedScene { scene, path: path.to_owned() })
 }

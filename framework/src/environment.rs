@@ -106,6 +106,19 @@ pub struct Spaces {
     pub action: ActionSpace,
 }
 
+impl Spaces {
+    /// Vector observations of `observation_dims` values, and continuous actions in the box
+    /// `[low, high]` (one interval per action dimension).
+    pub fn continuous(observation_dims: usize, low: Vec<f32>, high: Vec<f32>) -> Self {
+        Self { observation_dims, image: None, action: ActionSpace::Continuous { low, high } }
+    }
+
+    /// Vector observations of `observation_dims` values, and `n` discrete actions.
+    pub fn discrete(observation_dims: usize, n: usize) -> Self {
+        Self { observation_dims, image: None, action: ActionSpace::Discrete { n } }
+    }
+}
+
 /// One offline transition (s, a, s′) with its labels.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Transition {
@@ -209,6 +222,50 @@ pub trait Supervisor<E: Environment>: Send + Sync + 'static {
     /// Restores what [`Supervisor::save_state`] wrote.
     fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
         Err(StateError::NotImplemented("Supervisor::restore_state"))
+    }
+}
+
+/// A supervisor that keeps nothing between calls, from the function that writes robot `i`'s
+/// action: what most tasks' π_H is. Its state is empty, so runs with it can be resumed.
+///
+/// ```
+/// # use fleet_framework::prelude::*;
+/// # struct Line { x: Vec<f32> }
+/// # impl Environment for Line {
+/// #     fn spaces(&self) -> Spaces { Spaces::continuous(1, vec![-1.0], vec![1.0]) }
+/// #     fn robots(&self) -> usize { self.x.len() }
+/// #     fn horizon(&self) -> u32 { 10 }
+/// #     fn observe(&self, i: usize, o: &mut [f32]) { o[0] = self.x[i]; }
+/// #     fn constraint(&self, _i: usize) -> bool { false }
+/// #     fn step(&mut self, _a: &Batch, _m: &[bool], _r: &mut FleetRng, _o: &mut [Moved]) {}
+/// #     fn reset(&mut self, i: usize, _r: &mut FleetRng) { self.x[i] = 1.0; }
+/// # }
+/// let home = fleet_framework::supervisor_fn(|env: &Line, i, _rng, action| action[0] = -env.x[i]);
+/// assert_eq!(home.save_state().ok(), Some(Vec::new()));
+/// ```
+pub fn supervisor_fn<E: Environment>(
+    act: impl Fn(&E, usize, &mut FleetRng, &mut [f32]) + Send + Sync + 'static,
+) -> Box<dyn Supervisor<E>> {
+    Box::new(FnSupervisor(act))
+}
+
+struct FnSupervisor<F>(F);
+
+impl<E, F> Supervisor<E> for FnSupervisor<F>
+where
+    E: Environment,
+    F: Fn(&E, usize, &mut FleetRng, &mut [f32]) + Send + Sync + 'static,
+{
+    fn act(&mut self, env: &E, i: usize, rng: &mut FleetRng, action: &mut [f32]) {
+        (self.0)(env, i, rng, action);
+    }
+
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
+        Ok(Vec::new())
+    }
+
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
+        Ok(())
     }
 }
 

@@ -40,7 +40,7 @@ pub use core::{FleetPlugin, Learning, conclude_step, perform_interventions};
 pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
 pub use environment::{
     ActionSpace, Env, Environment, EnvironmentKeys, EnvironmentPlugin, EnvironmentSpaces, ImageShape, Moved,
-    Spaces, Sup, Supervisor, Transition, random_action,
+    Spaces, Sup, Supervisor, Transition, random_action, supervisor_fn,
 };
 pub use error::FrameworkError;
 pub use fleet::{
@@ -56,7 +56,7 @@ pub use priority::{
 pub use registry::{
     AgentCapabilities, AgentChoice, AgentContext, EnvironmentChoice, ExpertFn, NamedAgent, NamedEnvironment,
     NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, PriorityChoice, Registry, SceneConfig,
-    roll_out_offline,
+    SceneContext, roll_out_offline,
 };
 pub use rng::FleetSeed;
 pub use sets::{
@@ -70,7 +70,7 @@ pub mod prelude {
     pub use crate::{
         ActionSpace, Agent, AgentPlugin, Batch, Env, Environment, EnvironmentPlugin, FleetConfig,
         FleetPlugin, FleetSystems, Moved, NamedAgent, NamedEnvironment, NamedPriority, PriorityContext,
-        PriorityFunction, PriorityPlugin, RankBuilder, Registry, RobotMetrics, Spaces, StateError,
-        Supervisor, Transition, rng::FleetRng,
+        PriorityFunction, PriorityPlugin, RankBuilder, Registry, RobotMetrics, SceneContext, Spaces,
+        StateError, Supervisor, Transition, rng::FleetRng, supervisor_fn,
     };
 }

@@ -6,9 +6,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use fleet_framework::prelude::*;
-use fleet_framework::{
-    AgentCapabilities, AgentContext, ConfigError, EnvironmentChoice, NonNegative, Probability, rng,
-};
+use fleet_framework::{AgentCapabilities, AgentContext, ConfigError, NonNegative, Probability, rng};
 
 /// Scene configuration of [`ExpertAgent`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -87,9 +85,10 @@ impl NamedAgent for ExpertAgent {
     const NAME: &'static str = "Expert";
     type Config = ExpertAgentConfig;
 
-    fn check(_config: &ExpertAgentConfig, environment: &EnvironmentChoice) -> Result<(), ConfigError> {
+    fn check(config: &ExpertAgentConfig, scene: &SceneContext<'_>) -> Result<ExpertAgentConfig, ConfigError> {
+        let environment = scene.environment;
         match environment.expert() {
-            Some(_) => Ok(()),
+            Some(_) => Ok(config.clone()),
             None => Err(ConfigError::new(
                 "",
                 format!(

@@ -8,7 +8,7 @@ use bevy_app::App;
 use bevy_ecs::message::Messages;
 use fleet::schedule::{ResolvedSandingScene, SandingScene, learn, study};
 use fleet_corrective::coordination::{Coordination, Team};
-use fleet_corrective::sampler::{Problem, SamplerRegistry, ScheduleSampler, alternating};
+use fleet_corrective::sampler::{NamedSampler, Problem, SamplerRegistry, ScheduleSampler, alternating};
 use fleet_corrective::schedule::{
     Execution, Optimized, SamplingConfig, Schedule, ScheduleSource, sample_execution,
 };
@@ -61,6 +61,13 @@ fn the_tick_by_tick_plugin_reproduces_the_batch_loop_for_two_robots() {
 /// step, no worst case of corrections considered).
 struct NominalOnly(SamplingConfig);
 
+impl NamedSampler for NominalOnly {
+    const NAME: &'static str = "nominal-only";
+    fn from_config(config: &SamplingConfig) -> Self {
+        Self(*config)
+    }
+}
+
 impl ScheduleSampler for NominalOnly {
     fn choose(&mut self, problem: &Problem<'_>, _: Option<&Schedule>, rng: &mut FleetRng) -> Optimized {
         let (m, conf, team) = (problem.model, problem.conf, problem.team);
@@ -103,7 +110,7 @@ fn attacked(team: Team, sampler: &str, rounds: usize) -> (usize, usize) {
     let model = learn(&s, 0);
     let mut app = App::new();
     let mut registry = SamplerRegistry::default();
-    registry.register("nominal-only", |c| Box::new(NominalOnly(c)));
+    registry.sampler::<NominalOnly>();
     app.insert_resource(registry);
     let result = run_trial_in(app, &model, &s.task, s.confidence, &s.study, s.seed, 0, || {});
     let adversary: Vec<_> = result.pairs.iter().filter(|p| p.adversary).collect();
@@ -261,4 +268,47 @@ fn the_drivers_message_buffers_stay_bounded() {
     let robots = s.study.team.robots;
     let most = most.load(Ordering::Relaxed);
     assert!(most <= 2 * (robots + 1), "{most} messages held at once of {corrections} sent");
+}
+
+/// A sampler that needs many samples: its own check refuses fewer.
+struct ManySamples(SamplingConfig);
+
+impl ScheduleSampler for ManySamples {
+    fn choose(
+        &mut self,
+        problem: &Problem<'_>,
+        incumbent: Option<&Schedule>,
+        rng: &mut FleetRng,
+    ) -> Optimized {
+        fleet_corrective::sampler::Anytime(self.0).choose(problem, incumbent, rng)
+    }
+}
+
+impl NamedSampler for ManySamples {
+    const NAME: &'static str = "many";
+    fn check(config: &SamplingConfig) -> Result<SamplingConfig, fleet_framework::ConfigError> {
+        if config.iterations < 1000 {
+            return Err(fleet_framework::ConfigError::new("iterations", "this sampler needs at least 1000"));
+        }
+        Ok(*config)
+    }
+    fn from_config(config: &SamplingConfig) -> Self {
+        Self(*config)
+    }
+}
+
+#[test]
+fn a_named_samplers_own_check_refuses_the_studys_settings_at_the_studys_field() {
+    let mut samplers = SamplerRegistry::default();
+    samplers.sampler::<ManySamples>();
+    let mut s = scene(SMALL);
+    s.study.sampler = "many".into();
+    s.study.sampling_iterations = 999;
+    let error = s.study.check_with(&samplers).expect_err("too few samples").to_string();
+    assert!(error.contains("sampling_iterations") && error.contains("at least 1000"), "{error}");
+    s.study.sampling_iterations = 1000;
+    assert!(s.study.check_with(&samplers).is_ok());
+    // Unregistered, the name is refused with the registered ones.
+    let error = s.study.check_with(&SamplerRegistry::default()).expect_err("unknown").to_string();
+    assert!(error.contains("`many`") && error.contains("anytime, sequencing"), "{error}");
 }

@@ -322,3 +322,67 @@ fn the_example_plugin_gives_its_reasons_for_each_ranked_robot() {
     let letters: Vec<String> = (0..3).map(|i| function.reasons(&context, i).letters()).collect();
     assert_eq!(letters, ["C", "R", ""]);
 }
+
+/// The first `count` robots by index, `count` filled in from the scene when left out.
+struct FirstFew(usize);
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FirstFewConfig {
+    #[serde(default)]
+    count: Option<usize>,
+}
+
+impl fleet_framework::PriorityFunction for FirstFew {
+    fn rank(
+        &mut self,
+        _context: &fleet_framework::PriorityContext<'_>,
+        _rng: &mut fleet_framework::rng::FleetRng,
+        ranking: &mut Vec<usize>,
+    ) {
+        ranking.extend(0..self.0);
+    }
+}
+
+impl fleet_framework::NamedPriority for FirstFew {
+    const NAME: &'static str = "FirstFew";
+    type Config = FirstFewConfig;
+    fn check(
+        config: &FirstFewConfig,
+        scene: &fleet_framework::SceneContext<'_>,
+    ) -> Result<FirstFewConfig, fleet_framework::ConfigError> {
+        let count = config.count.unwrap_or(scene.fleet.humans);
+        if count > scene.fleet.robots {
+            let message =
+                format!("{count} robots of the {} in {}", scene.fleet.robots, scene.environment.name());
+            return Err(fleet_framework::ConfigError::new("count", message));
+        }
+        Ok(FirstFewConfig { count: Some(count) })
+    }
+    fn from_config(
+        config: &FirstFewConfig,
+        fleet: &fleet_framework::FleetConfig,
+    ) -> Result<Self, fleet_framework::ConfigError> {
+        Ok(Self(config.count.unwrap_or(fleet.humans)))
+    }
+}
+
+#[test]
+fn a_parts_check_sees_the_scene_and_the_run_records_the_config_it_returns() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut registry = fleet::registry::builtin();
+    registry.priority::<FirstFew>();
+    let load =
+        |allocation: &str| registry.scope(|| fleet::scene::load(&write_scene(dir.path(), allocation), &[]));
+    // Left out, the count is the scene's M, and the resolved scene (what scene.ron records) holds it.
+    let resolved = load("FirstFew(())").expect("scene");
+    let humans = resolved.scene.fleet.humans;
+    assert_eq!(resolved.scene.allocation.config::<FirstFew>(), Some(&FirstFewConfig { count: Some(humans) }));
+    assert!(resolved.to_ron().contains(&format!("count: Some({humans})")), "{}", resolved.to_ron());
+    // Refused with the scene's own figures, at the field.
+    let error = load("FirstFew((count: Some(99)))").expect_err("too many").to_string();
+    assert!(
+        error.contains("allocation.count") && error.contains("99 robots of the 10 in Navigation"),
+        "{error}"
+    );
+}

@@ -29,7 +29,7 @@ pub(super) trait EnvironmentSetup: Send + Sync {
     fn serialized(&self) -> &dyn erased_serde::Serialize;
     fn debug(&self) -> &dyn fmt::Debug;
     fn boxed(&self) -> Box<dyn EnvironmentSetup>;
-    fn check(&self, scene_dir: &Path) -> Result<Box<dyn EnvironmentSetup>, ConfigError>;
+    fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn EnvironmentSetup>, ConfigError>;
     fn with_built(
         &self,
         robots: usize,
@@ -48,7 +48,7 @@ pub(super) trait PrioritySetup: Send + Sync {
     fn serialized(&self) -> &dyn erased_serde::Serialize;
     fn debug(&self) -> &dyn fmt::Debug;
     fn boxed(&self) -> Box<dyn PrioritySetup>;
-    fn check(&self, fleet: &FleetConfig) -> Result<(), ConfigError>;
+    fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn PrioritySetup>, ConfigError>;
     fn install(&self, app: &mut App) -> Result<(), ConfigError>;
 }
 
@@ -58,7 +58,7 @@ pub(super) trait AgentSetup: Send + Sync {
     fn serialized(&self) -> &dyn erased_serde::Serialize;
     fn debug(&self) -> &dyn fmt::Debug;
     fn boxed(&self) -> Box<dyn AgentSetup>;
-    fn check(&self, environment: &EnvironmentChoice) -> Result<(), ConfigError>;
+    fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn AgentSetup>, ConfigError>;
     fn build(&self, context: AgentContext<'_>) -> Result<Box<dyn Agent>, ConfigError>;
     fn installer(&self, context: AgentContext<'_>) -> Result<Installer, ConfigError>;
     fn capabilities(&self) -> AgentCapabilities;
@@ -97,8 +97,8 @@ pub(super) struct PriorityOf<P: NamedPriority>(pub(super) P::Config);
 
 impl<P: NamedPriority> PrioritySetup for PriorityOf<P> {
     setup_accessors!(P::NAME, PrioritySetup);
-    fn check(&self, fleet: &FleetConfig) -> Result<(), ConfigError> {
-        P::from_config(&self.0, fleet).map(drop)
+    fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn PrioritySetup>, ConfigError> {
+        Ok(Box::new(Self(P::check(&self.0, scene)?)))
     }
     fn install(&self, app: &mut App) -> Result<(), ConfigError> {
         let fleet = app.world().resource::<FleetConfig>().clone();
@@ -110,8 +110,8 @@ impl<P: NamedPriority> PrioritySetup for PriorityOf<P> {
 
 impl<E: NamedEnvironment> EnvironmentSetup for EnvironmentOf<E> {
     setup_accessors!(E::NAME, EnvironmentSetup);
-    fn check(&self, scene_dir: &Path) -> Result<Box<dyn EnvironmentSetup>, ConfigError> {
-        Ok(Box::new(Self(E::check(&self.0, scene_dir)?)))
+    fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn EnvironmentSetup>, ConfigError> {
+        Ok(Box::new(Self(E::check(&self.0, scene)?)))
     }
     fn with_built(
         &self,
@@ -150,8 +150,8 @@ impl<E: NamedEnvironment> EnvironmentSetup for EnvironmentOf<E> {
 
 impl<A: NamedAgent> AgentSetup for AgentOf<A> {
     setup_accessors!(A::NAME, AgentSetup);
-    fn check(&self, environment: &EnvironmentChoice) -> Result<(), ConfigError> {
-        A::check(&self.0, environment)
+    fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn AgentSetup>, ConfigError> {
+        Ok(Box::new(Self(A::check(&self.0, scene)?)))
     }
     fn build(&self, context: AgentContext<'_>) -> Result<Box<dyn Agent>, ConfigError> {
         Ok(Box::new(A::from_config(&self.0, context)?))
@@ -173,11 +173,11 @@ impl EnvironmentChoice {
         Self(Box::new(EnvironmentOf::<E>(config)), Form::Named)
     }
 
-    /// The config checked, and resolved against the scene's directory (see
+    /// The config checked in its `scene`, and resolved against the scene's directory (see
     /// [`NamedEnvironment::check`]). Errors name the field as the scene wrote it (under `config`
     /// for `Custom(…)`).
-    pub fn check(&self, scene_dir: &Path) -> Result<Self, ConfigError> {
-        self.0.check(scene_dir).map(|setup| Self(setup, self.1)).map_err(|e| self.1.within(e))
+    pub fn check(&self, scene: &SceneContext<'_>) -> Result<Self, ConfigError> {
+        self.0.check(scene).map(|setup| Self(setup, self.1)).map_err(|e| self.1.within(e))
     }
 
     /// Calls `f` with a stand-alone environment of `robots` robots and its offline data (for
@@ -235,10 +235,10 @@ impl AgentChoice {
         Self(Box::new(AgentOf::<A>(config)), Form::Named)
     }
 
-    /// Checks the config for `environment` (see [`NamedAgent::check`]). Errors name the field
-    /// as the scene wrote it (under `config` for `Custom(…)`).
-    pub fn check(&self, environment: &EnvironmentChoice) -> Result<(), ConfigError> {
-        self.0.check(environment).map_err(|e| self.1.within(e))
+    /// The config checked in its `scene` (see [`NamedAgent::check`]). Errors name the field as
+    /// the scene wrote it (under `config` for `Custom(…)`).
+    pub fn check(&self, scene: &SceneContext<'_>) -> Result<Self, ConfigError> {
+        self.0.check(scene).map(|setup| Self(setup, self.1)).map_err(|e| self.1.within(e))
     }
 
     /// What the agent declares about itself ([`NamedAgent::capabilities`]).
@@ -286,10 +286,10 @@ impl PriorityChoice {
         Self(Box::new(PriorityOf::<P>(config)), Form::Custom)
     }
 
-    /// Checks the config for `fleet` by building the function (see [`NamedPriority::from_config`]).
-    /// Errors name the field as the scene wrote it (under `config` for `Custom(…)`).
-    pub fn check(&self, fleet: &FleetConfig) -> Result<(), ConfigError> {
-        self.0.check(fleet).map_err(|e| self.1.within(e))
+    /// The config checked in its `scene` (see [`NamedPriority::check`]). Errors name the field
+    /// as the scene wrote it (under `config` for `Custom(…)`).
+    pub fn check(&self, scene: &SceneContext<'_>) -> Result<Self, ConfigError> {
+        self.0.check(scene).map(|setup| Self(setup, self.1)).map_err(|e| self.1.within(e))
     }
 
     /// Builds the function for the fleet app's [`FleetConfig`] and installs it as the fleet's

@@ -6,6 +6,18 @@ use super::*;
 /// The supervisor's action as a function of a robot's observation (`observation → action`).
 pub type ExpertFn = Box<dyn Fn(&[f32], &mut [f32]) + Send + Sync>;
 
+/// What a part's [`check`](NamedEnvironment::check) sees of the scene around its config: the
+/// same for environments, agents and priority functions.
+#[derive(Clone, Copy)]
+pub struct SceneContext<'a> {
+    /// The scene file's directory: files a config names are relative to it.
+    pub scene_dir: &'a Path,
+    /// N, M, t_T, t_R and T.
+    pub fleet: &'a FleetConfig,
+    /// The scene's environment (checked already when an agent or a priority function is).
+    pub environment: &'a EnvironmentChoice,
+}
+
 /// What a scene config type must be: plain serde data that can be compared and printed.
 pub trait SceneConfig:
     Serialize + DeserializeOwned + Clone + PartialEq + fmt::Debug + Send + Sync + 'static
@@ -29,10 +41,11 @@ pub trait NamedEnvironment: Environment + Sized {
     const NAME: &'static str;
     /// Its scene configuration.
     type Config: SceneConfig;
-    /// Checks `config` and resolves what it names relative to the scene's directory (a file it
-    /// reads, say), returning the config that reproduces the run on its own: what a run's
-    /// `scene.ron` records. Errors name the field inside the config.
-    fn check(config: &Self::Config, _scene_dir: &Path) -> Result<Self::Config, ConfigError> {
+    /// Checks `config` in its `scene` and resolves what it names relative to the scene's
+    /// directory (a file it reads, say), returning the config that reproduces the run on its
+    /// own: what a run's `scene.ron` records. Errors name the field inside the config. The
+    /// default accepts every config as it is.
+    fn check(config: &Self::Config, _scene: &SceneContext<'_>) -> Result<Self::Config, ConfigError> {
         Ok(config.clone())
     }
     /// The environment with `robots` robots; `rng` is the environment's stream, which goes on
@@ -181,10 +194,11 @@ pub trait NamedAgent: Agent + Sized {
     const NAME: &'static str;
     /// Its scene configuration.
     type Config: SceneConfig;
-    /// Checks `config` for the scene's `environment` before anything is built; errors name the
-    /// field inside the config.
-    fn check(_config: &Self::Config, _environment: &EnvironmentChoice) -> Result<(), ConfigError> {
-        Ok(())
+    /// Checks `config` in its `scene` (for the scene's environment, say) before anything is
+    /// built, returning the config the run records; errors name the field inside the config. The
+    /// default accepts every config as it is.
+    fn check(config: &Self::Config, _scene: &SceneContext<'_>) -> Result<Self::Config, ConfigError> {
+        Ok(config.clone())
     }
     /// The agent, built (and pretrained, if `context.pretrain`) for `context.environment`.
     fn from_config(config: &Self::Config, context: AgentContext<'_>) -> Result<Self, ConfigError>;
@@ -260,14 +274,21 @@ impl Default for AgentCapabilities {
 ///     .expect("a registered priority function");
 /// assert_eq!(choice.config::<Violators>(), Some(&ViolatorsConfig { skip: 1 }));
 /// let fleet = FleetConfig { robots: 1, humans: 1, min_teleop: 5, hard_reset: 5, steps: 10 };
-/// assert_eq!(choice.check(&fleet).unwrap_err().field, "config.skip");
+/// assert_eq!(Violators::from_config(&ViolatorsConfig { skip: 1 }, &fleet).err().map(|e| e.field).as_deref(), Some("skip"));
 /// ```
 pub trait NamedPriority: crate::PriorityFunction + Sized {
     /// The name scenes use.
     const NAME: &'static str;
     /// Its scene configuration.
     type Config: SceneConfig;
+    /// Checks `config` in its `scene` before anything is built, returning the config the run
+    /// records; errors name the field inside the config. The default builds the function for
+    /// the scene's fleet ([`from_config`](Self::from_config)), so a value it refuses fails in
+    /// `fleet check` before a run.
+    fn check(config: &Self::Config, scene: &SceneContext<'_>) -> Result<Self::Config, ConfigError> {
+        Self::from_config(config, scene.fleet).map(|_| config.clone())
+    }
     /// The function for the fleet `fleet`, or what is wrong with `config` (errors name the field
-    /// inside the config). `fleet check` calls it too, so a bad value fails before a run.
+    /// inside the config).
     fn from_config(config: &Self::Config, fleet: &FleetConfig) -> Result<Self, ConfigError>;
 }

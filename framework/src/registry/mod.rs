@@ -12,9 +12,8 @@
 //! The built-in environments and agents register exactly as a user's do:
 //!
 //! ```
-//! use std::path::Path;
 //! use fleet_framework::prelude::*;
-//! use fleet_framework::{ConfigError, ExpertFn, NamedEnvironment, Registry};
+//! use fleet_framework::{ConfigError, ExpertFn, NamedEnvironment, Registry, SceneContext};
 //! use serde::{Deserialize, Serialize};
 //!
 //! /// Robots on a line that must reach 0.
@@ -26,7 +25,7 @@
 //!
 //! impl Environment for Line {
 //!     fn spaces(&self) -> Spaces {
-//!         Spaces { observation_dims: 1, image: None, action: ActionSpace::Continuous { low: vec![-1.0], high: vec![1.0] } }
+//!         Spaces::continuous(1, vec![-1.0], vec![1.0])
 //!     }
 //!     fn robots(&self) -> usize { self.x.len() }
 //!     fn horizon(&self) -> u32 { 50 }
@@ -43,18 +42,10 @@
 //!     fn reset(&mut self, i: usize, _rng: &mut FleetRng) { self.x[i] = self.start; }
 //! }
 //!
-//! /// Steps towards 0.
-//! struct Home;
-//! impl Supervisor<Line> for Home {
-//!     fn act(&mut self, env: &Line, i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
-//!         action[0] = -env.x[i].clamp(-1.0, 1.0);
-//!     }
-//! }
-//!
 //! impl NamedEnvironment for Line {
 //!     const NAME: &'static str = "Line";
 //!     type Config = LineConfig;
-//!     fn check(config: &LineConfig, _scene_dir: &Path) -> Result<LineConfig, ConfigError> {
+//!     fn check(config: &LineConfig, _scene: &SceneContext<'_>) -> Result<LineConfig, ConfigError> {
 //!         if !config.start.is_finite() {
 //!             return Err(ConfigError::new("start", "must be a finite number"));
 //!         }
@@ -63,8 +54,9 @@
 //!     fn from_config(config: &LineConfig, robots: usize, _rng: &mut FleetRng) -> Self {
 //!         Line { x: vec![config.start; robots], start: config.start }
 //!     }
+//!     /// Steps towards 0.
 //!     fn supervisor(_config: &LineConfig, _env: &Self) -> Box<dyn Supervisor<Self>> {
-//!         Box::new(Home)
+//!         supervisor_fn(|env: &Line, i, _rng, action| action[0] = -env.x[i].clamp(-1.0, 1.0))
 //!     }
 //!     fn expert(_config: &LineConfig) -> Option<ExpertFn> {
 //!         Some(Box::new(|obs: &[f32], action: &mut [f32]| action[0] = -obs[0].clamp(-1.0, 1.0)))

@@ -11,6 +11,7 @@
 //!   is found by search instead of by chance.
 
 use std::collections::BTreeMap;
+use std::fmt;
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -23,6 +24,7 @@ use super::schedule::{
 };
 use super::warping::TaskModel;
 use crate::CorrectiveError;
+use fleet_framework::ConfigError;
 use fleet_framework::rng::FleetRng;
 
 /// What a schedule is chosen for: the task model, the confidence and the team.
@@ -115,9 +117,33 @@ pub trait ScheduleSampler: Send + Sync + 'static {
     ) -> Optimized;
 }
 
+/// A sampler that scenes can name (`study.sampler: "<NAME>"`), in the shape of the framework's
+/// named parts ([`NamedPriority`](fleet_framework::NamedPriority)): a name, a typed config, a
+/// check and a `from_config`. Its config is the study's sampling settings ([`SamplingConfig`]:
+/// iterations, the chances of a segment's fastest and slowest runs), which every sampler is
+/// given and may refuse. Register it with [`SamplerRegistry::sampler`].
+pub trait NamedSampler: ScheduleSampler + Sized {
+    /// The name scenes use.
+    const NAME: &'static str;
+    /// Checks the study's sampling settings for this sampler, returning the ones it runs with;
+    /// errors name the field inside them. The default accepts them as they are.
+    fn check(config: &SamplingConfig) -> Result<SamplingConfig, ConfigError> {
+        Ok(*config)
+    }
+    /// The sampler, for settings that passed [`check`](Self::check).
+    fn from_config(config: &SamplingConfig) -> Self;
+}
+
 /// The paper's anytime sampler (module doc).
 #[derive(Clone, Copy, Debug)]
 pub struct Anytime(pub SamplingConfig);
+
+impl NamedSampler for Anytime {
+    const NAME: &'static str = "anytime";
+    fn from_config(config: &SamplingConfig) -> Self {
+        Self(*config)
+    }
+}
 
 impl ScheduleSampler for Anytime {
     fn choose(
@@ -148,6 +174,13 @@ impl ScheduleSampler for Anytime {
 /// The sequencing sampler (module doc).
 #[derive(Clone, Copy, Debug)]
 pub struct Sequencing(pub SamplingConfig);
+
+impl NamedSampler for Sequencing {
+    const NAME: &'static str = "sequencing";
+    fn from_config(config: &SamplingConfig) -> Self {
+        Self(*config)
+    }
+}
 
 impl ScheduleSampler for Sequencing {
     fn choose(
@@ -334,45 +367,62 @@ impl Default for SamplerName {
     }
 }
 
-/// Builds a sampler from the sampling settings.
-pub type SamplerFactory = fn(SamplingConfig) -> Box<dyn ScheduleSampler>;
+/// A registered sampler, erased: its check and its constructor.
+#[derive(Clone, Copy)]
+struct SamplerEntry {
+    check: fn(&SamplingConfig) -> Result<SamplingConfig, ConfigError>,
+    build: fn(&SamplingConfig) -> Box<dyn ScheduleSampler>,
+}
 
-/// The samplers a scene can name: the built-in ones and a user's own.
+impl fmt::Debug for SamplerEntry {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("SamplerEntry")
+    }
+}
+
+fn build_sampler<S: NamedSampler>(config: &SamplingConfig) -> Box<dyn ScheduleSampler> {
+    Box::new(S::from_config(config))
+}
+
+/// The samplers a scene can name: the built-in ones, registered as a user's own are.
 #[derive(bevy_ecs::resource::Resource, Clone, Debug)]
 pub struct SamplerRegistry {
-    factories: BTreeMap<String, SamplerFactory>,
+    entries: BTreeMap<&'static str, SamplerEntry>,
 }
 
 impl Default for SamplerRegistry {
     fn default() -> Self {
-        let mut registry = Self { factories: BTreeMap::new() };
-        registry.register("anytime", |c| Box::new(Anytime(c)));
-        registry.register("sequencing", |c| Box::new(Sequencing(c)));
+        let mut registry = Self { entries: BTreeMap::new() };
+        registry.sampler::<Anytime>().sampler::<Sequencing>();
         registry
     }
 }
 
 impl SamplerRegistry {
-    /// Adds (or replaces) a sampler under `name`.
-    pub fn register(&mut self, name: &str, factory: SamplerFactory) {
-        self.factories.insert(name.to_owned(), factory);
+    /// Adds (or replaces) sampler `S` under its [`NAME`](NamedSampler::NAME).
+    pub fn sampler<S: NamedSampler>(&mut self) -> &mut Self {
+        self.entries.insert(S::NAME, SamplerEntry { check: S::check, build: build_sampler::<S> });
+        self
     }
 
-    /// The sampler named `name`, or an error of the field `sampler` listing the known names.
+    /// The sampler named `name` for `config` (checked by it), or an error: of the field `sampler`
+    /// listing the known names, or of the setting the sampler refused.
     pub fn build(
         &self,
         name: &str,
         config: SamplingConfig,
     ) -> Result<Box<dyn ScheduleSampler>, CorrectiveError> {
-        self.factories.get(name).map(|f| f(config)).ok_or_else(|| {
+        let entry = self.entries.get(name).ok_or_else(|| {
             let known = self.names().collect::<Vec<_>>().join(", ");
             CorrectiveError::invalid("sampler", &format!("unknown sampler `{name}`; known: {known}"))
-        })
+        })?;
+        let config = (entry.check)(&config)?;
+        Ok((entry.build)(&config))
     }
 
     /// The registered names.
     pub fn names(&self) -> impl Iterator<Item = &str> {
-        self.factories.keys().map(String::as_str)
+        self.entries.keys().copied()
     }
 }
 

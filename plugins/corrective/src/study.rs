@@ -83,18 +83,20 @@ impl StudyConfig {
                 ),
             ));
         }
-        samplers.build(&self.sampler, self.sampling())?;
         for (field, p) in [("correction_rate", self.correction_rate), ("error_rate", self.error_rate)] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(CorrectiveError::invalid(field, "must be a probability in [0, 1]"));
             }
         }
-        self.sampling().check().map_err(|e| match e {
+        // The sampling settings are the study's own fields (`iterations` is `sampling_iterations`).
+        let as_study = |e: CorrectiveError| match e {
             CorrectiveError::Invalid(e) if e.field == "iterations" => {
                 CorrectiveError::invalid("sampling_iterations", &e.message)
             }
             other => other,
-        })
+        };
+        self.sampling().check().map_err(as_study)?;
+        samplers.build(&self.sampler, self.sampling()).map(drop).map_err(as_study)
     }
 
     /// The sampler's settings.

@@ -17,8 +17,6 @@
 //! way is blocked, mapped to joint velocities by the Jacobian's damped pseudo-inverse, with an
 //! elbow-up posture in its null space.
 
-use std::path::Path;
-
 use fleet_framework::drawing::{ActionKey, Drawing, Role, View};
 use fleet_framework::prelude::*;
 use fleet_framework::{ConfigError, ExpertFn};
@@ -356,7 +354,7 @@ impl NamedEnvironment for Arm {
     const NAME: &'static str = "Arm";
     type Config = ArmConfig;
 
-    fn check(config: &ArmConfig, _scene_dir: &Path) -> Result<ArmConfig, ConfigError> {
+    fn check(config: &ArmConfig, _scene: &SceneContext<'_>) -> Result<ArmConfig, ConfigError> {
         config.check()?;
         Ok(config.clone())
     }

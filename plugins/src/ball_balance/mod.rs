@@ -13,8 +13,6 @@
 //! the environment Fleet-ThriftyDAgger's goal critic is compared on. The supervisor is a PD
 //! controller on the ball's position that commands the tilt its acceleration needs.
 
-use std::path::Path;
-
 use fleet_framework::drawing::{ActionKey, Drawing, Role, View};
 use fleet_framework::prelude::*;
 use fleet_framework::{ConfigError, ExpertFn};
@@ -387,7 +385,10 @@ impl NamedEnvironment for BallBalance {
     const NAME: &'static str = "BallBalance";
     type Config = BallBalanceConfig;
 
-    fn check(config: &BallBalanceConfig, _scene_dir: &Path) -> Result<BallBalanceConfig, ConfigError> {
+    fn check(
+        config: &BallBalanceConfig,
+        _scene: &SceneContext<'_>,
+    ) -> Result<BallBalanceConfig, ConfigError> {
         config.check()?;
         Ok(config.clone())
     }

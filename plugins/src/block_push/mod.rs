@@ -24,8 +24,6 @@
 mod config;
 mod supervisor;
 
-use std::path::Path;
-
 use fleet_framework::drawing::{ActionKey, Drawing, Role, View};
 use fleet_framework::prelude::*;
 use fleet_framework::{ConfigError, ExpertFn, ImageShape};
@@ -638,7 +636,7 @@ impl NamedEnvironment for BlockPush {
     const NAME: &'static str = "BlockPush";
     type Config = BlockPushConfig;
 
-    fn check(config: &BlockPushConfig, _scene_dir: &Path) -> Result<BlockPushConfig, ConfigError> {
+    fn check(config: &BlockPushConfig, _scene: &SceneContext<'_>) -> Result<BlockPushConfig, ConfigError> {
         config.check()?;
         Ok(config.clone())
     }

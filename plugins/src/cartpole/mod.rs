@@ -9,8 +9,6 @@
 //! on the model linearized about upright (a rigid rod on a cart), discretized with the control
 //! period, its gain from the discrete Riccati equation.
 
-use std::path::Path;
-
 use fleet_framework::drawing::{ActionKey, Drawing, Role, View};
 use fleet_framework::prelude::*;
 use fleet_framework::rng;
@@ -400,7 +398,7 @@ impl NamedEnvironment for Cartpole {
     const NAME: &'static str = "Cartpole";
     type Config = CartpoleConfig;
 
-    fn check(config: &CartpoleConfig, _scene_dir: &Path) -> Result<CartpoleConfig, ConfigError> {
+    fn check(config: &CartpoleConfig, _scene: &SceneContext<'_>) -> Result<CartpoleConfig, ConfigError> {
         config.check()?;
         Ok(config.clone())
     }

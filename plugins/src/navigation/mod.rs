@@ -10,8 +10,6 @@ mod config;
 mod map;
 mod supervisor;
 
-use std::path::Path;
-
 use fleet_framework::drawing::{ActionKey, Drawing, Role, View};
 use fleet_framework::prelude::*;
 use fleet_framework::{ConfigError, ExpertFn};
@@ -279,8 +277,8 @@ impl NamedEnvironment for Navigation {
     const NAME: &'static str = "Navigation";
     type Config = NavigationConfig;
 
-    fn check(config: &NavigationConfig, scene_dir: &Path) -> Result<NavigationConfig, ConfigError> {
-        config.resolve(scene_dir).map(|(resolved, _)| resolved)
+    fn check(config: &NavigationConfig, scene: &SceneContext<'_>) -> Result<NavigationConfig, ConfigError> {
+        config.resolve(scene.scene_dir).map(|(resolved, _)| resolved)
     }
 
     fn from_config(config: &NavigationConfig, robots: usize, rng: &mut FleetRng) -> Self {

@@ -508,9 +508,9 @@ impl NamedAgent for LearnedAgent {
 
     fn check(
         config: &LearnedAgentConfig,
-        _environment: &fleet_framework::EnvironmentChoice,
-    ) -> Result<(), fleet_framework::ConfigError> {
-        config.check()
+        _scene: &fleet_framework::SceneContext<'_>,
+    ) -> Result<LearnedAgentConfig, fleet_framework::ConfigError> {
+        config.check().map(|()| config.clone())
     }
 
     /// It pretrains; it estimates goal risk with a goal critic; a checkpoint holds `agent.json`
