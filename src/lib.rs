@@ -1,24 +1,23 @@
 #![doc = include_str!("../README.md")]
 
-pub mod aggregate;
+// The library's face: a scene, its registry of parts, the app it builds, the command line.
 pub mod app;
 pub mod cli;
-pub mod compare;
-pub mod eval;
-pub mod human_log;
-#[cfg(feature = "plot")]
-pub mod plot;
-pub mod pretrained;
-pub mod provenance;
 pub mod registry;
-pub mod results;
-pub mod run;
 pub mod scene;
-pub mod schedule;
-#[cfg(feature = "serve")]
-pub mod serve;
-pub mod state_file;
-pub mod sweep;
+
+// The run driver: `fleet run` and what a run writes, resumes from and shares.
+pub mod run;
+
+// The tools around runs: sweeps and Slurm, tables, comparisons, evaluation, the scheduler's
+// studies, serving people, plots.
+pub mod tools;
 
 pub use app::{AppOptions, BuildError, build_app, build_app_with};
+pub use run::{human_log, pretrained, provenance, state_file};
 pub use scene::{ResolvedScene, Scene};
+#[cfg(feature = "plot")]
+pub use tools::plot;
+#[cfg(feature = "serve")]
+pub use tools::serve;
+pub use tools::{aggregate, compare, eval, results, schedule, sweep};

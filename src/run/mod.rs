@@ -2,6 +2,15 @@
 //!
 //! A run writes into `DIR.incomplete` beside its final directory and renames it into place when
 //! it finishes, so a directory under its final name is always complete.
+//!
+//! The run driver's parts: the saved state a run resumes from ([`state_file`]), the log of every
+//! human-labelled pair ([`human_log`]), pretraining shared between runs ([`pretrained`]) and the
+//! provenance every summary carries ([`provenance`]).
+
+pub mod human_log;
+pub mod pretrained;
+pub mod provenance;
+pub mod state_file;
 
 use std::fs::{self, File};
 use std::io::{BufWriter, IsTerminal, Write};

@@ -55,7 +55,7 @@ fn register_font() -> Result<(), String> {
             plotters::style::register_font(
                 FONT,
                 FontStyle::Normal,
-                include_bytes!("../assets/DejaVuSans.ttf"),
+                include_bytes!("../../assets/DejaVuSans.ttf"),
             )
             .map_err(|_| "the embedded font assets/DejaVuSans.ttf is not a valid font".to_owned())
         })

@@ -15,7 +15,7 @@ use plotters::style::FontStyle;
 
 use super::StudyOutput;
 
-const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+const FONT: &[u8] = include_bytes!("../../../assets/DejaVuSans.ttf");
 const SIZE: (u32, u32) = (1000, 1100);
 /// Robot 1 low confidence.
 const ROBOT_1: RGBColor = RGBColor(31, 90, 180);
