@@ -247,9 +247,13 @@ fn check_accepts_every_shipped_scene() {
     let mut checked = 0;
     for entry in std::fs::read_dir(scenes()).expect("scenes/").flatten() {
         let path = entry.path();
-        // The scenes of a user's own environment and priority function check only in their own
-        // programs (their tests check what the stock `fleet check` says of them).
-        if path.file_name().is_some_and(|n| n == "custom_environment.ron" || n == "navigation_custom.ron") {
+        // The scenes of a user's own environment, agent and priority function check only in
+        // their own programs (their tests load them there, and check what the stock `fleet
+        // check` says of them).
+        let own = |n: &std::ffi::OsStr| {
+            n.to_str().is_some_and(|n| n.starts_with("custom_") || n.ends_with("_custom.ron"))
+        };
+        if path.file_name().is_some_and(own) {
             continue;
         }
         if path.extension().is_some_and(|e| e == "ron") {
@@ -505,7 +509,7 @@ fn meaningless_settings_are_warned_about_and_the_shipped_scenes_are_not() {
         if path.extension().is_none_or(|e| e != "ron")
             || name.starts_with("sanding")
             || name.ends_with("_custom.ron")
-            || name == "custom_environment.ron"
+            || name.starts_with("custom_")
         {
             continue;
         }

@@ -136,8 +136,8 @@ fn every_built_in_environment_and_agent_goes_through_the_registry() {
         // The corrective-autonomy study, and the scenes of the examples' own parts.
         if path.extension().is_none_or(|e| e != "ron")
             || name.starts_with("sanding")
-            || name == "custom_environment.ron"
-            || name == "navigation_custom.ron"
+            || name.starts_with("custom_")
+            || name.ends_with("_custom.ron")
         {
             continue;
         }

@@ -11,6 +11,7 @@ mod common;
 mod browser;
 mod cli;
 mod corrective;
+mod custom_agent;
 mod custom_allocation;
 mod custom_environment;
 mod custom_sampler;

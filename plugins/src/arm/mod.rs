@@ -26,6 +26,7 @@ use rapier3d::prelude::*;
 use crate::physics::FleetWorld;
 
 mod config;
+mod drawing;
 mod supervisor;
 
 pub use config::ArmConfig;
@@ -257,37 +258,14 @@ impl Environment for Arm {
         at_limit || self.robots[i].touched
     }
 
-    /// The side view: table, wall, goal with its tolerance, and the three links.
+    /// See `drawing.rs`.
     fn draw(&self, i: usize) -> Option<Drawing> {
-        let c = &self.config;
-        let reach: f32 = c.links.iter().sum();
-        let [wx, ww, wh] = c.wall;
-        let points = c.forward(self.angles(i));
-        let view =
-            View::new("side", [-reach * 1.1, reach * 1.1], [-0.1 * reach, c.base_height + reach * 1.1])
-                .rect([0.0, -0.05], [reach * 2.4, 0.1], 0.0, Role::Surface)
-                .rect([wx, wh / 2.0], [ww, wh], 0.0, Role::Obstacle)
-                .circle(self.robots[i].goal, c.goal_tolerance, Role::Goal)
-                .line(points.to_vec(), 2.0 * c.link_radius, Role::Tool)
-                .circle(points[3], c.link_radius * 1.5, Role::Body);
-        Some(Drawing::from(view))
+        self.drawing(i)
     }
 
-    /// Q/A, W/S and E/D turn the shoulder, elbow and wrist either way at full speed.
+    /// See `drawing.rs`.
     fn keys(&self) -> Vec<ActionKey> {
-        let v = self.config.max_speed;
-        let joint = |k: usize, sign: f32| {
-            let mut action = vec![0.0; 3];
-            action[k] = sign * v;
-            action
-        };
-        let names = ["shoulder", "elbow", "wrist"];
-        let mut keys = Vec::new();
-        for (k, (up, down)) in [("q", "a"), ("w", "s"), ("e", "d")].into_iter().enumerate() {
-            keys.push(ActionKey::new(up, &format!("{} +", names[k]), joint(k, 1.0)));
-            keys.push(ActionKey::new(down, &format!("{} −", names[k]), joint(k, -1.0)));
-        }
-        keys
+        self.teleop_keys()
     }
 
     fn step(&mut self, actions: &Batch, moving: &[bool], _rng: &mut FleetRng, moved: &mut [Moved]) {

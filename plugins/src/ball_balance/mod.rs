@@ -23,6 +23,8 @@ use rapier3d::prelude::*;
 use crate::physics::FleetWorld;
 
 mod config;
+mod drawing;
+mod offline;
 mod supervisor;
 
 pub use config::BallBalanceConfig;
@@ -251,32 +253,14 @@ impl Environment for BallBalance {
         self.off_plate(b, height)
     }
 
-    /// The plate from above (screen up is −z), the ball and its goal, and the tilt as an arrow
-    /// from the centre the way the ball would roll; off the plate is the constraint.
+    /// See `drawing.rs`.
     fn draw(&self, i: usize) -> Option<Drawing> {
-        let c = &self.config;
-        let half = c.plate / 2.0;
-        let (b, _) = self.ball(i);
-        let [gx, gz] = self.goal(i);
-        let [tx, tz] = self.tilt(i);
-        let scale = half / c.max_tilt.max(1e-6);
-        let view = View::new("top", [-1.15 * half, 1.15 * half], [-1.15 * half, 1.15 * half])
-            .rect([0.0, 0.0], [2.3 * half, 2.3 * half], 0.0, Role::Constraint)
-            .rect([0.0, 0.0], [c.plate, c.plate], 0.0, Role::Surface)
-            .line(vec![[0.0, 0.0], [tx * scale, -tz * scale]], 0.1 * c.ball_radius.max(0.01), Role::Path)
-            .ring([gx, -gz], c.goal_tolerance, Role::Goal)
-            .circle([b[0], -b[1]], c.ball_radius, Role::Body);
-        Some(Drawing::from(view))
+        self.drawing(i)
     }
 
-    /// The arrow keys tilt the plate so that the ball rolls the way they point (full rate).
+    /// See `drawing.rs`.
     fn keys(&self) -> Vec<ActionKey> {
-        vec![
-            ActionKey::new("ArrowRight", "roll +x (right)", vec![1.0, 0.0]),
-            ActionKey::new("ArrowLeft", "roll −x (left)", vec![-1.0, 0.0]),
-            ActionKey::new("ArrowDown", "roll +z (down)", vec![0.0, 1.0]),
-            ActionKey::new("ArrowUp", "roll −z (up)", vec![0.0, -1.0]),
-        ]
+        self.teleop_keys()
     }
 
     fn step(&mut self, actions: &Batch, moving: &[bool], _rng: &mut FleetRng, moved: &mut [Moved]) {
@@ -338,46 +322,6 @@ impl Environment for BallBalance {
             (r.tilt, r.goal, r.held) = saved;
         }
         Ok(())
-    }
-}
-
-impl BallBalance {
-    /// Offline task demonstrations: the supervisor from fresh starts.
-    pub fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
-        let sup = BallBalanceSupervisor::new(&self.config);
-        self.rollout(
-            transitions,
-            rng,
-            self.config.horizon,
-            |e, rng| e.draw_start(rng),
-            |o, _, a| sup.action(o, a),
-        )
-    }
-
-    /// Offline constraint data: transitions labelled with c of their next state.
-    pub fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
-        // Balls anywhere on the plate under random tilt rates: those near the edge roll off.
-        let reach = self.config.plate / 2.0 - self.config.ball_radius;
-        let goal_region = self.config.goal_region;
-        self.rollout(
-            transitions,
-            rng,
-            40,
-            |_, rng| {
-                (
-                    [rng.random_range(-reach..=reach), rng.random_range(-reach..=reach)],
-                    [
-                        rng.random_range(-goal_region..=goal_region),
-                        rng.random_range(-goal_region..=goal_region),
-                    ],
-                )
-            },
-            |_, rng, a| {
-                for v in a.iter_mut() {
-                    *v = rng.random_range(-1.0..=1.0);
-                }
-            },
-        )
     }
 }
 

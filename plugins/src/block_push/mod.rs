@@ -22,6 +22,8 @@
 //! CNN classifier.
 
 mod config;
+mod drawing;
+mod offline;
 mod supervisor;
 
 use fleet_framework::drawing::{ActionKey, Drawing, Role, View};
@@ -521,43 +523,14 @@ impl Environment for BlockPush {
         self.place(i, cube, goal);
     }
 
-    /// The overhead view of the paper's setup: the table with its red band (and the keep-out
-    /// disc), the goal with its tolerance, the cube as it lies. Screen up is −z, as in the
-    /// overhead image (row 0 is the table's −z edge).
+    /// See `drawing.rs`.
     fn draw(&self, i: usize) -> Option<Drawing> {
-        let c = &self.config;
-        let half = c.table / 2.0;
-        let inner = c.table - 2.0 * c.edge_band;
-        let [x, z] = self.cube(i);
-        let [gx, gz] = self.goal(i);
-        let s = &self.stations[i];
-        let heading = self.world.of(i).bodies[s.cube].rotation() * Vector::X;
-        let mut top = View::new("overhead", [-half, half], [-half, half])
-            .rect([0.0, 0.0], [c.table, c.table], 0.0, Role::Constraint)
-            .rect([0.0, 0.0], [inner, inner], 0.0, Role::Surface);
-        if c.keep_out > 0.0 {
-            top = top.circle([0.0, 0.0], c.keep_out, Role::Constraint);
-        }
-        for wall in &c.walls {
-            top = top.rect([wall.centre[0], -wall.centre[1]], wall.size, 0.0, Role::Obstacle);
-        }
-        let top = top.circle([gx, -gz], c.goal_tolerance, Role::Goal).rect(
-            [x, -z],
-            [c.cube_size, c.cube_size],
-            (-heading.z).atan2(heading.x),
-            Role::Body,
-        );
-        Some(Drawing::from(top))
+        self.drawing(i)
     }
 
-    /// The arrow keys push the cube the way they point on the overhead view.
+    /// See `drawing.rs`.
     fn keys(&self) -> Vec<ActionKey> {
-        vec![
-            ActionKey::new("ArrowRight", "push +x (right)", vec![0.0]),
-            ActionKey::new("ArrowLeft", "push −x (left)", vec![1.0]),
-            ActionKey::new("ArrowDown", "push +z (down)", vec![2.0]),
-            ActionKey::new("ArrowUp", "push −z (up)", vec![3.0]),
-        ]
+        self.teleop_keys()
     }
 
     fn save_state(&self) -> Result<Vec<u8>, StateError> {
@@ -571,64 +544,6 @@ impl Environment for BlockPush {
             (r.goal, r.noise) = saved;
         }
         Ok(())
-    }
-}
-
-impl BlockPush {
-    /// Offline task demonstrations: the supervisor from fresh starts.
-    pub fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
-        let copies = self.config.augmentations as usize;
-        let base = transitions.div_ceil(copies);
-        let supervisor = BlockPushSupervisor::for_table(&self.config);
-        let demos = self.collect(
-            base,
-            self.config.horizon as usize,
-            rng,
-            |env, rng| env.draw_start(rng),
-            |env, i, rng| supervisor.choose(env.cube(i), env.goal(i), rng),
-        );
-        // Copies under the symmetries of the table and its walls first, then shifted ones; a
-        // shift that would bring a wall into play keeps the copy where it was.
-        let symmetries = self.config.wall_symmetries();
-        let shift = self.config.cube_size * 0.2;
-        let mut out = Vec::with_capacity(base * copies);
-        for t in &demos {
-            for k in 0..copies {
-                let symmetry = symmetries[k % symmetries.len()];
-                let exact = t.transformed(symmetry, [0.0, 0.0]);
-                let copy = if k < symmetries.len() {
-                    exact
-                } else {
-                    let offset = [rng.random_range(-shift..=shift), rng.random_range(-shift..=shift)];
-                    let shifted = t.transformed(symmetry, offset);
-                    if self.config.keeps_shift(&exact, &shifted) { shifted } else { exact }
-                };
-                out.push(self.transition(&copy));
-            }
-        }
-        out.truncate(transitions);
-        out
-    }
-
-    /// Offline constraint data: transitions labelled with c of their next state.
-    pub fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
-        let limit = self.config.table / 2.0 - self.config.edge_band;
-        let goal_region = self.config.goal_region;
-        let data = self.collect(
-            transitions,
-            10,
-            rng,
-            |_, rng| {
-                let r = limit - 0.01;
-                let g = goal_region;
-                (
-                    [rng.random_range(-r..=r), rng.random_range(-r..=r)],
-                    [rng.random_range(-g..=g), rng.random_range(-g..=g)],
-                )
-            },
-            |_, _, rng| rng.random_range(0..4),
-        );
-        data.iter().map(|t| self.transition(t)).collect()
     }
 }
 

@@ -23,6 +23,8 @@ mod lqr;
 pub use lqr::{M4, discretize, lqr_gain};
 
 mod config;
+mod drawing;
+mod offline;
 mod supervisor;
 
 pub use config::CartpoleConfig;
@@ -267,33 +269,14 @@ impl Environment for Cartpole {
         self.violates(&self.state(i))
     }
 
-    /// The side view: the rail with its ends (leaving it violates), the cart and the pole as it
-    /// stands (true state), and the angle limit either side.
+    /// See `drawing.rs`.
     fn draw(&self, i: usize) -> Option<Drawing> {
-        let c = &self.config;
-        let [x, _, theta, _] = self.state(i);
-        let (l, rail) = (c.pole_length, c.rail);
-        let width = rail + 0.3 * l.max(0.5);
-        let cart = [0.4 * l.max(0.25), 0.2 * l.max(0.25)];
-        let limit = |sign: f32| {
-            vec![[x, cart[1]], [x + sign * l * c.angle_limit.sin(), cart[1] + l * c.angle_limit.cos()]]
-        };
-        let view = View::new("side", [-width, width], [-0.3 * l, 1.4 * l + cart[1]])
-            .rect([0.0, -0.05 * l], [2.0 * width, 0.1 * l], 0.0, Role::Constraint)
-            .rect([0.0, -0.05 * l], [2.0 * rail, 0.1 * l], 0.0, Role::Surface)
-            .line(limit(-1.0), 0.01 * l, Role::Constraint)
-            .line(limit(1.0), 0.01 * l, Role::Constraint)
-            .rect([x, cart[1] / 2.0], cart, 0.0, Role::Body)
-            .line(vec![[x, cart[1]], [x + l * theta.sin(), cart[1] + l * theta.cos()]], 0.04 * l, Role::Tool);
-        Some(Drawing::from(view))
+        self.drawing(i)
     }
 
-    /// The arrow keys push the cart left or right with the largest force.
+    /// See `drawing.rs`.
     fn keys(&self) -> Vec<ActionKey> {
-        vec![
-            ActionKey::new("ArrowRight", "push right", vec![1.0]),
-            ActionKey::new("ArrowLeft", "push left", vec![-1.0]),
-        ]
+        self.teleop_keys()
     }
 
     fn step(&mut self, actions: &Batch, moving: &[bool], rng: &mut FleetRng, moved: &mut [Moved]) {
@@ -367,30 +350,6 @@ impl Cartpole {
                 rig.noise = [(); 4].map(|_| sigma * rng.sample::<f32, _>(rand_distr::StandardNormal));
             }
         }
-    }
-
-    /// Offline task demonstrations: the supervisor from fresh starts.
-    pub fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
-        let sup = CartpoleSupervisor::new(&self.config);
-        let mut data = self.rollout(
-            transitions,
-            rng,
-            |s, _| sup.action(s),
-            self.config.start_spread,
-            self.config.horizon,
-        );
-        for t in &mut data {
-            t.success = t.done && !t.constraint;
-        }
-        data
-    }
-
-    /// Offline constraint data: transitions labelled with c of their next state.
-    pub fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
-        // Random forces from states spread over most of the safe set: many fall within a few
-        // steps.
-        let spread = self.config.angle_limit * 0.8;
-        self.rollout(transitions, rng, |_, rng| rng.random_range(-1.0..=1.0), spread, 20)
     }
 }
 

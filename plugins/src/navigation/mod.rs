@@ -7,7 +7,9 @@
 //! as does the horizon of 250 steps. The map is part of the scene.
 
 mod config;
+mod drawing;
 mod map;
+mod offline;
 mod supervisor;
 
 use fleet_framework::drawing::{ActionKey, Drawing, Role, View};
@@ -154,44 +156,14 @@ impl Environment for Navigation {
         self.map.is_obstacle(x, y)
     }
 
-    /// The map with its walls (each row's runs of obstacle cells), the goal cells and the robot.
+    /// See `drawing.rs`.
     fn draw(&self, i: usize) -> Option<Drawing> {
-        let (w, h) = self.map.size();
-        let (w, h, cell) = (w as f32, h as f32, map::CELL as f32);
-        let mut view =
-            View::new("map", [0.0, w], [0.0, h]).rect([w / 2.0, h / 2.0], [w, h], 0.0, Role::Surface);
-        for row in 0..self.map.rows() {
-            let mut col = 0;
-            while col < self.map.cols() {
-                let start = col;
-                while col < self.map.cols() && self.map.cell_is_obstacle(Cell { row, col }) {
-                    col += 1;
-                }
-                if col > start {
-                    let (x0, x1) = (start as f32 * cell, col as f32 * cell);
-                    let y = (row as f32 + 0.5) * cell;
-                    view = view.rect([(x0 + x1) / 2.0, y], [x1 - x0, cell], 0.0, Role::Constraint);
-                } else {
-                    col += 1;
-                }
-            }
-        }
-        for &goal in self.map.goals() {
-            let (x, y) = Map::centre(goal);
-            view = view.rect([x as f32, y as f32], [cell, cell], 0.0, Role::Goal);
-        }
-        let [x, y] = self.positions[i];
-        Some(Drawing::from(view.circle([x as f32, y as f32], cell * 0.2, Role::Body)))
+        self.drawing(i)
     }
 
-    /// The arrow keys move the robot one unit (the largest action) along x or y.
+    /// See `drawing.rs`.
     fn keys(&self) -> Vec<ActionKey> {
-        vec![
-            ActionKey::new("ArrowRight", "+x", vec![1.0, 0.0]),
-            ActionKey::new("ArrowLeft", "−x", vec![-1.0, 0.0]),
-            ActionKey::new("ArrowUp", "+y", vec![0.0, 1.0]),
-            ActionKey::new("ArrowDown", "−y", vec![0.0, -1.0]),
-        ]
+        self.teleop_keys()
     }
 
     fn step(&mut self, actions: &Batch, moving: &[bool], rng: &mut FleetRng, moved: &mut [Moved]) {
@@ -226,50 +198,6 @@ impl Environment for Navigation {
         }
         self.positions = positions;
         Ok(())
-    }
-}
-
-impl Navigation {
-    /// Offline task demonstrations: the supervisor from fresh starts.
-    pub fn task_demos(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
-        let supervisor = self.supervisor();
-        let mut out = Vec::with_capacity(transitions);
-        while out.len() < transitions {
-            let start = self.initial_position(rng);
-            let before = out.len();
-            self.rollout(
-                start,
-                self.config.horizon as usize,
-                0.0,
-                rng,
-                |p, _, a| supervisor.action_at(p, a),
-                &mut out,
-            );
-            if out.len() == before {
-                break;
-            }
-        }
-        out.truncate(transitions);
-        out
-    }
-
-    /// Offline constraint data: transitions labelled with c of their next state.
-    pub fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
-        let (w, h) = self.map.size();
-        let noise = self.config.noise.get();
-        let mut out = Vec::with_capacity(transitions);
-        while out.len() < transitions {
-            let start = [rng.random_range(0.0..w), rng.random_range(0.0..h)];
-            let random_action = |_: [f64; 2], rng: &mut FleetRng, a: &mut [f32; 2]| {
-                for v in a.iter_mut() {
-                    let xi: f64 = rng.sample(StandardNormal);
-                    *v = xi.clamp(-1.0, 1.0) as f32;
-                }
-            };
-            self.rollout(start, 10, noise, rng, random_action, &mut out);
-        }
-        out.truncate(transitions);
-        out
     }
 }
 
