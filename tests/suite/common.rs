@@ -473,3 +473,35 @@ pub fn run_matches_fixture(name: &str, dir: &Path) -> std::path::PathBuf {
     }
     out
 }
+
+/// Runs `program run SCENE --trace --quiet ARGS…` in `dir` whole (`--out whole`), then again
+/// crashed at `failpoint` (`FLEET_FAILPOINT`, e.g. `after-step:150`) and resumed with `--resume`,
+/// and checks that the resumed run's outputs are the whole run's byte for byte.
+pub fn crash_resumes_to_the_whole_run(
+    program: &Path,
+    scene: &Path,
+    args: &[&str],
+    failpoint: &str,
+    dir: &Path,
+) {
+    let run = |extra: &[&str], failpoint: Option<&str>| {
+        let mut command = std::process::Command::new(program);
+        command.args(["run", scene.to_str().expect("utf-8"), "--trace", "--quiet"]).args(args);
+        if let Some(point) = failpoint {
+            command.env("FLEET_FAILPOINT", point);
+        }
+        command.args(extra).current_dir(dir).output().expect("the program runs")
+    };
+    let whole = run(&["--out", "whole"], None);
+    assert!(whole.status.success(), "{}", String::from_utf8_lossy(&whole.stderr));
+    // The crash midway resumes from the last saved state.
+    let crashed = run(&["--out", "crashed"], Some(failpoint));
+    assert!(!crashed.status.success(), "{}", String::from_utf8_lossy(&crashed.stdout));
+    let resumed = run(&["--resume", "crashed"], None);
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    assert!(String::from_utf8_lossy(&resumed.stdout).contains("(resumed after 1"), "from a saved state");
+    for file in ["metrics.csv", "trace.jsonl", "human_data.bin"] {
+        let read = |run: &str| std::fs::read(dir.join(run).join(file)).expect("output");
+        assert!(read("whole") == read("crashed"), "{file} differs after the resume");
+    }
+}

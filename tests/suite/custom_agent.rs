@@ -51,24 +51,14 @@ fn a_run_of_the_example_agent_crashed_midway_resumes_to_the_uninterrupted_run() 
     let dir = tempfile::tempdir().expect("temp dir");
     let program =
         Path::new(env!("CARGO_BIN_EXE_fleet")).parent().expect("binaries").join("examples/custom_agent");
-    let run = |extra: &[&str], failpoint: Option<&str>| {
-        let mut command = std::process::Command::new(&program);
-        command.args(["run", scene_path().to_str().expect("utf-8"), "--trace", "--quiet", "--steps", "300"]);
-        if let Some(point) = failpoint {
-            command.env("FLEET_FAILPOINT", point);
-        }
-        command.args(extra).current_dir(dir.path()).output().expect("the example runs")
-    };
-    assert!(run(&["--out", "whole"], None).status.success());
-    let crashed = run(&["--out", "crashed"], Some("after-step:150"));
-    assert!(!crashed.status.success(), "{}", String::from_utf8_lossy(&crashed.stdout));
-    let resumed = run(&["--resume", "crashed"], None);
-    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
-    assert!(String::from_utf8_lossy(&resumed.stdout).contains("(resumed after 1"), "from a saved state");
-    for file in ["metrics.csv", "trace.jsonl", "human_data.bin"] {
-        let read = |run: &str| std::fs::read(dir.path().join(run).join(file)).expect("output");
-        assert!(read("whole") == read("crashed"), "{file} differs after the resume");
-    }
+    // What it learned before the crash is in the saved state: the rest of the run is the same.
+    common::crash_resumes_to_the_whole_run(
+        &program,
+        &scene_path(),
+        &["--steps", "300"],
+        "after-step:150",
+        dir.path(),
+    );
 }
 
 #[test]

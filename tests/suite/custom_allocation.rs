@@ -267,35 +267,19 @@ fn example_program() -> std::path::PathBuf {
 fn a_run_of_the_example_plugin_crashed_midway_resumes_to_the_uninterrupted_run() {
     let dir = tempfile::tempdir().expect("temp dir");
     let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_custom.ron");
-    let run = |extra: &[&str], failpoint: Option<&str>| {
-        let mut command = std::process::Command::new(example_program());
-        command.args(["run", scene.to_str().expect("utf-8"), "--trace", "--quiet", "--steps", "300"]);
-        // A noisy fleet, so that robots are stuck often and the three humans help many of them.
-        command.args([
-            "--set",
-            "fleet.robots=20",
-            "--set",
-            "fleet.humans=3",
-            "--set",
-            "agent=Expert((noise: 2.0))",
-        ]);
-        if let Some(point) = failpoint {
-            command.env("FLEET_FAILPOINT", point);
-        }
-        command.args(extra).current_dir(dir.path()).output().expect("the example runs")
-    };
-    assert!(run(&["--out", "whole"], None).status.success());
-    // The crash midway resumes from the last saved state, with the plugin's own record of when
-    // each robot was last helped.
-    let crashed = run(&["--out", "crashed"], Some("after-step:150"));
-    assert!(!crashed.status.success(), "{}", String::from_utf8_lossy(&crashed.stdout));
-    let resumed = run(&["--resume", "crashed"], None);
-    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
-    assert!(String::from_utf8_lossy(&resumed.stdout).contains("(resumed after 1"), "from a saved state");
-    for file in ["metrics.csv", "trace.jsonl", "human_data.bin"] {
-        let read = |run: &str| std::fs::read(dir.path().join(run).join(file)).expect("output");
-        assert!(read("whole") == read("crashed"), "{file} differs after the resume");
-    }
+    // A noisy fleet, so that robots are stuck often and the three humans help many of them; the
+    // resumed run has the plugin's own record of when each robot was last helped.
+    let args = [
+        "--steps",
+        "300",
+        "--set",
+        "fleet.robots=20",
+        "--set",
+        "fleet.humans=3",
+        "--set",
+        "agent=Expert((noise: 2.0))",
+    ];
+    common::crash_resumes_to_the_whole_run(&example_program(), &scene, &args, "after-step:150", dir.path());
 }
 
 #[test]
