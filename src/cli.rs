@@ -367,7 +367,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Run { scene, overrides, outputs, quiet, progress_lines } => {
             let set = overrides.list();
             let resolved = crate::scene::load(&scene, &set)?;
-            for warning in crate::scene::warnings(&resolved.scene) {
+            for warning in crate::scene::warnings(&resolved) {
                 eprintln!("warning: {}: {warning}", scene.display());
             }
             let progress = match (progress_lines, quiet) {
@@ -391,7 +391,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 })
                 .transpose()?;
             let resolved = crate::scene::load(&scene, &overrides.list())?;
-            for warning in crate::scene::warnings(&resolved.scene) {
+            for warning in crate::scene::warnings(&resolved) {
                 eprintln!("warning: {}: {warning}", scene.display());
             }
             let progress = if quiet { Progress::Quiet } else { Progress::Auto };
@@ -485,7 +485,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Check { scene, overrides, print: false, quiet } => {
             let resolved = crate::scene::load(&scene, &overrides.list())?;
-            for warning in crate::scene::warnings(&resolved.scene) {
+            for warning in crate::scene::warnings(&resolved) {
                 eprintln!("warning: {}: {warning}", scene.display());
             }
             let f = &resolved.scene.fleet;

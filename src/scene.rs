@@ -9,8 +9,7 @@ use fleet_framework::{
     AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, NamedPriority, PriorityChoice, Probability,
     SceneContext,
 };
-use fleet_plugins::priority::{BehaviorCloning, BudgetRandomPriority, CurPriority, ThriftyPriority};
-use fleet_policies::LearnedAgent;
+use fleet_plugins::priority::{BehaviorCloning, ThriftyPriority};
 use serde::{Deserialize, Serialize};
 
 /// A fleet experiment, as written in a `.ron` scene file.
@@ -177,49 +176,29 @@ pub fn parse(path: &Path, text: &str) -> Result<Scene, SceneError> {
     crate::registry::scoped(|| scene::parse(path, text))
 }
 
-/// Settings that are valid but make a run say little: the whole run inside C.U.R.'s warmup, no
-/// humans for an allocation that assigns them, a Random budget beyond the humans' time. Each as
-/// the sentence `check` and `run` print after `warning: `.
-pub fn warnings(scene: &Scene) -> Vec<String> {
-    let mut out = Vec::new();
+/// Settings that are valid but make a run say little: what the scene's parts warn of
+/// ([`NamedAgent::warnings`](fleet_framework::NamedAgent::warnings) and its kin: the whole run
+/// inside C.U.R.'s warmup, a Random budget beyond the humans' time, a learning rate far above
+/// what trains), and no humans for an allocation that assigns them. Each as the sentence `check` and `run` print after `warning: `.
+pub fn warnings(resolved: &ResolvedScene) -> Vec<String> {
+    let (scene, dir) = (&resolved.scene, resolved.path.parent().unwrap_or(Path::new(".")));
     let fleet = &scene.fleet;
-    if let Some(c) = scene.allocation.config::<CurPriority>()
-        && c.warmup >= fleet.steps
-    {
-        out.push(format!(
-            "the run ({} steps) lies inside C.U.R.'s warmup (allocation.warmup = {}): violators idle \
-             throughout and no human is ever sent to them; use a warmup below the steps (the paper's T/10)",
-            fleet.steps, c.warmup
-        ));
-    }
+    let context = SceneContext { scene_dir: dir, fleet, environment: &scene.environment };
+    let mut out: Vec<String> = [
+        ("environment", scene.environment.warnings(&context)),
+        ("allocation", scene.allocation.warnings(&context)),
+        ("agent", scene.agent.warnings(&context)),
+    ]
+    .into_iter()
+    .flat_map(|(part, warnings)| warnings.into_iter().map(move |w| w.within(part)))
+    .map(|w| format!("{}: {}", w.field, w.message))
+    .collect();
     if fleet.humans == 0 && !is_behavior_cloning(&scene.allocation) {
         out.push(
             "fleet.humans = 0: the allocation has nobody to assign, so no robot is ever helped or reset \
              and ROHE is undefined"
                 .to_owned(),
         );
-    }
-    if let Some(agent) = scene.agent.config::<LearnedAgent>() {
-        // Adam's steps are about the learning rate in size: far above the usual 1e-4–1e-3 the
-        // weights jump and the policy and critics diverge rather than learn.
-        let lr = agent.learning_rate.get();
-        if lr > 0.1 {
-            out.push(format!(
-                "agent.learning_rate = {lr} is far above what Adam trains with (1e-4 to 1e-3; the default \
-                 is {}): the networks are likely to diverge rather than learn",
-                fleet_policies::LearnedAgentConfig::default().learning_rate.get()
-            ));
-        }
-    }
-    if let Some(c) = scene.allocation.config::<BudgetRandomPriority>() {
-        let available = fleet.humans as f64 * fleet.steps as f64;
-        if c.budget.get() > available {
-            out.push(format!(
-                "allocation.budget = {} human actions is more than the humans have (M · T = {available}): \
-                 the budget cannot be spent",
-                c.budget.get()
-            ));
-        }
     }
     out
 }

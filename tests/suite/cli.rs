@@ -475,7 +475,7 @@ fn meaningless_settings_are_warned_about_and_the_shipped_scenes_are_not() {
     let scene = scene.to_str().expect("utf-8");
     let cases: [(&[&str], &str); 4] = [
         (&["--set", "fleet.steps=300", "--set", "allocation.warmup=500"], "lies inside C.U.R.'s warmup"),
-        (&["--set", "agent.learning_rate=3"], "agent.learning_rate = 3 is far above what Adam trains with"),
+        (&["--set", "agent.learning_rate=3"], "agent.learning_rate: 3 is far above what Adam trains with"),
         (&["--set", "fleet.humans=0"], "nobody to assign"),
         (&["--set", "allocation=BudgetRandom((budget: 40000))"], "more than the humans have (M · T = 30000)"),
     ];
@@ -515,9 +515,9 @@ fn meaningless_settings_are_warned_about_and_the_shipped_scenes_are_not() {
         }
         let resolved = fleet::scene::load(&path, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(
-            fleet::scene::warnings(&resolved.scene).is_empty(),
+            fleet::scene::warnings(&resolved).is_empty(),
             "{name}: {:?}",
-            fleet::scene::warnings(&resolved.scene)
+            fleet::scene::warnings(&resolved)
         );
     }
 }

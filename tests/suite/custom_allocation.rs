@@ -343,6 +343,17 @@ impl fleet_framework::NamedPriority for FirstFew {
         }
         Ok(FirstFewConfig { count: Some(count) })
     }
+    fn warnings(
+        config: &FirstFewConfig,
+        scene: &fleet_framework::SceneContext<'_>,
+    ) -> Vec<fleet_framework::ConfigError> {
+        match config.count {
+            Some(count) if count == scene.fleet.robots => {
+                vec![fleet_framework::ConfigError::new("count", "every robot is ranked, whatever it does")]
+            }
+            _ => Vec::new(),
+        }
+    }
     fn from_config(
         config: &FirstFewConfig,
         fleet: &fleet_framework::FleetConfig,
@@ -363,6 +374,13 @@ fn a_parts_check_sees_the_scene_and_the_run_records_the_config_it_returns() {
     let humans = resolved.scene.fleet.humans;
     assert_eq!(resolved.scene.allocation.config::<FirstFew>(), Some(&FirstFewConfig { count: Some(humans) }));
     assert!(resolved.to_ron().contains(&format!("count: Some({humans})")), "{}", resolved.to_ron());
+    assert!(fleet::scene::warnings(&resolved).is_empty());
+    // A part's own warning, at its field as the scene wrote it.
+    let all = load("Custom(name: \"FirstFew\", config: (count: Some(10)))").expect("scene");
+    assert_eq!(
+        fleet::scene::warnings(&all),
+        ["allocation.config.count: every robot is ranked, whatever it does"]
+    );
     // Refused with the scene's own figures, at the field.
     let error = load("FirstFew((count: Some(99)))").expect_err("too many").to_string();
     assert!(

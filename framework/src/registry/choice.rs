@@ -30,6 +30,7 @@ pub(super) trait EnvironmentSetup: Send + Sync {
     fn debug(&self) -> &dyn fmt::Debug;
     fn boxed(&self) -> Box<dyn EnvironmentSetup>;
     fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn EnvironmentSetup>, ConfigError>;
+    fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError>;
     fn with_built(
         &self,
         robots: usize,
@@ -49,6 +50,7 @@ pub(super) trait PrioritySetup: Send + Sync {
     fn debug(&self) -> &dyn fmt::Debug;
     fn boxed(&self) -> Box<dyn PrioritySetup>;
     fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn PrioritySetup>, ConfigError>;
+    fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError>;
     fn install(&self, app: &mut App) -> Result<(), ConfigError>;
 }
 
@@ -59,6 +61,7 @@ pub(super) trait AgentSetup: Send + Sync {
     fn debug(&self) -> &dyn fmt::Debug;
     fn boxed(&self) -> Box<dyn AgentSetup>;
     fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn AgentSetup>, ConfigError>;
+    fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError>;
     fn build(&self, context: AgentContext<'_>) -> Result<Box<dyn Agent>, ConfigError>;
     fn installer(&self, context: AgentContext<'_>) -> Result<Installer, ConfigError>;
     fn capabilities(&self) -> AgentCapabilities;
@@ -100,6 +103,9 @@ impl<P: NamedPriority> PrioritySetup for PriorityOf<P> {
     fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn PrioritySetup>, ConfigError> {
         Ok(Box::new(Self(P::check(&self.0, scene)?)))
     }
+    fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError> {
+        P::warnings(&self.0, scene)
+    }
     fn install(&self, app: &mut App) -> Result<(), ConfigError> {
         let fleet = app.world().resource::<FleetConfig>().clone();
         let function = P::from_config(&self.0, &fleet)?;
@@ -112,6 +118,9 @@ impl<E: NamedEnvironment> EnvironmentSetup for EnvironmentOf<E> {
     setup_accessors!(E::NAME, EnvironmentSetup);
     fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn EnvironmentSetup>, ConfigError> {
         Ok(Box::new(Self(E::check(&self.0, scene)?)))
+    }
+    fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError> {
+        E::warnings(&self.0, scene)
     }
     fn with_built(
         &self,
@@ -153,6 +162,9 @@ impl<A: NamedAgent> AgentSetup for AgentOf<A> {
     fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn AgentSetup>, ConfigError> {
         Ok(Box::new(Self(A::check(&self.0, scene)?)))
     }
+    fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError> {
+        A::warnings(&self.0, scene)
+    }
     fn build(&self, context: AgentContext<'_>) -> Result<Box<dyn Agent>, ConfigError> {
         Ok(Box::new(A::from_config(&self.0, context)?))
     }
@@ -178,6 +190,12 @@ impl EnvironmentChoice {
     /// for `Custom(…)`).
     pub fn check(&self, scene: &SceneContext<'_>) -> Result<Self, ConfigError> {
         self.0.check(scene).map(|setup| Self(setup, self.1)).map_err(|e| self.1.within(e))
+    }
+
+    /// What the part warns of in its `scene` ([`NamedEnvironment::warnings`] and its kin), each
+    /// field as the scene wrote it (under `config` for `Custom(…)`).
+    pub fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError> {
+        self.0.warnings(scene).into_iter().map(|e| self.1.within(e)).collect()
     }
 
     /// Calls `f` with a stand-alone environment of `robots` robots and its offline data (for
@@ -241,6 +259,12 @@ impl AgentChoice {
         self.0.check(scene).map(|setup| Self(setup, self.1)).map_err(|e| self.1.within(e))
     }
 
+    /// What the part warns of in its `scene` ([`NamedEnvironment::warnings`] and its kin), each
+    /// field as the scene wrote it (under `config` for `Custom(…)`).
+    pub fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError> {
+        self.0.warnings(scene).into_iter().map(|e| self.1.within(e)).collect()
+    }
+
     /// What the agent declares about itself ([`NamedAgent::capabilities`]).
     pub fn capabilities(&self) -> AgentCapabilities {
         self.0.capabilities()
@@ -290,6 +314,12 @@ impl PriorityChoice {
     /// as the scene wrote it (under `config` for `Custom(…)`).
     pub fn check(&self, scene: &SceneContext<'_>) -> Result<Self, ConfigError> {
         self.0.check(scene).map(|setup| Self(setup, self.1)).map_err(|e| self.1.within(e))
+    }
+
+    /// What the part warns of in its `scene` ([`NamedEnvironment::warnings`] and its kin), each
+    /// field as the scene wrote it (under `config` for `Custom(…)`).
+    pub fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError> {
+        self.0.warnings(scene).into_iter().map(|e| self.1.within(e)).collect()
     }
 
     /// Builds the function for the fleet app's [`FleetConfig`] and installs it as the fleet's

@@ -48,6 +48,12 @@ pub trait NamedEnvironment: Environment + Sized {
     fn check(config: &Self::Config, _scene: &SceneContext<'_>) -> Result<Self::Config, ConfigError> {
         Ok(config.clone())
     }
+    /// Settings that are valid but make a run say little (a rate far outside what trains, a
+    /// budget nobody can spend), each a field inside the config and the sentence `fleet check`
+    /// and `fleet run` print after `warning: `. The default has none.
+    fn warnings(_config: &Self::Config, _scene: &SceneContext<'_>) -> Vec<ConfigError> {
+        Vec::new()
+    }
     /// The environment with `robots` robots; `rng` is the environment's stream, which goes on
     /// driving its soft resets and noise in the run.
     fn from_config(config: &Self::Config, robots: usize, rng: &mut FleetRng) -> Self;
@@ -200,6 +206,12 @@ pub trait NamedAgent: Agent + Sized {
     fn check(config: &Self::Config, _scene: &SceneContext<'_>) -> Result<Self::Config, ConfigError> {
         Ok(config.clone())
     }
+    /// Settings that are valid but make a run say little (a rate far outside what trains, a
+    /// budget nobody can spend), each a field inside the config and the sentence `fleet check`
+    /// and `fleet run` print after `warning: `. The default has none.
+    fn warnings(_config: &Self::Config, _scene: &SceneContext<'_>) -> Vec<ConfigError> {
+        Vec::new()
+    }
     /// The agent, built (and pretrained, if `context.pretrain`) for `context.environment`.
     fn from_config(config: &Self::Config, context: AgentContext<'_>) -> Result<Self, ConfigError>;
     /// What an agent of `config` does, for the parts of a program that treat agents differently
@@ -287,6 +299,12 @@ pub trait NamedPriority: crate::PriorityFunction + Sized {
     /// `fleet check` before a run.
     fn check(config: &Self::Config, scene: &SceneContext<'_>) -> Result<Self::Config, ConfigError> {
         Self::from_config(config, scene.fleet).map(|_| config.clone())
+    }
+    /// Settings that are valid but make a run say little (a rate far outside what trains, a
+    /// budget nobody can spend), each a field inside the config and the sentence `fleet check`
+    /// and `fleet run` print after `warning: `. The default has none.
+    fn warnings(_config: &Self::Config, _scene: &SceneContext<'_>) -> Vec<ConfigError> {
+        Vec::new()
     }
     /// The function for the fleet `fleet`, or what is wrong with `config` (errors name the field
     /// inside the config).

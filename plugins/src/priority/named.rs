@@ -32,6 +32,22 @@ impl NamedPriority for CurPriority {
     fn from_config(config: &CurConfig, _fleet: &FleetConfig) -> Result<Self, ConfigError> {
         CurPriority::new(config.clone())
     }
+
+    /// A run that lies inside the warmup never sends a human to a violator.
+    fn warnings(config: &CurConfig, scene: &SceneContext<'_>) -> Vec<ConfigError> {
+        let steps = scene.fleet.steps;
+        if config.warmup < steps {
+            return Vec::new();
+        }
+        vec![ConfigError::new(
+            "warmup",
+            format!(
+                "{} steps, and the run ({steps} steps) lies inside C.U.R.'s warmup: violators idle \
+                 throughout and no human is ever sent to them; use a warmup below the steps (the paper's T/10)",
+                config.warmup
+            ),
+        )]
+    }
 }
 
 impl NamedPriority for ThriftyPriority {
@@ -55,6 +71,21 @@ impl NamedPriority for BudgetRandomPriority {
     type Config = BudgetRandomConfig;
     fn from_config(config: &BudgetRandomConfig, fleet: &FleetConfig) -> Result<Self, ConfigError> {
         Ok(BudgetRandomPriority::new(config.clone(), fleet.steps))
+    }
+
+    /// A budget beyond the humans' time cannot be spent.
+    fn warnings(config: &BudgetRandomConfig, scene: &SceneContext<'_>) -> Vec<ConfigError> {
+        let available = scene.fleet.humans as f64 * scene.fleet.steps as f64;
+        if config.budget.get() <= available {
+            return Vec::new();
+        }
+        vec![ConfigError::new(
+            "budget",
+            format!(
+                "{} human actions is more than the humans have (M · T = {available}): the budget cannot be spent",
+                config.budget.get()
+            ),
+        )]
     }
 }
 

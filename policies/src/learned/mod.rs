@@ -513,6 +513,26 @@ impl NamedAgent for LearnedAgent {
         config.check().map(|()| config.clone())
     }
 
+    /// Adam's steps are about the learning rate in size: far above the usual 1e-4–1e-3 the
+    /// weights jump and the policy and critics diverge rather than learn.
+    fn warnings(
+        config: &LearnedAgentConfig,
+        _scene: &fleet_framework::SceneContext<'_>,
+    ) -> Vec<fleet_framework::ConfigError> {
+        let lr = config.learning_rate.get();
+        if lr <= 0.1 {
+            return Vec::new();
+        }
+        let default = LearnedAgentConfig::default().learning_rate.get();
+        vec![fleet_framework::ConfigError::new(
+            "learning_rate",
+            format!(
+                "{lr} is far above what Adam trains with (1e-4 to 1e-3; the default is {default}): the networks \
+                 are likely to diverge rather than learn"
+            ),
+        )]
+    }
+
     /// It pretrains; it estimates goal risk with a goal critic; a checkpoint holds `agent.json`
     /// beside the weights.
     fn capabilities(config: &LearnedAgentConfig) -> fleet_framework::AgentCapabilities {
