@@ -134,6 +134,10 @@ pub fn serve(
             .collect(),
         dashboard: format!("http://{address}/dashboard?token={}", tokens.dashboard),
     };
+    // A resumed serve's curves are in place before the first page can connect and ask for them.
+    if options.run.resume {
+        load_history(&hub, &crate::run::incomplete_dir(options.run.out.as_deref().unwrap_or(Path::new("."))));
+    }
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let router = http::router(hub.clone(), tokens);
     let server = std::thread::spawn(move || {
@@ -154,13 +158,10 @@ pub fn serve(
     announce(&urls);
     let listening = Instant::now();
     let talk = options.run.progress != crate::run::Progress::Quiet;
-    if options.run.resume {
-        load_history(&hub, &crate::run::incomplete_dir(options.run.out.as_deref().unwrap_or(Path::new("."))));
-        if talk {
-            eprintln!(
-                "note: the tokens are new: pages of the interrupted serve must be opened again with the URLs above"
-            );
-        }
+    if options.run.resume && talk {
+        eprintln!(
+            "note: the tokens are new: pages of the interrupted serve must be opened again with the URLs above"
+        );
     }
     hub.status("starting", "The fleet is starting.");
 
