@@ -484,3 +484,66 @@ fn the_same_command_after_a_crash_keeps_the_interrupted_run_and_says_how_to_cont
     ok(&fleet(&args(scene, &["--out", "f", "--force"]), dir.path()));
     assert_same_run(&dir.path().join("whole"), &dir.path().join("f"));
 }
+
+/// A disk that fills mid-run: the run stops with an error naming the file it could not write and
+/// a non-zero exit, leaves no final directory, keeps its last saved state, and once there is room
+/// again resumes to the uninterrupted run's bytes. It runs on a small filesystem of its own
+/// (`FLEET_SMALL_DISK`, a 16 MiB tmpfs that `.ci/run` mounts), filled with a ballast file to about
+/// 6 MiB of room.
+#[test]
+fn a_full_disk_stops_the_run_cleanly_and_it_resumes_once_there_is_room() {
+    let Some(disk) = std::env::var_os("FLEET_SMALL_DISK") else {
+        assert!(
+            std::env::var_os("FLEET_REQUIRE_SMALL_DISK").is_none(),
+            "FLEET_REQUIRE_SMALL_DISK is set, FLEET_SMALL_DISK is not"
+        );
+        eprintln!(
+            "skipped: FLEET_SMALL_DISK names no small filesystem for the full-disk test (.ci/run mounts one)"
+        );
+        return;
+    };
+    let dir = tempfile::tempdir_in(&disk).expect("a directory on the small disk");
+    // Fill the disk a MiB at a time, then free 6 MiB: the run's trace (about 3 KB a step here)
+    // runs out of room after some 2,000 steps, past its saved states at 500, 1,000 and 1,500.
+    let ballast = dir.path().join("ballast");
+    let mut chunks = 0;
+    {
+        use std::io::Write;
+        let mut file = std::fs::File::create(&ballast).expect("ballast");
+        let mib = vec![0u8; 1 << 20];
+        while file.write_all(&mib).and_then(|()| file.sync_all()).is_ok() {
+            chunks += 1;
+        }
+        file.set_len((chunks.max(6) - 6) << 20).expect("free 6 MiB");
+        file.sync_all().expect("sync");
+    }
+    assert!(chunks >= 6, "the small disk holds {chunks} MiB");
+    let scene = scenes().join("navigation.ron");
+    let scene = scene.to_str().expect("utf-8");
+    let run = |extra: &[&str], cwd: &Path| {
+        let mut all = vec!["run", scene, "--trace", "--quiet", "--steps", "4000"];
+        all.extend(["--set", "agent=Expert((noise: 0.5))", "--set", "checkpoint_every=500"]);
+        all.extend(extra);
+        fleet(&all, cwd)
+    };
+    let full = run(&["--out", "run"], dir.path());
+    let stderr = String::from_utf8_lossy(&full.stderr);
+    assert_eq!(full.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("run.incomplete/trace.jsonl") && stderr.contains("No space left on device"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("run").exists(), "no final directory from a run that did not finish");
+    assert!(dir.path().join("run.incomplete/state.bin").is_file(), "its last saved state is kept");
+
+    // Room again: the run resumes from that state to the bytes of one never interrupted.
+    std::fs::remove_file(&ballast).expect("free the disk");
+    let resumed = run(&["--resume", "run"], dir.path());
+    assert!(ok(&resumed).contains("(resumed after"), "from its saved state");
+    let elsewhere = tempfile::tempdir().expect("temp dir");
+    ok(&run(&["--out", "whole"], elsewhere.path()));
+    for file in ["metrics.csv", "trace.jsonl", "human_data.bin"] {
+        let read = |d: &Path| std::fs::read(d.join(file)).expect("output");
+        assert!(read(&dir.path().join("run")) == read(&elsewhere.path().join("whole")), "{file} differs");
+    }
+}
