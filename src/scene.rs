@@ -9,7 +9,7 @@ use fleet_framework::{
     AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, NamedPriority, PriorityChoice, Probability,
     SceneContext,
 };
-use fleet_plugins::priority::{BehaviorCloning, ThriftyPriority};
+use fleet_plugins::priority::BehaviorCloning;
 use serde::{Deserialize, Serialize};
 
 /// A fleet experiment, as written in a `.ron` scene file.
@@ -279,13 +279,14 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
     }
     let context = SceneContext { scene_dir: dir, fleet: &scene.fleet, environment: &scene.environment };
     scene.allocation = scene.allocation.check(&context).map_err(|e| within("allocation", e))?;
-    if scene.allocation.name() == <ThriftyPriority as NamedPriority>::NAME
-        && !scene.agent.capabilities().goal_risk
-    {
+    // What the priority function needs of the agent, against what the agent declares.
+    if scene.allocation.needs().goal_risk && !scene.agent.capabilities().goal_risk {
         return Err(invalid(
             "allocation",
-            "Thrifty ranks by goal risk: the agent needs a goal critic (agent: Learned((goal_critic: …)))"
-                .into(),
+            format!(
+                "{} ranks by goal risk: the agent needs a goal critic (agent: Learned((goal_critic: …)))",
+                scene.allocation.name()
+            ),
         ));
     }
     let context = SceneContext { scene_dir: dir, fleet: &scene.fleet, environment: &scene.environment };

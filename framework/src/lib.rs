@@ -55,8 +55,8 @@ pub use priority::{
 };
 pub use registry::{
     AgentCapabilities, AgentChoice, AgentContext, EnvironmentChoice, ExpertFn, NamedAgent, NamedEnvironment,
-    NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, PriorityChoice, Registry, SceneConfig,
-    SceneContext, roll_out_offline,
+    NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, PriorityChoice, PriorityNeeds, Registry,
+    SceneConfig, SceneContext, roll_out_offline,
 };
 pub use rng::FleetSeed;
 pub use sets::{

@@ -388,3 +388,48 @@ fn a_parts_check_sees_the_scene_and_the_run_records_the_config_it_returns() {
         "{error}"
     );
 }
+
+/// Robots by goal risk, highest first: it needs an agent that estimates it.
+struct ByGoalRisk;
+
+impl fleet_framework::PriorityFunction for ByGoalRisk {
+    fn rank(
+        &mut self,
+        context: &fleet_framework::PriorityContext<'_>,
+        _rng: &mut fleet_framework::rng::FleetRng,
+        ranking: &mut Vec<usize>,
+    ) {
+        ranking.extend(0..context.metrics.len());
+        ranking.sort_by(|&a, &b| context.metrics[b].goal_risk.total_cmp(&context.metrics[a].goal_risk));
+    }
+}
+
+impl fleet_framework::NamedPriority for ByGoalRisk {
+    const NAME: &'static str = "ByGoalRisk";
+    type Config = ();
+    fn from_config(
+        _: &(),
+        _fleet: &fleet_framework::FleetConfig,
+    ) -> Result<Self, fleet_framework::ConfigError> {
+        Ok(Self)
+    }
+    fn needs(_: &()) -> fleet_framework::PriorityNeeds {
+        fleet_framework::PriorityNeeds { goal_risk: true }
+    }
+}
+
+#[test]
+fn what_a_priority_function_needs_of_the_agent_is_checked_against_what_the_agent_declares() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut registry = fleet::registry::builtin();
+    registry.priority::<ByGoalRisk>();
+    // The scene's agent is `Expert`, which estimates no goal risk.
+    let error = registry
+        .scope(|| fleet::scene::load(&write_scene(dir.path(), "ByGoalRisk"), &[]))
+        .expect_err("no goal risk to rank by")
+        .to_string();
+    assert!(error.contains("custom.ron") && error.contains("ByGoalRisk ranks by goal risk"), "{error}");
+    // A function that needs nothing is accepted with the same agent.
+    registry.priority::<InOrder>();
+    assert!(registry.scope(|| fleet::scene::load(&write_scene(dir.path(), "InOrder"), &[])).is_ok());
+}

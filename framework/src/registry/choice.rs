@@ -52,6 +52,7 @@ pub(super) trait PrioritySetup: Send + Sync {
     fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn PrioritySetup>, ConfigError>;
     fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError>;
     fn install(&self, app: &mut App) -> Result<(), ConfigError>;
+    fn needs(&self) -> PriorityNeeds;
 }
 
 pub(super) trait AgentSetup: Send + Sync {
@@ -105,6 +106,9 @@ impl<P: NamedPriority> PrioritySetup for PriorityOf<P> {
     }
     fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError> {
         P::warnings(&self.0, scene)
+    }
+    fn needs(&self) -> PriorityNeeds {
+        P::needs(&self.0)
     }
     fn install(&self, app: &mut App) -> Result<(), ConfigError> {
         let fleet = app.world().resource::<FleetConfig>().clone();
@@ -320,6 +324,11 @@ impl PriorityChoice {
     /// field as the scene wrote it (under `config` for `Custom(…)`).
     pub fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError> {
         self.0.warnings(scene).into_iter().map(|e| self.1.within(e)).collect()
+    }
+
+    /// What the function needs of the agent ([`NamedPriority::needs`]).
+    pub fn needs(&self) -> PriorityNeeds {
+        self.0.needs()
     }
 
     /// Builds the function for the fleet app's [`FleetConfig`] and installs it as the fleet's

@@ -309,4 +309,16 @@ pub trait NamedPriority: crate::PriorityFunction + Sized {
     /// The function for the fleet `fleet`, or what is wrong with `config` (errors name the field
     /// inside the config).
     fn from_config(config: &Self::Config, fleet: &FleetConfig) -> Result<Self, ConfigError>;
+    /// What it needs of the agent, checked against the agent's [`AgentCapabilities`] when a
+    /// scene is read. The default: nothing.
+    fn needs(_config: &Self::Config) -> PriorityNeeds {
+        PriorityNeeds::default()
+    }
+}
+
+/// What a priority function needs of the agent it ranks by ([`NamedPriority::needs`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PriorityNeeds {
+    /// It ranks by goal risk ([`AgentCapabilities::goal_risk`]), as Fleet-ThriftyDAgger does.
+    pub goal_risk: bool,
 }

@@ -6,7 +6,7 @@
 //! names it and its config says only what it lets a scene choose.
 
 use fleet_framework::prelude::*;
-use fleet_framework::{ConfigError, NonNegative, Reasons, Registry};
+use fleet_framework::{ConfigError, NonNegative, PriorityNeeds, Reasons, Registry};
 use serde::{Deserialize, Serialize};
 
 use super::{
@@ -55,6 +55,11 @@ impl NamedPriority for ThriftyPriority {
     type Config = ThriftyConfig;
     fn from_config(config: &ThriftyConfig, _fleet: &FleetConfig) -> Result<Self, ConfigError> {
         Ok(ThriftyPriority::new(config.clone()))
+    }
+
+    /// It ranks by goal risk.
+    fn needs(_config: &ThriftyConfig) -> PriorityNeeds {
+        PriorityNeeds { goal_risk: true }
     }
 }
 
