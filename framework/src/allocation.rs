@@ -401,10 +401,14 @@ pub fn allocate_humans(
             metrics.switches += 1;
         }
     }
-    latency.begin_step(assignments, &robots.human);
+    // Without the latency model every latency stays 0: nothing to keep, draw or count.
+    let modelled = latency.modelled;
+    if modelled {
+        latency.begin_step(assignments, &robots.human);
+    }
     for &(h, r) in &plan.assign {
         let kind = if robots.constraint[r] { InterventionKind::HardReset } else { InterventionKind::Teleop };
-        let steps = latency.draw(r);
+        let steps = if modelled { latency.draw(r) } else { 0 };
         let intervention =
             Intervention { human: h, robot: r, started_as: kind, kind, elapsed: 0, latency: steps };
         let entity = commands.spawn(intervention).id();
@@ -414,7 +418,9 @@ pub fn allocate_humans(
         metrics.switches += 1;
     }
 
-    latency.count();
+    if modelled {
+        latency.count();
+    }
     for ((mode, human), (&constraint, &switching)) in
         robots.mode.iter_mut().zip(&robots.human).zip(robots.constraint.iter().zip(&latency.switching))
     {

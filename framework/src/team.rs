@@ -191,10 +191,8 @@ impl TeamConfig {
 pub struct TeamState {
     /// Per human: on a break.
     pub on_break: Vec<bool>,
-    /// Human-steps off duty so far.
+    /// Human-steps off duty so far (reported when availability varies: [`Duty::modelled`]).
     pub off_duty_time: u64,
-    /// Whether availability varies at all (the trace then says who is available).
-    pub varies: bool,
     shift: Vec<Option<Shift>>,
     breaks: Vec<Option<Breaks>>,
     breaks_rng: FleetRng,
@@ -221,12 +219,10 @@ impl Plugin for TeamPlugin {
             app.insert_resource(crate::Matching::new(crate::SkilledFirst::new(&error)));
         }
         app.world_mut().resource_mut::<TeleopQuality>().by_human = teleop;
-        let varies = self.config.varies_availability();
-        app.world_mut().resource_mut::<Duty>().modelled = varies;
+        app.world_mut().resource_mut::<Duty>().modelled = self.config.varies_availability();
         app.insert_resource(TeamState {
             on_break: vec![false; humans],
             off_duty_time: 0,
-            varies,
             shift: groups.iter().map(|&k| self.config.groups[k].shift).collect(),
             breaks: groups.iter().map(|&k| self.config.groups[k].breaks).collect(),
             breaks_rng: rng::stream(seed, "breaks"),

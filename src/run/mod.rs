@@ -607,7 +607,8 @@ fn model_times(world: &bevy_ecs::world::World) -> Vec<(&'static str, u64)> {
     if let Some(l) = world.get_resource::<SwitchLatency>().filter(|l| l.modelled) {
         times.push(("switching_time", l.switching_time));
     }
-    if let Some(t) = world.get_resource::<TeamState>().filter(|t| t.varies) {
+    let varies = world.get_resource::<fleet_framework::humans::Duty>().is_some_and(|d| d.modelled);
+    if let Some(t) = world.get_resource::<TeamState>().filter(|_| varies) {
         times.push(("off_duty_time", t.off_duty_time));
     }
     times
