@@ -104,6 +104,27 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Host simulated robots of a Remote scene's task: each joins the fleet with its key (from
+    /// the scene's keys file) and answers its commands until the run is over.
+    #[cfg(feature = "remote")]
+    Robots {
+        /// The Remote scene file (.ron).
+        scene: PathBuf,
+        /// The fleet's zenoh endpoint [default: the scene's `environment.listen`].
+        #[arg(long, value_name = "ENDPOINT")]
+        connect: Option<String>,
+        /// How many robots [default: from --first to the last].
+        #[arg(long, value_name = "K")]
+        robots: Option<usize>,
+        /// The first robot's index.
+        #[arg(long, value_name = "I", default_value_t = 0)]
+        first: usize,
+        /// Give up when no fleet welcomed the robots within this many seconds [default: wait].
+        #[arg(long, value_name = "SECONDS")]
+        join_timeout: Option<f64>,
+        #[command(flatten)]
+        overrides: SceneOverrides,
+    },
     /// Run the corrective shared-autonomy study of a sanding scene and write its outputs.
     Schedule {
         /// The sanding scene file (.ron).
@@ -455,6 +476,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 report.mean_return,
                 report.violations
             );
+        }
+        #[cfg(feature = "remote")]
+        Command::Robots { scene, connect, robots, first, join_timeout, overrides } => {
+            if let Some(s) = join_timeout {
+                anyhow::ensure!(s.is_finite() && s > 0.0, "--join-timeout {s}: a number of seconds above 0");
+            }
+            let resolved = crate::scene::load(&scene, &overrides.list())?;
+            let options = crate::robots::RobotsOptions { connect, first, robots, join_timeout };
+            crate::robots::host(&resolved, &options)?;
         }
         Command::Schedule { scene, out, overrides, force, quiet } => {
             let resolved = crate::schedule::load(&scene, &overrides.list_for_study())?;

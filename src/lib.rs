@@ -18,6 +18,8 @@ pub use run::{human_log, pretrained, provenance, state_file};
 pub use scene::{ResolvedScene, Scene};
 #[cfg(feature = "plot")]
 pub use tools::plot;
+#[cfg(feature = "remote")]
+pub use tools::robots;
 #[cfg(feature = "serve")]
 pub use tools::serve;
 pub use tools::{aggregate, compare, eval, results, schedule, sweep};

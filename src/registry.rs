@@ -24,6 +24,8 @@ pub fn builtin() -> Registry {
         .environment::<Cartpole>()
         .agent::<ExpertAgent>()
         .agent::<LearnedAgent>();
+    #[cfg(feature = "remote")]
+    registry.environment::<fleet_remote::RemoteEnvironment>();
     registry
 }
 

@@ -262,6 +262,24 @@ pub fn resolve(mut scene: Scene, path: &Path) -> Result<ResolvedScene, SceneErro
         message,
     };
     scene.people.check(scene.fleet.humans).map_err(|e| within("people", e))?;
+    // Robots that run elsewhere are out of reach while they are silent, and their supervisor acts
+    // on their side: an outage model or teleoperation mistakes added in the fleet would be
+    // neither.
+    #[cfg(feature = "remote")]
+    if scene.environment.config::<fleet_remote::RemoteEnvironment>().is_some() {
+        if scene.connectivity.is_some() {
+            return Err(invalid(
+                "connectivity",
+                "a Remote environment's robots are out of reach exactly while they do not answer; an outage model cannot be added to them".into(),
+            ));
+        }
+        if scene.team.as_ref().is_some_and(|t| t.groups.iter().any(|g| g.teleop != Teleop::Perfect)) {
+            return Err(invalid(
+                "team",
+                "a Remote environment's supervisor acts on the robots' side, where the fleet's teleoperation noise and mistakes do not reach".into(),
+            ));
+        }
+    }
     if let Some(reset_time) = &scene.reset_time {
         reset_time.check(1).map_err(|e| within("reset_time", e))?;
     }

@@ -207,6 +207,36 @@ pub trait Environment: Send + Sync + 'static {
     fn keys(&self) -> Vec<ActionKey> {
         Vec::new()
     }
+    /// What the step order decided for every robot, just before [`Environment::step`]: for
+    /// environments whose robots run elsewhere and are sent the whole decision in one message
+    /// (the supervisor acting on the robot's side, an episode ending, a hard reset finishing).
+    /// The default ignores it.
+    fn prepare(&mut self, _plan: &StepPlan<'_>) {}
+    /// Whether robot `i` took part in the last [`Environment::step`]: `false` for a robot that
+    /// runs elsewhere and did not answer in time. The core then counts no move, no outcome and
+    /// no reset of it. The default: every robot always does.
+    fn took_part(&self, _i: usize) -> bool {
+        true
+    }
+    /// After [`Environment::step`], for a robot whose supervisor acted on the robot's side
+    /// ([`StepPlan::supervised`]): writes the action it executed, which is what joins the
+    /// dataset. The default leaves the action the core's supervisor wrote.
+    fn executed_action(&self, _i: usize, _action: &mut [f32]) {}
+}
+
+/// The step order's decision for every robot, as [`Environment::prepare`] is given it.
+#[derive(Clone, Copy, Debug)]
+pub struct StepPlan<'a> {
+    /// Per robot: it moves this step (its own policy or teleoperation).
+    pub moving: &'a [bool],
+    /// Per robot: teleoperated by the supervisor π_H itself (no answer from outside is used):
+    /// the action the core's supervisor wrote stands for it.
+    pub supervised: &'a [bool],
+    /// Per robot: this move is the last of the episode's horizon, so the robot is soft-reset
+    /// after it unless it violated a constraint.
+    pub horizon: &'a [bool],
+    /// Per robot: its hard reset finishes with this step (it is reset after it).
+    pub hard_reset: &'a [bool],
 }
 
 /// The human supervisors' policy π_H for environment `E`.
@@ -459,42 +489,58 @@ impl TeleopQuality {
 #[derive(Default)]
 pub struct AdvanceScratch {
     moving: Vec<bool>,
+    supervised: Vec<bool>,
+    horizon: Vec<bool>,
     moved: Vec<Moved>,
 }
 
 /// Step: moves the robots that move, then applies finished hard resets and soft resets
-/// (success or horizon), and writes every robot's [`StepOutcome`].
+/// (success or horizon), and writes every robot's [`StepOutcome`]. A robot that did not take
+/// part ([`Environment::took_part`]) has no outcome.
 pub fn advance_robots<E: Environment>(
     mut env: ResMut<Env<E>>,
-    executed: Res<ExecutedActions>,
+    mut executed: ResMut<ExecutedActions>,
     mut next: ResMut<NextObservations>,
     mut outcomes: ResMut<StepOutcomes>,
     robots: Res<RobotStates>,
+    input: Res<HumanInput>,
     mut scratch: Local<AdvanceScratch>,
 ) {
     let Env { env, rng } = &mut *env;
     let n = env.robots();
-    let AdvanceScratch { moving, moved } = &mut *scratch;
+    let horizon = env.horizon();
+    let AdvanceScratch { moving, supervised, horizon: last, moved } = &mut *scratch;
     moving.clear();
     moving.extend(robots.mode.iter().map(|m| m.moves()));
+    supervised.clear();
+    supervised.extend((0..n).map(|i| {
+        robots.mode[i] == Mode::Teleop
+            && !input.answered.get(i).copied().unwrap_or(false)
+            && !input.unanswered.get(i).copied().unwrap_or(false)
+    }));
+    last.clear();
+    last.extend(robots.episode_step.iter().map(|&s| s + 1 >= horizon));
+    env.prepare(&StepPlan { moving, supervised, horizon: last, hard_reset: &robots.reset_due });
     moved.clear();
     moved.resize(n, Moved::default());
     env.step(&executed.0, moving, rng, moved);
 
     outcomes.0.resize(n, StepOutcome::default());
-    let horizon = env.horizon();
     for i in 0..n {
         env.observe(i, next.0.row_mut(i));
-        let mut outcome = StepOutcome { moved: moving[i], ..StepOutcome::default() };
+        let took_part = env.took_part(i);
+        let mut outcome = StepOutcome { moved: moving[i] && took_part, ..StepOutcome::default() };
         if outcome.moved {
             outcome.success = moved[i].success;
             outcome.successes = moved[i].successes;
             outcome.reward = moved[i].reward;
             outcome.violated = env.constraint(i);
-            outcome.soft_reset =
-                !outcome.violated && (outcome.success || robots.episode_step[i] + 1 >= horizon);
+            outcome.soft_reset = !outcome.violated && (outcome.success || last[i]);
+            if supervised[i] {
+                env.executed_action(i, executed.0.row_mut(i));
+            }
         }
-        outcome.hard_reset = robots.reset_due[i];
+        outcome.hard_reset = robots.reset_due[i] && took_part;
         if outcome.soft_reset || outcome.hard_reset {
             env.reset(i, rng);
         }

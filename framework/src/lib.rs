@@ -24,6 +24,7 @@ mod ron_text;
 pub mod scene;
 mod sets;
 pub mod snapshot;
+pub mod solo;
 pub mod steps;
 pub mod team;
 
@@ -40,7 +41,7 @@ pub use core::{FleetPlugin, Learning, conclude_step, perform_interventions};
 pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
 pub use environment::{
     ActionSpace, Env, Environment, EnvironmentKeys, EnvironmentPlugin, EnvironmentSpaces, ImageShape, Moved,
-    Spaces, Sup, Supervisor, Transition, random_action, supervisor_fn,
+    Spaces, StepPlan, Sup, Supervisor, Transition, random_action, supervisor_fn,
 };
 pub use error::FrameworkError;
 pub use fleet::{

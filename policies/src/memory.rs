@@ -171,6 +171,9 @@ pub struct Demonstrations {
     observations: Vec<f32>,
     actions: Vec<f32>,
     bootstraps: Vec<Vec<u32>>,
+    /// The most pairs D keeps (`None`: all of them). The scene's, so not part of a saved state.
+    #[serde(skip)]
+    capacity: Option<usize>,
 }
 
 impl Demonstrations {
@@ -184,11 +187,12 @@ impl Demonstrations {
                 shape(self)
             )));
         }
-        *self = saved;
+        let capacity = self.capacity;
+        *self = Demonstrations { capacity, ..saved };
         Ok(())
     }
 
-    /// An empty D for `members` bootstrap buffers.
+    /// An empty D for `members` bootstrap buffers, keeping all pairs it is given.
     pub fn new(observation_dims: usize, action_dims: usize, members: usize) -> Self {
         Self {
             observation_dims,
@@ -196,7 +200,16 @@ impl Demonstrations {
             observations: Vec::new(),
             actions: Vec::new(),
             bootstraps: vec![Vec::new(); members],
+            capacity: None,
         }
+    }
+
+    /// D bounded to `capacity` pairs (`None`: unbounded): once full, each new pair replaces one
+    /// drawn uniformly at random, so a pair stays with probability (1 − 1/capacity) per newer
+    /// pair (about e⁻¹ after `capacity` of them): D holds mostly recent pairs and a tail of older
+    /// ones, and its memory stays flat however long the run.
+    pub fn with_capacity(self, capacity: Option<usize>) -> Self {
+        Self { capacity: capacity.map(|c| c.max(1)), ..self }
     }
 
     /// |D|.
@@ -231,8 +244,19 @@ impl Demonstrations {
         }
     }
 
-    /// Adds one human pair; every member's buffer gets one uniform draw from D.
+    /// Adds one human pair; every member's buffer gets one uniform draw from D. A full D (its
+    /// capacity reached) overwrites a uniformly drawn pair instead, and the buffers, whose draws
+    /// of that pair now stand for the new one, stay as they are.
     pub fn push(&mut self, observation: &[f32], action: &[f32], rng: &mut FleetRng) {
+        if let Some(capacity) = self.capacity
+            && self.len() >= capacity
+        {
+            let k = rng.random_range(0..self.len());
+            let (o, a) = (self.observation_dims, self.action_dims);
+            self.observations[k * o..(k + 1) * o].copy_from_slice(observation);
+            self.actions[k * a..(k + 1) * a].copy_from_slice(action);
+            return;
+        }
         self.observations.extend_from_slice(observation);
         self.actions.extend_from_slice(action);
         let n = self.len();
@@ -356,5 +380,35 @@ mod tests {
         assert_ne!(d.bootstraps[0], d.bootstraps[1]);
         d.push(&[99.0], &[1.0], &mut r);
         assert_eq!((d.len(), d.bootstrap_len(2)), (51, 51));
+    }
+
+    #[test]
+    fn a_bounded_d_stays_at_its_capacity_and_keeps_a_sample_of_old_and_new_pairs() {
+        let mut d = Demonstrations::new(1, 1, 3).with_capacity(Some(100));
+        let mut r = rng::stream(4, "t");
+        d.pretrain_fill((0..60).map(|i| (vec![i as f32], vec![i as f32])), &mut r);
+        for i in 60..10_000 {
+            d.push(&[i as f32], &[i as f32], &mut r);
+        }
+        assert_eq!(d.len(), 100);
+        assert!((0..3).all(|k| d.bootstrap_len(k) == 100 && d.bootstraps[k].iter().all(|&j| j < 100)));
+        // Each pair is whole (its action the observation's twin) and distinct.
+        let kept: std::collections::BTreeSet<u32> = (0..100)
+            .map(|i| {
+                let (o, a) = d.pair(i);
+                assert_eq!(o, a);
+                o[0] as u32
+            })
+            .collect();
+        assert_eq!(kept.len(), 100);
+        // Mostly recent pairs, and some older than the last 100 (a pair survives each later push
+        // with probability 0.99).
+        assert!(kept.contains(&9_999), "the newest pair is in D");
+        assert!(kept.iter().filter(|&&k| k < 9_800).count() >= 3, "{kept:?}");
+        // The capacity is the scene's: a restored D keeps this one's.
+        let mut other = Demonstrations::new(1, 1, 3).with_capacity(Some(100));
+        other.restore(d.clone()).expect("same shape");
+        other.push(&[-1.0], &[-1.0], &mut r);
+        assert_eq!(other.len(), 100);
     }
 }

@@ -84,7 +84,10 @@ pub struct RunSummary {
     /// them: `unreachable_time` (robot-steps out of the supervisors' reach, with the outage
     /// model), `switching_time` (human-steps spent taking over robots, with switching latency),
     /// `off_duty_time` (human-steps off shift or on a break, with a team whose availability
-    /// varies). Empty without them.
+    /// varies); with robots that run elsewhere (a `Remote` environment), `unreachable_time`
+    /// (robot-steps a robot was not heard from in time, or had not joined), `late_reports`,
+    /// `refused_messages` (unknown robots, wrong keys), `unreadable_messages` and `robot_joins`.
+    /// Empty without them.
     pub model_times: Vec<(&'static str, u64)>,
     /// What made the run ([`crate::provenance::json`]): version, commit, kernels, scene digest.
     pub provenance: serde_json::Value,
@@ -603,6 +606,15 @@ fn model_times(world: &bevy_ecs::world::World) -> Vec<(&'static str, u64)> {
     let mut times = Vec::new();
     if let Some(c) = world.get_resource::<Connectivity>() {
         times.push(("unreachable_time", c.unreachable_time));
+    }
+    #[cfg(feature = "remote")]
+    if let Some(env) = world.get_resource::<fleet_framework::Env<fleet_remote::RemoteEnvironment>>() {
+        let c = env.env.counts();
+        times.push(("unreachable_time", c.unreachable_time));
+        times.push(("late_reports", c.late_reports));
+        times.push(("refused_messages", c.refused));
+        times.push(("unreadable_messages", c.unreadable));
+        times.push(("robot_joins", c.joins));
     }
     if let Some(l) = world.get_resource::<SwitchLatency>().filter(|l| l.modelled) {
         times.push(("switching_time", l.switching_time));

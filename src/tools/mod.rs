@@ -1,8 +1,9 @@
 //! The tools around runs, each a `fleet` subcommand: sweeps of many runs, on the cores or as
 //! Slurm job arrays ([`sweep`]); their tables and comparisons ([`results`], [`aggregate`],
 //! [`compare`]); policy evaluation ([`eval`]); the corrective scheduler's studies ([`schedule`]);
-//! people in browsers ([`serve`], feature `serve`: axum, tokio); and figures ([`plot`], feature
-//! `plot`: plotters). A program that uses the library may leave the two features out.
+//! people in browsers ([`serve`], feature `serve`: axum, tokio); simulated robots that join a
+//! remote fleet ([`robots`], feature `remote`: zenoh); and figures ([`plot`], feature `plot`:
+//! plotters). A program that uses the library may leave the three features out.
 
 pub mod aggregate;
 pub mod compare;
@@ -10,6 +11,8 @@ pub mod eval;
 #[cfg(feature = "plot")]
 pub mod plot;
 pub mod results;
+#[cfg(feature = "remote")]
+pub mod robots;
 pub mod schedule;
 #[cfg(feature = "serve")]
 pub mod serve;

@@ -754,7 +754,7 @@ fn every_subcommand_that_reads_a_scene_has_the_same_flags() {
 /// A program that uses the library without its tools (`default-features = false`) links neither
 /// the server's crates nor the plotting one; the `fleet` binary's build has both.
 #[test]
-fn the_library_without_its_tools_links_neither_axum_nor_plotters() {
+fn the_library_without_its_tools_links_neither_axum_zenoh_nor_plotters() {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
     let tree = |features: &[&str]| -> Vec<String> {
         let out = Command::new(&cargo)
@@ -768,12 +768,14 @@ fn the_library_without_its_tools_links_neither_axum_nor_plotters() {
         text.lines().filter_map(|l| l.split_whitespace().next()).map(str::to_owned).collect()
     };
     let bare = tree(&["--no-default-features"]);
-    for tool in ["axum", "tokio", "hyper", "plotters"] {
+    for tool in ["axum", "tokio", "hyper", "plotters", "zenoh"] {
         assert!(!bare.iter().any(|c| c == tool), "the library without its tools depends on {tool}");
     }
     assert!(bare.iter().any(|c| c == "fleet-framework"), "{bare:?}");
     let full = tree(&[]);
-    assert!(full.iter().any(|c| c == "axum") && full.iter().any(|c| c == "plotters"), "{full:?}");
+    for tool in ["axum", "plotters", "zenoh"] {
+        assert!(full.iter().any(|c| c == tool), "the full library leaves out {tool}: {full:?}");
+    }
 }
 
 /// No public signature of the crates returns `Result<_, String>`: errors are typed (a public
@@ -838,7 +840,15 @@ fn the_core_never_names_a_human_model_and_plugins_only_join_sets() {
 fn no_public_signature_returns_a_string_error() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut files = Vec::new();
-    for crate_src in ["src", "framework/src", "plugins/src", "plugins/corrective/src", "policies/src"] {
+    for crate_src in [
+        "src",
+        "framework/src",
+        "plugins/src",
+        "plugins/corrective/src",
+        "plugins/remote/src",
+        "policies/src",
+        "robot/src",
+    ] {
         sources(&root.join(crate_src), &mut files);
     }
     assert!(files.len() > 50, "the crates' sources are read: {}", files.len());

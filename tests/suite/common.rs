@@ -49,6 +49,41 @@ impl TraceStep {
     }
 }
 
+/// The small filesystem of the full-disk tests (`FLEET_SMALL_DISK`, a 16 MiB tmpfs that
+/// `.ci/run` mounts), one test at a time: each fills it to leave itself a few MiB of room.
+/// `None` (the test skips, saying so) unless `FLEET_REQUIRE_SMALL_DISK` is set.
+pub fn small_disk() -> Option<(std::path::PathBuf, std::sync::MutexGuard<'static, ()>)> {
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let Some(disk) = std::env::var_os("FLEET_SMALL_DISK") else {
+        assert!(
+            std::env::var_os("FLEET_REQUIRE_SMALL_DISK").is_none(),
+            "FLEET_REQUIRE_SMALL_DISK is set, FLEET_SMALL_DISK is not"
+        );
+        eprintln!(
+            "skipped: FLEET_SMALL_DISK names no small filesystem for the full-disk test (.ci/run mounts one)"
+        );
+        return None;
+    };
+    Some((disk.into(), ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())))
+}
+
+/// Fills the filesystem of `dir` a MiB at a time with a ballast file, then frees `room` MiB of
+/// it; returns the ballast's path.
+pub fn fill_leaving(dir: &std::path::Path, room: u64) -> std::path::PathBuf {
+    use std::io::Write;
+    let ballast = dir.join("ballast");
+    let mut chunks = 0;
+    let mut file = std::fs::File::create(&ballast).expect("ballast");
+    let mib = vec![0u8; 1 << 20];
+    while file.write_all(&mib).and_then(|()| file.sync_all()).is_ok() {
+        chunks += 1;
+    }
+    assert!(chunks >= room, "the small disk holds {chunks} MiB");
+    file.set_len((chunks - room) << 20).expect("free room");
+    file.sync_all().expect("sync");
+    ballast
+}
+
 /// The rules' parameters.
 #[derive(Clone, Copy, Debug)]
 pub struct Rules {

@@ -125,7 +125,10 @@ fn an_unregistered_environment_is_named_with_the_registered_ones() {
 #[test]
 fn every_built_in_environment_and_agent_goes_through_the_registry() {
     let registry = fleet::registry::builtin();
-    assert_eq!(registry.environments(), ["Arm", "BallBalance", "BlockPush", "Cartpole", "Navigation"]);
+    assert_eq!(
+        registry.environments(),
+        ["Arm", "BallBalance", "BlockPush", "Cartpole", "Navigation", "Remote"]
+    );
     assert_eq!(registry.agents(), ["Expert", "Learned"]);
     // And each is read from a scene by its registration: every scene file names one of them.
     let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");

@@ -6,6 +6,8 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
+use crate::common;
+
 fn fleet(args: &[&str], cwd: &Path) -> Output {
     Command::new(env!("CARGO_BIN_EXE_fleet")).args(args).current_dir(cwd).output().expect("fleet runs")
 }
@@ -492,32 +494,11 @@ fn the_same_command_after_a_crash_keeps_the_interrupted_run_and_says_how_to_cont
 /// 6 MiB of room.
 #[test]
 fn a_full_disk_stops_the_run_cleanly_and_it_resumes_once_there_is_room() {
-    let Some(disk) = std::env::var_os("FLEET_SMALL_DISK") else {
-        assert!(
-            std::env::var_os("FLEET_REQUIRE_SMALL_DISK").is_none(),
-            "FLEET_REQUIRE_SMALL_DISK is set, FLEET_SMALL_DISK is not"
-        );
-        eprintln!(
-            "skipped: FLEET_SMALL_DISK names no small filesystem for the full-disk test (.ci/run mounts one)"
-        );
-        return;
-    };
+    let Some((disk, _alone)) = common::small_disk() else { return };
     let dir = tempfile::tempdir_in(&disk).expect("a directory on the small disk");
-    // Fill the disk a MiB at a time, then free 6 MiB: the run's trace (about 3 KB a step here)
-    // runs out of room after some 2,000 steps, past its saved states at 500, 1,000 and 1,500.
-    let ballast = dir.path().join("ballast");
-    let mut chunks = 0;
-    {
-        use std::io::Write;
-        let mut file = std::fs::File::create(&ballast).expect("ballast");
-        let mib = vec![0u8; 1 << 20];
-        while file.write_all(&mib).and_then(|()| file.sync_all()).is_ok() {
-            chunks += 1;
-        }
-        file.set_len((chunks.max(6) - 6) << 20).expect("free 6 MiB");
-        file.sync_all().expect("sync");
-    }
-    assert!(chunks >= 6, "the small disk holds {chunks} MiB");
+    // Fill the disk, then free 6 MiB: the run's trace (about 3 KB a step here) runs out of room
+    // after some 2,000 steps, past its saved states at 500, 1,000 and 1,500.
+    let ballast = common::fill_leaving(dir.path(), 6);
     let scene = scenes().join("navigation.ron");
     let scene = scene.to_str().expect("utf-8");
     let run = |extra: &[&str], cwd: &Path| {

@@ -46,7 +46,7 @@ fn start(dir: &Path, extra: &[&str]) -> (Child, Vec<String>, String) {
 
 /// The seats' URLs and the dashboard's, as a started `fleet serve` prints them first; the rest of
 /// its stdout (the summary) is drained so the run never blocks on it.
-fn urls(child: &mut Child) -> (Vec<String>, String) {
+pub(crate) fn urls(child: &mut Child) -> (Vec<String>, String) {
     let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
     let mut seats = Vec::new();
     let dashboard = loop {
@@ -88,7 +88,7 @@ fn get_status(url: &str) -> u16 {
     response.split_whitespace().nth(1).and_then(|c| c.parse().ok()).expect("a status line")
 }
 
-fn ws_url(url: &str) -> String {
+pub(crate) fn ws_url(url: &str) -> String {
     let (host, path) = split(url);
     format!("ws://{host}/ws{path}")
 }

@@ -38,6 +38,7 @@ pub(super) trait EnvironmentSetup: Send + Sync {
         f: &mut dyn FnMut(&dyn Environment, &dyn OfflineData),
     );
     fn install(&self, app: &mut App);
+    fn solo(&self, seed: u64) -> Box<dyn crate::solo::SoloRobot>;
     fn with_installed(&self, app: &App, f: &mut dyn FnMut(&dyn Environment, &dyn OfflineData));
     fn expert(&self) -> Option<ExpertFn>;
     fn roll_out(&self, episodes: usize, seed: u64, agent: Option<&mut dyn Agent>) -> crate::eval::EvalReport;
@@ -145,6 +146,14 @@ impl<E: NamedEnvironment> EnvironmentSetup for EnvironmentOf<E> {
             Env { env, rng: env_rng },
             Sup { supervisor, rng: rng::stream(seed, "supervisor") },
         ));
+        E::extend(&self.0, app);
+    }
+    fn solo(&self, seed: u64) -> Box<dyn crate::solo::SoloRobot> {
+        Box::new(crate::solo::Solo::new(
+            seed,
+            |rng| E::from_config(&self.0, 1, rng),
+            |env| E::supervisor(&self.0, env),
+        ))
     }
     fn with_installed(&self, app: &App, f: &mut dyn FnMut(&dyn Environment, &dyn OfflineData)) {
         let env = &app.world().resource::<Env<E>>().env;
@@ -232,6 +241,12 @@ impl EnvironmentChoice {
             out = f.take().map(|f| f(env, offline));
         });
         out.expect("invariant: the environment calls back once")
+    }
+
+    /// One robot of the environment simulated on its own (an environment of one robot), on the
+    /// streams `environment` and `supervisor` of `seed`: what a robot host runs.
+    pub fn solo(&self, seed: u64) -> Box<dyn crate::solo::SoloRobot> {
+        self.0.solo(seed)
     }
 
     /// The supervisor's action from an observation, where the environment has one.

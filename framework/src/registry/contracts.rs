@@ -59,6 +59,10 @@ pub trait NamedEnvironment: Environment + Sized {
     fn from_config(config: &Self::Config, robots: usize, rng: &mut FleetRng) -> Self;
     /// The human supervisors' policy π_H (what teleoperation executes).
     fn supervisor(config: &Self::Config, env: &Self) -> Box<dyn Supervisor<Self>>;
+    /// What the environment adds to the fleet app beyond its [`EnvironmentPlugin`] (called
+    /// right after it is installed): systems and resources of its own, such as the links to
+    /// robots that run elsewhere. The default adds nothing.
+    fn extend(_config: &Self::Config, _app: &mut App) {}
     /// The supervisor's action as a function of an observation, for the `Expert` agent; `None`
     /// (the default) where the observation does not determine it (images, hidden state).
     fn expert(_config: &Self::Config) -> Option<ExpertFn> {

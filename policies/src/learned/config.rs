@@ -41,6 +41,12 @@ pub struct LearnedAgentConfig {
     /// Transitions each critic's replay memory keeps.
     #[serde(default = "default_capacity")]
     pub replay_capacity: usize,
+    /// The most pairs D keeps, the pretraining's demonstrations included (`None`: all, the
+    /// paper's D). A full D replaces a uniformly drawn pair with each new one (a pair survives
+    /// `capacity` newer pairs with probability about e⁻¹), so a run of any length trains in
+    /// bounded memory on mostly recent pairs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dataset_capacity: Option<usize>,
     /// Output planes of the classifier's convolutions on image observations (each a 3 × 3
     /// convolution with stride 2); empty reads images with the MLP alone.
     #[serde(default = "default_conv")]
@@ -140,6 +146,7 @@ impl Default for LearnedAgentConfig {
             safety_critic: default_safety(),
             goal_critic: None,
             replay_capacity: default_capacity(),
+            dataset_capacity: None,
             conv_channels: default_conv(),
             precision: crate::Precision::F32,
         }
@@ -204,6 +211,18 @@ impl LearnedAgentConfig {
             MAX_OFFLINE,
             "offline transitions",
         )?;
+        if let Some(capacity) = self.dataset_capacity {
+            at_most("dataset_capacity", capacity, MAX_OFFLINE, "pairs")?;
+            if capacity < self.pretraining.demonstrations {
+                return Err(fleet_framework::ConfigError::new(
+                    "dataset_capacity",
+                    format!(
+                        "{capacity} pairs cannot hold the pretraining's {} demonstrations",
+                        self.pretraining.demonstrations
+                    ),
+                ));
+            }
+        }
         if self.updates_per_step < -1 {
             return Err(fleet_framework::ConfigError::new(
                 "updates_per_step",

@@ -130,7 +130,7 @@ impl LearnedAgent {
             .transpose()?;
 
         let mut agent = Self {
-            demonstrations: Demonstrations::new(o, a_dims, members),
+            demonstrations: Demonstrations::new(o, a_dims, members).with_capacity(config.dataset_capacity),
             config,
             spaces,
             humans,
@@ -814,5 +814,11 @@ mod tests {
             "updates_per_step"
         );
         assert_eq!(bad(LearnedAgentConfig { hidden: vec![64, 0], ..Default::default() }), "hidden");
+        // D must hold at least the pretraining's demonstrations (1,000 by default).
+        assert_eq!(
+            bad(LearnedAgentConfig { dataset_capacity: Some(999), ..Default::default() }),
+            "dataset_capacity"
+        );
+        assert!(LearnedAgentConfig { dataset_capacity: Some(1000), ..Default::default() }.check().is_ok());
     }
 }

@@ -1,0 +1,200 @@
+//! A `Remote` scene's environment: where robots connect, their keys, the step's deadline, and
+//! the task they perform.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use fleet_framework::{ConfigError, EnvironmentChoice, NonNegative, SceneContext};
+use serde::{Deserialize, Serialize};
+
+/// Where the robots run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Hosting {
+    /// In other processes, which join over zenoh at `listen` (`fleet robots` hosts simulated
+    /// ones; your own robots use the `fleet-robot` crate or the Python client).
+    #[default]
+    Network,
+    /// Simulated in the fleet's own process through the same messages, without a network: the
+    /// run a networked one is compared with.
+    InProcess,
+}
+
+/// `environment: Remote((task: Navigation(()), keys: "robots.keys"))`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RemoteConfig {
+    /// The task the robots perform: its spaces, horizon and offline data are the fleet's, and
+    /// `fleet robots` simulates robots of it.
+    pub task: EnvironmentChoice,
+    /// The file of the robots' keys: one line per robot, its index and its key (`7 k3y…`); `#`
+    /// starts a comment. A robot without a line cannot join; lines of robots beyond N are
+    /// ignored. Relative to the scene's directory.
+    pub keys: PathBuf,
+    /// The zenoh endpoint the fleet listens on.
+    #[serde(default = "default_listen")]
+    pub listen: String,
+    /// The fleet's name in the zenoh keys (`fleet/<name>/…`): letters, digits, `-`, `_`.
+    #[serde(default = "default_name")]
+    pub name: String,
+    /// Milliseconds a step waits for the robots' reports; a robot that misses it is out of reach
+    /// until it answers again.
+    #[serde(default = "default_deadline")]
+    pub deadline_ms: NonNegative,
+    /// Least milliseconds between the starts of two steps (a control rate); 0: as fast as the
+    /// robots answer.
+    #[serde(default = "default_period")]
+    pub period_ms: NonNegative,
+    /// Seconds the run waits for all N robots to join before its first step; it starts with the
+    /// robots that did, and the others may join later.
+    #[serde(default = "default_join_wait")]
+    pub join_wait_s: NonNegative,
+    /// Where the robots run.
+    #[serde(default)]
+    pub hosting: Hosting,
+    /// The keys read from `keys` when the scene was checked (never written into a run's files).
+    #[serde(skip)]
+    pub tokens: Option<Arc<Keys>>,
+}
+
+fn default_listen() -> String {
+    "tcp/127.0.0.1:7447".into()
+}
+fn default_name() -> String {
+    "fleet".into()
+}
+fn default_deadline() -> NonNegative {
+    NonNegative::try_from(100.0).expect("a number")
+}
+fn default_period() -> NonNegative {
+    NonNegative::try_from(0.0).expect("a number")
+}
+fn default_join_wait() -> NonNegative {
+    NonNegative::try_from(30.0).expect("a number")
+}
+
+/// A keys file that cannot be used: the file, and the line and its problem when it was read.
+#[derive(Debug, thiserror::Error)]
+pub enum KeysError {
+    /// The file could not be read.
+    #[error("cannot read {}: {source}", path.display())]
+    Read {
+        /// The keys file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A line is not `robot key`, names a robot twice, or its key is too short.
+    #[error("{}{line}: {message}", path.as_ref().map(|p| format!("{}:", p.display())).unwrap_or_default())]
+    Line {
+        /// The keys file (`None` for text parsed on its own).
+        path: Option<PathBuf>,
+        /// The line, from 1.
+        line: usize,
+        /// What is wrong with it.
+        message: String,
+    },
+}
+
+/// The robots' keys, by robot index.
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct Keys(pub BTreeMap<usize, String>);
+
+impl Keys {
+    /// Reads a keys file: `index key` per line, `#` comments, blank lines ignored. Errors name
+    /// the file and the line.
+    pub fn read(path: &Path, robots: usize) -> Result<Self, KeysError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| KeysError::Read { path: path.to_owned(), source })?;
+        Self::parse(&text, robots).map_err(|e| match e {
+            KeysError::Line { line, message, .. } => {
+                KeysError::Line { path: Some(path.to_owned()), line, message }
+            }
+            other => other,
+        })
+    }
+
+    /// Parses the text of a keys file for a fleet of `robots`; errors name the line.
+    pub fn parse(text: &str, robots: usize) -> Result<Self, KeysError> {
+        let wrong = |n: usize, message: String| KeysError::Line { path: None, line: n + 1, message };
+        let mut keys = BTreeMap::new();
+        for (n, line) in text.lines().enumerate() {
+            let line = line.split('#').next().unwrap_or("").trim();
+            if line.is_empty() {
+                continue;
+            }
+            let mut words = line.split_whitespace();
+            let (Some(index), Some(key), None) = (words.next(), words.next(), words.next()) else {
+                return Err(wrong(n, format!("expected `robot key`, got {line:?}")));
+            };
+            let index: usize =
+                index.parse().map_err(|_| wrong(n, format!("robot {index:?} is not an index")))?;
+            if key.len() < 8 {
+                return Err(wrong(
+                    n,
+                    format!("the key of robot {index} has {} characters; at least 8", key.len()),
+                ));
+            }
+            if keys.contains_key(&index) {
+                return Err(wrong(n, format!("robot {index} has a key already")));
+            }
+            // Keys of robots beyond the fleet's N (a scene run with fewer) are not needed.
+            if index < robots {
+                keys.insert(index, key.to_owned());
+            }
+        }
+        Ok(Self(keys))
+    }
+}
+
+impl RemoteConfig {
+    /// Checks the config in its scene: the endpoint, the name and the times, the keys file read
+    /// (relative to the scene's directory, kept as an absolute path) and the task checked.
+    pub fn resolve(&self, scene: &SceneContext<'_>) -> Result<Self, ConfigError> {
+        if !self.listen.starts_with("tcp/") || self.listen.len() <= 4 {
+            return Err(ConfigError::new(
+                "listen",
+                format!("{:?}: a zenoh TCP endpoint such as \"tcp/127.0.0.1:7447\"", self.listen),
+            ));
+        }
+        if !fleet_robot::protocol::valid_fleet_name(&self.name) {
+            return Err(ConfigError::new(
+                "name",
+                format!("{:?}: letters, digits, '-' and '_' (1 to 64)", self.name),
+            ));
+        }
+        if self.deadline_ms.get() <= 0.0 {
+            return Err(ConfigError::new("deadline_ms", "must be more than 0"));
+        }
+        let path = scene.scene_dir.join(&self.keys);
+        let keys =
+            Keys::read(&path, scene.fleet.robots).map_err(|e| ConfigError::new("keys", e.to_string()))?;
+        let task_scene = SceneContext { environment: &self.task, ..*scene };
+        let task = self.task.check(&task_scene).map_err(|e| e.within("task"))?;
+        if task.name() == "Remote" {
+            return Err(ConfigError::new("task", "the robots' task cannot itself be Remote"));
+        }
+        let keys_path = std::path::absolute(&path).unwrap_or(path);
+        Ok(Self { task, keys: keys_path, tokens: Some(Arc::new(keys)), ..self.clone() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Keys;
+
+    #[test]
+    fn a_keys_file_gives_each_robot_its_key_and_names_the_line_of_a_mistake() {
+        let keys = Keys::parse("# the fleet's keys\n0 abcdefgh\n\n2 ijklmnop # robot 2\n9 qrstuvwx\n", 3)
+            .expect("keys");
+        assert_eq!(keys.0.len(), 2, "robot 9 is beyond N = 3: {keys:?}");
+        assert_eq!(keys.0[&0], "abcdefgh");
+        assert_eq!(keys.0[&2], "ijklmnop");
+        let error = |text: &str| Keys::parse(text, 3).expect_err(text).to_string();
+        assert!(error("0 abcdefgh\n1 short\n").starts_with("2: the key of robot 1 has 5 characters"));
+        assert!(error("0 abcdefgh\n0 ijklmnop\n").starts_with("2: robot 0 has a key already"));
+        assert!(error("zero abcdefgh\n").starts_with("1: robot \"zero\" is not an index"));
+        assert!(error("0 abcdefgh extra\n").starts_with("1: expected `robot key`"));
+        assert!(error("0\n").starts_with("1: expected `robot key`"));
+    }
+}

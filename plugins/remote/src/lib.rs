@@ -1,0 +1,493 @@
+//! Robots that run elsewhere as the fleet's environment.
+//!
+//! `environment: Remote((task: …, keys: "robots.keys"))` makes each of the N robots a peer that
+//! joins over zenoh with its key (robot side: the `fleet-robot` crate, the Python client, or
+//! `fleet robots`, which hosts simulated robots of `task`). Every step the fleet sends each
+//! joined robot what the step order decided for it — move by the policy's action, by a person's,
+//! by its own supervisor, or hold still; reset after the move when its episode or hard reset is
+//! over — and waits for their reports until the step's deadline. A robot that misses it did not
+//! take part in the step ([`Environment::took_part`]) and is out of reach
+//! ([`Reachability`]) until it is heard from again: no
+//! human is kept on it, and it keeps its own last command. The policy runs in the fleet's process,
+//! one batched inference for all robots.
+//!
+//! With every robot answering in time the run's outputs do not depend on where the robots run:
+//! hosted by `fleet robots` in other processes or in the fleet's own (`hosting: InProcess`),
+//! byte for byte. Each robot simulates on streams of its own seed (sent with its welcome), not on
+//! the shared stream of the task run locally, so a `Remote` run is not the task's run.
+
+mod config;
+pub mod link;
+
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use bevy_app::{App, Startup, Update};
+use bevy_ecs::prelude::*;
+use fleet_framework::humans::Reachability;
+use fleet_framework::rng::FleetRng;
+use fleet_framework::snapshot::StateError;
+use fleet_framework::{
+    Batch, ConfigError, Env, Environment, FleetSystems, Moved, NamedEnvironment, SceneContext, Spaces,
+    StepPlan, Supervisor, Transition,
+};
+use fleet_robot::{Act, Command, Down, Report, Up};
+use rand::RngCore;
+
+pub use config::{Hosting, Keys, KeysError, RemoteConfig};
+pub use link::LinkError;
+use link::{InProcess, Incoming, Transport, ZenohLink};
+
+/// What the fleet knows of one robot.
+#[derive(Clone, Debug, Default)]
+struct Robot {
+    /// The session of its last welcome.
+    welcomed: Option<u64>,
+    /// It sent its first observation after the welcome.
+    ready: bool,
+    /// Out of reach this step (not ready, or silent at the last deadline).
+    reachable: bool,
+    /// Heard from during the last step (in time or late).
+    heard: bool,
+    /// Its report of this step arrived in time.
+    answered: bool,
+    constraint: bool,
+    report: Option<Report>,
+}
+
+/// Counts of what happened on the links, for the summary.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LinkCounts {
+    /// Robot-steps out of reach (joined or not).
+    pub unreachable_time: u64,
+    /// Reports that came after their step's deadline.
+    pub late_reports: u64,
+    /// Hellos refused (unknown robot, wrong key) and messages from keys that name no robot.
+    pub refused: u64,
+    /// Messages that could not be read (garbage, too long, another version).
+    pub unreadable: u64,
+    /// Robots that joined (a robot that joins again counts again).
+    pub joins: u64,
+}
+
+/// N robots that run elsewhere, as one [`Environment`].
+pub struct RemoteEnvironment {
+    config: RemoteConfig,
+    spaces: Spaces,
+    horizon: u32,
+    seeds: Vec<u64>,
+    robots: Vec<Robot>,
+    observations: Batch,
+    plan: Vec<(bool, bool, bool, bool)>,
+    step: u64,
+    sessions: u64,
+    limit: usize,
+    link: Option<Mutex<Box<dyn Transport>>>,
+    last_start: Option<Instant>,
+    counts: LinkCounts,
+}
+
+impl RemoteEnvironment {
+    /// The fleet's side of `robots` robots of `config` (checked), their seeds drawn from `rng`.
+    /// Nothing is opened until [`RemoteEnvironment::start`].
+    pub fn new(config: &RemoteConfig, robots: usize, rng: &mut FleetRng) -> Self {
+        let mut scratch = fleet_framework::rng::stream(0, "remote-spaces");
+        let (spaces, horizon) =
+            config.task.with_built(1, &mut scratch, |env, _| (env.spaces(), env.horizon()));
+        let seeds = (0..robots).map(|_| rng.next_u64()).collect();
+        let limit = 1024 + 4 * (3 * spaces.observation_dims + 2 * spaces.action.dims());
+        Self {
+            observations: Batch::zeros(robots, spaces.observation_dims),
+            spaces,
+            horizon,
+            seeds,
+            robots: vec![Robot::default(); robots],
+            plan: vec![(false, false, false, false); robots],
+            step: 0,
+            sessions: 0,
+            limit,
+            link: None,
+            last_start: None,
+            counts: LinkCounts::default(),
+            config: config.clone(),
+        }
+    }
+
+    /// What happened on the links so far.
+    pub fn counts(&self) -> LinkCounts {
+        self.counts
+    }
+
+    /// The endpoint robots connect to.
+    pub fn endpoint(&self) -> &str {
+        &self.config.listen
+    }
+
+    /// Per robot: reachable this step.
+    pub fn reachable(&self) -> impl Iterator<Item = bool> + '_ {
+        self.robots.iter().map(|r| r.reachable)
+    }
+
+    /// Opens the link (listening at the endpoint, or the robots in-process), says where robots
+    /// connect on standard error, and waits up to `join_wait_s` for all robots to join.
+    pub fn start(&mut self) -> Result<(), LinkError> {
+        let keys = self.config.tokens.clone().unwrap_or_default();
+        let n = self.robots.len();
+        let link: Box<dyn Transport> = match self.config.hosting {
+            Hosting::Network => {
+                let link = ZenohLink::listen(&self.config.listen, &self.config.name, n)?;
+                eprintln!(
+                    "robots connect to {} (fleet \"{}\", {n} robots, {} keys)",
+                    self.config.listen,
+                    self.config.name,
+                    keys.0.len()
+                );
+                Box::new(link)
+            }
+            Hosting::InProcess => Box::new(InProcess::new(self.config.task.clone(), &keys, n)),
+        };
+        self.link = Some(Mutex::new(link));
+        let until = Instant::now() + Duration::from_secs_f64(self.config.join_wait_s.get());
+        while self.robots.iter().any(|r| !r.ready) {
+            let Some(m) = self.receive(until) else { break };
+            self.handle(m);
+        }
+        for r in &mut self.robots {
+            r.reachable = r.ready;
+            r.heard = false;
+        }
+        let ready = self.robots.iter().filter(|r| r.ready).count();
+        if self.config.hosting == Hosting::Network && ready < n {
+            eprintln!("{ready} of {n} robots joined; the run starts, and the others may join later");
+        }
+        Ok(())
+    }
+
+    fn receive(&self, until: Instant) -> Option<Incoming> {
+        let link = self.link.as_ref()?;
+        link.lock().unwrap_or_else(|e| e.into_inner()).recv(until)
+    }
+
+    fn send(&self, robot: usize, message: &Down) {
+        if let Some(link) = &self.link {
+            link.lock().unwrap_or_else(|e| e.into_inner()).send(robot, message.encode());
+        }
+    }
+
+    fn refuse(&mut self, robot: usize, reason: String) {
+        eprintln!("robot {robot} refused: {reason}");
+        self.counts.refused += 1;
+        self.send(robot, &Down::Refused { reason });
+    }
+
+    fn unreadable(&mut self, robot: usize, reason: String) {
+        eprintln!("robot {robot}: unreadable message: {reason}");
+        self.counts.unreadable += 1;
+        self.send(robot, &Down::Error { reason });
+    }
+
+    fn handle(&mut self, m: Incoming) {
+        let i = match m.robot {
+            Ok(i) => i,
+            Err(key) => {
+                eprintln!(
+                    "a message for robot {key:?} refused: the fleet has robots 0 to {}",
+                    self.robots.len() - 1
+                );
+                self.counts.refused += 1;
+                return;
+            }
+        };
+        let up = match Up::decode(&m.bytes, self.limit) {
+            Ok(up) => up,
+            Err(e) => return self.unreadable(i, e.to_string()),
+        };
+        let dims = self.spaces.observation_dims;
+        match up {
+            Up::Hello { token } => {
+                let keys = self.config.tokens.clone().unwrap_or_default();
+                match keys.0.get(&i) {
+                    None => self.refuse(i, format!("robot {i} has no key in {}", self.config.keys.display())),
+                    Some(k) if *k != token => self.refuse(i, "wrong key".into()),
+                    Some(_) => {
+                        self.sessions += 1;
+                        let session = session_id(i, self.sessions);
+                        let r = &mut self.robots[i];
+                        r.welcomed = Some(session);
+                        r.ready = false;
+                        r.reachable = false;
+                        self.counts.joins += 1;
+                        self.send(
+                            i,
+                            &Down::Welcome {
+                                session,
+                                seed: self.seeds[i],
+                                observation_dims: dims as u32,
+                                action_dims: self.spaces.action.dims() as u32,
+                            },
+                        );
+                    }
+                }
+            }
+            Up::Ready { session, observation, constraint } => {
+                if self.robots[i].welcomed != Some(session) {
+                    return;
+                }
+                if observation.len() != dims {
+                    return self.unreadable(
+                        i,
+                        format!("an observation of {} values; the task's have {dims}", observation.len()),
+                    );
+                }
+                self.observations.row_mut(i).copy_from_slice(&observation);
+                let r = &mut self.robots[i];
+                (r.ready, r.constraint, r.heard) = (true, constraint, true);
+            }
+            Up::Report(report) => {
+                if self.robots[i].welcomed != Some(report.session) || !self.robots[i].ready {
+                    return;
+                }
+                let sizes = [Some(report.next.len()), report.reset.as_ref().map(|s| s.observation.len())];
+                if sizes.iter().flatten().any(|&n| n != dims)
+                    || report.executed.as_ref().is_some_and(|a| a.len() != self.spaces.action.dims())
+                {
+                    return self.unreadable(i, "a report whose sizes are not the task's".into());
+                }
+                let r = &mut self.robots[i];
+                r.heard = true;
+                if report.step == self.step && !r.answered {
+                    r.answered = true;
+                    r.report = Some(report);
+                } else if report.step < self.step {
+                    // Late: the robot moved as the fleet did not see; its state is what it says now.
+                    self.counts.late_reports += 1;
+                    let (observation, constraint) = match &report.reset {
+                        Some(start) => (&start.observation, start.constraint),
+                        None => (&report.next, report.next_constraint),
+                    };
+                    self.observations.row_mut(i).copy_from_slice(observation);
+                    r.constraint = constraint;
+                }
+            }
+            Up::Bye { session } => {
+                if self.robots[i].welcomed == Some(session) {
+                    eprintln!("robot {i} left");
+                    self.robots[i] = Robot::default();
+                }
+            }
+        }
+    }
+}
+
+/// A session number no robot can guess from its index alone.
+fn session_id(robot: usize, count: u64) -> u64 {
+    let nanos =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+    (nanos.rotate_left(17) ^ (robot as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)).wrapping_add(count)
+}
+
+impl Drop for RemoteEnvironment {
+    fn drop(&mut self) {
+        for i in 0..self.robots.len() {
+            if self.robots[i].welcomed.is_some() {
+                self.send(i, &Down::Finished);
+            }
+        }
+    }
+}
+
+impl Environment for RemoteEnvironment {
+    fn spaces(&self) -> Spaces {
+        self.spaces.clone()
+    }
+
+    fn robots(&self) -> usize {
+        self.robots.len()
+    }
+
+    fn horizon(&self) -> u32 {
+        self.horizon
+    }
+
+    fn observe(&self, i: usize, observation: &mut [f32]) {
+        observation.copy_from_slice(self.observations.row(i));
+    }
+
+    fn constraint(&self, i: usize) -> bool {
+        self.robots[i].constraint
+    }
+
+    fn prepare(&mut self, plan: &StepPlan<'_>) {
+        for (i, p) in self.plan.iter_mut().enumerate() {
+            *p = (plan.moving[i], plan.supervised[i], plan.horizon[i], plan.hard_reset[i]);
+        }
+    }
+
+    fn step(&mut self, actions: &Batch, _moving: &[bool], _rng: &mut FleetRng, moved: &mut [Moved]) {
+        if let Some(period) = Some(self.config.period_ms.get()).filter(|&p| p > 0.0)
+            && let Some(last) = self.last_start
+        {
+            let next = last + Duration::from_secs_f64(period / 1000.0);
+            std::thread::sleep(next.saturating_duration_since(Instant::now()));
+        }
+        self.last_start = Some(Instant::now());
+        for r in &mut self.robots {
+            (r.answered, r.heard, r.report) = (false, false, None);
+        }
+        let mut waiting = 0;
+        for i in 0..self.robots.len() {
+            let Some(session) = self.robots[i].welcomed.filter(|_| self.robots[i].ready) else { continue };
+            let (moving, supervised, horizon, hard_reset) = self.plan[i];
+            let act = match (moving, supervised) {
+                (false, _) => Act::Hold,
+                (true, true) => Act::Supervise,
+                (true, false) => Act::Move(actions.row(i).to_vec()),
+            };
+            self.send(i, &Down::Command(Command { session, step: self.step, act, horizon, hard_reset }));
+            waiting += usize::from(self.robots[i].reachable);
+        }
+        // Wait for every reachable robot until the deadline; the others are not waited for, but
+        // a report of theirs that comes in time counts.
+        let deadline = Instant::now() + Duration::from_secs_f64(self.config.deadline_ms.get() / 1000.0);
+        let mut answered = 0;
+        while answered < waiting {
+            let Some(m) = self.receive(deadline) else { break };
+            let i = m.robot.as_ref().ok().copied();
+            let before = i.is_some_and(|i| self.robots[i].answered);
+            self.handle(m);
+            if let Some(i) = i
+                && !before
+                && self.robots[i].answered
+                && self.robots[i].reachable
+            {
+                answered += 1;
+            }
+        }
+        while let Some(m) = self.receive(Instant::now()) {
+            self.handle(m);
+        }
+        for (i, r) in self.robots.iter_mut().enumerate() {
+            if let Some(report) = &r.report {
+                self.observations.row_mut(i).copy_from_slice(&report.next);
+                r.constraint = report.next_constraint;
+                if let Some(m) = report.moved {
+                    moved[i] = Moved { success: m.success, successes: m.successes, reward: m.reward };
+                }
+            }
+            self.counts.unreachable_time += u64::from(!r.reachable);
+            r.reachable = r.ready && (r.answered || r.heard);
+        }
+        self.step += 1;
+    }
+
+    fn took_part(&self, i: usize) -> bool {
+        self.robots[i].answered
+    }
+
+    fn executed_action(&self, i: usize, action: &mut [f32]) {
+        if let Some(executed) = self.robots[i].report.as_ref().and_then(|r| r.executed.as_ref()) {
+            action.copy_from_slice(executed);
+        }
+    }
+
+    fn reset(&mut self, i: usize, _rng: &mut FleetRng) {
+        let r = &mut self.robots[i];
+        match r.report.as_ref().and_then(|report| report.reset.as_ref()) {
+            Some(start) => {
+                self.observations.row_mut(i).copy_from_slice(&start.observation);
+                r.constraint = start.constraint;
+            }
+            None => {
+                eprintln!("robot {i} was to be reset after step {} and did not say it was", self.step - 1)
+            }
+        }
+    }
+
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
+        Err(StateError::NotImplemented(
+            "RemoteEnvironment::save_state (robots that run elsewhere keep their own state)",
+        ))
+    }
+}
+
+/// The supervisor of a remote fleet acts on the robots' side ([`Act::Supervise`]); the action
+/// the core's supervisor writes is a placeholder the robot's report replaces.
+struct RobotSideSupervisor;
+
+impl Supervisor<RemoteEnvironment> for RobotSideSupervisor {
+    fn act(&mut self, _env: &RemoteEnvironment, _i: usize, _rng: &mut FleetRng, action: &mut [f32]) {
+        action.fill(0.0);
+    }
+    fn save_state(&self) -> Result<Vec<u8>, StateError> {
+        Ok(Vec::new())
+    }
+    fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
+        Ok(())
+    }
+}
+
+impl NamedEnvironment for RemoteEnvironment {
+    const NAME: &'static str = "Remote";
+    type Config = RemoteConfig;
+
+    fn check(config: &RemoteConfig, scene: &SceneContext<'_>) -> Result<RemoteConfig, ConfigError> {
+        config.resolve(scene)
+    }
+
+    fn from_config(config: &RemoteConfig, robots: usize, rng: &mut FleetRng) -> Self {
+        RemoteEnvironment::new(config, robots, rng)
+    }
+
+    fn supervisor(_config: &RemoteConfig, _env: &Self) -> Box<dyn Supervisor<Self>> {
+        Box::new(RobotSideSupervisor)
+    }
+
+    fn expert(config: &RemoteConfig) -> Option<fleet_framework::ExpertFn> {
+        config.task.expert()
+    }
+
+    fn extend(_config: &RemoteConfig, app: &mut App) {
+        app.world_mut().resource_mut::<Reachability>().modelled = true;
+        app.add_systems(Startup, start_links).add_systems(Update, reach_robots.in_set(FleetSystems::Observe));
+    }
+
+    fn demonstrations(
+        config: &RemoteConfig,
+        _env: &Self,
+        transitions: usize,
+        rng: &mut FleetRng,
+    ) -> Vec<Transition> {
+        let mut build = fleet_framework::rng::stream(rng.next_u64(), "remote-offline");
+        config.task.with_built(fleet_framework::OFFLINE_ROBOTS, &mut build, |_, offline| {
+            offline.demonstrations(transitions, rng)
+        })
+    }
+
+    fn constraint_data(
+        config: &RemoteConfig,
+        _env: &Self,
+        transitions: usize,
+        rng: &mut FleetRng,
+    ) -> Vec<Transition> {
+        let mut build = fleet_framework::rng::stream(rng.next_u64(), "remote-offline");
+        config.task.with_built(fleet_framework::OFFLINE_ROBOTS, &mut build, |_, offline| {
+            offline.constraint_data(transitions, rng)
+        })
+    }
+}
+
+/// Startup: opens the links and waits for the robots to join. A fleet that cannot listen at its
+/// endpoint cannot run: it says why and exits.
+fn start_links(mut env: ResMut<Env<RemoteEnvironment>>) {
+    if let Err(e) = env.env.start() {
+        eprintln!("error: environment.listen: {e}");
+        std::process::exit(1);
+    }
+}
+
+/// Observe: who is out of reach this step, for the allocator and the trace.
+fn reach_robots(env: Res<Env<RemoteEnvironment>>, mut reachability: ResMut<Reachability>) {
+    for (out, r) in reachability.reachable.iter_mut().zip(env.env.reachable()) {
+        *out = r;
+    }
+}

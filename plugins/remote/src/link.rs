@@ -1,0 +1,195 @@
+//! How the fleet's messages reach its robots: a zenoh session that robots connect to, or robots
+//! simulated in the fleet's own process through the very same bytes.
+
+use std::collections::VecDeque;
+use std::sync::mpsc::{self, Receiver};
+use std::time::Instant;
+
+use fleet_framework::EnvironmentChoice;
+use fleet_robot::{Body, Down, MoveOutcome, Up, protocol, respond};
+use zenoh::Wait;
+
+/// A message that came in: the robot its key names (or the key, when it names none of the
+/// fleet's robots) and its bytes.
+pub struct Incoming {
+    /// The robot index the key names, or the key as it came.
+    pub robot: Result<usize, String>,
+    /// The message.
+    pub bytes: Vec<u8>,
+}
+
+/// The fleet's side of a link to its robots.
+pub trait Transport: Send {
+    /// Sends `bytes` to robot `robot`.
+    fn send(&mut self, robot: usize, bytes: Vec<u8>);
+    /// The next message, waiting until `until` at most.
+    fn recv(&mut self, until: Instant) -> Option<Incoming>;
+}
+
+/// The fleet could not listen for its robots.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot listen at {endpoint}: {message}")]
+pub struct LinkError {
+    /// The endpoint of the scene's `listen`.
+    pub endpoint: String,
+    /// zenoh's reason.
+    pub message: String,
+}
+
+/// A zenoh session that listens at the fleet's endpoint.
+pub struct ZenohLink {
+    session: zenoh::Session,
+    name: String,
+    publishers: Vec<Option<zenoh::pubsub::Publisher<'static>>>,
+    rx: Receiver<Incoming>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+impl ZenohLink {
+    /// Listens at `endpoint` for the robots of the fleet `name` of `robots` robots.
+    pub fn listen(endpoint: &str, name: &str, robots: usize) -> Result<Self, LinkError> {
+        let fail = |message: String| LinkError { endpoint: endpoint.to_owned(), message };
+        let mut config = zenoh::Config::default();
+        for (key, value) in [
+            ("mode", "\"peer\"".to_owned()),
+            ("listen/endpoints", format!("[\"{endpoint}\"]")),
+            ("connect/endpoints", "[]".to_owned()),
+            ("scouting/multicast/enabled", "false".to_owned()),
+            ("scouting/gossip/enabled", "false".to_owned()),
+        ] {
+            config.insert_json5(key, &value).map_err(|e| fail(format!("zenoh setting {key}: {e}")))?;
+        }
+        let session = zenoh::open(config).wait().map_err(|e| fail(e.to_string()))?;
+        let (tx, rx) = mpsc::channel();
+        let prefix = format!("fleet/{name}/up/");
+        let subscriber = session
+            .declare_subscriber(format!("fleet/{name}/up/*"))
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str();
+                let id = key.strip_prefix(&prefix).unwrap_or(key);
+                let robot = match id.parse::<usize>() {
+                    Ok(i) if i < robots && id == i.to_string() => Ok(i),
+                    _ => Err(id.to_owned()),
+                };
+                let _ = tx.send(Incoming { robot, bytes: sample.payload().to_bytes().into_owned() });
+            })
+            .wait()
+            .map_err(|e| fail(format!("zenoh subscriber: {e}")))?;
+        Ok(Self {
+            session,
+            name: name.to_owned(),
+            publishers: (0..robots).map(|_| None).collect(),
+            rx,
+            _subscriber: subscriber,
+        })
+    }
+}
+
+impl Transport for ZenohLink {
+    fn send(&mut self, robot: usize, bytes: Vec<u8>) {
+        let slot = &mut self.publishers[robot];
+        if slot.is_none() {
+            *slot = self.session.declare_publisher(protocol::down_key(&self.name, robot)).wait().ok();
+        }
+        if let Some(p) = slot {
+            // A robot that is gone loses the message; the deadline says so.
+            let _ = p.put(bytes).wait();
+        }
+    }
+
+    fn recv(&mut self, until: Instant) -> Option<Incoming> {
+        let wait = until.saturating_duration_since(Instant::now());
+        // A timeout and a closed session both mean: nothing more this step.
+        self.rx.recv_timeout(wait).ok()
+    }
+}
+
+impl Drop for ZenohLink {
+    fn drop(&mut self) {
+        // Let the last messages (the run's end) leave before the session closes.
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+}
+
+/// A robot of the task simulated on its own, as a [`Body`].
+pub struct SoloBody(pub Box<dyn fleet_framework::solo::SoloRobot>);
+
+impl Body for SoloBody {
+    fn observe(&mut self, observation: &mut Vec<f32>) {
+        observation.resize(self.0.spaces().observation_dims, 0.0);
+        self.0.observe(observation);
+    }
+    fn constraint(&mut self) -> bool {
+        self.0.constraint()
+    }
+    fn supervise(&mut self, action: &mut [f32]) {
+        self.0.supervise(action);
+    }
+    fn step(&mut self, action: &[f32]) -> MoveOutcome {
+        let m = self.0.step(action);
+        MoveOutcome { success: m.success, successes: m.successes, reward: m.reward }
+    }
+    fn reset(&mut self) {
+        self.0.reset();
+    }
+}
+
+struct Resident {
+    token: String,
+    joined: Option<(u64, SoloBody, usize)>,
+}
+
+/// The task's robots simulated in the fleet's process: each message is encoded, decoded and
+/// answered as a robot host would, at once.
+pub struct InProcess {
+    task: EnvironmentChoice,
+    robots: Vec<Resident>,
+    outbox: VecDeque<Incoming>,
+}
+
+impl InProcess {
+    /// Robots of `task`, one per key, each of which asks to join at once.
+    pub fn new(task: EnvironmentChoice, keys: &crate::Keys, robots: usize) -> Self {
+        let mut residents: Vec<Resident> =
+            (0..robots).map(|_| Resident { token: String::new(), joined: None }).collect();
+        let mut outbox = VecDeque::new();
+        for (&i, key) in &keys.0 {
+            residents[i].token = key.clone();
+            outbox.push_back(Incoming { robot: Ok(i), bytes: Up::Hello { token: key.clone() }.encode() });
+        }
+        Self { task, robots: residents, outbox }
+    }
+}
+
+impl Transport for InProcess {
+    fn send(&mut self, robot: usize, bytes: Vec<u8>) {
+        let r = &mut self.robots[robot];
+        let reply = match Down::decode(&bytes, protocol::MAX_MESSAGE) {
+            Ok(Down::Welcome { session, seed, action_dims, .. }) => {
+                let mut body = SoloBody(self.task.solo(seed));
+                let mut observation = Vec::new();
+                body.observe(&mut observation);
+                let constraint = body.constraint();
+                r.joined = Some((session, body, action_dims as usize));
+                Some(Up::Ready { session, observation, constraint })
+            }
+            Ok(Down::Command(c)) => match &mut r.joined {
+                Some((session, body, dims)) if *session == c.session => {
+                    Some(Up::Report(respond(body, &c, *dims)))
+                }
+                _ => None,
+            },
+            Ok(Down::Refused { reason } | Down::Error { reason }) => {
+                panic!("invariant: the fleet refused its own robot {robot} ({reason}, key {:?})", r.token)
+            }
+            Ok(Down::Finished) | Err(_) => None,
+        };
+        if let Some(up) = reply {
+            self.outbox.push_back(Incoming { robot: Ok(robot), bytes: up.encode() });
+        }
+    }
+
+    fn recv(&mut self, _until: Instant) -> Option<Incoming> {
+        self.outbox.pop_front()
+    }
+}

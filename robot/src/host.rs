@@ -1,0 +1,234 @@
+//! One process's robots on the network: they join the fleet, answer its commands, and leave when
+//! the run is over.
+
+use std::collections::BTreeMap;
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::time::{Duration, Instant};
+
+use zenoh::Wait;
+
+use crate::body::{Body, respond};
+use crate::protocol::{self, Command, Down, Up};
+
+/// Why a host stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum HostError {
+    /// zenoh could not be set up or used.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    /// The fleet's name would not make a key.
+    #[error("fleet name {0:?}: use letters, digits, '-' and '_' (1 to 64)")]
+    FleetName(String),
+    /// The fleet refused a robot.
+    #[error("robot {robot} refused by the fleet: {reason}")]
+    Refused {
+        /// The robot.
+        robot: usize,
+        /// The fleet's reason.
+        reason: String,
+    },
+    /// No fleet answered in time.
+    #[error("no fleet at {endpoint} welcomed robot {robot} within {seconds} s")]
+    NoFleet {
+        /// Where the host looked.
+        endpoint: String,
+        /// A robot still waiting.
+        robot: usize,
+        /// How long it waited.
+        seconds: f64,
+    },
+}
+
+fn zenoh_error(e: impl std::fmt::Display) -> HostError {
+    HostError::Zenoh(e.to_string())
+}
+
+/// A zenoh session of a robot host: a peer that connects to the fleet's endpoint and listens on
+/// nothing itself.
+pub fn robot_session(endpoint: &str) -> Result<zenoh::Session, HostError> {
+    let mut config = zenoh::Config::default();
+    let set = |config: &mut zenoh::Config, key: &str, value: String| {
+        config.insert_json5(key, &value).map_err(|e| HostError::Zenoh(format!("{key}: {e}")))
+    };
+    set(&mut config, "mode", "\"peer\"".into())?;
+    set(&mut config, "connect/endpoints", format!("[\"{endpoint}\"]"))?;
+    set(&mut config, "listen/endpoints", "[]".into())?;
+    set(&mut config, "scouting/multicast/enabled", "false".into())?;
+    set(&mut config, "scouting/gossip/enabled", "false".into())?;
+    zenoh::open(config).wait().map_err(zenoh_error)
+}
+
+enum State {
+    Joining,
+    Joined { session: u64, body: Box<dyn Body>, action_dims: usize },
+    Finished,
+}
+
+struct Hosted {
+    robot: usize,
+    token: String,
+    state: State,
+}
+
+/// How long robots wait for a fleet, and how often they ask to join.
+#[derive(Clone, Copy, Debug)]
+pub struct HostOptions {
+    /// Give up when no fleet welcomed a robot within this long (`None`: wait for ever).
+    pub join_timeout: Option<Duration>,
+    /// Between two hellos of a robot not welcomed yet.
+    pub hello_every: Duration,
+}
+
+impl Default for HostOptions {
+    fn default() -> Self {
+        Self { join_timeout: None, hello_every: Duration::from_millis(200) }
+    }
+}
+
+/// Robots of one process, hosted on one zenoh session.
+pub struct Host {
+    session: zenoh::Session,
+    endpoint: String,
+    fleet: String,
+    robots: Vec<Hosted>,
+    options: HostOptions,
+}
+
+/// Makes a robot's body once the fleet welcomed it: from its index and the seed the welcome
+/// carries (a simulation's own streams; a physical robot ignores it).
+pub type MakeBody<'a> = dyn FnMut(usize, u64) -> Box<dyn Body> + 'a;
+
+impl Host {
+    /// A host on a session connected to `endpoint`, for the fleet named `fleet`.
+    pub fn connect(endpoint: &str, fleet: &str, options: HostOptions) -> Result<Self, HostError> {
+        if !protocol::valid_fleet_name(fleet) {
+            return Err(HostError::FleetName(fleet.to_owned()));
+        }
+        Ok(Self {
+            session: robot_session(endpoint)?,
+            endpoint: endpoint.to_owned(),
+            fleet: fleet.to_owned(),
+            robots: Vec::new(),
+            options,
+        })
+    }
+
+    /// Adds robot `robot` of the fleet, which joins with `token`.
+    pub fn robot(&mut self, robot: usize, token: impl Into<String>) -> &mut Self {
+        self.robots.push(Hosted { robot, token: token.into(), state: State::Joining });
+        self
+    }
+
+    /// Joins every robot, then answers the fleet's commands until the fleet says the run is
+    /// over for all of them. A robot the fleet refuses stops the host with [`HostError::Refused`].
+    pub fn run(&mut self, make: &mut MakeBody<'_>) -> Result<(), HostError> {
+        let (tx, rx) = mpsc::channel::<(usize, Vec<u8>)>();
+        let mut subscribers = Vec::new();
+        let index: BTreeMap<usize, usize> =
+            self.robots.iter().enumerate().map(|(k, h)| (h.robot, k)).collect();
+        for h in &self.robots {
+            let tx = tx.clone();
+            let robot = h.robot;
+            let sub = self
+                .session
+                .declare_subscriber(protocol::down_key(&self.fleet, robot))
+                .callback(move |sample| {
+                    let _ = tx.send((robot, sample.payload().to_bytes().into_owned()));
+                })
+                .wait()
+                .map_err(zenoh_error)?;
+            subscribers.push(sub);
+        }
+        let publishers = self
+            .robots
+            .iter()
+            .map(|h| {
+                self.session
+                    .declare_publisher(protocol::up_key(&self.fleet, h.robot))
+                    .wait()
+                    .map_err(zenoh_error)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let started = Instant::now();
+        let mut last_hello = None::<Instant>;
+        loop {
+            if self.robots.iter().all(|h| matches!(h.state, State::Finished)) {
+                return Ok(());
+            }
+            let joining = self.robots.iter().any(|h| matches!(h.state, State::Joining));
+            if joining && last_hello.is_none_or(|t| t.elapsed() >= self.options.hello_every) {
+                if let Some(limit) = self.options.join_timeout
+                    && started.elapsed() > limit
+                {
+                    let waiting =
+                        self.robots.iter().find(|h| matches!(h.state, State::Joining)).map_or(0, |h| h.robot);
+                    return Err(HostError::NoFleet {
+                        endpoint: self.endpoint.clone(),
+                        robot: waiting,
+                        seconds: limit.as_secs_f64(),
+                    });
+                }
+                for (h, p) in self.robots.iter().zip(&publishers) {
+                    if matches!(h.state, State::Joining) {
+                        p.put(Up::Hello { token: h.token.clone() }.encode()).wait().map_err(zenoh_error)?;
+                    }
+                }
+                last_hello = Some(Instant::now());
+            }
+            // Everything that came in, and of several commands to one robot only the newest: a
+            // robot that was stopped catches up with the fleet's present, not its past.
+            let batch = drain(&rx, self.options.hello_every)?;
+            let mut commands: BTreeMap<usize, Command> = BTreeMap::new();
+            for (robot, bytes) in batch {
+                let k = index[&robot];
+                match Down::decode(&bytes, protocol::MAX_MESSAGE) {
+                    Ok(Down::Welcome { session, seed, action_dims, .. }) => {
+                        let h = &mut self.robots[k];
+                        let mut body = make(robot, seed);
+                        let mut observation = Vec::new();
+                        body.observe(&mut observation);
+                        let constraint = body.constraint();
+                        publishers[k]
+                            .put(Up::Ready { session, observation, constraint }.encode())
+                            .wait()
+                            .map_err(zenoh_error)?;
+                        h.state = State::Joined { session, body, action_dims: action_dims as usize };
+                        commands.remove(&robot);
+                    }
+                    Ok(Down::Refused { reason }) => return Err(HostError::Refused { robot, reason }),
+                    Ok(Down::Command(c)) => {
+                        if commands.get(&robot).is_none_or(|old| old.step <= c.step) {
+                            commands.insert(robot, c);
+                        }
+                    }
+                    Ok(Down::Error { reason }) => {
+                        eprintln!("robot {robot}: the fleet could not read a message: {reason}")
+                    }
+                    Ok(Down::Finished) => self.robots[k].state = State::Finished,
+                    Err(e) => eprintln!("robot {robot}: a message from the fleet could not be read: {e}"),
+                }
+            }
+            for (robot, command) in commands {
+                let k = index[&robot];
+                if let State::Joined { session, body, action_dims } = &mut self.robots[k].state
+                    && *session == command.session
+                {
+                    let report = respond(body.as_mut(), &command, *action_dims);
+                    publishers[k].put(Up::Report(report).encode()).wait().map_err(zenoh_error)?;
+                }
+            }
+        }
+    }
+}
+
+/// Waits up to `wait` for a first message, then takes whatever else has arrived.
+fn drain(rx: &Receiver<(usize, Vec<u8>)>, wait: Duration) -> Result<Vec<(usize, Vec<u8>)>, HostError> {
+    let mut out = Vec::new();
+    match rx.recv_timeout(wait) {
+        Ok(m) => out.push(m),
+        Err(RecvTimeoutError::Timeout) => return Ok(out),
+        Err(RecvTimeoutError::Disconnected) => return Err(HostError::Zenoh("the session closed".into())),
+    }
+    out.extend(rx.try_iter());
+    Ok(out)
+}

@@ -1,0 +1,64 @@
+//! `fleet robots`: hosts simulated robots of a `Remote` scene's task as remote robots — each
+//! joins the fleet with its key and answers its commands until the run is over — for tests,
+//! demonstrations and load.
+
+use anyhow::{Context, bail};
+use fleet_remote::RemoteEnvironment;
+use fleet_remote::link::SoloBody;
+use fleet_robot::{Host, HostOptions};
+
+use crate::scene::ResolvedScene;
+
+/// Which of a scene's robots to host, and where the fleet is.
+#[derive(Clone, Debug, Default)]
+pub struct RobotsOptions {
+    /// The fleet's endpoint [default: the scene's `listen`].
+    pub connect: Option<String>,
+    /// The first robot's index.
+    pub first: usize,
+    /// How many robots [default: from `first` to the last].
+    pub robots: Option<usize>,
+    /// Give up when no fleet welcomed them within this many seconds [default: wait].
+    pub join_timeout: Option<f64>,
+}
+
+/// Hosts robots `first … first + robots − 1` of `resolved` (a `Remote` scene) until the fleet
+/// says its run is over.
+pub fn host(resolved: &ResolvedScene, options: &RobotsOptions) -> anyhow::Result<()> {
+    let scene = &resolved.scene;
+    let Some(config) = scene.environment.config::<RemoteEnvironment>() else {
+        bail!(
+            "{}: environment: `fleet robots` hosts the robots of a Remote scene; this scene's environment is {}",
+            resolved.path.display(),
+            scene.environment.name()
+        );
+    };
+    let n = scene.fleet.robots;
+    let count = options.robots.unwrap_or(n.saturating_sub(options.first));
+    if count == 0 || options.first + count > n {
+        bail!("--first {} --robots {count}: the fleet has robots 0 to {}", options.first, n - 1);
+    }
+    let keys = config.tokens.clone().context("invariant: a checked Remote config has its keys")?;
+    let endpoint = options.connect.clone().unwrap_or_else(|| config.listen.clone());
+    let host_options = HostOptions {
+        join_timeout: options.join_timeout.map(std::time::Duration::from_secs_f64),
+        ..HostOptions::default()
+    };
+    let mut host = Host::connect(&endpoint, &config.name, host_options)?;
+    for i in options.first..options.first + count {
+        let Some(key) = keys.0.get(&i) else {
+            bail!("robot {i} has no key in {}", config.keys.display());
+        };
+        host.robot(i, key.clone());
+    }
+    eprintln!(
+        "hosting robots {} to {} of fleet \"{}\" ({}), connecting to {endpoint}",
+        options.first,
+        options.first + count - 1,
+        config.name,
+        config.task.name()
+    );
+    let task = config.task.clone();
+    host.run(&mut |_, seed| Box::new(SoloBody(task.solo(seed))))?;
+    Ok(())
+}

@@ -1,0 +1,516 @@
+//! Robots that run elsewhere (`environment: Remote`): hosted by `fleet robots` in other
+//! processes they give the run of the same robots hosted in the fleet's process byte for byte;
+//! a robot that is killed or stopped is out of reach exactly while it is silent and the others go
+//! on; unknown robots, wrong keys, garbage, oversize and old-version messages are refused and
+//! survived; a robot may join late.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fleet_robot::{Down, Up, protocol};
+use zenoh::Wait;
+
+use crate::common;
+
+fn fleet() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_fleet"))
+}
+
+/// A free TCP port on loopback (released before the fleet binds it).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").expect("bind").local_addr().expect("address").port()
+}
+
+/// Writes a Remote scene of `robots` robots into `dir` with its keys, listening on a free port;
+/// returns the scene's path and the endpoint.
+fn remote_scene(dir: &Path, robots: usize, task: &str, remote: &str, steps: u64) -> (PathBuf, String) {
+    let keys: String = (0..robots).map(|i| format!("{i} key-of-robot-{i:04}\n")).collect();
+    std::fs::write(dir.join("robots.keys"), keys).expect("write keys");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let humans = (robots / 4).max(1);
+    let scene = format!(
+        "Scene(\n    seed: 3,\n    fleet: (robots: {robots}, humans: {humans}, min_teleop: 3, hard_reset: 3, steps: {steps}),\n    \
+         environment: Remote((task: {task}, keys: \"robots.keys\", listen: \"{endpoint}\", name: \"test\", {remote})),\n    \
+         agent: Expert((noise: 0.8)),\n    allocation: Random((threshold: 0.2)),\n)\n"
+    );
+    let path = dir.join("remote.ron");
+    std::fs::write(&path, scene).expect("write scene");
+    (path, endpoint)
+}
+
+struct Killed(Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn host(scene: &Path, first: usize, robots: usize) -> Killed {
+    let child = fleet()
+        .args([
+            "robots",
+            scene.to_str().expect("utf-8"),
+            "--first",
+            &first.to_string(),
+            "--robots",
+            &robots.to_string(),
+        ])
+        .args(["--join-timeout", "120"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet robots starts");
+    Killed(child)
+}
+
+fn run_fleet(scene: &Path, out: &Path, extra: &[&str]) -> Child {
+    fleet()
+        .args(["run", scene.to_str().expect("utf-8"), "--trace", "--quiet", "--force", "--out"])
+        .arg(out)
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet run starts")
+}
+
+fn finish(child: Child) -> String {
+    let out = child.wait_with_output().expect("fleet run ends");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "fleet run failed: {stderr}");
+    stderr
+}
+
+fn same_bytes(a: &Path, b: &Path) {
+    for file in ["metrics.csv", "trace.jsonl"] {
+        let (x, y) = (std::fs::read(a.join(file)).expect("read"), std::fs::read(b.join(file)).expect("read"));
+        if x != y {
+            let line = x.split(|&c| c == b'\n').zip(y.split(|&c| c == b'\n')).position(|(p, q)| p != q);
+            panic!("{file} differs between {} and {} (first at line {line:?})", a.display(), b.display());
+        }
+    }
+}
+
+fn rules(scene: &Path) -> common::Rules {
+    let resolved = fleet::scene::load(scene, &[]).expect("the scene loads");
+    let f = &resolved.scene.fleet;
+    common::Rules {
+        robots: f.robots,
+        humans: f.humans,
+        min_teleop: u64::from(f.min_teleop),
+        hard_reset: u64::from(f.hard_reset),
+    }
+}
+
+/// The in-process run of the scene, and the same scene with its robots in `hosts` processes.
+fn remote_equals_in_process(task: &str, credit: common::Credit, robots: usize, steps: u64, hosts: usize) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (scene, endpoint) =
+        remote_scene(dir.path(), robots, task, "deadline_ms: 20000, join_wait_s: 120", steps);
+    let local = dir.path().join("local");
+    finish(run_fleet(&scene, &local, &["--set", "environment.hosting=InProcess"]));
+
+    let remote = dir.path().join("remote");
+    let fleet_run = run_fleet(&scene, &remote, &[]);
+    let per = robots.div_ceil(hosts);
+    let _hosts: Vec<Killed> = (0..hosts).map(|k| host(&scene, k * per, per.min(robots - k * per))).collect();
+    let stderr = finish(fleet_run);
+    assert!(
+        stderr.lines().next().is_some_and(|l| l.contains(&endpoint)),
+        "the endpoint comes first: {stderr}"
+    );
+    same_bytes(&local, &remote);
+
+    // Not a run in which nothing happens: teleoperation and successes, by the rules.
+    let trace = common::read_trace(&remote.join("trace.jsonl"));
+    let metrics = common::read_metrics(&remote.join("metrics.csv"));
+    let [successes, _, _, _, human_actions, _] = common::check_with(rules(&scene), credit, &trace, &metrics);
+    assert!(successes > 0 && human_actions > 0, "{successes} successes, {human_actions} human actions");
+    assert!(trace.iter().all(|s| s.reachable.iter().all(|&r| r)), "every robot answered in time");
+}
+
+#[test]
+fn navigation_robots_in_other_processes_give_the_in_process_run_byte_for_byte() {
+    remote_equals_in_process("Navigation((horizon: 150, noise: 0.25))", common::Credit::Sparse, 12, 300, 2);
+}
+
+#[test]
+fn physical_robots_in_other_processes_give_the_in_process_run_byte_for_byte() {
+    remote_equals_in_process("BallBalance(())", common::Credit::Episodes, 6, 120, 2);
+}
+
+/// Steps of the trace in which robot `r` was out of reach.
+fn unreachable_steps(trace: &[common::TraceStep], r: usize) -> Vec<u64> {
+    trace.iter().filter(|s| !s.reachable(r)).map(|s| s.t).collect()
+}
+
+fn wait_until_stepping(out: &Path) {
+    let metrics = out.with_extension("incomplete").join("metrics.csv");
+    let started = Instant::now();
+    while std::fs::read_to_string(&metrics).map_or(0, |t| t.lines().count()) < 20 {
+        assert!(started.elapsed() < Duration::from_secs(120), "the run never started stepping");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn signal(child: &Child, signal: &str) {
+    let status = Command::new("kill").args([signal, &child.id().to_string()]).status().expect("kill runs");
+    assert!(status.success());
+}
+
+#[test]
+fn a_killed_robot_and_a_stopped_one_are_out_of_reach_while_silent_and_the_others_go_on() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (scene, _) = remote_scene(
+        dir.path(),
+        6,
+        "Navigation((horizon: 60, noise: 0.25))",
+        "deadline_ms: 300, period_ms: 10, join_wait_s: 120",
+        500,
+    );
+    let out = dir.path().join("run");
+    let fleet_run = run_fleet(&scene, &out, &[]);
+    let _others = host(&scene, 0, 4);
+    let stopped = host(&scene, 4, 1);
+    let mut killed = host(&scene, 5, 1);
+    wait_until_stepping(&out);
+    signal(&stopped.0, "-STOP");
+    std::thread::sleep(Duration::from_millis(1000));
+    signal(&stopped.0, "-CONT");
+    std::thread::sleep(Duration::from_millis(300));
+    killed.0.kill().expect("kill");
+    let stderr = finish(fleet_run);
+
+    let trace = common::read_trace(&out.join("trace.jsonl"));
+    assert_eq!(trace.len(), 500, "the run went to its end");
+    common::check(rules(&scene), &trace, &common::read_metrics(&out.join("metrics.csv")));
+    for r in 0..4 {
+        assert_eq!(unreachable_steps(&trace, r), Vec::<u64>::new(), "robot {r} always answered");
+    }
+    // The stopped robot: out of reach in one stretch, then back.
+    let stretch = unreachable_steps(&trace, 4);
+    assert!(stretch.len() >= 20, "robot 4 out of reach for {} steps: {stderr}", stretch.len());
+    assert!(stretch.windows(2).all(|w| w[1] == w[0] + 1), "one stretch: {stretch:?}");
+    assert!(*stretch.last().expect("a stretch") < 499 && stretch[0] > 0, "{stretch:?}");
+    // The killed robot: out of reach from some step to the end.
+    let gone = unreachable_steps(&trace, 5);
+    assert!(!gone.is_empty() && *gone.last().expect("steps") == 499, "{gone:?}");
+    assert!(gone.windows(2).all(|w| w[1] == w[0] + 1), "{gone:?}");
+    // No human is kept on a robot out of reach.
+    for s in &trace {
+        for r in 4..6 {
+            assert!(s.reachable(r) || s.human_of[r] == -1, "t = {}: a human on unreachable robot {r}", s.t);
+        }
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("json");
+    let unreachable = summary["unreachable_time"].as_u64().expect("unreachable_time");
+    assert_eq!(unreachable, (stretch.len() + gone.len()) as u64, "{summary}");
+}
+
+/// A zenoh session of the test's own, as a rogue or broken robot would have.
+struct Rogue {
+    session: zenoh::Session,
+    replies: std::sync::mpsc::Receiver<(String, Vec<u8>)>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+impl Rogue {
+    fn connect(endpoint: &str) -> Self {
+        let session = fleet_robot::robot_session(endpoint).expect("zenoh session");
+        let (tx, replies) = std::sync::mpsc::channel();
+        let subscriber = session
+            .declare_subscriber("fleet/test/down/*")
+            .callback(move |s| {
+                let _ = tx.send((s.key_expr().as_str().to_owned(), s.payload().to_bytes().into_owned()));
+            })
+            .wait()
+            .expect("subscriber");
+        Self { session, replies, _subscriber: subscriber }
+    }
+
+    fn put(&self, robot: &str, bytes: Vec<u8>) {
+        self.session.put(format!("fleet/test/up/{robot}"), bytes).wait().expect("put");
+    }
+
+    /// Sends `bytes` as robot `robot` until the fleet answers on its key with a message `want`
+    /// accepts (the fleet may not be listening yet).
+    fn ask(&self, robot: usize, bytes: Vec<u8>, want: impl Fn(&Down) -> bool) -> Down {
+        let key = protocol::down_key("test", robot);
+        let started = Instant::now();
+        loop {
+            assert!(started.elapsed() < Duration::from_secs(60), "no answer to robot {robot}");
+            self.put(&robot.to_string(), bytes.clone());
+            let until = Instant::now() + Duration::from_millis(300);
+            while let Ok((k, reply)) =
+                self.replies.recv_timeout(until.saturating_duration_since(Instant::now()))
+            {
+                if k == key
+                    && let Ok(down) = Down::decode(&reply, protocol::MAX_MESSAGE)
+                    && want(&down)
+                {
+                    return down;
+                }
+            }
+        }
+    }
+}
+
+fn reason(down: &Down) -> &str {
+    match down {
+        Down::Refused { reason } | Down::Error { reason } => reason,
+        _ => "",
+    }
+}
+
+#[test]
+fn unknown_robots_wrong_keys_and_unreadable_messages_are_refused_and_a_late_robot_joins() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (scene, endpoint) = remote_scene(
+        dir.path(),
+        3,
+        "Navigation((horizon: 60, noise: 0.25))",
+        "deadline_ms: 300, period_ms: 10, join_wait_s: 120",
+        400,
+    );
+    // Robot 2 has no line in the keys file: it cannot join.
+    std::fs::write(dir.path().join("robots.keys"), "0 key-of-robot-0000\n1 key-of-robot-0001\n")
+        .expect("keys");
+    let out = dir.path().join("run");
+    let fleet_run = run_fleet(&scene, &out, &["--set", "environment.join_wait_s=2"]);
+    let rogue = Rogue::connect(&endpoint);
+    let is_error = |d: &Down| matches!(d, Down::Error { .. });
+    let is_refusal = |d: &Down| matches!(d, Down::Refused { .. });
+    let wrong = rogue.ask(1, Up::Hello { token: "not-the-key".into() }.encode(), is_refusal);
+    assert_eq!(reason(&wrong), "wrong key");
+    let keyless = rogue.ask(2, Up::Hello { token: "key-of-robot-0002".into() }.encode(), is_refusal);
+    assert!(reason(&keyless).contains("no key"), "{keyless:?}");
+    let garbage = rogue.ask(0, b"GET / HTTP/1.1\r\n\r\n".to_vec(), is_error);
+    assert!(reason(&garbage).contains("not a fleet message"), "{garbage:?}");
+    let big = rogue.ask(
+        0,
+        Up::Ready { session: 1, observation: vec![0.0; 100_000], constraint: false }.encode(),
+        is_error,
+    );
+    assert!(reason(&big).contains("longer than"), "{big:?}");
+    let mut old = Up::Hello { token: "key-of-robot-0000".into() }.encode();
+    old[2] = 0;
+    let old = rogue.ask(0, old, is_error);
+    assert!(reason(&old).contains("protocol version 0"), "{old:?}");
+    rogue.put("7", Up::Hello { token: "key-of-robot-0007".into() }.encode());
+    rogue.put("robot-x", b"junk".to_vec());
+
+    // Robot 0 is there from the start; robot 1 joins once the run is under way.
+    let _first = host(&scene, 0, 1);
+    wait_until_stepping(&out);
+    let _late = host(&scene, 1, 1);
+    let stderr = finish(fleet_run);
+    assert!(stderr.contains("robot 1 refused: wrong key"), "{stderr}");
+    assert!(
+        stderr.contains("a message for robot \"7\" refused") && stderr.contains("\"robot-x\""),
+        "{stderr}"
+    );
+
+    let trace = common::read_trace(&out.join("trace.jsonl"));
+    assert!(trace.iter().all(|s| !s.reachable(2)), "robot 2 never joins");
+    assert!(trace[0].reachable(0), "robot 0 is there from the start");
+    let late = unreachable_steps(&trace, 1);
+    assert!(!late.is_empty() && late[0] == 0 && late.windows(2).all(|w| w[1] == w[0] + 1), "{late:?}");
+    assert!(late.len() < 380, "robot 1 joined and took part: {late:?}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("json");
+    assert!(summary["refused_messages"].as_u64() >= Some(4), "{summary}");
+    assert!(summary["unreadable_messages"].as_u64() >= Some(3), "{summary}");
+}
+
+#[test]
+fn a_scene_that_cannot_be_remote_is_refused_at_its_field() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (scene, _) = remote_scene(dir.path(), 3, "Navigation(())", "deadline_ms: 100", 10);
+    let check = |set: &[&str]| {
+        let o = fleet().arg("check").arg(&scene).args(set).output().expect("fleet check");
+        (o.status.success(), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    assert!(check(&[]).0);
+    let (ok, e) = check(&["--set", "connectivity=Some((outage: 0.1, recovery: 0.5))"]);
+    assert!(!ok && e.contains("connectivity") && e.contains("out of reach"), "{e}");
+    let (ok, e) = check(&["--set", "environment.deadline_ms=0"]);
+    assert!(!ok && e.contains("deadline_ms"), "{e}");
+    let (ok, e) = check(&["--set", "environment.listen=\"udp/1.2.3.4:5\""]);
+    assert!(!ok && e.contains("environment.listen"), "{e}");
+    std::fs::write(dir.path().join("robots.keys"), "0 short\n").expect("keys");
+    let (ok, e) = check(&[]);
+    assert!(!ok && e.contains("robots.keys:1") && e.contains("environment.keys"), "{e}");
+    std::fs::remove_file(dir.path().join("robots.keys")).expect("rm");
+    let (ok, e) = check(&[]);
+    assert!(!ok && e.contains("cannot read") && e.contains("robots.keys"), "{e}");
+    // `fleet robots` of a scene that is not Remote.
+    let plain = dir.path().join("plain.ron");
+    std::fs::write(&plain, "Scene(seed: 1, fleet: (robots: 2, humans: 1, min_teleop: 1, hard_reset: 1, steps: 5), environment: Navigation(()), agent: Expert((noise: 0.5)), allocation: Random((threshold: 0.2)))").expect("write");
+    let o = fleet().arg("robots").arg(&plain).output().expect("fleet robots");
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("Remote scene"));
+}
+
+/// The Python interpreter with the robot client installed (`pip install ./robot/python`), from
+/// `FLEET_PYTHON`; `None` (the test skips, saying so) unless `FLEET_REQUIRE_PYTHON` is set.
+fn python() -> Option<PathBuf> {
+    let Some(python) = std::env::var_os("FLEET_PYTHON") else {
+        assert!(
+            std::env::var_os("FLEET_REQUIRE_PYTHON").is_none(),
+            "FLEET_REQUIRE_PYTHON is set, FLEET_PYTHON is not"
+        );
+        eprintln!(
+            "skipped: FLEET_PYTHON names no interpreter with fleet_robot installed (.ci/run makes one)"
+        );
+        return None;
+    };
+    Some(PathBuf::from(python))
+}
+
+#[test]
+fn python_robots_join_take_part_in_every_step_and_keep_the_rules() {
+    let Some(python) = python() else { return };
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (scene, endpoint) =
+        remote_scene(dir.path(), 4, "Navigation((horizon: 60))", "deadline_ms: 5000, join_wait_s: 120", 300);
+    let out = dir.path().join("run");
+    let fleet_run = run_fleet(&scene, &out, &["--set", "agent=Expert((noise: 0.3))"]);
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("robot/python/examples/point_robots.py");
+    let keys = dir.path().join("robots.keys");
+    let robots = Command::new(&python)
+        .arg(&example)
+        .args([endpoint.as_str(), "test", keys.to_str().expect("utf-8"), "0", "4"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python runs");
+    let _robots = Killed(robots);
+    finish(fleet_run);
+    let trace = common::read_trace(&out.join("trace.jsonl"));
+    let metrics = common::read_metrics(&out.join("metrics.csv"));
+    let [_, _, _, _, human_actions, _] = common::check(rules(&scene), &trace, &metrics);
+    assert!(trace.iter().all(|s| s.reachable.iter().all(|&r| r)), "the Python robots answered every step");
+    // Their own supervisor answered teleoperation: what D holds is what it did, a unit step
+    // from the observed position towards the goal (1, 0).
+    assert!(human_actions > 0);
+    let pairs = fleet::human_log::read(&out.join("human_data.bin")).expect("log");
+    assert!(!pairs.is_empty());
+    for p in &pairs {
+        let [x, y] = [p.observation[0], p.observation[1]];
+        let norm = (1.0 - x).hypot(-y).max(1e-9);
+        let want = [(1.0 - x) / norm, -y / norm];
+        assert!(
+            (0..2).all(|k| (p.action[k] - want[k]).abs() < 1e-5),
+            "t = {}: {:?} at {:?}",
+            p.t,
+            p.action,
+            p.observation
+        );
+    }
+}
+
+/// `fleet serve` of a Remote scene: a person's page teleoperates robots hosted in another
+/// process, and what the person pressed is what those robots executed.
+#[tokio::test(flavor = "current_thread")]
+async fn people_in_browsers_teleoperate_robots_that_run_elsewhere() {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (scene, endpoint) = remote_scene(
+        dir.path(),
+        4,
+        "Navigation((horizon: 60, noise: 0.25))",
+        "deadline_ms: 5000, join_wait_s: 120",
+        80,
+    );
+    let mut served = fleet()
+        .args(["serve", scene.to_str().expect("utf-8"), "--bind", "127.0.0.1:0", "--trace", "--out"])
+        .arg(dir.path().join("run"))
+        .args(["--set", "people=(seats: 1, step_rate: Some(20.0), answer_timeout: 2.0)"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet serve starts");
+    let (seats, _) = crate::serve::urls(&mut served);
+    let _robots = host(&scene, 0, 4);
+    let (mut socket, _) =
+        tokio_tungstenite::connect_async(crate::serve::ws_url(&seats[0])).await.expect("the seat connects");
+    let action = [0.5f32, -0.25];
+    let mut answered = 0;
+    while let Some(Ok(message)) = socket.next().await {
+        let Message::Text(text) = message else { break };
+        let m: serde_json::Value = serde_json::from_str(text.as_str()).expect("JSON");
+        if m["type"] != "assign" {
+            continue;
+        }
+        let (t, robot) = (m["t"].as_u64().expect("t"), m["robot"].as_u64().expect("robot"));
+        let answer = if m["kind"] == "reset" {
+            serde_json::json!({"type": "confirm_reset", "t": t, "robot": robot})
+        } else {
+            answered += 1;
+            serde_json::json!({"type": "action", "t": t, "robot": robot, "action": action})
+        };
+        socket.send(Message::text(answer.to_string())).await.expect("send");
+    }
+    let out = served.wait_with_output().expect("fleet serve ends");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains(&format!("robots connect to {endpoint}")), "{stderr}");
+    assert!(answered > 10, "{answered} answers");
+
+    // The person's pairs: one robot's consecutive steps moved by the pressed action, give or
+    // take the task's noise (0.25 per axis), not by the policy's.
+    let pairs = fleet::human_log::read(&dir.path().join("run/human_data.bin")).expect("log");
+    let person: Vec<_> = pairs.iter().filter(|p| p.human == 0).collect();
+    assert_eq!(person.len(), answered, "every answer became a pair of D");
+    let followed: Vec<bool> = person
+        .windows(2)
+        .filter(|w| w[0].robot == w[1].robot && w[1].t == w[0].t + 1)
+        .map(|w| (0..2).all(|k| (w[1].observation[k] - w[0].observation[k] - action[k]).abs() <= 0.25 + 1e-4))
+        .collect();
+    assert!(followed.len() >= 5, "{} consecutive teleoperation steps", followed.len());
+    let share = followed.iter().filter(|&&f| f).count() as f64 / followed.len() as f64;
+    assert!(share >= 0.8, "the robots executed the person's action in {share:.2} of the steps");
+    let trace = common::read_trace(&dir.path().join("run/trace.jsonl"));
+    assert!(trace.iter().all(|s| s.reachable.iter().all(|&r| r)), "every robot answered in time");
+}
+
+/// A disk that fills in the middle of a remote fleet's run: the run stops with an error naming
+/// the file it could not write and a non-zero exit, leaves no final directory, and tells its
+/// robots the run is over (their host ends by itself).
+#[test]
+fn a_full_disk_stops_a_remote_run_cleanly_and_its_robots_are_told() {
+    let Some((disk, _alone)) = common::small_disk() else { return };
+    let dir = tempfile::tempdir_in(&disk).expect("a directory on the small disk");
+    let (scene, _) = remote_scene(
+        dir.path(),
+        4,
+        "Navigation((horizon: 150, noise: 0.25))",
+        "deadline_ms: 5000, join_wait_s: 120",
+        1_000_000,
+    );
+    // About 250 bytes a step of trace and metrics: 2 MiB of room last some 8,000 steps.
+    let _ballast = common::fill_leaving(dir.path(), 2);
+    let out = dir.path().join("run");
+    let fleet_run = run_fleet(&scene, &out, &[]);
+    let mut robots = host(&scene, 0, 4);
+    let output = fleet_run.wait_with_output().expect("fleet run ends");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("run.incomplete/") && stderr.contains("No space left on device"), "{stderr}");
+    assert!(!out.exists(), "no final directory from a run that did not finish");
+    let started = Instant::now();
+    let status = loop {
+        if let Some(status) = robots.0.try_wait().expect("the host") {
+            break status;
+        }
+        assert!(started.elapsed() < Duration::from_secs(30), "the robots were not told the run is over");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(status.success(), "the host ends as at a run's end");
+}
