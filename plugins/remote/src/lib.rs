@@ -457,10 +457,7 @@ impl NamedEnvironment for RemoteEnvironment {
         transitions: usize,
         rng: &mut FleetRng,
     ) -> Vec<Transition> {
-        let mut build = fleet_framework::rng::stream(rng.next_u64(), "remote-offline");
-        config.task.with_built(fleet_framework::OFFLINE_ROBOTS, &mut build, |_, offline| {
-            offline.demonstrations(transitions, rng)
-        })
+        task_offline(config, rng, |offline, rng| offline.demonstrations(transitions, rng))
     }
 
     fn constraint_data(
@@ -469,11 +466,19 @@ impl NamedEnvironment for RemoteEnvironment {
         transitions: usize,
         rng: &mut FleetRng,
     ) -> Vec<Transition> {
-        let mut build = fleet_framework::rng::stream(rng.next_u64(), "remote-offline");
-        config.task.with_built(fleet_framework::OFFLINE_ROBOTS, &mut build, |_, offline| {
-            offline.constraint_data(transitions, rng)
-        })
+        task_offline(config, rng, |offline, rng| offline.constraint_data(transitions, rng))
     }
+}
+
+/// The offline data of the robots' task, from an environment of it built on a stream of its own
+/// (drawn from `rng`), as the task run locally would give it.
+fn task_offline<T>(
+    config: &RemoteConfig,
+    rng: &mut FleetRng,
+    f: impl FnOnce(&dyn fleet_framework::OfflineData, &mut FleetRng) -> T,
+) -> T {
+    let mut build = fleet_framework::rng::stream(rng.next_u64(), "remote-offline");
+    config.task.with_built(fleet_framework::OFFLINE_ROBOTS, &mut build, |_, offline| f(offline, rng))
 }
 
 /// Startup: opens the links and waits for the robots to join. A fleet that cannot listen at its
