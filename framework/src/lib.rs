@@ -41,7 +41,7 @@ pub use core::{FleetPlugin, Learning, conclude_step, perform_interventions};
 pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
 pub use environment::{
     ActionSpace, Env, Environment, EnvironmentKeys, EnvironmentPlugin, EnvironmentSpaces, ImageShape, Moved,
-    Spaces, StepPlan, Sup, Supervisor, Transition, random_action, supervisor_fn,
+    Spaces, StepPlan, Sup, Supervisor, Transition, observe_robots, random_action, supervisor_fn,
 };
 pub use error::FrameworkError;
 pub use fleet::{

@@ -9,7 +9,10 @@
 //! the parts' own types for their state ([`Environment::save_state`](crate::Environment::save_state)
 //! and its counterparts on [`Supervisor`](crate::Supervisor), [`Agent`](crate::Agent) and
 //! [`PriorityFunction`](crate::PriorityFunction)); a type that does not implement them makes the
-//! run not resumable, said as such, never resumed wrong.
+//! run not resumable, said as such, never resumed wrong. An environment whose robots run
+//! elsewhere (`fleet-remote`) saves what the fleet knows of them: its robots cannot be put back
+//! where they were, so a resumed run of it continues the fleet, its robots beginning new
+//! episodes, and says so.
 //!
 //! Parts are encoded with [`encode`] (postcard, exact for every float) and read back with
 //! [`decode`]; the file that holds them is written by the program that drives the app

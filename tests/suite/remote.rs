@@ -328,6 +328,126 @@ fn unknown_robots_wrong_keys_and_unreadable_messages_are_refused_and_a_late_robo
     assert!(summary["unreadable_messages"].as_u64() >= Some(3), "{summary}");
 }
 
+/// A robot that stays where it is and never violates a constraint.
+struct Still(usize);
+
+impl fleet_robot::Body for Still {
+    fn observe(&mut self, observation: &mut Vec<f32>) {
+        observation.clear();
+        observation.resize(self.0, 0.0);
+    }
+    fn constraint(&mut self) -> bool {
+        false
+    }
+    fn supervise(&mut self, _action: &mut [f32]) {}
+    fn step(&mut self, _action: &[f32]) -> fleet_robot::MoveOutcome {
+        fleet_robot::MoveOutcome::default()
+    }
+    fn reset(&mut self) {}
+}
+
+/// Robot 0 of the test's fleet as a host runs one, on a rogue's session: it answers every
+/// welcome with its first observation (the fleet may welcome it more than once before it joins)
+/// and every command by the fleet's rules, and counts its moves.
+struct Robot0<'a> {
+    rogue: &'a Rogue,
+    session: Option<(u64, u64)>,
+    dims: (usize, usize),
+}
+
+impl<'a> Robot0<'a> {
+    fn new(rogue: &'a Rogue) -> Self {
+        Self { rogue, session: None, dims: (0, 0) }
+    }
+
+    /// Says hello until welcomed; returns the welcome's seed.
+    fn join(&mut self) -> u64 {
+        let hello = Up::Hello { token: "key-of-robot-0000".into() }.encode();
+        let Down::Welcome { session, seed, observation_dims, action_dims } =
+            self.rogue.ask(0, hello, |d| matches!(d, Down::Welcome { .. }))
+        else {
+            unreachable!("a welcome")
+        };
+        self.welcomed(session, seed, (observation_dims as usize, action_dims as usize));
+        seed
+    }
+
+    fn welcomed(&mut self, session: u64, seed: u64, dims: (usize, usize)) {
+        (self.session, self.dims) = (Some((session, seed)), dims);
+        let ready = Up::Ready { session, observation: vec![0.0; dims.0], constraint: false };
+        self.rogue.put("0", ready.encode());
+    }
+
+    /// Answers the next command of its session; returns it (`None`: the run is over).
+    fn answer(&mut self) -> Option<fleet_robot::Command> {
+        let until = Instant::now() + Duration::from_secs(60);
+        while let Ok((_, bytes)) =
+            self.rogue.replies.recv_timeout(until.saturating_duration_since(Instant::now()))
+        {
+            match Down::decode(&bytes, protocol::MAX_MESSAGE) {
+                Ok(Down::Welcome { session, seed, observation_dims, action_dims }) => {
+                    self.welcomed(session, seed, (observation_dims as usize, action_dims as usize))
+                }
+                Ok(Down::Command(c)) if self.session.is_some_and(|(s, _)| s == c.session) => {
+                    let report = fleet_robot::respond(&mut Still(self.dims.0), &c, self.dims.1);
+                    self.rogue.put("0", Up::Report(report).encode());
+                    return Some(c);
+                }
+                Ok(Down::Finished) => return None,
+                _ => {}
+            }
+        }
+        panic!("no command in a minute")
+    }
+
+    /// Answers commands until one that moves it; returns that one.
+    fn answer_move(&mut self) -> fleet_robot::Command {
+        loop {
+            let c = self.answer().expect("the run goes on");
+            if !matches!(c.act, fleet_robot::Act::Hold) {
+                return c;
+            }
+        }
+    }
+}
+
+/// A robot that joins again in the middle of an episode (its process restarted) begins a new
+/// episode on its side, and the fleet's horizon counts that episode from its start: the
+/// command that ends it by the horizon comes after exactly `horizon` moves. It simulates on
+/// another seed than at its first join.
+#[test]
+fn a_robot_that_joins_again_begins_a_new_episode_in_the_fleets_clock_too() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let horizon = 20;
+    let (scene, endpoint) = remote_scene(
+        dir.path(),
+        1,
+        &format!("Navigation((horizon: {horizon}, noise: 0.25))"),
+        "deadline_ms: 1000, join_wait_s: 120",
+        60,
+    );
+    let fleet_run = run_fleet(&scene, &dir.path().join("run"), &[]);
+    let rogue = Rogue::connect(&endpoint);
+    let mut robot = Robot0::new(&rogue);
+    let seed = robot.join();
+    for moves in 0..7 {
+        assert!(!robot.answer_move().horizon, "no horizon after {moves} moves");
+    }
+    // The robot restarts mid-episode.
+    let first = robot.session;
+    let reseeded = robot.join();
+    assert_ne!(robot.session, first);
+    assert_ne!(reseeded, seed, "a robot that joins again simulates on another seed");
+    let moves = (1..=horizon).find(|_| robot.answer_move().horizon);
+    assert_eq!(moves, Some(horizon), "the episode after the new join lasts the horizon");
+    while robot.answer().is_some() {}
+    finish(fleet_run);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("run/summary.json")).expect("summary"))
+            .expect("json");
+    assert_eq!(summary["robot_joins"].as_u64(), Some(2), "{summary}");
+}
+
 #[test]
 fn a_scene_that_cannot_be_remote_is_refused_at_its_field() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -481,29 +601,35 @@ async fn people_in_browsers_teleoperate_robots_that_run_elsewhere() {
 }
 
 /// A disk that fills in the middle of a remote fleet's run: the run stops with an error naming
-/// the file it could not write and a non-zero exit, leaves no final directory, and tells its
-/// robots the run is over (their host ends by itself).
+/// the file it could not write and a non-zero exit, leaves no final directory but its last
+/// saved state, and tells its robots the run is over (their host ends by itself). Resumed once
+/// there is room, the fleet continues from that state with its robots joining again: the rows
+/// before it are kept as they were, every robot begins a new episode, and the run keeps the
+/// rules to its end.
 #[test]
-fn a_full_disk_stops_a_remote_run_cleanly_and_its_robots_are_told() {
+fn a_full_disk_stops_a_remote_run_cleanly_and_it_resumes_with_its_robots_joining_again() {
     let Some((disk, _alone)) = common::small_disk() else { return };
     let dir = tempfile::tempdir_in(&disk).expect("a directory on the small disk");
+    let steps = 12_000;
     let (scene, _) = remote_scene(
         dir.path(),
         4,
         "Navigation((horizon: 150, noise: 0.25))",
         "deadline_ms: 5000, join_wait_s: 120",
-        1_000_000,
+        steps,
     );
     // About 250 bytes a step of trace and metrics: 2 MiB of room last some 8,000 steps.
-    let _ballast = common::fill_leaving(dir.path(), 2);
+    let ballast = common::fill_leaving(dir.path(), 2);
     let out = dir.path().join("run");
-    let fleet_run = run_fleet(&scene, &out, &[]);
+    let fleet_run = run_fleet(&scene, &out, &["--set", "checkpoint_every=1000"]);
     let mut robots = host(&scene, 0, 4);
     let output = fleet_run.wait_with_output().expect("fleet run ends");
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("run.incomplete/") && stderr.contains("No space left on device"), "{stderr}");
     assert!(!out.exists(), "no final directory from a run that did not finish");
+    let work = out.with_extension("incomplete");
+    assert!(work.join("state.bin").is_file(), "its last saved state is kept: {stderr}");
     let started = Instant::now();
     let status = loop {
         if let Some(status) = robots.0.try_wait().expect("the host") {
@@ -513,4 +639,38 @@ fn a_full_disk_stops_a_remote_run_cleanly_and_its_robots_are_told() {
         std::thread::sleep(Duration::from_millis(50));
     };
     assert!(status.success(), "the host ends as at a run's end");
+    let before = std::fs::read_to_string(work.join("metrics.csv")).expect("the rows so far");
+
+    std::fs::remove_file(&ballast).expect("free the disk");
+    let resumed = fleet()
+        .args(["run", scene.to_str().expect("utf-8"), "--trace", "--quiet", "--resume"])
+        .arg(&out)
+        .args(["--set", "checkpoint_every=1000"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet run --resume starts");
+    let _robots = host(&scene, 0, 4);
+    let output = resumed.wait_with_output().expect("the resumed run ends");
+    let (stdout, stderr) = (String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr));
+    assert!(output.status.success(), "{stderr}");
+    let at: u64 = stdout
+        .split("(resumed after ")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("resumed from a saved state: {stdout}"));
+    assert!(at >= 1000 && at.is_multiple_of(1000), "resumed after {at} steps");
+
+    let metrics = std::fs::read_to_string(out.join("metrics.csv")).expect("metrics");
+    assert_eq!(metrics.lines().count() as u64, steps + 1, "a row per step and the header");
+    let kept = |text: &str| text.lines().take(at as usize + 1).map(str::to_owned).collect::<Vec<_>>();
+    assert_eq!(kept(&metrics), kept(&before), "the rows before the state are the interrupted run's");
+    let trace = common::read_trace(&out.join("trace.jsonl"));
+    assert_eq!(trace.len() as u64, steps);
+    common::check(rules(&scene), &trace, &common::read_metrics(&out.join("metrics.csv")));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("json");
+    assert_eq!(summary["robot_joins"].as_u64(), Some(8), "each robot joined twice: {summary}");
 }

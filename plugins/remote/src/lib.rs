@@ -15,6 +15,12 @@
 //! hosted by `fleet robots` in other processes or in the fleet's own (`hosting: InProcess`),
 //! byte for byte. Each robot simulates on streams of its own seed (sent with its welcome), not on
 //! the shared stream of the task run locally, so a `Remote` run is not the task's run.
+//!
+//! A robot that joins again (its process restarted) or joins a resumed run begins a new
+//! episode, on a new seed, and the fleet's episode clock of it starts over
+//! ([`RemoteEnvironment::take_fresh`]). A saved state holds what the fleet knows of its
+//! robots, not the robots' own state: a resumed `Remote` run continues the fleet, not the
+//! uninterrupted run.
 
 mod config;
 pub mod link;
@@ -24,6 +30,7 @@ use std::time::{Duration, Instant};
 
 use bevy_app::{App, Startup, Update};
 use bevy_ecs::prelude::*;
+use fleet_framework::RobotStates;
 use fleet_framework::humans::Reachability;
 use fleet_framework::rng::FleetRng;
 use fleet_framework::snapshot::StateError;
@@ -33,6 +40,7 @@ use fleet_framework::{
 };
 use fleet_robot::{Act, Command, Down, Report, Up};
 use rand::RngCore;
+use serde::{Deserialize, Serialize};
 
 pub use config::{Hosting, Keys, KeysError, RemoteConfig};
 pub use link::LinkError;
@@ -53,10 +61,13 @@ struct Robot {
     answered: bool,
     constraint: bool,
     report: Option<Report>,
+    /// It began an episode the fleet did not see begin (it joined, or its late report says it
+    /// was reset): the fleet's episode clock of it starts over.
+    fresh: bool,
 }
 
 /// Counts of what happened on the links, for the summary.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct LinkCounts {
     /// Robot-steps out of reach (joined or not).
     pub unreachable_time: u64,
@@ -76,6 +87,8 @@ pub struct RemoteEnvironment {
     spaces: Spaces,
     horizon: u32,
     seeds: Vec<u64>,
+    /// Per robot: how many times it joined (sent its first observation after a welcome).
+    joins: Vec<u32>,
     robots: Vec<Robot>,
     observations: Batch,
     plan: Vec<(bool, bool, bool, bool)>,
@@ -83,6 +96,8 @@ pub struct RemoteEnvironment {
     sessions: u64,
     limit: usize,
     link: Option<Mutex<Box<dyn Transport>>>,
+    /// The robots were waited for ([`RemoteEnvironment::join`]).
+    joined: bool,
     last_start: Option<Instant>,
     counts: LinkCounts,
 }
@@ -101,12 +116,14 @@ impl RemoteEnvironment {
             spaces,
             horizon,
             seeds,
+            joins: vec![0; robots],
             robots: vec![Robot::default(); robots],
             plan: vec![(false, false, false, false); robots],
             step: 0,
             sessions: 0,
             limit,
             link: None,
+            joined: false,
             last_start: None,
             counts: LinkCounts::default(),
             config: config.clone(),
@@ -128,9 +145,28 @@ impl RemoteEnvironment {
         self.robots.iter().map(|r| r.reachable)
     }
 
-    /// Opens the link (listening at the endpoint, or the robots in-process), says where robots
-    /// connect on standard error, and waits up to `join_wait_s` for all robots to join.
-    pub fn start(&mut self) -> Result<(), LinkError> {
+    /// The robots that began an episode the fleet did not see begin since the last call: they
+    /// joined (for the first time, again after a restart, or again after the run was resumed),
+    /// or a late report of theirs says they were reset. Their episode clocks start over.
+    pub fn take_fresh(&mut self) -> impl Iterator<Item = usize> + '_ {
+        self.robots.iter_mut().enumerate().filter_map(|(i, r)| std::mem::take(&mut r.fresh).then_some(i))
+    }
+
+    /// The seed robot `i` simulates on in the join that follows `joins` earlier ones: its own
+    /// seed the first time, a stream of it after, so that a robot that joins again does not
+    /// replay its first episodes. (A robot may be welcomed more than once before it joins; each
+    /// welcome carries the same seed.)
+    fn session_seed(&self, i: usize, joins: u32) -> u64 {
+        match joins {
+            0 => self.seeds[i],
+            k => fleet_framework::rng::stream(self.seeds[i], &format!("remote-join-{k}")).next_u64(),
+        }
+    }
+
+    /// Opens the link (listening at the endpoint, or the robots in-process) and says where
+    /// robots connect on standard error. Robots may connect from now on; they are let in by
+    /// [`RemoteEnvironment::join`].
+    pub fn open(&mut self) -> Result<(), LinkError> {
         let keys = self.config.tokens.clone().unwrap_or_default();
         let n = self.robots.len();
         let link: Box<dyn Transport> = match self.config.hosting {
@@ -147,6 +183,17 @@ impl RemoteEnvironment {
             Hosting::InProcess => Box::new(InProcess::new(self.config.task.clone(), &keys, n)),
         };
         self.link = Some(Mutex::new(link));
+        Ok(())
+    }
+
+    /// Before the first step (once; later calls return at once): lets in the robots that ask
+    /// and waits up to `join_wait_s` for all of them to join. It comes after a saved state is
+    /// restored, so that a resumed run welcomes its robots as the state says.
+    pub fn join(&mut self) {
+        if std::mem::replace(&mut self.joined, true) {
+            return;
+        }
+        let n = self.robots.len();
         let until = Instant::now() + Duration::from_secs_f64(self.config.join_wait_s.get());
         while self.robots.iter().any(|r| !r.ready) {
             let Some(m) = self.receive(until) else { break };
@@ -160,7 +207,6 @@ impl RemoteEnvironment {
         if self.config.hosting == Hosting::Network && ready < n {
             eprintln!("{ready} of {n} robots joined; the run starts, and the others may join later");
         }
-        Ok(())
     }
 
     fn receive(&self, until: Instant) -> Option<Incoming> {
@@ -212,16 +258,16 @@ impl RemoteEnvironment {
                     Some(_) => {
                         self.sessions += 1;
                         let session = session_id(i, self.sessions);
+                        let seed = self.session_seed(i, self.joins[i]);
                         let r = &mut self.robots[i];
                         r.welcomed = Some(session);
                         r.ready = false;
                         r.reachable = false;
-                        self.counts.joins += 1;
                         self.send(
                             i,
                             &Down::Welcome {
                                 session,
-                                seed: self.seeds[i],
+                                seed,
                                 observation_dims: dims as u32,
                                 action_dims: self.spaces.action.dims() as u32,
                             },
@@ -239,9 +285,14 @@ impl RemoteEnvironment {
                         format!("an observation of {} values; the task's have {dims}", observation.len()),
                     );
                 }
+                if self.robots[i].ready {
+                    return; // a repeated first observation
+                }
                 self.observations.row_mut(i).copy_from_slice(&observation);
                 let r = &mut self.robots[i];
-                (r.ready, r.constraint, r.heard) = (true, constraint, true);
+                (r.ready, r.constraint, r.heard, r.fresh) = (true, constraint, true, true);
+                self.joins[i] += 1;
+                self.counts.joins += 1;
             }
             Up::Report(report) => {
                 if self.robots[i].welcomed != Some(report.session) || !self.robots[i].ready {
@@ -267,6 +318,7 @@ impl RemoteEnvironment {
                     };
                     self.observations.row_mut(i).copy_from_slice(observation);
                     r.constraint = constraint;
+                    r.fresh |= report.reset.is_some();
                 }
             }
             Up::Bye { session } => {
@@ -403,11 +455,56 @@ impl Environment for RemoteEnvironment {
         }
     }
 
+    /// What the fleet knows of its robots: the step, their seeds and welcomes, their last
+    /// observations and the link's counts. The robots' own state is theirs: a resumed run
+    /// starts with no robot joined, and each that joins begins a new episode (a real robot
+    /// cannot be put back where it was), so a resumed `Remote` run continues the fleet — its
+    /// policy, D, clocks and counts — but is not the uninterrupted run.
     fn save_state(&self) -> Result<Vec<u8>, StateError> {
-        Err(StateError::NotImplemented(
-            "RemoteEnvironment::save_state (robots that run elsewhere keep their own state)",
-        ))
+        let constraint = self.robots.iter().map(|r| r.constraint).collect();
+        Ok(fleet_framework::snapshot::encode(&SavedLinks {
+            step: self.step,
+            sessions: self.sessions,
+            seeds: self.seeds.clone(),
+            joins: self.joins.clone(),
+            observations: self.observations.as_slice().to_vec(),
+            constraint,
+            counts: self.counts,
+        }))
     }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), StateError> {
+        let saved: SavedLinks = fleet_framework::snapshot::decode(state)?;
+        let n = self.robots.len();
+        let sizes = [saved.seeds.len(), saved.joins.len(), saved.constraint.len()];
+        if sizes.iter().any(|&s| s != n) || saved.observations.len() != self.observations.as_slice().len() {
+            return Err(StateError::Mismatch(format!(
+                "the links of {} robots with {} observation values for {n} robots with {}",
+                saved.seeds.len(),
+                saved.observations.len(),
+                self.observations.as_slice().len()
+            )));
+        }
+        self.observations.as_mut_slice().copy_from_slice(&saved.observations);
+        for (r, c) in self.robots.iter_mut().zip(saved.constraint) {
+            *r = Robot { constraint: c, ..Robot::default() };
+        }
+        (self.step, self.sessions, self.seeds, self.joins, self.counts) =
+            (saved.step, saved.sessions, saved.seeds, saved.joins, saved.counts);
+        Ok(())
+    }
+}
+
+/// [`RemoteEnvironment`]'s part of a saved state.
+#[derive(Serialize, Deserialize)]
+struct SavedLinks {
+    step: u64,
+    sessions: u64,
+    seeds: Vec<u64>,
+    joins: Vec<u32>,
+    observations: Vec<f32>,
+    constraint: Vec<bool>,
+    counts: LinkCounts,
 }
 
 /// The supervisor of a remote fleet acts on the robots' side ([`Act::Supervise`]); the action
@@ -448,7 +545,12 @@ impl NamedEnvironment for RemoteEnvironment {
 
     fn extend(_config: &RemoteConfig, app: &mut App) {
         app.world_mut().resource_mut::<Reachability>().modelled = true;
-        app.add_systems(Startup, start_links).add_systems(Update, reach_robots.in_set(FleetSystems::Observe));
+        let observe = fleet_framework::observe_robots::<RemoteEnvironment>;
+        app.add_systems(Startup, open_links).add_systems(
+            Update,
+            (join_robots.before(observe), (reach_robots, begin_fresh_episodes).after(join_robots))
+                .in_set(FleetSystems::Observe),
+        );
     }
 
     fn demonstrations(
@@ -481,18 +583,34 @@ fn task_offline<T>(
     config.task.with_built(fleet_framework::OFFLINE_ROBOTS, &mut build, |_, offline| f(offline, rng))
 }
 
-/// Startup: opens the links and waits for the robots to join. A fleet that cannot listen at its
-/// endpoint cannot run: it says why and exits.
-fn start_links(mut env: ResMut<Env<RemoteEnvironment>>) {
-    if let Err(e) = env.env.start() {
+/// Startup: opens the links. A fleet that cannot listen at its endpoint cannot run: it says why
+/// and exits.
+fn open_links(mut env: ResMut<Env<RemoteEnvironment>>) {
+    if let Err(e) = env.env.open() {
         eprintln!("error: environment.listen: {e}");
         std::process::exit(1);
     }
+}
+
+/// Observe, at the first step: waits for the robots to join (their first observations are the
+/// step's).
+fn join_robots(mut env: ResMut<Env<RemoteEnvironment>>) {
+    env.env.join();
 }
 
 /// Observe: who is out of reach this step, for the allocator and the trace.
 fn reach_robots(env: Res<Env<RemoteEnvironment>>, mut reachability: ResMut<Reachability>) {
     for (out, r) in reachability.reachable.iter_mut().zip(env.env.reachable()) {
         *out = r;
+    }
+}
+
+/// Observe: a robot that began an episode the fleet did not see begin starts its episode clock
+/// (and any hard reset it was in) over, so the horizon counts its episode as the robot lives it.
+fn begin_fresh_episodes(mut env: ResMut<Env<RemoteEnvironment>>, mut robots: ResMut<RobotStates>) {
+    for i in env.env.take_fresh() {
+        robots.episode_step[i] = 0;
+        robots.reset_elapsed[i] = 0;
+        robots.reset_due[i] = false;
     }
 }
