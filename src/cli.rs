@@ -454,7 +454,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     format!("the agent ({}), pretrained as the scene says", resolved.scene.agent.name())
                 }
             };
-            let environment = &resolved.scene.environment;
+            let environment = crate::eval::evaluated_environment(&resolved.scene);
             let horizon = environment.with_built(
                 1,
                 &mut fleet_framework::rng::stream(resolved.scene.seed, "eval-horizon"),
@@ -462,8 +462,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
             if !quiet {
                 outln!(
-                    "eval: {used} on {} ({}), {episodes} episodes of at most {horizon} steps, seed {}",
+                    "eval: {used} on {}{} ({}), {episodes} episodes of at most {horizon} steps, seed {}",
                     environment.name(),
+                    if std::ptr::eq(environment, &resolved.scene.environment) {
+                        ""
+                    } else {
+                        ", the remote robots' task simulated here"
+                    },
                     scene.display(),
                     resolved.scene.seed
                 );

@@ -16,8 +16,19 @@ pub enum EvalPolicy {
     Agent,
 }
 
-/// Rolls `policy` out for `episodes` episodes of the scene's environment, side by side (one
-/// robot per episode), each until success, violation or the horizon.
+/// The environment `fleet eval` rolls a scene's policy out in: the scene's own, or for robots
+/// that run elsewhere (`Remote`), their task simulated here.
+pub fn evaluated_environment(scene: &crate::scene::Scene) -> &fleet_framework::EnvironmentChoice {
+    #[cfg(feature = "remote")]
+    if let Some(remote) = scene.environment.config::<fleet_remote::RemoteEnvironment>() {
+        return &remote.task;
+    }
+    &scene.environment
+}
+
+/// Rolls `policy` out for `episodes` episodes of the scene's environment
+/// ([`evaluated_environment`]), side by side (one robot per episode), each until success,
+/// violation or the horizon.
 ///
 /// `agent` replaces the scene's own (e.g. one loaded from a checkpoint).
 pub fn evaluate(
@@ -27,14 +38,15 @@ pub fn evaluate(
     agent: Option<Box<dyn Agent>>,
 ) -> EvalReport {
     let scene = &resolved.scene;
+    let environment = evaluated_environment(scene);
     match policy {
-        EvalPolicy::Supervisor => scene.environment.roll_out(episodes, scene.seed, None),
+        EvalPolicy::Supervisor => environment.roll_out(episodes, scene.seed, None),
         EvalPolicy::Agent => {
             let mut agent = agent.unwrap_or_else(|| {
                 build_agent(resolved, episodes, true)
                     .unwrap_or_else(|e| panic!("invariant: a checked scene's agent builds: {e}"))
             });
-            scene.environment.roll_out(episodes, scene.seed, Some(agent.as_mut()))
+            environment.roll_out(episodes, scene.seed, Some(agent.as_mut()))
         }
     }
 }

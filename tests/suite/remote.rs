@@ -448,6 +448,36 @@ fn a_robot_that_joins_again_begins_a_new_episode_in_the_fleets_clock_too() {
     assert_eq!(summary["robot_joins"].as_u64(), Some(2), "{summary}");
 }
 
+/// `fleet eval` of a Remote scene rolls the policy out on the robots' task simulated here: the
+/// same episodes as the task's own scene gives, not a fleet of robots that never answer.
+#[test]
+fn eval_of_a_remote_scene_rolls_out_its_task() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let task = "Navigation((horizon: 150, noise: 0.25))";
+    let (scene, _) = remote_scene(dir.path(), 4, task, "deadline_ms: 100", 10);
+    let local = dir.path().join("local.ron");
+    let text = std::fs::read_to_string(&scene).expect("scene");
+    let line = text.lines().find(|l| l.contains("environment: Remote")).expect("the environment");
+    std::fs::write(&local, text.replace(line, &format!("    environment: {task},"))).expect("write");
+    let eval = |scene: &Path| {
+        let o = fleet()
+            .args(["eval", scene.to_str().expect("utf-8"), "--policy", "supervisor", "--episodes", "12"])
+            .output()
+            .expect("fleet eval");
+        let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+        assert!(o.status.success(), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
+        stdout
+    };
+    let (remote, local) = (eval(&scene), eval(&local));
+    assert!(
+        remote.lines().next().is_some_and(|l| l.contains("the remote robots' task simulated here")),
+        "{remote}"
+    );
+    let result = |out: &str| out.lines().nth(1).map(str::to_owned);
+    assert_eq!(result(&remote), result(&local), "{remote}{local}");
+    assert!(!remote.contains("success rate 0.000"), "the supervisor reaches the goal: {remote}");
+}
+
 #[test]
 fn a_scene_that_cannot_be_remote_is_refused_at_its_field() {
     let dir = tempfile::tempdir().expect("temp dir");
