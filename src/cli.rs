@@ -455,6 +455,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             };
             let environment = crate::eval::evaluated_environment(&resolved.scene);
+            if environment.name() == "Spaces" {
+                anyhow::bail!(
+                    "{}: environment.task: the robots' task is Spaces, which nothing here simulates: there is nothing to evaluate a policy on",
+                    scene.display()
+                );
+            }
             let horizon = environment.with_built(
                 1,
                 &mut fleet_framework::rng::stream(resolved.scene.seed, "eval-horizon"),

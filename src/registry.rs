@@ -25,7 +25,7 @@ pub fn builtin() -> Registry {
         .agent::<ExpertAgent>()
         .agent::<LearnedAgent>();
     #[cfg(feature = "remote")]
-    registry.environment::<fleet_remote::RemoteEnvironment>();
+    registry.environment::<fleet_remote::RemoteEnvironment>().environment::<fleet_remote::SpacesOnly>();
     registry
 }
 

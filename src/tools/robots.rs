@@ -33,6 +33,12 @@ pub fn host(resolved: &ResolvedScene, options: &RobotsOptions) -> anyhow::Result
             scene.environment.name()
         );
     };
+    if config.task.name() == <fleet_remote::SpacesOnly as fleet_framework::NamedEnvironment>::NAME {
+        bail!(
+            "{}: environment.task: the task is Spaces, robots of your own that nothing here simulates: connect them with the fleet-robot crate or the Python client (README, \"Your own robots\")",
+            resolved.path.display()
+        );
+    }
     let n = scene.fleet.robots;
     let count = options.robots.unwrap_or(n.saturating_sub(options.first));
     if count == 0 || options.first + count > n {

@@ -478,6 +478,119 @@ fn eval_of_a_remote_scene_rolls_out_its_task() {
     assert!(!remote.contains("success rate 0.000"), "the supervisor reaches the goal: {remote}");
 }
 
+/// A point in the plane, as README "Your own robots" has it: it should reach (1, 0) without
+/// leaving the square [-2, 2]², and its human heads straight for the goal.
+struct Point {
+    x: f32,
+    y: f32,
+}
+
+impl fleet_robot::Body for Point {
+    fn observe(&mut self, observation: &mut Vec<f32>) {
+        *observation = vec![self.x, self.y];
+    }
+    fn constraint(&mut self) -> bool {
+        self.x.abs() > 2.0 || self.y.abs() > 2.0
+    }
+    fn supervise(&mut self, action: &mut [f32]) {
+        let (dx, dy) = (1.0 - self.x, -self.y);
+        let norm = dx.hypot(dy).max(1e-6);
+        action.copy_from_slice(&[dx / norm, dy / norm]);
+    }
+    fn step(&mut self, action: &[f32]) -> fleet_robot::MoveOutcome {
+        self.x += 0.1 * action[0].clamp(-1.0, 1.0);
+        self.y += 0.1 * action[1].clamp(-1.0, 1.0);
+        let success = (self.x - 1.0).hypot(self.y) < 0.25;
+        fleet_robot::MoveOutcome {
+            success,
+            successes: u32::from(success),
+            reward: f64::from(u8::from(success)),
+        }
+    }
+    fn reset(&mut self) {
+        (self.x, self.y) = (-1.0, 0.0);
+    }
+}
+
+/// Robots of your own that nothing here simulates (`task: Spaces`), hosted by the test through
+/// the fleet-robot crate: they join and take part in every step, D starts empty and fills with
+/// their humans' teleoperation (acted on the robots' side), the learner trains on it, and the
+/// run keeps the rules. What would need a simulation of them here is refused, naming the field.
+#[test]
+fn robots_of_your_own_with_only_their_spaces_join_and_the_fleet_learns_from_their_humans() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let robots = 6;
+    let keys: String = (0..robots).map(|i| format!("{i} key-of-robot-{i:04}\n")).collect();
+    std::fs::write(dir.path().join("robots.keys"), &keys).expect("write keys");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let scene = dir.path().join("own.ron");
+    std::fs::write(
+        &scene,
+        format!(
+            "Scene(\n    seed: 5,\n    fleet: (robots: {robots}, humans: 2, min_teleop: 3, hard_reset: 3, steps: 300),\n    \
+             environment: Remote((task: Spaces((observation_dims: 2, action: Continuous(low: [-1.0, -1.0], high: [1.0, 1.0]), horizon: 60)), \
+             keys: \"robots.keys\", listen: \"{endpoint}\", name: \"test\", deadline_ms: 20000, join_wait_s: 120)),\n    \
+             agent: Learned((members: 3, hidden: [24, 24], batch_size: 32, train_after: Some(0))),\n    \
+             allocation: Cur((order: \"CU\", uncertainty_threshold: 0.002)),\n)\n"
+        ),
+    )
+    .expect("write scene");
+    let out = dir.path().join("run");
+    let fleet_run = run_fleet(&scene, &out, &[]);
+    let host = std::thread::spawn(move || {
+        let options = fleet_robot::HostOptions {
+            join_timeout: Some(Duration::from_secs(120)),
+            ..fleet_robot::HostOptions::default()
+        };
+        let mut host = fleet_robot::Host::connect(&endpoint, "test", options).expect("connect");
+        for i in 0..robots {
+            host.robot(i, format!("key-of-robot-{i:04}"));
+        }
+        host.run(&mut |_, _| Box::new(Point { x: -1.0, y: 0.0 })).expect("the robots run to the end");
+    });
+    finish(fleet_run);
+    host.join().expect("the host thread");
+
+    let trace = common::read_trace(&out.join("trace.jsonl"));
+    let metrics = common::read_metrics(&out.join("metrics.csv"));
+    assert_eq!(trace.len(), 300);
+    assert!(trace.iter().all(|s| s.reachable.iter().all(|&r| r)), "every robot took part in every step");
+    let [_, _, _, _, human_actions, _] =
+        common::check_with(rules(&scene), common::Credit::Sparse, &trace, &metrics);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("json");
+    let d = summary["dataset_size"].as_u64().expect("dataset_size");
+    assert!(
+        d > 0 && d <= human_actions,
+        "D is the humans' pairs alone: |D| = {d}, {human_actions} human actions"
+    );
+    assert!(summary["policy_updates"].as_u64() > Some(0), "the learner trained: {summary}");
+
+    // What needs the robots simulated here says it cannot.
+    let refused = |args: &[&str]| {
+        let o = fleet().args(args).output().expect("fleet");
+        assert!(!o.status.success(), "{args:?} should fail");
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let path = scene.to_str().expect("utf-8");
+    let e = refused(&["robots", path]);
+    assert!(e.contains("environment.task") && e.contains("Spaces"), "{e}");
+    let e = refused(&["eval", path, "--policy", "supervisor", "--episodes", "3"]);
+    assert!(e.contains("environment.task") && e.contains("nothing here simulates"), "{e}");
+    let e = refused(&["check", path, "--set", "environment.hosting=InProcess"]);
+    assert!(e.contains("environment.hosting"), "{e}");
+    let e = refused(&[
+        "check",
+        path,
+        "--set",
+        "environment=Spaces((observation_dims: 2, action: Discrete(n: 4), horizon: 10))",
+    ]);
+    assert!(e.contains("environment") && e.contains("no simulation"), "{e}");
+    let e = refused(&["check", path, "--set", "environment.task.action=Continuous(low: [1.0], high: [0.0])"]);
+    assert!(e.contains("environment.task.action"), "{e}");
+}
+
 #[test]
 fn a_scene_that_cannot_be_remote_is_refused_at_its_field() {
     let dir = tempfile::tempdir().expect("temp dir");

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use fleet_framework::{ConfigError, EnvironmentChoice, NonNegative, SceneContext};
+use fleet_framework::{ConfigError, EnvironmentChoice, NamedEnvironment, NonNegative, SceneContext};
 use serde::{Deserialize, Serialize};
 
 /// Where the robots run.
@@ -25,7 +25,8 @@ pub enum Hosting {
 #[serde(deny_unknown_fields)]
 pub struct RemoteConfig {
     /// The task the robots perform: its spaces, horizon and offline data are the fleet's, and
-    /// `fleet robots` simulates robots of it.
+    /// `fleet robots` simulates robots of it. For robots of your own that nothing here
+    /// simulates, `Spaces((observation_dims: …, action: …, horizon: …))` ([`crate::SpacesConfig`]).
     pub task: EnvironmentChoice,
     /// The file of the robots' keys: one line per robot, its index and its key (`7 k3y…`); `#`
     /// starts a comment. A robot without a line cannot join; lines of robots beyond N are
@@ -169,10 +170,16 @@ impl RemoteConfig {
         let path = scene.scene_dir.join(&self.keys);
         let keys =
             Keys::read(&path, scene.fleet.robots).map_err(|e| ConfigError::new("keys", e.to_string()))?;
-        let task_scene = SceneContext { environment: &self.task, ..*scene };
-        let task = self.task.check(&task_scene).map_err(|e| e.within("task"))?;
+        // The task is checked as the Remote fleet's (a Spaces task is valid only there).
+        let task = self.task.check(scene).map_err(|e| e.within("task"))?;
         if task.name() == "Remote" {
             return Err(ConfigError::new("task", "the robots' task cannot itself be Remote"));
+        }
+        if task.name() == crate::SpacesOnly::NAME && self.hosting == Hosting::InProcess {
+            return Err(ConfigError::new(
+                "hosting",
+                "InProcess simulates the task's robots in the fleet's process; a Spaces task has no simulation, its robots join over the network",
+            ));
         }
         let keys_path = std::path::absolute(&path).unwrap_or(path);
         Ok(Self { task, keys: keys_path, tokens: Some(Arc::new(keys)), ..self.clone() })

@@ -24,6 +24,7 @@
 
 mod config;
 pub mod link;
+mod spaces;
 
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -45,6 +46,7 @@ use serde::{Deserialize, Serialize};
 pub use config::{Hosting, Keys, KeysError, RemoteConfig};
 pub use link::LinkError;
 use link::{InProcess, Incoming, Transport, ZenohLink};
+pub use spaces::{ActionConfig, SpacesConfig, SpacesOnly};
 
 /// What the fleet knows of one robot.
 #[derive(Clone, Debug, Default)]

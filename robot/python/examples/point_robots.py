@@ -1,5 +1,5 @@
 """Point robots in the plane, hosted as remote robots of a fleet whose task has 2-D observations
-and actions (the navigation scenes'): each starts near (-1, 0) and should reach the unit disc
+and actions (the navigation scenes', and scenes/own_robots.ron's Spaces task): each starts near (-1, 0) and should reach the unit disc
 around (1, 0) without leaving the square [-2, 2]²; its own supervisor heads straight for the goal.
 
     python point_robots.py ENDPOINT FLEET KEYS_FILE FIRST COUNT
