@@ -30,6 +30,7 @@ pub struct Solo<E: Environment> {
     supervisor: Box<dyn Supervisor<E>>,
     env_rng: FleetRng,
     supervisor_rng: FleetRng,
+    spaces: Spaces,
     action: Batch,
     moved: [Moved; 1],
 }
@@ -46,12 +47,14 @@ impl<E: Environment> Solo<E> {
         let env = build(&mut env_rng);
         assert_eq!(env.robots(), 1, "invariant: a solo robot's environment holds one robot");
         let supervisor = supervisor(&env);
-        let action = Batch::zeros(1, env.spaces().action.dims());
+        let spaces = env.spaces();
+        let action = Batch::zeros(1, spaces.action.dims());
         Self {
             env,
             supervisor,
             env_rng,
             supervisor_rng: rng::stream(seed, "supervisor"),
+            spaces,
             action,
             moved: [Moved::default()],
         }
@@ -60,7 +63,7 @@ impl<E: Environment> Solo<E> {
 
 impl<E: Environment> SoloRobot for Solo<E> {
     fn spaces(&self) -> Spaces {
-        self.env.spaces()
+        self.spaces.clone()
     }
 
     fn observe(&self, observation: &mut [f32]) {
@@ -73,13 +76,13 @@ impl<E: Environment> SoloRobot for Solo<E> {
 
     fn supervise(&mut self, action: &mut [f32]) {
         self.supervisor.act(&self.env, 0, &mut self.supervisor_rng, action);
-        self.env.spaces().action.clip(action);
+        self.spaces.action.clip(action);
     }
 
     fn step(&mut self, action: &[f32]) -> Moved {
         let row = self.action.row_mut(0);
         row.copy_from_slice(action);
-        self.env.spaces().action.clip(row);
+        self.spaces.action.clip(row);
         self.moved = [Moved::default()];
         self.env.step(&self.action, &[true], &mut self.env_rng, &mut self.moved);
         self.moved[0]

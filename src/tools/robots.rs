@@ -65,6 +65,6 @@ pub fn host(resolved: &ResolvedScene, options: &RobotsOptions) -> anyhow::Result
         config.task.name()
     );
     let task = config.task.clone();
-    host.run(&mut |_, seed| Box::new(SoloBody(task.solo(seed))))?;
+    host.run(&mut |_, seed| Box::new(SoloBody::new(task.solo(seed))))?;
     Ok(())
 }

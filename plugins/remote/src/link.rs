@@ -112,11 +112,19 @@ impl Drop for ZenohLink {
 }
 
 /// A robot of the task simulated on its own, as a [`Body`].
-pub struct SoloBody(pub Box<dyn fleet_framework::solo::SoloRobot>);
+pub struct SoloBody(Box<dyn fleet_framework::solo::SoloRobot>, usize);
+
+impl SoloBody {
+    /// The robot as a body.
+    pub fn new(robot: Box<dyn fleet_framework::solo::SoloRobot>) -> Self {
+        let dims = robot.spaces().observation_dims;
+        Self(robot, dims)
+    }
+}
 
 impl Body for SoloBody {
     fn observe(&mut self, observation: &mut Vec<f32>) {
-        observation.resize(self.0.spaces().observation_dims, 0.0);
+        observation.resize(self.1, 0.0);
         self.0.observe(observation);
     }
     fn constraint(&mut self) -> bool {
@@ -166,7 +174,7 @@ impl Transport for InProcess {
         let r = &mut self.robots[robot];
         let reply = match Down::decode(&bytes, protocol::MAX_MESSAGE) {
             Ok(Down::Welcome { session, seed, action_dims, .. }) => {
-                let mut body = SoloBody(self.task.solo(seed));
+                let mut body = SoloBody::new(self.task.solo(seed));
                 let mut observation = Vec::new();
                 body.observe(&mut observation);
                 let constraint = body.constraint();
