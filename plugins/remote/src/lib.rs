@@ -106,7 +106,7 @@ pub struct RemoteEnvironment {
 
 impl RemoteEnvironment {
     /// The fleet's side of `robots` robots of `config` (checked), their seeds drawn from `rng`.
-    /// Nothing is opened until [`RemoteEnvironment::start`].
+    /// Nothing is opened until [`RemoteEnvironment::open`].
     pub fn new(config: &RemoteConfig, robots: usize, rng: &mut FleetRng) -> Self {
         let mut scratch = fleet_framework::rng::stream(0, "remote-spaces");
         let (spaces, horizon) =
