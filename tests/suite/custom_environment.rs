@@ -127,10 +127,11 @@ fn every_built_in_environment_and_agent_goes_through_the_registry() {
     let registry = fleet::registry::builtin();
     assert_eq!(
         registry.environments(),
-        ["Arm", "BallBalance", "BlockPush", "Cartpole", "Navigation", "Remote"]
+        ["Arm", "BallBalance", "BlockPush", "Cartpole", "Navigation", "Remote", "Spaces"]
     );
     assert_eq!(registry.agents(), ["Expert", "Learned"]);
-    // And each is read from a scene by its registration: every scene file names one of them.
+    // And each is read from a scene by its registration: every scene file names one of them (a
+    // Remote scene two: its own and its robots' task's, which is how a scene names Spaces).
     let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
     let mut seen = std::collections::BTreeSet::new();
     for entry in std::fs::read_dir(&scenes).expect("scenes/") {
@@ -146,6 +147,9 @@ fn every_built_in_environment_and_agent_goes_through_the_registry() {
         }
         let resolved = fleet::scene::load(&path, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
         seen.insert(resolved.scene.environment.name());
+        if let Some(remote) = resolved.scene.environment.config::<fleet_remote::RemoteEnvironment>() {
+            seen.insert(remote.task.name());
+        }
     }
     assert_eq!(seen.into_iter().collect::<Vec<_>>(), registry.environments());
 }
