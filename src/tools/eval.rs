@@ -28,7 +28,9 @@ pub fn evaluated_environment(scene: &crate::scene::Scene) -> &fleet_framework::E
 
 /// Rolls `policy` out for `episodes` episodes of the scene's environment
 /// ([`evaluated_environment`]), side by side (one robot per episode), each until success,
-/// violation or the horizon.
+/// violation or the horizon. A Remote scene whose robots' task is `Spaces` has nothing here to
+/// roll out on: the caller refuses it first, as `fleet eval` does (its robots' environment is
+/// never stepped, and stepping it is an invariant's panic).
 ///
 /// `agent` replaces the scene's own (e.g. one loaded from a checkpoint).
 pub fn evaluate(
