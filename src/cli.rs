@@ -374,7 +374,44 @@ pub fn main() -> ExitCode {
 /// and `sweep` launches this program for its cells.
 pub fn main_with(registry: Registry) -> ExitCode {
     let cli = Cli::parse();
-    match registry.scope(|| run(cli)) {
+    let program =
+        Program(std::env::current_exe().map_err(|e| format!("cannot find this program's own path: {e}")));
+    finish(registry.scope(|| run(cli, &program)))
+}
+
+/// The command that runs a sweep's cells: this program, or why its path is not known (an error
+/// only for the subcommands that need it).
+struct Program(Result<std::path::PathBuf, String>);
+
+impl Program {
+    fn path(&self) -> anyhow::Result<std::path::PathBuf> {
+        self.0.clone().map_err(anyhow::Error::msg)
+    }
+}
+
+/// [`main_with`] on `args` (the program's name first) rather than the process's own, with
+/// `program` as the command that runs a sweep's cells: for a program that is not itself an
+/// executable of its own, such as the Python package's `fleet` command.
+/// Returns the exit status: 0, 1 for an error, 2 for a usage error.
+pub fn main_from(registry: Registry, args: Vec<std::ffi::OsString>, program: std::path::PathBuf) -> u8 {
+    match Cli::try_parse_from(args) {
+        Ok(cli) => match registry.scope(|| run(cli, &Program(Ok(program)))) {
+            Ok(()) => 0,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                1
+            }
+        },
+        Err(e) => {
+            // Help and version are printed and succeed; a usage error is printed and fails.
+            let _ = e.print();
+            if e.use_stderr() { 2 } else { 0 }
+        }
+    }
+}
+
+fn finish(result: anyhow::Result<()>) -> ExitCode {
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
@@ -383,7 +420,7 @@ pub fn main_with(registry: Registry) -> ExitCode {
     }
 }
 
-fn run(cli: Cli) -> anyhow::Result<()> {
+fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
     match cli.command {
         Command::Run { scene, overrides, outputs, quiet, progress_lines } => {
             let set = overrides.list();
@@ -570,7 +607,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 args: slurm_arg,
                 cells_per_task,
                 max_running,
-                program: std::env::current_exe()?,
+                program: program.path()?,
             };
             anyhow::ensure!(cells_per_task >= 1, "--cells-per-task must be at least 1");
             anyhow::ensure!(max_running != Some(0), "--max-running must be at least 1");
@@ -582,8 +619,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 );
                 let jobs =
                     jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-                let options =
-                    crate::sweep::VerifyOptions { cells, seed, program: std::env::current_exe()?, jobs };
+                let options = crate::sweep::VerifyOptions { cells, seed, program: program.path()?, jobs };
                 let checks = crate::sweep::verify(&sweep, &options)?;
                 let differing = checks.iter().filter(|c| c.difference.is_some()).count();
                 for check in &checks {
@@ -630,7 +666,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     "{} is a sweep's output directory: --check, --out, --force and --prepare are for a sweep file",
                     sweep.display()
                 );
-                sweep_dir_command(&sweep, action, jobs, &slurm)?;
+                sweep_dir_command(&sweep, action, jobs, &slurm, program)?;
             } else {
                 anyhow::ensure!(
                     cell.is_empty() && !status && !collect && !resubmit_failed,
@@ -690,7 +726,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                             plan.cells.len() - 1
                         );
                     }
-                    EngineArg::Local => sweep_command(&sweep, &set, jobs, out, check, force, quiet)?,
+                    EngineArg::Local => sweep_command(&sweep, &set, jobs, out, check, force, quiet, program)?,
                     EngineArg::Slurm => slurm_command(&sweep, &set, out, check, force, &slurm)?,
                 }
             }
@@ -742,6 +778,7 @@ fn sweep_command(
     check: bool,
     force: bool,
     quiet: bool,
+    program: &Program,
 ) -> anyhow::Result<()> {
     let plan = crate::sweep::plan_with(sweep, set)?;
     if check {
@@ -756,7 +793,7 @@ fn sweep_command(
     let options = crate::sweep::SweepOptions {
         out,
         jobs,
-        program: std::env::current_exe()?,
+        program: program.path()?,
         progress: if quiet { Progress::Quiet } else { Progress::Auto },
         force,
     };
@@ -787,6 +824,7 @@ fn sweep_dir_command(
     action: DirAction,
     jobs: Option<usize>,
     slurm: &crate::sweep::slurm::SlurmOptions,
+    program: &Program,
 ) -> anyhow::Result<()> {
     match action {
         DirAction::Cells(mut cells) => {
@@ -812,7 +850,7 @@ fn sweep_dir_command(
             let options = crate::sweep::SweepOptions {
                 out: Some(dir.to_owned()),
                 jobs,
-                program: std::env::current_exe()?,
+                program: program.path()?,
                 progress: Progress::Auto,
                 force: false,
             };

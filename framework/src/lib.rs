@@ -49,7 +49,7 @@ pub use fleet::{
     InterventionKind, Mode, NextObservations, Observations, ProposedActions, Ranking, Robot, RobotMetrics,
     RobotStates, StepOutcome, StepOutcomes,
 };
-pub use metrics::{FleetMetrics, StepRecord, TraceEnabled};
+pub use metrics::{FleetMetrics, StepRecord, StopRequest, TraceEnabled};
 pub use people::{PeopleInput, PeoplePlugin, PersonAnswer, PersonRequest};
 pub use priority::{
     Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder, RankReasons, Reasons,

@@ -71,6 +71,13 @@ impl FleetMetrics {
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct TraceEnabled(pub bool);
 
+/// A part's request that whoever drives the app stop after the step under way, with the reason:
+/// an environment or agent whose own code failed (a Python callback that raised), which cannot
+/// return an error from the call it failed in. `fleet run` checks it after every step and stops
+/// before writing that step, keeping the run's last saved state.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct StopRequest(pub Option<String>);
+
 /// What one step leaves behind for whoever drives the app: the metrics after it and, with
 /// tracing on, its `trace.jsonl` line.
 #[derive(Resource, Clone, Debug, Default)]

@@ -149,6 +149,11 @@ pub enum LogProblem {
 
 /// Reads a log: its complete records, in order (a last record cut short is left out).
 pub fn read(path: &Path) -> Result<Vec<HumanPair>, LogError> {
+    read_with_dimensions(path).map(|(_, pairs)| pairs)
+}
+
+/// [`read`], with the log's observation and action dimensions (what an empty log still says).
+pub fn read_with_dimensions(path: &Path) -> Result<((usize, usize), Vec<HumanPair>), LogError> {
     let wrong = |what| LogError::Unreadable { path: path.to_owned(), what };
     let bytes = std::fs::read(path).map_err(|e| LogError::Io { path: path.to_owned(), source: e })?;
     if bytes.starts_with(MAGIC_1) {
@@ -180,7 +185,7 @@ pub fn read(path: &Path) -> Result<Vec<HumanPair>, LogError> {
             action: floats[o..].to_vec(),
         });
     }
-    Ok(out)
+    Ok(((o, a), out))
 }
 
 #[cfg(test)]

@@ -18,7 +18,8 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use fleet_framework::{
-    AgentTime, CheckpointErrors, FleetMetrics, HumanDataset, StepRecord, StepTransitions, TrainingTotals,
+    AgentTime, CheckpointErrors, FleetMetrics, HumanDataset, StepRecord, StepTransitions, StopRequest,
+    TrainingTotals,
 };
 
 use crate::human_log::HumanLog;
@@ -178,6 +179,17 @@ pub enum RunError {
         /// What is wrong, and what to do.
         message: String,
     },
+    /// A part asked the run to stop ([`StopRequest`]) during step `step`, which was not written;
+    /// the work directory keeps the outputs before it and the last saved state.
+    #[error("{}: the run stopped in step {step}: {message}", path.display())]
+    Stopped {
+        /// The run's work directory (`DIR.incomplete`).
+        path: PathBuf,
+        /// The step that did not finish.
+        step: u64,
+        /// The part's reason.
+        message: String,
+    },
     /// The saved state cannot be read.
     #[error(transparent)]
     State(#[from] crate::state_file::StateFileError),
@@ -306,6 +318,13 @@ pub fn run_with(
     let started = Instant::now();
     for done in first + 1..=steps {
         app.update();
+        if let Some(message) = app.world_mut().get_resource_mut::<StopRequest>().and_then(|mut s| s.0.take())
+        {
+            // The step that asked is not written; what reached the disk before it stays, with the
+            // state saved last, for `--resume`.
+            outputs.sync()?;
+            return Err(RunError::Stopped { path: work, step: done, message });
+        }
         let row = outputs.write_step(app.world())?;
         view.update(app.world().resource::<StepRecord>(), &row);
         if crate::state_file::failpoint("after-step", done) {

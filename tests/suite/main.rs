@@ -20,6 +20,7 @@ mod parsers;
 mod people;
 mod physics;
 mod protocol;
+mod python;
 mod remote;
 mod resume;
 mod rules;

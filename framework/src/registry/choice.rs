@@ -53,6 +53,7 @@ pub(super) trait PrioritySetup: Send + Sync {
     fn check(&self, scene: &SceneContext<'_>) -> Result<Box<dyn PrioritySetup>, ConfigError>;
     fn warnings(&self, scene: &SceneContext<'_>) -> Vec<ConfigError>;
     fn install(&self, app: &mut App) -> Result<(), ConfigError>;
+    fn build(&self, fleet: &FleetConfig) -> Result<Box<dyn crate::PriorityFunction>, ConfigError>;
     fn needs(&self) -> PriorityNeeds;
 }
 
@@ -116,6 +117,9 @@ impl<P: NamedPriority> PrioritySetup for PriorityOf<P> {
         let function = P::from_config(&self.0, &fleet)?;
         app.add_plugins(crate::PriorityPlugin::new(function));
         Ok(())
+    }
+    fn build(&self, fleet: &FleetConfig) -> Result<Box<dyn crate::PriorityFunction>, ConfigError> {
+        Ok(Box::new(P::from_config(&self.0, fleet)?))
     }
 }
 
@@ -350,6 +354,12 @@ impl PriorityChoice {
     /// priority function.
     pub fn install(&self, app: &mut App) -> Result<(), ConfigError> {
         self.0.install(app).map_err(|e| self.1.within(e))
+    }
+
+    /// The function itself, built for `fleet`: for a program that ranks robots in a loop of its
+    /// own rather than in a fleet app.
+    pub fn build(&self, fleet: &FleetConfig) -> Result<Box<dyn crate::PriorityFunction>, ConfigError> {
+        self.0.build(fleet).map_err(|e| self.1.within(e))
     }
 }
 
