@@ -38,7 +38,9 @@ class VectorEnvironment:
 
     ``supervisor(observation, i)`` is the human's policy π_H for robot ``i`` (an action of the
     single action space). ``success(observations, rewards, terminated, truncated, infos)`` and
-    ``constraint(observations)`` return N booleans. ``name`` defaults to the environment's id.
+    ``constraint(observations)`` return N booleans; either may instead be the name of an info key
+    the environment reports (``success="is_success"``, ``constraint="unsafe"``). ``name``
+    defaults to the environment's id.
     """
 
     def __init__(
@@ -94,23 +96,34 @@ class VectorEnvironment:
             "action": self._action,
         }
 
+    def _info(self, infos: dict, key: str) -> np.ndarray:
+        """An info key's N values (false where a sub-environment did not report it)."""
+        if key not in infos:
+            return np.zeros(self.robots, dtype=bool)
+        values = np.asarray(infos[key], dtype=bool)
+        return values & np.asarray(infos.get("_" + key, True), dtype=bool)
+
+    def _violated(self, observations: np.ndarray, infos: dict, fallback: np.ndarray) -> np.ndarray:
+        if isinstance(self.constraint, str):
+            return self._info(infos, self.constraint)
+        if self.constraint is not None:
+            return np.asarray(self.constraint(observations), dtype=bool)
+        return fallback
+
     def _flat(self, observations: Any) -> np.ndarray:
         return np.ascontiguousarray(np.reshape(observations, (self.robots, self.observation_dims)), dtype=np.float32)
 
     def reset(self, mask: np.ndarray, seeds: np.ndarray):
         mask = np.asarray(mask, dtype=bool)
         if mask.all():
-            observations, _ = self.envs.reset(seed=[int(s) for s in seeds])
+            observations, infos = self.envs.reset(seed=[int(s) for s in seeds])
         else:
             seed = [int(s) if m else None for s, m in zip(seeds, mask)]
-            observations, _ = self.envs.reset(seed=seed, options={"reset_mask": mask})
+            observations, infos = self.envs.reset(seed=seed, options={"reset_mask": mask})
         observations = self._flat(observations)
         self._observations[mask] = observations[mask]
-        if self.constraint is not None:
-            fresh = np.asarray(self.constraint(self._observations), dtype=bool)
-            self._constraint[mask] = fresh[mask]
-        else:
-            self._constraint[mask] = False
+        fresh = self._violated(self._observations, infos, np.zeros(self.robots, dtype=bool))
+        self._constraint[mask] = fresh[mask]
         return self._observations, self._constraint
 
     def step(self, actions: np.ndarray, moving: np.ndarray):
@@ -123,16 +136,13 @@ class VectorEnvironment:
         observations = self._flat(observations)
         terminated = np.asarray(terminated, dtype=bool)
         truncated = np.asarray(truncated, dtype=bool)
-        if self.success is not None:
+        if isinstance(self.success, str):
+            success = self._info(infos, self.success)
+        elif self.success is not None:
             success = np.asarray(self.success(observations, rewards, terminated, truncated, infos), dtype=bool)
-        elif "is_success" in infos:
-            success = np.asarray(infos["is_success"], dtype=bool) & np.asarray(infos.get("_is_success", True), dtype=bool)
         else:
-            success = np.zeros(self.robots, dtype=bool)
-        if self.constraint is not None:
-            violated = np.asarray(self.constraint(observations), dtype=bool)
-        else:
-            violated = terminated & ~success
+            success = self._info(infos, "is_success")
+        violated = self._violated(observations, infos, terminated & ~success)
         moving = np.asarray(moving, dtype=bool)
         self._observations[moving] = observations[moving]
         self._constraint[moving] = violated[moving]

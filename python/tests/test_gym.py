@@ -140,3 +140,70 @@ def test_eval_rolls_the_supervisor_out_on_the_vector_environment():
     report = fleet.eval(EXAMPLES / "gym_cartpole.ron", policy="supervisor", episodes=16, environment=cartpole())
     assert report["episodes"] == 16
     assert report["success_rate"] > 0.9
+
+
+def test_eval_rolls_a_python_agent_out_alone(tmp_path):
+    scene = tmp_path / "agent.ron"
+    scene.write_text(AGENT_SCENE)
+    agent = LinearAgent()
+    report = fleet.eval(scene, policy="agent", episodes=16, environment=cartpole(), agent=agent)
+    assert report["episodes"] == 16
+    # The linear controller balances every cart for the time limit; no human helps in eval.
+    assert report["success_rate"] == 1.0 and report["violations"] == 0
+    assert agent.pretrained == ((50, 4), (50, 1))
+    with pytest.raises(ValueError, match="at most"):
+        fleet.eval(scene, policy="agent", episodes=17, environment=cartpole(), agent=LinearAgent())
+
+
+class Drift(gym.Env):
+    """A point on a line that drifts right; it reports being unsafe (past 0.8) and at its goal
+    (near 0) in its info, and never terminates itself."""
+
+    def __init__(self):
+        self.observation_space = gym.spaces.Box(-2.0, 2.0, (1,), np.float32)
+        self.action_space = gym.spaces.Discrete(3)
+        self.x = 0.0
+
+    def _info(self):
+        return {"unsafe": self.x > 0.8, "is_success": abs(self.x) < 0.05}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x = float(self.np_random.uniform(0.3, 0.6))
+        return np.array([self.x], np.float32), self._info()
+
+    def step(self, action):
+        self.x = float(np.clip(self.x + 0.1 * (int(action) - 1) + 0.05, -2.0, 2.0))
+        return np.array([self.x], np.float32), 0.0, False, False, self._info()
+
+
+def test_constraint_and_success_from_info_keys(tmp_path):
+    envs = gym.vector.SyncVectorEnv([Drift for _ in range(4)])
+    env = VectorEnvironment(envs, supervisor=lambda obs, i: 0, constraint="unsafe", success="is_success",
+                            horizon=50, name="drift")
+    scene = tmp_path / "drift.ron"
+    scene.write_text("""Scene(
+    seed: 3,
+    fleet: (robots: 4, humans: 1, min_teleop: 3, hard_reset: 4, steps: 120),
+    environment: Python((name: "drift")),
+    agent: Python((name: "numpy-linear")),
+    allocation: Cur((order: "C")),
+)""")
+
+    class Stay(LinearAgent):
+        def act(self, observations):
+            # Robots 0 and 1 drift right into "unsafe"; 2 and 3 go left to the goal.
+            return np.array([[1.0], [1.0], [0.0], [0.0]], np.float32)
+
+        def estimate(self, observations, actions):
+            return {}
+
+    summary = fleet.run(scene, out=tmp_path / "run", trace=True, quiet=True, environment=env, agent=Stay())
+    lines = [json.loads(line) for line in (tmp_path / "run" / "trace.jsonl").read_text().splitlines()]
+    # The info key is the constraint: robots drift past 0.8, violate, and humans reset them.
+    assert summary["violations"] > 0 and summary["hard_resets"] > 0
+    assert any(any(line["constraint"]) for line in lines)
+    # Robots 2 and 3 reach the goal: successes come from the other info key; 0 and 1 never do.
+    assert summary["successes"] > 0
+    assert not any(line["success"][0] or line["success"][1] for line in lines)
+    assert not any(line["constraint"][2] or line["constraint"][3] for line in lines)
