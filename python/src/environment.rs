@@ -59,6 +59,18 @@ struct Cache {
     seeds: Vec<u64>,
 }
 
+impl Cache {
+    /// Before anything is known of `robots` robots: every one to be reset, from seeds of `rng`.
+    fn fresh(robots: usize, observation_dims: usize, rng: &mut FleetRng) -> Self {
+        Cache {
+            observations: vec![0.0; robots * observation_dims],
+            constraint: vec![false; robots],
+            pending: vec![true; robots],
+            seeds: (0..robots).map(|_| rng.random::<u32>().into()).collect(),
+        }
+    }
+}
+
 /// What the object's `step` returned, read.
 struct Stepped {
     observations: Vec<f32>,
@@ -193,12 +205,7 @@ impl PythonEnvironment {
             return Err(pyo3::exceptions::PyValueError::new_err(problem));
         }
         let all = d.robots;
-        let state = Cache {
-            observations: vec![0.0; all * d.spaces.observation_dims],
-            constraint: vec![false; all],
-            pending: vec![true; all],
-            seeds: (0..all).map(|_| rng.random::<u32>().into()).collect(),
-        };
+        let state = Cache::fresh(all, d.spaces.observation_dims, rng);
         Ok(Self {
             object,
             spaces: d.spaces,
@@ -211,12 +218,7 @@ impl PythonEnvironment {
 
     /// Another view of the same object with `robots` robots, every one reset first.
     fn twin(&self, py: Python<'_>, robots: usize, rng: &mut FleetRng) -> Self {
-        let state = Cache {
-            observations: vec![0.0; self.all * self.spaces.observation_dims],
-            constraint: vec![false; self.all],
-            pending: vec![true; self.all],
-            seeds: (0..self.all).map(|_| rng.random::<u32>().into()).collect(),
-        };
+        let state = Cache::fresh(self.all, self.spaces.observation_dims, rng);
         Self {
             object: self.object.clone_ref(py),
             spaces: self.spaces.clone(),
