@@ -27,4 +27,5 @@ mod rules;
 mod schedule;
 mod serve;
 mod slurm;
+mod study_session;
 mod sweep;

@@ -16,6 +16,7 @@ use crate::CorrectiveError;
 use crate::confidence::ConfidenceConfig;
 use crate::demonstrations::{SandingTaskConfig, demonstrations};
 use crate::sampler::{Problem, SamplerRegistry, alternating};
+use crate::session::ProtocolConfig;
 use crate::study::{StudyConfig, TrialResult, ground_truth_high_confidence, run_trial_in};
 use crate::warping::{TaskModel, WarpWeights};
 
@@ -45,6 +46,10 @@ pub struct SandingScene {
     /// The simulated study.
     #[serde(default)]
     pub study: StudyConfig,
+    /// A participant's session of the pilot study (`fleet schedule SCENE --participant N`),
+    /// if the scene describes one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub protocol: Option<ProtocolConfig>,
 }
 
 /// How the task model is learned from the demonstrations.
@@ -109,7 +114,11 @@ pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedSandingScene, S
     let checked = section("task", parsed.task.check())
         .and_then(|()| section("model", parsed.model.check()))
         .and_then(|()| section("confidence", parsed.confidence.check()))
-        .and_then(|()| section("study", parsed.study.check_with(&samplers())));
+        .and_then(|()| section("study", parsed.study.check_with(&samplers())))
+        .and_then(|()| match &parsed.protocol {
+            Some(p) => section("protocol", p.check(parsed.study.team.robots)),
+            None => Ok(()),
+        });
     if let Err(CorrectiveError::Invalid(e)) = checked {
         return Err(scene::place_error(path, overrides, e.field, e.message));
     }

@@ -74,18 +74,21 @@ pub mod demonstrations;
 pub mod driver;
 pub mod execution;
 pub mod margins;
+pub mod paint;
 pub mod plan;
 pub mod sampler;
 pub mod schedule;
+pub mod session;
 pub mod study;
 pub mod ticks;
+pub mod view;
 pub mod warping;
 
 pub use execution::OperatorModel;
 pub use ticks::{
     ActiveSchedule, Attending, ConfidenceState, Correction, CorrectivePlugin, CorrectiveSystems, Corrector,
-    CorrectorInUse, CurrentWorkpiece, ExecutionRecord, Operator, PairLog, Progress, Round, RoundFinished,
-    ScheduleChosen, ScheduledRobot,
+    CorrectorInUse, CurrentWorkpiece, ExecutionRecord, ExternalInput, Operator, PairLog, Progress, Round,
+    RoundFinished, ScheduleChosen, ScheduledRobot, TickLog, TickRow,
 };
 
 /// Why a corrective-autonomy configuration was rejected.

@@ -171,6 +171,24 @@ impl ScheduleSampler for Anytime {
     }
 }
 
+/// The serial baseline: the robots one after the other, never two at once
+/// ([`Problem::serial`]), whatever the confidence; what a study compares the scheduler with.
+#[derive(Clone, Copy, Debug)]
+pub struct Serial;
+
+impl NamedSampler for Serial {
+    const NAME: &'static str = "serial";
+    fn from_config(_: &SamplingConfig) -> Self {
+        Self
+    }
+}
+
+impl ScheduleSampler for Serial {
+    fn choose(&mut self, problem: &Problem<'_>, _: Option<&Schedule>, _: &mut FleetRng) -> Optimized {
+        Optimized { schedule: problem.serial(), source: ScheduleSource::Serial, feasible_samples: 0 }
+    }
+}
+
 /// The sequencing sampler (module doc).
 #[derive(Clone, Copy, Debug)]
 pub struct Sequencing(pub SamplingConfig);
@@ -393,7 +411,7 @@ pub struct SamplerRegistry {
 impl Default for SamplerRegistry {
     fn default() -> Self {
         let mut registry = Self { entries: BTreeMap::new() };
-        registry.sampler::<Anytime>().sampler::<Sequencing>();
+        registry.sampler::<Anytime>().sampler::<Sequencing>().sampler::<Serial>();
         registry
     }
 }

@@ -66,6 +66,25 @@ impl Schedule {
         Ok(timeline)
     }
 
+    /// One robot's timeline in global steps: the stretches it runs, each low or high confidence,
+    /// in order (adjacent steps of the same kind joined).
+    pub fn timeline(&self, model: &TaskModel, conf: &[bool], robot: usize) -> Vec<Segment> {
+        let plans = self.plans(model, conf);
+        let mut out: Vec<Segment> = Vec::new();
+        for n in 0..self.total_time().ceil() as usize {
+            let t = n as f64;
+            if !plans[robot].is_running(t) {
+                continue;
+            }
+            let low = !plans[robot].conf(t);
+            match out.last_mut() {
+                Some(last) if last.low == low && last.end == t => last.end = t + 1.0,
+                _ => out.push(Segment { start: t, end: t + 1.0, low }),
+            }
+        }
+        out
+    }
+
     /// Every robot's low-confidence regions in global time, as (robot, start, end), ordered by
     /// start.
     pub fn low_confidence_regions(&self, model: &TaskModel, conf: &[bool]) -> Vec<LowRegion> {
@@ -96,6 +115,17 @@ impl Schedule {
             self.offsets.first() == Some(&0.0) && self.offsets.iter().all(|&t| (0.0..=first).contains(&t));
         self.within_bounds(model, conf) && offsets && sufficient_margins(&self.plans(model, conf), 1.0)
     }
+}
+
+/// A stretch of one robot's timeline ([`Schedule::timeline`]), in global steps.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Segment {
+    /// Its first step.
+    pub start: f64,
+    /// One past its last step.
+    pub end: f64,
+    /// Whether the robot is low confidence there (the operator's).
+    pub low: bool,
 }
 
 /// The fastest execution: the mean gradient where low confidence, the smallest where high.

@@ -169,7 +169,7 @@ pub fn run_trial(
 /// [`SamplerRegistry`](super::sampler::SamplerRegistry), for instance.
 #[allow(clippy::too_many_arguments)]
 pub fn run_trial_in(
-    mut app: App,
+    app: App,
     model: &TaskModel,
     task: &SandingTaskConfig,
     confidence: ConfidenceConfig,
@@ -178,30 +178,7 @@ pub fn run_trial_in(
     trial: usize,
     mut after_pair: impl FnMut(),
 ) -> TrialResult {
-    // A tick runs `Update` alone: bevy's `Main` would move seven empty schedules in and out of
-    // the world around it, most of a tick's cost (BENCHMARKS.md). The messages are updated at
-    // the tick's start instead of in `First`.
-    app.main_mut().update_schedule = Some(Update.intern());
-    app.add_systems(
-        Update,
-        message_update_system.run_if(message_update_condition).before(super::CorrectiveSystems::Plan),
-    );
-    app.add_plugins(CorrectivePlugin {
-        model: model.clone(),
-        task: task.clone(),
-        confidence,
-        sampling: study.sampling(),
-        sampler: study.sampler.clone(),
-        team: study.team,
-        correction_rate: study.correction_rate,
-        error_rate: study.error_rate,
-        corrector: Corrector::Simulated,
-        seed,
-        trial,
-    })
-    .add_plugins(super::adversary::AdversaryPlugin { seed, trial });
-    app.finish();
-    app.cleanup();
+    let mut app = trial_app(app, model, task, confidence, study, seed, trial);
     let mut sampling = Duration::ZERO;
     let mut schedules = 0;
     for phase in [Corrector::Simulated, Corrector::Adversary] {
@@ -229,6 +206,44 @@ pub fn run_trial_in(
     let mut pairs = std::mem::take(&mut app.world_mut().resource_mut::<PairLog>().0);
     keep_first_and_last_schedules(&mut pairs);
     TrialResult { pairs, sampling, schedules }
+}
+
+/// The app of one trial, ready to tick: `app` with the corrective plugin (the simulated operator
+/// correcting) and the adversary's, each update one control tick.
+pub fn trial_app(
+    mut app: App,
+    model: &TaskModel,
+    task: &SandingTaskConfig,
+    confidence: ConfidenceConfig,
+    study: &StudyConfig,
+    seed: u64,
+    trial: usize,
+) -> App {
+    // A tick runs `Update` alone: bevy's `Main` would move seven empty schedules in and out of
+    // the world around it, most of a tick's cost (BENCHMARKS.md). The messages are updated at
+    // the tick's start instead of in `First`.
+    app.main_mut().update_schedule = Some(Update.intern());
+    app.add_systems(
+        Update,
+        message_update_system.run_if(message_update_condition).before(super::CorrectiveSystems::Plan),
+    );
+    app.add_plugins(CorrectivePlugin {
+        model: model.clone(),
+        task: task.clone(),
+        confidence,
+        sampling: study.sampling(),
+        sampler: study.sampler.clone(),
+        team: study.team,
+        correction_rate: study.correction_rate,
+        error_rate: study.error_rate,
+        corrector: Corrector::Simulated,
+        seed,
+        trial,
+    })
+    .add_plugins(super::adversary::AdversaryPlugin { seed, trial });
+    app.finish();
+    app.cleanup();
+    app
 }
 
 fn keep_first_and_last_schedules(pairs: &mut [PairRecord]) {
@@ -286,6 +301,7 @@ pub fn run_trial_batch(
             switches: 0,
             task_time: 0.0,
             adversary: false,
+            paint_removed: None,
             closest_handover: None,
             closest_call: None,
         });

@@ -193,25 +193,12 @@ fn band_chart<DB: DrawingBackend>(
 
 /// The colour runs of one robot's timeline: (start, end, colour) in global steps.
 fn runs(schedule: &Schedule, model: &TaskModel, conf: &[bool], robot: usize) -> Vec<(f64, f64, RGBColor)> {
-    let plans = schedule.plans(model, conf);
-    let steps = schedule.total_time().ceil() as usize;
-    let mut out: Vec<(f64, f64, RGBColor)> = Vec::new();
-    for n in 0..steps {
-        let t = n as f64;
-        let colour = if !plans[robot].is_running(t) {
-            None
-        } else if plans[robot].conf(t) {
-            Some(HIGH)
-        } else {
-            Some(ROBOTS[robot % ROBOTS.len()])
-        };
-        match (colour, out.last_mut()) {
-            (Some(c), Some(last)) if last.2 == c && last.1 == t => last.1 = t + 1.0,
-            (Some(c), _) => out.push((t, t + 1.0, c)),
-            (None, _) => {}
-        }
-    }
-    out
+    let low = ROBOTS[robot % ROBOTS.len()];
+    schedule
+        .timeline(model, conf, robot)
+        .into_iter()
+        .map(|s| (s.start, s.end, if s.low { low } else { HIGH }))
+        .collect()
 }
 
 fn timelines<DB: DrawingBackend>(

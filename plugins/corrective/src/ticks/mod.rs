@@ -231,6 +231,40 @@ pub enum Corrector {
     External,
 }
 
+/// The input each operator holds this tick, by operator index, when corrections come from
+/// outside ([`Corrector::External`]): a person's key, gamepad or slider. An operator at a
+/// low-confidence robot with an input other than 0 corrects it ([`external_operator`]); an input
+/// of 0 is no correction at all (the robot follows its program and its confidence may rise).
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct ExternalInput(pub Vec<f64>);
+
+/// One tick as it happened, for a log of a session ([`TickLog`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TickRow {
+    /// Rounds finished before this tick's round.
+    pub round: usize,
+    /// The tick, counted from the round's start.
+    pub tick: usize,
+    /// The robots low confidence at this tick.
+    pub low: Vec<usize>,
+    /// The robot the first operator is at, if any.
+    pub attended: Option<usize>,
+    /// The first operator's input this tick ([`ExternalInput`]; `None` for the simulated operator).
+    pub input: Option<f64>,
+    /// The robot a correction was applied to, with its input u and reference sample.
+    pub corrected: Option<(usize, f64, usize)>,
+    /// The corrected robot's force without the correction (the model's mean there, N).
+    pub nominal_force: Option<f64>,
+    /// The corrected robot's commanded force (eq. 7, N).
+    pub force: Option<f64>,
+    /// Each robot's increment this tick, in reference samples.
+    pub steps: Vec<f64>,
+}
+
+/// A log of every tick, kept when the resource is present (a session inserts it).
+#[derive(Resource, Clone, Debug, Default)]
+pub struct TickLog(pub Vec<TickRow>);
+
 /// Who writes the corrections now (a study switches from the simulated operator to the adversary).
 #[derive(Resource, Clone, Copy, Debug, PartialEq)]
 pub struct CorrectorInUse(pub Corrector);
@@ -318,13 +352,26 @@ impl Plugin for CorrectivePlugin {
             .add_systems(Update, plan_round.in_set(CorrectiveSystems::Plan))
             .add_systems(Update, sense.in_set(CorrectiveSystems::Sense))
             .add_systems(Update, adapt.in_set(CorrectiveSystems::Adapt))
+            .add_systems(
+                Update,
+                log_tick.after(adapt).in_set(CorrectiveSystems::Adapt).run_if(resource_exists::<TickLog>),
+            )
+            .add_systems(Update, super::paint::sand.before(advance).in_set(CorrectiveSystems::Advance))
             .add_systems(Update, advance.in_set(CorrectiveSystems::Advance))
             .add_systems(Update, observe.in_set(CorrectiveSystems::Observe));
-        app.insert_resource(CorrectorInUse(self.corrector)).add_systems(
-            Update,
-            simulated_operator
-                .in_set(CorrectiveSystems::Correct)
-                .run_if(|c: Res<CorrectorInUse>| c.0 == Corrector::Simulated),
-        );
+        app.insert_resource(CorrectorInUse(self.corrector))
+            .insert_resource(ExternalInput(vec![0.0; self.team.operators]))
+            .add_systems(
+                Update,
+                simulated_operator
+                    .in_set(CorrectiveSystems::Correct)
+                    .run_if(|c: Res<CorrectorInUse>| c.0 == Corrector::Simulated),
+            )
+            .add_systems(
+                Update,
+                external_operator
+                    .in_set(CorrectiveSystems::Correct)
+                    .run_if(|c: Res<CorrectorInUse>| c.0 == Corrector::External),
+            );
     }
 }

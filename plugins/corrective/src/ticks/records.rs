@@ -90,6 +90,9 @@ pub struct PairRecord {
     pub task_time: f64,
     /// Whether the adversary corrected this round.
     pub adversary: bool,
+    /// The paint removed, averaged over the round's workpieces ([`crate::paint`]); `None` where
+    /// the round was not simulated tick by tick.
+    pub paint_removed: Option<f64>,
     /// The fewest steps between one robot leaving low confidence and another entering it
     /// (negative: an overlap); `None` without two robots' low stretches.
     pub closest_handover: Option<i64>,

@@ -2,6 +2,7 @@
 //! (the simulated operator), adapt, advance, observe.
 
 use super::*;
+use crate::paint::{Sanded, round_paint_removed};
 
 /// Starts a round when none is in progress: conf(t), the schedule, a workpiece per robot.
 #[allow(clippy::too_many_arguments)]
@@ -37,7 +38,7 @@ pub fn plan_round(
     ordered.sort_by_key(|(_, r, _, _)| r.index);
     for (entity, robot, mut progress, mut record) in ordered {
         let w = Workpiece::random(&task.task, task.correction_rate, &mut rngs.workpieces);
-        commands.entity(entity).insert(CurrentWorkpiece(w));
+        commands.entity(entity).insert((CurrentWorkpiece(w), Sanded::new(&task.task)));
         *progress = Progress { started: out.schedule.offsets[robot.index] <= 0.0, ..Progress::default() };
         *record = ExecutionRecord { observed: vec![None; n], executed: model.0.mean.clone() };
     }
@@ -145,6 +146,68 @@ pub fn simulated_operator(
             corrections.write(Correction { robot: i, u });
         }
     }
+}
+
+/// The operators' inputs from outside ([`ExternalInput`]): an operator at a low-confidence robot
+/// whose input is not 0 corrects it with that input.
+pub fn external_operator(
+    input: Res<ExternalInput>,
+    operators: Query<(&Operator, &Attending)>,
+    robots: Query<(&ScheduledRobot, &Progress)>,
+    mut corrections: MessageWriter<Correction>,
+) {
+    for (operator, attending) in &operators {
+        let u = input.0.get(operator.index).copied().unwrap_or(0.0);
+        let Some(i) = attending.robot else { continue };
+        let low = robots.iter().any(|(r, p)| r.index == i && p.low);
+        if low && u != 0.0 && u.is_finite() {
+            corrections.write(Correction { robot: i, u: u.clamp(-1.0, 1.0) });
+        }
+    }
+}
+
+/// Adapt, after [`adapt`], when a [`TickLog`] is kept: the tick's row.
+#[allow(clippy::too_many_arguments)]
+pub fn log_tick(
+    round: Res<Round>,
+    model: Res<CorrectiveModel>,
+    input: Res<ExternalInput>,
+    corrector: Res<CorrectorInUse>,
+    mut messages: MessageReader<Correction>,
+    operators: Query<(&Operator, &Attending)>,
+    robots: Query<(&ScheduledRobot, &Progress, &ExecutionRecord)>,
+    state: Res<ConfidenceState>,
+    active: Res<ActiveSchedule>,
+    mut log: ResMut<TickLog>,
+) {
+    let Some(schedule) = active.schedule.as_ref() else {
+        messages.clear();
+        return;
+    };
+    let plans = schedule.plans(&model.0, &state.conf);
+    let mut all: Vec<_> = robots.iter().collect();
+    all.sort_by_key(|(r, _, _)| r.index);
+    let attended = operators.iter().min_by_key(|(o, _)| o.index).and_then(|(_, a)| a.robot);
+    let applied = |robot: usize| all.get(robot).is_some_and(|(_, p, _)| p.low) && attended == Some(robot);
+    let corrected = messages.read().filter(|c| applied(c.robot)).last().map(|c| {
+        let (_, p, _) = all[c.robot];
+        (c.robot, c.u.clamp(-1.0, 1.0), plans[c.robot].sample(p.time).unwrap_or(0))
+    });
+    let (nominal_force, force) = match corrected {
+        Some((robot, _, k)) => (Some(model.0.mean[k][1]), Some(all[robot].2.executed[k][1])),
+        None => (None, None),
+    };
+    log.0.push(TickRow {
+        round: round.number,
+        tick: round.tick,
+        low: all.iter().filter(|(_, p, _)| p.low).map(|(r, _, _)| r.index).collect(),
+        attended,
+        input: (corrector.0 == Corrector::External).then(|| input.0.first().copied().unwrap_or(0.0)),
+        corrected,
+        nominal_force,
+        force,
+        steps: all.iter().map(|(_, p, _)| p.step).collect(),
+    });
 }
 
 /// Each robot's increment: a corrected robot's from its command (eq. 7), the others' by the
@@ -271,7 +334,9 @@ pub fn observe(
     mut model: ResMut<CorrectiveModel>,
     team: Res<TeamConfig>,
     active: Res<ActiveSchedule>,
+    task: Res<SandingTask>,
     robots: Query<(&ScheduledRobot, &Progress, &ExecutionRecord, &CurrentWorkpiece)>,
+    sanded: Query<(&Sanded, &CurrentWorkpiece)>,
     mut log: ResMut<PairLog>,
     mut finished: MessageWriter<RoundFinished>,
 ) {
@@ -313,6 +378,7 @@ pub fn observe(
         switches: round.switches,
         task_time,
         adversary: false,
+        paint_removed: Some(round_paint_removed(&task.task, sanded.iter())),
     });
     finished.write(RoundFinished {
         round: round.number,

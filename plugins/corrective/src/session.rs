@@ -1,0 +1,292 @@
+//! A participant's session of the pilot study (the corrective-autonomy paper, §III, its last
+//! paragraph): one operator corrects the robots under two conditions, the **serial** baseline
+//! (one robot at a time) and the **parallel** schedules of the scheduler, K executions each.
+//!
+//! The session starts from a learned confidence: a warm-up of executions corrected by the
+//! simulated operator (the same for every participant, like the paper's "final parallel
+//! solution found by the scheduler"). Each condition then starts from that state and, when the
+//! protocol says so, updates the confidence and the model between its rounds; both conditions
+//! sand the same workpieces. The order of the conditions alternates with the participant's
+//! number (counterbalanced), or is fixed. Who corrects is the caller's choice: the simulated
+//! operator (a fast, deterministic session) or a person through [`Corrector::External`], with a
+//! [`SessionPace`] that holds each tick to the wall clock and feeds their input.
+
+use bevy_app::App;
+use serde::{Deserialize, Serialize};
+
+use crate::CorrectiveError;
+use crate::driver::SandingScene;
+use crate::sampler::SamplerRegistry;
+use crate::study::trial_app;
+use crate::ticks::{
+    ActiveSchedule, ConfidenceState, CorrectiveModel, CorrectiveRngs, Corrector, CorrectorInUse,
+    CurrentWorkpiece, PairLog, PairRecord, Round, Sampler, ScheduledRobot, TickLog, TickRow,
+};
+use crate::warping::TaskModel;
+use fleet_framework::rng::stream;
+
+/// The two conditions of the pilot study.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Condition {
+    /// The robots one after the other (the serial sampler).
+    Serial,
+    /// The scheduler's parallel schedules (the study's sampler).
+    Parallel,
+}
+
+impl Condition {
+    /// Its name in the outputs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Serial => "serial",
+            Self::Parallel => "parallel",
+        }
+    }
+}
+
+/// The order of the conditions.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Order {
+    /// Even participants start with the serial condition, odd ones with the parallel one.
+    #[default]
+    Counterbalanced,
+    /// Every participant starts with the serial condition.
+    SerialFirst,
+    /// Every participant starts with the parallel condition.
+    ParallelFirst,
+}
+
+/// A participant's session, as a scene's `protocol` describes it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProtocolConfig {
+    /// Executions the simulated operator corrects before the session, to learn the confidence.
+    pub warmup_executions: usize,
+    /// Executions per condition (K, a multiple of the robots).
+    pub executions: usize,
+    /// The order of the conditions.
+    pub order: Order,
+    /// Whether the confidence and the model are updated between a condition's rounds.
+    pub learning: bool,
+    /// Whether both conditions sand the same workpieces, in the same order.
+    pub same_workpieces: bool,
+    /// How much faster than Δt_s of wall time a tick runs with a person operating (1: real time).
+    pub time_scale: f64,
+}
+
+impl Default for ProtocolConfig {
+    fn default() -> Self {
+        Self {
+            warmup_executions: 120,
+            executions: 4,
+            order: Order::Counterbalanced,
+            learning: true,
+            same_workpieces: true,
+            time_scale: 1.0,
+        }
+    }
+}
+
+impl ProtocolConfig {
+    /// Checks the values for a team of `robots`; the error names the field.
+    pub fn check(&self, robots: usize) -> Result<(), CorrectiveError> {
+        if self.executions == 0 || !self.executions.is_multiple_of(robots) {
+            return Err(CorrectiveError::invalid(
+                "executions",
+                &format!(
+                    "must be a positive multiple of the robots ({robots}): one execution per robot per round"
+                ),
+            ));
+        }
+        if !self.warmup_executions.is_multiple_of(robots) {
+            return Err(CorrectiveError::invalid(
+                "warmup_executions",
+                &format!("must be a multiple of the robots ({robots})"),
+            ));
+        }
+        if !(self.time_scale.is_finite() && self.time_scale > 0.0 && self.time_scale <= 100.0) {
+            return Err(CorrectiveError::invalid("time_scale", "must be in (0, 100]"));
+        }
+        Ok(())
+    }
+
+    /// The conditions in the order participant `participant` meets them.
+    pub fn order_of(&self, participant: usize) -> [Condition; 2] {
+        let serial_first = match self.order {
+            Order::Counterbalanced => participant.is_multiple_of(2),
+            Order::SerialFirst => true,
+            Order::ParallelFirst => false,
+        };
+        if serial_first {
+            [Condition::Serial, Condition::Parallel]
+        } else {
+            [Condition::Parallel, Condition::Serial]
+        }
+    }
+}
+
+/// Where a session is, at a tick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct At {
+    /// The condition.
+    pub condition: Condition,
+    /// Its place in the order (0 or 1).
+    pub position: usize,
+    /// The round within the condition.
+    pub round: usize,
+    /// Rounds in each condition.
+    pub rounds: usize,
+    /// Whether this tick starts a round: the schedule is chosen in it (planning, not control).
+    pub planning: bool,
+}
+
+/// How a session's ticks are paced and fed: called around every tick of the conditions (the
+/// warm-up runs as fast as it can). The default does nothing: a session as fast as the machine.
+pub trait SessionPace {
+    /// Before the tick (wait for its time; set [`crate::ExternalInput`]).
+    fn before_tick(&mut self, _app: &mut App, _at: &At) {}
+    /// After the tick (publish what the world shows now).
+    fn after_tick(&mut self, _app: &mut App, _at: &At) {}
+}
+
+/// No pacing: the session runs as fast as the machine.
+pub struct Fast;
+
+impl SessionPace for Fast {}
+
+/// One round of a session.
+#[derive(Clone, Debug)]
+pub struct SessionRound {
+    /// Its condition.
+    pub condition: Condition,
+    /// The condition's place in the order.
+    pub position: usize,
+    /// The round within the condition.
+    pub round: usize,
+    /// What happened, with the schedule used.
+    pub record: PairRecord,
+    /// Each robot's workpiece, `painted[pass][section]`.
+    pub workpieces: Vec<Vec<Vec<bool>>>,
+}
+
+/// A participant's session.
+#[derive(Clone, Debug)]
+pub struct SessionOutput {
+    /// The participant's number.
+    pub participant: usize,
+    /// The conditions in the order run.
+    pub order: [Condition; 2],
+    /// Every round of both conditions, in the order run.
+    pub rounds: Vec<SessionRound>,
+    /// Every tick of both conditions, with its condition.
+    pub ticks: Vec<(Condition, TickRow)>,
+    /// The task model the session started from (learned, before the warm-up's executions).
+    pub model: TaskModel,
+}
+
+/// Runs participant `participant`'s session of `scene` (which must have a `protocol`), in `app`
+/// (a [`SamplerRegistry`] in it is used), with `corrector` correcting and `pace` around each tick.
+pub fn run_session(
+    mut app: App,
+    scene: &SandingScene,
+    participant: usize,
+    corrector: Corrector,
+    pace: &mut impl SessionPace,
+) -> SessionOutput {
+    let protocol = scene.protocol.clone().unwrap_or_default();
+    let study = &scene.study;
+    let registry = app.world_mut().get_resource_or_init::<SamplerRegistry>().clone();
+    let model = crate::driver::learn(scene, 0);
+    app.insert_resource(registry.clone());
+    let mut app = trial_app(app, &model, &scene.task, scene.confidence, study, scene.seed, 0);
+    let rounds_of = |executions: usize| executions / study.team.robots;
+    // The warm-up: the simulated operator, the confidence learning.
+    for _ in 0..rounds_of(protocol.warmup_executions) {
+        finish_round(&mut app, |app| app.update());
+    }
+    let start = (
+        app.world().resource::<CorrectiveModel>().clone(),
+        app.world().resource::<ConfidenceState>().clone(),
+        app.world().resource::<ActiveSchedule>().clone(),
+    );
+    let order = protocol.order_of(participant);
+    let mut output = SessionOutput { participant, order, rounds: Vec::new(), ticks: Vec::new(), model };
+    let rounds = rounds_of(protocol.executions);
+    for (position, condition) in order.into_iter().enumerate() {
+        let name = match condition {
+            Condition::Serial => "serial",
+            Condition::Parallel => study.sampler.as_str(),
+        };
+        let sampler = registry.build(name, study.sampling()).unwrap_or_else(|e| panic!("{e}"));
+        let world = app.world_mut();
+        world.insert_resource(start.0.clone());
+        world.insert_resource(ConfidenceState { learning: protocol.learning, ..start.1.clone() });
+        world.insert_resource(start.2.clone());
+        world.insert_resource(Sampler(sampler));
+        world.insert_resource(CorrectorInUse(corrector));
+        world.insert_resource(TickLog::default());
+        let seed = scene.seed;
+        let purpose = |p: &str| stream(seed, &format!("session-{p}-{participant}-{}", condition.name()));
+        let mut rngs = world.resource_mut::<CorrectiveRngs>();
+        rngs.sampling = purpose("sampling");
+        rngs.operator = purpose("operator");
+        rngs.workpieces = if protocol.same_workpieces {
+            stream(seed, &format!("session-workpieces-{participant}"))
+        } else {
+            purpose("workpieces")
+        };
+        for round in 0..rounds {
+            let mut at = At { condition, position, round, rounds, planning: true };
+            finish_round(&mut app, |app| {
+                at.planning = !app.world().resource::<Round>().running;
+                pace.before_tick(app, &at);
+                app.update();
+                pace.after_tick(app, &at);
+            });
+            let record =
+                app.world().resource::<PairLog>().0.last().cloned().expect("invariant: a round was logged");
+            let mut pieces = app.world_mut().query::<(&ScheduledRobot, &CurrentWorkpiece)>();
+            let mut pieces: Vec<_> =
+                pieces.iter(app.world()).map(|(r, w)| (r.index, w.0.painted.clone())).collect();
+            pieces.sort_by_key(|(i, _)| *i);
+            let workpieces = pieces.into_iter().map(|(_, w)| w).collect();
+            output.rounds.push(SessionRound { condition, position, round, record, workpieces });
+            let ticks = std::mem::take(&mut app.world_mut().resource_mut::<TickLog>().0);
+            output.ticks.extend(ticks.into_iter().map(|t| (condition, t)));
+        }
+        app.world_mut().remove_resource::<TickLog>();
+    }
+    output
+}
+
+/// Ticks (`tick(app)` once per tick) until the round under way, or the next one, has finished.
+fn finish_round(app: &mut App, mut tick: impl FnMut(&mut App)) {
+    let target = app.world().resource::<Round>().number + 1;
+    while app.world().resource::<Round>().number < target {
+        tick(app);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counterbalancing_alternates_the_order_and_the_checks_name_their_fields() {
+        let p = ProtocolConfig::default();
+        assert_eq!(p.order_of(0), [Condition::Serial, Condition::Parallel]);
+        assert_eq!(p.order_of(1), [Condition::Parallel, Condition::Serial]);
+        assert_eq!(p.order_of(2), p.order_of(0));
+        let fixed = ProtocolConfig { order: Order::ParallelFirst, ..p.clone() };
+        assert_eq!(fixed.order_of(0), fixed.order_of(1));
+        let field = |p: ProtocolConfig| match p.check(2) {
+            Err(CorrectiveError::Invalid(e)) => e.field,
+            Ok(()) => String::new(),
+        };
+        assert_eq!(field(ProtocolConfig { executions: 3, ..p.clone() }), "executions");
+        assert_eq!(field(ProtocolConfig { warmup_executions: 5, ..p.clone() }), "warmup_executions");
+        assert_eq!(field(ProtocolConfig { time_scale: f64::NAN, ..p.clone() }), "time_scale");
+        assert_eq!(field(p), "");
+    }
+}
