@@ -140,6 +140,23 @@ enum Command {
         /// No progress output.
         #[arg(long, short)]
         quiet: bool,
+        /// With a scene that has a `protocol`: the participant whose session this is (their
+        /// number sets the order of the conditions and their workpieces).
+        /// [default: 0]
+        #[arg(long, value_name = "N")]
+        participant: Option<usize>,
+        /// A person is the operator of the session, at a page this command serves (it prints
+        /// the URL); the ticks keep to the wall clock.
+        #[arg(long)]
+        serve: bool,
+        /// With --serve: the address to listen on (loopback unless told otherwise; port 0 picks
+        /// a free one).
+        #[arg(long, default_value = "127.0.0.1:8080", requires = "serve")]
+        bind: std::net::SocketAddr,
+        /// With --serve: start at the latest this many seconds after the server listens, whether
+        /// or not the page is open [default: wait until it is].
+        #[arg(long, value_name = "SECONDS", requires = "serve", allow_negative_numbers = true)]
+        start_after: Option<f64>,
     },
     /// Validate a scene (with overrides): exit 0, or print what is wrong.
     Check {
@@ -534,8 +551,43 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             let options = crate::robots::RobotsOptions { connect, first, robots, join_timeout };
             crate::robots::host(&resolved, &options)?;
         }
-        Command::Schedule { scene, out, overrides, force, quiet } => {
+        Command::Schedule {
+            scene,
+            out,
+            overrides,
+            force,
+            quiet,
+            participant,
+            serve: true,
+            bind,
+            start_after,
+        } => {
+            let start_after = start_after
+                .map(|s| {
+                    anyhow::ensure!(
+                        s.is_finite() && s >= 0.0,
+                        "--start-after {s}: a number of seconds, 0 or more"
+                    );
+                    Ok(std::time::Duration::from_secs_f64(s))
+                })
+                .transpose()?;
             let resolved = crate::schedule::load(&scene, &overrides.list_for_study())?;
+            serve_session(&resolved, participant.unwrap_or(0), out, force, quiet, bind, start_after)?;
+        }
+        Command::Schedule { scene, out, overrides, force, quiet, participant, .. } => {
+            let resolved = crate::schedule::load(&scene, &overrides.list_for_study())?;
+            if resolved.scene.protocol.is_some() {
+                let participant = participant.unwrap_or(0);
+                let (dir, output) =
+                    crate::schedule::session::run_simulated(&resolved, participant, out, force)?;
+                outln!("{}", crate::schedule::session::summary_line(&resolved, &dir, &output));
+                return Ok(());
+            }
+            anyhow::ensure!(
+                participant.is_none(),
+                "--participant: {} has no `protocol`, so it describes a study, not a participant's session",
+                scene.display()
+            );
             let progress = if quiet { Progress::Quiet } else { Progress::Auto };
             let s = crate::schedule::run(&resolved, out, force, progress)?;
             outln!(
@@ -732,6 +784,17 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             }
         }
         Command::Compare { dirs, table: true, .. } => outln!("{}", crate::compare::glance(&dirs)?.trim_end()),
+        Command::Compare { dirs, out, quiet, table: false, .. }
+            if !crate::compare::paired::session_dirs(&dirs).is_empty() =>
+        {
+            let (written, markdown) = crate::compare::paired::run(&dirs, out)?;
+            if !quiet {
+                outln!("{}", markdown.trim_end());
+                for file in &written {
+                    outln!("{}", file.display());
+                }
+            }
+        }
         Command::Compare { dirs, metric, at, claims, out, seed, quiet, table: false } => {
             let options = crate::compare::CompareOptions {
                 dirs,
@@ -963,6 +1026,48 @@ fn print_submissions(submitted: &[crate::sweep::slurm::Submission]) {
 
 /// Whether the file at `path` holds a corrective shared-autonomy scene (`SandingScene(…)`) rather
 /// than a fleet `Scene(…)`: its first item after comments and blank lines says so.
+/// `fleet schedule SCENE --serve`: the operator's page, the session, its summary.
+#[cfg(feature = "serve")]
+fn serve_session(
+    resolved: &crate::schedule::ResolvedSandingScene,
+    participant: usize,
+    out: Option<PathBuf>,
+    force: bool,
+    quiet: bool,
+    bind: std::net::SocketAddr,
+    start_after: Option<std::time::Duration>,
+) -> anyhow::Result<()> {
+    let options =
+        crate::schedule::serve::OperatorOptions { bind, participant, out, force, start_after, talk: !quiet };
+    let (dir, output, clock) =
+        crate::schedule::serve::serve(resolved, &options, |url| outln!("operator: {url}"))?;
+    outln!("{}", crate::schedule::session::summary_line(resolved, &dir, &output));
+    outln!(
+        "clock: {} ticks of {:.3} s, {} late (at most {:.3} s), {} slips; planning {:.2} s for {} rounds",
+        clock.ticks,
+        clock.period_seconds,
+        clock.late_ticks,
+        clock.max_late_seconds,
+        clock.slips,
+        clock.planning_seconds,
+        clock.planning_ticks
+    );
+    Ok(())
+}
+
+#[cfg(not(feature = "serve"))]
+fn serve_session(
+    _: &crate::schedule::ResolvedSandingScene,
+    _: usize,
+    _: Option<PathBuf>,
+    _: bool,
+    _: bool,
+    _: std::net::SocketAddr,
+    _: Option<std::time::Duration>,
+) -> anyhow::Result<()> {
+    anyhow::bail!("--serve: this build of fleet has no `serve` feature (cargo build --features serve)")
+}
+
 fn is_sanding_scene(path: &std::path::Path) -> bool {
     let Ok(text) = std::fs::read_to_string(path) else { return false };
     text.lines()

@@ -728,5 +728,7 @@ fn json_text(value: &serde_json::Value) -> String {
     text
 }
 
+pub mod paired;
+
 #[cfg(test)]
 mod tests;

@@ -8,8 +8,12 @@
 //! progress, the summary, and the outputs, written into `DIR.incomplete` and renamed into place
 //! when complete.
 
+pub mod clock;
 #[cfg(feature = "plot")]
 pub mod plot;
+#[cfg(feature = "serve")]
+pub mod serve;
+pub mod session;
 
 use std::fs;
 use std::path::{Path, PathBuf};

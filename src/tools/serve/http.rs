@@ -35,17 +35,22 @@ pub struct Tokens {
 impl Tokens {
     /// Fresh random tokens (128 bits each, from the operating system).
     pub fn random(seats: usize) -> std::io::Result<Self> {
-        let token = || -> std::io::Result<String> {
-            let mut bytes = [0u8; 16];
-            getrandom::fill(&mut bytes).map_err(|e| std::io::Error::other(e.to_string()))?;
-            Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
-        };
-        Ok(Self { seats: (0..seats).map(|_| token()).collect::<Result<_, _>>()?, dashboard: token()? })
+        Ok(Self {
+            seats: (0..seats).map(|_| random_token()).collect::<Result<_, _>>()?,
+            dashboard: random_token()?,
+        })
     }
 }
 
+/// A fresh random token: 128 bits from the operating system, in hex.
+pub(crate) fn random_token() -> std::io::Result<String> {
+    let mut bytes = [0u8; 16];
+    getrandom::fill(&mut bytes).map_err(|e| std::io::Error::other(e.to_string()))?;
+    Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
+}
+
 /// Compares two tokens in time that does not depend on where they differ.
-fn same_token(given: &str, expected: &str) -> bool {
+pub(crate) fn same_token(given: &str, expected: &str) -> bool {
     let (a, b) = (given.as_bytes(), expected.as_bytes());
     let mut diff = u8::from(a.len() != b.len());
     for (i, &x) in b.iter().enumerate() {
@@ -72,15 +77,15 @@ pub fn router(hub: Arc<Hub>, tokens: Tokens) -> Router {
         .with_state(state)
 }
 
-fn token_of(query: &HashMap<String, String>) -> &str {
+pub(crate) fn token_of(query: &HashMap<String, String>) -> &str {
     query.get("token").map_or("", String::as_str)
 }
 
-fn refused(status: StatusCode, message: &str) -> Response {
+pub(crate) fn refused(status: StatusCode, message: &str) -> Response {
     (status, message.to_owned()).into_response()
 }
 
-fn html(page: &'static str) -> Response {
+pub(crate) fn html(page: &'static str) -> Response {
     ([(header::CONTENT_TYPE, "text/html; charset=utf-8")], page).into_response()
 }
 

@@ -17,7 +17,7 @@
 //! show where the run stands (`status` messages), and they are told when it has ended. `/`
 //! explains how to join. Outputs are those of `fleet run`, plus `seats.json`.
 
-mod http;
+pub(crate) mod http;
 mod hub;
 
 use std::net::SocketAddr;
