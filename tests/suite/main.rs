@@ -16,6 +16,7 @@ mod custom_allocation;
 mod custom_environment;
 mod custom_sampler;
 mod learning;
+mod operator;
 mod parsers;
 mod people;
 mod physics;

@@ -72,14 +72,14 @@ fn finished(mut child: Child) -> String {
 }
 
 /// `http://host/seat/0?token=…` → (`host`, `/seat/0?token=…`).
-fn split(url: &str) -> (String, String) {
+pub(crate) fn split(url: &str) -> (String, String) {
     let rest = url.strip_prefix("http://").expect("an http URL");
     let slash = rest.find('/').expect("a path");
     (rest[..slash].to_owned(), rest[slash..].to_owned())
 }
 
 /// The status code of a GET.
-fn get_status(url: &str) -> u16 {
+pub(crate) fn get_status(url: &str) -> u16 {
     let (host, path) = split(url);
     let mut stream = TcpStream::connect(&host).expect("connect");
     write!(stream, "GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n").expect("request");
