@@ -606,6 +606,12 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             let resolved = crate::schedule::load(&scene, &overrides.list_for_study())?;
             if print {
                 out!("{}", crate::schedule::to_ron(&resolved));
+            } else if !quiet && resolved.scene.protocol.is_some() {
+                outln!(
+                    "ok: {} — a participant's session of the corrective pilot study ({})",
+                    scene.display(),
+                    resolved.name()
+                );
             } else if !quiet {
                 outln!("ok: {} — a corrective shared-autonomy study ({})", scene.display(), resolved.name());
             }

@@ -98,6 +98,37 @@ impl Driver {
         self.call("POST", "/actions", Some(&actions));
     }
 
+    /// Presses a key down and keeps it down (until [`Driver::key_up`]).
+    fn key_down(&self, key: &str) {
+        let actions = json!({"actions": [{"type": "key", "id": "keyboard", "actions": [{"type": "keyDown", "value": key}]}]});
+        self.call("POST", "/actions", Some(&actions));
+    }
+
+    /// Releases a key pressed with [`Driver::key_down`].
+    fn key_up(&self, key: &str) {
+        let actions = json!({"actions": [{"type": "key", "id": "keyboard", "actions": [{"type": "keyUp", "value": key}]}]});
+        self.call("POST", "/actions", Some(&actions));
+    }
+
+    /// Presses the mouse `dy` pixels from the middle of the element `selector` and keeps it
+    /// pressed for `hold`, then releases it.
+    fn drag_hold(&self, selector: &str, dy: i64, hold: Duration) {
+        let found = self.call("POST", "/element", Some(&json!({"using": "css selector", "value": selector})));
+        let element = found
+            .as_object()
+            .and_then(|o| o.values().next())
+            .and_then(Value::as_str)
+            .expect("the element")
+            .to_owned();
+        let origin = json!({ "element-6066-11e4-a52e-4f735466cecf": element });
+        let actions = json!({"actions": [{"type": "pointer", "id": "mouse", "parameters": {"pointerType": "mouse"}, "actions": [
+            {"type": "pointerMove", "origin": origin, "x": 0, "y": dy},
+            {"type": "pointerDown", "button": 0},
+            {"type": "pause", "duration": hold.as_millis() as u64},
+            {"type": "pointerUp", "button": 0}]}]});
+        self.call("POST", "/actions", Some(&actions));
+    }
+
     fn screenshot(&self, path: &Path) {
         let data = self.call("GET", "/screenshot", None);
         std::fs::write(path, base64_decode(data.as_str().expect("base64"))).expect("write the screenshot");
@@ -441,4 +472,215 @@ fn two_people_in_two_browsers_supervise_the_four_block_pushing_robots() {
     for seat in 0..2 {
         assert_eq!(seats[seat]["actions"].as_u64(), Some(pressed[seat].len() as u64), "{seats}");
     }
+}
+
+/// A simulated participant at the corrective operator's page: it reads what the page shows (the
+/// highlighted robot, whether its tool is over paint) every 20 ms and, a reaction time later
+/// (200 ms ± 50 ms), holds ArrowUp while it is, releasing it when it is not.
+struct Participant {
+    reaction: Duration,
+    jitter: u64,
+    state: u64,
+    pressed: bool,
+    pending: Option<(Instant, bool)>,
+    presses: usize,
+}
+
+impl Participant {
+    fn new(seed: u64) -> Self {
+        Self {
+            reaction: Duration::from_millis(150),
+            jitter: 100,
+            state: seed.wrapping_mul(6364136223846793005) | 1,
+            pressed: false,
+            pending: None,
+            presses: 0,
+        }
+    }
+
+    fn jitter(&mut self) -> Duration {
+        self.state = self.state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        Duration::from_millis((self.state >> 33) % (self.jitter + 1))
+    }
+
+    /// Operates until the page says the session has ended; `each` is called with the page's
+    /// tick whenever a robot needs the operator.
+    fn operate(&mut self, driver: &Driver, mut each: impl FnMut(&Driver, u64)) {
+        let start = Instant::now();
+        loop {
+            assert!(start.elapsed() < Duration::from_secs(300), "the session did not end");
+            let seen = driver.script(
+                "const low = document.querySelector('.robot[data-low=\"true\"]'); \
+                 return [document.body.dataset.phase || '', low ? low.dataset.overPaint === 'true' : false, Number(document.body.dataset.tick || 0), !!low];",
+            );
+            let phase = seen[0].as_str().unwrap_or_default();
+            if phase == "ended" {
+                break;
+            }
+            let want = seen[1].as_bool().unwrap_or(false);
+            if seen[3].as_bool() == Some(true) {
+                each(driver, seen[2].as_u64().unwrap_or(0));
+            }
+            match self.pending {
+                Some((_, w)) if w != want => self.pending = None,
+                None if want != self.pressed => {
+                    let at = Instant::now() + self.reaction + self.jitter();
+                    self.pending = Some((at, want));
+                }
+                _ => {}
+            }
+            if let Some((at, w)) = self.pending
+                && Instant::now() >= at
+            {
+                if w {
+                    driver.key_down("\u{E013}"); // ArrowUp
+                    self.presses += 1;
+                } else {
+                    driver.key_up("\u{E013}");
+                }
+                self.pressed = w;
+                self.pending = None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if self.pressed {
+            driver.key_up("\u{E013}");
+        }
+    }
+}
+
+#[test]
+fn two_simulated_participants_run_the_pilot_study_at_the_operator_page_and_compare_reports_it() {
+    use super::operator::{check_corrections, overrides, session_finished, start_session};
+    if !browser("two_simulated_participants_run_the_pilot_study") {
+        return;
+    }
+    let dir = tempfile::tempdir().expect("temp dir");
+    let study = dir.path().join("study");
+    let time_scale = 5.0;
+    for participant in 0..2usize {
+        let out = study.join(format!("p{participant}"));
+        let (child, url) = start_session(&out, participant, time_scale, &[]);
+        let profile = tempfile::tempdir().expect("profile");
+        let driver = Driver::start(profile.path());
+        driver.open(&url);
+        let mut shot = participant == 0;
+        let mut other_inputs = participant == 1;
+        let mut person = Participant::new(participant as u64 + 1);
+        person.operate(&driver, |driver, tick| {
+            // Participant 0: a picture of the page while a robot needs the operator.
+            if shot && tick > 20 {
+                let drawn = driver.script("return Number(document.getElementById('plan').dataset.segments || 0);");
+                if drawn.as_u64().is_some_and(|n| n >= 2) {
+                    driver.screenshot(&dir.path().join("operator.png"));
+                    shot = false;
+                }
+            }
+            // Participant 1 also tries a gamepad (the stick 60% up) and the mouse (the slider's
+            // upper half held), once each.
+            if other_inputs {
+                other_inputs = false;
+                driver.script("navigator.getGamepads = () => [{ id: 'test pad', axes: [0, -0.6], buttons: [] }]; return 0;");
+                wait_for_text(driver, "u", "0.60");
+                std::thread::sleep(Duration::from_millis(400));
+                driver.script("navigator.getGamepads = () => []; return 0;");
+                wait_for_text(driver, "u", "0.00");
+                driver.drag_hold("#slider", -56, Duration::from_millis(400));
+            }
+        });
+        drop(driver);
+        session_finished(child);
+        assert!(person.presses > 0, "participant {participant} never pressed");
+        let corrected = check_corrections(&out, &overrides(time_scale));
+        assert!(corrected > 0, "participant {participant}: no correction arrived");
+        let session: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("session.json")).expect("session.json"))
+                .expect("JSON");
+        let order = if participant == 0 { ["serial", "parallel"] } else { ["parallel", "serial"] };
+        assert_eq!(session["order"], json!(order), "counterbalanced");
+        assert_eq!(session["operator"], "person");
+        if participant == 1 {
+            let inputs: Vec<f64> = super::operator::ticks(&out).iter().map(|t| t.input).collect();
+            assert!(inputs.iter().any(|&u| (u - 0.6).abs() < 1e-9), "the gamepad's input never arrived");
+            assert!(
+                inputs.iter().any(|&u| u > 0.3 && u < 0.7 && (u - 0.6).abs() > 1e-9),
+                "the slider's input never arrived"
+            );
+        }
+        let clock: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("clock.json")).expect("clock.json"))
+                .expect("JSON");
+        assert!(clock["ticks"].as_u64().is_some_and(|t| t > 100) && clock["late_ticks"].is_u64(), "{clock}");
+    }
+    keep(&study, &dir.path().join("operator.png"), "schedule_operator.png");
+
+    // The report over both participants, against a computation of its own from rounds.csv.
+    let output = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(["compare", &study.display().to_string()])
+        .output()
+        .expect("compare");
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(study.join("study.json")).expect("study.json"))
+            .expect("JSON");
+    let per_participant = |p: usize, measure: &str| -> (f64, f64) {
+        let text = std::fs::read_to_string(study.join(format!("p{p}/rounds.csv"))).expect("rounds.csv");
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+        let col = header.iter().position(|h| *h == measure).expect("the column");
+        let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+        let of = |c: &str| -> Vec<f64> {
+            rows.iter().filter(|r| r[1] == c).map(|r| r[col].parse().expect("a number")).collect()
+        };
+        let total = |v: Vec<f64>| {
+            if measure == "paint_removed" { v.iter().sum::<f64>() / v.len() as f64 } else { v.iter().sum() }
+        };
+        (total(of("serial")), total(of("parallel")))
+    };
+    for (m, measure) in ["time_on_task", "operator_idle", "paint_removed", "corrections"].iter().enumerate() {
+        let test = &report["tests"][m];
+        assert_eq!(test["measure"], *measure);
+        let (a0, b0) = per_participant(0, measure);
+        let (a1, b1) = per_participant(1, measure);
+        let (d0, d1) = (b0 - a0, b1 - a1);
+        let mean = (d0 + d1) / 2.0;
+        let sd = ((d0 - mean).powi(2) + (d1 - mean).powi(2)).sqrt(); // n − 1 = 1
+        let close = |key: &str, expected: f64| {
+            let got = test[key].as_f64().unwrap_or_else(|| panic!("{measure}.{key}: {test}"));
+            assert!(
+                (got - expected).abs() <= 1e-9 * expected.abs().max(1.0),
+                "{measure}.{key}: {got} vs {expected}"
+            );
+        };
+        close("mean_serial", (a0 + a1) / 2.0);
+        close("mean_parallel", (b0 + b1) / 2.0);
+        close("mean_difference", mean);
+        close("sd_difference", sd);
+        assert_eq!(test["df"], 1);
+        // With one degree of freedom Student's t is Cauchy's: t₀.₉₇₅ = tan(0.475 π), and the
+        // two-sided p of t is 1 − 2 atan(|t|) / π.
+        let half = (0.475 * std::f64::consts::PI).tan() * sd / 2f64.sqrt();
+        let interval = &test["interval"];
+        assert!(
+            (interval["lo"].as_f64().expect("a value") - (mean - half)).abs() < 1e-6 * half.max(1.0),
+            "{measure}: {interval}"
+        );
+        assert!(
+            (interval["hi"].as_f64().expect("a value") - (mean + half)).abs() < 1e-6 * half.max(1.0),
+            "{measure}: {interval}"
+        );
+        if sd > 0.0 {
+            let t = mean / (sd / 2f64.sqrt());
+            close("t", t);
+            close("f", t * t);
+            close("dz", mean / sd);
+            let p = 1.0 - 2.0 * t.abs().atan() / std::f64::consts::PI;
+            let got = test["p"].as_f64().expect("p");
+            assert!((got - p).abs() < 1e-6, "{measure}: p {got} vs {p}");
+        } else {
+            assert!(test["t"].is_null(), "{measure}: equal differences have no t");
+        }
+    }
+    let markdown = std::fs::read_to_string(study.join("study.md")).expect("study.md");
+    assert!(markdown.contains("2 participants (1 serial first, 1 parallel first)"), "{markdown}");
 }

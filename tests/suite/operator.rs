@@ -34,19 +34,31 @@ pub(crate) fn study_scene() -> PathBuf {
 
 /// Starts `fleet schedule --serve` on the reduced study, ticks `time_scale` times faster than
 /// real time; returns the child and the operator page's URL.
-pub(crate) fn start_session(out: &Path, participant: usize, time_scale: f64, env: &[(&str, &str)]) -> (Child, String) {
+pub(crate) fn start_session(
+    out: &Path,
+    participant: usize,
+    time_scale: f64,
+    env: &[(&str, &str)],
+) -> (Child, String) {
     let mut command = Command::new(env!("CARGO_BIN_EXE_fleet"));
     command
         .args(["schedule", &study_scene().display().to_string(), "--serve", "--bind", "127.0.0.1:0"])
         .args(["--participant", &participant.to_string(), "--out", &out.display().to_string()]);
-    for set in SMALL_SESSION.iter().map(|s| s.to_string()).chain([format!("protocol.time_scale={time_scale}")]) {
+    for set in
+        SMALL_SESSION.iter().map(|s| s.to_string()).chain([format!("protocol.time_scale={time_scale}")])
+    {
         command.args(["--set", &set]);
     }
-    let mut child =
-        command.envs(env.iter().copied()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("fleet schedule starts");
+    let mut child = command
+        .envs(env.iter().copied())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet schedule starts");
     let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
     let first = lines.next().expect("a line").expect("text");
-    let url = first.strip_prefix("operator: ").unwrap_or_else(|| panic!("not the page's URL: {first}")).to_owned();
+    let url =
+        first.strip_prefix("operator: ").unwrap_or_else(|| panic!("not the page's URL: {first}")).to_owned();
     std::thread::spawn(move || for _ in lines {});
     (child, url)
 }
@@ -82,7 +94,8 @@ pub(crate) fn ticks(dir: &Path) -> Vec<Tick> {
         .records()
         .map(|r| {
             let r = r.expect("a row");
-            let corrected = number(&r[6]).map(|robot| (robot as usize, number(&r[7]).expect("u"), number(&r[8]).expect("k") as usize));
+            let corrected = number(&r[6])
+                .map(|robot| (robot as usize, number(&r[7]).expect("u"), number(&r[8]).expect("k") as usize));
             Tick {
                 low: r[3].split_whitespace().map(|x| x.parse().expect("a robot")).collect(),
                 attended: number(&r[4]).map(|a| a as usize),
@@ -110,7 +123,11 @@ pub(crate) fn check_corrections(dir: &Path, overrides: &[String]) -> usize {
                 assert_eq!((r, u), (robot, t.input), "tick {n}: {t:?}");
                 let expected = model.corrections[k].correction(u)[1];
                 let given = t.force.expect("a force") - t.nominal_force.expect("a nominal force");
-                assert!((given - expected).abs() < 1e-5, "tick {n}: the force moved {given}, eq. 7 says {expected}");
+                assert!(
+                    (given - expected).abs() < 1e-5,
+                    "{}: tick {n}: the force moved {given}, eq. 7 says {expected}",
+                    dir.display()
+                );
                 corrected += 1;
             }
             (_, _, None) if at_low.is_none() || t.input == 0.0 => {}
@@ -201,12 +218,17 @@ async fn the_operator_page_takes_inputs_that_become_corrections_of_the_low_robot
     let rows = ticks(&out);
     assert!(rows.iter().any(|t| t.input == 1.0) && rows.iter().any(|t| t.input == 0.0));
     let rounds = std::fs::read_to_string(out.join("rounds.csv")).expect("rounds.csv");
-    let counted: usize = rounds.lines().skip(1).map(|l| l.split(',').nth(7).unwrap().parse::<usize>().unwrap()).sum();
+    let counted: usize = rounds
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(7).expect("a value").parse::<usize>().expect("a value"))
+        .sum();
     assert_eq!(counted, corrected, "rounds.csv counts the corrected ticks");
 
     // The slow tick is reported: on stderr as a slip, and in clock.json.
     let clock: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("clock.json")).expect("clock.json")).expect("JSON");
+        serde_json::from_str(&std::fs::read_to_string(out.join("clock.json")).expect("clock.json"))
+            .expect("JSON");
     let period = clock["period_seconds"].as_f64().expect("a period");
     assert!((period - 0.25 / 8.0).abs() < 1e-12, "{clock}");
     let late = clock["late"].as_array().expect("late ticks");
@@ -214,7 +236,8 @@ async fn the_operator_page_takes_inputs_that_become_corrections_of_the_low_robot
     assert!(clock["slips"].as_u64().is_some_and(|s| s >= 1), "{clock}");
     assert!(stderr.contains("late tick:"), "{stderr}");
     let session: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("session.json")).expect("session.json")).expect("JSON");
+        serde_json::from_str(&std::fs::read_to_string(out.join("session.json")).expect("session.json"))
+            .expect("JSON");
     assert_eq!(session["operator"], "person");
 }
 
@@ -234,5 +257,9 @@ fn serve_refuses_a_scene_without_a_protocol_or_with_two_operators() {
     assert!(String::from_utf8_lossy(&no_protocol.stderr).contains("needs a `protocol`"));
     let two = run(&study_scene().display().to_string(), &["study.team=(robots: 4, operators: 2)"]);
     assert!(!two.status.success());
-    assert!(String::from_utf8_lossy(&two.stderr).contains("one page for one operator"), "{}", String::from_utf8_lossy(&two.stderr));
+    assert!(
+        String::from_utf8_lossy(&two.stderr).contains("one page for one operator"),
+        "{}",
+        String::from_utf8_lossy(&two.stderr)
+    );
 }

@@ -115,3 +115,52 @@ fn a_held_input_corrects_the_low_robot_as_eq_7_says_and_no_input_corrects_nothin
     };
     assert!(removed(&pressing) > removed(&idle), "{} vs {}", removed(&pressing), removed(&idle));
 }
+
+#[test]
+fn a_simulated_session_from_the_command_line_is_byte_identical_and_compare_refuses_mixed_folders() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let run =
+        |out: &Path, participant: &str| {
+            let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_fleet"));
+            c.args(["schedule", &root.join("scenes/sanding_study.ron").display().to_string(), "--quiet"])
+                .args(["--participant", participant, "--out", &out.display().to_string()]);
+            for set in super::operator::SMALL_SESSION {
+                c.args(["--set", set]);
+            }
+            let output = c.output().expect("fleet runs");
+            assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+            String::from_utf8_lossy(&output.stdout).into_owned()
+        };
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let line = run(&a, "3");
+    assert!(
+        line.contains("participant 3 — parallel"),
+        "participant 3 starts with the parallel condition: {line}"
+    );
+    run(&b, "3");
+    for file in ["scene.ron", "session.json", "rounds.csv", "schedules.json", "ticks.csv"] {
+        let read = |d: &Path| std::fs::read(d.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(read(&a), read(&b), "{file} differs between two runs of the same session");
+    }
+    assert!(!a.join("clock.json").exists(), "a simulated session has no wall clock");
+    let rounds = std::fs::read_to_string(a.join("rounds.csv")).expect("rounds.csv");
+    assert_eq!(rounds.lines().next(), Some(fleet::schedule::session::ROUNDS_HEADER));
+    assert_eq!(rounds.lines().count(), 3, "a round per condition: {rounds}");
+
+    // A session beside a folder that is none, and one participant twice, are refused.
+    let compare = |dirs: &[&Path]| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_fleet"));
+        c.arg("compare").args(dirs).args(["--out", &dir.path().join("report").display().to_string()]);
+        c.output().expect("fleet runs")
+    };
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).expect("mkdir");
+    let mixed = compare(&[&a, &empty]);
+    assert!(!mixed.status.success());
+    assert!(String::from_utf8_lossy(&mixed.stderr).contains("not a participant's session"));
+    let twice = compare(&[&a, &b]);
+    assert!(!twice.status.success());
+    assert!(String::from_utf8_lossy(&twice.stderr).contains("participant 3 appears twice"));
+    assert!(!dir.path().join("report/study.json").exists(), "nothing is written for a refused comparison");
+}

@@ -123,7 +123,9 @@ pub fn operator_view(world: &mut World) -> Option<OperatorView> {
         .map(|(robot, p, record, workpiece, sanded)| {
             let i = robot.index;
             let k = plans[i].sample(p.time).unwrap_or(if p.finished { model.len() - 1 } else { 0 });
-            let state = record.executed.get(k).copied().unwrap_or([0.0; 3]);
+            // A robot that waits for its start, or has finished, holds its tool off the workpiece.
+            let running = p.started && !p.finished;
+            let state = if running { record.executed.get(k).copied().unwrap_or([0.0; 3]) } else { [0.0; 3] };
             let pass = match model.phases[k] {
                 Phase::Pass(pass) => Some(pass),
                 Phase::Transit => None,
@@ -169,7 +171,7 @@ pub fn operator_view(world: &mut World) -> Option<OperatorView> {
                 robot: i,
                 low: p.low,
                 attended: attended.contains(&i),
-                running: p.started && !p.finished,
+                running,
                 finished: p.finished,
                 progress: (plans[i].reference_time(p.time) / model.len() as f64).clamp(0.0, 1.0),
                 time: p.time * dt,

@@ -289,40 +289,6 @@ whose interval excludes 0 is significant at 5%. d_z's interval is the normal app
     md
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_t_quantiles_and_a_hand_computed_test() {
-        let q = |df: f64| StudentsT::new(0.0, 1.0, df).unwrap().inverse_cdf(0.975);
-        assert!((q(9.0) - 2.262_157).abs() < 1e-5, "{}", q(9.0));
-        assert!((q(1.0) - 12.706_205).abs() < 1e-5, "{}", q(1.0));
-        // Differences 1, 2, 3, 4: mean 2.5, sd √(5/3), t = 2.5 / (√(5/3)/2) = 3.873, df 3.
-        let t = paired("x", &[0.0, 0.0, 0.0, 0.0], &[1.0, 2.0, 3.0, 4.0]).unwrap();
-        let sd = (5.0f64 / 3.0).sqrt();
-        assert!((t.sd_difference - sd).abs() < 1e-12);
-        assert!((t.t.unwrap() - 2.5 / (sd / 2.0)).abs() < 1e-12);
-        assert!((t.f.unwrap() - t.t.unwrap().powi(2)).abs() < 1e-9);
-        assert!((t.dz.unwrap() - 2.5 / sd).abs() < 1e-12);
-        // Two-sided p for t = 3.873 at df 3 (R: 2 * pt(-3.873, 3) = 0.03047).
-        assert!((t.p.unwrap() - 0.03047).abs() < 1e-4, "{}", t.p.unwrap());
-        let half = q(3.0) * sd / 2.0;
-        assert!((t.interval.lo - (2.5 - half)).abs() < 1e-12 && (t.interval.hi - (2.5 + half)).abs() < 1e-12);
-    }
-
-    #[test]
-    fn the_papers_t_of_25_75_is_far_below_0_001_and_equal_differences_have_no_t() {
-        let student = StudentsT::new(0.0, 1.0, 9.0).unwrap();
-        let p = 2.0 * student.sf(25.75);
-        assert!(p > 0.0 && p < 1e-8, "{p}");
-        let same = paired("x", &[1.0, 2.0, 3.0], &[2.0, 3.0, 4.0]).unwrap();
-        assert_eq!((same.mean_difference, same.t, same.p), (1.0, None, None));
-        assert!(paired("x", &[1.0], &[2.0]).is_err(), "one participant");
-        assert!(paired("x", &[1.0, f64::NAN], &[2.0, 3.0]).is_err());
-    }
-}
-
 /// `fleet compare` over sessions: reads every session among `dirs` ([`session_dirs`]), writes
 /// `study.md` and `study.json` into `out` (default: the one DIR given that holds the sessions,
 /// else the first session's parent folder), each whole or not at all; returns the files and the
@@ -349,4 +315,38 @@ pub fn run(dirs: &[PathBuf], out: Option<PathBuf>) -> anyhow::Result<(Vec<PathBu
         crate::sweep::write_if_changed(path, text)?;
     }
     Ok((files.into_iter().map(|(p, _)| p).collect(), markdown))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_t_quantiles_and_a_hand_computed_test() {
+        let q = |df: f64| StudentsT::new(0.0, 1.0, df).expect("a value").inverse_cdf(0.975);
+        assert!((q(9.0) - 2.262_157).abs() < 1e-5, "{}", q(9.0));
+        assert!((q(1.0) - 12.706_205).abs() < 1e-5, "{}", q(1.0));
+        // Differences 1, 2, 3, 4: mean 2.5, sd √(5/3), t = 2.5 / (√(5/3)/2) = 3.873, df 3.
+        let t = paired("x", &[0.0, 0.0, 0.0, 0.0], &[1.0, 2.0, 3.0, 4.0]).expect("a value");
+        let sd = (5.0f64 / 3.0).sqrt();
+        assert!((t.sd_difference - sd).abs() < 1e-12);
+        assert!((t.t.expect("a value") - 2.5 / (sd / 2.0)).abs() < 1e-12);
+        assert!((t.f.expect("a value") - t.t.expect("a value").powi(2)).abs() < 1e-9);
+        assert!((t.dz.expect("a value") - 2.5 / sd).abs() < 1e-12);
+        // Two-sided p for t = 3.873 at df 3 (R: 2 * pt(-3.873, 3) = 0.03047).
+        assert!((t.p.expect("a value") - 0.03047).abs() < 1e-4, "{}", t.p.expect("a value"));
+        let half = q(3.0) * sd / 2.0;
+        assert!((t.interval.lo - (2.5 - half)).abs() < 1e-12 && (t.interval.hi - (2.5 + half)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_papers_t_of_25_75_is_far_below_0_001_and_equal_differences_have_no_t() {
+        let student = StudentsT::new(0.0, 1.0, 9.0).expect("a value");
+        let p = 2.0 * student.sf(25.75);
+        assert!(p > 0.0 && p < 1e-8, "{p}");
+        let same = paired("x", &[1.0, 2.0, 3.0], &[2.0, 3.0, 4.0]).expect("a value");
+        assert_eq!((same.mean_difference, same.t, same.p), (1.0, None, None));
+        assert!(paired("x", &[1.0], &[2.0]).is_err(), "one participant");
+        assert!(paired("x", &[1.0, f64::NAN], &[2.0, 3.0]).is_err());
+    }
 }

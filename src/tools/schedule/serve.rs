@@ -52,7 +52,7 @@ pub struct OperatorOptions {
     pub bind: SocketAddr,
     /// The participant.
     pub participant: usize,
-    /// The session's folder [default: `runs/<scene>-<seed>-p<N>`].
+    /// The session's folder (default `runs/<scene>-<seed>-p<N>`).
     pub out: Option<PathBuf>,
     /// Replace the folder if it holds something.
     pub force: bool,

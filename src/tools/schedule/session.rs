@@ -36,7 +36,8 @@ pub struct ConditionTotals {
     pub time_on_task: f64,
     /// Seconds the operator had no low-confidence robot to correct, summed over the rounds.
     pub operator_idle: f64,
-    /// The paint removed, averaged over the rounds' workpieces.
+    /// The paint removed, averaged over the rounds' workpieces (the totals are rounded to four
+    /// decimals; `rounds.csv` has each round's).
     pub paint_removed: f64,
     /// Ticks with a correction, summed over the rounds.
     pub corrections: usize,
@@ -50,10 +51,11 @@ pub struct ConditionTotals {
 pub fn totals(output: &SessionOutput, condition: Condition, dt: f64) -> ConditionTotals {
     let rounds: Vec<_> = output.rounds.iter().filter(|r| r.condition == condition).collect();
     let n = rounds.len().max(1) as f64;
+    let round4 = |x: f64| (x * 1e4).round() / 1e4;
     ConditionTotals {
-        time_on_task: rounds.iter().map(|r| r.record.executed_steps as f64 * dt).sum(),
-        operator_idle: rounds.iter().map(|r| r.record.operator_idle as f64 * dt).sum(),
-        paint_removed: rounds.iter().map(|r| r.record.paint_removed.unwrap_or(0.0)).sum::<f64>() / n,
+        time_on_task: round4(rounds.iter().map(|r| r.record.executed_steps as f64 * dt).sum()),
+        operator_idle: round4(rounds.iter().map(|r| r.record.operator_idle as f64 * dt).sum()),
+        paint_removed: round4(rounds.iter().map(|r| r.record.paint_removed.unwrap_or(0.0)).sum::<f64>() / n),
         corrections: rounds.iter().map(|r| r.record.corrections).sum(),
         overlaps: rounds.iter().map(|r| r.record.overlaps).sum(),
         rounds: rounds.len(),
@@ -176,9 +178,9 @@ pub fn write(
             t.tick,
             low.join(" "),
             opt(t.attended.map(|a| a.to_string())),
-            opt(t.input.map(|u| format!("{u:.3}"))),
+            opt(t.input.map(|u| u.to_string())),
             opt(t.corrected.map(|c| c.0.to_string())),
-            opt(t.corrected.map(|c| format!("{:.3}", c.1))),
+            opt(t.corrected.map(|c| c.1.to_string())),
             opt(t.corrected.map(|c| c.2.to_string())),
             opt(t.nominal_force.map(|f| format!("{f:.6}"))),
             opt(t.force.map(|f| format!("{f:.6}"))),
