@@ -456,15 +456,7 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
         }
         #[cfg(feature = "serve")]
         Command::Serve { scene, bind, overrides, outputs, start_after, quiet } => {
-            let start_after = start_after
-                .map(|s| {
-                    anyhow::ensure!(
-                        s.is_finite() && s >= 0.0,
-                        "--start-after {s}: a number of seconds, 0 or more"
-                    );
-                    Ok(std::time::Duration::from_secs_f64(s))
-                })
-                .transpose()?;
+            let start_after = seconds_to_wait(start_after)?;
             let resolved = crate::scene::load(&scene, &overrides.list())?;
             for warning in crate::scene::warnings(&resolved) {
                 eprintln!("warning: {}: {warning}", scene.display());
@@ -562,15 +554,7 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             bind,
             start_after,
         } => {
-            let start_after = start_after
-                .map(|s| {
-                    anyhow::ensure!(
-                        s.is_finite() && s >= 0.0,
-                        "--start-after {s}: a number of seconds, 0 or more"
-                    );
-                    Ok(std::time::Duration::from_secs_f64(s))
-                })
-                .transpose()?;
+            let start_after = seconds_to_wait(start_after)?;
             let resolved = crate::schedule::load(&scene, &overrides.list_for_study())?;
             serve_session(&resolved, participant.unwrap_or(0), out, force, quiet, bind, start_after)?;
         }
@@ -1032,6 +1016,16 @@ fn print_submissions(submitted: &[crate::sweep::slurm::Submission]) {
 
 /// Whether the file at `path` holds a corrective shared-autonomy scene (`SandingScene(…)`) rather
 /// than a fleet `Scene(…)`: its first item after comments and blank lines says so.
+/// `--start-after SECONDS` as a duration: finite and not negative.
+fn seconds_to_wait(seconds: Option<f64>) -> anyhow::Result<Option<std::time::Duration>> {
+    seconds
+        .map(|s| {
+            anyhow::ensure!(s.is_finite() && s >= 0.0, "--start-after {s}: a number of seconds, 0 or more");
+            Ok(std::time::Duration::from_secs_f64(s))
+        })
+        .transpose()
+}
+
 /// `fleet schedule SCENE --serve`: the operator's page, the session, its summary.
 #[cfg(feature = "serve")]
 fn serve_session(

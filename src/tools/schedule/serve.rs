@@ -40,7 +40,7 @@ use tokio::sync::watch;
 use super::clock::{ClockReport, RealTimeClock, WallClock};
 use super::session::{Operated, default_dir, write};
 use crate::run::{RunError, check_out_dir};
-use crate::serve::http::{MAX_MESSAGE, html, random_token, refused, same_token, token_of};
+use crate::serve::http::{Incoming, MAX_MESSAGE, Server, html, random_token, refused, same_token, token_of};
 
 const OPERATOR_PAGE: &str = include_str!("pages/operator.html");
 const INDEX_PAGE: &str = include_str!("pages/operator_index.html");
@@ -218,16 +218,13 @@ async fn run_page(mut socket: WebSocket, hub: &OperatorHub) {
                 }
             }
             incoming = socket.recv() => {
-                let text = match incoming {
-                    Some(Ok(Message::Text(text))) => text,
-                    Some(Ok(Message::Ping(_) | Message::Pong(_))) => continue,
-                    Some(Ok(Message::Close(_))) | None => return,
-                    Some(Ok(Message::Binary(_))) => {
-                        let _ = socket.send(error("messages are JSON text")).await;
-                        return;
-                    }
-                    Some(Err(e)) => {
-                        let _ = socket.send(error(&e.to_string())).await;
+                let text = match crate::serve::http::incoming(incoming) {
+                    Incoming::Text(text) => text,
+                    Incoming::Nothing => continue,
+                    Incoming::End(problem) => {
+                        if let Some(message) = problem {
+                            let _ = socket.send(error(&message)).await;
+                        }
                         return;
                     }
                 };
@@ -313,24 +310,16 @@ impl SessionPace for ServePace {
             let seconds = self.started.take().map_or(0.0, |s| s.elapsed().as_secs_f64());
             self.clock.planned(seconds);
             if let Some(plan) = fleet_corrective::view::round_plan(app.world()) {
-                let mut value = serde_json::to_value(&plan).expect("invariant: the plan serializes");
-                value["type"] = "plan".into();
-                value["condition"] = at.condition.name().into();
-                value["position"] = at.position.into();
-                value["round_in_condition"] = at.round.into();
-                value["rounds"] = at.rounds.into();
+                let value =
+                    placed("plan", serde_json::to_value(&plan).expect("invariant: the plan serializes"), at);
                 self.hub.plan.send_replace(value.to_string());
             }
         }
         let u = app.world().resource::<ExternalInput>().0.first().copied().unwrap_or(0.0);
         if let Some(view) = fleet_corrective::view::operator_view(app.world_mut()) {
             let report = self.clock.report();
-            let mut value = serde_json::to_value(&view).expect("invariant: the view serializes");
-            value["type"] = "view".into();
-            value["condition"] = at.condition.name().into();
-            value["position"] = at.position.into();
-            value["round_in_condition"] = at.round.into();
-            value["rounds"] = at.rounds.into();
+            let mut value =
+                placed("view", serde_json::to_value(&view).expect("invariant: the view serializes"), at);
             value["u"] = u.into();
             value["sample_period"] = self.dt.into();
             value["late_ticks"] = report.late_ticks.into();
@@ -338,6 +327,16 @@ impl SessionPace for ServePace {
             self.hub.view.send_replace(value.to_string());
         }
     }
+}
+
+/// A message of `kind` for the page: `value` with where the session is.
+fn placed(kind: &str, mut value: serde_json::Value, at: &At) -> serde_json::Value {
+    value["type"] = kind.into();
+    value["condition"] = at.condition.name().into();
+    value["position"] = at.position.into();
+    value["round_in_condition"] = at.round.into();
+    value["rounds"] = at.rounds.into();
+    value
 }
 
 /// Runs the session with a person at the page; `announce` gets the page's URL once the server
@@ -367,30 +366,10 @@ pub fn serve(
     check_out_dir(&dir, options.force)?;
     let bind = options.bind;
     let token = random_token().map_err(|error| OperatorError::Bind { bind, error })?;
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .map_err(|error| OperatorError::Bind { bind, error })?;
-    let listener = runtime
-        .block_on(tokio::net::TcpListener::bind(bind))
-        .map_err(|error| OperatorError::Bind { bind, error })?;
-    let address = listener.local_addr().map_err(|error| OperatorError::Bind { bind, error })?;
     let hub = Arc::new(OperatorHub::new());
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let app_router = router(hub.clone(), token.clone());
-    let server = std::thread::spawn(move || {
-        runtime.block_on(async move {
-            let listener =
-                axum::serve::ListenerExt::tap_io(listener, |stream: &mut tokio::net::TcpStream| {
-                    let _ = stream.set_nodelay(true);
-                });
-            let _ = axum::serve(listener, app_router)
-                .with_graceful_shutdown(async move {
-                    let _ = stopped.await;
-                })
-                .await;
-        });
-    });
+    let server = Server::start(bind, router(hub.clone(), token.clone()))
+        .map_err(|error| OperatorError::Bind { bind, error })?;
+    let address = server.address;
     announce(&format!("http://{address}/operator?token={token}"));
     let listening = Instant::now();
     hub.status(
@@ -421,8 +400,7 @@ pub fn serve(
     while hub.pages.load(Ordering::SeqCst) > 0 && Instant::now() < until {
         std::thread::sleep(Duration::from_millis(10));
     }
-    let _ = stop.send(());
-    let _ = server.join();
+    server.stop();
     written?;
     Ok((dir, output, report))
 }

@@ -49,6 +49,70 @@ pub(crate) fn random_token() -> std::io::Result<String> {
     Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
 }
 
+/// A server on its own thread (a tokio current-thread runtime), while the simulation keeps the
+/// calling one; it stops, gracefully, with [`Server::stop`].
+pub(crate) struct Server {
+    /// Where it listens.
+    pub address: std::net::SocketAddr,
+    stop: tokio::sync::oneshot::Sender<()>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl Server {
+    /// Binds `bind` and serves `router` there.
+    pub(crate) fn start(bind: std::net::SocketAddr, router: Router) -> std::io::Result<Self> {
+        let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+        let listener = runtime.block_on(tokio::net::TcpListener::bind(bind))?;
+        let address = listener.local_addr()?;
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let thread = std::thread::spawn(move || {
+            runtime.block_on(async move {
+                // No Nagle delay: a page's small messages (an action, `done`) go out at once, not
+                // after the peer's delayed acknowledgement (40 ms here; BENCHMARKS.md).
+                let listener =
+                    axum::serve::ListenerExt::tap_io(listener, |stream: &mut tokio::net::TcpStream| {
+                        let _ = stream.set_nodelay(true);
+                    });
+                let _ = axum::serve(listener, router)
+                    .with_graceful_shutdown(async move {
+                        let _ = stopped.await;
+                    })
+                    .await;
+            });
+        });
+        Ok(Self { address, stop, thread })
+    }
+
+    /// Stops the server and waits for its thread.
+    pub(crate) fn stop(self) {
+        let _ = self.stop.send(());
+        let _ = self.thread.join();
+    }
+}
+
+/// What a page's socket received, sorted: text to read, nothing to do, or the end of the
+/// connection (with the error to tell the page first, if any).
+pub(crate) enum Incoming {
+    /// A text message.
+    Text(axum::extract::ws::Utf8Bytes),
+    /// A ping or pong.
+    Nothing,
+    /// The page closed, or must be closed after `Some(error)` is sent to it.
+    End(Option<String>),
+}
+
+/// Sorts what `socket.recv()` gave: binary messages and protocol errors (too long, not a
+/// WebSocket frame) end the connection with an error; the fleet goes on.
+pub(crate) fn incoming(received: Option<Result<Message, axum::Error>>) -> Incoming {
+    match received {
+        Some(Ok(Message::Text(text))) => Incoming::Text(text),
+        Some(Ok(Message::Ping(_) | Message::Pong(_))) => Incoming::Nothing,
+        Some(Ok(Message::Close(_))) | None => Incoming::End(None),
+        Some(Ok(Message::Binary(_))) => Incoming::End(Some("messages are JSON text".into())),
+        Some(Err(e)) => Incoming::End(Some(e.to_string())),
+    }
+}
+
 /// Compares two tokens in time that does not depend on where they differ.
 pub(crate) fn same_token(given: &str, expected: &str) -> bool {
     let (a, b) = (given.as_bytes(), expected.as_bytes());
@@ -190,17 +254,13 @@ async fn run_seat(
                 }
             }
             incoming = socket.recv() => {
-                let text = match incoming {
-                    Some(Ok(Message::Text(text))) => text,
-                    Some(Ok(Message::Ping(_) | Message::Pong(_))) => continue,
-                    Some(Ok(Message::Close(_))) | None => return,
-                    Some(Ok(Message::Binary(_))) => {
-                        let _ = socket.send(send(&ToSeat::Error { message: "messages are JSON text".into() })).await;
-                        return;
-                    }
-                    Some(Err(e)) => {
-                        // Too long, or not a WebSocket frame: this connection ends, the fleet goes on.
-                        let _ = socket.send(send(&ToSeat::Error { message: format!("{e}") })).await;
+                let text = match self::incoming(incoming) {
+                    Incoming::Text(text) => text,
+                    Incoming::Nothing => continue,
+                    Incoming::End(error) => {
+                        if let Some(message) = error {
+                            let _ = socket.send(send(&ToSeat::Error { message })).await;
+                        }
                         return;
                     }
                 };

@@ -117,14 +117,10 @@ pub fn serve(
     let seats = people.seats;
     let hub = Hub::new(seats, Duration::from_secs_f64(people.answer_timeout), people.step_rate);
     let tokens = Tokens::random(seats).map_err(|error| ServeError::Bind { bind: options.bind, error })?;
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
+    let router = http::router(hub.clone(), tokens.clone());
+    let server = http::Server::start(options.bind, router)
         .map_err(|error| ServeError::Bind { bind: options.bind, error })?;
-    let listener = runtime
-        .block_on(tokio::net::TcpListener::bind(options.bind))
-        .map_err(|error| ServeError::Bind { bind: options.bind, error })?;
-    let address = listener.local_addr().map_err(|error| ServeError::Bind { bind: options.bind, error })?;
+    let address = server.address;
     let urls = Urls {
         seats: tokens
             .seats
@@ -138,23 +134,6 @@ pub fn serve(
     if options.run.resume {
         load_history(&hub, &crate::run::incomplete_dir(options.run.out.as_deref().unwrap_or(Path::new("."))));
     }
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let router = http::router(hub.clone(), tokens);
-    let server = std::thread::spawn(move || {
-        runtime.block_on(async move {
-            // No Nagle delay: a page's small messages (an action, `done`) go out at once, not
-            // after the peer's delayed acknowledgement (40 ms here; BENCHMARKS.md).
-            let listener =
-                axum::serve::ListenerExt::tap_io(listener, |stream: &mut tokio::net::TcpStream| {
-                    let _ = stream.set_nodelay(true);
-                });
-            let _ = axum::serve(listener, router)
-                .with_graceful_shutdown(async move {
-                    let _ = stopped.await;
-                })
-                .await;
-        });
-    });
     announce(&urls);
     let listening = Instant::now();
     let talk = options.run.progress != crate::run::Progress::Quiet;
@@ -195,8 +174,7 @@ pub fn serve(
     };
     hub.status("ended", &ended);
     hub.wait_for_pages_to_close(Duration::from_secs(5));
-    let _ = stop.send(());
-    let _ = server.join();
+    server.stop();
     let summary = result?;
     let stats = stats.lock().map(|s| s.clone()).unwrap_or_default();
     let responses = hub.response_seconds();
