@@ -170,7 +170,7 @@ pub fn read_participant(dir: &Path) -> anyhow::Result<Participant> {
             .with_context(|| format!("{}: no column `{name}`", path.display()))
     };
     let condition = column("condition")?;
-    let columns = MEASURES.map(column);
+    let columns = MEASURES.iter().map(|m| column(m)).collect::<anyhow::Result<Vec<usize>>>()?;
     // Per condition (serial, parallel), per measure: the sum and the rounds.
     let mut sums = [[0.0f64; 4]; 2];
     let mut rounds = [0usize; 2];
@@ -185,8 +185,7 @@ pub fn read_participant(dir: &Path) -> anyhow::Result<Participant> {
                 line + 2
             ),
         };
-        for (m, col) in columns.iter().enumerate() {
-            let col = *col.as_ref().map_err(|e| anyhow::anyhow!("{e}"))?;
+        for (m, &col) in columns.iter().enumerate() {
             let value: f64 = record.get(col).unwrap_or_default().parse().with_context(|| {
                 format!("{}: line {}: `{}` is not a number", path.display(), line + 2, MEASURES[m])
             })?;
