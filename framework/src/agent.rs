@@ -58,6 +58,9 @@ pub struct LearnerWork {
     pub critic_inference: u64,
     /// Parameter values the optimizer updated (Adam's work, not in the products' count).
     pub optimizer_parameters: u64,
+    /// The arithmetic of the products, as a scene names it (`"F32"`, `"Bf16"`); empty for a
+    /// learner that does not say.
+    pub precision: &'static str,
 }
 
 impl LearnerWork {
@@ -81,6 +84,7 @@ impl LearnerWork {
             critic_backward: self.critic_backward - earlier.critic_backward,
             critic_inference: self.critic_inference - earlier.critic_inference,
             optimizer_parameters: self.optimizer_parameters - earlier.optimizer_parameters,
+            precision: self.precision,
         }
     }
 

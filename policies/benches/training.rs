@@ -12,6 +12,7 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use fleet_framework::prelude::*;
 use fleet_framework::rng;
 use fleet_policies::Gradients;
+use fleet_policies::bf16::Bf16Kernel;
 use fleet_policies::{
     Adam, BatchedMlp, Head, LearnedAgent, LearnedAgentConfig, Precision, PretrainingConfig, Trace,
 };
@@ -141,9 +142,9 @@ fn bench_agent(c: &mut Criterion) {
     let mut agent =
         LearnedAgent::new(config.clone(), spaces.clone(), 10, &demos, &constraint, rng::stream(3, "agent"))
             .expect("agent");
-    let emulated = LearnedAgentConfig { precision: Precision::Bf16Emulated, ..config };
-    let mut emulated =
-        LearnedAgent::new(emulated, spaces, 10, &demos, &constraint, rng::stream(3, "agent")).expect("agent");
+    let half = LearnedAgentConfig { precision: Precision::Bf16, ..config };
+    let mut half =
+        LearnedAgent::new(half, spaces, 10, &demos, &constraint, rng::stream(3, "agent")).expect("agent");
     // What benches/compare_pytorch.sh divides the rates by.
     match fleet_policies::cpu::f32_peak(fleet_policies::cpu::learner_threads()) {
         Some(peak) => eprintln!("f32_peak_gflops={:.1} ({peak})", peak.gflops()),
@@ -163,13 +164,26 @@ fn bench_agent(c: &mut Criterion) {
             agent.train(t)
         })
     });
-    // The same step with bf16 products (rounded in software, summed in f32).
+    // The same step with bf16 products: by the AVX512-BF16 instruction where the CPU has it,
+    // then emulated (the same bits, in f32 arithmetic).
+    let chosen = fleet_policies::bf16::kernel();
+    eprintln!("bf16_kernel={}", chosen.name());
+    if chosen == Bf16Kernel::Instruction {
+        group.bench_function("ensemble5+safety_critic/bf16", |bch| {
+            bch.iter(|| {
+                t += 1;
+                half.train(t)
+            })
+        });
+    }
+    fleet_policies::bf16::set_kernel(Bf16Kernel::Emulated).expect("the emulation runs anywhere");
     group.bench_function("ensemble5+safety_critic/bf16_emulated", |bch| {
         bch.iter(|| {
             t += 1;
-            emulated.train(t)
+            half.train(t)
         })
     });
+    let _ = fleet_policies::bf16::set_kernel(chosen);
     group.finish();
 
     let mut obs = Batch::zeros(100, 2);

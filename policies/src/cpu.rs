@@ -7,7 +7,8 @@
 //! by the CPU and are taken from its vendor, family and model (below); the clock is the base
 //! clock where the kernel publishes it, else the nominal one in the model name, else what
 //! `/proc/cpuinfo` says the clock is (on a virtual machine, the host's nominal clock). A core
-//! that boosts above it can exceed "100%" of this peak for a while.
+//! that boosts above it can exceed "100%" of this peak for a while: [`calibration`] measures
+//! instead what a core sustains, f32 and bf16, in a few milliseconds once per process.
 
 use std::fmt;
 
@@ -49,6 +50,95 @@ impl fmt::Display for F32Peak {
             if self.threads == 1 { "" } else { "s" }
         )
     }
+}
+
+/// What a core of this machine sustains, measured by [`calibration`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Calibration {
+    /// f32 fused multiply-adds, GFLOP/s of one core (two operations each), at the widest
+    /// vectors the CPU has.
+    pub f32_gflops: f64,
+    /// `VDPBF16PS`, GFLOP/s of one core (32 multiply-adds each); `None` without AVX512-BF16.
+    pub bf16_gflops: Option<f64>,
+    /// Seconds of one 256 × 256 × 256 product in f32 (`gemm`).
+    pub f32_product_seconds: f64,
+    /// Seconds of the same product in bf16, by this process's kernel ([`crate::bf16::kernel`]).
+    pub bf16_product_seconds: f64,
+}
+
+impl Calibration {
+    /// How many times as long a bf16 product takes as an f32 one here.
+    pub fn emulated_slowdown(&self) -> f64 {
+        self.bf16_product_seconds / self.f32_product_seconds
+    }
+
+    /// The measured peak of `threads` cores for products in `precision` ("F32" or "Bf16"): the
+    /// bf16 instruction's where it computes them, else f32 fused multiply-adds (what the
+    /// emulation is made of).
+    pub fn peak_gflops(&self, precision: &str, threads: usize) -> f64 {
+        let per_core = match (precision, self.bf16_gflops) {
+            ("Bf16", Some(bf16)) if crate::bf16::kernel() == crate::bf16::Bf16Kernel::Instruction => bf16,
+            _ => self.f32_gflops,
+        };
+        per_core * threads.max(1) as f64
+    }
+}
+
+impl fmt::Display for Calibration {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "measured: f32 FMA {:.1} GFLOP/s a core", self.f32_gflops)?;
+        if let Some(bf16) = self.bf16_gflops {
+            write!(f, ", VDPBF16PS {bf16:.1}")?;
+        }
+        write!(
+            f,
+            "; a 256³ product {:.3} ms in f32, {:.3} ms in bf16 ({})",
+            self.f32_product_seconds * 1e3,
+            self.bf16_product_seconds * 1e3,
+            crate::bf16::kernel().name()
+        )
+    }
+}
+
+/// Measures this machine's [`Calibration`] on the calling thread, the first time it is asked
+/// (about 10 ms: each loop's best of five runs of about a millisecond).
+pub fn calibration() -> &'static Calibration {
+    static MEASURED: std::sync::OnceLock<Calibration> = std::sync::OnceLock::new();
+    MEASURED.get_or_init(|| {
+        let best_of = |f: &mut dyn FnMut() -> u64| {
+            (0..5)
+                .map(|_| {
+                    let started = std::time::Instant::now();
+                    let work = f();
+                    (work, started.elapsed().as_secs_f64().max(1e-9))
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("invariant: five runs")
+        };
+        let gflops = |(flops, seconds): (u64, f64)| flops as f64 / seconds / 1e9;
+        let f32_gflops =
+            gflops(best_of(&mut || std::hint::black_box(crate::kernels::throughput::f32_fma(50_000)).0));
+        let bf16_gflops = crate::kernels::throughput::bf16_dot(0).map(|_| {
+            gflops(best_of(&mut || {
+                std::hint::black_box(crate::kernels::throughput::bf16_dot(50_000)).map_or(0, |r| r.0)
+            }))
+        });
+        let n = 256;
+        let a: Vec<f32> = (0..n * n).map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0).collect();
+        let mut dst = vec![0.0f32; n * n];
+        let view = crate::kernels::View::new(&a, n, n);
+        let f32_product_seconds = best_of(&mut || {
+            crate::kernels::product(&mut dst, false, view, view);
+            0
+        })
+        .1;
+        let bf16_product_seconds = best_of(&mut || {
+            crate::kernels::product_bf16(crate::bf16::kernel(), &mut dst, false, view, view);
+            0
+        })
+        .1;
+        Calibration { f32_gflops, bf16_gflops, f32_product_seconds, bf16_product_seconds }
+    })
 }
 
 /// The threads the learners' kernels run on: rayon's pool (`RAYON_NUM_THREADS`, else one per
@@ -188,6 +278,19 @@ mod tests {
         assert_eq!(peak_of(&["avx2", "fma"], &zen1, None, 1).map(|p| p.fma_units), Some(1));
         // No clock, no peak.
         assert_eq!(peak_of(&["avx2", "fma"], "vendor_id : AuthenticAMD\n", None, 1), None);
+    }
+
+    #[test]
+    fn the_calibration_measures_positive_rates_and_the_bf16_instruction_where_it_is() {
+        let measured = calibration();
+        eprintln!("{measured}");
+        assert!(measured.f32_gflops > 0.1 && measured.f32_gflops < 1e4, "{measured}");
+        assert_eq!(measured.bf16_gflops.is_some(), crate::bf16::has_instruction(), "{measured}");
+        assert!(measured.f32_product_seconds > 0.0 && measured.bf16_product_seconds > 0.0);
+        assert!(measured.emulated_slowdown().is_finite());
+        // Asked again, the same measurement (once per process).
+        assert!(std::ptr::eq(measured, calibration()));
+        assert_eq!(measured.peak_gflops("F32", 2), 2.0 * measured.f32_gflops);
     }
 
     #[test]

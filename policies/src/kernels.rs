@@ -15,7 +15,9 @@
 //! [`product`] assert beforehand, and [`lanes`]' call of its FMA-compiled loop.
 #![allow(unsafe_code)]
 
+pub mod bf16;
 mod lanes;
+pub(crate) mod throughput;
 
 use rayon::prelude::*;
 
@@ -41,28 +43,29 @@ pub enum Precision {
     /// f32 operands and f32 accumulation.
     #[default]
     F32,
-    /// bf16 products with f32 accumulation, as CPUs with AMX or AVX512-BF16 compute them, done in
-    /// software on any CPU: both operands rounded to bf16 (to nearest, ties to even), then
-    /// multiplied and summed in f32. A product of two bf16 values is exact in f32 (8 + 8
-    /// significant bits), so this is bf16 arithmetic up to the order of the sum; it is slower than
-    /// `F32` (the rounding is an extra pass), and meant for measuring what bf16 does to learning.
-    Bf16Emulated,
+    /// bf16 operands with f32 accumulation, as AVX512-BF16's `VDPBF16PS` computes them: with the
+    /// instruction where the CPU has it, emulated bit for bit elsewhere (slower than `F32` there),
+    /// so a run gives the same bytes on every CPU ([`crate::bf16`] says how the sums are ordered).
+    Bf16,
+    /// The fastest of the two on this CPU: `Bf16` where it has AVX512-BF16, else `F32`. Its
+    /// runs' bytes depend on the CPU; `summary.json` records the precision it chose.
+    Auto,
 }
 
-/// `x` rounded to the nearest bf16 (ties to even), as an f32: its upper 16 bits. NaN stays NaN.
-#[inline]
-pub(crate) fn round_bf16(x: f32) -> f32 {
-    let bits = x.to_bits();
-    if x.is_nan() {
-        return f32::from_bits((bits | 0x0040_0000) & 0xffff_0000);
+impl Precision {
+    /// The precision the products run in: `Auto` resolved for this CPU, the others as they are.
+    pub fn resolve(self) -> Precision {
+        match self {
+            Precision::Auto if bf16::has_instruction() => Precision::Bf16,
+            Precision::Auto => Precision::F32,
+            other => other,
+        }
     }
-    let rounded = bits.wrapping_add(0x7fff + ((bits >> 16) & 1));
-    f32::from_bits(rounded & 0xffff_0000)
 }
 
 thread_local! {
-    /// Each thread's bf16-rounded copies of a product's operands.
-    static ROUNDED: std::cell::RefCell<(Vec<f32>, Vec<f32>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+    /// Each thread's packed bf16 operands of a product.
+    static PACKED: std::cell::RefCell<(Vec<u32>, Vec<u32>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
 }
 
 /// A matrix over a slice, with row and column strides (a transpose swaps them).
@@ -118,28 +121,42 @@ thread_local! {
     pub(crate) static PRODUCT_FLOPS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
 }
 
-/// Rounds every element `view` addresses to bf16 into `out`, row-major.
-fn rounded_copy<'o>(view: View<'_>, out: &'o mut Vec<f32>) -> View<'o> {
-    out.clear();
-    for i in 0..view.rows {
-        out.extend((0..view.cols).map(|j| round_bf16(view.data[i * view.row_stride + j * view.col_stride])));
-    }
-    View::new(out, view.rows, view.cols)
-}
-
 /// [`product`] in `precision`.
 pub(crate) fn product_in(precision: Precision, dst: &mut [f32], accumulate: bool, a: View<'_>, b: View<'_>) {
-    match precision {
+    match precision.resolve() {
         Precision::F32 => product(dst, accumulate, a, b),
-        Precision::Bf16Emulated => {
-            a.check();
-            b.check();
-            ROUNDED.with_borrow_mut(|(ra, rb)| {
-                let (a, b) = (rounded_copy(a, ra), rounded_copy(b, rb));
-                product(dst, accumulate, a, b);
-            });
-        }
+        _ => product_bf16(bf16::kernel(), dst, accumulate, a, b),
     }
+}
+
+/// `dst = a · b` (`accumulate`: `dst += a · b`) in bf16 with `kernel`, `dst` row-major.
+pub(crate) fn product_bf16(
+    kernel: bf16::Bf16Kernel,
+    dst: &mut [f32],
+    accumulate: bool,
+    a: View<'_>,
+    b: View<'_>,
+) {
+    #[cfg(test)]
+    PRODUCT_FLOPS.with(|f| f.set(f.get() + 2 * (a.rows * a.cols * b.cols) as u64));
+    assert_eq!(a.cols, b.rows, "invariant: inner dimensions agree");
+    PACKED.with_borrow_mut(|(left, right)| {
+        let (pairs, left_steps, tiny_left) = bf16::pack_left(a, left, kernel);
+        let ((_, stride), tiny_right) = bf16::pack_right(b, right, kernel);
+        let flushes = tiny_left || tiny_right;
+        let packed = bf16::Packed {
+            left,
+            left_steps,
+            right,
+            rows: a.rows,
+            cols: b.cols,
+            pairs,
+            stride,
+            accumulate,
+            flushes,
+        };
+        bf16::product(kernel, dst, &packed);
+    });
 }
 
 /// `dst = a · b` (`accumulate`: `dst += a · b`), with `dst` row-major `a.rows × b.cols`.
@@ -493,6 +510,11 @@ mod tests {
         assert!(dst.iter().zip(&want).all(|(p, q)| (p - q).abs() < 1e-5));
     }
 
+    /// `x` rounded to bf16, as an f32.
+    fn round_bf16(x: f32) -> f32 {
+        f32::from_bits(u32::from(bf16::to_bf16(x)) << 16)
+    }
+
     #[test]
     fn bf16_rounding_keeps_eight_significant_bits_to_nearest_even() {
         assert_eq!(round_bf16(1.0), 1.0);
@@ -503,6 +525,7 @@ mod tests {
         assert_eq!(round_bf16(-1.5), -1.5, "a bf16 value is kept");
         assert!(round_bf16(f32::NAN).is_nan());
         assert_eq!(round_bf16(f32::MAX), f32::INFINITY, "beyond bf16's largest finite value");
+        assert_eq!(round_bf16(-1e-40).to_bits(), 0x8000_0000, "a subnormal is a zero of its sign");
         let mut r = 0x1234_5678u32;
         for _ in 0..10_000 {
             r = r.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
@@ -517,8 +540,8 @@ mod tests {
     }
 
     #[test]
-    fn bf16_products_are_within_bf16s_error_bound_and_exact_on_bf16_operands() {
-        let (m, k, n) = (9, 300, 7);
+    fn bf16_products_are_within_bf16s_error_bound_and_are_the_pairs_chain() {
+        let (m, k, n) = (9, 301, 7);
         let mut r = 0x9e37_79b9u32;
         let mut draw = || {
             r = r.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
@@ -527,7 +550,7 @@ mod tests {
         let a: Vec<f32> = (0..m * k).map(|_| draw()).collect();
         let b: Vec<f32> = (0..k * n).map(|_| draw()).collect();
         let mut dst = vec![0.0; m * n];
-        product_in(Precision::Bf16Emulated, &mut dst, false, View::new(&a, m, k), View::new(&b, k, n));
+        product_in(Precision::Bf16, &mut dst, false, View::new(&a, m, k), View::new(&b, k, n));
         for i in 0..m {
             for j in 0..n {
                 let exact: f64 = (0..k).map(|p| f64::from(a[i * k + p]) * f64::from(b[p * n + j])).sum();
@@ -537,19 +560,31 @@ mod tests {
                 let bound = scale * (2.0 * 2f64.powi(-8) + 2f64.powi(-16) + k as f64 * 2f64.powi(-24));
                 let got = f64::from(dst[i * n + j]);
                 assert!((got - exact).abs() <= bound, "({i}, {j}): {got} vs {exact}, bound {bound}");
+                // Bit for bit, the chain of the instruction's lanes over the pairs, the odd
+                // element of the last (k is odd) a zero.
+                let element = |x: &[f32], p: usize| x.get(p).copied().unwrap_or(0.0);
+                let row: Vec<f32> = (0..k).map(|p| a[i * k + p]).collect();
+                let column: Vec<f32> = (0..k).map(|p| b[p * n + j]).collect();
+                let pair = |x: &[f32], p: usize| {
+                    u32::from(bf16::to_bf16(element(x, 2 * p)))
+                        | (u32::from(bf16::to_bf16(element(x, 2 * p + 1))) << 16)
+                };
+                let chain = (0..k.div_ceil(2))
+                    .fold(0.0, |acc, p| bf16::dot_pair(acc, pair(&row, p), pair(&column, p)));
+                assert_eq!(dst[i * n + j].to_bits(), chain.to_bits(), "({i}, {j})");
             }
         }
-        // On operands that are bf16 already, the products are f32's (the same values summed).
-        let a16: Vec<f32> = a.iter().map(|v| round_bf16(*v)).collect();
-        let b16: Vec<f32> = b.iter().map(|v| round_bf16(*v)).collect();
-        let mut f32_dst = vec![0.0; m * n];
-        product(&mut f32_dst, false, View::new(&a16, m, k), View::new(&b16, k, n));
-        assert_eq!(dst, f32_dst);
         // Transposed views are rounded as they are addressed.
         let at: Vec<f32> = (0..k * m).map(|idx| a[(idx % m) * k + idx / m]).collect();
+        let bt: Vec<f32> = (0..n * k).map(|idx| b[(idx % k) * n + idx / k]).collect();
         let mut t_dst = vec![0.0; m * n];
-        product_in(Precision::Bf16Emulated, &mut t_dst, false, View::new(&at, k, m).t(), View::new(&b, k, n));
+        product_in(Precision::Bf16, &mut t_dst, false, View::new(&at, k, m).t(), View::new(&bt, n, k).t());
         assert_eq!(t_dst, dst);
+        // Accumulating adds the chain onto the destination's values.
+        let mut twice = dst.clone();
+        product_in(Precision::Bf16, &mut twice, true, View::new(&a, m, k), View::new(&b, k, n));
+        assert!(twice.iter().zip(&dst).all(|(t, d)| (t - 2.0 * d).abs() <= 1e-3 * d.abs().max(1.0)));
+        assert_ne!(twice, dst);
         // And bf16 differs from f32 on these operands: the rounding is not skipped.
         let mut plain = vec![0.0; m * n];
         product(&mut plain, false, View::new(&a, m, k), View::new(&b, k, n));

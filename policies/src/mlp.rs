@@ -417,7 +417,7 @@ mod tests {
         // errors carried from the layers above), so it agrees with f32 to a few bf16 ulps of the
         // gradient's scale, and no better than bf16 does (the arithmetic is not f32's).
         let mlp = BatchedMlp::new(2, &[6, 32, 32, 3], Head::Tanh, &mut rng::stream(9, "t")).expect("mlp");
-        let half = mlp.clone().with_precision(Precision::Bf16Emulated);
+        let half = mlp.clone().with_precision(Precision::Bf16);
         let mut r = rng::stream(10, "x");
         let x: Vec<f32> = (0..2 * 40 * 6).map(|_| r.random_range(-1.0..1.0)).collect();
         let x = Tensor::from_vec(x, (2, 40, 6), &Device::Cpu).expect("x");
@@ -479,14 +479,14 @@ mod tests {
             })
         };
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        for precision in [Precision::F32, Precision::Bf16Emulated] {
+        for precision in [Precision::F32, Precision::Bf16] {
             let (one, two) = (run(1, precision), run(2, precision));
             assert_eq!(bits(&one.0), bits(&two.0), "{precision:?} outputs");
             for (a, b) in one.1.iter().zip(&two.1).chain(one.2.iter().zip(&two.2)) {
                 assert_eq!(bits(a), bits(b), "{precision:?} gradients and weights");
             }
         }
-        assert_ne!(run(1, Precision::F32).0, run(1, Precision::Bf16Emulated).0, "the precision is used");
+        assert_ne!(run(1, Precision::F32).0, run(1, Precision::Bf16).0, "the precision is used");
     }
 
     #[test]

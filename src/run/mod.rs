@@ -101,8 +101,11 @@ pub struct LearnerSummary {
     pub work: fleet_framework::LearnerWork,
     /// Wall time in the agent's calls during the steps.
     pub agent_seconds: f64,
-    /// The peak of the cores the learner ran on, where it could be told.
+    /// The nominal f32 peak of the cores the learner ran on, where it could be told.
     pub peak: Option<fleet_policies::cpu::F32Peak>,
+    /// The peak measured on this machine for the arithmetic of the products (f32 fused
+    /// multiply-adds, or the bf16 instruction), all the learner's threads, GFLOP/s.
+    pub measured_peak: f64,
 }
 
 impl LearnerSummary {
@@ -111,9 +114,14 @@ impl LearnerSummary {
         if seconds > 0.0 { self.work.product_flops() as f64 / seconds / 1e9 } else { 0.0 }
     }
 
-    /// The share of the f32 peak reached over `seconds`.
+    /// The share of the nominal f32 peak reached over `seconds`.
     pub fn share_over(&self, seconds: f64) -> Option<f64> {
         self.peak.as_ref().map(|p| self.gflops_over(seconds) / p.gflops())
+    }
+
+    /// The share of the measured peak reached over `seconds`.
+    pub fn measured_share_over(&self, seconds: f64) -> f64 {
+        self.gflops_over(seconds) / self.measured_peak
     }
 }
 
@@ -359,6 +367,8 @@ pub fn run_with(
         work: work.since(&work_before.unwrap_or_default()),
         agent_seconds: app.world().get_resource::<AgentTime>().map_or(0.0, |t| t.seconds) - agent_time_before,
         peak: fleet_policies::cpu::f32_peak(fleet_policies::cpu::learner_threads()),
+        measured_peak: fleet_policies::cpu::calibration()
+            .peak_gflops(work.precision, fleet_policies::cpu::learner_threads()),
     });
     view.finish();
     outputs.finish()?;
@@ -680,7 +690,8 @@ fn summary_json(s: &RunSummary) -> String {
 }
 
 /// `summary.json`'s `learner`: the products' GFLOP (by part, Adam's parameter updates apart),
-/// their rate over the steps and over the agent's own time, and the share of the f32 peak.
+/// their rate over the steps and over the agent's own time, the precision they ran in, and the
+/// share of the peak measured here for that arithmetic and of the nominal f32 peak.
 fn learner_json(l: &LearnerSummary, wall_seconds: f64) -> serde_json::Value {
     let flops: serde_json::Map<String, serde_json::Value> =
         l.work.parts().iter().map(|&(name, n)| (name.to_owned(), n.into())).collect();
@@ -690,6 +701,12 @@ fn learner_json(l: &LearnerSummary, wall_seconds: f64) -> serde_json::Value {
         "gflop_per_s": round(l.gflops_over(wall_seconds), 3),
         "agent_seconds": l.agent_seconds,
         "gflop_per_s_in_agent": round(l.gflops_over(l.agent_seconds), 3),
+        "precision": (!l.work.precision.is_empty()).then_some(l.work.precision),
+        "bf16_kernel": (l.work.precision == "Bf16").then(|| fleet_policies::bf16::kernel().name()),
+        "measured_peak_gflop_per_s": round(l.measured_peak, 3),
+        "share_of_measured_peak": round(l.measured_share_over(wall_seconds), 4),
+        "share_of_measured_peak_in_agent": round(l.measured_share_over(l.agent_seconds), 4),
+        "measured": fleet_policies::cpu::calibration().to_string(),
         "f32_peak_gflop_per_s": l.peak.as_ref().map(|p| round(p.gflops(), 3)),
         "share_of_peak": l.share_over(wall_seconds).map(|v| round(v, 4)),
         "share_of_peak_in_agent": l.share_over(l.agent_seconds).map(|v| round(v, 4)),
@@ -812,19 +829,26 @@ pub fn summary_table(s: &RunSummary) -> String {
         out.push_str(&format!("  {name:<width$}{value:>12}\n"));
     }
     if let Some(l) = &s.learner {
+        let arithmetic = match l.work.precision {
+            "Bf16" => format!("bf16 ({})", fleet_policies::bf16::kernel().name()),
+            _ => "f32".to_owned(),
+        };
         out.push_str(&format!(
-            "  learner: {:.1} GFLOP in products, {:.1} GFLOP/s over the steps",
+            "  learner: {:.1} GFLOP in {arithmetic} products, {:.1} GFLOP/s over the steps, {:.0}% of the \
+             {:.0} GFLOP/s measured here ({:.0}% in the agent's own time)",
             l.work.product_flops() as f64 / 1e9,
-            l.gflops_over(s.wall_seconds)
+            l.gflops_over(s.wall_seconds),
+            100.0 * l.measured_share_over(s.wall_seconds),
+            l.measured_peak,
+            100.0 * l.measured_share_over(l.agent_seconds),
         ));
         match (&l.peak, l.share_over(s.wall_seconds)) {
             (Some(peak), Some(share)) => out.push_str(&format!(
-                ", {:.0}% of the f32 peak of {:.0} GFLOP/s ({peak}); {:.0}% in the agent's own time\n",
+                "\n           {:.0}% of the nominal f32 peak of {:.0} GFLOP/s ({peak})\n",
                 100.0 * share,
                 peak.gflops(),
-                100.0 * l.share_over(l.agent_seconds).unwrap_or(0.0)
             )),
-            _ => out.push_str(" (this machine's f32 peak is not known)\n"),
+            _ => out.push_str(" (this machine's nominal f32 peak is not known)\n"),
         }
     }
     out

@@ -522,6 +522,43 @@ fn meaningless_settings_are_warned_about_and_the_shipped_scenes_are_not() {
     }
 }
 
+/// Every precision is accepted on every CPU: `Bf16` where it is emulated with a warning that
+/// says how much slower, measured; an unknown one is refused with the valid ones named.
+#[test]
+fn every_precision_is_accepted_and_an_emulated_bf16_says_how_much_slower() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = scenes().join("navigation.ron");
+    let scene = scene.to_str().expect("utf-8");
+    for precision in ["F32", "Bf16", "Auto"] {
+        let check = fleet(&["check", scene, "--set", &format!("agent.precision={precision}")], dir.path());
+        let stderr = String::from_utf8_lossy(&check.stderr);
+        assert!(check.status.success(), "{precision}: {stderr}");
+        let emulated = precision == "Bf16" && !fleet_policies::bf16::has_instruction();
+        assert_eq!(stderr.contains("Bf16 is emulated"), emulated, "{precision}: {stderr}");
+    }
+    let emulated = Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .args(["check", scene, "--set", "agent.precision=Bf16"])
+        .env("FLEET_BF16", "emulated")
+        .current_dir(dir.path())
+        .output()
+        .expect("fleet runs");
+    let stderr = String::from_utf8_lossy(&emulated.stderr);
+    assert!(emulated.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("warning: ")
+            && stderr.contains("Bf16 is emulated")
+            && stderr.contains("times as slow as F32's here"),
+        "{stderr}"
+    );
+    let typo = fleet(&["check", scene, "--set", "agent.precision=Bf17"], dir.path());
+    let stderr = String::from_utf8_lossy(&typo.stderr);
+    assert_eq!(typo.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("Bf17") && ["`F32`", "`Bf16`", "`Auto`"].iter().all(|v| stderr.contains(v)),
+        "{stderr}"
+    );
+}
+
 /// Syntax errors say, in the scene's words, which field is wrong and what it takes.
 #[test]
 fn syntax_errors_name_the_field_and_what_it_takes() {

@@ -227,13 +227,13 @@ fn runs_with_learning_are_deterministic_and_save_checkpoints() {
     assert_eq!(report.episodes, 5);
 }
 
-/// A learning run's outputs are byte-identical with one thread and two, in f32 and in emulated
-/// bf16; the two precisions differ.
+/// A learning run's outputs are byte-identical with one thread and two, in f32 and in bf16; the
+/// two precisions differ.
 #[test]
 fn learning_runs_are_the_same_on_one_and_two_threads_in_either_precision() {
     let dir = tempfile::tempdir().expect("temp dir");
     let mut outputs = Vec::new();
-    for precision in ["F32", "Bf16Emulated"] {
+    for precision in ["F32", "Bf16"] {
         let resolved = scene(dir.path(), (300, 20, 20), &format!(", train_after: 0, precision: {precision}"));
         let mut runs = Vec::new();
         for threads in [1, 2] {
@@ -288,8 +288,22 @@ fn a_learning_run_reports_its_arithmetic_against_the_peak() {
         let share = json["learner"]["share_of_peak"].as_f64().expect("a share");
         let want = w.product_flops() as f64 / summary.wall_seconds / 1e9 / peak.gflops();
         assert!((share - want).abs() < 1e-3, "{share} vs {want}");
-        assert!(fleet::run::summary_table(&summary).contains("of the f32 peak"));
+        assert!(fleet::run::summary_table(&summary).contains("of the nominal f32 peak"));
     }
+    // The share of the peak measured on this machine for the products' arithmetic (f32 here).
+    assert_eq!(json["learner"]["precision"], "F32");
+    assert!(json["learner"]["bf16_kernel"].is_null());
+    let measured =
+        fleet_policies::cpu::calibration().peak_gflops("F32", fleet_policies::cpu::learner_threads());
+    assert_eq!(
+        json["learner"]["measured_peak_gflop_per_s"].as_f64().map(|v| (v - measured).abs() < 1e-2),
+        Some(true)
+    );
+    let share = json["learner"]["share_of_measured_peak"].as_f64().expect("a measured share");
+    let want = w.product_flops() as f64 / summary.wall_seconds / 1e9 / measured;
+    assert!((share - want).abs() < 1e-3, "{share} vs {want}");
+    assert!(fleet::run::summary_table(&summary).contains("GFLOP in f32 products"));
+    assert!(fleet::run::summary_table(&summary).contains("GFLOP/s measured here"));
 
     let path = dir.path().join("expert.ron");
     std::fs::write(
@@ -412,19 +426,57 @@ fn a_checkpoint_of_another_network_says_so_with_both_models() {
 /// the checkpoint's digests (`sha256sum` in `DIR/checkpoints/final`) into the fixture.
 #[test]
 fn a_learning_run_gives_the_committed_bytes_on_any_cpu() {
-    use sha2::Digest;
     let dir = tempfile::tempdir().expect("temp dir");
     let out = crate::common::run_matches_fixture("learning", dir.path());
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/learning");
+    checkpoint_matches_fixture("learning", &out);
+}
+
+/// The checkpoint of the run in `out` has the digests committed in `tests/fixtures/NAME`.
+fn checkpoint_matches_fixture(name: &str, out: &Path) {
+    use sha2::Digest;
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name);
     let isa = fleet_policies::cpu::kernel_isa(&fleet_policies::cpu::features());
     let digests = std::fs::read_to_string(fixture.join("checkpoint.sha256")).expect("fixture digests");
     for line in digests.lines() {
         let (digest, file) = line.split_once("  ").expect("`digest  file` lines");
         let bytes = std::fs::read(out.join("checkpoints/final").join(file)).expect("checkpoint file");
         let now = format!("{:x}", sha2::Sha256::digest(&bytes));
+        let bf16 = fleet_policies::bf16::kernel().name();
         assert_eq!(
             now, digest,
-            "checkpoints/final/{file} differs from the committed digest (kernels: {isa})"
+            "{name}: checkpoints/final/{file} differs from the committed digest (kernels: {isa}, bf16: {bf16})"
         );
     }
+}
+
+/// The same learner with `precision: Bf16` (`tests/fixtures/learning-bf16/`, made with the
+/// AVX512-BF16 instruction on an AMD EPYC, Zen 5) gives its committed bytes on every CPU: by
+/// the instruction where the CPU has it, and by the emulation, here as well when it has (the
+/// two kernels' sums are one order). Written again as `learning`'s fixture is, from
+/// `tests/fixtures/learning-bf16/scene.ron`.
+#[test]
+fn a_bf16_learning_run_gives_the_committed_bytes_on_any_cpu_with_either_kernel() {
+    use fleet_policies::bf16::{Bf16Kernel, has_instruction, kernel, set_kernel};
+    let dir = tempfile::tempdir().expect("temp dir");
+    let chosen = kernel();
+    let out = crate::common::run_matches_fixture("learning-bf16", &dir.path().join(chosen.name()));
+    checkpoint_matches_fixture("learning-bf16", &out);
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary");
+    let json: serde_json::Value = serde_json::from_str(&text).expect("json");
+    assert_eq!(json["learner"]["precision"], "Bf16");
+    assert_eq!(json["learner"]["bf16_kernel"], chosen.name());
+    if !has_instruction() {
+        eprintln!(
+            "this CPU has no AVX512-BF16: the run above was the emulation's; the instruction's kernel is left to a CPU with it"
+        );
+        return;
+    }
+    // The other kernel on this CPU (other tests of this process may compute bf16 products
+    // meanwhile: their bits are the same with either).
+    let other =
+        if chosen == Bf16Kernel::Instruction { Bf16Kernel::Emulated } else { Bf16Kernel::Instruction };
+    set_kernel(other).expect("this CPU has both");
+    let out = crate::common::run_matches_fixture("learning-bf16", &dir.path().join(other.name()));
+    checkpoint_matches_fixture("learning-bf16", &out);
+    set_kernel(chosen).expect("as it was");
 }

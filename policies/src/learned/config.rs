@@ -51,9 +51,11 @@ pub struct LearnedAgentConfig {
     /// convolution with stride 2); empty reads images with the MLP alone.
     #[serde(default = "default_conv")]
     pub conv_channels: Vec<usize>,
-    /// The arithmetic of the ensemble's and the critics' products: `F32`, or `Bf16Emulated`
-    /// (bf16 products with f32 accumulation, computed in software; the classifier of discrete
-    /// actions computes in f32 only).
+    /// The arithmetic of the ensemble's and the critics' products: `F32` (the default), `Bf16`
+    /// (bf16 operands, f32 accumulation, f32 weights and Adam moments: AVX512-BF16's
+    /// `VDPBF16PS` where the CPU has it, its exact emulation elsewhere, the same bytes on every
+    /// CPU), or `Auto` (`Bf16` where the CPU has the instruction, else `F32`; `summary.json`
+    /// says which ran). The classifier of discrete actions computes in f32 only.
     #[serde(default, skip_serializing_if = "is_f32")]
     pub precision: crate::Precision,
 }

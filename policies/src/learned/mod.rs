@@ -90,6 +90,13 @@ impl LearnedAgent {
         progress: Option<&fleet_framework::PretrainingProgress<'_>>,
     ) -> Result<Self, PolicyError> {
         config.check().map_err(|e| PolicyError::Config(format!("{}: {}", e.field, e.message)))?;
+        let mut config = config;
+        // `Auto` is chosen here, once: the classifier of discrete actions computes in f32 only.
+        config.precision = match (&spaces.action, config.precision) {
+            (ActionSpace::Discrete { .. }, crate::Precision::Auto) => crate::Precision::F32,
+            (_, precision) => precision.resolve(),
+        };
+        let precision = precision_name(config.precision);
         let o = spaces.observation_dims;
         let mut sizes = vec![o];
         sizes.extend(&config.hidden);
@@ -148,7 +155,7 @@ impl LearnedAgent {
             scratch_act: Vec::new(),
             policy_trace: Trace::default(),
             policy_grads: Gradients::default(),
-            work: LearnerWork::default(),
+            work: LearnerWork { precision, ..LearnerWork::default() },
         };
         agent.pretrain(demonstrations, constraint_data, progress.unwrap_or(&|_, _, _| {}))?;
         Ok(agent)
@@ -502,6 +509,15 @@ impl Agent for LearnedAgent {
     }
 }
 
+/// `precision` as a scene names it.
+fn precision_name(precision: crate::Precision) -> &'static str {
+    match precision {
+        crate::Precision::F32 => "F32",
+        crate::Precision::Bf16 => "Bf16",
+        crate::Precision::Auto => "Auto",
+    }
+}
+
 impl NamedAgent for LearnedAgent {
     const NAME: &'static str = "Learned";
     type Config = LearnedAgentConfig;
@@ -514,23 +530,43 @@ impl NamedAgent for LearnedAgent {
     }
 
     /// Adam's steps are about the learning rate in size: far above the usual 1e-4–1e-3 the
-    /// weights jump and the policy and critics diverge rather than learn.
+    /// weights jump and the policy and critics diverge rather than learn. `Bf16` on a CPU
+    /// without AVX512-BF16 is emulated: the same bytes, more slowly, by a factor measured here.
     fn warnings(
         config: &LearnedAgentConfig,
         _scene: &fleet_framework::SceneContext<'_>,
     ) -> Vec<fleet_framework::ConfigError> {
+        let mut warnings = Vec::new();
         let lr = config.learning_rate.get();
-        if lr <= 0.1 {
-            return Vec::new();
+        if lr > 0.1 {
+            let default = LearnedAgentConfig::default().learning_rate.get();
+            warnings.push(fleet_framework::ConfigError::new(
+                "learning_rate",
+                format!(
+                    "{lr} is far above what Adam trains with (1e-4 to 1e-3; the default is {default}): the \
+                     networks are likely to diverge rather than learn"
+                ),
+            ));
         }
-        let default = LearnedAgentConfig::default().learning_rate.get();
-        vec![fleet_framework::ConfigError::new(
-            "learning_rate",
-            format!(
-                "{lr} is far above what Adam trains with (1e-4 to 1e-3; the default is {default}): the networks \
-                 are likely to diverge rather than learn"
-            ),
-        )]
+        if config.precision == crate::Precision::Bf16
+            && crate::bf16::kernel() == crate::bf16::Bf16Kernel::Emulated
+        {
+            let why = if crate::bf16::has_instruction() {
+                "FLEET_BF16=emulated asks for the emulation"
+            } else {
+                "this CPU has no AVX512-BF16"
+            };
+            let measured = crate::cpu::calibration();
+            warnings.push(fleet_framework::ConfigError::new(
+                "precision",
+                format!(
+                    "Bf16 is emulated ({why}): the same bytes as on a CPU with the instruction, its products \
+                     {:.1} times as slow as F32's here (measured on a 256 × 256 × 256 product)",
+                    measured.emulated_slowdown()
+                ),
+            ));
+        }
+        warnings
     }
 
     /// It pretrains; it estimates goal risk with a goal critic; a checkpoint holds `agent.json`
@@ -551,7 +587,7 @@ impl NamedAgent for LearnedAgent {
         context: fleet_framework::AgentContext<'_>,
     ) -> Result<Self, fleet_framework::ConfigError> {
         let mut config = config.clone();
-        if config.precision != crate::Precision::F32
+        if config.precision == crate::Precision::Bf16
             && matches!(context.environment.spaces().action, ActionSpace::Discrete { .. })
         {
             return Err(fleet_framework::ConfigError::new(
@@ -788,7 +824,7 @@ mod tests {
             LearnedAgent::new(config, spaces.clone(), 1, &demos, &demos, rng::stream(8, "agent"))
                 .expect("agent")
         };
-        let (mut full, mut half) = (build(crate::Precision::F32), build(crate::Precision::Bf16Emulated));
+        let (mut full, mut half) = (build(crate::Precision::F32), build(crate::Precision::Bf16));
         let (l32, l16) = (full.dataset_loss().expect("loss"), half.dataset_loss().expect("loss"));
         assert!(l32 < 0.01 && l16 < 0.01, "both fit the demonstrations: f32 {l32}, bf16 {l16}");
         let mut obs = Batch::zeros(2, 2);
