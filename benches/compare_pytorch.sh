@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # One training step of the learning agent (5-member ensemble + twin-Q safety critic, batch 256)
-# in our kernels (criterion bench `agent_train_step_batch_256/ensemble5+safety_critic`, in f32 and
-# with bf16 products emulated in software) beside the same step in PyTorch on CPU
-# (benches/pytorch_train_step.py: f32, f32 with denormals flushed, and bf16 autocast), in one run,
-# at 1 and 2 threads, each with its share of the machine's f32 peak.
+# in our kernels (criterion bench `agent_train_step_batch_256/ensemble5+safety_critic`, in f32, in
+# bf16 by the AVX512-BF16 instruction where the CPU has it, and in bf16 emulated: the same bits)
+# beside the same step in PyTorch on CPU (benches/pytorch_train_step.py: f32, f32 with denormals
+# flushed, and bf16 autocast), in one run, at 1 and 2 threads, each with its share of the peak
+# measured on this machine for its arithmetic (f32 fused multiply-adds, or VDPBF16PS) and of the
+# nominal f32 peak.
 #
 # Run from anywhere: bash benches/compare_pytorch.sh   (THREADS="1 2" by default)
 # First run sets up target/pytorch-venv (~2.5 GB download, see below); later runs reuse it.
@@ -25,7 +27,8 @@ VENV=target/pytorch-venv
 TORCH_VERSION=${TORCH_VERSION:-2.15.0}
 THREADS=${THREADS:-"1 2"}
 EST=target/criterion/agent_train_step_batch_256/ensemble5+safety_critic/new/estimates.json
-EST_BF16=target/criterion/agent_train_step_batch_256/ensemble5+safety_critic_bf16_emulated/new/estimates.json
+EST_BF16=target/criterion/agent_train_step_batch_256/ensemble5+safety_critic_bf16/new/estimates.json
+EST_BF16EM=target/criterion/agent_train_step_batch_256/ensemble5+safety_critic_bf16_emulated/new/estimates.json
 FLOPS=955252736 # per step, as counted in policies/benches/training.rs
 
 if ! "$VENV/bin/python" -c "import torch" 2>/dev/null; then
@@ -51,13 +54,17 @@ for t in $THREADS; do
     touch "$marker"
     RAYON_NUM_THREADS=$t cargo bench -p fleet-policies --bench training -- agent_train_step 2>&1 | tee "$log" >&2
     # Criterion prints the mean's interval; the median (ns) is in its estimates.json.
-    for e in "$EST" "$EST_BF16"; do
+    for e in "$EST" "$EST_BF16EM"; do
         [ "$e" -nt "$marker" ] || { echo "no fresh $e" >&2; exit 1; }
     done
     peak=$(sed -nE 's/^f32_peak_gflops=([0-9.]+).*/\1/p' "$log" | head -1)
     [ -n "$peak" ] || peak=nan
+    mpeak=$(sed -nE 's/^measured_f32_peak_gflops=([0-9.]+).*/\1/p' "$log" | head -1)
+    mbpeak=$(sed -nE 's/^measured_bf16_peak_gflops=([0-9.]+).*/\1/p' "$log" | head -1)
     candle_ms=$(median_ms "$EST")
-    candle_bf16_ms=$(median_ms "$EST_BF16")
+    # The instruction's row runs only where the CPU has it.
+    if [ "$EST_BF16" -nt "$marker" ]; then candle_bf16_ms=$(median_ms "$EST_BF16"); else candle_bf16_ms=nan; fi
+    candle_bf16em_ms=$(median_ms "$EST_BF16EM")
     line=$("$VENV/bin/python" benches/pytorch_train_step.py --threads "$t")
     echo "$line" >&2
     torch_f32_ms=$(torch_ms "$line")
@@ -69,17 +76,18 @@ for t in $THREADS; do
     line=$("$VENV/bin/python" benches/pytorch_train_step.py --threads "$t" --autocast-bf16 --steps 20 --reps 3 --warmup 5)
     echo "$line" >&2
     autocast_ms=$(torch_ms "$line")
-    rows+=("$(awk -v t="$t" -v c="$candle_ms" -v cb="$candle_bf16_ms" -v p="$torch_f32_ms" -v q="$flush_ms" \
-        -v a="$autocast_ms" -v f="$FLOPS" -v peak="$peak" '
-        function share(ms) { return peak == "nan" ? "-" : sprintf("%.0f%%", 100 * f / ms / 1e6 / peak) }
+    rows+=("$(awk -v t="$t" -v c="$candle_ms" -v cb="$candle_bf16_ms" -v ce="$candle_bf16em_ms" -v p="$torch_f32_ms" -v q="$flush_ms" \
+        -v a="$autocast_ms" -v f="$FLOPS" -v peak="$peak" -v mp="$mpeak" -v mb="$mbpeak" '
+        function share(ms, of) { return (of == "nan" || ms == "nan") ? "-" : sprintf("%.0f%%", 100 * f / ms / 1e6 / of) }
+        function ms(v) { return v == "nan" ? "      -" : sprintf("%7.3f", v) }
         BEGIN {
             best = p < q ? p : q
-            printf "%7s %9.3f (%4s) %11.3f (%4s) %10.3f (%4s) %11.3f %12.3f (%4s) %7.2f\n", t, c, share(c), cb, share(cb), p, share(best), q, a, share(a), best / c
+            printf "%7s %s (%4s|%4s) %s (%4s) %s (%4s) %s (%4s|%4s) %7.3f %s (%4s) %6.2f %6s\n", t, ms(c), share(c, mp), share(c, peak), ms(cb), share(cb, mb), ms(ce), share(ce, mp), ms(p), share(best, mp), share(best, peak), q, ms(a), share(a, mb), best / c, (cb == "nan" ? "-" : sprintf("%.2f", c / cb))
         }')")
 done
 rm -f "$marker" "$log"
 
-echo "(peak): share of the f32 peak at that thread count, as the bench prints it (policies/src/cpu.rs says how it is found)"
-echo "threads  ours_f32_ms (peak)  ours_bf16em_ms (peak)  pytorch_ms (peak)  pytorch_ftz  pytorch_bf16ac (peak)  pytorch/ours"
-echo "  (bf16em: our bf16 products rounded in software; bf16ac: PyTorch's torch.autocast(cpu, bfloat16); (peak): share of the f32 peak; pytorch/ours: the faster PyTorch f32 over ours, >1: ours faster)"
+echo "(measured|nominal): share of the peak measured here for the arithmetic (f32 FMAs, or VDPBF16PS for bf16 by the instruction) | of the nominal f32 peak, at that thread count (policies/src/cpu.rs)"
+echo "threads  ours_f32_ms  ours_bf16_ms  ours_bf16em_ms  pytorch_ms  pytorch_ftz  pytorch_bf16ac  pytorch/ours  f32/bf16"
+echo "  (bf16: by AVX512-BF16; bf16em: the same bits emulated in f32 arithmetic; bf16ac: PyTorch's torch.autocast(cpu, bfloat16); pytorch/ours: the faster PyTorch f32 over our f32, >1: ours faster; f32/bf16: our f32 step over our bf16 one)"
 printf '%s\n' "${rows[@]}"

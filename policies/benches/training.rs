@@ -145,11 +145,16 @@ fn bench_agent(c: &mut Criterion) {
     let half = LearnedAgentConfig { precision: Precision::Bf16, ..config };
     let mut half =
         LearnedAgent::new(half, spaces, 10, &demos, &constraint, rng::stream(3, "agent")).expect("agent");
-    // What benches/compare_pytorch.sh divides the rates by.
-    match fleet_policies::cpu::f32_peak(fleet_policies::cpu::learner_threads()) {
+    // What benches/compare_pytorch.sh divides the rates by: the nominal f32 peak, and the peaks
+    // measured here (f32 fused multiply-adds, and the bf16 instruction where the CPU has it).
+    let threads = fleet_policies::cpu::learner_threads();
+    match fleet_policies::cpu::f32_peak(threads) {
         Some(peak) => eprintln!("f32_peak_gflops={:.1} ({peak})", peak.gflops()),
         None => eprintln!("f32_peak_gflops=unknown"),
     }
+    let measured = fleet_policies::cpu::calibration();
+    eprintln!("measured_f32_peak_gflops={:.1} ({measured})", measured.peak_gflops("F32", threads));
+    eprintln!("measured_bf16_peak_gflops={:.1}", measured.peak_gflops("Bf16", threads));
 
     // Policy step: fwd + bwd of K members. Critic step: π(s′) (K members), the target twins,
     // then fwd + bwd of the twins. Per sample and member: 66,560 MACs (ensemble), 66,816 (critic).

@@ -251,6 +251,32 @@ fn learning_runs_are_the_same_on_one_and_two_threads_in_either_precision() {
     assert!(outputs[0].1 != outputs[1].1, "bf16 weights are not f32's");
 }
 
+/// `precision: Auto` runs in bf16 where the CPU has AVX512-BF16 and in f32 elsewhere, and
+/// `summary.json` says which; its outputs are then those of the precision it chose.
+#[test]
+fn auto_precision_chooses_by_the_cpu_and_says_which() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut metrics = Vec::new();
+    for precision in ["Auto", "F32", "Bf16"] {
+        let resolved = scene(dir.path(), (300, 20, 20), &format!(", train_after: 0, precision: {precision}"));
+        let out = dir.path().join(precision);
+        let options = RunOptions { out: Some(out.clone()), progress: Progress::Quiet, ..Default::default() };
+        fleet::run::run(&resolved, &options).expect("run");
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+                .expect("json");
+        metrics.push((
+            json["learner"]["precision"].as_str().map(str::to_owned),
+            std::fs::read(out.join("metrics.csv")).expect("metrics"),
+        ));
+    }
+    let chosen = if fleet_policies::bf16::has_instruction() { "Bf16" } else { "F32" };
+    assert_eq!(metrics[0].0.as_deref(), Some(chosen));
+    let same_as = if chosen == "Bf16" { &metrics[2] } else { &metrics[1] };
+    assert!(metrics[0].1 == same_as.1, "Auto's outputs are {chosen}'s");
+    assert!(metrics[1].1 != metrics[2].1, "the two precisions differ");
+}
+
 /// A learning run counts its products' arithmetic during the steps (not the pretraining), by
 /// part, and reports it against the machine's peak in `summary.json` and the end-of-run table;
 /// a run without a learner reports none.
