@@ -12,6 +12,9 @@ pub enum PolicyError {
     /// The configuration does not fit the environment.
     #[error("{0}")]
     Config(String),
+    /// A kernel was asked for that this CPU cannot run.
+    #[error("{0}")]
+    Unsupported(&'static str),
     /// A snapshot's state does not read or does not fit this agent.
     #[error("{0}")]
     State(#[from] fleet_framework::StateError),

@@ -88,9 +88,11 @@ pub fn kernel() -> Bf16Kernel {
 /// Makes `kernel` compute this process's bf16 products from now on (the bits are the same
 /// either way: this is for measuring one against the other). The instruction is refused where
 /// the CPU does not have it.
-pub fn set_kernel(kernel: Bf16Kernel) -> Result<(), String> {
+pub fn set_kernel(kernel: Bf16Kernel) -> Result<(), crate::PolicyError> {
     if kernel == Bf16Kernel::Instruction && !has_instruction() {
-        return Err("this CPU has no AVX512-BF16: its bf16 products are emulated".into());
+        return Err(crate::PolicyError::Unsupported(
+            "this CPU has no AVX512-BF16: its bf16 products are emulated",
+        ));
     }
     CHOSEN.store(if kernel == Bf16Kernel::Instruction { INSTRUCTION } else { EMULATED }, Ordering::Relaxed);
     Ok(())
