@@ -47,7 +47,8 @@ pub enum Precision {
     /// instruction where the CPU has it, emulated bit for bit elsewhere (slower than `F32` there),
     /// so a run gives the same bytes on every CPU ([`crate::bf16`] says how the sums are ordered).
     Bf16,
-    /// The fastest of the two on this CPU: `Bf16` where it has AVX512-BF16, else `F32`. Its
+    /// The fastest of the two on this CPU: `Bf16` where it has AVX512-BF16 (and the instruction
+    /// agrees with the emulation), else `F32`. Its
     /// runs' bytes depend on the CPU; `summary.json` records the precision it chose.
     Auto,
 }
@@ -56,7 +57,7 @@ impl Precision {
     /// The precision the products run in: `Auto` resolved for this CPU, the others as they are.
     pub fn resolve(self) -> Precision {
         match self {
-            Precision::Auto if bf16::has_instruction() => Precision::Bf16,
+            Precision::Auto if bf16::instruction_agrees() => Precision::Bf16,
             Precision::Auto => Precision::F32,
             other => other,
         }

@@ -26,6 +26,8 @@ pub use mlp::{BatchedMlp, Gradients, Head, Precision, Trace};
 /// from 0 (or from the destination's value when accumulating): the same bits whichever kernel
 /// runs, on every CPU.
 pub mod bf16 {
-    pub use crate::kernels::bf16::{Bf16Kernel, dot_pair, has_instruction, kernel, set_kernel, to_bf16};
+    pub use crate::kernels::bf16::{
+        Bf16Kernel, dot_pair, has_instruction, instruction_agrees, kernel, set_kernel, to_bf16,
+    };
 }
 pub use normalize::Normalizer;

@@ -533,7 +533,7 @@ fn every_precision_is_accepted_and_an_emulated_bf16_says_how_much_slower() {
         let check = fleet(&["check", scene, "--set", &format!("agent.precision={precision}")], dir.path());
         let stderr = String::from_utf8_lossy(&check.stderr);
         assert!(check.status.success(), "{precision}: {stderr}");
-        let emulated = precision == "Bf16" && !fleet_policies::bf16::has_instruction();
+        let emulated = precision == "Bf16" && !fleet_policies::bf16::instruction_agrees();
         assert_eq!(stderr.contains("Bf16 is emulated"), emulated, "{precision}: {stderr}");
     }
     let emulated = Command::new(env!("CARGO_BIN_EXE_fleet"))

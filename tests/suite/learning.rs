@@ -270,7 +270,7 @@ fn auto_precision_chooses_by_the_cpu_and_says_which() {
             std::fs::read(out.join("metrics.csv")).expect("metrics"),
         ));
     }
-    let chosen = if fleet_policies::bf16::has_instruction() { "Bf16" } else { "F32" };
+    let chosen = if fleet_policies::bf16::instruction_agrees() { "Bf16" } else { "F32" };
     assert_eq!(metrics[0].0.as_deref(), Some(chosen));
     let same_as = if chosen == "Bf16" { &metrics[2] } else { &metrics[1] };
     assert!(metrics[0].1 == same_as.1, "Auto's outputs are {chosen}'s");
@@ -482,7 +482,7 @@ fn checkpoint_matches_fixture(name: &str, out: &Path) {
 /// `tests/fixtures/learning-bf16/scene.ron`.
 #[test]
 fn a_bf16_learning_run_gives_the_committed_bytes_on_any_cpu_with_either_kernel() {
-    use fleet_policies::bf16::{Bf16Kernel, has_instruction, kernel, set_kernel};
+    use fleet_policies::bf16::{Bf16Kernel, instruction_agrees, kernel, set_kernel};
     let dir = tempfile::tempdir().expect("temp dir");
     let chosen = kernel();
     let out = crate::common::run_matches_fixture("learning-bf16", &dir.path().join(chosen.name()));
@@ -491,9 +491,9 @@ fn a_bf16_learning_run_gives_the_committed_bytes_on_any_cpu_with_either_kernel()
     let json: serde_json::Value = serde_json::from_str(&text).expect("json");
     assert_eq!(json["learner"]["precision"], "Bf16");
     assert_eq!(json["learner"]["bf16_kernel"], chosen.name());
-    if !has_instruction() {
+    if !instruction_agrees() {
         eprintln!(
-            "this CPU has no AVX512-BF16: the run above was the emulation's; the instruction's kernel is left to a CPU with it"
+            "this CPU has no AVX512-BF16 (or one that differs from the emulation): the run above was the emulation's; the instruction's kernel is left to a CPU with it"
         );
         return;
     }

@@ -551,10 +551,12 @@ impl NamedAgent for LearnedAgent {
         if config.precision == crate::Precision::Bf16
             && crate::bf16::kernel() == crate::bf16::Bf16Kernel::Emulated
         {
-            let why = if crate::bf16::has_instruction() {
-                "FLEET_BF16=emulated asks for the emulation"
-            } else {
+            let why = if !crate::bf16::has_instruction() {
                 "this CPU has no AVX512-BF16"
+            } else if !crate::bf16::instruction_agrees() {
+                "this CPU's VDPBF16PS does not compute what the emulation does"
+            } else {
+                "FLEET_BF16=emulated asks for the emulation"
             };
             let measured = crate::cpu::calibration();
             warnings.push(fleet_framework::ConfigError::new(

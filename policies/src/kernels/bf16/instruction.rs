@@ -68,6 +68,25 @@ pub(super) unsafe fn interleave(even: &[f32], odd: Option<&[f32]>, out: &mut [u3
     }
 }
 
+/// One `VDPBF16PS` on 16 lanes: `src` plus the products of the pairs `a` and `b`.
+///
+/// # Safety
+/// The CPU has AVX-512F and AVX512-BF16.
+#[target_feature(enable = "avx512f,avx512bf16")]
+pub(super) unsafe fn lanes(src: &[f32; 16], a: &[u32; 16], b: &[u32; 16]) -> [f32; 16] {
+    let mut out = [0.0f32; 16];
+    // SAFETY: each array holds 16 elements of 4 bytes, one vector.
+    unsafe {
+        let r = _mm512_dpbf16_ps(
+            _mm512_loadu_ps(src.as_ptr()),
+            bh(_mm512_loadu_si512(a.as_ptr().cast())),
+            bh(_mm512_loadu_si512(b.as_ptr().cast())),
+        );
+        _mm512_storeu_ps(out.as_mut_ptr(), r);
+    }
+    out
+}
+
 /// A vector of 32 bf16 (as the instruction reads it) from its bits.
 #[inline(always)]
 fn bh(bits: __m512i) -> __m512bh {

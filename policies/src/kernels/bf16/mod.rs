@@ -66,9 +66,64 @@ pub fn has_instruction() -> bool {
     }
 }
 
-/// The kernel this process computes bf16 products with: the instruction where the CPU has it,
-/// the emulation elsewhere or when the environment sets `FLEET_BF16=emulated` (read once), or
-/// what [`set_kernel`] chose.
+/// Whether this CPU has `VDPBF16PS` and it computes what the emulation computes: checked once
+/// per process on 4,096 generated lanes (ordinary values, any bit patterns, cancelling
+/// products), a few microseconds. The vectors the emulation was made from were recorded on one
+/// CPU (a Zen 5); a CPU whose instruction rounds or orders otherwise is left to the emulation, so
+/// its runs keep the bytes of every other CPU.
+pub fn instruction_agrees() -> bool {
+    static AGREES: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *AGREES.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        if has_instruction() {
+            let mut state = 0x2545_f491_4f6c_dd1d_u64;
+            let mut next = move || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                state
+            };
+            for record in 0..256 {
+                let any_bits = record % 4 == 3;
+                let mut draw = |scale: f32| {
+                    let bits = next();
+                    if any_bits {
+                        bits as u32
+                    } else {
+                        ((bits >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0).mul_add(scale, 0.0).to_bits()
+                    }
+                };
+                let src: [f32; 16] = std::array::from_fn(|_| f32::from_bits(draw(64.0)));
+                let pair = |draw: &mut dyn FnMut(f32) -> u32| {
+                    u32::from(to_bf16(f32::from_bits(draw(4.0))))
+                        | (u32::from(to_bf16(f32::from_bits(draw(4.0)))) << 16)
+                };
+                let a: [u32; 16] = std::array::from_fn(|_| pair(&mut draw));
+                let mut b: [u32; 16] = std::array::from_fn(|_| pair(&mut draw));
+                if record % 8 == 5 {
+                    // The two products of each lane cancel.
+                    for (b, a) in b.iter_mut().zip(&a) {
+                        *b = (a >> 16) | ((a & 0xffff) << 16) ^ 0x8000_0000;
+                    }
+                }
+                // SAFETY: the CPU has AVX-512F and AVX512-BF16.
+                let got = unsafe { instruction::lanes(&src, &a, &b) };
+                for i in 0..16 {
+                    let want = dot_pair(src[i], a[i], b[i]);
+                    if got[i].to_bits() != want.to_bits() && !(got[i].is_nan() && want.is_nan()) {
+                        return false;
+                    }
+                }
+            }
+            return true;
+        }
+        false
+    })
+}
+
+/// The kernel this process computes bf16 products with: the instruction where the CPU has it
+/// and it agrees with the emulation ([`instruction_agrees`]), the emulation elsewhere or when the
+/// environment sets `FLEET_BF16=emulated` (read once), or what [`set_kernel`] chose.
 pub fn kernel() -> Bf16Kernel {
     match CHOSEN.load(Ordering::Relaxed) {
         INSTRUCTION => Bf16Kernel::Instruction,
@@ -76,7 +131,7 @@ pub fn kernel() -> Bf16Kernel {
         _ => {
             let emulate = std::env::var("FLEET_BF16").is_ok_and(|v| v == "emulated");
             let chosen =
-                if has_instruction() && !emulate { Bf16Kernel::Instruction } else { Bf16Kernel::Emulated };
+                if instruction_agrees() && !emulate { Bf16Kernel::Instruction } else { Bf16Kernel::Emulated };
             // A concurrent first call may have stored its own choice: both read the same
             // environment, so they agree.
             let _ = set_kernel(chosen);
@@ -87,11 +142,16 @@ pub fn kernel() -> Bf16Kernel {
 
 /// Makes `kernel` compute this process's bf16 products from now on (the bits are the same
 /// either way: this is for measuring one against the other). The instruction is refused where
-/// the CPU does not have it.
+/// the CPU does not have it or it does not agree with the emulation.
 pub fn set_kernel(kernel: Bf16Kernel) -> Result<(), crate::PolicyError> {
     if kernel == Bf16Kernel::Instruction && !has_instruction() {
         return Err(crate::PolicyError::Unsupported(
             "this CPU has no AVX512-BF16: its bf16 products are emulated",
+        ));
+    }
+    if kernel == Bf16Kernel::Instruction && !instruction_agrees() {
+        return Err(crate::PolicyError::Unsupported(
+            "this CPU's VDPBF16PS does not compute what the emulation computes: its bf16 products are emulated",
         ));
     }
     CHOSEN.store(if kernel == Bf16Kernel::Instruction { INSTRUCTION } else { EMULATED }, Ordering::Relaxed);
@@ -445,6 +505,29 @@ mod tests {
             eprintln!("skipped: this CPU has no AVX512-BF16 (the emulation's test covers the arithmetic)");
             return;
         }
+        if !instruction_agrees() {
+            // A CPU whose instruction is not the recorded one's: its products must be emulated.
+            eprintln!(
+                "this CPU's VDPBF16PS differs from the emulation (and the Zen 5 it was recorded on): it is not used"
+            );
+            assert_eq!(kernel(), Bf16Kernel::Emulated);
+            assert!(set_kernel(Bf16Kernel::Instruction).is_err());
+            // And the check is right that it differs: some recorded lane comes out otherwise.
+            #[cfg(target_arch = "x86_64")]
+            let differs = dot_records().iter().any(|r| {
+                let (src, a, b) = (
+                    std::array::from_fn(|i| r.src[i]),
+                    std::array::from_fn(|i| r.a[i]),
+                    std::array::from_fn(|i| r.b[i]),
+                );
+                // SAFETY: the CPU has the instruction (checked above).
+                let got = unsafe { instruction::lanes(&src, &a, &b) };
+                (0..16).any(|i| !same(got[i], r.result[i]))
+            });
+            #[cfg(target_arch = "x86_64")]
+            assert!(differs, "the instruction reproduces every recorded lane, yet the check refused it");
+            return;
+        }
         kernel_reproduces_the_lanes(Bf16Kernel::Instruction);
     }
 
@@ -561,8 +644,10 @@ mod tests {
         let emulated = products(Bf16Kernel::Emulated);
         // The products are the chain of lanes, element by element.
         assert!(emulated.iter().flatten().any(|v| *v != 0.0));
-        if !has_instruction() {
-            eprintln!("skipped: this CPU has no AVX512-BF16 to compare the emulation with");
+        if !instruction_agrees() {
+            eprintln!(
+                "skipped: this CPU has no AVX512-BF16 that agrees with the emulation to compare it with"
+            );
             return;
         }
         let instruction = products(Bf16Kernel::Instruction);
