@@ -575,30 +575,53 @@ mod tests {
         all
     }
 
+    /// Ordinary operands of an `m × k` by `k × n` product (seeds `seed`, `seed + 1`), packed for
+    /// the emulation.
+    struct Operands {
+        left: Vec<u32>,
+        right: Vec<u32>,
+        shape: (usize, usize),
+        pairs: usize,
+        left_steps: (usize, usize),
+        stride: usize,
+        tiny: bool,
+    }
+
+    impl Operands {
+        fn new((m, n, k): (usize, usize, usize), seed: u64) -> Self {
+            let (a, b) = (operand(m * k, seed, false), operand(k * n, seed + 1, false));
+            let (mut left, mut right) = (Vec::new(), Vec::new());
+            let (pairs, left_steps, tiny_left) =
+                pack_left(View::new(&a, m, k), &mut left, Bf16Kernel::Emulated);
+            let ((_, stride), tiny_right) = pack_right(View::new(&b, k, n), &mut right, Bf16Kernel::Emulated);
+            Self { left, right, shape: (m, n), pairs, left_steps, stride, tiny: tiny_left || tiny_right }
+        }
+
+        fn packed(&self, accumulate: bool, flushes: bool) -> Packed<'_> {
+            Packed {
+                left: &self.left,
+                left_steps: self.left_steps,
+                right: &self.right,
+                rows: self.shape.0,
+                cols: self.shape.1,
+                pairs: self.pairs,
+                stride: self.stride,
+                accumulate,
+                flushes,
+            }
+        }
+    }
+
     /// The emulation's plain kernel (no flushes) gives the flushing kernel's bits on operands
     /// without values below 2⁻⁵⁰, whose partial sums cannot be subnormal.
     #[test]
     fn leaving_the_flushes_out_changes_no_bit_where_no_sum_can_be_subnormal() {
         let (m, n, k) = (13, 70, 300);
-        let (a, b) = (operand(m * k, 1, false), operand(k * n, 2, false));
-        let (mut left, mut right) = (Vec::new(), Vec::new());
-        let (pairs, left_steps, tiny_left) = pack_left(View::new(&a, m, k), &mut left, Bf16Kernel::Emulated);
-        let ((_, stride), tiny_right) = pack_right(View::new(&b, k, n), &mut right, Bf16Kernel::Emulated);
-        assert!(!tiny_left && !tiny_right);
+        let operands = Operands::new((m, n, k), 1);
+        assert!(!operands.tiny);
         let run = |flushes: bool, accumulate: bool| {
             let mut dst = operand(m * n, 3, false);
-            let packed = Packed {
-                left: &left,
-                left_steps,
-                right: &right,
-                rows: m,
-                cols: n,
-                pairs,
-                stride,
-                accumulate,
-                flushes,
-            };
-            product(Bf16Kernel::Emulated, &mut dst, &packed);
+            product(Bf16Kernel::Emulated, &mut dst, &operands.packed(accumulate, flushes));
             dst.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
         };
         for accumulate in [false, true] {
@@ -611,23 +634,10 @@ mod tests {
     #[test]
     fn every_width_of_the_emulation_gives_the_same_bits() {
         for (m, n, k) in [(13, 70, 300), (1, 1, 1), (7, 33, 5), (6, 64, 2)] {
-            let (a, b) = (operand(m * k, 5, false), operand(k * n, 6, false));
-            let (mut left, mut right) = (Vec::new(), Vec::new());
-            let (pairs, left_steps, _) = pack_left(View::new(&a, m, k), &mut left, Bf16Kernel::Emulated);
-            let ((_, stride), _) = pack_right(View::new(&b, k, n), &mut right, Bf16Kernel::Emulated);
+            let operands = Operands::new((m, n, k), 5);
             for accumulate in [false, true] {
-                let packed = Packed {
-                    left: &left,
-                    left_steps,
-                    right: &right,
-                    rows: m,
-                    cols: n,
-                    pairs,
-                    stride,
-                    accumulate,
-                    flushes: false,
-                };
-                let all = emulated::every_width(&operand(m * n, 7, false), &packed);
+                let all =
+                    emulated::every_width(&operand(m * n, 7, false), &operands.packed(accumulate, false));
                 for (name, bits) in &all[1..] {
                     assert_eq!(
                         bits, &all[0].1,
