@@ -12,6 +12,8 @@ use crate::scene::ResolvedScene;
 pub struct AppOptions {
     /// Build a trace line every step.
     pub trace: bool,
+    /// Record every robot's signals every step ([`fleet_framework::signals`]).
+    pub signals: bool,
     /// Fail when two unordered systems touch the same data.
     pub strict_ambiguity: bool,
     /// Where the agent saves its checkpoints (none when `None`).
@@ -266,8 +268,30 @@ pub fn build_app_with(
     }
     drop(entry);
     scene.allocation.install(&mut app).map_err(BuildError::allocation)?;
+    if options.signals {
+        let (risk_threshold, uncertainty_threshold) = thresholds(&scene.allocation);
+        app.add_plugins(fleet_framework::signals::SignalsPlugin { risk_threshold, uncertainty_threshold });
+    }
     app.insert_resource(Checkpoints { dir: options.checkpoints.clone(), every: scene.checkpoint_every });
     app.finish();
     app.cleanup();
     Ok(app)
+}
+
+/// The risk and uncertainty thresholds of an allocation whose config has fields of these names
+/// (C.U.R. and its relatives), NaN where it has none.
+fn thresholds(allocation: &fleet_framework::PriorityChoice) -> (f32, f32) {
+    fn find(value: &serde_json::Value, field: &str) -> Option<f64> {
+        match value {
+            serde_json::Value::Object(map) => map
+                .get(field)
+                .and_then(serde_json::Value::as_f64)
+                .or_else(|| map.values().find_map(|v| find(v, field))),
+            serde_json::Value::Array(items) => items.iter().find_map(|v| find(v, field)),
+            _ => None,
+        }
+    }
+    let value = serde_json::to_value(allocation).unwrap_or_default();
+    let get = |field| find(&value, field).map_or(f32::NAN, |v| v as f32);
+    (get("risk_threshold"), get("uncertainty_threshold"))
 }

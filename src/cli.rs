@@ -276,6 +276,35 @@ enum Command {
         /// `fleet compare DIR`) as one table, a column per study.
         #[arg(long, conflicts_with_all = ["metric", "at", "claims", "out"])]
         table: bool,
+        /// One verdict over the studies, each DIR a task: per-task normalized scores (0 =
+        /// Behavior Cloning, 1 = the task's best group), their IQM with stratified bootstrap
+        /// intervals, probabilities of improvement and performance profiles; writes across.md,
+        /// across.json, across.svg and across.png into --out [default: ./across].
+        #[arg(long, conflicts_with_all = ["at", "claims", "table"])]
+        across: bool,
+    },
+    /// How well each priority signal predicts what it stands for, from runs made with
+    /// `--signals`: risk against a violation soon, goal risk against the episode failing,
+    /// uncertainty against the supervisor disagreeing (AUC, Brier score, reliability, by episode
+    /// step); writes signals.json, signals.svg and signals.png.
+    Signals {
+        /// Run directories or sweep output directories (each finished cell is a run, pooled by
+        /// group).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// "A violation soon" is within K steps [default: each run's t_T].
+        #[arg(long, value_name = "K")]
+        within: Option<u32>,
+        /// The supervisor disagrees when its action differs from the policy's by more than this
+        /// (in half-ranges of the action space, root mean square over dimensions).
+        #[arg(long, default_value_t = crate::signals::DISAGREE)]
+        disagree: f32,
+        /// Where signals.json and the picture go [default: the first DIR].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print nothing but errors.
+        #[arg(short, long)]
+        quiet: bool,
     },
     /// Plot metrics over time (mean ± 1 std per group) of sweep outputs or run directories.
     #[cfg(feature = "plot")]
@@ -334,6 +363,11 @@ struct RunOutputs {
     /// Also write trace.jsonl, one line per step.
     #[arg(long)]
     trace: bool,
+    /// Also record each robot's estimates (uncertainty, risk, goal risk), its rank and reasons,
+    /// a sample of the supervisor's disagreement and what followed, into signals.bin (read by
+    /// `fleet signals`).
+    #[arg(long)]
+    signals: bool,
     /// Replace the output directory if it holds an earlier run (or anything else).
     #[arg(long)]
     force: bool,
@@ -359,6 +393,7 @@ impl RunOutputs {
         RunOptions {
             out: resume.clone().or(self.out),
             trace: self.trace,
+            signals: self.signals,
             progress,
             force: self.force,
             resume: resume.is_some(),
@@ -774,6 +809,17 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             }
         }
         Command::Compare { dirs, table: true, .. } => outln!("{}", crate::compare::glance(&dirs)?.trim_end()),
+        Command::Compare { dirs, metric, out, seed, quiet, across: true, .. } => {
+            let metrics = if metric.is_empty() { vec!["successes".to_owned()] } else { metric };
+            let out = out.unwrap_or_else(|| PathBuf::from("across"));
+            let (_, text, written) = crate::compare::across::run(&dirs, &metrics, seed, &out)?;
+            if !quiet {
+                outln!("{}", text.trim_end());
+                for file in &written {
+                    outln!("{}", file.display());
+                }
+            }
+        }
         Command::Compare { dirs, out, quiet, table: false, .. }
             if !crate::compare::paired::session_dirs(&dirs).is_empty() =>
         {
@@ -785,7 +831,7 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                 }
             }
         }
-        Command::Compare { dirs, metric, at, claims, out, seed, quiet, table: false } => {
+        Command::Compare { dirs, metric, at, claims, out, seed, quiet, table: false, across: false } => {
             let options = crate::compare::CompareOptions {
                 dirs,
                 metrics: metric,
@@ -798,6 +844,22 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             let report = crate::compare::run(&options)?;
             if !quiet {
                 outln!("{}", report.markdown.trim_end());
+                for file in &report.written {
+                    outln!("{}", file.display());
+                }
+            }
+        }
+        Command::Signals { dirs, within, disagree, out, quiet } => {
+            if !(disagree.is_finite() && disagree >= 0.0) {
+                anyhow::bail!("--disagree {disagree}: give a finite number ≥ 0");
+            }
+            if within == Some(0) {
+                anyhow::bail!("--within 0: a violation soon needs at least 1 step");
+            }
+            let report =
+                crate::signals::run(&crate::signals::SignalsOptions { dirs, within, disagree, out })?;
+            if !quiet {
+                outln!("{}", crate::signals::markdown(&report).trim_end());
                 for file in &report.written {
                     outln!("{}", file.display());
                 }

@@ -22,4 +22,4 @@ pub use tools::plot;
 pub use tools::robots;
 #[cfg(feature = "serve")]
 pub use tools::serve;
-pub use tools::{aggregate, compare, eval, results, schedule, sweep};
+pub use tools::{aggregate, compare, eval, results, schedule, signals, sweep};

@@ -116,7 +116,9 @@ impl Plugin for FleetPlugin {
         .configure_sets(Update, FleetSystems::Train.run_if(learning))
         .configure_sets(
             Update,
-            (ScoreSystems::Estimate, ScoreSystems::Rank).chain().in_set(FleetSystems::Score),
+            (ScoreSystems::Estimate, ScoreSystems::Rank, ScoreSystems::Note)
+                .chain()
+                .in_set(FleetSystems::Score),
         )
         .configure_sets(
             Update,

@@ -222,7 +222,17 @@ pub trait Environment: Send + Sync + 'static {
     /// ([`StepPlan::supervised`]): writes the action it executed, which is what joins the
     /// dataset. The default leaves the action the core's supervisor wrote.
     fn executed_action(&self, _i: usize, _action: &mut [f32]) {}
+    /// What the `successes` its moves credit ([`Moved::successes`]) count, in words, for the
+    /// tables that show them (`summary.json`'s `success_unit`). The default, "completed tasks":
+    /// at most one per episode, as the paper counts successes in its simulation experiments.
+    fn success_unit(&self) -> &'static str {
+        "completed tasks"
+    }
 }
+
+/// What an app's environment counts as its successes ([`Environment::success_unit`]).
+#[derive(Resource, Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SuccessUnit(pub &'static str);
 
 /// The step order's decision for every robot, as [`Environment::prepare`] is given it.
 #[derive(Clone, Copy, Debug)]
@@ -340,6 +350,7 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
             .expect("invariant: an EnvironmentPlugin is built once");
         let spaces = env.env.spaces();
         let keys = env.env.keys();
+        let success_unit = env.env.success_unit();
         let n = env.env.robots();
         if let Some(fleet) = app.world().get_resource::<crate::FleetConfig>() {
             assert_eq!(
@@ -363,9 +374,16 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
         world.insert_resource(ExecutedActions(Batch::zeros(n, spaces.action.dims())));
         world.insert_resource(EnvironmentSpaces(spaces));
         world.insert_resource(EnvironmentKeys(keys));
+        world.insert_resource(SuccessUnit(success_unit));
         app.add_systems(Update, observe_robots::<E>.in_set(FleetSystems::Observe))
             .add_systems(Update, draw_robots::<E>.in_set(InterveneSystems::Draw))
             .add_systems(Update, teleoperate::<E>.in_set(InterveneSystems::Teleoperate))
+            .add_systems(
+                Update,
+                ask_supervisor::<E>.in_set(crate::sets::ScoreSystems::Estimate).run_if(
+                    bevy_ecs::schedule::common_conditions::resource_exists::<crate::signals::Signals>,
+                ),
+            )
             .add_systems(Update, advance_robots::<E>.in_set(StepSystems::Advance));
     }
 }
@@ -428,6 +446,46 @@ pub fn observe_robots<E: Environment>(
         env.env.observe(i, observations.0.row_mut(i));
         *constraint = env.env.constraint(i);
     }
+}
+
+/// Score, when the run records its signals ([`crate::signals`]): the supervisor's action for
+/// this step's sample of robots, against the policy's. The supervisor is asked with a copy of
+/// its random stream, and its own state is put back after the questions, so the run goes on as
+/// it would have; a supervisor that cannot save its state is not asked.
+pub fn ask_supervisor<E: Environment>(
+    env: Res<Env<E>>,
+    mut supervisor: ResMut<Sup<E>>,
+    spaces: Res<EnvironmentSpaces>,
+    proposed: Res<ProposedActions>,
+    robots: Res<RobotStates>,
+    clock: Res<crate::fleet::FleetClock>,
+    mut signals: ResMut<crate::signals::Signals>,
+    mut action: Local<Vec<f32>>,
+) {
+    let signals = &mut *signals;
+    if let Some(header) = signals.header.as_mut() {
+        header.horizon = env.env.horizon();
+    }
+    let n = robots.len();
+    signals.records.resize(n, crate::signals::SignalRecord::default());
+    let asked: Vec<usize> =
+        (0..n).filter(|&i| crate::signals::sampled(clock.t, i) && !robots.constraint[i]).collect();
+    if asked.is_empty() {
+        return;
+    }
+    let Sup { supervisor, rng } = &mut *supervisor;
+    let Ok(state) = supervisor.save_state() else { return };
+    let mut copy = rng.clone();
+    let space = &spaces.0.action;
+    action.resize(space.dims(), 0.0);
+    for i in asked {
+        action.fill(0.0);
+        supervisor.act(&env.env, i, &mut copy, &mut action);
+        space.clip(&mut action);
+        signals.records[i].disagreement =
+            Some(crate::signals::disagreement(space, &action, proposed.0.row(i)));
+    }
+    supervisor.restore_state(&state).expect("invariant: a supervisor restores the state it has just saved");
 }
 
 /// Intervene: each robot's executed action — the policy's, the supervisor's (or a person's) under

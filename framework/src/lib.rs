@@ -23,6 +23,7 @@ pub mod rng;
 mod ron_text;
 pub mod scene;
 mod sets;
+pub mod signals;
 pub mod snapshot;
 pub mod solo;
 pub mod steps;
@@ -41,7 +42,7 @@ pub use core::{FleetPlugin, Learning, conclude_step, perform_interventions};
 pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
 pub use environment::{
     ActionSpace, Env, Environment, EnvironmentKeys, EnvironmentPlugin, EnvironmentSpaces, ImageShape, Moved,
-    Spaces, StepPlan, Sup, Supervisor, Transition, observe_robots, random_action, supervisor_fn,
+    Spaces, StepPlan, SuccessUnit, Sup, Supervisor, Transition, observe_robots, random_action, supervisor_fn,
 };
 pub use error::FrameworkError;
 pub use fleet::{

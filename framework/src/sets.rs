@@ -31,13 +31,16 @@ pub enum FleetSystems {
     Record,
 }
 
-/// The two halves of [`FleetSystems::Score`], chained inside it.
+/// The three parts of [`FleetSystems::Score`], chained inside it.
 #[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ScoreSystems {
     /// The agent estimates uncertainty, risk and goal risk of each robot.
     Estimate,
     /// The active priority function turns the estimates into the ranking.
     Rank,
+    /// Whoever records the step's signals notes the estimates and the ranking
+    /// ([`signals`](crate::signals)); empty otherwise.
+    Note,
 }
 
 /// The two halves of [`FleetSystems::Step`], chained inside it.

@@ -137,6 +137,7 @@ fn run(
             let options = RunOptions {
                 out,
                 trace,
+                signals: false,
                 progress: if quiet { Progress::Quiet } else { Progress::Auto },
                 force,
                 resume,

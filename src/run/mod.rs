@@ -48,6 +48,8 @@ pub struct RunOptions {
     pub out: Option<PathBuf>,
     /// Write `trace.jsonl`.
     pub trace: bool,
+    /// Write `signals.bin` ([`fleet_framework::signals`]).
+    pub signals: bool,
     /// Progress reporting.
     pub progress: Progress,
     /// Replace what `out` holds (otherwise a non-empty `out` is refused and left as it is).
@@ -90,6 +92,8 @@ pub struct RunSummary {
     /// `refused_messages` (unknown robots, wrong keys), `unreadable_messages` and `robot_joins`.
     /// Empty without them.
     pub model_times: Vec<(&'static str, u64)>,
+    /// What its `successes` count ([`fleet_framework::Environment::success_unit`]).
+    pub success_unit: Option<&'static str>,
     /// What made the run ([`crate::provenance::json`]): version, commit, kernels, scene digest.
     pub provenance: serde_json::Value,
 }
@@ -273,8 +277,11 @@ pub fn incomplete_dir(dir: &Path) -> PathBuf {
     dir.with_file_name(name)
 }
 
+/// The file `--signals` writes in a run's directory ([`fleet_framework::signals`]).
+pub const SIGNALS_FILE: &str = "signals.bin";
+
 /// Runs the scene and writes `scene.ron`, `metrics.csv`, `summary.json` and, with `trace`,
-/// `trace.jsonl`.
+/// `trace.jsonl`, with `signals`, `signals.bin`.
 pub fn run(resolved: &ResolvedScene, options: &RunOptions) -> Result<RunSummary, RunError> {
     run_with(resolved, options, |_| {})
 }
@@ -290,15 +297,16 @@ pub fn run_with(
     let work = incomplete_dir(&dir);
     let scene_text = resolved.to_ron();
     let state = starting_state(resolved, options, &dir, &work, &scene_text)?;
-    let trace = match &state {
-        Some(state) => state.trace_len.is_some(),
-        None => options.trace,
+    let (trace, signals) = match &state {
+        Some(state) => (state.trace_len.is_some(), state.signals_len.is_some()),
+        None => (options.trace, options.signals),
     };
 
     // The app first: a scene naming a part that does not exist fails before anything is written.
     // A resumed app skips pretraining: the saved state replaces all it would compute.
     let app_options = AppOptions {
         trace,
+        signals,
         checkpoints: Some(work.join("checkpoints")),
         announce_pretraining: options.progress == Progress::Auto && state.is_none(),
         skip_pretraining: state.is_some(),
@@ -313,7 +321,7 @@ pub fn run_with(
             message: format!("{e}; the run cannot be resumed from it. {}", crate::state_file::START_OVER),
         })?;
     }
-    let mut outputs = Outputs::open(&work, state.as_ref(), &app, trace, &scene_text)?;
+    let mut outputs = Outputs::open(&work, state.as_ref(), &app, [trace, signals], &scene_text)?;
     let first = state.as_ref().map_or(0, |s| s.steps_done);
 
     let steps = resolved.scene.fleet.steps;
@@ -340,14 +348,15 @@ pub fn run_with(
         }
         if not_resumable.is_none() && done < steps && done.is_multiple_of(every) {
             // The outputs so far reach the disk before the state that counts on them.
-            let (metrics_len, trace_len, human_log_len) = outputs.sync()?;
+            let [metrics_len, trace_len, signals_len, human_log_len] = outputs.sync()?;
             match fleet_framework::snapshot::save(app.world()) {
                 Ok(parts) => {
                     let state = RunState {
                         steps_done: done,
-                        metrics_len,
+                        metrics_len: metrics_len.unwrap_or(0),
                         trace_len,
-                        human_log_len,
+                        signals_len,
+                        human_log_len: human_log_len.unwrap_or(0),
                         scene_digest,
                         parts,
                     };
@@ -390,6 +399,7 @@ pub fn run_with(
         not_resumable,
         learner,
         model_times: model_times(world),
+        success_unit: world.get_resource::<fleet_framework::SuccessUnit>().map(|u| u.0),
         provenance: crate::provenance::json(&scene_text),
     };
     complete(&work, &dir, &summary)?;
@@ -429,14 +439,17 @@ fn starting_state(
     Ok(state)
 }
 
-/// The files a run writes as it steps — `metrics.csv`, `trace.jsonl` and `human_data.bin` in
-/// the work directory — created for a new run, or cut back to their lengths at the saved state
-/// for a resumed one.
+/// The files a run writes as it steps — `metrics.csv`, `trace.jsonl`, `signals.bin` and
+/// `human_data.bin` in the work directory — created for a new run, or cut back to their lengths
+/// at the saved state for a resumed one.
 struct Outputs {
     metrics_path: PathBuf,
     metrics: csv::Writer<BufWriter<File>>,
     trace_path: PathBuf,
     trace: Option<BufWriter<File>>,
+    signals_path: PathBuf,
+    /// `signals.bin`, and whether its header is still to be written (a new file).
+    signals: Option<(BufWriter<File>, bool)>,
     log_path: PathBuf,
     human_log: HumanLog,
 }
@@ -447,20 +460,25 @@ impl Outputs {
         work: &Path,
         state: Option<&RunState>,
         app: &bevy_app::App,
-        trace: bool,
+        [trace, signals]: [bool; 2],
         scene_text: &str,
     ) -> Result<Self, RunError> {
         let metrics_path = work.join("metrics.csv");
         let trace_path = work.join("trace.jsonl");
+        let signals_path = work.join(SIGNALS_FILE);
         let log_path = work.join(crate::human_log::HUMAN_LOG);
         let spaces = &app.world().resource::<fleet_framework::EnvironmentSpaces>().0;
-        let (metrics_file, trace_file, human_log) = match state {
+        let (metrics_file, trace_file, signals_file, human_log) = match state {
             Some(state) => {
                 let metrics = reopen(&metrics_path, state.metrics_len)?;
                 let trace = state.trace_len.map(|len| reopen(&trace_path, len)).transpose()?;
+                let signals = state
+                    .signals_len
+                    .map(|len| reopen(&signals_path, len).map(|f| (f, len == 0)))
+                    .transpose()?;
                 let logged = app.world().resource::<HumanDataset>().len;
                 let log = HumanLog::reopen(reopen(&log_path, state.human_log_len)?, logged, spaces);
-                (metrics, trace, log)
+                (metrics, trace, signals, log)
             }
             None => {
                 if work.exists() {
@@ -470,7 +488,10 @@ impl Outputs {
                 io(&work.join("scene.ron"), fs::write(work.join("scene.ron"), scene_text))?;
                 let metrics = io(&metrics_path, File::create(&metrics_path))?;
                 let trace = trace.then(|| io(&trace_path, File::create(&trace_path))).transpose()?;
-                (metrics, trace, io(&log_path, HumanLog::create(&log_path, spaces))?)
+                let signals = signals
+                    .then(|| io(&signals_path, File::create(&signals_path)).map(|f| (f, true)))
+                    .transpose()?;
+                (metrics, trace, signals, io(&log_path, HumanLog::create(&log_path, spaces))?)
             }
         };
         let mut metrics = csv::Writer::from_writer(BufWriter::new(metrics_file));
@@ -478,7 +499,8 @@ impl Outputs {
             io(&metrics_path, metrics.write_record(FleetMetrics::CSV_COLUMNS).map_err(std::io::Error::from))?;
         }
         let trace = trace_file.map(BufWriter::new);
-        Ok(Self { metrics_path, metrics, trace_path, trace, log_path, human_log })
+        let signals = signals_file.map(|(file, new)| (BufWriter::new(file), new));
+        Ok(Self { metrics_path, metrics, trace_path, trace, signals_path, signals, log_path, human_log })
     }
 
     /// Writes the step `world` just took: its teleoperated pairs first (they reach the operating
@@ -493,20 +515,34 @@ impl Outputs {
         if let (Some(file), Some(line)) = (self.trace.as_mut(), record.trace.as_deref()) {
             io(&self.trace_path, file.write_all(line.as_bytes()).and_then(|()| file.write_all(b"\n")))?;
         }
+        if let Some((file, header_due)) = self.signals.as_mut() {
+            let signals = world.resource::<fleet_framework::signals::Signals>();
+            if std::mem::take(header_due) {
+                let header = signals.header.expect("invariant: the signals plugin writes a header");
+                io(&self.signals_path, file.write_all(&header.to_bytes()))?;
+            }
+            io(&self.signals_path, file.write_all(&signals.bytes))?;
+        }
         Ok(row)
     }
 
-    /// Flushes everything to disk and returns the files' lengths (metrics, trace, human log),
-    /// which a saved state records.
-    fn sync(&mut self) -> Result<(u64, Option<u64>, u64), RunError> {
+    /// Flushes everything to disk and returns the files' lengths (metrics, trace, signals, human
+    /// log; `None` for a file the run does not write), which a saved state records.
+    fn sync(&mut self) -> Result<[Option<u64>; 4], RunError> {
         io(&self.metrics_path, self.metrics.flush())?;
         let metrics_len = io(&self.metrics_path, sync(self.metrics.get_ref().get_ref()))?;
         let trace_len = match self.trace.as_mut() {
             Some(file) => Some(io(&self.trace_path, file.flush().and_then(|()| sync(file.get_ref())))?),
             None => None,
         };
+        let signals_len = match self.signals.as_mut() {
+            Some((file, _)) => {
+                Some(io(&self.signals_path, file.flush().and_then(|()| sync(file.get_ref())))?)
+            }
+            None => None,
+        };
         let human_log_len = io(&self.log_path, self.human_log.sync())?;
-        Ok((metrics_len, trace_len, human_log_len))
+        Ok([Some(metrics_len), trace_len, signals_len, Some(human_log_len)])
     }
 
     /// Flushes them at the run's end.
@@ -514,6 +550,9 @@ impl Outputs {
         io(&self.metrics_path, self.metrics.flush())?;
         if let Some(file) = self.trace.as_mut() {
             io(&self.trace_path, file.flush())?;
+        }
+        if let Some((file, _)) = self.signals.as_mut() {
+            io(&self.signals_path, file.flush())?;
         }
         io(&self.log_path, self.human_log.sync()).map(drop)
     }
@@ -668,6 +707,7 @@ fn summary_json(s: &RunSummary) -> String {
         "reward": m.reward,
         "rohe": m.rohe(),
         "waiting_time": m.waiting_time,
+        "success_unit": s.success_unit,
         "dataset_size": s.dataset,
         "policy_updates": s.training.policy_updates,
         "critic_updates": s.training.critic_updates,

@@ -1,8 +1,8 @@
 //! `state.bin`: a run's full state after some step, written atomically into `DIR.incomplete`, so
 //! `fleet run --resume` continues the run exactly where it stopped.
 //!
-//! The file is a magic line, a format version, the step count, the lengths `metrics.csv` and
-//! `trace.jsonl` had at that step, a digest of the run's `scene.ron`, the snapshot's parts
+//! The file is a magic line, a format version, the step count, the lengths `metrics.csv`,
+//! `trace.jsonl` and `signals.bin` had at that step, a digest of the run's `scene.ron`, the snapshot's parts
 //! ([`fleet_framework::snapshot`]) and a checksum of all of it. It is written to `state.bin.tmp`,
 //! flushed to disk, then renamed over the previous one: a crash while writing leaves the previous
 //! state as it was.
@@ -21,7 +21,8 @@ pub const START_OVER: &str = "To start the run over instead, run the same comman
 
 /// Raised whenever the layout of the state changes; older files are refused, by name.
 /// 4: a physical environment saves its rapier worlds as a list (block pushing splits its fleet).
-pub const FORMAT: u32 = 4;
+/// 5: the length of `signals.bin`.
+pub const FORMAT: u32 = 5;
 
 /// What `state.bin` holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -32,6 +33,8 @@ pub struct RunState {
     pub metrics_len: u64,
     /// Bytes of `trace.jsonl` then; `None` when the run writes no trace.
     pub trace_len: Option<u64>,
+    /// Bytes of `signals.bin` then; `None` when the run records no signals.
+    pub signals_len: Option<u64>,
     /// Bytes of `human_data.bin` then.
     pub human_log_len: u64,
     /// Digest of the run's `scene.ron`.
@@ -171,6 +174,7 @@ mod tests {
             steps_done: 40,
             metrics_len: 1234,
             trace_len: Some(99),
+            signals_len: None,
             human_log_len: 25,
             scene_digest: digest(b"Scene()"),
             parts: vec![("fleet".into(), vec![1, 2, 3]), ("agent".into(), Vec::new())],

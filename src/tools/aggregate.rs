@@ -58,6 +58,9 @@ pub struct Group {
     pub runs: Vec<RunSeries>,
     /// Behavior Cloning's group: no ROHE.
     pub behavior_cloning: bool,
+    /// What its `successes` count (`summary.json`'s `success_unit`; `None` for runs made before
+    /// it was recorded).
+    pub success_unit: Option<String>,
 }
 
 /// A `metrics.csv` that does not read: the line (1-based, the header is 1) and what is wrong.

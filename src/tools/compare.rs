@@ -16,13 +16,11 @@
 
 use std::fmt::Write as _;
 
-use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::aggregate::metric_index;
 
-/// Bootstrap resamples per interval.
-pub const RESAMPLES: usize = 10_000;
+pub use bootstrap::{DRAWS, Resampling};
 
 /// The metrics compared when none is asked for.
 pub const DEFAULT_METRICS: [&str; 5] = ["successes", "violations", "hard_resets", "idle_time", "rohe"];
@@ -31,6 +29,36 @@ pub const DEFAULT_METRICS: [&str; 5] = ["successes", "violations", "hard_resets"
 /// resets, idle and waiting time, human actions, switches) are better lower.
 pub fn higher_is_better(metric: &str) -> bool {
     matches!(metric, "successes" | "reward" | "rohe")
+}
+
+/// What the values of `metric` count, for the tables: for `successes`, what the groups'
+/// environments recorded that they count (completed tasks, or block pushing's credit points in
+/// its 4-robot setup).
+pub fn unit(metric: &str, groups: &[Group]) -> String {
+    match metric {
+        "successes" => {
+            let mut units: Vec<&str> = groups.iter().filter_map(|g| g.success_unit.as_deref()).collect();
+            units.dedup();
+            let missing = groups.iter().any(|g| g.success_unit.is_none() && !g.runs.is_empty());
+            match (units.as_slice(), missing) {
+                ([one], false) => (*one).to_owned(),
+                ([], _) => {
+                    "successes as the runs counted them (not recorded: runs made before `success_unit`)"
+                        .to_owned()
+                }
+                _ => format!("mixed: {}{}", units.join(" / "), if missing { " / not recorded" } else { "" }),
+            }
+        }
+        "hard_resets" => "completed hard resets".to_owned(),
+        "violations" => "constraint violations (the paper's hard resets)".to_owned(),
+        "idle_time" => "robot-timesteps in a constraint state".to_owned(),
+        "waiting_time" => "robot-timesteps in a constraint state without a human".to_owned(),
+        "human_actions" => "robot-timesteps with a human".to_owned(),
+        "switches" => "changes of a robot's human".to_owned(),
+        "reward" => "the environment's reward, summed over robots".to_owned(),
+        "rohe" => "successes per 100 human timesteps".to_owned(),
+        other => other.to_owned(),
+    }
 }
 
 /// A two-sided 95% interval.
@@ -56,24 +84,6 @@ fn mean(x: &[f64]) -> f64 {
     x.iter().sum::<f64>() / x.len() as f64
 }
 
-/// The `q`-quantile of sorted `x` with linear interpolation between order statistics (numpy's
-/// default).
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    let pos = q * (sorted.len() - 1) as f64;
-    let (i, frac) = (pos.floor() as usize, pos - pos.floor());
-    if i + 1 < sorted.len() { sorted[i] + frac * (sorted[i + 1] - sorted[i]) } else { sorted[i] }
-}
-
-fn percentile_interval(mut values: Vec<f64>) -> Interval {
-    values.sort_by(f64::total_cmp);
-    Interval { lo: quantile(&values, 0.025), hi: quantile(&values, 0.975) }
-}
-
-fn resample(x: &[f64], rng: &mut impl Rng, out: &mut Vec<f64>) {
-    out.clear();
-    out.extend((0..x.len()).map(|_| x[rng.random_range(0..x.len())]));
-}
-
 /// P(a > b) + ½ P(a = b) over every pair of a run of `a` and a run of `b`; "better" is larger
 /// when `higher` is true, smaller otherwise.
 pub fn probability_of_improvement(a: &[f64], b: &[f64], higher: bool) -> f64 {
@@ -94,39 +104,6 @@ pub fn probability_of_improvement(a: &[f64], b: &[f64], higher: bool) -> f64 {
     score / (a.len() * b.len()) as f64
 }
 
-/// The 95% bootstrap interval of the IQM of `x`.
-pub fn iqm_interval(x: &[f64], resamples: usize, rng: &mut impl Rng) -> Interval {
-    let mut buffer = Vec::with_capacity(x.len());
-    let values = (0..resamples)
-        .map(|_| {
-            resample(x, rng, &mut buffer);
-            iqm(&buffer)
-        })
-        .collect();
-    percentile_interval(values)
-}
-
-/// The 95% bootstrap intervals of IQM(a) − IQM(b) and of the probability of improvement of `a`
-/// over `b`, each group resampled on its own, from the same resamples.
-pub fn pair_intervals(
-    a: &[f64],
-    b: &[f64],
-    higher: bool,
-    resamples: usize,
-    rng: &mut impl Rng,
-) -> (Interval, Interval) {
-    let (mut ra, mut rb) = (Vec::with_capacity(a.len()), Vec::with_capacity(b.len()));
-    let mut differences = Vec::with_capacity(resamples);
-    let mut improvements = Vec::with_capacity(resamples);
-    for _ in 0..resamples {
-        resample(a, rng, &mut ra);
-        resample(b, rng, &mut rb);
-        differences.push(iqm(&ra) - iqm(&rb));
-        improvements.push(probability_of_improvement(&ra, &rb, higher));
-    }
-    (percentile_interval(differences), percentile_interval(improvements))
-}
-
 /// One group's runs: the metric's final values of each seed.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GroupStats {
@@ -140,6 +117,8 @@ pub struct GroupStats {
     pub iqm: f64,
     /// The 95% bootstrap interval of the IQM.
     pub iqm_interval: Interval,
+    /// How the interval was computed.
+    pub bootstrap: Resampling,
 }
 
 /// Two groups compared on a metric.
@@ -157,6 +136,10 @@ pub struct PairStats {
     pub probability_of_improvement: f64,
     /// Its 95% bootstrap interval.
     pub probability_interval: Interval,
+    /// How the two intervals were computed.
+    pub bootstrap: Resampling,
+    /// The runs of `a` and of `b`.
+    pub runs: [usize; 2],
 }
 
 /// Every group and pair on one metric at one timestep.
@@ -166,6 +149,8 @@ pub struct MetricComparison {
     pub metric: String,
     /// Whether larger values are better.
     pub higher_is_better: bool,
+    /// What its values count ([`unit()`]).
+    pub unit: String,
     /// The timestep compared.
     pub t: u64,
     /// Each group with values at `t`.
@@ -195,6 +180,8 @@ impl MetricComparison {
                         lo: 1.0 - p.probability_interval.hi,
                         hi: 1.0 - p.probability_interval.lo,
                     },
+                    bootstrap: p.bootstrap,
+                    runs: [p.runs[1], p.runs[0]],
                 })
             } else {
                 None
@@ -245,15 +232,15 @@ fn values_at(group: &Group, j: usize, t: u64) -> Result<Vec<Option<f64>>, Compar
         .collect()
 }
 
-/// Compares `groups` on `metric` at `t`, with intervals from `resamples` bootstrap resamples
-/// seeded by `seed`. Groups without a value in every run (Behavior Cloning on ROHE, a run with no
+/// Compares `groups` on `metric` at `t`, with exact bootstrap intervals where the runs are few
+/// enough ([`bootstrap`]), else from `draws` resamples seeded by `seed`. Groups without a value in every run (Behavior Cloning on ROHE, a run with no
 /// human help) are left out of this metric.
 pub fn compare_metric(
     groups: &[Group],
     metric: &str,
     t: u64,
     seed: u64,
-    resamples: usize,
+    draws: usize,
 ) -> Result<MetricComparison, CompareError> {
     let j = metric_index(metric).ok_or_else(|| CompareError::Metric(metric.to_owned()))?;
     let higher = higher_is_better(metric);
@@ -271,12 +258,15 @@ pub fn compare_metric(
         .iter()
         .map(|(label, values)| {
             let mut rng = fleet_framework::rng::stream(seed, &format!("compare/{metric}/{label}"));
+            let (iqm_interval, bootstrap) =
+                bootstrap::iqm_interval(values, bootstrap::Draws { seed, rng: &mut rng, resamples: draws });
             GroupStats {
                 group: (*label).to_owned(),
                 values: values.clone(),
                 mean: mean(values),
                 iqm: iqm(values),
-                iqm_interval: iqm_interval(values, resamples, &mut rng),
+                iqm_interval,
+                bootstrap,
             }
         })
         .collect();
@@ -284,8 +274,9 @@ pub fn compare_metric(
     for (i, (a, va)) in kept.iter().enumerate() {
         for (b, vb) in &kept[i + 1..] {
             let mut rng = fleet_framework::rng::stream(seed, &format!("compare/{metric}/{a}/{b}"));
-            let (difference_interval, probability_interval) =
-                pair_intervals(va, vb, higher, resamples, &mut rng);
+            let draws = bootstrap::Draws { seed, rng: &mut rng, resamples: draws };
+            let (difference_interval, probability_interval, bootstrap) =
+                bootstrap::pair_intervals(va, vb, higher, draws);
             pairs.push(PairStats {
                 a: (*a).to_owned(),
                 b: (*b).to_owned(),
@@ -293,10 +284,20 @@ pub fn compare_metric(
                 difference_interval,
                 probability_of_improvement: probability_of_improvement(va, vb, higher),
                 probability_interval,
+                bootstrap,
+                runs: [va.len(), vb.len()],
             });
         }
     }
-    Ok(MetricComparison { metric: metric.to_owned(), higher_is_better: higher, t, groups: stats, pairs })
+    let unit = unit(metric, groups);
+    Ok(MetricComparison {
+        metric: metric.to_owned(),
+        higher_is_better: higher,
+        unit,
+        t,
+        groups: stats,
+        pairs,
+    })
 }
 
 /// Which side of the others a claim puts its group.
@@ -360,12 +361,31 @@ pub struct ClaimReading {
     pub claim: Claim,
     /// The timestep.
     pub t: u64,
+    /// What the metric's values count.
+    pub unit: String,
     /// The verdict.
     pub verdict: Verdict,
     /// The group against each other group: IQM difference (group − other), its interval and the
     /// probability that the group is better.
     pub against: Vec<PairStats>,
+    /// The runs of the claim's group and of each group it is compared with, in that order.
+    pub runs: Vec<GroupRuns>,
+    /// Whether some of these groups has [`WEAK_RUNS`] runs or fewer: a verdict from so few seeds
+    /// rests on little (3 runs have 27 resamples, and one run more or less can move it).
+    pub weak: bool,
 }
+
+/// A group's number of runs, as a claim reading records it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct GroupRuns {
+    /// The group.
+    pub group: String,
+    /// Its runs with values of the claim's metric.
+    pub runs: usize,
+}
+
+/// A claim read from this many runs of some group, or fewer, is weak.
+pub const WEAK_RUNS: usize = 3;
 
 /// A claim that names what the comparison does not have.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -419,7 +439,15 @@ pub fn read_claim(claim: &Claim, comparison: &MetricComparison) -> Result<ClaimR
     } else {
         Verdict::Inconclusive
     };
-    Ok(ClaimReading { claim: claim.clone(), t: comparison.t, verdict, against })
+    let runs_of =
+        |name: &str| comparison.groups.iter().find(|g| g.group == name).map_or(0, |g| g.values.len());
+    let runs: Vec<GroupRuns> = std::iter::once(claim.group.as_str())
+        .chain(against.iter().map(|p| p.b.as_str()))
+        .map(|group| GroupRuns { group: group.to_owned(), runs: runs_of(group) })
+        .collect();
+    let weak = runs.iter().any(|r| r.runs <= WEAK_RUNS);
+    let unit = comparison.unit.clone();
+    Ok(ClaimReading { claim: claim.clone(), t: comparison.t, unit, verdict, against, runs, weak })
 }
 
 fn number(v: f64) -> String {
@@ -468,20 +496,24 @@ pub fn markdown(comparisons: &[MetricComparison], claims: &[ClaimReading]) -> St
                     )
                 })
                 .collect();
+            let fewest = c.runs.iter().map(|r| r.runs).min().unwrap_or(0);
+            let weak = if c.weak { format!(" (weak: {fewest} runs)") } else { String::new() };
             let _ = writeln!(
                 out,
-                "| {} (t = {}) | **{}** | {} |",
+                "| {} (t = {}; {}) | **{}**{weak} | {} |",
                 c.claim.text,
                 c.t,
+                c.unit,
                 c.verdict.words(),
                 against.join("; ")
             );
         }
         out.push('\n');
     }
+    let _ = writeln!(out, "{}\n", resampling_words(comparisons));
     for m in comparisons {
         let better = if m.higher_is_better { "higher is better" } else { "lower is better" };
-        let _ = writeln!(out, "### `{}` at t = {} ({better})\n", m.metric, m.t);
+        let _ = writeln!(out, "### `{}` at t = {} ({}; {better})\n", m.metric, m.t, m.unit);
         out.push_str("| group | runs | mean | IQM | IQM 95% interval |\n| --- | --- | --- | --- | --- |\n");
         for g in &m.groups {
             let _ = writeln!(
@@ -515,6 +547,30 @@ pub fn markdown(comparisons: &[MetricComparison], claims: &[ClaimReading]) -> St
         out.push('\n');
     }
     out
+}
+
+/// How the intervals of `comparisons` were computed, in a sentence.
+fn resampling_words(comparisons: &[MetricComparison]) -> String {
+    let all = comparisons
+        .iter()
+        .flat_map(|m| m.groups.iter().map(|g| g.bootstrap).chain(m.pairs.iter().map(|p| p.bootstrap)));
+    let (mut exact, mut drawn) = (0, None);
+    for how in all {
+        match how {
+            Resampling::Exact { .. } => exact += 1,
+            Resampling::Drawn { resamples, seed } => drawn = Some((resamples, seed)),
+        }
+    }
+    match (exact, drawn) {
+        (_, None) => {
+            "Intervals: the exact bootstrap (every resample of the runs weighed; no seed).".to_owned()
+        }
+        (0, Some((n, seed))) => format!("Intervals: {n} bootstrap resamples drawn with seed {seed}."),
+        (_, Some((n, seed))) => format!(
+            "Intervals: the exact bootstrap where the runs are few enough, else {n} resamples drawn with \
+             seed {seed} (compare.json says which, per interval)."
+        ),
+    }
 }
 
 /// What `fleet compare` compares and where it writes.
@@ -592,7 +648,7 @@ pub fn run(options: &CompareOptions) -> anyhow::Result<CompareReport> {
     }
     let comparisons = metrics
         .iter()
-        .map(|m| compare_metric(&groups, m, t, options.seed, RESAMPLES))
+        .map(|m| compare_metric(&groups, m, t, options.seed, DRAWS))
         .collect::<Result<Vec<_>, _>>()?;
     let readings = claims
         .iter()
@@ -613,9 +669,7 @@ pub fn run(options: &CompareOptions) -> anyhow::Result<CompareReport> {
         (out.join("compare.md"), markdown.clone()),
         (
             out.join("compare.json"),
-            json_text(
-                &serde_json::json!({ "seed": options.seed, "resamples": RESAMPLES, "metrics": comparisons }),
-            ),
+            json_text(&serde_json::json!({ "seed": options.seed, "draws": DRAWS, "metrics": comparisons })),
         ),
     ];
     if !readings.is_empty() {
@@ -714,11 +768,17 @@ fn glance_cell(reading: &serde_json::Value) -> String {
         "does_not_hold" => "does not hold",
         _ => "inconclusive",
     };
+    let fewest = reading["runs"].as_array().into_iter().flatten().filter_map(|r| r["runs"].as_u64()).min();
+    let words = match (reading["weak"].as_bool(), fewest) {
+        (Some(true), Some(n)) => format!("{words}, weak ({n} runs)"),
+        _ => words.to_owned(),
+    };
+    let unit = reading["unit"].as_str().map_or(String::new(), |u| format!(" {u}"));
     match deciding {
         Some((b, d, lo, hi)) => {
-            format!("{words} (vs {b}: {} [{}, {}])", number(*d), number(*lo), number(*hi))
+            format!("{words} (vs {b}: {} [{}, {}]{unit})", number(*d), number(*lo), number(*hi))
         }
-        None => words.to_owned(),
+        None => words,
     }
 }
 
@@ -728,6 +788,8 @@ fn json_text(value: &serde_json::Value) -> String {
     text
 }
 
+pub mod across;
+pub mod bootstrap;
 pub mod paired;
 
 #[cfg(test)]

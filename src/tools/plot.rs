@@ -16,7 +16,7 @@ use crate::aggregate::{self, GroupAggregate, METRICS};
 pub use crate::results::PlotError;
 
 /// The font family name the embedded font is registered under.
-const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 
 /// A metric's panel title and y-axis label with its unit.
 fn describe(metric: &str) -> (&'static str, &'static str) {
@@ -35,7 +35,7 @@ fn describe(metric: &str) -> (&'static str, &'static str) {
 }
 
 /// Line colours: the tab10 palette, distinguishable in print and for most colour-blind readers.
-const COLORS: [RGBColor; 10] = [
+pub(crate) const COLORS: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -48,7 +48,7 @@ const COLORS: [RGBColor; 10] = [
     RGBColor(23, 190, 207),
 ];
 
-fn register_font() -> Result<(), String> {
+pub(crate) fn register_font() -> Result<(), String> {
     static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
     REGISTERED
         .get_or_init(|| {

@@ -62,6 +62,14 @@ fn run_label(dir: &Path) -> String {
     }
 }
 
+/// What the `successes` of the run in `dir` count, as its `summary.json` says (runs made before
+/// it said so: `None`).
+fn success_unit(dir: &Path) -> Option<String> {
+    let text = fs::read_to_string(dir.join("summary.json")).ok()?;
+    let value: serde_json::Value = serde_json::from_str(&text).ok()?;
+    value["success_unit"].as_str().map(str::to_owned)
+}
+
 /// The resolved scene of a run directory, if it has a readable one.
 fn run_scene(dir: &Path) -> Option<crate::Scene> {
     let path = dir.join("scene.ron");
@@ -102,7 +110,7 @@ pub fn load_groups(dirs: &[PathBuf]) -> Result<Vec<GroupAggregate>, PlotError> {
 pub fn load_runs(dirs: &[PathBuf]) -> Result<Vec<crate::aggregate::Group>, PlotError> {
     // (label, runs) in order of first appearance; run groups are found again by their key.
     // The third field: Behavior Cloning's group, drawn without ROHE.
-    let mut groups: Vec<(String, Vec<RunSeries>, bool)> = Vec::new();
+    let mut groups: Vec<(String, Vec<RunSeries>, bool, Option<String>)> = Vec::new();
     let mut run_groups: HashMap<String, usize> = HashMap::new();
     for dir in dirs {
         let manifest_path = dir.join("manifest.json");
@@ -110,20 +118,24 @@ pub fn load_runs(dirs: &[PathBuf]) -> Result<Vec<crate::aggregate::Group>, PlotE
             let manifest = read_manifest(dir)?;
             let mut runs: Vec<Vec<RunSeries>> = vec![Vec::new(); manifest.groups.len()];
             let mut bc = vec![false; manifest.groups.len()];
+            let mut units: Vec<Option<String>> = vec![None; manifest.groups.len()];
             for cell in &manifest.cells {
                 let cell_dir = dir.join("cells").join(&cell.id);
                 if cell.group < runs.len() && cell_dir.join("summary.json").is_file() {
                     runs[cell.group].push(read_series(&cell_dir.join("metrics.csv"))?);
                     bc[cell.group] |= is_behavior_cloning(&cell_dir);
+                    if units[cell.group].is_none() {
+                        units[cell.group] = success_unit(&cell_dir);
+                    }
                 }
             }
-            for ((label, runs), bc) in manifest.groups.iter().zip(runs).zip(bc) {
+            for (((label, runs), bc), unit) in manifest.groups.iter().zip(runs).zip(bc).zip(units) {
                 if runs.is_empty() {
                     continue;
                 }
                 let label =
                     if dirs.len() > 1 { format!("{}: {label}", manifest.sweep) } else { label.clone() };
-                groups.push((label, runs, bc));
+                groups.push((label, runs, bc, unit));
             }
         } else if dir.join("metrics.csv").is_file() {
             let series = read_series(&dir.join("metrics.csv"))?;
@@ -132,7 +144,7 @@ pub fn load_runs(dirs: &[PathBuf]) -> Result<Vec<crate::aggregate::Group>, PlotE
                 Some(&g) => groups[g].1.push(series),
                 None => {
                     run_groups.insert(key, groups.len());
-                    groups.push((run_label(dir), vec![series], is_behavior_cloning(dir)));
+                    groups.push((run_label(dir), vec![series], is_behavior_cloning(dir), success_unit(dir)));
                 }
             }
         } else {
@@ -147,11 +159,11 @@ pub fn load_runs(dirs: &[PathBuf]) -> Result<Vec<crate::aggregate::Group>, PlotE
     let mut seen: HashMap<String, usize> = HashMap::new();
     Ok(groups
         .into_iter()
-        .map(|(label, runs, behavior_cloning)| {
+        .map(|(label, runs, behavior_cloning, success_unit)| {
             let count = seen.entry(label.clone()).or_insert(0);
             *count += 1;
             let label = if *count > 1 { format!("{label} ({count})") } else { label };
-            crate::aggregate::Group { label, runs, behavior_cloning }
+            crate::aggregate::Group { label, runs, behavior_cloning, success_unit }
         })
         .collect())
 }

@@ -171,9 +171,12 @@ pub enum Credit {
     Sparse,
     /// One success per flagged step, any reward (dense rewards).
     Episodes,
-    /// Block pushing: 5 per flagged step (the goal) plus 0 or 1 per other moving step; reward
-    /// equals the successes.
+    /// Block pushing's 4-robot setup (`successes: Credit`): 5 per flagged step (the goal) plus 0
+    /// or 1 per other moving step; reward equals the successes.
     Pushes,
+    /// Block pushing at fleet scale: one success per flagged step (a goal reached), and the
+    /// reward is the credit (5 per goal plus 0 or 1 per other moving step).
+    Goals,
 }
 
 /// Checks every rule on the trace, and that the metrics are what the trace implies.
@@ -422,7 +425,9 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
         assert_eq!(num(0), t);
         let credited = num(1);
         match credit {
-            Credit::Sparse | Credit::Episodes => assert_eq!(credited, successes, "t={t}: successes"),
+            Credit::Sparse | Credit::Episodes | Credit::Goals => {
+                assert_eq!(credited, successes, "t={t}: successes")
+            }
             Credit::Pushes => assert!(
                 credited >= 5 * successes && credited <= 5 * successes + moving_steps,
                 "t={t}: {credited} successes for {successes} goals in {moving_steps} moving robot-steps"
@@ -433,7 +438,13 @@ pub fn check_with(rules: Rules, credit: Credit, trace: &[TraceStep], metrics: &[
         assert_eq!(num(9), waiting, "t={t}: waiting_time");
         assert_eq!(num(5), human_actions, "t={t}: human_actions");
         assert_eq!(num(6), switches, "t={t}: switches");
-        if credit != Credit::Episodes {
+        if credit == Credit::Goals {
+            let reward = row[7].parse::<f64>().expect("reward");
+            assert!(
+                reward >= 5.0 * successes as f64 && reward <= (5 * successes + moving_steps) as f64,
+                "t={t}: a reward of {reward} for {successes} goals in {moving_steps} moving robot-steps"
+            );
+        } else if credit != Credit::Episodes {
             assert_eq!(
                 row[7].parse::<f64>().expect("reward"),
                 credited as f64,

@@ -27,6 +27,7 @@ mod resume;
 mod rules;
 mod schedule;
 mod serve;
+mod signals;
 mod slurm;
 mod study_session;
 mod sweep;

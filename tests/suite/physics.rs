@@ -49,21 +49,21 @@ fn run_checked(file: &str, extra: &[&str], credit: Credit, min_teleop: u64, hard
 fn block_pushing_scenes_keep_the_rules() {
     // The paper's setup (images, t_T = 3, t_R = 5) and the fleet one (states), learned.
     run_checked("block_push.ron", &[], Credit::Pushes, 3, 5);
-    run_checked("block_push_fleet.ron", &["allocation.warmup=10"], Credit::Pushes, 3, 5);
+    run_checked("block_push_fleet.ron", &["allocation.warmup=10"], Credit::Goals, 3, 5);
     // The expert agent with noise, so robots violate and humans reset them; ensemble-style and
     // random allocation.
     let noisy = "agent=Expert((noise: 2.0, uncertainty: 0.3, risk: 0.0))";
     let metrics = run_checked(
         "block_push_fleet.ron",
         &[noisy, "allocation=Random((threshold: 0.5))"],
-        Credit::Pushes,
+        Credit::Goals,
         3,
         5,
     );
     let last: Vec<u64> =
         metrics.lines().last().expect("rows").split(',').take(6).map(|v| v.parse().expect("int")).collect();
     assert!(last[2] > 0 && last[3] > 0, "violations and hard resets happen: {last:?}");
-    run_checked("block_push_fleet.ron", &[noisy, "allocation=BehaviorCloning"], Credit::Pushes, 3, 5);
+    run_checked("block_push_fleet.ron", &[noisy, "allocation=BehaviorCloning"], Credit::Goals, 3, 5);
 }
 
 #[test]
@@ -137,7 +137,11 @@ fn physics_runs_are_deterministic() {
 }
 
 fn credit(file: &str) -> Credit {
-    if file.starts_with("block_push") { Credit::Pushes } else { Credit::Episodes }
+    match file {
+        "block_push.ron" => Credit::Pushes,
+        f if f.starts_with("block_push") => Credit::Goals,
+        _ => Credit::Episodes,
+    }
 }
 
 fn min_teleop(file: &str) -> u64 {

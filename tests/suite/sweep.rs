@@ -260,6 +260,47 @@ fn derived_budgets_come_from_the_reference_cells_and_resume_to_the_same_values()
     }
 }
 
+/// C.U.R. with three warmups (the paper's T/10, and 0 and a shorter one) as groups of one sweep:
+/// each runs with its own t_W, and Random's budget still comes from the one group it names.
+#[test]
+fn warmups_are_groups_of_one_sweep_and_the_budget_comes_from_the_named_one() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sweep = derived_sweep(dir.path());
+    let text = std::fs::read_to_string(&sweep).expect("sweep").replace(
+        "uncertainty_threshold: 0.0, warmup: 10))),",
+        "uncertainty_threshold: 0.0, warmup: 10))),
+        (name: \"C.U.R. t_W=0\", allocation: Cur((order: \"CUR\", uncertainty_threshold: 0.0, warmup: 0))),
+        (name: \"C.U.R. t_W=3\", allocation: Cur((order: \"CUR\", uncertainty_threshold: 0.0, warmup: 3))),",
+    );
+    assert!(text.contains("C.U.R. t_W=0"), "the fixture's C.U.R. preset changed");
+    std::fs::write(&sweep, text).expect("write");
+    let out = dir.path().join("out");
+    ok(&fleet(
+        &["sweep", &sweep.display().to_string(), "--out", &out.display().to_string(), "--jobs", "2"],
+        dir.path(),
+    ));
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).expect("manifest"))
+            .expect("json");
+    let groups: Vec<&str> =
+        manifest["groups"].as_array().expect("groups").iter().filter_map(|g| g.as_str()).collect();
+    assert_eq!(groups, ["C.U.R.", "C.U.R. t_W=0", "C.U.R. t_W=3", "Random", "Behavior Cloning"]);
+    let cells = manifest["cells"].as_array().expect("cells");
+    let dir_of = |k: usize| out.join("cells").join(cells[k]["id"].as_str().expect("id"));
+    let warmup = |k: usize| {
+        let scene = fleet::scene::load(&dir_of(k).join("scene.ron"), &[]).expect("cell scene").scene;
+        scene.allocation.config::<fleet_plugins::priority::CurPriority>().map(|c| c.warmup)
+    };
+    assert_eq!([0, 1, 2, 3, 4, 5].map(warmup), [Some(10), Some(10), Some(0), Some(0), Some(3), Some(3)]);
+    let mean = (final_human_actions(&dir_of(0)) + final_human_actions(&dir_of(1))) / 2.0;
+    assert_eq!(manifest["derived"][0]["from"], "C.U.R.");
+    assert_eq!(manifest["derived"][0]["value"].as_f64(), Some(mean.round()));
+    let budget = fleet::scene::load(&dir_of(6).join("scene.ron"), &[]).expect("Random's scene").scene;
+    let random =
+        budget.allocation.config::<fleet_plugins::priority::BudgetRandomPriority>().map(|c| c.budget.get());
+    assert_eq!(random, Some(mean.round()), "Random's first cell runs with C.U.R.'s budget");
+}
+
 #[test]
 fn a_derive_naming_no_preset_is_rejected_with_its_position() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -877,7 +918,12 @@ fn compare_reads_a_sweeps_claims_from_its_cells_with_intervals() {
         "seeded: same bytes"
     );
     let md = std::fs::read_to_string(dir.path().join("s/compare.md")).expect("compare.md");
-    assert!(md.contains("Three humans help more than one (t = 399) | **holds**"), "{md}");
+    // Its unit, and two seeds a group: weak.
+    assert!(
+        md.contains("Three humans help more than one (t = 399; robot-timesteps with a human) | **holds** (weak: 2 runs)"),
+        "{md}"
+    );
+    assert!(md.contains("Intervals: the exact bootstrap"), "{md}");
     // The claims of studies as one table, from their claims.json.
     let table = ok(&fleet(&["compare", "--table", "s"], dir.path()));
     let row = table

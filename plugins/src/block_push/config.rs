@@ -73,6 +73,18 @@ impl Wall {
     }
 }
 
+/// What a block-pushing run counts as its `successes`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum BlockSuccesses {
+    /// One per goal reached: completed tasks, at most one per episode, as the paper counts them
+    /// in its simulation experiments (r ∈ {0, 1}).
+    #[default]
+    Completions,
+    /// The paper's credit for its 4-robot physical setup (§6.3): 1 for a push that brings the
+    /// cube closer to the goal, 5 for reaching it.
+    Credit,
+}
+
 /// Scene configuration of the block-pushing environment: its physical layout and task.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -124,6 +136,8 @@ pub struct BlockPushConfig {
     /// image shows them in its third plane.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub walls: Vec<Wall>,
+    /// What `successes` counts (completed tasks by default); the credit is the reward either way.
+    pub successes: BlockSuccesses,
 }
 
 impl Default for BlockPushConfig {
@@ -148,6 +162,7 @@ impl Default for BlockPushConfig {
             supervisor: BlockSupervisorConfig::default(),
             observation_noise: 0.0,
             walls: Vec::new(),
+            successes: BlockSuccesses::Completions,
         }
     }
 }

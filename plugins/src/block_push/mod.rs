@@ -12,9 +12,11 @@
 //! hard reset. An optional keep-out disc of radius `keep_out` at the table's centre is a second
 //! constraint region, an obstacle the supervisor pushes around. Optional walls are fixed boxes
 //! standing on the table: not constraints, but the cube cannot pass them, a push against one
-//! stalls at contact, and the supervisor plans its way around them. Successes are counted as in
-//! the paper: 1 for a push that brings the cube closer to the goal, 5 for reaching it (within
-//! `goal_tolerance`), which ends the episode; the soft reset then places a fresh cube and goal. Reward equals the successes credited.
+//! stalls at contact, and the supervisor plans its way around them. A push earns the paper's
+//! credit as its reward: 1 for one that brings the cube closer to the goal, 5 for reaching it
+//! (within `goal_tolerance`), which ends the episode; the soft reset then places a fresh cube and
+//! goal. `successes` counts the goals reached (completed tasks), or with `successes: Credit` the
+//! credit itself, as the paper scores its 4-robot physical setup.
 //!
 //! Observations are either the state `[cube x, cube z, goal x, goal z]` in metres from the table's
 //! centre, or an overhead image of the table (two planes, cube and goal, and a third for the
@@ -33,7 +35,7 @@ use rand::Rng;
 use rapier3d::prelude::*;
 
 use crate::physics::FleetWorld;
-pub use config::{BlockObservation, BlockPushConfig, BlockSupervisorConfig, Wall};
+pub use config::{BlockObservation, BlockPushConfig, BlockSuccesses, BlockSupervisorConfig, Wall};
 pub use supervisor::{BlockPushSupervisor, push_toward};
 
 /// The four pushes, by action index: the direction the cube is pushed, in table (x, z).
@@ -487,6 +489,13 @@ impl Environment for BlockPush {
         self.config.horizon
     }
 
+    fn success_unit(&self) -> &'static str {
+        match self.config.successes {
+            BlockSuccesses::Completions => "completed tasks",
+            BlockSuccesses::Credit => "credit points (1 per closer push, 5 per goal)",
+        }
+    }
+
     fn observe(&self, i: usize, observation: &mut [f32]) {
         let ([x, z], [dx, dz]) = (self.cube(i), self.stations[i].noise);
         self.render([x + dx, z + dz], self.goal(i), observation);
@@ -509,7 +518,11 @@ impl Environment for BlockPush {
             let after = self.cube(i);
             let credit =
                 if self.constraint(i) { 0 } else { self.credit(before[i], after, self.stations[i].goal) };
-            moved[i] = Moved { success: credit == 5, successes: credit, reward: f64::from(credit) };
+            let successes = match self.config.successes {
+                BlockSuccesses::Completions => u32::from(credit == 5),
+                BlockSuccesses::Credit => credit,
+            };
+            moved[i] = Moved { success: credit == 5, successes, reward: f64::from(credit) };
         }
         if self.config.observation_noise > 0.0 {
             for i in 0..self.stations.len() {

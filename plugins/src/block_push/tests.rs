@@ -32,7 +32,11 @@ fn a_cube_stays_without_a_push_and_moves_about_the_push_distance_with_one() {
     let [x, z] = e.cube(0);
     let d = e.config().push_distance;
     assert!((x - d).abs() < 0.25 * d && z.abs() < 0.1 * d, "pushed +x by about {d}: {x}, {z}");
-    assert_eq!(moved[0].successes, 1, "closer to the goal: one success");
+    assert_eq!(
+        (moved[0].successes, moved[0].reward),
+        (0, 1.0),
+        "closer to the goal: credit 1, no completion"
+    );
     let other = e.cube(1);
     assert!((other[0] - 0.1).abs() < 1e-3 && (other[1] + 0.1).abs() < 1e-3, "{other:?}");
     // Every direction moves the cube the way it says.
@@ -54,7 +58,14 @@ fn the_edge_band_is_a_constraint_and_reaching_the_goal_earns_five() {
     assert!(e.constraint(0), "pushed into the band: {:?}", e.cube(0));
     e.place(0, [0.0, 0.0], [0.06, 0.0]);
     let moved = push_once(&mut e, &mut r, &[true], 0);
-    assert_eq!(moved[0], Moved { success: true, successes: 5, reward: 5.0 });
+    assert_eq!(moved[0], Moved { success: true, successes: 1, reward: 5.0 }, "one completed task");
+    // The 4-robot physical setup's rule: the credit is the success.
+    let credit = BlockPushConfig { successes: BlockSuccesses::Credit, ..BlockPushConfig::default() };
+    let (mut e, mut r) = env(1, credit);
+    e.place(0, [0.0, 0.0], [0.06, 0.0]);
+    assert_eq!(push_once(&mut e, &mut r, &[true], 0)[0], Moved { success: true, successes: 5, reward: 5.0 });
+    e.place(0, [0.0, 0.0], [0.3, 0.0]);
+    assert_eq!(push_once(&mut e, &mut r, &[true], 0)[0], Moved { success: false, successes: 1, reward: 1.0 });
 }
 
 fn supervisor_episodes(config: BlockPushConfig, random: bool) -> (usize, usize) {
@@ -316,7 +327,7 @@ fn a_wall_stops_the_cube_and_a_push_into_it_stalls() {
     e.place(0, [0.1, -0.1], [0.1, 0.2]);
     let mut credits = Vec::new();
     for _ in 0..4 {
-        credits.push(push_once(&mut e, &mut r, &[true], 2)[0].successes);
+        credits.push(push_once(&mut e, &mut r, &[true], 2)[0].reward as u32);
     }
     let [x, z] = e.cube(0);
     let a = e.config().cube_size / 2.0;

@@ -32,42 +32,28 @@ fn every_resample(x: &[f64], f: impl Fn(&[f64]) -> f64) -> Vec<f64> {
 }
 
 #[test]
-fn the_bootstrap_interval_of_the_iqm_is_that_of_every_resample() {
-    // Five runs: 3,125 resamples, enumerated; the Monte Carlo interval must land between the
-    // exact distribution's 1st and 4th, and 96th and 99th, percentiles.
-    let x = [1.0, 4.0, 9.0, 16.0, 40.0];
+fn a_drawn_interval_of_the_iqm_lies_where_the_exact_distributions_percentiles_are() {
+    // Seven runs: past the exact limit for a pair, not for one group; the drawn interval of the
+    // group's IQM must land between the exact distribution's 1st and 4th, and 96th and 99th,
+    // percentiles (823,543 resamples, enumerated here).
+    let x = [1.0, 4.0, 9.0, 16.0, 40.0, 41.0, 90.0];
     let mut exact = every_resample(&x, iqm);
     let (lo_range, hi_range) = (
         (exact_quantile(&mut exact, 0.01), exact_quantile(&mut exact, 0.04)),
         (exact_quantile(&mut exact, 0.96), exact_quantile(&mut exact, 0.99)),
     );
-    let i = iqm_interval(&x, RESAMPLES, &mut fleet_framework::rng::stream(1, "test"));
+    let draw = |seed| {
+        let mut rng = fleet_framework::rng::stream(seed, "test");
+        let draws = bootstrap::Draws { seed, rng: &mut rng, resamples: DRAWS };
+        let (a, b, how) = bootstrap::pair_intervals(&x, &[0.0; 7], true, draws);
+        assert_eq!(how, Resampling::Drawn { resamples: DRAWS, seed });
+        assert_eq!(b.lo, 1.0, "every run is above 0");
+        (a, b)
+    };
+    let (i, _) = draw(1);
     assert!(lo_range.0 <= i.lo && i.lo <= lo_range.1, "{i:?} against {lo_range:?}");
     assert!(hi_range.0 <= i.hi && i.hi <= hi_range.1, "{i:?} against {hi_range:?}");
-    assert!(i.lo < iqm(&x) && iqm(&x) < i.hi);
-    // Seeded: the same stream gives the same interval.
-    assert_eq!(i, iqm_interval(&x, RESAMPLES, &mut fleet_framework::rng::stream(1, "test")));
-}
-
-#[test]
-fn the_bootstrap_interval_of_a_difference_resamples_each_group_on_its_own() {
-    let (a, b) = ([10.0, 12.0, 15.0], [4.0, 9.0, 11.0]);
-    // 27 × 27 equally likely pairs of resamples.
-    let (ra, rb) = (every_resample(&a, iqm), every_resample(&b, iqm));
-    let mut exact: Vec<f64> = ra.iter().flat_map(|x| rb.iter().map(move |y| x - y)).collect();
-    let lo_range = (exact_quantile(&mut exact, 0.01), exact_quantile(&mut exact, 0.04));
-    let hi_range = (exact_quantile(&mut exact, 0.96), exact_quantile(&mut exact, 0.99));
-    let (d, p) = pair_intervals(&a, &b, true, RESAMPLES, &mut fleet_framework::rng::stream(2, "test"));
-    assert!(lo_range.0 <= d.lo && d.lo <= lo_range.1, "{d:?} against {lo_range:?}");
-    assert!(hi_range.0 <= d.hi && d.hi <= hi_range.1, "{d:?} against {hi_range:?}");
-    // The probability of improvement's interval, likewise.
-    let (pa, pb) = (every_resample_sets(&a), every_resample_sets(&b));
-    let mut exact: Vec<f64> =
-        pa.iter().flat_map(|x| pb.iter().map(move |y| probability_of_improvement(x, y, true))).collect();
-    let lo_range = (exact_quantile(&mut exact, 0.01), exact_quantile(&mut exact, 0.04));
-    let hi_range = (exact_quantile(&mut exact, 0.96), exact_quantile(&mut exact, 0.99));
-    assert!(lo_range.0 <= p.lo && p.lo <= lo_range.1, "{p:?} against {lo_range:?}");
-    assert!(hi_range.0 <= p.hi && p.hi <= hi_range.1, "{p:?} against {hi_range:?}");
+    assert_eq!(draw(1), draw(1), "seeded: the same stream gives the same interval");
 }
 
 fn every_resample_sets(x: &[f64]) -> Vec<Vec<f64>> {
@@ -98,7 +84,7 @@ fn group(label: &str, metric: &str, values: &[f64]) -> Group {
             RunSeries { t: vec![0, 1], rows: vec![first, last] }
         })
         .collect();
-    Group { label: label.into(), runs, behavior_cloning: false }
+    Group { label: label.into(), runs, behavior_cloning: false, success_unit: None }
 }
 
 fn claim(group: &str, metric: &str, side: Side, than: &[&str]) -> Claim {
@@ -118,7 +104,7 @@ fn claims_hold_do_not_hold_or_are_inconclusive_by_their_intervals() {
         group("Random", "violations", &[40.0, 45.0, 38.0, 50.0, 42.0]),
         group("Ensemble", "violations", &[8.0, 15.0, 11.0, 14.0, 7.0]),
     ];
-    let m = compare_metric(&groups, "violations", 1, 1, RESAMPLES).expect("compared");
+    let m = compare_metric(&groups, "violations", 1, 1, DRAWS).expect("compared");
     assert!(!m.higher_is_better);
     let read = |c: &Claim| read_claim(c, &m).expect("readable");
     // Far fewer than Random: every interval below 0.
@@ -138,10 +124,10 @@ fn claims_hold_do_not_hold_or_are_inconclusive_by_their_intervals() {
         read_claim(&claim("C.U.R.", "violations", Side::Lower, &["Thrifty"]), &m).expect_err("no such group");
     assert!(e.message.contains("`Thrifty`") && e.message.contains("Ensemble"), "{e}");
     // The earlier timestep is there too; a later one is refused by name.
-    assert!(compare_metric(&groups, "violations", 0, 1, RESAMPLES).is_ok());
-    let e = compare_metric(&groups, "violations", 7, 1, RESAMPLES).expect_err("past the end");
+    assert!(compare_metric(&groups, "violations", 0, 1, DRAWS).is_ok());
+    let e = compare_metric(&groups, "violations", 7, 1, DRAWS).expect_err("past the end");
     assert!(e.to_string().contains("t = 7") && e.to_string().contains("t = 1"), "{e}");
-    assert!(compare_metric(&groups, "succeses", 1, 1, RESAMPLES).is_err());
+    assert!(compare_metric(&groups, "succeses", 1, 1, DRAWS).is_err());
 }
 
 #[test]
@@ -155,4 +141,57 @@ fn behavior_cloning_has_no_rohe_and_the_pair_reads_either_way() {
     assert_eq!(ab.difference, -ba.difference);
     assert_eq!(ab.difference_interval.lo, -ba.difference_interval.hi);
     assert_eq!(ab.probability_of_improvement + ba.probability_of_improvement, 1.0);
+}
+
+#[test]
+fn a_verdict_carries_its_runs_and_one_from_three_runs_a_group_says_it_is_weak() {
+    let five = [
+        group("C.U.R.", "violations", &[10.0, 12.0, 11.0, 13.0, 9.0]),
+        group("Random", "violations", &[40.0, 45.0, 38.0, 50.0, 42.0]),
+    ];
+    let m = compare_metric(&five, "violations", 1, 1, DRAWS).expect("compared");
+    let reading = read_claim(&claim("C.U.R.", "violations", Side::Lower, &[]), &m).expect("readable");
+    assert_eq!(
+        reading.runs,
+        [GroupRuns { group: "C.U.R.".into(), runs: 5 }, GroupRuns { group: "Random".into(), runs: 5 }]
+    );
+    assert!(!reading.weak);
+    assert!(matches!(m.pairs[0].bootstrap, Resampling::Exact { resamples: 9_765_625 }), "{:?}", m.pairs[0]);
+    let text = markdown(std::slice::from_ref(&m), std::slice::from_ref(&reading));
+    assert!(text.contains("| **holds** |") && text.contains("the exact bootstrap"), "{text}");
+
+    let three = [
+        group("C.U.R.", "violations", &[10.0, 12.0, 11.0]),
+        group("Random", "violations", &[40.0, 45.0, 38.0, 50.0, 42.0]),
+    ];
+    let m = compare_metric(&three, "violations", 1, 1, DRAWS).expect("compared");
+    let reading = read_claim(&claim("C.U.R.", "violations", Side::Lower, &[]), &m).expect("readable");
+    assert!(reading.weak, "{reading:?}");
+    let text = markdown(std::slice::from_ref(&m), std::slice::from_ref(&reading));
+    assert!(text.contains("**holds** (weak: 3 runs)"), "{text}");
+    let json = serde_json::json!({ "claims": [reading] });
+    assert!(
+        glance_cell(&json["claims"][0]).starts_with("holds, weak (3 runs)"),
+        "{}",
+        glance_cell(&json["claims"][0])
+    );
+}
+
+#[test]
+fn every_comparison_names_its_unit_and_successes_take_the_one_the_runs_recorded() {
+    let with = |label: &str, unit: Option<&str>| Group {
+        success_unit: unit.map(str::to_owned),
+        ..group(label, "successes", &[1.0, 2.0, 3.0])
+    };
+    let same = [with("A", Some("completed tasks")), with("B", Some("completed tasks"))];
+    let m = compare_metric(&same, "successes", 1, 1, DRAWS).expect("compared");
+    assert_eq!(m.unit, "completed tasks");
+    assert!(markdown(std::slice::from_ref(&m), &[]).contains("at t = 1 (completed tasks; higher is better)"));
+    let mixed = [with("A", Some("completed tasks")), with("B", Some("credit points"))];
+    assert_eq!(unit("successes", &mixed), "mixed: completed tasks / credit points");
+    assert!(unit("successes", &[with("A", None)]).contains("not recorded"));
+    assert_eq!(unit("violations", &same), "constraint violations (the paper's hard resets)");
+    for metric in crate::aggregate::METRICS.iter().filter(|m| **m != "t") {
+        assert_ne!(unit(metric, &same), *metric, "{metric} has a unit");
+    }
 }

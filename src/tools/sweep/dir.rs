@@ -90,6 +90,7 @@ pub fn open(dir: &Path) -> Result<Plan, SweepError> {
         derived,
         slurm: manifest.slurm,
         claims: manifest.claims,
+        signals: manifest.signals,
     })
 }
 
@@ -210,6 +211,7 @@ pub fn collect(dir: &Path) -> Result<CollectReport, SweepError> {
         derived: Vec::new(),
         slurm: plan.slurm.clone(),
         claims: plan.claims.clone(),
+        signals: plan.signals,
     };
     let (groups, plots) = write_aggregate(&finished, dir)?;
     Ok(CollectReport {

@@ -29,6 +29,9 @@ pub struct Manifest {
     /// The claims the sweep tests, from the sweep file.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub claims: Vec<crate::compare::Claim>,
+    /// Whether every cell records its signals, from the sweep file.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub signals: bool,
 }
 
 /// A derived field in `manifest.json`.
@@ -106,6 +109,7 @@ impl Plan {
             derived,
             slurm: self.slurm.clone(),
             claims: self.claims.clone(),
+            signals: self.signals,
         }
     }
 }

@@ -41,6 +41,9 @@ pub struct SweepFile {
     /// compare` reads them from the cells (README, "Comparing groups").
     #[serde(default)]
     pub claims: Vec<crate::compare::Claim>,
+    /// Whether every cell records its signals (`fleet run --signals`), for `fleet signals`.
+    #[serde(default)]
+    pub signals: bool,
 }
 
 /// One allocation preset: a named priority function, and the overrides that go with it (e.g.
@@ -111,6 +114,8 @@ pub struct Plan {
     pub slurm: SlurmResources,
     /// The claims the sweep tests.
     pub claims: Vec<crate::compare::Claim>,
+    /// Whether every cell records its signals.
+    pub signals: bool,
 }
 
 impl Plan {
@@ -397,6 +402,7 @@ fn plan_scoped(path: &Path, set: &[String]) -> Result<Plan, SweepError> {
         derived,
         slurm: sweep.slurm.clone(),
         claims: sweep.claims.clone(),
+        signals: sweep.signals,
     })
 }
 

@@ -299,9 +299,15 @@ pub(super) fn run_cells(
                     let Some(cell) = next else { break };
                     let resumed = resumable(&plan.cells[cell], cells_dir);
                     let _ = tx.send(Event::Started { cell, resumed });
-                    let result = run_cell(&options.program, &plan.cells[cell], cells_dir, |done, row| {
-                        let _ = tx.send(Event::Progress { cell, done, row });
-                    });
+                    let result = run_cell(
+                        &options.program,
+                        &plan.cells[cell],
+                        plan.signals,
+                        cells_dir,
+                        |done, row| {
+                            let _ = tx.send(Event::Progress { cell, done, row });
+                        },
+                    );
                     let _ = tx.send(Event::Finished { cell, result });
                 }
             });
@@ -333,6 +339,7 @@ fn resumable(cell: &Cell, cells_dir: &Path) -> bool {
 fn run_cell(
     program: &Path,
     cell: &Cell,
+    signals: bool,
     cells_dir: &Path,
     mut progress: impl FnMut(u64, String),
 ) -> Result<(), String> {
@@ -344,6 +351,10 @@ fn run_cell(
         true => command.arg("--resume").arg(&dir),
         false => command.arg("--out").arg(&dir).arg("--force"),
     };
+    // A resumed run keeps what it was started with.
+    if signals && !resumable {
+        command.arg("--signals");
+    }
     if let Some(sweep_dir) = cells_dir.parent() {
         command.arg("--pretrained").arg(sweep_dir.join(PRETRAINED_DIR));
     }

@@ -1,7 +1,7 @@
 //! `fleet sweep DIR --verify`: run a sweep's finished cells again into a scratch directory and
 //! compare what they write with what the directory holds, byte for byte.
 //!
-//! Compared: each cell's `scene.ron` and `metrics.csv` (and `trace.jsonl` where the cell has one)
+//! Compared: each cell's `scene.ron` and `metrics.csv` (and `trace.jsonl` and `signals.bin` where the cell has them)
 //! whole, and its `summary.json` without what is measured rather than computed (the wall time,
 //! the steps per second, the learner's rates and times) and without `provenance`. The first
 //! difference is named by file, row and column. A cell made where the learners' kernels used
@@ -116,6 +116,17 @@ fn computed_summary(text: &str, committed: Option<&str>) -> Option<(String, Vec<
     Some((serde_json::to_string_pretty(&value).ok()?, added))
 }
 
+/// The first byte at which two binary files differ, or their lengths.
+fn first_byte_difference(name: &str, old: &[u8], new: &[u8]) -> Option<String> {
+    match old.iter().zip(new).position(|(a, b)| a != b) {
+        Some(at) => Some(format!("{name}: byte {at} differs")),
+        None if old.len() != new.len() => {
+            Some(format!("{name}: {} bytes committed, {} now", old.len(), new.len()))
+        }
+        None => None,
+    }
+}
+
 /// Compares cell `id`'s committed outputs in `committed` with a re-run's in `now`: every file,
 /// so that a scene or summary written with fields added since (a format change) is told apart
 /// from metrics that moved. Top-level fields of `summary.json` the committed one lacks are left
@@ -125,9 +136,10 @@ pub fn compare_cell(id: &str, committed: &Path, now: &Path) -> CellCheck {
     let mut differences = Vec::new();
     let mut same = Vec::new();
     let mut notes = Vec::new();
-    for name in ["scene.ron", "metrics.csv", "trace.jsonl"] {
+    for name in ["scene.ron", "metrics.csv", "trace.jsonl", crate::run::SIGNALS_FILE] {
         let Some(old) = read(committed, name) else { continue };
         let mut found = match read(now, name) {
+            Some(new) if name == crate::run::SIGNALS_FILE => first_byte_difference(name, &old, &new),
             Some(new) => first_difference(name, &old, &new),
             None => Some(format!("{name}: not written by the re-run")),
         };
@@ -222,6 +234,13 @@ pub fn verify(dir: &Path, options: &VerifyOptions) -> Result<Vec<CellCheck>, Swe
                         .arg("--pretrained")
                         .arg(scratch.path().join("pretrained"))
                         .args(dir.join("cells").join(&id).join("trace.jsonl").is_file().then_some("--trace"))
+                        .args(
+                            dir.join("cells")
+                                .join(&id)
+                                .join(crate::run::SIGNALS_FILE)
+                                .is_file()
+                                .then_some("--signals"),
+                        )
                         .env("RAYON_NUM_THREADS", "1")
                         .stdin(Stdio::null())
                         .stdout(Stdio::null())
