@@ -38,25 +38,24 @@ pub fn unit(metric: &str, groups: &[Group]) -> String {
     match metric {
         "successes" => {
             let mut units: Vec<&str> = groups.iter().filter_map(|g| g.success_unit.as_deref()).collect();
+            units.sort_unstable();
             units.dedup();
             let missing = groups.iter().any(|g| g.success_unit.is_none() && !g.runs.is_empty());
             match (units.as_slice(), missing) {
                 ([one], false) => (*one).to_owned(),
-                ([], _) => {
-                    "successes as the runs counted them (not recorded: runs made before `success_unit`)"
-                        .to_owned()
-                }
+                // Runs made before `summary.json` recorded `success_unit`.
+                ([], _) => "unit not recorded".to_owned(),
                 _ => format!("mixed: {}{}", units.join(" / "), if missing { " / not recorded" } else { "" }),
             }
         }
         "hard_resets" => "completed hard resets".to_owned(),
-        "violations" => "constraint violations (the paper's hard resets)".to_owned(),
-        "idle_time" => "robot-timesteps in a constraint state".to_owned(),
-        "waiting_time" => "robot-timesteps in a constraint state without a human".to_owned(),
-        "human_actions" => "robot-timesteps with a human".to_owned(),
+        "violations" => "constraint violations".to_owned(),
+        "idle_time" => "robot-steps in a constraint state".to_owned(),
+        "waiting_time" => "robot-steps waiting for a human".to_owned(),
+        "human_actions" => "robot-steps with a human".to_owned(),
         "switches" => "changes of a robot's human".to_owned(),
-        "reward" => "the environment's reward, summed over robots".to_owned(),
-        "rohe" => "successes per 100 human timesteps".to_owned(),
+        "reward" => "summed reward".to_owned(),
+        "rohe" => "successes per 100 human steps".to_owned(),
         other => other.to_owned(),
     }
 }

@@ -920,7 +920,9 @@ fn compare_reads_a_sweeps_claims_from_its_cells_with_intervals() {
     let md = std::fs::read_to_string(dir.path().join("s/compare.md")).expect("compare.md");
     // Its unit, and two seeds a group: weak.
     assert!(
-        md.contains("Three humans help more than one (t = 399; robot-timesteps with a human) | **holds** (weak: 2 runs)"),
+        md.contains(
+            "Three humans help more than one (t = 399; robot-steps with a human) | **holds** (weak: 2 runs)"
+        ),
         "{md}"
     );
     assert!(md.contains("Intervals: the exact bootstrap"), "{md}");
@@ -930,7 +932,11 @@ fn compare_reads_a_sweeps_claims_from_its_cells_with_intervals() {
         .lines()
         .find(|l| l.starts_with("| Three humans help more than one |"))
         .expect("the claim's row");
-    assert!(row.contains("| holds (vs Random, M=1: "), "{table}");
+    assert!(
+        row.contains("| holds, weak (2 runs) (vs Random, M=1: ")
+            && row.ends_with("robot-steps with a human) |"),
+        "{table}"
+    );
     let missing = fleet(&["compare", "--table", "."], dir.path());
     assert!(!missing.status.success() && String::from_utf8_lossy(&missing.stderr).contains("claims.json"));
 

@@ -190,7 +190,7 @@ fn every_comparison_names_its_unit_and_successes_take_the_one_the_runs_recorded(
     let mixed = [with("A", Some("completed tasks")), with("B", Some("credit points"))];
     assert_eq!(unit("successes", &mixed), "mixed: completed tasks / credit points");
     assert!(unit("successes", &[with("A", None)]).contains("not recorded"));
-    assert_eq!(unit("violations", &same), "constraint violations (the paper's hard resets)");
+    assert_eq!(unit("violations", &same), "constraint violations");
     for metric in crate::aggregate::METRICS.iter().filter(|m| **m != "t") {
         assert_ne!(unit(metric, &same), *metric, "{metric} has a unit");
     }
