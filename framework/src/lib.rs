@@ -58,7 +58,7 @@ pub use priority::{
 pub use registry::{
     AgentCapabilities, AgentChoice, AgentContext, EnvironmentChoice, ExpertFn, NamedAgent, NamedEnvironment,
     NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, PriorityChoice, PriorityNeeds, Registry,
-    SceneConfig, SceneContext, roll_out_offline,
+    SceneConfig, SceneContext, perturb, roll_out_batched, roll_out_offline,
 };
 pub use rng::FleetSeed;
 pub use sets::{

@@ -15,7 +15,9 @@ mod weights;
 pub use adam::Adam;
 pub use classifier::{ClassifierNet, ConvEncoder};
 pub use error::PolicyError;
-pub use learned::{CriticConfig, LearnedAgent, LearnedAgentConfig, PretrainingConfig};
+pub use learned::{
+    ConstraintSource, CriticConfig, LearnedAgent, LearnedAgentConfig, PretrainingConfig, SourceNoise,
+};
 pub use memory::{Demonstrations, Sample, Transitions};
 pub use mlp::{BatchedMlp, Gradients, Head, Precision, Trace};
 

@@ -506,3 +506,67 @@ fn a_bf16_learning_run_gives_the_committed_bytes_on_any_cpu_with_either_kernel()
     checkpoint_matches_fixture("learning-bf16", &out);
     set_kernel(chosen).expect("as it was");
 }
+
+/// A small navigation scene whose safety critic learns from `source` (a `constraint_source`
+/// value, or nothing for the environment's own data).
+fn sourced(dir: &Path, name: &str, source: &str) -> fleet::ResolvedScene {
+    let source = if source.is_empty() {
+        String::new()
+    } else {
+        format!(",\n                           constraint_source: {source}")
+    };
+    let text = format!(
+        "Scene(seed: 11, fleet: (robots: 20, humans: 4, min_teleop: 3, hard_reset: 3, steps: 60),
+           environment: Navigation(()),
+           agent: Learned((members: 2, hidden: [32, 32], learning_rate: 0.001, batch_size: 64,
+             pretraining: (demonstrations: 300, policy_steps: 50,
+                           constraint_data: 2000, critic_steps: 50{source}))),
+           allocation: Random((threshold: 0.7)))"
+    );
+    let path = dir.join(format!("{name}.ron"));
+    std::fs::write(&path, text).expect("write scene");
+    fleet::scene::load(&path, &[]).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The safety critic's offline data come from the source the scene names: the environment's own
+/// (navigation: random steps from starts spread over the map), the supervisor with noise, or the
+/// pretrained policy with noise over whole episodes; each is the same again for the same seed, and
+/// a wrong noise is refused at its field.
+#[test]
+fn the_critics_constraint_data_come_from_the_source_the_scene_names() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let states = [[0.1, 0.1], [0.5, -0.4], [-0.8, 0.9], [0.95, 0.95]];
+    let mut seen = Vec::new();
+    for (name, source) in
+        [("own", ""), ("supervisor", "Supervisor((noise: 0.3))"), ("policy", "Policy((noise: 0.3))")]
+    {
+        let resolved = sourced(dir.path(), name, source);
+        let mut a = learned(&resolved, true);
+        let (transitions, violations) = a.safety_memory().expect("a safety critic");
+        assert_eq!(transitions, 2000, "{name}: the data asked for");
+        let risks: Vec<f32> = estimates(&mut a, &states).1.iter().map(|m| m.risk).collect();
+        let mut again = learned(&resolved, true);
+        assert_eq!(again.safety_memory(), Some((transitions, violations)), "{name}");
+        assert_eq!(
+            estimates(&mut again, &states).1.iter().map(|m| m.risk).collect::<Vec<_>>(),
+            risks,
+            "{name}: seeded"
+        );
+        seen.push((violations, risks));
+    }
+    for i in 0..seen.len() {
+        for j in i + 1..seen.len() {
+            assert_ne!(seen[i], seen[j], "sources {i} and {j} gave the critic the same data");
+        }
+    }
+    let path = dir.path().join("bad.ron");
+    let text = std::fs::read_to_string(dir.path().join("policy.ron"))
+        .expect("scene")
+        .replace("noise: 0.3", "noise: -0.5");
+    std::fs::write(&path, text).expect("write");
+    let e = fleet::scene::load(&path, &[]).expect_err("a negative noise").to_string();
+    assert!(
+        e.contains("bad.ron:") && e.contains("pretraining.constraint_source") && e.contains("-0.5"),
+        "{e}"
+    );
+}

@@ -152,12 +152,94 @@ pub fn roll_out_offline<E: Environment>(
     out
 }
 
+/// [`roll_out_offline`] with a policy that acts for every robot at once: `policy` gets every
+/// robot's observation and writes every robot's action (one batched inference a step).
+pub fn roll_out_batched<E: Environment>(
+    env: &mut E,
+    transitions: usize,
+    rng: &mut FleetRng,
+    policy: &mut dyn FnMut(&Batch, &mut FleetRng, &mut Batch),
+) -> Vec<Transition> {
+    let robots = env.robots();
+    let spaces = env.spaces();
+    let mut observations = Batch::zeros(robots, spaces.observation_dims);
+    let mut actions = Batch::zeros(robots, spaces.action.dims());
+    let mut next = vec![0.0f32; spaces.observation_dims];
+    let moving = vec![true; robots];
+    let mut moved = vec![Moved::default(); robots];
+    let mut elapsed = vec![0u32; robots];
+    let mut out = Vec::with_capacity(transitions);
+    while out.len() < transitions && robots > 0 {
+        for i in 0..robots {
+            env.observe(i, observations.row_mut(i));
+        }
+        policy(&observations, rng, &mut actions);
+        for i in 0..robots {
+            spaces.action.clip(actions.row_mut(i));
+        }
+        env.step(&actions, &moving, rng, &mut moved);
+        for i in 0..robots {
+            env.observe(i, &mut next);
+            elapsed[i] += 1;
+            let constraint = env.constraint(i);
+            let success = moved[i].success;
+            let done = success || constraint || elapsed[i] >= env.horizon();
+            out.push(Transition {
+                observation: observations.row(i).to_vec(),
+                action: actions.row(i).to_vec(),
+                next_observation: next.clone(),
+                reward: moved[i].reward,
+                constraint,
+                success,
+                done,
+            });
+            if done {
+                env.reset(i, rng);
+                elapsed[i] = 0;
+            }
+        }
+    }
+    out.truncate(transitions);
+    out
+}
+
+/// Moves `action` by noise: Gaussian of `noise` half-ranges per dimension (continuous, then
+/// clipped), or with probability `noise` a uniformly random action (discrete).
+pub fn perturb(space: &crate::ActionSpace, noise: f32, rng: &mut FleetRng, action: &mut [f32]) {
+    use rand::Rng as _;
+    match space {
+        crate::ActionSpace::Continuous { low, high } => {
+            for ((a, lo), hi) in action.iter_mut().zip(low).zip(high) {
+                let e: f32 = rng.sample(rand_distr::StandardNormal);
+                *a += noise * (hi - lo) / 2.0 * e;
+            }
+            space.clip(action);
+        }
+        crate::ActionSpace::Discrete { .. } => {
+            if rng.random::<f32>() < noise {
+                random_action(space, rng, action);
+            }
+        }
+    }
+}
+
 /// An environment's offline data, for the agent being built.
 pub trait OfflineData {
     /// See [`NamedEnvironment::demonstrations`].
     fn demonstrations(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition>;
     /// See [`NamedEnvironment::constraint_data`].
     fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition>;
+    /// About `transitions` transitions of `policy` ([`roll_out_batched`]) on
+    /// [`OFFLINE_ROBOTS`] robots of their own from fresh starts, whole episodes (to success, a
+    /// violation or the horizon): the states a fleet running `policy` visits.
+    fn roll_out(
+        &self,
+        transitions: usize,
+        rng: &mut FleetRng,
+        policy: &mut dyn FnMut(&Batch, &mut FleetRng, &mut Batch),
+    ) -> Vec<Transition>;
+    /// The same with the supervisor acting, each action moved by `noise` ([`perturb`]).
+    fn supervised(&self, transitions: usize, rng: &mut FleetRng, noise: f32) -> Vec<Transition>;
 }
 
 pub(super) struct OfflineOf<'a, E: NamedEnvironment> {
@@ -171,6 +253,24 @@ impl<E: NamedEnvironment> OfflineData for OfflineOf<'_, E> {
     }
     fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
         E::constraint_data(self.config, self.env, transitions, rng)
+    }
+    fn roll_out(
+        &self,
+        transitions: usize,
+        rng: &mut FleetRng,
+        policy: &mut dyn FnMut(&Batch, &mut FleetRng, &mut Batch),
+    ) -> Vec<Transition> {
+        let mut scratch = E::from_config(self.config, OFFLINE_ROBOTS, rng);
+        roll_out_batched(&mut scratch, transitions, rng, policy)
+    }
+    fn supervised(&self, transitions: usize, rng: &mut FleetRng, noise: f32) -> Vec<Transition> {
+        let mut scratch = E::from_config(self.config, OFFLINE_ROBOTS, rng);
+        let mut supervisor = E::supervisor(self.config, &scratch);
+        let space = scratch.spaces().action;
+        roll_out_offline(&mut scratch, transitions, rng, |env, i, rng, action| {
+            supervisor.act(env, i, rng, action);
+            perturb(&space, noise, rng, action);
+        })
     }
 }
 
@@ -325,4 +425,49 @@ pub trait NamedPriority: crate::PriorityFunction + Sized {
 pub struct PriorityNeeds {
     /// It ranks by goal risk ([`AgentCapabilities::goal_risk`]), as Fleet-ThriftyDAgger does.
     pub goal_risk: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn noise_moves_an_action_within_its_space_by_the_seed() {
+        let space = crate::ActionSpace::Continuous { low: vec![-1.0, 0.0], high: vec![1.0, 10.0] };
+        let mut rng = crate::rng::stream(3, "test");
+        let mut a = [0.2, 5.0];
+        perturb(&space, 0.0, &mut rng, &mut a);
+        assert_eq!(a, [0.2, 5.0], "no noise, no move");
+        let (mut moved, mut sum) = (0, [0.0f64; 2]);
+        for _ in 0..2000 {
+            let mut a = [0.0, 5.0];
+            perturb(&space, 0.3, &mut rng, &mut a);
+            assert!((-1.0..=1.0).contains(&a[0]) && (0.0..=10.0).contains(&a[1]), "{a:?} clipped");
+            moved += usize::from(a != [0.0, 5.0]);
+            sum[0] += f64::from(a[0] * a[0]);
+            sum[1] += f64::from((a[1] - 5.0) * (a[1] - 5.0));
+        }
+        assert_eq!(moved, 2000);
+        // 0.3 half-ranges: a standard deviation of 0.3 on the first axis, 1.5 on the second.
+        let (s0, s1) = ((sum[0] / 2000.0).sqrt(), (sum[1] / 2000.0).sqrt());
+        assert!((s0 - 0.3).abs() < 0.03 && (s1 - 1.5).abs() < 0.15, "{s0}, {s1}");
+        let discrete = crate::ActionSpace::Discrete { n: 4 };
+        let changed = (0..400)
+            .filter(|_| {
+                let mut a = [2.0];
+                perturb(&discrete, 0.5, &mut rng, &mut a);
+                assert!([0.0, 1.0, 2.0, 3.0].contains(&a[0]));
+                a[0] != 2.0
+            })
+            .count();
+        // Half the time a random action, three in four of which differ: about 150 of 400.
+        assert!((110..190).contains(&changed), "{changed}");
+        let draw = |seed| {
+            let mut r = crate::rng::stream(seed, "test");
+            let mut a = [0.0, 5.0];
+            perturb(&space, 0.3, &mut r, &mut a);
+            a
+        };
+        assert_eq!(draw(9), draw(9));
+    }
 }

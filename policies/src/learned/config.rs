@@ -80,11 +80,59 @@ pub struct PretrainingConfig {
     pub constraint_data: usize,
     /// Gradient steps of each critic on its offline data.
     pub critic_steps: usize,
+    /// Where the constraint transitions come from (the environment's own by default).
+    #[serde(default, skip_serializing_if = "ConstraintSource::is_environment")]
+    pub constraint_source: ConstraintSource,
 }
 
 impl Default for PretrainingConfig {
     fn default() -> Self {
-        Self { demonstrations: 1000, policy_steps: 1000, constraint_data: 10_000, critic_steps: 1000 }
+        Self {
+            demonstrations: 1000,
+            policy_steps: 1000,
+            constraint_data: 10_000,
+            critic_steps: 1000,
+            constraint_source: ConstraintSource::Environment,
+        }
+    }
+}
+
+/// Where the safety critic's offline constraint transitions come from. A critic judges the states
+/// its data show it: data from fresh starts teach it the start of an episode and nothing of where
+/// a fleet is later, so a source that rolls out whole episodes of the fleet's own policy (or the
+/// supervisor's) shows it the states the fleet will visit.
+///
+/// ```ron
+/// pretraining: (demonstrations: 5000, policy_steps: 1000, constraint_data: 20000, critic_steps: 5000,
+///               constraint_source: Policy((noise: 0.3))),
+/// ```
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub enum ConstraintSource {
+    /// The environment's own offline constraint data (`NamedEnvironment::constraint_data`:
+    /// uniformly random actions from fresh starts unless the environment says otherwise; each
+    /// environment's module documents its own).
+    #[default]
+    Environment,
+    /// The policy after its pretraining (the ensemble's mean action), each action moved by
+    /// Gaussian noise of `noise` half-ranges of the action space (a random action with
+    /// probability `noise` for discrete actions), over whole episodes from fresh starts.
+    Policy(SourceNoise),
+    /// The supervisor, with the same noise, over whole episodes from fresh starts.
+    Supervisor(SourceNoise),
+}
+
+/// The noise of a [`ConstraintSource`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourceNoise {
+    /// Half-ranges of the action space (continuous), or the chance of a random action (discrete).
+    pub noise: f32,
+}
+
+impl ConstraintSource {
+    /// Whether it is the environment's own.
+    pub fn is_environment(&self) -> bool {
+        *self == ConstraintSource::Environment
     }
 }
 
@@ -235,6 +283,15 @@ impl LearnedAgentConfig {
             return Err(fleet_framework::ConfigError::new(
                 "pretraining.demonstrations",
                 "the policy needs at least one demonstration",
+            ));
+        }
+        if let ConstraintSource::Policy(SourceNoise { noise })
+        | ConstraintSource::Supervisor(SourceNoise { noise }) = self.pretraining.constraint_source
+            && !(noise.is_finite() && noise >= 0.0)
+        {
+            return Err(fleet_framework::ConfigError::new(
+                "pretraining.constraint_source",
+                format!("a noise of {noise}: give a finite number ≥ 0 (half-ranges of the action space)"),
             ));
         }
         if self.safety_critic.is_some()

@@ -21,7 +21,7 @@ mod config;
 mod critic;
 mod state;
 
-pub use config::{CriticConfig, LearnedAgentConfig, PretrainingConfig};
+pub use config::{ConstraintSource, CriticConfig, LearnedAgentConfig, PretrainingConfig, SourceNoise};
 use critic::{Critic, CriticKind};
 
 /// The policy network(s).
@@ -174,14 +174,24 @@ impl LearnedAgent {
             self.policy_step()?;
             progress("policy", k + 1, policy_steps);
         }
-        if let Some(critic) = &mut self.safety {
-            for t in constraint_data {
-                critic.memory.push(&t.observation, &t.action, t.constraint, &t.next_observation, t.done);
-            }
-        }
         if let Some(critic) = &mut self.goal {
             for t in demonstrations {
                 critic.memory.push(&t.observation, &t.action, t.success, &t.next_observation, t.done);
+            }
+        }
+        self.pretrain_critics(constraint_data, progress)
+    }
+
+    /// The safety critic's offline data joins its memory, then both critics take their
+    /// pretraining steps.
+    fn pretrain_critics(
+        &mut self,
+        constraint_data: &[Transition],
+        progress: &fleet_framework::PretrainingProgress<'_>,
+    ) -> Result<(), PolicyError> {
+        if let Some(critic) = &mut self.safety {
+            for t in constraint_data {
+                critic.memory.push(&t.observation, &t.action, t.constraint, &t.next_observation, t.done);
             }
         }
         let critic_steps = if self.safety.is_some() || self.goal.is_some() {
@@ -199,6 +209,12 @@ impl LearnedAgent {
     /// |D|, the human dataset (offline demonstrations and teleop pairs).
     pub fn dataset_len(&self) -> usize {
         self.demonstrations.len()
+    }
+
+    /// The safety critic's memory: its transitions and how many of them are violations (`None`
+    /// without a safety critic).
+    pub fn safety_memory(&self) -> Option<(usize, usize)> {
+        self.safety.as_ref().map(|c| (c.memory.len(), c.memory.positives()))
     }
 
     /// Whether the policy reads observations with a CNN (a classifier on image observations).
@@ -608,12 +624,42 @@ impl NamedAgent for LearnedAgent {
             config.pretraining.demonstrations,
             &mut rng::stream(context.seed, "offline-demonstrations"),
         );
-        let constraint_data = match config.safety_critic {
-            Some(_) => context.offline.constraint_data(
-                config.pretraining.constraint_data,
-                &mut rng::stream(context.seed, "offline-constraints"),
-            ),
-            None => Vec::new(),
+        let error = |e: PolicyError| fleet_framework::ConfigError::new("", e.to_string());
+        let wanted = if config.safety_critic.is_some() { config.pretraining.constraint_data } else { 0 };
+        let mut offline_rng = rng::stream(context.seed, "offline-constraints");
+        let constraint_data = match config.pretraining.constraint_source {
+            _ if wanted == 0 => Vec::new(),
+            ConstraintSource::Environment => context.offline.constraint_data(wanted, &mut offline_rng),
+            ConstraintSource::Supervisor(SourceNoise { noise }) => {
+                context.offline.supervised(wanted, &mut offline_rng, noise)
+            }
+            ConstraintSource::Policy(SourceNoise { noise }) => {
+                // The policy pretrains first; its rollouts are the critics' data.
+                let critic_steps = config.pretraining.critic_steps;
+                let mut first = config.clone();
+                first.pretraining.critic_steps = 0;
+                let mut agent = LearnedAgent::with_progress(
+                    first,
+                    context.environment.spaces(),
+                    context.fleet.humans,
+                    &demos,
+                    &[],
+                    rng::stream(context.seed, "agent"),
+                    context.progress,
+                )
+                .map_err(error)?;
+                agent.config.pretraining.critic_steps = critic_steps;
+                let space = context.environment.spaces().action;
+                let mut policy = |observations: &Batch, rng: &mut FleetRng, actions: &mut Batch| {
+                    agent.act(observations, actions);
+                    for i in 0..actions.rows() {
+                        fleet_framework::perturb(&space, noise, rng, actions.row_mut(i));
+                    }
+                };
+                let data = context.offline.roll_out(wanted, &mut offline_rng, &mut policy);
+                agent.pretrain_critics(&data, context.progress.unwrap_or(&|_, _, _| {})).map_err(error)?;
+                return Ok(agent);
+            }
         };
         LearnedAgent::with_progress(
             config,
@@ -624,7 +670,7 @@ impl NamedAgent for LearnedAgent {
             rng::stream(context.seed, "agent"),
             context.progress,
         )
-        .map_err(|e| fleet_framework::ConfigError::new("", e.to_string()))
+        .map_err(error)
     }
 }
 
@@ -646,6 +692,7 @@ mod tests {
                 policy_steps: 400,
                 constraint_data: 1,
                 critic_steps: 600,
+                constraint_source: ConstraintSource::Environment,
             },
             ..LearnedAgentConfig::default()
         }

@@ -78,6 +78,28 @@ pub fn reliability(samples: &[(f32, bool)], bins: usize) -> Vec<ReliabilityBin> 
         .collect()
 }
 
+/// The outcome's rate over `bins` groups of equal count (by rank of the score, ties kept
+/// together where they fall), for a score that is not a probability: each bin's score range,
+/// mean score and observed rate.
+pub fn by_quantile(samples: &[(f32, bool)], bins: usize) -> Vec<ReliabilityBin> {
+    let mut sorted = samples.to_vec();
+    sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let n = sorted.len();
+    (0..bins)
+        .filter_map(|b| {
+            let part = &sorted[b * n / bins..(b + 1) * n / bins];
+            let count = part.len();
+            (count > 0).then(|| ReliabilityBin {
+                from: f64::from(part[0].0),
+                to: f64::from(part[count - 1].0),
+                samples: count as u64,
+                mean_score: part.iter().map(|p| f64::from(p.0)).sum::<f64>() / count as f64,
+                observed: part.iter().filter(|p| p.1).count() as f64 / count as f64,
+            })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -107,5 +129,15 @@ mod tests {
         // 1.0 goes into the last bin, with 0.95.
         assert_eq!((bins[2].from, bins[2].to, bins[2].observed), (0.9, 1.0, 0.5));
         assert!((bins[2].mean_score - 0.975).abs() < 1e-6);
+    }
+
+    #[test]
+    fn quantile_bins_hold_equal_counts_in_score_order() {
+        let s = [(5.0, true), (1.0, false), (3.0, true), (2.0, false), (4.0, false), (6.0, true)];
+        let bins = by_quantile(&s, 3);
+        let view: Vec<(f64, f64, u64, f64)> =
+            bins.iter().map(|b| (b.from, b.to, b.samples, b.observed)).collect();
+        assert_eq!(view, [(1.0, 2.0, 2, 0.0), (3.0, 4.0, 2, 0.5), (5.0, 6.0, 2, 1.0)]);
+        assert!(by_quantile(&[], 10).is_empty());
     }
 }

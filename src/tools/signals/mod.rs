@@ -32,7 +32,7 @@ pub mod measures;
 #[cfg(feature = "plot")]
 mod picture;
 
-use measures::{ReliabilityBin, auc, brier, reliability};
+use measures::{ReliabilityBin, auc, brier, by_quantile, reliability};
 
 /// The default threshold of disagreement (in half-ranges of the action space).
 pub const DISAGREE: f32 = 0.1;
@@ -249,7 +249,9 @@ pub struct SignalReport {
     /// Whether the signal takes a single value on every sample (no estimate: an agent without
     /// that critic).
     pub constant: bool,
-    /// The reliability diagram.
+    /// The reliability diagram over equal-width bins of the probability (risk and goal risk), or
+    /// the outcome's rate over ten equal-count bins of the score (uncertainty, not a
+    /// probability).
     pub reliability: Vec<ReliabilityBin>,
     /// The same by episode step.
     pub by_episode_step: Vec<EpisodeStepBin>,
@@ -302,7 +304,7 @@ fn report(
         brier: if probability { brier(&pairs) } else { None },
         base_rate_brier: (probability && !pairs.is_empty()).then_some(rate * (1.0 - rate)),
         constant,
-        reliability: if probability { reliability(&pairs, BINS) } else { Vec::new() },
+        reliability: if probability { reliability(&pairs, BINS) } else { by_quantile(&pairs, BINS) },
         by_episode_step,
         flagged: flags.map(|f| Flags::of(f.0)),
         ranked_for: flags.map(|f| Flags::of(f.1)),

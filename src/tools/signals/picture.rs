@@ -54,7 +54,9 @@ fn reliability_panel<DB: DrawingBackend>(
 ) -> Result<(), String> {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     let outcome = groups.iter().find_map(|g| of(g, signal)).map_or(String::new(), |s| s.outcome.clone());
-    let title = format!("{signal}: reliability");
+    let probability = signal != "uncertainty";
+    let title =
+        if probability { format!("{signal}: reliability") } else { format!("{signal}: outcome by decile") };
     let mut chart = ChartBuilder::on(area)
         .margin(12)
         .caption(title, (FONT, 18))
@@ -64,24 +66,29 @@ fn reliability_panel<DB: DrawingBackend>(
         .map_err(e)?;
     chart
         .configure_mesh()
-        .x_desc(if signal == "uncertainty" {
-            "(not a probability: no diagram)".to_owned()
-        } else {
-            "predicted probability".to_owned()
-        })
+        .x_desc(if probability { "predicted probability" } else { "decile of the score, low to high" })
         .y_desc(format!("observed: {}", short(&outcome)))
         .label_style((FONT, 13))
         .axis_desc_style((FONT, 13))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(e)?;
-    chart
-        .draw_series(LineSeries::new(vec![(0.0, 0.0), (1.0, 1.0)], BLACK.mix(0.4).stroke_width(1)))
-        .map_err(e)?;
+    if probability {
+        chart
+            .draw_series(LineSeries::new(vec![(0.0, 0.0), (1.0, 1.0)], BLACK.mix(0.4).stroke_width(1)))
+            .map_err(e)?;
+    }
     for (k, g) in groups.iter().enumerate() {
         let Some(s) = of(g, signal) else { continue };
         let color = COLORS[k % COLORS.len()];
-        let points: Vec<(f64, f64)> = s.reliability.iter().map(|b| (b.mean_score, b.observed)).collect();
+        // A score that is not a probability is drawn at its decile's middle (0.05, 0.15, …).
+        let bins = s.reliability.len().max(1) as f64;
+        let points: Vec<(f64, f64)> = s
+            .reliability
+            .iter()
+            .enumerate()
+            .map(|(q, b)| (if probability { b.mean_score } else { (q as f64 + 0.5) / bins }, b.observed))
+            .collect();
         chart.draw_series(LineSeries::new(points.clone(), color.stroke_width(2))).map_err(e)?;
         chart.draw_series(points.into_iter().map(|p| Circle::new(p, 4, color.filled()))).map_err(e)?;
     }
@@ -106,10 +113,13 @@ fn by_step_panel<DB: DrawingBackend>(
         .configure_mesh()
         .x_desc("episode step (bins)")
         .y_desc("ROC AUC")
-        .x_labels(bins)
+        .x_labels(4 * bins)
         .x_label_formatter(&|v| {
-            let k = v.floor() as usize;
-            EPISODE_STEP_EDGES.get(k).map_or(String::new(), |from| format!("{from}+"))
+            // One label per bin, at its left edge.
+            if v.fract().abs() > 1e-9 {
+                return String::new();
+            }
+            EPISODE_STEP_EDGES.get(v.round() as usize).map_or(String::new(), |from| format!("{from}+"))
         })
         .label_style((FONT, 12))
         .axis_desc_style((FONT, 13))
