@@ -134,6 +134,7 @@ fn bench_agent(c: &mut Criterion) {
             policy_steps: 0,
             constraint_data: 10_000,
             critic_steps: 0,
+            ..PretrainingConfig::default()
         },
         ..LearnedAgentConfig::default()
     };
