@@ -4,11 +4,12 @@
 //! **Normalization.** Raw scores of different tasks are not comparable (navigation completions,
 //! block pushes, seconds of balance), so each run's value of the metric at its study's last
 //! common step is mapped to `(x − zero) / (one − zero)`, with `one` the mean of the task's best
-//! group and `zero` the mean of its Behavior Cloning group: 0 is what the fleet reaches without
-//! learning from its humans, 1 the best any method reached on that task. Where a task has no
-//! Behavior Cloning group (or the metric is ROHE, which it does not have), `zero` is the mean of
-//! its worst group. "Best" and "worst" follow the metric's direction, so a normalized score is
-//! always higher-is-better.
+//! group and `zero` the mean of its worst: each task spans the range between the methods compared
+//! on it, whatever its unit. Not Behavior Cloning as 0: it is not the floor everywhere (it
+//! succeeds most in some tasks, and has no ROHE), and a supervisor's own rate is not measured for
+//! every task. "Best" and "worst" follow the metric's direction, so a normalized score is always
+//! higher-is-better; the scores depend on which groups a task compares, so compare studies with
+//! the same groups.
 //!
 //! **Aggregates**, per group over every run of every task: the IQM of the normalized scores, with
 //! a 95% stratified bootstrap interval (each task's runs resampled within the task, with
@@ -32,10 +33,8 @@ pub struct TaskScores {
     pub t: u64,
     /// The value that maps to 0, and where it comes from.
     pub zero: f64,
-    /// The group whose mean is 0.
+    /// The group whose mean is 0: the worst.
     pub zero_group: String,
-    /// Why that group: `behavior cloning` or `worst group`.
-    pub zero_rule: &'static str,
     /// The value that maps to 1: the best group's mean.
     pub one: f64,
     /// The best group.
@@ -151,10 +150,7 @@ pub fn normalize(task: &str, groups: &[Group], metric: &str) -> Result<TaskScore
     let means: Vec<f64> = raw.iter().map(|(_, v, _)| mean(v)).collect();
     let best = (0..raw.len()).fold(0, |b, k| if better(means[k], means[b]) { k } else { b });
     let worst = (0..raw.len()).fold(0, |w, k| if better(means[w], means[k]) { k } else { w });
-    let (zero_at, zero_rule) = match raw.iter().position(|g| g.2) {
-        Some(k) => (k, "behavior cloning"),
-        None => (worst, "worst group"),
-    };
+    let zero_at = worst;
     let (zero, one) = (means[zero_at], means[best]);
     if one == zero {
         return Err(error(format!(
@@ -171,7 +167,6 @@ pub fn normalize(task: &str, groups: &[Group], metric: &str) -> Result<TaskScore
         t,
         zero,
         zero_group: raw[zero_at].0.clone(),
-        zero_rule,
         one,
         one_group: raw[best].0.clone(),
         groups,
@@ -297,7 +292,7 @@ pub fn across(
         })
         .collect();
     let normalization = format!(
-        "per task, (x − zero) / (one − zero) on `{metric}` at the task's last common step: one = the mean of its best group, zero = the mean of its Behavior Cloning group (its worst group where it has none){}",
+        "per task, (x − zero) / (one − zero) on `{metric}` at the task's last common step: one = the mean of its best group, zero = the mean of its worst group{}",
         if higher_is_better(metric) { "" } else { "; lower raw values are better, so the score is reversed" }
     );
     Ok(Across {
@@ -371,7 +366,7 @@ fn profiles_picture(results: &[Across], out: &std::path::Path) -> anyhow::Result
                 .map_err(e)?;
             chart
                 .configure_mesh()
-                .x_desc("normalized score τ (0 = Behavior Cloning, 1 = the task's best group)")
+                .x_desc("normalized score τ (per task: 0 = its worst group, 1 = its best)")
                 .y_desc("share of runs with score > τ")
                 .label_style((FONT, 13))
                 .axis_desc_style((FONT, 13))
@@ -410,20 +405,19 @@ fn profiles_picture(results: &[Across], out: &std::path::Path) -> anyhow::Result
 pub fn markdown(a: &Across) -> String {
     use std::fmt::Write as _;
     let mut out = format!(
-        "### Across {} tasks on `{}` (normalized: 0 = zero, 1 = the best group)\n\n",
+        "### Across {} tasks on `{}` (normalized per task: 0 = its worst group, 1 = its best)\n\n",
         a.tasks.len(),
         a.metric
     );
-    out.push_str("| task | t | zero (its group) | one (best group) |\n| --- | ---: | --- | --- |\n");
+    out.push_str("| task | t | 0 (worst group) | 1 (best group) |\n| --- | ---: | --- | --- |\n");
     for t in &a.tasks {
         let _ = writeln!(
             out,
-            "| {} | {} | {} ({}, {}) | {} ({}) |",
+            "| {} | {} | {} ({}) | {} ({}) |",
             t.task,
             t.t,
             super::number(t.zero),
             t.zero_group,
-            t.zero_rule,
             super::number(t.one),
             t.one_group
         );
@@ -501,20 +495,25 @@ mod tests {
     }
 
     #[test]
-    fn each_task_is_normalized_by_its_behavior_cloning_and_its_best_group() {
+    fn each_task_is_normalized_by_its_worst_and_its_best_group() {
         let tasks = two_tasks();
         let nav = normalize("nav", &tasks[0].1, "successes").expect("normalized");
         assert_eq!(
-            (nav.zero, nav.one, nav.zero_rule, nav.one_group.as_str()),
-            (0.0, 100.0, "behavior cloning", "C.U.R.")
+            (nav.zero, nav.one, nav.zero_group.as_str(), nav.one_group.as_str()),
+            (0.0, 100.0, "BC", "C.U.R.")
         );
         assert_eq!(nav.groups[0].1, [0.9, 1.0, 1.1]);
         let push = normalize("push", &tasks[1].1, "successes").expect("normalized");
         assert_eq!(push.groups[0].1, [0.4, 0.5, 0.6]);
         assert_eq!(push.groups[2].1, [-0.1, 0.0, 0.1]);
-        // Without Behavior Cloning, the worst group is 0; a cost is reversed.
+        // Without Behavior Cloning, Random is the worst group, its mean 0; a cost is reversed.
         let no_bc = normalize("nav", &tasks[0].1[..2], "successes").expect("normalized");
-        assert_eq!((no_bc.zero_rule, no_bc.groups[1].1.clone()), ("worst group", vec![-0.2, 0.0, 0.2]));
+        assert_eq!((no_bc.zero_group.as_str(), no_bc.groups[1].1.clone()), ("Random", vec![-0.2, 0.0, 0.2]));
+        // Behavior Cloning the best: it is 1, and the worst group 0.
+        let bc_best = [group("A", &[1.0, 2.0], false), group("BC", &[5.0, 5.0], true)];
+        let n = normalize("t", &bc_best, "successes").expect("normalized");
+        assert_eq!((n.zero_group.as_str(), n.one_group.as_str()), ("A", "BC"));
+        assert_eq!(n.groups[1].1, [1.0, 1.0]);
         let costs = [group("A", &[1.0, 1.0], false), group("B", &[3.0, 3.0], false)];
         let mut costs = costs.to_vec();
         let j = metric_index("violations").expect("metric");

@@ -106,6 +106,9 @@ pub struct Sample {
 pub struct RunSamples {
     /// Risk against a violation within k steps.
     pub risk: Vec<Sample>,
+    /// The same on the robot-steps whose robot ran on its own (no human) until the outcome was
+    /// decided: what the policy's own course led to, which a human's help does not change.
+    pub risk_autonomous: Vec<Sample>,
     /// Goal risk against the episode failing.
     pub goal_risk: Vec<Sample>,
     /// Uncertainty against the supervisor's disagreement.
@@ -135,7 +138,12 @@ pub fn samples(file: &SignalsFile, targets: Targets) -> RunSamples {
         // (None: none before the episode ends; unknown past the run's end) and the episode's fate.
         let mut to_violation: Option<Option<u32>> = None; // None: the run ends first
         let mut fails: Option<bool> = None; // None: the run ends first
+        // Steps to the episode's last (None: the run ends first), and how many steps from here on
+        // the robot runs on its own within the episode.
+        let mut to_end: Option<u32> = None;
+        let mut alone: u32 = 0;
         let mut risk = Vec::new();
+        let mut risk_alone = Vec::new();
         let mut goal = Vec::new();
         let mut asked = Vec::new();
         for t in (0..steps).rev() {
@@ -152,6 +160,13 @@ pub fn samples(file: &SignalsFile, targets: Targets) -> RunSamples {
             } else if r.violated || r.episode_end || r.hard_reset {
                 fails = Some(true);
             }
+            let ends = r.violated || r.episode_end || r.hard_reset;
+            to_end = if ends { Some(0) } else { to_end.map(|e| e + 1) };
+            alone = match (r.mode, ends) {
+                (fleet_framework::Mode::Robot, true) => 1,
+                (fleet_framework::Mode::Robot, false) => alone + 1,
+                _ => 0,
+            };
             if r.constraint {
                 continue;
             }
@@ -162,7 +177,16 @@ pub fn samples(file: &SignalsFile, targets: Targets) -> RunSamples {
                 None => (steps - t >= targets.within as usize).then_some(false),
             };
             if let Some(outcome) = soon {
-                risk.push(Sample { score: r.risk, outcome, episode_step: r.episode_step });
+                let sample = Sample { score: r.risk, outcome, episode_step: r.episode_step };
+                risk.push(sample);
+                // Alone through the violation, or through the window (or the episode's end).
+                let needed = match to_violation {
+                    Some(Some(d)) if d < targets.within => d + 1,
+                    _ => to_end.map_or(targets.within, |e| (e + 1).min(targets.within)),
+                };
+                if alone >= needed {
+                    risk_alone.push(sample);
+                }
             }
             if let Some(outcome) = fails {
                 goal.push(Sample { score: r.goal_risk, outcome, episode_step: r.episode_step });
@@ -189,6 +213,7 @@ pub fn samples(file: &SignalsFile, targets: Targets) -> RunSamples {
             }
         }
         out.risk.extend(risk.into_iter().rev());
+        out.risk_autonomous.extend(risk_alone.into_iter().rev());
         out.goal_risk.extend(goal.into_iter().rev());
         out.uncertainty.extend(asked.into_iter().rev());
     }
@@ -324,6 +349,13 @@ pub fn reports(samples: &RunSamples, targets: Targets, thresholds: (f32, f32)) -
             &samples.risk,
             true,
             flags(0, thresholds.0),
+        ),
+        report(
+            "risk_autonomous",
+            format!("a violation within {} steps, no human on the robot meanwhile", targets.within),
+            &samples.risk_autonomous,
+            true,
+            None,
         ),
         report(
             "goal_risk",
@@ -466,6 +498,7 @@ pub fn run(options: &SignalsOptions) -> anyhow::Result<SignalsReport> {
             Some(Pooled { runs, samples: all, .. }) => {
                 *runs += 1;
                 all.risk.extend(samples.risk);
+                all.risk_autonomous.extend(samples.risk_autonomous);
                 all.goal_risk.extend(samples.goal_risk);
                 all.uncertainty.extend(samples.uncertainty);
                 for k in 0..3 {

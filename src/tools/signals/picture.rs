@@ -9,7 +9,7 @@ use plotters::prelude::*;
 use super::{EPISODE_STEP_EDGES, GroupReport};
 use crate::plot::{COLORS, FONT, output_paths, register_font};
 
-const WIDTH: u32 = 1500;
+const WIDTH: u32 = 1900;
 const HEIGHT: u32 = 900;
 
 /// Draws `groups` into the SVG and PNG of [`output_paths`]`(out)` and returns their paths.
@@ -35,10 +35,11 @@ fn figure<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, groups: &[GroupRepor
         legend.draw(&Text::new(label.clone(), (x + 44, 11), (FONT, 16).into_font())).map_err(e)?;
         x += 60 + 9 * label.chars().count() as i32;
     }
-    let areas = panels.split_evenly((2, 3));
-    for (column, signal) in ["risk", "goal_risk", "uncertainty"].iter().enumerate() {
+    let signals = ["risk", "risk_autonomous", "goal_risk", "uncertainty"];
+    let areas = panels.split_evenly((2, signals.len()));
+    for (column, signal) in signals.iter().enumerate() {
         reliability_panel(&areas[column], groups, signal)?;
-        by_step_panel(&areas[3 + column], groups, signal)?;
+        by_step_panel(&areas[signals.len() + column], groups, signal)?;
     }
     root.present().map_err(e)
 }

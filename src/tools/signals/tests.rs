@@ -27,6 +27,10 @@ fn two_robots() -> SignalsFile {
         a.success = t == 6;
         a.episode_end = t == 6;
         a.reasons.risk = t == 0;
+        // A human on it at t = 1.
+        if t == 1 {
+            a.mode = Mode::Teleop;
+        }
         a.uncertainty = [0.3, 0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0][t];
         a.disagreement = match t {
             0 => Some(0.5),
@@ -58,6 +62,12 @@ fn each_signal_is_paired_with_its_outcome_as_the_episodes_decide_it() {
     assert_eq!(risk, expected);
     // Goal: robot 0's first episode fails, its second succeeds, its third is unfinished; robot
     // 1's first ends at the horizon (a failure), its second is unfinished.
+    // On its own: robot 0 at t = 0 (a human at t = 1, inside its window) and t = 1 (teleoperated)
+    // are left out; robot 1 ran alone throughout.
+    let alone: Vec<(f32, bool)> = s.risk_autonomous.iter().map(|s| (s.score, s.outcome)).collect();
+    let mut expected = vec![(0.7, true), (0.1, false), (0.2, false)];
+    expected.extend([(0.5, false); 7]);
+    assert_eq!(alone, expected);
     let goal: Vec<bool> = s.goal_risk.iter().map(|s| s.outcome).collect();
     assert_eq!(goal, [true, true, true, false, false, true, true, true, true]);
     let unc: Vec<(f32, bool)> = s.uncertainty.iter().map(|s| (s.score, s.outcome)).collect();
@@ -89,11 +99,12 @@ fn the_reports_numbers_are_those_computed_by_hand() {
     let step1 = risk.by_episode_step.iter().find(|b| b.from == 1).expect("bin");
     assert_eq!((step1.to, step1.samples, step1.auc), (Some(1), 4, Some(1.0)));
     assert!(!risk.constant);
-    let goal = &reports[1];
+    assert_eq!((reports[1].signal, reports[1].samples, reports[1].positives), ("risk_autonomous", 10, 1));
+    let goal = &reports[2];
     assert!(goal.constant, "every goal risk is 0: no estimate");
     assert_eq!(goal.auc, Some(0.5));
     assert_eq!(goal.flagged, None, "no threshold for goal risk");
-    let unc = &reports[2];
+    let unc = &reports[3];
     assert_eq!((unc.samples, unc.positives, unc.auc, unc.brier), (3, 2, Some(1.0), None));
 }
 
