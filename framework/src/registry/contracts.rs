@@ -111,45 +111,13 @@ pub fn roll_out_offline<E: Environment>(
     rng: &mut FleetRng,
     mut policy: impl FnMut(&E, usize, &mut FleetRng, &mut [f32]),
 ) -> Vec<Transition> {
-    let robots = env.robots();
-    let spaces = env.spaces();
-    let mut observations = Batch::zeros(robots, spaces.observation_dims);
-    let mut actions = Batch::zeros(robots, spaces.action.dims());
-    let mut next = vec![0.0f32; spaces.observation_dims];
-    let moving = vec![true; robots];
-    let mut moved = vec![Moved::default(); robots];
-    let mut elapsed = vec![0u32; robots];
-    let mut out = Vec::with_capacity(transitions);
-    while out.len() < transitions && robots > 0 {
-        for i in 0..robots {
-            env.observe(i, observations.row_mut(i));
+    // Observing a robot draws nothing, so asking robot by robot after all have observed draws
+    // the stream in the same order as observing and asking each in turn.
+    roll_out_with(env, transitions, rng, &mut |env, _, rng, actions| {
+        for i in 0..actions.rows() {
             policy(env, i, rng, actions.row_mut(i));
-            spaces.action.clip(actions.row_mut(i));
         }
-        env.step(&actions, &moving, rng, &mut moved);
-        for i in 0..robots {
-            env.observe(i, &mut next);
-            elapsed[i] += 1;
-            let constraint = env.constraint(i);
-            let success = moved[i].success;
-            let done = success || constraint || elapsed[i] >= env.horizon();
-            out.push(Transition {
-                observation: observations.row(i).to_vec(),
-                action: actions.row(i).to_vec(),
-                next_observation: next.clone(),
-                reward: moved[i].reward,
-                constraint,
-                success,
-                done,
-            });
-            if done {
-                env.reset(i, rng);
-                elapsed[i] = 0;
-            }
-        }
-    }
-    out.truncate(transitions);
-    out
+    })
 }
 
 /// [`roll_out_offline`] with a policy that acts for every robot at once: `policy` gets every
@@ -159,6 +127,20 @@ pub fn roll_out_batched<E: Environment>(
     transitions: usize,
     rng: &mut FleetRng,
     policy: &mut dyn FnMut(&Batch, &mut FleetRng, &mut Batch),
+) -> Vec<Transition> {
+    roll_out_with(env, transitions, rng, &mut |_, observations, rng, actions| {
+        policy(observations, rng, actions)
+    })
+}
+
+/// The loop of [`roll_out_offline`] and [`roll_out_batched`]: every robot observes, `act` writes
+/// every robot's action, the environment steps, and each robot's transition is recorded (reset
+/// when it succeeds, violates or reaches the horizon).
+fn roll_out_with<E: Environment>(
+    env: &mut E,
+    transitions: usize,
+    rng: &mut FleetRng,
+    act: &mut dyn FnMut(&E, &Batch, &mut FleetRng, &mut Batch),
 ) -> Vec<Transition> {
     let robots = env.robots();
     let spaces = env.spaces();
@@ -173,7 +155,7 @@ pub fn roll_out_batched<E: Environment>(
         for i in 0..robots {
             env.observe(i, observations.row_mut(i));
         }
-        policy(&observations, rng, &mut actions);
+        act(env, &observations, rng, &mut actions);
         for i in 0..robots {
             spaces.action.clip(actions.row_mut(i));
         }

@@ -21,6 +21,7 @@
 use rand::Rng;
 use serde::Serialize;
 
+use super::bootstrap::percentile_interval;
 use super::{DRAWS, Interval, higher_is_better, iqm, last_common_t, probability_of_improvement};
 use crate::aggregate::{Group, metric_index};
 
@@ -184,16 +185,6 @@ fn stratified(strata: &[&[f64]], rng: &mut impl Rng) -> Vec<Vec<f64>> {
         .iter()
         .map(|runs| (0..runs.len()).map(|_| runs[rng.random_range(0..runs.len())]).collect())
         .collect()
-}
-
-fn percentile_interval(mut values: Vec<f64>) -> Interval {
-    values.sort_by(f64::total_cmp);
-    let q = |q: f64| {
-        let pos = q * (values.len() - 1) as f64;
-        let (i, frac) = (pos.floor() as usize, pos - pos.floor());
-        if i + 1 < values.len() { values[i] + frac * (values[i + 1] - values[i]) } else { values[i] }
-    };
-    Interval { lo: q(0.025), hi: q(0.975) }
 }
 
 /// The IQM of every run of `strata` pooled, with its stratified bootstrap interval.

@@ -133,7 +133,8 @@ fn weighted_interval(mut atoms: Vec<(f64, u64)>) -> Interval {
     Interval { lo: quantile(0.025), hi: quantile(0.975) }
 }
 
-fn percentile_interval(values: Vec<f64>) -> Interval {
+/// The 2.5th and 97.5th percentiles of equally likely `values`.
+pub(super) fn percentile_interval(values: Vec<f64>) -> Interval {
     weighted_interval(values.into_iter().map(|v| (v, 1)).collect())
 }
 
