@@ -132,6 +132,7 @@ def run(
     overrides: Optional[Mapping[str, Any]] = None,
     out: Optional[PathLike] = None,
     trace: bool = False,
+    signals: bool = False,
     force: bool = False,
     resume: bool = False,
     quiet: bool = False,
@@ -141,7 +142,8 @@ def run(
     """Runs a scene as ``fleet run`` does and returns its ``summary.json`` (with ``dir``).
 
     ``steps``, ``seed`` and ``overrides`` are ``--steps``, ``--seed`` and ``--set``; ``out``,
-    ``trace``, ``force`` and ``resume`` the options of the same names (``resume`` continues the
+    ``trace``, ``signals``, ``force`` and ``resume`` the options of the same names (``signals``
+    writes ``signals.bin``, which ``fleet signals`` reads) (``resume`` continues the
     interrupted run in ``out``). Progress is shown on stderr as on the command line. An exception
     raised by a Python environment or agent stops the run after the step under way and is
     raised here; the run's directory keeps its last saved state (``DIR.incomplete``).
@@ -153,6 +155,7 @@ def run(
         steps,
         None if out is None else os.fspath(out),
         trace,
+        signals,
         force,
         resume,
         quiet,

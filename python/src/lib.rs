@@ -111,7 +111,7 @@ fn objects(environment: Option<(String, Py<PyAny>)>, agent: Option<(String, Py<P
 
 /// Runs a scene as `fleet run` does; returns the summary's values.
 #[pyfunction]
-#[pyo3(signature = (scene, overrides, seed, steps, out, trace, force, resume, quiet, environment, agent))]
+#[pyo3(signature = (scene, overrides, seed, steps, out, trace, signals, force, resume, quiet, environment, agent))]
 #[allow(clippy::too_many_arguments)]
 fn run(
     py: Python<'_>,
@@ -121,6 +121,7 @@ fn run(
     steps: Option<u64>,
     out: Option<PathBuf>,
     trace: bool,
+    signals: bool,
     force: bool,
     resume: bool,
     quiet: bool,
@@ -137,7 +138,7 @@ fn run(
             let options = RunOptions {
                 out,
                 trace,
-                signals: false,
+                signals,
                 progress: if quiet { Progress::Quiet } else { Progress::Auto },
                 force,
                 resume,

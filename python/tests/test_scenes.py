@@ -15,14 +15,17 @@ SMALL = {"fleet.robots": 8, "fleet.humans": 2, "agent": "Expert((noise: 0.8))"}
 
 def test_a_scene_run_from_python_is_the_command_lines_run_byte_for_byte(tmp_path, fleet_bin):
     py_dir, cli_dir = tmp_path / "py", tmp_path / "cli"
-    summary = fleet.run(SCENES / "navigation.ron", steps=60, seed=3, overrides=SMALL, out=py_dir, trace=True, quiet=True)
+    summary = fleet.run(
+        SCENES / "navigation.ron", steps=60, seed=3, overrides=SMALL, out=py_dir, trace=True, signals=True, quiet=True
+    )
     cli = run_cli(
         fleet_bin, "run", str(SCENES / "navigation.ron"), "--steps", "60", "--seed", "3",
-        "--set", "fleet.robots=8", "--set", "fleet.humans=2", "--set", "agent=Expert((noise: 0.8))", "--out", str(cli_dir), "--trace", "--quiet",
+        "--set", "fleet.robots=8", "--set", "fleet.humans=2", "--set", "agent=Expert((noise: 0.8))", "--out", str(cli_dir), "--trace",
+        "--signals", "--quiet",
     )
     assert cli.returncode == 0, cli.stderr
     assert summary["dir"] == str(py_dir)
-    for name in ["scene.ron", "metrics.csv", "trace.jsonl", "human_data.bin"]:
+    for name in ["scene.ron", "metrics.csv", "trace.jsonl", "human_data.bin", "signals.bin"]:
         assert filecmp.cmp(py_dir / name, cli_dir / name, shallow=False), name
     rows = (py_dir / "metrics.csv").read_text().splitlines()
     assert len(rows) == 61

@@ -178,7 +178,15 @@ impl Arm {
         }
         multibody.generalized_velocity_mut().fill(0.0);
         multibody.forward_kinematics(&w.bodies, true);
-        multibody.update_rigid_bodies(&mut w.bodies, true);
+        // Each link's body is put where the joints place it through the body's own setter, which
+        // also moves its collider before the next step's contacts: written behind rapier's back
+        // (`update_rigid_bodies`), the body moves but its collider stays where it was, and the
+        // first move after a reset counts the contact the arm was taken out of.
+        let poses: Vec<(RigidBodyHandle, Pose)> =
+            multibody.links().map(|link| (link.rigid_body_handle(), *link.local_to_world())).collect();
+        for (handle, pose) in poses {
+            w.bodies[handle].set_position(pose, true);
+        }
         self.robots[i].goal = goal;
         self.robots[i].touched = false;
     }
@@ -395,13 +403,41 @@ mod tests {
         arm.place(0, [0.6, -0.3, 0.0], [0.6, 0.2]);
         step_still(&mut arm, &mut r);
         assert!(arm.constraint(0), "a link in the wall: {:?}", arm.angles(0));
-        // Lying on the table.
-        arm.place(0, [2.9, 0.2, 0.0], [0.6, 0.2]);
+        // The forearm bent down through the table top (the wrist 6 cm below it), placed fresh
+        // so that no contact of the wall's pose is carried over.
+        let mut arm = Arm::new(ArmConfig::default(), 1, &mut r);
+        let table = [2.9, 0.6, 0.0];
+        assert!(arm.config.forward(table)[3][1] < -0.05);
+        arm.place(0, table, [0.6, 0.2]);
         step_still(&mut arm, &mut r);
-        assert!(arm.constraint(0), "on the table or at the limit: {:?}", arm.angles(0));
+        assert!(arm.constraint(0), "through the table: {:?}", arm.angles(0));
         // At the elbow's limit, in free space.
         arm.place(0, [1.6, -2.59, 0.0], [0.6, 0.2]);
         assert!(arm.constraint(0), "the elbow at its limit");
+    }
+
+    #[test]
+    fn a_fresh_pose_after_a_contact_is_clear_at_its_first_move() {
+        let mut r = rng::stream(5, "test");
+        let mut arm = Arm::new(ArmConfig::default(), 1, &mut r);
+        let fresh = arm.angles(0);
+        let goal = arm.goal(0);
+        step_still(&mut arm, &mut r);
+        assert!(!arm.constraint(0), "a fresh pose is clear: {fresh:?}");
+        arm.place(0, fresh, goal);
+        for (stuck, what) in [([0.6, -0.3, 0.0], "the wall"), ([2.9, 0.6, 0.0], "the table")] {
+            arm.place(0, stuck, goal);
+            step_still(&mut arm, &mut r);
+            assert!(arm.constraint(0), "a link in {what}");
+            // The reset: placed back clear of everything. Its first move must not count the
+            // contact it was taken out of.
+            arm.place(0, fresh, goal);
+            assert!(!arm.constraint(0));
+            for k in 0..3 {
+                step_still(&mut arm, &mut r);
+                assert!(!arm.constraint(0), "move {k} after leaving {what}: {:?}", arm.angles(0));
+            }
+        }
     }
 
     #[test]

@@ -98,9 +98,10 @@ impl Default for PretrainingConfig {
 }
 
 /// Where the safety critic's offline constraint transitions come from. A critic judges the states
-/// its data show it: data from fresh starts teach it the start of an episode and nothing of where
-/// a fleet is later, so a source that rolls out whole episodes of the fleet's own policy (or the
-/// supervisor's) shows it the states the fleet will visit.
+/// its data show it: random actions from fresh starts show it little of where a fleet is later in
+/// its episodes, so a source that rolls out whole episodes of the fleet's own policy (or the
+/// supervisor's), moved by noise, shows it the states the fleet will visit. `fleet signals` tells
+/// how well a run's risk predicts its violations with either.
 ///
 /// ```ron
 /// pretraining: (demonstrations: 5000, policy_steps: 1000, constraint_data: 20000, critic_steps: 5000,
