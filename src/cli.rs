@@ -697,9 +697,10 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                 let jobs =
                     jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
                 let options = crate::sweep::VerifyOptions { cells, seed, program: program.path()?, jobs };
-                let checks = crate::sweep::verify(&sweep, &options)?;
+                let report = crate::sweep::verify(&sweep, &options)?;
+                let checks = &report.cells;
                 let differing = checks.iter().filter(|c| c.difference.is_some()).count();
-                for check in &checks {
+                for check in checks {
                     let notes = if check.notes.is_empty() {
                         String::new()
                     } else {
@@ -717,13 +718,36 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                         );
                     }
                 }
+                let derived = &report.derived;
+                for name in &derived.same {
+                    outln!("{name}: written again from the cells, the same");
+                }
+                for difference in &derived.differences {
+                    outln!("differs: {difference}");
+                }
+                for note in &derived.notes {
+                    outln!("note: {note}");
+                }
                 anyhow::ensure!(
-                    differing == 0,
-                    "{}: {differing} of {} cells re-run differ from their outputs",
+                    differing == 0 && derived.differences.is_empty(),
+                    "{}: {}",
                     sweep.display(),
-                    checks.len()
+                    match (differing, derived.differences.len()) {
+                        (0, files) => format!("{files} of its derived files differ from what its cells give"),
+                        (cells, 0) =>
+                            format!("{cells} of {} cells re-run differ from their outputs", checks.len()),
+                        (cells, files) => format!(
+                            "{cells} of {} cells re-run differ from their outputs, and {files} of its derived files from what its cells give",
+                            checks.len()
+                        ),
+                    }
                 );
-                outln!("{}: {} cells re-run, every output the same", sweep.display(), checks.len());
+                outln!(
+                    "{}: {} cells re-run, every output the same; {} derived files written again from the cells, the same",
+                    sweep.display(),
+                    checks.len(),
+                    derived.same.len()
+                );
                 return Ok(());
             }
             if sweep.is_dir() {

@@ -998,6 +998,50 @@ fn verify_reproduces_the_committed_smoke_study_and_names_a_changed_byte() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("1 of 8 cells re-run differ"));
 }
 
+/// The tables people read are checked too: a figure changed in a study's `summary.md` (or any
+/// file written from its cells) is found by file and line, though every cell reproduces.
+#[test]
+fn verify_writes_the_derived_files_again_and_names_a_changed_figure() {
+    let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("results/smoke");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let copy = dir.path().join("smoke");
+    copy_dir(&committed, &copy);
+    let stdout = ok(&fleet(&["sweep", "smoke", "--verify", "--cells", "1"], dir.path()));
+    for name in fleet::sweep::DERIVED_FILES.iter().filter(|n| committed.join(n).is_file()) {
+        assert!(
+            stdout.contains(&format!("{name}: written again from the cells, the same")),
+            "{name}: {stdout}"
+        );
+    }
+    // A comparison of its own metrics and seed is written again with them.
+    ok(&fleet(
+        &["compare", "smoke", "--metric", "successes", "--metric", "switches", "--seed", "7"],
+        dir.path(),
+    ));
+    let stdout = ok(&fleet(&["sweep", "smoke", "--verify", "--cells", "1"], dir.path()));
+    assert!(stdout.contains("compare.md: written again from the cells, the same"), "{stdout}");
+    let summary = copy.join("summary.md");
+    let text = std::fs::read_to_string(&summary).expect("summary");
+    let (line, row) =
+        text.lines().enumerate().find(|(_, l)| l.starts_with("| C.U.R.")).expect("a C.U.R. row");
+    let cells: Vec<&str> = row.split('|').collect();
+    // Its successes, 20.0 made 920.0.
+    let changed = row.replacen(cells[4], &format!(" 9{}", cells[4].trim_start()), 1);
+    std::fs::write(&summary, text.replacen(row, &changed, 1)).expect("write");
+    let out = fleet(&["sweep", "smoke", "--verify", "--cells", "1"], dir.path());
+    assert!(!out.status.success(), "a changed summary fails the verification");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains(": reproduced"), "{stdout}");
+    assert!(stdout.contains(&format!("differs: summary.md: line {}, column", line + 1)), "{stdout}");
+    assert!(stdout.contains("aggregate.csv: written again from the cells, the same"), "{stdout}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr)
+            .contains("1 of its derived files differ from what its cells give"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// `--set` on a sweep file applies to every cell after the file's own overrides: a study shrunk
 /// from the command line, each cell's scene and manifest entry saying so; a bad value is refused
 /// naming the command line, and a sweep's output directory refuses it.

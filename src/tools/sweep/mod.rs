@@ -52,7 +52,9 @@ pub(crate) use files::write_if_changed;
 pub use manifest::{Manifest, ManifestCell, ManifestDerived};
 pub use plan::{Axis, Cell, Plan, Preset, SweepFile, plan, plan_with};
 pub use runner::{SweepOptions, SweepReport, aggregate_plan, default_dir, prepare, run};
-pub use verify::{CellCheck, VerifyOptions, first_difference, verify};
+pub use verify::{
+    CellCheck, DERIVED_FILES, DerivedCheck, VerifyOptions, VerifyReport, first_difference, verify,
+};
 
 use crate::run::RunError;
 use fleet_framework::scene::SceneError;

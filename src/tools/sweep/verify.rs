@@ -8,6 +8,12 @@
 //! another instruction set than here is reported as such: the products give the same bits on
 //! every instruction set (`policies/src/kernels/lanes.rs`), but cells made by versions before
 //! that did not.
+//!
+//! Then the study's derived files — `aggregate.csv`, `summary.md`, `compare.md`, `compare.json`
+//! and `claims.json`, the tables people read — are written again from the cells (the re-run's
+//! outputs for the cells re-run, the committed ones for the others) in a scratch copy of the
+//! directory, as `fleet sweep DIR --collect` writes them, and compared with the committed ones
+//! line by line.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -44,6 +50,30 @@ pub struct CellCheck {
     /// The kernels' instruction set the committed cell was made with, where it is not this
     /// CPU's.
     pub other_kernels: Option<String>,
+}
+
+/// The files of a study that are computed from its cells, in the order they are checked.
+pub const DERIVED_FILES: [&str; 5] =
+    ["aggregate.csv", "summary.md", "compare.md", "compare.json", "claims.json"];
+
+/// What `--verify` found in a study's derived files ([`DERIVED_FILES`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DerivedCheck {
+    /// The files written again exactly as committed.
+    pub same: Vec<String>,
+    /// Each file that differs, with its first difference (file and line).
+    pub differences: Vec<String>,
+    /// What could not be checked, and why.
+    pub notes: Vec<String>,
+}
+
+/// Everything `--verify` found: each re-run cell, and the study's derived files.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VerifyReport {
+    /// The cells re-run, in the sweep's order.
+    pub cells: Vec<CellCheck>,
+    /// The derived files, written again from the cells.
+    pub derived: DerivedCheck,
 }
 
 /// The first difference between two `metrics.csv`-like texts: row (the header is row 0),
@@ -189,9 +219,9 @@ pub fn compare_cell(id: &str, committed: &Path, now: &Path) -> CellCheck {
     CellCheck { id: id.to_owned(), difference, notes, other_kernels }
 }
 
-/// Runs the chosen finished cells of the sweep in `dir` again into a scratch directory and
-/// compares each with its committed outputs.
-pub fn verify(dir: &Path, options: &VerifyOptions) -> Result<Vec<CellCheck>, SweepError> {
+/// Runs the chosen finished cells of the sweep in `dir` again into a scratch directory, compares
+/// each with its committed outputs, then the study's derived files written again from the cells.
+pub fn verify(dir: &Path, options: &VerifyOptions) -> Result<VerifyReport, SweepError> {
     let manifest = read_manifest(dir).map_err(|e| SweepError::Output(e.to_string()))?;
     let mut finished: Vec<String> = manifest
         .cells
@@ -264,10 +294,100 @@ pub fn verify(dir: &Path, options: &VerifyOptions) -> Result<Vec<CellCheck>, Swe
     if !errors.is_empty() {
         return Err(SweepError::Output(errors.join("\n")));
     }
-    Ok(finished
+    let cells = finished
         .iter()
         .map(|id| compare_cell(id, &dir.join("cells").join(id), &scratch.path().join(id)))
-        .collect())
+        .collect();
+    let derived = verify_derived(dir, scratch.path(), &finished, &scratch.path().join("study"))?;
+    Ok(VerifyReport { cells, derived })
+}
+
+/// Writes the derived files of the study in `dir` again into `study` (a scratch copy of its
+/// manifest, planned scenes and cells: for the cells in `rerun`, the outputs re-run into
+/// `rerun_dir/<id>`, for the others the committed ones) and compares them with `dir`'s.
+pub fn verify_derived(
+    dir: &Path,
+    rerun_dir: &Path,
+    rerun: &[String],
+    study: &Path,
+) -> Result<DerivedCheck, SweepError> {
+    let io = |path: &Path, e: std::io::Error| SweepError::Output(format!("{}: {e}", path.display()));
+    let copy = |from: &Path, to: &Path| fs::copy(from, to).map(|_| ()).map_err(|e| io(from, e));
+    fs::create_dir_all(study.join("cells")).map_err(|e| io(study, e))?;
+    copy(&dir.join("manifest.json"), &study.join("manifest.json"))?;
+    let planned = dir.join(super::files::PLANNED);
+    if planned.is_dir() {
+        let into = study.join(super::files::PLANNED);
+        fs::create_dir_all(&into).map_err(|e| io(&into, e))?;
+        for entry in fs::read_dir(&planned).map_err(|e| io(&planned, e))? {
+            let path = entry.map_err(|e| io(&planned, e))?.path();
+            if path.is_file() {
+                copy(&path, &into.join(path.file_name().expect("a file has a name")))?;
+            }
+        }
+    }
+    let manifest = read_manifest(dir).map_err(|e| SweepError::Output(e.to_string()))?;
+    for cell in &manifest.cells {
+        let committed = dir.join("cells").join(&cell.id);
+        if !committed.join("summary.json").is_file() {
+            continue;
+        }
+        let from = if rerun.contains(&cell.id) { rerun_dir.join(&cell.id) } else { committed };
+        let to = study.join("cells").join(&cell.id);
+        fs::create_dir_all(&to).map_err(|e| io(&to, e))?;
+        for name in ["scene.ron", "metrics.csv", "summary.json"] {
+            copy(&from.join(name), &to.join(name))?;
+        }
+    }
+    let mut check = DerivedCheck::default();
+    // A study whose claims were read with `fleet compare DIR --claims SWEEP.ron` while its
+    // manifest names none (written before manifests kept them): its comparison cannot be
+    // written again from the directory alone.
+    let claims_elsewhere = manifest.claims.is_empty() && dir.join("claims.json").is_file();
+    if claims_elsewhere {
+        check.notes.push(
+            "compare.md, compare.json, claims.json: not checked: the manifest names no claims, claims.json does (they were read with `fleet compare DIR --claims SWEEP.ron`)"
+                .to_owned(),
+        );
+    }
+    super::collect(study)?;
+    // A comparison written with its own metrics or seed (`fleet compare DIR --metric …`) is
+    // written again with them: `compare.json` records both.
+    let committed_compare = fs::read_to_string(dir.join("compare.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    if let Some(compare) = committed_compare.filter(|_| !claims_elsewhere) {
+        let metrics: Vec<String> = compare["metrics"]
+            .as_array()
+            .map(|m| m.iter().filter_map(|m| m["metric"].as_str().map(str::to_owned)).collect())
+            .unwrap_or_default();
+        let options = crate::compare::CompareOptions {
+            dirs: vec![study.to_owned()],
+            metrics,
+            seed: compare["seed"].as_u64().unwrap_or(1),
+            present_groups_only: true,
+            ..Default::default()
+        };
+        crate::compare::run(&options)
+            .map_err(|e| SweepError::Output(format!("comparing the groups again: {e:#}")))?;
+    }
+    for name in DERIVED_FILES {
+        if claims_elsewhere && name.starts_with("c") {
+            continue;
+        }
+        match (fs::read(dir.join(name)), fs::read(study.join(name))) {
+            (Ok(old), Ok(new)) => match first_difference(name, &old, &new) {
+                Some(d) => check.differences.push(d),
+                None => check.same.push(name.to_owned()),
+            },
+            (Ok(_), Err(_)) => check.differences.push(format!("{name}: not written again from the cells")),
+            (Err(_), Ok(_)) => {
+                check.notes.push(format!("{name}: not in the directory (the cells write one)"))
+            }
+            (Err(_), Err(_)) => {}
+        }
+    }
+    Ok(check)
 }
 
 #[cfg(test)]
