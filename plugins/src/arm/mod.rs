@@ -16,6 +16,11 @@
 //! of the end effector towards the goal, or towards a waypoint over the wall while the straight
 //! way is blocked, mapped to joint velocities by the Jacobian's damped pseudo-inverse, with an
 //! elbow-up posture in its null space.
+//!
+//! Offline constraint data for a safety critic are the framework's default (uniformly random
+//! joint velocities from fresh poses, whole episodes); `scenes/arm.ron` takes them from the
+//! pretrained policy with noise instead (`constraint_source: Policy((noise: 0.3))`), which shows
+//! the critic the poses over the wall the fleet reaches.
 
 use fleet_framework::drawing::{ActionKey, Drawing, Role, View};
 use fleet_framework::prelude::*;
