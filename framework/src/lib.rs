@@ -27,6 +27,7 @@ pub mod signals;
 pub mod snapshot;
 pub mod solo;
 pub mod steps;
+mod suggest;
 pub mod team;
 
 pub use agent::{

@@ -466,6 +466,76 @@ fn overrides_reach_fields_a_plugin_config_leaves_out() {
     assert!(stderr.contains("`environment` has no field `wals`; its fields are:"), "{stderr}");
 }
 
+/// A misspelt field, variant, registered name, subcommand or flag gets the nearest valid name;
+/// a field or a variant is said in the same words from a scene file and from `--set`.
+#[test]
+fn misspelt_names_get_the_nearest_valid_one_in_the_same_words_from_a_file_and_from_set() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let navigation = std::fs::read_to_string(scenes().join("navigation.ron")).expect("scene");
+    let block_push = std::fs::read_to_string(scenes().join("block_push.ron")).expect("scene");
+    let said = |out: std::process::Output| {
+        assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let after_field =
+        |stderr: &str| stderr.split_once("field `").map(|(_, m)| m.to_owned()).expect("a field");
+    for (scene, text, written, set) in [
+        ("navigation.ron", &navigation, ("humans: 10", "humns: 10"), "fleet.humns=10"),
+        (
+            "block_push.ron",
+            &block_push,
+            ("successes: Credit", "successes: Credt"),
+            "environment.successes=Credt",
+        ),
+    ] {
+        assert!(text.contains(written.0), "{scene} changed");
+        let typo = write(dir.path(), "typo.ron", &text.replacen(written.0, written.1, 1));
+        let from_file = said(fleet(&["check", typo.to_str().expect("utf-8")], dir.path()));
+        let original = scenes().join(scene);
+        let from_set = said(fleet(&["check", original.to_str().expect("utf-8"), "--set", set], dir.path()));
+        assert!(
+            from_file.contains("typo.ron:") && from_set.contains(&format!("--set {set}")),
+            "{from_file}{from_set}"
+        );
+        assert_eq!(after_field(&from_file), after_field(&from_set), "the same words");
+        assert!(
+            from_set.contains("(did you mean `humans`?)") || from_set.contains("(did you mean `Credit`?)"),
+            "{from_set}"
+        );
+    }
+    let from_set = said(fleet(
+        &[
+            "check",
+            scenes().join("navigation.ron").to_str().expect("utf-8"),
+            "--set",
+            "environment=Navigaton(())",
+        ],
+        dir.path(),
+    ));
+    assert!(
+        from_set.contains("no environment is registered as `Navigaton` (did you mean `Navigation`?)"),
+        "{from_set}"
+    );
+    // Nothing near: no suggestion.
+    let far = said(fleet(
+        &["check", scenes().join("navigation.ron").to_str().expect("utf-8"), "--set", "fleet.zebra=1"],
+        dir.path(),
+    ));
+    assert!(far.contains("has no field `zebra`; its fields are:"), "{far}");
+    let out = fleet(&["chek"], dir.path());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("'check'"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = fleet(&["run", "--sed", "1", "x.ron"], dir.path());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("'--seed'"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// `check` and `run` warn about settings that make a run say little, and not about the shipped
 /// scenes.
 #[test]
@@ -554,7 +624,7 @@ fn every_precision_is_accepted_and_an_emulated_bf16_says_how_much_slower() {
     let stderr = String::from_utf8_lossy(&typo.stderr);
     assert_eq!(typo.status.code(), Some(1), "{stderr}");
     assert!(
-        stderr.contains("Bf17") && ["`F32`", "`Bf16`", "`Auto`"].iter().all(|v| stderr.contains(v)),
+        stderr.contains("no variant `Bf17` (did you mean `Bf16`?); it is one of: F32, Bf16, Auto"),
         "{stderr}"
     );
 }
@@ -622,7 +692,7 @@ fn syntax_errors_name_the_field_and_what_it_takes() {
             base.replace("steps: 3000),", "steps: 3000,"),
             vec![
                 format!(
-                    "bad.ron:{environment_line}:5: field `fleet.environment`: Unexpected field named `environment`, expected one of `robots`"
+                    "bad.ron:{environment_line}:5: field `fleet.environment`: `fleet` has no field `environment`; its fields are: hard_reset, humans"
                 ),
                 format!("a `)` is missing before it: the `(` of `fleet: (` at {fleet_line}:12 is still open"),
             ],

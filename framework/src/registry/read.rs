@@ -130,8 +130,9 @@ impl<T: ?Sized + 'static> ChoiceVisitor<T> {
             (self.table)(registry, name).ok_or_else(|| {
                 let names = (self.names)(registry);
                 E::custom(format!(
-                    "no {} is registered as `{name}`; registered: {}; {}",
+                    "no {} is registered as `{name}`{}; registered: {}; {}",
                     self.what,
+                    crate::suggest::did_you_mean(name, names.iter().copied()),
                     if names.is_empty() { "none".to_owned() } else { names.join(", ") },
                     self.hint
                 ))

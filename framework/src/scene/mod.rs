@@ -303,7 +303,7 @@ fn explain(
             )
         }
         m if m.starts_with("Unexpected field named") => {
-            let message = without_type_names(m);
+            let message = unknown_field_message(&parent, &without_type_names(m));
             // A field written where its struct's bracket is still open, at the indentation of
             // that bracket's line or further out: most likely the bracket was not closed.
             let offset = lexed.offset(line, column);
@@ -322,8 +322,23 @@ fn explain(
                 None => (parent, message),
             }
         }
-        _ => (parent, plain_types(&without_type_names(&message))),
+        _ => (parent, crate::suggest::reworded(&plain_types(&without_type_names(&message)))),
     }
+}
+
+/// The parser's ``Unexpected field named `humns`, expected one of `robots`, `humans`, … instead``
+/// in the words `--set` uses for the same mistake ([`crate::suggest::unknown_field`]), with the
+/// nearest field suggested; any other message as it is.
+fn unknown_field_message(parent: &str, message: &str) -> String {
+    let quoted: Vec<&str> = message.split('`').skip(1).step_by(2).collect();
+    let Some((&field, known)) = quoted.split_first() else { return message.to_owned() };
+    // The path may end with the unknown field itself: what does not have it is the struct.
+    let parent = parent.strip_suffix(field).map_or(parent, |p| p.trim_end_matches('.'));
+    let here = if parent.is_empty() { "the scene".to_owned() } else { format!("`{parent}`") };
+    if known.is_empty() {
+        return format!("{here} has no field `{field}`: it takes no fields");
+    }
+    crate::suggest::unknown_field(&here, field, known)
 }
 
 /// A parser message without the Rust type it names: ``Unexpected field named `x` in

@@ -81,7 +81,7 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
         SceneError::Override {
             assignment: blamed.join(" --set "),
             field,
-            message: plain_types(&e.into_inner().to_string()),
+            message: crate::suggest::reworded(&plain_types(&e.into_inner().to_string())),
         }
     })
 }
@@ -157,7 +157,7 @@ pub(super) fn locate<'a>(tree: &'a mut Value, path: &str) -> Result<&'a mut Valu
 /// What is said of a field `segment` that the struct at `walked` does not have.
 pub(super) fn no_field(walked: &str, segment: &str, map: &serde_json::Map<String, Value>) -> String {
     let known: Vec<&str> = map.keys().map(String::as_str).collect();
-    format!("{} has no field `{segment}`; its fields are: {}", here(walked), known.join(", "))
+    crate::suggest::unknown_field(&here(walked), segment, &known)
 }
 
 pub(super) fn here(walked: &str) -> String {
