@@ -844,9 +844,24 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                 }
             }
         }
-        Command::Compare { dirs, out, quiet, table: false, .. }
+        Command::Compare { dirs, out, quiet, metric, at, claims, table: false, .. }
             if !crate::compare::paired::session_dirs(&dirs).is_empty() =>
         {
+            let given: Vec<&str> = [
+                (!metric.is_empty()).then_some("--metric"),
+                at.is_some().then_some("--at"),
+                claims.is_some().then_some("--claims"),
+            ]
+            .into_iter()
+            .flatten()
+            .collect();
+            anyhow::ensure!(
+                given.is_empty(),
+                "{} {} not apply to session folders: they are compared by their sessions' own measures, each participant's conditions paired (study.md says which); {} for sweep outputs and runs",
+                given.join(", "),
+                if given.len() == 1 { "does" } else { "do" },
+                if given.len() == 1 { "it is" } else { "they are" }
+            );
             let (written, markdown) = crate::compare::paired::run(&dirs, out)?;
             if !quiet {
                 outln!("{}", markdown.trim_end());

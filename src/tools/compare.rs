@@ -449,97 +449,153 @@ pub fn read_claim(claim: &Claim, comparison: &MetricComparison) -> Result<ClaimR
     Ok(ClaimReading { claim: claim.clone(), t: comparison.t, unit, verdict, against, runs, weak })
 }
 
-fn number(v: f64) -> String {
-    let text = match v.abs() {
-        a if a >= 100.0 => format!("{v:.0}"),
-        a if a >= 1.0 => format!("{v:.1}"),
-        _ => format!("{v:.2}"),
-    };
-    // No "-0" for a value that rounds to zero, and 0 as 0.
-    if text
-        .trim_start_matches('-')
-        .trim_start_matches('0')
-        .trim_start_matches('.')
-        .trim_start_matches('0')
-        .is_empty()
-    {
-        "0".to_owned()
-    } else {
-        text
+/// How many decimals a metric's figures take: enough for three significant figures of its
+/// largest group figure (none from 100 up), so that one table uses one format.
+fn decimals(m: &MetricComparison) -> usize {
+    decimals_for(m.groups.iter().map(|g| g.iqm.abs().max(g.mean.abs())).fold(0.0f64, f64::max))
+}
+
+/// The decimals that give `largest` three significant figures (none from 100 up).
+fn decimals_for(largest: f64) -> usize {
+    match largest {
+        x if !x.is_finite() || x >= 100.0 => 0,
+        x if x >= 10.0 => 1,
+        x if x >= 1.0 => 2,
+        _ => 3,
     }
 }
 
-fn interval(i: &Interval) -> String {
-    format!("[{}, {}]", number(i.lo), number(i.hi))
+/// `v` with `decimals` decimals, a minus sign as `−`, and no `−0`.
+fn number(v: f64, decimals: usize) -> String {
+    let text = format!("{v:.decimals$}");
+    if text.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') {
+        return text.trim_start_matches('-').to_owned();
+    }
+    text.replacen('-', "−", 1)
 }
 
-/// The comparisons and claims as Markdown: per metric, a table of groups and one of pairs; then
-/// the claims with their verdicts.
-pub fn markdown(comparisons: &[MetricComparison], claims: &[ClaimReading]) -> String {
-    let mut out = String::new();
+fn interval(i: &Interval, decimals: usize) -> String {
+    format!("[{}, {}]", number(i.lo, decimals), number(i.hi, decimals))
+}
+
+/// A probability, with two decimals.
+fn probability(p: f64) -> String {
+    format!("{p:.2}")
+}
+
+/// What the figures of a comparison are, in a few sentences: the IQM, the intervals and how they
+/// were made, P, the verdicts; then a note on few runs, and a gloss of the two reset counts.
+fn preamble(comparisons: &[MetricComparison], claims: &[ClaimReading]) -> String {
+    let mut out = String::from(
+        "What the figures are. Each group's runs at one step are summed up by their interquartile \
+         mean (IQM: the mean of the middle half of the runs, which one odd run moves less than \
+         the mean). Every interval is a 95% percentile bootstrap interval, the runs resampled \
+         with replacement within each group; ",
+    );
+    out.push_str(&resampling_words(comparisons));
+    out.push_str(
+        " P(A better than B) is the chance that a run of A drawn at random does better than a run \
+         of B (a tie counts half), with its own interval. Each metric's heading gives its unit and \
+         which way is better.",
+    );
     if !claims.is_empty() {
         out.push_str(
-            "| claim | verdict | against (IQM difference, 95% interval; P(better)) |\n| --- | --- | --- |\n",
+            " A claim holds when its difference from every group it is compared with has an \
+             interval wholly on the claimed side of 0, does not hold when one lies wholly on the \
+             other side, and is inconclusive otherwise.",
+        );
+    }
+    out.push_str("\n\n");
+    let fewest = comparisons.iter().flat_map(|m| m.groups.iter().map(|g| g.values.len())).min().unwrap_or(0);
+    if (1..=5).contains(&fewest) {
+        let resamples = (fewest as u64).pow(fewest as u32);
+        let _ = write!(
+            out,
+            "Few runs: the smallest group has {fewest}, so its interval rests on at most \
+             {resamples} distinct resamples of its runs, and intervals can shrink to one value — `[1.00, 1.00]` for P \
+             when every run of one group beats every run of the other. They say what these runs \
+             show, not a certainty; a verdict with {WEAK_RUNS} runs a group or fewer is marked \
+             weak.\n\n"
+        );
+    }
+    let has = |metric: &str| comparisons.iter().any(|m| m.metric == metric);
+    if has("violations") || has("hard_resets") {
+        out.push_str(
+            "`violations` counts constraint violations (the paper's \"hard resets\": each one puts \
+             the robot into a hard reset); `hard_resets` counts the hard resets a human has \
+             completed (t_R steps each), so it trails `violations` by those still under way.\n\n",
+        );
+    }
+    out
+}
+
+/// The comparisons and claims as Markdown: what the figures are, the claims with their verdicts,
+/// then per metric a table of groups and one of pairs.
+pub fn markdown(comparisons: &[MetricComparison], claims: &[ClaimReading]) -> String {
+    let mut out = String::from("# Comparing groups\n\n");
+    out.push_str(&preamble(comparisons, claims));
+    if !claims.is_empty() {
+        out.push_str(
+            "## Claims\n\n| claim | verdict | against | IQM difference | 95% interval | P(better) |\n\
+             | --- | --- | --- | ---: | --- | ---: |\n",
         );
         for c in claims {
-            let against: Vec<String> = c
-                .against
-                .iter()
-                .map(|p| {
-                    format!(
-                        "{}: {} {}; {:.2}",
-                        p.b,
-                        number(p.difference),
-                        interval(&p.difference_interval),
-                        p.probability_of_improvement
-                    )
-                })
-                .collect();
+            let places =
+                comparisons.iter().find(|m| m.metric == c.claim.metric && m.t == c.t).map_or(1, decimals);
             let fewest = c.runs.iter().map(|r| r.runs).min().unwrap_or(0);
             let weak = if c.weak { format!(" (weak: {fewest} runs)") } else { String::new() };
-            let _ = writeln!(
-                out,
-                "| {} (t = {}; {}) | **{}**{weak} | {} |",
-                c.claim.text,
-                c.t,
-                c.unit,
-                c.verdict.words(),
-                against.join("; ")
-            );
+            let head = format!("{} (t = {}; {})", c.claim.text, c.t, c.unit);
+            let verdict = format!("**{}**{weak}", c.verdict.words());
+            if c.against.is_empty() {
+                let _ = writeln!(out, "| {head} | {verdict} | – | – | – | – |");
+            }
+            for (k, p) in c.against.iter().enumerate() {
+                let (head, verdict) = if k == 0 { (head.as_str(), verdict.as_str()) } else { ("", "") };
+                let _ = writeln!(
+                    out,
+                    "| {head} | {verdict} | {} | {} | {} | {} |",
+                    p.b,
+                    number(p.difference, places),
+                    interval(&p.difference_interval, places),
+                    probability(p.probability_of_improvement)
+                );
+            }
         }
         out.push('\n');
     }
-    let _ = writeln!(out, "{}\n", resampling_words(comparisons));
     for m in comparisons {
+        let places = decimals(m);
         let better = if m.higher_is_better { "higher is better" } else { "lower is better" };
-        let _ = writeln!(out, "### `{}` at t = {} ({}; {better})\n", m.metric, m.t, m.unit);
-        out.push_str("| group | runs | mean | IQM | IQM 95% interval |\n| --- | --- | --- | --- | --- |\n");
+        let _ = writeln!(out, "## `{}` at t = {} ({}; {better})\n", m.metric, m.t, m.unit);
+        out.push_str(
+            "| group | runs | mean | IQM | IQM 95% interval |\n| --- | ---: | ---: | ---: | --- |\n",
+        );
         for g in &m.groups {
             let _ = writeln!(
                 out,
                 "| {} | {} | {} | {} | {} |",
                 g.group,
                 g.values.len(),
-                number(g.mean),
-                number(g.iqm),
-                interval(&g.iqm_interval)
+                number(g.mean, places),
+                number(g.iqm, places),
+                interval(&g.iqm_interval, places)
             );
         }
         if !m.pairs.is_empty() {
             out.push_str(
-                "\n| A − B | IQM difference | 95% interval | P(A better than B) | 95% interval |\n| --- | --- | --- | --- | --- |\n",
+                "\n| A − B | IQM difference | 95% interval | P(A better than B) | 95% interval |\n| --- | ---: | --- | ---: | --- |\n",
             );
             for p in &m.pairs {
                 let _ = writeln!(
                     out,
-                    "| {} − {} | {} | {} | {:.2} | [{:.2}, {:.2}] |",
+                    "| {} − {} | {} | {} | {} | [{}, {}] |",
                     p.a,
                     p.b,
-                    number(p.difference),
-                    interval(&p.difference_interval),
-                    p.probability_of_improvement,
-                    p.probability_interval.lo,
-                    p.probability_interval.hi
+                    number(p.difference, places),
+                    interval(&p.difference_interval, places),
+                    probability(p.probability_of_improvement),
+                    probability(p.probability_interval.lo),
+                    probability(p.probability_interval.hi)
                 );
             }
         }
@@ -561,13 +617,13 @@ fn resampling_words(comparisons: &[MetricComparison]) -> String {
         }
     }
     match (exact, drawn) {
-        (_, None) => {
-            "Intervals: the exact bootstrap (every resample of the runs weighed; no seed).".to_owned()
-        }
-        (0, Some((n, seed))) => format!("Intervals: {n} bootstrap resamples drawn with seed {seed}."),
+        (_, None) => "here the exact bootstrap: every resample of the runs is weighed, so no seed moves an \
+                      interval."
+            .to_owned(),
+        (0, Some((n, seed))) => format!("here {n} resamples drawn with seed {seed}."),
         (_, Some((n, seed))) => format!(
-            "Intervals: the exact bootstrap where the runs are few enough, else {n} resamples drawn with \
-             seed {seed} (compare.json says which, per interval)."
+            "here the exact bootstrap (every resample weighed) where the runs are few enough, else {n} \
+             resamples drawn with seed {seed} (compare.json says which, per interval)."
         ),
     }
 }
@@ -775,7 +831,13 @@ fn glance_cell(reading: &serde_json::Value) -> String {
     let unit = reading["unit"].as_str().map_or(String::new(), |u| format!(" {u}"));
     match deciding {
         Some((b, d, lo, hi)) => {
-            format!("{words} (vs {b}: {} [{}, {}]{unit})", number(*d), number(*lo), number(*hi))
+            let places = decimals_for(d.abs().max(lo.abs()).max(hi.abs()));
+            format!(
+                "{words} (vs {b}: {} [{}, {}]{unit})",
+                number(*d, places),
+                number(*lo, places),
+                number(*hi, places)
+            )
         }
         None => words,
     }

@@ -162,5 +162,15 @@ fn a_simulated_session_from_the_command_line_is_byte_identical_and_compare_refus
     let twice = compare(&[&a, &b]);
     assert!(!twice.status.success());
     assert!(String::from_utf8_lossy(&twice.stderr).contains("participant 3 appears twice"));
+    // Flags that do not apply to sessions are refused by name, not ignored.
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_fleet"));
+    c.arg("compare").arg(&a).args(["--metric", "successes", "--at", "3"]);
+    let flags = c.output().expect("fleet runs");
+    assert!(!flags.status.success());
+    assert!(
+        String::from_utf8_lossy(&flags.stderr).contains("--metric, --at do not apply to session folders"),
+        "{}",
+        String::from_utf8_lossy(&flags.stderr)
+    );
     assert!(!dir.path().join("report/study.json").exists(), "nothing is written for a refused comparison");
 }

@@ -925,7 +925,7 @@ fn compare_reads_a_sweeps_claims_from_its_cells_with_intervals() {
         ),
         "{md}"
     );
-    assert!(md.contains("Intervals: the exact bootstrap"), "{md}");
+    assert!(md.contains("here the exact bootstrap"), "{md}");
     // The claims of studies as one table, from their claims.json.
     let table = ok(&fleet(&["compare", "--table", "s"], dir.path()));
     let row = table

@@ -407,9 +407,9 @@ pub fn markdown(a: &Across) -> String {
             "| {} | {} | {} ({}) | {} ({}) |",
             t.task,
             t.t,
-            super::number(t.zero),
+            super::number(t.zero, super::decimals_for(t.zero.abs().max(t.one.abs()))),
             t.zero_group,
-            super::number(t.one),
+            super::number(t.one, super::decimals_for(t.zero.abs().max(t.one.abs()))),
             t.one_group
         );
     }

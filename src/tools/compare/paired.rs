@@ -243,6 +243,33 @@ pub fn report(dirs: &[PathBuf]) -> anyhow::Result<StudyReport> {
     Ok(StudyReport { participants, tests })
 }
 
+/// Which way a measure is better, in words.
+fn better(measure: &str) -> &'static str {
+    match measure {
+        "time_on_task" | "operator_idle" => "lower is better",
+        "paint_removed" => "higher is better",
+        _ => "neither way is better by itself",
+    }
+}
+
+/// The decimals that show a test's figures: three significant figures of the largest mean, and
+/// more where an end of the interval would otherwise print as 0 without being 0.
+fn places(t: &PairedTest) -> usize {
+    let largest = t.mean_serial.abs().max(t.mean_parallel.abs()).max(t.mean_difference.abs());
+    let base = match largest {
+        x if x >= 100.0 => 0,
+        x if x >= 10.0 => 1,
+        x if x >= 1.0 => 2,
+        _ => 3,
+    };
+    let shows = |v: f64, d: usize| {
+        v == 0.0 || format!("{:.d$}", v.abs()).chars().any(|c| c.is_ascii_digit() && c != '0')
+    };
+    (base..=6)
+        .find(|&d| shows(t.interval.lo, d) && shows(t.interval.hi, d) && shows(t.mean_difference, d))
+        .unwrap_or(6)
+}
+
 /// The report as Markdown.
 pub fn markdown(report: &StudyReport) -> String {
     let mut md = String::new();
@@ -256,15 +283,25 @@ pub fn markdown(report: &StudyReport) -> String {
     );
     let _ = writeln!(
         md,
-        "| measure | serial | parallel | difference [95% CI] | t(df) | p | F(1, df) | d_z [≈95% CI] |"
+        "Each measure's mean per condition over the participants, and the paired test of parallel − serial: \
+the mean difference with its 95% t interval, the t statistic, its two-sided p, the same as an F, and the effect \
+size d_z (the mean difference over the differences' standard deviation). A difference whose interval excludes \
+0 is significant at 5% (then p < 0.05); figures are shown with enough decimals that an interval's ends are \
+not rounded to 0.\n"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        md,
+        "| measure | which way | serial | parallel | difference [95% CI] | t(df) | p | F(1, df) | d_z [≈95% CI] |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
     let num = |x: Option<f64>, digits: usize| x.map_or("–".to_owned(), |v| format!("{v:.digits$}"));
     for t in &report.tests {
+        let d = places(t);
         let _ = writeln!(
             md,
-            "| {} | {:.3} | {:.3} | {:.3} [{:.3}, {:.3}] | {}({}) | {} | {} | {} |",
+            "| {} | {} | {:.d$} | {:.d$} | {:.d$} [{:.d$}, {:.d$}] | {}({}) | {} | {} | {} |",
             t.measure,
+            better(&t.measure),
             t.mean_serial,
             t.mean_parallel,
             t.mean_difference,
@@ -282,8 +319,8 @@ pub fn markdown(report: &StudyReport) -> String {
     }
     let _ = writeln!(
         md,
-        "\nTimes in seconds, summed over a condition's rounds; paint removed averaged over them. A difference \
-whose interval excludes 0 is significant at 5%. d_z's interval is the normal approximation."
+        "\nTimes in seconds, summed over a condition's rounds; paint removed (a share of the workpiece) averaged \
+over them; corrections counted. d_z's interval is the normal approximation."
     );
     md
 }
@@ -319,6 +356,23 @@ pub fn run(dirs: &[PathBuf], out: Option<PathBuf>) -> anyhow::Result<(Vec<PathBu
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A small difference whose interval excludes 0 is not printed as `[0.000, …]`, and each
+    /// measure says which way is better.
+    #[test]
+    fn an_interval_that_excludes_zero_does_not_print_a_zero_end_and_each_measure_has_its_direction() {
+        let serial = [0.81, 0.82, 0.80, 0.83, 0.82];
+        let parallel = [0.8104, 0.8212, 0.8015, 0.8302, 0.8221];
+        let test = paired("paint_removed", &serial, &parallel).expect("a test");
+        assert!(test.interval.lo > 0.0 && test.interval.lo < 0.0005, "{:?}", test.interval);
+        let md = markdown(&StudyReport { participants: Vec::new(), tests: vec![test] });
+        let row = md.lines().find(|l| l.starts_with("| paint_removed |")).expect("a row");
+        assert!(row.contains("| higher is better |"), "{row}");
+        let interval = row.split('[').nth(1).expect("an interval");
+        assert!(!interval.starts_with("0.000,") && !interval.starts_with("0.0000,"), "{row}");
+        assert!(md.contains("excludes 0 is significant at 5% (then p < 0.05)"), "{md}");
+        assert_eq!(better("time_on_task"), "lower is better");
+    }
 
     #[test]
     fn the_t_quantiles_and_a_hand_computed_test() {

@@ -159,6 +159,20 @@ fn a_verdict_carries_its_runs_and_one_from_three_runs_a_group_says_it_is_weak() 
     assert!(matches!(m.pairs[0].bootstrap, Resampling::Exact { resamples: 9_765_625 }), "{:?}", m.pairs[0]);
     let text = markdown(std::slice::from_ref(&m), std::slice::from_ref(&reading));
     assert!(text.contains("| **holds** |") && text.contains("the exact bootstrap"), "{text}");
+    // It says what the figures are, and that five runs are few; the claims table has a heading
+    // and a row per group compared with, the figures of one metric in one format.
+    for words in [
+        "interquartile",
+        "95% percentile bootstrap",
+        "P(A better than B) is the chance",
+        "Few runs: the smallest group has 5",
+        "`hard_resets` counts",
+        "## Claims",
+    ] {
+        assert!(text.contains(words), "{words}: {text}");
+    }
+    assert!(text.contains("| Random | −31.3 | [−37.0, −27.7] | 1.00 |"), "{text}");
+    assert!(text.contains("| C.U.R. | 5 | 11.0 | 11.0 | [9.3, 12.7] |"), "{text}");
 
     let three = [
         group("C.U.R.", "violations", &[10.0, 12.0, 11.0]),
