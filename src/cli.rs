@@ -124,6 +124,9 @@ enum Command {
         join_timeout: Option<f64>,
         #[command(flatten)]
         overrides: SceneOverrides,
+        /// Print nothing but errors.
+        #[arg(long, short)]
+        quiet: bool,
     },
     /// Run the corrective shared-autonomy study of a sanding scene and write its outputs.
     Schedule {
@@ -133,7 +136,7 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         #[command(flatten)]
-        overrides: SceneOverrides,
+        overrides: StudyOverrides,
         /// Replace the output directory if it holds an earlier study (or anything else).
         #[arg(long)]
         force: bool,
@@ -163,7 +166,7 @@ enum Command {
         /// The scene file (.ron).
         scene: PathBuf,
         #[command(flatten)]
-        overrides: SceneOverrides,
+        overrides: CheckOverrides,
         /// Print nothing on success (the exit code says it); warnings and errors still go to
         /// stderr.
         #[arg(long, short)]
@@ -230,18 +233,24 @@ enum Command {
         /// their outputs with DIR's byte for byte, naming the first difference of each.
         #[arg(long, conflicts_with_all = ["cell", "status", "collect", "resubmit_failed"])]
         verify: bool,
-        /// With --verify: this many cells, chosen at random [default: every finished cell].
+        /// With --verify: pick this many cells at random [default: every finished cell].
         #[arg(long, value_name = "K", requires = "verify")]
+        pick: Option<usize>,
+        /// With --verify --pick: the seed of the choice.
+        #[arg(long, value_name = "S", requires = "verify")]
+        pick_seed: Option<u64>,
+        /// The former name of --pick (one release more).
+        #[arg(long, value_name = "K", requires = "verify", hide = true, conflicts_with = "pick")]
         cells: Option<usize>,
-        /// With --verify --cells: the seed of the choice.
-        #[arg(long, default_value_t = 1, requires = "cells")]
-        seed: u64,
+        /// The former name of --pick-seed (one release more).
+        #[arg(long, value_name = "S", requires = "verify", hide = true, conflicts_with = "pick_seed")]
+        seed: Option<u64>,
         /// Override a scene field of every cell by its dotted path, after the sweep file's own
         /// overrides, presets and axes (repeatable), e.g. fleet.humans=1.
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
         /// Override the number of fleet steps T of every cell (after --set), e.g. to shrink a
-        /// study. (A sweep's seeds are its `seeds`; `--seed` here seeds --verify's choice.)
+        /// study. (A sweep's seeds are its `seeds`.)
         #[arg(long)]
         steps: Option<u64>,
         /// No progress output.
@@ -266,9 +275,12 @@ enum Command {
         /// Where compare.md, compare.json and claims.json go [default: the first DIR].
         #[arg(long)]
         out: Option<PathBuf>,
-        /// The bootstrap's seed.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
+        /// The seed of the bootstrap's draws (where the runs are too many to enumerate).
+        #[arg(long, value_name = "S", default_value_t = 1)]
+        bootstrap_seed: u64,
+        /// The former name of --bootstrap-seed (one release more).
+        #[arg(long, value_name = "S", hide = true)]
+        seed: Option<u64>,
         /// Print nothing but errors.
         #[arg(short, long)]
         quiet: bool,
@@ -276,8 +288,8 @@ enum Command {
         /// `fleet compare DIR`) as one table, a column per study.
         #[arg(long, conflicts_with_all = ["metric", "at", "claims", "out"])]
         table: bool,
-        /// One verdict over the studies, each DIR a task: per-task normalized scores (0 =
-        /// Behavior Cloning, 1 = the task's best group), their IQM with stratified bootstrap
+        /// One verdict over the studies, each DIR a task: per-task normalized scores (0 = the
+        /// task's worst group, 1 = its best), their IQM with stratified bootstrap
         /// intervals, probabilities of improvement and performance profiles; writes across.md,
         /// across.json, across.svg and across.png into --out [default: ./across].
         #[arg(long, conflicts_with_all = ["at", "claims", "table"])]
@@ -318,7 +330,22 @@ enum Command {
         /// Output file; .svg and .png are written [default: DIR/plot for one DIR, else plot].
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Print nothing but errors.
+        #[arg(short, long)]
+        quiet: bool,
     },
+}
+
+/// `fleet compare`'s bootstrap seed, from `--bootstrap-seed` or its former name `--seed` (with a
+/// note that names the new one).
+fn former_bootstrap_seed(seed: Option<u64>, bootstrap_seed: u64) -> u64 {
+    match seed {
+        Some(seed) => {
+            eprintln!("note: --seed is now --bootstrap-seed here (the old name works for one release more)");
+            seed
+        }
+        None => bootstrap_seed,
+    }
 }
 
 /// The overrides every subcommand that reads a fleet scene takes: `--seed`, `--steps` and `--set`.
@@ -327,11 +354,26 @@ struct SceneOverrides {
     /// Override the scene's seed.
     #[arg(long)]
     seed: Option<u64>,
-    /// Override the number of fleet steps T (a corrective study's executions per trial).
+    /// Override the number of fleet steps T.
     #[arg(long)]
     steps: Option<u64>,
-    /// Override any scene field by its dotted path, e.g. fleet.humans=1 or study.trials=1
-    /// (repeatable; later ones win).
+    /// Override any scene field by its dotted path, e.g. fleet.humans=1 (repeatable; later ones
+    /// win).
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    set: Vec<String>,
+}
+
+/// The overrides of a corrective study's scene: `--seed`, `--steps` (its executions) and `--set`.
+#[derive(clap::Args)]
+struct StudyOverrides {
+    /// Override the scene's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Override the executions per trial (the scene's `study.executions`).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Override any scene field by its dotted path, e.g. study.trials=1 (repeatable; later ones
+    /// win).
     #[arg(long = "set", value_name = "PATH=VALUE")]
     set: Vec<String>,
 }
@@ -344,7 +386,35 @@ impl SceneOverrides {
         set.extend(self.steps.map(|t| format!("fleet.steps={t}")));
         set
     }
+}
 
+/// The overrides of `fleet check`, which takes either kind of scene.
+#[derive(clap::Args)]
+struct CheckOverrides {
+    /// Override the scene's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Override the number of fleet steps T (of a corrective study's scene: its executions per
+    /// trial).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Override any scene field by its dotted path, e.g. fleet.humans=1 or study.trials=1
+    /// (repeatable; later ones win).
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    set: Vec<String>,
+}
+
+impl CheckOverrides {
+    fn fleet(self) -> SceneOverrides {
+        SceneOverrides { seed: self.seed, steps: self.steps, set: self.set }
+    }
+
+    fn study(self) -> StudyOverrides {
+        StudyOverrides { seed: self.seed, steps: self.steps, set: self.set }
+    }
+}
+
+impl StudyOverrides {
     /// The `--set` list for a corrective study: `--seed` its seed, `--steps` its executions.
     fn list_for_study(self) -> Vec<String> {
         let mut set = self.set;
@@ -570,12 +640,12 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             );
         }
         #[cfg(feature = "remote")]
-        Command::Robots { scene, connect, robots, first, join_timeout, overrides } => {
+        Command::Robots { scene, connect, robots, first, join_timeout, overrides, quiet } => {
             if let Some(s) = join_timeout {
                 anyhow::ensure!(s.is_finite() && s > 0.0, "--join-timeout {s}: a number of seconds above 0");
             }
             let resolved = crate::scene::load(&scene, &overrides.list())?;
-            let options = crate::robots::RobotsOptions { connect, first, robots, join_timeout };
+            let options = crate::robots::RobotsOptions { connect, first, robots, join_timeout, quiet };
             crate::robots::host(&resolved, &options)?;
         }
         Command::Schedule {
@@ -622,7 +692,7 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             );
         }
         Command::Check { scene, overrides, print, quiet } if is_sanding_scene(&scene) => {
-            let resolved = crate::schedule::load(&scene, &overrides.list_for_study())?;
+            let resolved = crate::schedule::load(&scene, &overrides.study().list_for_study())?;
             if print {
                 out!("{}", crate::schedule::to_ron(&resolved));
             } else if !quiet && resolved.scene.protocol.is_some() {
@@ -636,10 +706,10 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             }
         }
         Command::Check { scene, overrides, print: true, .. } => {
-            out!("{}", crate::scene::load(&scene, &overrides.list())?.to_ron());
+            out!("{}", crate::scene::load(&scene, &overrides.fleet().list())?.to_ron());
         }
         Command::Check { scene, overrides, print: false, quiet } => {
-            let resolved = crate::scene::load(&scene, &overrides.list())?;
+            let resolved = crate::scene::load(&scene, &overrides.fleet().list())?;
             for warning in crate::scene::warnings(&resolved) {
                 eprintln!("warning: {}: {warning}", scene.display());
             }
@@ -673,6 +743,8 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             collect,
             resubmit_failed,
             verify,
+            pick,
+            pick_seed,
             cells,
             seed,
             mut set,
@@ -696,7 +768,20 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                 );
                 let jobs =
                     jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-                let options = crate::sweep::VerifyOptions { cells, seed, program: program.path()?, jobs };
+                if cells.is_some() {
+                    eprintln!("note: --cells is now --pick (the old name works for one release more)");
+                }
+                if seed.is_some() {
+                    eprintln!(
+                        "note: --seed is now --pick-seed here (the old name works for one release more)"
+                    );
+                }
+                let options = crate::sweep::VerifyOptions {
+                    cells: pick.or(cells),
+                    seed: pick_seed.or(seed).unwrap_or(1),
+                    program: program.path()?,
+                    jobs,
+                };
                 let report = crate::sweep::verify(&sweep, &options)?;
                 let checks = &report.cells;
                 let differing = checks.iter().filter(|c| c.difference.is_some()).count();
@@ -833,7 +918,15 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             }
         }
         Command::Compare { dirs, table: true, .. } => outln!("{}", crate::compare::glance(&dirs)?.trim_end()),
-        Command::Compare { dirs, metric, out, seed, quiet, across: true, .. } => {
+        Command::Compare { seed: Some(seed), bootstrap_seed, .. }
+            if bootstrap_seed != 1 && bootstrap_seed != seed =>
+        {
+            anyhow::bail!(
+                "--seed {seed} and --bootstrap-seed {bootstrap_seed}: give one (--seed is the former name of --bootstrap-seed)"
+            )
+        }
+        Command::Compare { dirs, metric, out, seed, bootstrap_seed, quiet, across: true, .. } => {
+            let seed = former_bootstrap_seed(seed, bootstrap_seed);
             let metrics = if metric.is_empty() { vec!["successes".to_owned()] } else { metric };
             let out = out.unwrap_or_else(|| PathBuf::from("across"));
             let (_, text, written) = crate::compare::across::run(&dirs, &metrics, seed, &out)?;
@@ -870,7 +963,19 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                 }
             }
         }
-        Command::Compare { dirs, metric, at, claims, out, seed, quiet, table: false, across: false } => {
+        Command::Compare {
+            dirs,
+            metric,
+            at,
+            claims,
+            out,
+            seed,
+            bootstrap_seed,
+            quiet,
+            table: false,
+            across: false,
+        } => {
+            let seed = former_bootstrap_seed(seed, bootstrap_seed);
             let options = crate::compare::CompareOptions {
                 dirs,
                 metrics: metric,
@@ -905,7 +1010,7 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             }
         }
         #[cfg(feature = "plot")]
-        Command::Plot { dirs, metric, out } => {
+        Command::Plot { dirs, metric, out, quiet } => {
             let groups = crate::results::load_groups(&dirs)?;
             let metrics = if metric.is_empty() {
                 crate::aggregate::DEFAULT_METRICS.map(String::from).to_vec()
@@ -917,7 +1022,9 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                 _ => PathBuf::from("plot"),
             });
             for file in crate::plot::draw(&groups, &metrics, &out)? {
-                outln!("{}", file.display());
+                if !quiet {
+                    outln!("{}", file.display());
+                }
             }
         }
     }
@@ -1175,4 +1282,56 @@ fn is_sanding_scene(path: &std::path::Path) -> bool {
         .map(str::trim)
         .find(|l| !l.is_empty() && !l.starts_with("//") && !l.starts_with("#!"))
         .is_some_and(|l| l.starts_with("SandingScene"))
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    use super::Cli;
+
+    /// Every visible long flag of every subcommand, with its help's first line.
+    fn flags() -> Vec<(String, String, String)> {
+        let cli = Cli::command();
+        let mut out = Vec::new();
+        for command in cli.get_subcommands() {
+            for arg in command.get_arguments().filter(|a| !a.is_hide_set()) {
+                if let Some(long) = arg.get_long() {
+                    let help = arg.get_help().map(|h| h.to_string()).unwrap_or_default();
+                    out.push((command.get_name().to_owned(), long.to_owned(), help));
+                }
+            }
+        }
+        out
+    }
+
+    /// One flag, one meaning: `--seed` is the scene's seed wherever it appears (the bootstrap's
+    /// and `--verify`'s choice have names of their own), no command has a flag beside its plural
+    /// (`--cell` and `--cells`), and every command can be made quiet.
+    #[test]
+    fn each_flag_means_one_thing_across_the_commands() {
+        let flags = flags();
+        for (command, long, help) in &flags {
+            if long == "seed" {
+                assert!(help.starts_with("Override the scene's seed"), "fleet {command} --seed: {help}");
+            }
+            if long == "steps" {
+                assert!(
+                    !help.contains("corrective") || command == "check",
+                    "fleet {command} --steps: {help}"
+                );
+            }
+            assert!(
+                !flags.iter().any(|(c, l, _)| c == command && *l == format!("{long}s")),
+                "fleet {command} has --{long} and --{long}s"
+            );
+        }
+        for command in Cli::command().get_subcommands() {
+            assert!(
+                command.get_arguments().any(|a| a.get_long() == Some("quiet")),
+                "fleet {} has no --quiet",
+                command.get_name()
+            );
+        }
+    }
 }

@@ -238,9 +238,14 @@ def export(run_dir: PathLike) -> Dict[str, str]:
 
 
 def load(run_dir: PathLike) -> Dict[str, Any]:
-    """The run's tables as ``pyarrow.Table``s by name (``metrics``, ``trace``, ``dataset``),
-    from the Parquet files :func:`export` writes: ``tables["metrics"].to_pandas()`` or
-    ``polars.from_arrow(tables["metrics"])`` read them without conversion."""
+    """The run's tables as ``pyarrow.Table``s by name (``metrics``, ``trace``, ``dataset``), the
+    same as the Parquet files :func:`export` writes, read into memory: nothing is written into
+    the run's directory. ``tables["metrics"].to_pandas()`` or ``polars.from_arrow(tables["metrics"])``
+    read them without conversion."""
+    import tempfile
+
     import pyarrow.parquet as pq
 
-    return {name: pq.read_table(path) for name, path in export(run_dir).items()}
+    with tempfile.TemporaryDirectory(prefix="fleet-load-") as scratch:
+        written = dict(_fleet.export(os.fspath(run_dir), scratch))
+        return {name: pq.read_table(path).combine_chunks() for name, path in written.items()}

@@ -25,14 +25,16 @@ use pyo3::types::{PyDict, PyDictMethods};
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+// Named as the package exports them (`fleet.SceneError` in a traceback, not the extension's
+// module).
 pyo3::create_exception!(
-    _fleet,
+    fleet,
     FleetError,
     PyException,
     "What the fleet refuses or fails at: a run that cannot start or finish, a sweep, a file."
 );
 pyo3::create_exception!(
-    _fleet,
+    fleet,
     SceneError,
     FleetError,
     "A scene or an override that is not valid: `file`, `line`, `column` and `field` say where \
@@ -49,7 +51,17 @@ fn registry() -> Registry {
 /// A scene error as `fleet.SceneError`, with where it is.
 fn scene_error(py: Python<'_>, e: &fleet_framework::scene::SceneError) -> PyErr {
     use fleet_framework::scene::SceneError as E;
-    let err = SceneError::new_err(e.to_string());
+    // An override is named as the caller wrote it, an entry of `overrides`, not as `--set`.
+    let text = match e {
+        E::Override { assignment, field, message } => {
+            let path = assignment.split(" --set ").map(|a| a.split_once('=').map_or(a, |(p, _)| p).trim());
+            let named: Vec<String> = path.map(|p| format!("overrides[{p:?}]")).collect();
+            let field = if field.is_empty() { String::new() } else { format!("field `{field}`: ") };
+            format!("{}: {field}{message}", named.join(", "))
+        }
+        other => other.to_string(),
+    };
+    let err = SceneError::new_err(text);
     let value = err.value(py);
     let (file, line, column, field, reason): (
         Option<String>,

@@ -250,9 +250,10 @@ fn dataset(path: &Path) -> PyResult<RecordBatch> {
 type Reader = fn(&Path) -> PyResult<RecordBatch>;
 
 /// Writes the Parquet tables of the run in `dir` (those whose source file is there) and returns
-/// their paths: `metrics`, `trace` and `dataset`, each beside its source.
+/// their paths: `metrics`, `trace` and `dataset`, each beside its source, or in `out`.
 #[pyfunction]
-pub fn export(py: Python<'_>, dir: PathBuf) -> PyResult<Vec<(String, String)>> {
+#[pyo3(signature = (dir, out=None))]
+pub fn export(py: Python<'_>, dir: PathBuf, out: Option<PathBuf>) -> PyResult<Vec<(String, String)>> {
     if !dir.join("metrics.csv").is_file() {
         return Err(fail(&dir, "no metrics.csv here: not a run's directory"));
     }
@@ -268,7 +269,7 @@ pub fn export(py: Python<'_>, dir: PathBuf) -> PyResult<Vec<(String, String)>> {
             if !source.is_file() {
                 continue;
             }
-            let target = dir.join(format!("{name}.parquet"));
+            let target = out.as_deref().unwrap_or(&dir).join(format!("{name}.parquet"));
             write(&target, &read(&source)?)?;
             written.push((name.to_owned(), target.display().to_string()));
         }

@@ -46,7 +46,7 @@ def test_a_scene_error_names_the_file_line_and_field(tmp_path):
     assert error.file == str(scene)
     assert error.line == line
     assert error.column is not None and error.column > 0
-    assert "min_telop" in str(error)
+    assert "min_telop" in str(error) and "(did you mean `min_teleop`?)" in str(error)
     assert isinstance(error, fleet.FleetError)
     assert not (tmp_path / "out").exists()
 
@@ -55,6 +55,15 @@ def test_an_override_error_names_its_field(tmp_path):
     with pytest.raises(fleet.SceneError) as raised:
         fleet.check(SCENES / "navigation.ron", overrides={"fleet.humans": 1000})
     assert "humans" in str(raised.value)
+    # A misspelt field: named as the caller wrote it, the nearest field suggested, and the
+    # exception the package's own.
+    with pytest.raises(fleet.SceneError) as typo:
+        fleet.check(SCENES / "navigation.ron", overrides={"fleet.humns": 5})
+    assert str(typo.value).startswith('overrides["fleet.humns"]: field `fleet.humns`:'), str(typo.value)
+    assert "(did you mean `humans`?)" in str(typo.value)
+    assert "--set" not in str(typo.value)
+    assert typo.value.field == "fleet.humns" and typo.value.file is None
+    assert type(typo.value).__module__ == "fleet" and type(typo.value).__name__ == "SceneError"
     with pytest.raises(fleet.SceneError) as missing:
         fleet.check(tmp_path / "missing.ron")
     assert missing.value.file == str(tmp_path / "missing.ron")

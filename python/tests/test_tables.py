@@ -54,7 +54,9 @@ def test_trace_parquet_holds_every_line(run_dir):
 
 
 def test_the_dataset_is_the_humans_pairs(run_dir):
+    before = sorted(p.name for p in run_dir.iterdir())
     tables = fleet.load(run_dir)
+    assert sorted(p.name for p in run_dir.iterdir()) == before, "load reads and writes nothing"
     dataset = tables["dataset"].to_pandas()
     summary = json.loads((run_dir / "summary.json").read_text())
     assert len(dataset) == summary["dataset_size"] > 0

@@ -20,6 +20,8 @@ pub struct RobotsOptions {
     pub robots: Option<usize>,
     /// Give up when no fleet welcomed them within this many seconds [default: wait].
     pub join_timeout: Option<f64>,
+    /// Print nothing but errors.
+    pub quiet: bool,
 }
 
 /// Hosts robots `first … first + robots − 1` of `resolved` (a `Remote` scene) until the fleet
@@ -57,13 +59,15 @@ pub fn host(resolved: &ResolvedScene, options: &RobotsOptions) -> anyhow::Result
         };
         host.robot(i, key.clone());
     }
-    eprintln!(
-        "hosting robots {} to {} of fleet \"{}\" ({}), connecting to {endpoint}",
-        options.first,
-        options.first + count - 1,
-        config.name,
-        config.task.name()
-    );
+    if !options.quiet {
+        eprintln!(
+            "hosting robots {} to {} of fleet \"{}\" ({}), connecting to {endpoint}",
+            options.first,
+            options.first + count - 1,
+            config.name,
+            config.task.name()
+        );
+    }
     let task = config.task.clone();
     host.run(&mut |_, seed| Box::new(SoloBody::new(task.solo(seed))))?;
     Ok(())

@@ -976,8 +976,16 @@ fn verify_reproduces_the_committed_smoke_study_and_names_a_changed_byte() {
     copy_dir(&committed, &copy);
     let stdout = ok(&fleet(&["sweep", "smoke", "--verify"], dir.path()));
     assert!(stdout.contains("smoke: 8 cells re-run, every output the same"), "{stdout}");
-    let chosen = ok(&fleet(&["sweep", "smoke", "--verify", "--cells", "3", "--seed", "2"], dir.path()));
+    let chosen = ok(&fleet(&["sweep", "smoke", "--verify", "--pick", "3", "--pick-seed", "2"], dir.path()));
     assert_eq!(chosen.lines().filter(|l| l.ends_with(": reproduced")).count(), 3, "{chosen}");
+    // The former names pick the same cells, with a note that names the new ones.
+    let former = fleet(&["sweep", "smoke", "--verify", "--cells", "3", "--seed", "2"], dir.path());
+    assert_eq!(String::from_utf8_lossy(&former.stdout), chosen);
+    let notes = String::from_utf8_lossy(&former.stderr);
+    assert!(
+        notes.contains("--cells is now --pick") && notes.contains("--seed is now --pick-seed"),
+        "{notes}"
+    );
 
     // One successes count of one cell, one higher.
     let metrics = copy.join("cells/02-random-m-1-s2/metrics.csv");
@@ -1006,7 +1014,7 @@ fn verify_writes_the_derived_files_again_and_names_a_changed_figure() {
     let dir = tempfile::tempdir().expect("temp dir");
     let copy = dir.path().join("smoke");
     copy_dir(&committed, &copy);
-    let stdout = ok(&fleet(&["sweep", "smoke", "--verify", "--cells", "1"], dir.path()));
+    let stdout = ok(&fleet(&["sweep", "smoke", "--verify", "--pick", "1"], dir.path()));
     for name in fleet::sweep::DERIVED_FILES.iter().filter(|n| committed.join(n).is_file()) {
         assert!(
             stdout.contains(&format!("{name}: written again from the cells, the same")),
@@ -1015,10 +1023,10 @@ fn verify_writes_the_derived_files_again_and_names_a_changed_figure() {
     }
     // A comparison of its own metrics and seed is written again with them.
     ok(&fleet(
-        &["compare", "smoke", "--metric", "successes", "--metric", "switches", "--seed", "7"],
+        &["compare", "smoke", "--metric", "successes", "--metric", "switches", "--bootstrap-seed", "7"],
         dir.path(),
     ));
-    let stdout = ok(&fleet(&["sweep", "smoke", "--verify", "--cells", "1"], dir.path()));
+    let stdout = ok(&fleet(&["sweep", "smoke", "--verify", "--pick", "1"], dir.path()));
     assert!(stdout.contains("compare.md: written again from the cells, the same"), "{stdout}");
     let summary = copy.join("summary.md");
     let text = std::fs::read_to_string(&summary).expect("summary");
@@ -1028,7 +1036,7 @@ fn verify_writes_the_derived_files_again_and_names_a_changed_figure() {
     // Its successes, 20.0 made 920.0.
     let changed = row.replacen(cells[4], &format!(" 9{}", cells[4].trim_start()), 1);
     std::fs::write(&summary, text.replacen(row, &changed, 1)).expect("write");
-    let out = fleet(&["sweep", "smoke", "--verify", "--cells", "1"], dir.path());
+    let out = fleet(&["sweep", "smoke", "--verify", "--pick", "1"], dir.path());
     assert!(!out.status.success(), "a changed summary fails the verification");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains(": reproduced"), "{stdout}");
