@@ -878,7 +878,7 @@ fn compare_reads_a_sweeps_claims_from_its_cells_with_intervals() {
     let manifest = std::fs::read_to_string(dir.path().join("s/manifest.json")).expect("manifest");
     assert!(manifest.contains("Three humans help more than one"), "the claims travel with the cells");
     let stdout = ok(&fleet(&["compare", "s"], dir.path()));
-    assert!(stdout.contains("| claim | verdict |") && stdout.contains("### `rohe` at t = 399"), "{stdout}");
+    assert!(stdout.contains("| claim | verdict |") && stdout.contains("## `rohe` at t = 399"), "{stdout}");
     let claims: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("s/claims.json")).expect("claims"))
             .expect("json");
@@ -1102,8 +1102,15 @@ fn a_sweep_takes_set_for_every_cell() {
 #[test]
 fn collecting_a_study_whose_manifest_names_no_claims_keeps_its_claim_readings() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let study = dir.path().join("arm_main");
-    copy_dir(&Path::new(env!("CARGO_MANIFEST_DIR")).join("results/arm_main"), &study);
+    // The committed smoke study (its manifest names no claims), its claims read from a sweep
+    // file as `fleet compare DIR --claims SWEEP.ron` reads them for such a study.
+    let study = dir.path().join("smoke");
+    copy_dir(&Path::new(env!("CARGO_MANIFEST_DIR")).join("results/smoke"), &study);
+    let sweep = claimed_sweep(
+        dir.path(),
+        r#"(text: "Three humans help more than one", group: "Random, M=3", metric: "human_actions", side: Higher, than: ["Random, M=1"]),"#,
+    );
+    ok(&fleet(&["compare", "smoke", "--claims", &sweep.display().to_string()], dir.path()));
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(study.join("manifest.json")).expect("manifest"))
             .expect("json");
