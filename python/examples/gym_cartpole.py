@@ -41,6 +41,9 @@ def main():
     env = VectorEnvironment(envs, supervisor=supervisor, success=balanced)
     summary = fleet.run(SCENE, steps=args.steps, out=args.out, trace=args.trace, force=True, environment=env)
     print(f"{summary['successes']} successes, {summary['human_actions']} human actions → {summary['dir']}")
+    # The run's tables as Parquet files beside its CSV, for pandas or polars, and in memory.
+    for name, path in fleet.export(summary["dir"]).items():
+        print(f"{name}: {path}")
     tables = fleet.load(summary["dir"])
     print(tables["metrics"].to_pandas().tail(3) if hasattr(tables["metrics"], "to_pandas") else tables["metrics"])
 

@@ -76,6 +76,6 @@ fn a_gymnasium_fleet_run_from_python_keeps_the_rules() {
         common::check_with(rules, common::Credit::Episodes, &trace, &metrics);
     // Falls happen and humans reset and teleoperate: the rules were exercised, not vacuous.
     assert!(violations > 0 && human_actions > 0, "violations {violations}, human actions {human_actions}");
-    // The Parquet tables the example loads were written beside the CSV.
+    // The Parquet tables the example exports were written beside the CSV.
     assert!(out.join("metrics.parquet").is_file() && out.join("trace.parquet").is_file());
 }
