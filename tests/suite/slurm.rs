@@ -112,7 +112,17 @@ fn the_smoke_sweep_runs_as_a_job_array_and_collects_to_the_local_engines_bytes()
     assert!(status.starts_with("smoke: 8 cells — 8 done"), "{status}");
     // Each task ran its own three (or two) cells, in its own output file.
     let job = record[0]["job"].as_str().expect("job id");
-    let log = std::fs::read_to_string(out.join(format!("slurm/logs/{job}_2.out"))).expect("task log");
+    // A cell is done when its summary is written; its task says so in its log when all its
+    // cells are, a moment later (longer on a loaded host).
+    let log_path = out.join(format!("slurm/logs/{job}_2.out"));
+    let start = Instant::now();
+    let log = loop {
+        let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+        if log.contains("cells/03-random-m-3-s2: finished") || start.elapsed() > Duration::from_secs(120) {
+            break log;
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    };
     assert!(log.contains("cells/03-random-m-3-s1: finished") && !log.contains("00-c-u-r"), "{log}");
 
     let collected = ok(&fleet(&["sweep", &out_arg, "--collect"], dir.path()));
