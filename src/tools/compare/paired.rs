@@ -256,12 +256,7 @@ fn better(measure: &str) -> &'static str {
 /// more where an end of the interval would otherwise print as 0 without being 0.
 fn places(t: &PairedTest) -> usize {
     let largest = t.mean_serial.abs().max(t.mean_parallel.abs()).max(t.mean_difference.abs());
-    let base = match largest {
-        x if x >= 100.0 => 0,
-        x if x >= 10.0 => 1,
-        x if x >= 1.0 => 2,
-        _ => 3,
-    };
+    let base = super::decimals_for(largest);
     let shows = |v: f64, d: usize| {
         v == 0.0 || format!("{:.d$}", v.abs()).chars().any(|c| c.is_ascii_digit() && c != '0')
     };
