@@ -71,8 +71,11 @@ enum Command {
         /// The scene file (.ron).
         scene: PathBuf,
         /// Address to listen on (loopback unless told otherwise; port 0 picks a free one).
-        #[arg(long, default_value = "127.0.0.1:8080")]
-        bind: std::net::SocketAddr,
+        #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080")]
+        listen: std::net::SocketAddr,
+        /// The former name of --listen (one release more).
+        #[arg(long, value_name = "ADDR", hide = true, conflicts_with = "listen")]
+        bind: Option<std::net::SocketAddr>,
         #[command(flatten)]
         overrides: SceneOverrides,
         #[command(flatten)]
@@ -154,8 +157,11 @@ enum Command {
         serve: bool,
         /// With --serve: the address to listen on (loopback unless told otherwise; port 0 picks
         /// a free one).
-        #[arg(long, default_value = "127.0.0.1:8080", requires = "serve")]
-        bind: std::net::SocketAddr,
+        #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080", requires = "serve")]
+        listen: std::net::SocketAddr,
+        /// The former name of --listen (one release more).
+        #[arg(long, value_name = "ADDR", hide = true, requires = "serve", conflicts_with = "listen")]
+        bind: Option<std::net::SocketAddr>,
         /// With --serve: start at the latest this many seconds after the server listens, whether
         /// or not the page is open [default: wait until it is].
         #[arg(long, value_name = "SECONDS", requires = "serve", allow_negative_numbers = true)]
@@ -217,7 +223,8 @@ enum Command {
         max_running: Option<usize>,
         /// Run cell I of the sweep in DIR (its index from 0, or its id; repeatable): nothing to do
         /// when finished, resumed when stopped midway. Without it, the index comes from
-        /// SLURM_ARRAY_TASK_ID (or JOB_COMPLETION_INDEX, a Kubernetes Indexed Job's).
+        /// SLURM_ARRAY_TASK_ID (or JOB_COMPLETION_INDEX, a Kubernetes Indexed Job's). With
+        /// --verify: a cell to re-run and compare.
         #[arg(long, value_name = "I")]
         cell: Vec<String>,
         /// Show which cells of the sweep in DIR are done, running, pending or failed.
@@ -230,8 +237,9 @@ enum Command {
         #[arg(long, conflicts_with_all = ["cell"])]
         resubmit_failed: bool,
         /// Run the finished cells of the sweep in DIR again in a scratch directory and compare
-        /// their outputs with DIR's byte for byte, naming the first difference of each.
-        #[arg(long, conflicts_with_all = ["cell", "status", "collect", "resubmit_failed"])]
+        /// their outputs with DIR's byte for byte, naming the first difference of each (with
+        /// --cell, the cells named; with --pick, as many more at random).
+        #[arg(long, conflicts_with_all = ["status", "collect", "resubmit_failed"])]
         verify: bool,
         /// With --verify: pick this many cells at random [default: every finished cell].
         #[arg(long, value_name = "K", requires = "verify")]
@@ -272,9 +280,14 @@ enum Command {
         /// Read the claims of this sweep file [default: those in DIR/manifest.json].
         #[arg(long)]
         claims: Option<PathBuf>,
-        /// Where compare.md, compare.json and claims.json go [default: the first DIR].
+        /// Where compare.md, compare.json and claims.json go [default: the first DIR] (with
+        /// --across: across.md, across.json and the profiles' pictures [default: ./across]).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Replace a comparison already in --out that was made from other folders (a folder's own
+        /// comparison, `fleet compare DIR`, is written again without it).
+        #[arg(long)]
+        force: bool,
         /// The seed of the bootstrap's draws (where the runs are too many to enumerate).
         #[arg(long, value_name = "S", default_value_t = 1)]
         bootstrap_seed: u64,
@@ -286,7 +299,7 @@ enum Command {
         quiet: bool,
         /// Compute nothing: print the claims of each DIR's claims.json (written by an earlier
         /// `fleet compare DIR`) as one table, a column per study.
-        #[arg(long, conflicts_with_all = ["metric", "at", "claims", "out"])]
+        #[arg(long, conflicts_with_all = ["metric", "at", "claims", "out", "force"])]
         table: bool,
         /// One verdict over the studies, each DIR a task: per-task normalized scores (0 = the
         /// task's worst group, 1 = its best), their IQM with stratified bootstrap
@@ -314,6 +327,9 @@ enum Command {
         /// Where signals.json and the picture go [default: the first DIR].
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Replace a signals report already in --out that was made from other folders.
+        #[arg(long)]
+        force: bool,
         /// Print nothing but errors.
         #[arg(short, long)]
         quiet: bool,
@@ -324,16 +340,56 @@ enum Command {
         /// Sweep output directories or run directories.
         #[arg(required = true)]
         dirs: Vec<PathBuf>,
-        /// A metric to draw (repeatable) [default: successes, violations (the paper's hard resets), idle_time, rohe].
+        /// A metric to draw (repeatable) [default: successes, violations, hard_resets, idle_time, rohe].
         #[arg(long)]
         metric: Vec<String>,
-        /// Output file; .svg and .png are written [default: DIR/plot for one DIR, else plot].
+        /// Where plot.svg and plot.png go [default: the first DIR]. (A name ending in .svg or .png
+        /// is read as the former file name, for one release more.)
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Replace a plot.svg or plot.png already in --out that was drawn from other folders.
+        #[arg(long)]
+        force: bool,
         /// Print nothing but errors.
         #[arg(short, long)]
         quiet: bool,
     },
+}
+
+/// Refuses to replace the files `names` in `out` unless `force`, or `out` is the one folder read
+/// (a folder's own derived files are written again from it): what a command made from other
+/// folders is not silently lost.
+fn refuse_replacing(
+    out: &std::path::Path,
+    inputs: &[PathBuf],
+    names: &[&str],
+    force: bool,
+) -> anyhow::Result<()> {
+    let same = |a: &std::path::Path, b: &std::path::Path| {
+        a == b || matches!((a.canonicalize(), b.canonicalize()), (Ok(a), Ok(b)) if a == b)
+    };
+    if force || matches!(inputs, [one] if same(one, out)) {
+        return Ok(());
+    }
+    if let Some(name) = names.iter().find(|n| out.join(n).exists()) {
+        anyhow::bail!(
+            "{} is already there (made from other folders than these); give --out another folder, or --force to replace it",
+            out.join(name).display()
+        );
+    }
+    Ok(())
+}
+
+/// The address a server listens on, from `--listen` or its former name `--bind` (with a note
+/// that names the new one).
+fn former_listen(bind: Option<std::net::SocketAddr>, listen: std::net::SocketAddr) -> std::net::SocketAddr {
+    match bind {
+        Some(bind) => {
+            eprintln!("note: --bind is now --listen (the old name works for one release more)");
+            bind
+        }
+        None => listen,
+    }
 }
 
 /// `fleet compare`'s bootstrap seed, from `--bootstrap-seed` or its former name `--seed` (with a
@@ -560,7 +616,8 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             out!("{}", crate::run::summary_table(&summary));
         }
         #[cfg(feature = "serve")]
-        Command::Serve { scene, bind, overrides, outputs, start_after, quiet } => {
+        Command::Serve { scene, listen, bind, overrides, outputs, start_after, quiet } => {
+            let bind = former_listen(bind, listen);
             let start_after = seconds_to_wait(start_after)?;
             let resolved = crate::scene::load(&scene, &overrides.list())?;
             for warning in crate::scene::warnings(&resolved) {
@@ -656,9 +713,11 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             quiet,
             participant,
             serve: true,
+            listen,
             bind,
             start_after,
         } => {
+            let bind = former_listen(bind, listen);
             let start_after = seconds_to_wait(start_after)?;
             let resolved = crate::schedule::load(&scene, &overrides.list_for_study())?;
             serve_session(&resolved, participant.unwrap_or(0), out, force, quiet, bind, start_after)?;
@@ -777,6 +836,7 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                     );
                 }
                 let options = crate::sweep::VerifyOptions {
+                    named: cell,
                     cells: pick.or(cells),
                     seed: pick_seed.or(seed).unwrap_or(1),
                     program: program.path()?,
@@ -925,10 +985,11 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                 "--seed {seed} and --bootstrap-seed {bootstrap_seed}: give one (--seed is the former name of --bootstrap-seed)"
             )
         }
-        Command::Compare { dirs, metric, out, seed, bootstrap_seed, quiet, across: true, .. } => {
+        Command::Compare { dirs, metric, out, force, seed, bootstrap_seed, quiet, across: true, .. } => {
             let seed = former_bootstrap_seed(seed, bootstrap_seed);
             let metrics = if metric.is_empty() { vec!["successes".to_owned()] } else { metric };
             let out = out.unwrap_or_else(|| PathBuf::from("across"));
+            refuse_replacing(&out, &[], &["across.md", "across.json", "across.svg", "across.png"], force)?;
             let (_, text, written) = crate::compare::across::run(&dirs, &metrics, seed, &out)?;
             if !quiet {
                 outln!("{}", text.trim_end());
@@ -937,7 +998,7 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                 }
             }
         }
-        Command::Compare { dirs, out, quiet, metric, at, claims, table: false, .. }
+        Command::Compare { dirs, out, force, quiet, metric, at, claims, table: false, .. }
             if !crate::compare::paired::session_dirs(&dirs).is_empty() =>
         {
             let given: Vec<&str> = [
@@ -955,6 +1016,8 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                 if given.len() == 1 { "does" } else { "do" },
                 if given.len() == 1 { "it is" } else { "they are" }
             );
+            let target = out.clone().unwrap_or_else(|| crate::compare::paired::default_out(&dirs));
+            refuse_replacing(&target, &dirs, &["study.md", "study.json"], force)?;
             let (written, markdown) = crate::compare::paired::run(&dirs, out)?;
             if !quiet {
                 outln!("{}", markdown.trim_end());
@@ -969,6 +1032,7 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             at,
             claims,
             out,
+            force,
             seed,
             bootstrap_seed,
             quiet,
@@ -976,6 +1040,8 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             across: false,
         } => {
             let seed = former_bootstrap_seed(seed, bootstrap_seed);
+            let target = out.clone().unwrap_or_else(|| dirs[0].clone());
+            refuse_replacing(&target, &dirs, &["compare.md", "compare.json", "claims.json"], force)?;
             let options = crate::compare::CompareOptions {
                 dirs,
                 metrics: metric,
@@ -993,7 +1059,9 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                 }
             }
         }
-        Command::Signals { dirs, within, disagree, out, quiet } => {
+        Command::Signals { dirs, within, disagree, out, force, quiet } => {
+            let target = out.clone().unwrap_or_else(|| dirs[0].clone());
+            refuse_replacing(&target, &dirs, &["signals.json", "signals.svg", "signals.png"], force)?;
             if !(disagree.is_finite() && disagree >= 0.0) {
                 anyhow::bail!("--disagree {disagree}: give a finite number ≥ 0");
             }
@@ -1010,18 +1078,31 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             }
         }
         #[cfg(feature = "plot")]
-        Command::Plot { dirs, metric, out, quiet } => {
+        Command::Plot { dirs, metric, out, force, quiet } => {
             let groups = crate::results::load_groups(&dirs)?;
             let metrics = if metric.is_empty() {
                 crate::aggregate::DEFAULT_METRICS.map(String::from).to_vec()
             } else {
                 metric
             };
-            let out = out.unwrap_or_else(|| match dirs.as_slice() {
-                [dir] => dir.join("plot"),
-                _ => PathBuf::from("plot"),
-            });
-            for file in crate::plot::draw(&groups, &metrics, &out)? {
+            let stem = match out {
+                Some(file) if matches!(file.extension().and_then(|e| e.to_str()), Some("svg" | "png")) => {
+                    eprintln!(
+                        "note: --out is now the folder plot.svg and plot.png go into; {} is read as the former file name (for one release more)",
+                        file.display()
+                    );
+                    file
+                }
+                Some(folder) => {
+                    refuse_replacing(&folder, &dirs, &["plot.svg", "plot.png"], force)?;
+                    folder.join("plot")
+                }
+                None => {
+                    refuse_replacing(&dirs[0], &dirs, &["plot.svg", "plot.png"], force)?;
+                    dirs[0].join("plot")
+                }
+            };
+            for file in crate::plot::draw(&groups, &metrics, &stem)? {
                 if !quiet {
                     outln!("{}", file.display());
                 }
@@ -1307,7 +1388,8 @@ mod tests {
 
     /// One flag, one meaning: `--seed` is the scene's seed wherever it appears (the bootstrap's
     /// and `--verify`'s choice have names of their own), no command has a flag beside its plural
-    /// (`--cell` and `--cells`), and every command can be made quiet.
+    /// (`--cell` and `--cells`), every command can be made quiet, every command that writes a
+    /// folder takes --force, and an address to listen on is --listen.
     #[test]
     fn each_flag_means_one_thing_across_the_commands() {
         let flags = flags();
@@ -1327,11 +1409,19 @@ mod tests {
             );
         }
         for command in Cli::command().get_subcommands() {
-            assert!(
-                command.get_arguments().any(|a| a.get_long() == Some("quiet")),
-                "fleet {} has no --quiet",
-                command.get_name()
-            );
+            let has =
+                |name: &str| command.get_arguments().any(|a| a.get_long() == Some(name) && !a.is_hide_set());
+            assert!(has("quiet"), "fleet {} has no --quiet", command.get_name());
+            // What writes a folder can be told to replace what is there.
+            assert!(!has("out") || has("force"), "fleet {} has --out but no --force", command.get_name());
+        }
+        for (command, long, help) in &flags {
+            // --out is a folder everywhere, never a file.
+            if long == "out" {
+                assert!(!help.to_lowercase().contains("file;"), "fleet {command} --out: {help}");
+            }
+            // An address a command listens on is --listen (as the scene's `environment.listen`).
+            assert!(long != "bind", "fleet {command} --bind: the name is --listen");
         }
     }
 }

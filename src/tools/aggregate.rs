@@ -275,7 +275,7 @@ fn cell(stat: &Stat, decimals: usize) -> String {
 
 /// The metrics drawn unless others are asked for: the paper's four, by its definitions — its
 /// "hard resets" are constraint violations (`violations`).
-pub const DEFAULT_METRICS: [&str; 4] = ["successes", "violations", "idle_time", "rohe"];
+pub const DEFAULT_METRICS: [&str; 5] = ["successes", "violations", "hard_resets", "idle_time", "rohe"];
 
 /// For each group, the first earlier group with the very same curves (every metric at every
 /// timestep), if any: the plots draw such a group dashed over that one and both the plots and

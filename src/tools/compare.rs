@@ -23,7 +23,7 @@ use crate::aggregate::metric_index;
 pub use bootstrap::{DRAWS, Resampling};
 
 /// The metrics compared when none is asked for.
-pub const DEFAULT_METRICS: [&str; 5] = ["successes", "violations", "hard_resets", "idle_time", "rohe"];
+pub use crate::aggregate::DEFAULT_METRICS;
 
 /// Whether more of `metric` is better: successes, reward and ROHE; the costs (violations, hard
 /// resets, idle and waiting time, human actions, switches) are better lower.

@@ -158,10 +158,13 @@ fn the_smoke_sweep_runs_aggregates_plots_skips_and_resumes_to_the_same_bytes() {
 
     // `fleet plot` on the sweep's output, with other metrics.
     let fig = dir.path().join("fig.svg").display().to_string();
-    ok(&fleet(
+    let former = fleet(
         &["plot", &out_arg, "--metric", "human_actions", "--metric", "switches", "--out", &fig],
         dir.path(),
-    ));
+    );
+    assert!(former.status.success());
+    // A file name is the former meaning of --out, kept for one release with a note.
+    assert!(String::from_utf8_lossy(&former.stderr).contains("note: --out is now the folder"));
     let svg = svg_text(&dir.path().join("fig.svg"));
     assert!(svg.contains("Cumulative human effort") && !svg.contains("Cumulative successes"));
     png_size(&dir.path().join("fig.png"));
@@ -565,16 +568,45 @@ fn plot_groups_run_directories_that_differ_only_in_the_seed() {
     }
     let out =
         ok(&fleet(&["plot", "runs/good-1", "runs/good-2", "runs/one-human-1", "--out", "fig"], dir.path()));
-    assert!(out.contains("fig.svg") && out.contains("fig.png"), "{out}");
-    let svg = svg_text(&dir.path().join("fig.svg"));
+    assert!(out.contains("fig/plot.svg") && out.contains("fig/plot.png"), "--out is a folder: {out}");
+    let svg = svg_text(&dir.path().join("fig/plot.svg"));
     // plotters writes each text on its own line.
     assert!(svg.contains("\ngood\n") && svg.contains("\none-human\n"), "two groups in the legend");
     assert!(!svg.contains("\ngood (2)\n"), "the two seeds of `good` are one group");
-    assert_eq!(png_size(&dir.path().join("fig.png")).0, 1200);
+    assert_eq!(png_size(&dir.path().join("fig/plot.png")).0, 1200);
+    // The default metrics are `fleet compare`'s, completed resets among them.
+    assert!(svg.contains("Cumulative completed resets"), "the default metrics are compare's");
 
-    // A single run plots into its own directory.
+    // A single run plots into its own directory, again and again.
+    ok(&fleet(&["plot", "runs/good-1"], dir.path()));
     ok(&fleet(&["plot", "runs/good-1"], dir.path()));
     png_size(&dir.path().join("runs/good-1/plot.png"));
+
+    // What was drawn or compared from other folders is not replaced without --force.
+    let before = std::fs::read(dir.path().join("fig/plot.svg")).expect("plot");
+    let again = fleet(&["plot", "runs/good-1", "runs/one-human-1", "--out", "fig"], dir.path());
+    assert!(!again.status.success(), "a plot of other folders is not replaced");
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(stderr.contains("fig/plot.svg is already there") && stderr.contains("--force"), "{stderr}");
+    assert_eq!(std::fs::read(dir.path().join("fig/plot.svg")).expect("plot"), before, "left as it was");
+    ok(&fleet(&["plot", "runs/good-1", "runs/one-human-1", "--out", "fig", "--force"], dir.path()));
+    assert_ne!(
+        std::fs::read(dir.path().join("fig/plot.svg")).expect("plot"),
+        before,
+        "replaced with --force"
+    );
+    ok(&fleet(&["compare", "runs/good-1", "runs/one-human-1", "-q"], dir.path()));
+    let twice = fleet(&["compare", "runs/good-1", "runs/one-human-1", "-q"], dir.path());
+    assert!(
+        !twice.status.success()
+            && String::from_utf8_lossy(&twice.stderr).contains("runs/good-1/compare.md is already there"),
+        "{}",
+        String::from_utf8_lossy(&twice.stderr)
+    );
+    ok(&fleet(&["compare", "runs/good-1", "runs/one-human-1", "-q", "--force"], dir.path()));
+    // A folder's own comparison is written again from it without a word.
+    ok(&fleet(&["compare", "runs/good-2", "-q"], dir.path()));
+    ok(&fleet(&["compare", "runs/good-2", "-q"], dir.path()));
 
     let bad = fleet(&["plot", "runs/good-1", "--metric", "speed"], dir.path());
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unknown metric `speed`"));
@@ -986,6 +1018,18 @@ fn verify_reproduces_the_committed_smoke_study_and_names_a_changed_byte() {
         notes.contains("--cells is now --pick") && notes.contains("--seed is now --pick-seed"),
         "{notes}"
     );
+
+    // Cells named by id or index, and one more at random beside them.
+    let named = ok(&fleet(
+        &["sweep", "smoke", "--verify", "--cell", "03-random-m-3-s1", "--cell", "1", "--pick", "1"],
+        dir.path(),
+    ));
+    let ids: Vec<&str> = named.lines().filter_map(|l| l.strip_suffix(": reproduced")).collect();
+    assert_eq!(ids.len(), 3, "{named}");
+    assert!(ids.contains(&"cells/03-random-m-3-s1") && ids.contains(&"cells/00-c-u-r-m-1-s2"), "{named}");
+    let unknown = fleet(&["sweep", "smoke", "--verify", "--cell", "09-random-m-9-s1"], dir.path());
+    assert!(!unknown.status.success());
+    assert!(String::from_utf8_lossy(&unknown.stderr).contains("no cell 09-random-m-9-s1"));
 
     // One successes count of one cell, one higher.
     let metrics = copy.join("cells/02-random-m-1-s2/metrics.csv");

@@ -320,9 +320,19 @@ over them; corrections counted. d_z's interval is the normal approximation."
     md
 }
 
+/// Where `study.md` and `study.json` go without `--out`: the one folder of sessions given, else
+/// the folder that holds the first session.
+pub fn default_out(dirs: &[PathBuf]) -> PathBuf {
+    let sessions = session_dirs(dirs);
+    match (dirs, sessions.first()) {
+        ([one], _) if !one.join("session.json").is_file() => one.clone(),
+        (_, Some(first)) => first.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf),
+        _ => PathBuf::from("."),
+    }
+}
+
 /// `fleet compare` over sessions: reads every session among `dirs` ([`session_dirs`]), writes
-/// `study.md` and `study.json` into `out` (default: the one DIR given that holds the sessions,
-/// else the first session's parent folder), each whole or not at all; returns the files and the
+/// `study.md` and `study.json` into `out` (default: [`default_out`]), each whole or not at all; returns the files and the
 /// Markdown.
 pub fn run(dirs: &[PathBuf], out: Option<PathBuf>) -> anyhow::Result<(Vec<PathBuf>, String)> {
     let sessions = session_dirs(dirs);
@@ -335,10 +345,7 @@ pub fn run(dirs: &[PathBuf], out: Option<PathBuf>) -> anyhow::Result<(Vec<PathBu
     }
     let report = report(&sessions)?;
     let markdown = markdown(&report);
-    let out = out.unwrap_or_else(|| match dirs {
-        [one] if !one.join("session.json").is_file() => one.clone(),
-        _ => sessions[0].parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf),
-    });
+    let out = out.unwrap_or_else(|| default_out(dirs));
     std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
     let json = serde_json::to_string_pretty(&report).expect("invariant: the report serializes") + "\n";
     let files = [(out.join("study.md"), markdown.clone()), (out.join("study.json"), json)];

@@ -27,7 +27,10 @@ use crate::results::read_manifest;
 /// What `--verify` runs.
 #[derive(Clone, Debug)]
 pub struct VerifyOptions {
-    /// Cells to run again: all finished cells if `None`, else this many chosen at random.
+    /// Cells named to run again (an index from 0 or an id, each a finished cell).
+    pub named: Vec<String>,
+    /// Cells to run again beside the named: all finished cells if `None` and none is named, else
+    /// this many chosen at random among the others.
     pub cells: Option<usize>,
     /// The seed of that choice.
     pub seed: u64,
@@ -232,18 +235,47 @@ pub fn verify(dir: &Path, options: &VerifyOptions) -> Result<VerifyReport, Sweep
     if finished.is_empty() {
         return Err(SweepError::Output(format!("{}: no finished cell to verify", dir.display())));
     }
-    if let Some(k) = options.cells {
-        if k == 0 {
-            return Err(SweepError::Output("--cells must be at least 1".into()));
+    let mut named: Vec<String> = Vec::new();
+    for arg in &options.named {
+        let id = match arg.parse::<usize>() {
+            Ok(i) => manifest.cells.get(i).map(|c| c.id.clone()),
+            Err(_) => manifest.cells.iter().find(|c| &c.id == arg).map(|c| c.id.clone()),
         }
-        if k < finished.len() {
-            let mut rng = fleet_framework::rng::stream(options.seed, "verify");
-            let order: Vec<String> = finished.clone();
-            finished.shuffle(&mut rng);
-            finished.truncate(k);
-            finished.sort_by_key(|id| order.iter().position(|o| o == id));
+        .ok_or_else(|| {
+            SweepError::Output(format!(
+                "{}: no cell {arg}: its {} cells are 0 to {} (or their ids, as in manifest.json)",
+                dir.display(),
+                manifest.cells.len(),
+                manifest.cells.len().saturating_sub(1)
+            ))
+        })?;
+        if !finished.contains(&id) {
+            return Err(SweepError::Output(format!(
+                "{}: cell {id} has not finished, so there is nothing to verify",
+                dir.display()
+            )));
+        }
+        if !named.contains(&id) {
+            named.push(id);
         }
     }
+    let order: Vec<String> = finished.clone();
+    match options.cells {
+        Some(0) => return Err(SweepError::Output("--pick must be at least 1".into())),
+        Some(k) => {
+            let mut others: Vec<String> = finished.iter().filter(|id| !named.contains(id)).cloned().collect();
+            if k < others.len() {
+                let mut rng = fleet_framework::rng::stream(options.seed, "verify");
+                others.shuffle(&mut rng);
+                others.truncate(k);
+            }
+            named.extend(others);
+            finished = named;
+        }
+        None if !named.is_empty() => finished = named,
+        None => {}
+    }
+    finished.sort_by_key(|id| order.iter().position(|o| o == id));
     let scratch = tempfile::Builder::new()
         .prefix("fleet-verify-")
         .tempdir()
