@@ -139,6 +139,9 @@ impl PretrainingView {
 /// fault (`agent.…`, `allocation.config.…`).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum BuildError {
+    /// The environment could not be set up (a fleet that cannot listen at its endpoint).
+    #[error("{0}")]
+    Environment(ConfigError),
     /// The agent could not be built from its config for the environment.
     #[error("{0}")]
     Agent(ConfigError),
@@ -218,6 +221,11 @@ pub fn build_app_with(
     }
     register(&mut app);
     scene.environment.install(&mut app);
+    // An environment that could not be set up (a fleet that cannot listen) fails here, before
+    // pretraining.
+    if let Some(fleet_framework::SetupFailure(e)) = app.world_mut().remove_resource() {
+        return Err(BuildError::Environment(e.within("environment")));
+    }
     let learned = scene.agent.capabilities().pretrains;
     // A shared pretraining: the entry stays locked until the agent's state is stored, so runs
     // of the same key that start together pretrain once.

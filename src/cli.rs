@@ -612,7 +612,13 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
                 (false, false) => Progress::Auto,
             };
             let options = outputs.options(progress);
-            let summary = crate::run::run(&resolved, &options)?;
+            let summary = match crate::run::run(&resolved, &options) {
+                Err(crate::run::RunError::Unmet { dir, message, table }) => {
+                    out!("{table}");
+                    return Err(crate::run::RunError::Unmet { dir, message, table: String::new() }.into());
+                }
+                other => other?,
+            };
             out!("{}", crate::run::summary_table(&summary));
         }
         #[cfg(feature = "serve")]

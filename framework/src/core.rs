@@ -13,7 +13,7 @@ use crate::fleet::{
     Ranking, Robot, RobotStates, StepOutcomes,
 };
 use crate::humans::{Drawings, Duty, HumanInput, Reachability, ResetTimes, SwitchLatency, TeleopQuality};
-use crate::metrics::{FleetMetrics, StepRecord, StopRequest, TraceEnabled, record_step};
+use crate::metrics::{FleetMetrics, StepRecord, StopRequest, TraceEnabled, UnmetRequirement, record_step};
 use crate::rng::FleetSeed;
 use crate::sets::{
     AggregateSystems, AllocateSystems, FleetSystems, InterveneSystems, RecordSystems, ScoreSystems,
@@ -82,6 +82,7 @@ impl Plugin for FleetPlugin {
             .init_resource::<FleetMetrics>()
             .init_resource::<StepRecord>()
             .init_resource::<StopRequest>()
+            .init_resource::<UnmetRequirement>()
             .init_resource::<StepTransitions>()
             .init_resource::<HumanDataset>()
             // What the human models decide, with the paper's assumptions until one is added.

@@ -78,6 +78,19 @@ pub struct TraceEnabled(pub bool);
 #[derive(Resource, Clone, Debug, Default)]
 pub struct StopRequest(pub Option<String>);
 
+/// A requirement of a part that the run did not meet, though it ran to its end (robots out of
+/// reach for more robot-steps than the scene allows): whoever drives the app writes the run's
+/// outputs as usual, then ends with an error that gives this reason. `None`: every requirement
+/// met so far. The part keeps it current step by step.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct UnmetRequirement(pub Option<String>);
+
+/// A part that could not be set up while the app was built (a fleet that cannot listen at its
+/// endpoint): the field at fault and why. The app's builder returns it as its error, before
+/// anything slower (pretraining) is done.
+#[derive(Resource, Clone, Debug)]
+pub struct SetupFailure(pub crate::ConfigError);
+
 /// What one step leaves behind for whoever drives the app: the metrics after it and, with
 /// tracing on, its `trace.jsonl` line.
 #[derive(Resource, Clone, Debug, Default)]

@@ -19,8 +19,8 @@ pub enum HostError {
     /// The fleet's name would not make a key.
     #[error("fleet name {0:?}: use letters, digits, '-' and '_' (1 to 64)")]
     FleetName(String),
-    /// The fleet refused a robot.
-    #[error("robot {robot} refused by the fleet: {reason}")]
+    /// The fleet refused every robot of the host (the first's reason).
+    #[error("robot {robot} refused by the fleet: {reason}; no robot of this host was let in")]
     Refused {
         /// The robot.
         robot: usize,
@@ -62,6 +62,46 @@ enum State {
     Joining,
     Joined { session: u64, body: Box<dyn Body>, action_dims: usize },
     Finished,
+    Refused(String),
+}
+
+/// How a host's run ended.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Ended {
+    /// The fleet said the run was over to every robot it had let in.
+    Finished,
+    /// The fleet went away without saying so (it stopped, or it ended while the host could not
+    /// hear it): its liveliness token is gone.
+    FleetGone,
+}
+
+/// What a host's robots did.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct HostReport {
+    /// How it ended.
+    pub ended: Ended,
+    /// The robots that took part until the end.
+    pub took_part: Vec<usize>,
+    /// The robots the fleet refused, with its reasons.
+    pub refused: Vec<(usize, String)>,
+}
+
+impl std::fmt::Display for HostReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.ended {
+            Ended::Finished => write!(f, "the run is over (the fleet said so)")?,
+            Ended::FleetGone => {
+                write!(f, "the fleet is gone without saying the run was over (it stopped, or ended unheard)")?
+            }
+        }
+        write!(f, ": {} robots took part", self.took_part.len())?;
+        if !self.refused.is_empty() {
+            let refused: Vec<String> =
+                self.refused.iter().map(|(r, why)| format!("robot {r} ({why})")).collect();
+            write!(f, "; refused: {}", refused.join(", "))?;
+        }
+        Ok(())
+    }
 }
 
 struct Hosted {
@@ -120,9 +160,25 @@ impl Host {
     }
 
     /// Joins every robot, then answers the fleet's commands until the fleet says the run is
-    /// over for all of them. A robot the fleet refuses stops the host with [`HostError::Refused`].
-    pub fn run(&mut self, make: &mut MakeBody<'_>) -> Result<(), HostError> {
+    /// over for all of them, or is gone (its liveliness token). A robot the fleet refuses is
+    /// said on stderr and left out, the others go on; when it refuses every robot, the host
+    /// stops with [`HostError::Refused`].
+    pub fn run(&mut self, make: &mut MakeBody<'_>) -> Result<HostReport, HostError> {
         let (tx, rx) = mpsc::channel::<(usize, Vec<u8>)>();
+        // The fleet's liveliness: Some(true) while it is there, Some(false) once it went.
+        let alive = std::sync::Arc::new(std::sync::Mutex::new(None::<bool>));
+        let seen = alive.clone();
+        let _liveliness = self
+            .session
+            .liveliness()
+            .declare_subscriber(protocol::alive_key(&self.fleet))
+            .history(true)
+            .callback(move |sample| {
+                let there = sample.kind() == zenoh::sample::SampleKind::Put;
+                *seen.lock().unwrap_or_else(|e| e.into_inner()) = Some(there);
+            })
+            .wait()
+            .map_err(zenoh_error)?;
         let mut subscribers = Vec::new();
         let index: BTreeMap<usize, usize> =
             self.robots.iter().enumerate().map(|(k, h)| (h.robot, k)).collect();
@@ -151,9 +207,44 @@ impl Host {
             .collect::<Result<Vec<_>, _>>()?;
         let started = Instant::now();
         let mut last_hello = None::<Instant>;
+        let report = |robots: &[Hosted], ended: Ended| HostReport {
+            ended,
+            took_part: robots
+                .iter()
+                .filter(|h| matches!(h.state, State::Finished))
+                .map(|h| h.robot)
+                .collect(),
+            refused: robots
+                .iter()
+                .filter_map(|h| match &h.state {
+                    State::Refused(why) => Some((h.robot, why.clone())),
+                    _ => None,
+                })
+                .collect(),
+        };
         loop {
-            if self.robots.iter().all(|h| matches!(h.state, State::Finished)) {
-                return Ok(());
+            if self.robots.iter().all(|h| matches!(h.state, State::Refused(_))) {
+                let (robot, reason) = match &self.robots[..] {
+                    [first, ..] => match &first.state {
+                        State::Refused(why) => (first.robot, why.clone()),
+                        _ => unreachable!("every robot is refused"),
+                    },
+                    [] => (0, "the host has no robot".to_owned()),
+                };
+                return Err(HostError::Refused { robot, reason });
+            }
+            if self.robots.iter().all(|h| matches!(h.state, State::Finished | State::Refused(_))) {
+                return Ok(report(&self.robots, Ended::Finished));
+            }
+            let joined =
+                self.robots.iter().any(|h| matches!(h.state, State::Joined { .. } | State::Finished));
+            if joined && *alive.lock().unwrap_or_else(|e| e.into_inner()) == Some(false) {
+                for h in &mut self.robots {
+                    if matches!(h.state, State::Joined { .. }) {
+                        h.state = State::Finished;
+                    }
+                }
+                return Ok(report(&self.robots, Ended::FleetGone));
             }
             let joining = self.robots.iter().any(|h| matches!(h.state, State::Joining));
             if joining && last_hello.is_none_or(|t| t.elapsed() >= self.options.hello_every) {
@@ -182,6 +273,7 @@ impl Host {
             for (robot, bytes) in batch {
                 let k = index[&robot];
                 match Down::decode(&bytes, protocol::MAX_MESSAGE) {
+                    Ok(Down::Welcome { .. }) if matches!(self.robots[k].state, State::Refused(_)) => {}
                     Ok(Down::Welcome { session, seed, action_dims, .. }) => {
                         let h = &mut self.robots[k];
                         let mut body = make(robot, seed);
@@ -195,7 +287,16 @@ impl Host {
                         h.state = State::Joined { session, body, action_dims: action_dims as usize };
                         commands.remove(&robot);
                     }
-                    Ok(Down::Refused { reason }) => return Err(HostError::Refused { robot, reason }),
+                    Ok(Down::Refused { reason }) => {
+                        let others =
+                            self.robots.iter().filter(|h| !matches!(h.state, State::Refused(_))).count();
+                        eprintln!(
+                            "robot {robot} refused by the fleet: {reason}; the host goes on with its {} other robots",
+                            others.saturating_sub(1)
+                        );
+                        self.robots[k].state = State::Refused(reason);
+                        commands.remove(&robot);
+                    }
                     Ok(Down::Command(c)) => {
                         if commands.get(&robot).is_none_or(|old| old.step <= c.step) {
                             commands.insert(robot, c);

@@ -39,6 +39,12 @@ pub fn down_key(fleet: &str, robot: usize) -> String {
     format!("fleet/{fleet}/down/{robot}")
 }
 
+/// The fleet's liveliness token while it runs: a host whose fleet is gone (it ended while the
+/// host could not hear it say so, or it was killed) sees the token go.
+pub fn alive_key(fleet: &str) -> String {
+    format!("fleet/{fleet}/alive")
+}
+
 /// Whether `name` can name a fleet in the keys: letters, digits, `-` and `_`, 1 to 64 of them.
 pub fn valid_fleet_name(name: &str) -> bool {
     (1..=64).contains(&name.len())

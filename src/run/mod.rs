@@ -202,6 +202,24 @@ pub enum RunError {
         /// The part's reason.
         message: String,
     },
+    /// A part stopped the run at its first step, before anything was run (no robot joined):
+    /// nothing is written.
+    #[error("the run did not start: {message}")]
+    NotStarted {
+        /// The part's reason.
+        message: String,
+    },
+    /// The run ran to its end and its outputs are in `dir`, but a part's requirement was not
+    /// met ([`fleet_framework::UnmetRequirement`]).
+    #[error("{}: {message} (the run's outputs are there)", dir.display())]
+    Unmet {
+        /// The run's output directory.
+        dir: PathBuf,
+        /// The part's reason.
+        message: String,
+        /// The end-of-run table ([`summary_table`]), as a finished run prints it.
+        table: String,
+    },
     /// The saved state cannot be read.
     #[error(transparent)]
     State(#[from] crate::state_file::StateFileError),
@@ -339,10 +357,21 @@ pub fn run_with(
             // The step that asked is not written; what reached the disk before it stays, with the
             // state saved last, for `--resume`.
             outputs.sync()?;
+            if state.is_none() && done == 1 {
+                // Nothing ran: the new run's directory goes, as if it had never started.
+                drop(outputs);
+                io(&work, fs::remove_dir_all(&work))?;
+                return Err(RunError::NotStarted { message });
+            }
             return Err(RunError::Stopped { path: work, step: done, message });
         }
         let row = outputs.write_step(app.world())?;
-        view.update(app.world().resource::<StepRecord>(), &row);
+        let reach = app
+            .world()
+            .get_resource::<fleet_framework::humans::Reachability>()
+            .filter(|r| r.modelled)
+            .map(|r| (r.reachable.iter().filter(|&&x| x).count(), r.reachable.len()));
+        view.update(app.world().resource::<StepRecord>(), &row, reach);
         if crate::state_file::failpoint("after-step", done) {
             std::process::abort(); // as a crash would: buffered rows are lost
         }
@@ -402,7 +431,11 @@ pub fn run_with(
         success_unit: world.get_resource::<fleet_framework::SuccessUnit>().map(|u| u.0),
         provenance: crate::provenance::json(&scene_text),
     };
+    let unmet = world.get_resource::<fleet_framework::UnmetRequirement>().and_then(|u| u.0.clone());
     complete(&work, &dir, &summary)?;
+    if let Some(message) = unmet {
+        return Err(RunError::Unmet { dir, message, table: summary_table(&summary) });
+    }
     Ok(summary)
 }
 
@@ -796,7 +829,10 @@ impl ProgressView {
         }
     }
 
-    fn update(&mut self, record: &StepRecord, row: &[String]) {
+    /// After a step: its record, its `metrics.csv` row and, where reachability is modelled, how
+    /// many robots are reachable of how many.
+    fn update(&mut self, record: &StepRecord, row: &[String], reach: Option<(usize, usize)>) {
+        let reach = reach.map_or_else(String::new, |(r, n)| format!(" · reachable {r}/{n}"));
         let done = record.t + 1;
         if self.lines {
             if done >= self.next_line || done == self.steps {
@@ -806,12 +842,12 @@ impl ProgressView {
         } else if let Some(bar) = &self.bar {
             bar.set_position(done);
             if self.last_message.elapsed() > Duration::from_millis(100) {
-                bar.set_message(live_metrics(&record.metrics));
+                bar.set_message(format!("{}{reach}", live_metrics(&record.metrics)));
                 self.last_message = Instant::now();
             }
         } else if self.plain && (done >= self.next_line || done == self.steps) {
             let left = time_left(self.started.elapsed(), done - self.first, self.steps - self.first);
-            eprintln!("step {done}/{} ({left}): {}", self.steps, live_metrics(&record.metrics));
+            eprintln!("step {done}/{} ({left}): {}{reach}", self.steps, live_metrics(&record.metrics));
             self.next_line = done + self.steps.div_ceil(10);
         }
     }
@@ -856,6 +892,11 @@ pub fn summary_table(s: &RunSummary) -> String {
         ("teleop pairs", s.dataset.to_string()),
         ("policy updates", s.training.policy_updates.to_string()),
     ];
+    // What the scene's optional models measured: robots out of reach, switching, off duty.
+    let times: Vec<(String, String)> =
+        s.model_times.iter().map(|(name, time)| (name.replace('_', " "), time.to_string())).collect();
+    let rows: Vec<(String, String)> =
+        rows.into_iter().map(|(name, value)| (name.to_owned(), value)).chain(times).collect();
     let resumed = s.resumed_at.map_or_else(String::new, |t| format!(" (resumed after {t} steps)"));
     let mut out = format!(
         "{} steps{resumed} in {:.2} s ({:.0} steps/s) → {}\n",

@@ -69,6 +69,19 @@ pub fn host(resolved: &ResolvedScene, options: &RobotsOptions) -> anyhow::Result
         );
     }
     let task = config.task.clone();
-    host.run(&mut |_, seed| Box::new(SoloBody::new(task.solo(seed))))?;
-    Ok(())
+    let report = host.run(&mut |_, seed| Box::new(SoloBody::new(task.solo(seed))))?;
+    if !options.quiet || report.ended != fleet_robot::Ended::Finished || !report.refused.is_empty() {
+        eprintln!("{report}");
+    }
+    // A host whose robots did not all take part to the end, or that did not hear the end, says
+    // so by its status too.
+    match (&report.ended, report.refused.is_empty()) {
+        (fleet_robot::Ended::Finished, true) => Ok(()),
+        (fleet_robot::Ended::Finished, false) => {
+            bail!("{} of the host's robots were refused", report.refused.len())
+        }
+        (fleet_robot::Ended::FleetGone, _) => {
+            bail!("the fleet at {endpoint} went away before saying the run was over")
+        }
+    }
 }

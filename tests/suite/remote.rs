@@ -168,11 +168,17 @@ fn a_killed_robot_and_a_stopped_one_are_out_of_reach_while_silent_and_the_others
         dir.path(),
         6,
         "Navigation((horizon: 60, noise: 0.25))",
-        "deadline_ms: 300, period_ms: 10, join_wait_s: 120",
+        "deadline_ms: 300, period_ms: 10, join_wait_s: 120, max_unreachable: 0.05",
         500,
     );
     let out = dir.path().join("run");
-    let fleet_run = run_fleet(&scene, &out, &[]);
+    let fleet_run = fleet()
+        .args(["run", scene.to_str().expect("utf-8"), "--trace", "--force", "--out"])
+        .arg(&out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet run starts");
     let _others = host(&scene, 0, 4);
     let stopped = host(&scene, 4, 1);
     let mut killed = host(&scene, 5, 1);
@@ -182,7 +188,21 @@ fn a_killed_robot_and_a_stopped_one_are_out_of_reach_while_silent_and_the_others
     signal(&stopped.0, "-CONT");
     std::thread::sleep(Duration::from_millis(300));
     killed.0.kill().expect("kill");
-    let stderr = finish(fleet_run);
+    let ended = fleet_run.wait_with_output().expect("fleet run ends");
+    let stderr = String::from_utf8_lossy(&ended.stderr).into_owned();
+    let stdout = String::from_utf8_lossy(&ended.stdout).into_owned();
+    // The fleet says what happened to its robots as it happens, and in its end table.
+    assert!(stderr.contains("6 of 6 robots joined"), "{stderr}");
+    assert!(
+        stderr.contains("robot 4 out of reach") && stderr.contains("robot 4 reachable again"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("robot 5 out of reach"), "{stderr}");
+    assert!(stdout.contains("unreachable time"), "{stdout}");
+    // More robot-steps out of reach than the scene allows (5%): the run fails, saying so, and
+    // keeps its outputs.
+    assert!(!ended.status.success(), "{stderr}");
+    assert!(stderr.contains("more than environment.max_unreachable allows (5.0%)"), "{stderr}");
 
     let trace = common::read_trace(&out.join("trace.jsonl"));
     assert_eq!(trace.len(), 500, "the run went to its end");
@@ -210,6 +230,159 @@ fn a_killed_robot_and_a_stopped_one_are_out_of_reach_while_silent_and_the_others
             .expect("json");
     let unreachable = summary["unreachable_time"].as_u64().expect("unreachable_time");
     assert_eq!(unreachable, (stretch.len() + gone.len()) as u64, "{summary}");
+}
+
+/// A run that no robot joins does not start, and leaves nothing behind.
+#[test]
+fn a_fleet_that_no_robot_joins_does_not_run() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (scene, _) =
+        remote_scene(dir.path(), 3, "Navigation((horizon: 60, noise: 0.25))", "join_wait_s: 0.5", 50);
+    let out = dir.path().join("run");
+    let ran =
+        fleet().args(["run", scene.to_str().expect("utf-8"), "--out"]).arg(&out).output().expect("runs");
+    let stderr = String::from_utf8_lossy(&ran.stderr);
+    assert!(!ran.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("the run did not start: no robot joined within environment.join_wait_s"),
+        "{stderr}"
+    );
+    assert!(!out.exists() && !out.with_extension("incomplete").exists(), "nothing is written");
+}
+
+/// A port another program holds is found before anything else (pretraining among it) and said in
+/// the fleet's words, with one to try instead; nothing of the build machine is in the message.
+#[test]
+fn a_taken_port_is_refused_before_pretraining_in_the_fleets_words() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+    let endpoint = format!("tcp/127.0.0.1:{}", taken.local_addr().expect("address").port());
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/remote_navigation.ron");
+    let ran = fleet()
+        .args(["run", scene.to_str().expect("utf-8"), "--set"])
+        .arg(format!("environment.listen={endpoint}"))
+        .args(["--out", "run"])
+        .current_dir(dir.path())
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&ran.stderr);
+    assert!(!ran.status.success());
+    assert!(
+        stderr.contains(&format!(
+            "field `environment.listen`: {endpoint} is in use; give another, e.g. --set environment.listen=tcp/127.0.0.1:"
+        )),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains("pretrain") && !stderr.contains(".cargo") && !stderr.contains(".rs:"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("run").exists() && !dir.path().join("run.incomplete").exists());
+}
+
+/// A robot with a wrong key is refused alone: its host goes on with its other robots to the
+/// end, and says at the end who took part and who was refused (and exits non-zero).
+#[test]
+fn a_host_keeps_its_good_robots_when_one_is_refused() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (scene, _) = remote_scene(
+        dir.path(),
+        3,
+        "Navigation((horizon: 60, noise: 0.25))",
+        "deadline_ms: 300, join_wait_s: 60, max_unreachable: 0.5",
+        100,
+    );
+    // The host's own copy of the scene, whose keys file has a wrong key for robot 1.
+    let keys: String = (0..3)
+        .map(
+            |i| if i == 1 { "1 not-the-key-0001\n".to_owned() } else { format!("{i} key-of-robot-{i:04}\n") },
+        )
+        .collect();
+    std::fs::write(dir.path().join("wrong.keys"), keys).expect("keys");
+    let text = std::fs::read_to_string(&scene).expect("scene").replace("robots.keys", "wrong.keys");
+    let host_scene = dir.path().join("host.ron");
+    std::fs::write(&host_scene, text).expect("scene");
+    let out = dir.path().join("run");
+    let fleet_run = run_fleet(&scene, &out, &[]);
+    let hosted = fleet()
+        .args(["robots", host_scene.to_str().expect("utf-8"), "--join-timeout", "120"])
+        .output()
+        .expect("fleet robots runs");
+    let host_stderr = String::from_utf8_lossy(&hosted.stderr);
+    let fleet_stderr = finish(fleet_run);
+    assert!(
+        host_stderr
+            .contains("robot 1 refused by the fleet: wrong key; the host goes on with its 2 other robots"),
+        "{host_stderr}"
+    );
+    assert!(
+        host_stderr.contains(
+            "the run is over (the fleet said so): 2 robots took part; refused: robot 1 (wrong key)"
+        ),
+        "{host_stderr}"
+    );
+    assert!(!hosted.status.success(), "a host with a refused robot says so by its status");
+    assert!(fleet_stderr.contains("robot 1 refused: wrong key"), "{fleet_stderr}");
+    let trace = common::read_trace(&out.join("trace.jsonl"));
+    assert_eq!(trace.len(), 100);
+    assert!(trace.iter().all(|s| s.reachable(0) || s.t == 0) && trace.iter().all(|s| !s.reachable(1)));
+}
+
+/// A host whose fleet went away without a word (killed) learns it from the fleet's liveliness
+/// and exits, saying so; one stopped until its fleet's run was over exits too.
+#[test]
+fn a_host_that_outlives_its_fleet_exits_and_says_why() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (scene, _) = remote_scene(
+        dir.path(),
+        2,
+        "Navigation((horizon: 60, noise: 0.25))",
+        "deadline_ms: 300, period_ms: 10, join_wait_s: 60, max_unreachable: 1.0",
+        100_000,
+    );
+    let out = dir.path().join("run");
+    let mut fleet_run = run_fleet(&scene, &out, &[]);
+    let robots = host(&scene, 0, 2);
+    wait_until_stepping(&out);
+    fleet_run.kill().expect("kill the fleet");
+    let _ = fleet_run.wait();
+    let started = Instant::now();
+    let mut child = robots;
+    let status = loop {
+        if let Some(status) = child.0.try_wait().expect("wait") {
+            break status;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "the host outlived its fleet");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(child.0.stderr.as_mut().expect("stderr"), &mut stderr).expect("read");
+    assert!(!status.success());
+    assert!(stderr.contains("the fleet is gone without saying the run was over"), "{stderr}");
+
+    // Stopped while its fleet ends, then let go: it exits.
+    let (short, _) = remote_scene(
+        dir.path(),
+        2,
+        "Navigation((horizon: 60, noise: 0.25))",
+        "deadline_ms: 300, period_ms: 10, join_wait_s: 60, max_unreachable: 1.0",
+        300,
+    );
+    let out = dir.path().join("run-short");
+    let fleet_run = run_fleet(&short, &out, &[]);
+    let mut stopped = host(&short, 0, 2);
+    wait_until_stepping(&out);
+    signal(&stopped.0, "-STOP");
+    let _ = fleet_run.wait_with_output().expect("the fleet ends");
+    signal(&stopped.0, "-CONT");
+    let started = Instant::now();
+    while stopped.0.try_wait().expect("wait").is_none() {
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "the stopped host never learnt the run was over"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
 }
 
 /// A zenoh session of the test's own, as a rogue or broken robot would have.
@@ -274,7 +447,8 @@ fn unknown_robots_wrong_keys_and_unreadable_messages_are_refused_and_a_late_robo
         dir.path(),
         3,
         "Navigation((horizon: 60, noise: 0.25))",
-        "deadline_ms: 300, period_ms: 10, join_wait_s: 120",
+        // Robots 1 and 2 are refused or late by design: the run counts however long.
+        "deadline_ms: 300, period_ms: 10, join_wait_s: 120, max_unreachable: 1.0",
         400,
     );
     // Robot 2 has no line in the keys file: it cannot join.
@@ -423,7 +597,8 @@ fn a_robot_that_joins_again_begins_a_new_episode_in_the_fleets_clock_too() {
         dir.path(),
         1,
         &format!("Navigation((horizon: {horizon}, noise: 0.25))"),
-        "deadline_ms: 1000, join_wait_s: 120",
+        // The robot is away while it restarts, by design.
+        "deadline_ms: 1000, join_wait_s: 120, max_unreachable: 1.0",
         60,
     );
     let fleet_run = run_fleet(&scene, &dir.path().join("run"), &[]);
@@ -651,8 +826,14 @@ fn python_robots_join_take_part_in_every_step_and_keep_the_rules() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("python runs");
-    let _robots = Killed(robots);
+    let mut robots = Killed(robots);
     finish(fleet_run);
+    // The host heard the end, and says who took part.
+    let status = robots.0.wait().expect("the Python host ends");
+    let mut said = String::new();
+    std::io::Read::read_to_string(robots.0.stderr.as_mut().expect("stderr"), &mut said).expect("read");
+    assert!(status.success(), "{said}");
+    assert!(said.contains("the run is over (the fleet said so): 4 robots took part"), "{said}");
     let trace = common::read_trace(&out.join("trace.jsonl"));
     let metrics = common::read_metrics(&out.join("metrics.csv"));
     let [_, _, _, _, human_actions, _] = common::check(rules(&scene), &trace, &metrics);
@@ -674,6 +855,37 @@ fn python_robots_join_take_part_in_every_step_and_keep_the_rules() {
             p.observation
         );
     }
+
+    // A wrong key for robot 1: the Python host keeps its three good robots to the end.
+    let wrong = dir.path().join("wrong.keys");
+    let text: String = (0..4)
+        .map(
+            |i| if i == 1 { "1 not-the-key-0001\n".to_owned() } else { format!("{i} key-of-robot-{i:04}\n") },
+        )
+        .collect();
+    std::fs::write(&wrong, text).expect("keys");
+    let (scene, endpoint) = remote_scene(
+        dir.path(),
+        4,
+        "Navigation((horizon: 60))",
+        "deadline_ms: 5000, join_wait_s: 120, max_unreachable: 0.5",
+        100,
+    );
+    let out = dir.path().join("run-wrong-key");
+    let fleet_run = run_fleet(&scene, &out, &["--set", "agent=Expert((noise: 0.3))"]);
+    let hosted = Command::new(&python)
+        .arg(&example)
+        .args([endpoint.as_str(), "test", wrong.to_str().expect("utf-8"), "0", "4"])
+        .output()
+        .expect("python runs");
+    finish(fleet_run);
+    let said = String::from_utf8_lossy(&hosted.stderr);
+    assert!(
+        said.contains("robot 1 refused by the fleet: wrong key; the host goes on with its 3 other robots"),
+        "{said}"
+    );
+    assert!(said.contains("3 robots took part; refused: robot 1 (wrong key)"), "{said}");
+    assert!(!hosted.status.success(), "{said}");
 }
 
 /// `fleet serve` of a Remote scene: a person's page teleoperates robots hosted in another

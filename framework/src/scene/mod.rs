@@ -405,6 +405,8 @@ mod tests {
         weights: Vec<f64>,
         #[serde(default)]
         loose: Loose,
+        #[serde(default)]
+        label: String,
     }
 
     /// Without `deny_unknown_fields`: serde would ignore a misspelt field here.
@@ -490,6 +492,10 @@ mod tests {
         assert_eq!((d.fleet.humans, d.seed, d.weights[1]), (1, 9, 7.5));
         assert_eq!(d.kind, Kind::Tuned(Tuned { gain: 2.0, extras: vec![] }));
         assert_eq!(set(&["kind=Plain"]).expect("unit variant").kind, Kind::Plain);
+        // A text field takes its text with or without quotes.
+        assert_eq!(set(&["label=tcp/127.0.0.1:7448"]).expect("bare text").label, "tcp/127.0.0.1:7448");
+        assert_eq!(set(&["label=\"a b\""]).expect("quoted text").label, "a b");
+        assert!(set(&["seed=tcp/1:2"]).is_err(), "a number field still refuses text");
         assert_eq!(set(&["kind=Named(gain: 4.0)"]).expect("struct variant").kind, Kind::Named { gain: 4.0 });
         assert_eq!(
             set(&["kind=Tuned((gain: 3.0))"]).expect("variant").kind,

@@ -29,11 +29,18 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
         if path.is_empty() {
             return Err(error("", "the path before `=` is empty".into()));
         }
-        let value = parse_value(raw.trim()).map_err(|m| error(path, m))?;
+        let parsed = parse_value(raw.trim());
         // A field the scene leaves out while unset (`None`, an empty list: not written) can
         // still be set, at any depth; whether it is a field at all is known only when the
         // scene is read back.
         let (slot, absent) = locate_for_set(&mut tree, path).map_err(|m| error(path, m))?;
+        // A text field takes its text without quotes too (`environment.listen=tcp/…:7448`),
+        // unless it reads as a text already.
+        let value = match (parsed, &*slot) {
+            (Ok(Value::String(text)), _) => Value::String(text),
+            (_, Value::String(_)) => Value::String(raw.trim().to_owned()),
+            (parsed, _) => parsed.map_err(|m| error(path, m))?,
+        };
         *slot = value;
         if let Some(no_field) = absent {
             added.push((path, assignment, no_field));

@@ -5,7 +5,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use fleet_framework::{ConfigError, EnvironmentChoice, NamedEnvironment, NonNegative, SceneContext};
+use fleet_framework::{
+    ConfigError, EnvironmentChoice, NamedEnvironment, NonNegative, Probability, SceneContext,
+};
 use serde::{Deserialize, Serialize};
 
 /// Where the robots run.
@@ -47,9 +49,15 @@ pub struct RemoteConfig {
     #[serde(default = "default_period")]
     pub period_ms: NonNegative,
     /// Seconds the run waits for all N robots to join before its first step; it starts with the
-    /// robots that did, and the others may join later.
+    /// robots that did, and the others may join later. A run that no robot joined in this time
+    /// does not start.
     #[serde(default = "default_join_wait")]
     pub join_wait_s: NonNegative,
+    /// The largest share of robot-steps (0 to 1) the robots may be out of reach — not joined, or
+    /// silent at a step's deadline — for the run to count: a run beyond it ends with an error
+    /// that says so, its outputs kept.
+    #[serde(default = "default_max_unreachable")]
+    pub max_unreachable: Probability,
     /// Where the robots run.
     #[serde(default)]
     pub hosting: Hosting,
@@ -69,6 +77,9 @@ fn default_deadline() -> NonNegative {
 }
 fn default_period() -> NonNegative {
     NonNegative::try_from(0.0).expect("a number")
+}
+fn default_max_unreachable() -> Probability {
+    Probability::try_from(0.1).expect("a probability")
 }
 fn default_join_wait() -> NonNegative {
     NonNegative::try_from(30.0).expect("a number")

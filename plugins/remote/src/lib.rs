@@ -29,7 +29,7 @@ mod spaces;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use bevy_app::{App, Startup, Update};
+use bevy_app::{App, Update};
 use bevy_ecs::prelude::*;
 use fleet_framework::RobotStates;
 use fleet_framework::humans::Reachability;
@@ -102,6 +102,71 @@ pub struct RemoteEnvironment {
     joined: bool,
     last_start: Option<Instant>,
     counts: LinkCounts,
+    notices: Notices,
+    /// No robot joined in the join wait: the run does not start.
+    none_joined: bool,
+}
+
+/// What happened to the robots since the last line on stderr, said in one line per kind at most
+/// once a second: who went out of reach, came back, joined (again) or was refused.
+#[derive(Debug, Default)]
+struct Notices {
+    lost: std::collections::BTreeSet<usize>,
+    back: std::collections::BTreeSet<usize>,
+    joined: std::collections::BTreeSet<usize>,
+    rejoined: std::collections::BTreeSet<usize>,
+    refused: std::collections::BTreeMap<String, std::collections::BTreeSet<usize>>,
+    last: Option<Instant>,
+}
+
+impl Notices {
+    fn pending(&self) -> bool {
+        !(self.lost.is_empty()
+            && self.back.is_empty()
+            && self.joined.is_empty()
+            && self.rejoined.is_empty()
+            && self.refused.is_empty())
+    }
+
+    /// The lines for what is pending (and nothing pending after), `reachable` of `n` robots now
+    /// reachable, at fleet step `t`.
+    fn take_lines(&mut self, t: u64, reachable: usize, n: usize) -> Vec<String> {
+        let mut lines = Vec::new();
+        let now = format!("{reachable} of {n} reachable");
+        for (set, what) in [
+            (&mut self.lost, "out of reach (no report by the step's deadline)"),
+            (&mut self.back, "reachable again"),
+            (&mut self.joined, "joined"),
+            (&mut self.rejoined, "joined again (a new episode)"),
+        ] {
+            if !set.is_empty() {
+                lines.push(format!("t = {t}: {} {what}; {now}", robot_list(set)));
+                set.clear();
+            }
+        }
+        for (reason, set) in std::mem::take(&mut self.refused) {
+            lines.push(format!("t = {t}: {} refused: {reason}", robot_list(&set)));
+        }
+        self.last = Some(Instant::now());
+        lines
+    }
+}
+
+/// `robot 7`, `robots 3, 7–9 (4)`: robot indices as ranges.
+fn robot_list(set: &std::collections::BTreeSet<usize>) -> String {
+    let mut ranges: Vec<(usize, usize)> = Vec::new();
+    for &i in set {
+        match ranges.last_mut() {
+            Some((_, hi)) if *hi + 1 == i => *hi = i,
+            _ => ranges.push((i, i)),
+        }
+    }
+    let text: Vec<String> =
+        ranges.iter().map(|&(a, b)| if a == b { a.to_string() } else { format!("{a}–{b}") }).collect();
+    match set.len() {
+        1 => format!("robot {}", text[0]),
+        k => format!("robots {} ({k})", text.join(", ")),
+    }
 }
 
 impl RemoteEnvironment {
@@ -128,6 +193,8 @@ impl RemoteEnvironment {
             joined: false,
             last_start: None,
             counts: LinkCounts::default(),
+            notices: Notices::default(),
+            none_joined: false,
             config: config.clone(),
         }
     }
@@ -165,10 +232,44 @@ impl RemoteEnvironment {
         }
     }
 
+    /// Says on stderr what happened to the robots since it last did (at most once a second, or
+    /// at once with `now`).
+    fn tell(&mut self, now: bool) {
+        if self.config.hosting != Hosting::Network || !self.notices.pending() {
+            return;
+        }
+        if !now && self.notices.last.is_some_and(|t| t.elapsed() < Duration::from_secs(1)) {
+            return;
+        }
+        let reachable = self.robots.iter().filter(|r| r.reachable).count();
+        for line in self.notices.take_lines(self.step, reachable, self.robots.len()) {
+            eprintln!("{line}");
+        }
+    }
+
+    /// The share of robot-steps so far that the robots were out of reach, when it is more than
+    /// the scene allows: the reason the run does not count.
+    pub fn unmet(&self) -> Option<String> {
+        let robot_steps = self.step * self.robots.len() as u64;
+        let share = self.counts.unreachable_time as f64 / robot_steps.max(1) as f64;
+        let max = self.config.max_unreachable.get();
+        (robot_steps > 0 && share > max).then(|| {
+            format!(
+                "the robots were out of reach for {:.1}% of the robot-steps ({} of {robot_steps}), more than environment.max_unreachable allows ({:.1}%)",
+                100.0 * share,
+                self.counts.unreachable_time,
+                100.0 * max
+            )
+        })
+    }
+
     /// Opens the link (listening at the endpoint, or the robots in-process) and says where
     /// robots connect on standard error. Robots may connect from now on; they are let in by
     /// [`RemoteEnvironment::join`].
     pub fn open(&mut self) -> Result<(), LinkError> {
+        if self.link.is_some() {
+            return Ok(());
+        }
         let keys = self.config.tokens.clone().unwrap_or_default();
         let n = self.robots.len();
         let link: Box<dyn Transport> = match self.config.hosting {
@@ -206,8 +307,17 @@ impl RemoteEnvironment {
             r.heard = false;
         }
         let ready = self.robots.iter().filter(|r| r.ready).count();
-        if self.config.hosting == Hosting::Network && ready < n {
-            eprintln!("{ready} of {n} robots joined; the run starts, and the others may join later");
+        self.notices.joined.clear();
+        self.notices.rejoined.clear();
+        if self.config.hosting == Hosting::Network {
+            match ready {
+                0 => self.none_joined = true,
+                k if k < n => {
+                    eprintln!("{k} of {n} robots joined; the run starts, and the others may join later")
+                }
+                _ => eprintln!("{n} of {n} robots joined"),
+            }
+            self.tell(true);
         }
     }
 
@@ -223,7 +333,7 @@ impl RemoteEnvironment {
     }
 
     fn refuse(&mut self, robot: usize, reason: String) {
-        eprintln!("robot {robot} refused: {reason}");
+        self.notices.refused.entry(reason.clone()).or_default().insert(robot);
         self.counts.refused += 1;
         self.send(robot, &Down::Refused { reason });
     }
@@ -293,6 +403,11 @@ impl RemoteEnvironment {
                 self.observations.row_mut(i).copy_from_slice(&observation);
                 let r = &mut self.robots[i];
                 (r.ready, r.constraint, r.heard, r.fresh) = (true, constraint, true, true);
+                match self.joins[i] {
+                    0 => self.notices.joined.insert(i),
+                    _ => self.notices.rejoined.insert(i),
+                };
+                self.notices.lost.remove(&i);
                 self.joins[i] += 1;
                 self.counts.joins += 1;
             }
@@ -325,7 +440,7 @@ impl RemoteEnvironment {
             }
             Up::Bye { session } => {
                 if self.robots[i].welcomed == Some(session) {
-                    eprintln!("robot {i} left");
+                    self.notices.lost.insert(i);
                     self.robots[i] = Robot::default();
                 }
             }
@@ -342,6 +457,7 @@ fn session_id(robot: usize, count: u64) -> u64 {
 
 impl Drop for RemoteEnvironment {
     fn drop(&mut self) {
+        self.tell(true);
         for i in 0..self.robots.len() {
             if self.robots[i].welcomed.is_some() {
                 self.send(i, &Down::Finished);
@@ -429,9 +545,23 @@ impl Environment for RemoteEnvironment {
                 }
             }
             self.counts.unreachable_time += u64::from(!r.reachable);
+            let was = r.reachable;
             r.reachable = r.ready && (r.answered || r.heard);
+            match (was, r.reachable) {
+                // Back and lost again before a line said it was back: lost, as last said.
+                (true, false) if !self.notices.back.remove(&i) => {
+                    self.notices.lost.insert(i);
+                }
+                // A robot that joins is said to have joined; one lost and back before the line
+                // is said to be both, in that order.
+                (false, true) if !self.notices.joined.contains(&i) && !self.notices.rejoined.contains(&i) => {
+                    self.notices.back.insert(i);
+                }
+                _ => {}
+            }
         }
         self.step += 1;
+        self.tell(false);
     }
 
     fn took_part(&self, i: usize) -> bool {
@@ -547,12 +677,20 @@ impl NamedEnvironment for RemoteEnvironment {
 
     fn extend(_config: &RemoteConfig, app: &mut App) {
         app.world_mut().resource_mut::<Reachability>().modelled = true;
+        // The fleet listens (and says where) before anything slower, pretraining among it:
+        // robots started first are let in at the first step, and a port that is taken is found
+        // at once.
+        let opened = app.world_mut().resource_mut::<Env<RemoteEnvironment>>().env.open();
+        if let Err(e) = opened {
+            app.insert_resource(fleet_framework::SetupFailure(ConfigError::new("listen", e.to_string())));
+        }
         let observe = fleet_framework::observe_robots::<RemoteEnvironment>;
-        app.add_systems(Startup, open_links).add_systems(
+        app.add_systems(
             Update,
             (join_robots.before(observe), (reach_robots, begin_fresh_episodes).after(join_robots))
                 .in_set(FleetSystems::Observe),
-        );
+        )
+        .add_systems(Update, judge_reach.in_set(FleetSystems::Record));
     }
 
     fn demonstrations(
@@ -585,19 +723,23 @@ fn task_offline<T>(
     config.task.with_built(fleet_framework::OFFLINE_ROBOTS, &mut build, |_, offline| f(offline, rng))
 }
 
-/// Startup: opens the links. A fleet that cannot listen at its endpoint cannot run: it says why
-/// and exits.
-fn open_links(mut env: ResMut<Env<RemoteEnvironment>>) {
-    if let Err(e) = env.env.open() {
-        eprintln!("error: environment.listen: {e}");
-        std::process::exit(1);
+/// Observe, at the first step: waits for the robots to join (their first observations are the
+/// step's). When none did, the run does not start.
+fn join_robots(mut env: ResMut<Env<RemoteEnvironment>>, mut stop: ResMut<fleet_framework::StopRequest>) {
+    env.env.join();
+    if std::mem::take(&mut env.env.none_joined) {
+        stop.0 = Some(format!(
+            "no robot joined within environment.join_wait_s ({} s) at {}: start the robots' hosts (`fleet robots SCENE`) first, or wait longer with --set environment.join_wait_s=…",
+            env.env.config.join_wait_s.get(),
+            env.env.config.listen
+        ));
     }
 }
 
-/// Observe, at the first step: waits for the robots to join (their first observations are the
-/// step's).
-fn join_robots(mut env: ResMut<Env<RemoteEnvironment>>) {
-    env.env.join();
+/// Record: whether the robots have been out of reach for more robot-steps than the scene
+/// allows, for whoever drives the run to say at its end.
+fn judge_reach(env: Res<Env<RemoteEnvironment>>, mut unmet: ResMut<fleet_framework::UnmetRequirement>) {
+    unmet.0 = env.env.unmet();
 }
 
 /// Observe: who is out of reach this step, for the allocator and the trace.
@@ -614,5 +756,35 @@ fn begin_fresh_episodes(mut env: ResMut<Env<RemoteEnvironment>>, mut robots: Res
         robots.episode_step[i] = 0;
         robots.reset_elapsed[i] = 0;
         robots.reset_due[i] = false;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Notices, robot_list};
+
+    /// Robots are named as ranges; what is pending comes out once, one line per kind, the
+    /// refused by reason.
+    #[test]
+    fn notices_name_robots_as_ranges_once_per_kind() {
+        let set = |v: &[usize]| v.iter().copied().collect::<std::collections::BTreeSet<usize>>();
+        assert_eq!(robot_list(&set(&[7])), "robot 7");
+        assert_eq!(robot_list(&set(&[3, 7, 8, 9])), "robots 3, 7–9 (4)");
+        let mut notices = Notices::default();
+        assert!(!notices.pending());
+        notices.lost.extend(50..100);
+        notices.back.insert(4);
+        notices.refused.entry("wrong key".into()).or_default().insert(1);
+        assert!(notices.pending());
+        let lines = notices.take_lines(983, 50, 100);
+        assert_eq!(
+            lines,
+            [
+                "t = 983: robots 50–99 (50) out of reach (no report by the step's deadline); 50 of 100 reachable",
+                "t = 983: robot 4 reachable again; 50 of 100 reachable",
+                "t = 983: robot 1 refused: wrong key",
+            ]
+        );
+        assert!(!notices.pending() && notices.take_lines(984, 50, 100).is_empty(), "said once");
     }
 }

@@ -28,17 +28,64 @@ pub trait Transport: Send {
 
 /// The fleet could not listen for its robots.
 #[derive(Debug, thiserror::Error)]
-#[error("cannot listen at {endpoint}: {message}")]
+#[error("{}{message}", if endpoint.is_empty() { String::new() } else { format!("cannot listen at {endpoint}: ") })]
 pub struct LinkError {
-    /// The endpoint of the scene's `listen`.
+    /// The endpoint of the scene's `listen` (empty when the message names it).
     pub endpoint: String,
     /// zenoh's reason.
     pub message: String,
 }
 
+/// Whether `endpoint` (`tcp/HOST:PORT`) can be listened at: a port another program holds is
+/// found here, before zenoh (which would say so in its own words), and named with a free one to
+/// try instead.
+pub fn check_endpoint(endpoint: &str) -> Result<(), LinkError> {
+    let said = |message: String| LinkError { endpoint: String::new(), message };
+    check_address(endpoint).map_err(said)
+}
+
+fn check_address(endpoint: &str) -> Result<(), String> {
+    use std::net::{TcpListener, ToSocketAddrs};
+    let Some(address) = endpoint.strip_prefix("tcp/") else { return Ok(()) };
+    let addrs: Vec<std::net::SocketAddr> = match address.to_socket_addrs() {
+        Ok(addrs) => addrs.collect(),
+        Err(e) => return Err(format!("{endpoint}: not an address here ({e})")),
+    };
+    let Some(first) = addrs.first().copied() else { return Err(format!("{endpoint}: not an address here")) };
+    match TcpListener::bind(first) {
+        Ok(_) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::AddrInUse => {
+            let next = (first.port().saturating_add(1)..=u16::MAX)
+                .find(|&p| TcpListener::bind((first.ip(), p)).is_ok())
+                .unwrap_or(0);
+            let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
+            Err(format!(
+                "{endpoint} is in use; give another, e.g. --set environment.listen=tcp/{host}:{next}"
+            ))
+        }
+        Err(e) => Err(format!("{endpoint}: cannot listen there: {e}")),
+    }
+}
+
+/// zenoh's error text without the source locations it carries (paths inside the build
+/// machine's crate registry): what a user can act on.
+pub fn plain(error: &dyn std::fmt::Display) -> String {
+    let text = error.to_string();
+    let words: Vec<&str> = text
+        .split_whitespace()
+        .filter(|w| !(w.contains(".rs:") || w.contains("/.cargo/") || w.contains("/registry/src/")))
+        .collect();
+    let mut out = words.join(" ");
+    while out.ends_with(" at") || out.ends_with(" at.") {
+        out.truncate(out.rfind(" at").unwrap_or(out.len()));
+    }
+    out.trim_end_matches(['(', ' ']).to_owned()
+}
+
 /// A zenoh session that listens at the fleet's endpoint.
 pub struct ZenohLink {
     session: zenoh::Session,
+    _alive: zenoh::liveliness::LivelinessToken,
     name: String,
     publishers: Vec<Option<zenoh::pubsub::Publisher<'static>>>,
     rx: Receiver<Incoming>,
@@ -49,6 +96,7 @@ impl ZenohLink {
     /// Listens at `endpoint` for the robots of the fleet `name` of `robots` robots.
     pub fn listen(endpoint: &str, name: &str, robots: usize) -> Result<Self, LinkError> {
         let fail = |message: String| LinkError { endpoint: endpoint.to_owned(), message };
+        check_endpoint(endpoint)?;
         let mut config = zenoh::Config::default();
         for (key, value) in [
             ("mode", "\"peer\"".to_owned()),
@@ -59,7 +107,12 @@ impl ZenohLink {
         ] {
             config.insert_json5(key, &value).map_err(|e| fail(format!("zenoh setting {key}: {e}")))?;
         }
-        let session = zenoh::open(config).wait().map_err(|e| fail(e.to_string()))?;
+        let session = zenoh::open(config).wait().map_err(|e| fail(plain(&e)))?;
+        let alive = session
+            .liveliness()
+            .declare_token(protocol::alive_key(name))
+            .wait()
+            .map_err(|e| fail(format!("zenoh liveliness: {}", plain(&e))))?;
         let (tx, rx) = mpsc::channel();
         let prefix = format!("fleet/{name}/up/");
         let subscriber = session
@@ -74,9 +127,10 @@ impl ZenohLink {
                 let _ = tx.send(Incoming { robot, bytes: sample.payload().to_bytes().into_owned() });
             })
             .wait()
-            .map_err(|e| fail(format!("zenoh subscriber: {e}")))?;
+            .map_err(|e| fail(format!("zenoh subscriber: {}", plain(&e))))?;
         Ok(Self {
             session,
+            _alive: alive,
             name: name.to_owned(),
             publishers: (0..robots).map(|_| None).collect(),
             rx,

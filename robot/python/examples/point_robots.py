@@ -49,7 +49,10 @@ def main():
     host = Host(endpoint, fleet, join_timeout=120)
     for i in range(int(first), int(first) + int(count)):
         host.robot(i, keys[i])
-    host.run(lambda robot, seed: PointRobot(seed))
+    report = host.run(lambda robot, seed: PointRobot(seed))
+    print(report, file=sys.stderr)
+    # Every robot to the end, and the end heard: 0; anything else says so by the status too.
+    sys.exit(0 if report.ended == "finished" and not report.refused else 1)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ decides for them, and report what happened (the same messages as the Rust crate 
     Host("tcp/127.0.0.1:7447", "navigation").robot(0, "its key").run(lambda robot, seed: MyRobot())
 """
 
-from .host import Body, Host, Refused, respond, session
+from .host import Body, Host, Refused, Report, respond, session
 from .protocol import Command, DecodeError, MoveOutcome, Report, VERSION
 
-__all__ = ["Body", "Host", "Refused", "respond", "session", "Command", "DecodeError", "MoveOutcome", "Report", "VERSION"]
+__all__ = ["Body", "Host", "Refused", "Report", "respond", "session", "Command", "DecodeError", "MoveOutcome", "Report", "VERSION"]

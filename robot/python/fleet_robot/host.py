@@ -2,6 +2,7 @@
 rules, and leave when the run is over."""
 
 import queue
+import sys
 import time
 from typing import Callable, Dict, List, Optional
 
@@ -51,7 +52,23 @@ def respond(body: Body, c: p.Command, action_dims: int) -> p.Report:
 
 
 class Refused(RuntimeError):
-    """The fleet did not let a robot in."""
+    """The fleet let none of the host's robots in."""
+
+
+class Report:
+    """How a host's run ended: `ended` ("finished" or "fleet gone"), the robots that took part,
+    and those refused with the fleet's reasons."""
+
+    def __init__(self, ended: str, took_part: List[int], refused: Dict[int, str]):
+        self.ended, self.took_part, self.refused = ended, took_part, refused
+
+    def __str__(self) -> str:
+        head = ("the run is over (the fleet said so)" if self.ended == "finished" else
+                "the fleet is gone without saying the run was over (it stopped, or ended unheard)")
+        text = f"{head}: {len(self.took_part)} robots took part"
+        if self.refused:
+            text += "; refused: " + ", ".join(f"robot {r} ({why})" for r, why in sorted(self.refused.items()))
+        return text
 
 
 def session(endpoint: str) -> "zenoh.Session":
@@ -78,22 +95,32 @@ class Host:
         self.robots[index] = key
         return self
 
-    def run(self, make_body: Callable[[int, int], Body]) -> None:
+    def run(self, make_body: Callable[[int, int], Body]) -> Report:
         """Joins every robot, then answers the fleet's commands until the fleet says the run is
-        over for all of them. `make_body(robot, seed)` makes a robot's body once it is welcomed."""
+        over for all of them, or is gone (its liveliness token). `make_body(robot, seed)` makes a
+        robot's body once it is welcomed. A robot the fleet refuses is said on stderr and left
+        out, the others go on; `Refused` when it refuses them all. Returns how it ended."""
         z = session(self.endpoint)
         inbox: "queue.Queue" = queue.Queue()
-        subs = []
+        alive = {"there": None}
+
+        def liveliness(sample) -> None:
+            alive["there"] = sample.kind == zenoh.SampleKind.PUT
+
+        subs = [z.liveliness().declare_subscriber(p.alive_key(self.fleet), liveliness, history=True)]
         for i in self.robots:
             subs.append(z.declare_subscriber(p.down_key(self.fleet, i),
                                              lambda s, i=i: inbox.put((i, s.payload.to_bytes()))))
         pubs = {i: z.declare_publisher(p.up_key(self.fleet, i)) for i in self.robots}
         joined: Dict[int, tuple] = {}  # robot -> (session, body, action dims)
         finished = set()
+        refused: Dict[int, str] = {}
         started, last_hello = time.monotonic(), None
         try:
-            while len(finished) < len(self.robots):
-                waiting = [i for i in self.robots if i not in joined and i not in finished]
+            while len(finished) + len(refused) < len(self.robots):
+                if joined and alive["there"] is False:
+                    return Report("fleet gone", sorted(set(joined) | finished), refused)
+                waiting = [i for i in self.robots if i not in joined and i not in finished and i not in refused]
                 if waiting and (last_hello is None or time.monotonic() - last_hello >= self.hello_every):
                     if self.join_timeout is not None and time.monotonic() - started > self.join_timeout:
                         raise TimeoutError(f"no fleet at {self.endpoint} welcomed robot {waiting[0]}")
@@ -112,7 +139,9 @@ class Host:
                     try:
                         m = p.decode_down(raw)
                     except p.DecodeError as e:
-                        print(f"robot {i}: a message from the fleet could not be read: {e}")
+                        print(f"robot {i}: a message from the fleet could not be read: {e}", file=sys.stderr)
+                        continue
+                    if isinstance(m, p.Welcome) and i in refused:
                         continue
                     if isinstance(m, p.Welcome):
                         body = make_body(i, m.seed)
@@ -120,19 +149,30 @@ class Host:
                         pubs[i].put(p.ready(m.session, body.observe(), body.constraint()))
                         commands.pop(i, None)
                     elif isinstance(m, p.Refused):
-                        raise Refused(f"robot {i} refused by the fleet: {m.reason}")
+                        if i in refused:
+                            continue
+                        refused[i] = m.reason
+                        commands.pop(i, None)
+                        others = len(self.robots) - len(refused)
+                        print(f"robot {i} refused by the fleet: {m.reason}; the host goes on with its "
+                              f"{others} other robots", file=sys.stderr)
                     elif isinstance(m, p.Command):
                         # Of several commands only the newest: a robot that fell behind catches up.
                         if i not in commands or commands[i].step <= m.step:
                             commands[i] = m
                     elif isinstance(m, p.Error):
-                        print(f"robot {i}: the fleet could not read a message: {m.reason}")
+                        print(f"robot {i}: the fleet could not read a message: {m.reason}", file=sys.stderr)
                     elif isinstance(m, p.Finished):
                         finished.add(i)
                 for i, c in commands.items():
                     if i in joined and joined[i][0] == c.session:
                         s, body, dims = joined[i]
                         pubs[i].put(p.report(respond(body, c, dims)))
+            if len(refused) == len(self.robots):
+                first = min(refused)
+                raise Refused(f"robot {first} refused by the fleet: {refused[first]}; "
+                              "no robot of this host was let in")
+            return Report("finished", sorted(finished), refused)
         finally:
             for s in subs:
                 s.undeclare()

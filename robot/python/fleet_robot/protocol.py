@@ -24,6 +24,11 @@ def down_key(fleet: str, robot: int) -> str:
     return f"fleet/{fleet}/down/{robot}"
 
 
+def alive_key(fleet: str) -> str:
+    """The fleet's liveliness token while it runs: it goes when the fleet does."""
+    return f"fleet/{fleet}/alive"
+
+
 @dataclass
 class MoveOutcome:
     success: bool = False
