@@ -84,15 +84,16 @@ fn with_agent_context<R>(
 
 /// The pretraining's progress on stderr: a bar with its ETA on a terminal, a line per finished
 /// phase otherwise.
+/// An agent with no offline data takes no pretraining step, and nothing is said.
 struct PretrainingView {
     bar: Option<indicatif::ProgressBar>,
     started: std::time::Instant,
+    announced: std::sync::atomic::AtomicBool,
 }
 
 impl PretrainingView {
     fn start() -> Self {
         use std::io::IsTerminal;
-        eprintln!("pretraining the agent on offline data …");
         let bar = std::io::stderr().is_terminal().then(|| {
             let bar = indicatif::ProgressBar::new(0);
             bar.set_style(
@@ -104,10 +105,13 @@ impl PretrainingView {
             );
             bar
         });
-        Self { bar, started: std::time::Instant::now() }
+        Self { bar, started: std::time::Instant::now(), announced: std::sync::atomic::AtomicBool::new(false) }
     }
 
     fn report(&self, phase: &str, done: usize, total: usize) {
+        if !self.announced.swap(true, std::sync::atomic::Ordering::Relaxed) {
+            eprintln!("pretraining the agent on offline data …");
+        }
         match &self.bar {
             Some(bar) => {
                 if done == 1 {

@@ -71,11 +71,8 @@ enum Command {
         /// The scene file (.ron).
         scene: PathBuf,
         /// Address to listen on (loopback unless told otherwise; port 0 picks a free one).
-        #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080")]
-        listen: std::net::SocketAddr,
-        /// The former name of --listen (one release more).
-        #[arg(long, value_name = "ADDR", hide = true, conflicts_with = "listen")]
-        bind: Option<std::net::SocketAddr>,
+        #[arg(long, visible_alias = "listen", value_name = "ADDR", default_value = "127.0.0.1:8080")]
+        bind: std::net::SocketAddr,
         #[command(flatten)]
         overrides: SceneOverrides,
         #[command(flatten)]
@@ -157,11 +154,14 @@ enum Command {
         serve: bool,
         /// With --serve: the address to listen on (loopback unless told otherwise; port 0 picks
         /// a free one).
-        #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080", requires = "serve")]
-        listen: std::net::SocketAddr,
-        /// The former name of --listen (one release more).
-        #[arg(long, value_name = "ADDR", hide = true, requires = "serve", conflicts_with = "listen")]
-        bind: Option<std::net::SocketAddr>,
+        #[arg(
+            long,
+            visible_alias = "listen",
+            value_name = "ADDR",
+            default_value = "127.0.0.1:8080",
+            requires = "serve"
+        )]
+        bind: std::net::SocketAddr,
         /// With --serve: start at the latest this many seconds after the server listens, whether
         /// or not the page is open [default: wait until it is].
         #[arg(long, value_name = "SECONDS", requires = "serve", allow_negative_numbers = true)]
@@ -378,18 +378,6 @@ fn refuse_replacing(
         );
     }
     Ok(())
-}
-
-/// The address a server listens on, from `--listen` or its former name `--bind` (with a note
-/// that names the new one).
-fn former_listen(bind: Option<std::net::SocketAddr>, listen: std::net::SocketAddr) -> std::net::SocketAddr {
-    match bind {
-        Some(bind) => {
-            eprintln!("note: --bind is now --listen (the old name works for one release more)");
-            bind
-        }
-        None => listen,
-    }
 }
 
 /// `fleet compare`'s bootstrap seed, from `--bootstrap-seed` or its former name `--seed` (with a
@@ -622,8 +610,7 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             out!("{}", crate::run::summary_table(&summary));
         }
         #[cfg(feature = "serve")]
-        Command::Serve { scene, listen, bind, overrides, outputs, start_after, quiet } => {
-            let bind = former_listen(bind, listen);
+        Command::Serve { scene, bind, overrides, outputs, start_after, quiet } => {
             let start_after = seconds_to_wait(start_after)?;
             let resolved = crate::scene::load(&scene, &overrides.list())?;
             for warning in crate::scene::warnings(&resolved) {
@@ -719,11 +706,9 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             quiet,
             participant,
             serve: true,
-            listen,
             bind,
             start_after,
         } => {
-            let bind = former_listen(bind, listen);
             let start_after = seconds_to_wait(start_after)?;
             let resolved = crate::schedule::load(&scene, &overrides.list_for_study())?;
             serve_session(&resolved, participant.unwrap_or(0), out, force, quiet, bind, start_after)?;
@@ -1395,7 +1380,7 @@ mod tests {
     /// One flag, one meaning: `--seed` is the scene's seed wherever it appears (the bootstrap's
     /// and `--verify`'s choice have names of their own), no command has a flag beside its plural
     /// (`--cell` and `--cells`), every command can be made quiet, every command that writes a
-    /// folder takes --force, and an address to listen on is --listen.
+    /// folder takes --force, and an address to listen on is --bind (or --listen).
     #[test]
     fn each_flag_means_one_thing_across_the_commands() {
         let flags = flags();
@@ -1426,8 +1411,22 @@ mod tests {
             if long == "out" {
                 assert!(!help.to_lowercase().contains("file;"), "fleet {command} --out: {help}");
             }
-            // An address a command listens on is --listen (as the scene's `environment.listen`).
-            assert!(long != "bind", "fleet {command} --bind: the name is --listen");
+            // An address a server listens on is --bind, also spelt --listen (as the scene's
+            // `environment.listen`).
+            if long == "bind" {
+                let cli = Cli::command();
+                let arg = cli
+                    .find_subcommand(command)
+                    .and_then(|c| c.get_arguments().find(|a| a.get_long() == Some("bind")))
+                    .expect("the flag");
+                let aliases = arg.get_visible_aliases().unwrap_or_default();
+                assert!(aliases.contains(&"listen"), "fleet {command} --bind has no --listen");
+                assert!(
+                    help.starts_with("Address to listen on")
+                        || help.starts_with("With --serve: the address to listen on"),
+                    "fleet {command} --bind: {help}"
+                );
+            }
         }
     }
 }

@@ -1,4 +1,4 @@
-//! The Fleet-DAgger allocator (Hoque et al., Algorithm 1), with the hold rules of DESIGN.md.
+//! The Fleet-DAgger allocator (Hoque et al., Algorithm 1), with the hold rules of docs/DESIGN.md.
 //!
 //! [`Allocator::plan`] is the whole decision as a pure function of the ranking and the current
 //! assignments; [`allocate_humans`] applies it to the entities.

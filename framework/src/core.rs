@@ -16,8 +16,8 @@ use crate::humans::{Drawings, Duty, HumanInput, Reachability, ResetTimes, Switch
 use crate::metrics::{FleetMetrics, StepRecord, StopRequest, TraceEnabled, UnmetRequirement, record_step};
 use crate::rng::FleetSeed;
 use crate::sets::{
-    AggregateSystems, AllocateSystems, FleetSystems, InterveneSystems, RecordSystems, ScoreSystems,
-    StepSystems,
+    AggregateSystems, AllocateSystems, FleetSystems, InterveneSystems, ObserveSystems, RecordSystems,
+    ScoreSystems, StepSystems,
 };
 use crate::snapshot::StateAppExt;
 
@@ -115,6 +115,12 @@ impl Plugin for FleetPlugin {
                 .chain(),
         )
         .configure_sets(Update, FleetSystems::Train.run_if(learning))
+        .configure_sets(
+            Update,
+            (ObserveSystems::Gather, ObserveSystems::Write, ObserveSystems::Note)
+                .chain()
+                .in_set(FleetSystems::Observe),
+        )
         .configure_sets(
             Update,
             (ScoreSystems::Estimate, ScoreSystems::Rank, ScoreSystems::Note)

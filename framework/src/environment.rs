@@ -13,7 +13,7 @@ use crate::fleet::{
 };
 use crate::humans::{Drawings, HumanInput, Teleop, TeleopQuality};
 use crate::rng::FleetRng;
-use crate::sets::{FleetSystems, InterveneSystems, StepSystems};
+use crate::sets::{InterveneSystems, ObserveSystems, StepSystems};
 use crate::snapshot::{StateAppExt, StateError, restore_with_stream, save_with_stream, type_label};
 
 /// The action space of an environment.
@@ -375,7 +375,7 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
         world.insert_resource(EnvironmentSpaces(spaces));
         world.insert_resource(EnvironmentKeys(keys));
         world.insert_resource(SuccessUnit(success_unit));
-        app.add_systems(Update, observe_robots::<E>.in_set(FleetSystems::Observe))
+        app.add_systems(Update, observe_robots::<E>.in_set(ObserveSystems::Write))
             .add_systems(Update, draw_robots::<E>.in_set(InterveneSystems::Draw))
             .add_systems(Update, teleoperate::<E>.in_set(InterveneSystems::Teleoperate))
             .add_systems(

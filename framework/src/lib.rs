@@ -63,8 +63,8 @@ pub use registry::{
 };
 pub use rng::FleetSeed;
 pub use sets::{
-    AggregateSystems, AllocateSystems, FleetSystems, InterveneSystems, RecordSystems, ScoreSystems,
-    StepSystems,
+    AggregateSystems, AllocateSystems, FleetSystems, InterveneSystems, ObserveSystems, RecordSystems,
+    ScoreSystems, StepSystems,
 };
 pub use snapshot::StateError;
 

@@ -7,7 +7,7 @@ use bevy_ecs::prelude::*;
 use crate::fleet::{FleetClock, Ranking, RobotStates, StepOutcome, StepOutcomes};
 use crate::humans::{Duty, Reachability, ResetTimes, SwitchLatency};
 
-/// Cumulative metrics from t = 0, as defined in DESIGN.md.
+/// Cumulative metrics from t = 0, as defined in docs/DESIGN.md, "Metrics".
 #[derive(Resource, Clone, Debug, Default, PartialEq)]
 pub struct FleetMetrics {
     /// Task successes.

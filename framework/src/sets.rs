@@ -31,6 +31,19 @@ pub enum FleetSystems {
     Record,
 }
 
+/// The three parts of [`FleetSystems::Observe`], chained inside it.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ObserveSystems {
+    /// Whatever the environment must hear before it can say what its robots see (robots that
+    /// run elsewhere join and report).
+    Gather,
+    /// The environment writes each robot's observation and c(s).
+    Write,
+    /// Who notes what the observation brought (which robots are reachable, which began an
+    /// episode unseen).
+    Note,
+}
+
 /// The three parts of [`FleetSystems::Score`], chained inside it.
 #[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ScoreSystems {

@@ -1,4 +1,4 @@
-//! `fleet run`: steps a scene's app and writes its outputs (DESIGN.md, "CLI and outputs").
+//! `fleet run`: steps a scene's app and writes its outputs (docs/DESIGN.md, "Commands and outputs").
 //!
 //! A run writes into `DIR.incomplete` beside its final directory and renames it into place when
 //! it finishes, so a directory under its final name is always complete.

@@ -192,7 +192,7 @@ fn a_person_in_a_browser_supervises_with_the_keyboard_and_the_dashboard_renders(
         .args([
             "serve",
             &scene.display().to_string(),
-            "--listen",
+            "--bind",
             "127.0.0.1:0",
             "--out",
             &out.display().to_string(),
@@ -362,7 +362,7 @@ fn two_people_in_two_browsers_supervise_the_four_block_pushing_robots() {
     // The paper's setup as the scene has it (4 robots, 2 seats, images, C.U.R.), with a short
     // pretraining and run, ten steps a second.
     let mut child = Command::new(env!("CARGO_BIN_EXE_fleet"))
-        .args(["serve", &scene.display().to_string(), "--listen", "127.0.0.1:0", "--out", &out.display().to_string()])
+        .args(["serve", &scene.display().to_string(), "--bind", "127.0.0.1:0", "--out", &out.display().to_string()])
         .args(["--set", "fleet.steps=400"])
         .args(["--set", "agent.pretraining=(demonstrations: 200, policy_steps: 20, constraint_data: 200, critic_steps: 20)"])
         .args(["--set", "people=(seats: 2, step_rate: Some(10.0), answer_timeout: 20.0)"])

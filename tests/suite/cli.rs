@@ -924,7 +924,15 @@ fn the_core_never_names_a_human_model_and_plugins_only_join_sets() {
         }
     }
     let mut files = Vec::new();
-    for crate_src in ["src", "framework/src", "plugins/src", "policies/src"] {
+    for crate_src in [
+        "src",
+        "framework/src",
+        "plugins/src",
+        "plugins/remote/src",
+        "policies/src",
+        "python/src",
+        "robot/src",
+    ] {
         sources(&root.join(crate_src), &mut files);
     }
     for file in &files {
@@ -1003,4 +1011,33 @@ fn no_public_signature_returns_a_string_error() {
     assert!(returns_string("pub fn check(&self) -> Result<(), String> {"));
     assert!(!returns_string("pub fn check(&self) -> Result<(), ConfigError> {"));
     assert!(returns_string("pub fn build( &self, name: &str, ) -> Result<Box<dyn Sampler>, String> { "));
+}
+
+/// A learner with offline data says how its pretraining went; one without any (robots of one's
+/// own, known by their spaces) takes no pretraining step and says nothing of it. (Neither fleet
+/// has robots: each ends before its first step, after pretraining.)
+#[test]
+fn pretraining_is_announced_only_when_there_is_offline_data() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let run = |scene: &str, extra: &[&str]| {
+        let port =
+            std::net::TcpListener::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port();
+        let mut args: Vec<String> = vec!["run".into(), scenes().join(scene).display().to_string()];
+        let listen = format!("environment.listen=tcp/127.0.0.1:{port}");
+        for set in extra.iter().copied().chain(["environment.join_wait_s=0.2", listen.as_str()]) {
+            args.extend(["--set".to_owned(), set.to_owned()]);
+        }
+        args.extend(["--out".into(), "run".into()]);
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        let output = fleet(&refs, dir.path());
+        let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
+        assert!(stderr.contains("the run did not start: no robot joined"), "{stderr}");
+        stderr
+    };
+    let learner = small_learner();
+    let small: Vec<&str> = learner.iter().map(String::as_str).collect();
+    let with = run("remote_navigation.ron", &small);
+    assert!(with.contains("pretrained the policy: 5 steps"), "{with}");
+    let without = run("own_robots.ron", &["agent.hidden=[16,16]"]);
+    assert!(!without.contains("pretrain"), "{without}");
 }

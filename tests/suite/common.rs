@@ -1,4 +1,4 @@
-//! An independent checker of DESIGN.md's Fleet-DAgger rules on a run's `trace.jsonl` and
+//! An independent checker of docs/DESIGN.md's Fleet-DAgger rules on a run's `trace.jsonl` and
 //! `metrics.csv`, written from the rules' text rather than from the allocator's code.
 
 #![allow(dead_code, clippy::needless_range_loop)]

@@ -225,6 +225,19 @@ fn runs_with_learning_are_deterministic_and_save_checkpoints() {
         Some(fleet::eval::load_agent(&resolved, &dir.path().join("a")).expect("load")),
     );
     assert_eq!(report.episodes, 5);
+    assert!(report.successes + report.violations <= 5 && report.mean_return.is_finite(), "{report:?}");
+    // What the checkpoint holds is the policy the run trained: the same in both identical runs,
+    // and not the pretrained one it started from.
+    let states = [[7.5, 60.0], [30.0, 7.5], [60.0, 47.5], [5.4, 33.0]];
+    let loaded = |run: &str| {
+        let mut agent = learned(&resolved, false);
+        agent.load_from(&dir.path().join(run).join("checkpoints/final")).expect("load");
+        estimates(&mut agent, &states)
+    };
+    let (trained, _) = loaded("a");
+    assert_eq!(trained, loaded("b").0, "the two runs' checkpoints differ");
+    let (pretrained, _) = estimates(&mut learned(&resolved, true), &states);
+    assert_ne!(trained, pretrained, "the checkpoint holds the pretrained policy, not the trained one");
 }
 
 /// A learning run's outputs are byte-identical with one thread and two, in f32 and in bf16; the

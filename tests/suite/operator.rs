@@ -42,7 +42,7 @@ pub(crate) fn start_session(
 ) -> (Child, String) {
     let mut command = Command::new(env!("CARGO_BIN_EXE_fleet"));
     command
-        .args(["schedule", &study_scene().display().to_string(), "--serve", "--listen", "127.0.0.1:0"])
+        .args(["schedule", &study_scene().display().to_string(), "--serve", "--bind", "127.0.0.1:0"])
         .args(["--participant", &participant.to_string(), "--out", &out.display().to_string()]);
     for set in
         SMALL_SESSION.iter().map(|s| s.to_string()).chain([format!("protocol.time_scale={time_scale}")])
@@ -245,7 +245,7 @@ async fn the_operator_page_takes_inputs_that_become_corrections_of_the_low_robot
 fn serve_refuses_a_scene_without_a_protocol_or_with_two_operators() {
     let run = |scene: &str, sets: &[&str]| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_fleet"));
-        c.args(["schedule", scene, "--serve", "--listen", "127.0.0.1:0"]);
+        c.args(["schedule", scene, "--serve", "--bind", "127.0.0.1:0"]);
         for s in sets {
             c.args(["--set", s]);
         }

@@ -1,5 +1,5 @@
 //! The physics environments run from their scenes with every agent and priority plugin that
-//! applies, and keep every Fleet-DAgger rule of DESIGN.md on their traces.
+//! applies, and keep every Fleet-DAgger rule of docs/DESIGN.md on their traces.
 
 use crate::common;
 
@@ -39,9 +39,10 @@ fn run_checked(file: &str, extra: &[&str], credit: Credit, min_teleop: u64, hard
     let rules = common::Rules { robots: 8, humans: 2, min_teleop, hard_reset };
     let trace = common::read_trace(&out.join("trace.jsonl"));
     let metrics = common::read_metrics(&out.join("metrics.csv"));
-    let totals = common::check_with(rules, credit, &trace, &metrics);
+    let [successes, _, violations, _, human_actions, _] = common::check_with(rules, credit, &trace, &metrics);
     assert_eq!(trace.len(), 40, "{file}");
-    let _ = totals;
+    // The rules were put to work: robots moved to some end or humans acted.
+    assert!(successes + violations + human_actions > 0, "{file}: nothing happened in 40 steps");
     std::fs::read_to_string(out.join("metrics.csv")).expect("metrics")
 }
 

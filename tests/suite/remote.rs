@@ -904,7 +904,7 @@ async fn people_in_browsers_teleoperate_robots_that_run_elsewhere() {
         80,
     );
     let mut served = fleet()
-        .args(["serve", scene.to_str().expect("utf-8"), "--listen", "127.0.0.1:0", "--trace", "--out"])
+        .args(["serve", scene.to_str().expect("utf-8"), "--bind", "127.0.0.1:0", "--trace", "--out"])
         .arg(dir.path().join("run"))
         .args(["--set", "people=(seats: 1, step_rate: Some(20.0), answer_timeout: 2.0)"])
         .stdout(Stdio::piped())

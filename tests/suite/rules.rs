@@ -1,4 +1,4 @@
-//! Runs of the whole program keep every Fleet-DAgger rule of DESIGN.md, checked on their trace
+//! Runs of the whole program keep every Fleet-DAgger rule of docs/DESIGN.md, checked on their trace
 //! by the independent checker in `common`.
 
 use crate::common;

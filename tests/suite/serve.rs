@@ -16,7 +16,7 @@ fn start(dir: &Path, extra: &[&str]) -> (Child, Vec<String>, String) {
     let mut args = vec![
         "serve".to_owned(),
         scene.display().to_string(),
-        "--listen".into(),
+        "--bind".into(),
         "127.0.0.1:0".into(),
         "--out".into(),
         dir.join("run").display().to_string(),
@@ -206,14 +206,7 @@ async fn a_seat_supervises_through_its_socket_and_only_its_answers_are_data() {
 fn a_scene_without_seats_is_refused() {
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
     let o = Command::new(env!("CARGO_BIN_EXE_fleet"))
-        .args([
-            "serve",
-            &scene.display().to_string(),
-            "--listen",
-            "127.0.0.1:0",
-            "--out",
-            "/nonexistent/never",
-        ])
+        .args(["serve", &scene.display().to_string(), "--bind", "127.0.0.1:0", "--out", "/nonexistent/never"])
         .output()
         .expect("runs");
     let stderr = String::from_utf8_lossy(&o.stderr);
@@ -247,7 +240,7 @@ fn a_served_run_resumes_from_its_saved_state() {
     ];
     let serve = |extra: &[&str], failpoint: Option<&str>| {
         let mut command = Command::new(env!("CARGO_BIN_EXE_fleet"));
-        command.args(["serve", &scene, "--listen", "127.0.0.1:0"]).args(extra).current_dir(dir.path());
+        command.args(["serve", &scene, "--bind", "127.0.0.1:0"]).args(extra).current_dir(dir.path());
         for s in sets {
             command.args(["--set", s]);
         }
@@ -265,7 +258,7 @@ fn a_served_run_resumes_from_its_saved_state() {
     // Resumed, it waits up to two seconds for a person: a dashboard that connects meanwhile is
     // given the curves from the first step, not from the resumed one (the state was saved after 50).
     let mut command = Command::new(env!("CARGO_BIN_EXE_fleet"));
-    command.args(["serve", &scene, "--listen", "127.0.0.1:0", "--resume", "crashed", "--start-after", "2"]);
+    command.args(["serve", &scene, "--bind", "127.0.0.1:0", "--resume", "crashed", "--start-after", "2"]);
     for s in sets {
         command.args(["--set", s]);
     }
@@ -356,7 +349,7 @@ fn start_after_starts_without_people() {
     let dir = tempfile::tempdir().expect("temp dir");
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
     let out = Command::new(env!("CARGO_BIN_EXE_fleet"))
-        .args(["serve", &scene.display().to_string(), "--listen", "127.0.0.1:0", "--start-after", "0.3"])
+        .args(["serve", &scene.display().to_string(), "--bind", "127.0.0.1:0", "--start-after", "0.3"])
         .args(["--out", &dir.path().join("alone").display().to_string()])
         .args(["--set", "fleet.robots=4", "--set", "fleet.humans=1", "--set", "fleet.steps=20"])
         .args(["--set", "agent=Expert((noise: 0.8))", "--set", "people=(seats: 1)"])
@@ -377,7 +370,7 @@ async fn the_pages_and_the_terminal_show_the_pretraining() {
     let dir = tempfile::tempdir().expect("temp dir");
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
     let mut child = Command::new(env!("CARGO_BIN_EXE_fleet"))
-        .args(["serve", &scene.display().to_string(), "--listen", "127.0.0.1:0", "--start-after", "0"])
+        .args(["serve", &scene.display().to_string(), "--bind", "127.0.0.1:0", "--start-after", "0"])
         .args(["--out", &dir.path().join("run").display().to_string()])
         .args(["--set", "fleet.robots=4", "--set", "fleet.humans=1", "--set", "fleet.steps=5"])
         .args(["--set", "agent.hidden=[32, 32]", "--set", "agent.batch_size=64", "--set", "people=(seats: 1)"])

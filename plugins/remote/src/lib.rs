@@ -36,8 +36,8 @@ use fleet_framework::humans::Reachability;
 use fleet_framework::rng::FleetRng;
 use fleet_framework::snapshot::StateError;
 use fleet_framework::{
-    Batch, ConfigError, Env, Environment, FleetSystems, Moved, NamedEnvironment, SceneContext, Spaces,
-    StepPlan, Supervisor, Transition,
+    Batch, ConfigError, Env, Environment, FleetSystems, Moved, NamedEnvironment, ObserveSystems,
+    SceneContext, Spaces, StepPlan, Supervisor, Transition,
 };
 use fleet_robot::{Act, Command, Down, Report, Up};
 use rand::RngCore;
@@ -684,13 +684,9 @@ impl NamedEnvironment for RemoteEnvironment {
         if let Err(e) = opened {
             app.insert_resource(fleet_framework::SetupFailure(ConfigError::new("listen", e.to_string())));
         }
-        let observe = fleet_framework::observe_robots::<RemoteEnvironment>;
-        app.add_systems(
-            Update,
-            (join_robots.before(observe), (reach_robots, begin_fresh_episodes).after(join_robots))
-                .in_set(FleetSystems::Observe),
-        )
-        .add_systems(Update, judge_reach.in_set(FleetSystems::Record));
+        app.add_systems(Update, join_robots.in_set(ObserveSystems::Gather))
+            .add_systems(Update, (reach_robots, begin_fresh_episodes).in_set(ObserveSystems::Note))
+            .add_systems(Update, judge_reach.in_set(FleetSystems::Record));
     }
 
     fn demonstrations(

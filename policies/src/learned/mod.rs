@@ -169,7 +169,9 @@ impl LearnedAgent {
     ) -> Result<(), PolicyError> {
         let pairs = demonstrations.iter().map(|t| (t.observation.clone(), t.action.clone()));
         self.demonstrations.pretrain_fill(pairs, &mut self.rng);
-        let policy_steps = self.config.pretraining.policy_steps;
+        // Without offline pairs there is nothing to take a step on (a step on none is a no-op).
+        let policy_steps =
+            if self.demonstrations.is_empty() { 0 } else { self.config.pretraining.policy_steps };
         for k in 0..policy_steps {
             self.policy_step()?;
             progress("policy", k + 1, policy_steps);
@@ -194,11 +196,10 @@ impl LearnedAgent {
                 critic.memory.push(&t.observation, &t.action, t.constraint, &t.next_observation, t.done);
             }
         }
-        let critic_steps = if self.safety.is_some() || self.goal.is_some() {
-            self.config.pretraining.critic_steps
-        } else {
-            0
-        };
+        // A critic with an empty memory takes no step (a step on none is a no-op).
+        let fed = |c: &Option<critic::Critic>| c.as_ref().is_some_and(|c| !c.memory.is_empty());
+        let critic_steps =
+            if fed(&self.safety) || fed(&self.goal) { self.config.pretraining.critic_steps } else { 0 };
         for k in 0..critic_steps {
             self.critic_steps()?;
             progress("critics", k + 1, critic_steps);

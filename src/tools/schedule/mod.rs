@@ -1,4 +1,4 @@
-//! `fleet schedule`: the corrective shared-autonomy study of a sanding scene (DESIGN.md, "CLI and
+//! `fleet schedule`: the corrective shared-autonomy study of a sanding scene (docs/DESIGN.md, "Commands and
 //! outputs"), its outputs written.
 //!
 //! The study itself is `fleet_corrective::driver` (re-exported here): each trial generates and
