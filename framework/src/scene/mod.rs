@@ -496,6 +496,11 @@ mod tests {
         assert_eq!(set(&["label=tcp/127.0.0.1:7448"]).expect("bare text").label, "tcp/127.0.0.1:7448");
         assert_eq!(set(&["label=\"a b\""]).expect("quoted text").label, "a b");
         assert!(set(&["seed=tcp/1:2"]).is_err(), "a number field still refuses text");
+        // A unit variant (a text in the tree) takes a variant with content.
+        assert_eq!(
+            set(&["kind=Plain", "kind=Named(gain: 4.0)"]).expect("variant").kind,
+            Kind::Named { gain: 4.0 }
+        );
         assert_eq!(set(&["kind=Named(gain: 4.0)"]).expect("struct variant").kind, Kind::Named { gain: 4.0 });
         assert_eq!(
             set(&["kind=Tuned((gain: 3.0))"]).expect("variant").kind,

@@ -34,11 +34,11 @@ pub fn apply_overrides<S: DeserializeOwned + Serialize>(
         // still be set, at any depth; whether it is a field at all is known only when the
         // scene is read back.
         let (slot, absent) = locate_for_set(&mut tree, path).map_err(|m| error(path, m))?;
-        // A text field takes its text without quotes too (`environment.listen=tcp/…:7448`),
-        // unless it reads as a text already.
+        // A text field takes its text without quotes too (`environment.listen=tcp/…:7448`):
+        // what does not read as a value is that text. (A unit variant is a text too, and a
+        // value that reads, `Steady(x: 0.1)`, stays the value it reads as.)
         let value = match (parsed, &*slot) {
-            (Ok(Value::String(text)), _) => Value::String(text),
-            (_, Value::String(_)) => Value::String(raw.trim().to_owned()),
+            (Err(_), Value::String(_)) => Value::String(raw.trim().to_owned()),
             (parsed, _) => parsed.map_err(|m| error(path, m))?,
         };
         *slot = value;
