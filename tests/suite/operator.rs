@@ -263,3 +263,60 @@ fn serve_refuses_a_scene_without_a_protocol_or_with_two_operators() {
         String::from_utf8_lossy(&two.stderr)
     );
 }
+
+/// A page closed during the session pauses it: the terminal and the clock say so, and the session
+/// goes on when the page is open again; the terminal numbers the rounds as the page does.
+#[tokio::test(flavor = "current_thread")]
+async fn a_closed_page_pauses_the_session_until_it_is_open_again() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("p0");
+    let (child, url) = start_session(&out, 0, 8.0, &[]);
+    let connect = || async {
+        for _ in 0..200 {
+            if let Ok((s, _)) = tokio_tungstenite::connect_async(ws_url(&url)).await {
+                return s;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        panic!("the page could not connect");
+    };
+    let mut socket = connect().await;
+    let mut views = 0;
+    while let Some(Ok(message)) = socket.next().await {
+        if let Message::Text(text) = message
+            && text.as_str().contains("\"type\":\"view\"")
+        {
+            views += 1;
+            if views == 20 {
+                break;
+            }
+        }
+    }
+    socket.close(None).await.expect("close");
+    drop(socket);
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let mut socket = connect().await;
+    let mut paused_status = false;
+    while let Some(Ok(message)) = socket.next().await {
+        let Message::Text(text) = message else { continue };
+        let m: serde_json::Value = serde_json::from_str(text.as_str()).expect("JSON");
+        paused_status |= m["phase"] == "paused";
+        if m["type"] == "status" && m["phase"] == "ended" {
+            break;
+        }
+    }
+    let stderr = session_finished(child);
+    assert!(stderr.contains("the operator's page is open: the session starts"), "{stderr}");
+    assert!(
+        stderr.contains("the operator's page closed (") && stderr.contains("the session waits"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("the operator's page is open again after"), "{stderr}");
+    assert!(stderr.contains("condition (1 of 2), round 1 of 1"), "rounds as the page numbers them: {stderr}");
+    assert!(paused_status, "the page was told the session had waited");
+    let clock: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("clock.json")).expect("clock.json"))
+            .expect("JSON");
+    assert!(clock["pauses"].as_u64().is_some_and(|p| p >= 1), "{clock}");
+    assert!(clock["paused_seconds"].as_f64().is_some_and(|s| s >= 1.0), "{clock}");
+}

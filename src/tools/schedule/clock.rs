@@ -68,6 +68,10 @@ pub struct ClockReport {
     pub planning_seconds: f64,
     /// The late ticks, the first 1,000.
     pub late: Vec<LateTick>,
+    /// Times the session waited for the operator's page to be open again.
+    pub pauses: usize,
+    /// Wall time those waits took (s), not counted as lateness.
+    pub paused_seconds: f64,
 }
 
 /// The clock.
@@ -123,6 +127,15 @@ impl<S: TimeSource> RealTimeClock<S> {
     pub fn planned(&mut self, seconds: f64) {
         self.report.planning_ticks += 1;
         self.report.planning_seconds += seconds;
+        self.anchor = None;
+        self.since_anchor = 0;
+    }
+
+    /// The session waited `seconds` for the operator (a closed page): counted apart; the next
+    /// control tick starts a new anchor, so the wait is no tick's lateness.
+    pub fn paused(&mut self, seconds: f64) {
+        self.report.pauses += 1;
+        self.report.paused_seconds += seconds;
         self.anchor = None;
         self.since_anchor = 0;
     }

@@ -255,6 +255,9 @@ struct ServePace {
     clock: RealTimeClock<WallClock>,
     started: Option<Instant>,
     wait_until: Option<Option<Instant>>,
+    /// A page has been open during the session: from then on a closed page pauses it (a session
+    /// started without one, `--start-after`, runs on without).
+    seen_page: bool,
     talk: bool,
     dt: f64,
 }
@@ -271,13 +274,68 @@ impl ServePace {
                 std::thread::sleep(Duration::from_millis(20));
             }
         }
+        if self.talk {
+            match self.hub.pages.load(Ordering::SeqCst) {
+                0 => eprintln!("the session starts without the operator's page (--start-after)"),
+                _ => eprintln!("the operator's page is open: the session starts"),
+            }
+        }
     }
+
+    /// A page closed during the session: the session (and its clock) waits until it is open
+    /// again, and the terminal and the page say so.
+    fn pause_while_closed(&mut self, at: &At) {
+        if self.hub.pages.load(Ordering::SeqCst) > 0 {
+            self.seen_page = true;
+            return;
+        }
+        if !self.seen_page {
+            return;
+        }
+        let here = where_in_session(at);
+        if self.talk {
+            eprintln!("the operator's page closed ({here}): the session waits until it is open again");
+        }
+        self.hub.status(
+            "paused",
+            "The page was closed: the session waits, and goes on when the page is open again.",
+        );
+        let started = Instant::now();
+        while self.hub.pages.load(Ordering::SeqCst) == 0 {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        // A moment for the person to see the page (and read that the session waited) before the
+        // robots move again.
+        self.hub.status("paused", "The page is open again: the session goes on in a moment.");
+        std::thread::sleep(Duration::from_millis(500));
+        let seconds = started.elapsed().as_secs_f64();
+        self.clock.paused(seconds);
+        if self.talk {
+            eprintln!("the operator's page is open again after {seconds:.1} s: the session goes on");
+        }
+    }
+}
+
+/// Where a tick is, as the page numbers it: the condition, its place in the order, the round
+/// within the condition.
+fn where_in_session(at: &At) -> String {
+    format!(
+        "{} condition ({} of 2), round {} of {}",
+        at.condition.name(),
+        at.position + 1,
+        at.round + 1,
+        at.rounds
+    )
 }
 
 impl SessionPace for ServePace {
     fn before_tick(&mut self, app: &mut App, at: &At) {
         self.wait_for_the_page();
+        self.pause_while_closed(at);
         if at.planning {
+            if self.talk {
+                eprintln!("{}", where_in_session(at));
+            }
             self.started = Some(Instant::now());
         } else {
             let round = app.world().resource::<fleet_corrective::Round>();
@@ -289,7 +347,8 @@ impl SessionPace for ServePace {
             {
                 match slips {
                     0..10 => eprintln!(
-                        "late tick: round {number} tick {tick} started {:.3} s late (a tick is {:.3} s): the clock restarts there",
+                        "late tick: {}, tick {tick} started {:.3} s late (a tick is {:.3} s): the clock restarts there",
+                        where_in_session(at),
                         late.seconds,
                         self.clock.report().period_seconds
                     ),
@@ -382,6 +441,7 @@ pub fn serve(
         clock: RealTimeClock::new(Duration::from_secs_f64(dt / protocol.time_scale), WallClock),
         started: None,
         wait_until: Some(options.start_after.map(|d| listening + d)),
+        seen_page: false,
         talk: options.talk,
         dt,
     };
