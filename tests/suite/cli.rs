@@ -929,6 +929,7 @@ fn the_core_never_names_a_human_model_and_plugins_only_join_sets() {
         "framework/src",
         "plugins/src",
         "plugins/remote/src",
+        "plugins/corrective/src",
         "policies/src",
         "python/src",
         "robot/src",

@@ -225,7 +225,7 @@ pub fn trial_app(
     app.main_mut().update_schedule = Some(Update.intern());
     app.add_systems(
         Update,
-        message_update_system.run_if(message_update_condition).before(super::CorrectiveSystems::Plan),
+        message_update_system.run_if(message_update_condition).in_set(super::CorrectiveSystems::Messages),
     );
     app.add_plugins(CorrectivePlugin {
         model: model.clone(),

@@ -36,6 +36,8 @@ pub use systems::*;
 /// The phases of a control tick, in this order (chained by [`CorrectivePlugin`]).
 #[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum CorrectiveSystems {
+    /// The tick's messages are updated (a tick runs `Update` alone, without bevy's `First`).
+    Messages,
     /// At a round's first tick: conf(t) from the observations, the schedule, the workpieces.
     Plan,
     /// Which robots are low confidence, and which operator is at which robot.
@@ -340,6 +342,7 @@ impl Plugin for CorrectivePlugin {
             .configure_sets(
                 Update,
                 (
+                    CorrectiveSystems::Messages,
                     CorrectiveSystems::Plan,
                     CorrectiveSystems::Sense,
                     CorrectiveSystems::Correct,
@@ -351,13 +354,13 @@ impl Plugin for CorrectivePlugin {
             )
             .add_systems(Update, plan_round.in_set(CorrectiveSystems::Plan))
             .add_systems(Update, sense.in_set(CorrectiveSystems::Sense))
-            .add_systems(Update, adapt.in_set(CorrectiveSystems::Adapt))
+            // Within a set, in this order: the increments, then their log; the sanding, then the
+            // move.
             .add_systems(
                 Update,
-                log_tick.after(adapt).in_set(CorrectiveSystems::Adapt).run_if(resource_exists::<TickLog>),
+                (adapt, log_tick.run_if(resource_exists::<TickLog>)).chain().in_set(CorrectiveSystems::Adapt),
             )
-            .add_systems(Update, super::paint::sand.before(advance).in_set(CorrectiveSystems::Advance))
-            .add_systems(Update, advance.in_set(CorrectiveSystems::Advance))
+            .add_systems(Update, (super::paint::sand, advance).chain().in_set(CorrectiveSystems::Advance))
             .add_systems(Update, observe.in_set(CorrectiveSystems::Observe));
         app.insert_resource(CorrectorInUse(self.corrector))
             .insert_resource(ExternalInput(vec![0.0; self.team.operators]))
