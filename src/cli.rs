@@ -140,6 +140,11 @@ enum Command {
         /// Replace the output directory if it holds an earlier study (or anything else).
         #[arg(long)]
         force: bool,
+        /// With a scene that has a `protocol`: continue the interrupted session in DIR (its
+        /// DIR.incomplete), its finished rounds replayed and required to give the rows on
+        /// record; the scene, overrides and participant must be those it was started with.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "force"])]
+        resume: Option<PathBuf>,
         /// No progress output.
         #[arg(long, short)]
         quiet: bool,
@@ -703,6 +708,7 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             out,
             overrides,
             force,
+            resume,
             quiet,
             participant,
             serve: true,
@@ -711,20 +717,27 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
         } => {
             let start_after = seconds_to_wait(start_after)?;
             let resolved = crate::schedule::load(&scene, &overrides.list_for_study())?;
-            serve_session(&resolved, participant.unwrap_or(0), out, force, quiet, bind, start_after)?;
+            let (out, begin) = session_begin(out, force, resume);
+            serve_session(&resolved, participant.unwrap_or(0), out, begin, quiet, bind, start_after)?;
         }
-        Command::Schedule { scene, out, overrides, force, quiet, participant, .. } => {
+        Command::Schedule { scene, out, overrides, force, resume, quiet, participant, .. } => {
             let resolved = crate::schedule::load(&scene, &overrides.list_for_study())?;
             if resolved.scene.protocol.is_some() {
                 let participant = participant.unwrap_or(0);
+                let (out, begin) = session_begin(out, force, resume);
                 let (dir, output) =
-                    crate::schedule::session::run_simulated(&resolved, participant, out, force)?;
+                    crate::schedule::session::run_simulated(&resolved, participant, out, begin)?;
                 outln!("{}", crate::schedule::session::summary_line(&resolved, &dir, &output));
                 return Ok(());
             }
             anyhow::ensure!(
                 participant.is_none(),
                 "--participant: {} has no `protocol`, so it describes a study, not a participant's session",
+                scene.display()
+            );
+            anyhow::ensure!(
+                resume.is_none(),
+                "--resume: {} has no `protocol`: a study is not resumed, it runs again (in seconds to minutes)",
                 scene.display()
             );
             let progress = if quiet { Progress::Quiet } else { Progress::Auto };
@@ -1297,6 +1310,25 @@ fn print_submissions(submitted: &[crate::sweep::slurm::Submission]) {
 /// Whether the file at `path` holds a corrective shared-autonomy scene (`SandingScene(…)`) rather
 /// than a fleet `Scene(…)`: its first item after comments and blank lines says so.
 /// `--start-after SECONDS` as a duration: finite and not negative.
+/// A session's folder and how it begins: `--resume DIR` (or `DIR.incomplete`) continues the
+/// interrupted session there, otherwise a new one goes into `--out`.
+fn session_begin(
+    out: Option<PathBuf>,
+    force: bool,
+    resume: Option<PathBuf>,
+) -> (Option<PathBuf>, crate::schedule::session::Begin) {
+    match resume {
+        Some(dir) => {
+            let dir = match dir.to_str().and_then(|d| d.strip_suffix(".incomplete")) {
+                Some(name) => PathBuf::from(name),
+                None => dir,
+            };
+            (Some(dir), crate::schedule::session::Begin::Resume)
+        }
+        None => (out, crate::schedule::session::Begin::New { force }),
+    }
+}
+
 fn seconds_to_wait(seconds: Option<f64>) -> anyhow::Result<Option<std::time::Duration>> {
     seconds
         .map(|s| {
@@ -1312,13 +1344,13 @@ fn serve_session(
     resolved: &crate::schedule::ResolvedSandingScene,
     participant: usize,
     out: Option<PathBuf>,
-    force: bool,
+    begin: crate::schedule::session::Begin,
     quiet: bool,
     bind: std::net::SocketAddr,
     start_after: Option<std::time::Duration>,
 ) -> anyhow::Result<()> {
     let options =
-        crate::schedule::serve::OperatorOptions { bind, participant, out, force, start_after, talk: !quiet };
+        crate::schedule::serve::OperatorOptions { bind, participant, out, begin, start_after, talk: !quiet };
     let (dir, output, clock) =
         crate::schedule::serve::serve(resolved, &options, |url| outln!("operator: {url}"))?;
     outln!("{}", crate::schedule::session::summary_line(resolved, &dir, &output));
@@ -1340,7 +1372,7 @@ fn serve_session(
     _: &crate::schedule::ResolvedSandingScene,
     _: usize,
     _: Option<PathBuf>,
-    _: bool,
+    _: crate::schedule::session::Begin,
     _: bool,
     _: std::net::SocketAddr,
     _: Option<std::time::Duration>,

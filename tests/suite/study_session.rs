@@ -174,3 +174,212 @@ fn a_simulated_session_from_the_command_line_is_byte_identical_and_compare_refus
     );
     assert!(!dir.path().join("report/study.json").exists(), "nothing is written for a refused comparison");
 }
+
+/// A person whose input follows the tick (0, 0.9, −0.4, 0.6, …), noting the rounds it was asked
+/// to feed (by their place in the session).
+#[derive(Default)]
+struct Pattern {
+    fed_rounds: std::collections::BTreeSet<usize>,
+}
+
+impl SessionPace for Pattern {
+    fn before_tick(&mut self, app: &mut App, at: &At) {
+        self.fed_rounds.insert(at.position * at.rounds + at.round);
+        let tick = app.world().resource::<fleet_corrective::Round>().tick;
+        app.world_mut().resource_mut::<ExternalInput>().0 = vec![[0.0, 0.9, -0.4, 0.6][tick % 4]];
+    }
+}
+
+/// [`Pattern`], and the session stops after `rounds` rounds as a killed process would.
+struct StopAfter(Pattern, usize);
+
+impl SessionPace for StopAfter {
+    fn before_tick(&mut self, app: &mut App, at: &At) {
+        self.0.before_tick(app, at);
+    }
+    fn round_finished(&mut self, output: &SessionOutput) -> std::ops::ControlFlow<()> {
+        match output.rounds.len() >= self.1 {
+            true => std::ops::ControlFlow::Break(()),
+            false => std::ops::ControlFlow::Continue(()),
+        }
+    }
+}
+
+const SESSION_FILES: [&str; 5] = ["scene.ron", "session.json", "rounds.csv", "schedules.json", "ticks.csv"];
+
+#[test]
+fn an_interrupted_session_with_a_person_resumes_from_the_recorded_inputs_to_the_same_files() {
+    use fleet::schedule::session::{Begin, Operated, Recording, SessionRecord};
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("session.ron");
+    std::fs::write(&path, SESSION).expect("scene written");
+    let resolved = fleet::schedule::load(&path, &[]).expect("the scene loads");
+    let session = |out: &Path, begin: Begin, pace: &mut dyn FnMut(&mut SessionRecord) -> SessionOutput| {
+        let mut record = SessionRecord::begin(&resolved, out, 1, begin, false)?;
+        let output = pace(&mut record);
+        record.finish(&resolved, &output, Operated::Person, &[])
+    };
+    let person = |pace: &mut dyn SessionPace, record: &mut SessionRecord| {
+        struct Dyn<'a>(&'a mut dyn SessionPace);
+        impl SessionPace for Dyn<'_> {
+            fn before_tick(&mut self, app: &mut App, at: &At) {
+                self.0.before_tick(app, at)
+            }
+            fn round_finished(&mut self, output: &SessionOutput) -> std::ops::ControlFlow<()> {
+                self.0.round_finished(output)
+            }
+        }
+        run_session(
+            App::new(),
+            &resolved.scene,
+            1,
+            Corrector::External,
+            &mut Recording::new(Dyn(pace), record),
+        )
+    };
+
+    // The session never interrupted.
+    let whole = dir.path().join("whole");
+    session(&whole, Begin::New { force: false }, &mut |r| person(&mut Pattern::default(), r))
+        .expect("written");
+    let rounds = std::fs::read_to_string(whole.join("rounds.csv")).expect("rounds.csv");
+    let corrections_in_first: usize =
+        rounds.lines().nth(1).expect("a first round").split(',').nth(7).expect("corrections").parse().expect("a count");
+    assert!(corrections_in_first > 0, "the person's inputs corrected the first round: {rounds}");
+
+    // The same session stopped after its first round, with a second round begun (ticks written,
+    // its line in rounds.csv cut short) as a kill could leave it.
+    let cut = dir.path().join("cut");
+    let stopped =
+        session(&cut, Begin::New { force: false }, &mut |r| person(&mut StopAfter(Pattern::default(), 1), r));
+    assert!(stopped.is_ok(), "a session stopped by its pace ends without an error of its own");
+    let incomplete = dir.path().join("cut.incomplete");
+    // `finish` renamed it: put it back as an interrupted session (no session.json) with a torn
+    // second round.
+    std::fs::rename(&cut, &incomplete).expect("back to .incomplete");
+    std::fs::remove_file(incomplete.join("session.json")).expect("no session.json yet");
+    let mut ticks =
+        std::fs::OpenOptions::new().append(true).open(incomplete.join("ticks.csv")).expect("ticks");
+    std::io::Write::write_all(&mut ticks, b"serial,99,0,0,0,1,0,1,4,20.0,21.0,1.0 1.0\nserial,99,1,0,")
+        .expect("torn");
+    let mut rounds =
+        std::fs::OpenOptions::new().append(true).open(incomplete.join("rounds.csv")).expect("rounds");
+    std::io::Write::write_all(&mut rounds, b"1,serial,1,0,211.9").expect("torn");
+
+    // Resumed with a person whose inputs differ from the recorded ones in the replayed round: the
+    // replay uses the record, and the live rounds this person's.
+    let mut later = Pattern::default();
+    session(&cut, Begin::Resume, &mut |r| person(&mut later, r)).expect("resumed");
+    assert!(!later.fed_rounds.contains(&0), "the first round was replayed, not fed: {:?}", later.fed_rounds);
+    assert!(later.fed_rounds.contains(&1));
+    for file in SESSION_FILES {
+        let read = |d: &Path| std::fs::read(d.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(read(&whole), read(&cut), "{file}: the resumed session differs from the whole one");
+    }
+    assert!(!incomplete.exists());
+}
+
+#[test]
+fn a_replay_that_differs_from_the_record_is_refused_and_the_record_kept() {
+    use fleet::schedule::session::{Begin, Operated, Recording, SessionRecord};
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("session.ron");
+    std::fs::write(&path, SESSION).expect("scene written");
+    let resolved = fleet::schedule::load(&path, &[]).expect("the scene loads");
+    let out = dir.path().join("p");
+    let mut record =
+        SessionRecord::begin(&resolved, &out, 1, Begin::New { force: false }, false).expect("begun");
+    let output = run_session(
+        App::new(),
+        &resolved.scene,
+        1,
+        Corrector::External,
+        &mut Recording::new(StopAfter(Pattern::default(), 1), &mut record),
+    );
+    drop(output);
+    drop(record);
+    let incomplete = dir.path().join("p.incomplete");
+    // One recorded input changed where it corrected: the replay corrects otherwise.
+    let ticks = std::fs::read_to_string(incomplete.join("ticks.csv")).expect("ticks.csv");
+    let changed: String = ticks
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            match f.get(5) {
+                Some(&"0.9") if !f[6].is_empty() => {
+                    format!("{},0.1,{}\n", f[..5].join(","), f[6..].join(","))
+                }
+                _ => format!("{l}\n"),
+            }
+        })
+        .collect();
+    assert_ne!(changed, ticks, "a correction with 0.9 is on record");
+    std::fs::write(incomplete.join("ticks.csv"), &changed).expect("written");
+    let before: Vec<Vec<u8>> = ["rounds.csv", "ticks.csv", "schedules.json"]
+        .iter()
+        .map(|f| std::fs::read(incomplete.join(f)).expect("a file of the record"))
+        .collect();
+    let mut record = SessionRecord::begin(&resolved, &out, 1, Begin::Resume, false).expect("begun");
+    let output = run_session(
+        App::new(),
+        &resolved.scene,
+        1,
+        Corrector::External,
+        &mut Recording::new(Pattern::default(), &mut record),
+    );
+    assert_eq!(output.rounds.len(), 1, "the session stops at the round that replays otherwise");
+    let error = record.finish(&resolved, &output, Operated::Person, &[]).expect_err("refused").to_string();
+    assert!(error.contains("round 1 replays otherwise than on record"), "{error}");
+    assert!(error.contains("ticks.csv"), "{error}");
+    let after: Vec<Vec<u8>> = ["rounds.csv", "ticks.csv", "schedules.json"]
+        .iter()
+        .map(|f| std::fs::read(incomplete.join(f)).expect("a file of the record"))
+        .collect();
+    assert_eq!(before, after, "the record is left as it was");
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_session_killed_at_round_3_resumes_from_the_command_line_to_the_rows_of_one_never_killed() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/sanding_study.ron");
+    let fleet = |args: &[&str], failpoint: Option<&str>| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_fleet"));
+        c.args(["schedule", &scene.display().to_string(), "--quiet", "--participant", "1"]).args(args);
+        for set in ["protocol.warmup_executions=20", "protocol.executions=4", "study.sampling_iterations=300"]
+        {
+            c.args(["--set", set]);
+        }
+        if let Some(f) = failpoint {
+            c.env("FLEET_FAILPOINT", f);
+        }
+        c.output().expect("fleet runs")
+    };
+    let (whole, killed) = (dir.path().join("whole"), dir.path().join("killed"));
+    assert!(fleet(&["--out", &whole.display().to_string()], None).status.success());
+    let crash = fleet(&["--out", &killed.display().to_string()], Some("session-round:3"));
+    assert!(!crash.status.success(), "the process was killed after its third round");
+    let incomplete = dir.path().join("killed.incomplete");
+    let rounds =
+        std::fs::read_to_string(incomplete.join("rounds.csv")).expect("the finished rounds are on disk");
+    assert_eq!(rounds.lines().count(), 4, "the header and three rounds: {rounds}");
+    // Started again without --resume: refused, and the record kept.
+    let again = fleet(&["--out", &killed.display().to_string()], None);
+    assert!(!again.status.success());
+    let said = String::from_utf8_lossy(&again.stderr);
+    assert!(
+        said.contains("an interrupted session is here (3 rounds finished)") && said.contains("--resume"),
+        "{said}"
+    );
+    assert_eq!(std::fs::read_to_string(incomplete.join("rounds.csv")).expect("rounds.csv"), rounds);
+    let resumed = fleet(&["--resume", &incomplete.display().to_string()], None);
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    for file in SESSION_FILES {
+        let read = |d: &Path| std::fs::read(d.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(read(&whole), read(&killed), "{file}: the resumed session differs from the whole one");
+    }
+    let done = fleet(&["--resume", &killed.display().to_string()], None);
+    assert!(
+        String::from_utf8_lossy(&done.stderr).contains("the session is complete: there is nothing to resume")
+    );
+}

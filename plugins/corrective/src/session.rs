@@ -11,6 +11,8 @@
 //! operator (a fast, deterministic session) or a person through [`Corrector::External`], with a
 //! [`SessionPace`] that holds each tick to the wall clock and feeds their input.
 
+use std::ops::ControlFlow;
+
 use bevy_app::App;
 use serde::{Deserialize, Serialize};
 
@@ -148,6 +150,12 @@ pub trait SessionPace {
     fn before_tick(&mut self, _app: &mut App, _at: &At) {}
     /// After the tick (publish what the world shows now).
     fn after_tick(&mut self, _app: &mut App, _at: &At) {}
+    /// After each round of the conditions, with the session so far (the round just finished is
+    /// the last of its rounds, its ticks the last of its ticks): where a caller writes the round
+    /// down as it happens. `Break` ends the session there, with the rounds so far.
+    fn round_finished(&mut self, _output: &SessionOutput) -> ControlFlow<()> {
+        ControlFlow::Continue(())
+    }
 }
 
 /// No pacing: the session runs as fast as the machine.
@@ -186,7 +194,10 @@ pub struct SessionOutput {
 }
 
 /// Runs participant `participant`'s session of `scene` (which must have a `protocol`), in `app`
-/// (a [`SamplerRegistry`] in it is used), with `corrector` correcting and `pace` around each tick.
+/// (a [`SamplerRegistry`] in it is used), with `corrector` correcting and `pace` around each tick
+/// and after each round. The session is a function of the scene, the participant and the inputs
+/// fed to the ticks: fed the same inputs again, it gives the same rounds (how an interrupted
+/// session is resumed).
 pub fn run_session(
     mut app: App,
     scene: &SandingScene,
@@ -254,6 +265,9 @@ pub fn run_session(
             output.rounds.push(SessionRound { condition, position, round, record, workpieces });
             let ticks = std::mem::take(&mut app.world_mut().resource_mut::<TickLog>().0);
             output.ticks.extend(ticks.into_iter().map(|t| (condition, t)));
+            if pace.round_finished(&output).is_break() {
+                return output;
+            }
         }
         app.world_mut().remove_resource::<TickLog>();
     }

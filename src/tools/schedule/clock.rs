@@ -72,6 +72,9 @@ pub struct ClockReport {
     pub pauses: usize,
     /// Wall time those waits took (s), not counted as lateness.
     pub paused_seconds: f64,
+    /// Rounds replayed from an interrupted session's record before this clock ran (`--resume`):
+    /// the report covers the rounds after them.
+    pub replayed_rounds: usize,
 }
 
 /// The clock.

@@ -38,8 +38,8 @@ use serde::Deserialize;
 use tokio::sync::watch;
 
 use super::clock::{ClockReport, RealTimeClock, WallClock};
-use super::session::{Operated, default_dir, write};
-use crate::run::{RunError, check_out_dir};
+use super::session::{Begin, Operated, Recording, SessionRecord, default_dir};
+use crate::run::RunError;
 use crate::serve::http::{Incoming, MAX_MESSAGE, Server, html, random_token, refused, same_token, token_of};
 
 const OPERATOR_PAGE: &str = include_str!("pages/operator.html");
@@ -54,8 +54,9 @@ pub struct OperatorOptions {
     pub participant: usize,
     /// The session's folder (default `runs/<scene>-<seed>-p<N>`).
     pub out: Option<PathBuf>,
-    /// Replace the folder if it holds something.
-    pub force: bool,
+    /// A new session (replacing what the folder holds, with `force`), or the interrupted one
+    /// continued.
+    pub begin: Begin,
     /// The session starts at the latest this long after the server listens (`None`: when the
     /// page opens).
     pub start_after: Option<Duration>,
@@ -422,7 +423,7 @@ pub fn serve(
         )));
     }
     let dir = options.out.clone().unwrap_or_else(|| default_dir(resolved, options.participant));
-    check_out_dir(&dir, options.force)?;
+    let mut record = SessionRecord::begin(resolved, &dir, options.participant, options.begin, options.talk)?;
     let bind = options.bind;
     let token = random_token().map_err(|error| OperatorError::Bind { bind, error })?;
     let hub = Arc::new(OperatorHub::new());
@@ -436,7 +437,7 @@ pub fn serve(
         "The robots learn their confidence from the simulated warm-up; the session starts soon.",
     );
     let dt = s.task.sample_period();
-    let mut pace = ServePace {
+    let pace = ServePace {
         hub: hub.clone(),
         clock: RealTimeClock::new(Duration::from_secs_f64(dt / protocol.time_scale), WallClock),
         started: None,
@@ -447,10 +448,12 @@ pub fn serve(
     };
     let mut app = App::new();
     app.insert_resource(super::samplers());
-    let output = run_session(app, s, options.participant, Corrector::External, &mut pace);
-    let report = pace.clock.report();
+    let mut recording = Recording::new(pace, &mut record);
+    let output = run_session(app, s, options.participant, Corrector::External, &mut recording);
+    let mut report = recording.pace.clock.report();
+    report.replayed_rounds = record.replayed();
     let clock = serde_json::to_string_pretty(&report).expect("invariant: the report serializes") + "\n";
-    let written = write(resolved, &output, Operated::Person, &dir, &[("clock.json", clock)]);
+    let written = record.finish(resolved, &output, Operated::Person, &[("clock.json", clock)]);
     let ended = match &written {
         Ok(()) => format!("The session has ended; its outputs are in {}. Thank you.", dir.display()),
         Err(e) => format!("The session stopped: {e}."),
