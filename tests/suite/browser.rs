@@ -633,12 +633,24 @@ fn two_simulated_participants_run_the_pilot_study_at_the_operator_page_and_compa
             rows.iter().filter(|r| r[1] == c).map(|r| r[col].parse().expect("a number")).collect()
         };
         let total = |v: Vec<f64>| {
-            if measure == "paint_removed" { v.iter().sum::<f64>() / v.len() as f64 } else { v.iter().sum() }
+            if matches!(measure, "paint_removed" | "force_error") {
+                v.iter().sum::<f64>() / v.len() as f64
+            } else {
+                v.iter().sum()
+            }
         };
         (total(of("serial")), total(of("parallel")))
     };
-    for (m, measure) in ["time_on_task", "operator_idle", "paint_removed", "corrections"].iter().enumerate() {
-        let test = &report["tests"][m];
+    assert_eq!(report["operators"][0]["operator"], "person", "{report}");
+    assert_eq!(
+        report["between"].as_array().map(Vec::len),
+        Some(0),
+        "one operator: nothing between operators"
+    );
+    for (m, measure) in
+        ["time_on_task", "operator_idle", "paint_removed", "corrections", "force_error"].iter().enumerate()
+    {
+        let test = &report["operators"][0]["tests"][m];
         assert_eq!(test["measure"], *measure);
         let (a0, b0) = per_participant(0, measure);
         let (a1, b1) = per_participant(1, measure);

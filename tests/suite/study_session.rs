@@ -243,8 +243,15 @@ fn an_interrupted_session_with_a_person_resumes_from_the_recorded_inputs_to_the_
     session(&whole, Begin::New { force: false }, &mut |r| person(&mut Pattern::default(), r))
         .expect("written");
     let rounds = std::fs::read_to_string(whole.join("rounds.csv")).expect("rounds.csv");
-    let corrections_in_first: usize =
-        rounds.lines().nth(1).expect("a first round").split(',').nth(7).expect("corrections").parse().expect("a count");
+    let corrections_in_first: usize = rounds
+        .lines()
+        .nth(1)
+        .expect("a first round")
+        .split(',')
+        .nth(7)
+        .expect("corrections")
+        .parse()
+        .expect("a count");
     assert!(corrections_in_first > 0, "the person's inputs corrected the first round: {rounds}");
 
     // The same session stopped after its first round, with a second round begun (ticks written,
@@ -382,4 +389,106 @@ fn a_session_killed_at_round_3_resumes_from_the_command_line_to_the_rows_of_one_
     assert!(
         String::from_utf8_lossy(&done.stderr).contains("the session is complete: there is nothing to resume")
     );
+}
+
+#[test]
+fn three_kinds_of_simulated_participant_operate_as_named_and_compare_sets_them_against_each_other() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let kinds = ["Good", "Careless", "Absent"];
+    for kind in kinds {
+        for participant in ["0", "1", "2"] {
+            let out = dir.path().join(kind).join(format!("p{participant}"));
+            let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_fleet"));
+            c.args(["schedule", &root.join("scenes/sanding_study.ron").display().to_string(), "--quiet"])
+                .args(["--participant", participant, "--out", &out.display().to_string()])
+                .args(["--set", &format!("protocol.simulated_participant={kind}")]);
+            for set in super::operator::SMALL_SESSION {
+                c.args(["--set", set]);
+            }
+            let output = c.output().expect("fleet runs");
+            assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+        }
+    }
+    let session = |kind: &str, p: usize| -> serde_json::Value {
+        let path = dir.path().join(kind).join(format!("p{p}/session.json"));
+        serde_json::from_str(&std::fs::read_to_string(path).expect("session.json")).expect("JSON")
+    };
+    let inputs = |kind: &str, p: usize| -> Vec<String> {
+        let text =
+            std::fs::read_to_string(dir.path().join(kind).join(format!("p{p}/ticks.csv"))).expect("ticks");
+        text.lines().skip(1).map(|l| l.split(',').nth(5).unwrap_or("").to_owned()).collect()
+    };
+    let corrections = |kind: &str, p: usize| {
+        session(kind, p)["conditions"]["serial"]["corrections"].as_u64().expect("a count")
+    };
+    for p in 0..3 {
+        assert_eq!(session("Good", p)["simulated_participant"], "good");
+        assert_eq!(session("Careless", p)["simulated_participant"], "careless");
+        // The good participant is the study's simulated operator: no input of its own is logged.
+        assert!(inputs("Good", p).iter().all(String::is_empty));
+        assert!(corrections("Good", p) > 0);
+        // The absent one holds 0 and corrects nothing.
+        assert!(inputs("Absent", p).iter().all(|u| u == "0"), "absent inputs");
+        assert_eq!(corrections("Absent", p), 0);
+        // The careless one holds inputs of both signs, and corrects.
+        let careless: Vec<f64> = inputs("Careless", p).iter().map(|u| u.parse().expect("a number")).collect();
+        assert!(careless.iter().any(|u| *u > 0.1) && careless.iter().any(|u| *u < -0.1));
+        assert!(corrections("Careless", p) > 0);
+    }
+    // Two careless sessions of the same participant are the same (its hands are seeded).
+    let again = dir.path().join("again");
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_fleet"));
+    c.args(["schedule", &root.join("scenes/sanding_study.ron").display().to_string(), "--quiet"])
+        .args(["--participant", "1", "--out", &again.display().to_string()])
+        .args(["--set", "protocol.simulated_participant=Careless"]);
+    for set in super::operator::SMALL_SESSION {
+        c.args(["--set", set]);
+    }
+    assert!(c.output().expect("fleet runs").status.success());
+    assert_eq!(
+        std::fs::read(again.join("ticks.csv")).expect("ticks"),
+        std::fs::read(dir.path().join("Careless/p1/ticks.csv")).expect("ticks")
+    );
+
+    // The report: each operator's paired test, and the operators against each other, paired by
+    // participant, checked against a computation of its own from session.json.
+    let report_dir = dir.path().join("report");
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_fleet"))
+        .arg("compare")
+        .args(kinds.map(|k| dir.path().join(k)))
+        .args(["--out", &report_dir.display().to_string()])
+        .output()
+        .expect("compare");
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report_dir.join("study.json")).expect("study.json"))
+            .expect("JSON");
+    let operators: Vec<&str> = report["operators"]
+        .as_array()
+        .expect("operators")
+        .iter()
+        .map(|o| o["operator"].as_str().unwrap_or(""))
+        .collect();
+    assert_eq!(operators, ["good", "careless", "absent"]);
+    let between = report["between"].as_array().expect("between");
+    assert_eq!(between.len(), 3 * fleet::compare::paired::MEASURES.len(), "three pairs of operators");
+    let row = between
+        .iter()
+        .find(|b| b["a"] == "good" && b["b"] == "careless" && b["test"]["measure"] == "paint_removed")
+        .expect("good against careless on paint removed");
+    let mean_of = |kind: &str, p: usize| {
+        let c = &session(kind, p)["conditions"];
+        let v = |c: &serde_json::Value| c["paint_removed"].as_f64().expect("a share");
+        (v(&c["serial"]) + v(&c["parallel"])) / 2.0
+    };
+    let d: Vec<f64> = (0..3).map(|p| mean_of("Careless", p) - mean_of("Good", p)).collect();
+    let mean = d.iter().sum::<f64>() / 3.0;
+    let got = row["test"]["mean_difference"].as_f64().expect("a difference");
+    // session.json rounds its totals to four decimals; the report reads rounds.csv's rounds.
+    assert!((got - mean).abs() < 1e-3, "{got} vs {mean}");
+    assert_eq!(row["test"]["n"], 3);
+    let md = std::fs::read_to_string(report_dir.join("study.md")).expect("study.md");
+    assert!(md.starts_with("# Sessions by operator: good, careless, absent"), "{md}");
+    assert!(md.contains("## Paired comparison: parallel (scheduled) − serial — operator `absent`"), "{md}");
 }

@@ -22,12 +22,16 @@ use crate::ticks::{CurrentWorkpiece, ScheduledRobot};
 pub struct Sanded {
     /// Abrasion per stroke and section.
     pub abrasion: Vec<Vec<f64>>,
+    /// The force's deviation from the demonstrator's, summed over the ticks pressed (N).
+    pub force_deviation: f64,
+    /// Ticks the tool pressed on a stroke.
+    pub pressed: usize,
 }
 
 impl Sanded {
     /// Nothing sanded yet on a workpiece of `task`.
     pub fn new(task: &SandingTaskConfig) -> Self {
-        Self { abrasion: vec![vec![0.0; task.sections]; task.passes] }
+        Self { abrasion: vec![vec![0.0; task.sections]; task.passes], force_deviation: 0.0, pressed: 0 }
     }
 
     /// Adds `force` (N) for `seconds` at `position` (m) along stroke `pass`.
@@ -57,6 +61,33 @@ impl Sanded {
         }
         if painted == 0 { 1.0 } else { sum / painted as f64 }
     }
+
+    /// The tool pressed with `force` (N) for `seconds` at `position` (m) along stroke `pass` of
+    /// `workpiece`: the abrasion ([`Self::add`]) and the force's deviation from the
+    /// demonstrator's there ([`Self::force_error`]).
+    pub fn press(
+        &mut self,
+        task: &SandingTaskConfig,
+        workpiece: &Workpiece,
+        pass: usize,
+        position: f64,
+        force: f64,
+        seconds: f64,
+    ) {
+        self.add(task, pass, position, force, seconds);
+        let wanted = demonstrated_force(task, workpiece.is_painted(pass, position));
+        self.force_deviation += (force.max(0.0) - wanted).abs();
+        self.pressed += 1;
+    }
+
+    /// The mean deviation of the tool's force from the demonstrator's at the same place
+    /// ([`demonstrated_force`]), over the ticks the tool pressed on a stroke (N; 0 before it
+    /// has). Pressing too lightly over paint and too hard on a clean surface both count: the
+    /// operator's corrections move it both ways, where paint removed sees only the first and
+    /// saturates once a section is clean.
+    pub fn force_error(&self) -> f64 {
+        if self.pressed == 0 { 0.0 } else { self.force_deviation / self.pressed as f64 }
+    }
 }
 
 /// The abrasion that cleans a painted section: the demonstrator's paint force for the time the
@@ -65,18 +96,24 @@ pub fn clean_abrasion(task: &SandingTaskConfig) -> f64 {
     task.paint_force * (task.pass_length / task.sections as f64) / task.paint_speed
 }
 
+/// The force the demonstrator applies at a place (N): the paint force over paint, the clean
+/// force elsewhere.
+pub fn demonstrated_force(task: &SandingTaskConfig, painted: bool) -> f64 {
+    if painted { task.paint_force } else { task.clean_force }
+}
+
 /// Advance, before the robots move: each running robot's tool abrades the section under it.
 pub fn sand(
     model: Res<CorrectiveModel>,
     state: Res<ConfidenceState>,
     active: Res<ActiveSchedule>,
     task: Res<SandingTask>,
-    mut robots: Query<(&ScheduledRobot, &Progress, &ExecutionRecord, &mut Sanded)>,
+    mut robots: Query<(&ScheduledRobot, &Progress, &ExecutionRecord, &CurrentWorkpiece, &mut Sanded)>,
 ) {
     let Some(schedule) = active.schedule.as_ref() else { return };
     let plans = schedule.plans(&model.0, &state.conf);
     let seconds = task.task.sample_period();
-    for (robot, progress, record, mut sanded) in &mut robots {
+    for (robot, progress, record, workpiece, mut sanded) in &mut robots {
         if !progress.running {
             continue;
         }
@@ -85,9 +122,15 @@ pub fn sand(
             continue;
         };
         if executed[TOOL] > 0.5 {
-            sanded.add(&task.task, pass, executed[POSITION], executed[FORCE], seconds);
+            sanded.press(&task.task, &workpiece.0, pass, executed[POSITION], executed[FORCE], seconds);
         }
     }
+}
+
+/// The mean force error ([`Sanded::force_error`]) over the robots' workpieces this round.
+pub fn round_force_error<'a>(robots: impl Iterator<Item = (&'a Sanded, &'a CurrentWorkpiece)>) -> f64 {
+    let (sum, n) = robots.fold((0.0, 0usize), |(s, n), (sanded, _)| (s + sanded.force_error(), n + 1));
+    if n == 0 { 0.0 } else { sum / n as f64 }
 }
 
 /// The mean paint removed over the robots' workpieces this round.
@@ -153,6 +196,35 @@ mod tests {
             .collect();
         let corrected_removed = sand_with(&task, &corrected, &model.phases).paint_removed(&task, &workpiece);
         assert!(corrected_removed > nominal_removed, "corrected {corrected_removed} vs {nominal_removed}");
+
+        // The force error: the demonstrator's own is its noise; the program's is larger;
+        // pressing harder only over the paint of the variable strokes (what a good operator
+        // does) brings it down, and pressing harder everywhere (a careless one) up.
+        let error_of = |states: &[[f64; 3]], phases: &[Phase]| {
+            let mut sanded = Sanded::new(&task);
+            for (s, phase) in states.iter().zip(phases) {
+                if let (Phase::Pass(p), true) = (phase, s[TOOL] > 0.5) {
+                    sanded.press(&task, &workpiece, *p, s[POSITION], s[FORCE], task.sample_period());
+                }
+            }
+            sanded.force_error()
+        };
+        let demo_error = error_of(&demo.states, &demo.phases);
+        let nominal_error = error_of(&model.mean, &model.phases);
+        let everywhere_error = error_of(&corrected, &model.phases);
+        let targeted: Vec<[f64; 3]> = (0..model.len())
+            .map(|k| {
+                let u =
+                    if workpiece.needs_correction(model.phases[k], model.positions[k]) { 1.0 } else { 0.0 };
+                let c = model.command(k, u);
+                [c[0], c[1], c[2]]
+            })
+            .collect();
+        let targeted_error = error_of(&targeted, &model.phases);
+        assert!(demo_error < task.force_noise, "the demonstrator's error {demo_error}");
+        assert!(nominal_error > demo_error + 1.0, "nominal {nominal_error} vs {demo_error}");
+        assert!(targeted_error < nominal_error, "targeted {targeted_error} vs nominal {nominal_error}");
+        assert!(everywhere_error > nominal_error, "everywhere {everywhere_error} vs nominal {nominal_error}");
     }
 
     #[test]

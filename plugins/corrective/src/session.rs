@@ -26,6 +26,7 @@ use crate::ticks::{
 };
 use crate::warping::TaskModel;
 use fleet_framework::rng::stream;
+use rand::Rng as _;
 
 /// The two conditions of the pilot study.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -75,6 +76,71 @@ pub struct ProtocolConfig {
     pub same_workpieces: bool,
     /// How much faster than Δt_s of wall time a tick runs with a person operating (1: real time).
     pub time_scale: f64,
+    /// Who operates a session without a person (`fleet schedule` without `--serve`).
+    pub simulated_participant: SimulatedParticipant,
+}
+
+/// Who operates a session without a person: three kinds of simulated participant, to show what
+/// the session's measures see of the operator.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SimulatedParticipant {
+    /// The study's simulated operator: at a low-confidence robot it corrects where the workpiece
+    /// needs it (pressing harder over paint, u ∈ [0.5, 1]), and misses a needed correction or
+    /// gives an unneeded one (any u) at the study's `error_rate`.
+    #[default]
+    Good,
+    /// Presses without looking at the workpiece: holds an input drawn uniformly from [−1, 1],
+    /// drawn afresh about once a second (with probability Δt_s at each tick), whichever robot it
+    /// is at ([`Careless`]).
+    Careless,
+    /// Never touches the controls: every input is 0, so nothing is corrected.
+    Absent,
+}
+
+impl SimulatedParticipant {
+    /// Its name in the outputs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Good => "good",
+            Self::Careless => "careless",
+            Self::Absent => "absent",
+        }
+    }
+
+    /// Where its corrections come from: the simulated operator's system, or the input a pace
+    /// holds ([`Corrector::External`]).
+    pub fn corrector(self) -> Corrector {
+        match self {
+            Self::Good => Corrector::Simulated,
+            Self::Careless | Self::Absent => Corrector::External,
+        }
+    }
+}
+
+/// The careless participant's hands ([`SimulatedParticipant::Careless`]), seeded by the scene's
+/// seed and the participant.
+pub struct Careless {
+    rng: fleet_framework::rng::FleetRng,
+    /// The chance of a new input at a tick: Δt_s (about once a second).
+    fresh: f64,
+    u: f64,
+}
+
+impl Careless {
+    /// Participant `participant`'s careless hands in a session of `scene`.
+    pub fn new(scene: &SandingScene, participant: usize) -> Self {
+        let rng = stream(scene.seed, &format!("session-careless-{participant}"));
+        Self { rng, fresh: scene.task.sample_period().min(1.0), u: 0.0 }
+    }
+}
+
+impl SessionPace for Careless {
+    fn before_tick(&mut self, app: &mut App, _: &At) {
+        if self.rng.random::<f64>() < self.fresh {
+            self.u = 2.0 * self.rng.random::<f64>() - 1.0;
+        }
+        app.world_mut().resource_mut::<crate::ExternalInput>().0 = vec![self.u];
+    }
 }
 
 impl Default for ProtocolConfig {
@@ -86,6 +152,7 @@ impl Default for ProtocolConfig {
             learning: true,
             same_workpieces: true,
             time_scale: 1.0,
+            simulated_participant: SimulatedParticipant::Good,
         }
     }
 }
@@ -198,12 +265,12 @@ pub struct SessionOutput {
 /// and after each round. The session is a function of the scene, the participant and the inputs
 /// fed to the ticks: fed the same inputs again, it gives the same rounds (how an interrupted
 /// session is resumed).
-pub fn run_session(
+pub fn run_session<P: SessionPace + ?Sized>(
     mut app: App,
     scene: &SandingScene,
     participant: usize,
     corrector: Corrector,
-    pace: &mut impl SessionPace,
+    pace: &mut P,
 ) -> SessionOutput {
     let protocol = scene.protocol.clone().unwrap_or_default();
     let study = &scene.study;

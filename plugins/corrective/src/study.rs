@@ -302,6 +302,7 @@ pub fn run_trial_batch(
             task_time: 0.0,
             adversary: false,
             paint_removed: None,
+            force_error: None,
             closest_handover: None,
             closest_call: None,
         });

@@ -17,7 +17,13 @@ use statrs::distribution::{ContinuousCDF, StudentsT};
 use super::Interval;
 
 /// The measures compared, in this order.
-pub const MEASURES: [&str; 4] = ["time_on_task", "operator_idle", "paint_removed", "corrections"];
+pub const MEASURES: [&str; 5] =
+    ["time_on_task", "operator_idle", "paint_removed", "corrections", "force_error"];
+
+/// The measures averaged over a condition's rounds (the others are summed).
+fn averaged(measure: &str) -> bool {
+    matches!(measure, "paint_removed" | "force_error")
+}
 
 /// A paired t-test of `b − a` over the participants.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -109,6 +115,9 @@ pub struct Participant {
     pub dir: PathBuf,
     /// The conditions in the order they met them.
     pub order: Vec<String>,
+    /// Who operated: `person`, or the kind of simulated participant (`good`, `careless`,
+    /// `absent`).
+    pub operator: String,
     /// One per measure of [`MEASURES`].
     pub values: Vec<Values>,
 }
@@ -159,6 +168,11 @@ pub fn read_participant(dir: &Path) -> anyhow::Result<Participant> {
         .as_array()
         .map(|a| a.iter().filter_map(|c| c.as_str().map(str::to_owned)).collect())
         .unwrap_or_default();
+    let operator = match (session["operator"].as_str(), session["simulated_participant"].as_str()) {
+        (Some("simulated"), Some(kind)) => kind.to_owned(),
+        (Some(who), _) => who.to_owned(),
+        (None, _) => anyhow::bail!("{}: no `operator`", path.display()),
+    };
     let path = dir.join("rounds.csv");
     let mut reader =
         csv::Reader::from_path(&path).with_context(|| format!("{}: cannot read", path.display()))?;
@@ -172,7 +186,7 @@ pub fn read_participant(dir: &Path) -> anyhow::Result<Participant> {
     let condition = column("condition")?;
     let columns = MEASURES.iter().map(|m| column(m)).collect::<anyhow::Result<Vec<usize>>>()?;
     // Per condition (serial, parallel), per measure: the sum and the rounds.
-    let mut sums = [[0.0f64; 4]; 2];
+    let mut sums = [[0.0f64; MEASURES.len()]; 2];
     let mut rounds = [0usize; 2];
     for (line, record) in reader.records().enumerate() {
         let record = record.with_context(|| format!("{}: line {}", path.display(), line + 2))?;
@@ -201,46 +215,112 @@ pub fn read_participant(dir: &Path) -> anyhow::Result<Participant> {
         rounds[1]
     );
     let value = |c: usize, m: usize| {
-        if MEASURES[m] == "paint_removed" { sums[c][m] / rounds[c] as f64 } else { sums[c][m] }
+        if averaged(MEASURES[m]) { sums[c][m] / rounds[c] as f64 } else { sums[c][m] }
     };
     let values = (0..MEASURES.len())
         .map(|m| Values { measure: MEASURES[m], serial: value(0, m), parallel: value(1, m) })
         .collect();
-    Ok(Participant { participant, dir: dir.to_owned(), order, values })
+    Ok(Participant { participant, dir: dir.to_owned(), order, operator, values })
 }
 
-/// The paired report over sessions.
+/// The paired report over sessions: per operator, the test of parallel − serial; with sessions of
+/// more than one operator, the operators against each other.
 #[derive(Clone, Debug, Serialize)]
 pub struct StudyReport {
+    /// Each operator's sessions and tests, in the order first met among the sorted folders
+    /// (`person`, `good`, `careless`, `absent`).
+    pub operators: Vec<OperatorReport>,
+    /// With more than one operator: each pair's difference per measure, paired by participant.
+    pub between: Vec<BetweenTest>,
+}
+
+/// One operator's sessions.
+#[derive(Clone, Debug, Serialize)]
+pub struct OperatorReport {
+    /// Who operated.
+    pub operator: String,
     /// The participants, by number.
     pub participants: Vec<Participant>,
-    /// One test per measure.
+    /// One test of parallel − serial per measure.
     pub tests: Vec<PairedTest>,
+}
+
+/// Operator `b` against operator `a` on one measure: each participant's mean over the two
+/// conditions, paired by participant (the same workpieces, order and conditions), `b − a`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BetweenTest {
+    /// The first operator.
+    pub a: String,
+    /// The second operator.
+    pub b: String,
+    /// The test: its `mean_serial` is `a`'s mean, its `mean_parallel` `b`'s, the difference
+    /// `b − a`.
+    pub test: PairedTest,
+}
+
+/// The order operators are shown in.
+fn operator_rank(operator: &str) -> usize {
+    ["person", "good", "careless", "absent"].iter().position(|o| *o == operator).unwrap_or(4)
 }
 
 /// Reads the sessions and tests each measure.
 pub fn report(dirs: &[PathBuf]) -> anyhow::Result<StudyReport> {
-    let mut participants = dirs.iter().map(|d| read_participant(d)).collect::<anyhow::Result<Vec<_>>>()?;
-    participants.sort_by_key(|p| p.participant);
-    for pair in participants.windows(2) {
-        anyhow::ensure!(
-            pair[0].participant != pair[1].participant,
-            "participant {} appears twice: {} and {}",
-            pair[0].participant,
-            pair[0].dir.display(),
-            pair[1].dir.display()
-        );
+    let all = dirs.iter().map(|d| read_participant(d)).collect::<anyhow::Result<Vec<_>>>()?;
+    let mut names: Vec<String> = Vec::new();
+    for p in &all {
+        if !names.contains(&p.operator) {
+            names.push(p.operator.clone());
+        }
     }
-    let tests = MEASURES
-        .iter()
-        .enumerate()
-        .map(|(m, measure)| {
-            let serial: Vec<f64> = participants.iter().map(|p| p.values[m].serial).collect();
-            let parallel: Vec<f64> = participants.iter().map(|p| p.values[m].parallel).collect();
-            paired(measure, &serial, &parallel)
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    Ok(StudyReport { participants, tests })
+    names.sort_by_key(|n| (operator_rank(n), n.clone()));
+    let mut operators = Vec::new();
+    for name in names {
+        let mut participants: Vec<Participant> = all.iter().filter(|p| p.operator == name).cloned().collect();
+        participants.sort_by_key(|p| p.participant);
+        for pair in participants.windows(2) {
+            anyhow::ensure!(
+                pair[0].participant != pair[1].participant,
+                "participant {} appears twice: {} and {}",
+                pair[0].participant,
+                pair[0].dir.display(),
+                pair[1].dir.display()
+            );
+        }
+        let tests = MEASURES
+            .iter()
+            .enumerate()
+            .map(|(m, measure)| {
+                let serial: Vec<f64> = participants.iter().map(|p| p.values[m].serial).collect();
+                let parallel: Vec<f64> = participants.iter().map(|p| p.values[m].parallel).collect();
+                paired(measure, &serial, &parallel)
+                    .with_context(|| format!("the sessions operated by `{name}`"))
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        operators.push(OperatorReport { operator: name, participants, tests });
+    }
+    let mut between = Vec::new();
+    for (i, a) in operators.iter().enumerate() {
+        for b in &operators[i + 1..] {
+            let both: Vec<(&Participant, &Participant)> = a
+                .participants
+                .iter()
+                .filter_map(|p| {
+                    b.participants.iter().find(|q| q.participant == p.participant).map(|q| (p, q))
+                })
+                .collect();
+            if both.len() < 2 {
+                continue;
+            }
+            for (m, measure) in MEASURES.iter().enumerate() {
+                let mean = |p: &Participant| (p.values[m].serial + p.values[m].parallel) / 2.0;
+                let av: Vec<f64> = both.iter().map(|(p, _)| mean(p)).collect();
+                let bv: Vec<f64> = both.iter().map(|(_, q)| mean(q)).collect();
+                let test = paired(measure, &av, &bv)?;
+                between.push(BetweenTest { a: a.operator.clone(), b: b.operator.clone(), test });
+            }
+        }
+    }
+    Ok(StudyReport { operators, between })
 }
 
 /// Which way a measure is better, in words.
@@ -248,6 +328,7 @@ fn better(measure: &str) -> &'static str {
     match measure {
         "time_on_task" | "operator_idle" => "lower is better",
         "paint_removed" => "higher is better",
+        "force_error" => "lower is closer to the demonstrator",
         _ => "neither way is better by itself",
     }
 }
@@ -268,29 +349,73 @@ fn places(t: &PairedTest) -> usize {
 /// The report as Markdown.
 pub fn markdown(report: &StudyReport) -> String {
     let mut md = String::new();
-    let n = report.participants.len();
-    let serial_first =
-        report.participants.iter().filter(|p| p.order.first().is_some_and(|c| c == "serial")).count();
-    let _ = writeln!(
-        md,
-        "# Paired comparison: parallel (scheduled) − serial\n\n{n} participants ({serial_first} serial first, {} parallel first).\n",
-        n - serial_first
-    );
-    let _ = writeln!(
-        md,
-        "Each measure's mean per condition over the participants, and the paired test of parallel − serial: \
+    let several = report.operators.len() > 1;
+    if several {
+        let names: Vec<&str> = report.operators.iter().map(|o| o.operator.as_str()).collect();
+        let _ = writeln!(md, "# Sessions by operator: {}\n", names.join(", "));
+        let _ = writeln!(
+            md,
+            "The same participants' sessions under each operator (the same workpieces, conditions and order for a \
+participant number). Operators compared first, then each one's paired test of parallel − serial.\n"
+        );
+        between_table(&mut md, &report.between);
+    }
+    for operator in &report.operators {
+        let n = operator.participants.len();
+        let serial_first =
+            operator.participants.iter().filter(|p| p.order.first().is_some_and(|c| c == "serial")).count();
+        let heading = if several { "##" } else { "#" };
+        let by = if several { format!(" — operator `{}`", operator.operator) } else { String::new() };
+        let _ = writeln!(
+            md,
+            "{heading} Paired comparison: parallel (scheduled) − serial{by}\n\n{n} participants ({serial_first} serial first, {} parallel first).\n",
+            n - serial_first
+        );
+        if !several {
+            let _ = writeln!(
+                md,
+                "Each measure's mean per condition over the participants, and the paired test of parallel − serial: \
 the mean difference with its 95% t interval, the t statistic, its two-sided p, the same as an F, and the effect \
 size d_z (the mean difference over the differences' standard deviation). A difference whose interval excludes \
 0 is significant at 5% (then p < 0.05); figures are shown with enough decimals that an interval's ends are \
 not rounded to 0.\n"
+            );
+        }
+        condition_table(&mut md, &operator.tests);
+    }
+    let _ = writeln!(
+        md,
+        "Times in seconds, summed over a condition's rounds; paint removed (a share of the workpiece) and the force \
+error (the tool's mean deviation from the demonstrator's force at the same place, in N: the paint force over \
+paint, the clean force elsewhere) averaged over them; corrections counted. d_z's interval is the normal \
+approximation."
     );
+    md
+}
+
+fn p_text(p: Option<f64>) -> String {
+    p.map_or("–".to_owned(), |p| if p < 0.001 { format!("{p:.1e}") } else { format!("{p:.3}") })
+}
+
+fn dz_text(t: &PairedTest) -> String {
+    match (t.dz, t.dz_interval) {
+        (Some(d), Some(i)) => format!("{d:.2} [{:.2}, {:.2}]", i.lo, i.hi),
+        _ => "–".to_owned(),
+    }
+}
+
+fn num(x: Option<f64>, digits: usize) -> String {
+    x.map_or("–".to_owned(), |v| format!("{v:.digits$}"))
+}
+
+/// The paired tests of parallel − serial, a row per measure.
+fn condition_table(md: &mut String, tests: &[PairedTest]) {
     let _ = writeln!(
         md,
         "| measure | which way | serial | parallel | difference [95% CI] | t(df) | p | F(1, df) | d_z [≈95% CI] |"
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
-    let num = |x: Option<f64>, digits: usize| x.map_or("–".to_owned(), |v| format!("{v:.digits$}"));
-    for t in &report.tests {
+    for t in tests {
         let d = places(t);
         let _ = writeln!(
             md,
@@ -304,20 +429,49 @@ not rounded to 0.\n"
             t.interval.hi,
             num(t.t, 2),
             t.df,
-            t.p.map_or("–".to_owned(), |p| if p < 0.001 { format!("{p:.1e}") } else { format!("{p:.3}") }),
+            p_text(t.p),
             num(t.f, 2),
-            match (t.dz, t.dz_interval) {
-                (Some(d), Some(i)) => format!("{d:.2} [{:.2}, {:.2}]", i.lo, i.hi),
-                _ => "–".to_owned(),
-            },
+            dz_text(t),
         );
     }
+    let _ = writeln!(md);
+}
+
+/// The operators against each other, a row per measure and pair.
+fn between_table(md: &mut String, between: &[BetweenTest]) {
     let _ = writeln!(
         md,
-        "\nTimes in seconds, summed over a condition's rounds; paint removed (a share of the workpiece) averaged \
-over them; corrections counted. d_z's interval is the normal approximation."
+        "Each participant's value is their mean over the two conditions; each pair of operators is compared on the \
+participants both have, B − A with its 95% t interval (paired by participant), t, two-sided p and d_z. An \
+interval that excludes 0 separates the two operators at 5%.\n"
     );
-    md
+    let _ = writeln!(
+        md,
+        "| measure | which way | A | B | mean A | mean B | B − A [95% CI] | t(df) | p | d_z [≈95% CI] |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
+    for b in between {
+        let t = &b.test;
+        let d = places(t);
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {:.d$} | {:.d$} | {:.d$} [{:.d$}, {:.d$}] | {}({}) | {} | {} |",
+            t.measure,
+            better(&t.measure),
+            b.a,
+            b.b,
+            t.mean_serial,
+            t.mean_parallel,
+            t.mean_difference,
+            t.interval.lo,
+            t.interval.hi,
+            num(t.t, 2),
+            t.df,
+            p_text(t.p),
+            dz_text(t),
+        );
+    }
+    let _ = writeln!(md);
 }
 
 /// Where `study.md` and `study.json` go without `--out`: the one folder of sessions given, else
@@ -367,7 +521,14 @@ mod tests {
         let parallel = [0.8104, 0.8212, 0.8015, 0.8302, 0.8221];
         let test = paired("paint_removed", &serial, &parallel).expect("a test");
         assert!(test.interval.lo > 0.0 && test.interval.lo < 0.0005, "{:?}", test.interval);
-        let md = markdown(&StudyReport { participants: Vec::new(), tests: vec![test] });
+        let md = markdown(&StudyReport {
+            operators: vec![OperatorReport {
+                operator: "good".into(),
+                participants: Vec::new(),
+                tests: vec![test],
+            }],
+            between: Vec::new(),
+        });
         let row = md.lines().find(|l| l.starts_with("| paint_removed |")).expect("a row");
         assert!(row.contains("| higher is better |"), "{row}");
         let interval = row.split('[').nth(1).expect("an interval");

@@ -18,7 +18,9 @@ use std::path::{Path, PathBuf};
 use bevy_app::App;
 use fleet_corrective::ExternalInput;
 use fleet_corrective::driver::ResolvedSandingScene;
-use fleet_corrective::session::{At, Condition, SessionOutput, SessionPace, SessionRound};
+use fleet_corrective::session::{
+    At, Careless, Condition, SessionOutput, SessionPace, SessionRound, SimulatedParticipant,
+};
 use fleet_corrective::ticks::TickRow;
 use serde_json::json;
 
@@ -26,7 +28,7 @@ use crate::run::{RunError, check_out_dir, incomplete_dir};
 
 /// The header of `rounds.csv`.
 pub const ROUNDS_HEADER: &str = "participant,condition,position,round,time_on_task,operator_idle,paint_removed,\
-corrections,overlaps,total_time,serial_time,high_confidence_fraction";
+corrections,overlaps,total_time,serial_time,high_confidence_fraction,force_error";
 
 /// The header of `ticks.csv`.
 pub const TICKS_HEADER: &str =
@@ -46,6 +48,9 @@ pub struct ConditionTotals {
     pub corrections: usize,
     /// Ticks with a low-confidence robot nobody attended, summed over the rounds.
     pub overlaps: usize,
+    /// The tool's mean deviation from the demonstrator's force (N), averaged over the rounds'
+    /// workpieces (rounded to four decimals).
+    pub force_error: f64,
     /// Rounds.
     pub rounds: usize,
 }
@@ -61,6 +66,7 @@ pub fn totals(output: &SessionOutput, condition: Condition, dt: f64) -> Conditio
         paint_removed: round4(rounds.iter().map(|r| r.record.paint_removed.unwrap_or(0.0)).sum::<f64>() / n),
         corrections: rounds.iter().map(|r| r.record.corrections).sum(),
         overlaps: rounds.iter().map(|r| r.record.overlaps).sum(),
+        force_error: round4(rounds.iter().map(|r| r.record.force_error.unwrap_or(0.0)).sum::<f64>() / n),
         rounds: rounds.len(),
     }
 }
@@ -445,7 +451,7 @@ fn read_recorded(
 fn round_line(participant: usize, r: &SessionRound, dt: f64) -> String {
     let p = &r.record;
     format!(
-        "{},{},{},{},{:.2},{:.2},{:.4},{},{},{:.2},{:.2},{:.4}\n",
+        "{},{},{},{},{:.2},{:.2},{:.4},{},{},{:.2},{:.2},{:.4},{:.4}\n",
         participant,
         r.condition.name(),
         r.position,
@@ -458,6 +464,7 @@ fn round_line(participant: usize, r: &SessionRound, dt: f64) -> String {
         p.total_time * dt,
         p.serial_time * dt,
         p.high_confidence_fraction,
+        p.force_error.unwrap_or(0.0),
     )
 }
 
@@ -528,6 +535,7 @@ fn session_json(
         "participant": output.participant,
         "order": output.order.map(Condition::name),
         "operator": match operated { Operated::Simulated => "simulated", Operated::Person => "person" },
+        "simulated_participant": (operated == Operated::Simulated).then(|| protocol.simulated_participant.name()),
         "seed": s.seed,
         "robots": s.study.team.robots,
         "operators": s.study.team.operators,
@@ -550,16 +558,26 @@ pub struct Recording<'a, P> {
     pub record: &'a mut SessionRecord,
     /// Recorded inputs fed so far.
     fed: usize,
+    /// Whether the replayed rounds are fed the recorded inputs (a person's), or run by `pace`
+    /// again (a simulated participant's, which give the same inputs again).
+    feed_record: bool,
 }
 
 impl<'a, P: SessionPace> Recording<'a, P> {
-    /// `pace` with `record` written.
+    /// A person's session at `pace`, written to `record`; the rounds a resumption replays are fed
+    /// the recorded inputs.
     pub fn new(pace: P, record: &'a mut SessionRecord) -> Self {
-        Self { pace, record, fed: 0 }
+        Self { pace, record, fed: 0, feed_record: true }
+    }
+
+    /// A simulated participant's session at `pace`, written to `record`; the rounds a
+    /// resumption replays are run by `pace` too (it is deterministic), and compared.
+    pub fn simulated(pace: P, record: &'a mut SessionRecord) -> Self {
+        Self { pace, record, fed: 0, feed_record: false }
     }
 
     fn replaying(&self, at: &At) -> bool {
-        at.position * at.rounds + at.round < self.record.replayed()
+        self.feed_record && at.position * at.rounds + at.round < self.record.replayed()
     }
 }
 
@@ -605,13 +623,19 @@ pub fn run_simulated(
     let mut record = SessionRecord::begin(resolved, &dir, participant, begin, false)?;
     let mut app = bevy_app::App::new();
     app.insert_resource(super::samplers());
-    let output = fleet_corrective::session::run_session(
-        app,
-        &resolved.scene,
-        participant,
-        fleet_corrective::Corrector::Simulated,
-        &mut Recording::new(fleet_corrective::session::Fast, &mut record),
-    );
+    let kind = resolved.scene.protocol.clone().unwrap_or_default().simulated_participant;
+    let run = |pace: &mut dyn SessionPace| {
+        fleet_corrective::session::run_session(app, &resolved.scene, participant, kind.corrector(), pace)
+    };
+    let output = match kind {
+        SimulatedParticipant::Careless => {
+            let careless = Careless::new(&resolved.scene, participant);
+            run(&mut Recording::simulated(careless, &mut record))
+        }
+        SimulatedParticipant::Good | SimulatedParticipant::Absent => {
+            run(&mut Recording::simulated(fleet_corrective::session::Fast, &mut record))
+        }
+    };
     record.finish(resolved, &output, Operated::Simulated, &[])?;
     Ok((dir, output))
 }

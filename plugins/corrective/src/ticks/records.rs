@@ -93,6 +93,10 @@ pub struct PairRecord {
     /// The paint removed, averaged over the round's workpieces ([`crate::paint`]); `None` where
     /// the round was not simulated tick by tick.
     pub paint_removed: Option<f64>,
+    /// The tool's force error (N), averaged over the round's workpieces
+    /// ([`crate::paint::Sanded::force_error`]); `None` where the round was not simulated tick by
+    /// tick.
+    pub force_error: Option<f64>,
     /// The fewest steps between one robot leaving low confidence and another entering it
     /// (negative: an overlap); `None` without two robots' low stretches.
     pub closest_handover: Option<i64>,

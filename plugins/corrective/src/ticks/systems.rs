@@ -2,7 +2,7 @@
 //! (the simulated operator), adapt, advance, observe.
 
 use super::*;
-use crate::paint::{Sanded, round_paint_removed};
+use crate::paint::{Sanded, round_force_error, round_paint_removed};
 
 /// Starts a round when none is in progress: conf(t), the schedule, a workpiece per robot.
 #[allow(clippy::too_many_arguments)]
@@ -379,6 +379,7 @@ pub fn observe(
         task_time,
         adversary: false,
         paint_removed: Some(round_paint_removed(&task.task, sanded.iter())),
+        force_error: Some(round_force_error(sanded.iter())),
     });
     finished.write(RoundFinished {
         round: round.number,
