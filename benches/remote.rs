@@ -26,7 +26,7 @@ fn overrides(robots: usize, endpoint: &str, keys: &Path, hosting: &str) -> Vec<S
         "fleet.steps=1000000".into(),
         "agent=Expert((noise: 0.5))".into(),
         "allocation=Random((threshold: 0.2))".into(),
-        format!("environment.keys=\"{}\"", keys.display()),
+        format!("environment.keys=File(\"{}\")", keys.display()),
         format!("environment.listen=\"{endpoint}\""),
         "environment.deadline_ms=5000".into(),
         "environment.join_wait_s=120".into(),

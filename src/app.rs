@@ -25,6 +25,8 @@ pub struct AppOptions {
     /// A store of shared pretrainings ([`crate::pretrained`]): a learned agent whose
     /// pretraining is stored there starts from it, and one that pretrains stores its own.
     pub pretrained: Option<std::path::PathBuf>,
+    /// The run's folder, for parts that keep a file beside it ([`fleet_framework::RunFolder`]).
+    pub run_folder: Option<fleet_framework::RunFolder>,
 }
 
 /// Someone else who follows the pretraining (`fleet serve`'s pages): inserted into the app by the
@@ -224,6 +226,9 @@ pub fn build_app_with(
         app.insert_resource(fleet_framework::Learning(false));
     }
     register(&mut app);
+    if let Some(folder) = &options.run_folder {
+        app.insert_resource(folder.clone());
+    }
     scene.environment.install(&mut app);
     // An environment that could not be set up (a fleet that cannot listen) fails here, before
     // pretraining.

@@ -122,6 +122,20 @@ enum Command {
         /// Give up when no fleet welcomed the robots within this many seconds [default: wait].
         #[arg(long, value_name = "SECONDS")]
         join_timeout: Option<f64>,
+        /// The robots' keys file (`robot key` per line) [default: where the scene's `keys`
+        /// says; a scene whose keys are `Generated` needs the run's file, which the fleet prints].
+        #[arg(long, value_name = "FILE")]
+        keys: Option<PathBuf>,
+        /// With a `tls/` endpoint: the authority that signed the fleet's certificate and the
+        /// robots' (PEM).
+        #[arg(long, value_name = "FILE", requires_all = ["certificate", "private_key"])]
+        root_ca: Option<PathBuf>,
+        /// With a `tls/` endpoint: the robots' certificate, signed by --root-ca (PEM).
+        #[arg(long, value_name = "FILE", requires = "root_ca")]
+        certificate: Option<PathBuf>,
+        /// With a `tls/` endpoint: the certificate's private key (PEM).
+        #[arg(long, value_name = "FILE", requires = "root_ca")]
+        private_key: Option<PathBuf>,
         #[command(flatten)]
         overrides: SceneOverrides,
         /// Print nothing but errors.
@@ -695,12 +709,31 @@ fn run(cli: Cli, program: &Program) -> anyhow::Result<()> {
             );
         }
         #[cfg(feature = "remote")]
-        Command::Robots { scene, connect, robots, first, join_timeout, overrides, quiet } => {
+        Command::Robots {
+            scene,
+            connect,
+            robots,
+            first,
+            join_timeout,
+            keys,
+            root_ca,
+            certificate,
+            private_key,
+            overrides,
+            quiet,
+        } => {
             if let Some(s) = join_timeout {
                 anyhow::ensure!(s.is_finite() && s > 0.0, "--join-timeout {s}: a number of seconds above 0");
             }
             let resolved = crate::scene::load(&scene, &overrides.list())?;
-            let options = crate::robots::RobotsOptions { connect, first, robots, join_timeout, quiet };
+            let tls = match (root_ca, certificate, private_key) {
+                (Some(root_ca), Some(certificate), Some(private_key)) => {
+                    Some(fleet_robot::RobotTls { root_ca, certificate, private_key })
+                }
+                _ => None,
+            };
+            let options =
+                crate::robots::RobotsOptions { connect, first, robots, join_timeout, keys, tls, quiet };
             crate::robots::host(&resolved, &options)?;
         }
         Command::Schedule {

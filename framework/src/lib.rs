@@ -51,7 +51,9 @@ pub use fleet::{
     InterventionKind, Mode, NextObservations, Observations, ProposedActions, Ranking, Robot, RobotMetrics,
     RobotStates, StepOutcome, StepOutcomes,
 };
-pub use metrics::{FleetMetrics, SetupFailure, StepRecord, StopRequest, TraceEnabled, UnmetRequirement};
+pub use metrics::{
+    FleetMetrics, RunFolder, SetupFailure, StepRecord, StopRequest, TraceEnabled, UnmetRequirement,
+};
 pub use people::{PeopleInput, PeoplePlugin, PersonAnswer, PersonRequest};
 pub use priority::{
     Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder, RankReasons, Reasons,

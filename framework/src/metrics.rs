@@ -85,6 +85,18 @@ pub struct StopRequest(pub Option<String>);
 #[derive(Resource, Clone, Debug, Default)]
 pub struct UnmetRequirement(pub Option<String>);
 
+/// The folder a run writes its outputs into (`DIR`, whatever its work folder is called while it
+/// runs), for parts that keep a file beside them: a fleet's generated robot keys go to
+/// `DIR.keys`. Set by the run's driver before the parts are installed; absent where nothing is
+/// written (a check, an evaluation).
+#[derive(Resource, Clone, Debug, PartialEq, Eq)]
+pub struct RunFolder {
+    /// The run's folder.
+    pub dir: std::path::PathBuf,
+    /// Whether the run continues an interrupted one (its files beside it are kept).
+    pub resumed: bool,
+}
+
 /// A part that could not be set up while the app was built (a fleet that cannot listen at its
 /// endpoint): the field at fault and why. The app's builder returns it as its error, before
 /// anything slower (pretraining) is done.

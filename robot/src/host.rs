@@ -43,9 +43,22 @@ fn zenoh_error(e: impl std::fmt::Display) -> HostError {
     HostError::Zenoh(e.to_string())
 }
 
+/// The certificates a robot host shows a fleet at a `tls/` endpoint (PEM files): its own,
+/// signed by the authority the fleet trusts, and that authority, against which it checks the
+/// fleet's.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RobotTls {
+    /// The authority that signed the fleet's certificate and the robots'.
+    pub root_ca: std::path::PathBuf,
+    /// The host's certificate.
+    pub certificate: std::path::PathBuf,
+    /// Its private key.
+    pub private_key: std::path::PathBuf,
+}
+
 /// A zenoh session of a robot host: a peer that connects to the fleet's endpoint and listens on
-/// nothing itself.
-pub fn robot_session(endpoint: &str) -> Result<zenoh::Session, HostError> {
+/// nothing itself; at a `tls/` endpoint it shows `tls`'s certificate.
+pub fn robot_session(endpoint: &str, tls: Option<&RobotTls>) -> Result<zenoh::Session, HostError> {
     let mut config = zenoh::Config::default();
     let set = |config: &mut zenoh::Config, key: &str, value: String| {
         config.insert_json5(key, &value).map_err(|e| HostError::Zenoh(format!("{key}: {e}")))
@@ -55,6 +68,21 @@ pub fn robot_session(endpoint: &str) -> Result<zenoh::Session, HostError> {
     set(&mut config, "listen/endpoints", "[]".into())?;
     set(&mut config, "scouting/multicast/enabled", "false".into())?;
     set(&mut config, "scouting/gossip/enabled", "false".into())?;
+    match (tls, endpoint.starts_with("tls/")) {
+        (Some(tls), _) => {
+            let text = |p: &std::path::Path| format!("{:?}", p.display().to_string());
+            set(&mut config, "transport/link/tls/root_ca_certificate", text(&tls.root_ca))?;
+            set(&mut config, "transport/link/tls/connect_certificate", text(&tls.certificate))?;
+            set(&mut config, "transport/link/tls/connect_private_key", text(&tls.private_key))?;
+            set(&mut config, "transport/link/tls/enable_mtls", "true".into())?;
+        }
+        (None, true) => {
+            return Err(HostError::Zenoh(format!(
+                "{endpoint} is a TLS endpoint: the robots need a certificate the fleet's authority signed (--root-ca, --certificate, --private-key)"
+            )));
+        }
+        (None, false) => {}
+    }
     zenoh::open(config).wait().map_err(zenoh_error)
 }
 
@@ -110,18 +138,21 @@ struct Hosted {
     state: State,
 }
 
-/// How long robots wait for a fleet, and how often they ask to join.
-#[derive(Clone, Copy, Debug)]
+/// How long robots wait for a fleet, how often they ask to join, and the certificates they show
+/// at a `tls/` endpoint.
+#[derive(Clone, Debug)]
 pub struct HostOptions {
     /// Give up when no fleet welcomed a robot within this long (`None`: wait for ever).
     pub join_timeout: Option<Duration>,
     /// Between two hellos of a robot not welcomed yet.
     pub hello_every: Duration,
+    /// The host's certificates, for a fleet at a `tls/` endpoint.
+    pub tls: Option<RobotTls>,
 }
 
 impl Default for HostOptions {
     fn default() -> Self {
-        Self { join_timeout: None, hello_every: Duration::from_millis(200) }
+        Self { join_timeout: None, hello_every: Duration::from_millis(200), tls: None }
     }
 }
 
@@ -145,7 +176,7 @@ impl Host {
             return Err(HostError::FleetName(fleet.to_owned()));
         }
         Ok(Self {
-            session: robot_session(endpoint)?,
+            session: robot_session(endpoint, options.tls.as_ref())?,
             endpoint: endpoint.to_owned(),
             fleet: fleet.to_owned(),
             robots: Vec::new(),

@@ -36,5 +36,5 @@ pub mod host;
 pub mod protocol;
 
 pub use body::{Body, respond};
-pub use host::{Ended, Host, HostError, HostOptions, HostReport, MakeBody, robot_session};
+pub use host::{Ended, Host, HostError, HostOptions, HostReport, MakeBody, RobotTls, robot_session};
 pub use protocol::{Act, Command, DecodeError, Down, MoveOutcome, Report, Start, Up};

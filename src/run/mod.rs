@@ -329,6 +329,7 @@ pub fn run_with(
         announce_pretraining: options.progress == Progress::Auto && state.is_none(),
         skip_pretraining: state.is_some(),
         pretrained: options.pretrained.clone(),
+        run_folder: Some(fleet_framework::RunFolder { dir: dir.clone(), resumed: options.resume }),
         ..AppOptions::default()
     };
     let mut app = build_app_with(resolved, app_options, register)

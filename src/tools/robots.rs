@@ -2,7 +2,7 @@
 //! joins the fleet with its key and answers its commands until the run is over — for tests,
 //! demonstrations and load.
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use fleet_remote::RemoteEnvironment;
 use fleet_remote::link::SoloBody;
 use fleet_robot::{Host, HostOptions};
@@ -20,6 +20,10 @@ pub struct RobotsOptions {
     pub robots: Option<usize>,
     /// Give up when no fleet welcomed them within this many seconds [default: wait].
     pub join_timeout: Option<f64>,
+    /// The robots' keys file [default: where the scene's `keys` says].
+    pub keys: Option<std::path::PathBuf>,
+    /// The certificates the robots show a fleet at a `tls/` endpoint.
+    pub tls: Option<fleet_robot::RobotTls>,
     /// Print nothing but errors.
     pub quiet: bool,
 }
@@ -46,16 +50,24 @@ pub fn host(resolved: &ResolvedScene, options: &RobotsOptions) -> anyhow::Result
     if count == 0 || options.first + count > n {
         bail!("--first {} --robots {count}: the fleet has robots 0 to {}", options.first, n - 1);
     }
-    let keys = config.tokens.clone().context("invariant: a checked Remote config has its keys")?;
+    let (keys, place) = match (&options.keys, &config.tokens) {
+        (Some(path), _) => (fleet_remote::Keys::read(path, n)?, path.display().to_string()),
+        (None, Some(keys)) => ((**keys).clone(), config.keys.describe()),
+        (None, None) => bail!(
+            "{}: environment.keys: the fleet generates its robots' keys for each run; give the run's file with --keys (the fleet prints its path: `robots' keys: DIR.keys`)",
+            resolved.path.display()
+        ),
+    };
     let endpoint = options.connect.clone().unwrap_or_else(|| config.listen.clone());
     let host_options = HostOptions {
         join_timeout: options.join_timeout.map(std::time::Duration::from_secs_f64),
+        tls: options.tls.clone(),
         ..HostOptions::default()
     };
     let mut host = Host::connect(&endpoint, &config.name, host_options)?;
     for i in options.first..options.first + count {
         let Some(key) = keys.0.get(&i) else {
-            bail!("robot {i} has no key in {}", config.keys.display());
+            bail!("robot {i} has no key in {place}");
         };
         host.robot(i, key.clone());
     }

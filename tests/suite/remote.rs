@@ -31,7 +31,7 @@ fn remote_scene(dir: &Path, robots: usize, task: &str, remote: &str, steps: u64)
     let humans = (robots / 4).max(1);
     let scene = format!(
         "Scene(\n    seed: 3,\n    fleet: (robots: {robots}, humans: {humans}, min_teleop: 3, hard_reset: 3, steps: {steps}),\n    \
-         environment: Remote((task: {task}, keys: \"robots.keys\", listen: \"{endpoint}\", name: \"test\", {remote})),\n    \
+         environment: Remote((task: {task}, keys: File(\"robots.keys\"), listen: \"{endpoint}\", name: \"test\", {remote})),\n    \
          agent: Expert((noise: 0.8)),\n    allocation: Random((threshold: 0.2)),\n)\n"
     );
     let path = dir.join("remote.ron");
@@ -394,7 +394,7 @@ struct Rogue {
 
 impl Rogue {
     fn connect(endpoint: &str) -> Self {
-        let session = fleet_robot::robot_session(endpoint).expect("zenoh session");
+        let session = fleet_robot::robot_session(endpoint, None).expect("zenoh session");
         let (tx, replies) = std::sync::mpsc::channel();
         let subscriber = session
             .declare_subscriber("fleet/test/down/*")
@@ -704,7 +704,7 @@ fn robots_of_your_own_with_only_their_spaces_join_and_the_fleet_learns_from_thei
         format!(
             "Scene(\n    seed: 5,\n    fleet: (robots: {robots}, humans: 2, min_teleop: 3, hard_reset: 3, steps: 300),\n    \
              environment: Remote((task: Spaces((observation_dims: 2, action: Continuous(low: [-1.0, -1.0], high: [1.0, 1.0]), horizon: 60)), \
-             keys: \"robots.keys\", listen: \"{endpoint}\", name: \"test\", deadline_ms: 20000, join_wait_s: 120)),\n    \
+             keys: File(\"robots.keys\"), listen: \"{endpoint}\", name: \"test\", deadline_ms: 20000, join_wait_s: 120)),\n    \
              agent: Learned((members: 3, hidden: [24, 24], batch_size: 32, train_after: Some(0))),\n    \
              allocation: Cur((order: \"CU\", uncertainty_threshold: 0.002)),\n)\n"
         ),
@@ -1028,4 +1028,312 @@ fn a_full_disk_stops_a_remote_run_cleanly_and_it_resumes_with_its_robots_joining
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
             .expect("json");
     assert_eq!(summary["robot_joins"].as_u64(), Some(8), "each robot joined twice: {summary}");
+}
+
+/// `fleet check` of `scene_text` written into `dir`, with `env`: (success, stdout + stderr).
+fn check_scene(dir: &Path, scene_text: &str, env: &[(&str, &str)]) -> (bool, String) {
+    let path = dir.join("secrets.ron");
+    std::fs::write(&path, scene_text).expect("scene");
+    let out = fleet()
+        .args(["check", path.to_str().expect("utf-8")])
+        .envs(env.iter().copied())
+        .output()
+        .expect("runs");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    (out.status.success(), text)
+}
+
+fn secrets_scene(listen: &str, keys: &str, tls: &str) -> String {
+    format!(
+        "Scene(\n    seed: 1,\n    fleet: (robots: 2, humans: 1, min_teleop: 3, hard_reset: 3, steps: 10),\n    \
+         environment: Remote((task: Navigation(()), keys: {keys}, listen: \"{listen}\", name: \"test\"{tls})),\n    \
+         agent: Expert((noise: 0.8)),\n    allocation: Random((threshold: 0.2)),\n)\n"
+    )
+}
+
+/// Beyond loopback a fleet listens over TLS with its certificates, and takes no keys that others
+/// can read: literal keys in the scene are refused there (and warned about on loopback), as is a
+/// keys file or a private key readable by others.
+#[test]
+fn beyond_loopback_a_fleet_needs_tls_and_keys_that_only_its_owner_can_read() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    for name in ["ca.pem", "fleet.pem", "fleet.key"] {
+        std::fs::write(d.join(name), "not read by the check").expect("file");
+    }
+    std::fs::set_permissions(d.join("fleet.key"), std::fs::Permissions::from_mode(0o600)).expect("chmod");
+    let certificates =
+        ", tls: Some((root_ca: \"ca.pem\", certificate: \"fleet.pem\", private_key: \"fleet.key\"))";
+    let literal = "Literal(\"0 key-of-robot-0000\\n1 key-of-robot-0001\\n\")";
+
+    // Plain TCP beyond loopback: refused, naming what to do.
+    let (ok, said) = check_scene(d, &secrets_scene("tcp/192.0.2.10:7447", "Generated", ""), &[]);
+    assert!(!ok && said.contains("environment.listen") && said.contains("is beyond loopback"), "{said}");
+    assert!(said.contains("tls/192.0.2.10:7447"), "{said}");
+    // A TLS endpoint without certificates, and certificates for a TCP endpoint: refused.
+    let (ok, said) = check_scene(d, &secrets_scene("tls/127.0.0.1:7447", "Generated", ""), &[]);
+    assert!(!ok && said.contains("environment.tls") && said.contains("give the certificates"), "{said}");
+    let (ok, said) = check_scene(d, &secrets_scene("tcp/127.0.0.1:7447", "Generated", certificates), &[]);
+    assert!(!ok && said.contains("environment.tls"), "{said}");
+    // A missing certificate file is named.
+    let missing = certificates.replace("ca.pem", "nowhere.pem");
+    let (ok, said) = check_scene(d, &secrets_scene("tls/192.0.2.10:7447", "Generated", &missing), &[]);
+    assert!(!ok && said.contains("environment.tls.root_ca") && said.contains("nowhere.pem"), "{said}");
+    // TLS beyond loopback with generated keys: accepted.
+    let (ok, said) = check_scene(d, &secrets_scene("tls/192.0.2.10:7447", "Generated", certificates), &[]);
+    assert!(ok, "{said}");
+    // Literal keys: refused beyond loopback, warned about on it.
+    let (ok, said) = check_scene(d, &secrets_scene("tls/192.0.2.10:7447", literal, certificates), &[]);
+    assert!(!ok && said.contains("literal keys in the scene are refused beyond loopback"), "{said}");
+    let (ok, said) = check_scene(d, &secrets_scene("tcp/127.0.0.1:7447", literal, ""), &[]);
+    assert!(ok && said.contains("warning:") && said.contains("literal keys in the scene"), "{said}");
+    // A keys file others can read: refused beyond loopback until it is its owner's alone.
+    std::fs::write(d.join("robots.keys"), "0 key-of-robot-0000\n1 key-of-robot-0001\n").expect("keys");
+    std::fs::set_permissions(d.join("robots.keys"), std::fs::Permissions::from_mode(0o644)).expect("chmod");
+    let file = "File(\"robots.keys\")";
+    let (ok, said) = check_scene(d, &secrets_scene("tls/192.0.2.10:7447", file, certificates), &[]);
+    assert!(!ok && said.contains("can be read by others (mode 644)") && said.contains("chmod 600"), "{said}");
+    let (ok, said) = check_scene(d, &secrets_scene("tcp/127.0.0.1:7447", file, ""), &[]);
+    assert!(ok, "on loopback a readable keys file is the user's business: {said}");
+    std::fs::set_permissions(d.join("robots.keys"), std::fs::Permissions::from_mode(0o600)).expect("chmod");
+    let (ok, said) = check_scene(d, &secrets_scene("tls/192.0.2.10:7447", file, certificates), &[]);
+    assert!(ok, "{said}");
+    // The fleet's private key readable by others: refused beyond loopback.
+    std::fs::set_permissions(d.join("fleet.key"), std::fs::Permissions::from_mode(0o640)).expect("chmod");
+    let (ok, said) = check_scene(d, &secrets_scene("tls/192.0.2.10:7447", "Generated", certificates), &[]);
+    assert!(!ok && said.contains("environment.tls.private_key") && said.contains("mode 640"), "{said}");
+    // Keys from the environment: read when the scene is checked, an unset variable named.
+    let env = "Env(\"FLEET_TEST_KEYS\")";
+    let (ok, said) = check_scene(d, &secrets_scene("tcp/127.0.0.1:7447", env, ""), &[]);
+    assert!(!ok && said.contains("FLEET_TEST_KEYS is not set"), "{said}");
+    let keys = [("FLEET_TEST_KEYS", "0 key-of-robot-0000\n1 key-of-robot-0001\n")];
+    let (ok, said) = check_scene(d, &secrets_scene("tcp/127.0.0.1:7447", env, ""), &keys);
+    assert!(ok, "{said}");
+    let short = [("FLEET_TEST_KEYS", "0 short\n")];
+    let (ok, said) = check_scene(d, &secrets_scene("tcp/127.0.0.1:7447", env, ""), &short);
+    assert!(!ok && said.contains("the environment variable FLEET_TEST_KEYS, line 1"), "{said}");
+}
+
+/// Reads the fleet's stderr until it says where its generated keys are; returns the path and
+/// the lines read.
+fn generated_keys_path(stderr: &mut impl std::io::BufRead) -> (PathBuf, String) {
+    let mut seen = String::new();
+    for _ in 0..200 {
+        let mut line = String::new();
+        if stderr.read_line(&mut line).expect("stderr") == 0 {
+            break;
+        }
+        seen.push_str(&line);
+        if let Some(rest) = line.strip_prefix("robots' keys: ") {
+            let path = rest.split(" (").next().expect("a path");
+            return (PathBuf::from(path), seen);
+        }
+    }
+    panic!("the fleet did not say where its keys are: {seen}");
+}
+
+/// A fleet with `keys: Generated` writes new keys for each run beside its folder, readable by
+/// its owner alone, and says where once; robots given that file join, a host without it is told
+/// to ask for it.
+#[test]
+fn generated_keys_are_written_beside_the_run_for_its_owner_alone_and_let_the_robots_in() {
+    use std::io::BufRead as _;
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let scene = dir.path().join("generated.ron");
+    let text = secrets_scene(&endpoint, "Generated", ", deadline_ms: 20000, join_wait_s: 120")
+        .replace("steps: 10", "steps: 30");
+    std::fs::write(&scene, text).expect("scene");
+    // Without the run's file, a host is told where to find it.
+    let refused = fleet().args(["robots", scene.to_str().expect("utf-8")]).output().expect("runs");
+    let said = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success() && said.contains("give the run's file with --keys"), "{said}");
+
+    let out = dir.path().join("run");
+    let mut fleet_run = fleet()
+        .args(["run", scene.to_str().expect("utf-8"), "--quiet", "--out"])
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet run starts");
+    let mut stderr = std::io::BufReader::new(fleet_run.stderr.take().expect("stderr"));
+    let (keys, seen) = generated_keys_path(&mut stderr);
+    assert_eq!(keys, dir.path().join("run.keys"), "beside the run's folder: {seen}");
+    let mode = std::fs::metadata(&keys).expect("the keys file").permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600, "readable by its owner alone");
+    let text = std::fs::read_to_string(&keys).expect("keys");
+    let parsed = fleet_remote::Keys::parse(&text, 2).expect("a keys file");
+    assert_eq!(parsed.0.len(), 2);
+    assert!(parsed.0.values().all(|k| k.len() == 32), "128 random bits a robot: {text}");
+    let hosted = fleet()
+        .args(["robots", scene.to_str().expect("utf-8"), "--keys", keys.to_str().expect("utf-8")])
+        .args(["--join-timeout", "120"])
+        .output()
+        .expect("fleet robots runs");
+    let rest: String = stderr.lines().map_while(Result::ok).map(|l| l + "\n").collect();
+    let status = fleet_run.wait().expect("the run ends");
+    assert!(status.success(), "{seen}{rest}");
+    assert!(hosted.status.success(), "{}", String::from_utf8_lossy(&hosted.stderr));
+    assert_eq!(format!("{seen}{rest}").matches("robots' keys:").count(), 1, "said once");
+    assert!(
+        !out.join("run.keys").exists()
+            && std::fs::read_dir(&out)
+                .expect("run")
+                .all(|e| { !e.expect("entry").file_name().to_string_lossy().contains("keys") })
+    );
+    for file in ["scene.ron", "summary.json", "metrics.csv"] {
+        let written = std::fs::read_to_string(out.join(file)).expect("an output");
+        assert!(parsed.0.values().all(|k| !written.contains(k.as_str())), "{file} holds no key");
+    }
+    // A second run makes new keys.
+    let again = fleet()
+        .args(["run", scene.to_str().expect("utf-8"), "--quiet", "--force", "--out"])
+        .arg(&out)
+        .args(["--set", "environment.join_wait_s=0.2"])
+        .output()
+        .expect("runs");
+    assert!(!again.status.success(), "no robot joined");
+    let second = fleet_remote::Keys::parse(&std::fs::read_to_string(&keys).expect("keys"), 2).expect("keys");
+    assert_ne!(second, parsed, "each run its own keys");
+}
+
+/// Test certificates: an authority, the fleet's (for 127.0.0.1) and a robot host's, signed by
+/// it, in `dir` as `NAME.pem` and `NAME.key`.
+fn issue_certificates(dir: &Path, authority: &str, names: &[&str]) {
+    use rcgen::{
+        BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, KeyPair, KeyUsagePurpose,
+    };
+    let ca_key = KeyPair::generate().expect("a key");
+    let mut ca = CertificateParams::new(Vec::<String>::new()).expect("params");
+    ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    ca.distinguished_name.push(DnType::CommonName, format!("{authority} test authority"));
+    ca.key_usages =
+        vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign, KeyUsagePurpose::DigitalSignature];
+    let ca_cert = ca.self_signed(&ca_key).expect("the authority's certificate");
+    std::fs::write(dir.join(format!("{authority}.pem")), ca_cert.pem()).expect("write");
+    for name in names {
+        let key = KeyPair::generate().expect("a key");
+        let mut params =
+            CertificateParams::new(vec!["127.0.0.1".to_owned(), "localhost".to_owned()]).expect("params");
+        params.distinguished_name.push(DnType::CommonName, *name);
+        params.extended_key_usages =
+            vec![ExtendedKeyUsagePurpose::ServerAuth, ExtendedKeyUsagePurpose::ClientAuth];
+        let cert = params.signed_by(&key, &ca_cert, &ca_key).expect("signed");
+        std::fs::write(dir.join(format!("{name}.pem")), cert.pem()).expect("write");
+        std::fs::write(dir.join(format!("{name}.key")), key.serialize_pem()).expect("write");
+    }
+}
+
+/// A fleet at a `tls/` endpoint on loopback, with certificates the test makes: a host whose
+/// certificate another authority signed is not let in, one with a certificate the fleet's
+/// authority signed joins and its robots take part to the end.
+#[test]
+fn a_tls_fleet_lets_in_only_robots_whose_certificates_its_authority_signed() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    issue_certificates(d, "ca", &["fleet", "robots"]);
+    issue_certificates(d, "other-ca", &["stranger"]);
+    let endpoint = format!("tls/127.0.0.1:{}", free_port());
+    let scene = d.join("tls.ron");
+    let tls = ", tls: Some((root_ca: \"ca.pem\", certificate: \"fleet.pem\", private_key: \"fleet.key\")), deadline_ms: 20000, join_wait_s: 120";
+    let text = secrets_scene(&endpoint, "Generated", tls).replace("steps: 10", "steps: 30");
+    std::fs::write(&scene, text).expect("scene");
+    let out = d.join("run");
+    let mut fleet_run = fleet()
+        .args(["run", scene.to_str().expect("utf-8"), "--quiet", "--out"])
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet run starts");
+    let mut stderr = std::io::BufReader::new(fleet_run.stderr.take().expect("stderr"));
+    let (keys, seen) = generated_keys_path(&mut stderr);
+    let robots = |name: &str, authority: &str, timeout: &str| {
+        let file = |f: String| d.join(f).display().to_string();
+        fleet()
+            .args(["robots", scene.to_str().expect("utf-8"), "--keys", keys.to_str().expect("utf-8")])
+            .args(["--root-ca", &file(format!("{authority}.pem"))])
+            .args([
+                "--certificate",
+                &file(format!("{name}.pem")),
+                "--private-key",
+                &file(format!("{name}.key")),
+            ])
+            .args(["--join-timeout", timeout])
+            .output()
+            .expect("fleet robots runs")
+    };
+    // The right keys, a certificate another authority signed: the host trusts the fleet's
+    // certificate, but the fleet refuses its own in the handshake, and lets none of its robots
+    // in. And a host that does not trust the fleet's authority does not connect either.
+    for (name, trusts) in [("stranger", "ca"), ("robots", "other-ca")] {
+        let refused = robots(name, trusts, "3");
+        let said = String::from_utf8_lossy(&refused.stderr);
+        assert!(
+            !refused.status.success() && said.contains("welcomed robot"),
+            "{name}, trusting {trusts}: {said}"
+        );
+    }
+    // Without certificates a host does not try a TLS endpoint.
+    let bare = fleet()
+        .args(["robots", scene.to_str().expect("utf-8"), "--keys", keys.to_str().expect("utf-8")])
+        .args(["--join-timeout", "3"])
+        .output()
+        .expect("fleet robots runs");
+    let said = String::from_utf8_lossy(&bare.stderr);
+    assert!(!bare.status.success() && said.contains("is a TLS endpoint"), "{said}");
+    // The fleet's own authority: its robots join and take part to the end.
+    let hosted = robots("robots", "ca", "120");
+    let rest: String = std::io::BufRead::lines(stderr).map_while(Result::ok).map(|l| l + "\n").collect();
+    let status = fleet_run.wait().expect("the run ends");
+    assert!(status.success(), "{seen}{rest}");
+    let said = String::from_utf8_lossy(&hosted.stderr);
+    assert!(hosted.status.success() && said.contains("2 robots took part"), "{said}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("JSON");
+    assert_eq!(summary["robot_joins"], 2, "{summary}");
+}
+
+/// The Python client at a TLS fleet: with a certificate the fleet's authority signed, and the
+/// run's generated keys, its robots join and take part to the end.
+#[test]
+fn python_robots_join_a_tls_fleet_with_their_certificates() {
+    let Some(python) = python() else { return };
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    issue_certificates(d, "ca", &["fleet", "robots"]);
+    let endpoint = format!("tls/127.0.0.1:{}", free_port());
+    let scene = d.join("tls.ron");
+    let tls = ", tls: Some((root_ca: \"ca.pem\", certificate: \"fleet.pem\", private_key: \"fleet.key\")), deadline_ms: 20000, join_wait_s: 120";
+    let text = secrets_scene(&endpoint, "Generated", tls)
+        .replace("steps: 10", "steps: 30")
+        .replace("Navigation(())", "Navigation((horizon: 60))");
+    std::fs::write(&scene, text).expect("scene");
+    let out = d.join("run");
+    let mut fleet_run = fleet()
+        .args(["run", scene.to_str().expect("utf-8"), "--quiet", "--out"])
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fleet run starts");
+    let mut stderr = std::io::BufReader::new(fleet_run.stderr.take().expect("stderr"));
+    let (keys, seen) = generated_keys_path(&mut stderr);
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("robot/python/examples/point_robots.py");
+    let file = |f: &str| d.join(f).display().to_string();
+    let hosted = Command::new(&python)
+        .arg(&example)
+        .args([endpoint.as_str(), "test", keys.to_str().expect("utf-8"), "0", "2"])
+        .args([file("ca.pem"), file("robots.pem"), file("robots.key")])
+        .output()
+        .expect("python runs");
+    let rest: String = std::io::BufRead::lines(stderr).map_while(Result::ok).map(|l| l + "\n").collect();
+    let status = fleet_run.wait().expect("the run ends");
+    let said = String::from_utf8_lossy(&hosted.stderr);
+    assert!(status.success(), "{seen}{rest}\n{said}");
+    assert!(hosted.status.success() && said.contains("2 robots took part"), "{said}");
 }

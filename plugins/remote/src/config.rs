@@ -22,7 +22,76 @@ pub enum Hosting {
     InProcess,
 }
 
-/// `environment: Remote((task: Navigation(()), keys: "robots.keys"))`.
+/// Where the robots' keys come from (`environment.keys`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum KeySource {
+    /// Generated for each run: a random key for each of the N robots, written with mode 0600 to
+    /// `DIR.keys` beside the run's folder `DIR` (a resumed run keeps its file), its path printed
+    /// once; the robots are given that file (`fleet robots SCENE --keys DIR.keys`).
+    Generated,
+    /// A keys file, relative to the scene's directory; beyond loopback it must be readable by
+    /// its owner alone (mode 0600).
+    File(PathBuf),
+    /// The text of a keys file in an environment variable (read when the scene is checked).
+    Env(String),
+    /// Keys written in the scene itself, `"0 k3y…\n1 …"`: anyone who can read the scene can
+    /// join. Warned about on loopback, refused beyond it.
+    Literal(String),
+}
+
+impl KeySource {
+    /// Where the keys are, in words.
+    pub fn describe(&self) -> String {
+        match self {
+            Self::Generated => "this run's generated keys".into(),
+            Self::File(path) => path.display().to_string(),
+            Self::Env(name) => format!("the environment variable {name}"),
+            Self::Literal(_) => "the scene's literal keys".into(),
+        }
+    }
+}
+
+/// TLS for a fleet beyond loopback (`listen: "tls/HOST:PORT"`): the fleet shows its certificate,
+/// and every robot must show one signed by `root_ca` (mutual authentication). PEM files,
+/// relative to the scene's directory.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsConfig {
+    /// The certificate authority the fleet trusts: a robot connects only with a certificate it
+    /// signed (and checks the fleet's against it).
+    pub root_ca: PathBuf,
+    /// The fleet's certificate, issued for the host name or address the robots connect to.
+    pub certificate: PathBuf,
+    /// The certificate's private key; beyond loopback readable by its owner alone.
+    pub private_key: PathBuf,
+}
+
+/// Whether the endpoint `tcp/HOST:PORT` or `tls/HOST:PORT` is on this machine alone.
+pub fn is_loopback(endpoint: &str) -> bool {
+    let address = endpoint.split_once('/').map_or(endpoint, |(_, a)| a);
+    let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host.eq_ignore_ascii_case("localhost")
+        || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
+}
+
+/// Whether the file at `path` can be read by others than its owner (always `false` where the
+/// system has no such modes).
+fn readable_by_others(path: &Path) -> Option<u32> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(path).ok()?.permissions().mode() & 0o777;
+        (mode & 0o077 != 0).then_some(mode)
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = path;
+        None
+    }
+}
+
+/// `environment: Remote((task: Navigation(()), keys: Generated))`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RemoteConfig {
@@ -30,13 +99,18 @@ pub struct RemoteConfig {
     /// `fleet robots` simulates robots of it. For robots of your own that nothing here
     /// simulates, `Spaces((observation_dims: …, action: …, horizon: …))` ([`crate::SpacesConfig`]).
     pub task: EnvironmentChoice,
-    /// The file of the robots' keys: one line per robot, its index and its key (`7 k3y…`); `#`
-    /// starts a comment. A robot without a line cannot join; lines of robots beyond N are
-    /// ignored. Relative to the scene's directory.
-    pub keys: PathBuf,
-    /// The zenoh endpoint the fleet listens on.
+    /// Where the robots' keys come from ([`KeySource`]). A keys text has one line per robot, its
+    /// index and its key (`7 k3y…`); `#` starts a comment. A robot without a line cannot join;
+    /// lines of robots beyond N are ignored.
+    pub keys: KeySource,
+    /// The zenoh endpoint the fleet listens on: `tcp/HOST:PORT` on loopback, `tls/HOST:PORT`
+    /// (with `tls`) anywhere.
     #[serde(default = "default_listen")]
     pub listen: String,
+    /// The certificates of a `tls/` endpoint ([`TlsConfig`]); required for one, refused for a
+    /// `tcp/` one.
+    #[serde(default)]
+    pub tls: Option<TlsConfig>,
     /// The fleet's name in the zenoh keys (`fleet/<name>/…`): letters, digits, `-`, `_`.
     #[serde(default = "default_name")]
     pub name: String,
@@ -61,7 +135,8 @@ pub struct RemoteConfig {
     /// Where the robots run.
     #[serde(default)]
     pub hosting: Hosting,
-    /// The keys read from `keys` when the scene was checked (never written into a run's files).
+    /// The keys read from `keys` when the scene was checked (`None` for generated keys, made
+    /// when the run opens its link; never written into a run's files).
     #[serde(skip)]
     pub tokens: Option<Arc<Keys>>,
 }
@@ -160,15 +235,77 @@ impl Keys {
 }
 
 impl RemoteConfig {
-    /// Checks the config in its scene: the endpoint, the name and the times, the keys file read
-    /// (relative to the scene's directory, kept as an absolute path) and the task checked.
+    /// Checks the config in its scene: the endpoint (a `tcp/` one on loopback only, a `tls/` one
+    /// with its certificates), the name and the times, the keys read from where `keys` says
+    /// (a file relative to the scene's directory, kept as an absolute path; beyond loopback a
+    /// file only its owner can read, and no literal keys) and the task checked.
     pub fn resolve(&self, scene: &SceneContext<'_>) -> Result<Self, ConfigError> {
-        if !self.listen.starts_with("tcp/") || self.listen.len() <= 4 {
+        let tls_endpoint = self.listen.starts_with("tls/");
+        if !(self.listen.starts_with("tcp/") || tls_endpoint) || self.listen.len() <= 4 {
             return Err(ConfigError::new(
                 "listen",
-                format!("{:?}: a zenoh TCP endpoint such as \"tcp/127.0.0.1:7447\"", self.listen),
+                format!(
+                    "{:?}: a zenoh endpoint such as \"tcp/127.0.0.1:7447\" (loopback) or \"tls/0.0.0.0:7447\" (with `tls`)",
+                    self.listen
+                ),
             ));
         }
+        let loopback = is_loopback(&self.listen);
+        if !loopback && !tls_endpoint {
+            return Err(ConfigError::new(
+                "listen",
+                format!(
+                    "{} is beyond loopback: there robots join over TLS with certificates, so that no one joins who was not let in; listen at \"tls/{}\" with `tls: Some((root_ca: …, certificate: …, private_key: …))`",
+                    self.listen,
+                    &self.listen[4..]
+                ),
+            ));
+        }
+        let tls = match (&self.tls, tls_endpoint) {
+            (None, true) => {
+                return Err(ConfigError::new(
+                    "tls",
+                    format!(
+                        "{} is a TLS endpoint: give the certificates, `tls: Some((root_ca: \"ca.pem\", certificate: \"fleet.pem\", private_key: \"fleet.key\"))`",
+                        self.listen
+                    ),
+                ));
+            }
+            (Some(_), false) => {
+                return Err(ConfigError::new(
+                    "tls",
+                    format!("certificates are for a `tls/` endpoint; `listen` is {}", self.listen),
+                ));
+            }
+            (None, false) => None,
+            (Some(t), true) => {
+                let file = |field: &str, path: &Path| -> Result<PathBuf, ConfigError> {
+                    let full = scene.scene_dir.join(path);
+                    std::fs::File::open(&full).map_err(|e| {
+                        ConfigError::new(
+                            format!("tls.{field}"),
+                            format!("cannot read {}: {e}", full.display()),
+                        )
+                    })?;
+                    Ok(std::path::absolute(&full).unwrap_or(full))
+                };
+                let private_key = file("private_key", &t.private_key)?;
+                if let (false, Some(mode)) = (loopback, readable_by_others(&private_key)) {
+                    return Err(ConfigError::new(
+                        "tls.private_key",
+                        format!(
+                            "{} can be read by others (mode {mode:o}): beyond loopback the fleet's private key must be its owner's alone (chmod 600)",
+                            private_key.display()
+                        ),
+                    ));
+                }
+                Some(TlsConfig {
+                    root_ca: file("root_ca", &t.root_ca)?,
+                    certificate: file("certificate", &t.certificate)?,
+                    private_key,
+                })
+            }
+        };
         if !fleet_robot::protocol::valid_fleet_name(&self.name) {
             return Err(ConfigError::new(
                 "name",
@@ -178,9 +315,51 @@ impl RemoteConfig {
         if self.deadline_ms.get() <= 0.0 {
             return Err(ConfigError::new("deadline_ms", "must be more than 0"));
         }
-        let path = scene.scene_dir.join(&self.keys);
-        let keys =
-            Keys::read(&path, scene.fleet.robots).map_err(|e| ConfigError::new("keys", e.to_string()))?;
+        let robots = scene.fleet.robots;
+        let keys_error = |e: KeysError| ConfigError::new("keys", e.to_string());
+        let (keys, tokens) = match &self.keys {
+            KeySource::Generated => (KeySource::Generated, None),
+            KeySource::File(path) => {
+                let full = scene.scene_dir.join(path);
+                let keys = Keys::read(&full, robots).map_err(keys_error)?;
+                if let (false, Some(mode)) = (loopback, readable_by_others(&full)) {
+                    return Err(ConfigError::new(
+                        "keys",
+                        format!(
+                            "{} can be read by others (mode {mode:o}): beyond loopback the robots' keys must be their owner's alone (chmod 600), or `keys: Generated`",
+                            full.display()
+                        ),
+                    ));
+                }
+                (KeySource::File(std::path::absolute(&full).unwrap_or(full)), Some(keys))
+            }
+            KeySource::Env(name) => {
+                let text = std::env::var(name).map_err(|_| {
+                    ConfigError::new(
+                        "keys",
+                        format!("the environment variable {name} is not set (or not text)"),
+                    )
+                })?;
+                let keys = Keys::parse(&text, robots).map_err(|e| {
+                    ConfigError::new("keys", format!("the environment variable {name}, line {e}"))
+                })?;
+                (KeySource::Env(name.clone()), Some(keys))
+            }
+            KeySource::Literal(text) => {
+                if !loopback {
+                    return Err(ConfigError::new(
+                        "keys",
+                        format!(
+                            "literal keys in the scene are refused beyond loopback ({}): anyone who reads the scene could join; use `keys: Generated`, `File(…)` (mode 0600) or `Env(…)`",
+                            self.listen
+                        ),
+                    ));
+                }
+                let keys =
+                    Keys::parse(text, robots).map_err(|e| ConfigError::new("keys", format!("line {e}")))?;
+                (KeySource::Literal(text.clone()), Some(keys))
+            }
+        };
         // The task is checked as the Remote fleet's (a Spaces task is valid only there).
         let task = self.task.check(scene).map_err(|e| e.within("task"))?;
         if task.name() == "Remote" {
@@ -192,8 +371,22 @@ impl RemoteConfig {
                 "InProcess simulates the task's robots in the fleet's process; a Spaces task has no simulation, its robots join over the network",
             ));
         }
-        let keys_path = std::path::absolute(&path).unwrap_or(path);
-        Ok(Self { task, keys: keys_path, tokens: Some(Arc::new(keys)), ..self.clone() })
+        Ok(Self { task, keys, tls, tokens: tokens.map(Arc::new), ..self.clone() })
+    }
+
+    /// What a user should hear about before the run: literal keys, which anyone who reads the
+    /// scene can use.
+    pub fn warnings(&self) -> Vec<ConfigError> {
+        match &self.keys {
+            KeySource::Literal(_) => vec![ConfigError::new(
+                "keys",
+                format!(
+                    "literal keys in the scene: anyone who can read it can join the fleet at {} (fine on loopback, refused beyond it); `keys: Generated` makes new ones for each run",
+                    self.listen
+                ),
+            )],
+            _ => Vec::new(),
+        }
     }
 }
 

@@ -43,7 +43,7 @@ use fleet_robot::{Act, Command, Down, Report, Up};
 use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
-pub use config::{Hosting, Keys, KeysError, RemoteConfig};
+pub use config::{Hosting, KeySource, Keys, KeysError, RemoteConfig, TlsConfig, is_loopback};
 pub use link::LinkError;
 use link::{InProcess, Incoming, Transport, ZenohLink};
 pub use spaces::{ActionConfig, SpacesConfig, SpacesOnly};
@@ -105,6 +105,8 @@ pub struct RemoteEnvironment {
     notices: Notices,
     /// No robot joined in the join wait: the run does not start.
     none_joined: bool,
+    /// Where this run's generated keys were written (`keys: Generated`).
+    generated: Option<std::path::PathBuf>,
 }
 
 /// What happened to the robots since the last line on stderr, said in one line per kind at most
@@ -190,6 +192,7 @@ impl RemoteEnvironment {
             sessions: 0,
             limit,
             link: None,
+            generated: None,
             joined: false,
             last_start: None,
             counts: LinkCounts::default(),
@@ -266,27 +269,50 @@ impl RemoteEnvironment {
     /// Opens the link (listening at the endpoint, or the robots in-process) and says where
     /// robots connect on standard error. Robots may connect from now on; they are let in by
     /// [`RemoteEnvironment::join`].
-    pub fn open(&mut self) -> Result<(), LinkError> {
+    /// Generated keys (`keys: Generated`) are made here and written beside the run's `folder`.
+    pub fn open(&mut self, folder: Option<&fleet_framework::RunFolder>) -> Result<(), LinkError> {
         if self.link.is_some() {
             return Ok(());
         }
-        let keys = self.config.tokens.clone().unwrap_or_default();
         let n = self.robots.len();
         let link: Box<dyn Transport> = match self.config.hosting {
             Hosting::Network => {
-                let link = ZenohLink::listen(&self.config.listen, &self.config.name, n)?;
+                // Listening first: a taken port leaves no keys file behind.
+                let link =
+                    ZenohLink::listen(&self.config.listen, &self.config.name, n, self.config.tls.as_ref())?;
+                if self.config.keys == KeySource::Generated && self.config.tokens.is_none() {
+                    let (keys, path) = generated_keys(folder, n)?;
+                    self.config.tokens = Some(std::sync::Arc::new(keys));
+                    self.generated = Some(path);
+                }
                 eprintln!(
                     "robots connect to {} (fleet \"{}\", {n} robots, {} keys)",
                     self.config.listen,
                     self.config.name,
-                    keys.0.len()
+                    self.config.tokens.as_ref().map_or(0, |k| k.0.len())
                 );
                 Box::new(link)
             }
-            Hosting::InProcess => Box::new(InProcess::new(self.config.task.clone(), &keys, n)),
+            Hosting::InProcess => {
+                // Robots in the fleet's own process need no file to learn their keys from.
+                if self.config.tokens.is_none() {
+                    let keys = (0..n).map(|i| (i, format!("in-process-robot-{i:06}"))).collect();
+                    self.config.tokens = Some(std::sync::Arc::new(Keys(keys)));
+                }
+                let keys = self.config.tokens.clone().unwrap_or_default();
+                Box::new(InProcess::new(self.config.task.clone(), &keys, n))
+            }
         };
         self.link = Some(Mutex::new(link));
         Ok(())
+    }
+
+    /// Where the robots' keys are, in words (the generated file once it is written).
+    fn keys_place(&self) -> String {
+        match &self.generated {
+            Some(path) => path.display().to_string(),
+            None => self.config.keys.describe(),
+        }
     }
 
     /// Before the first step (once; later calls return at once): lets in the robots that ask
@@ -365,7 +391,7 @@ impl RemoteEnvironment {
             Up::Hello { token } => {
                 let keys = self.config.tokens.clone().unwrap_or_default();
                 match keys.0.get(&i) {
-                    None => self.refuse(i, format!("robot {i} has no key in {}", self.config.keys.display())),
+                    None => self.refuse(i, format!("robot {i} has no key in {}", self.keys_place())),
                     Some(k) if *k != token => self.refuse(i, "wrong key".into()),
                     Some(_) => {
                         self.sessions += 1;
@@ -663,6 +689,10 @@ impl NamedEnvironment for RemoteEnvironment {
         config.resolve(scene)
     }
 
+    fn warnings(config: &RemoteConfig, _scene: &SceneContext<'_>) -> Vec<ConfigError> {
+        config.warnings()
+    }
+
     fn from_config(config: &RemoteConfig, robots: usize, rng: &mut FleetRng) -> Self {
         RemoteEnvironment::new(config, robots, rng)
     }
@@ -680,9 +710,11 @@ impl NamedEnvironment for RemoteEnvironment {
         // The fleet listens (and says where) before anything slower, pretraining among it:
         // robots started first are let in at the first step, and a port that is taken is found
         // at once.
-        let opened = app.world_mut().resource_mut::<Env<RemoteEnvironment>>().env.open();
+        let folder = app.world().get_resource::<fleet_framework::RunFolder>().cloned();
+        let opened = app.world_mut().resource_mut::<Env<RemoteEnvironment>>().env.open(folder.as_ref());
         if let Err(e) = opened {
-            app.insert_resource(fleet_framework::SetupFailure(ConfigError::new("listen", e.to_string())));
+            let field = if e.endpoint.is_empty() && e.message.contains("keys") { "keys" } else { "listen" };
+            app.insert_resource(fleet_framework::SetupFailure(ConfigError::new(field, e.to_string())));
         }
         app.add_systems(Update, join_robots.in_set(ObserveSystems::Gather))
             .add_systems(Update, (reach_robots, begin_fresh_episodes).in_set(ObserveSystems::Note))
@@ -753,6 +785,63 @@ fn begin_fresh_episodes(mut env: ResMut<Env<RemoteEnvironment>>, mut robots: Res
         robots.reset_elapsed[i] = 0;
         robots.reset_due[i] = false;
     }
+}
+
+/// The generated keys of a run in `folder`: `DIR.keys` as a resumed run left it, or N new random
+/// keys written there with mode 0600 (the path is printed once, on stderr).
+fn generated_keys(
+    folder: Option<&fleet_framework::RunFolder>,
+    robots: usize,
+) -> Result<(Keys, std::path::PathBuf), LinkError> {
+    let fail = |message: String| LinkError { endpoint: String::new(), message };
+    let Some(folder) = folder else {
+        return Err(fail(
+            "keys: Generated writes the robots' keys beside a run's folder, and this command writes none: give `keys: File(…)` or `Env(…)`".into(),
+        ));
+    };
+    let mut name = folder.dir.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    name.push(".keys");
+    let path = folder.dir.with_file_name(name);
+    if folder.resumed && path.is_file() {
+        let keys = Keys::read(&path, robots).map_err(|e| fail(format!("keys: {e}")))?;
+        eprintln!("robots' keys: {} (this run's, kept from before it was interrupted)", path.display());
+        return Ok((keys, path));
+    }
+    let mut text =
+        String::from("# The robots' keys of one run of a fleet, generated when it started: `robot key`.\n");
+    let mut keys = std::collections::BTreeMap::new();
+    for robot in 0..robots {
+        let mut bytes = [0u8; 16];
+        getrandom::fill(&mut bytes)
+            .map_err(|e| fail(format!("keys: no randomness to make them from: {e}")))?;
+        let key: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
+        text.push_str(&format!("{robot} {key}\n"));
+        keys.insert(robot, key);
+    }
+    write_private(&path, &text).map_err(|e| fail(format!("keys: cannot write {}: {e}", path.display())))?;
+    eprintln!(
+        "robots' keys: {} (generated for this run, readable by you alone; give it to the robots, e.g. `fleet robots SCENE --keys {}`)",
+        path.display(),
+        path.display()
+    );
+    Ok((Keys(keys), path))
+}
+
+/// `text` into a new file at `path` that only its owner can read and write (mode 0600 from its
+/// creation: never readable by others, even for a moment).
+fn write_private(path: &std::path::Path, text: &str) -> std::io::Result<()> {
+    use std::io::Write as _;
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)?;
+    }
+    let _ = std::fs::remove_file(path);
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create_new(true);
+    #[cfg(unix)]
+    std::os::unix::fs::OpenOptionsExt::mode(&mut options, 0o600);
+    let mut file = options.open(path)?;
+    file.write_all(text.as_bytes())?;
+    file.sync_all()
 }
 
 #[cfg(test)]

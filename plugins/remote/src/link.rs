@@ -46,7 +46,10 @@ pub fn check_endpoint(endpoint: &str) -> Result<(), LinkError> {
 
 fn check_address(endpoint: &str) -> Result<(), String> {
     use std::net::{TcpListener, ToSocketAddrs};
-    let Some(address) = endpoint.strip_prefix("tcp/") else { return Ok(()) };
+    let Some(address) = endpoint.strip_prefix("tcp/").or_else(|| endpoint.strip_prefix("tls/")) else {
+        return Ok(());
+    };
+    let scheme = &endpoint[..3];
     let addrs: Vec<std::net::SocketAddr> = match address.to_socket_addrs() {
         Ok(addrs) => addrs.collect(),
         Err(e) => return Err(format!("{endpoint}: not an address here ({e})")),
@@ -60,7 +63,7 @@ fn check_address(endpoint: &str) -> Result<(), String> {
                 .unwrap_or(0);
             let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
             Err(format!(
-                "{endpoint} is in use; give another, e.g. --set environment.listen=tcp/{host}:{next}"
+                "{endpoint} is in use; give another, e.g. --set environment.listen={scheme}/{host}:{next}"
             ))
         }
         Err(e) => Err(format!("{endpoint}: cannot listen there: {e}")),
@@ -93,8 +96,15 @@ pub struct ZenohLink {
 }
 
 impl ZenohLink {
-    /// Listens at `endpoint` for the robots of the fleet `name` of `robots` robots.
-    pub fn listen(endpoint: &str, name: &str, robots: usize) -> Result<Self, LinkError> {
+    /// Listens at `endpoint` for the robots of the fleet `name` of `robots` robots; at a `tls/`
+    /// endpoint with `tls`'s certificates, and only robots with a certificate its authority
+    /// signed are let connect.
+    pub fn listen(
+        endpoint: &str,
+        name: &str,
+        robots: usize,
+        tls: Option<&crate::TlsConfig>,
+    ) -> Result<Self, LinkError> {
         let fail = |message: String| LinkError { endpoint: endpoint.to_owned(), message };
         check_endpoint(endpoint)?;
         let mut config = zenoh::Config::default();
@@ -106,6 +116,17 @@ impl ZenohLink {
             ("scouting/gossip/enabled", "false".to_owned()),
         ] {
             config.insert_json5(key, &value).map_err(|e| fail(format!("zenoh setting {key}: {e}")))?;
+        }
+        if let Some(tls) = tls {
+            let text = |p: &std::path::Path| format!("{:?}", p.display().to_string());
+            for (key, value) in [
+                ("transport/link/tls/root_ca_certificate", text(&tls.root_ca)),
+                ("transport/link/tls/listen_certificate", text(&tls.certificate)),
+                ("transport/link/tls/listen_private_key", text(&tls.private_key)),
+                ("transport/link/tls/enable_mtls", "true".to_owned()),
+            ] {
+                config.insert_json5(key, &value).map_err(|e| fail(format!("zenoh setting {key}: {e}")))?;
+            }
         }
         let session = zenoh::open(config).wait().map_err(|e| fail(plain(&e)))?;
         let alive = session

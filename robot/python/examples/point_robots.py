@@ -2,7 +2,10 @@
 and actions (the navigation scenes', and scenes/own_robots.ron's Spaces task): each starts near (-1, 0) and should reach the unit disc
 around (1, 0) without leaving the square [-2, 2]²; its own supervisor heads straight for the goal.
 
-    python point_robots.py ENDPOINT FLEET KEYS_FILE FIRST COUNT
+    python point_robots.py ENDPOINT FLEET KEYS_FILE FIRST COUNT [ROOT_CA CERTIFICATE PRIVATE_KEY]
+
+KEYS_FILE is the file the fleet printed (`robots' keys: runs/<run>.keys`, for a scene with
+`keys: Generated`); the three PEM files are for a fleet at a `tls/` endpoint.
 """
 
 import math
@@ -41,12 +44,13 @@ class PointRobot(Body):
 
 def main():
     endpoint, fleet, keys_file, first, count = sys.argv[1:6]
+    tls = tuple(sys.argv[6:9]) if len(sys.argv) >= 9 else None
     keys = {}
     for line in open(keys_file):
         words = line.split("#")[0].split()
         if len(words) == 2:
             keys[int(words[0])] = words[1]
-    host = Host(endpoint, fleet, join_timeout=120)
+    host = Host(endpoint, fleet, join_timeout=120, tls=tls)
     for i in range(int(first), int(first) + int(count)):
         host.robot(i, keys[i])
     report = host.run(lambda robot, seed: PointRobot(seed))

@@ -1,10 +1,11 @@
 """One process's robots on the network: they join the fleet, answer its commands by the fleet's
 rules, and leave when the run is over."""
 
+import json
 import queue
 import sys
 import time
-from typing import Callable, Dict, List, Optional
+from typing import Callable, Dict, List, Optional, Tuple
 
 import zenoh
 
@@ -71,14 +72,25 @@ class Report:
         return text
 
 
-def session(endpoint: str) -> "zenoh.Session":
-    """A zenoh peer that connects to the fleet's endpoint and listens on nothing itself."""
+def session(endpoint: str, tls: Optional[Tuple[str, str, str]] = None) -> "zenoh.Session":
+    """A zenoh peer that connects to the fleet's endpoint and listens on nothing itself; at a
+    `tls/` endpoint it shows `tls` = (root CA, certificate, private key), PEM files: its own
+    certificate signed by the authority the fleet trusts, against which it checks the fleet's."""
+    if endpoint.startswith("tls/") and tls is None:
+        raise ValueError(f"{endpoint} is a TLS endpoint: the robots need a certificate the fleet's "
+                         "authority signed, Host(..., tls=(root_ca, certificate, private_key))")
     conf = zenoh.Config()
     conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("connect/endpoints", f'["{endpoint}"]')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     conf.insert_json5("listen/endpoints", "[]")
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
+    if tls is not None:
+        root_ca, certificate, private_key = tls
+        conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(root_ca)))
+        conf.insert_json5("transport/link/tls/connect_certificate", json.dumps(str(certificate)))
+        conf.insert_json5("transport/link/tls/connect_private_key", json.dumps(str(private_key)))
+        conf.insert_json5("transport/link/tls/enable_mtls", "true")
     return zenoh.open(conf)
 
 
@@ -86,8 +98,8 @@ class Host:
     """Robots of one process: `Host(endpoint, fleet).robot(i, key)…run(make_body)`."""
 
     def __init__(self, endpoint: str, fleet: str = "fleet", hello_every: float = 0.2,
-                 join_timeout: Optional[float] = None):
-        self.endpoint, self.fleet = endpoint, fleet
+                 join_timeout: Optional[float] = None, tls: Optional[Tuple[str, str, str]] = None):
+        self.endpoint, self.fleet, self.tls = endpoint, fleet, tls
         self.hello_every, self.join_timeout = hello_every, join_timeout
         self.robots: Dict[int, str] = {}
 
@@ -100,7 +112,7 @@ class Host:
         over for all of them, or is gone (its liveliness token). `make_body(robot, seed)` makes a
         robot's body once it is welcomed. A robot the fleet refuses is said on stderr and left
         out, the others go on; `Refused` when it refuses them all. Returns how it ended."""
-        z = session(self.endpoint)
+        z = session(self.endpoint, self.tls)
         inbox: "queue.Queue" = queue.Queue()
         alive = {"there": None}
 
