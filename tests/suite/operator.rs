@@ -320,3 +320,53 @@ async fn a_closed_page_pauses_the_session_until_it_is_open_again() {
     assert!(clock["pauses"].as_u64().is_some_and(|p| p >= 1), "{clock}");
     assert!(clock["paused_seconds"].as_f64().is_some_and(|s| s >= 1.0), "{clock}");
 }
+
+/// Ctrl-C during a person's session leaves every finished round in `DIR.incomplete`; the same
+/// command with `--resume DIR` replays them from the record and goes on to a folder with the
+/// rows of a session never interrupted (no page and `--start-after 0`: every input is 0, so the
+/// two are the same session).
+#[test]
+fn ctrl_c_during_a_persons_session_loses_nothing_and_resume_finishes_it() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let served = |out: &Path, resume: bool| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_fleet"));
+        c.args(["schedule", &study_scene().display().to_string(), "--serve", "--bind", "127.0.0.1:0"])
+            .args(["--participant", "1", "--start-after", "0", "--quiet"])
+            .args([if resume { "--resume" } else { "--out" }, &out.display().to_string()]);
+        for set in overrides(10.0) {
+            c.args(["--set", &set]);
+        }
+        c.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().expect("fleet schedule starts")
+    };
+    let whole = dir.path().join("whole");
+    let done = served(&whole, false).wait_with_output().expect("ends");
+    assert!(done.status.success(), "{}", String::from_utf8_lossy(&done.stderr));
+
+    let cut = dir.path().join("cut");
+    let mut child = served(&cut, false);
+    let rounds = dir.path().join("cut.incomplete/rounds.csv");
+    let started = Instant::now();
+    while std::fs::read_to_string(&rounds).map_or(true, |t| t.lines().count() < 2) {
+        assert!(started.elapsed() < Duration::from_secs(120), "no round finished");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let killed = Command::new("kill").args(["-INT", &child.id().to_string()]).status().expect("kill");
+    assert!(killed.success());
+    let status = child.wait().expect("ends");
+    assert!(!status.success(), "interrupted");
+    assert!(!cut.exists(), "an interrupted session is not renamed into place");
+    let on_record = std::fs::read_to_string(&rounds).expect("the finished round is kept");
+    assert_eq!(on_record.lines().count(), 2, "the header and the first round: {on_record}");
+
+    let resumed = served(&cut, true).wait_with_output().expect("ends");
+    let said = String::from_utf8_lossy(&resumed.stderr);
+    assert!(resumed.status.success(), "{said}");
+    for file in ["scene.ron", "session.json", "rounds.csv", "schedules.json", "ticks.csv"] {
+        let read = |d: &Path| std::fs::read(d.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(read(&whole), read(&cut), "{file}: the resumed session differs from the whole one");
+    }
+    let clock: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cut.join("clock.json")).expect("clock.json"))
+            .expect("JSON");
+    assert_eq!(clock["replayed_rounds"], 1, "{clock}");
+}
