@@ -15,8 +15,8 @@ use serde::{Deserialize, Serialize};
 use crate::CorrectiveError;
 use crate::confidence::ConfidenceConfig;
 use crate::demonstrations::{SandingTaskConfig, demonstrations};
+use crate::protocol::ProtocolConfig;
 use crate::sampler::{Problem, SamplerRegistry, alternating};
-use crate::session::ProtocolConfig;
 use crate::study::{StudyConfig, TrialResult, ground_truth_high_confidence, run_trial_in};
 use crate::warping::{TaskModel, WarpWeights};
 

@@ -76,6 +76,7 @@ pub mod execution;
 pub mod margins;
 pub mod paint;
 pub mod plan;
+pub mod protocol;
 pub mod sampler;
 pub mod schedule;
 pub mod session;

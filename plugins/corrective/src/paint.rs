@@ -10,11 +10,7 @@
 
 use bevy_ecs::prelude::*;
 
-use crate::demonstrations::{FORCE, POSITION, Phase, SandingTaskConfig, TOOL, Workpiece};
-use crate::ticks::{
-    ActiveSchedule, ConfidenceState, CorrectiveModel, ExecutionRecord, Progress, SandingTask,
-};
-use crate::ticks::{CurrentWorkpiece, ScheduledRobot};
+use crate::demonstrations::{SandingTaskConfig, Workpiece};
 
 /// The abrasion each section of a workpiece has received this round, `abrasion[pass][section]`
 /// in N·s.
@@ -102,33 +98,8 @@ pub fn demonstrated_force(task: &SandingTaskConfig, painted: bool) -> f64 {
     if painted { task.paint_force } else { task.clean_force }
 }
 
-/// Advance, before the robots move: each running robot's tool abrades the section under it.
-pub fn sand(
-    model: Res<CorrectiveModel>,
-    state: Res<ConfidenceState>,
-    active: Res<ActiveSchedule>,
-    task: Res<SandingTask>,
-    mut robots: Query<(&ScheduledRobot, &Progress, &ExecutionRecord, &CurrentWorkpiece, &mut Sanded)>,
-) {
-    let Some(schedule) = active.schedule.as_ref() else { return };
-    let plans = schedule.plans(&model.0, &state.conf);
-    let seconds = task.task.sample_period();
-    for (robot, progress, record, workpiece, mut sanded) in &mut robots {
-        if !progress.running {
-            continue;
-        }
-        let Some(k) = plans[robot.index].sample(progress.time) else { continue };
-        let (Phase::Pass(pass), Some(executed)) = (model.0.phases[k], record.executed.get(k)) else {
-            continue;
-        };
-        if executed[TOOL] > 0.5 {
-            sanded.press(&task.task, &workpiece.0, pass, executed[POSITION], executed[FORCE], seconds);
-        }
-    }
-}
-
 /// The mean force error ([`Sanded::force_error`]) over the robots' workpieces this round.
-pub fn round_force_error<'a>(robots: impl Iterator<Item = (&'a Sanded, &'a CurrentWorkpiece)>) -> f64 {
+pub fn round_force_error<'a>(robots: impl Iterator<Item = (&'a Sanded, &'a Workpiece)>) -> f64 {
     let (sum, n) = robots.fold((0.0, 0usize), |(s, n), (sanded, _)| (s + sanded.force_error(), n + 1));
     if n == 0 { 0.0 } else { sum / n as f64 }
 }
@@ -136,17 +107,17 @@ pub fn round_force_error<'a>(robots: impl Iterator<Item = (&'a Sanded, &'a Curre
 /// The mean paint removed over the robots' workpieces this round.
 pub fn round_paint_removed<'a>(
     task: &SandingTaskConfig,
-    robots: impl Iterator<Item = (&'a Sanded, &'a CurrentWorkpiece)>,
+    robots: impl Iterator<Item = (&'a Sanded, &'a Workpiece)>,
 ) -> f64 {
     let (sum, n) =
-        robots.fold((0.0, 0usize), |(s, n), (sanded, w)| (s + sanded.paint_removed(task, &w.0), n + 1));
+        robots.fold((0.0, 0usize), |(s, n), (sanded, w)| (s + sanded.paint_removed(task, w), n + 1));
     if n == 0 { 0.0 } else { sum / n as f64 }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::demonstrations::{demonstrate, demonstrations};
+    use crate::demonstrations::{FORCE, POSITION, Phase, TOOL, demonstrate, demonstrations};
     use crate::warping::{TaskModel, WarpWeights};
     use fleet_framework::rng::stream;
 

@@ -360,7 +360,7 @@ impl Plugin for CorrectivePlugin {
                 Update,
                 (adapt, log_tick.run_if(resource_exists::<TickLog>)).chain().in_set(CorrectiveSystems::Adapt),
             )
-            .add_systems(Update, (super::paint::sand, advance).chain().in_set(CorrectiveSystems::Advance))
+            .add_systems(Update, (sand, advance).chain().in_set(CorrectiveSystems::Advance))
             .add_systems(Update, observe.in_set(CorrectiveSystems::Observe));
         app.insert_resource(CorrectorInUse(self.corrector))
             .insert_resource(ExternalInput(vec![0.0; self.team.operators]))

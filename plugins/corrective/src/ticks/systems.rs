@@ -2,6 +2,7 @@
 //! (the simulated operator), adapt, advance, observe.
 
 use super::*;
+use crate::demonstrations::{FORCE, POSITION, Phase, TOOL};
 use crate::paint::{Sanded, round_force_error, round_paint_removed};
 
 /// Starts a round when none is in progress: conf(t), the schedule, a workpiece per robot.
@@ -378,8 +379,8 @@ pub fn observe(
         switches: round.switches,
         task_time,
         adversary: false,
-        paint_removed: Some(round_paint_removed(&task.task, sanded.iter())),
-        force_error: Some(round_force_error(sanded.iter())),
+        paint_removed: Some(round_paint_removed(&task.task, sanded.iter().map(|(s, w)| (s, &w.0)))),
+        force_error: Some(round_force_error(sanded.iter().map(|(s, w)| (s, &w.0)))),
     });
     finished.write(RoundFinished {
         round: round.number,
@@ -394,4 +395,29 @@ pub fn observe(
     }
     round.running = false;
     round.number += 1;
+}
+
+/// Advance, before the robots move: each running robot's tool abrades the section under it.
+pub fn sand(
+    model: Res<CorrectiveModel>,
+    state: Res<ConfidenceState>,
+    active: Res<ActiveSchedule>,
+    task: Res<SandingTask>,
+    mut robots: Query<(&ScheduledRobot, &Progress, &ExecutionRecord, &CurrentWorkpiece, &mut Sanded)>,
+) {
+    let Some(schedule) = active.schedule.as_ref() else { return };
+    let plans = schedule.plans(&model.0, &state.conf);
+    let seconds = task.task.sample_period();
+    for (robot, progress, record, workpiece, mut sanded) in &mut robots {
+        if !progress.running {
+            continue;
+        }
+        let Some(k) = plans[robot.index].sample(progress.time) else { continue };
+        let (Phase::Pass(pass), Some(executed)) = (model.0.phases[k], record.executed.get(k)) else {
+            continue;
+        };
+        if executed[TOOL] > 0.5 {
+            sanded.press(&task.task, &workpiece.0, pass, executed[POSITION], executed[FORCE], seconds);
+        }
+    }
 }
