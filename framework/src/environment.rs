@@ -16,48 +16,7 @@ use crate::rng::FleetRng;
 use crate::sets::{InterveneSystems, ObserveSystems, StepSystems};
 use crate::snapshot::{StateAppExt, StateError, restore_with_stream, save_with_stream, type_label};
 
-/// The action space of an environment.
-#[derive(Clone, Debug, PartialEq)]
-pub enum ActionSpace {
-    /// A box: one `[low, high]` interval per action dimension.
-    Continuous {
-        /// Lower bounds, per dimension.
-        low: Vec<f32>,
-        /// Upper bounds, per dimension.
-        high: Vec<f32>,
-    },
-    /// `n` discrete actions, encoded as one value (the action index) in a one-column batch.
-    Discrete {
-        /// Number of actions.
-        n: usize,
-    },
-}
-
-impl ActionSpace {
-    /// Columns an action takes in a [`Batch`].
-    pub fn dims(&self) -> usize {
-        match self {
-            ActionSpace::Continuous { low, .. } => low.len(),
-            ActionSpace::Discrete { .. } => 1,
-        }
-    }
-
-    /// Clamps an action into the space (continuous), or to a valid index (discrete).
-    pub fn clip(&self, action: &mut [f32]) {
-        match self {
-            ActionSpace::Continuous { low, high } => {
-                for ((a, lo), hi) in action.iter_mut().zip(low).zip(high) {
-                    *a = if a.is_nan() { 0.0 } else { a.clamp(*lo, *hi) };
-                }
-            }
-            ActionSpace::Discrete { n } => {
-                for a in action.iter_mut() {
-                    *a = if a.is_nan() { 0.0 } else { a.round().clamp(0.0, (*n - 1) as f32) };
-                }
-            }
-        }
-    }
-}
+pub use crate::action::ActionSpace;
 
 /// A uniformly random action of `space`.
 pub fn random_action(space: &ActionSpace, rng: &mut FleetRng, action: &mut [f32]) {

@@ -1,5 +1,6 @@
 #![doc = include_str!("../README.md")]
 
+pub mod action;
 mod agent;
 mod allocation;
 mod config;

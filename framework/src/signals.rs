@@ -37,7 +37,7 @@
 use bevy_app::{App, Plugin, Update};
 use bevy_ecs::prelude::*;
 
-use crate::environment::ActionSpace;
+use crate::action::ActionSpace;
 use crate::fleet::{AllocationMetrics, Mode, Ranking, RobotStates, StepOutcomes};
 use crate::priority::{RankReasons, Reasons};
 use crate::sets::{RecordSystems, ScoreSystems};
