@@ -179,7 +179,7 @@ impl BallBalance {
         start: impl Fn(&Self, &mut FleetRng) -> ([f32; 2], [f32; 2]),
         mut policy: impl FnMut(&[f32], &mut FleetRng, &mut [f32]),
     ) -> Vec<Transition> {
-        let n = 32.min(transitions.max(1));
+        let n = crate::OFFLINE_ROBOTS.min(transitions.max(1));
         let mut env = Self::new(self.config.clone(), n, rng);
         for i in 0..n {
             let (b, g) = start(&env, rng);

@@ -260,7 +260,7 @@ impl BlockPush {
         start: impl Fn(&Self, &mut FleetRng) -> ([f32; 2], [f32; 2]),
         mut policy: impl FnMut(&Self, usize, &mut FleetRng) -> usize,
     ) -> Vec<StateTransition> {
-        let robots = 32.min(transitions.max(1));
+        let robots = crate::OFFLINE_ROBOTS.min(transitions.max(1));
         let mut env = self.scratch(robots, rng);
         let mut steps = vec![0usize; robots];
         for i in 0..robots {

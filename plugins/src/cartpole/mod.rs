@@ -198,7 +198,7 @@ impl Cartpole {
         spread: f32,
         length: u32,
     ) -> Vec<Transition> {
-        let n = 32.min(transitions.max(1));
+        let n = crate::OFFLINE_ROBOTS.min(transitions.max(1));
         let mut env = Self::bare(self.config.clone(), n, rng);
         let draw = |rng: &mut FleetRng| -> [f32; 4] {
             [(); 4].map(|_| if spread > 0.0 { rng.random_range(-spread..=spread) } else { 0.0 })
