@@ -505,7 +505,10 @@ impl Participant {
 
     /// Operates until the page says the session has ended; `each` is called with the page's
     /// tick whenever a robot needs the operator.
-    fn operate(&mut self, driver: &Driver, mut each: impl FnMut(&Driver, u64)) {
+    /// Operates the page until the session ends; `each(driver, tick, pressed_before)` is called
+    /// at every look at a page with a low robot, `pressed_before` saying that the key has been
+    /// pressed and is up now.
+    fn operate(&mut self, driver: &Driver, mut each: impl FnMut(&Driver, u64, bool)) {
         let start = Instant::now();
         loop {
             assert!(start.elapsed() < Duration::from_secs(300), "the session did not end");
@@ -519,7 +522,7 @@ impl Participant {
             }
             let want = seen[1].as_bool().unwrap_or(false);
             if seen[3].as_bool() == Some(true) {
-                each(driver, seen[2].as_u64().unwrap_or(0));
+                each(driver, seen[2].as_u64().unwrap_or(0), self.presses > 0 && !self.pressed);
             }
             match self.pending {
                 Some((_, w)) if w != want => self.pending = None,
@@ -557,7 +560,9 @@ fn two_simulated_participants_run_the_pilot_study_at_the_operator_page_and_compa
     }
     let dir = tempfile::tempdir().expect("temp dir");
     let study = dir.path().join("study");
-    let time_scale = 5.0;
+    // Ticks of 0.1 s: a stretch over paint outlasts the simulated person's reaction (150–250 ms)
+    // on a loaded machine too.
+    let time_scale = 2.5;
     for participant in 0..2usize {
         let out = study.join(format!("p{participant}"));
         let (child, url) = start_session(&out, participant, time_scale, &[]);
@@ -567,7 +572,7 @@ fn two_simulated_participants_run_the_pilot_study_at_the_operator_page_and_compa
         let mut shot = participant == 0;
         let mut other_inputs = participant == 1;
         let mut person = Participant::new(participant as u64 + 1);
-        person.operate(&driver, |driver, tick| {
+        person.operate(&driver, |driver, tick, pressed_before| {
             // Participant 0: a picture of the page while a robot needs the operator.
             if shot && tick > 20 {
                 let drawn = driver.script("return Number(document.getElementById('plan').dataset.segments || 0);");
@@ -577,8 +582,9 @@ fn two_simulated_participants_run_the_pilot_study_at_the_operator_page_and_compa
                 }
             }
             // Participant 1 also tries a gamepad (the stick 60% up) and the mouse (the slider's
-            // upper half held), once each.
-            if other_inputs {
+            // upper half held), once each, after its first press of a key, with the key up (so
+            // that a slow machine's few low stretches over paint are not spent on them).
+            if other_inputs && pressed_before {
                 other_inputs = false;
                 driver.script("navigator.getGamepads = () => [{ id: 'test pad', axes: [0, -0.6], buttons: [] }]; return 0;");
                 wait_for_text(driver, "u", "0.60");
