@@ -70,7 +70,7 @@ pub enum SimulatedParticipant {
     Good,
     /// Presses without looking at the workpiece: holds an input drawn uniformly from [−1, 1],
     /// drawn afresh about once a second (with probability Δt_s at each tick), whichever robot it
-    /// is at ([`Careless`]).
+    /// is at ([`crate::session::Careless`]).
     Careless,
     /// Never touches the controls: every input is 0, so nothing is corrected.
     Absent,
