@@ -126,7 +126,9 @@ fn crash_now() -> bool {
 
 /// Whether `FLEET_FAILPOINT=NAME:N` asks the process to crash at point `NAME` number `n`: a hook
 /// for the tests of crash safety (`state-write:N` halfway through the N-th state written,
-/// `after-step:N` once step N's rows are written), inert unless the variable is set.
+/// `after-step:N` once step N's rows are written, `session-round:N` once a session's N-th round
+/// is on disk, and `session-hold:N` holding the process there instead), inert unless the
+/// variable is set.
 pub(crate) fn failpoint(name: &str, n: u64) -> bool {
     std::env::var("FLEET_FAILPOINT").ok().is_some_and(|v| {
         v.strip_prefix(name).and_then(|r| r.strip_prefix(':')).and_then(|k| k.parse::<u64>().ok()) == Some(n)

@@ -328,8 +328,13 @@ async fn a_closed_page_pauses_the_session_until_it_is_open_again() {
 #[test]
 fn ctrl_c_during_a_persons_session_loses_nothing_and_resume_finishes_it() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let served = |out: &Path, resume: bool| {
+    let served = |out: &Path, resume: bool, hold: bool| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_fleet"));
+        if hold {
+            // Held once its first round is on disk, so that the interruption comes there on a
+            // slow machine too.
+            c.env("FLEET_FAILPOINT", "session-hold:1");
+        }
         c.args(["schedule", &study_scene().display().to_string(), "--serve", "--bind", "127.0.0.1:0"])
             .args(["--participant", "1", "--start-after", "0", "--quiet"])
             .args([if resume { "--resume" } else { "--out" }, &out.display().to_string()]);
@@ -339,11 +344,11 @@ fn ctrl_c_during_a_persons_session_loses_nothing_and_resume_finishes_it() {
         c.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().expect("fleet schedule starts")
     };
     let whole = dir.path().join("whole");
-    let done = served(&whole, false).wait_with_output().expect("ends");
+    let done = served(&whole, false, false).wait_with_output().expect("ends");
     assert!(done.status.success(), "{}", String::from_utf8_lossy(&done.stderr));
 
     let cut = dir.path().join("cut");
-    let mut child = served(&cut, false);
+    let mut child = served(&cut, false, true);
     let rounds = dir.path().join("cut.incomplete/rounds.csv");
     let started = Instant::now();
     while std::fs::read_to_string(&rounds).map_or(true, |t| t.lines().count() < 2) {
@@ -358,7 +363,7 @@ fn ctrl_c_during_a_persons_session_loses_nothing_and_resume_finishes_it() {
     let on_record = std::fs::read_to_string(&rounds).expect("the finished round is kept");
     assert_eq!(on_record.lines().count(), 2, "the header and the first round: {on_record}");
 
-    let resumed = served(&cut, true).wait_with_output().expect("ends");
+    let resumed = served(&cut, true, false).wait_with_output().expect("ends");
     let said = String::from_utf8_lossy(&resumed.stderr);
     assert!(resumed.status.success(), "{said}");
     for file in ["scene.ron", "session.json", "rounds.csv", "schedules.json", "ticks.csv"] {

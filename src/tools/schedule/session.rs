@@ -268,8 +268,13 @@ impl SessionRecord {
             &pretty(&serde_json::Value::Array(self.schedules.clone())),
         )?;
         append_synced(&self.work.join("rounds.csv"), &line)?;
-        if crate::run::state_file::failpoint("session-round", output.rounds.len() as u64) {
+        let done = output.rounds.len() as u64;
+        if crate::run::state_file::failpoint("session-round", done) {
             std::process::abort(); // as a crash would
+        }
+        // For a test that interrupts a session at a known place: held here, its round on disk.
+        while crate::run::state_file::failpoint("session-hold", done) {
+            std::thread::sleep(std::time::Duration::from_millis(100));
         }
         Ok(())
     }
