@@ -321,12 +321,14 @@ async fn a_closed_page_pauses_the_session_until_it_is_open_again() {
     assert!(clock["paused_seconds"].as_f64().is_some_and(|s| s >= 1.0), "{clock}");
 }
 
-/// Ctrl-C during a person's session leaves every finished round in `DIR.incomplete`; the same
-/// command with `--resume DIR` replays them from the record and goes on to a folder with the
-/// rows of a session never interrupted (no page and `--start-after 0`: every input is 0, so the
-/// two are the same session).
+/// A person's session killed midway (as Ctrl-C in its terminal, or any kill, ends it: the
+/// command keeps no handler) leaves every finished round in `DIR.incomplete`; the same command
+/// with `--resume DIR` replays them from the record and goes on to a folder with the rows of a
+/// session never interrupted (no page and `--start-after 0`: every input is 0, so the two are
+/// the same session). The test kills with SIGKILL: a process started in the background of a
+/// script ignores SIGINT, so Ctrl-C's signal would not reach it here.
 #[test]
-fn ctrl_c_during_a_persons_session_loses_nothing_and_resume_finishes_it() {
+fn a_persons_session_killed_midway_loses_nothing_and_resume_finishes_it() {
     let dir = tempfile::tempdir().expect("temp dir");
     let served = |out: &Path, resume: bool, hold: bool| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_fleet"));
@@ -355,8 +357,7 @@ fn ctrl_c_during_a_persons_session_loses_nothing_and_resume_finishes_it() {
         assert!(started.elapsed() < Duration::from_secs(120), "no round finished");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let killed = Command::new("kill").args(["-INT", &child.id().to_string()]).status().expect("kill");
-    assert!(killed.success());
+    child.kill().expect("killed");
     let status = child.wait().expect("ends");
     assert!(!status.success(), "interrupted");
     assert!(!cut.exists(), "an interrupted session is not renamed into place");
