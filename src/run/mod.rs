@@ -643,6 +643,17 @@ fn reopen(path: &Path, len: u64) -> Result<File, RunError> {
 
 /// The state `--resume` continues from: `None` when the run stopped before its first state was
 /// saved (it starts again from step 0). Nothing is changed on the way.
+/// The first line (from 1) where `a` and `b` differ, and that line of each, trimmed (an empty one
+/// past the end of the shorter).
+pub(crate) fn first_difference<'a>(a: &'a str, b: &'a str) -> (usize, &'a str, &'a str) {
+    let line = a
+        .lines()
+        .zip(b.lines())
+        .position(|(x, y)| x != y)
+        .unwrap_or_else(|| a.lines().count().min(b.lines().count()));
+    (line + 1, a.lines().nth(line).unwrap_or("").trim(), b.lines().nth(line).unwrap_or("").trim())
+}
+
 fn resume_state(dir: &Path, work: &Path, scene_text: &str) -> Result<Option<RunState>, RunError> {
     let error = |path: &Path, message: String| RunError::Resume { path: path.to_owned(), message };
     if !work.is_dir() {
@@ -657,18 +668,11 @@ fn resume_state(dir: &Path, work: &Path, scene_text: &str) -> Result<Option<RunS
     let scene_path = work.join("scene.ron");
     let written = fs::read_to_string(&scene_path).map_err(|e| error(&scene_path, e.to_string()))?;
     if written != scene_text {
-        let line = written
-            .lines()
-            .zip(scene_text.lines())
-            .position(|(a, b)| a != b)
-            .unwrap_or_else(|| written.lines().count().min(scene_text.lines().count()));
+        let (line, there, here) = first_difference(&written, scene_text);
         return Err(error(
             &scene_path,
             format!(
-                "the interrupted run is of another scene (from line {}: `{}` there, `{}` here): resume it with the scene it was started with, e.g. `fleet run {} --resume {}`",
-                line + 1,
-                written.lines().nth(line).unwrap_or("").trim(),
-                scene_text.lines().nth(line).unwrap_or("").trim(),
+                "the interrupted run is of another scene (from line {line}: `{there}` there, `{here}` here): resume it with the scene it was started with, e.g. `fleet run {} --resume {}`",
                 scene_path.display(),
                 dir.display()
             ),

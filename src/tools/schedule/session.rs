@@ -222,13 +222,8 @@ impl SessionRecord {
             if &line != want_line || &ticks != want_ticks {
                 // The first tick that differs says more than the round's totals.
                 let (file, want, got) = if &ticks != want_ticks {
-                    let row = want_ticks.lines().zip(ticks.lines()).position(|(a, b)| a != b);
-                    let row = row.unwrap_or_else(|| want_ticks.lines().count().min(ticks.lines().count()));
-                    (
-                        "ticks.csv",
-                        want_ticks.lines().nth(row).unwrap_or(""),
-                        ticks.lines().nth(row).unwrap_or(""),
-                    )
+                    let (_, want, got) = crate::run::first_difference(want_ticks, &ticks);
+                    ("ticks.csv", want, got)
                 } else {
                     ("rounds.csv", want_line.as_str(), line.as_str())
                 };
@@ -374,18 +369,11 @@ fn read_recorded(
     let scene_path = work.join("scene.ron");
     let written = read("scene.ron")?;
     if written != scene_text {
-        let line = written
-            .lines()
-            .zip(scene_text.lines())
-            .position(|(a, b)| a != b)
-            .unwrap_or_else(|| written.lines().count().min(scene_text.lines().count()));
+        let (line, there, here) = crate::run::first_difference(&written, scene_text);
         return Err(error(
             &scene_path,
             format!(
-                "the interrupted session is of another scene (from line {}: `{}` there, `{}` here): resume it with the scene and --set it was started with",
-                line + 1,
-                written.lines().nth(line).unwrap_or("").trim(),
-                scene_text.lines().nth(line).unwrap_or("").trim(),
+                "the interrupted session is of another scene (from line {line}: `{there}` there, `{here}` here): resume it with the scene and --set it was started with"
             ),
         ));
     }
