@@ -8,7 +8,7 @@ use std::path::Path;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 
-fn scene(robots: usize, humans: usize, allocation: &str) -> fleet::ResolvedScene {
+fn scene(robots: usize, humans: usize, allocation: &str) -> fleet_driver::ResolvedScene {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
     let overrides = vec![
         format!("fleet.robots={robots}"),
@@ -18,7 +18,7 @@ fn scene(robots: usize, humans: usize, allocation: &str) -> fleet::ResolvedScene
         // The fixed agent: this measures the loop, not the learner (see the policies benches).
         "agent=Expert((noise: 0.5))".into(),
     ];
-    fleet::scene::load(&path, &overrides).expect("valid scene")
+    fleet_driver::scene::load(&path, &overrides).expect("valid scene")
 }
 
 fn bench_step(c: &mut Criterion) {
@@ -29,7 +29,10 @@ fn bench_step(c: &mut Criterion) {
         for (robots, humans) in [(100, 10), (1000, 100)] {
             let resolved = scene(robots, humans, allocation);
             for trace in [false, true] {
-                let mut app = fleet::build_app(&resolved, fleet::AppOptions { trace, ..Default::default() });
+                let mut app = fleet_driver::build_app(
+                    &resolved,
+                    fleet_driver::AppOptions { trace, ..Default::default() },
+                );
                 // Past the first steps, where every robot is near the start.
                 for _ in 0..200 {
                     app.update();

@@ -19,7 +19,7 @@ use fleet_plugins::cartpole::{Cartpole, CartpoleConfig, CartpoleSupervisor};
 
 const N: usize = 100;
 
-fn scene(file: &str) -> fleet::ResolvedScene {
+fn scene(file: &str) -> fleet_driver::ResolvedScene {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(file);
     let overrides = [
         "fleet.robots=100",
@@ -29,7 +29,7 @@ fn scene(file: &str) -> fleet::ResolvedScene {
         "allocation=Random((threshold: 0.9))",
     ]
     .map(String::from);
-    fleet::scene::load(&path, &overrides).expect("valid scene")
+    fleet_driver::scene::load(&path, &overrides).expect("valid scene")
 }
 
 /// Steps `env` with every robot moving under `supervisor`'s actions for the current state, on
@@ -68,7 +68,7 @@ fn physics<E: Environment>(
 }
 
 fn fleet_step(c: &mut Criterion, file: &str) {
-    let mut app = fleet::build_app(&scene(file), fleet::AppOptions::default());
+    let mut app = fleet_driver::build_app(&scene(file), fleet_driver::AppOptions::default());
     for _ in 0..20 {
         app.update();
     }

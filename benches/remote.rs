@@ -76,14 +76,15 @@ fn main() {
             std::net::TcpListener::bind("127.0.0.1:0").expect("bind").local_addr().expect("address").port();
         let endpoint = format!("tcp/127.0.0.1:{port}");
 
-        let local = fleet::scene::load(&scene_path(), &overrides(robots, &endpoint, &keys, "InProcess"))
-            .expect("scene");
-        let mut app = fleet::build_app(&local, fleet::AppOptions::default());
+        let local =
+            fleet_driver::scene::load(&scene_path(), &overrides(robots, &endpoint, &keys, "InProcess"))
+                .expect("scene");
+        let mut app = fleet_driver::build_app(&local, fleet_driver::AppOptions::default());
         let in_process = time_steps(&mut app, steps);
         drop(app);
 
         let set = overrides(robots, &endpoint, &keys, "Network");
-        let remote = fleet::scene::load(&scene_path(), &set).expect("scene");
+        let remote = fleet_driver::scene::load(&scene_path(), &set).expect("scene");
         let mut host: Child = Command::new(env!("CARGO_BIN_EXE_fleet"))
             .arg("robots")
             .arg(scene_path())
@@ -92,7 +93,7 @@ fn main() {
             .stderr(Stdio::null())
             .spawn()
             .expect("fleet robots starts");
-        let mut app = fleet::build_app(&remote, fleet::AppOptions::default());
+        let mut app = fleet_driver::build_app(&remote, fleet_driver::AppOptions::default());
         for _ in 0..WARM_UP {
             app.update();
         }

@@ -18,8 +18,8 @@ fn main() -> anyhow::Result<()> {
         "allocation=Random((threshold: 0.8))",
     ]
     .map(String::from);
-    let resolved = fleet::scene::load(&scene, &overrides)?;
-    let mut app = fleet::build_app(&resolved, fleet::AppOptions::default());
+    let resolved = fleet_driver::scene::load(&scene, &overrides)?;
+    let mut app = fleet_driver::build_app(&resolved, fleet_driver::AppOptions::default());
 
     for t in 0..30 {
         app.update();

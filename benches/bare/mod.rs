@@ -18,17 +18,17 @@ use fleet_plugins::priority::CurPriority;
 /// Past the warmup of C.U.R. (500 steps), where humans start helping.
 pub const WARM_UP: usize = 1000;
 
-pub fn scene(robots: usize, humans: usize) -> fleet::ResolvedScene {
+pub fn scene(robots: usize, humans: usize) -> fleet_driver::ResolvedScene {
     // The fixed agent: this measures the loop, not the learner (see the policies benches).
     navigation(robots, humans, &["agent=Expert((noise: 0.5))"])
 }
 
 /// The navigation scene as written (the learner, pretrained), with online training or without.
-pub fn learned_scene(training: bool) -> fleet::ResolvedScene {
+pub fn learned_scene(training: bool) -> fleet_driver::ResolvedScene {
     navigation(100, 10, if training { &[] } else { &["agent.online_updates=false"] })
 }
 
-fn navigation(robots: usize, humans: usize, set: &[&str]) -> fleet::ResolvedScene {
+fn navigation(robots: usize, humans: usize, set: &[&str]) -> fleet_driver::ResolvedScene {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
     let mut overrides = vec![
         format!("fleet.robots={robots}"),
@@ -36,11 +36,11 @@ fn navigation(robots: usize, humans: usize, set: &[&str]) -> fleet::ResolvedScen
         "fleet.steps=1000000".into(),
     ];
     overrides.extend(set.iter().map(|s| s.to_string()));
-    fleet::scene::load(&path, &overrides).expect("valid scene")
+    fleet_driver::scene::load(&path, &overrides).expect("valid scene")
 }
 
-pub fn app(resolved: &fleet::ResolvedScene) -> App {
-    fleet::build_app(resolved, fleet::AppOptions::default())
+pub fn app(resolved: &fleet_driver::ResolvedScene) -> App {
+    fleet_driver::build_app(resolved, fleet_driver::AppOptions::default())
 }
 
 /// An intervention of the bare loop, kept in a slot per human.
@@ -95,7 +95,7 @@ pub struct BareFleet {
 
 impl BareFleet {
     /// The same parts the app builds for `resolved`, from the same generator streams.
-    pub fn new(resolved: &fleet::ResolvedScene) -> Self {
+    pub fn new(resolved: &fleet_driver::ResolvedScene) -> Self {
         let scene = &resolved.scene;
         let nav = scene.environment.config::<Navigation>().expect("a navigation scene");
         let map = nav.checked_map();
@@ -104,7 +104,7 @@ impl BareFleet {
         let env = Navigation::new(map.clone(), nav.clone(), n, &mut env_rng);
         let supervisor = NavigationSupervisor::new(&map, nav.supervisor.clone());
         // The scene's agent, built (and a learner pretrained) exactly as the app builds it.
-        let agent = fleet::app::build_agent(resolved, n, true).expect("the scene's agent builds");
+        let agent = fleet_driver::app::build_agent(resolved, n, true).expect("the scene's agent builds");
         let action_space = env.spaces().action;
         let cur = scene.allocation.config::<CurPriority>().expect("a C.U.R. allocation").clone();
         let (obs_dims, act_dims) = (env.spaces().observation_dims, action_space.dims());
@@ -372,7 +372,7 @@ impl BareFleet {
 }
 
 /// Runs the app and the bare loop side by side and panics at the first step where they differ.
-pub fn check_same_work(resolved: &fleet::ResolvedScene, steps: usize, every_rule: bool) {
+pub fn check_same_work(resolved: &fleet_driver::ResolvedScene, steps: usize, every_rule: bool) {
     let mut app = app(resolved);
     let mut bare = BareFleet::new(resolved);
     step_side_by_side(&mut app, &mut bare, steps, every_rule);

@@ -11,7 +11,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use fleet_corrective::confidence::{ConfidenceConfig, ConfidenceModel, Observations};
 use fleet_corrective::demonstrations::{Phase, SandingTaskConfig, demonstrations};
 use fleet_corrective::schedule::{SamplingConfig, optimize};
-use fleet_corrective::study::{StudyConfig, run_trial, run_trial_batch};
+use fleet_corrective::study::{StudyConfig, Trial, run_trial, run_trial_batch};
 use fleet_corrective::warping::{TaskModel, WarpWeights};
 use fleet_framework::rng::stream;
 
@@ -46,8 +46,26 @@ fn bench(c: &mut Criterion) {
     let confidence = ConfidenceConfig::default();
     let mut group = c.benchmark_group("trial");
     group.sample_size(10);
-    group.bench_function("ticks", |b| b.iter(|| run_trial(&model, &small, confidence, &study, 1, 0, || {})));
-    group.bench_function("batch", |b| b.iter(|| run_trial_batch(&model, &small, confidence, &study, 1, 0)));
+    group.bench_function("ticks", |b| {
+        b.iter(|| {
+            run_trial(
+                Trial { model: &model, task: &small, confidence, study: &study, seed: 1, number: 0 },
+                || {},
+            )
+        })
+    });
+    group.bench_function("batch", |b| {
+        b.iter(|| {
+            run_trial_batch(Trial {
+                model: &model,
+                task: &small,
+                confidence,
+                study: &study,
+                seed: 1,
+                number: 0,
+            })
+        })
+    });
     // The same at the study's settings (10 Hz, 5,000 samples per schedule), 4 pairs.
     let task = SandingTaskConfig::default();
     let model = TaskModel::learn(
@@ -58,10 +76,24 @@ fn bench(c: &mut Criterion) {
     );
     let study = StudyConfig { trials: 1, executions: 8, ..StudyConfig::default() };
     group.bench_function("ticks_study_settings", |b| {
-        b.iter(|| run_trial(&model, &task, confidence, &study, 1, 0, || {}))
+        b.iter(|| {
+            run_trial(
+                Trial { model: &model, task: &task, confidence, study: &study, seed: 1, number: 0 },
+                || {},
+            )
+        })
     });
     group.bench_function("batch_study_settings", |b| {
-        b.iter(|| run_trial_batch(&model, &task, confidence, &study, 1, 0))
+        b.iter(|| {
+            run_trial_batch(Trial {
+                model: &model,
+                task: &task,
+                confidence,
+                study: &study,
+                seed: 1,
+                number: 0,
+            })
+        })
     });
     group.finish();
 }

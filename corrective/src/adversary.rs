@@ -93,6 +93,10 @@ impl Plugin for AdversaryPlugin {
 }
 
 /// Writes the adversary's corrections for every low robot an operator is at.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "a bevy system takes one parameter per resource or query it touches"
+)]
 pub fn adversary(
     mut adversary: ResMut<Adversary>,
     round: Res<Round>,

@@ -17,7 +17,7 @@ use crate::confidence::ConfidenceConfig;
 use crate::demonstrations::{SandingTaskConfig, demonstrations};
 use crate::protocol::ProtocolConfig;
 use crate::sampler::{Problem, SamplerRegistry, alternating};
-use crate::study::{StudyConfig, TrialResult, ground_truth_high_confidence, run_trial_in};
+use crate::study::{StudyConfig, Trial, TrialResult, ground_truth_high_confidence, run_trial_in};
 use crate::warping::{TaskModel, WarpWeights};
 
 /// A corrective shared-autonomy scene, as written in a `.ron` file.
@@ -50,6 +50,20 @@ pub struct SandingScene {
     /// if the scene describes one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub protocol: Option<ProtocolConfig>,
+}
+
+impl SandingScene {
+    /// Trial `number` of this scene's study, with the task model it learned.
+    pub fn trial<'a>(&'a self, model: &'a TaskModel, number: usize) -> Trial<'a> {
+        Trial {
+            model,
+            task: &self.task,
+            confidence: self.confidence,
+            study: &self.study,
+            seed: self.seed,
+            number,
+        }
+    }
 }
 
 /// How the task model is learned from the demonstrations.
@@ -182,11 +196,10 @@ pub fn study(resolved: &ResolvedSandingScene, mut progress: impl FnMut(u64, u64)
                             let model = learn(s, k);
                             let mut app = App::new();
                             app.insert_resource(samplers.clone());
-                            let trial =
-                                run_trial_in(app, &model, &s.task, s.confidence, &s.study, s.seed, k, || {
-                                    // The receiver outlives the workers.
-                                    let _ = sender.send(());
-                                });
+                            let trial = run_trial_in(app, s.trial(&model, k), || {
+                                // The receiver outlives the workers.
+                                let _ = sender.send(());
+                            });
                             (k, model, trial)
                         })
                         .collect::<Vec<_>>()

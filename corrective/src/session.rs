@@ -135,7 +135,7 @@ pub fn run_session<P: SessionPace + ?Sized>(
     let registry = app.world_mut().get_resource_or_init::<SamplerRegistry>().clone();
     let model = crate::driver::learn(scene, 0);
     app.insert_resource(registry.clone());
-    let mut app = trial_app(app, &model, &scene.task, scene.confidence, study, scene.seed, 0);
+    let mut app = trial_app(app, scene.trial(&model, 0));
     let rounds_of = |executions: usize| executions / study.team.robots;
     // The warm-up: the simulated operator, the confidence learning.
     for _ in 0..rounds_of(protocol.warmup_executions) {

@@ -150,35 +150,37 @@ pub fn ground_truth_high_confidence(
     high as f64 / model.len().max(1) as f64
 }
 
+/// One trial of a study: what it learned from its demonstrations, the task, the confidence
+/// prior, the study's settings, the scene's seed and the trial's number (each trial draws its own
+/// random streams from the seed and its number).
+#[derive(Clone, Copy, Debug)]
+pub struct Trial<'a> {
+    /// The task model learned from the trial's demonstrations.
+    pub model: &'a TaskModel,
+    /// The sanding task.
+    pub task: &'a SandingTaskConfig,
+    /// The confidence prior and test.
+    pub confidence: ConfidenceConfig,
+    /// The study's settings.
+    pub study: &'a StudyConfig,
+    /// The scene's seed.
+    pub seed: u64,
+    /// The trial's number, from 0.
+    pub number: usize,
+}
+
 /// Runs one trial: an app with the corrective plugin, one update per control tick, until the
 /// rounds of the study are done (then, with learning frozen, the adversary's rounds);
 /// `after_pair` is called after each round (for progress).
-pub fn run_trial(
-    model: &TaskModel,
-    task: &SandingTaskConfig,
-    confidence: ConfidenceConfig,
-    study: &StudyConfig,
-    seed: u64,
-    trial: usize,
-    after_pair: impl FnMut(),
-) -> TrialResult {
-    run_trial_in(App::new(), model, task, confidence, study, seed, trial, after_pair)
+pub fn run_trial(trial: Trial<'_>, after_pair: impl FnMut()) -> TrialResult {
+    run_trial_in(App::new(), trial, after_pair)
 }
 
 /// [`run_trial`] in a given app — one that registered its own sampler in a
 /// [`SamplerRegistry`](super::sampler::SamplerRegistry), for instance.
-#[allow(clippy::too_many_arguments)]
-pub fn run_trial_in(
-    app: App,
-    model: &TaskModel,
-    task: &SandingTaskConfig,
-    confidence: ConfidenceConfig,
-    study: &StudyConfig,
-    seed: u64,
-    trial: usize,
-    mut after_pair: impl FnMut(),
-) -> TrialResult {
-    let mut app = trial_app(app, model, task, confidence, study, seed, trial);
+pub fn run_trial_in(app: App, trial: Trial<'_>, mut after_pair: impl FnMut()) -> TrialResult {
+    let study = trial.study;
+    let mut app = trial_app(app, trial);
     let mut sampling = Duration::ZERO;
     let mut schedules = 0;
     for phase in [Corrector::Simulated, Corrector::Adversary] {
@@ -210,15 +212,8 @@ pub fn run_trial_in(
 
 /// The app of one trial, ready to tick: `app` with the corrective plugin (the simulated operator
 /// correcting) and the adversary's, each update one control tick.
-pub fn trial_app(
-    mut app: App,
-    model: &TaskModel,
-    task: &SandingTaskConfig,
-    confidence: ConfidenceConfig,
-    study: &StudyConfig,
-    seed: u64,
-    trial: usize,
-) -> App {
+pub fn trial_app(mut app: App, trial: Trial<'_>) -> App {
+    let Trial { model, task, confidence, study, seed, number: trial } = trial;
     // A tick runs `Update` alone: bevy's `Main` would move seven empty schedules in and out of
     // the world around it, most of a tick's cost (BENCHMARKS.md). The messages are updated at
     // the tick's start instead of in `First`.
@@ -258,14 +253,8 @@ fn keep_first_and_last_schedules(pairs: &mut [PairRecord]) {
 /// The same trial for two paired robots without the ECS: the paper's loop as plain function
 /// calls (update the confidence, sample, execute the pair in one go, record). The reference
 /// the tick-by-tick plugin is checked against.
-pub fn run_trial_batch(
-    model: &TaskModel,
-    task: &SandingTaskConfig,
-    confidence: ConfidenceConfig,
-    study: &StudyConfig,
-    seed: u64,
-    trial: usize,
-) -> Vec<PairRecord> {
+pub fn run_trial_batch(trial: Trial<'_>) -> Vec<PairRecord> {
+    let Trial { model, task, confidence, study, seed, number: trial } = trial;
     let purpose = |p: &str| stream(seed, &format!("corrective-{p}-{trial}"));
     let (mut sampling, mut workpieces, mut operator) =
         (purpose("sampling"), purpose("workpieces"), purpose("operator"));

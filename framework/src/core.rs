@@ -43,7 +43,7 @@ fn learning(learning: Option<Res<Learning>>) -> bool {
 /// headless fleet, and running them empty cost 5% of the instructions of a step at N = 100
 /// (`benches/overhead.rs`, BENCHMARKS.md). The startup schedules (`Startup` and its neighbours)
 /// run once when the app is finished, in [`Plugin::cleanup`] (`app.finish(); app.cleanup();`, as
-/// `App::run` and `fleet::build_app` do), so they still come before the first step.
+/// `App::run` and `fleet_driver::build_app` do), so they still come before the first step.
 #[derive(Clone, Debug)]
 pub struct FleetPlugin {
     /// Sizes and times.

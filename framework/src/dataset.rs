@@ -47,6 +47,10 @@ impl HumanDataset {
 }
 
 /// Aggregate/Collect: builds [`StepTransitions`] and puts the step's teleop pairs into [`HumanDataset`].
+#[expect(
+    clippy::too_many_arguments,
+    reason = "a bevy system takes one parameter per resource or query it touches"
+)]
 pub fn collect_transitions(
     clock: Res<crate::fleet::FleetClock>,
     input: Res<crate::humans::HumanInput>,

@@ -411,6 +411,10 @@ pub fn observe_robots<E: Environment>(
 /// this step's sample of robots, against the policy's. The supervisor is asked with a copy of
 /// its random stream, and its own state is put back after the questions, so the run goes on as
 /// it would have; a supervisor that cannot save its state is not asked.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "a bevy system takes one parameter per resource or query it touches"
+)]
 pub fn ask_supervisor<E: Environment>(
     env: Res<Env<E>>,
     mut supervisor: ResMut<Sup<E>>,
@@ -449,6 +453,10 @@ pub fn ask_supervisor<E: Environment>(
 
 /// Intervene: each robot's executed action — the policy's, the supervisor's (or a person's) under
 /// teleop, or a no-op for robots that do not move.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "a bevy system takes one parameter per resource or query it touches"
+)]
 pub fn teleoperate<E: Environment>(
     env: Res<Env<E>>,
     mut supervisor: ResMut<Sup<E>>,

@@ -116,6 +116,10 @@ pub struct StepRecord {
 }
 
 /// Record: stores the step's metrics and trace line in [`StepRecord`] and advances the clock.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "a bevy system takes one parameter per resource or query it touches"
+)]
 pub fn record_step(
     mut clock: ResMut<FleetClock>,
     metrics: Res<FleetMetrics>,

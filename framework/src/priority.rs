@@ -209,6 +209,10 @@ fn restore_priority<P: PriorityFunction>(world: &mut World, bytes: &[u8]) -> Res
 }
 
 /// Score/Rank: runs the priority function and stores its ranking.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "a bevy system takes one parameter per resource or query it touches"
+)]
 pub fn rank_robots<P: PriorityFunction>(
     mut priority: ResMut<Priority<P>>,
     clock: Res<FleetClock>,

@@ -95,7 +95,7 @@ fn scripted(
     app
 }
 
-/// `app`, finished as `fleet::build_app` finishes its apps.
+/// `app`, finished as `fleet_driver::build_app` finishes its apps.
 fn finished(mut app: App) -> App {
     app.finish();
     app.cleanup();

@@ -2,7 +2,7 @@
 //! own modules wrap these functions; see the README's "From Python" for their use.
 //!
 //! Everything a scene does from Python runs through the same library as the command line
-//! (`fleet::scene`, `fleet::run`, `fleet::eval`, `fleet::sweep`), so a run from Python writes the
+//! (`fleet_driver::scene`, `fleet_driver::run`, `fleet_driver::eval`, `fleet_studies::sweep`), so a run from Python writes the
 //! same bytes as `fleet run`. Python environments and agents are registered as `Python`
 //! (`environment.rs`, `agent.rs`); the objects a call is given live in `given.rs` for its duration.
 
@@ -15,7 +15,7 @@ mod tables;
 
 use std::path::PathBuf;
 
-use fleet::run::{Progress, RunError, RunOptions};
+use fleet_driver::run::{Progress, RunError, RunOptions};
 use fleet_framework::Registry;
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
@@ -110,8 +110,8 @@ fn set_list(
 }
 
 /// Loads and checks a scene with the objects given.
-fn load(py: Python<'_>, scene: &std::path::Path, set: &[String]) -> PyResult<fleet::ResolvedScene> {
-    fleet::scene::load(scene, set).map_err(|e| match given::take_raised() {
+fn load(py: Python<'_>, scene: &std::path::Path, set: &[String]) -> PyResult<fleet_driver::ResolvedScene> {
+    fleet_driver::scene::load(scene, set).map_err(|e| match given::take_raised() {
         Some(raised) => raised,
         None => scene_error(py, &e),
     })
@@ -144,7 +144,7 @@ fn run(
     registry().scope(|| {
         given::with(objects(environment, agent), || {
             let resolved = load(py, &scene, &set)?;
-            for warning in fleet::scene::warnings(&resolved) {
+            for warning in fleet_driver::scene::warnings(&resolved) {
                 eprintln!("warning: {}: {warning}", scene.display());
             }
             let options = RunOptions {
@@ -158,14 +158,14 @@ fn run(
             };
             // Other Python threads run meanwhile; the parts' callbacks take the interpreter back
             // for each call.
-            let result = py.detach(|| fleet::run::run_with(&resolved, &options, stop::install));
+            let result = py.detach(|| fleet_driver::run::run_with(&resolved, &options, stop::install));
             let summary = match result {
                 Ok(summary) => summary,
                 Err(RunError::Build { error, .. }) if given::has_raised() => return Err(failure(py, error)),
                 Err(e) => return Err(failure(py, e)),
             };
             if !quiet {
-                eprint!("{}", fleet::run::summary_table(&summary));
+                eprint!("{}", fleet_driver::run::summary_table(&summary));
             }
             let text = std::fs::read_to_string(summary.dir.join("summary.json")).map_err(|e| {
                 FleetError::new_err(format!("{}: {e}", summary.dir.join("summary.json").display()))
@@ -192,7 +192,7 @@ fn check(
     registry().scope(|| {
         given::with(objects(environment, agent), || {
             let resolved = load(py, &scene, &set)?;
-            Ok((resolved.to_ron(), fleet::scene::warnings(&resolved)))
+            Ok((resolved.to_ron(), fleet_driver::scene::warnings(&resolved)))
         })
     })
 }
@@ -200,6 +200,10 @@ fn check(
 /// Rolls a policy out as `fleet eval` does; returns the report's values.
 #[pyfunction]
 #[pyo3(signature = (scene, policy, episodes, checkpoint, overrides, environment, agent))]
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the Python function's arguments, each a keyword of `fleet.eval`"
+)]
 fn eval(
     py: Python<'_>,
     scene: PathBuf,
@@ -211,8 +215,8 @@ fn eval(
     agent: Option<(String, Py<PyAny>)>,
 ) -> PyResult<Py<PyDict>> {
     let policy = match policy {
-        "supervisor" => fleet::eval::EvalPolicy::Supervisor,
-        "agent" => fleet::eval::EvalPolicy::Agent,
+        "supervisor" => fleet_driver::eval::EvalPolicy::Supervisor,
+        "agent" => fleet_driver::eval::EvalPolicy::Agent,
         other => {
             return Err(pyo3::exceptions::PyValueError::new_err(format!(
                 "policy: \"supervisor\" or \"agent\", not {other:?}"
@@ -226,7 +230,7 @@ fn eval(
     registry().scope(|| {
         given::with(objects(environment, agent), || {
             let resolved = load(py, &scene, &set)?;
-            let evaluated = fleet::eval::evaluated_environment(&resolved.scene);
+            let evaluated = fleet_driver::eval::evaluated_environment(&resolved.scene);
             if evaluated.name() == "Spaces" {
                 return Err(FleetError::new_err(format!(
                     "{}: environment.task: the robots' task is Spaces, which nothing here simulates: there is nothing to evaluate a policy on",
@@ -241,10 +245,10 @@ fn eval(
             }
             let loaded = checkpoint
                 .as_ref()
-                .map(|dir| fleet::eval::load_agent(&resolved, dir))
+                .map(|dir| fleet_driver::eval::load_agent(&resolved, dir))
                 .transpose()
                 .map_err(|e| failure(py, e))?;
-            let report = fleet::eval::evaluate(&resolved, policy, episodes, loaded);
+            let report = fleet_driver::eval::evaluate(&resolved, policy, episodes, loaded);
             if let Some(raised) = given::take_raised() {
                 return Err(raised);
             }
@@ -279,8 +283,8 @@ fn sweep(
         return Err(pyo3::exceptions::PyValueError::new_err("jobs: at least 1"));
     }
     registry().scope(|| {
-        let plan = fleet::sweep::plan_with(&sweep, &set).map_err(|e| failure(py, e))?;
-        let options = fleet::sweep::SweepOptions {
+        let plan = fleet_studies::sweep::plan_with(&sweep, &set).map_err(|e| failure(py, e))?;
+        let options = fleet_studies::sweep::SweepOptions {
             out,
             jobs,
             program,
@@ -288,12 +292,12 @@ fn sweep(
             force,
         };
         // The cells are processes of their own: nothing here needs Python while they run.
-        let report = py.detach(|| fleet::sweep::run(&plan, &options)).map_err(|e| failure(py, e))?;
+        let report = py.detach(|| fleet_studies::sweep::run(&plan, &options)).map_err(|e| failure(py, e))?;
         let d = PyDict::new(py);
         d.set_item("dir", report.dir.display().to_string())?;
         d.set_item("ran", report.ran)?;
         d.set_item("skipped", report.skipped)?;
-        d.set_item("summary", fleet::aggregate::summary_markdown(&report.groups))?;
+        d.set_item("summary", fleet_studies::aggregate::summary_markdown(&report.groups))?;
         Ok(d.unbind())
     })
 }

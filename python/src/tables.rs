@@ -220,7 +220,8 @@ fn trace(path: &Path) -> PyResult<RecordBatch> {
 
 /// `human_data.bin` (the dataset D) as a record batch.
 fn dataset(path: &Path) -> PyResult<RecordBatch> {
-    let ((od, ad), pairs) = fleet::human_log::read_with_dimensions(path).map_err(|e| fail(path, e))?;
+    let ((od, ad), pairs) =
+        fleet_driver::run::human_log::read_with_dimensions(path).map_err(|e| fail(path, e))?;
     let t = UInt64Array::from_iter_values(pairs.iter().map(|p| p.t));
     let robot = UInt32Array::from_iter_values(pairs.iter().map(|p| p.robot));
     let human = UInt32Array::from_iter_values(pairs.iter().map(|p| p.human));
@@ -262,7 +263,7 @@ pub fn export(py: Python<'_>, dir: PathBuf, out: Option<PathBuf>) -> PyResult<Ve
         let sources: [(&str, &str, Reader); 3] = [
             ("metrics", "metrics.csv", metrics),
             ("trace", "trace.jsonl", trace),
-            ("dataset", fleet::human_log::HUMAN_LOG, dataset),
+            ("dataset", fleet_driver::run::human_log::HUMAN_LOG, dataset),
         ];
         for (name, source, read) in sources {
             let source = dir.join(source);

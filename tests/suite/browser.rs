@@ -294,7 +294,7 @@ fn a_person_in_a_browser_supervises_with_the_keyboard_and_the_dashboard_renders(
     }
 
     // D holds exactly the key presses' actions, for those robots at those steps, by the seat.
-    let pairs = fleet::human_log::read(&out.join("human_data.bin")).expect("log");
+    let pairs = fleet_driver::run::human_log::read(&out.join("human_data.bin")).expect("log");
     let by_seat: Vec<(u64, u32)> = pairs.iter().filter(|p| p.human == 0).map(|p| (p.t, p.robot)).collect();
     assert_eq!(by_seat, pressed);
     assert!(pairs.iter().filter(|p| p.human == 0).all(|p| p.action == vec![1.0, 0.0]));
@@ -459,7 +459,7 @@ fn two_people_in_two_browsers_supervise_the_four_block_pushing_robots() {
     keep(&out, &dir.path().join("dashboard.png"), "block_push_dashboard.png");
 
     // D: each person's pushes, for the robots they held at those steps, labelled with their seat.
-    let pairs = fleet::human_log::read(&out.join("human_data.bin")).expect("log");
+    let pairs = fleet_driver::run::human_log::read(&out.join("human_data.bin")).expect("log");
     for (seat, (_, action)) in keys.iter().enumerate() {
         let by_seat: Vec<(u64, u32)> =
             pairs.iter().filter(|p| p.human == seat as u32).map(|p| (p.t, p.robot)).collect();

@@ -57,15 +57,21 @@ fn run_writes_every_output_and_a_summary_table() {
     assert_eq!(p["fleet"], env!("CARGO_PKG_VERSION"));
     assert_eq!(
         p["commit"],
-        serde_json::json!((!fleet::provenance::COMMIT.is_empty()).then_some(fleet::provenance::COMMIT))
+        serde_json::json!(
+            (!fleet_driver::run::provenance::COMMIT.is_empty())
+                .then_some(fleet_driver::run::provenance::COMMIT)
+        )
     );
-    assert_eq!(p["dirty"], serde_json::json!(fleet::provenance::dirty()));
+    assert_eq!(p["dirty"], serde_json::json!(fleet_driver::run::provenance::dirty()));
     let features = fleet_policies::cpu::features();
     assert_eq!(p["kernels"], fleet_policies::cpu::kernel_isa(&features));
     assert_eq!(p["cpu_features"], serde_json::json!(features));
     let scene = std::fs::read(run.join("scene.ron")).expect("scene");
-    assert_eq!(p["scene_sha256"], fleet::provenance::sha256(&scene));
-    assert_ne!(fleet::provenance::sha256(&scene), fleet::provenance::sha256(b"Scene()"));
+    assert_eq!(p["scene_sha256"], fleet_driver::run::provenance::sha256(&scene));
+    assert_ne!(
+        fleet_driver::run::provenance::sha256(&scene),
+        fleet_driver::run::provenance::sha256(b"Scene()")
+    );
 
     // The resolved scene reproduces the run.
     let again = fleet(&["run", "runs/good-4/scene.ron", "--trace", "--quiet", "--out", "again"], dir.path());
@@ -268,10 +274,11 @@ fn check_accepts_every_shipped_scene() {
 
 #[test]
 fn the_shipped_app_has_no_ambiguous_systems() {
-    let resolved = fleet::scene::load(&scenes().join("navigation.ron"), &small_learner()).expect("valid");
-    let mut app = fleet::build_app(
+    let resolved =
+        fleet_driver::scene::load(&scenes().join("navigation.ron"), &small_learner()).expect("valid");
+    let mut app = fleet_driver::build_app(
         &resolved,
-        fleet::AppOptions { trace: true, strict_ambiguity: true, ..Default::default() },
+        fleet_driver::AppOptions { trace: true, strict_ambiguity: true, ..Default::default() },
     );
     app.update();
 }
@@ -437,8 +444,8 @@ fn check_print_writes_the_resolved_scene_which_checks_to_itself() {
         printed,
         "the printed scene is a fixed point"
     );
-    let resolved = fleet::scene::load(&path, &[]).expect("loads");
-    let original = fleet::scene::load(
+    let resolved = fleet_driver::scene::load(&path, &[]).expect("loads");
+    let original = fleet_driver::scene::load(
         std::path::Path::new(scene),
         &["allocation.warmup=123".to_string(), "fleet.humans=4".to_string()],
     )
@@ -457,7 +464,7 @@ fn overrides_reach_fields_a_plugin_config_leaves_out() {
     let out = fleet(&["check", scene, "--print", "--set", &format!("environment.walls{wall}")], dir.path());
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let printed = String::from_utf8(out.stdout).expect("utf-8");
-    let loaded = fleet::scene::load(&write(dir.path(), "walled.ron", &printed), &[]).expect("loads");
+    let loaded = fleet_driver::scene::load(&write(dir.path(), "walled.ron", &printed), &[]).expect("loads");
     let walls = fleet_framework::scene::value_at(&loaded.scene, "environment.walls").expect("walls");
     assert_eq!(walls.as_array().map(Vec::len), Some(1), "{printed}");
     let typo = fleet(&["check", scene, "--set", &format!("environment.wals{wall}")], dir.path());
@@ -583,11 +590,11 @@ fn meaningless_settings_are_warned_about_and_the_shipped_scenes_are_not() {
         {
             continue;
         }
-        let resolved = fleet::scene::load(&path, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let resolved = fleet_driver::scene::load(&path, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(
-            fleet::scene::warnings(&resolved).is_empty(),
+            fleet_driver::scene::warnings(&resolved).is_empty(),
             "{name}: {:?}",
-            fleet::scene::warnings(&resolved)
+            fleet_driver::scene::warnings(&resolved)
         );
     }
 }
@@ -887,6 +894,26 @@ fn the_library_without_its_tools_links_neither_axum_zenoh_nor_plotters() {
 
 /// No public signature of the crates returns `Result<_, String>`: errors are typed (a public
 /// function or type alias, or a method of a public trait). Private helpers may keep strings.
+/// The Rust sources of every crate of the workspace: the root's `src/` and each member's, the
+/// members read from the root manifest, so that a crate added later is scanned too.
+fn workspace_sources(root: &Path) -> Vec<std::path::PathBuf> {
+    let manifest = std::fs::read_to_string(root.join("Cargo.toml")).expect("the root manifest");
+    let members = manifest
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("members = ["))
+        .expect("the workspace's members on one line");
+    let mut dirs = vec![root.join("src")];
+    for member in members.trim_end_matches(']').split(',') {
+        dirs.push(root.join(member.trim().trim_matches('"')).join("src"));
+    }
+    assert!(dirs.len() > 8, "the members are read: {dirs:?}");
+    let mut files = Vec::new();
+    for dir in dirs {
+        sources(&dir, &mut files);
+    }
+    files
+}
+
 /// The Rust files under `dir`, recursively.
 fn sources(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     for entry in std::fs::read_dir(dir).expect("a source folder").flatten() {
@@ -923,19 +950,7 @@ fn the_core_never_names_a_human_model_and_plugins_only_join_sets() {
             }
         }
     }
-    let mut files = Vec::new();
-    for crate_src in [
-        "src",
-        "framework/src",
-        "plugins/src",
-        "plugins/remote/src",
-        "corrective/src",
-        "policies/src",
-        "python/src",
-        "robot/src",
-    ] {
-        sources(&root.join(crate_src), &mut files);
-    }
+    let files = workspace_sources(root);
     for file in &files {
         let text = std::fs::read_to_string(file).expect("source");
         for (n, line) in text.lines().enumerate().filter(|(_, l)| code(l)) {
@@ -955,18 +970,9 @@ fn the_core_never_names_a_human_model_and_plugins_only_join_sets() {
 #[test]
 fn no_public_signature_returns_a_string_error() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut files = Vec::new();
-    for crate_src in [
-        "src",
-        "framework/src",
-        "plugins/src",
-        "corrective/src",
-        "plugins/remote/src",
-        "policies/src",
-        "robot/src",
-    ] {
-        sources(&root.join(crate_src), &mut files);
-    }
+    // The Python crate's functions are Python's, whose errors are exceptions.
+    let files: Vec<_> =
+        workspace_sources(root).into_iter().filter(|f| !f.starts_with(root.join("python"))).collect();
     assert!(files.len() > 50, "the crates' sources are read: {}", files.len());
     let returns_string = |line: &str| {
         line.split_once("->").is_some_and(|(_, ret)| ret.contains("Result<") && ret.contains(", String>"))

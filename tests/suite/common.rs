@@ -473,16 +473,16 @@ pub fn run_with(
     scene: &Path,
     overrides: &[String],
     out: &Path,
-) -> fleet::run::RunSummary {
-    let resolved = registry.scope(|| fleet::scene::load(scene, overrides)).expect("the scene loads");
-    let options = fleet::run::RunOptions {
+) -> fleet_driver::run::RunSummary {
+    let resolved = registry.scope(|| fleet_driver::scene::load(scene, overrides)).expect("the scene loads");
+    let options = fleet_driver::run::RunOptions {
         out: Some(out.to_owned()),
         trace: true,
-        progress: fleet::run::Progress::Quiet,
+        progress: fleet_driver::run::Progress::Quiet,
         force: true,
         ..Default::default()
     };
-    registry.scope(|| fleet::run::run(&resolved, &options)).expect("the scene runs")
+    registry.scope(|| fleet_driver::run::run(&resolved, &options)).expect("the scene runs")
 }
 
 /// Runs the scene of the fixture `tests/fixtures/<name>/` with a trace into `dir` and checks that
@@ -490,15 +490,15 @@ pub fn run_with(
 /// difference names the file and its first differing line. Returns the run's directory.
 pub fn run_matches_fixture(name: &str, dir: &Path) -> std::path::PathBuf {
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name);
-    let resolved = fleet::scene::load(&fixture.join("scene.ron"), &[]).expect("valid scene");
+    let resolved = fleet_driver::scene::load(&fixture.join("scene.ron"), &[]).expect("valid scene");
     let out = dir.join("run");
-    let options = fleet::run::RunOptions {
+    let options = fleet_driver::run::RunOptions {
         out: Some(out.clone()),
         trace: true,
-        progress: fleet::run::Progress::Quiet,
+        progress: fleet_driver::run::Progress::Quiet,
         ..Default::default()
     };
-    fleet::run::run(&resolved, &options).expect("run");
+    fleet_driver::run::run(&resolved, &options).expect("run");
     let isa = fleet_policies::cpu::kernel_isa(&fleet_policies::cpu::features());
     for (written, kept) in [
         ("metrics.csv", "metrics.csv"),

@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 
 use bevy_app::App;
 use bevy_ecs::message::Messages;
-use fleet::schedule::{ResolvedSandingScene, SandingScene, learn, study};
 use fleet_corrective::coordination::{Coordination, Team};
 use fleet_corrective::sampler::{NamedSampler, Problem, SamplerRegistry, ScheduleSampler, alternating};
 use fleet_corrective::schedule::{
@@ -17,6 +16,7 @@ use fleet_corrective::{
     ConfidenceState, Correction, CorrectivePlugin, Corrector, PairLog, RoundFinished, ScheduleChosen,
 };
 use fleet_framework::rng::FleetRng;
+use fleet_schedule::{ResolvedSandingScene, SandingScene, learn, study};
 use rand::Rng;
 
 /// The reduced study of `tests/suite/schedule.rs`: the task at 4 Hz, 60 executions.
@@ -36,8 +36,8 @@ fn scene(text: &str) -> SandingScene {
 fn the_tick_by_tick_plugin_reproduces_the_batch_loop_for_two_robots() {
     let s = scene(SMALL);
     let model = learn(&s, 0);
-    let ticks = run_trial(&model, &s.task, s.confidence, &s.study, s.seed, 0, || {}).pairs;
-    let batch = run_trial_batch(&model, &s.task, s.confidence, &s.study, s.seed, 0);
+    let ticks = run_trial(s.trial(&model, 0), || {}).pairs;
+    let batch = run_trial_batch(s.trial(&model, 0));
     assert_eq!(ticks.len(), batch.len());
     assert_eq!(ticks.len(), 30);
     for (k, (a, b)) in ticks.iter().zip(&batch).enumerate() {
@@ -112,7 +112,7 @@ fn attacked(team: Team, sampler: &str, rounds: usize) -> (usize, usize) {
     let mut registry = SamplerRegistry::default();
     registry.sampler::<NominalOnly>();
     app.insert_resource(registry);
-    let result = run_trial_in(app, &model, &s.task, s.confidence, &s.study, s.seed, 0, || {});
+    let result = run_trial_in(app, s.trial(&model, 0), || {});
     let adversary: Vec<_> = result.pairs.iter().filter(|p| p.adversary).collect();
     assert_eq!(adversary.len(), rounds);
     let learned: usize = result.pairs.iter().filter(|p| !p.adversary).map(|p| p.overlaps).sum();
@@ -261,7 +261,7 @@ fn the_drivers_message_buffers_stay_bounded() {
         })
         .after(CorrectiveSystems::Observe),
     );
-    let pairs = run_trial_in(app, &model, &s.task, s.confidence, &s.study, s.seed, 0, || {}).pairs;
+    let pairs = run_trial_in(app, s.trial(&model, 0), || {}).pairs;
     let corrections: usize = pairs.iter().map(|p| p.corrections).sum();
     assert!(corrections > 100, "the trial corrects: {corrections}");
     assert_eq!(sent.load(Ordering::Relaxed), corrections, "every correction is a message");

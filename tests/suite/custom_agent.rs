@@ -65,7 +65,7 @@ fn a_run_of_the_example_agent_crashed_midway_resumes_to_the_uninterrupted_run() 
 fn a_bad_radius_is_refused_at_its_field() {
     let set = ["agent.config.radius=-1.0".to_string()];
     let error = example::registry()
-        .scope(|| fleet::scene::load(&scene_path(), &set))
+        .scope(|| fleet_driver::scene::load(&scene_path(), &set))
         .expect_err("a negative radius")
         .to_string();
     assert!(error.contains("agent.config.radius") && error.contains("positive distance"), "{error}");

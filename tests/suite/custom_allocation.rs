@@ -98,7 +98,7 @@ fn a_custom_config_is_read_by_its_type_with_overrides() {
     let path = write_scene(dir.path(), "Custom(name: \"longest_waiting\", config: (risk_threshold: 0.3))");
     let registry = example::registry();
     let risk = |overrides: &[String]| {
-        let resolved = registry.scope(|| fleet::scene::load(&path, overrides)).expect("scene");
+        let resolved = registry.scope(|| fleet_driver::scene::load(&path, overrides)).expect("scene");
         let choice = &resolved.scene.allocation;
         choice.config::<example::LongestWaiting>().expect("its config type").risk_threshold
     };
@@ -107,11 +107,11 @@ fn a_custom_config_is_read_by_its_type_with_overrides() {
 
     // A typo in a field: the scene's line and the field.
     let path = write_scene(dir.path(), "Custom(name: \"longest_waiting\", config: (risk_treshold: 0.3))");
-    let error = registry.scope(|| fleet::scene::load(&path, &[])).expect_err("typo").to_string();
+    let error = registry.scope(|| fleet_driver::scene::load(&path, &[])).expect_err("typo").to_string();
     assert!(error.contains("custom.ron:6:") && error.contains("risk_treshold"), "{error}");
     // A value the function refuses, when the scene is checked, before anything runs.
     let path = write_scene(dir.path(), "Custom(name: \"longest_waiting\", config: (risk_threshold: 1.5))");
-    let error = registry.scope(|| fleet::scene::load(&path, &[])).expect_err("range").to_string();
+    let error = registry.scope(|| fleet_driver::scene::load(&path, &[])).expect_err("range").to_string();
     assert!(error.contains("allocation.config.risk_threshold") && error.contains("[0, 1]"), "{error}");
 }
 
@@ -163,7 +163,7 @@ fn an_enum_in_a_custom_priority_config_is_its_variant_and_the_function_ranks() {
     registry.priority::<ByIndex>();
     let first = |allocation: &str| {
         let path = write_scene(dir.path(), allocation);
-        let resolved = registry.scope(|| fleet::scene::load(&path, &[])).expect("scene");
+        let resolved = registry.scope(|| fleet_driver::scene::load(&path, &[])).expect("scene");
         let choice = &resolved.scene.allocation;
         (choice.config::<ByIndex>().expect("its type").first.clone(), resolved)
     };
@@ -175,18 +175,18 @@ fn an_enum_in_a_custom_priority_config_is_its_variant_and_the_function_ranks() {
 
     // A variant the enum does not have: an error at the scene's line.
     let path = write_scene(dir.path(), "Custom(name: \"ByIndex\", config: (first: Middle))");
-    let error = registry.scope(|| fleet::scene::load(&path, &[])).expect_err("variant").to_string();
+    let error = registry.scope(|| fleet_driver::scene::load(&path, &[])).expect_err("variant").to_string();
     assert!(error.contains("custom.ron:6:") && error.contains("Middle"), "{error}");
 
     // The run's scene.ron writes it back as the scene did, and it reads back the same.
     let out = dir.path().join("run");
-    let options = fleet::run::RunOptions {
+    let options = fleet_driver::run::RunOptions {
         out: Some(out.clone()),
         trace: true,
-        progress: fleet::run::Progress::Quiet,
+        progress: fleet_driver::run::Progress::Quiet,
         ..Default::default()
     };
-    let summary = registry.scope(|| fleet::run::run(&resolved, &options)).expect("runs");
+    let summary = registry.scope(|| fleet_driver::run::run(&resolved, &options)).expect("runs");
     // `ByIndex` does not save a state: the run says it cannot be resumed, and why.
     assert_eq!(
         summary.not_resumable.as_deref(),
@@ -196,7 +196,8 @@ fn an_enum_in_a_custom_priority_config_is_its_variant_and_the_function_ranks() {
     );
     let written = std::fs::read_to_string(out.join("scene.ron")).expect("scene.ron");
     assert!(written.contains("allocation: ByIndex(") && written.contains("skip: 2"), "{written}");
-    let again = registry.scope(|| fleet::scene::load(&out.join("scene.ron"), &[])).expect("reads back");
+    let again =
+        registry.scope(|| fleet_driver::scene::load(&out.join("scene.ron"), &[])).expect("reads back");
     assert_eq!(again.scene, resolved.scene);
     // And it was the one ranking: robots from the highest index down, the top two skipped.
     let trace = common::read_trace(&out.join("trace.jsonl"));
@@ -233,15 +234,18 @@ fn a_priority_function_without_settings_is_named_bare_as_the_built_in_behavior_c
     let dir = tempfile::tempdir().expect("temp dir");
     let mut registry = fleet::registry::builtin();
     registry.priority::<InOrder>();
-    let load =
-        |allocation: &str| registry.scope(|| fleet::scene::load(&write_scene(dir.path(), allocation), &[]));
+    let load = |allocation: &str| {
+        registry.scope(|| fleet_driver::scene::load(&write_scene(dir.path(), allocation), &[]))
+    };
     for (written, name) in [("InOrder", "InOrder"), ("BehaviorCloning", "BehaviorCloning")] {
         let resolved = load(written).expect("scene");
         assert_eq!(resolved.scene.allocation.name(), name);
         assert!(resolved.to_ron().contains(&format!("allocation: {name},")), "{}", resolved.to_ron());
     }
-    assert!(fleet::scene::is_behavior_cloning(&load("BehaviorCloning").expect("scene").scene.allocation));
-    assert!(!fleet::scene::is_behavior_cloning(&load("InOrder").expect("scene").scene.allocation));
+    assert!(fleet_driver::scene::is_behavior_cloning(
+        &load("BehaviorCloning").expect("scene").scene.allocation
+    ));
+    assert!(!fleet_driver::scene::is_behavior_cloning(&load("InOrder").expect("scene").scene.allocation));
     // A built-in is a registered name like any other: its config reaches it in either spelling.
     let cur = load("Custom(name: \"Cur\", config: (warmup: 7))").expect("scene");
     let config = cur.scene.allocation.config::<fleet_plugins::priority::CurPriority>().expect("C.U.R.");
@@ -367,18 +371,19 @@ fn a_parts_check_sees_the_scene_and_the_run_records_the_config_it_returns() {
     let dir = tempfile::tempdir().expect("temp dir");
     let mut registry = fleet::registry::builtin();
     registry.priority::<FirstFew>();
-    let load =
-        |allocation: &str| registry.scope(|| fleet::scene::load(&write_scene(dir.path(), allocation), &[]));
+    let load = |allocation: &str| {
+        registry.scope(|| fleet_driver::scene::load(&write_scene(dir.path(), allocation), &[]))
+    };
     // Left out, the count is the scene's M, and the resolved scene (what scene.ron records) holds it.
     let resolved = load("FirstFew(())").expect("scene");
     let humans = resolved.scene.fleet.humans;
     assert_eq!(resolved.scene.allocation.config::<FirstFew>(), Some(&FirstFewConfig { count: Some(humans) }));
     assert!(resolved.to_ron().contains(&format!("count: Some({humans})")), "{}", resolved.to_ron());
-    assert!(fleet::scene::warnings(&resolved).is_empty());
+    assert!(fleet_driver::scene::warnings(&resolved).is_empty());
     // A part's own warning, at its field as the scene wrote it.
     let all = load("Custom(name: \"FirstFew\", config: (count: Some(10)))").expect("scene");
     assert_eq!(
-        fleet::scene::warnings(&all),
+        fleet_driver::scene::warnings(&all),
         ["allocation.config.count: every robot is ranked, whatever it does"]
     );
     // Refused with the scene's own figures, at the field.
@@ -425,11 +430,11 @@ fn what_a_priority_function_needs_of_the_agent_is_checked_against_what_the_agent
     registry.priority::<ByGoalRisk>();
     // The scene's agent is `Expert`, which estimates no goal risk.
     let error = registry
-        .scope(|| fleet::scene::load(&write_scene(dir.path(), "ByGoalRisk"), &[]))
+        .scope(|| fleet_driver::scene::load(&write_scene(dir.path(), "ByGoalRisk"), &[]))
         .expect_err("no goal risk to rank by")
         .to_string();
     assert!(error.contains("custom.ron") && error.contains("ByGoalRisk ranks by goal risk"), "{error}");
     // A function that needs nothing is accepted with the same agent.
     registry.priority::<InOrder>();
-    assert!(registry.scope(|| fleet::scene::load(&write_scene(dir.path(), "InOrder"), &[])).is_ok());
+    assert!(registry.scope(|| fleet_driver::scene::load(&write_scene(dir.path(), "InOrder"), &[])).is_ok());
 }

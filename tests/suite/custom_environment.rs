@@ -53,10 +53,10 @@ fn the_example_environment_and_agent_run_from_a_scene_and_repeat_byte_for_byte()
     let written = std::fs::read_to_string(a.join("scene.ron")).expect("scene.ron");
     assert!(written.contains("Drift") && written.contains("Gusty"), "{written}");
     let again = example::registry()
-        .scope(|| fleet::scene::load(&a.join("scene.ron"), &overrides))
+        .scope(|| fleet_driver::scene::load(&a.join("scene.ron"), &overrides))
         .expect("the written scene reads back");
     let original =
-        example::registry().scope(|| fleet::scene::load(&scene_path(), &overrides)).expect("scene");
+        example::registry().scope(|| fleet_driver::scene::load(&scene_path(), &overrides)).expect("scene");
     assert_eq!(again.scene, original.scene);
 }
 
@@ -69,14 +69,15 @@ fn an_enum_in_a_custom_config_is_read_as_its_variant() {
         ("Gusty(strength: 0.01)", Wind::Gusty { strength: 0.01 }),
     ] {
         let path = write_scene(dir.path(), &format!("Custom(name: \"Drift\", config: (wind: {text}))"));
-        let resolved = example::registry().scope(|| fleet::scene::load(&path, &[])).expect("valid");
+        let resolved = example::registry().scope(|| fleet_driver::scene::load(&path, &[])).expect("valid");
         let config = resolved.scene.environment.config::<Drift>().expect("a Drift scene");
         assert_eq!(config.wind, wind, "{text}");
         assert_eq!(config.pad, 0.1, "a default");
         assert!(resolved.scene.agent.config::<Proportional>().is_some());
         // Overrides reach into the custom config, variants included.
         let set = ["environment.config.wind=Steady(x: 0.0, y: 0.03)".to_string()];
-        let resolved = example::registry().scope(|| fleet::scene::load(&path, &set)).expect("valid override");
+        let resolved =
+            example::registry().scope(|| fleet_driver::scene::load(&path, &set)).expect("valid override");
         let config = resolved.scene.environment.config::<Drift>().expect("a Drift scene");
         assert_eq!(config.wind, Wind::Steady { x: 0.0, y: 0.03 });
     }
@@ -86,13 +87,15 @@ fn an_enum_in_a_custom_config_is_read_as_its_variant() {
 fn a_typo_in_a_custom_config_names_the_scene_line_column_and_field() {
     let dir = tempfile::tempdir().expect("temp dir");
     let path = write_scene(dir.path(), "Custom(name: \"Drift\", config: (wind: Gusty(strenght: 0.01)))");
-    let error = example::registry().scope(|| fleet::scene::load(&path, &[])).expect_err("a typo").to_string();
+    let error =
+        example::registry().scope(|| fleet_driver::scene::load(&path, &[])).expect_err("a typo").to_string();
     assert!(error.starts_with(&format!("{}:4:", path.display())), "{error}");
     assert!(error.contains("environment.config.wind") && error.contains("strenght"), "{error}");
 
     // A value the environment's own check refuses points at its field in the file.
     let path = write_scene(dir.path(), "Custom(name: \"Drift\", config: (wind: Calm, pad: 3.0))");
-    let error = example::registry().scope(|| fleet::scene::load(&path, &[])).expect_err("pad").to_string();
+    let error =
+        example::registry().scope(|| fleet_driver::scene::load(&path, &[])).expect_err("pad").to_string();
     assert!(
         error.contains(":4:") && error.contains("environment.config.pad") && error.contains("(0, 1)"),
         "{error}"
@@ -101,7 +104,7 @@ fn a_typo_in_a_custom_config_names_the_scene_line_column_and_field() {
     // A variant the enum does not have.
     let path = write_scene(dir.path(), "Drift((wind: Breezy))");
     let error =
-        example::registry().scope(|| fleet::scene::load(&path, &[])).expect_err("variant").to_string();
+        example::registry().scope(|| fleet_driver::scene::load(&path, &[])).expect_err("variant").to_string();
     assert!(error.contains(":4:") && error.contains("Breezy"), "{error}");
 }
 
@@ -145,7 +148,7 @@ fn every_built_in_environment_and_agent_goes_through_the_registry() {
         {
             continue;
         }
-        let resolved = fleet::scene::load(&path, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let resolved = fleet_driver::scene::load(&path, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
         seen.insert(resolved.scene.environment.name());
         if let Some(remote) = resolved.scene.environment.config::<fleet_remote::RemoteEnvironment>() {
             seen.insert(remote.task.name());
@@ -159,14 +162,15 @@ fn an_agent_checks_the_environment_it_is_given() {
     // The Expert agent acts from the supervisor's action for an observation; block pushing on
     // images has none, and the scene is refused before anything is built.
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/block_push.ron");
-    let error =
-        fleet::scene::load(&scene, &["agent=Expert((noise: 0.1))".into()]).expect_err("images").to_string();
+    let error = fleet_driver::scene::load(&scene, &["agent=Expert((noise: 0.1))".into()])
+        .expect_err("images")
+        .to_string();
     assert!(
         error.contains("field `agent`") && error.contains("BlockPush") && error.contains("Learned"),
         "{error}"
     );
     assert!(
-        fleet::scene::load(
+        fleet_driver::scene::load(
             &scene,
             &["agent=Expert((noise: 0.1))".into(), "environment.observation=State".into()]
         )

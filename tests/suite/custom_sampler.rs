@@ -7,8 +7,8 @@
 mod example;
 
 use bevy_app::App;
-use fleet::schedule::{SandingScene, learn};
 use fleet_corrective::study::{PairRecord, run_trial_in};
+use fleet_schedule::{SandingScene, learn};
 
 /// The reduced study of the tests (4 Hz, one trial) with `sampler`: one record per round.
 fn run_study(sampler: &str) -> Vec<PairRecord> {
@@ -25,7 +25,7 @@ fn run_study(sampler: &str) -> Vec<PairRecord> {
     let mut app = App::new();
     app.insert_resource(example::samplers());
     let s = &scene;
-    run_trial_in(app, &model, &s.task, s.confidence, &s.study, s.seed, 0, || {}).pairs
+    run_trial_in(app, s.trial(&model, 0), || {}).pairs
 }
 
 #[test]
@@ -70,7 +70,7 @@ fn a_scene_names_the_example_sampler_within_its_registry() {
     )
     .expect("scene written");
 
-    let refused = fleet::schedule::load(&scene, &[]).expect_err("not a built-in sampler");
+    let refused = fleet_schedule::load(&scene, &[]).expect_err("not a built-in sampler");
     let message = refused.to_string();
     for part in ["pull.ron:5:", "study.sampler", "unknown sampler `pull_forward`", "anytime, sequencing"] {
         assert!(message.contains(part), "{part:?} not in {message:?}");
@@ -78,8 +78,8 @@ fn a_scene_names_the_example_sampler_within_its_registry() {
 
     let out = dir.path().join("out");
     let summary = example::registry().scope(|| {
-        let resolved = fleet::schedule::load(&scene, &[]).expect("the registry knows the sampler");
-        fleet::schedule::run(&resolved, Some(out.clone()), false, fleet::run::Progress::Quiet)
+        let resolved = fleet_schedule::load(&scene, &[]).expect("the registry knows the sampler");
+        fleet_schedule::run(&resolved, Some(out.clone()), false, fleet_driver::run::Progress::Quiet)
             .expect("the study runs")
     });
     assert_eq!(summary.overlaps, 0);

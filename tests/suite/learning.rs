@@ -3,15 +3,15 @@
 
 use std::path::Path;
 
-use fleet::eval::{EvalPolicy, evaluate};
-use fleet::run::{Progress, RunOptions};
+use fleet_driver::eval::{EvalPolicy, evaluate};
+use fleet_driver::run::{Progress, RunOptions};
 use fleet_framework::prelude::*;
 use fleet_framework::{AgentRes, Env, HumanDataset};
 use fleet_plugins::navigation::Navigation;
 use fleet_policies::LearnedAgent;
 
 /// A learned navigation scene; `pretraining` is (demonstrations, policy steps, critic steps).
-fn scene(dir: &Path, pretraining: (usize, usize, usize), extra: &str) -> fleet::ResolvedScene {
+fn scene(dir: &Path, pretraining: (usize, usize, usize), extra: &str) -> fleet_driver::ResolvedScene {
     scene_sized(dir, pretraining, (64, 64, 4000), &format!(", members: 5{extra}"))
 }
 
@@ -21,7 +21,7 @@ fn scene_sized(
     pretraining: (usize, usize, usize),
     size: (usize, usize, usize),
     extra: &str,
-) -> fleet::ResolvedScene {
+) -> fleet_driver::ResolvedScene {
     let (demos, policy_steps, critic_steps) = pretraining;
     let (hidden, batch, constraint_data) = size;
     let text = format!(
@@ -34,15 +34,17 @@ fn scene_sized(
     );
     let path = dir.join("learned.ron");
     std::fs::write(&path, text).expect("write scene");
-    fleet::scene::load(&path, &[]).expect("valid scene")
+    fleet_driver::scene::load(&path, &[]).expect("valid scene")
 }
 
 fn agent(app: &bevy_app::App) -> &LearnedAgent {
     &app.world().resource::<AgentRes<LearnedAgent>>().0
 }
 
-fn learned(resolved: &fleet::ResolvedScene, pretrain: bool) -> Box<LearnedAgent> {
-    Box::new(fleet::app::build_agent_as::<LearnedAgent>(resolved, 1, pretrain).expect("a learned agent"))
+fn learned(resolved: &fleet_driver::ResolvedScene, pretrain: bool) -> Box<LearnedAgent> {
+    Box::new(
+        fleet_driver::app::build_agent_as::<LearnedAgent>(resolved, 1, pretrain).expect("a learned agent"),
+    )
 }
 
 fn batch(rows: &[[f32; 2]]) -> Batch {
@@ -113,7 +115,7 @@ fn risk_is_higher_near_walls_after_critic_pretraining() {
 fn teleop_pairs_join_d_exactly_and_the_loss_on_d_falls() {
     let dir = tempfile::tempdir().expect("temp dir");
     let resolved = scene(dir.path(), (300, 20, 20), ", train_after: 0");
-    let mut app = fleet::build_app(&resolved, fleet::AppOptions::default());
+    let mut app = fleet_driver::build_app(&resolved, fleet_driver::AppOptions::default());
     let before = agent(&app).dataset_len();
     assert_eq!(before, 300);
     let loss_before = agent(&app).dataset_loss().expect("loss");
@@ -139,7 +141,7 @@ fn teleop_pairs_join_d_exactly_and_the_loss_on_d_falls() {
 fn behavior_cloning_mode_does_not_train_online() {
     let dir = tempfile::tempdir().expect("temp dir");
     let resolved = scene(dir.path(), (300, 10, 10), ", online_updates: false");
-    let mut app = fleet::build_app(&resolved, fleet::AppOptions::default());
+    let mut app = fleet_driver::build_app(&resolved, fleet_driver::AppOptions::default());
     for _ in 0..20 {
         app.update();
     }
@@ -153,7 +155,7 @@ fn a_fleet_deployed_without_learning_keeps_its_pretrained_policy() {
     let run = |learning: bool| {
         let mut resolved = resolved.clone();
         resolved.scene.learning = learning;
-        let mut app = fleet::build_app(&resolved, fleet::AppOptions::default());
+        let mut app = fleet_driver::build_app(&resolved, fleet_driver::AppOptions::default());
         let states = [[7.5, 60.0], [30.0, 7.5], [60.0, 47.5]];
         let outputs = |app: &mut bevy_app::App| {
             estimates(&mut app.world_mut().resource_mut::<AgentRes<LearnedAgent>>().0, &states)
@@ -208,7 +210,7 @@ fn runs_with_learning_are_deterministic_and_save_checkpoints() {
             progress: Progress::Quiet,
             ..Default::default()
         };
-        fleet::run::run(&resolved, &options).expect("run")
+        fleet_driver::run::run(&resolved, &options).expect("run")
     };
     let first = run("a");
     run("b");
@@ -222,7 +224,7 @@ fn runs_with_learning_are_deterministic_and_save_checkpoints() {
         &resolved,
         EvalPolicy::Agent,
         5,
-        Some(fleet::eval::load_agent(&resolved, &dir.path().join("a")).expect("load")),
+        Some(fleet_driver::eval::load_agent(&resolved, &dir.path().join("a")).expect("load")),
     );
     assert_eq!(report.episodes, 5);
     assert!(report.successes + report.violations <= 5 && report.mean_return.is_finite(), "{report:?}");
@@ -254,7 +256,7 @@ fn learning_runs_are_the_same_on_one_and_two_threads_in_either_precision() {
             let options =
                 RunOptions { out: Some(out.clone()), progress: Progress::Quiet, ..Default::default() };
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
-            pool.install(|| fleet::run::run(&resolved, &options)).expect("run");
+            pool.install(|| fleet_driver::run::run(&resolved, &options)).expect("run");
             let read = |file: &str| std::fs::read(out.join(file)).expect("an output");
             runs.push((read("metrics.csv"), read("checkpoints/final/policy.safetensors")));
         }
@@ -274,7 +276,7 @@ fn auto_precision_chooses_by_the_cpu_and_says_which() {
         let resolved = scene(dir.path(), (300, 20, 20), &format!(", train_after: 0, precision: {precision}"));
         let out = dir.path().join(precision);
         let options = RunOptions { out: Some(out.clone()), progress: Progress::Quiet, ..Default::default() };
-        fleet::run::run(&resolved, &options).expect("run");
+        fleet_driver::run::run(&resolved, &options).expect("run");
         let json: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
                 .expect("json");
@@ -301,7 +303,7 @@ fn a_learning_run_reports_its_arithmetic_against_the_peak() {
     let resolved = scene(dir.path(), (300, 20, 20), ", train_after: 0");
     let options =
         RunOptions { out: Some(dir.path().join("a")), progress: Progress::Quiet, ..Default::default() };
-    let summary = fleet::run::run(&resolved, &options).expect("run");
+    let summary = fleet_driver::run::run(&resolved, &options).expect("run");
     let learner = summary.learner.as_ref().expect("a learner's arithmetic");
     let w = learner.work;
     let (policy_macs, critic_macs) = (2 * 64 + 64 * 64 + 64 * 2, 4 * 64 + 64 * 64 + 64);
@@ -327,7 +329,7 @@ fn a_learning_run_reports_its_arithmetic_against_the_peak() {
         let share = json["learner"]["share_of_peak"].as_f64().expect("a share");
         let want = w.product_flops() as f64 / summary.wall_seconds / 1e9 / peak.gflops();
         assert!((share - want).abs() < 1e-3, "{share} vs {want}");
-        assert!(fleet::run::summary_table(&summary).contains("of the nominal f32 peak"));
+        assert!(fleet_driver::run::summary_table(&summary).contains("of the nominal f32 peak"));
     }
     // The share of the peak measured on this machine for the products' arithmetic (f32 here).
     assert_eq!(json["learner"]["precision"], "F32");
@@ -341,8 +343,8 @@ fn a_learning_run_reports_its_arithmetic_against_the_peak() {
     let share = json["learner"]["share_of_measured_peak"].as_f64().expect("a measured share");
     let want = w.product_flops() as f64 / summary.wall_seconds / 1e9 / measured;
     assert!((share - want).abs() < 1e-3, "{share} vs {want}");
-    assert!(fleet::run::summary_table(&summary).contains("GFLOP in f32 products"));
-    assert!(fleet::run::summary_table(&summary).contains("GFLOP/s measured here"));
+    assert!(fleet_driver::run::summary_table(&summary).contains("GFLOP in f32 products"));
+    assert!(fleet_driver::run::summary_table(&summary).contains("GFLOP/s measured here"));
 
     let path = dir.path().join("expert.ron");
     std::fs::write(
@@ -351,10 +353,10 @@ fn a_learning_run_reports_its_arithmetic_against_the_peak() {
            environment: Navigation(()), agent: Expert((noise: 0.5)), allocation: Random((threshold: 0.7)))",
     )
     .expect("write scene");
-    let expert = fleet::scene::load(&path, &[]).expect("valid scene");
+    let expert = fleet_driver::scene::load(&path, &[]).expect("valid scene");
     let options =
         RunOptions { out: Some(dir.path().join("b")), progress: Progress::Quiet, ..Default::default() };
-    let summary = fleet::run::run(&expert, &options).expect("run");
+    let summary = fleet_driver::run::run(&expert, &options).expect("run");
     assert!(summary.learner.is_none());
     let text = std::fs::read_to_string(dir.path().join("b/summary.json")).expect("summary");
     assert!(!text.contains("\"learner\""), "{text}");
@@ -384,9 +386,9 @@ fn the_fleet_learns_from_its_humans() {
         "seed=1",
     ]
     .map(String::from);
-    let resolved = fleet::scene::load(&path, &small).expect("valid scene");
+    let resolved = fleet_driver::scene::load(&path, &small).expect("valid scene");
     let out = dir.path().join("run");
-    let summary = fleet::run::run(
+    let summary = fleet_driver::run::run(
         &resolved,
         &RunOptions { out: Some(out.clone()), trace: false, progress: Progress::Quiet, ..Default::default() },
     )
@@ -394,7 +396,7 @@ fn the_fleet_learns_from_its_humans() {
     assert!(summary.dataset > 500, "humans teleoperated: {} pairs", summary.dataset);
 
     let before = evaluate(&resolved, EvalPolicy::Agent, 100, None);
-    let trained = fleet::eval::load_agent(&resolved, &out).expect("checkpoint");
+    let trained = fleet_driver::eval::load_agent(&resolved, &out).expect("checkpoint");
     let after = evaluate(&resolved, EvalPolicy::Agent, 100, Some(trained));
     assert!(
         after.success_rate() >= before.success_rate() + 0.2,
@@ -428,10 +430,11 @@ fn the_cnn_classifier_learns_to_push_blocks_from_overhead_images() {
             "agent.learning_rate=0.001".into(),
             "environment.horizon=30".into(),
         ];
-        fleet::scene::load(&path, &overrides).expect("valid")
+        fleet_driver::scene::load(&path, &overrides).expect("valid")
     };
     let trained = load(200);
-    let agent = fleet::app::build_agent_as::<LearnedAgent>(&trained, 1, true).expect("a learned agent");
+    let agent =
+        fleet_driver::app::build_agent_as::<LearnedAgent>(&trained, 1, true).expect("a learned agent");
     assert!(agent.is_convolutional(), "image observations are read by the CNN");
     let after = evaluate(&trained, EvalPolicy::Agent, 50, Some(Box::new(agent)));
     let before = evaluate(&load(0), EvalPolicy::Agent, 50, None);
@@ -522,7 +525,7 @@ fn a_bf16_learning_run_gives_the_committed_bytes_on_any_cpu_with_either_kernel()
 
 /// A small navigation scene whose safety critic learns from `source` (a `constraint_source`
 /// value, or nothing for the environment's own data).
-fn sourced(dir: &Path, name: &str, source: &str) -> fleet::ResolvedScene {
+fn sourced(dir: &Path, name: &str, source: &str) -> fleet_driver::ResolvedScene {
     let source = if source.is_empty() {
         String::new()
     } else {
@@ -538,7 +541,7 @@ fn sourced(dir: &Path, name: &str, source: &str) -> fleet::ResolvedScene {
     );
     let path = dir.join(format!("{name}.ron"));
     std::fs::write(&path, text).expect("write scene");
-    fleet::scene::load(&path, &[]).unwrap_or_else(|e| panic!("{e}"))
+    fleet_driver::scene::load(&path, &[]).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// The safety critic's offline data come from the source the scene names: the environment's own
@@ -577,7 +580,7 @@ fn the_critics_constraint_data_come_from_the_source_the_scene_names() {
         .expect("scene")
         .replace("noise: 0.3", "noise: -0.5");
     std::fs::write(&path, text).expect("write");
-    let e = fleet::scene::load(&path, &[]).expect_err("a negative noise").to_string();
+    let e = fleet_driver::scene::load(&path, &[]).expect_err("a negative noise").to_string();
     assert!(
         e.contains("bad.ron:") && e.contains("pretraining.constraint_source") && e.contains("-0.5"),
         "{e}"

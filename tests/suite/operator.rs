@@ -87,7 +87,7 @@ pub(crate) fn ticks(dir: &Path) -> Vec<Tick> {
     let mut reader = csv::Reader::from_path(dir.join("ticks.csv")).expect("ticks.csv");
     assert_eq!(
         reader.headers().expect("a header").iter().collect::<Vec<_>>().join(","),
-        fleet::schedule::session::TICKS_HEADER
+        fleet_schedule::session::TICKS_HEADER
     );
     let number = |s: &str| (!s.is_empty()).then(|| s.parse::<f64>().expect("a number"));
     reader
@@ -113,8 +113,8 @@ pub(crate) fn ticks(dir: &Path) -> Vec<Tick> {
 /// plus the correction's force along its direction, from the session's own learned model); no
 /// other tick is a correction. Returns the corrected ticks.
 pub(crate) fn check_corrections(dir: &Path, overrides: &[String]) -> usize {
-    let resolved = fleet::schedule::load(&study_scene(), overrides).expect("the scene loads");
-    let model = fleet::schedule::learn(&resolved.scene, 0);
+    let resolved = fleet_schedule::load(&study_scene(), overrides).expect("the scene loads");
+    let model = fleet_schedule::learn(&resolved.scene, 0);
     let mut corrected = 0;
     for (n, t) in ticks(dir).iter().enumerate() {
         let at_low = t.attended.filter(|a| t.low.contains(a));

@@ -196,7 +196,7 @@ proptest! {
     ) {
         let source = &scenes()[pick % scenes().len()];
         let text = mutate(&source.text, &mutations);
-        let result = fleet::scene::parse(&source.path, &text).and_then(|s| fleet::scene::resolve(s, &source.path));
+        let result = fleet_driver::scene::parse(&source.path, &text).and_then(|s| fleet_driver::scene::resolve(s, &source.path));
         if let Err(e) = result {
             let message = e.to_string();
             let file = source.path.file_name().and_then(|f| f.to_str()).expect("name");
@@ -229,7 +229,7 @@ proptest! {
     ) {
         let scene = scenes_dir().join("navigation.ron");
         let assignment = format!("{path}={value}");
-        if let Err(e) = fleet::scene::load(&scene, std::slice::from_ref(&assignment)) {
+        if let Err(e) = fleet_driver::scene::load(&scene, std::slice::from_ref(&assignment)) {
             let message = e.to_string();
             prop_assert!(message.starts_with("--set ") || message.contains("navigation.ron"), "{message}");
             prop_assert!(!message.contains(".?`"), "{message}");
@@ -266,7 +266,7 @@ proptest! {
         let source = &sweeps()[pick % sweeps().len()];
         let path = work_dir().join("scenes/sweeps").join(format!("mutated-{case}.ron"));
         std::fs::write(&path, mutate(&source.text, &mutations)).expect("write");
-        let result = fleet::sweep::plan(&path);
+        let result = fleet_studies::sweep::plan(&path);
         std::fs::remove_file(&path).expect("remove");
         if let Err(e) = result {
             let message = e.to_string();
@@ -284,7 +284,7 @@ proptest! {
         let text = std::fs::read_to_string(scenes_dir().join("sanding.ron")).expect("sanding");
         let path = work_dir().join("scenes").join(format!("sanding-{case}.ron"));
         std::fs::write(&path, mutate(&text, &mutations)).expect("write");
-        let result = fleet::schedule::load(&path, &[]);
+        let result = fleet_schedule::load(&path, &[]);
         std::fs::remove_file(&path).expect("remove");
         if let Err(e) = result {
             let message = e.to_string();
@@ -306,7 +306,7 @@ proptest! {
         bytes.insert(at, byte);
         let path = work_dir().join("scenes").join(format!("bytes-{case}.ron"));
         std::fs::write(&path, &bytes).expect("write");
-        let result = fleet::scene::load(&path, &[]);
+        let result = fleet_driver::scene::load(&path, &[]);
         std::fs::remove_file(&path).expect("remove");
         if let Err(e) = result {
             prop_assert!(e.to_string().contains(&format!("bytes-{case}.ron")), "{e}");
@@ -326,7 +326,9 @@ fn the_mutations_give_errors_and_scenes_alike() {
         let (pick, mutations) = strategy.new_tree(&mut runner).expect("case").current();
         let source = &scenes()[pick % scenes().len()];
         let text = mutate(&source.text, &mutations);
-        match fleet::scene::parse(&source.path, &text).and_then(|s| fleet::scene::resolve(s, &source.path)) {
+        match fleet_driver::scene::parse(&source.path, &text)
+            .and_then(|s| fleet_driver::scene::resolve(s, &source.path))
+        {
             Ok(_) => read += 1,
             Err(e) => {
                 errors += 1;
@@ -349,7 +351,7 @@ fn absurd_sizes_are_refused_before_anything_is_allocated() {
         ("agent.pretraining.demonstrations=1000000000000", "agent.pretraining.demonstrations"),
         ("agent.pretraining.constraint_data=1000000000000", "agent.pretraining.constraint_data"),
     ] {
-        let error = fleet::scene::load(&scene, &[set.to_owned()])
+        let error = fleet_driver::scene::load(&scene, &[set.to_owned()])
             .err()
             .unwrap_or_else(|| panic!("{set} was accepted"));
         let message = error.to_string();

@@ -7,7 +7,7 @@ use std::collections::BTreeSet;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use fleet::run::{Progress, RunOptions};
+use fleet_driver::run::{Progress, RunOptions};
 use fleet_framework::{InterventionKind, PeopleInput, PeoplePlugin, PersonAnswer, PersonRequest};
 
 use crate::common;
@@ -60,7 +60,7 @@ impl PeopleInput for Script {
 fn people_answer_for_the_robots_they_hold_and_only_their_answers_are_data() {
     let dir = tempfile::tempdir().expect("temp dir");
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
-    let resolved = fleet::scene::load(
+    let resolved = fleet_driver::scene::load(
         &scene,
         &[
             "fleet.robots=12".into(),
@@ -77,12 +77,12 @@ fn people_answer_for_the_robots_they_hold_and_only_their_answers_are_data() {
     let out = dir.path().join("run");
     let options =
         RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
-    fleet::run::run_with(&resolved, &options, move |app| {
+    fleet_driver::run::run_with(&resolved, &options, move |app| {
         app.add_plugins(PeoplePlugin::new(vec![0, 2], Box::new(input)));
     })
     .expect("the run");
 
-    let pairs = fleet::human_log::read(&out.join("human_data.bin")).expect("log");
+    let pairs = fleet_driver::run::human_log::read(&out.join("human_data.bin")).expect("log");
     let given = script.given.lock().expect("lock").clone();
     let unanswered = script.unanswered.lock().expect("lock").clone();
     assert!(
@@ -172,13 +172,13 @@ fn a_person_is_asked_only_once_they_have_taken_over_the_robot() {
         "allocation=Random((threshold: 0.5))",
         "latency=Some(Fixed(3))",
     ];
-    let resolved = fleet::scene::load(&scene, &overrides.map(String::from)).expect("scene");
+    let resolved = fleet_driver::scene::load(&scene, &overrides.map(String::from)).expect("scene");
     let recorder = Recorder::default();
     let input = recorder.clone();
     let out = dir.path().join("run");
     let options =
         RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
-    fleet::run::run_with(&resolved, &options, move |app| {
+    fleet_driver::run::run_with(&resolved, &options, move |app| {
         app.add_plugins(PeoplePlugin::new(vec![0], Box::new(input)));
     })
     .expect("the run");

@@ -7,7 +7,7 @@ use std::path::Path;
 use std::process::Command;
 
 use common::Credit;
-use fleet::run::{Progress, RunOptions};
+use fleet_driver::run::{Progress, RunOptions};
 
 /// Overrides that shrink the shipped scenes' learner so a test runs in seconds.
 const SMALL_LEARNER: [&str; 6] = [
@@ -28,10 +28,11 @@ fn run_checked(file: &str, extra: &[&str], credit: Credit, min_teleop: u64, hard
     let mut overrides: Vec<String> = SMALL_LEARNER.iter().map(|s| s.to_string()).collect();
     overrides.extend(["fleet.robots=8", "fleet.humans=2", "fleet.steps=40"].map(String::from));
     overrides.extend(extra.iter().map(|s| s.to_string()));
-    let resolved = fleet::scene::load(&scene(file), &overrides).unwrap_or_else(|e| panic!("{file}: {e}"));
+    let resolved =
+        fleet_driver::scene::load(&scene(file), &overrides).unwrap_or_else(|e| panic!("{file}: {e}"));
     let dir = tempfile::tempdir().expect("temp dir");
     let out = dir.path().join("run");
-    fleet::run::run(
+    fleet_driver::run::run(
         &resolved,
         &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() },
     )

@@ -6,7 +6,7 @@ use crate::common;
 
 use std::path::Path;
 
-use fleet::run::{Progress, RunOptions};
+use fleet_driver::run::{Progress, RunOptions};
 
 const N: usize = 30;
 const M: usize = 5;
@@ -29,11 +29,11 @@ fn run_for(
          environment: Navigation(()), agent: {agent}, allocation: {allocation})"
     );
     std::fs::write(&path, text).expect("write scene");
-    let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
+    let resolved = fleet_driver::scene::load(&path, &[]).expect("valid scene");
     let out = dir.join(name);
     let options =
         RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
-    fleet::run::run(&resolved, &options).expect("run");
+    fleet_driver::run::run(&resolved, &options).expect("run");
     let trace = common::read_trace(&out.join("trace.jsonl"));
     common::check(rules(), &trace, &common::read_metrics(&out.join("metrics.csv")));
     let summary = std::fs::read_to_string(out.join("summary.json")).expect("summary");

@@ -95,7 +95,7 @@ fn same_bytes(a: &Path, b: &Path) {
 }
 
 fn rules(scene: &Path) -> common::Rules {
-    let resolved = fleet::scene::load(scene, &[]).expect("the scene loads");
+    let resolved = fleet_driver::scene::load(scene, &[]).expect("the scene loads");
     let f = &resolved.scene.fleet;
     common::Rules {
         robots: f.robots,
@@ -841,7 +841,7 @@ fn python_robots_join_take_part_in_every_step_and_keep_the_rules() {
     // Their own supervisor answered teleoperation: what D holds is what it did, a unit step
     // from the observed position towards the goal (1, 0).
     assert!(human_actions > 0);
-    let pairs = fleet::human_log::read(&out.join("human_data.bin")).expect("log");
+    let pairs = fleet_driver::run::human_log::read(&out.join("human_data.bin")).expect("log");
     assert!(!pairs.is_empty());
     for p in &pairs {
         let [x, y] = [p.observation[0], p.observation[1]];
@@ -940,7 +940,7 @@ async fn people_in_browsers_teleoperate_robots_that_run_elsewhere() {
 
     // The person's pairs: one robot's consecutive steps moved by the pressed action, give or
     // take the task's noise (0.25 per axis), not by the policy's.
-    let pairs = fleet::human_log::read(&dir.path().join("run/human_data.bin")).expect("log");
+    let pairs = fleet_driver::run::human_log::read(&dir.path().join("run/human_data.bin")).expect("log");
     let person: Vec<_> = pairs.iter().filter(|p| p.human == 0).collect();
     assert_eq!(person.len(), answered, "every answer became a pair of D");
     let followed: Vec<bool> = person

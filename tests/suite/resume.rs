@@ -247,7 +247,8 @@ fn no_teleoperated_pair_is_lost_in_a_crash() {
     };
     ok(&fleet(&teleop(&["--out", "whole", "--quiet"]), dir.path()));
     crash(&teleop(&["--out", "crashed", "--quiet"]), dir.path(), "after-step:137");
-    let logged = fleet::human_log::read(&dir.path().join("crashed.incomplete/human_data.bin")).expect("log");
+    let logged = fleet_driver::run::human_log::read(&dir.path().join("crashed.incomplete/human_data.bin"))
+        .expect("log");
     // Pairs of the steps after the last state (after 125 steps) are there.
     assert_eq!(logged.last().map(|p| p.t), Some(136), "the crashed step's pairs were logged");
     assert!(logged.iter().filter(|p| p.t >= 125).count() > 10);
@@ -259,7 +260,7 @@ fn no_teleoperated_pair_is_lost_in_a_crash() {
         },
         dir.path(),
     ));
-    let all = fleet::human_log::read(&dir.path().join("crashed/human_data.bin")).expect("log");
+    let all = fleet_driver::run::human_log::read(&dir.path().join("crashed/human_data.bin")).expect("log");
     assert_eq!(&all[..logged.len()], &logged[..], "every pair logged before the crash is in D");
     let d = summary(&dir.path().join("crashed"))["dataset_size"].as_u64().expect("size");
     assert_eq!(all.len() as u64, d, "the log holds D");

@@ -5,7 +5,7 @@ use crate::common;
 
 use std::path::Path;
 
-use fleet::run::{Progress, RunOptions};
+use fleet_driver::run::{Progress, RunOptions};
 use proptest::prelude::*;
 
 struct Case {
@@ -31,7 +31,7 @@ fn scene_text(c: &Case) -> String {
 /// resolved scene and the run's output directory.
 struct TracedRun {
     _dir: tempfile::TempDir,
-    resolved: fleet::scene::ResolvedScene,
+    resolved: fleet_driver::scene::ResolvedScene,
     out: std::path::PathBuf,
 }
 
@@ -39,11 +39,11 @@ fn traced_run(text: &str) -> TracedRun {
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("case.ron");
     std::fs::write(&path, text).expect("write scene");
-    let resolved = fleet::scene::load(&path, &[]).expect("valid scene");
+    let resolved = fleet_driver::scene::load(&path, &[]).expect("valid scene");
     let out = dir.path().join("run");
     let options =
         RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() };
-    fleet::run::run(&resolved, &options).expect("run");
+    fleet_driver::run::run(&resolved, &options).expect("run");
     TracedRun { _dir: dir, resolved, out }
 }
 
@@ -135,9 +135,9 @@ fn the_default_scene_keeps_the_rules_at_a_reduced_size() {
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation.ron");
     let mut overrides: Vec<String> = SMALL_LEARNER.map(String::from).to_vec();
     overrides.extend(["fleet.steps=300", "fleet.robots=30", "fleet.humans=4"].map(String::from));
-    let resolved = fleet::scene::load(&scene, &overrides).expect("valid");
+    let resolved = fleet_driver::scene::load(&scene, &overrides).expect("valid");
     let out = dir.path().join("run");
-    fleet::run::run(
+    fleet_driver::run::run(
         &resolved,
         &RunOptions { out: Some(out.clone()), trace: true, progress: Progress::Quiet, ..Default::default() },
     )
@@ -256,9 +256,9 @@ fn every_allocation_preset_keeps_the_rules() {
     for (k, (file, extra)) in cases.iter().enumerate() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(file);
         let overrides: Vec<String> = small.iter().chain(extra).map(|s| s.to_string()).collect();
-        let resolved = fleet::scene::load(&path, &overrides).unwrap_or_else(|e| panic!("{file}: {e}"));
+        let resolved = fleet_driver::scene::load(&path, &overrides).unwrap_or_else(|e| panic!("{file}: {e}"));
         let out = dir.path().join(format!("run-{k}"));
-        fleet::run::run(
+        fleet_driver::run::run(
             &resolved,
             &RunOptions {
                 out: Some(out.clone()),
@@ -294,9 +294,9 @@ fn budget_matched_random_spends_its_budget() {
             format!("allocation.budget={budget}"),
         ]
         .to_vec();
-        let resolved = fleet::scene::load(&path, &overrides).expect("scene");
+        let resolved = fleet_driver::scene::load(&path, &overrides).expect("scene");
         let out = dir.path().join(format!("budget-{budget}"));
-        fleet::run::run(
+        fleet_driver::run::run(
             &resolved,
             &RunOptions {
                 out: Some(out.clone()),
@@ -323,15 +323,15 @@ fn budget_matched_random_spends_its_budget() {
 #[test]
 fn thrifty_without_a_goal_critic_is_rejected() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/navigation_cur.ron");
-    let err =
-        fleet::scene::load(&path, &["allocation=Thrifty((alpha: 0.5))".into()]).expect_err("no goal critic");
+    let err = fleet_driver::scene::load(&path, &["allocation=Thrifty((alpha: 0.5))".into()])
+        .expect_err("no goal critic");
     assert!(err.to_string().contains("goal critic"), "{err}");
     // The agent says so itself (its capabilities): the expert estimates no goal risk either.
     let expert = ["allocation=Thrifty((alpha: 0.5))".into(), "agent=Expert((noise: 0.1))".into()];
-    let err = fleet::scene::load(&path, &expert).expect_err("the expert has no goal critic");
+    let err = fleet_driver::scene::load(&path, &expert).expect_err("the expert has no goal critic");
     assert!(err.to_string().contains("allocation") && err.to_string().contains("goal risk"), "{err}");
     let critic = ["allocation=Thrifty((alpha: 0.5))".into(), "agent.goal_critic=(gamma: 0.99)".into()];
-    assert!(fleet::scene::load(&path, &critic).is_ok());
+    assert!(fleet_driver::scene::load(&path, &critic).is_ok());
 }
 
 #[test]
@@ -369,7 +369,7 @@ fn robots_out_of_reach_get_no_human_and_their_help_is_cut_off() {
             .expect("json");
     assert_eq!(summary["unreachable_time"].as_u64(), Some(unreachable));
     // scene.ron reproduces the model.
-    let written = fleet::scene::load(&out.join("scene.ron"), &[]).expect("scene.ron loads");
+    let written = fleet_driver::scene::load(&out.join("scene.ron"), &[]).expect("scene.ron loads");
     assert_eq!(written.scene.connectivity, resolved.scene.connectivity);
     assert!(written.scene.connectivity.is_some());
 }
@@ -402,7 +402,7 @@ fn a_bad_outage_model_names_its_field_and_line() {
         1,
     );
     std::fs::write(&path, text).expect("write scene");
-    let message = fleet::scene::load(&path, &[]).expect_err("refused").to_string();
+    let message = fleet_driver::scene::load(&path, &[]).expect_err("refused").to_string();
     assert!(message.contains("case.ron") && message.contains(":3:"), "{message}");
     assert!(message.contains("connectivity.outage") && message.contains("1.5"), "{message}");
 }
@@ -425,7 +425,7 @@ fn resets_of_drawn_length_keep_the_rules_and_their_lengths() {
         trace.iter().flat_map(|s| s.reset_length.iter().copied()).filter(|l| *l > 0).collect();
     assert!(lengths.iter().all(|l| (2..=9).contains(l)), "{lengths:?}");
     assert!(lengths.len() >= 5, "the lengths vary: {lengths:?}");
-    let written = fleet::scene::load(&out.join("scene.ron"), &[]).expect("scene.ron loads");
+    let written = fleet_driver::scene::load(&out.join("scene.ron"), &[]).expect("scene.ron loads");
     assert_eq!(written.scene.reset_time, resolved.scene.reset_time);
 }
 
@@ -526,7 +526,7 @@ fn a_switching_latency_holds_the_human_who_acts_only_after_it() {
     let open_switching = summary["switching_time"].as_u64().expect("switching_time") - switching;
     assert!(open_switching <= 2 * 4, "switching of the assignments still open at the end: {open_switching}");
     let teleop: usize = trace.iter().map(|s| s.mode.iter().filter(|m| *m == "teleop").count()).sum();
-    let pairs = fleet::human_log::read(&run.out.join("human_data.bin")).expect("log");
+    let pairs = fleet_driver::run::human_log::read(&run.out.join("human_data.bin")).expect("log");
     assert_eq!(pairs.len(), teleop);
 }
 
@@ -572,7 +572,7 @@ fn each_group_of_humans_resets_in_its_own_time() {
     assert!(lengths.iter().all(|l| l.len() > 30), "resets by both groups: {:?}", lengths.map(|l| l.len()));
     assert!(lengths[0].iter().all(|l| *l == 2), "the first group's resets last 2 steps");
     assert!(lengths[1].iter().all(|l| (6..=9).contains(l)), "the second's 6 ..= 9");
-    let written = fleet::scene::load(&run.out.join("scene.ron"), &[]).expect("scene.ron loads");
+    let written = fleet_driver::scene::load(&run.out.join("scene.ron"), &[]).expect("scene.ron loads");
     assert_eq!(written.scene.team, run.resolved.scene.team);
 }
 
@@ -646,7 +646,7 @@ fn a_careless_humans_mistakes_are_what_enters_the_dataset() {
     let team = "team: Some((groups: [(humans: 2), (humans: 2, teleop: Mistakes(1.0))])),";
     let run = traced_run(&with_fields(&scene_text(&c), team));
     let expert = run.resolved.scene.environment.expert().expect("navigation has an expert");
-    let pairs = fleet::human_log::read(&run.out.join("human_data.bin")).expect("log");
+    let pairs = fleet_driver::run::human_log::read(&run.out.join("human_data.bin")).expect("log");
     let mut off = [(0usize, 0usize), (0, 0)];
     for p in &pairs {
         let mut want = vec![0.0; p.action.len()];
@@ -694,7 +694,7 @@ fn bad_models_name_their_field_and_line() {
         ),
     ] {
         std::fs::write(&path, with_fields(&base, fields)).expect("write scene");
-        let message = fleet::scene::load(&path, &[]).expect_err("refused").to_string();
+        let message = fleet_driver::scene::load(&path, &[]).expect_err("refused").to_string();
         assert!(message.contains("case.ron:3:"), "{message}");
         assert!(message.contains(field) && message.contains(words), "{message}");
     }

@@ -8,12 +8,12 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use fleet::schedule::{ITERATIONS_HEADER, ResolvedSandingScene, SandingScene, study};
 use fleet_corrective::demonstrations::{Workpiece, demonstrations};
 use fleet_corrective::execution::{OperatorModel, execute_pair};
 use fleet_corrective::schedule::{Execution, Schedule, ScheduleSource};
 use fleet_corrective::warping::TaskModel;
 use fleet_framework::rng::stream;
+use fleet_schedule::{ITERATIONS_HEADER, ResolvedSandingScene, SandingScene, study};
 
 const SMALL: &str = "SandingScene(
     seed: 3,

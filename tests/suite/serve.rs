@@ -185,7 +185,7 @@ async fn a_seat_supervises_through_its_socket_and_only_its_answers_are_data() {
     );
 
     // D: exactly the seat's answers, labelled with its human (0) at their steps; no time-out.
-    let pairs = fleet::human_log::read(&dir.path().join("run/human_data.bin")).expect("log");
+    let pairs = fleet_driver::run::human_log::read(&dir.path().join("run/human_data.bin")).expect("log");
     let by_seat: Vec<(u64, u32, Vec<f32>)> =
         pairs.iter().filter(|p| p.human == 0).map(|p| (p.t, p.robot, p.action.clone())).collect();
     assert_eq!(by_seat, given);

@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use fleet::signals::SignalsFile;
 use fleet_framework::signals::{HEADER_BYTES, RECORD_BYTES, SAMPLE_EVERY};
+use fleet_studies::signals::SignalsFile;
 
 use crate::common;
 

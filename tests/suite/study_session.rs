@@ -6,10 +6,10 @@
 use std::path::Path;
 
 use bevy_app::App;
-use fleet::schedule::SandingScene;
 use fleet_corrective::Corrector;
 use fleet_corrective::ExternalInput;
 use fleet_corrective::session::{At, Condition, Fast, SessionOutput, SessionPace, run_session};
+use fleet_schedule::SandingScene;
 
 /// The reduced task of `corrective.rs` with a short session: a warm-up of 20 executions, then 4
 /// per condition.
@@ -145,7 +145,7 @@ fn a_simulated_session_from_the_command_line_is_byte_identical_and_compare_refus
     }
     assert!(!a.join("clock.json").exists(), "a simulated session has no wall clock");
     let rounds = std::fs::read_to_string(a.join("rounds.csv")).expect("rounds.csv");
-    assert_eq!(rounds.lines().next(), Some(fleet::schedule::session::ROUNDS_HEADER));
+    assert_eq!(rounds.lines().next(), Some(fleet_schedule::session::ROUNDS_HEADER));
     assert_eq!(rounds.lines().count(), 3, "a round per condition: {rounds}");
 
     // A session beside a folder that is none, and one participant twice, are refused.
@@ -209,11 +209,11 @@ const SESSION_FILES: [&str; 5] = ["scene.ron", "session.json", "rounds.csv", "sc
 
 #[test]
 fn an_interrupted_session_with_a_person_resumes_from_the_recorded_inputs_to_the_same_files() {
-    use fleet::schedule::session::{Begin, Operated, Recording, SessionRecord};
+    use fleet_schedule::session::{Begin, Operated, Recording, SessionRecord};
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("session.ron");
     std::fs::write(&path, SESSION).expect("scene written");
-    let resolved = fleet::schedule::load(&path, &[]).expect("the scene loads");
+    let resolved = fleet_schedule::load(&path, &[]).expect("the scene loads");
     let session = |out: &Path, begin: Begin, pace: &mut dyn FnMut(&mut SessionRecord) -> SessionOutput| {
         let mut record = SessionRecord::begin(&resolved, out, 1, begin, false)?;
         let output = pace(&mut record);
@@ -288,11 +288,11 @@ fn an_interrupted_session_with_a_person_resumes_from_the_recorded_inputs_to_the_
 
 #[test]
 fn a_replay_that_differs_from_the_record_is_refused_and_the_record_kept() {
-    use fleet::schedule::session::{Begin, Operated, Recording, SessionRecord};
+    use fleet_schedule::session::{Begin, Operated, Recording, SessionRecord};
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("session.ron");
     std::fs::write(&path, SESSION).expect("scene written");
-    let resolved = fleet::schedule::load(&path, &[]).expect("the scene loads");
+    let resolved = fleet_schedule::load(&path, &[]).expect("the scene loads");
     let out = dir.path().join("p");
     let mut record =
         SessionRecord::begin(&resolved, &out, 1, Begin::New { force: false }, false).expect("begun");
@@ -472,7 +472,7 @@ fn three_kinds_of_simulated_participant_operate_as_named_and_compare_sets_them_a
         .collect();
     assert_eq!(operators, ["good", "careless", "absent"]);
     let between = report["between"].as_array().expect("between");
-    assert_eq!(between.len(), 3 * fleet::compare::paired::MEASURES.len(), "three pairs of operators");
+    assert_eq!(between.len(), 3 * fleet_studies::compare::paired::MEASURES.len(), "three pairs of operators");
     let row = between
         .iter()
         .find(|b| b["a"] == "good" && b["b"] == "careless" && b["test"]["measure"] == "paint_removed")

@@ -233,7 +233,8 @@ fn derived_budgets_come_from_the_reference_cells_and_resume_to_the_same_values()
     assert_eq!(derived[1]["value"].as_f64(), Some(200.0 + mean.round()));
 
     // Each dependent cell's resolved scene holds the value, so it runs alone.
-    let scene = |k: usize| fleet::scene::load(&dir_of(k).join("scene.ron"), &[]).expect("cell scene").scene;
+    let scene =
+        |k: usize| fleet_driver::scene::load(&dir_of(k).join("scene.ron"), &[]).expect("cell scene").scene;
     for k in [2, 3] {
         let allocation = scene(k).allocation;
         let c = allocation.config::<fleet_plugins::priority::BudgetRandomPriority>();
@@ -291,14 +292,14 @@ fn warmups_are_groups_of_one_sweep_and_the_budget_comes_from_the_named_one() {
     let cells = manifest["cells"].as_array().expect("cells");
     let dir_of = |k: usize| out.join("cells").join(cells[k]["id"].as_str().expect("id"));
     let warmup = |k: usize| {
-        let scene = fleet::scene::load(&dir_of(k).join("scene.ron"), &[]).expect("cell scene").scene;
+        let scene = fleet_driver::scene::load(&dir_of(k).join("scene.ron"), &[]).expect("cell scene").scene;
         scene.allocation.config::<fleet_plugins::priority::CurPriority>().map(|c| c.warmup)
     };
     assert_eq!([0, 1, 2, 3, 4, 5].map(warmup), [Some(10), Some(10), Some(0), Some(0), Some(3), Some(3)]);
     let mean = (final_human_actions(&dir_of(0)) + final_human_actions(&dir_of(1))) / 2.0;
     assert_eq!(manifest["derived"][0]["from"], "C.U.R.");
     assert_eq!(manifest["derived"][0]["value"].as_f64(), Some(mean.round()));
-    let budget = fleet::scene::load(&dir_of(6).join("scene.ron"), &[]).expect("Random's scene").scene;
+    let budget = fleet_driver::scene::load(&dir_of(6).join("scene.ron"), &[]).expect("Random's scene").scene;
     let random =
         budget.allocation.config::<fleet_plugins::priority::BudgetRandomPriority>().map(|c| c.budget.get());
     assert_eq!(random, Some(mean.round()), "Random's first cell runs with C.U.R.'s budget");
@@ -502,7 +503,7 @@ fn every_sweep_file_resolves_all_its_cells() {
     files.sort();
     assert!(files.len() >= 6, "{files:?}");
     for file in files {
-        let plan = fleet::sweep::plan(&file).unwrap_or_else(|e| panic!("{e}"));
+        let plan = fleet_studies::sweep::plan(&file).unwrap_or_else(|e| panic!("{e}"));
         assert!(!plan.cells.is_empty(), "{}", file.display());
         let ids: std::collections::BTreeSet<&str> = plan.cells.iter().map(|c| c.id.as_str()).collect();
         assert_eq!(ids.len(), plan.cells.len(), "{}: cell ids are unique", file.display());
@@ -512,7 +513,7 @@ fn every_sweep_file_resolves_all_its_cells() {
 #[test]
 fn an_axis_of_texts_sets_values_that_hold_variants() {
     let file = sweeps().join("assumptions_latency.ron");
-    let plan = fleet::sweep::plan(&file).unwrap_or_else(|e| panic!("{e}"));
+    let plan = fleet_studies::sweep::plan(&file).unwrap_or_else(|e| panic!("{e}"));
     let latencies: std::collections::BTreeSet<String> =
         plan.cells.iter().map(|c| format!("{:?}", c.scene.scene.latency)).collect();
     assert_eq!(latencies.len(), 3, "{latencies:?}");
@@ -531,7 +532,7 @@ fn the_readme_sweep_example_resolves() {
     std::fs::create_dir(dir.path().join("sweeps")).expect("dir");
     let path = dir.path().join("sweeps/example.ron");
     std::fs::write(&path, &readme[start..end]).expect("write");
-    let plan = fleet::sweep::plan(&path).unwrap_or_else(|e| panic!("{e}"));
+    let plan = fleet_studies::sweep::plan(&path).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!((plan.groups.len(), plan.cells.len()), (6, 18));
     assert_eq!(plan.groups[4], "BC, M=5");
 }
@@ -1059,7 +1060,7 @@ fn verify_writes_the_derived_files_again_and_names_a_changed_figure() {
     let copy = dir.path().join("smoke");
     copy_dir(&committed, &copy);
     let stdout = ok(&fleet(&["sweep", "smoke", "--verify", "--pick", "1"], dir.path()));
-    for name in fleet::sweep::DERIVED_FILES.iter().filter(|n| committed.join(n).is_file()) {
+    for name in fleet_studies::sweep::DERIVED_FILES.iter().filter(|n| committed.join(n).is_file()) {
         assert!(
             stdout.contains(&format!("{name}: written again from the cells, the same")),
             "{name}: {stdout}"
