@@ -892,6 +892,45 @@ fn the_library_without_its_tools_links_neither_axum_zenoh_nor_plotters() {
     }
 }
 
+/// The `fleet` binary's build, the Python package's and the tests' give every crate they share
+/// the same features, so that none is built twice: `pip install ./python` after `cargo build
+/// --release` reuses the command line's dependencies (a crate low in the graph with one feature
+/// more rebuilt bevy and candle for the wheel).
+#[test]
+fn the_command_line_the_python_package_and_the_tests_share_their_crates_features() {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+    let features = |args: &[&str]| -> std::collections::BTreeMap<String, String> {
+        let out = Command::new(&cargo)
+            .args(["tree", "-f", "{p} [{f}]", "--prefix", "none", "--offline", "--locked"])
+            .args(args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .expect("cargo tree runs");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let text = String::from_utf8(out.stdout).expect("utf-8");
+        text.lines()
+            .filter_map(|l| {
+                let (package, rest) = l.split_once(" [")?;
+                let name_version: Vec<&str> = package.split_whitespace().take(2).collect();
+                Some((name_version.join(" "), rest.split(']').next()?.to_owned()))
+            })
+            .collect()
+    };
+    let binary = features(&["-p", "fleet", "-e", "normal,build"]);
+    let python = features(&["-p", "fleet-python", "-e", "normal,build"]);
+    let tests = features(&["--workspace", "-e", "normal,build,dev"]);
+    assert!(binary.len() > 100 && binary.contains_key("candle-core v0.11.1"), "{binary:?}");
+    for (other, name) in [(&python, "the Python package"), (&tests, "the tests")] {
+        let differ: Vec<String> = binary
+            .iter()
+            .filter_map(|(k, f)| {
+                other.get(k).filter(|g| *g != f).map(|g| format!("{k}: [{f}] against [{g}]"))
+            })
+            .collect();
+        assert!(differ.is_empty(), "the binary's build and {name}'s differ in:\n{}", differ.join("\n"));
+    }
+}
+
 /// No public signature of the crates returns `Result<_, String>`: errors are typed (a public
 /// function or type alias, or a method of a public trait). Private helpers may keep strings.
 /// The Rust sources of every crate of the workspace: the root's `src/` and each member's, the
