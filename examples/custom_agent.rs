@@ -112,7 +112,7 @@ impl Agent for NearestDemo {
     }
 }
 
-impl NamedAgent for NearestDemo {
+impl Named<Agents> for NearestDemo {
     const NAME: &'static str = "NearestDemo";
     type Config = NearestDemoConfig;
 
@@ -128,7 +128,9 @@ impl NamedAgent for NearestDemo {
         }
         Ok(config.clone())
     }
+}
 
+impl NamedAgent for NearestDemo {
     fn from_config(config: &NearestDemoConfig, context: AgentContext<'_>) -> Result<Self, ConfigError> {
         let spaces = context.environment.spaces();
         Ok(NearestDemo {

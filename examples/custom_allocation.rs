@@ -28,10 +28,12 @@ pub struct LongestWaiting {
     builder: RankBuilder,
 }
 
-impl NamedPriority for LongestWaiting {
+impl Named<Priorities> for LongestWaiting {
     const NAME: &'static str = "longest_waiting";
     type Config = LongestWaitingConfig;
+}
 
+impl NamedPriority for LongestWaiting {
     fn from_config(config: &Self::Config, fleet: &FleetConfig) -> Result<Self, ConfigError> {
         if !(0.0..=1.0).contains(&config.risk_threshold) {
             return Err(ConfigError::new(

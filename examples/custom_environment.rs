@@ -149,7 +149,7 @@ fn straight_home(position: &[f32], action: &mut [f32]) {
     }
 }
 
-impl NamedEnvironment for Drift {
+impl Named<Environments> for Drift {
     const NAME: &'static str = "Drift";
     type Config = DriftConfig;
 
@@ -170,7 +170,9 @@ impl NamedEnvironment for Drift {
         }
         Ok(config.clone())
     }
+}
 
+impl NamedEnvironment for Drift {
     fn from_config(config: &DriftConfig, robots: usize, rng: &mut FleetRng) -> Self {
         let positions = (0..robots).map(|_| Drift::start(rng)).collect();
         Drift { config: config.clone(), positions }
@@ -227,7 +229,7 @@ impl Agent for Proportional {
     }
 }
 
-impl NamedAgent for Proportional {
+impl Named<Agents> for Proportional {
     const NAME: &'static str = "Proportional";
     type Config = ProportionalConfig;
 
@@ -240,7 +242,9 @@ impl NamedAgent for Proportional {
         }
         Ok(config.clone())
     }
+}
 
+impl NamedAgent for Proportional {
     fn from_config(config: &ProportionalConfig, context: AgentContext<'_>) -> Result<Self, ConfigError> {
         if context.environment.spaces().observation_dims != 2 {
             return Err(ConfigError::new(

@@ -2,26 +2,28 @@
 //! "pull forward". It starts from the fastest serial schedule and moves each robot's start
 //! earlier, a second at a time, for as long as the problem's check still accepts the schedule.
 //!
-//! A sampler implements `ScheduleSampler` and `NamedSampler` (its name, and how it is made from the
-//! study's sampling settings), is registered in a `SamplerRegistry`, and is chosen by its name
-//! (`study.sampler`). Whatever it returns, the plugin runs; the check
-//! (`Problem::check`) is what keeps it safe, so a sampler only has to keep to it.
+//! A sampler is a part of the same shape as an environment or an agent: `Named` (its name, its
+//! typed config and the check of it), `NamedSampler` (how it is made) and `ScheduleSampler` (what
+//! it does). It is registered in the framework's registry beside them
+//! (`SamplerRegistration::sampler`) and chosen by a scene: `study.sampler: "pull_forward"` (its
+//! config's defaults) or `Custom(name: "pull_forward", config: (stride: 8))`. Whatever it
+//! returns, the plugin runs; the check (`Problem::check`) is what keeps it safe, so a sampler
+//! only has to keep to it.
 //!
-//! The program is a whole `fleet` with the sampler registered (the registry keeps the samplers
-//! beside the environments and agents, `Registry::extend`), so every sanding scene can name it:
+//! The program is a whole `fleet` with the sampler registered, so every sanding scene can name
+//! it:
 //!
 //! ```sh
 //! cargo run --release --example custom_sampler -- schedule scenes/sanding.ron \
 //!     --set 'study.sampler="pull_forward"' --out results/pull_forward
 //! ```
-//!
-//! A program of one's own that builds the app itself inserts the `SamplerRegistry` (here
-//! [`samplers`]) as a resource before adding the plugin.
 
-use fleet_corrective::sampler::{NamedSampler, Problem, SamplerRegistry, ScheduleSampler};
+use fleet_corrective::sampler::{NamedSampler, Problem, SamplerRegistration, Samplers, ScheduleSampler};
 use fleet_corrective::schedule::SamplingConfig;
 use fleet_corrective::schedule::{Optimized, Schedule, ScheduleSource};
 use fleet_framework::rng::FleetRng;
+use fleet_framework::{ConfigError, Named};
+use serde::{Deserialize, Serialize};
 
 /// Pull forward: the serial schedule, each start moved earlier while the check accepts it.
 pub struct PullForward {
@@ -58,27 +60,48 @@ impl ScheduleSampler for PullForward {
     }
 }
 
-impl NamedSampler for PullForward {
-    const NAME: &'static str = "pull_forward";
+/// Its scene configuration: `config: (stride: 4)`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PullForwardConfig {
+    /// Steps (Δt_s) per move.
+    pub stride: usize,
+}
 
-    // It draws no samples: the study's sampling settings do not concern it.
-    fn from_config(_: &SamplingConfig) -> Self {
-        // 4 steps per move: a second at the reduced study's 4 Hz.
-        PullForward { stride: 4 }
+impl Default for PullForwardConfig {
+    /// 4 steps per move: a second at the reduced study's 4 Hz.
+    fn default() -> Self {
+        Self { stride: 4 }
     }
 }
 
-/// The built-in samplers and this one.
-pub fn samplers() -> SamplerRegistry {
-    let mut samplers = SamplerRegistry::default();
-    samplers.sampler::<PullForward>();
-    samplers
+impl Named<Samplers> for PullForward {
+    const NAME: &'static str = "pull_forward";
+    type Config = PullForwardConfig;
+
+    // It draws no samples, so the study's sampling settings do not concern it; its own stride must
+    // move a start.
+    fn check(
+        config: &PullForwardConfig,
+        _sampling: &SamplingConfig,
+    ) -> Result<PullForwardConfig, ConfigError> {
+        if config.stride == 0 {
+            return Err(ConfigError::new("stride", "must be at least 1 step"));
+        }
+        Ok(config.clone())
+    }
 }
 
-/// The stock registry with the samplers kept in it.
+impl NamedSampler for PullForward {
+    fn from_config(config: &PullForwardConfig, _: &SamplingConfig) -> Self {
+        PullForward { stride: config.stride }
+    }
+}
+
+/// The stock registry with this sampler beside the built-in ones.
 pub fn registry() -> fleet_framework::Registry {
     let mut registry = fleet::registry::builtin();
-    registry.extend(samplers());
+    registry.sampler::<PullForward>();
     registry
 }
 

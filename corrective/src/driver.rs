@@ -7,7 +7,6 @@
 use std::path::{Path, PathBuf};
 
 use bevy_app::App;
-use fleet_framework::Registry;
 use fleet_framework::rng::stream;
 use fleet_framework::scene::{self, SceneError};
 use serde::{Deserialize, Serialize};
@@ -16,7 +15,7 @@ use crate::CorrectiveError;
 use crate::confidence::ConfidenceConfig;
 use crate::demonstrations::{SandingTaskConfig, demonstrations};
 use crate::protocol::ProtocolConfig;
-use crate::sampler::{Problem, SamplerRegistry, alternating};
+use crate::sampler::{Problem, alternating};
 use crate::study::{StudyConfig, Trial, TrialResult, ground_truth_high_confidence, run_trial_in};
 use crate::warping::{TaskModel, WarpWeights};
 
@@ -128,7 +127,7 @@ pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedSandingScene, S
     let checked = section("task", parsed.task.check())
         .and_then(|()| section("model", parsed.model.check()))
         .and_then(|()| section("confidence", parsed.confidence.check()))
-        .and_then(|()| section("study", parsed.study.check_with(&samplers())))
+        .and_then(|()| section("study", parsed.study.check()))
         .and_then(|()| match &parsed.protocol {
             Some(p) => section("protocol", p.check(parsed.study.team.robots)),
             None => Ok(()),
@@ -143,13 +142,6 @@ pub fn load(path: &Path, overrides: &[String]) -> Result<ResolvedSandingScene, S
 /// `scene.ron`.
 pub fn to_ron(resolved: &ResolvedSandingScene) -> String {
     scene::to_ron(&resolved.scene)
-}
-
-/// The samplers studies can name: the built-in ones, or those a program keeps in the registry in
-/// scope (`registry.extend(samplers)`, then `fleet::cli::main_with(registry)`; see the
-/// repository's `examples/custom_sampler.rs`).
-pub fn samplers() -> SamplerRegistry {
-    Registry::current_extension::<SamplerRegistry>().unwrap_or_default()
 }
 
 /// The header of `iterations.csv`.
@@ -180,23 +172,19 @@ pub fn learn(scene: &SandingScene, trial: usize) -> TaskModel {
 pub fn study(resolved: &ResolvedSandingScene, mut progress: impl FnMut(u64, u64)) -> StudyOutput {
     let s = &resolved.scene;
     let total = (s.study.trials * (s.study.pairs() + s.study.adversary_rounds)) as u64;
-    // Read on this thread: the registry in scope is this thread's.
-    let samplers = samplers();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(s.study.trials).max(1);
     let (sender, receiver) = std::sync::mpsc::channel::<()>();
     let mut results: Vec<Option<(TaskModel, TrialResult)>> = (0..s.study.trials).map(|_| None).collect();
     std::thread::scope(|scope| {
         let workers: Vec<_> = (0..threads)
             .map(|worker| {
-                let (sender, samplers) = (sender.clone(), &samplers);
+                let sender = sender.clone();
                 scope.spawn(move || {
                     (worker..s.study.trials)
                         .step_by(threads)
                         .map(|k| {
                             let model = learn(s, k);
-                            let mut app = App::new();
-                            app.insert_resource(samplers.clone());
-                            let trial = run_trial_in(app, s.trial(&model, k), || {
+                            let trial = run_trial_in(App::new(), s.trial(&model, k), || {
                                 // The receiver outlives the workers.
                                 let _ = sender.send(());
                             });

@@ -34,9 +34,9 @@
 //! control tick of Δt_s, in the sets of [`CorrectiveSystems`]. Corrections are [`Correction`]
 //! messages, from the simulated operator of the paper's study, the [`adversary`], or from
 //! outside (a person, a real robot's interface); [`ScheduleChosen`] and [`RoundFinished`] tell
-//! others what happened. The sampler is a [`sampler::ScheduleSampler`], chosen by name from
-//! the [`sampler::SamplerRegistry`] (the paper's `"anytime"` sampler, `"sequencing"`, or a
-//! user's own). The numerical core is plain functions the systems call; [`study::run_trial`]
+//! others what happened. The sampler is a [`sampler::ScheduleSampler`], a part of kind
+//! [`sampler::Samplers`] that a scene chooses from the framework's registry like an environment
+//! (the paper's `"anytime"` sampler, `"sequencing"`, `"serial"`, or a user's own). The numerical core is plain functions the systems call; [`study::run_trial`]
 //! drives the ticks and [`study::run_trial_batch`] is the paper's loop without the ECS, the
 //! reference the plugin is tested against.
 //!

@@ -1,5 +1,6 @@
 //! Choosing a schedule: the scheduling problem, its feasibility for either coordination
-//! strategy, and the samplers — swappable behind [`ScheduleSampler`] and registered by name.
+//! strategy, and the samplers — swappable behind [`ScheduleSampler`], registered by name in the
+//! framework's [`Registry`] ([`SamplerRegistration`]) and chosen by a scene like its other parts.
 //!
 //! Two samplers are built in:
 //! - `"anytime"` — the paper's (§II-C): independent random executions and offsets, the shortest
@@ -10,11 +11,10 @@
 //!   high-confidence segment redrawn). It scales with the number of robots because an offset
 //!   is found by search instead of by chance.
 
-use std::collections::BTreeMap;
-use std::fmt;
+use std::any::Any;
+use std::sync::Arc;
 
 use rand::Rng;
-use serde::{Deserialize, Serialize};
 
 use super::coordination::{Coordination, Reach, Roster, Team, reaches, roster};
 use super::margins::sufficient_margins;
@@ -23,9 +23,8 @@ use super::schedule::{
     sample_execution, serial_schedule,
 };
 use super::warping::TaskModel;
-use crate::CorrectiveError;
-use fleet_framework::ConfigError;
 use fleet_framework::rng::FleetRng;
+use fleet_framework::{Choice, Form, Kind, Named, Registry};
 
 /// What a schedule is chosen for: the task model, the confidence and the team.
 #[derive(Clone, Copy, Debug)]
@@ -117,31 +116,96 @@ pub trait ScheduleSampler: Send + Sync + 'static {
     ) -> Optimized;
 }
 
-/// A sampler that scenes can name (`study.sampler: "<NAME>"`), in the shape of the framework's
-/// named parts ([`NamedPriority`](fleet_framework::NamedPriority)): a name, a typed config, a
-/// check and a `from_config`. Its config is the study's sampling settings ([`SamplingConfig`]:
+/// The kind of the samplers a corrective study names: `study.sampler: "anytime"` (a sampler
+/// whose config is `()` or its defaults), or `Custom(name: "pull_forward", config: (stride: 4))`.
+/// A sampler's config is checked in the study's sampling settings ([`SamplingConfig`]:
 /// iterations, the chances of a segment's fastest and slowest runs), which every sampler is
-/// given and may refuse. Register it with [`SamplerRegistry::sampler`].
-pub trait NamedSampler: ScheduleSampler + Sized {
-    /// The name scenes use.
-    const NAME: &'static str;
-    /// Checks the study's sampling settings for this sampler, returning the ones it runs with;
-    /// errors name the field inside them. The default accepts them as they are.
-    fn check(config: &SamplingConfig) -> Result<SamplingConfig, ConfigError> {
-        Ok(*config)
+/// given and may refuse.
+pub struct Samplers;
+
+impl Kind for Samplers {
+    type Context<'a> = SamplingConfig;
+    type Behaviour = dyn SamplerBehaviour;
+    const WHAT: &'static str = "sampler";
+    const HINT: &'static str = "register yours with SamplerRegistration::sampler and run the scene with your own \
+                                program (fleet::cli::main_with), as examples/custom_sampler.rs shows";
+    const FORM: Form = Form::Text;
+    const NAMES_AS_TEXT: bool = true;
+    fn builtin(registry: &mut Registry) {
+        registry.sampler::<Anytime>().sampler::<Sequencing>().sampler::<Serial>();
     }
-    /// The sampler, for settings that passed [`check`](Self::check).
-    fn from_config(config: &SamplingConfig) -> Self;
+}
+
+/// A sampler that scenes can name, in the shape of the framework's parts: [`Named`] (a name, a
+/// typed config, its check in the study's sampling settings) and how it is built. Register it
+/// with [`SamplerRegistration::sampler`].
+pub trait NamedSampler: ScheduleSampler + Named<Samplers> {
+    /// The sampler, for a config that passed [`Named::check`] in the study's `sampling`
+    /// settings.
+    fn from_config(config: &Self::Config, sampling: &SamplingConfig) -> Self;
+}
+
+/// What a study does with a chosen sampler: implemented for every [`NamedSampler`] when it is
+/// registered.
+pub trait SamplerBehaviour: Send + Sync {
+    /// See [`build`].
+    fn build(&self, config: &dyn Any, sampling: &SamplingConfig) -> Box<dyn ScheduleSampler>;
+}
+
+struct BuildSampler<S>(std::marker::PhantomData<fn() -> S>);
+
+impl<S: NamedSampler> SamplerBehaviour for BuildSampler<S> {
+    fn build(&self, config: &dyn Any, sampling: &SamplingConfig) -> Box<dyn ScheduleSampler> {
+        let config =
+            config.downcast_ref::<S::Config>().expect("invariant: a sampler is given its own config");
+        Box::new(S::from_config(config, sampling))
+    }
+}
+
+fn behaviour<S: NamedSampler>() -> Arc<dyn SamplerBehaviour> {
+    Arc::new(BuildSampler::<S>(std::marker::PhantomData))
+}
+
+/// A study's choice of sampler, with its typed config.
+pub type SamplerChoice = Choice<Samplers>;
+
+/// Sampler `S` with `config`, as a scene would name it.
+pub fn choice<S: NamedSampler>(config: S::Config) -> SamplerChoice {
+    Choice::of::<S>(config, behaviour::<S>())
+}
+
+/// The sampler `choice` names, for the study's `sampling` settings (checked already with
+/// [`Choice::check`]).
+pub fn build(choice: &SamplerChoice, sampling: &SamplingConfig) -> Box<dyn ScheduleSampler> {
+    choice.behaviour().build(choice.erased_config(), sampling)
+}
+
+/// Registers samplers in the framework's [`Registry`], beside environments and agents, so that
+/// scenes read within it can name them.
+pub trait SamplerRegistration {
+    /// Makes sampler `S` available to scenes under its [`Named::NAME`] (the built-in samplers
+    /// stay).
+    fn sampler<S: NamedSampler>(&mut self) -> &mut Self;
+}
+
+impl SamplerRegistration for Registry {
+    fn sampler<S: NamedSampler>(&mut self) -> &mut Self {
+        self.register::<Samplers, S>(behaviour::<S>())
+    }
 }
 
 /// The paper's anytime sampler (module doc).
 #[derive(Clone, Copy, Debug)]
 pub struct Anytime(pub SamplingConfig);
 
-impl NamedSampler for Anytime {
+impl Named<Samplers> for Anytime {
     const NAME: &'static str = "anytime";
-    fn from_config(config: &SamplingConfig) -> Self {
-        Self(*config)
+    type Config = ();
+}
+
+impl NamedSampler for Anytime {
+    fn from_config((): &(), sampling: &SamplingConfig) -> Self {
+        Self(*sampling)
     }
 }
 
@@ -176,9 +240,13 @@ impl ScheduleSampler for Anytime {
 #[derive(Clone, Copy, Debug)]
 pub struct Serial;
 
-impl NamedSampler for Serial {
+impl Named<Samplers> for Serial {
     const NAME: &'static str = "serial";
-    fn from_config(_: &SamplingConfig) -> Self {
+    type Config = ();
+}
+
+impl NamedSampler for Serial {
+    fn from_config((): &(), _: &SamplingConfig) -> Self {
         Self
     }
 }
@@ -193,10 +261,14 @@ impl ScheduleSampler for Serial {
 #[derive(Clone, Copy, Debug)]
 pub struct Sequencing(pub SamplingConfig);
 
-impl NamedSampler for Sequencing {
+impl Named<Samplers> for Sequencing {
     const NAME: &'static str = "sequencing";
-    fn from_config(config: &SamplingConfig) -> Self {
-        Self(*config)
+    type Config = ();
+}
+
+impl NamedSampler for Sequencing {
+    fn from_config((): &(), sampling: &SamplingConfig) -> Self {
+        Self(*sampling)
     }
 }
 
@@ -371,76 +443,6 @@ impl<'p, 'a> Best<'p, 'a> {
     fn finish(self) -> Optimized {
         let schedule = self.best.unwrap_or_else(|| self.problem.serial());
         Optimized { schedule, source: self.source, feasible_samples: self.feasible }
-    }
-}
-
-/// Which sampler a scene uses, by name.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(transparent)]
-pub struct SamplerName(pub String);
-
-impl Default for SamplerName {
-    fn default() -> Self {
-        Self("anytime".into())
-    }
-}
-
-/// A registered sampler, erased: its check and its constructor.
-#[derive(Clone, Copy)]
-struct SamplerEntry {
-    check: fn(&SamplingConfig) -> Result<SamplingConfig, ConfigError>,
-    build: fn(&SamplingConfig) -> Box<dyn ScheduleSampler>,
-}
-
-impl fmt::Debug for SamplerEntry {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str("SamplerEntry")
-    }
-}
-
-fn build_sampler<S: NamedSampler>(config: &SamplingConfig) -> Box<dyn ScheduleSampler> {
-    Box::new(S::from_config(config))
-}
-
-/// The samplers a scene can name: the built-in ones, registered as a user's own are.
-#[derive(bevy_ecs::resource::Resource, Clone, Debug)]
-pub struct SamplerRegistry {
-    entries: BTreeMap<&'static str, SamplerEntry>,
-}
-
-impl Default for SamplerRegistry {
-    fn default() -> Self {
-        let mut registry = Self { entries: BTreeMap::new() };
-        registry.sampler::<Anytime>().sampler::<Sequencing>().sampler::<Serial>();
-        registry
-    }
-}
-
-impl SamplerRegistry {
-    /// Adds (or replaces) sampler `S` under its [`NAME`](NamedSampler::NAME).
-    pub fn sampler<S: NamedSampler>(&mut self) -> &mut Self {
-        self.entries.insert(S::NAME, SamplerEntry { check: S::check, build: build_sampler::<S> });
-        self
-    }
-
-    /// The sampler named `name` for `config` (checked by it), or an error: of the field `sampler`
-    /// listing the known names, or of the setting the sampler refused.
-    pub fn build(
-        &self,
-        name: &str,
-        config: SamplingConfig,
-    ) -> Result<Box<dyn ScheduleSampler>, CorrectiveError> {
-        let entry = self.entries.get(name).ok_or_else(|| {
-            let known = self.names().collect::<Vec<_>>().join(", ");
-            CorrectiveError::invalid("sampler", &format!("unknown sampler `{name}`; known: {known}"))
-        })?;
-        let config = (entry.check)(&config)?;
-        Ok((entry.build)(&config))
-    }
-
-    /// The registered names.
-    pub fn names(&self) -> impl Iterator<Item = &str> {
-        self.entries.keys().copied()
     }
 }
 

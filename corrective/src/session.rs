@@ -17,7 +17,7 @@ use bevy_app::App;
 
 use crate::driver::SandingScene;
 pub use crate::protocol::{Condition, Order, ProtocolConfig, SimulatedParticipant};
-use crate::sampler::SamplerRegistry;
+use crate::sampler;
 use crate::study::trial_app;
 use crate::ticks::{
     ActiveSchedule, ConfidenceState, CorrectiveModel, CorrectiveRngs, Corrector, CorrectorInUse,
@@ -119,12 +119,12 @@ pub struct SessionOutput {
 }
 
 /// Runs participant `participant`'s session of `scene` (which must have a `protocol`), in `app`
-/// (a [`SamplerRegistry`] in it is used), with `corrector` correcting and `pace` around each tick
+/// (with plugins or resources of a program's own), with `corrector` correcting and `pace` around each tick
 /// and after each round. The session is a function of the scene, the participant and the inputs
 /// fed to the ticks: fed the same inputs again, it gives the same rounds (how an interrupted
 /// session is resumed).
 pub fn run_session<P: SessionPace + ?Sized>(
-    mut app: App,
+    app: App,
     scene: &SandingScene,
     participant: usize,
     corrector: Corrector,
@@ -132,9 +132,7 @@ pub fn run_session<P: SessionPace + ?Sized>(
 ) -> SessionOutput {
     let protocol = scene.protocol.clone().unwrap_or_default();
     let study = &scene.study;
-    let registry = app.world_mut().get_resource_or_init::<SamplerRegistry>().clone();
     let model = crate::driver::learn(scene, 0);
-    app.insert_resource(registry.clone());
     let mut app = trial_app(app, scene.trial(&model, 0));
     let rounds_of = |executions: usize| executions / study.team.robots;
     // The warm-up: the simulated operator, the confidence learning.
@@ -150,11 +148,11 @@ pub fn run_session<P: SessionPace + ?Sized>(
     let mut output = SessionOutput { participant, order, rounds: Vec::new(), ticks: Vec::new(), model };
     let rounds = rounds_of(protocol.executions);
     for (position, condition) in order.into_iter().enumerate() {
-        let name = match condition {
-            Condition::Serial => "serial",
-            Condition::Parallel => study.sampler.as_str(),
+        let choice = match condition {
+            Condition::Serial => sampler::choice::<sampler::Serial>(()),
+            Condition::Parallel => study.sampler.clone(),
         };
-        let sampler = registry.build(name, study.sampling()).unwrap_or_else(|e| panic!("{e}"));
+        let sampler = sampler::build(&choice, &study.sampling());
         let world = app.world_mut();
         world.insert_resource(start.0.clone());
         world.insert_resource(ConfidenceState { learning: protocol.learning, ..start.1.clone() });

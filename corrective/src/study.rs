@@ -12,6 +12,7 @@ use super::confidence::{ConfidenceConfig, ConfidenceModel, Observations, high_co
 use super::coordination::Team;
 use super::demonstrations::{Phase, SandingTaskConfig, Workpiece};
 use super::execution::{OperatorModel, execute_pair};
+use super::sampler::SamplerChoice;
 use super::schedule::{SamplingConfig, Schedule, optimize, serial_schedule};
 use super::warping::TaskModel;
 use super::{ConfidenceState, CorrectiveError, CorrectivePlugin, Corrector, CorrectorInUse, PairLog, Round};
@@ -35,8 +36,9 @@ pub struct StudyConfig {
     pub fastest_probability: f64,
     /// Chance it runs at its slowest (0 in the paper).
     pub slowest_probability: f64,
-    /// The sampler, by name: `"anytime"` (the paper's) or `"sequencing"`.
-    pub sampler: String,
+    /// The sampler: `"anytime"` (the paper's), `"sequencing"`, `"serial"`, or one a program
+    /// registered (`Custom(name: …, config: …)` when it has settings of its own).
+    pub sampler: SamplerChoice,
     /// Robots, operators and how they coordinate.
     pub team: Team,
     /// Rounds per trial, after the executions, in which an adversary corrects and the
@@ -54,7 +56,7 @@ impl Default for StudyConfig {
             sampling_iterations: 5000,
             fastest_probability: 0.5,
             slowest_probability: 0.0,
-            sampler: "anytime".into(),
+            sampler: super::sampler::choice::<super::sampler::Anytime>(()),
             team: Team::default(),
             adversary_rounds: 0,
         }
@@ -62,14 +64,9 @@ impl Default for StudyConfig {
 }
 
 impl StudyConfig {
-    /// Checks the values, the sampler's name against the built-in samplers; the error names the
-    /// field.
+    /// Checks the values, the sampler's config among them (in the study's sampling settings);
+    /// the error names the field.
     pub fn check(&self) -> Result<(), CorrectiveError> {
-        self.check_with(&super::sampler::SamplerRegistry::default())
-    }
-
-    /// [`StudyConfig::check`], the sampler's name against `samplers` (a program's own included).
-    pub fn check_with(&self, samplers: &super::sampler::SamplerRegistry) -> Result<(), CorrectiveError> {
         if self.trials == 0 {
             return Err(CorrectiveError::invalid("trials", "must be at least 1"));
         }
@@ -96,7 +93,10 @@ impl StudyConfig {
             other => other,
         };
         self.sampling().check().map_err(as_study)?;
-        samplers.build(&self.sampler, self.sampling()).map(drop).map_err(as_study)
+        self.sampler
+            .check(&self.sampling())
+            .map(drop)
+            .map_err(|e| CorrectiveError::Invalid(e.within("sampler")))
     }
 
     /// The sampler's settings.
@@ -176,8 +176,7 @@ pub fn run_trial(trial: Trial<'_>, after_pair: impl FnMut()) -> TrialResult {
     run_trial_in(App::new(), trial, after_pair)
 }
 
-/// [`run_trial`] in a given app — one that registered its own sampler in a
-/// [`SamplerRegistry`](super::sampler::SamplerRegistry), for instance.
+/// [`run_trial`] in a given app (one with plugins or resources of a program's own).
 pub fn run_trial_in(app: App, trial: Trial<'_>, mut after_pair: impl FnMut()) -> TrialResult {
     let study = trial.study;
     let mut app = trial_app(app, trial);

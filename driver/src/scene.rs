@@ -6,7 +6,7 @@ use fleet_framework::scene::{self, SceneError};
 use fleet_framework::steps::Steps;
 use fleet_framework::team::{TeamConfig, Teleop};
 use fleet_framework::{
-    AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, NamedPriority, PriorityChoice, Probability,
+    AgentChoice, ConfigError, EnvironmentChoice, FleetConfig, Named, Priorities, PriorityChoice, Probability,
     SceneContext,
 };
 use fleet_plugins::priority::BehaviorCloning;
@@ -136,7 +136,7 @@ impl PeopleConfig {
 
 /// Whether `allocation` is Behavior Cloning's, for which no ROHE is reported.
 pub fn is_behavior_cloning(allocation: &PriorityChoice) -> bool {
-    allocation.name() == <BehaviorCloning as NamedPriority>::NAME
+    allocation.name() == <BehaviorCloning as Named<Priorities>>::NAME
 }
 
 /// A scene checked and resolved: files it names are read and inlined, so [`ResolvedScene::scene`]
@@ -177,7 +177,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Scene, SceneError> {
 }
 
 /// Settings that are valid but make a run say little: what the scene's parts warn of
-/// ([`NamedAgent::warnings`](fleet_framework::NamedAgent::warnings) and its kin: the whole run
+/// ([`Named::warnings`] of each part: the whole run
 /// inside C.U.R.'s warmup, a Random budget beyond the humans' time, a learning rate far above
 /// what trains), and no humans for an allocation that assigns them. Each as the sentence `check` and `run` print after `warning: `.
 pub fn warnings(resolved: &ResolvedScene) -> Vec<String> {

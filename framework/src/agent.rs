@@ -131,9 +131,12 @@ impl LearnerWork {
 ///     }
 /// }
 ///
-/// impl NamedAgent for Homing {
+/// impl Named<Agents> for Homing {
 ///     const NAME: &'static str = "Homing";
 ///     type Config = HomingConfig;
+/// }
+///
+/// impl NamedAgent for Homing {
 ///     fn from_config(config: &HomingConfig, _context: AgentContext<'_>) -> Result<Self, ConfigError> {
 ///         Ok(Homing { gain: config.gain })
 ///     }

@@ -152,11 +152,34 @@ pub trait Environment: Send + Sync + 'static {
     fn restore_state(&mut self, _state: &[u8]) -> Result<(), StateError> {
         Err(StateError::NotImplemented("Environment::restore_state"))
     }
-    /// Robot `i`'s situation as a person supervising it sees it (`fleet serve`'s seat page): a
-    /// top view of its table, a side view of its cart, in world coordinates
-    /// ([`drawing`](crate::drawing)). Called only for robots a person holds, never by
-    /// `fleet run`. The default draws nothing: the page then shows the observation's values, or
-    /// its planes when observations are images.
+    /// How people see and drive its robots (`fleet serve`'s seat page), if it draws them: return
+    /// `Some(self)` from an environment that implements [`Drawable`]. The default, `None`, shows the
+    /// observation's values (its planes when observations are images) and maps 1–9 and the
+    /// arrow keys to actions.
+    fn view(&self) -> Option<&dyn Drawable> {
+        None
+    }
+    /// The hooks the step order calls for robots that run elsewhere, if its robots do: return
+    /// `Some(self)` from an environment that implements [`RemoteRobots`]. The default, `None`:
+    /// every robot is simulated here and always takes part.
+    fn remote(&mut self) -> Option<&mut dyn RemoteRobots> {
+        None
+    }
+    /// What the `successes` its moves credit ([`Moved::successes`]) count, in words, for the
+    /// tables that show them (`summary.json`'s `success_unit`). The default, "completed tasks":
+    /// at most one per episode, as the paper counts successes in its simulation experiments.
+    fn success_unit(&self) -> &'static str {
+        "completed tasks"
+    }
+}
+
+/// What a person supervising a robot sees and presses: an environment's capability for `fleet
+/// serve` ([`Environment::view`]). Called only for robots a person holds, never by `fleet run`.
+pub trait Drawable {
+    /// Robot `i`'s situation as a person supervising it sees it: a top view of its table, a
+    /// side view of its cart, in world coordinates ([`drawing`](crate::drawing)). The default
+    /// draws nothing: the page then shows the observation's values, or its planes when
+    /// observations are images.
     fn draw(&self, _i: usize) -> Option<Drawing> {
         None
     }
@@ -166,14 +189,19 @@ pub trait Environment: Send + Sync + 'static {
     fn keys(&self) -> Vec<ActionKey> {
         Vec::new()
     }
+}
+
+/// The hooks of an environment whose robots run elsewhere and answer over a link
+/// ([`Environment::remote`]): they are sent the step order's whole decision, may miss a step, and
+/// may execute the supervisor's action on their side.
+pub trait RemoteRobots {
     /// What the step order decided for every robot, just before [`Environment::step`]: for
-    /// environments whose robots run elsewhere and are sent the whole decision in one message
-    /// (the supervisor acting on the robot's side, an episode ending, a hard reset finishing).
-    /// The default ignores it.
+    /// robots that are sent the whole decision in one message (the supervisor acting on the
+    /// robot's side, an episode ending, a hard reset finishing). The default ignores it.
     fn prepare(&mut self, _plan: &StepPlan<'_>) {}
     /// Whether robot `i` took part in the last [`Environment::step`]: `false` for a robot that
-    /// runs elsewhere and did not answer in time. The core then counts no move, no outcome and
-    /// no reset of it. The default: every robot always does.
+    /// did not answer in time. The core then counts no move, no outcome and no reset of it. The
+    /// default: every robot always does.
     fn took_part(&self, _i: usize) -> bool {
         true
     }
@@ -181,19 +209,13 @@ pub trait Environment: Send + Sync + 'static {
     /// ([`StepPlan::supervised`]): writes the action it executed, which is what joins the
     /// dataset. The default leaves the action the core's supervisor wrote.
     fn executed_action(&self, _i: usize, _action: &mut [f32]) {}
-    /// What the `successes` its moves credit ([`Moved::successes`]) count, in words, for the
-    /// tables that show them (`summary.json`'s `success_unit`). The default, "completed tasks":
-    /// at most one per episode, as the paper counts successes in its simulation experiments.
-    fn success_unit(&self) -> &'static str {
-        "completed tasks"
-    }
 }
 
 /// What an app's environment counts as its successes ([`Environment::success_unit`]).
 #[derive(Resource, Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SuccessUnit(pub &'static str);
 
-/// The step order's decision for every robot, as [`Environment::prepare`] is given it.
+/// The step order's decision for every robot, as [`RemoteRobots::prepare`] is given it.
 #[derive(Clone, Copy, Debug)]
 pub struct StepPlan<'a> {
     /// Per robot: it moves this step (its own policy or teleoperation).
@@ -308,7 +330,7 @@ impl<E: Environment> Plugin for EnvironmentPlugin<E> {
             .take()
             .expect("invariant: an EnvironmentPlugin is built once");
         let spaces = env.env.spaces();
-        let keys = env.env.keys();
+        let keys = env.env.view().map(Drawable::keys).unwrap_or_default();
         let success_unit = env.env.success_unit();
         let n = env.env.robots();
         if let Some(fleet) = app.world().get_resource::<crate::FleetConfig>() {
@@ -373,11 +395,11 @@ fn restore_supervisor<E: Environment>(world: &mut World, bytes: &[u8]) -> Result
 #[derive(Resource, Clone, Debug)]
 pub struct EnvironmentSpaces(pub Spaces);
 
-/// The keys a person teleoperates the fleet's environment with ([`Environment::keys`]).
+/// The keys a person teleoperates the fleet's environment with ([`Drawable::keys`]).
 #[derive(Resource, Clone, Debug, Default)]
 pub struct EnvironmentKeys(pub Vec<ActionKey>);
 
-/// Intervene/Draw: draws each robot whose human looks at it ([`Environment::draw`],
+/// Intervene/Draw: draws each robot whose human looks at it ([`Drawable::draw`],
 /// [`Drawings`]). Without people (`fleet run`) nobody does, and it draws nothing.
 pub fn draw_robots<E: Environment>(
     env: Res<Env<E>>,
@@ -389,9 +411,10 @@ pub fn draw_robots<E: Environment>(
         return;
     }
     drawn.resize(robots.human.len(), None);
+    let view = env.env.view();
     for (r, human) in robots.human.iter().enumerate() {
         let held = human.is_some_and(|h| wanted.get(h).copied().unwrap_or(false));
-        drawn[r] = if held { env.env.draw(r) } else { None };
+        drawn[r] = if held { view.and_then(|v| v.draw(r)) } else { None };
     }
 }
 
@@ -521,7 +544,7 @@ pub struct AdvanceScratch {
 
 /// Step: moves the robots that move, then applies finished hard resets and soft resets
 /// (success or horizon), and writes every robot's [`StepOutcome`]. A robot that did not take
-/// part ([`Environment::took_part`]) has no outcome.
+/// part ([`RemoteRobots::took_part`]) has no outcome.
 pub fn advance_robots<E: Environment>(
     mut env: ResMut<Env<E>>,
     mut executed: ResMut<ExecutedActions>,
@@ -545,7 +568,9 @@ pub fn advance_robots<E: Environment>(
     }));
     last.clear();
     last.extend(robots.episode_step.iter().map(|&s| s + 1 >= horizon));
-    env.prepare(&StepPlan { moving, supervised, horizon: last, hard_reset: &robots.reset_due });
+    if let Some(remote) = env.remote() {
+        remote.prepare(&StepPlan { moving, supervised, horizon: last, hard_reset: &robots.reset_due });
+    }
     moved.clear();
     moved.resize(n, Moved::default());
     env.step(&executed.0, moving, rng, moved);
@@ -553,7 +578,7 @@ pub fn advance_robots<E: Environment>(
     outcomes.0.resize(n, StepOutcome::default());
     for i in 0..n {
         env.observe(i, next.0.row_mut(i));
-        let took_part = env.took_part(i);
+        let took_part = env.remote().is_none_or(|remote| remote.took_part(i));
         let mut outcome = StepOutcome { moved: moving[i] && took_part, ..StepOutcome::default() };
         if outcome.moved {
             outcome.success = moved[i].success;
@@ -561,8 +586,10 @@ pub fn advance_robots<E: Environment>(
             outcome.reward = moved[i].reward;
             outcome.violated = env.constraint(i);
             outcome.soft_reset = !outcome.violated && (outcome.success || last[i]);
-            if supervised[i] {
-                env.executed_action(i, executed.0.row_mut(i));
+            if supervised[i]
+                && let Some(remote) = env.remote()
+            {
+                remote.executed_action(i, executed.0.row_mut(i));
             }
         }
         outcome.hard_reset = robots.reset_due[i] && took_part;

@@ -203,7 +203,7 @@ impl HumanInput {
 
 /// The robots drawn this step for the humans who look at them (people at seats): the
 /// environment draws, in [`InterveneSystems::Draw`](crate::InterveneSystems::Draw), every robot
-/// whose human is `wanted` ([`Environment::draw`](crate::Environment::draw)).
+/// whose human is `wanted` ([`Drawable::draw`](crate::Drawable::draw)).
 #[derive(Resource, Clone, Debug, Default)]
 pub struct Drawings {
     /// Per human: their robot is drawn (empty: nobody's).

@@ -43,8 +43,9 @@ pub use config::{ConfigError, FleetConfig, NonNegative, Probability};
 pub use core::{FleetPlugin, Learning, conclude_step, perform_interventions};
 pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
 pub use environment::{
-    ActionSpace, Env, Environment, EnvironmentKeys, EnvironmentPlugin, EnvironmentSpaces, ImageShape, Moved,
-    Spaces, StepPlan, SuccessUnit, Sup, Supervisor, Transition, observe_robots, random_action, supervisor_fn,
+    ActionSpace, Drawable, Env, Environment, EnvironmentKeys, EnvironmentPlugin, EnvironmentSpaces,
+    ImageShape, Moved, RemoteRobots, Spaces, StepPlan, SuccessUnit, Sup, Supervisor, Transition,
+    observe_robots, random_action, supervisor_fn,
 };
 pub use error::FrameworkError;
 pub use fleet::{
@@ -60,9 +61,11 @@ pub use priority::{
     Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder, RankReasons, Reasons,
 };
 pub use registry::{
-    AgentCapabilities, AgentChoice, AgentContext, EnvironmentChoice, ExpertFn, NamedAgent, NamedEnvironment,
-    NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, PriorityChoice, PriorityNeeds, Registry,
-    SceneConfig, SceneContext, perturb, roll_out_batched, roll_out_offline,
+    AgentBehaviour, AgentCapabilities, AgentChoice, AgentContext, Agents, Choice, EnvironmentBehaviour,
+    EnvironmentChoice, Environments, ExpertFn, Form, Installer, Kind, Named, NamedAgent, NamedEnvironment,
+    NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, Priorities, PriorityBehaviour,
+    PriorityChoice, PriorityNeeds, Registry, SceneConfig, SceneContext, perturb, roll_out_batched,
+    roll_out_offline,
 };
 pub use rng::FleetSeed;
 pub use sets::{
@@ -74,9 +77,9 @@ pub use snapshot::StateError;
 /// The names most plugins need.
 pub mod prelude {
     pub use crate::{
-        ActionSpace, Agent, AgentPlugin, Batch, Env, Environment, EnvironmentPlugin, FleetConfig,
-        FleetPlugin, FleetSystems, Moved, NamedAgent, NamedEnvironment, NamedPriority, PriorityContext,
-        PriorityFunction, PriorityPlugin, RankBuilder, Registry, RobotMetrics, SceneContext, Spaces,
-        StateError, Supervisor, Transition, rng::FleetRng, supervisor_fn,
+        ActionSpace, Agent, AgentPlugin, Agents, Batch, Drawable, Env, Environment, EnvironmentPlugin,
+        Environments, FleetConfig, FleetPlugin, FleetSystems, Moved, Named, NamedAgent, NamedEnvironment,
+        NamedPriority, Priorities, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder, Registry,
+        RobotMetrics, SceneContext, Spaces, StateError, Supervisor, Transition, rng::FleetRng, supervisor_fn,
     };
 }

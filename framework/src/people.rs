@@ -45,7 +45,7 @@ pub struct PersonRequest<'a> {
     pub observation: &'a [f32],
     /// The robot's own policy's action, which acts if the person does not answer.
     pub proposed: &'a [f32],
-    /// The robot as its environment draws it, if it does ([`Environment::draw`](crate::Environment::draw)).
+    /// The robot as its environment draws it, if it does ([`Drawable::draw`](crate::Drawable::draw)).
     pub drawing: Option<&'a Drawing>,
 }
 
@@ -63,7 +63,7 @@ pub enum PersonAnswer {
 /// Where the people's presence and answers come from.
 pub trait PeopleInput: Send + Sync + 'static {
     /// Called once, before the first step: the environment's spaces and the keys it is
-    /// teleoperated with ([`Environment::keys`](crate::Environment::keys)).
+    /// teleoperated with ([`Drawable::keys`](crate::Drawable::keys)).
     fn prepare(&mut self, _spaces: &Spaces, _keys: &[ActionKey]) {}
 
     /// Sets `present[seat]` for every seat: whether that person can help this step (connected).

@@ -1,5 +1,6 @@
-//! The environments' drawings for people (`Environment::draw`) show each robot where its state
-//! says, and their keys (`Environment::keys`) move it the way the key points on the drawing.
+//! The environments' drawings for people (`Drawable::draw`, reached through `Environment::view`)
+//! show each robot where its state says, and their keys (`Drawable::keys`) move it the way the
+//! key points on the drawing.
 
 use fleet_framework::drawing::{Drawing, Role, Shape};
 use fleet_framework::prelude::*;
@@ -46,19 +47,19 @@ fn direction(key: &str) -> Option<[f32; 2]> {
 
 /// Each arrow key's action moves the drawn `role` along the arrow (and mostly only along it).
 fn arrows_move_the_body<E: Environment>(env: &mut E, role: Role, steps: usize, place: impl Fn(&mut E)) {
-    let keys = env.keys();
+    let keys = env.view().expect("it draws for people").keys();
     assert!(keys.iter().filter(|k| direction(&k.key).is_some()).count() >= 2, "arrow keys");
     for key in keys {
         let Some(d) = direction(&key.key) else { continue };
         place(env);
-        let before = centre(&env.draw(0).expect("drawn"), role);
+        let before = centre(&env.view().expect("it draws for people").draw(0).expect("drawn"), role);
         let mut actions = Batch::zeros(1, key.action.len());
         actions.row_mut(0).copy_from_slice(&key.action);
         let mut moved = vec![Moved::default(); 1];
         for _ in 0..steps {
             env.step(&actions, &[true], &mut rng::stream(1, "keys"), &mut moved);
         }
-        let after = centre(&env.draw(0).expect("drawn"), role);
+        let after = centre(&env.view().expect("it draws for people").draw(0).expect("drawn"), role);
         let delta = [after[0] - before[0], after[1] - before[1]];
         let along = delta[0] * d[0] + delta[1] * d[1];
         let across = (delta[0] * d[1] - delta[1] * d[0]).abs();
@@ -70,7 +71,7 @@ fn arrows_move_the_body<E: Environment>(env: &mut E, role: Role, steps: usize, p
 fn block_pushing_draws_the_cube_and_goal_and_its_arrows_push_the_way_they_point() {
     let mut env = BlockPush::new(BlockPushConfig::default(), 1, &mut rng::stream(1, "env"));
     env.place(0, [0.1, -0.2], [-0.15, 0.05]);
-    let drawing = env.draw(0).expect("block pushing draws");
+    let drawing = env.view().expect("it draws for people").draw(0).expect("block pushing draws");
     // Screen up is −z: the cube at z = −0.2 is drawn at y = 0.2.
     assert!(close(centre(&drawing, Role::Body), [0.1, 0.2]));
     assert!(close(centre(&drawing, Role::Goal), [-0.15, -0.05]));
@@ -82,7 +83,7 @@ fn navigation_draws_the_map_and_robot_and_its_arrows_move_it() {
     let mut env =
         Navigation::new(Map::default_map(), NavigationConfig::default(), 1, &mut rng::stream(1, "env"));
     env.set_position(0, [7.5, 20.0]);
-    let drawing = env.draw(0).expect("navigation draws");
+    let drawing = env.view().expect("it draws for people").draw(0).expect("navigation draws");
     assert!(close(centre(&drawing, Role::Body), [7.5, 20.0]));
     let walls =
         drawing.views[0].shapes.iter().filter(|s| matches!(s, Shape::Rect { role: Role::Constraint, .. }));
@@ -95,7 +96,7 @@ fn navigation_draws_the_map_and_robot_and_its_arrows_move_it() {
 fn ball_balancing_draws_the_ball_and_its_arrows_roll_it_the_way_they_point() {
     let mut env = BallBalance::new(BallBalanceConfig::default(), 1, &mut rng::stream(1, "env"));
     env.place(0, [0.05, -0.1], [0.0, 0.1]);
-    let drawing = env.draw(0).expect("ball balancing draws");
+    let drawing = env.view().expect("it draws for people").draw(0).expect("ball balancing draws");
     let (ball, _) = env.ball(0);
     assert!(close(centre(&drawing, Role::Body), [ball[0], -ball[1]]));
     assert!(close(centre(&drawing, Role::Goal), [0.0, -0.1]));
@@ -108,11 +109,11 @@ fn the_arm_draws_its_links_and_goal_from_the_side() {
     let config = ArmConfig::default();
     let mut env = Arm::new(config.clone(), 1, &mut rng::stream(1, "env"));
     env.place(0, [1.0, 0.3, -0.2], [0.4, 0.3]);
-    let drawing = env.draw(0).expect("the arm draws");
+    let drawing = env.view().expect("it draws for people").draw(0).expect("the arm draws");
     let tip = config.forward(env.angles(0))[3];
     assert!(close(centre(&drawing, Role::Body), tip));
     assert!(close(centre(&drawing, Role::Goal), [0.4, 0.3]));
-    assert_eq!(env.keys().len(), 6, "two keys per joint");
+    assert_eq!(env.view().expect("it draws for people").keys().len(), 6, "two keys per joint");
 }
 
 #[test]
@@ -120,7 +121,7 @@ fn cartpole_draws_the_pole_as_it_leans_and_its_arrows_push_the_cart() {
     let config = CartpoleConfig::default();
     let mut env = Cartpole::new(config.clone(), 1, &mut rng::stream(1, "env"));
     env.set_state(0, [0.2, 0.0, 0.1, 0.0]);
-    let drawing = env.draw(0).expect("cartpole draws");
+    let drawing = env.view().expect("it draws for people").draw(0).expect("cartpole draws");
     let [x, _, theta, _] = env.state(0);
     let top = centre(&drawing, Role::Tool);
     let cart = centre(&drawing, Role::Body);

@@ -81,7 +81,7 @@ impl Agent for ExpertAgent {
     }
 }
 
-impl NamedAgent for ExpertAgent {
+impl Named<Agents> for ExpertAgent {
     const NAME: &'static str = "Expert";
     type Config = ExpertAgentConfig;
 
@@ -99,7 +99,9 @@ impl NamedAgent for ExpertAgent {
             )),
         }
     }
+}
 
+impl NamedAgent for ExpertAgent {
     /// Nothing to pretrain, no goal risk, no weights.
     fn capabilities(_config: &ExpertAgentConfig) -> AgentCapabilities {
         AgentCapabilities { pretrains: false, goal_risk: false, checkpoint_file: None }

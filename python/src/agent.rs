@@ -153,7 +153,7 @@ impl Agent for PythonAgent {
     }
 }
 
-impl NamedAgent for PythonAgent {
+impl Named<Agents> for PythonAgent {
     const NAME: &'static str = "Python";
     type Config = PythonAgentConfig;
 
@@ -178,7 +178,9 @@ impl NamedAgent for PythonAgent {
             Ok(config.clone())
         })
     }
+}
 
+impl NamedAgent for PythonAgent {
     fn from_config(config: &Self::Config, context: AgentContext<'_>) -> Result<Self, ConfigError> {
         let spaces = context.environment.spaces();
         Python::attach(|py| {

@@ -377,7 +377,7 @@ fn given_object(py: Python<'_>, config: &PythonEnvironmentConfig) -> Result<Py<P
     }
 }
 
-impl NamedEnvironment for PythonEnvironment {
+impl Named<Environments> for PythonEnvironment {
     const NAME: &'static str = "Python";
     type Config = PythonEnvironmentConfig;
 
@@ -400,7 +400,9 @@ impl NamedEnvironment for PythonEnvironment {
             Ok(config.clone())
         })
     }
+}
 
+impl NamedEnvironment for PythonEnvironment {
     fn from_config(config: &Self::Config, robots: usize, rng: &mut FleetRng) -> Self {
         Python::attach(|py| {
             let object = given_object(py, config)

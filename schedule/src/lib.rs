@@ -21,7 +21,7 @@ use std::time::Duration;
 
 pub use fleet_corrective::driver::{
     ITERATIONS_HEADER, ModelConfig, ResolvedSandingScene, SandingScene, StudyOutput, iterations_csv, learn,
-    samplers, study, to_ron,
+    study, to_ron,
 };
 use fleet_corrective::driver::{alternating_time, mean};
 use fleet_framework::scene::SceneError;
@@ -118,7 +118,7 @@ pub fn run(
         "corrections": all().map(|p| p.corrections).sum::<usize>(),
         "robots": s.study.team.robots,
         "operators": s.study.team.operators,
-        "sampler": s.study.sampler,
+        "sampler": s.study.sampler.name(),
         "last_wrongly_high_mean": mean(lasts().map(|p| p.wrongly_high as f64)),
         "last_operator_idle_mean": mean(lasts().map(|p| p.operator_idle as f64 * dt)),
         "last_switches_mean": mean(lasts().map(|p| p.switches as f64)),

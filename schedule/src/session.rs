@@ -537,7 +537,7 @@ fn session_json(
         "learning": protocol.learning,
         "same_workpieces": protocol.same_workpieces,
         "sample_period": dt,
-        "sampler": s.study.sampler,
+        "sampler": s.study.sampler.name(),
         "conditions": conditions,
     })
 }
@@ -614,8 +614,7 @@ pub fn run_simulated(
 ) -> Result<(PathBuf, SessionOutput), RunError> {
     let dir = out.unwrap_or_else(|| default_dir(resolved, participant));
     let mut record = SessionRecord::begin(resolved, &dir, participant, begin, false)?;
-    let mut app = bevy_app::App::new();
-    app.insert_resource(crate::samplers());
+    let app = bevy_app::App::new();
     let kind = resolved.scene.protocol.clone().unwrap_or_default().simulated_participant;
     let run = |pace: &mut dyn SessionPace| {
         fleet_corrective::session::run_session(app, &resolved.scene, participant, kind.corrector(), pace)

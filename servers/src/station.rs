@@ -422,8 +422,7 @@ pub fn serve(
         talk: options.talk,
         dt,
     };
-    let mut app = App::new();
-    app.insert_resource(fleet_schedule::samplers());
+    let app = App::new();
     let mut recording = Recording::new(pace, &mut record);
     let output = run_session(app, s, options.participant, Corrector::External, &mut recording);
     let mut report = recording.pace.clock.report();

@@ -43,7 +43,9 @@ pub fn host(resolved: &ResolvedScene, options: &RobotsOptions) -> anyhow::Result
             scene.environment.name()
         );
     };
-    if config.task.name() == <fleet_remote::SpacesOnly as fleet_framework::NamedEnvironment>::NAME {
+    if config.task.name()
+        == <fleet_remote::SpacesOnly as fleet_framework::Named<fleet_framework::Environments>>::NAME
+    {
         bail!(
             "{}: environment.task: the task is Spaces, robots of your own that nothing here simulates: connect them with the fleet-robot crate or the Python client (README, \"Your own robots\")",
             resolved.path.display()

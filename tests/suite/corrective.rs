@@ -7,7 +7,10 @@ use std::path::{Path, PathBuf};
 use bevy_app::App;
 use bevy_ecs::message::Messages;
 use fleet_corrective::coordination::{Coordination, Team};
-use fleet_corrective::sampler::{NamedSampler, Problem, SamplerRegistry, ScheduleSampler, alternating};
+use fleet_corrective::sampler::{
+    Anytime, NamedSampler, Problem, SamplerChoice, SamplerRegistration, Samplers, ScheduleSampler,
+    Sequencing, alternating, choice,
+};
 use fleet_corrective::schedule::{
     Execution, Optimized, SamplingConfig, Schedule, ScheduleSource, sample_execution,
 };
@@ -15,6 +18,7 @@ use fleet_corrective::study::{run_trial, run_trial_batch, run_trial_in};
 use fleet_corrective::{
     ConfidenceState, Correction, CorrectivePlugin, Corrector, PairLog, RoundFinished, ScheduleChosen,
 };
+use fleet_framework::Named;
 use fleet_framework::rng::FleetRng;
 use fleet_schedule::{ResolvedSandingScene, SandingScene, learn, study};
 use rand::Rng;
@@ -61,10 +65,14 @@ fn the_tick_by_tick_plugin_reproduces_the_batch_loop_for_two_robots() {
 /// step, no worst case of corrections considered).
 struct NominalOnly(SamplingConfig);
 
-impl NamedSampler for NominalOnly {
+impl Named<Samplers> for NominalOnly {
     const NAME: &'static str = "nominal-only";
-    fn from_config(config: &SamplingConfig) -> Self {
-        Self(*config)
+    type Config = ();
+}
+
+impl NamedSampler for NominalOnly {
+    fn from_config((): &(), sampling: &SamplingConfig) -> Self {
+        Self(*sampling)
     }
 }
 
@@ -100,19 +108,15 @@ impl ScheduleSampler for NominalOnly {
 
 /// Learns on the reduced study with the simulated operator, then lets the adversary correct
 /// `rounds` rounds with the confidence frozen; the adversary's overlaps.
-fn attacked(team: Team, sampler: &str, rounds: usize) -> (usize, usize) {
+fn attacked(team: Team, sampler: SamplerChoice, rounds: usize) -> (usize, usize) {
     let robots = team.robots;
     let mut s = scene(SMALL);
     s.study.team = team;
     s.study.executions = 30 * robots;
     s.study.adversary_rounds = rounds;
-    s.study.sampler = sampler.into();
+    s.study.sampler = sampler;
     let model = learn(&s, 0);
-    let mut app = App::new();
-    let mut registry = SamplerRegistry::default();
-    registry.sampler::<NominalOnly>();
-    app.insert_resource(registry);
-    let result = run_trial_in(app, s.trial(&model, 0), || {});
+    let result = run_trial_in(App::new(), s.trial(&model, 0), || {});
     let adversary: Vec<_> = result.pairs.iter().filter(|p| p.adversary).collect();
     assert_eq!(adversary.len(), rounds);
     let learned: usize = result.pairs.iter().filter(|p| !p.adversary).map(|p| p.overlaps).sum();
@@ -125,7 +129,11 @@ fn the_adversary_finds_no_overlap_in_checked_schedules() {
         [(2, 1, 0), (2, 2, 0), (3, 1, 0), (3, 2, 0), (4, 1, 0), (4, 2, 0), (3, 2, 8)]
     {
         let team = Team { robots, operators, switch_time, ..Team::default() };
-        let sampler = if team.strategy() == Coordination::Paired { "anytime" } else { "sequencing" };
+        let sampler = if team.strategy() == Coordination::Paired {
+            choice::<Anytime>(())
+        } else {
+            choice::<Sequencing>(())
+        };
         let (overlaps, learned) = attacked(team, sampler, 40);
         assert_eq!((overlaps, learned), (0, 0), "N = {robots}, M = {operators}, switching {switch_time}");
     }
@@ -134,7 +142,8 @@ fn the_adversary_finds_no_overlap_in_checked_schedules() {
 #[test]
 fn the_adversary_breaks_schedules_of_an_unsound_check() {
     for (robots, operators) in [(2, 1), (3, 1)] {
-        let (overlaps, _) = attacked(Team { robots, operators, ..Team::default() }, "nominal-only", 40);
+        let (overlaps, _) =
+            attacked(Team { robots, operators, ..Team::default() }, choice::<NominalOnly>(()), 40);
         assert!(overlaps > 0, "N = {robots}, M = {operators}: the adversary found nothing");
     }
 }
@@ -193,7 +202,7 @@ fn corrections_come_in_from_outside_and_schedules_go_out() {
         task: s.task.clone(),
         confidence: s.confidence,
         sampling: s.study.sampling(),
-        sampler: "anytime".into(),
+        sampler: choice::<Anytime>(()),
         team: s.study.team,
         correction_rate: s.study.correction_rate,
         error_rate: s.study.error_rate,
@@ -284,31 +293,47 @@ impl ScheduleSampler for ManySamples {
     }
 }
 
-impl NamedSampler for ManySamples {
+impl Named<Samplers> for ManySamples {
     const NAME: &'static str = "many";
-    fn check(config: &SamplingConfig) -> Result<SamplingConfig, fleet_framework::ConfigError> {
-        if config.iterations < 1000 {
-            return Err(fleet_framework::ConfigError::new("iterations", "this sampler needs at least 1000"));
+    type Config = ();
+    fn check((): &(), sampling: &SamplingConfig) -> Result<(), fleet_framework::ConfigError> {
+        if sampling.iterations < 1000 {
+            return Err(fleet_framework::ConfigError::new(
+                "",
+                "this sampler needs at least 1000 sampling_iterations",
+            ));
         }
-        Ok(*config)
+        Ok(())
     }
-    fn from_config(config: &SamplingConfig) -> Self {
-        Self(*config)
+}
+
+impl NamedSampler for ManySamples {
+    fn from_config((): &(), sampling: &SamplingConfig) -> Self {
+        Self(*sampling)
     }
 }
 
 #[test]
-fn a_named_samplers_own_check_refuses_the_studys_settings_at_the_studys_field() {
-    let mut samplers = SamplerRegistry::default();
-    samplers.sampler::<ManySamples>();
-    let mut s = scene(SMALL);
-    s.study.sampler = "many".into();
-    s.study.sampling_iterations = 999;
-    let error = s.study.check_with(&samplers).expect_err("too few samples").to_string();
-    assert!(error.contains("sampling_iterations") && error.contains("at least 1000"), "{error}");
-    s.study.sampling_iterations = 1000;
-    assert!(s.study.check_with(&samplers).is_ok());
+fn a_named_samplers_own_check_refuses_the_studys_settings_at_the_sampler() {
+    let mut registry = fleet_driver::registry::builtin();
+    registry.sampler::<ManySamples>();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("many.ron");
+    let text = SMALL.replace("study: (", "study: (sampler: \"many\", ");
+    std::fs::write(&path, &text).expect("scene written");
+    let refused =
+        registry.scope(|| fleet_schedule::load(&path, &[]).expect_err("too few samples")).to_string();
+    for part in ["many.ron:5:", "study.sampler", "at least 1000 sampling_iterations"] {
+        assert!(refused.contains(part), "{part:?} not in {refused:?}");
+    }
+    let enough = ["study.sampling_iterations=1000".to_owned()];
+    let resolved = registry.scope(|| fleet_schedule::load(&path, &enough)).expect("enough samples");
+    assert_eq!(resolved.scene.study.sampler.name(), "many");
+    assert!(resolved.scene.study.sampler.config::<ManySamples>().is_some());
     // Unregistered, the name is refused with the registered ones.
-    let error = s.study.check_with(&SamplerRegistry::default()).expect_err("unknown").to_string();
-    assert!(error.contains("`many`") && error.contains("anytime, sequencing"), "{error}");
+    let error = fleet_schedule::load(&path, &[]).expect_err("unknown").to_string();
+    assert!(
+        error.contains("many.ron:5:") && error.contains("`many`") && error.contains("anytime, sequencing"),
+        "{error}"
+    );
 }

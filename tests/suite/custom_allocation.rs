@@ -145,9 +145,12 @@ impl fleet_framework::PriorityFunction for ByIndex {
     }
 }
 
-impl fleet_framework::NamedPriority for ByIndex {
+impl fleet_framework::Named<fleet_framework::Priorities> for ByIndex {
     const NAME: &'static str = "ByIndex";
     type Config = ByIndexConfig;
+}
+
+impl fleet_framework::NamedPriority for ByIndex {
     fn from_config(
         config: &ByIndexConfig,
         _fleet: &fleet_framework::FleetConfig,
@@ -218,9 +221,12 @@ impl fleet_framework::PriorityFunction for InOrder {
     }
 }
 
-impl fleet_framework::NamedPriority for InOrder {
+impl fleet_framework::Named<fleet_framework::Priorities> for InOrder {
     const NAME: &'static str = "InOrder";
     type Config = ();
+}
+
+impl fleet_framework::NamedPriority for InOrder {
     fn from_config(
         _: &(),
         _fleet: &fleet_framework::FleetConfig,
@@ -332,7 +338,7 @@ impl fleet_framework::PriorityFunction for FirstFew {
     }
 }
 
-impl fleet_framework::NamedPriority for FirstFew {
+impl fleet_framework::Named<fleet_framework::Priorities> for FirstFew {
     const NAME: &'static str = "FirstFew";
     type Config = FirstFewConfig;
     fn check(
@@ -358,6 +364,9 @@ impl fleet_framework::NamedPriority for FirstFew {
             _ => Vec::new(),
         }
     }
+}
+
+impl fleet_framework::NamedPriority for FirstFew {
     fn from_config(
         config: &FirstFewConfig,
         fleet: &fleet_framework::FleetConfig,
@@ -409,9 +418,12 @@ impl fleet_framework::PriorityFunction for ByGoalRisk {
     }
 }
 
-impl fleet_framework::NamedPriority for ByGoalRisk {
+impl fleet_framework::Named<fleet_framework::Priorities> for ByGoalRisk {
     const NAME: &'static str = "ByGoalRisk";
     type Config = ();
+}
+
+impl fleet_framework::NamedPriority for ByGoalRisk {
     fn from_config(
         _: &(),
         _fleet: &fleet_framework::FleetConfig,

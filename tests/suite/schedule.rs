@@ -258,7 +258,7 @@ fn a_bad_scene_names_the_field_and_writes_nothing() {
     let unknown = SMALL.replace("study: (", "study: (sampler: \"fastest\", ");
     write(dir.path(), "unknown.ron", &unknown);
     let err = String::from_utf8_lossy(&fleet(&["schedule", "unknown.ron"], dir.path()).stderr).into_owned();
-    assert!(err.contains("known: anytime, sequencing"), "{err}");
+    assert!(err.contains("registered: anytime, sequencing, serial"), "{err}");
 
     let zero = SMALL.replace("sampling_iterations: 300", "sampling_iterations: 0");
     write(dir.path(), "zero.ron", &zero);

@@ -22,7 +22,7 @@ use super::coordination::{Coordination, Team, track};
 use super::demonstrations::{SandingTaskConfig, State, Workpiece};
 use super::execution::OperatorModel;
 use super::margins::{Rates, paired_steps};
-use super::sampler::{Feasible, Problem, SamplerRegistry, ScheduleSampler};
+use super::sampler::{Feasible, Problem, SamplerChoice, ScheduleSampler};
 use super::schedule::{SamplingConfig, Schedule, ScheduleSource};
 use super::warping::TaskModel;
 use fleet_framework::rng::{FleetRng, stream};
@@ -284,8 +284,8 @@ pub struct CorrectivePlugin {
     pub confidence: ConfidenceConfig,
     /// The sampler's settings.
     pub sampling: SamplingConfig,
-    /// The sampler, by its name in the [`SamplerRegistry`] (an app may add its own first).
-    pub sampler: String,
+    /// The sampler.
+    pub sampler: SamplerChoice,
     /// Robots, operators, coordination.
     pub team: Team,
     /// Share of the variable strokes painted on each workpiece.
@@ -309,8 +309,7 @@ impl Plugin for CorrectivePlugin {
         let confidence = ConfidenceModel::new(&self.model.variance, self.confidence);
         let observations = Observations::new(n);
         let conf = confidence.confidence(&observations);
-        let registry = app.world_mut().get_resource_or_init::<SamplerRegistry>().clone();
-        let sampler = registry.build(&self.sampler, self.sampling).unwrap_or_else(|e| panic!("{e}"));
+        let sampler = super::sampler::build(&self.sampler, &self.sampling);
         let world = app.world_mut();
         for index in 0..self.team.robots {
             world.spawn((ScheduledRobot { index }, Progress::default(), ExecutionRecord::default()));

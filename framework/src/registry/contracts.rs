@@ -6,8 +6,8 @@ use super::*;
 /// The supervisor's action as a function of a robot's observation (`observation → action`).
 pub type ExpertFn = Box<dyn Fn(&[f32], &mut [f32]) + Send + Sync>;
 
-/// What a part's [`check`](NamedEnvironment::check) sees of the scene around its config: the
-/// same for environments, agents and priority functions.
+/// What a part's [`check`](Named::check) sees of the scene around its config: the same for
+/// environments, agents and priority functions.
 #[derive(Clone, Copy)]
 pub struct SceneContext<'a> {
     /// The scene file's directory: files a config names are relative to it.
@@ -18,17 +18,6 @@ pub struct SceneContext<'a> {
     pub environment: &'a EnvironmentChoice,
 }
 
-/// What a scene config type must be: plain serde data that can be compared and printed.
-pub trait SceneConfig:
-    Serialize + DeserializeOwned + Clone + PartialEq + fmt::Debug + Send + Sync + 'static
-{
-}
-
-impl<T: Serialize + DeserializeOwned + Clone + PartialEq + fmt::Debug + Send + Sync + 'static> SceneConfig
-    for T
-{
-}
-
 /// An environment that scenes can name. Implement it for your environment, register it with
 /// [`Registry::environment`], and a scene can say `environment: <NAME>(config)` (or
 /// `Custom(name: "<NAME>", config: (…))`). `run`, `eval`, `check` and `sweep` need nothing else of
@@ -36,24 +25,7 @@ impl<T: Serialize + DeserializeOwned + Clone + PartialEq + fmt::Debug + Send + S
 ///
 /// A complete one with its supervisor, compiled and run as a test, opens this module's
 /// documentation ([`Registry`]).
-pub trait NamedEnvironment: Environment + Sized {
-    /// The name scenes use.
-    const NAME: &'static str;
-    /// Its scene configuration.
-    type Config: SceneConfig;
-    /// Checks `config` in its `scene` and resolves what it names relative to the scene's
-    /// directory (a file it reads, say), returning the config that reproduces the run on its
-    /// own: what a run's `scene.ron` records. Errors name the field inside the config. The
-    /// default accepts every config as it is.
-    fn check(config: &Self::Config, _scene: &SceneContext<'_>) -> Result<Self::Config, ConfigError> {
-        Ok(config.clone())
-    }
-    /// Settings that are valid but make a run say little (a rate far outside what trains, a
-    /// budget nobody can spend), each a field inside the config and the sentence `fleet check`
-    /// and `fleet run` print after `warning: `. The default has none.
-    fn warnings(_config: &Self::Config, _scene: &SceneContext<'_>) -> Vec<ConfigError> {
-        Vec::new()
-    }
+pub trait NamedEnvironment: Environment + Named<Environments> {
     /// The environment with `robots` robots; `rng` is the environment's stream, which goes on
     /// driving its soft resets and noise in the run.
     fn from_config(config: &Self::Config, robots: usize, rng: &mut FleetRng) -> Self;
@@ -224,38 +196,6 @@ pub trait OfflineData {
     fn supervised(&self, transitions: usize, rng: &mut FleetRng, noise: f32) -> Vec<Transition>;
 }
 
-pub(super) struct OfflineOf<'a, E: NamedEnvironment> {
-    pub(super) config: &'a E::Config,
-    pub(super) env: &'a E,
-}
-
-impl<E: NamedEnvironment> OfflineData for OfflineOf<'_, E> {
-    fn demonstrations(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
-        E::demonstrations(self.config, self.env, transitions, rng)
-    }
-    fn constraint_data(&self, transitions: usize, rng: &mut FleetRng) -> Vec<Transition> {
-        E::constraint_data(self.config, self.env, transitions, rng)
-    }
-    fn roll_out(
-        &self,
-        transitions: usize,
-        rng: &mut FleetRng,
-        policy: &mut dyn FnMut(&Batch, &mut FleetRng, &mut Batch),
-    ) -> Vec<Transition> {
-        let mut scratch = E::from_config(self.config, OFFLINE_ROBOTS, rng);
-        roll_out_batched(&mut scratch, transitions, rng, policy)
-    }
-    fn supervised(&self, transitions: usize, rng: &mut FleetRng, noise: f32) -> Vec<Transition> {
-        let mut scratch = E::from_config(self.config, OFFLINE_ROBOTS, rng);
-        let mut supervisor = E::supervisor(self.config, &scratch);
-        let space = scratch.spaces().action;
-        roll_out_offline(&mut scratch, transitions, rng, |env, i, rng, action| {
-            supervisor.act(env, i, rng, action);
-            perturb(&space, noise, rng, action);
-        })
-    }
-}
-
 /// What an agent is built from: the environment it acts in and the run's settings.
 pub struct AgentContext<'a> {
     /// The environment (for its spaces).
@@ -281,23 +221,7 @@ pub type PretrainingProgress<'a> = dyn Fn(&str, usize, usize) + Sync + 'a;
 /// An agent that scenes can name: implement it for your agent, register it with
 /// [`Registry::agent`], and a scene can say `agent: <NAME>(config)` (or `Custom(…)`).
 /// A complete one, compiled and run as a test, is in [`Agent`](crate::Agent)'s documentation.
-pub trait NamedAgent: Agent + Sized {
-    /// The name scenes use.
-    const NAME: &'static str;
-    /// Its scene configuration.
-    type Config: SceneConfig;
-    /// Checks `config` in its `scene` (for the scene's environment, say) before anything is
-    /// built, returning the config the run records; errors name the field inside the config. The
-    /// default accepts every config as it is.
-    fn check(config: &Self::Config, _scene: &SceneContext<'_>) -> Result<Self::Config, ConfigError> {
-        Ok(config.clone())
-    }
-    /// Settings that are valid but make a run say little (a rate far outside what trains, a
-    /// budget nobody can spend), each a field inside the config and the sentence `fleet check`
-    /// and `fleet run` print after `warning: `. The default has none.
-    fn warnings(_config: &Self::Config, _scene: &SceneContext<'_>) -> Vec<ConfigError> {
-        Vec::new()
-    }
+pub trait NamedAgent: Agent + Named<Agents> {
     /// The agent, built (and pretrained, if `context.pretrain`) for `context.environment`.
     fn from_config(config: &Self::Config, context: AgentContext<'_>) -> Result<Self, ConfigError>;
     /// What an agent of `config` does, for the parts of a program that treat agents differently
@@ -333,11 +257,11 @@ impl Default for AgentCapabilities {
 /// A priority function that scenes can name: implement it for yours, register it with
 /// [`Registry::priority`], and a scene can say `allocation: Custom(name: "<NAME>", config: (…))`
 /// (or `<NAME>((…))` when the name is an identifier). Its config is read from the scene's text
-/// into [`NamedPriority::Config`], so a typo in it is an error with the scene's line and column.
+/// into its [`Named::Config`], so a typo in it is an error with the scene's line and column.
 ///
 /// ```
 /// use fleet_framework::prelude::*;
-/// use fleet_framework::{ConfigError, PriorityChoice};
+/// use fleet_framework::{ConfigError, Named, Priorities, PriorityChoice};
 /// use serde::{Deserialize, Serialize};
 ///
 /// /// Violators only, lowest index first.
@@ -354,9 +278,12 @@ impl Default for AgentCapabilities {
 ///     }
 /// }
 ///
-/// impl NamedPriority for Violators {
+/// impl Named<Priorities> for Violators {
 ///     const NAME: &'static str = "violators";
 ///     type Config = ViolatorsConfig;
+/// }
+///
+/// impl NamedPriority for Violators {
 ///     fn from_config(config: &ViolatorsConfig, fleet: &FleetConfig) -> Result<Self, ConfigError> {
 ///         if config.skip >= fleet.robots {
 ///             return Err(ConfigError::new("skip", "must be below the number of robots"));
@@ -374,24 +301,7 @@ impl Default for AgentCapabilities {
 /// let fleet = FleetConfig { robots: 1, humans: 1, min_teleop: 5, hard_reset: 5, steps: 10 };
 /// assert_eq!(Violators::from_config(&ViolatorsConfig { skip: 1 }, &fleet).err().map(|e| e.field).as_deref(), Some("skip"));
 /// ```
-pub trait NamedPriority: crate::PriorityFunction + Sized {
-    /// The name scenes use.
-    const NAME: &'static str;
-    /// Its scene configuration.
-    type Config: SceneConfig;
-    /// Checks `config` in its `scene` before anything is built, returning the config the run
-    /// records; errors name the field inside the config. The default builds the function for
-    /// the scene's fleet ([`from_config`](Self::from_config)), so a value it refuses fails in
-    /// `fleet check` before a run.
-    fn check(config: &Self::Config, scene: &SceneContext<'_>) -> Result<Self::Config, ConfigError> {
-        Self::from_config(config, scene.fleet).map(|_| config.clone())
-    }
-    /// Settings that are valid but make a run say little (a rate far outside what trains, a
-    /// budget nobody can spend), each a field inside the config and the sentence `fleet check`
-    /// and `fleet run` print after `warning: `. The default has none.
-    fn warnings(_config: &Self::Config, _scene: &SceneContext<'_>) -> Vec<ConfigError> {
-        Vec::new()
-    }
+pub trait NamedPriority: crate::PriorityFunction + Named<Priorities> {
     /// The function for the fleet `fleet`, or what is wrong with `config` (errors name the field
     /// inside the config).
     fn from_config(config: &Self::Config, fleet: &FleetConfig) -> Result<Self, ConfigError>;

@@ -4,16 +4,18 @@
 //! text — so a typo in it is an error with the scene's line, column and field, and its enums are
 //! enums.
 //!
-//! Its parts: the contracts a part implements ([`NamedEnvironment`], [`NamedAgent`],
-//! [`NamedPriority`] and what they are given: `contracts`), a scene's choice of one
-//! ([`EnvironmentChoice`], [`AgentChoice`], [`PriorityChoice`]: `choice`), reading and writing a
-//! choice as text (`read`), and here the [`Registry`] with the one in scope.
+//! Its parts: what every part shares whatever its kind ([`Named`]: a name, a typed config, its
+//! check and warnings) and what a kind is ([`Kind`]: `kind`); the contracts of this crate's
+//! three kinds ([`NamedEnvironment`], [`NamedAgent`], [`NamedPriority`] and what they are given:
+//! `contracts`) and what the framework does with a chosen one of each (`kinds`); a scene's
+//! choice of a part of any kind ([`Choice`]: `choice`), reading and writing it as text
+//! (`read`); and here the [`Registry`] with the one in scope.
 //!
 //! The built-in environments and agents register exactly as a user's do:
 //!
 //! ```
 //! use fleet_framework::prelude::*;
-//! use fleet_framework::{ConfigError, ExpertFn, NamedEnvironment, Registry, SceneContext};
+//! use fleet_framework::{ConfigError, Environments, ExpertFn, Named, NamedEnvironment, Registry, SceneContext};
 //! use serde::{Deserialize, Serialize};
 //!
 //! /// Robots on a line that must reach 0.
@@ -42,7 +44,7 @@
 //!     fn reset(&mut self, i: usize, _rng: &mut FleetRng) { self.x[i] = self.start; }
 //! }
 //!
-//! impl NamedEnvironment for Line {
+//! impl Named<Environments> for Line {
 //!     const NAME: &'static str = "Line";
 //!     type Config = LineConfig;
 //!     fn check(config: &LineConfig, _scene: &SceneContext<'_>) -> Result<LineConfig, ConfigError> {
@@ -51,6 +53,9 @@
 //!         }
 //!         Ok(config.clone())
 //!     }
+//! }
+//!
+//! impl NamedEnvironment for Line {
 //!     fn from_config(config: &LineConfig, robots: usize, _rng: &mut FleetRng) -> Self {
 //!         Line { x: vec![config.start; robots], start: config.start }
 //!     }
@@ -76,10 +81,15 @@
 
 mod choice;
 mod contracts;
+mod kind;
+mod kinds;
 mod read;
 
 pub use choice::*;
 pub use contracts::*;
+use kind::*;
+pub use kind::{Form, Kind, Named, SceneConfig};
+pub use kinds::*;
 use read::*;
 
 // What the parts share (they take it with `use super::*`).
@@ -104,16 +114,14 @@ use crate::fleet::Batch;
 use crate::rng::{self, FleetRng};
 use crate::{FleetConfig, FleetSeed};
 
-/// The environments and agents scenes can name. A program registers its own beside the
-/// built-in ones, and reads scenes within [`Registry::scope`] (the command line does this for
-/// the registry it is given).
+/// The parts scenes can name, by kind: environments, agents and priority functions, and the
+/// kinds of other applications (a corrective study's samplers). A program registers its own
+/// beside the built-in ones, and reads scenes within [`Registry::scope`] (the command line does
+/// this for the registry it is given).
 #[derive(Clone, Default)]
 pub struct Registry {
-    environments: Table<dyn EnvironmentSetup>,
-    agents: Table<dyn AgentSetup>,
-    priorities: Table<dyn PrioritySetup>,
-    /// Plugins' own tables (one value per type), such as the corrective plugin's samplers.
-    extensions: BTreeMap<TypeId, Arc<dyn Any + Send + Sync>>,
+    /// Per kind (by its type), its parts by name, each an [`Entry`] of that kind.
+    kinds: BTreeMap<TypeId, BTreeMap<&'static str, Arc<dyn Any + Send + Sync>>>,
 }
 
 thread_local! {
@@ -121,58 +129,79 @@ thread_local! {
 }
 
 impl Registry {
-    /// Makes environment `E` available to scenes under [`NamedEnvironment::NAME`] (replacing one
-    /// registered under that name before).
-    pub fn environment<E: NamedEnvironment>(&mut self) -> &mut Self {
-        self.environments.insert(E::NAME, Arc::new(ReadEnvironment::<E>(std::marker::PhantomData)));
+    /// Makes part `P` of kind `K` available to scenes under [`Named::NAME`] (replacing one
+    /// registered under that name before), with what the kind does with it. A kind's own method
+    /// ([`Registry::environment`], say) calls this; a program calls those.
+    pub fn register<K: Kind, P: Named<K>>(&mut self, behaviour: Arc<K::Behaviour>) -> &mut Self {
+        if let std::collections::btree_map::Entry::Vacant(kind) = self.kinds.entry(TypeId::of::<K>()) {
+            kind.insert(BTreeMap::new());
+            K::builtin(self);
+        }
+        let table = self.kinds.get_mut(&TypeId::of::<K>()).expect("invariant: inserted above");
+        table.insert(P::NAME, Arc::new(Entry::<K>::of::<P>(behaviour)));
         self
     }
 
-    /// Makes agent `A` available to scenes under [`NamedAgent::NAME`].
+    /// Makes environment `E` available to scenes under its [`Named::NAME`].
+    pub fn environment<E: NamedEnvironment>(&mut self) -> &mut Self {
+        self.register::<Environments, E>(Arc::new(BehaviourOf::<E>::default()))
+    }
+
+    /// Makes agent `A` available to scenes under its [`Named::NAME`].
     pub fn agent<A: NamedAgent>(&mut self) -> &mut Self {
-        self.agents.insert(A::NAME, Arc::new(ReadAgent::<A>(std::marker::PhantomData)));
-        self
+        self.register::<Agents, A>(Arc::new(BehaviourOf::<A>::default()))
     }
 
     /// Makes priority function `P` available to scenes as `allocation: Custom(name: "<NAME>", …)`.
     pub fn priority<P: NamedPriority>(&mut self) -> &mut Self {
-        self.priorities.insert(P::NAME, Arc::new(ReadPriority::<P>(std::marker::PhantomData)));
-        self
+        self.register::<Priorities, P>(Arc::new(BehaviourOf::<P>::default()))
     }
 
-    /// Keeps `value` for the parts of a program that read scenes of other kinds — a plugin's own
-    /// table of named parts, such as the corrective plugin's `SamplerRegistry` — replacing a value
-    /// of the same type. Read back with [`Registry::extension`] or, within a scope,
-    /// [`Registry::current_extension`].
-    pub fn extend<T: Any + Send + Sync>(&mut self, value: T) -> &mut Self {
-        self.extensions.insert(TypeId::of::<T>(), Arc::new(value));
-        self
-    }
-
-    /// The value of type `T` kept with [`Registry::extend`], if any.
-    pub fn extension<T: Any + Send + Sync>(&self) -> Option<&T> {
-        self.extensions.get(&TypeId::of::<T>()).and_then(|v| v.downcast_ref())
-    }
-
-    /// A copy of the value of type `T` in the registry in scope on this thread, if a registry is
-    /// in scope and holds one.
-    pub fn current_extension<T: Any + Send + Sync + Clone>() -> Option<T> {
-        Self::with_current(|registry| registry.and_then(|r| r.extension::<T>().cloned()))
+    /// The names of the registered parts of kind `K`, sorted (its built-in ones when none is
+    /// registered).
+    pub fn names<K: Kind>(&self) -> Vec<&'static str> {
+        let names = |registry: &Registry| {
+            registry.kinds.get(&TypeId::of::<K>()).map_or_else(Vec::new, |t| t.keys().copied().collect())
+        };
+        if self.kinds.contains_key(&TypeId::of::<K>()) {
+            names(self)
+        } else {
+            names(&Self::builtin_of::<K>())
+        }
     }
 
     /// The registered environments' names, sorted.
     pub fn environments(&self) -> Vec<&'static str> {
-        self.environments.keys().copied().collect()
+        self.names::<Environments>()
     }
 
     /// The registered agents' names, sorted.
     pub fn agents(&self) -> Vec<&'static str> {
-        self.agents.keys().copied().collect()
+        self.names::<Agents>()
     }
 
     /// The registered priority functions' names, sorted.
     pub fn priorities(&self) -> Vec<&'static str> {
-        self.priorities.keys().copied().collect()
+        self.names::<Priorities>()
+    }
+
+    /// Part `name` of kind `K`: registered here, or among the kind's built-in ones when none of
+    /// the kind is.
+    fn entry<K: Kind>(&self, name: &str) -> Option<Entry<K>> {
+        let any = match self.kinds.get(&TypeId::of::<K>()) {
+            Some(table) => table.get(name).cloned(),
+            None => Self::builtin_of::<K>().kinds.get(&TypeId::of::<K>()).and_then(|t| t.get(name).cloned()),
+        };
+        any.map(|entry| {
+            entry.downcast_ref::<Entry<K>>().expect("invariant: a kind's table holds its entries").clone()
+        })
+    }
+
+    /// A registry of kind `K`'s built-in parts alone (none for a kind without).
+    fn builtin_of<K: Kind>() -> Registry {
+        let mut registry = Registry::default();
+        K::builtin(&mut registry);
+        registry
     }
 
     /// Runs `f` with this registry as the one scenes are read with (on this thread).

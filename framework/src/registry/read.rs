@@ -13,7 +13,9 @@ pub(super) fn serialize_choice<S: Serializer>(
     serializer: S,
 ) -> Result<S::Ok, S::Error> {
     let named = form == Form::Named && is_identifier(name) && name != "Custom";
-    if named && unit {
+    if form == Form::Text && unit {
+        serializer.serialize_str(name)
+    } else if named && unit {
         serializer.serialize_unit_variant("Choice", 0, name)
     } else if named {
         serializer.serialize_newtype_variant("Choice", 0, name, config)
@@ -30,67 +32,8 @@ pub(super) fn is_identifier(s: &str) -> bool {
         && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
 }
 
-/// Reads a config of the type registered under a name.
-pub(super) trait Reader<T: ?Sized>: Send + Sync {
-    fn read(
-        &self,
-        deserializer: &mut dyn erased_serde::Deserializer<'_>,
-    ) -> Result<Box<T>, erased_serde::Error>;
-    /// The choice when its config is `()`, which a scene writes as the bare name
-    /// (`allocation: BehaviorCloning`); `None` for a config with values.
-    fn unit(&self) -> Option<Box<T>>;
-}
-
-/// `()` as a value of the config type `C`, if `C` is `()`.
-pub(super) fn unit_config<C: SceneConfig>() -> Option<C> {
-    (Box::new(()) as Box<dyn Any>).downcast::<C>().ok().map(|c| *c)
-}
-
-pub(super) struct ReadEnvironment<E>(pub(super) std::marker::PhantomData<fn() -> E>);
-
-pub(super) struct ReadAgent<A>(pub(super) std::marker::PhantomData<fn() -> A>);
-
-pub(super) struct ReadPriority<P>(pub(super) std::marker::PhantomData<fn() -> P>);
-
-impl<P: NamedPriority> Reader<dyn PrioritySetup> for ReadPriority<P> {
-    fn read(
-        &self,
-        deserializer: &mut dyn erased_serde::Deserializer<'_>,
-    ) -> Result<Box<dyn PrioritySetup>, erased_serde::Error> {
-        Ok(Box::new(PriorityOf::<P>(erased_serde::deserialize(deserializer)?)))
-    }
-    fn unit(&self) -> Option<Box<dyn PrioritySetup>> {
-        unit_config::<P::Config>().map(|c| Box::new(PriorityOf::<P>(c)) as Box<dyn PrioritySetup>)
-    }
-}
-
-impl<E: NamedEnvironment> Reader<dyn EnvironmentSetup> for ReadEnvironment<E> {
-    fn read(
-        &self,
-        deserializer: &mut dyn erased_serde::Deserializer<'_>,
-    ) -> Result<Box<dyn EnvironmentSetup>, erased_serde::Error> {
-        Ok(Box::new(EnvironmentOf::<E>(erased_serde::deserialize(deserializer)?)))
-    }
-    fn unit(&self) -> Option<Box<dyn EnvironmentSetup>> {
-        unit_config::<E::Config>().map(|c| Box::new(EnvironmentOf::<E>(c)) as Box<dyn EnvironmentSetup>)
-    }
-}
-
-impl<A: NamedAgent> Reader<dyn AgentSetup> for ReadAgent<A> {
-    fn read(
-        &self,
-        deserializer: &mut dyn erased_serde::Deserializer<'_>,
-    ) -> Result<Box<dyn AgentSetup>, erased_serde::Error> {
-        Ok(Box::new(AgentOf::<A>(erased_serde::deserialize(deserializer)?)))
-    }
-    fn unit(&self) -> Option<Box<dyn AgentSetup>> {
-        unit_config::<A::Config>().map(|c| Box::new(AgentOf::<A>(c)) as Box<dyn AgentSetup>)
-    }
-}
-
-pub(super) type SharedReader<T> = Arc<dyn Reader<T>>;
-
-pub(super) type Table<T> = BTreeMap<&'static str, SharedReader<T>>;
+/// A config read for a registered part: the part, its config and how the scene wrote it.
+pub(super) type Read<K> = (Entry<K>, Box<dyn ErasedConfig>, Form);
 
 /// A variant or field name, read as an identifier (RON writes them unquoted).
 pub(super) struct Identifier(pub(super) String);
@@ -111,72 +54,104 @@ impl<'de> Deserialize<'de> for Identifier {
     }
 }
 
-pub(super) struct ChoiceVisitor<T: ?Sized + 'static> {
-    pub(super) what: &'static str,
-    pub(super) hint: &'static str,
-    pub(super) table: fn(&Registry, &str) -> Option<SharedReader<T>>,
-    pub(super) names: fn(&Registry) -> Vec<&'static str>,
+/// Reads a choice of kind `K`, looking its name up in the registry in scope.
+pub(super) struct ChoiceVisitor<K>(std::marker::PhantomData<fn() -> K>);
+
+impl<K> Default for ChoiceVisitor<K> {
+    fn default() -> Self {
+        Self(std::marker::PhantomData)
+    }
 }
 
-impl<T: ?Sized + 'static> ChoiceVisitor<T> {
-    fn reader<E: de::Error>(&self, name: &str) -> Result<SharedReader<T>, E> {
+impl<K: Kind> ChoiceVisitor<K> {
+    fn entry<E: de::Error>(&self, name: &str) -> Result<Entry<K>, E> {
         Registry::with_current(|registry| {
-            let Some(registry) = registry else {
-                return Err(E::custom(format!(
-                    "no {} is registered to read `{name}` with: read scenes within Registry::scope",
-                    self.what
-                )));
+            // Outside a scope, a kind's built-in parts are what a scene can name.
+            let builtin;
+            let registry = match registry {
+                Some(registry) => registry,
+                None => {
+                    builtin = Registry::builtin_of::<K>();
+                    if builtin.names::<K>().is_empty() {
+                        return Err(E::custom(format!(
+                            "no {} is registered to read `{name}` with: read scenes within Registry::scope",
+                            K::WHAT
+                        )));
+                    }
+                    &builtin
+                }
             };
-            (self.table)(registry, name).ok_or_else(|| {
-                let names = (self.names)(registry);
+            registry.entry::<K>(name).ok_or_else(|| {
+                let names = registry.names::<K>();
                 E::custom(format!(
                     "no {} is registered as `{name}`{}; registered: {}; {}",
-                    self.what,
+                    K::WHAT,
                     crate::suggest::did_you_mean(name, names.iter().copied()),
                     if names.is_empty() { "none".to_owned() } else { names.join(", ") },
-                    self.hint
+                    K::HINT
                 ))
             })
         })
     }
-}
 
-impl<T: ?Sized + 'static> ChoiceVisitor<T> {
     /// The variant `name`: `Custom(name: "…", config: …)` or `Name(config)`.
-    fn read_variant<'de, A: VariantAccess<'de>>(
-        self,
-        name: &str,
-        variant: A,
-    ) -> Result<(Box<T>, Form), A::Error> {
+    fn read_variant<'de, A: VariantAccess<'de>>(self, name: &str, variant: A) -> Result<Read<K>, A::Error> {
         if name == "Custom" {
-            return Ok((variant.struct_variant(&["name", "config"], CustomVisitor(self))?, Form::Custom));
+            return variant.struct_variant(&["name", "config"], CustomVisitor(self));
         }
-        let reader = self.reader(name)?;
-        if let Some(choice) = reader.unit() {
+        let entry = self.entry(name)?;
+        if let Some(config) = entry.common.unit() {
             variant.unit_variant()?;
-            return Ok((choice, Form::Named));
+            return Ok((entry, config, Form::Named));
         }
-        Ok((variant.newtype_variant_seed(ReadSeed(reader))?, Form::Named))
+        let config = variant.newtype_variant_seed(ReadSeed(entry.clone()))?;
+        Ok((entry, config, Form::Named))
     }
 }
 
-impl<'de, T: ?Sized + 'static> Visitor<'de> for ChoiceVisitor<T> {
-    type Value = (Box<T>, Form);
+impl<'de, K: Kind> Visitor<'de> for ChoiceVisitor<K> {
+    type Value = Read<K>;
 
     fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "an {} by name: `Name(config)` or `Custom(name: \"…\", config: (…))`", self.what)
+        if K::NAMES_AS_TEXT {
+            write!(f, "a {} by name: `\"name\"` or `Custom(name: \"…\", config: (…))`", K::WHAT)
+        } else {
+            write!(f, "an {} by name: `Name(config)` or `Custom(name: \"…\", config: (…))`", K::WHAT)
+        }
     }
 
     fn visit_enum<A: EnumAccess<'de>>(self, data: A) -> Result<Self::Value, A::Error> {
         let (Identifier(name), variant) = data.variant()?;
         self.read_variant(&name, variant)
     }
+
+    /// `"name"` (a kind that [names parts as text](Kind::NAMES_AS_TEXT)): the part with its
+    /// config's defaults.
+    fn visit_str<E: de::Error>(self, name: &str) -> Result<Self::Value, E> {
+        let entry = self.entry(name)?;
+        let config = match entry.common.unit() {
+            Some(config) => config,
+            None => ReadSeed(entry.clone()).deserialize(empty_map::<E>())?,
+        };
+        Ok((entry, config, Form::Text))
+    }
+
+    /// `Custom(name: "…", config: …)` read as a map (a kind that names parts as text reads
+    /// any value: the struct's name is not seen).
+    fn visit_map<M: MapAccess<'de>>(self, map: M) -> Result<Self::Value, M::Error> {
+        CustomVisitor(self).visit_map(map)
+    }
 }
 
-pub(super) struct CustomVisitor<T: ?Sized + 'static>(pub(super) ChoiceVisitor<T>);
+/// A map of no entries: what reads a config as its type's defaults.
+fn empty_map<E: de::Error>() -> de::value::MapDeserializer<'static, std::iter::Empty<((), ())>, E> {
+    de::value::MapDeserializer::new(std::iter::empty())
+}
 
-impl<'de, T: ?Sized + 'static> Visitor<'de> for CustomVisitor<T> {
-    type Value = Box<T>;
+pub(super) struct CustomVisitor<K>(pub(super) ChoiceVisitor<K>);
+
+impl<'de, K: Kind> Visitor<'de> for CustomVisitor<K> {
+    type Value = Read<K>;
 
     fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "`Custom(name: \"…\", config: (…))`")
@@ -197,36 +172,39 @@ impl<'de, T: ?Sized + 'static> Visitor<'de> for CustomVisitor<T> {
                 None => return Err(de::Error::missing_field("name")),
             }
         };
-        let reader = self.0.reader(&name)?;
-        if let Some(config) = buffered {
-            return match map.next_key::<Identifier>()? {
-                None => ReadSeed(reader).deserialize(config).map_err(de::Error::custom),
-                Some(other) => Err(de::Error::unknown_field(&other.0, fields)),
-            };
-        }
-        match map.next_key::<Identifier>()?.map(|k| k.0).as_deref() {
-            Some("config") => {
-                let value = map.next_value_seed(ReadSeed(reader))?;
-                match map.next_key::<Identifier>()? {
-                    None => Ok(value),
-                    Some(other) => Err(de::Error::unknown_field(&other.0, fields)),
-                }
+        let entry = self.0.entry(&name)?;
+        let seed = ReadSeed(entry.clone());
+        let config = if let Some(config) = buffered {
+            match map.next_key::<Identifier>()? {
+                None => seed.deserialize(config).map_err(de::Error::custom)?,
+                Some(other) => return Err(de::Error::unknown_field(&other.0, fields)),
             }
-            Some(other) => Err(de::Error::unknown_field(other, fields)),
-            // No config: the config type's own defaults, as `config: ()` would give.
-            None => ReadSeed(reader)
-                .deserialize(de::value::MapDeserializer::<_, M::Error>::new(std::iter::empty::<((), ())>())),
-        }
+        } else {
+            match map.next_key::<Identifier>()?.map(|k| k.0).as_deref() {
+                Some("config") => {
+                    let value = map.next_value_seed(seed)?;
+                    match map.next_key::<Identifier>()? {
+                        None => value,
+                        Some(other) => return Err(de::Error::unknown_field(&other.0, fields)),
+                    }
+                }
+                Some(other) => return Err(de::Error::unknown_field(other, fields)),
+                // No config: the config type's own defaults, as `config: ()` would give.
+                None => seed.deserialize(empty_map::<M::Error>())?,
+            }
+        };
+        Ok((entry, config, Form::Custom))
     }
 }
 
-pub(super) struct ReadSeed<T: ?Sized + 'static>(pub(super) SharedReader<T>);
+/// Reads the config of a registered part into its own type.
+pub(super) struct ReadSeed<K: Kind>(pub(super) Entry<K>);
 
-impl<'de, T: ?Sized + 'static> DeserializeSeed<'de> for ReadSeed<T> {
-    type Value = Box<T>;
+impl<'de, K: Kind> DeserializeSeed<'de> for ReadSeed<K> {
+    type Value = Box<dyn ErasedConfig>;
 
     fn deserialize<D: Deserializer<'de>>(self, deserializer: D) -> Result<Self::Value, D::Error> {
         let mut erased = <dyn erased_serde::Deserializer>::erase(deserializer);
-        self.0.read(&mut erased).map_err(de::Error::custom)
+        self.0.common.read(&mut erased).map_err(de::Error::custom)
     }
 }

@@ -5,9 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use fleet_framework::{
-    ConfigError, EnvironmentChoice, NamedEnvironment, NonNegative, Probability, SceneContext,
-};
+use fleet_framework::{ConfigError, EnvironmentChoice, Named, NonNegative, Probability, SceneContext};
 use serde::{Deserialize, Serialize};
 
 /// Where the robots run.

@@ -6,7 +6,7 @@
 //! joined robot what the step order decided for it — move by the policy's action, by a person's,
 //! by its own supervisor, or hold still; reset after the move when its episode or hard reset is
 //! over — and waits for their reports until the step's deadline. A robot that misses it did not
-//! take part in the step ([`Environment::took_part`]) and is out of reach
+//! take part in the step ([`RemoteRobots::took_part`]) and is out of reach
 //! ([`Reachability`]) until it is heard from again: no
 //! human is kept on it, and it keeps its own last command. The policy runs in the fleet's process,
 //! one batched inference for all robots.
@@ -37,8 +37,9 @@ use fleet_framework::rng::FleetRng;
 use fleet_framework::snapshot::StateError;
 use fleet_framework::{
     Batch, ConfigError, Env, Environment, FleetSystems, Moved, NamedEnvironment, ObserveSystems,
-    SceneContext, Spaces, StepPlan, Supervisor, Transition,
+    RemoteRobots, SceneContext, Spaces, StepPlan, Supervisor, Transition,
 };
+use fleet_framework::{Environments, Named};
 use fleet_robot::{Act, Command, Down, Report, Up};
 use rand::RngCore;
 use serde::{Deserialize, Serialize};
@@ -513,12 +514,6 @@ impl Environment for RemoteEnvironment {
         self.robots[i].constraint
     }
 
-    fn prepare(&mut self, plan: &StepPlan<'_>) {
-        for (i, p) in self.plan.iter_mut().enumerate() {
-            *p = (plan.moving[i], plan.supervised[i], plan.horizon[i], plan.hard_reset[i]);
-        }
-    }
-
     fn step(&mut self, actions: &Batch, _moving: &[bool], _rng: &mut FleetRng, moved: &mut [Moved]) {
         if let Some(period) = Some(self.config.period_ms.get()).filter(|&p| p > 0.0)
             && let Some(last) = self.last_start
@@ -590,16 +585,6 @@ impl Environment for RemoteEnvironment {
         self.tell(false);
     }
 
-    fn took_part(&self, i: usize) -> bool {
-        self.robots[i].answered
-    }
-
-    fn executed_action(&self, i: usize, action: &mut [f32]) {
-        if let Some(executed) = self.robots[i].report.as_ref().and_then(|r| r.executed.as_ref()) {
-            action.copy_from_slice(executed);
-        }
-    }
-
     fn reset(&mut self, i: usize, _rng: &mut FleetRng) {
         let r = &mut self.robots[i];
         match r.report.as_ref().and_then(|report| report.reset.as_ref()) {
@@ -651,6 +636,28 @@ impl Environment for RemoteEnvironment {
             (saved.step, saved.sessions, saved.seeds, saved.joins, saved.counts);
         Ok(())
     }
+
+    fn remote(&mut self) -> Option<&mut dyn RemoteRobots> {
+        Some(self)
+    }
+}
+
+impl RemoteRobots for RemoteEnvironment {
+    fn prepare(&mut self, plan: &StepPlan<'_>) {
+        for (i, p) in self.plan.iter_mut().enumerate() {
+            *p = (plan.moving[i], plan.supervised[i], plan.horizon[i], plan.hard_reset[i]);
+        }
+    }
+
+    fn took_part(&self, i: usize) -> bool {
+        self.robots[i].answered
+    }
+
+    fn executed_action(&self, i: usize, action: &mut [f32]) {
+        if let Some(executed) = self.robots[i].report.as_ref().and_then(|r| r.executed.as_ref()) {
+            action.copy_from_slice(executed);
+        }
+    }
 }
 
 /// [`RemoteEnvironment`]'s part of a saved state.
@@ -681,7 +688,7 @@ impl Supervisor<RemoteEnvironment> for RobotSideSupervisor {
     }
 }
 
-impl NamedEnvironment for RemoteEnvironment {
+impl Named<Environments> for RemoteEnvironment {
     const NAME: &'static str = "Remote";
     type Config = RemoteConfig;
 
@@ -692,7 +699,9 @@ impl NamedEnvironment for RemoteEnvironment {
     fn warnings(config: &RemoteConfig, _scene: &SceneContext<'_>) -> Vec<ConfigError> {
         config.warnings()
     }
+}
 
+impl NamedEnvironment for RemoteEnvironment {
     fn from_config(config: &RemoteConfig, robots: usize, rng: &mut FleetRng) -> Self {
         RemoteEnvironment::new(config, robots, rng)
     }

@@ -17,6 +17,7 @@ use fleet_framework::{
     ActionSpace, Batch, ConfigError, Environment, Moved, NamedEnvironment, SceneContext, Spaces, Supervisor,
     Transition,
 };
+use fleet_framework::{Environments, Named};
 use serde::{Deserialize, Serialize};
 
 /// The action space of robots of your own.
@@ -106,7 +107,7 @@ impl Supervisor<SpacesOnly> for OnTheRobots {
     }
 }
 
-impl NamedEnvironment for SpacesOnly {
+impl Named<Environments> for SpacesOnly {
     const NAME: &'static str = "Spaces";
     type Config = SpacesConfig;
 
@@ -157,7 +158,9 @@ impl NamedEnvironment for SpacesOnly {
         }
         Ok(config.clone())
     }
+}
 
+impl NamedEnvironment for SpacesOnly {
     fn from_config(config: &SpacesConfig, robots: usize, _rng: &mut FleetRng) -> Self {
         Self { spaces: config.spaces(), horizon: config.horizon, robots }
     }

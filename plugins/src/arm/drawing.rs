@@ -1,5 +1,5 @@
-//! How a person at a seat of `fleet serve` sees a robot of Arm ([`Environment::draw`]), and
-//! the keys they teleoperate it with ([`Environment::keys`]).
+//! How a person at a seat of `fleet serve` sees a robot of Arm ([`Drawable::draw`]), and
+//! the keys they teleoperate it with ([`Drawable::keys`]).
 
 use super::*;
 

@@ -271,16 +271,6 @@ impl Environment for Arm {
         at_limit || self.robots[i].touched
     }
 
-    /// See `drawing.rs`.
-    fn draw(&self, i: usize) -> Option<Drawing> {
-        self.drawing(i)
-    }
-
-    /// See `drawing.rs`.
-    fn keys(&self) -> Vec<ActionKey> {
-        self.teleop_keys()
-    }
-
     fn step(&mut self, actions: &Batch, moving: &[bool], _rng: &mut FleetRng, moved: &mut [Moved]) {
         let v = self.config.max_speed;
         let mut held = Vec::new();
@@ -339,9 +329,25 @@ impl Environment for Arm {
         }
         Ok(())
     }
+
+    fn view(&self) -> Option<&dyn Drawable> {
+        Some(self)
+    }
 }
 
-impl NamedEnvironment for Arm {
+impl Drawable for Arm {
+    /// See `drawing.rs`.
+    fn draw(&self, i: usize) -> Option<Drawing> {
+        self.drawing(i)
+    }
+
+    /// See `drawing.rs`.
+    fn keys(&self) -> Vec<ActionKey> {
+        self.teleop_keys()
+    }
+}
+
+impl Named<Environments> for Arm {
     const NAME: &'static str = "Arm";
     type Config = ArmConfig;
 
@@ -349,7 +355,9 @@ impl NamedEnvironment for Arm {
         config.check()?;
         Ok(config.clone())
     }
+}
 
+impl NamedEnvironment for Arm {
     fn from_config(config: &ArmConfig, robots: usize, rng: &mut FleetRng) -> Self {
         Arm::new(config.clone(), robots, rng)
     }

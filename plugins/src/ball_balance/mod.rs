@@ -253,16 +253,6 @@ impl Environment for BallBalance {
         self.off_plate(b, height)
     }
 
-    /// See `drawing.rs`.
-    fn draw(&self, i: usize) -> Option<Drawing> {
-        self.drawing(i)
-    }
-
-    /// See `drawing.rs`.
-    fn keys(&self) -> Vec<ActionKey> {
-        self.teleop_keys()
-    }
-
     fn step(&mut self, actions: &Batch, moving: &[bool], _rng: &mut FleetRng, moved: &mut [Moved]) {
         let period = self.config.period();
         for (i, &moves) in moving.iter().enumerate() {
@@ -323,9 +313,25 @@ impl Environment for BallBalance {
         }
         Ok(())
     }
+
+    fn view(&self) -> Option<&dyn Drawable> {
+        Some(self)
+    }
 }
 
-impl NamedEnvironment for BallBalance {
+impl Drawable for BallBalance {
+    /// See `drawing.rs`.
+    fn draw(&self, i: usize) -> Option<Drawing> {
+        self.drawing(i)
+    }
+
+    /// See `drawing.rs`.
+    fn keys(&self) -> Vec<ActionKey> {
+        self.teleop_keys()
+    }
+}
+
+impl Named<Environments> for BallBalance {
     const NAME: &'static str = "BallBalance";
     type Config = BallBalanceConfig;
 
@@ -336,7 +342,9 @@ impl NamedEnvironment for BallBalance {
         config.check()?;
         Ok(config.clone())
     }
+}
 
+impl NamedEnvironment for BallBalance {
     fn from_config(config: &BallBalanceConfig, robots: usize, rng: &mut FleetRng) -> Self {
         BallBalance::new(config.clone(), robots, rng)
     }

@@ -536,16 +536,6 @@ impl Environment for BlockPush {
         self.place(i, cube, goal);
     }
 
-    /// See `drawing.rs`.
-    fn draw(&self, i: usize) -> Option<Drawing> {
-        self.drawing(i)
-    }
-
-    /// See `drawing.rs`.
-    fn keys(&self) -> Vec<ActionKey> {
-        self.teleop_keys()
-    }
-
     fn save_state(&self) -> Result<Vec<u8>, StateError> {
         let robots: Vec<([f32; 2], [f32; 2])> = self.stations.iter().map(|r| (r.goal, r.noise)).collect();
         Ok(self.world.save_state(&robots))
@@ -558,9 +548,25 @@ impl Environment for BlockPush {
         }
         Ok(())
     }
+
+    fn view(&self) -> Option<&dyn Drawable> {
+        Some(self)
+    }
 }
 
-impl NamedEnvironment for BlockPush {
+impl Drawable for BlockPush {
+    /// See `drawing.rs`.
+    fn draw(&self, i: usize) -> Option<Drawing> {
+        self.drawing(i)
+    }
+
+    /// See `drawing.rs`.
+    fn keys(&self) -> Vec<ActionKey> {
+        self.teleop_keys()
+    }
+}
+
+impl Named<Environments> for BlockPush {
     const NAME: &'static str = "BlockPush";
     type Config = BlockPushConfig;
 
@@ -568,7 +574,9 @@ impl NamedEnvironment for BlockPush {
         config.check()?;
         Ok(config.clone())
     }
+}
 
+impl NamedEnvironment for BlockPush {
     fn from_config(config: &BlockPushConfig, robots: usize, rng: &mut FleetRng) -> Self {
         BlockPush::new(config.clone(), robots, rng)
     }

@@ -269,16 +269,6 @@ impl Environment for Cartpole {
         self.violates(&self.state(i))
     }
 
-    /// See `drawing.rs`.
-    fn draw(&self, i: usize) -> Option<Drawing> {
-        self.drawing(i)
-    }
-
-    /// See `drawing.rs`.
-    fn keys(&self) -> Vec<ActionKey> {
-        self.teleop_keys()
-    }
-
     fn step(&mut self, actions: &Batch, moving: &[bool], rng: &mut FleetRng, moved: &mut [Moved]) {
         for (i, r) in self.rigs.iter().enumerate() {
             let cart = &mut self.world.of_mut(i).bodies[r.cart];
@@ -333,6 +323,22 @@ impl Environment for Cartpole {
         }
         Ok(())
     }
+
+    fn view(&self) -> Option<&dyn Drawable> {
+        Some(self)
+    }
+}
+
+impl Drawable for Cartpole {
+    /// See `drawing.rs`.
+    fn draw(&self, i: usize) -> Option<Drawing> {
+        self.drawing(i)
+    }
+
+    /// See `drawing.rs`.
+    fn keys(&self) -> Vec<ActionKey> {
+        self.teleop_keys()
+    }
 }
 
 impl Cartpole {
@@ -353,7 +359,7 @@ impl Cartpole {
     }
 }
 
-impl NamedEnvironment for Cartpole {
+impl Named<Environments> for Cartpole {
     const NAME: &'static str = "Cartpole";
     type Config = CartpoleConfig;
 
@@ -361,7 +367,9 @@ impl NamedEnvironment for Cartpole {
         config.check()?;
         Ok(config.clone())
     }
+}
 
+impl NamedEnvironment for Cartpole {
     fn from_config(config: &CartpoleConfig, robots: usize, rng: &mut FleetRng) -> Self {
         Cartpole::new(config.clone(), robots, rng)
     }

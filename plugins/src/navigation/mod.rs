@@ -156,16 +156,6 @@ impl Environment for Navigation {
         self.map.is_obstacle(x, y)
     }
 
-    /// See `drawing.rs`.
-    fn draw(&self, i: usize) -> Option<Drawing> {
-        self.drawing(i)
-    }
-
-    /// See `drawing.rs`.
-    fn keys(&self) -> Vec<ActionKey> {
-        self.teleop_keys()
-    }
-
     fn step(&mut self, actions: &Batch, moving: &[bool], rng: &mut FleetRng, moved: &mut [Moved]) {
         let noise = self.config.noise.get();
         for i in 0..self.positions.len() {
@@ -199,16 +189,34 @@ impl Environment for Navigation {
         self.positions = positions;
         Ok(())
     }
+
+    fn view(&self) -> Option<&dyn Drawable> {
+        Some(self)
+    }
 }
 
-impl NamedEnvironment for Navigation {
+impl Drawable for Navigation {
+    /// See `drawing.rs`.
+    fn draw(&self, i: usize) -> Option<Drawing> {
+        self.drawing(i)
+    }
+
+    /// See `drawing.rs`.
+    fn keys(&self) -> Vec<ActionKey> {
+        self.teleop_keys()
+    }
+}
+
+impl Named<Environments> for Navigation {
     const NAME: &'static str = "Navigation";
     type Config = NavigationConfig;
 
     fn check(config: &NavigationConfig, scene: &SceneContext<'_>) -> Result<NavigationConfig, ConfigError> {
         config.resolve(scene.scene_dir).map(|(resolved, _)| resolved)
     }
+}
 
+impl NamedEnvironment for Navigation {
     fn from_config(config: &NavigationConfig, robots: usize, rng: &mut FleetRng) -> Self {
         Navigation::new(config.checked_map(), config.clone(), robots, rng)
     }

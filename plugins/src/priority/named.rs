@@ -26,12 +26,9 @@ pub fn register(registry: &mut Registry) -> &mut Registry {
         .priority::<BudgetRandomPriority>()
 }
 
-impl NamedPriority for CurPriority {
+impl Named<Priorities> for CurPriority {
     const NAME: &'static str = "Cur";
     type Config = CurConfig;
-    fn from_config(config: &CurConfig, _fleet: &FleetConfig) -> Result<Self, ConfigError> {
-        CurPriority::new(config.clone())
-    }
 
     /// A run that lies inside the warmup never sends a human to a violator.
     fn warnings(config: &CurConfig, scene: &SceneContext<'_>) -> Vec<ConfigError> {
@@ -50,9 +47,18 @@ impl NamedPriority for CurPriority {
     }
 }
 
-impl NamedPriority for ThriftyPriority {
+impl NamedPriority for CurPriority {
+    fn from_config(config: &CurConfig, _fleet: &FleetConfig) -> Result<Self, ConfigError> {
+        CurPriority::new(config.clone())
+    }
+}
+
+impl Named<Priorities> for ThriftyPriority {
     const NAME: &'static str = "Thrifty";
     type Config = ThriftyConfig;
+}
+
+impl NamedPriority for ThriftyPriority {
     fn from_config(config: &ThriftyConfig, _fleet: &FleetConfig) -> Result<Self, ConfigError> {
         Ok(ThriftyPriority::new(config.clone()))
     }
@@ -63,20 +69,20 @@ impl NamedPriority for ThriftyPriority {
     }
 }
 
-impl NamedPriority for RandomPriority {
+impl Named<Priorities> for RandomPriority {
     const NAME: &'static str = "Random";
     type Config = RandomConfig;
+}
+
+impl NamedPriority for RandomPriority {
     fn from_config(config: &RandomConfig, _fleet: &FleetConfig) -> Result<Self, ConfigError> {
         Ok(RandomPriority::new(config.clone()))
     }
 }
 
-impl NamedPriority for BudgetRandomPriority {
+impl Named<Priorities> for BudgetRandomPriority {
     const NAME: &'static str = "BudgetRandom";
     type Config = BudgetRandomConfig;
-    fn from_config(config: &BudgetRandomConfig, fleet: &FleetConfig) -> Result<Self, ConfigError> {
-        Ok(BudgetRandomPriority::new(config.clone(), fleet.steps))
-    }
 
     /// A budget beyond the humans' time cannot be spent.
     fn warnings(config: &BudgetRandomConfig, scene: &SceneContext<'_>) -> Vec<ConfigError> {
@@ -94,14 +100,23 @@ impl NamedPriority for BudgetRandomPriority {
     }
 }
 
+impl NamedPriority for BudgetRandomPriority {
+    fn from_config(config: &BudgetRandomConfig, fleet: &FleetConfig) -> Result<Self, ConfigError> {
+        Ok(BudgetRandomPriority::new(config.clone(), fleet.steps))
+    }
+}
+
 /// C.U.R.(-w): C.U.R. without the warmup (the paper's ablation); its config is C.U.R.'s with
 /// `warmup` 0.
 #[derive(Clone, Debug)]
 pub struct CurNoWarmup(CurPriority);
 
-impl NamedPriority for CurNoWarmup {
+impl Named<Priorities> for CurNoWarmup {
     const NAME: &'static str = "CurNoWarmup";
     type Config = CurConfig;
+}
+
+impl NamedPriority for CurNoWarmup {
     fn from_config(config: &CurConfig, _fleet: &FleetConfig) -> Result<Self, ConfigError> {
         if config.warmup != 0 {
             return Err(ConfigError::new("warmup", "CurNoWarmup has no warmup: use Cur for one"));
@@ -123,9 +138,12 @@ pub struct EnsembleConfig {
 #[derive(Clone, Debug)]
 pub struct Ensemble(CurPriority);
 
-impl NamedPriority for Ensemble {
+impl Named<Priorities> for Ensemble {
     const NAME: &'static str = "Ensemble";
     type Config = EnsembleConfig;
+}
+
+impl NamedPriority for Ensemble {
     fn from_config(config: &EnsembleConfig, _fleet: &FleetConfig) -> Result<Self, ConfigError> {
         let cur = CurConfig {
             order: "UC".into(),
@@ -141,9 +159,12 @@ impl NamedPriority for Ensemble {
 #[derive(Clone, Debug)]
 pub struct BehaviorCloning(CurPriority);
 
-impl NamedPriority for BehaviorCloning {
+impl Named<Priorities> for BehaviorCloning {
     const NAME: &'static str = "BehaviorCloning";
     type Config = ();
+}
+
+impl NamedPriority for BehaviorCloning {
     fn from_config(_config: &(), _fleet: &FleetConfig) -> Result<Self, ConfigError> {
         CurPriority::new(CurConfig { order: "C".into(), ..CurConfig::default() }).map(Self)
     }

@@ -535,7 +535,7 @@ fn precision_name(precision: crate::Precision) -> &'static str {
     }
 }
 
-impl NamedAgent for LearnedAgent {
+impl Named<Agents> for LearnedAgent {
     const NAME: &'static str = "Learned";
     type Config = LearnedAgentConfig;
 
@@ -587,7 +587,9 @@ impl NamedAgent for LearnedAgent {
         }
         warnings
     }
+}
 
+impl NamedAgent for LearnedAgent {
     /// It pretrains; it estimates goal risk with a goal critic; a checkpoint holds `agent.json`
     /// beside the weights.
     fn capabilities(config: &LearnedAgentConfig) -> fleet_framework::AgentCapabilities {
