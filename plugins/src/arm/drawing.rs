@@ -3,9 +3,9 @@
 
 use super::*;
 
-impl Arm {
+impl Drawable for Arm {
     /// The side view: table, wall, goal with its tolerance, and the three links.
-    pub(super) fn drawing(&self, i: usize) -> Option<Drawing> {
+    fn draw(&self, i: usize) -> Option<Drawing> {
         let c = &self.config;
         let reach: f32 = c.links.iter().sum();
         let [wx, ww, wh] = c.wall;
@@ -21,7 +21,7 @@ impl Arm {
     }
 
     /// Q/A, W/S and E/D turn the shoulder, elbow and wrist either way at full speed.
-    pub(super) fn teleop_keys(&self) -> Vec<ActionKey> {
+    fn keys(&self) -> Vec<ActionKey> {
         let v = self.config.max_speed;
         let joint = |k: usize, sign: f32| {
             let mut action = vec![0.0; 3];

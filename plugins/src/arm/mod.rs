@@ -330,20 +330,9 @@ impl Environment for Arm {
         Ok(())
     }
 
+    /// See `drawing.rs`.
     fn view(&self) -> Option<&dyn Drawable> {
         Some(self)
-    }
-}
-
-impl Drawable for Arm {
-    /// See `drawing.rs`.
-    fn draw(&self, i: usize) -> Option<Drawing> {
-        self.drawing(i)
-    }
-
-    /// See `drawing.rs`.
-    fn keys(&self) -> Vec<ActionKey> {
-        self.teleop_keys()
     }
 }
 

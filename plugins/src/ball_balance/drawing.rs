@@ -3,10 +3,10 @@
 
 use super::*;
 
-impl BallBalance {
+impl Drawable for BallBalance {
     /// The plate from above (screen up is −z), the ball and its goal, and the tilt as an arrow
     /// from the centre the way the ball would roll; off the plate is the constraint.
-    pub(super) fn drawing(&self, i: usize) -> Option<Drawing> {
+    fn draw(&self, i: usize) -> Option<Drawing> {
         let c = &self.config;
         let half = c.plate / 2.0;
         let (b, _) = self.ball(i);
@@ -23,7 +23,7 @@ impl BallBalance {
     }
 
     /// The arrow keys tilt the plate so that the ball rolls the way they point (full rate).
-    pub(super) fn teleop_keys(&self) -> Vec<ActionKey> {
+    fn keys(&self) -> Vec<ActionKey> {
         vec![
             ActionKey::new("ArrowRight", "roll +x (right)", vec![1.0, 0.0]),
             ActionKey::new("ArrowLeft", "roll −x (left)", vec![-1.0, 0.0]),

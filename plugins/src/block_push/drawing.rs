@@ -3,11 +3,11 @@
 
 use super::*;
 
-impl BlockPush {
+impl Drawable for BlockPush {
     /// The overhead view of the paper's setup: the table with its red band (and the keep-out
     /// disc), the goal with its tolerance, the cube as it lies. Screen up is −z, as in the
     /// overhead image (row 0 is the table's −z edge).
-    pub(super) fn drawing(&self, i: usize) -> Option<Drawing> {
+    fn draw(&self, i: usize) -> Option<Drawing> {
         let c = &self.config;
         let half = c.table / 2.0;
         let inner = c.table - 2.0 * c.edge_band;
@@ -34,7 +34,7 @@ impl BlockPush {
     }
 
     /// The arrow keys push the cube the way they point on the overhead view.
-    pub(super) fn teleop_keys(&self) -> Vec<ActionKey> {
+    fn keys(&self) -> Vec<ActionKey> {
         vec![
             ActionKey::new("ArrowRight", "push +x (right)", vec![0.0]),
             ActionKey::new("ArrowLeft", "push −x (left)", vec![1.0]),

@@ -549,20 +549,9 @@ impl Environment for BlockPush {
         Ok(())
     }
 
+    /// See `drawing.rs`.
     fn view(&self) -> Option<&dyn Drawable> {
         Some(self)
-    }
-}
-
-impl Drawable for BlockPush {
-    /// See `drawing.rs`.
-    fn draw(&self, i: usize) -> Option<Drawing> {
-        self.drawing(i)
-    }
-
-    /// See `drawing.rs`.
-    fn keys(&self) -> Vec<ActionKey> {
-        self.teleop_keys()
     }
 }
 

@@ -3,10 +3,10 @@
 
 use super::*;
 
-impl Cartpole {
+impl Drawable for Cartpole {
     /// The side view: the rail with its ends (leaving it violates), the cart and the pole as it
     /// stands (true state), and the angle limit either side.
-    pub(super) fn drawing(&self, i: usize) -> Option<Drawing> {
+    fn draw(&self, i: usize) -> Option<Drawing> {
         let c = &self.config;
         let [x, _, theta, _] = self.state(i);
         let (l, rail) = (c.pole_length, c.rail);
@@ -26,7 +26,7 @@ impl Cartpole {
     }
 
     /// The arrow keys push the cart left or right with the largest force.
-    pub(super) fn teleop_keys(&self) -> Vec<ActionKey> {
+    fn keys(&self) -> Vec<ActionKey> {
         vec![
             ActionKey::new("ArrowRight", "push right", vec![1.0]),
             ActionKey::new("ArrowLeft", "push left", vec![-1.0]),

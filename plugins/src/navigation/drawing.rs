@@ -3,9 +3,9 @@
 
 use super::*;
 
-impl Navigation {
+impl Drawable for Navigation {
     /// The map with its walls (each row's runs of obstacle cells), the goal cells and the robot.
-    pub(super) fn drawing(&self, i: usize) -> Option<Drawing> {
+    fn draw(&self, i: usize) -> Option<Drawing> {
         let (w, h) = self.map.size();
         let (w, h, cell) = (w as f32, h as f32, map::CELL as f32);
         let mut view =
@@ -35,7 +35,7 @@ impl Navigation {
     }
 
     /// The arrow keys move the robot one unit (the largest action) along x or y.
-    pub(super) fn teleop_keys(&self) -> Vec<ActionKey> {
+    fn keys(&self) -> Vec<ActionKey> {
         vec![
             ActionKey::new("ArrowRight", "+x", vec![1.0, 0.0]),
             ActionKey::new("ArrowLeft", "−x", vec![-1.0, 0.0]),

@@ -190,20 +190,9 @@ impl Environment for Navigation {
         Ok(())
     }
 
+    /// See `drawing.rs`.
     fn view(&self) -> Option<&dyn Drawable> {
         Some(self)
-    }
-}
-
-impl Drawable for Navigation {
-    /// See `drawing.rs`.
-    fn draw(&self, i: usize) -> Option<Drawing> {
-        self.drawing(i)
-    }
-
-    /// See `drawing.rs`.
-    fn keys(&self) -> Vec<ActionKey> {
-        self.teleop_keys()
     }
 }
 
