@@ -24,7 +24,7 @@ use super::schedule::{
 };
 use super::warping::TaskModel;
 use fleet_framework::rng::FleetRng;
-use fleet_framework::{Choice, Form, Kind, Named, Registry};
+use fleet_framework::{Choice, Form, Kind, Named, Registry, config_of};
 
 /// What a schedule is chosen for: the task model, the confidence and the team.
 #[derive(Clone, Copy, Debug)]
@@ -156,9 +156,7 @@ struct BuildSampler<S>(std::marker::PhantomData<fn() -> S>);
 
 impl<S: NamedSampler> SamplerBehaviour for BuildSampler<S> {
     fn build(&self, config: &dyn Any, sampling: &SamplingConfig) -> Box<dyn ScheduleSampler> {
-        let config =
-            config.downcast_ref::<S::Config>().expect("invariant: a sampler is given its own config");
-        Box::new(S::from_config(config, sampling))
+        Box::new(S::from_config(config_of::<Samplers, S>(config), sampling))
     }
 }
 

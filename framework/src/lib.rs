@@ -64,7 +64,7 @@ pub use registry::{
     AgentBehaviour, AgentCapabilities, AgentChoice, AgentContext, Agents, Choice, EnvironmentBehaviour,
     EnvironmentChoice, Environments, ExpertFn, Form, Installer, Kind, Named, NamedAgent, NamedEnvironment,
     NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, Priorities, PriorityBehaviour,
-    PriorityChoice, PriorityNeeds, Registry, SceneConfig, SceneContext, perturb, roll_out_batched,
+    PriorityChoice, PriorityNeeds, Registry, SceneConfig, SceneContext, config_of, perturb, roll_out_batched,
     roll_out_offline,
 };
 pub use rng::FleetSeed;

@@ -133,8 +133,9 @@ pub(super) trait Common<K: Kind>: Send + Sync {
 
 struct CommonOf<P>(std::marker::PhantomData<fn() -> P>);
 
-/// The config of part `P`, from a choice that was read for it.
-pub(super) fn config_of<K: Kind, P: Named<K>>(config: &dyn Any) -> &P::Config {
+/// The config of part `P` from its erased form, for a kind's [`Behaviour`](Kind::Behaviour):
+/// a behaviour registered for `P` is only ever given `P`'s own config.
+pub fn config_of<K: Kind, P: Named<K>>(config: &dyn Any) -> &P::Config {
     config.downcast_ref().expect("invariant: a registered part is given its own config type")
 }
 

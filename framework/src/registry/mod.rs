@@ -88,7 +88,7 @@ mod read;
 pub use choice::*;
 pub use contracts::*;
 use kind::*;
-pub use kind::{Form, Kind, Named, SceneConfig};
+pub use kind::{Form, Kind, Named, SceneConfig, config_of};
 pub use kinds::*;
 use read::*;
 
