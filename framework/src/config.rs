@@ -1,6 +1,8 @@
 //! The `fleet` section of a scene (how many robots and humans, and the two intervention times),
 //! and the error of any config value out of its range.
 
+use std::fmt;
+
 use bevy_ecs::resource::Resource;
 use serde::{Deserialize, Serialize};
 
@@ -150,34 +152,116 @@ impl From<Probability> for f64 {
     }
 }
 
-/// A finite, non-negative number, rejected otherwise when deserialized (NaN, ∞, negatives).
-#[derive(Clone, Copy, Debug, PartialEq, PartialOrd, Serialize, Deserialize)]
-#[serde(try_from = "f64", into = "f64")]
-pub struct NonNegative(f64);
+/// A number a config's bounded fields hold: `f32` or `f64`.
+pub trait ConfigNumber:
+    Copy + PartialOrd + fmt::Display + fmt::Debug + Serialize + for<'de> Deserialize<'de> + Send + Sync + 'static
+{
+    /// 0.
+    const ZERO: Self;
+    /// Neither NaN nor infinite.
+    fn finite(self) -> bool;
+}
 
-impl NonNegative {
-    /// The value, finite and ≥ 0.
-    pub fn get(self) -> f64 {
-        self.0
+impl ConfigNumber for f32 {
+    const ZERO: Self = 0.0;
+    fn finite(self) -> bool {
+        self.is_finite()
     }
 }
 
-impl TryFrom<f64> for NonNegative {
-    type Error = ConfigError;
-    fn try_from(value: f64) -> Result<Self, ConfigError> {
-        if value.is_finite() && value >= 0.0 {
-            Ok(Self(value))
-        } else {
-            Err(ConfigError::new("", format!("expected a finite number ≥ 0, got {value}")))
+impl ConfigNumber for f64 {
+    const ZERO: Self = 0.0;
+    fn finite(self) -> bool {
+        self.is_finite()
+    }
+}
+
+/// Declares a config number type that holds only values `$accepts`, rejected with `$expected`
+/// otherwise when deserialized or built.
+macro_rules! bounded {
+    ($(#[$doc:meta])* $name:ident, $accepts:expr, $expected:literal) => {
+        $(#[$doc])*
+        #[derive(Clone, Copy, Debug, PartialEq, PartialOrd)]
+        pub struct $name<T: ConfigNumber = f64>(T);
+
+        impl<T: ConfigNumber> $name<T> {
+            /// `value`, or the error that names what it must be.
+            pub fn new(value: T) -> Result<Self, ConfigError> {
+                let accepts: fn(T) -> bool = $accepts;
+                if accepts(value) {
+                    Ok(Self(value))
+                } else {
+                    Err(ConfigError::new("", format!(concat!("expected ", $expected, ", got {}"), value)))
+                }
+            }
+
+            /// `value`, which must be in range: for constants (a default, a test), where a value
+            /// out of range is a bug. Panics otherwise.
+            pub fn of(value: T) -> Self {
+                Self::new(value).unwrap_or_else(|e| panic!("invariant: {e}"))
+            }
+
+            /// The value.
+            pub fn get(self) -> T {
+                self.0
+            }
         }
-    }
+
+        impl TryFrom<f64> for $name<f64> {
+            type Error = ConfigError;
+            fn try_from(value: f64) -> Result<Self, ConfigError> {
+                Self::new(value)
+            }
+        }
+
+        impl TryFrom<f32> for $name<f32> {
+            type Error = ConfigError;
+            fn try_from(value: f32) -> Result<Self, ConfigError> {
+                Self::new(value)
+            }
+        }
+
+        impl From<$name<f64>> for f64 {
+            fn from(v: $name<f64>) -> f64 {
+                v.0
+            }
+        }
+
+        impl From<$name<f32>> for f32 {
+            fn from(v: $name<f32>) -> f32 {
+                v.0
+            }
+        }
+
+        impl<T: ConfigNumber> Serialize for $name<T> {
+            fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+                self.0.serialize(serializer)
+            }
+        }
+
+        impl<'de, T: ConfigNumber> Deserialize<'de> for $name<T> {
+            fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+                Self::new(T::deserialize(deserializer)?).map_err(serde::de::Error::custom)
+            }
+        }
+    };
 }
 
-impl From<NonNegative> for f64 {
-    fn from(p: NonNegative) -> f64 {
-        p.0
-    }
-}
+bounded!(
+    /// A finite, non-negative number, rejected otherwise when deserialized (NaN, ∞, negatives):
+    /// `f64` unless said (`NonNegative<f32>`).
+    NonNegative,
+    |v| v.finite() && v >= T::ZERO,
+    "a finite number ≥ 0"
+);
+
+bounded!(
+    /// A finite, positive number, rejected otherwise when deserialized (NaN, ∞, 0, negatives):
+    /// `f64` unless said (`Positive<f32>`).
+    Positive,
+    |v| v.finite() && v > T::ZERO,
+    "a finite number > 0"
+);
 
 #[cfg(test)]
 mod tests {

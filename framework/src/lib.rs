@@ -16,6 +16,7 @@ mod fleet;
 pub mod humans;
 pub mod latency;
 mod metrics;
+pub mod offline;
 pub mod people;
 mod priority;
 mod registry;
@@ -39,7 +40,7 @@ pub use allocation::{
     AllocationPlan, Allocator, Assignment, HumanMatching, InOrder, Matching, PlanInput, SkilledFirst,
     allocate_humans,
 };
-pub use config::{ConfigError, FleetConfig, NonNegative, Probability};
+pub use config::{ConfigError, ConfigNumber, FleetConfig, NonNegative, Positive, Probability};
 pub use core::{FleetPlugin, Learning, conclude_step, perform_interventions};
 pub use dataset::{HumanDataset, StepTransitions, StepView, collect_transitions};
 pub use environment::{
@@ -56,6 +57,7 @@ pub use fleet::{
 pub use metrics::{
     FleetMetrics, RunFolder, SetupFailure, StepRecord, StopRequest, TraceEnabled, UnmetRequirement,
 };
+pub use offline::{Episodes, OFFLINE_ROBOTS, roll_out_batched, roll_out_episodes, roll_out_offline};
 pub use people::{PeopleInput, PeoplePlugin, PersonAnswer, PersonRequest};
 pub use priority::{
     Priority, PriorityContext, PriorityFunction, PriorityPlugin, RankBuilder, RankReasons, Reasons,
@@ -63,9 +65,8 @@ pub use priority::{
 pub use registry::{
     AgentBehaviour, AgentCapabilities, AgentChoice, AgentContext, Agents, Choice, EnvironmentBehaviour,
     EnvironmentChoice, Environments, ExpertFn, Form, Installer, Kind, Named, NamedAgent, NamedEnvironment,
-    NamedPriority, OFFLINE_ROBOTS, OfflineData, PretrainingProgress, Priorities, PriorityBehaviour,
-    PriorityChoice, PriorityNeeds, Registry, SceneConfig, SceneContext, config_of, perturb, roll_out_batched,
-    roll_out_offline,
+    NamedPriority, OfflineData, PretrainingProgress, Priorities, PriorityBehaviour, PriorityChoice,
+    PriorityNeeds, Registry, SceneConfig, SceneContext, config_of, perturb,
 };
 pub use rng::FleetSeed;
 pub use sets::{

@@ -11,7 +11,6 @@
 //! with [`FleetWorld::hold`] and [`FleetWorld::release`], which restore their bodies' poses and
 //! velocities exactly.
 
-use fleet_framework::ConfigError;
 use rapier3d::prelude::*;
 use rayon::prelude::*;
 
@@ -177,24 +176,6 @@ impl FleetWorld {
         }
         self.held = held;
         self.held.clear();
-    }
-}
-
-/// Checks that `value` of `field` is finite and strictly positive.
-pub fn positive(field: &'static str, value: f32) -> Result<(), ConfigError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::new(field, format!("must be a positive number, got {value}")))
-    }
-}
-
-/// Checks that `value` of `field` is finite and not negative.
-pub fn non_negative(field: &'static str, value: f32) -> Result<(), ConfigError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::new(field, format!("must be a non-negative number, got {value}")))
     }
 }
 

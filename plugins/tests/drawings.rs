@@ -126,6 +126,9 @@ fn cartpole_draws_the_pole_as_it_leans_and_its_arrows_push_the_cart() {
     let top = centre(&drawing, Role::Tool);
     let cart = centre(&drawing, Role::Body);
     assert!((cart[0] - x).abs() < 1e-4);
-    assert!((top[0] - (x + config.pole_length * theta.sin())).abs() < 1e-4, "the pole's top leans with θ");
+    assert!(
+        (top[0] - (x + config.pole_length.get() * theta.sin())).abs() < 1e-4,
+        "the pole's top leans with θ"
+    );
     arrows_move_the_body(&mut env, Role::Body, 5, |env| env.set_state(0, [0.0, 0.0, 0.0, 0.0]));
 }

@@ -107,10 +107,9 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::agent::{Agent, AgentPlugin};
 use crate::config::ConfigError;
-use crate::environment::{
-    Env, Environment, EnvironmentPlugin, Moved, Sup, Supervisor, Transition, random_action,
-};
+use crate::environment::{Env, Environment, EnvironmentPlugin, Sup, Supervisor, Transition, random_action};
 use crate::fleet::Batch;
+use crate::offline::{OFFLINE_ROBOTS, roll_out_batched, roll_out_offline};
 use crate::rng::{self, FleetRng};
 use crate::{FleetConfig, FleetSeed};
 

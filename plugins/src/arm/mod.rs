@@ -62,8 +62,8 @@ impl Arm {
     /// `robots` arms in fresh poses with fresh goals from `rng`. The config must have passed
     /// [`ArmConfig::check`].
     pub fn new(config: ArmConfig, robots: usize, rng: &mut FleetRng) -> Self {
-        let reach: f32 = config.links.iter().sum();
-        let mut world = FleetWorld::new(robots, 3.0 * reach, config.dt);
+        let reach: f32 = config.lengths().iter().sum();
+        let mut world = FleetWorld::new(robots, 3.0 * reach, config.dt.get());
         world.set_gravity(Vector::new(0.0, -9.81, 0.0));
         let mut arms = Vec::with_capacity(robots);
         for i in 0..robots {
@@ -80,17 +80,18 @@ impl Arm {
                 Some(ground),
             );
             let base = w.insert_body(
-                RigidBodyBuilder::fixed().translation(origin + Vector::new(0.0, config.base_height, 0.0)),
+                RigidBodyBuilder::fixed()
+                    .translation(origin + Vector::new(0.0, config.base_height.get(), 0.0)),
             );
             let mut parent = base;
             let mut anchor = Vector::ZERO;
             let mut joints = Vec::with_capacity(3);
             let mut link_colliders = Vec::with_capacity(3);
             let limits = config.limits();
-            for (&length, &limit) in config.links.iter().zip(&limits) {
+            for (&length, &limit) in config.lengths().iter().zip(&limits) {
                 let body = w.insert_body(
                     RigidBodyBuilder::dynamic()
-                        .translation(origin + Vector::new(0.0, config.base_height, 0.0))
+                        .translation(origin + Vector::new(0.0, config.base_height.get(), 0.0))
                         .gravity_scale(0.0)
                         .can_sleep(false),
                 );
@@ -98,7 +99,7 @@ impl Arm {
                     ColliderBuilder::capsule_from_endpoints(
                         Vector::ZERO,
                         Vector::new(length, 0.0, 0.0),
-                        config.link_radius,
+                        config.link_radius.get(),
                     )
                     .density(500.0)
                     .active_events(ActiveEvents::empty()),
@@ -109,7 +110,7 @@ impl Arm {
                     .local_anchor2(Vector::ZERO)
                     .limits(limit)
                     .motor_velocity(0.0, 1.0e4)
-                    .motor_max_force(config.motor_force)
+                    .motor_max_force(config.motor_force.get())
                     .contacts_enabled(false);
                 let handle = w
                     .insert_multibody_joint(parent, body, joint)
@@ -237,7 +238,7 @@ impl Arm {
 
 impl Environment for Arm {
     fn spaces(&self) -> Spaces {
-        let v = self.config.max_speed;
+        let v = self.config.max_speed.get();
         Spaces {
             observation_dims: 8,
             image: None,
@@ -250,7 +251,7 @@ impl Environment for Arm {
     }
 
     fn horizon(&self) -> u32 {
-        self.config.horizon
+        self.config.horizon.get()
     }
 
     fn observe(&self, i: usize, observation: &mut [f32]) {
@@ -272,7 +273,7 @@ impl Environment for Arm {
     }
 
     fn step(&mut self, actions: &Batch, moving: &[bool], _rng: &mut FleetRng, moved: &mut [Moved]) {
-        let v = self.config.max_speed;
+        let v = self.config.max_speed.get();
         let mut held = Vec::new();
         for (i, &moves) in moving.iter().enumerate() {
             if moves {
@@ -285,7 +286,7 @@ impl Environment for Arm {
         }
         // A contact counts when it happens, even if the solver has pushed the link clear by the
         // end of the step.
-        for _ in 0..self.config.substeps {
+        for _ in 0..self.config.substeps.get() {
             self.world.step();
             for (i, &moves) in moving.iter().enumerate() {
                 if moves && !self.robots[i].touched && self.touching(i) {
@@ -307,7 +308,7 @@ impl Environment for Arm {
             }
             let tip = c.forward(self.angles(i))[3];
             let goal = self.robots[i].goal;
-            let reached = (tip[0] - goal[0]).hypot(tip[1] - goal[1]) <= c.goal_tolerance;
+            let reached = (tip[0] - goal[0]).hypot(tip[1] - goal[1]) <= c.goal_tolerance.get();
             moved[i] = Moved::sparse(reached && !self.constraint(i));
         }
     }
@@ -382,7 +383,7 @@ mod tests {
         let tip = arm.config.forward(q)[3];
         let w = arm.world.of(1);
         let body = &w.bodies[w.colliders[arm.robots[1].link_colliders[2]].parent().expect("a link body")];
-        let end = body.position() * Vector::new(arm.config.links[2], 0.0, 0.0) - arm.world.origin(1);
+        let end = body.position() * Vector::new(arm.config.links[2].get(), 0.0, 0.0) - arm.world.origin(1);
         assert!((end.x - tip[0]).abs() < 1e-4 && (end.y - tip[1]).abs() < 1e-4, "{end:?} vs {tip:?}");
     }
 
@@ -454,7 +455,7 @@ mod tests {
             let mut active = vec![true; episodes];
             let mut actions = Batch::zeros(episodes, 3);
             let mut moved = vec![Moved::default(); episodes];
-            for _ in 0..config.horizon {
+            for _ in 0..config.horizon.get() {
                 for i in 0..episodes {
                     let goal = arm.goal(i);
                     if straight {

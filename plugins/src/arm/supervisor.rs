@@ -35,7 +35,7 @@ impl ArmSupervisor {
         // Over the wall first: while the end effector is on the near side and low, it rises
         // towards a point above the wall's near edge; once high enough, it heads for the goal.
         let above = top + CLEARANCE;
-        let target = if tip[0] < wx + ww / 2.0 + c.link_radius && tip[1] < above - 0.02 {
+        let target = if tip[0] < wx + ww / 2.0 + c.link_radius.get() && tip[1] < above - 0.02 {
             [tip[0].min(left - CLEARANCE / 2.0).max(tip[0] - 0.1), above + 0.02]
         } else if tip[0] < wx + ww / 2.0 + CLEARANCE {
             [goal[0].max(wx + ww / 2.0 + CLEARANCE), above.max(goal[1])]
@@ -76,7 +76,7 @@ impl ArmSupervisor {
             jn[r] = (0..3).map(|k| jac[r][k] * null[k]).sum();
         }
         let repel = self.repulsion(&points);
-        let limit = c.max_speed;
+        let limit = c.max_speed.get();
         for k in 0..3 {
             let task = pinv[k][0] * v[0] + pinv[k][1] * v[1];
             let projected = null[k] - (pinv[k][0] * jn[0] + pinv[k][1] * jn[1]);
@@ -90,7 +90,7 @@ impl ArmSupervisor {
     fn repulsion(&self, points: &[[f32; 2]; 4]) -> [f32; 3] {
         let c = &self.config;
         let [wx, ww, wh] = c.wall;
-        let reach = INFLUENCE + c.link_radius;
+        let reach = INFLUENCE + c.link_radius.get();
         let mut out = [0.0f32; 3];
         for link in 0..3 {
             for s in [0.25f32, 0.5, 0.75, 1.0] {

@@ -56,31 +56,44 @@ impl BallBalance {
     ///
     /// The config must have passed [`BallBalanceConfig::check`].
     pub fn new(config: BallBalanceConfig, robots: usize, rng: &mut FleetRng) -> Self {
-        let mut world = FleetWorld::new(robots, config.plate * 3.0, config.dt);
-        let half = config.plate / 2.0;
+        let mut world = FleetWorld::new(robots, config.plate.get() * 3.0, config.dt.get());
+        let half = config.plate.get() / 2.0;
         let mut tables = Vec::with_capacity(robots);
         for i in 0..robots {
             let origin = world.origin(i) + Vector::Y * PLATE_HEIGHT;
             let w = world.of_mut(i);
             let base = w.insert_body(RigidBodyBuilder::fixed().translation(origin));
             let plate = w.insert_body(RigidBodyBuilder::dynamic().translation(origin).can_sleep(false));
-            let plate_density = config.plate_mass / (config.plate * config.plate * 2.0 * PLATE_THICKNESS);
+            let plate_density =
+                config.plate_mass.get() / (config.plate.get() * config.plate.get() * 2.0 * PLATE_THICKNESS);
             w.insert_collider(
                 ColliderBuilder::cuboid(half, PLATE_THICKNESS, half)
                     .density(plate_density)
-                    .friction(config.friction),
+                    .friction(config.friction.get()),
                 Some(plate),
             );
             let joint = GenericJointBuilder::new(JointAxesMask::LIN_AXES | JointAxesMask::ANG_Y)
-                .motor_position(JointAxis::AngX, 0.0, config.motor_stiffness, config.motor_damping)
-                .motor_position(JointAxis::AngZ, 0.0, config.motor_stiffness, config.motor_damping)
+                .motor_position(
+                    JointAxis::AngX,
+                    0.0,
+                    config.motor_stiffness.get(),
+                    config.motor_damping.get(),
+                )
+                .motor_position(
+                    JointAxis::AngZ,
+                    0.0,
+                    config.motor_stiffness.get(),
+                    config.motor_damping.get(),
+                )
                 .contacts_enabled(false);
             let joint = w.insert_impulse_joint(base, plate, joint);
             let ball = w.insert_body(RigidBodyBuilder::dynamic().can_sleep(false));
-            let ball_density =
-                config.ball_mass / (4.0 / 3.0 * std::f32::consts::PI * config.ball_radius.powi(3));
+            let ball_density = config.ball_mass.get()
+                / (4.0 / 3.0 * std::f32::consts::PI * config.ball_radius.get().powi(3));
             w.insert_collider(
-                ColliderBuilder::ball(config.ball_radius).density(ball_density).friction(config.friction),
+                ColliderBuilder::ball(config.ball_radius.get())
+                    .density(ball_density)
+                    .friction(config.friction.get()),
                 Some(ball),
             );
             tables.push(Table { origin, plate, ball, joint, tilt: [0.0; 2], goal: [0.0; 2], held: 0 });
@@ -116,13 +129,13 @@ impl BallBalance {
         let inverse = plate.rotation().inverse();
         let p = inverse * (ball.translation() - plate.translation());
         let v = inverse * (ball.linvel() - plate.linvel());
-        ([p.x, p.z, v.x, v.z], p.y - PLATE_THICKNESS - self.config.ball_radius)
+        ([p.x, p.z, v.x, v.z], p.y - PLATE_THICKNESS - self.config.ball_radius.get())
     }
 
     /// Places robot `i` with a level plate, the ball at rest at `ball` and goal `goal`.
     pub fn place(&mut self, i: usize, ball: [f32; 2], goal: [f32; 2]) {
         let t = self.tables[i];
-        let r = self.config.ball_radius;
+        let r = self.config.ball_radius.get();
         let bodies = &mut self.world.of_mut(i).bodies;
         let plate = &mut bodies[t.plate];
         plate.set_position(Pose::from_translation(t.origin), true);
@@ -145,15 +158,25 @@ impl BallBalance {
         let t = self.tables[i];
         let c = &self.config;
         if let Some(joint) = self.world.of_mut(i).impulse_joints.get_mut(t.joint, true) {
-            joint.data.set_motor_position(JointAxis::AngX, t.tilt[1], c.motor_stiffness, c.motor_damping);
-            joint.data.set_motor_position(JointAxis::AngZ, -t.tilt[0], c.motor_stiffness, c.motor_damping);
+            joint.data.set_motor_position(
+                JointAxis::AngX,
+                t.tilt[1],
+                c.motor_stiffness.get(),
+                c.motor_damping.get(),
+            );
+            joint.data.set_motor_position(
+                JointAxis::AngZ,
+                -t.tilt[0],
+                c.motor_stiffness.get(),
+                c.motor_damping.get(),
+            );
         }
     }
 
     /// Whether a ball at `p` (plate frame) and `height` above the plate is off it.
     fn off_plate(&self, p: [f32; 4], height: f32) -> bool {
-        let half = self.config.plate / 2.0;
-        p[0].abs() > half || p[1].abs() > half || height < -self.config.ball_radius
+        let half = self.config.plate.get() / 2.0;
+        p[0].abs() > half || p[1].abs() > half || height < -self.config.ball_radius.get()
     }
 
     fn observation(&self, i: usize, out: &mut [f32]) {
@@ -166,63 +189,14 @@ impl BallBalance {
         let c = &self.config;
         let uniform = |rng: &mut FleetRng, h: f32| if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
         (
-            [uniform(rng, c.start_region), uniform(rng, c.start_region)],
-            [uniform(rng, c.goal_region), uniform(rng, c.goal_region)],
+            [uniform(rng, c.start_region.get()), uniform(rng, c.start_region.get())],
+            [uniform(rng, c.goal_region.get()), uniform(rng, c.goal_region.get())],
         )
     }
-
-    fn rollout(
-        &self,
-        transitions: usize,
-        rng: &mut FleetRng,
-        length: u32,
-        start: impl Fn(&Self, &mut FleetRng) -> ([f32; 2], [f32; 2]),
-        mut policy: impl FnMut(&[f32], &mut FleetRng, &mut [f32]),
-    ) -> Vec<Transition> {
-        let n = crate::OFFLINE_ROBOTS.min(transitions.max(1));
-        let mut env = Self::new(self.config.clone(), n, rng);
-        for i in 0..n {
-            let (b, g) = start(&env, rng);
-            env.place(i, b, g);
-        }
-        let mut steps = vec![0u32; n];
-        let mut actions = Batch::zeros(n, 2);
-        let mut obs = Batch::zeros(n, 8);
-        let mut moved = vec![Moved::default(); n];
-        let all = vec![true; n];
-        let mut out = Vec::with_capacity(transitions);
-        while out.len() < transitions {
-            for i in 0..n {
-                env.observation(i, obs.row_mut(i));
-                policy(obs.row(i), rng, actions.row_mut(i));
-            }
-            env.step(&actions, &all, rng, &mut moved);
-            for i in 0..n {
-                let mut next = vec![0.0; 8];
-                env.observation(i, &mut next);
-                let constraint = env.constraint(i);
-                steps[i] += 1;
-                let done = constraint || moved[i].success || steps[i] >= length;
-                out.push(Transition {
-                    observation: obs.row(i).to_vec(),
-                    action: actions.row(i).to_vec(),
-                    next_observation: next,
-                    reward: moved[i].reward,
-                    constraint,
-                    success: moved[i].success,
-                    done,
-                });
-                if done {
-                    steps[i] = 0;
-                    let (b, g) = start(&env, rng);
-                    env.place(i, b, g);
-                }
-            }
-        }
-        out.truncate(transitions);
-        out
-    }
 }
+
+/// `[ball x, ball z, ball ẋ, ball ż, τx, τz, goal x, goal z]`.
+const OBSERVATION_DIMS: usize = 8;
 
 /// A table's state that changes as the fleet runs: tilt, goal, steps held at the goal.
 type TableState = ([f32; 2], [f32; 2], u32);
@@ -230,7 +204,7 @@ type TableState = ([f32; 2], [f32; 2], u32);
 impl Environment for BallBalance {
     fn spaces(&self) -> Spaces {
         Spaces {
-            observation_dims: 8,
+            observation_dims: OBSERVATION_DIMS,
             image: None,
             action: ActionSpace::Continuous { low: vec![-1.0; 2], high: vec![1.0; 2] },
         }
@@ -241,7 +215,7 @@ impl Environment for BallBalance {
     }
 
     fn horizon(&self) -> u32 {
-        self.config.horizon
+        self.config.horizon.get()
     }
 
     fn observe(&self, i: usize, observation: &mut [f32]) {
@@ -260,18 +234,19 @@ impl Environment for BallBalance {
             if moves {
                 let c = &self.config;
                 for (tilt, a) in self.tables[i].tilt.iter_mut().zip(actions.row(i)) {
-                    *tilt = (*tilt + a.clamp(-1.0, 1.0) * c.max_rate * period).clamp(-c.max_tilt, c.max_tilt);
+                    *tilt = (*tilt + a.clamp(-1.0, 1.0) * c.max_rate.get() * period)
+                        .clamp(-c.max_tilt.get(), c.max_tilt.get());
                 }
                 self.set_motors(i);
             } else {
                 self.world.hold(i, &[t.plate, t.ball]);
             }
         }
-        for _ in 0..self.config.substeps {
+        for _ in 0..self.config.substeps.get() {
             self.world.step();
         }
         self.world.release();
-        let half = self.config.plate / 2.0;
+        let half = self.config.plate.get() / 2.0;
         for i in 0..self.tables.len() {
             if !moving[i] {
                 continue;
@@ -285,12 +260,12 @@ impl Environment for BallBalance {
             let distance = ((b[0] - goal[0]).powi(2) + (b[1] - goal[1]).powi(2)).sqrt();
             let speed = (b[2] * b[2] + b[3] * b[3]).sqrt();
             let t = &mut self.tables[i];
-            t.held = if distance < self.config.goal_tolerance && speed < self.config.hold_speed {
+            t.held = if distance < self.config.goal_tolerance.get() && speed < self.config.hold_speed.get() {
                 t.held + 1
             } else {
                 0
             };
-            let success = t.held >= self.config.hold_steps;
+            let success = t.held >= self.config.hold_steps.get();
             let reward = f64::from((1.0 - distance / half).max(0.0));
             moved[i] = Moved { success, successes: u32::from(success), reward };
         }
@@ -369,7 +344,7 @@ impl NamedEnvironment for BallBalance {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use fleet_framework::rng;
+    use fleet_framework::{NonNegative, Positive, rng};
 
     fn env(robots: usize) -> (BallBalance, FleetRng) {
         let mut r = rng::stream(11, "test");
@@ -481,9 +456,15 @@ mod tests {
 
     #[test]
     fn bad_layouts_are_rejected_naming_the_field() {
+        let refused = |text: &str| ron::from_str::<BallBalanceConfig>(text).expect_err(text).to_string();
+        assert!(refused("(ball_mass: -1.0)").contains("expected a finite number > 0, got -1"));
+        assert!(refused("(dt: 0.0)").contains("expected a finite number > 0, got 0"));
+        assert!(refused("(friction: -0.5)").contains("expected a finite number ≥ 0, got -0.5"));
         let bad = |c: BallBalanceConfig| c.check().expect_err("invalid").field;
-        assert_eq!(bad(BallBalanceConfig { goal_region: 0.29, ..Default::default() }), "goal_region");
-        assert_eq!(bad(BallBalanceConfig { ball_mass: -1.0, ..Default::default() }), "ball_mass");
-        assert_eq!(bad(BallBalanceConfig { dt: 0.0, ..Default::default() }), "dt");
+        assert_eq!(
+            bad(BallBalanceConfig { goal_region: NonNegative::of(0.29), ..Default::default() }),
+            "goal_region"
+        );
+        assert_eq!(bad(BallBalanceConfig { max_tilt: Positive::of(0.6), ..Default::default() }), "max_tilt");
     }
 }

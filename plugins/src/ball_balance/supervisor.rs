@@ -29,9 +29,9 @@ impl BallBalanceSupervisor {
         for k in 0..2 {
             let (p, v, tilt, goal) = (obs[k], obs[2 + k], obs[4 + k], obs[6 + k]);
             let accel = self.kp * (goal - p) - self.kd * v;
-            let target = (accel / rolling).clamp(-1.0, 1.0).asin().clamp(-c.max_tilt, c.max_tilt);
+            let target = (accel / rolling).clamp(-1.0, 1.0).asin().clamp(-c.max_tilt.get(), c.max_tilt.get());
             let rate = (target - tilt) / c.period();
-            out[k] = (rate / c.max_rate).clamp(-1.0, 1.0);
+            out[k] = (rate / c.max_rate.get()).clamp(-1.0, 1.0);
         }
     }
 }

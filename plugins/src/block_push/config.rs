@@ -1,10 +1,10 @@
 //! The scene configuration of [`BlockPush`](super::BlockPush): its layout, observation, task
 //! and supervisor, and their checks.
 
-use fleet_framework::{ConfigError, Probability};
-use serde::{Deserialize, Serialize};
+use fleet_framework::{ConfigError, NonNegative, Positive, Probability};
+use std::num::NonZeroU32;
 
-use crate::physics::{non_negative, positive};
+use serde::{Deserialize, Serialize};
 
 /// What a robot observes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -90,47 +90,47 @@ pub enum BlockSuccesses {
 #[serde(deny_unknown_fields, default)]
 pub struct BlockPushConfig {
     /// Side of the square table, m.
-    pub table: f32,
+    pub table: Positive<f32>,
     /// Width of the constraint band along the table's edges, m.
-    pub edge_band: f32,
+    pub edge_band: NonNegative<f32>,
     /// Radius of a keep-out disc at the table's centre, m: a cube whose centre enters it violates
     /// (an obstacle between starts and goals that the supervisor pushes around); 0 for none.
-    pub keep_out: f32,
+    pub keep_out: NonNegative<f32>,
     /// Side of the cube, m.
-    pub cube_size: f32,
+    pub cube_size: Positive<f32>,
     /// Mass of the cube, kg.
-    pub cube_mass: f32,
+    pub cube_mass: Positive<f32>,
     /// Friction coefficient between cube, table and pusher.
-    pub friction: f32,
+    pub friction: NonNegative<f32>,
     /// How far one push moves the pusher against the cube, m.
-    pub push_distance: f32,
+    pub push_distance: Positive<f32>,
     /// Speed of the pusher, m/s.
-    pub push_speed: f32,
+    pub push_speed: Positive<f32>,
     /// Fresh cubes start uniformly in the centred square of this half-side, m.
-    pub start_region: f32,
+    pub start_region: NonNegative<f32>,
     /// Goals are sampled uniformly in the centred square of this half-side, m.
-    pub goal_region: f32,
+    pub goal_region: NonNegative<f32>,
     /// The goal is reached within this distance of the cube's centre, m.
-    pub goal_tolerance: f32,
+    pub goal_tolerance: Positive<f32>,
     /// Pushes per episode before a soft reset.
-    pub horizon: u32,
+    pub horizon: NonZeroU32,
     /// Physics time step, s.
-    pub dt: f32,
+    pub dt: Positive<f32>,
     /// Time the cube is left to settle after each push, s.
-    pub settle_time: f32,
+    pub settle_time: NonNegative<f32>,
     /// What robots observe.
     pub observation: BlockObservation,
     /// Offline demonstrations are this many symmetric copies (rotations and mirror images of the
     /// table, then small shifts) of each supervisor action: the paper's 10× data augmentation.
     /// With walls, only the symmetries that keep the walls where they are, and no shift that
     /// brings a wall into reach.
-    pub augmentations: u32,
+    pub augmentations: NonZeroU32,
     /// The supervisor.
     pub supervisor: BlockSupervisorConfig,
     /// Standard deviation of the error in the cube's sensed position, m, drawn afresh each push
     /// for every table: what the robot's policy observes (state or image) is the cube there; the
     /// supervisor and the physics use the true position. 0: exact.
-    pub observation_noise: f32,
+    pub observation_noise: NonNegative<f32>,
     /// Walls on the table (none by default). A state observation does not show them (they are
     /// the same on every table and in every episode, so a policy learns where they are); an
     /// image shows them in its third plane.
@@ -143,24 +143,24 @@ pub struct BlockPushConfig {
 impl Default for BlockPushConfig {
     fn default() -> Self {
         Self {
-            table: 1.0,
-            edge_band: 0.1,
-            keep_out: 0.0,
-            cube_size: 0.05,
-            cube_mass: 0.1,
-            friction: 0.5,
-            push_distance: 0.05,
-            push_speed: 0.25,
-            start_region: 0.15,
-            goal_region: 0.3,
-            goal_tolerance: 0.05,
-            horizon: 50,
-            dt: 1.0 / 120.0,
-            settle_time: 0.1,
+            table: Positive::of(1.0),
+            edge_band: NonNegative::of(0.1),
+            keep_out: NonNegative::of(0.0),
+            cube_size: Positive::of(0.05),
+            cube_mass: Positive::of(0.1),
+            friction: NonNegative::of(0.5),
+            push_distance: Positive::of(0.05),
+            push_speed: Positive::of(0.25),
+            start_region: NonNegative::of(0.15),
+            goal_region: NonNegative::of(0.3),
+            goal_tolerance: Positive::of(0.05),
+            horizon: NonZeroU32::new(50).expect("invariant: a positive default"),
+            dt: Positive::of(1.0 / 120.0),
+            settle_time: NonNegative::of(0.1),
             observation: BlockObservation::State,
-            augmentations: 10,
+            augmentations: NonZeroU32::new(10).expect("invariant: a positive default"),
             supervisor: BlockSupervisorConfig::default(),
-            observation_noise: 0.0,
+            observation_noise: NonNegative::of(0.0),
             walls: Vec::new(),
             successes: BlockSuccesses::Completions,
         }
@@ -170,55 +170,40 @@ impl Default for BlockPushConfig {
 impl BlockPushConfig {
     /// Checks every value and the regions' layout on the table.
     pub fn check(&self) -> Result<(), ConfigError> {
-        for (field, value) in [
-            ("table", self.table),
-            ("cube_size", self.cube_size),
-            ("cube_mass", self.cube_mass),
-            ("push_distance", self.push_distance),
-            ("push_speed", self.push_speed),
-            ("goal_tolerance", self.goal_tolerance),
-            ("dt", self.dt),
-        ] {
-            positive(field, value)?;
-        }
-        for (field, value) in [
-            ("edge_band", self.edge_band),
-            ("keep_out", self.keep_out),
-            ("friction", self.friction),
-            ("start_region", self.start_region),
-            ("goal_region", self.goal_region),
-            ("settle_time", self.settle_time),
-            ("observation_noise", self.observation_noise),
-        ] {
-            non_negative(field, value)?;
-        }
         let err = |field, message: String| Err(ConfigError::new(field, message));
-        let allowed = self.table / 2.0 - self.edge_band;
-        if allowed <= self.cube_size / 2.0 {
-            return err("edge_band", format!("leaves no room on a {} m table", self.table));
+        let allowed = self.table.get() / 2.0 - self.edge_band.get();
+        if allowed <= self.cube_size.get() / 2.0 {
+            return err("edge_band", format!("leaves no room on a {} m table", self.table.get()));
         }
-        if self.goal_region > allowed {
+        if self.goal_region.get() > allowed {
             return err(
                 "goal_region",
-                format!("{} m reaches outside the allowed region (half-side {allowed} m)", self.goal_region),
+                format!(
+                    "{} m reaches outside the allowed region (half-side {allowed} m)",
+                    self.goal_region.get()
+                ),
             );
         }
-        if self.start_region > allowed {
+        if self.start_region.get() > allowed {
             return err(
                 "start_region",
-                format!("{} m reaches outside the allowed region (half-side {allowed} m)", self.start_region),
+                format!(
+                    "{} m reaches outside the allowed region (half-side {allowed} m)",
+                    self.start_region.get()
+                ),
             );
         }
         // Starts and goals are drawn outside the keep-out disc with a cube's clearance: the
         // regions must reach beyond it.
-        let clear = self.keep_out + self.cube_size;
-        if self.keep_out > 0.0 && (self.start_region <= clear || self.goal_region <= clear) {
+        let clear = self.keep_out.get() + self.cube_size.get();
+        if self.keep_out.get() > 0.0 && (self.start_region.get() <= clear || self.goal_region.get() <= clear)
+        {
             return err(
                 "keep_out",
                 format!(
                     "a disc of {} m leaves no room for starts and goals: start_region and goal_region \
                      must exceed {clear} m",
-                    self.keep_out
+                    self.keep_out.get()
                 ),
             );
         }
@@ -231,20 +216,24 @@ impl BlockPushConfig {
                 ));
             }
             if !wall.centre.iter().all(|v| v.is_finite())
-                || (0..2).any(|i| wall.centre[i].abs() + wall.size[i] / 2.0 > self.table / 2.0)
+                || (0..2).any(|i| wall.centre[i].abs() + wall.size[i] / 2.0 > self.table.get() / 2.0)
             {
                 return Err(ConfigError::new(
                     field("centre"),
                     format!(
                         "the wall at {:?} of {:?} reaches off the {} m table",
-                        wall.centre, wall.size, self.table
+                        wall.centre,
+                        wall.size,
+                        self.table.get()
                     ),
                 ));
             }
         }
         if !self.walls.is_empty() {
             // Starts and goals are drawn where no wall is: the regions must leave room for both.
-            for (field, region) in [("start_region", self.start_region), ("goal_region", self.goal_region)] {
+            for (field, region) in
+                [("start_region", self.start_region.get()), ("goal_region", self.goal_region.get())]
+            {
                 let free = (0..=20)
                     .flat_map(|i| (0..=20).map(move |j| (i, j)))
                     .map(|(i, j)| [region * (i as f32 / 10.0 - 1.0), region * (j as f32 / 10.0 - 1.0)])
@@ -258,14 +247,8 @@ impl BlockPushConfig {
                 }
             }
         }
-        if self.dt > 0.1 {
-            return err("dt", format!("{} s is too coarse for contact (at most 0.1 s)", self.dt));
-        }
-        if self.horizon == 0 {
-            return err("horizon", "must be at least 1".into());
-        }
-        if self.augmentations == 0 {
-            return err("augmentations", "must be at least 1 (1: no augmentation)".into());
+        if self.dt.get() > 0.1 {
+            return err("dt", format!("{} s is too coarse for contact (at most 0.1 s)", self.dt.get()));
         }
         if let BlockObservation::Image(size) = self.observation
             && !(8..=256).contains(&size)
@@ -277,22 +260,22 @@ impl BlockPushConfig {
 
     /// Whether a cube centred at `p` is clear of every wall, with a push's margin of room.
     pub fn free_of_walls(&self, p: [f32; 2]) -> bool {
-        let a = self.cube_size / 2.0;
+        let a = self.cube_size.get() / 2.0;
         self.walls.iter().all(|w| !w.blocks(p, a, self.gap()))
     }
 
     /// How far a cube at `p` can move along the unit axis direction `d` before it meets a wall
     /// (`f32::INFINITY` if it never does).
     pub(super) fn free_travel(&self, p: [f32; 2], d: [f32; 2]) -> f32 {
-        let a = self.cube_size / 2.0;
+        let a = self.cube_size.get() / 2.0;
         self.walls.iter().map(|w| w.free_travel(p, d, a)).fold(f32::INFINITY, f32::min)
     }
 
     pub(super) fn pusher_thickness(&self) -> f32 {
-        self.cube_size * 0.2
+        self.cube_size.get() * 0.2
     }
 
     pub(super) fn gap(&self) -> f32 {
-        self.cube_size * 0.1
+        self.cube_size.get() * 0.1
     }
 }

@@ -9,24 +9,24 @@ impl Drawable for BlockPush {
     /// overhead image (row 0 is the table's −z edge).
     fn draw(&self, i: usize) -> Option<Drawing> {
         let c = &self.config;
-        let half = c.table / 2.0;
-        let inner = c.table - 2.0 * c.edge_band;
+        let half = c.table.get() / 2.0;
+        let inner = c.table.get() - 2.0 * c.edge_band.get();
         let [x, z] = self.cube(i);
         let [gx, gz] = self.goal(i);
         let s = &self.stations[i];
         let heading = self.world.of(i).bodies[s.cube].rotation() * Vector::X;
         let mut top = View::new("overhead", [-half, half], [-half, half])
-            .rect([0.0, 0.0], [c.table, c.table], 0.0, Role::Constraint)
+            .rect([0.0, 0.0], [c.table.get(), c.table.get()], 0.0, Role::Constraint)
             .rect([0.0, 0.0], [inner, inner], 0.0, Role::Surface);
-        if c.keep_out > 0.0 {
-            top = top.circle([0.0, 0.0], c.keep_out, Role::Constraint);
+        if c.keep_out.get() > 0.0 {
+            top = top.circle([0.0, 0.0], c.keep_out.get(), Role::Constraint);
         }
         for wall in &c.walls {
             top = top.rect([wall.centre[0], -wall.centre[1]], wall.size, 0.0, Role::Obstacle);
         }
-        let top = top.circle([gx, -gz], c.goal_tolerance, Role::Goal).rect(
+        let top = top.circle([gx, -gz], c.goal_tolerance.get(), Role::Goal).rect(
             [x, -z],
-            [c.cube_size, c.cube_size],
+            [c.cube_size.get(), c.cube_size.get()],
             (-heading.z).atan2(heading.x),
             Role::Body,
         );

@@ -69,35 +69,35 @@ impl BlockPush {
 
     /// As [`BlockPush::new`], with at most `per_world` robots in one rapier world.
     fn split(config: BlockPushConfig, robots: usize, per_world: usize, rng: &mut FleetRng) -> Self {
-        let mut world = FleetWorld::split(robots, config.table * 3.0, config.dt, per_world);
-        let half = config.table / 2.0;
-        let a = config.cube_size / 2.0;
-        let density = config.cube_mass / config.cube_size.powi(3);
+        let mut world = FleetWorld::split(robots, config.table.get() * 3.0, config.dt.get(), per_world);
+        let half = config.table.get() / 2.0;
+        let a = config.cube_size.get() / 2.0;
+        let density = config.cube_mass.get() / config.cube_size.get().powi(3);
         let mut stations = Vec::with_capacity(robots);
         for i in 0..robots {
             let origin = world.origin(i);
             let w = world.of_mut(i);
             let table = ColliderBuilder::cuboid(half, 0.025, half)
                 .translation(origin - Vector::Y * 0.025)
-                .friction(config.friction);
+                .friction(config.friction.get());
             w.insert_collider(table, None);
             for wall in &config.walls {
                 let [cx, cz] = wall.centre;
                 let collider = ColliderBuilder::cuboid(wall.size[0] / 2.0, a, wall.size[1] / 2.0)
                     .translation(origin + Vector::new(cx, a, cz))
-                    .friction(config.friction);
+                    .friction(config.friction.get());
                 w.insert_collider(collider, None);
             }
             let cube = w.insert_body(RigidBodyBuilder::dynamic().translation(origin + Vector::Y * a));
             w.insert_collider(
-                ColliderBuilder::cuboid(a, a, a).density(density).friction(config.friction),
+                ColliderBuilder::cuboid(a, a, a).density(density).friction(config.friction.get()),
                 Some(cube),
             );
             let pusher = w
                 .insert_body(RigidBodyBuilder::kinematic_position_based().translation(Self::parking(origin)));
             w.insert_collider(
                 ColliderBuilder::cuboid(config.pusher_thickness() / 2.0, a * 0.5, a * 1.2)
-                    .friction(config.friction),
+                    .friction(config.friction.get()),
                 Some(pusher),
             );
             stations.push(Station { origin, cube, pusher, goal: [0.0; 2], noise: [0.0; 2] });
@@ -139,7 +139,7 @@ impl BlockPush {
     /// Places robot `i`'s cube at rest at `cube` and sets its goal (for tests and tools).
     pub fn place(&mut self, i: usize, cube: [f32; 2], goal: [f32; 2]) {
         let s = self.stations[i];
-        let a = self.config.cube_size / 2.0;
+        let a = self.config.cube_size.get() / 2.0;
         let body = &mut self.world.of_mut(i).bodies[s.cube];
         body.set_position(Pose::from_translation(s.origin + Vector::new(cube[0], a, cube[1])), true);
         body.set_linvel(Vector::ZERO, true);
@@ -150,8 +150,8 @@ impl BlockPush {
     /// Whether a cube centred at `cube` (at height `height`) is in the constraint band or off
     /// the table.
     pub fn in_constraint(&self, cube: [f32; 2], height: f32) -> bool {
-        let limit = self.config.table / 2.0 - self.config.edge_band;
-        let keep_out = self.config.keep_out;
+        let limit = self.config.table.get() / 2.0 - self.config.edge_band.get();
+        let keep_out = self.config.keep_out.get();
         cube[0].abs() > limit
             || cube[1].abs() > limit
             || height < 0.0
@@ -174,21 +174,22 @@ impl BlockPush {
         let c = &self.config;
         let uniform = |rng: &mut FleetRng, h: f32| if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
         // Outside the keep-out disc with a cube's clearance (the check leaves room for it).
-        let clear = c.keep_out + c.cube_size;
-        let outside =
-            |p: [f32; 2]| (c.keep_out == 0.0 || Self::distance(p, [0.0, 0.0]) >= clear) && c.free_of_walls(p);
-        let mut cube = [uniform(rng, c.start_region), uniform(rng, c.start_region)];
+        let clear = c.keep_out.get() + c.cube_size.get();
+        let outside = |p: [f32; 2]| {
+            (c.keep_out.get() == 0.0 || Self::distance(p, [0.0, 0.0]) >= clear) && c.free_of_walls(p)
+        };
+        let mut cube = [uniform(rng, c.start_region.get()), uniform(rng, c.start_region.get())];
         while !outside(cube) {
-            cube = [uniform(rng, c.start_region), uniform(rng, c.start_region)];
+            cube = [uniform(rng, c.start_region.get()), uniform(rng, c.start_region.get())];
         }
-        let mut goal = [uniform(rng, c.goal_region), uniform(rng, c.goal_region)];
+        let mut goal = [uniform(rng, c.goal_region.get()), uniform(rng, c.goal_region.get())];
         // Apart from the cube (given up after 100 draws, for tiny regions), never in the disc.
         for tries in 0.. {
-            let apart = Self::distance(cube, goal) >= 2.0 * c.goal_tolerance;
+            let apart = Self::distance(cube, goal) >= 2.0 * c.goal_tolerance.get();
             if outside(goal) && (apart || tries >= 100) {
                 break;
             }
-            goal = [uniform(rng, c.goal_region), uniform(rng, c.goal_region)];
+            goal = [uniform(rng, c.goal_region.get()), uniform(rng, c.goal_region.get())];
         }
         (cube, goal)
     }
@@ -196,9 +197,9 @@ impl BlockPush {
     /// Pushes the cubes of the robots with `pushes[i] = Some(action)`; the others stay.
     fn push(&mut self, pushes: &[Option<usize>]) {
         let c = &self.config;
-        let a = c.cube_size / 2.0;
+        let a = c.cube_size.get() / 2.0;
         let behind = a + c.gap() + c.pusher_thickness() / 2.0;
-        let travel = c.gap() + c.push_distance;
+        let travel = c.gap() + c.push_distance.get();
         let mut starts = vec![None; self.stations.len()];
         for (i, push) in pushes.iter().enumerate() {
             let Some(k) = *push else { continue };
@@ -220,11 +221,11 @@ impl BlockPush {
             self.world.of_mut(i).bodies[s.cube].wake_up(true);
             starts[i] = Some((start, rotation, dir, stroke));
         }
-        let sweep_steps = (travel / c.push_speed / c.dt).ceil() as usize;
+        let sweep_steps = (travel / c.push_speed.get() / c.dt.get()).ceil() as usize;
         for step in 1..=sweep_steps {
             for (i, start) in starts.iter().enumerate() {
                 if let Some((start, rotation, dir, stroke)) = start {
-                    let along = (step as f32 * c.push_speed * c.dt).min(*stroke);
+                    let along = (step as f32 * c.push_speed.get() * c.dt.get()).min(*stroke);
                     let s = self.stations[i];
                     self.world.of_mut(i).bodies[s.pusher]
                         .set_next_kinematic_position(Pose::from_parts(*start + *dir * along, *rotation));
@@ -239,7 +240,7 @@ impl BlockPush {
                     .set_position(Pose::from_translation(Self::parking(s.origin)), true);
             }
         }
-        let settle_steps = (c.settle_time / c.dt).ceil() as usize;
+        let settle_steps = (c.settle_time.get() / c.dt.get()).ceil() as usize;
         for _ in 0..settle_steps {
             self.world.step();
         }
@@ -250,76 +251,18 @@ impl BlockPush {
         Self::new(self.config.clone(), robots, rng)
     }
 
-    /// Rolls out `policy` on `robots` scratch robots from fresh starts (or from `start`), recording
-    /// states, until `transitions` are collected.
-    fn collect(
-        &self,
-        transitions: usize,
-        rollout: usize,
-        rng: &mut FleetRng,
-        start: impl Fn(&Self, &mut FleetRng) -> ([f32; 2], [f32; 2]),
-        mut policy: impl FnMut(&Self, usize, &mut FleetRng) -> usize,
-    ) -> Vec<StateTransition> {
-        let robots = crate::OFFLINE_ROBOTS.min(transitions.max(1));
-        let mut env = self.scratch(robots, rng);
-        let mut steps = vec![0usize; robots];
-        for i in 0..robots {
-            let (cube, goal) = start(&env, rng);
-            env.place(i, cube, goal);
-        }
-        let mut out = Vec::with_capacity(transitions);
-        while out.len() < transitions {
-            let before: Vec<([f32; 2], [f32; 2])> = (0..robots).map(|i| (env.cube(i), env.goal(i))).collect();
-            let pushes: Vec<Option<usize>> = (0..robots).map(|i| Some(policy(&env, i, rng))).collect();
-            env.push(&pushes);
-            for i in 0..robots {
-                let (cube, goal) = before[i];
-                let next = env.cube(i);
-                let constraint = env.in_constraint(next, env.cube_height(i));
-                let credit = if constraint { 0 } else { env.credit(cube, next, goal) };
-                steps[i] += 1;
-                let done = constraint || credit == 5 || steps[i] >= rollout;
-                // What the sensors reported before and after the push (labels use the truth).
-                let sensed = |p: [f32; 2], rng: &mut FleetRng| match self.config.observation_noise > 0.0 {
-                    true => {
-                        let e = self.sensor_error(rng);
-                        [p[0] + e[0], p[1] + e[1]]
-                    }
-                    false => p,
-                };
-                let (cube, next) = (sensed(cube, rng), sensed(next, rng));
-                out.push(StateTransition {
-                    cube,
-                    goal,
-                    action: pushes[i].unwrap_or(0),
-                    next,
-                    constraint,
-                    successes: credit,
-                    done,
-                });
-                if done {
-                    steps[i] = 0;
-                    let (cube, goal) = start(&env, rng);
-                    env.place(i, cube, goal);
-                }
-            }
-        }
-        out.truncate(transitions);
-        out
-    }
-
     /// One draw of the error in a cube's sensed position.
     fn sensor_error(&self, rng: &mut FleetRng) -> [f32; 2] {
-        let sigma = self.config.observation_noise;
+        let sigma = self.config.observation_noise.get();
         [(); 2].map(|_| sigma * rng.sample::<f32, _>(rand_distr::StandardNormal))
     }
 
     /// Successes a push from `before` to `after` earns towards `goal`.
     fn credit(&self, before: [f32; 2], after: [f32; 2], goal: [f32; 2]) -> u32 {
         let d = Self::distance(after, goal);
-        if d < self.config.goal_tolerance {
+        if d < self.config.goal_tolerance.get() {
             5
-        } else if d < Self::distance(before, goal) - 0.1 * self.config.push_distance {
+        } else if d < Self::distance(before, goal) - 0.1 * self.config.push_distance.get() {
             1
         } else {
             0
@@ -394,7 +337,7 @@ impl BlockPushConfig {
             return true;
         }
         let d = PUSHES[exact.action];
-        let reach = self.push_distance + self.cube_size;
+        let reach = self.push_distance.get() + self.cube_size.get();
         [exact, shifted].iter().all(|t| {
             self.free_of_walls(t.cube) && self.free_of_walls(t.next) && self.free_travel(t.cube, d) > reach
         })
@@ -421,9 +364,9 @@ impl StateTransition {
 /// Renders the overhead image: plane 0 the cube's footprint, plane 1 the goal disc, and on a
 /// table with walls plane 2 the walls, each pixel the covered share of its area.
 fn render_image(config: &BlockPushConfig, size: usize, cube: [f32; 2], goal: [f32; 2], out: &mut [f32]) {
-    let half = config.table / 2.0;
-    let px = config.table / size as f32;
-    let a = config.cube_size / 2.0;
+    let half = config.table.get() / 2.0;
+    let px = config.table.get() / size as f32;
+    let a = config.cube_size.get() / 2.0;
     // The length of [c − h, c + h] inside [lo, hi].
     let covered = |lo: f32, hi: f32, c: f32, h: f32| ((c + h).min(hi) - (c - h).max(lo)).max(0.0);
     let overlap = |lo: f32, hi: f32, c: f32| covered(lo, hi, c, a);
@@ -458,7 +401,7 @@ fn render_image(config: &BlockPushConfig, size: usize, cube: [f32; 2], goal: [f3
                 for sx in 0..SUB {
                     let x = x0 + (sx as f32 + 0.5) * px / SUB as f32;
                     let z = z0 + (sz as f32 + 0.5) * px / SUB as f32;
-                    if (x - goal[0]).powi(2) + (z - goal[1]).powi(2) <= config.goal_tolerance.powi(2) {
+                    if (x - goal[0]).powi(2) + (z - goal[1]).powi(2) <= config.goal_tolerance.get().powi(2) {
                         inside += 1;
                     }
                 }
@@ -486,7 +429,7 @@ impl Environment for BlockPush {
     }
 
     fn horizon(&self) -> u32 {
-        self.config.horizon
+        self.config.horizon.get()
     }
 
     fn success_unit(&self) -> &'static str {
@@ -524,7 +467,7 @@ impl Environment for BlockPush {
             };
             moved[i] = Moved { success: credit == 5, successes, reward: f64::from(credit) };
         }
-        if self.config.observation_noise > 0.0 {
+        if self.config.observation_noise.get() > 0.0 {
             for i in 0..self.stations.len() {
                 self.stations[i].noise = self.sensor_error(rng);
             }

@@ -66,11 +66,16 @@ impl BlockPushSupervisor {
     /// The supervisor of a table's configuration: its `supervisor` settings, and the clearance its
     /// keep-out disc needs (the disc, half a cube and a push's margin).
     pub fn for_table(table: &BlockPushConfig) -> Self {
-        let clearance = if table.keep_out > 0.0 { table.keep_out + table.cube_size } else { 0.0 };
-        let mut supervisor =
-            Self { config: table.supervisor.clone(), clearance, step: table.push_distance, planner: None };
+        let clearance =
+            if table.keep_out.get() > 0.0 { table.keep_out.get() + table.cube_size.get() } else { 0.0 };
+        let mut supervisor = Self {
+            config: table.supervisor.clone(),
+            clearance,
+            step: table.push_distance.get(),
+            planner: None,
+        };
         if !table.walls.is_empty() {
-            let extent = table.table / 2.0 - table.edge_band;
+            let extent = table.table.get() / 2.0 - table.edge_band.get();
             let cells = (2.0 * extent / CELL).ceil() as usize;
             let mut planner = Planner { table: table.clone(), extent, cells, free: Vec::new() };
             planner.free = (0..cells * cells)

@@ -1,5 +1,7 @@
+use std::num::NonZeroU32;
+
 use super::*;
-use fleet_framework::rng;
+use fleet_framework::{NonNegative, Positive, rng};
 
 fn env(robots: usize, config: BlockPushConfig) -> (BlockPush, FleetRng) {
     config.check().expect("valid config");
@@ -30,7 +32,7 @@ fn a_cube_stays_without_a_push_and_moves_about_the_push_distance_with_one() {
     assert!(still[0].abs() < 1e-3 && still[1].abs() < 1e-3, "an unpushed cube rests: {still:?}");
     let moved = push_once(&mut e, &mut r, &[true, false], 0);
     let [x, z] = e.cube(0);
-    let d = e.config().push_distance;
+    let d = e.config().push_distance.get();
     assert!((x - d).abs() < 0.25 * d && z.abs() < 0.1 * d, "pushed +x by about {d}: {x}, {z}");
     assert_eq!(
         (moved[0].successes, moved[0].reward),
@@ -80,7 +82,7 @@ fn episodes_of(
     random: bool,
     make: impl Fn(&BlockPushConfig) -> BlockPushSupervisor,
 ) -> (usize, usize, usize) {
-    let horizon = config.horizon;
+    let horizon = config.horizon.get();
     let (mut e, mut r) = env(50, config);
     let sup = make(e.config());
     let mut done = [false; 50];
@@ -115,7 +117,12 @@ fn episodes_of(
 }
 
 fn keep_out_table() -> BlockPushConfig {
-    BlockPushConfig { keep_out: 0.2, start_region: 0.36, goal_region: 0.36, ..Default::default() }
+    BlockPushConfig {
+        keep_out: NonNegative::of(0.2),
+        start_region: NonNegative::of(0.36),
+        goal_region: NonNegative::of(0.36),
+        ..Default::default()
+    }
 }
 
 #[test]
@@ -136,7 +143,7 @@ fn the_keep_out_disc_is_a_constraint_and_no_cube_or_goal_starts_in_it() {
 
 #[test]
 fn the_supervisor_pushes_around_the_keep_out_disc() {
-    let config = BlockPushConfig { horizon: 60, ..keep_out_table() };
+    let config = BlockPushConfig { horizon: NonZeroU32::new(60).expect("positive"), ..keep_out_table() };
     let (successes, violations, episodes) =
         episodes_of(config.clone(), false, BlockPushSupervisor::for_table);
     assert!(successes >= 40 && violations <= 1, "{successes} goals, {violations} violations of {episodes}");
@@ -148,7 +155,7 @@ fn the_supervisor_pushes_around_the_keep_out_disc() {
 
 #[test]
 fn the_supervisor_reaches_the_goal_and_random_pushes_rarely_do() {
-    let config = BlockPushConfig { horizon: 20, ..Default::default() };
+    let config = BlockPushConfig { horizon: NonZeroU32::new(20).expect("positive"), ..Default::default() };
     let (ok, n) = supervisor_episodes(config.clone(), false);
     assert!(ok >= 48, "supervisor: {ok} of {n}");
     let (ok, n) = supervisor_episodes(config, true);
@@ -212,13 +219,13 @@ fn images_of_a_table_with_walls_show_the_walls_in_a_third_plane() {
     let mut img = vec![0.0; spaces.observation_dims];
     e.render([0.25, -0.25], [-0.2, 0.1], &mut img);
     let wall = &img[2 * 32 * 32..];
-    let px = e.config().table / 32.0;
+    let px = e.config().table.get() / 32.0;
     let area: f32 = wall.iter().sum::<f32>() * px * px;
     assert!((area - 0.6 * 0.03).abs() < 1e-5, "the wall's footprint: {area}");
     // Across the table's middle rows, and only there.
     for (k, v) in wall.iter().enumerate() {
-        let z = -e.config().table / 2.0 + ((k / 32) as f32 + 0.5) * px;
-        let x = -e.config().table / 2.0 + ((k % 32) as f32 + 0.5) * px;
+        let z = -e.config().table.get() / 2.0 + ((k / 32) as f32 + 0.5) * px;
+        let x = -e.config().table.get() / 2.0 + ((k % 32) as f32 + 0.5) * px;
         if *v > 0.0 {
             assert!(z.abs() < 0.015 + px && x.abs() < 0.3 + px, "wall drawn at {x}, {z}");
         }
@@ -253,14 +260,19 @@ fn demonstrations_are_augmented_by_the_table_symmetries() {
 
 #[test]
 fn bad_layouts_are_rejected_naming_the_field() {
+    let refused = |text: &str| ron::from_str::<BlockPushConfig>(text).expect_err(text).to_string();
+    assert!(refused("(cube_mass: -1.0)").contains("expected a finite number > 0, got -1"));
+    assert!(refused("(dt: 0.0)").contains("expected a finite number > 0, got 0"));
+    assert!(refused("(friction: NaN)").contains("expected a finite number ≥ 0, got NaN"));
+    assert!(refused("(keep_out: -0.1)").contains("expected a finite number ≥ 0, got -0.1"));
+    assert!(refused("(observation_noise: -0.01)").contains("expected a finite number ≥ 0, got -0.01"));
     let bad = |c: BlockPushConfig| c.check().expect_err("invalid").field;
-    assert_eq!(bad(BlockPushConfig { goal_region: 0.45, ..Default::default() }), "goal_region");
-    assert_eq!(bad(BlockPushConfig { cube_mass: -1.0, ..Default::default() }), "cube_mass");
-    assert_eq!(bad(BlockPushConfig { dt: 0.0, ..Default::default() }), "dt");
-    assert_eq!(bad(BlockPushConfig { friction: f32::NAN, ..Default::default() }), "friction");
-    assert_eq!(bad(BlockPushConfig { keep_out: 0.2, ..Default::default() }), "keep_out");
-    assert_eq!(bad(BlockPushConfig { keep_out: -0.1, ..Default::default() }), "keep_out");
-    assert_eq!(bad(BlockPushConfig { observation_noise: -0.01, ..Default::default() }), "observation_noise");
+    assert_eq!(
+        bad(BlockPushConfig { goal_region: NonNegative::of(0.45), ..Default::default() }),
+        "goal_region"
+    );
+    assert_eq!(bad(BlockPushConfig { keep_out: NonNegative::of(0.2), ..Default::default() }), "keep_out");
+    assert_eq!(bad(BlockPushConfig { dt: Positive::of(0.2), ..Default::default() }), "dt");
 }
 
 /// The policy's sensors report the cube with fresh error of the configured σ after every push
@@ -274,7 +286,7 @@ fn sensor_noise_is_in_the_observations_only() {
 
     let sigma = 0.01;
     let (mut noisy, mut r) =
-        env(64, BlockPushConfig { observation_noise: sigma, ..BlockPushConfig::default() });
+        env(64, BlockPushConfig { observation_noise: NonNegative::of(sigma), ..BlockPushConfig::default() });
     let mut errors = Vec::new();
     let mut previous = vec![[0.0f32; 2]; 64];
     for _ in 0..5 {
@@ -293,7 +305,11 @@ fn sensor_noise_is_in_the_observations_only() {
     assert!((sd - sigma).abs() < 0.1 * sigma, "error sd {sd}");
 
     // Demonstrations: the supervisor's choice from the true cube, recorded as sensed.
-    let config = BlockPushConfig { observation_noise: sigma, augmentations: 1, ..BlockPushConfig::default() };
+    let config = BlockPushConfig {
+        observation_noise: NonNegative::of(sigma),
+        augmentations: NonZeroU32::new(1).expect("positive"),
+        ..BlockPushConfig::default()
+    };
     let (noisy, mut r) = env(4, config);
     let demos = noisy.task_demos(300, &mut r);
     let off: usize = demos
@@ -304,7 +320,13 @@ fn sensor_noise_is_in_the_observations_only() {
         })
         .count();
     assert!(off > 0, "every recorded observation gives the supervisor's push: the noise is missing");
-    let (exact, mut r) = env(4, BlockPushConfig { augmentations: 1, ..BlockPushConfig::default() });
+    let (exact, mut r) = env(
+        4,
+        BlockPushConfig {
+            augmentations: NonZeroU32::new(1).expect("positive"),
+            ..BlockPushConfig::default()
+        },
+    );
     for t in exact.task_demos(300, &mut r) {
         let chosen = push_toward([t.observation[0], t.observation[1]], [t.observation[2], t.observation[3]]);
         assert_eq!(chosen as f32, t.action[0]);
@@ -313,8 +335,8 @@ fn sensor_noise_is_in_the_observations_only() {
 
 fn walled_table() -> BlockPushConfig {
     BlockPushConfig {
-        start_region: 0.36,
-        goal_region: 0.36,
+        start_region: NonNegative::of(0.36),
+        goal_region: NonNegative::of(0.36),
         walls: vec![Wall { centre: [0.0, 0.0], size: [0.6, 0.03] }],
         ..Default::default()
     }
@@ -330,7 +352,7 @@ fn a_wall_stops_the_cube_and_a_push_into_it_stalls() {
         credits.push(push_once(&mut e, &mut r, &[true], 2)[0].reward as u32);
     }
     let [x, z] = e.cube(0);
-    let a = e.config().cube_size / 2.0;
+    let a = e.config().cube_size.get() / 2.0;
     assert!(z <= -0.015 - a + 0.003 && z > -0.015 - a - 0.01, "the cube rests against the wall: {x}, {z}");
     assert!((x - 0.1).abs() < 0.01, "and was not deflected along it: {x}");
     assert!(
@@ -359,7 +381,7 @@ fn no_cube_or_goal_starts_in_a_wall() {
 
 #[test]
 fn the_supervisor_plans_around_a_wall_where_pushing_straight_gets_stuck() {
-    let config = BlockPushConfig { horizon: 60, ..walled_table() };
+    let config = BlockPushConfig { horizon: NonZeroU32::new(60).expect("positive"), ..walled_table() };
     let (successes, violations, _) = episodes_of(config.clone(), false, BlockPushSupervisor::for_table);
     assert!(successes >= 48 && violations == 0, "{successes} goals, {violations} violations of 50");
     // Heading straight for the goal stalls at the wall whenever the goal is behind it.
@@ -378,7 +400,7 @@ fn demonstrations_behind_a_wall_are_augmented_only_by_the_symmetries_that_keep_i
     assert_eq!(BlockPushConfig::default().wall_symmetries(), (0..8).collect::<Vec<_>>());
     let (e, mut r) = env(1, config.clone());
     let demos = e.task_demos(4_000, &mut r);
-    let a = config.cube_size / 2.0;
+    let a = config.cube_size.get() / 2.0;
     let wall = config.walls[0];
     let mut along_the_wall = 0;
     for t in &demos {

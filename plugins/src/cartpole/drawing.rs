@@ -9,11 +9,14 @@ impl Drawable for Cartpole {
     fn draw(&self, i: usize) -> Option<Drawing> {
         let c = &self.config;
         let [x, _, theta, _] = self.state(i);
-        let (l, rail) = (c.pole_length, c.rail);
+        let (l, rail) = (c.pole_length.get(), c.rail.get());
         let width = rail + 0.3 * l.max(0.5);
         let cart = [0.4 * l.max(0.25), 0.2 * l.max(0.25)];
         let limit = |sign: f32| {
-            vec![[x, cart[1]], [x + sign * l * c.angle_limit.sin(), cart[1] + l * c.angle_limit.cos()]]
+            vec![
+                [x, cart[1]],
+                [x + sign * l * c.angle_limit.get().sin(), cart[1] + l * c.angle_limit.get().cos()],
+            ]
         };
         let view = View::new("side", [-width, width], [-0.3 * l, 1.4 * l + cart[1]])
             .rect([0.0, -0.05 * l], [2.0 * width, 0.1 * l], 0.0, Role::Constraint)

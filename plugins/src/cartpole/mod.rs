@@ -59,13 +59,17 @@ impl Cartpole {
     pub fn new(config: CartpoleConfig, robots: usize, rng: &mut FleetRng) -> Self {
         let mut env = Self::bare(config, robots, rng);
         let reference = Self::bare(env.config.clone(), 32, &mut rng::stream(0, "cartpole-reference"));
-        env.success_return = f64::from(env.config.success_share) * reference.supervisor_return();
+        env.success_return = f64::from(env.config.success_share.get()) * reference.supervisor_return();
         env
     }
 
     fn bare(config: CartpoleConfig, robots: usize, rng: &mut FleetRng) -> Self {
-        let mut world = FleetWorld::new(robots, config.rail * 4.0 + 2.0 * config.pole_length, config.dt);
-        let half = config.pole_length / 2.0;
+        let mut world = FleetWorld::new(
+            robots,
+            config.rail.get() * 4.0 + 2.0 * config.pole_length.get(),
+            config.dt.get(),
+        );
+        let half = config.pole_length.get() / 2.0;
         let mut rigs = Vec::with_capacity(robots);
         for i in 0..robots {
             let origin = world.origin(i) + Vector::Y * RAIL_HEIGHT;
@@ -76,20 +80,20 @@ impl Cartpole {
                     .translation(origin)
                     .additional_mass_properties(MassProperties::new(
                         Vector::ZERO,
-                        config.cart_mass,
-                        Vector::splat(config.cart_mass * 0.01),
+                        config.cart_mass.get(),
+                        Vector::splat(config.cart_mass.get() * 0.01),
                     ))
                     .can_sleep(false),
             );
             // A rod of length 2·half: I = m (2 half)² / 12 about its centre.
-            let rod_inertia = config.pole_mass * config.pole_length.powi(2) / 12.0;
+            let rod_inertia = config.pole_mass.get() * config.pole_length.get().powi(2) / 12.0;
             let pole = w.insert_body(
                 RigidBodyBuilder::dynamic()
                     .translation(origin + Vector::Y * half)
                     .additional_mass_properties(MassProperties::new(
                         Vector::ZERO,
-                        config.pole_mass,
-                        Vector::new(rod_inertia, config.pole_mass * 1e-4, rod_inertia),
+                        config.pole_mass.get(),
+                        Vector::new(rod_inertia, config.pole_mass.get() * 1e-4, rod_inertia),
                     ))
                     .can_sleep(false),
             );
@@ -121,7 +125,7 @@ impl Cartpole {
         let mut returns = vec![0.0; n];
         let mut moved = vec![Moved::default(); n];
         let mut r = rng::stream(0, "unused");
-        for _ in 0..self.config.horizon {
+        for _ in 0..self.config.horizon.get() {
             for i in 0..n {
                 actions.row_mut(i)[0] = sup.action(&self.state(i));
             }
@@ -161,7 +165,7 @@ impl Cartpole {
     /// Puts robot `i` into state `s` `[x, ẋ, θ, θ̇]` at rest otherwise.
     pub fn set_state(&mut self, i: usize, s: [f32; 4]) {
         let r = self.rigs[i];
-        let half = self.config.pole_length / 2.0;
+        let half = self.config.pole_length.get() / 2.0;
         let [x, v, theta, omega] = s;
         let cart_at = r.origin + Vector::X * x;
         // θ > 0 tilts the pole towards +x: a rotation of −θ about z.
@@ -181,66 +185,13 @@ impl Cartpole {
 
     fn reward(&self, s: &[f32; 4]) -> f64 {
         let c = &self.config;
-        let angle = f64::from(s[2] / c.angle_limit);
-        let x = f64::from(s[0] / c.rail);
+        let angle = f64::from(s[2] / c.angle_limit.get());
+        let x = f64::from(s[0] / c.rail.get());
         (1.0 - 0.5 * angle * angle - 0.5 * x * x).max(0.0)
     }
 
     fn violates(&self, s: &[f32; 4]) -> bool {
-        s[0].abs() > self.config.rail || s[2].abs() > self.config.angle_limit
-    }
-
-    fn rollout(
-        &self,
-        transitions: usize,
-        rng: &mut FleetRng,
-        mut policy: impl FnMut(&[f32; 4], &mut FleetRng) -> f32,
-        spread: f32,
-        length: u32,
-    ) -> Vec<Transition> {
-        let n = crate::OFFLINE_ROBOTS.min(transitions.max(1));
-        let mut env = Self::bare(self.config.clone(), n, rng);
-        let draw = |rng: &mut FleetRng| -> [f32; 4] {
-            [(); 4].map(|_| if spread > 0.0 { rng.random_range(-spread..=spread) } else { 0.0 })
-        };
-        for i in 0..n {
-            env.set_state(i, draw(rng));
-        }
-        let mut steps = vec![0u32; n];
-        let mut actions = Batch::zeros(n, 1);
-        let mut moved = vec![Moved::default(); n];
-        let mut out = Vec::with_capacity(transitions);
-        let all = vec![true; n];
-        env.draw_noise(rng);
-        while out.len() < transitions {
-            let before: Vec<[f32; 4]> = (0..n).map(|i| env.state(i)).collect();
-            let observed: Vec<[f32; 4]> = (0..n).map(|i| env.observed(i)).collect();
-            for (i, s) in before.iter().enumerate() {
-                actions.row_mut(i)[0] = policy(s, rng);
-            }
-            env.step(&actions, &all, rng, &mut moved);
-            for i in 0..n {
-                let next = env.state(i);
-                let constraint = env.violates(&next);
-                steps[i] += 1;
-                let done = constraint || steps[i] >= length;
-                out.push(Transition {
-                    observation: observed[i].to_vec(),
-                    action: vec![actions.row(i)[0]],
-                    next_observation: env.observed(i).to_vec(),
-                    reward: moved[i].reward,
-                    constraint,
-                    success: false,
-                    done,
-                });
-                if done {
-                    steps[i] = 0;
-                    env.set_state(i, draw(rng));
-                }
-            }
-        }
-        out.truncate(transitions);
-        out
+        s[0].abs() > self.config.rail.get() || s[2].abs() > self.config.angle_limit.get()
     }
 }
 
@@ -258,7 +209,7 @@ impl Environment for Cartpole {
     }
 
     fn horizon(&self) -> u32 {
-        self.config.horizon
+        self.config.horizon.get()
     }
 
     fn observe(&self, i: usize, observation: &mut [f32]) {
@@ -274,7 +225,7 @@ impl Environment for Cartpole {
             let cart = &mut self.world.of_mut(i).bodies[r.cart];
             cart.reset_forces(true);
             if moving[i] {
-                let force = actions.row(i)[0].clamp(-1.0, 1.0) * self.config.max_force;
+                let force = actions.row(i)[0].clamp(-1.0, 1.0) * self.config.max_force.get();
                 cart.add_force(Vector::X * force, true);
             }
         }
@@ -283,7 +234,7 @@ impl Environment for Cartpole {
                 self.world.hold(i, &[r.cart, r.pole]);
             }
         }
-        for _ in 0..self.config.substeps {
+        for _ in 0..self.config.substeps.get() {
             self.world.step();
         }
         self.world.release();
@@ -296,14 +247,14 @@ impl Environment for Cartpole {
             let rig = &mut self.rigs[i];
             rig.steps += 1;
             rig.episode_return += reward;
-            let success = rig.steps >= self.config.horizon && rig.episode_return >= self.success_return;
+            let success = rig.steps >= self.config.horizon.get() && rig.episode_return >= self.success_return;
             moved[i] = Moved { success, successes: u32::from(success), reward };
         }
         self.draw_noise(rng);
     }
 
     fn reset(&mut self, i: usize, rng: &mut FleetRng) {
-        let spread = self.config.start_spread;
+        let spread = self.config.start_spread.get();
         let s = [(); 4].map(|_| if spread > 0.0 { rng.random_range(-spread..=spread) } else { 0.0 });
         self.set_state(i, s);
         self.rigs[i].steps = 0;
@@ -339,7 +290,7 @@ impl Cartpole {
 
     /// Draws every robot's sensor noise for the next observation (nothing when exact).
     fn draw_noise(&mut self, rng: &mut FleetRng) {
-        let sigma = self.config.observation_noise;
+        let sigma = self.config.observation_noise.get();
         if sigma > 0.0 {
             for rig in &mut self.rigs {
                 rig.noise = [(); 4].map(|_| sigma * rng.sample::<f32, _>(rand_distr::StandardNormal));
@@ -395,6 +346,7 @@ impl NamedEnvironment for Cartpole {
 mod tests {
     use super::lqr::mul_v;
     use super::*;
+    use fleet_framework::{NonNegative, Positive};
 
     fn env(robots: usize) -> (Cartpole, FleetRng) {
         let mut r = rng::stream(3, "test");
@@ -458,7 +410,7 @@ mod tests {
         let s0d = s0.map(f64::from);
         let predicted = mul_v(&ad, &s0d);
         for k in 0..4 {
-            let p = predicted[k] + bd[k] * 0.1 * f64::from(c.max_force);
+            let p = predicted[k] + bd[k] * 0.1 * f64::from(c.max_force.get());
             assert!(
                 (p - f64::from(s1[k])).abs() < 0.05 * p.abs().max(1e-3) + 2e-4,
                 "state {k}: model {p}, physics {}",
@@ -508,18 +460,25 @@ mod tests {
     }
 
     #[test]
-    fn bad_values_are_rejected_naming_the_field() {
+    fn bad_values_are_refused_when_read_or_checked() {
+        // A value out of its own range is refused as it is read, with what it must be.
+        let refused = |text: &str| ron::from_str::<CartpoleConfig>(text).expect_err(text).to_string();
+        assert!(refused("(pole_mass: -0.1)").contains("expected a finite number > 0, got -0.1"));
+        assert!(refused("(dt: 0.0)").contains("expected a finite number > 0, got 0"));
+        assert!(refused("(observation_noise: -0.1)").contains("expected a finite number ≥ 0, got -0.1"));
+        assert!(refused("(observation_noise: NaN)").contains("expected a finite number ≥ 0, got NaN"));
+        let zero = refused("(substeps: 0)");
+        assert!(zero.contains("nonzero"), "{zero}");
+        assert!(ron::from_str::<CartpoleConfig>("(observation_noise: 0.0, dt: 0.01, substeps: 1)").is_ok());
+        // One that conflicts with another is refused by the check, naming the field.
         let bad = |c: CartpoleConfig| c.check().expect_err("invalid").field;
-        assert_eq!(bad(CartpoleConfig { pole_mass: -0.1, ..Default::default() }), "pole_mass");
-        assert_eq!(bad(CartpoleConfig { dt: 0.0, ..Default::default() }), "dt");
-        assert_eq!(bad(CartpoleConfig { substeps: 0, ..Default::default() }), "substeps");
         assert_eq!(
-            bad(CartpoleConfig { observation_noise: -0.1, ..Default::default() }),
-            "observation_noise"
+            bad(CartpoleConfig { start_spread: NonNegative::of(0.3), ..Default::default() }),
+            "start_spread"
         );
         assert_eq!(
-            bad(CartpoleConfig { observation_noise: f32::NAN, ..Default::default() }),
-            "observation_noise"
+            bad(CartpoleConfig { success_share: Positive::of(1.5), ..Default::default() }),
+            "success_share"
         );
     }
 
@@ -533,7 +492,7 @@ mod tests {
         exact.observe(0, &mut observation);
         assert_eq!(observation, exact.state(0));
 
-        let config = CartpoleConfig { observation_noise: 0.01, ..Default::default() };
+        let config = CartpoleConfig { observation_noise: NonNegative::of(0.01), ..Default::default() };
         let mut r2 = rng::stream(3, "test");
         let mut noisy = Cartpole::new(config.clone(), 64, &mut r2);
         let (n, mut errors) = (noisy.robots(), Vec::new());

@@ -17,7 +17,7 @@ impl CartpoleSupervisor {
         let (a, b) = config.linearized();
         let (ad, bd) = discretize(&a, &b, f64::from(config.period()));
         let gain = lqr_gain(&ad, &bd, [1.0, 1.0, 10.0, 1.0], 0.1);
-        Self { gain, max_force: f64::from(config.max_force) }
+        Self { gain, max_force: f64::from(config.max_force.get()) }
     }
 
     /// The gain K.

@@ -1,6 +1,7 @@
 //! The scene configuration of [`Navigation`](super::Navigation): its map and supervisor, and
 //! their checks.
 
+use std::num::NonZeroU32;
 use std::path::Path;
 
 use fleet_framework::{ConfigError, NonNegative};
@@ -30,7 +31,7 @@ pub struct NavigationConfig {
     pub map: MapSource,
     /// Episode length before a soft reset.
     #[serde(default = "default_horizon")]
-    pub horizon: u32,
+    pub horizon: NonZeroU32,
     /// Scale of the clipped Gaussian noise added to each move.
     #[serde(default = "default_noise")]
     pub noise: NonNegative,
@@ -42,8 +43,8 @@ pub struct NavigationConfig {
     pub supervisor: SupervisorRule,
 }
 
-fn default_horizon() -> u32 {
-    250
+fn default_horizon() -> NonZeroU32 {
+    NonZeroU32::new(250).expect("invariant: a positive default")
 }
 
 fn default_noise() -> NonNegative {
@@ -70,9 +71,6 @@ impl NavigationConfig {
     /// Loads and checks the map (a `File` relative to `scene_dir`) and the other values, and
     /// returns the config with the map inlined, so it reproduces the run on its own.
     pub fn resolve(&self, scene_dir: &Path) -> Result<(Self, Map), ConfigError> {
-        if self.horizon == 0 {
-            return Err(ConfigError::new("horizon", "must be at least 1"));
-        }
         let (text, origin) = match &self.map {
             MapSource::Default => (DEFAULT_MAP.to_owned(), None),
             MapSource::Inline(text) => (text.clone(), None),

@@ -139,7 +139,7 @@ impl Environment for Navigation {
     }
 
     fn horizon(&self) -> u32 {
-        self.config.horizon
+        self.config.horizon.get()
     }
 
     // Per-robot accessors, called 2N times a step: inlinable across crates, so a caller's loop

@@ -13,7 +13,7 @@ impl Navigation {
             let before = out.len();
             self.rollout(
                 start,
-                self.config.horizon as usize,
+                self.config.horizon.get() as usize,
                 0.0,
                 rng,
                 |p, _, a| supervisor.action_at(p, a),
