@@ -289,7 +289,8 @@ fn a_host_keeps_its_good_robots_when_one_is_refused() {
         dir.path(),
         3,
         "Navigation((horizon: 60, noise: 0.25))",
-        "deadline_ms: 300, join_wait_s: 60, max_unreachable: 0.5",
+        // The fleet waits out the join time for the refused robot, then runs with the others.
+        "deadline_ms: 300, join_wait_s: 20, max_unreachable: 0.5",
         100,
     );
     // The host's own copy of the scene, whose keys file has a wrong key for robot 1.
@@ -868,7 +869,8 @@ fn python_robots_join_take_part_in_every_step_and_keep_the_rules() {
         dir.path(),
         4,
         "Navigation((horizon: 60))",
-        "deadline_ms: 5000, join_wait_s: 120, max_unreachable: 0.5",
+        // The fleet waits out the join time for the refused robot, then runs with the others.
+        "deadline_ms: 5000, join_wait_s: 20, max_unreachable: 0.5",
         100,
     );
     let out = dir.path().join("run-wrong-key");
