@@ -592,6 +592,64 @@ mod tests {
         assert_ne!(plain, dst);
     }
 
+    /// The packing reuses each thread's buffers without zeroing them: what an earlier product
+    /// left there (infinities here, whose product with a zero is NaN) must not reach a later one,
+    /// in any layout of the operands, with either kernel.
+    #[test]
+    fn bf16_products_do_not_depend_on_the_products_before_them() {
+        let (m, k, n) = (5, 7, 9);
+        let a: Vec<f32> = (0..m * k).map(|i| (i as f32 * 0.37).sin()).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.91).cos()).collect();
+        let at: Vec<f32> = (0..k * m).map(|idx| a[(idx % m) * k + idx / m]).collect();
+        let bt: Vec<f32> = (0..n * k).map(|idx| b[(idx % k) * n + idx / k]).collect();
+        let small = |kernel: bf16::Bf16Kernel| -> Vec<Vec<f32>> {
+            let views = [
+                (View::new(&a, m, k), View::new(&b, k, n)),
+                (View::new(&at, k, m).t(), View::new(&b, k, n)),
+                (View::new(&a, m, k), View::new(&bt, n, k).t()),
+            ];
+            views
+                .iter()
+                .map(|(x, y)| {
+                    let mut dst = vec![0.0; m * n];
+                    product_bf16(kernel, &mut dst, false, *x, *y);
+                    dst
+                })
+                .collect()
+        };
+        let mut kernels = vec![bf16::Bf16Kernel::Emulated];
+        if bf16::kernel() == bf16::Bf16Kernel::Instruction {
+            kernels.push(bf16::Bf16Kernel::Instruction);
+        }
+        for kernel in kernels {
+            let small = &small;
+            let (fresh, after) = std::thread::scope(|scope| {
+                let fresh = scope.spawn(move || small(kernel)).join().expect("fresh thread");
+                let after = scope
+                    .spawn(move || {
+                        let big = 64;
+                        let inf = vec![f32::INFINITY; big * big];
+                        let mut dst = vec![0.0; big * big];
+                        for (x, y) in [
+                            (View::new(&inf, big, big), View::new(&inf, big, big)),
+                            (View::new(&inf, big, big).t(), View::new(&inf, big, big).t()),
+                        ] {
+                            product_bf16(kernel, &mut dst, false, x, y);
+                        }
+                        small(kernel)
+                    })
+                    .join()
+                    .expect("reused thread");
+                (fresh, after)
+            });
+            assert!(fresh.iter().flatten().all(|v| v.is_finite()));
+            for (f, r) in fresh.iter().zip(&after) {
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(f), bits(r), "{}", kernel.name());
+            }
+        }
+    }
+
     #[test]
     fn subnormal_numbers_are_flushed_to_zero() {
         assert_eq!(flush(1e-40).to_bits(), 0);

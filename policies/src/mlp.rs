@@ -85,6 +85,10 @@ impl<'a> Values<'a> {
     }
 }
 
+/// The layers' outputs of one shape of inference (members, batch, layer sizes), kept by
+/// [`BatchedMlp::infer`] between calls.
+type InferenceBuffers = (Vec<usize>, Vec<Vec<f32>>);
+
 /// K MLPs of identical shape, trained and evaluated together.
 #[derive(Clone, Debug)]
 pub struct BatchedMlp {
@@ -177,6 +181,41 @@ impl BatchedMlp {
     /// [`BatchedMlp::forward_trace`] into an existing trace, reusing its buffers; returns the
     /// output, `[K, B, out]`.
     pub fn forward_trace_into(&self, x: &Tensor, trace: &mut Trace) -> Result<Tensor, PolicyError> {
+        let (input, output) = self.forward_into(x, &mut trace.outputs)?;
+        trace.output = output;
+        trace.input = input;
+        Ok(trace.output.clone())
+    }
+
+    /// Inference: every member's output for `x` (as [`BatchedMlp::forward`], without a graph).
+    /// The layers' outputs go into buffers this thread keeps between calls, one set for each of
+    /// the last few shapes it inferred (a policy and a critic take turns in a training step):
+    /// allocating and zeroing them afresh took a twentieth of a bf16 step.
+    pub fn infer(&self, x: &Tensor) -> Result<Tensor, PolicyError> {
+        const SHAPES: usize = 4;
+        thread_local! {
+            static OUTPUTS: std::cell::RefCell<Vec<InferenceBuffers>> = const { std::cell::RefCell::new(Vec::new()) };
+        }
+        let batch = x.dims().get(x.rank().wrapping_sub(2)).copied().unwrap_or(0);
+        let shape: Vec<usize> = [self.members, batch].into_iter().chain(self.sizes()).collect();
+        OUTPUTS.with_borrow_mut(|sets| {
+            let at = match sets.iter().position(|(s, _)| *s == shape) {
+                Some(at) => at,
+                None => {
+                    if sets.len() == SHAPES {
+                        sets.remove(0);
+                    }
+                    sets.push((shape, Vec::new()));
+                    sets.len() - 1
+                }
+            };
+            Ok(self.forward_into(x, &mut sets[at].1)?.1)
+        })
+    }
+
+    /// The forward pass of `x` into `outputs` (every layer's, reusing their allocations):
+    /// returns the input as read and the output, `[K, B, out]`.
+    fn forward_into(&self, x: &Tensor, outputs: &mut Vec<Vec<f32>>) -> Result<(Tensor, Tensor), PolicyError> {
         let input = x.contiguous()?;
         let sizes = self.sizes();
         let members_ok = input.rank() == 2 || (input.rank() == 3 && input.dims()[0] == self.members);
@@ -193,19 +232,13 @@ impl BatchedMlp {
         let values = Values::of(self.weights.iter().chain(&self.biases).map(Var::as_tensor).chain([&input]))?;
         let params = self.member_params(&values);
         let x_values = values.get(2 * self.weights.len());
-        kernels::forward(self.kernel_shape(&sizes), &params, x_values, shared, &mut trace.outputs);
+        kernels::forward(self.kernel_shape(&sizes), &params, x_values, shared, outputs);
         drop(params);
         drop(values);
         let batch = input.dims()[input.rank() - 2];
-        let last = trace.outputs.last().expect("invariant: at least one layer").clone();
-        trace.output = Tensor::from_vec(last, (self.members, batch, sizes[sizes.len() - 1]), &Device::Cpu)?;
-        trace.input = input;
-        Ok(trace.output.clone())
-    }
-
-    /// Inference: every member's output for `x` (as [`BatchedMlp::forward`], without a graph).
-    pub fn infer(&self, x: &Tensor) -> Result<Tensor, PolicyError> {
-        Ok(self.forward_trace(x)?.output)
+        let last = outputs.last().expect("invariant: at least one layer").clone();
+        let output = Tensor::from_vec(last, (self.members, batch, sizes[sizes.len() - 1]), &Device::Cpu)?;
+        Ok((input, output))
     }
 
     /// The gradients of a loss with respect to every parameter, in the order of
@@ -448,6 +481,29 @@ mod tests {
         }
         let ok = Tensor::zeros((3, 5, 4), DType::F32, &Device::Cpu).expect("x");
         assert_eq!(mlp.forward_trace(&ok).expect("fits").output().dims(), &[3, 5, 1]);
+    }
+
+    /// Inference keeps its buffers between calls, one set a shape: networks of other shapes and
+    /// batches of other sizes in turn give what a fresh forward pass gives.
+    #[test]
+    fn inference_between_other_shapes_gives_a_fresh_passs_output() {
+        let mut r = rng::stream(5, "test");
+        let policy = BatchedMlp::new(5, &[2, 16, 16, 2], Head::Tanh, &mut r).expect("mlp");
+        let critic = BatchedMlp::new(2, &[3, 16, 1], Head::Linear, &mut r).expect("mlp");
+        let input = |rows: usize, cols: usize, r: &mut FleetRng| {
+            let v: Vec<f32> = (0..rows * cols).map(|_| r.random_range(-1.0..1.0)).collect();
+            Tensor::from_vec(v, (rows, cols), &Device::Cpu).expect("tensor")
+        };
+        let values = |t: &Tensor| t.flatten_all().expect("flat").to_vec1::<f32>().expect("values");
+        for round in 0..3 {
+            for (net, cols) in [(&policy, 2), (&critic, 3), (&policy, 2)] {
+                for rows in [7, 3 + round] {
+                    let x = input(rows, cols, &mut r);
+                    let fresh = net.forward_trace(&x).expect("trace");
+                    assert_eq!(values(&net.infer(&x).expect("infer")), values(fresh.output()));
+                }
+            }
+        }
     }
 
     #[test]

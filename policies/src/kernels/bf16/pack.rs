@@ -67,6 +67,16 @@ fn interleave(hardware: bool, even: &[f32], odd: Option<&[f32]>, out: &mut [u32]
     least < TINY
 }
 
+/// The first `len` words of `out`, which grows to hold them and never shrinks: the words it had
+/// keep their values (only new ones are zeroed), so the caller writes every word it will read.
+/// (Zeroing them for every product took a twentieth of a bf16 step.)
+fn words(out: &mut Vec<u32>, len: usize) -> &mut [u32] {
+    if out.len() < len {
+        out.resize(len, 0);
+    }
+    &mut out[..len]
+}
+
 /// Whether a bf16 value is tiny (see [`magnitude_less_one`]).
 #[inline(always)]
 fn tiny(h: u16) -> bool {
@@ -215,8 +225,7 @@ pack_left(a: View<'_>, out: &mut Vec<u32>, kernel: Bf16Kernel) -> (usize, (usize
     let hardware = kernel == Bf16Kernel::Instruction;
     let (m, k) = (a.rows, a.cols);
     let pairs = k.div_ceil(2);
-    out.clear();
-    out.resize(m * pairs, 0);
+    let out = words(out, m * pairs);
     if m == 0 || k == 0 {
         return (pairs, (pairs, 1), false);
     }
@@ -225,8 +234,11 @@ pack_left(a: View<'_>, out: &mut Vec<u32>, kernel: Bf16Kernel) -> (usize, (usize
     let mut steps = (pairs, 1);
     if a.col_stride == 1 {
         for (i, row) in out.chunks_exact_mut(pairs).enumerate() {
-            // An odd k leaves the last word's high half 0.
             any |= convert(hardware, &a.data[i * a.row_stride..][..k], &mut halves_of(row)[..k]);
+            // An odd k: the last word's high half is 0.
+            if k % 2 == 1 {
+                row[pairs - 1] &= 0xffff;
+            }
         }
     } else if a.row_stride == 1 {
         // A transposed operand: pair p of every row comes from source rows 2p and 2p + 1,
@@ -259,10 +271,13 @@ pack_right(b: View<'_>, out: &mut Vec<u32>, kernel: Bf16Kernel) -> ((usize, usiz
     let hardware = kernel == Bf16Kernel::Instruction;
     let (k, n) = (b.rows, b.cols);
     let (pairs, stride) = (k.div_ceil(2), n.div_ceil(LANES) * LANES);
-    out.clear();
-    out.resize(pairs * stride, 0);
+    let out = words(out, pairs * stride);
     if k == 0 || n == 0 {
         return ((pairs, stride), false);
+    }
+    // The padding columns are 0; every other word is written below.
+    if stride > n {
+        out.chunks_exact_mut(stride).for_each(|row| row[n..].fill(0));
     }
     b.check();
     let mut any = false;
@@ -276,12 +291,14 @@ pack_right(b: View<'_>, out: &mut Vec<u32>, kernel: Bf16Kernel) -> ((usize, usiz
         // A transposed operand: column j's pairs are adjacent in source row j; converted into
         // `n × pairs` words, then transposed.
         let mut staging = STAGING.with_borrow_mut(std::mem::take);
-        staging.clear();
-        staging.resize(n * pairs, 0);
-        for (j, words) in staging.chunks_exact_mut(pairs).enumerate() {
-            any |= convert(hardware, &b.data[j * b.col_stride..][..k], &mut halves_of(words)[..k]);
+        let staged = words(&mut staging, n * pairs);
+        for (j, row) in staged.chunks_exact_mut(pairs).enumerate() {
+            any |= convert(hardware, &b.data[j * b.col_stride..][..k], &mut halves_of(row)[..k]);
+            if k % 2 == 1 {
+                row[pairs - 1] &= 0xffff;
+            }
         }
-        transpose(&staging, n, pairs, out, stride);
+        transpose(staged, n, pairs, out, stride);
         STAGING.with_borrow_mut(|kept| *kept = staging);
     } else {
         for p in 0..pairs {
