@@ -131,7 +131,8 @@ pub(super) struct RobotsArgs {
     /// With a `tls/` endpoint: the robots' certificate, signed by --root-ca (PEM).
     #[arg(long, value_name = "FILE", requires = "root_ca")]
     certificate: Option<PathBuf>,
-    /// With a `tls/` endpoint: the certificate's private key (PEM).
+    /// With a `tls/` endpoint: the certificate's private key (PEM). The three are read in place
+    /// of the scene's `tls`, the fleet's own files, which this host does not need.
     #[arg(long, value_name = "FILE", requires = "root_ca")]
     private_key: Option<PathBuf>,
     #[command(flatten)]
@@ -158,14 +159,51 @@ pub(super) fn run(args: RobotsArgs) -> anyhow::Result<()> {
     if let Some(s) = join_timeout {
         anyhow::ensure!(s.is_finite() && s > 0.0, "--join-timeout {s}: a number of seconds above 0");
     }
-    let resolved = fleet_driver::scene::load(&scene, &overrides.list())?;
     let tls = match (root_ca, certificate, private_key) {
         (Some(root_ca), Some(certificate), Some(private_key)) => {
             Some(fleet_robot::RobotTls { root_ca, certificate, private_key })
         }
         _ => None,
     };
+    let mut overrides = overrides.list();
+    if let Some(tls) = &tls {
+        let text =
+            std::fs::read_to_string(&scene).map_err(|e| anyhow::anyhow!("{}: {e}", scene.display()))?;
+        let listen = fleet_driver::scene::parse(&scene, &text)?
+            .environment
+            .config::<RemoteEnvironment>()
+            .map(|remote| remote.listen.clone());
+        match listen {
+            Some(listen) if !listen.starts_with("tls/") => bail!(
+                "--root-ca, --certificate, --private-key: certificates are for a `tls/` endpoint; {} listens at {listen}",
+                scene.display()
+            ),
+            _ => overrides.push(robots_side_tls(tls)?),
+        }
+    }
+    let resolved = fleet_driver::scene::load(&scene, &overrides)?;
     let options = RobotsOptions { connect, first, robots, join_timeout, keys, tls, quiet };
     host(&resolved, &options)?;
     Ok(())
+}
+
+/// The scene's `tls` as the robots' side reads it: their own certificates, given on the command
+/// line, in place of the fleet's. The fleet's private key stays on the fleet's machine, and the
+/// scene's checks (the files readable, a private key its owner's alone beyond loopback) apply to
+/// the files this host will use.
+fn robots_side_tls(tls: &fleet_robot::RobotTls) -> anyhow::Result<String> {
+    let file = |flag: &str, path: &std::path::Path| -> anyhow::Result<String> {
+        std::fs::File::open(path)
+            .map_err(|e| anyhow::anyhow!("{flag} {}: cannot read it: {e}", path.display()))?;
+        let full = std::path::absolute(path)?;
+        let text = full.to_str().ok_or_else(|| anyhow::anyhow!("{flag} {}: not UTF-8", full.display()))?;
+        // A Rust string literal is a RON one.
+        Ok(format!("{text:?}"))
+    };
+    Ok(format!(
+        "environment.tls=Some((root_ca: {}, certificate: {}, private_key: {}))",
+        file("--root-ca", &tls.root_ca)?,
+        file("--certificate", &tls.certificate)?,
+        file("--private-key", &tls.private_key)?
+    ))
 }

@@ -1253,10 +1253,15 @@ fn a_tls_fleet_lets_in_only_robots_whose_certificates_its_authority_signed() {
         .expect("fleet run starts");
     let mut stderr = std::io::BufReader::new(fleet_run.stderr.take().expect("stderr"));
     let (keys, seen) = generated_keys_path(&mut stderr);
+    // The robots' machine has the scene but not the fleet's certificate and key: the host reads
+    // its own in their place.
+    std::fs::create_dir(d.join("host")).expect("dir");
+    let host_scene = d.join("host/tls.ron");
+    std::fs::copy(&scene, &host_scene).expect("copy");
     let robots = |name: &str, authority: &str, timeout: &str| {
         let file = |f: String| d.join(f).display().to_string();
         fleet()
-            .args(["robots", scene.to_str().expect("utf-8"), "--keys", keys.to_str().expect("utf-8")])
+            .args(["robots", host_scene.to_str().expect("utf-8"), "--keys", keys.to_str().expect("utf-8")])
             .args(["--root-ca", &file(format!("{authority}.pem"))])
             .args([
                 "--certificate",
@@ -1279,6 +1284,20 @@ fn a_tls_fleet_lets_in_only_robots_whose_certificates_its_authority_signed() {
             "{name}, trusting {trusts}: {said}"
         );
     }
+    // Certificates for a fleet that listens in plain TCP are refused, naming the flags.
+    let plain = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/remote_navigation.ron");
+    let file = |f: &str| d.join(f).display().to_string();
+    let mistaken = fleet()
+        .args(["robots", plain.to_str().expect("utf-8"), "--keys", keys.to_str().expect("utf-8")])
+        .args(["--root-ca", &file("ca.pem"), "--certificate", &file("robots.pem")])
+        .args(["--private-key", &file("robots.key"), "--join-timeout", "3"])
+        .output()
+        .expect("fleet robots runs");
+    let said = String::from_utf8_lossy(&mistaken.stderr);
+    assert!(
+        !mistaken.status.success() && said.contains("--private-key: certificates are for a `tls/` endpoint"),
+        "{said}"
+    );
     // Without certificates a host does not try a TLS endpoint.
     let bare = fleet()
         .args(["robots", scene.to_str().expect("utf-8"), "--keys", keys.to_str().expect("utf-8")])
