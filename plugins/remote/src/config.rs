@@ -292,7 +292,7 @@ impl RemoteConfig {
                     return Err(ConfigError::new(
                         "tls.private_key",
                         format!(
-                            "{} can be read by others (mode {mode:o}): beyond loopback the fleet's private key must be its owner's alone (chmod 600)",
+                            "{} can be read by others (mode {mode:o}): beyond loopback a private key must be its owner's alone (chmod 600)",
                             private_key.display()
                         ),
                     ));
