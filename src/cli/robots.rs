@@ -166,20 +166,23 @@ pub(super) fn run(args: RobotsArgs) -> anyhow::Result<()> {
         _ => None,
     };
     let mut overrides = overrides.list();
-    if let Some(tls) = &tls {
-        let text =
-            std::fs::read_to_string(&scene).map_err(|e| anyhow::anyhow!("{}: {e}", scene.display()))?;
-        let listen = fleet_driver::scene::parse(&scene, &text)?
-            .environment
-            .config::<RemoteEnvironment>()
-            .map(|remote| remote.listen.clone());
-        match listen {
-            Some(listen) if !listen.starts_with("tls/") => bail!(
-                "--root-ca, --certificate, --private-key: certificates are for a `tls/` endpoint; {} listens at {listen}",
-                scene.display()
-            ),
-            _ => overrides.push(robots_side_tls(tls)?),
-        }
+    // The endpoint, read before the scene is checked: on the robots' side the scene's `tls`
+    // names the fleet's own files, which this host neither has nor needs.
+    let unchecked: fleet_driver::Scene =
+        fleet_driver::registry::scoped(|| fleet_framework::scene::load(&scene, &overrides))?;
+    let listen = unchecked.environment.config::<RemoteEnvironment>().map(|remote| remote.listen.clone());
+    let tls_endpoint = listen.as_deref().is_some_and(|l| l.starts_with("tls/"));
+    match (&tls, listen) {
+        (Some(_), Some(listen)) if !tls_endpoint => bail!(
+            "--root-ca, --certificate, --private-key: certificates are for a `tls/` endpoint; {} listens at {listen}",
+            scene.display()
+        ),
+        (None, Some(listen)) if tls_endpoint => bail!(
+            "{}: {listen} is a TLS endpoint: the robots need a certificate the fleet's authority signed (--root-ca, --certificate, --private-key)",
+            scene.display()
+        ),
+        (Some(tls), Some(_)) => overrides.push(robots_side_tls(tls)?),
+        _ => {}
     }
     let resolved = fleet_driver::scene::load(&scene, &overrides)?;
     let options = RobotsOptions { connect, first, robots, join_timeout, keys, tls, quiet };

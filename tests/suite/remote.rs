@@ -1298,14 +1298,18 @@ fn a_tls_fleet_lets_in_only_robots_whose_certificates_its_authority_signed() {
         !mistaken.status.success() && said.contains("--private-key: certificates are for a `tls/` endpoint"),
         "{said}"
     );
-    // Without certificates a host does not try a TLS endpoint.
+    // Without certificates a host does not try a TLS endpoint, and says which flags it needs
+    // (not that the fleet's files are missing from the robots' machine).
     let bare = fleet()
-        .args(["robots", scene.to_str().expect("utf-8"), "--keys", keys.to_str().expect("utf-8")])
+        .args(["robots", host_scene.to_str().expect("utf-8"), "--keys", keys.to_str().expect("utf-8")])
         .args(["--join-timeout", "3"])
         .output()
         .expect("fleet robots runs");
     let said = String::from_utf8_lossy(&bare.stderr);
-    assert!(!bare.status.success() && said.contains("is a TLS endpoint"), "{said}");
+    assert!(
+        !bare.status.success() && said.contains("is a TLS endpoint") && said.contains("--root-ca"),
+        "{said}"
+    );
     // The fleet's own authority: its robots join and take part to the end.
     let hosted = robots("robots", "ca", "120");
     let rest: String = std::io::BufRead::lines(stderr).map_while(Result::ok).map(|l| l + "\n").collect();
