@@ -196,7 +196,8 @@ impl BatchedMlp {
         thread_local! {
             static OUTPUTS: std::cell::RefCell<Vec<InferenceBuffers>> = const { std::cell::RefCell::new(Vec::new()) };
         }
-        let batch = x.dims().get(x.rank().wrapping_sub(2)).copied().unwrap_or(0);
+        // The rows, next to last of the dimensions (a wrong shape is refused by the pass).
+        let batch = x.dims().iter().rev().nth(1).copied().unwrap_or(0);
         let shape: Vec<usize> = [self.members, batch].into_iter().chain(self.sizes()).collect();
         OUTPUTS.with_borrow_mut(|sets| {
             let at = match sets.iter().position(|(s, _)| *s == shape) {

@@ -171,13 +171,12 @@ pub(super) fn run(args: RobotsArgs) -> anyhow::Result<()> {
     let unchecked: fleet_driver::Scene =
         fleet_driver::registry::scoped(|| fleet_framework::scene::load(&scene, &overrides))?;
     let listen = unchecked.environment.config::<RemoteEnvironment>().map(|remote| remote.listen.clone());
-    let tls_endpoint = listen.as_deref().is_some_and(|l| l.starts_with("tls/"));
     match (&tls, listen) {
-        (Some(_), Some(listen)) if !tls_endpoint => bail!(
+        (Some(_), Some(listen)) if !listen.starts_with("tls/") => bail!(
             "--root-ca, --certificate, --private-key: certificates are for a `tls/` endpoint; {} listens at {listen}",
             scene.display()
         ),
-        (None, Some(listen)) if tls_endpoint => bail!(
+        (None, Some(listen)) if listen.starts_with("tls/") => bail!(
             "{}: {listen} is a TLS endpoint: the robots need a certificate the fleet's authority signed (--root-ca, --certificate, --private-key)",
             scene.display()
         ),
